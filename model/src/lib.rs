@@ -10,6 +10,8 @@
 //!
 //! Wheel-indexed arrays are `[right, left]`; use [`R`] and [`L`].
 
+#![allow(clippy::needless_range_loop)] // index loops read as the equations do
+
 pub mod geometry;
 pub mod params;
 pub mod plant;

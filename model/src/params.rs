@@ -193,19 +193,13 @@ impl Derived {
     /// `M_e · a` for a wheel-acceleration pair.
     #[inline]
     pub fn me_mul(&self, a: [f64; 2]) -> [f64; 2] {
-        [
-            self.me[0][0] * a[0] + self.me[0][1] * a[1],
-            self.me[1][0] * a[0] + self.me[1][1] * a[1],
-        ]
+        [self.me[0][0] * a[0] + self.me[0][1] * a[1], self.me[1][0] * a[0] + self.me[1][1] * a[1]]
     }
 
     /// `M_e⁻¹ · t` for a wheel-torque pair.
     #[inline]
     pub fn me_inv_mul(&self, t: [f64; 2]) -> [f64; 2] {
-        [
-            self.me_inv[0][0] * t[0] + self.me_inv[0][1] * t[1],
-            self.me_inv[1][0] * t[0] + self.me_inv[1][1] * t[1],
-        ]
+        [self.me_inv[0][0] * t[0] + self.me_inv[0][1] * t[1], self.me_inv[1][0] * t[0] + self.me_inv[1][1] * t[1]]
     }
 }
 

@@ -102,6 +102,9 @@ pub struct Plant {
     ground: Ground,
     sin_slope: f64,
     cos_slope: f64,
+    /// `(sin, cos)` of the uphill direction, cached for `deriv`.
+    sin_uphill: f64,
+    cos_uphill: f64,
     state: PlantState,
     substeps: u32,
 }
@@ -111,12 +114,15 @@ impl Plant {
     /// `substeps` is the number of RK4 steps per call of [`Plant::step`].
     pub fn new(params: Params, ground: Ground, substeps: u32) -> Plant {
         let (sin_slope, cos_slope) = ground.sin_cos();
+        let (sin_uphill, cos_uphill) = ground.uphill_direction_rad.sin_cos();
         Plant {
             params,
             derived: params.derived(),
             ground,
             sin_slope,
             cos_slope,
+            sin_uphill,
+            cos_uphill,
             state: PlantState::default(),
             substeps: substeps.max(1),
         }
@@ -136,6 +142,7 @@ impl Plant {
     pub fn set_ground(&mut self, ground: Ground) {
         self.ground = ground;
         (self.sin_slope, self.cos_slope) = ground.sin_cos();
+        (self.sin_uphill, self.cos_uphill) = ground.uphill_direction_rad.sin_cos();
     }
 
     /// The current state.
@@ -222,9 +229,10 @@ impl Plant {
     /// The load torque on each wheel from gravity and Coulomb friction at
     /// this state, N·m (positive opposing forward rotation).
     #[inline]
-    fn load_nm(&self, omega: [f64; 2], heading_rad: f64) -> [f64; 2] {
+    fn load_nm(&self, omega: [f64; 2], sin_heading: f64, cos_heading: f64) -> [f64; 2] {
         let d = &self.derived;
-        let sin_pitch = self.sin_slope * (heading_rad - self.ground.uphill_direction_rad).cos();
+        // cos(ψ − α) by the angle-difference identity, with α's trig cached.
+        let sin_pitch = self.sin_slope * (cos_heading * self.cos_uphill + sin_heading * self.sin_uphill);
         let grav = d.gravity_per_sin_pitch_nm * sin_pitch;
         let coul = d.coulomb_flat_nm * self.cos_slope;
         let eps = self.params.coulomb_eps_rad_s;
@@ -237,15 +245,14 @@ impl Plant {
         let d = &self.derived;
         let i = [x[0], x[1]];
         let w = [x[2], x[3]];
-        let psi = x[8];
-        let load = self.load_nm(w, psi);
+        let (sp, cp) = x[8].sin_cos();
+        let load = self.load_nm(w, sp, cp);
         let net = [
             p.k_nm_per_a * i[R] - d.viscous_total_nm_s_per_rad * w[R] - load[R] - td[R],
             p.k_nm_per_a * i[L] - d.viscous_total_nm_s_per_rad * w[L] - load[L] - td[L],
         ];
         let wdot = d.me_inv_mul(net);
         let v = 0.5 * p.wheel_radius_m * (w[R] + w[L]);
-        let (sp, cp) = psi.sin_cos();
         [
             (u[R] - p.ra_ohm * i[R] - p.k_nm_per_a * w[R]) / p.la_h,
             (u[L] - p.ra_ohm * i[L] - p.k_nm_per_a * w[L]) / p.la_h,

@@ -1,0 +1,158 @@
+//! The control Lyapunov function law (Eq. 26) on the coupled chassis, with
+//! or without a load-torque observer.
+//!
+//! With `z = ω_ref − ω` and `V = ½ zᵀz`, choosing the wheel accelerations
+//! `a = ω̇_ref + C1 z` gives `V̇ = −C1 zᵀz`. The motors and chassis obey
+//! `M_e ω̇ = k i − (B + μv) ω − T_L` with `M_e = M̄ + J·1`, and the armature
+//! `La di/dt = u − Ra i − k ω`. Solving for `u`:
+//!
+//! ```text
+//! u = Ra/k · (M_e a + (B + μv) ω + T_L) + k ω + La di/dt
+//! ```
+//!
+//! which is Eq. 26 exactly when `M_e` is replaced by the single motor's `J`,
+//! `μv` by 0 and `T_L` by the motor's own load. The coupling is the
+//! off-diagonal of `M_e` (docs/model.md, "Eq. 26 on the coupled chassis").
+
+use super::{ControlInput, ControlOutput, ModelLoad, input_is_finite};
+use epw_model::{Derived, Params};
+use serde::{Deserialize, Serialize};
+
+/// Tuning of the CLF beyond Table 1's `C1`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ClfConfig {
+    /// Use the load-torque observer (the `clf-observer` controller).
+    #[serde(skip)]
+    pub observer: bool,
+    /// Bandwidth of the load-torque observer, rad/s.
+    pub observer_bandwidth_rad_s: f64,
+    /// Account for the chassis inertia reflected to each motor (`M_e`); with
+    /// `false` the law uses Table 1's `J` alone, as Eq. 26 is printed.
+    pub coupled_inertia: bool,
+}
+
+impl Default for ClfConfig {
+    fn default() -> Self {
+        ClfConfig { observer: false, observer_bandwidth_rad_s: 50.0, coupled_inertia: true }
+    }
+}
+
+impl ClfConfig {
+    /// Checks the tuning; returns the offending key and why.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        let b = self.observer_bandwidth_rad_s;
+        if !(b.is_finite() && b > 0.0 && b <= 1000.0) {
+            return Err(("observer_bandwidth_rad_s", format!("must be in (0, 1000] rad/s (got {b})")));
+        }
+        Ok(())
+    }
+}
+
+/// The CLF controller.
+#[derive(Debug, Clone, Copy)]
+pub struct ClfController {
+    params: Params,
+    derived: Derived,
+    /// The inertia matrix the law uses.
+    me: [[f64; 2]; 2],
+    config: ClfConfig,
+    load: ModelLoad,
+    last_current_a: Option<[f64; 2]>,
+    /// Observer internal state `z` and its estimate `d̂` of the load the
+    /// model misses, N·m.
+    observer_z: [f64; 2],
+    disturbance_nm: [f64; 2],
+    observer_started: bool,
+}
+
+impl ClfController {
+    /// A CLF controller for these parameters.
+    pub fn new(params: &Params, config: ClfConfig) -> ClfController {
+        let derived = params.derived();
+        let me = if config.coupled_inertia { derived.me } else { [[params.j_kg_m2, 0.0], [0.0, params.j_kg_m2]] };
+        ClfController {
+            params: *params,
+            derived,
+            me,
+            config,
+            load: ModelLoad::new(params, &derived),
+            last_current_a: None,
+            observer_z: [0.0; 2],
+            disturbance_nm: [0.0; 2],
+            observer_started: false,
+        }
+    }
+
+    /// Forgets the current derivative and the observer's estimate.
+    pub fn reset(&mut self) {
+        self.last_current_a = None;
+        self.observer_z = [0.0; 2];
+        self.disturbance_nm = [0.0; 2];
+        self.observer_started = false;
+    }
+
+    /// The observer's current estimate of the load the model misses, N·m.
+    pub fn disturbance_estimate_nm(&self) -> [f64; 2] {
+        self.disturbance_nm
+    }
+
+    #[inline]
+    fn me_mul(&self, a: [f64; 2]) -> [f64; 2] {
+        [self.me[0][0] * a[0] + self.me[0][1] * a[1], self.me[1][0] * a[0] + self.me[1][1] * a[1]]
+    }
+
+    /// One step.
+    #[inline]
+    pub fn step(&mut self, input: &ControlInput, dt_s: f64) -> ControlOutput {
+        if !input_is_finite(input, dt_s) {
+            return ControlOutput::REJECTED;
+        }
+        let p = &self.params;
+        let m = &input.measurement;
+        let r = &input.reference;
+        let w = m.omega_rad_s;
+        let i = m.current_a;
+        let viscous = self.derived.viscous_total_nm_s_per_rad;
+        let model_load = self.load.torque_nm(w, m.pitch_rad, m.roll_rad);
+
+        // di/dt from the measured current (backward difference).
+        let didt = match self.last_current_a {
+            Some(prev) => [(i[0] - prev[0]) / dt_s, (i[1] - prev[1]) / dt_s],
+            None => [0.0; 2],
+        };
+        self.last_current_a = Some(i);
+
+        // The load-torque observer (docs/model.md): d̂ = z − L·M_e·ω,
+        // ż = L (k i − (B+μv) ω − T_model − d̂), so d̂̇ = L (d − d̂).
+        let mut load = model_load;
+        if self.config.observer {
+            let l = self.config.observer_bandwidth_rad_s;
+            let me_w = self.derived.me_mul(w);
+            if !self.observer_started {
+                // Start from d̂ = 0 without a jump.
+                self.observer_z = [l * me_w[0], l * me_w[1]];
+                self.observer_started = true;
+            } else {
+                for k in 0..2 {
+                    let residual = p.k_nm_per_a * i[k] - viscous * w[k] - model_load[k] - self.disturbance_nm[k];
+                    self.observer_z[k] += dt_s * l * residual;
+                }
+            }
+            for k in 0..2 {
+                self.disturbance_nm[k] = self.observer_z[k] - l * me_w[k];
+                load[k] += self.disturbance_nm[k];
+            }
+        }
+
+        let c1 = p.c1_per_s;
+        let a = [r.domega_rad_s2[0] + c1 * (r.omega_rad_s[0] - w[0]), r.domega_rad_s2[1] + c1 * (r.omega_rad_s[1] - w[1])];
+        let inertial = self.me_mul(a);
+        let ra_over_k = p.ra_ohm / p.k_nm_per_a;
+        let mut u = [0.0; 2];
+        for k in 0..2 {
+            u[k] = ra_over_k * (inertial[k] + viscous * w[k] + load[k]) + p.k_nm_per_a * w[k] + p.la_h * didt[k];
+        }
+        ControlOutput::saturate(u, p.battery_v, load)
+    }
+}

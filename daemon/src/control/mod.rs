@@ -1,0 +1,148 @@
+//! The controllers: open-loop ("MA" in the paper), the CLF law of Eq. 26
+//! generalised to the coupled chassis, and the CLF with a load-torque
+//! observer; plus the reference shaping that feeds them.
+//!
+//! Each is a `step(&mut self, &ControlInput, dt_s) -> ControlOutput` on
+//! `Copy` data: no I/O, no clock, no allocation. The derivations are in
+//! `docs/model.md` ("The controllers").
+
+mod clf;
+mod load;
+mod open_loop;
+pub mod shaping;
+
+pub use clf::{ClfConfig, ClfController};
+pub use load::ModelLoad;
+pub use open_loop::OpenLoopController;
+pub use shaping::{JoystickPosition, ReferenceShaper, ShaperLimits, WheelReference};
+
+use epw_model::Params;
+use serde::{Deserialize, Serialize};
+
+/// What a controller measures each cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Measurement {
+    /// Wheel angular velocities `[R, L]`, rad/s.
+    pub omega_rad_s: [f64; 2],
+    /// Armature currents `[R, L]`, A.
+    pub current_a: [f64; 2],
+    /// Chassis pitch from the inclinometer, rad, positive nose up.
+    pub pitch_rad: f64,
+    /// Chassis roll from the inclinometer, rad.
+    pub roll_rad: f64,
+}
+
+/// One controller input: the shaped reference and the measurement.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ControlInput {
+    /// Wheel-speed references and their time derivatives.
+    pub reference: WheelReference,
+    /// The measured state.
+    pub measurement: Measurement,
+}
+
+/// One controller output.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ControlOutput {
+    /// The voltage to apply `[R, L]`, V, within ±battery.
+    pub voltage_v: [f64; 2],
+    /// The law's voltage before saturation `[R, L]`, V.
+    pub unsaturated_v: [f64; 2],
+    /// Whether each output was clipped at the battery voltage.
+    pub saturated: [bool; 2],
+    /// The load torque the law compensated `[R, L]`, N·m.
+    pub load_nm: [f64; 2],
+    /// False when an input was not finite: the output is then zero volts.
+    pub valid: bool,
+}
+
+impl ControlOutput {
+    /// The safe output for an invalid input: zero volts, flagged.
+    pub const REJECTED: ControlOutput =
+        ControlOutput { voltage_v: [0.0; 2], unsaturated_v: [0.0; 2], saturated: [false; 2], load_nm: [0.0; 2], valid: false };
+
+    fn saturate(unsaturated_v: [f64; 2], battery_v: f64, load_nm: [f64; 2]) -> ControlOutput {
+        let mut out = ControlOutput { unsaturated_v, load_nm, valid: true, ..ControlOutput::default() };
+        for w in 0..2 {
+            out.voltage_v[w] = unsaturated_v[w].clamp(-battery_v, battery_v);
+            out.saturated[w] = unsaturated_v[w].abs() > battery_v;
+        }
+        out
+    }
+}
+
+/// Which control law.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum ControllerKind {
+    /// Open-loop: the static model's voltage for the demanded speed.
+    OpenLoop,
+    /// The CLF of Eq. 26 with the model's load torque.
+    Clf,
+    /// The CLF with a load-torque observer correcting the model's load.
+    ClfObserver,
+}
+
+impl ControllerKind {
+    /// All three, in the order they are reported.
+    pub const ALL: [ControllerKind; 3] = [ControllerKind::OpenLoop, ControllerKind::Clf, ControllerKind::ClfObserver];
+
+    /// The name used in file names and tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            ControllerKind::OpenLoop => "open-loop",
+            ControllerKind::Clf => "clf",
+            ControllerKind::ClfObserver => "clf-observer",
+        }
+    }
+}
+
+/// Any of the controllers, dispatched without a trait object. Kept inline
+/// (not boxed) so it is `Copy` and lives in the scan cycle without a heap.
+#[derive(Debug, Clone, Copy)]
+#[allow(clippy::large_enum_variant)]
+pub enum Controller {
+    /// See [`OpenLoopController`].
+    OpenLoop(OpenLoopController),
+    /// See [`ClfController`] (with or without the observer).
+    Clf(ClfController),
+}
+
+impl Controller {
+    /// A controller of `kind` for these parameters.
+    pub fn new(kind: ControllerKind, params: &Params, clf: ClfConfig) -> Controller {
+        match kind {
+            ControllerKind::OpenLoop => Controller::OpenLoop(OpenLoopController::new(params)),
+            ControllerKind::Clf => Controller::Clf(ClfController::new(params, ClfConfig { observer: false, ..clf })),
+            ControllerKind::ClfObserver => Controller::Clf(ClfController::new(params, ClfConfig { observer: true, ..clf })),
+        }
+    }
+
+    /// One control step.
+    #[inline]
+    pub fn step(&mut self, input: &ControlInput, dt_s: f64) -> ControlOutput {
+        match self {
+            Controller::OpenLoop(c) => c.step(input, dt_s),
+            Controller::Clf(c) => c.step(input, dt_s),
+        }
+    }
+
+    /// Forgets all history (derivative and observer state).
+    pub fn reset(&mut self) {
+        match self {
+            Controller::OpenLoop(_) => {}
+            Controller::Clf(c) => c.reset(),
+        }
+    }
+}
+
+/// True when every number in the input is finite.
+pub(crate) fn input_is_finite(input: &ControlInput, dt_s: f64) -> bool {
+    let m = &input.measurement;
+    let r = &input.reference;
+    dt_s.is_finite()
+        && dt_s > 0.0
+        && m.omega_rad_s.iter().chain(&m.current_a).chain(&r.omega_rad_s).chain(&r.domega_rad_s2).all(|v| v.is_finite())
+        && m.pitch_rad.is_finite()
+        && m.roll_rad.is_finite()
+}

@@ -1,0 +1,203 @@
+//! What a run shows: settling after each joystick transition, error under
+//! each disturbance, the ramp angle recovered from the 3-D path, drift from
+//! the reference path, and battery energy. Definitions in docs/model.md
+//! ("Metrics").
+
+use super::runner::SimRun;
+use super::scenario::{Motor, Scenario};
+use epw_model::geometry::recovered_slope_rad;
+use serde::Serialize;
+
+/// The settling band: 0.2 % of the reference, as the paper reports.
+pub const SETTLE_FRACTION: f64 = 0.002;
+
+/// Settling after one joystick transition.
+#[derive(Debug, Clone, Serialize)]
+pub struct TransitionMetric {
+    /// When the joystick moved, s.
+    pub t_s: f64,
+    /// Where it went (name, or `x,y`).
+    pub to: String,
+    /// End of the window examined (next event or end of run), s.
+    pub window_end_s: f64,
+    /// Band the error must stay within, rad/s (per wheel `[R, L]`).
+    pub band_rad_s: [f64; 2],
+    /// Time from the transition until both wheels' errors stay within
+    /// their bands, s; `None` if they never do within the window.
+    pub settling_time_s: Option<f64>,
+    /// Peak absolute wheel-speed error in the window, rad/s.
+    pub peak_error_rad_s: f64,
+    /// RMS wheel-speed error in the window (both wheels), rad/s.
+    pub rms_error_rad_s: f64,
+}
+
+/// The error while one disturbance acts.
+#[derive(Debug, Clone, Serialize)]
+pub struct DisturbanceMetric {
+    /// Which motor.
+    pub motor: Motor,
+    /// Torque, N·m.
+    pub torque_nm: f64,
+    /// Start, s.
+    pub start_s: f64,
+    /// Duration, s.
+    pub duration_s: f64,
+    /// Peak absolute error of the disturbed wheel, rad/s.
+    pub peak_error_rad_s: f64,
+    /// RMS error of the disturbed wheel over the disturbance, rad/s.
+    pub rms_error_rad_s: f64,
+    /// Error of the disturbed wheel at the disturbance's end, rad/s.
+    pub final_error_rad_s: f64,
+    /// Band (0.2 % of the wheel's reference), rad/s.
+    pub band_rad_s: f64,
+    /// Time from onset until the error stays within the band for the rest
+    /// of the disturbance, s; `None` if it does not.
+    pub recovery_time_s: Option<f64>,
+}
+
+/// Everything reported for one controller.
+#[derive(Debug, Clone, Serialize)]
+pub struct ControllerSummary {
+    /// The controller's name.
+    pub controller: &'static str,
+    /// Per joystick transition.
+    pub transitions: Vec<TransitionMetric>,
+    /// The worst settling time over all transitions, s (`None` if one never
+    /// settled).
+    pub max_settling_time_s: Option<f64>,
+    /// Per disturbance.
+    pub disturbances: Vec<DisturbanceMetric>,
+    /// RMS wheel-speed error over the whole run, rad/s.
+    pub rms_error_rad_s: f64,
+    /// Ramp angle recovered from the 3-D trajectory, degrees.
+    pub ramp_angle_deg: Option<f64>,
+    /// Largest xy distance from the reference path, m.
+    pub path_deviation_max_m: f64,
+    /// xy distance from the reference path at the end, m.
+    pub path_deviation_final_m: f64,
+    /// Net energy drawn from the battery, J (regeneration counted negative).
+    pub energy_net_j: f64,
+    /// Energy drawn from the battery counting only motoring, J.
+    pub energy_drawn_j: f64,
+    /// Fraction of steps with a saturated output.
+    pub saturated_fraction: f64,
+    /// Steps with a rejected (non-finite) input.
+    pub rejected_steps: u64,
+}
+
+/// The times at which something changes: joystick moves and disturbance
+/// starts and ends, ascending.
+fn boundaries(s: &Scenario) -> Vec<f64> {
+    let mut b: Vec<f64> = s.joystick.iter().map(|j| j.t_s).collect();
+    for d in &s.disturbances {
+        b.push(d.start_s);
+        b.push(d.end_s());
+    }
+    b.push(s.duration_s);
+    b.sort_by(f64::total_cmp);
+    b.dedup();
+    b
+}
+
+/// The summary of one run.
+pub fn summarize(s: &Scenario, run: &SimRun) -> ControllerSummary {
+    let rows = &run.rows;
+    let dt = run.dt_s;
+    let idx = |t: f64| ((t / dt).round() as usize).min(rows.len());
+    let run_max_ref = rows.iter().flat_map(|r| r.yref_rad_s).fold(0.0f64, |a, v| a.max(v.abs()));
+    let band_for = |basis: f64| SETTLE_FRACTION * if basis > 1e-6 { basis } else { run_max_ref.max(1e-6) };
+    let bounds = boundaries(s);
+
+    let mut transitions = Vec::with_capacity(s.joystick.len());
+    for j in &s.joystick {
+        let end = bounds.iter().copied().find(|&b| b > j.t_s + 1e-12).unwrap_or(s.duration_s);
+        let (i0, i1) = (idx(j.t_s), idx(end));
+        if i1 <= i0 {
+            continue;
+        }
+        let before = if i0 > 0 { rows[i0 - 1].yref_rad_s } else { [0.0; 2] };
+        let after = rows[i1 - 1].yref_rad_s;
+        let band = [band_for(before[0].abs().max(after[0].abs())), band_for(before[1].abs().max(after[1].abs()))];
+        let mut last_out = None;
+        let (mut peak, mut sq) = (0.0f64, 0.0);
+        for (k, r) in rows[i0..i1].iter().enumerate() {
+            let e = r.error_rad_s();
+            peak = peak.max(e[0].abs()).max(e[1].abs());
+            sq += e[0] * e[0] + e[1] * e[1];
+            if e[0].abs() > band[0] || e[1].abs() > band[1] {
+                last_out = Some(k);
+            }
+        }
+        let n = i1 - i0;
+        let settling_time_s = match last_out {
+            None => Some(0.0),
+            Some(k) if k + 1 == n => None,
+            Some(k) => Some((k + 1) as f64 * dt),
+        };
+        let to = j.label.map(str::to_string).unwrap_or_else(|| format!("{:.2},{:.2}", j.position.x, j.position.y));
+        transitions.push(TransitionMetric {
+            t_s: j.t_s,
+            to,
+            window_end_s: end,
+            band_rad_s: band,
+            settling_time_s,
+            peak_error_rad_s: peak,
+            rms_error_rad_s: (sq / (2 * n) as f64).sqrt(),
+        });
+    }
+    let max_settling_time_s = transitions.iter().try_fold(0.0f64, |acc, t| t.settling_time_s.map(|v| acc.max(v)));
+
+    let mut disturbances = Vec::with_capacity(s.disturbances.len());
+    for d in &s.disturbances {
+        let w = d.motor.index();
+        let (i0, i1) = (idx(d.start_s), idx(d.end_s()));
+        if i1 <= i0 {
+            continue;
+        }
+        let basis = rows[i0..i1].iter().fold(0.0f64, |a, r| a.max(r.yref_rad_s[w].abs()));
+        let band = band_for(basis);
+        let (mut peak, mut sq, mut last_out) = (0.0f64, 0.0, None);
+        for (k, r) in rows[i0..i1].iter().enumerate() {
+            let e = r.error_rad_s()[w];
+            peak = peak.max(e.abs());
+            sq += e * e;
+            if e.abs() > band {
+                last_out = Some(k);
+            }
+        }
+        let n = i1 - i0;
+        disturbances.push(DisturbanceMetric {
+            motor: d.motor,
+            torque_nm: d.torque_nm,
+            start_s: d.start_s,
+            duration_s: d.duration_s,
+            peak_error_rad_s: peak,
+            rms_error_rad_s: (sq / n as f64).sqrt(),
+            final_error_rad_s: rows[i1 - 1].error_rad_s()[w],
+            band_rad_s: band,
+            recovery_time_s: match last_out {
+                None => Some(0.0),
+                Some(k) if k + 1 == n => None,
+                Some(k) => Some((k + 1) as f64 * dt),
+            },
+        });
+    }
+
+    let sq_all: f64 = rows.iter().map(|r| r.error_rad_s().iter().map(|e| e * e).sum::<f64>()).sum();
+    let ramp = recovered_slope_rad(rows.iter().step_by(10).map(|r| r.pos_m)).map(f64::to_degrees);
+    let dev = |r: &super::Row| (r.pos_m[0] - r.ref_pos_m[0]).hypot(r.pos_m[1] - r.ref_pos_m[1]);
+    ControllerSummary {
+        controller: run.kind.name(),
+        transitions,
+        max_settling_time_s,
+        disturbances,
+        rms_error_rad_s: (sq_all / (2 * rows.len().max(1)) as f64).sqrt(),
+        ramp_angle_deg: ramp,
+        path_deviation_max_m: rows.iter().map(dev).fold(0.0, f64::max),
+        path_deviation_final_m: rows.last().map(dev).unwrap_or(0.0),
+        energy_net_j: rows.iter().map(|r| r.battery_power_w * dt).sum(),
+        energy_drawn_j: rows.iter().map(|r| r.battery_power_w.max(0.0) * dt).sum(),
+        saturated_fraction: rows.iter().filter(|r| r.saturated).count() as f64 / rows.len().max(1) as f64,
+        rejected_steps: run.rejected_steps,
+    }
+}
