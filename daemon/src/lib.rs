@@ -1,10 +1,12 @@
 //! epwd: the epw drive controller.
 //!
 //! - [`control`]: the control laws and the reference shaping, pure `step`s;
+//! - [`decode`]: `epwd decode`, candump logs for people;
 //! - [`sim`]: the lockstep simulator that runs those same steps against the
 //!   `epw-model` plant in simulated time (`epwd simulate`).
 
 #![allow(clippy::needless_range_loop)] // index loops read as the equations do
 
 pub mod control;
+pub mod decode;
 pub mod sim;

@@ -37,6 +37,21 @@ enum Command {
         #[arg(long, value_enum, default_value = "all")]
         controller: Which,
     },
+    /// Decode a candump log (`candump -l`/`-L` log format, or candump's
+    /// default format) into one line per frame with names and units; CRC
+    /// and alive-counter errors are flagged. Exit status 1 if any frame had
+    /// a protection error, 2 if the file cannot be read.
+    Decode {
+        /// The log file, or `-` for standard input.
+        #[arg(default_value = "-")]
+        file: PathBuf,
+        /// Also write one CSV per message into this directory.
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// Print only the summary counts, not every frame.
+        #[arg(long)]
+        quiet: bool,
+    },
 }
 
 /// Exit status for a refused input file or flag.
@@ -45,6 +60,19 @@ const EXIT_BAD_INPUT: u8 = 2;
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
+        Command::Decode { file, csv, quiet } => match epwd::decode::run(&file, csv.as_deref(), quiet) {
+            Ok(stats) => {
+                if stats.has_errors() {
+                    ExitCode::FAILURE
+                } else {
+                    ExitCode::SUCCESS
+                }
+            }
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::from(EXIT_BAD_INPUT)
+            }
+        },
         Command::Simulate { scenario, out, controller } => {
             let scenario = match Scenario::load(&scenario) {
                 Ok(s) => s,

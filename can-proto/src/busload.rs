@@ -1,0 +1,122 @@
+//! Bus load of the default schedule at 1 Mbit/s, counting worst-case bit
+//! stuffing.
+//!
+//! A classic base-format data frame of `n` bytes is `47 + 8n` bits on the
+//! wire (SOF, 11-bit ID, RTR, IDE, r0, DLC, data, 15-bit CRC, CRC and ACK
+//! delimiters, ACK slot, 7-bit EOF, 3-bit intermission). Stuffing applies
+//! from SOF to the end of the CRC, `34 + 8n` bits, and adds at most one bit
+//! per four after the first: `⌊(34 + 8n − 1)/4⌋`. An 8-byte frame is 111
+//! bits nominal and up to 135 stuffed.
+
+use crate::defs::{self, MessageDef};
+
+/// The bit rate, bit/s.
+pub const BITRATE_BPS: f64 = 1_000_000.0;
+
+/// Nominal bits of a base-format data frame with `dlc` bytes.
+pub const fn nominal_bits(dlc: u8) -> u32 {
+    47 + 8 * dlc as u32
+}
+
+/// Worst-case bits with stuffing.
+pub const fn stuffed_bits(dlc: u8) -> u32 {
+    let stuffable = 34 + 8 * dlc as u32;
+    nominal_bits(dlc) + (stuffable - 1) / 4
+}
+
+/// One message's share of the bus.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoadRow {
+    /// The message.
+    pub def: &'static MessageDef,
+    /// Frames per second in the schedule.
+    pub frames_per_s: f64,
+    /// Bits per frame, nominal.
+    pub nominal_bits: u32,
+    /// Bits per frame, worst-case stuffed.
+    pub stuffed_bits: u32,
+}
+
+impl LoadRow {
+    /// Load fraction, nominal.
+    pub fn load_nominal(&self) -> f64 {
+        self.frames_per_s * self.nominal_bits as f64 / BITRATE_BPS
+    }
+    /// Load fraction, worst-case stuffed.
+    pub fn load_stuffed(&self) -> f64 {
+        self.frames_per_s * self.stuffed_bits as f64 / BITRATE_BPS
+    }
+}
+
+/// The default schedule for a control rate (messages sent every control
+/// cycle follow it; the others their own cycle time). Event-driven
+/// messages count zero.
+pub fn schedule(control_rate_hz: f64) -> [LoadRow; 14] {
+    core::array::from_fn(|i| {
+        let def = &defs::ALL[i];
+        let frames_per_s = match def.cycle_ms {
+            0 => 0.0,
+            1 => control_rate_hz,
+            ms => 1000.0 / ms as f64,
+        };
+        LoadRow { def, frames_per_s, nominal_bits: nominal_bits(def.dlc), stuffed_bits: stuffed_bits(def.dlc) }
+    })
+}
+
+/// Total load `(nominal, stuffed)` of a schedule.
+pub fn total(rows: &[LoadRow]) -> (f64, f64) {
+    rows.iter().fold((0.0, 0.0), |(a, b), r| (a + r.load_nominal(), b + r.load_stuffed()))
+}
+
+/// The table as Markdown.
+#[cfg(feature = "std")]
+pub fn markdown_table(control_rate_hz: f64) -> String {
+    use std::fmt::Write;
+    let rows = schedule(control_rate_hz);
+    let mut s = String::new();
+    let _ = writeln!(s, "| message | ID | DLC | frames/s | bits nominal | bits stuffed (worst) | load nominal | load stuffed |");
+    let _ = writeln!(s, "|---|---|---|---:|---:|---:|---:|---:|");
+    for r in &rows {
+        let _ = writeln!(
+            s,
+            "| {} | 0x{:03X} | {} | {} | {} | {} | {:.2} % | {:.2} % |",
+            r.def.name,
+            r.def.id,
+            r.def.dlc,
+            if r.frames_per_s == 0.0 { "event".to_string() } else { format!("{:.0}", r.frames_per_s) },
+            r.nominal_bits,
+            r.stuffed_bits,
+            100.0 * r.load_nominal(),
+            100.0 * r.load_stuffed()
+        );
+    }
+    let (n, st) = total(&rows);
+    let _ = writeln!(s, "| **total** | | | | | | **{:.2} %** | **{:.2} %** |", 100.0 * n, 100.0 * st);
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frame_bits() {
+        assert_eq!(nominal_bits(8), 111);
+        assert_eq!(stuffed_bits(8), 135);
+        assert_eq!(nominal_bits(0), 47);
+        assert_eq!(stuffed_bits(0), 55);
+    }
+
+    #[test]
+    fn default_schedule_stays_under_half_the_bus() {
+        let rows = schedule(1000.0);
+        let (nominal, stuffed) = total(&rows);
+        assert!(stuffed <= 0.50, "worst-case load {:.1} %", 100.0 * stuffed);
+        assert!(nominal < stuffed);
+        // The three per-cycle frames dominate.
+        let per_cycle: f64 = rows.iter().filter(|r| r.def.cycle_ms == 1).map(|r| r.load_stuffed()).sum();
+        assert!((per_cycle - (115.0 + 2.0 * 135.0) / 1000.0).abs() < 1e-12);
+        #[cfg(feature = "std")]
+        println!("{}", markdown_table(1000.0));
+    }
+}

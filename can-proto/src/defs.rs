@@ -1,0 +1,436 @@
+//! The message table: the one source of truth for identifiers, lengths,
+//! senders, receivers, cycle times and signal layouts. The codecs, the DBC
+//! generator, the bus-load table and `docs/can-protocol.md` follow it.
+//!
+//! Identifier plan (lower is higher priority): emergency stop `0x010`;
+//! commands `0x100`–`0x1FF`; feedback and sensors `0x200`–`0x2FF`; status
+//! `0x300`; test telemetry `0x400`; heartbeats `0x700 + node id`.
+
+use crate::signal::SignalDef;
+
+/// A node on the bus, with its CANopen-style node id.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum Node {
+    /// The drive controller daemon, epwd.
+    Epwd = 0x01,
+    /// The right drive board.
+    DriveR = 0x02,
+    /// The left drive board.
+    DriveL = 0x03,
+    /// The joystick module.
+    Joystick = 0x04,
+    /// The tilt sensor.
+    Inclinometer = 0x05,
+    /// The plant emulator's test telemetry node (not on a real chair).
+    Plant = 0x06,
+}
+
+impl Node {
+    /// Every node.
+    pub const ALL: [Node; 6] = [Node::Epwd, Node::DriveR, Node::DriveL, Node::Joystick, Node::Inclinometer, Node::Plant];
+
+    /// Its DBC name.
+    pub const fn dbc_name(self) -> &'static str {
+        match self {
+            Node::Epwd => "EPWD",
+            Node::DriveR => "DRIVE_R",
+            Node::DriveL => "DRIVE_L",
+            Node::Joystick => "JOYSTICK",
+            Node::Inclinometer => "INCLINOMETER",
+            Node::Plant => "PLANT",
+        }
+    }
+
+    /// Its node id.
+    pub const fn id(self) -> u8 {
+        self as u8
+    }
+
+    /// The node with this id.
+    pub fn from_id(id: u8) -> Option<Node> {
+        Node::ALL.into_iter().find(|n| n.id() == id)
+    }
+
+    /// Its heartbeat identifier, `0x700 + id`.
+    pub const fn heartbeat_id(self) -> u16 {
+        0x700 + self as u16
+    }
+}
+
+/// One message of the contract.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MessageDef {
+    /// The DBC name.
+    pub name: &'static str,
+    /// The 11-bit identifier.
+    pub id: u16,
+    /// The data length.
+    pub dlc: u8,
+    /// The node that sends it.
+    pub sender: Node,
+    /// Other nodes that may send it too.
+    pub other_senders: &'static [Node],
+    /// The nodes that act on it.
+    pub receivers: &'static [Node],
+    /// Its period in the default schedule, ms; 0 for event-driven.
+    pub cycle_ms: u32,
+    /// The E2E data ID, for protected messages.
+    pub data_id: Option<u16>,
+    /// Its signals, in bit order.
+    pub signals: &'static [SignalDef],
+    /// What it is for.
+    pub comment: &'static str,
+}
+
+impl MessageDef {
+    /// The signal called `name`.
+    pub fn signal(&self, name: &str) -> Option<&'static SignalDef> {
+        self.signals.iter().find(|s| s.name == name)
+    }
+}
+
+/// The E2E CRC: byte 0.
+pub const CRC: SignalDef = SignalDef::new(
+    "CRC",
+    0,
+    8,
+    false,
+    1.0,
+    0.0,
+    0.0,
+    255.0,
+    "",
+    "CRC-8 SAE J1850 over the data ID (low byte, high byte) and data bytes 1..DLC-1",
+);
+/// The E2E alive counter: the low nibble of byte 1.
+pub const COUNTER: SignalDef =
+    SignalDef::new("AliveCounter", 8, 4, false, 1.0, 0.0, 0.0, 15.0, "", "Alive counter, +1 per frame sent, wraps 15 to 0");
+
+/// Counts per wheel revolution that the DBC's `Position` scaling assumes:
+/// a 4096-line quadrature encoder (16384 counts) on the motor behind a 32:1
+/// gearbox.
+pub const COUNTS_PER_REV: u32 = 524_288;
+
+const TWO_PI: f64 = core::f64::consts::TAU;
+const POS_SCALE: f64 = TWO_PI / COUNTS_PER_REV as f64;
+const POS_MAX: f64 = 4294967295.0 * POS_SCALE;
+
+pub(crate) mod sig {
+    use super::*;
+    pub const ESTOP: [SignalDef; 4] = [
+        CRC,
+        COUNTER,
+        SignalDef::new("Source", 16, 8, false, 1.0, 0.0, 0.0, 127.0, "", "Node id of the node that requests the stop"),
+        SignalDef::new("Reason", 24, 8, false, 1.0, 0.0, 0.0, 5.0, "", "Why (see VAL_)"),
+    ];
+    pub const VOLTAGE: [SignalDef; 5] = [
+        CRC,
+        COUNTER,
+        SignalDef::new("Enable", 12, 1, false, 1.0, 0.0, 0.0, 1.0, "", "1: drive the motors; 0: zero volts, bridge off"),
+        SignalDef::new("VoltageR", 16, 16, true, 0.001, 0.0, -30.0, 30.0, "V", "Right motor terminal voltage"),
+        SignalDef::new("VoltageL", 32, 16, true, 0.001, 0.0, -30.0, 30.0, "V", "Left motor terminal voltage"),
+    ];
+    pub const JOYSTICK: [SignalDef; 6] = [
+        CRC,
+        COUNTER,
+        SignalDef::new("ButtonReset", 12, 1, false, 1.0, 0.0, 0.0, 1.0, "", "Fault-reset button held"),
+        SignalDef::new("ButtonProfile", 13, 1, false, 1.0, 0.0, 0.0, 1.0, "", "Speed-profile button held"),
+        SignalDef::new("X", 16, 16, true, 0.0001, 0.0, -1.0, 1.0, "", "Right deflection, -1 full left to 1 full right"),
+        SignalDef::new("Y", 32, 16, true, 0.0001, 0.0, -1.0, 1.0, "", "Forward deflection, -1 full back to 1 full forward"),
+    ];
+    pub const FEEDBACK: [SignalDef; 8] = [
+        CRC,
+        COUNTER,
+        SignalDef::new(
+            "WatchdogTripped",
+            12,
+            1,
+            false,
+            1.0,
+            0.0,
+            0.0,
+            1.0,
+            "",
+            "No valid command for the drive's timeout: zero volts until Enable returns",
+        ),
+        SignalDef::new("OverCurrent", 13, 1, false, 1.0, 0.0, 0.0, 1.0, "", "Current limit exceeded"),
+        SignalDef::new("UnderVoltage", 14, 1, false, 1.0, 0.0, 0.0, 1.0, "", "Battery below the drive's minimum"),
+        SignalDef::new("OverTemperature", 15, 1, false, 1.0, 0.0, 0.0, 1.0, "", "Bridge or motor too hot"),
+        SignalDef::new(
+            "Position",
+            16,
+            32,
+            false,
+            POS_SCALE,
+            0.0,
+            0.0,
+            POS_MAX,
+            "rad",
+            "Wheel encoder, wrapping 32-bit count; scale assumes 524288 counts/rev",
+        ),
+        SignalDef::new("Current", 48, 16, true, 0.001, 0.0, -32.768, 32.767, "A", "Armature current, positive driving forward"),
+    ];
+    pub const INCLINOMETER: [SignalDef; 4] = [
+        CRC,
+        COUNTER,
+        SignalDef::new("Pitch", 16, 16, true, 0.01, 0.0, -90.0, 90.0, "deg", "Chassis pitch, nose up positive"),
+        SignalDef::new("Roll", 32, 16, true, 0.01, 0.0, -90.0, 90.0, "deg", "Chassis roll, right side down positive"),
+    ];
+    pub const STATUS: [SignalDef; 6] = [
+        CRC,
+        COUNTER,
+        SignalDef::new("State", 12, 4, false, 1.0, 0.0, 0.0, 5.0, "", "Supervisor state (see VAL_)"),
+        SignalDef::new("FaultCode", 16, 8, false, 1.0, 0.0, 0.0, 14.0, "", "Active or latched fault (see VAL_)"),
+        SignalDef::new(
+            "WorstLatency",
+            24,
+            16,
+            false,
+            1.0,
+            0.0,
+            0.0,
+            65535.0,
+            "us",
+            "Worst scan-cycle wake-up latency since the last status, saturating",
+        ),
+        SignalDef::new("Overruns", 40, 16, false, 1.0, 0.0, 0.0, 65535.0, "", "Scan-cycle overruns since the last status, saturating"),
+    ];
+    pub const TRUTH: [SignalDef; 4] = [
+        SignalDef::new("X", 0, 18, true, 0.001, 0.0, -131.072, 131.071, "m", "Emulated chassis x (world)"),
+        SignalDef::new("Y", 18, 18, true, 0.001, 0.0, -131.072, 131.071, "m", "Emulated chassis y (world)"),
+        SignalDef::new("Z", 36, 14, true, 0.001, 0.0, -8.192, 8.191, "m", "Emulated chassis height"),
+        SignalDef::new("Heading", 50, 14, true, 0.0005, 0.0, -4.096, 4.0955, "rad", "Emulated heading, wrapped to (-pi, pi]"),
+    ];
+    pub const HEARTBEAT: [SignalDef; 1] = [SignalDef::new("State", 0, 8, false, 1.0, 0.0, 0.0, 127.0, "", "CANopen NMT state (see VAL_)")];
+}
+
+/// `EmergencyStop`, `0x010`.
+pub const EMERGENCY_STOP: MessageDef = MessageDef {
+    name: "EmergencyStop",
+    id: 0x010,
+    dlc: 4,
+    sender: Node::Joystick,
+    other_senders: &[Node::Epwd, Node::DriveR, Node::DriveL, Node::Inclinometer, Node::Plant],
+    receivers: &[Node::Epwd, Node::DriveR, Node::DriveL],
+    cycle_ms: 0,
+    data_id: Some(0x0E10),
+    signals: &sig::ESTOP,
+    comment: "Latched stop request from any node; repeated every 20 ms while the request stands",
+};
+
+/// `VoltageCommand`, `0x100`.
+pub const VOLTAGE_COMMAND: MessageDef = MessageDef {
+    name: "VoltageCommand",
+    id: 0x100,
+    dlc: 6,
+    sender: Node::Epwd,
+    other_senders: &[],
+    receivers: &[Node::DriveR, Node::DriveL],
+    cycle_ms: 1,
+    data_id: Some(0x0E01),
+    signals: &sig::VOLTAGE,
+    comment: "Motor voltages, every control cycle; each drive board applies its own",
+};
+
+/// `Joystick`, `0x110`.
+pub const JOYSTICK: MessageDef = MessageDef {
+    name: "Joystick",
+    id: 0x110,
+    dlc: 6,
+    sender: Node::Joystick,
+    other_senders: &[],
+    receivers: &[Node::Epwd],
+    cycle_ms: 10,
+    data_id: Some(0x0E02),
+    signals: &sig::JOYSTICK,
+    comment: "Joystick deflection and buttons",
+};
+
+/// `MotorFeedbackR`, `0x200`.
+pub const MOTOR_FEEDBACK_R: MessageDef = MessageDef {
+    name: "MotorFeedbackR",
+    id: 0x200,
+    dlc: 8,
+    sender: Node::DriveR,
+    other_senders: &[],
+    receivers: &[Node::Epwd],
+    cycle_ms: 1,
+    data_id: Some(0x0E03),
+    signals: &sig::FEEDBACK,
+    comment: "Right drive: encoder, current, status, every control cycle",
+};
+
+/// `MotorFeedbackL`, `0x201`.
+pub const MOTOR_FEEDBACK_L: MessageDef = MessageDef {
+    name: "MotorFeedbackL",
+    id: 0x201,
+    dlc: 8,
+    sender: Node::DriveL,
+    other_senders: &[],
+    receivers: &[Node::Epwd],
+    cycle_ms: 1,
+    data_id: Some(0x0E04),
+    signals: &sig::FEEDBACK,
+    comment: "Left drive: encoder, current, status, every control cycle",
+};
+
+/// `Inclinometer`, `0x210`.
+pub const INCLINOMETER: MessageDef = MessageDef {
+    name: "Inclinometer",
+    id: 0x210,
+    dlc: 6,
+    sender: Node::Inclinometer,
+    other_senders: &[],
+    receivers: &[Node::Epwd],
+    cycle_ms: 10,
+    data_id: Some(0x0E05),
+    signals: &sig::INCLINOMETER,
+    comment: "Chassis pitch and roll",
+};
+
+/// `DaemonStatus`, `0x300`.
+pub const DAEMON_STATUS: MessageDef = MessageDef {
+    name: "DaemonStatus",
+    id: 0x300,
+    dlc: 7,
+    sender: Node::Epwd,
+    other_senders: &[],
+    receivers: &[Node::Plant],
+    cycle_ms: 50,
+    data_id: Some(0x0E06),
+    signals: &sig::STATUS,
+    comment: "Supervisor state, fault, and scan-cycle timing",
+};
+
+/// `PlantTruth`, `0x400` (test telemetry, emulator only).
+pub const PLANT_TRUTH: MessageDef = MessageDef {
+    name: "PlantTruth",
+    id: 0x400,
+    dlc: 8,
+    sender: Node::Plant,
+    other_senders: &[],
+    receivers: &[],
+    cycle_ms: 20,
+    data_id: None,
+    signals: &sig::TRUTH,
+    comment: "Ground truth pose of the emulated chassis, for tests; never on a real chair",
+};
+
+const fn heartbeat(node: Node) -> MessageDef {
+    MessageDef {
+        name: match node {
+            Node::Epwd => "Heartbeat_EPWD",
+            Node::DriveR => "Heartbeat_DRIVE_R",
+            Node::DriveL => "Heartbeat_DRIVE_L",
+            Node::Joystick => "Heartbeat_JOYSTICK",
+            Node::Inclinometer => "Heartbeat_INCLINOMETER",
+            Node::Plant => "Heartbeat_PLANT",
+        },
+        id: node.heartbeat_id(),
+        dlc: 1,
+        sender: node,
+        other_senders: &[],
+        receivers: &[],
+        cycle_ms: 100,
+        data_id: None,
+        signals: &sig::HEARTBEAT,
+        comment: "CANopen-style heartbeat: the node's NMT state every 100 ms",
+    }
+}
+
+/// Every message, in identifier order.
+pub static ALL: [MessageDef; 14] = [
+    EMERGENCY_STOP,
+    VOLTAGE_COMMAND,
+    JOYSTICK,
+    MOTOR_FEEDBACK_R,
+    MOTOR_FEEDBACK_L,
+    INCLINOMETER,
+    DAEMON_STATUS,
+    PLANT_TRUTH,
+    heartbeat(Node::Epwd),
+    heartbeat(Node::DriveR),
+    heartbeat(Node::DriveL),
+    heartbeat(Node::Joystick),
+    heartbeat(Node::Inclinometer),
+    heartbeat(Node::Plant),
+];
+
+// Safety first, checked at compile time: stop lowest, then commands,
+// feedback, status, telemetry.
+const _: () = assert!(EMERGENCY_STOP.id < VOLTAGE_COMMAND.id && VOLTAGE_COMMAND.id < JOYSTICK.id && JOYSTICK.id < MOTOR_FEEDBACK_R.id);
+const _: () = assert!(MOTOR_FEEDBACK_L.id < INCLINOMETER.id && INCLINOMETER.id < DAEMON_STATUS.id && DAEMON_STATUS.id < PLANT_TRUTH.id);
+
+/// The definition of the message with this identifier.
+pub fn by_id(id: u16) -> Option<&'static MessageDef> {
+    ALL.iter().find(|m| m.id == id)
+}
+
+/// The definition of the message called `name`.
+pub fn by_name(name: &str) -> Option<&'static MessageDef> {
+    ALL.iter().find(|m| m.name == name)
+}
+
+/// One value table: `(message, signal, [(raw, label)])`.
+pub type ValueTable = (&'static str, &'static str, &'static [(u8, &'static str)]);
+
+/// Value tables for the DBC's `VAL_`.
+pub const VALUE_TABLES: [ValueTable; 3] = [
+    ("DaemonStatus", "State", &[(0, "Init"), (1, "WaitNeutral"), (2, "Ready"), (3, "Driving"), (4, "Stopping"), (5, "Fault")]),
+    (
+        "DaemonStatus",
+        "FaultCode",
+        &[
+            (0, "None"),
+            (1, "FeedbackTimeout"),
+            (2, "JoystickTimeout"),
+            (3, "E2eErrors"),
+            (4, "OverCurrent"),
+            (5, "DriveFault"),
+            (6, "UnderVoltage"),
+            (7, "Implausible"),
+            (8, "BusOff"),
+            (9, "ErrorPassive"),
+            (10, "Overruns"),
+            (11, "EmergencyStop"),
+            (12, "OutOfRange"),
+            (13, "InclinometerTimeout"),
+            (14, "Internal"),
+        ],
+    ),
+    ("EmergencyStop", "Reason", &[(0, "Unspecified"), (1, "Button"), (2, "DriveFault"), (3, "Tilt"), (4, "Supervisor"), (5, "Test")]),
+];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn table_is_consistent() {
+        let mut ids: Vec<u16> = ALL.iter().map(|m| m.id).collect();
+        ids.sort();
+        ids.dedup();
+        assert_eq!(ids.len(), ALL.len(), "identifiers are unique");
+        for m in ALL {
+            assert!(m.id <= 0x7FF && m.dlc <= 8, "{}", m.name);
+            let mut used = 0u64;
+            for s in m.signals {
+                assert!(s.len >= 1 && s.start_bit as u32 + s.len as u32 <= 8 * m.dlc as u32, "{}.{} fits", m.name, s.name);
+                let bits = (if s.len == 64 { u64::MAX } else { (1u64 << s.len) - 1 }) << s.start_bit;
+                assert_eq!(used & bits, 0, "{}.{} overlaps", m.name, s.name);
+                used |= bits;
+                assert!(s.min <= s.max);
+            }
+            if m.data_id.is_some() {
+                assert_eq!(m.signals[0], CRC, "{}: CRC in byte 0", m.name);
+                assert_eq!(m.signals[1], COUNTER, "{}: counter in byte 1", m.name);
+            }
+        }
+        let mut data_ids: Vec<u16> = ALL.iter().filter_map(|m| m.data_id).collect();
+        data_ids.sort();
+        let n = data_ids.len();
+        data_ids.dedup();
+        assert_eq!(data_ids.len(), n, "data IDs are unique");
+    }
+}

@@ -1,0 +1,171 @@
+//! End-to-end protection in the style of AUTOSAR E2E Profile 1: a 4-bit
+//! alive counter in the low nibble of byte 1 and a CRC-8 SAE J1850 in
+//! byte 0, computed over the message's 16-bit data ID (low byte, then high
+//! byte: Profile 1's "BOTH" inclusion) followed by data bytes `1..DLC`.
+//!
+//! The counter runs 0..=15 and wraps (Profile 1 stops at 14; we use the
+//! whole nibble). The receiver's [`AliveChecker`] tells a repeated frame, a
+//! few lost frames and a jump apart.
+
+use crate::crc;
+use crate::defs::MessageDef;
+
+/// The CRC of a frame's data for a data ID (byte 0 is not covered).
+#[inline]
+pub fn crc_of(data_id: u16, data: &[u8]) -> u8 {
+    let s = crc::update(crc::INIT, &data_id.to_le_bytes());
+    crc::finish(crc::update(s, data.get(1..).unwrap_or(&[])))
+}
+
+/// Writes the counter and then the CRC into `data[..def.dlc]`.
+#[inline]
+pub fn protect(def: &MessageDef, data: &mut [u8; 8], counter: u8) {
+    if let Some(id) = def.data_id {
+        data[1] = (data[1] & 0xF0) | (counter & 0x0F);
+        data[0] = crc_of(id, &data[..def.dlc as usize]);
+    }
+}
+
+/// Checks a protected frame's CRC: `Ok(counter)` or `Err((expected, got))`.
+#[inline]
+pub fn check(def: &MessageDef, data: &[u8]) -> Result<u8, (u8, u8)> {
+    let Some(id) = def.data_id else { return Ok(0) };
+    let expected = crc_of(id, data);
+    let got = data.first().copied().unwrap_or(0);
+    if expected == got { Ok(data.get(1).map_or(0, |b| b & 0x0F)) } else { Err((expected, got)) }
+}
+
+/// What a received alive counter says about the stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CounterCheck {
+    /// The first frame seen (or the first after a reset): nothing to compare.
+    First,
+    /// The next counter: nothing lost.
+    Ok,
+    /// The same counter as the last frame: a repeated (stale) frame.
+    Repeated,
+    /// Some frames were lost, within what the receiver tolerates.
+    Lost {
+        /// How many frames are missing.
+        missing: u8,
+    },
+    /// The counter jumped further than the tolerance: the stream is out of
+    /// sequence. The checker resynchronises on this frame.
+    Jump {
+        /// The counter difference, 2..=15.
+        delta: u8,
+    },
+}
+
+impl CounterCheck {
+    /// Whether the frame's data may be used (new data, in sequence or with a
+    /// tolerated loss).
+    pub fn is_usable(self) -> bool {
+        matches!(self, CounterCheck::First | CounterCheck::Ok | CounterCheck::Lost { .. })
+    }
+}
+
+/// The receiver-side alive-counter check for one message stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AliveChecker {
+    last: Option<u8>,
+    max_delta: u8,
+}
+
+impl Default for AliveChecker {
+    fn default() -> Self {
+        AliveChecker::new(3)
+    }
+}
+
+impl AliveChecker {
+    /// A checker that tolerates a counter step of up to `max_delta`
+    /// (`max_delta − 1` lost frames); `max_delta` is clamped to 1..=14.
+    pub const fn new(max_delta: u8) -> AliveChecker {
+        let max_delta = if max_delta < 1 {
+            1
+        } else if max_delta > 14 {
+            14
+        } else {
+            max_delta
+        };
+        AliveChecker { last: None, max_delta }
+    }
+
+    /// Forgets the stream (after a timeout, the next frame is `First`).
+    pub fn reset(&mut self) {
+        self.last = None;
+    }
+
+    /// Classifies a received counter and remembers it (a repeat is not
+    /// remembered again; a jump resynchronises).
+    pub fn check(&mut self, counter: u8) -> CounterCheck {
+        let c = counter & 0x0F;
+        let Some(last) = self.last else {
+            self.last = Some(c);
+            return CounterCheck::First;
+        };
+        let delta = c.wrapping_sub(last) & 0x0F;
+        let verdict = match delta {
+            0 => return CounterCheck::Repeated,
+            1 => CounterCheck::Ok,
+            d if d <= self.max_delta => CounterCheck::Lost { missing: d - 1 },
+            d => CounterCheck::Jump { delta: d },
+        };
+        self.last = Some(c);
+        verdict
+    }
+}
+
+/// The sender's side: the next counter value, wrapping at 16.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct AliveCounter(u8);
+
+impl AliveCounter {
+    /// Returns the counter for the frame about to be sent, then advances.
+    #[inline]
+    pub fn next_value(&mut self) -> u8 {
+        let c = self.0;
+        self.0 = (self.0 + 1) & 0x0F;
+        c
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counter_sequence_wraps_and_checks_ok() {
+        let mut tx = AliveCounter::default();
+        let mut rx = AliveChecker::default();
+        assert_eq!(rx.check(tx.next_value()), CounterCheck::First);
+        for _ in 0..40 {
+            assert_eq!(rx.check(tx.next_value()), CounterCheck::Ok);
+        }
+    }
+
+    #[test]
+    fn repeat_loss_and_jump_are_told_apart() {
+        let mut rx = AliveChecker::new(3);
+        assert_eq!(rx.check(14), CounterCheck::First);
+        assert_eq!(rx.check(15), CounterCheck::Ok);
+        assert_eq!(rx.check(15), CounterCheck::Repeated);
+        assert_eq!(rx.check(15), CounterCheck::Repeated);
+        assert_eq!(rx.check(0), CounterCheck::Ok, "wrap 15 -> 0");
+        assert_eq!(rx.check(2), CounterCheck::Lost { missing: 1 });
+        assert_eq!(rx.check(5), CounterCheck::Lost { missing: 2 });
+        assert_eq!(rx.check(10), CounterCheck::Jump { delta: 5 });
+        assert_eq!(rx.check(11), CounterCheck::Ok, "resynchronised on the jump");
+        assert_eq!(rx.check(1), CounterCheck::Jump { delta: 6 }, "11 -> 1 wraps: a step of 6 is beyond 3");
+        rx.reset();
+        assert_eq!(rx.check(7), CounterCheck::First);
+        assert_eq!(rx.check(6), CounterCheck::Jump { delta: 15 }, "going backwards is a jump");
+    }
+
+    #[test]
+    fn usable() {
+        assert!(CounterCheck::Ok.is_usable() && CounterCheck::Lost { missing: 1 }.is_usable() && CounterCheck::First.is_usable());
+        assert!(!CounterCheck::Repeated.is_usable() && !CounterCheck::Jump { delta: 9 }.is_usable());
+    }
+}

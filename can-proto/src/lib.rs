@@ -1,0 +1,38 @@
+//! The epw CAN bus contract, defined once.
+//!
+//! Classic CAN 2.0A (11-bit identifiers, up to 8 data bytes) at 1 Mbit/s.
+//! Every message, its identifier, length, sender, receivers, cycle time and
+//! every signal's position, scale, offset, range and unit live in the
+//! [`defs`] tables; the typed codecs in [`messages`] and the DBC generator
+//! in [`dbc`] both read those tables, and a test proves the committed
+//! `epw.dbc` parses back to them. Messages other than `Heartbeat` and
+//! `PlantTruth` carry end-to-end protection in the style of AUTOSAR E2E
+//! Profile 1 ([`e2e`]).
+//!
+//! No allocation anywhere in encode or decode; without the `std` feature
+//! the crate is `no_std`.
+
+#![cfg_attr(not(feature = "std"), no_std)]
+
+pub mod busload;
+pub mod crc;
+#[cfg(feature = "std")]
+pub mod dbc;
+pub mod defs;
+pub mod e2e;
+pub mod frame;
+pub mod log;
+pub mod messages;
+#[cfg(feature = "std")]
+pub mod pretty;
+pub mod signal;
+#[cfg(feature = "socketcan")]
+pub mod socketcan_conv;
+
+pub use defs::{MessageDef, Node};
+pub use e2e::{AliveChecker, CounterCheck};
+pub use frame::Frame;
+pub use messages::{
+    DaemonStatus, DecodeError, DriveFlags, EmergencyStop, FaultCode, Heartbeat, Inclinometer, Joystick, Message, MotorFeedback, NmtState,
+    PlantTruth, Side, StopReason, SupervisorState, VoltageCommand,
+};

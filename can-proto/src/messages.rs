@@ -1,0 +1,604 @@
+//! The typed messages, in SI units, with `encode` and `decode`. Layouts come
+//! from [`crate::defs`]; nothing here repeats a bit position or a scale.
+
+use crate::defs::{self, MessageDef, Node};
+use crate::e2e;
+use crate::frame::Frame;
+use crate::signal::{SignalDef, word_of};
+use core::fmt;
+
+/// Why a frame is not a valid message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DecodeError {
+    /// No message of the contract has this identifier.
+    UnknownId(u16),
+    /// The data length is not the message's.
+    WrongLength {
+        /// The identifier.
+        id: u16,
+        /// The contract's length.
+        expected: u8,
+        /// The frame's.
+        got: u8,
+    },
+    /// The E2E CRC does not match.
+    CrcMismatch {
+        /// The identifier.
+        id: u16,
+        /// The CRC computed over the frame.
+        expected: u8,
+        /// The CRC the frame carries.
+        got: u8,
+    },
+    /// A signal's value is outside its range (or not a known code).
+    OutOfRange {
+        /// The identifier.
+        id: u16,
+        /// The signal.
+        signal: &'static str,
+    },
+}
+
+impl fmt::Display for DecodeError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            DecodeError::UnknownId(id) => write!(f, "unknown identifier 0x{id:03X}"),
+            DecodeError::WrongLength { id, expected, got } => write!(f, "0x{id:03X}: length {got}, expected {expected}"),
+            DecodeError::CrcMismatch { id, expected, got } => write!(f, "0x{id:03X}: CRC 0x{got:02X}, expected 0x{expected:02X}"),
+            DecodeError::OutOfRange { id, signal } => write!(f, "0x{id:03X}: {signal} out of range"),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for DecodeError {}
+
+/// A frame builder for one message definition.
+struct Enc {
+    def: &'static MessageDef,
+    word: u64,
+}
+
+impl Enc {
+    fn new(def: &'static MessageDef) -> Enc {
+        Enc { def, word: 0 }
+    }
+    fn put(mut self, idx: usize, physical: f64) -> Enc {
+        self.def.signals[idx].put(&mut self.word, physical);
+        self
+    }
+    fn put_raw(mut self, idx: usize, raw: i64) -> Enc {
+        self.def.signals[idx].put_raw(&mut self.word, raw);
+        self
+    }
+    fn flag(self, idx: usize, on: bool) -> Enc {
+        self.put_raw(idx, on as i64)
+    }
+    fn finish(self, counter: u8) -> Frame {
+        let mut data = self.word.to_le_bytes();
+        for b in &mut data[self.def.dlc as usize..] {
+            *b = 0;
+        }
+        e2e::protect(self.def, &mut data, counter);
+        Frame { id: self.def.id, len: self.def.dlc, data }
+    }
+}
+
+/// A checked frame being read for one message definition.
+struct Dec {
+    def: &'static MessageDef,
+    word: u64,
+    counter: u8,
+}
+
+impl Dec {
+    fn new(def: &'static MessageDef, frame: &Frame) -> Result<Dec, DecodeError> {
+        if frame.len != def.dlc {
+            return Err(DecodeError::WrongLength { id: def.id, expected: def.dlc, got: frame.len });
+        }
+        let counter = e2e::check(def, frame.bytes()).map_err(|(expected, got)| DecodeError::CrcMismatch { id: def.id, expected, got })?;
+        Ok(Dec { def, word: word_of(&frame.data), counter })
+    }
+    fn sig(&self, idx: usize) -> &'static SignalDef {
+        &self.def.signals[idx]
+    }
+    fn get(&self, idx: usize) -> Result<f64, DecodeError> {
+        let s = self.sig(idx);
+        s.checked(self.word).ok_or(DecodeError::OutOfRange { id: self.def.id, signal: s.name })
+    }
+    fn raw(&self, idx: usize) -> i64 {
+        self.sig(idx).raw(self.word)
+    }
+    fn flag(&self, idx: usize) -> bool {
+        self.raw(idx) != 0
+    }
+    fn code<T>(&self, idx: usize, f: impl Fn(u8) -> Option<T>) -> Result<T, DecodeError> {
+        u8::try_from(self.raw(idx)).ok().and_then(f).ok_or(DecodeError::OutOfRange { id: self.def.id, signal: self.sig(idx).name })
+    }
+}
+
+macro_rules! code_enum {
+    ($(#[$m:meta])* $name:ident { $($(#[$vm:meta])* $v:ident = $n:expr),+ $(,)? }) => {
+        $(#[$m])*
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        #[repr(u8)]
+        pub enum $name { $($(#[$vm])* $v = $n),+ }
+        impl $name {
+            /// Every value.
+            pub const ALL: &'static [$name] = &[$($name::$v),+];
+            /// The value with this code.
+            pub fn from_code(c: u8) -> Option<$name> { match c { $($n => Some($name::$v),)+ _ => None } }
+            /// Its code on the wire.
+            pub fn code(self) -> u8 { self as u8 }
+            /// Its name.
+            pub fn name(self) -> &'static str { match self { $($name::$v => stringify!($v)),+ } }
+        }
+    };
+}
+
+code_enum!(
+    /// The supervisor's state, as `DaemonStatus` carries it.
+    SupervisorState {
+        /// Starting up.
+        Init = 0,
+        /// Waiting for the joystick to be seen centred.
+        WaitNeutral = 1,
+        /// At rest, ready to drive.
+        Ready = 2,
+        /// Driving.
+        Driving = 3,
+        /// A controlled ramp to standstill.
+        Stopping = 4,
+        /// Latched fault: zero volts, Enable off.
+        Fault = 5,
+    }
+);
+
+code_enum!(
+    /// Why the supervisor is in `Fault` (or `Stopping`).
+    FaultCode {
+        /// No fault.
+        None = 0,
+        /// No valid motor feedback within its timeout.
+        FeedbackTimeout = 1,
+        /// No valid joystick frame within its timeout.
+        JoystickTimeout = 2,
+        /// CRC or alive-counter errors above the tolerated rate.
+        E2eErrors = 3,
+        /// Motor current above its limit.
+        OverCurrent = 4,
+        /// A drive board reported a fault flag.
+        DriveFault = 5,
+        /// Battery under-voltage.
+        UnderVoltage = 6,
+        /// Encoder or current implausible against the model.
+        Implausible = 7,
+        /// The CAN controller went bus-off.
+        BusOff = 8,
+        /// The CAN controller is error-passive.
+        ErrorPassive = 9,
+        /// A streak of scan-cycle overruns.
+        Overruns = 10,
+        /// An EmergencyStop frame.
+        EmergencyStop = 11,
+        /// Values out of range.
+        OutOfRange = 12,
+        /// No valid inclinometer frame within its timeout.
+        InclinometerTimeout = 13,
+        /// An internal error (a non-finite controller output).
+        Internal = 14,
+    }
+);
+
+code_enum!(
+    /// Why an `EmergencyStop` was sent.
+    StopReason {
+        /// Not given.
+        Unspecified = 0,
+        /// A stop button.
+        Button = 1,
+        /// A drive board fault.
+        DriveFault = 2,
+        /// Excessive tilt.
+        Tilt = 3,
+        /// The daemon's supervisor.
+        Supervisor = 4,
+        /// A test.
+        Test = 5,
+    }
+);
+
+code_enum!(
+    /// A node's CANopen NMT state, as its heartbeat carries it.
+    NmtState {
+        /// Boot-up.
+        BootUp = 0,
+        /// Stopped.
+        Stopped = 4,
+        /// Operational.
+        Operational = 5,
+        /// Pre-operational.
+        PreOperational = 127,
+    }
+);
+
+/// A latched stop request from any node.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EmergencyStop {
+    /// Alive counter.
+    pub counter: u8,
+    /// The requesting node's id.
+    pub source: u8,
+    /// Why.
+    pub reason: StopReason,
+}
+
+impl EmergencyStop {
+    /// The frame.
+    pub fn encode(&self) -> Frame {
+        Enc::new(&defs::EMERGENCY_STOP).put_raw(2, self.source as i64).put_raw(3, self.reason.code() as i64).finish(self.counter)
+    }
+    /// From a frame.
+    pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
+        let d = Dec::new(&defs::EMERGENCY_STOP, frame)?;
+        Ok(EmergencyStop { counter: d.counter, source: d.get(2)? as u8, reason: d.code(3, StopReason::from_code)? })
+    }
+}
+
+/// Motor voltages for both drive boards.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VoltageCommand {
+    /// Alive counter.
+    pub counter: u8,
+    /// Drive the motors (false: zero volts, bridges off).
+    pub enable: bool,
+    /// Voltage `[R, L]`, V, within ±30 V, 1 mV resolution.
+    pub voltage_v: [f64; 2],
+}
+
+impl VoltageCommand {
+    /// The frame (voltages saturate at ±30 V; NaN is sent as 0 V).
+    pub fn encode(&self) -> Frame {
+        Enc::new(&defs::VOLTAGE_COMMAND).flag(2, self.enable).put(3, self.voltage_v[0]).put(4, self.voltage_v[1]).finish(self.counter)
+    }
+    /// From a frame.
+    pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
+        let d = Dec::new(&defs::VOLTAGE_COMMAND, frame)?;
+        Ok(VoltageCommand { counter: d.counter, enable: d.flag(2), voltage_v: [d.get(3)?, d.get(4)?] })
+    }
+}
+
+/// The joystick module's deflection and buttons.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Joystick {
+    /// Alive counter.
+    pub counter: u8,
+    /// Right deflection in [-1, 1].
+    pub x: f64,
+    /// Forward deflection in [-1, 1].
+    pub y: f64,
+    /// The fault-reset button is held.
+    pub reset_button: bool,
+    /// The speed-profile button is held.
+    pub profile_button: bool,
+}
+
+impl Joystick {
+    /// The frame.
+    pub fn encode(&self) -> Frame {
+        Enc::new(&defs::JOYSTICK).flag(2, self.reset_button).flag(3, self.profile_button).put(4, self.x).put(5, self.y).finish(self.counter)
+    }
+    /// From a frame.
+    pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
+        let d = Dec::new(&defs::JOYSTICK, frame)?;
+        Ok(Joystick { counter: d.counter, reset_button: d.flag(2), profile_button: d.flag(3), x: d.get(4)?, y: d.get(5)? })
+    }
+}
+
+/// Which drive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Side {
+    /// Right.
+    R,
+    /// Left.
+    L,
+}
+
+impl Side {
+    /// Index into `[R, L]` arrays.
+    pub fn index(self) -> usize {
+        match self {
+            Side::R => 0,
+            Side::L => 1,
+        }
+    }
+    /// The feedback message definition of this side.
+    pub fn feedback_def(self) -> &'static MessageDef {
+        match self {
+            Side::R => &defs::MOTOR_FEEDBACK_R,
+            Side::L => &defs::MOTOR_FEEDBACK_L,
+        }
+    }
+    /// The drive board node of this side.
+    pub fn node(self) -> Node {
+        match self {
+            Side::R => Node::DriveR,
+            Side::L => Node::DriveL,
+        }
+    }
+}
+
+/// A drive board's status flags.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct DriveFlags {
+    /// No valid command for the drive's timeout: it holds zero volts.
+    pub watchdog_tripped: bool,
+    /// Current limit exceeded.
+    pub over_current: bool,
+    /// Battery below the drive's minimum.
+    pub under_voltage: bool,
+    /// Too hot.
+    pub over_temperature: bool,
+}
+
+impl DriveFlags {
+    /// Whether any flag is raised.
+    pub fn any(&self) -> bool {
+        self.watchdog_tripped || self.over_current || self.under_voltage || self.over_temperature
+    }
+}
+
+/// A drive board's feedback: encoder, current, status.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotorFeedback {
+    /// Which drive sent it.
+    pub side: Side,
+    /// Alive counter.
+    pub counter: u8,
+    /// Encoder position, counts, wrapping at 2³².
+    pub position_counts: u32,
+    /// Armature current, A, 1 mA resolution.
+    pub current_a: f64,
+    /// Status flags.
+    pub flags: DriveFlags,
+}
+
+impl MotorFeedback {
+    /// The frame (current saturates at its range).
+    pub fn encode(&self) -> Frame {
+        Enc::new(self.side.feedback_def())
+            .flag(2, self.flags.watchdog_tripped)
+            .flag(3, self.flags.over_current)
+            .flag(4, self.flags.under_voltage)
+            .flag(5, self.flags.over_temperature)
+            .put_raw(6, self.position_counts as i64)
+            .put(7, self.current_a)
+            .finish(self.counter)
+    }
+    /// From a frame of either side.
+    pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
+        let side = match frame.id {
+            id if id == defs::MOTOR_FEEDBACK_R.id => Side::R,
+            id if id == defs::MOTOR_FEEDBACK_L.id => Side::L,
+            id => return Err(DecodeError::UnknownId(id)),
+        };
+        let d = Dec::new(side.feedback_def(), frame)?;
+        Ok(MotorFeedback {
+            side,
+            counter: d.counter,
+            flags: DriveFlags {
+                watchdog_tripped: d.flag(2),
+                over_current: d.flag(3),
+                under_voltage: d.flag(4),
+                over_temperature: d.flag(5),
+            },
+            position_counts: d.raw(6) as u32,
+            current_a: d.get(7)?,
+        })
+    }
+}
+
+/// The tilt sensor's reading.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Inclinometer {
+    /// Alive counter.
+    pub counter: u8,
+    /// Pitch, rad, nose up positive (0.01° on the wire).
+    pub pitch_rad: f64,
+    /// Roll, rad, right side down positive (0.01° on the wire).
+    pub roll_rad: f64,
+}
+
+impl Inclinometer {
+    /// The frame.
+    pub fn encode(&self) -> Frame {
+        Enc::new(&defs::INCLINOMETER).put(2, self.pitch_rad.to_degrees()).put(3, self.roll_rad.to_degrees()).finish(self.counter)
+    }
+    /// From a frame.
+    pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
+        let d = Dec::new(&defs::INCLINOMETER, frame)?;
+        Ok(Inclinometer { counter: d.counter, pitch_rad: d.get(2)?.to_radians(), roll_rad: d.get(3)?.to_radians() })
+    }
+}
+
+/// The daemon's status.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DaemonStatus {
+    /// Alive counter.
+    pub counter: u8,
+    /// Supervisor state.
+    pub state: SupervisorState,
+    /// Active or latched fault.
+    pub fault: FaultCode,
+    /// Worst wake-up latency since the last status, µs (saturating).
+    pub worst_latency_us: u16,
+    /// Overruns since the last status (saturating).
+    pub overruns: u16,
+}
+
+impl DaemonStatus {
+    /// The frame.
+    pub fn encode(&self) -> Frame {
+        Enc::new(&defs::DAEMON_STATUS)
+            .put_raw(2, self.state.code() as i64)
+            .put_raw(3, self.fault.code() as i64)
+            .put_raw(4, self.worst_latency_us as i64)
+            .put_raw(5, self.overruns as i64)
+            .finish(self.counter)
+    }
+    /// From a frame.
+    pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
+        let d = Dec::new(&defs::DAEMON_STATUS, frame)?;
+        Ok(DaemonStatus {
+            counter: d.counter,
+            state: d.code(2, SupervisorState::from_code)?,
+            fault: d.code(3, FaultCode::from_code)?,
+            worst_latency_us: d.raw(4) as u16,
+            overruns: d.raw(5) as u16,
+        })
+    }
+}
+
+/// The emulated chassis' true pose (test telemetry; not protected).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantTruth {
+    /// World x, m (1 mm, ±131 m).
+    pub x_m: f64,
+    /// World y, m (1 mm, ±131 m).
+    pub y_m: f64,
+    /// Height, m (1 mm, ±8.19 m).
+    pub z_m: f64,
+    /// Heading, rad, wrapped to (−π, π] on encoding.
+    pub heading_rad: f64,
+}
+
+impl PlantTruth {
+    /// The frame (values saturate at their ranges).
+    pub fn encode(&self) -> Frame {
+        let h = wrap_pi(self.heading_rad);
+        Enc::new(&defs::PLANT_TRUTH).put(0, self.x_m).put(1, self.y_m).put(2, self.z_m).put(3, h).finish(0)
+    }
+    /// From a frame.
+    pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
+        let d = Dec::new(&defs::PLANT_TRUTH, frame)?;
+        Ok(PlantTruth { x_m: d.get(0)?, y_m: d.get(1)?, z_m: d.get(2)?, heading_rad: d.get(3)? })
+    }
+}
+
+/// An angle wrapped to (−π, π].
+pub fn wrap_pi(a: f64) -> f64 {
+    if !a.is_finite() {
+        return 0.0;
+    }
+    let tau = core::f64::consts::TAU;
+    let mut w = a % tau;
+    if w > core::f64::consts::PI {
+        w -= tau;
+    } else if w <= -core::f64::consts::PI {
+        w += tau;
+    }
+    w
+}
+
+/// A node's heartbeat.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Heartbeat {
+    /// The node.
+    pub node: Node,
+    /// Its NMT state.
+    pub state: NmtState,
+}
+
+impl Heartbeat {
+    fn def(node: Node) -> &'static MessageDef {
+        defs::by_id(node.heartbeat_id()).expect("every node has a heartbeat in the table")
+    }
+    /// The frame.
+    pub fn encode(&self) -> Frame {
+        Enc::new(Heartbeat::def(self.node)).put_raw(0, self.state.code() as i64).finish(0)
+    }
+    /// From a frame.
+    pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
+        let node = frame.id.checked_sub(0x700).and_then(|n| Node::from_id(n as u8)).ok_or(DecodeError::UnknownId(frame.id))?;
+        let d = Dec::new(Heartbeat::def(node), frame)?;
+        Ok(Heartbeat { node, state: d.code(0, NmtState::from_code)? })
+    }
+}
+
+/// Any message of the contract.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Message {
+    /// `EmergencyStop`.
+    EmergencyStop(EmergencyStop),
+    /// `VoltageCommand`.
+    VoltageCommand(VoltageCommand),
+    /// `Joystick`.
+    Joystick(Joystick),
+    /// `MotorFeedbackR` or `MotorFeedbackL`.
+    MotorFeedback(MotorFeedback),
+    /// `Inclinometer`.
+    Inclinometer(Inclinometer),
+    /// `DaemonStatus`.
+    DaemonStatus(DaemonStatus),
+    /// `PlantTruth`.
+    PlantTruth(PlantTruth),
+    /// `Heartbeat_*`.
+    Heartbeat(Heartbeat),
+}
+
+impl Message {
+    /// Decodes any frame of the contract.
+    pub fn decode(frame: &Frame) -> Result<Message, DecodeError> {
+        Ok(match frame.id {
+            0x010 => Message::EmergencyStop(EmergencyStop::decode(frame)?),
+            0x100 => Message::VoltageCommand(VoltageCommand::decode(frame)?),
+            0x110 => Message::Joystick(Joystick::decode(frame)?),
+            0x200 | 0x201 => Message::MotorFeedback(MotorFeedback::decode(frame)?),
+            0x210 => Message::Inclinometer(Inclinometer::decode(frame)?),
+            0x300 => Message::DaemonStatus(DaemonStatus::decode(frame)?),
+            0x400 => Message::PlantTruth(PlantTruth::decode(frame)?),
+            0x701..=0x77F => Message::Heartbeat(Heartbeat::decode(frame)?),
+            id => return Err(DecodeError::UnknownId(id)),
+        })
+    }
+
+    /// Encodes it.
+    pub fn encode(&self) -> Frame {
+        match self {
+            Message::EmergencyStop(m) => m.encode(),
+            Message::VoltageCommand(m) => m.encode(),
+            Message::Joystick(m) => m.encode(),
+            Message::MotorFeedback(m) => m.encode(),
+            Message::Inclinometer(m) => m.encode(),
+            Message::DaemonStatus(m) => m.encode(),
+            Message::PlantTruth(m) => m.encode(),
+            Message::Heartbeat(m) => m.encode(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_table_identifier_decodes_to_its_message() {
+        // Each identifier in the table reaches a decoder (a wrong length is
+        // that decoder's answer, not UnknownId).
+        for def in defs::ALL {
+            let f = Frame { id: def.id, len: 0, data: [0; 8] };
+            assert!(matches!(Message::decode(&f), Err(DecodeError::WrongLength { .. })), "{}", def.name);
+        }
+        assert_eq!(Message::decode(&Frame { id: 0x123, len: 8, data: [0; 8] }), Err(DecodeError::UnknownId(0x123)));
+        assert_eq!(Message::decode(&Frame { id: 0x77F, len: 1, data: [0; 8] }), Err(DecodeError::UnknownId(0x77F)));
+    }
+
+    #[test]
+    fn wrap_pi_wraps() {
+        use core::f64::consts::PI;
+        assert!((wrap_pi(3.0 * PI) - PI).abs() < 1e-12);
+        assert!((wrap_pi(-PI) - PI).abs() < 1e-12);
+        assert!((wrap_pi(0.5) - 0.5).abs() < 1e-12);
+        assert_eq!(wrap_pi(f64::NAN), 0.0);
+    }
+}

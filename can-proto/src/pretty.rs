@@ -1,0 +1,318 @@
+//! Decoding bus traffic for people: `candump` lines to one line per frame
+//! with the message name and its signals in units, CRC and alive-counter
+//! errors flagged, and counts of everything refused. `epwd decode` is a thin
+//! shell around [`Decoder`].
+
+use crate::defs::{self, MessageDef};
+use crate::e2e::{self, AliveChecker, CounterCheck};
+use crate::log::{self, LogFrame};
+use crate::messages::{DecodeError, Message};
+use crate::signal::{SignalDef, word_of};
+use std::collections::HashMap;
+use std::fmt::Write;
+
+/// Counts over a decoded log.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Stats {
+    /// Lines read.
+    pub lines: u64,
+    /// Lines that were not frames (reported with their line number).
+    pub malformed_lines: u64,
+    /// Frames read.
+    pub frames: u64,
+    /// Frames that decoded as contract messages with no error.
+    pub valid: u64,
+    /// Extended, remote or FD frames (not part of the contract).
+    pub not_contract: u64,
+    /// Unknown identifiers.
+    pub unknown_id: u64,
+    /// Wrong lengths.
+    pub wrong_length: u64,
+    /// CRC mismatches.
+    pub crc_errors: u64,
+    /// Values out of range.
+    pub out_of_range: u64,
+    /// Repeated alive counters.
+    pub counter_repeated: u64,
+    /// Lost frames (sum of the gaps within tolerance).
+    pub counter_lost: u64,
+    /// Counter jumps beyond tolerance.
+    pub counter_jumps: u64,
+}
+
+impl Stats {
+    /// Whether any protection error was seen.
+    pub fn has_errors(&self) -> bool {
+        self.crc_errors + self.counter_repeated + self.counter_lost + self.counter_jumps + self.wrong_length + self.out_of_range > 0
+    }
+}
+
+/// One decoded frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Record {
+    /// The line number (1-based).
+    pub line: u64,
+    /// The timestamp, s since the epoch.
+    pub timestamp_s: Option<f64>,
+    /// The interface.
+    pub interface: String,
+    /// The frame as logged.
+    pub frame: LogFrame,
+    /// The message, when the identifier is in the contract.
+    pub def: Option<&'static MessageDef>,
+    /// Each signal's physical value, in the definition's order.
+    pub values: Vec<f64>,
+    /// What was wrong, if anything: CRC, length, range.
+    pub error: Option<DecodeError>,
+    /// The alive-counter verdict, for protected frames whose CRC was good.
+    pub counter: Option<CounterCheck>,
+}
+
+impl Record {
+    /// Whether the frame is a valid, in-sequence message.
+    pub fn is_clean(&self) -> bool {
+        self.def.is_some() && self.error.is_none() && self.counter.is_none_or(|c| matches!(c, CounterCheck::First | CounterCheck::Ok))
+    }
+
+    /// The E2E verdict as a short word (`ok`, `crc`, `repeated`, `lost2`, `jump5`, `-`).
+    pub fn e2e_word(&self) -> String {
+        match (self.error, self.counter) {
+            (Some(DecodeError::CrcMismatch { .. }), _) => "crc".into(),
+            (_, Some(CounterCheck::Repeated)) => "repeated".into(),
+            (_, Some(CounterCheck::Lost { missing })) => format!("lost{missing}"),
+            (_, Some(CounterCheck::Jump { delta })) => format!("jump{delta}"),
+            (_, Some(_)) => "ok".into(),
+            _ => "-".into(),
+        }
+    }
+}
+
+/// Decimal places that show a signal's resolution.
+fn decimals(sig: &SignalDef) -> usize {
+    if sig.scale >= 1.0 { 0 } else { (-sig.scale.log10()).ceil().clamp(0.0, 9.0) as usize }
+}
+
+/// A stateful decoder of candump lines.
+#[derive(Debug, Default)]
+pub struct Decoder {
+    checkers: HashMap<u16, AliveChecker>,
+    /// The counts so far.
+    pub stats: Stats,
+}
+
+impl Decoder {
+    /// A fresh decoder.
+    pub fn new() -> Decoder {
+        Decoder::default()
+    }
+
+    /// Reads one line: `Ok(Some(record))` for a frame, `Ok(None)` for a blank
+    /// line, `Err` for a malformed one (counted; keep going).
+    pub fn feed(&mut self, line_no: u64, line: &str) -> Result<Option<Record>, log::LogError> {
+        self.stats.lines += 1;
+        let parsed = match log::parse_line(line) {
+            Ok(p) => p,
+            Err(log::LogError::Empty) => return Ok(None),
+            Err(e) => {
+                self.stats.malformed_lines += 1;
+                return Err(e);
+            }
+        };
+        self.stats.frames += 1;
+        let mut rec = Record {
+            line: line_no,
+            timestamp_s: parsed.timestamp_s,
+            interface: parsed.interface.to_string(),
+            frame: parsed.frame,
+            def: None,
+            values: Vec::new(),
+            error: None,
+            counter: None,
+        };
+        let Some(frame) = parsed.frame.to_frame() else {
+            self.stats.not_contract += 1;
+            return Ok(Some(rec));
+        };
+        let Some(def) = defs::by_id(frame.id) else {
+            self.stats.unknown_id += 1;
+            rec.error = Some(DecodeError::UnknownId(frame.id));
+            return Ok(Some(rec));
+        };
+        rec.def = Some(def);
+        let word = word_of(&frame.data);
+        rec.values = def.signals.iter().map(|s| s.physical(word)).collect();
+        match Message::decode(&frame) {
+            Ok(_) => {}
+            Err(e) => {
+                match e {
+                    DecodeError::WrongLength { .. } => self.stats.wrong_length += 1,
+                    DecodeError::CrcMismatch { .. } => self.stats.crc_errors += 1,
+                    DecodeError::OutOfRange { .. } => self.stats.out_of_range += 1,
+                    DecodeError::UnknownId(_) => self.stats.unknown_id += 1,
+                }
+                rec.error = Some(e);
+            }
+        }
+        let crc_ok = !matches!(rec.error, Some(DecodeError::CrcMismatch { .. } | DecodeError::WrongLength { .. }));
+        if def.data_id.is_some()
+            && crc_ok
+            && let Ok(counter) = e2e::check(def, frame.bytes())
+        {
+            let c = self.checkers.entry(def.id).or_default().check(counter);
+            match c {
+                CounterCheck::Repeated => self.stats.counter_repeated += 1,
+                CounterCheck::Lost { missing } => self.stats.counter_lost += missing as u64,
+                CounterCheck::Jump { .. } => self.stats.counter_jumps += 1,
+                _ => {}
+            }
+            rec.counter = Some(c);
+        }
+        if rec.is_clean() {
+            self.stats.valid += 1;
+        }
+        Ok(Some(rec))
+    }
+}
+
+/// One line for people: `(t) iface ID Name  Sig=value unit … [!problems]`.
+pub fn format_record(rec: &Record) -> String {
+    let mut s = String::new();
+    if let Some(t) = rec.timestamp_s {
+        let _ = write!(s, "({t:.6}) ");
+    }
+    let f = &rec.frame;
+    let id = if f.extended { format!("{:08X}", f.id) } else { format!("{:03X}", f.id) };
+    let _ = write!(s, "{} {} ", rec.interface, id);
+    let Some(def) = rec.def else {
+        let kind = if f.extended {
+            "extended (not in contract)"
+        } else if f.remote {
+            "remote (not in contract)"
+        } else {
+            "unknown"
+        };
+        let _ = write!(s, "{kind} [{}]", f.len);
+        for b in &f.data[..(f.len as usize).min(8)] {
+            let _ = write!(s, " {b:02X}");
+        }
+        return s;
+    };
+    let _ = write!(s, "{:<18}", def.name);
+    for (sig, v) in def.signals.iter().zip(&rec.values) {
+        if sig.name == "CRC" {
+            continue;
+        }
+        let _ = write!(s, " {}={:.*}", sig.name, decimals(sig), v);
+        if !sig.unit.is_empty() {
+            let _ = write!(s, " {}", sig.unit);
+        }
+    }
+    if let Some(e) = rec.error {
+        let _ = write!(s, "  !{e}");
+    }
+    match rec.counter {
+        Some(CounterCheck::Repeated) => s.push_str("  !counter repeated"),
+        Some(CounterCheck::Lost { missing }) => {
+            let _ = write!(s, "  !counter: {missing} frame(s) lost");
+        }
+        Some(CounterCheck::Jump { delta }) => {
+            let _ = write!(s, "  !counter jumped by {delta}");
+        }
+        _ => {}
+    }
+    s
+}
+
+/// The CSV header for a message: `t_s,interface,<signal>_<unit>…,e2e`.
+pub fn csv_header(def: &MessageDef) -> String {
+    let mut s = String::from("t_s,interface");
+    for sig in def.signals {
+        let _ = write!(s, ",{}", sig.name);
+        if !sig.unit.is_empty() {
+            let _ = write!(s, "_{}", sig.unit);
+        }
+    }
+    s.push_str(",e2e");
+    s
+}
+
+/// One CSV row for a record of `def`.
+pub fn csv_row(rec: &Record, def: &MessageDef) -> String {
+    let mut s = match rec.timestamp_s {
+        Some(t) => format!("{t:.6}"),
+        None => String::new(),
+    };
+    let _ = write!(s, ",{}", rec.interface);
+    for (sig, v) in def.signals.iter().zip(&rec.values) {
+        let _ = write!(s, ",{:.*}", decimals(sig), v);
+    }
+    let _ = write!(s, ",{}", rec.e2e_word());
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::messages::VoltageCommand;
+
+    fn log_line(t: f64, f: crate::Frame) -> String {
+        let mut s = format!("({t:.6}) vcan0 {:03X}#", f.id);
+        for b in f.bytes() {
+            s.push_str(&format!("{b:02X}"));
+        }
+        s
+    }
+
+    #[test]
+    fn decodes_flags_and_counts() {
+        let mut d = Decoder::new();
+        let mut lines = Vec::new();
+        for c in 0..5u8 {
+            lines.push(log_line(c as f64 * 0.001, VoltageCommand { counter: c, enable: true, voltage_v: [1.5, -2.25] }.encode()));
+        }
+        // A repeat, a loss of one, a corrupted CRC, garbage, an unknown ID.
+        lines.push(log_line(0.005, VoltageCommand { counter: 4, enable: true, voltage_v: [1.5, -2.25] }.encode()));
+        lines.push(log_line(0.006, VoltageCommand { counter: 6, enable: true, voltage_v: [1.5, -2.25] }.encode()));
+        let mut bad = VoltageCommand { counter: 7, enable: true, voltage_v: [1.5, -2.25] }.encode();
+        bad.data[0] ^= 0x55;
+        lines.push(log_line(0.007, bad));
+        lines.push("this is not candump".into());
+        lines.push("(0.008000) vcan0 123#0102".into());
+        let mut out = Vec::new();
+        let mut errors = Vec::new();
+        for (n, l) in lines.iter().enumerate() {
+            match d.feed(n as u64 + 1, l) {
+                Ok(Some(r)) => out.push(format_record(&r)),
+                Ok(None) => {}
+                Err(e) => errors.push((n + 1, e)),
+            }
+        }
+        assert!(
+            out[0].contains("VoltageCommand") && out[0].contains("VoltageR=1.500 V") && out[0].contains("VoltageL=-2.250 V"),
+            "{}",
+            out[0]
+        );
+        assert!(out[5].contains("!counter repeated"), "{}", out[5]);
+        assert!(out[6].contains("1 frame(s) lost"), "{}", out[6]);
+        assert!(out[7].contains("!0x100: CRC"), "{}", out[7]);
+        assert!(out[8].contains("unknown [2] 01 02"), "{}", out[8]);
+        assert_eq!(errors.len(), 1);
+        assert_eq!(errors[0].0, 9);
+        let s = d.stats;
+        assert_eq!(
+            (s.frames, s.valid, s.crc_errors, s.counter_repeated, s.counter_lost, s.unknown_id, s.malformed_lines),
+            (9, 5, 1, 1, 1, 1, 1)
+        );
+        assert!(s.has_errors());
+    }
+
+    #[test]
+    fn csv_columns() {
+        let def = &crate::defs::VOLTAGE_COMMAND;
+        assert_eq!(csv_header(def), "t_s,interface,CRC,AliveCounter,Enable,VoltageR_V,VoltageL_V,e2e");
+        let mut d = Decoder::new();
+        let r = d.feed(1, &log_line(1.0, VoltageCommand { counter: 0, enable: false, voltage_v: [0.001, 0.0] }.encode())).unwrap().unwrap();
+        let row = csv_row(&r, def);
+        assert!(row.starts_with("1.000000,vcan0,") && row.ends_with(",0,0.001,0.000,ok"), "{row}");
+    }
+}

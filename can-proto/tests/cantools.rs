@@ -1,0 +1,65 @@
+//! The DBC loads in cantools (Python) and decodes frames this crate encodes
+//! to the same physical values; cantools re-encoding them gives the same
+//! bytes. Needs `python3` with `cantools` (`cargo xtask test` installs it);
+//! without it this test fails and says what to install.
+
+use can_proto::defs;
+use can_proto::signal::word_of;
+use can_proto::*;
+use std::io::Write;
+use std::process::{Command, Stdio};
+
+fn frames() -> Vec<Frame> {
+    let mut v = vec![
+        EmergencyStop { counter: 5, source: 4, reason: StopReason::Tilt }.encode(),
+        VoltageCommand { counter: 3, enable: true, voltage_v: [12.345, -29.999] }.encode(),
+        VoltageCommand { counter: 15, enable: false, voltage_v: [0.0, 30.0] }.encode(),
+        Joystick { counter: 9, x: -1.0, y: std::f64::consts::FRAC_1_SQRT_2, reset_button: true, profile_button: true }.encode(),
+        Inclinometer { counter: 2, pitch_rad: 4f64.to_radians(), roll_rad: (-89.99f64).to_radians() }.encode(),
+        DaemonStatus { counter: 1, state: SupervisorState::Fault, fault: FaultCode::EmergencyStop, worst_latency_us: 65535, overruns: 7 }
+            .encode(),
+        PlantTruth { x_m: -131.072, y_m: 5.521, z_m: 0.3851, heading_rad: -3.0 }.encode(),
+        Heartbeat { node: Node::Inclinometer, state: NmtState::PreOperational }.encode(),
+    ];
+    for (k, pos) in [0u32, 1, 524_288, 0xFFFF_FFFF].into_iter().enumerate() {
+        let side = if k % 2 == 0 { Side::R } else { Side::L };
+        let flags = DriveFlags { watchdog_tripped: k == 1, over_current: k == 2, under_voltage: k == 3, over_temperature: k == 0 };
+        v.push(MotorFeedback { side, counter: k as u8, position_counts: pos, current_a: -32.768 + 10.0 * k as f64, flags }.encode());
+    }
+    v
+}
+
+#[test]
+fn cantools_decodes_what_can_proto_encodes() {
+    let mut job = String::from("{\"dbc\": ");
+    job.push_str(&serde_json::to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/epw.dbc")).unwrap());
+    job.push_str(", \"frames\": [");
+    let fs = frames();
+    for (i, f) in fs.iter().enumerate() {
+        let def = defs::by_id(f.id).unwrap();
+        let word = word_of(&f.data);
+        let expected: serde_json::Map<String, serde_json::Value> =
+            def.signals.iter().map(|s| (s.name.to_string(), serde_json::json!(s.physical(word)))).collect();
+        let hex: String = f.bytes().iter().map(|b| format!("{b:02x}")).collect();
+        let item = serde_json::json!({"id": f.id, "data": hex, "expected": expected});
+        if i > 0 {
+            job.push(',');
+        }
+        job.push_str(&item.to_string());
+    }
+    job.push_str("]}");
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/cantools_check.py");
+    let mut child = Command::new("python3")
+        .arg(script)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("python3 is needed for the cantools check: install python3 and `python3 -m pip install cantools`");
+    child.stdin.take().unwrap().write_all(job.as_bytes()).unwrap();
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "cantools check failed ({}):\n{stdout}\n{stderr}", out.status);
+    assert!(stdout.contains(&format!("checked {} frames, 0 mismatches", fs.len())), "{stdout}");
+}
