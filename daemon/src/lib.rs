@@ -8,5 +8,7 @@
 #![allow(clippy::needless_range_loop)] // index loops read as the equations do
 
 pub mod control;
+pub mod cycle;
 pub mod decode;
 pub mod sim;
+pub mod supervisor;

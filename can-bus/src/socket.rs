@@ -1,0 +1,101 @@
+//! A raw SocketCAN socket as a [`Bus`]: non-blocking, kernel receive filters
+//! for the identifiers the node consumes, controller error frames enabled
+//! (bus-off, error-passive, restart), and a transmit that never blocks: a
+//! full queue (ENOBUFS, EAGAIN) is reported as [`SendError::QueueFull`].
+//!
+//! Reads go through `read_raw_frame` (a plain `can_frame`, no allocation).
+
+use crate::{Bus, ControllerState, Received, RecvError, SendError};
+use can_proto::Frame;
+use socketcan::{CanFilter, CanFrame, CanSocket, Socket, SocketOptions as _};
+use std::io;
+
+/// How to open the socket.
+#[derive(Debug, Clone, Default)]
+pub struct SocketOptions {
+    /// Identifiers to receive; empty receives everything.
+    pub receive_ids: Vec<u16>,
+    /// Receive controller error frames.
+    pub error_frames: bool,
+}
+
+/// A SocketCAN raw socket.
+pub struct SocketCanBus {
+    socket: CanSocket,
+}
+
+// Linux <linux/can/error.h>.
+const CAN_ERR_CRTL: u32 = 0x0000_0004;
+const CAN_ERR_BUSOFF: u32 = 0x0000_0040;
+const CAN_ERR_RESTARTED: u32 = 0x0000_0100;
+const CAN_ERR_CRTL_RX_WARNING: u8 = 0x04;
+const CAN_ERR_CRTL_TX_WARNING: u8 = 0x08;
+const CAN_ERR_CRTL_RX_PASSIVE: u8 = 0x10;
+const CAN_ERR_CRTL_TX_PASSIVE: u8 = 0x20;
+
+impl SocketCanBus {
+    /// Opens `interface` (e.g. `can0`, `vcan0`).
+    pub fn open(interface: &str, options: &SocketOptions) -> io::Result<SocketCanBus> {
+        let socket = CanSocket::open(interface)?;
+        socket.set_nonblocking(true)?;
+        if !options.receive_ids.is_empty() {
+            let filters: Vec<CanFilter> =
+                options.receive_ids.iter().map(|&id| CanFilter::new(id as u32, libc::CAN_SFF_MASK | libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG)).collect();
+            socket.set_filters(&filters)?;
+        }
+        if options.error_frames {
+            socket.set_error_filter(CAN_ERR_CRTL | CAN_ERR_BUSOFF | CAN_ERR_RESTARTED)?;
+        }
+        Ok(SocketCanBus { socket })
+    }
+}
+
+fn recv_error(e: &io::Error) -> RecvError {
+    match e.raw_os_error() {
+        Some(libc::ENETDOWN) | Some(libc::ENODEV) | Some(libc::ENXIO) => RecvError::Down,
+        Some(n) => RecvError::Os(n),
+        None => RecvError::Os(0),
+    }
+}
+
+impl Bus for SocketCanBus {
+    fn try_recv(&mut self) -> Result<Option<Received>, RecvError> {
+        let raw = match self.socket.read_raw_frame() {
+            Ok(f) => f,
+            Err(e) if e.kind() == io::ErrorKind::WouldBlock || e.kind() == io::ErrorKind::Interrupted => return Ok(None),
+            Err(e) => return Err(recv_error(&e)),
+        };
+        let id = raw.can_id;
+        if id & libc::CAN_ERR_FLAG != 0 {
+            let class = id & libc::CAN_ERR_MASK;
+            let ctrl = raw.data[1];
+            return Ok(Some(Received::Error(ControllerState {
+                bus_off: class & CAN_ERR_BUSOFF != 0,
+                error_passive: class & CAN_ERR_CRTL != 0 && ctrl & (CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE) != 0,
+                warning: class & CAN_ERR_CRTL != 0 && ctrl & (CAN_ERR_CRTL_RX_WARNING | CAN_ERR_CRTL_TX_WARNING) != 0,
+                restarted: class & CAN_ERR_RESTARTED != 0,
+            })));
+        }
+        if id & (libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG) != 0 || raw.can_dlc > 8 {
+            return Ok(Some(Received::Foreign));
+        }
+        let len = raw.can_dlc as usize;
+        match Frame::new((id & libc::CAN_SFF_MASK) as u16, &raw.data[..len]) {
+            Some(f) => Ok(Some(Received::Frame(f))),
+            None => Ok(Some(Received::Foreign)),
+        }
+    }
+
+    fn try_send(&mut self, frame: &Frame) -> Result<(), SendError> {
+        let f: CanFrame = (*frame).into();
+        match self.socket.write_frame(&f) {
+            Ok(()) => Ok(()),
+            Err(e) => Err(match e.raw_os_error() {
+                Some(libc::ENOBUFS) | Some(libc::EAGAIN) => SendError::QueueFull,
+                Some(libc::ENETDOWN) | Some(libc::ENODEV) | Some(libc::ENXIO) => SendError::Down,
+                Some(n) => SendError::Os(n),
+                None => SendError::Os(0),
+            }),
+        }
+    }
+}

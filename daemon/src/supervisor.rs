@@ -1,0 +1,584 @@
+//! The supervisor: a pure state machine that decides, every scan cycle,
+//! whether the chair may drive, must come to a controlled stop, or must be
+//! de-energised at once, and latches faults until a reset at neutral.
+//!
+//! ```text
+//! Init ──both drives heard──▶ WaitNeutral ──joystick centred──▶ Ready ◀──▶ Driving
+//!   any state ── feedback lost, drive flag, over-current, E2E errors, bus-off,
+//!                overruns, implausible ──▶ Fault (zero volts, Enable off, latched)
+//!   Ready/Driving ── joystick lost, EmergencyStop, shutdown ──▶ Stopping ──at rest──▶
+//!                WaitNeutral (joystick lost) │ Fault (EmergencyStop) │ Off (shutdown)
+//!   Fault ──joystick centred + reset, cause gone──▶ WaitNeutral
+//! ```
+
+use can_proto::{FaultCode, SupervisorState};
+use serde::{Deserialize, Serialize};
+
+/// Supervisor limits and timeouts, declared once with their validation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SupervisorConfig {
+    /// No valid MotorFeedback from a drive for this long: stop category 0, ms.
+    pub feedback_timeout_ms: f64,
+    /// No valid Joystick for this long: controlled stop, ms.
+    pub joystick_timeout_ms: f64,
+    /// No valid Inclinometer for this long: controlled stop, ms.
+    pub inclinometer_timeout_ms: f64,
+    /// A controlled stop that has not reached standstill by then faults, s.
+    pub stop_timeout_s: f64,
+    /// Joystick deflection (each axis) that counts as neutral.
+    pub neutral_band: f64,
+    /// Wheel speed below which the chair counts as at rest, rad/s.
+    pub rest_speed_rad_s: f64,
+    /// Armature current limit, A.
+    pub over_current_a: f64,
+    /// How long the current may exceed the limit before a fault, ms.
+    pub over_current_ms: f64,
+    /// E2E error bucket: each rejected frame adds 1, the bucket leaks at
+    /// `e2e_error_leak_per_s`; above `e2e_error_limit` it faults.
+    pub e2e_error_limit: f64,
+    /// Leak rate of the E2E error bucket, errors per second.
+    pub e2e_error_leak_per_s: f64,
+    /// Consecutive scan-cycle overruns that fault.
+    pub overrun_streak: u32,
+    /// Armature-equation residual `|u − Ra i − k ω − La di/dt|` (filtered)
+    /// above which encoder or current is implausible, V.
+    pub implausible_v: f64,
+    /// Time constant of that residual's filter, ms.
+    pub implausible_filter_ms: f64,
+}
+
+impl Default for SupervisorConfig {
+    fn default() -> Self {
+        SupervisorConfig {
+            feedback_timeout_ms: 5.0,
+            joystick_timeout_ms: 100.0,
+            inclinometer_timeout_ms: 200.0,
+            stop_timeout_s: 4.0,
+            neutral_band: 0.05,
+            rest_speed_rad_s: 0.05,
+            over_current_a: 20.0,
+            over_current_ms: 50.0,
+            e2e_error_limit: 10.0,
+            e2e_error_leak_per_s: 20.0,
+            overrun_streak: 10,
+            implausible_v: 6.0,
+            implausible_filter_ms: 20.0,
+        }
+    }
+}
+
+impl SupervisorConfig {
+    /// Checks every field; returns the key and why.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        let checks: [(&'static str, f64, f64, f64); 12] = [
+            ("feedback_timeout_ms", self.feedback_timeout_ms, 0.5, 1000.0),
+            ("joystick_timeout_ms", self.joystick_timeout_ms, 10.0, 5000.0),
+            ("inclinometer_timeout_ms", self.inclinometer_timeout_ms, 10.0, 5000.0),
+            ("stop_timeout_s", self.stop_timeout_s, 0.1, 60.0),
+            ("neutral_band", self.neutral_band, 0.0, 0.5),
+            ("rest_speed_rad_s", self.rest_speed_rad_s, 0.0, 2.0),
+            ("over_current_a", self.over_current_a, 0.1, 1000.0),
+            ("over_current_ms", self.over_current_ms, 0.0, 10_000.0),
+            ("e2e_error_limit", self.e2e_error_limit, 1.0, 10_000.0),
+            ("e2e_error_leak_per_s", self.e2e_error_leak_per_s, 0.0, 100_000.0),
+            ("implausible_v", self.implausible_v, 0.1, 100.0),
+            ("implausible_filter_ms", self.implausible_filter_ms, 0.1, 10_000.0),
+        ];
+        for (k, v, lo, hi) in checks {
+            if !(v.is_finite() && v >= lo && v <= hi) {
+                return Err((k, format!("must be in [{lo}, {hi}] (got {v})")));
+            }
+        }
+        if self.overrun_streak == 0 || self.overrun_streak > 100_000 {
+            return Err(("overrun_streak", format!("must be in [1, 100000] (got {})", self.overrun_streak)));
+        }
+        Ok(())
+    }
+}
+
+/// What the supervisor sees each cycle (the input image, digested).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SupervisorInput {
+    /// Seconds since each drive's last valid feedback (`None`: never).
+    pub feedback_age_s: [Option<f64>; 2],
+    /// Seconds since the last valid joystick frame (`None`: never).
+    pub joystick_age_s: Option<f64>,
+    /// The newest joystick deflection.
+    pub joystick_xy: (f64, f64),
+    /// The joystick's reset button is held.
+    pub reset_button: bool,
+    /// Seconds since the last valid inclinometer frame (`None`: never).
+    pub inclinometer_age_s: Option<f64>,
+    /// A drive raised over-current, under-voltage, over-temperature, or its
+    /// watchdog while we were commanding it.
+    pub drive_fault: Option<FaultCode>,
+    /// Largest measured |current|, A.
+    pub max_abs_current_a: f64,
+    /// Largest wheel |speed|, rad/s.
+    pub max_abs_speed_rad_s: f64,
+    /// Rejected frames this cycle (CRC, counter, length, range).
+    pub rejected_frames: u32,
+    /// A valid EmergencyStop arrived this cycle.
+    pub emergency_stop: bool,
+    /// The CAN controller is bus-off.
+    pub bus_off: bool,
+    /// The CAN controller is error-passive.
+    pub error_passive: bool,
+    /// Consecutive overruns up to this cycle.
+    pub overrun_streak: u32,
+    /// The filtered armature-equation residual, V.
+    pub residual_v: f64,
+    /// A reset was requested from outside (`epwd reset`).
+    pub reset_request: bool,
+    /// A shutdown was requested (SIGTERM/SIGINT).
+    pub shutdown: bool,
+    /// The shaped references are at rest.
+    pub references_at_rest: bool,
+    /// The controller produced a non-finite output last cycle.
+    pub controller_invalid: bool,
+}
+
+/// What the cycle must do this period.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Action {
+    /// Zero volts, Enable off, controller reset.
+    Disable,
+    /// Control to zero speed (hold), Enable on.
+    Hold,
+    /// Follow the joystick, Enable on.
+    Drive,
+    /// Ramp the references to zero and control to them, Enable on.
+    Stop,
+    /// The daemon may exit: zero volts, Enable off.
+    Exit,
+}
+
+/// What happens after a controlled stop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum AfterStop {
+    WaitNeutral,
+    Fault(FaultCode),
+    Exit,
+}
+
+/// A state change, for the event log.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Transition {
+    /// The previous state.
+    pub from: SupervisorState,
+    /// The new state.
+    pub to: SupervisorState,
+    /// The cause.
+    pub cause: FaultCode,
+}
+
+/// The supervisor.
+#[derive(Debug, Clone)]
+pub struct Supervisor {
+    cfg: SupervisorConfig,
+    state: SupervisorState,
+    fault: FaultCode,
+    after_stop: AfterStop,
+    stop_elapsed_s: f64,
+    over_current_s: f64,
+    e2e_bucket: f64,
+    last_reset_button: bool,
+    exited: bool,
+    /// How many times each fault code has been raised.
+    pub fault_counts: [u32; 15],
+    /// Transitions made.
+    pub transitions: u64,
+}
+
+impl Supervisor {
+    /// A supervisor in `Init`.
+    pub fn new(cfg: SupervisorConfig) -> Supervisor {
+        Supervisor {
+            cfg,
+            state: SupervisorState::Init,
+            fault: FaultCode::None,
+            after_stop: AfterStop::WaitNeutral,
+            stop_elapsed_s: 0.0,
+            over_current_s: 0.0,
+            e2e_bucket: 0.0,
+            last_reset_button: false,
+            exited: false,
+            fault_counts: [0; 15],
+            transitions: 0,
+        }
+    }
+
+    /// The current state.
+    pub fn state(&self) -> SupervisorState {
+        self.state
+    }
+
+    /// The active or latched fault (or the cause of a stop).
+    pub fn fault(&self) -> FaultCode {
+        self.fault
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SupervisorConfig {
+        &self.cfg
+    }
+
+    /// Replaces the configuration (the caller applies it at standstill).
+    pub fn set_config(&mut self, cfg: SupervisorConfig) {
+        self.cfg = cfg;
+    }
+
+    /// The E2E error bucket's level.
+    pub fn e2e_bucket(&self) -> f64 {
+        self.e2e_bucket
+    }
+
+    /// Whether the chair is at rest and de-energised or holding (safe to
+    /// change parameters).
+    pub fn at_standstill(&self) -> bool {
+        matches!(self.state, SupervisorState::Init | SupervisorState::WaitNeutral | SupervisorState::Ready | SupervisorState::Fault)
+    }
+
+    fn go(&mut self, to: SupervisorState, cause: FaultCode, out: &mut Option<Transition>) {
+        if to == self.state && cause == self.fault {
+            return;
+        }
+        if cause != FaultCode::None && cause != self.fault {
+            self.fault_counts[cause.code() as usize] += 1;
+        }
+        *out = Some(Transition { from: self.state, to, cause });
+        self.state = to;
+        self.fault = cause;
+        self.transitions += 1;
+        self.stop_elapsed_s = 0.0;
+    }
+
+    fn neutral(&self, i: &SupervisorInput) -> bool {
+        i.joystick_age_s.is_some_and(|a| a * 1e3 <= self.cfg.joystick_timeout_ms)
+            && i.joystick_xy.0.abs() <= self.cfg.neutral_band
+            && i.joystick_xy.1.abs() <= self.cfg.neutral_band
+    }
+
+    /// The fault, if any, that needs zero volts at once.
+    fn immediate_fault(&self, i: &SupervisorInput) -> Option<FaultCode> {
+        let c = &self.cfg;
+        if i.feedback_age_s.iter().any(|a| a.is_none_or(|a| a * 1e3 > c.feedback_timeout_ms)) {
+            return Some(FaultCode::FeedbackTimeout);
+        }
+        if let Some(f) = i.drive_fault {
+            return Some(f);
+        }
+        if self.over_current_s * 1e3 >= c.over_current_ms && i.max_abs_current_a > c.over_current_a {
+            return Some(FaultCode::OverCurrent);
+        }
+        if self.e2e_bucket > c.e2e_error_limit {
+            return Some(FaultCode::E2eErrors);
+        }
+        if i.bus_off {
+            return Some(FaultCode::BusOff);
+        }
+        if i.error_passive {
+            return Some(FaultCode::ErrorPassive);
+        }
+        if i.overrun_streak >= c.overrun_streak {
+            return Some(FaultCode::Overruns);
+        }
+        if i.residual_v.abs() > c.implausible_v {
+            return Some(FaultCode::Implausible);
+        }
+        if i.controller_invalid {
+            return Some(FaultCode::Internal);
+        }
+        None
+    }
+
+    /// One cycle of `dt_s`. Returns the action and the transition made, if any.
+    pub fn step(&mut self, i: &SupervisorInput, dt_s: f64) -> (Action, Option<Transition>) {
+        use SupervisorState as S;
+        let mut tr = None;
+        let c = self.cfg;
+        // Integrators run in every state.
+        self.e2e_bucket = (self.e2e_bucket + i.rejected_frames as f64 - c.e2e_error_leak_per_s * dt_s).max(0.0);
+        if i.max_abs_current_a > c.over_current_a {
+            self.over_current_s += dt_s;
+        } else {
+            self.over_current_s = 0.0;
+        }
+        let reset_edge = (i.reset_button && !self.last_reset_button) || i.reset_request;
+        self.last_reset_button = i.reset_button;
+
+        if self.exited {
+            return (Action::Exit, None);
+        }
+        // Shutdown before power-up or while de-energised exits at once.
+        if i.shutdown && matches!(self.state, S::Init | S::WaitNeutral | S::Fault) {
+            self.exited = true;
+            return (Action::Exit, None);
+        }
+
+        // Category 0: de-energise now (not while still in Init: there is
+        // nothing to stop yet, and Init waits for the drives to appear).
+        if self.state != S::Init
+            && self.state != S::Fault
+            && let Some(f) = self.immediate_fault(i)
+        {
+            self.go(S::Fault, f, &mut tr);
+            return (Action::Disable, tr);
+        }
+
+        let joystick_lost = i.joystick_age_s.is_none_or(|a| a * 1e3 > c.joystick_timeout_ms);
+        let tilt_lost = i.inclinometer_age_s.is_none_or(|a| a * 1e3 > c.inclinometer_timeout_ms);
+        let action = match self.state {
+            S::Init => {
+                if i.feedback_age_s.iter().all(|a| a.is_some_and(|a| a * 1e3 <= c.feedback_timeout_ms)) {
+                    self.go(S::WaitNeutral, FaultCode::None, &mut tr);
+                }
+                Action::Disable
+            }
+            S::WaitNeutral => {
+                if self.neutral(i) && !tilt_lost {
+                    self.go(S::Ready, FaultCode::None, &mut tr);
+                    Action::Hold
+                } else {
+                    Action::Disable
+                }
+            }
+            S::Ready | S::Driving => {
+                if i.shutdown {
+                    self.after_stop = AfterStop::Exit;
+                    self.go(S::Stopping, FaultCode::None, &mut tr);
+                    Action::Stop
+                } else if i.emergency_stop {
+                    self.after_stop = AfterStop::Fault(FaultCode::EmergencyStop);
+                    self.go(S::Stopping, FaultCode::EmergencyStop, &mut tr);
+                    Action::Stop
+                } else if joystick_lost {
+                    self.after_stop = AfterStop::WaitNeutral;
+                    self.go(S::Stopping, FaultCode::JoystickTimeout, &mut tr);
+                    Action::Stop
+                } else if tilt_lost {
+                    self.after_stop = AfterStop::WaitNeutral;
+                    self.go(S::Stopping, FaultCode::InclinometerTimeout, &mut tr);
+                    Action::Stop
+                } else if self.neutral(i) && i.references_at_rest && i.max_abs_speed_rad_s < c.rest_speed_rad_s {
+                    if self.state == S::Driving {
+                        self.go(S::Ready, FaultCode::None, &mut tr);
+                    }
+                    Action::Hold
+                } else {
+                    if self.state == S::Ready && !self.neutral(i) {
+                        self.go(S::Driving, FaultCode::None, &mut tr);
+                    }
+                    Action::Drive
+                }
+            }
+            S::Stopping => {
+                self.stop_elapsed_s += dt_s;
+                if i.shutdown && self.after_stop != AfterStop::Exit {
+                    self.after_stop = AfterStop::Exit;
+                }
+                if i.emergency_stop && self.after_stop == AfterStop::WaitNeutral {
+                    self.after_stop = AfterStop::Fault(FaultCode::EmergencyStop);
+                    self.fault = FaultCode::EmergencyStop;
+                    self.fault_counts[FaultCode::EmergencyStop.code() as usize] += 1;
+                }
+                let at_rest = i.references_at_rest && i.max_abs_speed_rad_s < c.rest_speed_rad_s;
+                if at_rest {
+                    match self.after_stop {
+                        AfterStop::WaitNeutral => {
+                            self.go(S::WaitNeutral, FaultCode::None, &mut tr);
+                            Action::Disable
+                        }
+                        AfterStop::Fault(f) => {
+                            self.go(S::Fault, f, &mut tr);
+                            Action::Disable
+                        }
+                        AfterStop::Exit => {
+                            self.exited = true;
+                            Action::Exit
+                        }
+                    }
+                } else if self.stop_elapsed_s > c.stop_timeout_s {
+                    let cause = if self.after_stop == AfterStop::Exit { FaultCode::None } else { self.fault };
+                    if self.after_stop == AfterStop::Exit {
+                        self.exited = true;
+                        return (Action::Exit, tr);
+                    }
+                    self.go(S::Fault, cause, &mut tr);
+                    Action::Disable
+                } else {
+                    Action::Stop
+                }
+            }
+            S::Fault => {
+                let cause_gone = self.immediate_fault(i).is_none() && !i.emergency_stop;
+                if reset_edge && self.neutral(i) && cause_gone {
+                    self.e2e_bucket = 0.0;
+                    self.go(S::WaitNeutral, FaultCode::None, &mut tr);
+                }
+                Action::Disable
+            }
+        };
+        (action, tr)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DT: f64 = 1e-3;
+
+    fn healthy() -> SupervisorInput {
+        SupervisorInput {
+            feedback_age_s: [Some(0.0005); 2],
+            joystick_age_s: Some(0.005),
+            inclinometer_age_s: Some(0.005),
+            references_at_rest: true,
+            ..SupervisorInput::default()
+        }
+    }
+
+    fn ready() -> Supervisor {
+        let mut s = Supervisor::new(SupervisorConfig::default());
+        s.step(&healthy(), DT);
+        s.step(&healthy(), DT);
+        assert_eq!(s.state(), SupervisorState::Ready);
+        s
+    }
+
+    #[test]
+    fn powers_up_only_through_neutral() {
+        let mut s = Supervisor::new(SupervisorConfig::default());
+        let mut off_centre = healthy();
+        off_centre.joystick_xy = (0.0, 0.8);
+        for _ in 0..1000 {
+            let (a, _) = s.step(&off_centre, DT);
+            assert_eq!(a, Action::Disable, "never drives before the stick is centred");
+        }
+        assert_eq!(s.state(), SupervisorState::WaitNeutral);
+        let (a, t) = s.step(&healthy(), DT);
+        assert_eq!((a, s.state()), (Action::Hold, SupervisorState::Ready));
+        assert_eq!(t.unwrap().from, SupervisorState::WaitNeutral);
+        let (a, _) = s.step(&off_centre, DT);
+        assert_eq!((a, s.state()), (Action::Drive, SupervisorState::Driving));
+    }
+
+    #[test]
+    fn feedback_loss_disables_at_once_and_latches() {
+        let mut s = ready();
+        let mut i = healthy();
+        i.feedback_age_s[1] = Some(0.0051);
+        let (a, t) = s.step(&i, DT);
+        assert_eq!((a, s.state(), s.fault()), (Action::Disable, SupervisorState::Fault, FaultCode::FeedbackTimeout));
+        assert_eq!(t.unwrap().cause, FaultCode::FeedbackTimeout);
+        // Latched: feedback back is not enough.
+        assert_eq!(s.step(&healthy(), DT).0, Action::Disable);
+        assert_eq!(s.state(), SupervisorState::Fault);
+        // Reset only at neutral.
+        let mut off = healthy();
+        off.joystick_xy = (0.5, 0.0);
+        off.reset_request = true;
+        s.step(&off, DT);
+        assert_eq!(s.state(), SupervisorState::Fault, "reset refused off neutral");
+        let mut r = healthy();
+        r.reset_button = true;
+        s.step(&r, DT);
+        assert_eq!(s.state(), SupervisorState::WaitNeutral);
+        s.step(&healthy(), DT);
+        assert_eq!(s.state(), SupervisorState::Ready);
+    }
+
+    #[test]
+    fn joystick_loss_is_a_controlled_stop_then_wait_neutral() {
+        let mut s = ready();
+        let mut i = healthy();
+        i.joystick_xy = (0.0, 1.0);
+        i.references_at_rest = false;
+        s.step(&i, DT);
+        assert_eq!(s.state(), SupervisorState::Driving);
+        i.joystick_age_s = Some(0.1001);
+        let (a, _) = s.step(&i, DT);
+        assert_eq!((a, s.state(), s.fault()), (Action::Stop, SupervisorState::Stopping, FaultCode::JoystickTimeout));
+        i.references_at_rest = true;
+        i.max_abs_speed_rad_s = 0.01;
+        let (a, _) = s.step(&i, DT);
+        assert_eq!((a, s.state()), (Action::Disable, SupervisorState::WaitNeutral));
+    }
+
+    #[test]
+    fn emergency_stop_stops_then_latches() {
+        let mut s = ready();
+        let mut i = healthy();
+        i.emergency_stop = true;
+        i.references_at_rest = false;
+        assert_eq!(s.step(&i, DT).0, Action::Stop);
+        i.emergency_stop = false;
+        i.references_at_rest = true;
+        s.step(&i, DT);
+        assert_eq!((s.state(), s.fault()), (SupervisorState::Fault, FaultCode::EmergencyStop));
+        let mut r = healthy();
+        r.reset_request = true;
+        s.step(&r, DT);
+        assert_eq!(s.state(), SupervisorState::WaitNeutral);
+    }
+
+    #[test]
+    fn e2e_errors_fault_beyond_the_rate() {
+        let mut s = ready();
+        let mut i = healthy();
+        // 10 errors/s is within the 20/s leak: never faults.
+        for n in 0..5000 {
+            i.rejected_frames = (n % 100 == 0) as u32;
+            s.step(&i, DT);
+        }
+        assert_eq!(s.state(), SupervisorState::Ready);
+        // A burst of 11 faults.
+        i.rejected_frames = 11;
+        s.step(&i, DT);
+        assert_eq!((s.state(), s.fault()), (SupervisorState::Fault, FaultCode::E2eErrors));
+    }
+
+    #[test]
+    fn other_faults() {
+        let cases: [(fn(&mut SupervisorInput), FaultCode); 6] = [
+            (|i| i.drive_fault = Some(FaultCode::UnderVoltage), FaultCode::UnderVoltage),
+            (|i| i.bus_off = true, FaultCode::BusOff),
+            (|i| i.error_passive = true, FaultCode::ErrorPassive),
+            (|i| i.overrun_streak = 10, FaultCode::Overruns),
+            (|i| i.residual_v = 7.0, FaultCode::Implausible),
+            (|i| i.controller_invalid = true, FaultCode::Internal),
+        ];
+        for (f, code) in cases {
+            let mut s = ready();
+            let mut i = healthy();
+            f(&mut i);
+            assert_eq!(s.step(&i, DT).0, Action::Disable);
+            assert_eq!(s.fault(), code);
+            assert_eq!(s.fault_counts[code.code() as usize], 1);
+        }
+        // Over-current must persist for over_current_ms.
+        let mut s = ready();
+        let mut i = healthy();
+        i.max_abs_current_a = 25.0;
+        for _ in 0..49 {
+            s.step(&i, DT);
+        }
+        assert_eq!(s.state(), SupervisorState::Ready);
+        s.step(&i, DT);
+        assert_eq!(s.fault(), FaultCode::OverCurrent);
+    }
+
+    #[test]
+    fn shutdown_stops_then_exits() {
+        let mut s = ready();
+        let mut i = healthy();
+        i.shutdown = true;
+        i.references_at_rest = false;
+        assert_eq!(s.step(&i, DT).0, Action::Stop);
+        i.references_at_rest = true;
+        assert_eq!(s.step(&i, DT).0, Action::Exit);
+        assert_eq!(s.step(&i, DT).0, Action::Exit);
+    }
+}
