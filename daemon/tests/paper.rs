@@ -68,7 +68,8 @@ fn paper_4deg_reproduces_the_papers_results() {
 #[test]
 fn halving_the_integration_step_changes_no_metric_by_more_than_one_percent() {
     let base = scenario("paper-4deg.toml");
-    let fine = Scenario { substeps: base.substeps * 2, ..base.clone() };
+    let mut fine = base.clone();
+    fine.substeps *= 2;
     let dt = base.dt_s();
     for (a, b) in summaries(&base).iter().zip(&summaries(&fine)) {
         let close = |what: &str, x: f64, y: f64, floor: f64| {

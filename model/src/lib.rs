@@ -13,10 +13,13 @@
 #![allow(clippy::needless_range_loop)] // index loops read as the equations do
 
 pub mod geometry;
+pub mod joystick;
 pub mod params;
 pub mod plant;
+pub mod scenario;
 
 pub use geometry::{Ground, Pose};
+pub use joystick::JoystickPosition;
 pub use params::{Derived, ParamError, Params};
 pub use plant::{Plant, PlantInput, PlantOutput, PlantState};
 

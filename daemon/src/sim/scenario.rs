@@ -1,330 +1,54 @@
-//! Scenario files (`config/scenarios/*.toml`): parsed, checked key by key,
-//! and refused with the file, the key and the reason.
+//! The simulator's scenario: the model's scenario file plus the controller's
+//! `[shaping]` and `[clf]` sections, checked here with the same rules.
 
-use crate::control::{ClfConfig, JoystickPosition, ShaperLimits};
-use epw_model::{Ground, Params};
-use serde::Deserialize;
-use std::fmt;
-use std::path::{Path, PathBuf};
+use crate::control::{ClfConfig, ShaperLimits};
+pub use epw_model::scenario::{Disturbance, JoystickEvent, Motor, ScenarioError, from_value, parse_toml};
+use std::ops::{Deref, DerefMut};
+use std::path::Path;
 
-/// A scenario or configuration file that could not be used.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ScenarioError {
-    /// The file, when there is one.
-    pub file: Option<PathBuf>,
-    /// The key (dotted path, `joystick[2].position`), empty for syntax errors.
-    pub key: String,
-    /// Why.
-    pub reason: String,
-}
-
-impl fmt::Display for ScenarioError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        if let Some(file) = &self.file {
-            write!(f, "{}: ", file.display())?;
-        }
-        if !self.key.is_empty() {
-            write!(f, "`{}`: ", self.key)?;
-        }
-        write!(f, "{}", self.reason)
-    }
-}
-
-impl std::error::Error for ScenarioError {}
-
-/// Which motor.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
-pub enum Motor {
-    /// The right gearmotor.
-    R,
-    /// The left gearmotor.
-    L,
-}
-
-impl Motor {
-    /// Its index in `[R, L]` arrays.
-    pub fn index(self) -> usize {
-        match self {
-            Motor::R => epw_model::R,
-            Motor::L => epw_model::L,
-        }
-    }
-
-    /// Parses `R`, `L`, `right`, `left` (any case).
-    pub fn parse(s: &str) -> Option<Motor> {
-        match s.to_ascii_lowercase().as_str() {
-            "r" | "right" => Some(Motor::R),
-            "l" | "left" => Some(Motor::L),
-            _ => None,
-        }
-    }
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ScenarioFile {
-    name: Option<String>,
-    description: Option<String>,
-    duration_s: f64,
-    #[serde(default = "default_rate")]
-    control_rate_hz: f64,
-    #[serde(default = "default_substeps")]
-    substeps: i64,
-    #[serde(default)]
-    params: Params,
-    #[serde(default)]
-    ground: GroundFile,
-    #[serde(default)]
-    shaping: ShaperLimits,
-    #[serde(default)]
-    clf: ClfConfig,
-    #[serde(default)]
-    joystick: Vec<JoystickFile>,
-    #[serde(default)]
-    disturbance: Vec<DisturbanceFile>,
-}
-
-fn default_rate() -> f64 {
-    1000.0
-}
-fn default_substeps() -> i64 {
-    4
-}
-
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct GroundFile {
-    #[serde(default)]
-    slope_deg: f64,
-    #[serde(default)]
-    uphill_direction_deg: f64,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct JoystickFile {
-    t_s: f64,
-    position: Option<String>,
-    x: Option<f64>,
-    y: Option<f64>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct DisturbanceFile {
-    motor: String,
-    torque_nm: f64,
-    start_s: f64,
-    duration_s: f64,
-}
-
-/// A joystick move at a time.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct JoystickEvent {
-    /// When, s from the start.
-    pub t_s: f64,
-    /// Where the stick goes.
-    pub position: JoystickPosition,
-    /// Its name, if it was given by name (`N`, `NE`, …).
-    pub label: Option<&'static str>,
-}
-
-/// A load torque on one motor for a while.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Disturbance {
-    /// Which motor.
-    pub motor: Motor,
-    /// Torque, N·m, positive opposing forward rotation.
-    pub torque_nm: f64,
-    /// Start, s.
-    pub start_s: f64,
-    /// Duration, s.
-    pub duration_s: f64,
-}
-
-impl Disturbance {
-    /// The end time, s.
-    pub fn end_s(&self) -> f64 {
-        self.start_s + self.duration_s
-    }
-    /// Whether it acts at `t_s`.
-    pub fn active(&self, t_s: f64) -> bool {
-        t_s >= self.start_s && t_s < self.end_s()
-    }
-}
-
-/// A checked scenario.
+/// A checked scenario with the controller's sections.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scenario {
-    /// Its name.
-    pub name: String,
-    /// What it shows.
-    pub description: String,
-    /// Run length, s.
-    pub duration_s: f64,
-    /// Control rate, Hz.
-    pub control_rate_hz: f64,
-    /// RK4 sub-steps per control period.
-    pub substeps: u32,
-    /// The wheelchair.
-    pub params: Params,
-    /// The ground.
-    pub ground: Ground,
+    /// The chair, ground, timeline and disturbances.
+    pub base: epw_model::scenario::Scenario,
     /// Reference shaping limits.
     pub shaping: ShaperLimits,
     /// CLF tuning.
     pub clf: ClfConfig,
-    /// Joystick timeline, ascending in time.
-    pub joystick: Vec<JoystickEvent>,
-    /// Disturbances.
-    pub disturbances: Vec<Disturbance>,
+}
+
+impl Deref for Scenario {
+    type Target = epw_model::scenario::Scenario;
+    fn deref(&self) -> &Self::Target {
+        &self.base
+    }
+}
+
+impl DerefMut for Scenario {
+    fn deref_mut(&mut self) -> &mut Self::Target {
+        &mut self.base
+    }
+}
+
+/// Reads a file, naming it in any error.
+pub fn read_file(path: &Path) -> Result<String, ScenarioError> {
+    std::fs::read_to_string(path).map_err(|e| ScenarioError { file: Some(path.to_path_buf()), key: String::new(), reason: format!("cannot read: {e}") })
 }
 
 impl Scenario {
-    /// The control period, s.
-    pub fn dt_s(&self) -> f64 {
-        1.0 / self.control_rate_hz
-    }
-
     /// Reads and checks a scenario file.
     pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
-            file: Some(path.to_path_buf()),
-            key: String::new(),
-            reason: format!("cannot read: {e}"),
-        })?;
-        Scenario::parse(&text).map_err(|e| ScenarioError { file: Some(path.to_path_buf()), ..e })
+        Scenario::parse(&read_file(path)?).map_err(|e| ScenarioError { file: Some(path.to_path_buf()), ..e })
     }
 
     /// Parses and checks scenario text.
     pub fn parse(text: &str) -> Result<Scenario, ScenarioError> {
-        let raw: ScenarioFile = parse_toml(text)?;
-        raw.check()
-    }
-}
-
-/// Parses TOML into `T`, naming the key of any failure.
-pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, ScenarioError> {
-    let value: toml::Value = toml::from_str(text).map_err(|e| ScenarioError {
-        file: None,
-        key: String::new(),
-        reason: format!("not valid TOML: {}", e.to_string().trim()),
-    })?;
-    serde_path_to_error::deserialize(value).map_err(|e| {
-        let mut key = e.path().to_string();
-        let reason = e.inner().to_string();
-        // Name the unknown key itself, not only the table holding it.
-        if let Some(rest) = reason.strip_prefix("unknown field `")
-            && let Some(end) = rest.find('`')
-        {
-            let field = &rest[..end];
-            if key == "." || key.is_empty() {
-                key = field.to_string();
-            } else if !key.ends_with(field) {
-                key = format!("{key}.{field}");
-            }
-        }
-        if key == "." {
-            key.clear();
-        }
-        ScenarioError { file: None, key, reason }
-    })
-}
-
-fn err(key: impl Into<String>, reason: impl Into<String>) -> ScenarioError {
-    ScenarioError { file: None, key: key.into(), reason: reason.into() }
-}
-
-impl ScenarioFile {
-    fn check(self) -> Result<Scenario, ScenarioError> {
-        let d = self.duration_s;
-        if !(d.is_finite() && d > 0.0 && d <= 3600.0) {
-            return Err(err("duration_s", format!("must be in (0, 3600] s (got {d})")));
-        }
-        let rate = self.control_rate_hz;
-        if !(rate.is_finite() && (100.0..=2000.0).contains(&rate)) {
-            return Err(err("control_rate_hz", format!("must be in [100, 2000] Hz (got {rate})")));
-        }
-        if !(1..=100).contains(&self.substeps) {
-            return Err(err("substeps", format!("must be in [1, 100] (got {})", self.substeps)));
-        }
-        self.params.validate().map_err(|e| err(format!("params.{}", e.key), e.reason))?;
-        self.shaping.validate().map_err(|(k, r)| err(format!("shaping.{k}"), r))?;
-        self.clf.validate().map_err(|(k, r)| err(format!("clf.{k}"), r))?;
-        let s = self.ground.slope_deg;
-        if !(s.is_finite() && s.abs() < 90.0) {
-            return Err(err("ground.slope_deg", format!("must be strictly between -90 and 90 degrees (got {s})")));
-        }
-        let a = self.ground.uphill_direction_deg;
-        if !a.is_finite() {
-            return Err(err("ground.uphill_direction_deg", format!("must be a finite angle in degrees (got {a})")));
-        }
-        let ground = Ground::from_degrees(s, a);
-
-        let mut joystick = Vec::with_capacity(self.joystick.len());
-        let mut last_t = f64::NEG_INFINITY;
-        for (n, j) in self.joystick.iter().enumerate() {
-            let key = |f: &str| format!("joystick[{n}].{f}");
-            if !(j.t_s.is_finite() && j.t_s >= 0.0 && j.t_s < d) {
-                return Err(err(key("t_s"), format!("must be within the run, [0, {d}) s (got {})", j.t_s)));
-            }
-            if j.t_s <= last_t {
-                return Err(err(key("t_s"), format!("must be later than the previous event at {last_t} s (got {})", j.t_s)));
-            }
-            last_t = j.t_s;
-            let (position, label) = match (&j.position, j.x, j.y) {
-                (Some(name), None, None) => {
-                    let p = JoystickPosition::named(name).ok_or_else(|| {
-                        err(key("position"), format!("unknown joystick position {name:?}; known: {}", JoystickPosition::NAMES.join(", ")))
-                    })?;
-                    let label = JoystickPosition::NAMES.iter().find(|k| k.eq_ignore_ascii_case(name)).copied();
-                    (p, label.or(Some("C")))
-                }
-                (None, Some(x), Some(y)) => {
-                    for (f, v) in [("x", x), ("y", y)] {
-                        if !(v.is_finite() && (-1.0..=1.0).contains(&v)) {
-                            return Err(err(key(f), format!("must be in [-1, 1] (got {v})")));
-                        }
-                    }
-                    (JoystickPosition { x, y }, None)
-                }
-                _ => return Err(err(key("position"), "give either `position` (a name) or both `x` and `y`")),
-            };
-            joystick.push(JoystickEvent { t_s: j.t_s, position, label });
-        }
-
-        let mut disturbances = Vec::with_capacity(self.disturbance.len());
-        for (n, x) in self.disturbance.iter().enumerate() {
-            let key = |f: &str| format!("disturbance[{n}].{f}");
-            let motor = Motor::parse(&x.motor).ok_or_else(|| err(key("motor"), format!("must be \"R\" or \"L\" (got {:?})", x.motor)))?;
-            if !(x.torque_nm.is_finite() && x.torque_nm.abs() <= 200.0) {
-                return Err(err(key("torque_nm"), format!("must be within ±200 N·m (got {})", x.torque_nm)));
-            }
-            if !(x.start_s.is_finite() && x.start_s >= 0.0 && x.start_s < d) {
-                return Err(err(key("start_s"), format!("must be within the run, [0, {d}) s (got {})", x.start_s)));
-            }
-            if !(x.duration_s.is_finite() && x.duration_s > 0.0 && x.start_s + x.duration_s <= d + 1e-9) {
-                return Err(err(
-                    key("duration_s"),
-                    format!("must be positive and end within the run at {d} s (got {} from {} s)", x.duration_s, x.start_s),
-                ));
-            }
-            disturbances.push(Disturbance { motor, torque_nm: x.torque_nm, start_s: x.start_s, duration_s: x.duration_s });
-        }
-
-        Ok(Scenario {
-            name: self.name.unwrap_or_else(|| "unnamed".into()),
-            description: self.description.unwrap_or_default(),
-            duration_s: d,
-            control_rate_hz: rate,
-            substeps: self.substeps as u32,
-            params: self.params,
-            ground,
-            shaping: self.shaping,
-            clf: self.clf,
-            joystick,
-            disturbances,
-        })
+        let base = epw_model::scenario::Scenario::parse(text)?;
+        let shaping: ShaperLimits = from_value(toml::Value::Table(base.shaping.clone()), "shaping")?;
+        shaping.validate().map_err(|(k, r)| ScenarioError { file: None, key: format!("shaping.{k}"), reason: r })?;
+        let clf: ClfConfig = from_value(toml::Value::Table(base.clf.clone()), "clf")?;
+        clf.validate().map_err(|(k, r)| ScenarioError { file: None, key: format!("clf.{k}"), reason: r })?;
+        Ok(Scenario { base, shaping, clf })
     }
 }
 
@@ -332,59 +56,13 @@ impl ScenarioFile {
 mod tests {
     use super::*;
 
-    const OK: &str = r#"
-duration_s = 5.0
-[ground]
-slope_deg = 4.0
-[[joystick]]
-t_s = 0.5
-position = "N"
-[[joystick]]
-t_s = 2.0
-x = 0.5
-y = 0.5
-[[disturbance]]
-motor = "R"
-torque_nm = 2.0
-start_s = 3.0
-duration_s = 1.0
-"#;
-
     #[test]
-    fn parses_a_good_file() {
-        let s = Scenario::parse(OK).unwrap();
-        assert_eq!(s.joystick.len(), 2);
-        assert_eq!(s.joystick[0].label, Some("N"));
-        assert_eq!(s.disturbances[0].motor, Motor::R);
-        assert_eq!(s.params, Params::TABLE_1);
-        assert!((s.ground.slope_rad.to_degrees() - 4.0).abs() < 1e-12);
-    }
-
-    fn refused(text: &str) -> ScenarioError {
-        Scenario::parse(text).unwrap_err()
-    }
-
-    #[test]
-    fn bad_inputs_name_key_and_reason() {
-        let e = refused(&OK.replace("[ground]", "[ground]\nbogus = 1"));
-        assert_eq!(e.key, "ground.bogus", "{e}");
-        assert!(e.reason.contains("unknown field"));
-        let e = refused(&OK.replace("duration_s = 5.0", "duration_s = 5.0\n[params]\nmass_kg = -3.0"));
-        assert_eq!(e.key, "params.mass_kg", "{e}");
-        assert!(e.reason.contains("-3"));
-        let e = refused(&OK.replace("slope_deg = 4.0", "slope_deg = 90.0"));
-        assert_eq!(e.key, "ground.slope_deg");
-        let e = refused(&OK.replace("\"N\"", "\"NNE\""));
-        assert_eq!(e.key, "joystick[0].position");
-        assert!(e.reason.contains("NNE"));
-        let e = refused(&OK.replace("start_s = 3.0", "start_s = 4.5"));
-        assert_eq!(e.key, "disturbance[0].duration_s", "{e}");
-        let e = refused(&OK.replace("torque_nm = 2.0", "torque_nm = \"two\""));
-        assert_eq!(e.key, "disturbance[0].torque_nm", "{e}");
-        assert!(e.reason.contains("invalid type"), "{e}");
-        let e = refused("duration_s = ");
-        assert!(e.reason.contains("not valid TOML"), "{e}");
-        let e = refused(&OK.replace("t_s = 2.0", "t_s = 0.2"));
-        assert_eq!(e.key, "joystick[1].t_s");
+    fn controller_sections_are_checked() {
+        let e = Scenario::parse("duration_s = 1.0\n[shaping]\nmax_forward_m_s = -1.0\n").unwrap_err();
+        assert_eq!(e.key, "shaping.max_forward_m_s");
+        let e = Scenario::parse("duration_s = 1.0\n[clf]\nbogus = 1\n").unwrap_err();
+        assert_eq!(e.key, "clf.bogus", "{e}");
+        let s = Scenario::parse("duration_s = 1.0\n[shaping]\nmax_forward_m_s = 0.3\n").unwrap();
+        assert_eq!(s.shaping.max_forward_m_s, 0.3);
     }
 }
