@@ -17,6 +17,7 @@ pub mod joystick;
 pub mod params;
 pub mod plant;
 pub mod scenario;
+pub mod trace;
 
 pub use geometry::{Ground, Pose};
 pub use joystick::JoystickPosition;

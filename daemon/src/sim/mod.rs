@@ -9,7 +9,8 @@ pub mod runner;
 pub mod scenario;
 
 pub use metrics::{ControllerSummary, summarize};
-pub use runner::{Row, SimRun, run};
+pub use epw_model::trace::Row;
+pub use runner::{SimRun, run};
 pub use scenario::{Motor, Scenario, ScenarioError};
 
 use crate::control::ControllerKind;

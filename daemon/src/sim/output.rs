@@ -1,51 +1,8 @@
 //! Writing a run: CSV traces, `summary.json`, and the terminal table.
 
 use super::metrics::ControllerSummary;
-use super::runner::Row;
-use epw_model::{L, R};
-use std::io::{self, Write};
 
-/// The CSV header, shared with the plant emulator's trace.
-pub const CSV_HEADER: &str = "t_s,yref_r_rad_s,omega_r_rad_s,error_r_rad_s,voltage_r_v,current_r_a,torque_r_nm,\
-yref_l_rad_s,omega_l_rad_s,error_l_rad_s,voltage_l_v,current_l_a,torque_l_nm,\
-v_m_s,phidot_rad_s,x_m,y_m,z_m,heading_rad,x_ref_m,y_ref_m,disturbance_r_nm,disturbance_l_nm,battery_power_w";
-
-/// Writes rows as CSV with [`CSV_HEADER`].
-pub fn write_csv(mut w: impl Write, rows: &[Row]) -> io::Result<()> {
-    writeln!(w, "{CSV_HEADER}")?;
-    for r in rows {
-        let e = r.error_rad_s();
-        writeln!(
-            w,
-            "{:.4},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4},{:.6},{:.6},{:.6},{:.4},{:.4},{:.4},{:.6},{:.6},{:.5},{:.5},{:.5},{:.6},{:.5},{:.5},{:.3},{:.3},{:.3}",
-            r.t_s,
-            r.yref_rad_s[R],
-            r.omega_rad_s[R],
-            e[R],
-            r.voltage_v[R],
-            r.current_a[R],
-            r.torque_nm[R],
-            r.yref_rad_s[L],
-            r.omega_rad_s[L],
-            e[L],
-            r.voltage_v[L],
-            r.current_a[L],
-            r.torque_nm[L],
-            r.v_m_s,
-            r.phidot_rad_s,
-            r.pos_m[0],
-            r.pos_m[1],
-            r.pos_m[2],
-            r.heading_rad,
-            r.ref_pos_m[0],
-            r.ref_pos_m[1],
-            r.disturbance_nm[R],
-            r.disturbance_nm[L],
-            r.battery_power_w,
-        )?;
-    }
-    w.flush()
-}
+pub use epw_model::trace::{CSV_HEADER, write_csv};
 
 fn opt(v: Option<f64>, unit: &str) -> String {
     match v {

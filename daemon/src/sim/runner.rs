@@ -2,50 +2,8 @@
 
 use super::scenario::Scenario;
 use crate::control::{ControlInput, Controller, ControllerKind, JoystickPosition, Measurement, ReferenceShaper};
+use epw_model::trace::Row;
 use epw_model::{L, Plant, PlantInput, Pose, R};
-
-/// One control step of a run: the state at `t_s` and the voltage applied
-/// from `t_s` to the next step. Wheel arrays are `[R, L]`.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Row {
-    /// Time, s.
-    pub t_s: f64,
-    /// Wheel-speed reference, rad/s.
-    pub yref_rad_s: [f64; 2],
-    /// Wheel speed, rad/s.
-    pub omega_rad_s: [f64; 2],
-    /// Voltage applied, V.
-    pub voltage_v: [f64; 2],
-    /// Armature current, A.
-    pub current_a: [f64; 2],
-    /// Electromagnetic torque `k i`, N·m.
-    pub torque_nm: [f64; 2],
-    /// Disturbance torque acting, N·m.
-    pub disturbance_nm: [f64; 2],
-    /// Linear velocity, m/s.
-    pub v_m_s: f64,
-    /// Rotation velocity, rad/s.
-    pub phidot_rad_s: f64,
-    /// World position of P0, m.
-    pub pos_m: [f64; 3],
-    /// Heading in the ramp plane, rad.
-    pub heading_rad: f64,
-    /// Where an ideal chair following the reference would be, m.
-    pub ref_pos_m: [f64; 3],
-    /// Its heading, rad.
-    pub ref_heading_rad: f64,
-    /// Battery power, W.
-    pub battery_power_w: f64,
-    /// Whether either output saturated.
-    pub saturated: bool,
-}
-
-impl Row {
-    /// Wheel-speed error `y_ref − ω`, rad/s.
-    pub fn error_rad_s(&self) -> [f64; 2] {
-        [self.yref_rad_s[R] - self.omega_rad_s[R], self.yref_rad_s[L] - self.omega_rad_s[L]]
-    }
-}
 
 /// A finished run.
 #[derive(Debug, Clone)]
