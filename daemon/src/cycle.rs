@@ -81,18 +81,22 @@ impl CycleConfig {
     }
 }
 
-/// The wheel speed from a wrapping encoder count: a second-order tracking
-/// loop (critically damped) on the position, which filters the count's
-/// quantisation without differentiating it.
+/// The wheel speed from a wrapping encoder count: a third-order tracking
+/// loop on the position (poles at −bw, triple), which filters the count's
+/// quantisation without differentiating it and follows a constant
+/// acceleration without lag (a second-order loop lags by 2a/bw: 0.027 rad/s
+/// at 2 rad/s² and 150 rad/s, five times the 0.2 % band).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct SpeedEstimator {
     rad_per_count: f64,
     k1: f64,
     k2: f64,
+    k3: f64,
     last_counts: Option<u32>,
     position_rad: f64,
     est_position_rad: f64,
     est_speed_rad_s: f64,
+    est_accel_rad_s2: f64,
 }
 
 impl SpeedEstimator {
@@ -100,8 +104,9 @@ impl SpeedEstimator {
     pub fn new(counts_per_rev: u32, bw_rad_s: f64) -> SpeedEstimator {
         SpeedEstimator {
             rad_per_count: core::f64::consts::TAU / counts_per_rev as f64,
-            k1: 2.0 * bw_rad_s,
-            k2: bw_rad_s * bw_rad_s,
+            k1: 3.0 * bw_rad_s,
+            k2: 3.0 * bw_rad_s * bw_rad_s,
+            k3: bw_rad_s * bw_rad_s * bw_rad_s,
             ..SpeedEstimator::default()
         }
     }
@@ -110,6 +115,7 @@ impl SpeedEstimator {
     pub fn reset(&mut self) {
         self.last_counts = None;
         self.est_speed_rad_s = 0.0;
+        self.est_accel_rad_s2 = 0.0;
     }
 
     /// Advances `dt_s`, with a new count when one arrived.
@@ -121,6 +127,7 @@ impl SpeedEstimator {
                     self.position_rad = 0.0;
                     self.est_position_rad = 0.0;
                     self.est_speed_rad_s = 0.0;
+                    self.est_accel_rad_s2 = 0.0;
                 }
                 Some(prev) => self.position_rad += c.wrapping_sub(prev) as i32 as f64 * self.rad_per_count,
             }
@@ -131,12 +138,14 @@ impl SpeedEstimator {
         }
         if counts.is_none() {
             // No sample this period: predict only.
+            self.est_speed_rad_s += dt_s * self.est_accel_rad_s2;
             self.est_position_rad += dt_s * self.est_speed_rad_s;
             return self.est_speed_rad_s;
         }
         // Semi-implicit update of the tracking loop.
         let e = self.position_rad - self.est_position_rad;
-        self.est_speed_rad_s += dt_s * self.k2 * e;
+        self.est_accel_rad_s2 += dt_s * self.k3 * e;
+        self.est_speed_rad_s += dt_s * (self.est_accel_rad_s2 + self.k2 * e);
         self.est_position_rad += dt_s * (self.est_speed_rad_s + self.k1 * e);
         // Keep the numbers small over long runs.
         if self.position_rad.abs() > 1e6 {

@@ -1,0 +1,228 @@
+//! The emulator's own settings (`config/plant.toml`), declared once with
+//! their validation; scenario faults (`[[fault]]`) checked here too.
+
+use epw_model::scenario::{ScenarioError, from_value};
+use serde::{Deserialize, Serialize};
+
+/// How the emulated devices behave.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantConfig {
+    /// Control period: feedback frames and plant steps, ms.
+    pub period_ms: f64,
+    /// RK4 sub-steps per period.
+    pub substeps: u32,
+    /// A drive's watchdog: no valid command for this long gives zero volts, ms.
+    pub command_timeout_ms: f64,
+    /// Encoder counts per wheel revolution.
+    pub counts_per_rev: u32,
+    /// Current measurement quantum, A (the wire carries 1 mA).
+    pub current_quantum_a: f64,
+    /// Standard deviation of the current measurement noise, A.
+    pub current_noise_a: f64,
+    /// Seed of the noise.
+    pub seed: u64,
+    /// The drive's own over-current trip level, A.
+    pub drive_over_current_a: f64,
+    /// Joystick frame period, ms.
+    pub joystick_period_ms: f64,
+    /// Inclinometer frame period, ms.
+    pub inclinometer_period_ms: f64,
+    /// PlantTruth frame period, ms.
+    pub truth_period_ms: f64,
+    /// Heartbeat period, ms.
+    pub heartbeat_period_ms: f64,
+    /// Pace what it sends as a 1 Mbit/s wire would (vcan has no bit rate).
+    pub pace_bus: bool,
+}
+
+impl Default for PlantConfig {
+    fn default() -> Self {
+        PlantConfig {
+            period_ms: 1.0,
+            substeps: 4,
+            command_timeout_ms: 20.0,
+            counts_per_rev: can_proto::defs::COUNTS_PER_REV,
+            current_quantum_a: 0.001,
+            current_noise_a: 0.0,
+            seed: 1,
+            drive_over_current_a: 30.0,
+            joystick_period_ms: 10.0,
+            inclinometer_period_ms: 10.0,
+            truth_period_ms: 20.0,
+            heartbeat_period_ms: 100.0,
+            pace_bus: true,
+        }
+    }
+}
+
+impl PlantConfig {
+    /// Checks every field; returns the key and why.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        let checks: [(&'static str, f64, f64, f64); 9] = [
+            ("period_ms", self.period_ms, 0.1, 10.0),
+            ("command_timeout_ms", self.command_timeout_ms, 1.0, 10_000.0),
+            ("current_quantum_a", self.current_quantum_a, 0.0, 1.0),
+            ("current_noise_a", self.current_noise_a, 0.0, 10.0),
+            ("drive_over_current_a", self.drive_over_current_a, 0.1, 1000.0),
+            ("joystick_period_ms", self.joystick_period_ms, self.period_ms, 10_000.0),
+            ("inclinometer_period_ms", self.inclinometer_period_ms, self.period_ms, 10_000.0),
+            ("truth_period_ms", self.truth_period_ms, self.period_ms, 10_000.0),
+            ("heartbeat_period_ms", self.heartbeat_period_ms, self.period_ms, 10_000.0),
+        ];
+        for (k, v, lo, hi) in checks {
+            if !(v.is_finite() && v >= lo && v <= hi) {
+                return Err((k, format!("must be in [{lo}, {hi}] (got {v})")));
+            }
+        }
+        if !(1..=100).contains(&self.substeps) {
+            return Err(("substeps", format!("must be in [1, 100] (got {})", self.substeps)));
+        }
+        if self.counts_per_rev < 16 {
+            return Err(("counts_per_rev", format!("must be at least 16 (got {})", self.counts_per_rev)));
+        }
+        Ok(())
+    }
+
+    /// Parses `config/plant.toml` text.
+    pub fn parse(text: &str) -> Result<PlantConfig, ScenarioError> {
+        let c: PlantConfig = epw_model::scenario::parse_toml(text)?;
+        c.validate().map_err(|(k, r)| ScenarioError { file: None, key: k.into(), reason: r })?;
+        Ok(c)
+    }
+}
+
+/// Which frames a fault acts on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Target {
+    /// The right drive's feedback.
+    FeedbackR,
+    /// The left drive's feedback.
+    FeedbackL,
+    /// Both drives' feedback.
+    Feedback,
+    /// The joystick.
+    Joystick,
+    /// The inclinometer.
+    Inclinometer,
+}
+
+/// A fault to inject.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum FaultKind {
+    /// Send no feedback from one or both drives.
+    DropFeedback {
+        /// Which.
+        #[serde(default = "feedback_both")]
+        target: Target,
+    },
+    /// Send no joystick frames.
+    StopJoystick,
+    /// Send frames with a wrong CRC.
+    CorruptCrc {
+        /// Which.
+        target: Target,
+    },
+    /// Repeat the last alive counter instead of advancing it.
+    RepeatCounter {
+        /// Which.
+        target: Target,
+    },
+    /// Skip `skip` counter values on each frame.
+    SkipCounter {
+        /// Which.
+        target: Target,
+        /// Values skipped each frame.
+        #[serde(default = "one")]
+        skip: u8,
+    },
+    /// Send frames one byte short.
+    WrongLength {
+        /// Which.
+        target: Target,
+    },
+    /// Send no heartbeats.
+    StopHeartbeats,
+    /// Flood the bus with unrelated frames (identifier 0x555).
+    Flood {
+        /// Frames per second.
+        rate_hz: f64,
+    },
+    /// Hold a drive in over-current (flag raised, current reported high).
+    OverCurrent {
+        /// Which drive (`feedback_r` or `feedback_l`).
+        target: Target,
+    },
+    /// Send an EmergencyStop (from the joystick node) throughout.
+    EmergencyStop,
+}
+
+fn feedback_both() -> Target {
+    Target::Feedback
+}
+fn one() -> u8 {
+    1
+}
+
+/// A fault for a while.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Fault {
+    /// What.
+    #[serde(flatten)]
+    pub kind: FaultKind,
+    /// From, s since the run started.
+    pub start_s: f64,
+    /// For how long, s.
+    pub duration_s: f64,
+}
+
+impl Fault {
+    /// Whether it acts at `t_s`.
+    pub fn active(&self, t_s: f64) -> bool {
+        t_s >= self.start_s && t_s < self.start_s + self.duration_s
+    }
+}
+
+/// Checks a scenario's `[[fault]]` entries.
+pub fn faults_from_scenario(entries: &[toml::Table], duration_s: f64) -> Result<Vec<Fault>, ScenarioError> {
+    let mut out = Vec::with_capacity(entries.len());
+    for (n, t) in entries.iter().enumerate() {
+        let prefix = format!("fault[{n}]");
+        let f: Fault = from_value(toml::Value::Table(t.clone()), &prefix)?;
+        let bad = |k: &str, r: String| ScenarioError { file: None, key: format!("{prefix}.{k}"), reason: r };
+        if !(f.start_s.is_finite() && f.start_s >= 0.0 && f.start_s < duration_s) {
+            return Err(bad("start_s", format!("must be within the run, [0, {duration_s}) s (got {})", f.start_s)));
+        }
+        if !(f.duration_s.is_finite() && f.duration_s > 0.0) {
+            return Err(bad("duration_s", format!("must be positive (got {})", f.duration_s)));
+        }
+        if let FaultKind::Flood { rate_hz } = f.kind
+            && !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 20_000.0)
+        {
+            return Err(bad("rate_hz", format!("must be in (0, 20000] (got {rate_hz})")));
+        }
+        out.push(f);
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn faults_parse_and_refuse() {
+        let t: toml::Table = toml::from_str("kind = \"corrupt_crc\"\ntarget = \"joystick\"\nstart_s = 1.0\nduration_s = 2.0").unwrap();
+        let f = faults_from_scenario(&[t], 10.0).unwrap();
+        assert_eq!(f[0].kind, FaultKind::CorruptCrc { target: Target::Joystick });
+        let t: toml::Table = toml::from_str("kind = \"melt\"\nstart_s = 1.0\nduration_s = 2.0").unwrap();
+        let e = faults_from_scenario(&[t], 10.0).unwrap_err();
+        assert!(e.key.starts_with("fault[0]") && e.reason.contains("melt"), "{e}");
+        let t: toml::Table = toml::from_str("kind = \"stop_joystick\"\nstart_s = 11.0\nduration_s = 2.0").unwrap();
+        assert_eq!(faults_from_scenario(&[t], 10.0).unwrap_err().key, "fault[0].start_s");
+        assert!(PlantConfig::parse("period_ms = 0.0").is_err());
+        assert_eq!(PlantConfig::parse("nope = 1").unwrap_err().key, "nope");
+    }
+}

@@ -1,0 +1,609 @@
+//! epw-plant: the wheelchair's devices on a CAN bus, so the whole loop runs
+//! without hardware. Two drive boards (each with its own watchdog), the
+//! chassis through the `epw-model` plant, the joystick module and the tilt
+//! sensor following a scenario, test telemetry, and fault injection.
+//!
+//! [`Emulator::step`] is one period of pure code over a [`Bus`]; the binary
+//! paces it on absolute deadlines, the tests call it in lockstep. It uses the
+//! model and the bus contract, never the daemon's code.
+
+pub mod config;
+mod rng;
+
+pub use config::{Fault, FaultKind, PlantConfig, Target};
+
+use can_bus::{Bus, Received};
+use can_proto::defs::{self, Node};
+use can_proto::e2e::AliveCounter;
+use can_proto::{
+    AliveChecker, CounterCheck, DaemonStatus, DriveFlags, EmergencyStop, Frame, Heartbeat, Inclinometer, Joystick, MotorFeedback, NmtState,
+    PlantTruth, Side, StopReason, VoltageCommand,
+};
+use epw_model::scenario::Scenario;
+use epw_model::trace::Row;
+use epw_model::{Ground, JoystickPosition, L, Params, Plant, PlantInput, R};
+use serde::{Deserialize, Serialize};
+
+/// One drive board's state.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct DriveBoard {
+    /// When the last valid command arrived, s (emulator time).
+    pub last_valid_s: Option<f64>,
+    /// The voltage it applies, V.
+    pub voltage_v: f64,
+    /// Its bridge is enabled.
+    pub enabled: bool,
+    /// Its watchdog has tripped.
+    pub watchdog_tripped: bool,
+}
+
+/// What the emulator has counted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct PlantCounters {
+    /// Periods run.
+    pub steps: u64,
+    /// Frames received.
+    pub frames_rx: u64,
+    /// Valid VoltageCommands applied (per drive: both see each frame).
+    pub commands_applied: u64,
+    /// VoltageCommands rejected: CRC, length, range.
+    pub commands_rejected: u64,
+    /// VoltageCommands with a repeated or jumping counter (not applied).
+    pub commands_out_of_sequence: u64,
+    /// Other frames ignored.
+    pub ignored: u64,
+    /// Frames sent.
+    pub frames_tx: u64,
+    /// Sends refused (queue full or error).
+    pub tx_errors: u64,
+    /// Watchdog trips (both drives).
+    pub watchdog_trips: u64,
+}
+
+/// A command from outside (the control socket, the console, tests).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "cmd", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Command {
+    /// Reply with the state only.
+    Status,
+    /// Hold the joystick here (overrides the scenario).
+    Joystick {
+        /// Right deflection in [-1, 1].
+        x: f64,
+        /// Forward deflection in [-1, 1].
+        y: f64,
+    },
+    /// Give the joystick back to the scenario timeline.
+    JoystickScenario,
+    /// Press the joystick's reset button for a while.
+    ResetButton {
+        /// How long, ms.
+        #[serde(default = "default_press_ms")]
+        duration_ms: f64,
+    },
+    /// Change the ground from now on.
+    Slope {
+        /// Slope, degrees, in (-90, 90).
+        deg: f64,
+        /// Uphill direction in the plane, degrees.
+        #[serde(default)]
+        uphill_direction_deg: f64,
+    },
+    /// A load torque on one motor from now.
+    Disturb {
+        /// `R` or `L`.
+        motor: char,
+        /// Torque, N·m, positive opposing forward rotation.
+        torque_nm: f64,
+        /// How long, s.
+        duration_s: f64,
+    },
+    /// Inject a fault from now.
+    Fault {
+        /// What.
+        fault: FaultKind,
+        /// How long, s.
+        duration_s: f64,
+    },
+    /// End every runtime fault and disturbance.
+    Clear,
+}
+
+fn default_press_ms() -> f64 {
+    200.0
+}
+
+/// Why a command was refused.
+pub type CommandError = String;
+
+/// What the emulator looks like now (for replies and the console).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PlantStatus {
+    /// Emulator time, s.
+    pub t_s: f64,
+    /// The trace row of the last period.
+    pub speed_rad_s: [f64; 2],
+    /// Applied voltage `[R, L]`, V.
+    pub voltage_v: [f64; 2],
+    /// Armature current `[R, L]`, A.
+    pub current_a: [f64; 2],
+    /// World position, m.
+    pub pos_m: [f64; 3],
+    /// Heading, rad.
+    pub heading_rad: f64,
+    /// The joystick as sent.
+    pub joystick_xy: [f64; 2],
+    /// Slope, degrees.
+    pub slope_deg: f64,
+    /// Drive boards `[R, L]`.
+    pub drives: [DriveBoard; 2],
+    /// The daemon's last status: state and fault codes.
+    pub daemon_state: Option<(u8, u8)>,
+    /// Counters.
+    pub counters: PlantCounters,
+    /// Runtime faults active.
+    pub faults_active: usize,
+}
+
+const MAX_RUNTIME: usize = 16;
+const FLOOD_ID: u16 = 0x555;
+
+/// The emulator.
+pub struct Emulator {
+    cfg: PlantConfig,
+    plant: Plant,
+    scenario: Option<Scenario>,
+    scenario_faults: Vec<Fault>,
+    runtime_faults: [Option<Fault>; MAX_RUNTIME],
+    runtime_disturbances: [Option<(usize, f64, f64, f64)>; MAX_RUNTIME],
+    drives: [DriveBoard; 2],
+    checkers: [AliveChecker; 2],
+    counters: PlantCounters,
+    step_index: u64,
+    next_joystick_s: f64,
+    next_inclinometer_s: f64,
+    next_truth_s: f64,
+    next_heartbeat_s: f64,
+    next_estop_s: f64,
+    flood_credit: f64,
+    tx: [AliveCounter; 5],
+    last_tx: [u8; 5],
+    joystick_override: Option<JoystickPosition>,
+    joystick_cursor: usize,
+    reset_until_s: f64,
+    last_joystick: JoystickPosition,
+    last_daemon_status: Option<DaemonStatus>,
+    rng: rng::SplitMix64,
+    last_row: Row,
+}
+
+const TX_FB_R: usize = 0;
+const TX_FB_L: usize = 1;
+const TX_JOY: usize = 2;
+const TX_INC: usize = 3;
+const TX_ESTOP: usize = 4;
+
+impl Emulator {
+    /// An emulator with `params` on `ground`, with no scenario (joystick
+    /// centred) unless one is given. Faults in the scenario must have been
+    /// checked with [`config::faults_from_scenario`].
+    pub fn new(cfg: PlantConfig, params: Params, ground: Ground, scenario: Option<Scenario>, scenario_faults: Vec<Fault>) -> Emulator {
+        let ground = scenario.as_ref().map(|s| s.ground).unwrap_or(ground);
+        let params = scenario.as_ref().map(|s| s.params).unwrap_or(params);
+        Emulator {
+            cfg,
+            plant: Plant::new(params, ground, cfg.substeps),
+            scenario,
+            scenario_faults,
+            runtime_faults: [None; MAX_RUNTIME],
+            runtime_disturbances: [None; MAX_RUNTIME],
+            drives: [DriveBoard::default(); 2],
+            checkers: [AliveChecker::default(); 2],
+            counters: PlantCounters::default(),
+            step_index: 0,
+            next_joystick_s: 0.0,
+            next_inclinometer_s: 0.0,
+            next_truth_s: 0.0,
+            next_heartbeat_s: 0.0,
+            next_estop_s: 0.0,
+            flood_credit: 0.0,
+            tx: [AliveCounter::default(); 5],
+            last_tx: [0; 5],
+            joystick_override: None,
+            joystick_cursor: 0,
+            reset_until_s: f64::NEG_INFINITY,
+            last_joystick: JoystickPosition::CENTRE,
+            last_daemon_status: None,
+            rng: rng::SplitMix64::new(cfg.seed),
+            last_row: Row::default(),
+        }
+    }
+
+    /// Emulator time, s.
+    pub fn time_s(&self) -> f64 {
+        self.step_index as f64 * self.cfg.period_ms * 1e-3
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// The drive boards `[R, L]`.
+    pub fn drives(&self) -> &[DriveBoard; 2] {
+        &self.drives
+    }
+
+    /// The counters.
+    pub fn counters(&self) -> &PlantCounters {
+        &self.counters
+    }
+
+    /// The last DaemonStatus heard.
+    pub fn daemon_status(&self) -> Option<DaemonStatus> {
+        self.last_daemon_status
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &PlantConfig {
+        &self.cfg
+    }
+
+    /// Whether the scenario (if any) has run its course.
+    pub fn finished(&self) -> bool {
+        self.scenario.as_ref().is_some_and(|s| self.time_s() >= s.duration_s - 1e-9)
+    }
+
+    /// The state now.
+    pub fn status(&self) -> PlantStatus {
+        let r = &self.last_row;
+        PlantStatus {
+            t_s: self.time_s(),
+            speed_rad_s: r.omega_rad_s,
+            voltage_v: r.voltage_v,
+            current_a: r.current_a,
+            pos_m: r.pos_m,
+            heading_rad: r.heading_rad,
+            joystick_xy: [self.last_joystick.x, self.last_joystick.y],
+            slope_deg: self.plant.ground().slope_rad.to_degrees(),
+            drives: self.drives,
+            daemon_state: self.last_daemon_status.map(|s| (s.state.code(), s.fault.code())),
+            counters: self.counters,
+            faults_active: self.runtime_faults.iter().flatten().filter(|f| f.active(self.time_s())).count(),
+        }
+    }
+
+    /// Applies a command from outside.
+    pub fn apply(&mut self, cmd: Command) -> Result<(), CommandError> {
+        let t = self.time_s();
+        let slot = |slots: &mut [Option<Fault>; MAX_RUNTIME], f: Fault| -> Result<(), CommandError> {
+            let free = slots.iter_mut().find(|s| s.is_none_or(|x| !x.active(t) && x.start_s + x.duration_s <= t));
+            match free {
+                Some(s) => {
+                    *s = Some(f);
+                    Ok(())
+                }
+                None => Err(format!("at most {MAX_RUNTIME} runtime faults at once")),
+            }
+        };
+        match cmd {
+            Command::Status => Ok(()),
+            Command::Joystick { x, y } => {
+                if !(x.is_finite() && y.is_finite() && (-1.0..=1.0).contains(&x) && (-1.0..=1.0).contains(&y)) {
+                    return Err(format!("joystick x and y must be in [-1, 1] (got {x}, {y})"));
+                }
+                self.joystick_override = Some(JoystickPosition { x, y });
+                Ok(())
+            }
+            Command::JoystickScenario => {
+                self.joystick_override = None;
+                Ok(())
+            }
+            Command::ResetButton { duration_ms } => {
+                if !(duration_ms.is_finite() && duration_ms > 0.0 && duration_ms <= 10_000.0) {
+                    return Err(format!("duration_ms must be in (0, 10000] (got {duration_ms})"));
+                }
+                self.reset_until_s = t + duration_ms * 1e-3;
+                Ok(())
+            }
+            Command::Slope { deg, uphill_direction_deg } => {
+                if !(deg.is_finite() && deg.abs() < 90.0 && uphill_direction_deg.is_finite()) {
+                    return Err(format!("slope must be strictly between -90 and 90 degrees (got {deg})"));
+                }
+                self.plant.set_ground(Ground::from_degrees(deg, uphill_direction_deg));
+                Ok(())
+            }
+            Command::Disturb { motor, torque_nm, duration_s } => {
+                let w = match motor {
+                    'R' | 'r' => R,
+                    'L' | 'l' => L,
+                    _ => return Err(format!("motor must be R or L (got {motor:?})")),
+                };
+                if !(torque_nm.is_finite() && torque_nm.abs() <= 200.0 && duration_s.is_finite() && duration_s > 0.0) {
+                    return Err(format!("torque within ±200 N·m and a positive duration (got {torque_nm}, {duration_s})"));
+                }
+                let free = self.runtime_disturbances.iter_mut().find(|s| s.is_none_or(|(_, _, s0, d)| s0 + d <= t));
+                match free {
+                    Some(s) => {
+                        *s = Some((w, torque_nm, t, duration_s));
+                        Ok(())
+                    }
+                    None => Err(format!("at most {MAX_RUNTIME} runtime disturbances at once")),
+                }
+            }
+            Command::Fault { fault, duration_s } => {
+                if !(duration_s.is_finite() && duration_s > 0.0) {
+                    return Err(format!("duration_s must be positive (got {duration_s})"));
+                }
+                if let FaultKind::Flood { rate_hz } = fault
+                    && !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 20_000.0)
+                {
+                    return Err(format!("rate_hz must be in (0, 20000] (got {rate_hz})"));
+                }
+                slot(&mut self.runtime_faults, Fault { kind: fault, start_s: t, duration_s })
+            }
+            Command::Clear => {
+                self.runtime_faults = [None; MAX_RUNTIME];
+                self.runtime_disturbances = [None; MAX_RUNTIME];
+                self.joystick_override = None;
+                Ok(())
+            }
+        }
+    }
+
+    fn faults_now(&self, t: f64) -> impl Iterator<Item = FaultKind> + '_ {
+        self.scenario_faults.iter().chain(self.runtime_faults.iter().flatten()).filter(move |f| f.active(t)).map(|f| f.kind)
+    }
+
+    fn fault_on(&self, t: f64, pred: impl Fn(&FaultKind) -> bool) -> bool {
+        self.faults_now(t).any(|k| pred(&k))
+    }
+
+    fn targets(target: Target, stream: usize) -> bool {
+        matches!(
+            (target, stream),
+            (Target::FeedbackR, TX_FB_R)
+                | (Target::FeedbackL, TX_FB_L)
+                | (Target::Feedback, TX_FB_R | TX_FB_L)
+                | (Target::Joystick, TX_JOY)
+                | (Target::Inclinometer, TX_INC)
+        )
+    }
+
+    /// The counter for a protected stream, with counter faults applied.
+    fn next_counter(&mut self, stream: usize, t: f64) -> u8 {
+        let repeat = self.fault_on(t, |k| matches!(k, FaultKind::RepeatCounter { target } if Self::targets(*target, stream)));
+        let skip = self
+            .faults_now(t)
+            .filter_map(|k| match k {
+                FaultKind::SkipCounter { target, skip } if Self::targets(target, stream) => Some(skip),
+                _ => None,
+            })
+            .max();
+        let c = if repeat {
+            self.last_tx[stream]
+        } else {
+            for _ in 0..skip.unwrap_or(0) {
+                self.tx[stream].next_value();
+            }
+            self.tx[stream].next_value()
+        };
+        self.last_tx[stream] = c;
+        c
+    }
+
+    /// Sends a protected frame with the frame faults of its stream applied.
+    fn send_stream(&mut self, bus: &mut impl Bus, stream: usize, mut frame: Frame, t: f64) {
+        if self.fault_on(t, |k| matches!(k, FaultKind::CorruptCrc { target } if Self::targets(*target, stream))) {
+            frame.data[0] ^= 0xA5;
+        }
+        if self.fault_on(t, |k| matches!(k, FaultKind::WrongLength { target } if Self::targets(*target, stream))) && frame.len > 0 {
+            frame.len -= 1;
+            frame.data[frame.len as usize] = 0;
+        }
+        self.send(bus, &frame);
+    }
+
+    fn send(&mut self, bus: &mut impl Bus, frame: &Frame) {
+        match bus.try_send(frame) {
+            Ok(()) => self.counters.frames_tx += 1,
+            Err(_) => self.counters.tx_errors += 1,
+        }
+    }
+
+    fn drain(&mut self, bus: &mut impl Bus, t: f64) {
+        while let Ok(Some(item)) = bus.try_recv() {
+            self.counters.frames_rx += 1;
+            let Received::Frame(frame) = item else {
+                self.counters.ignored += 1;
+                continue;
+            };
+            if frame.id == defs::VOLTAGE_COMMAND.id {
+                match VoltageCommand::decode(&frame) {
+                    Ok(cmd) => {
+                        for w in [R, L] {
+                            match self.checkers[w].check(cmd.counter) {
+                                CounterCheck::Repeated | CounterCheck::Jump { .. } => {
+                                    self.counters.commands_out_of_sequence += 1;
+                                    continue;
+                                }
+                                _ => {}
+                            }
+                            let d = &mut self.drives[w];
+                            d.last_valid_s = Some(t);
+                            if cmd.enable {
+                                d.watchdog_tripped = false;
+                            }
+                            d.enabled = cmd.enable && !d.watchdog_tripped;
+                            d.voltage_v = if d.enabled { cmd.voltage_v[w] } else { 0.0 };
+                            self.counters.commands_applied += 1;
+                        }
+                    }
+                    Err(_) => self.counters.commands_rejected += 1,
+                }
+            } else if frame.id == defs::DAEMON_STATUS.id {
+                if let Ok(s) = DaemonStatus::decode(&frame) {
+                    self.last_daemon_status = Some(s);
+                }
+            } else {
+                self.counters.ignored += 1;
+            }
+        }
+    }
+
+    fn joystick_at(&mut self, t: f64) -> JoystickPosition {
+        if let Some(p) = self.joystick_override {
+            return p;
+        }
+        let Some(s) = &self.scenario else { return JoystickPosition::CENTRE };
+        while self.joystick_cursor < s.joystick.len() && s.joystick[self.joystick_cursor].t_s <= t + 1e-12 {
+            self.joystick_cursor += 1;
+        }
+        if self.joystick_cursor == 0 { JoystickPosition::CENTRE } else { s.joystick[self.joystick_cursor - 1].position }
+    }
+
+    fn disturbance_at(&self, t: f64) -> [f64; 2] {
+        let mut d = [0.0; 2];
+        if let Some(s) = &self.scenario {
+            for x in &s.disturbances {
+                if x.active(t) {
+                    d[x.motor.index()] += x.torque_nm;
+                }
+            }
+        }
+        for (w, tau, s0, dur) in self.runtime_disturbances.iter().flatten() {
+            if t >= *s0 && t < s0 + dur {
+                d[*w] += tau;
+            }
+        }
+        d
+    }
+
+    fn quantise_current(&mut self, i: f64) -> f64 {
+        let noisy = if self.cfg.current_noise_a > 0.0 { i + self.cfg.current_noise_a * self.rng.gaussian() } else { i };
+        let q = self.cfg.current_quantum_a;
+        if q > 0.0 { (noisy / q).round() * q } else { noisy }
+    }
+
+    /// One period: hear the bus, run the drives and the chassis, speak.
+    pub fn step(&mut self, bus: &mut impl Bus) -> Row {
+        let period = self.cfg.period_ms * 1e-3;
+        let t = self.time_s();
+        self.counters.steps += 1;
+        self.drain(bus, t);
+
+        // The drives' watchdogs.
+        let timeout = self.cfg.command_timeout_ms * 1e-3;
+        for d in &mut self.drives {
+            let stale = d.last_valid_s.is_none_or(|s| t - s > timeout);
+            if stale && t > timeout {
+                if !d.watchdog_tripped {
+                    self.counters.watchdog_trips += 1;
+                }
+                d.watchdog_tripped = true;
+                d.enabled = false;
+                d.voltage_v = 0.0;
+            }
+        }
+
+        // The chassis over this period, under the voltages applied now.
+        let vb = self.plant.params().battery_v;
+        let u = [self.drives[R].voltage_v.clamp(-vb, vb), self.drives[L].voltage_v.clamp(-vb, vb)];
+        let disturbance_nm = self.disturbance_at(t);
+        let before = self.plant.output();
+        let out = self.plant.step(PlantInput { voltage_v: u, disturbance_nm }, period);
+
+        // Feedback, every period, from the state at the end of it.
+        let st = out.state;
+        for (w, side, stream) in [(R, Side::R, TX_FB_R), (L, Side::L, TX_FB_L)] {
+            let dropped = self.fault_on(t, |k| matches!(k, FaultKind::DropFeedback { target } if Self::targets(*target, stream)));
+            if dropped {
+                continue;
+            }
+            let over = self.fault_on(t, |k| matches!(k, FaultKind::OverCurrent { target } if Self::targets(*target, stream)));
+            let turns = st.theta_rad[w] / core::f64::consts::TAU * self.cfg.counts_per_rev as f64;
+            let counts = (turns.floor() as i64).rem_euclid(1i64 << 32) as u32;
+            let current_a = if over { 1.2 * self.cfg.drive_over_current_a } else { self.quantise_current(st.current_a[w]) };
+            let flags = DriveFlags {
+                watchdog_tripped: self.drives[w].watchdog_tripped,
+                over_current: over || current_a.abs() > self.cfg.drive_over_current_a,
+                under_voltage: false,
+                over_temperature: false,
+            };
+            let counter = self.next_counter(stream, t);
+            let fb = MotorFeedback { side, counter, position_counts: counts, current_a, flags };
+            self.send_stream(bus, stream, fb.encode(), t);
+        }
+
+        // Joystick and inclinometer.
+        let stick = self.joystick_at(t);
+        if t + 1e-9 >= self.next_joystick_s {
+            self.next_joystick_s = t + self.cfg.joystick_period_ms * 1e-3;
+            self.last_joystick = stick;
+            if !self.fault_on(t, |k| matches!(k, FaultKind::StopJoystick)) {
+                let counter = self.next_counter(TX_JOY, t);
+                let j = Joystick { counter, x: stick.x, y: stick.y, reset_button: t < self.reset_until_s, profile_button: false };
+                self.send_stream(bus, TX_JOY, j.encode(), t);
+            }
+        }
+        if t + 1e-9 >= self.next_inclinometer_s {
+            self.next_inclinometer_s = t + self.cfg.inclinometer_period_ms * 1e-3;
+            let counter = self.next_counter(TX_INC, t);
+            let m = Inclinometer { counter, pitch_rad: out.pitch_rad, roll_rad: out.roll_rad };
+            self.send_stream(bus, TX_INC, m.encode(), t);
+        }
+        if self.fault_on(t, |k| matches!(k, FaultKind::EmergencyStop)) && t + 1e-9 >= self.next_estop_s {
+            self.next_estop_s = t + 0.020;
+            let counter = self.next_counter(TX_ESTOP, t);
+            let e = EmergencyStop { counter, source: Node::Joystick.id(), reason: StopReason::Test };
+            self.send(bus, &e.encode());
+        }
+        if t + 1e-9 >= self.next_truth_s {
+            self.next_truth_s = t + self.cfg.truth_period_ms * 1e-3;
+            let [x, y, z] = out.world_m;
+            self.send(bus, &PlantTruth { x_m: x, y_m: y, z_m: z, heading_rad: st.pose.heading_rad }.encode());
+        }
+        if t + 1e-9 >= self.next_heartbeat_s {
+            self.next_heartbeat_s = t + self.cfg.heartbeat_period_ms * 1e-3;
+            if !self.fault_on(t, |k| matches!(k, FaultKind::StopHeartbeats)) {
+                for node in [Node::DriveR, Node::DriveL, Node::Joystick, Node::Inclinometer, Node::Plant] {
+                    let state = if self.step_index == 0 { NmtState::BootUp } else { NmtState::Operational };
+                    self.send(bus, &Heartbeat { node, state }.encode());
+                }
+            }
+        }
+        let flood_rate = self.faults_now(t).filter_map(|k| if let FaultKind::Flood { rate_hz } = k { Some(rate_hz) } else { None }).fold(0.0, f64::max);
+        if flood_rate > 0.0 {
+            self.flood_credit += flood_rate * period;
+            while self.flood_credit >= 1.0 {
+                self.flood_credit -= 1.0;
+                let n = self.counters.frames_tx.to_le_bytes();
+                self.send(bus, &Frame { id: FLOOD_ID, len: 8, data: n });
+            }
+        } else {
+            self.flood_credit = 0.0;
+        }
+
+        self.step_index += 1;
+        let nan2 = [f64::NAN; 2];
+        let row = Row {
+            t_s: t,
+            yref_rad_s: nan2,
+            omega_rad_s: before.state.omega_rad_s,
+            voltage_v: u,
+            current_a: before.state.current_a,
+            torque_nm: before.torque_nm,
+            disturbance_nm,
+            v_m_s: before.v_m_s,
+            phidot_rad_s: before.phidot_rad_s,
+            pos_m: before.world_m,
+            heading_rad: before.state.pose.heading_rad,
+            ref_pos_m: [f64::NAN; 3],
+            ref_heading_rad: f64::NAN,
+            battery_power_w: out.battery_power_w,
+            saturated: false,
+        };
+        self.last_row = row;
+        row
+    }
+}

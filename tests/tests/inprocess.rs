@@ -1,0 +1,258 @@
+//! The daemon's scan cycle against the plant emulator, in lockstep over an
+//! in-memory bus: the whole loop (frames, E2E, watchdogs, supervisor,
+//! controller, chassis) without a kernel. Deterministic.
+
+use epw_tests::{Lockstep, Sample};
+use epwd::control::ControllerKind;
+use epwd::cycle::CycleConfig;
+use epwd::sim::{self, Scenario, SimRun};
+use epw_plant::PlantConfig;
+use can_proto::{FaultCode, SupervisorState};
+use std::path::PathBuf;
+
+fn scenario(name: &str) -> Scenario {
+    Scenario::load(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/scenarios").join(name)).unwrap()
+}
+
+fn cfg(kind: ControllerKind) -> CycleConfig {
+    CycleConfig { controller: kind, ..CycleConfig::default() }
+}
+
+/// The run as the simulator's rows: the daemon's reference, the plant's truth.
+fn as_run(kind: ControllerKind, samples: &[Sample]) -> SimRun {
+    let rows = samples.iter().map(|s| epw_model::trace::Row { yref_rad_s: s.daemon.reference.omega_rad_s, ..s.plant }).collect();
+    SimRun { kind, dt_s: 1e-3, rows, rejected_steps: 0 }
+}
+
+#[test]
+fn paper_scenario_closed_loop_over_the_bus_matches_the_lockstep_simulation() {
+    let s = scenario("paper-4deg.toml");
+    let n = (s.duration_s * 1000.0) as usize;
+    let mut ls = Lockstep::new(&s, cfg(ControllerKind::Clf), PlantConfig::default());
+    let samples = ls.run(n);
+    // The daemon drove the whole run without a fault.
+    assert!(samples.iter().all(|x| x.daemon.fault == FaultCode::None || x.daemon.state == SupervisorState::Init), "a fault occurred");
+    assert!(samples.iter().any(|x| x.daemon.state == SupervisorState::Driving));
+    let c = ls.cycle.counters();
+    assert_eq!(c.rejected(), 0, "{c:?}");
+    assert_eq!(ls.plant.counters().watchdog_trips, 0);
+    let over_bus = sim::summarize(&s, &as_run(ControllerKind::Clf, &samples));
+    let lockstep = sim::summarize(&s, &sim::run(&s, ControllerKind::Clf));
+    let ramp = over_bus.ramp_angle_deg.unwrap();
+    assert!((ramp - 4.0).abs() < 0.02, "{ramp}");
+    // The gap to the ideal lockstep simulation comes from the one-period
+    // command delay, encoder quantisation and the speed estimator.
+    let sim_rows = sim::run(&s, ControllerKind::Clf).rows;
+    let gap = samples.iter().zip(&sim_rows).map(|(a, b)| (a.plant.pos_m[0] - b.pos_m[0]).hypot(a.plant.pos_m[1] - b.pos_m[1])).fold(0.0, f64::max);
+    eprintln!("in-process closed loop: max xy gap to the lockstep simulation {gap:.4} m; RMS error {:.5} vs {:.5} rad/s", over_bus.rms_error_rad_s, lockstep.rms_error_rad_s);
+    assert!(gap < 0.02, "trajectory gap {gap} m");
+    for t in &over_bus.transitions {
+        let st = t.settling_time_s.unwrap_or_else(|| panic!("never settled after {} at {}", t.to, t.t_s));
+        assert!(st <= 0.8, "settling {st} s after {} at {} s", t.to, t.t_s);
+    }
+}
+
+/// A scenario text with the paper's chair on flat ground and `extra` TOML.
+fn flat(duration_s: f64, extra: &str) -> Scenario {
+    Scenario::parse(&format!("duration_s = {duration_s}\n{extra}")).unwrap()
+}
+
+fn drive_forward() -> Scenario {
+    flat(30.0, "[[joystick]]\nt_s = 0.1\nposition = \"N\"\n")
+}
+
+/// Runs until `pred` holds or `max` periods pass; returns the samples.
+fn until(ls: &mut Lockstep, max: usize, pred: impl Fn(&Sample) -> bool) -> Vec<Sample> {
+    let mut v = Vec::new();
+    for _ in 0..max {
+        let s = ls.step();
+        let done = pred(&s);
+        v.push(s);
+        if done {
+            break;
+        }
+    }
+    v
+}
+
+fn driving(ls: &mut Lockstep) {
+    let v = until(ls, 3000, |s| s.daemon.state == SupervisorState::Driving && s.plant.omega_rad_s[0] > 2.0);
+    assert!(v.last().unwrap().plant.omega_rad_s[0] > 2.0, "never got going");
+}
+
+#[test]
+fn feedback_loss_disables_within_one_cycle_of_its_timeout() {
+    let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    driving(&mut ls);
+    let t0 = ls.plant.time_s();
+    ls.plant.apply(epw_plant::Command::Fault { fault: epw_plant::FaultKind::DropFeedback { target: epw_plant::Target::FeedbackL }, duration_s: 1.0 }).unwrap();
+    let v = until(&mut ls, 100, |s| s.daemon.state == SupervisorState::Fault);
+    let last = v.last().unwrap();
+    assert_eq!((last.daemon.state, last.daemon.fault), (SupervisorState::Fault, FaultCode::FeedbackTimeout));
+    assert!(!last.daemon.enable && last.daemon.voltage_v == [0.0, 0.0]);
+    // Last feedback was sent in the period before t0; timeout 5 ms; one cycle of margin.
+    let dt_ms = (ls.plant.time_s() - t0) * 1e3;
+    assert!(dt_ms <= 5.0 + 1.0 + 1.0 + 1e-6, "took {dt_ms} ms");
+}
+
+#[test]
+fn joystick_loss_ramps_to_standstill_and_waits_for_neutral() {
+    let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    driving(&mut ls);
+    ls.plant.apply(epw_plant::Command::Fault { fault: epw_plant::FaultKind::StopJoystick, duration_s: 20.0 }).unwrap();
+    let v = until(&mut ls, 200, |s| s.daemon.state == SupervisorState::Stopping);
+    assert_eq!(v.last().unwrap().daemon.fault, FaultCode::JoystickTimeout);
+    assert!(v.len() as f64 <= 100.0 + 10.0 + 1.0, "stop began {} ms after the last frame", v.len());
+    let v = until(&mut ls, 10_000, |s| s.daemon.state != SupervisorState::Stopping);
+    // The references ramp down (not just the output): the voltage stays on
+    // while the speed falls smoothly, then the chair waits for neutral.
+    assert!(v[..v.len() - 1].iter().all(|s| s.daemon.enable));
+    let refs: Vec<f64> = v.iter().map(|s| s.daemon.reference.omega_rad_s[0]).collect();
+    // Jerk-limited: a reference still rising when the stop began turns over
+    // smoothly, then falls monotonically to zero.
+    let peak = refs.iter().enumerate().fold((0, f64::MIN), |(i, m), (j, &r)| if r > m { (j, r) } else { (i, m) }).0;
+    assert!(peak < 300, "the reference turns over within 0.3 s");
+    assert!(refs[peak..].windows(2).all(|w| w[1] <= w[0] + 1e-12), "then falls monotonically");
+    let decel_s = v.len() as f64 * 1e-3;
+    assert!(decel_s < 3.0, "standstill within the configured deceleration: {decel_s} s");
+    assert_eq!(v.last().unwrap().daemon.state, SupervisorState::WaitNeutral);
+    assert!(ls.plant.status().speed_rad_s[0].abs() < 0.05);
+}
+
+#[test]
+fn off_centre_joystick_at_power_up_never_drives() {
+    let s = flat(10.0, "[[joystick]]\nt_s = 0.0\nposition = \"N\"\n[[joystick]]\nt_s = 5.0\nposition = \"C\"\n[[joystick]]\nt_s = 6.0\nposition = \"N\"\n");
+    let mut ls = Lockstep::new(&s, cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    let v = ls.run(5000);
+    assert!(v.iter().all(|x| !x.daemon.enable && x.daemon.voltage_v == [0.0, 0.0]), "no voltage before neutral");
+    assert!(v.iter().all(|x| x.plant.omega_rad_s[0].abs() < 1e-9));
+    assert_eq!(v.last().unwrap().daemon.state, SupervisorState::WaitNeutral);
+    let v = ls.run(3000);
+    assert!(v.iter().any(|x| x.daemon.state == SupervisorState::Ready));
+    assert!(v.last().unwrap().plant.omega_rad_s[0] > 1.0, "drives once centred then pushed");
+}
+
+#[test]
+fn emergency_stop_stops_and_latches_until_reset_at_neutral() {
+    let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    driving(&mut ls);
+    ls.plant.apply(epw_plant::Command::Fault { fault: epw_plant::FaultKind::EmergencyStop, duration_s: 0.05 }).unwrap();
+    let v = until(&mut ls, 5, |s| s.daemon.state == SupervisorState::Stopping);
+    assert_eq!(v.last().unwrap().daemon.fault, FaultCode::EmergencyStop);
+    let v = until(&mut ls, 10_000, |s| s.daemon.state == SupervisorState::Fault);
+    assert_eq!(v.last().unwrap().daemon.fault, FaultCode::EmergencyStop);
+    // Latched: a reset off neutral is refused.
+    ls.timing.reset_request = true;
+    ls.run(50);
+    assert_eq!(ls.cycle.supervisor().state(), SupervisorState::Fault);
+    // At neutral it is accepted.
+    ls.plant.apply(epw_plant::Command::Joystick { x: 0.0, y: 0.0 }).unwrap();
+    ls.run(30);
+    ls.timing.reset_request = false;
+    assert!(matches!(ls.cycle.supervisor().state(), SupervisorState::Ready | SupervisorState::WaitNeutral));
+    // And the joystick's own reset button works the same way.
+    let mut ls2 = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    driving(&mut ls2);
+    ls2.plant.apply(epw_plant::Command::Fault { fault: epw_plant::FaultKind::EmergencyStop, duration_s: 0.05 }).unwrap();
+    until(&mut ls2, 10_000, |s| s.daemon.state == SupervisorState::Fault);
+    ls2.plant.apply(epw_plant::Command::Joystick { x: 0.0, y: 0.0 }).unwrap();
+    ls2.run(20);
+    ls2.plant.apply(epw_plant::Command::ResetButton { duration_ms: 50.0 }).unwrap();
+    ls2.run(30);
+    assert_eq!(ls2.cycle.supervisor().state(), SupervisorState::Ready);
+}
+
+#[test]
+fn shutdown_is_a_controlled_stop_ending_in_the_zero_command() {
+    let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    driving(&mut ls);
+    ls.timing.shutdown = true;
+    let v = until(&mut ls, 10_000, |s| s.daemon.action == epwd::supervisor::Action::Exit);
+    let last = v.last().unwrap();
+    assert_eq!(last.daemon.action, epwd::supervisor::Action::Exit);
+    assert!(!last.daemon.enable && last.daemon.voltage_v == [0.0, 0.0], "the last command is zero with Enable off");
+    assert!(v[..v.len() - 1].iter().all(|s| s.daemon.enable), "a controlled stop, powered until standstill");
+    assert!(ls.plant.status().speed_rad_s[0].abs() < 0.05);
+    // The drives applied the zero command.
+    ls.plant.step(&mut ls.plant_bus);
+    assert!(ls.plant.drives().iter().all(|d| !d.enabled && d.voltage_v == 0.0));
+}
+
+#[test]
+fn corrupt_frames_within_the_error_rate_keep_driving_and_beyond_it_fault() {
+    use epw_plant::{FaultKind, Target};
+    // One corrupted feedback frame in twenty (50/s) exceeds the 20/s leak;
+    // a short burst within the bucket is tolerated.
+    let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    driving(&mut ls);
+    ls.plant.apply(epw_plant::Command::Fault { fault: FaultKind::CorruptCrc { target: Target::Joystick }, duration_s: 0.05 }).unwrap();
+    ls.run(500);
+    assert_eq!(ls.cycle.supervisor().state(), SupervisorState::Driving, "5 bad joystick frames are within the budget");
+    assert_eq!(ls.cycle.counters().crc_errors, 5);
+    for (fault, counter) in [
+        (FaultKind::CorruptCrc { target: Target::FeedbackR }, "crc"),
+        (FaultKind::RepeatCounter { target: Target::FeedbackL }, "repeat"),
+        (FaultKind::SkipCounter { target: Target::FeedbackR, skip: 4 }, "jump"),
+        (FaultKind::WrongLength { target: Target::FeedbackL }, "length"),
+    ] {
+        let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
+        driving(&mut ls);
+        ls.plant.apply(epw_plant::Command::Fault { fault, duration_s: 1.0 }).unwrap();
+        let v = until(&mut ls, 2000, |s| s.daemon.state == SupervisorState::Fault);
+        let last = v.last().unwrap();
+        assert!(matches!(last.daemon.fault, FaultCode::E2eErrors | FaultCode::FeedbackTimeout), "{counter}: {:?}", last.daemon.fault);
+        let c = ls.cycle.counters();
+        let counted = match counter {
+            "crc" => c.crc_errors,
+            "repeat" => c.counter_repeated,
+            "jump" => c.counter_jumps,
+            _ => c.wrong_length,
+        };
+        assert!(counted > 0, "{counter} counted: {c:?}");
+    }
+}
+
+#[test]
+fn garbage_frames_are_counted_and_change_nothing() {
+    use can_bus::Received;
+    let s = drive_forward();
+    let mut clean = Lockstep::new(&s, cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    let mut dirty = Lockstep::new(&s, cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    let mut seed = 0x1234_5678_9abc_def0u64;
+    let mut rnd = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        seed
+    };
+    let consumed = [0x010u16, 0x110, 0x200, 0x201, 0x210];
+    let mut injected = 0;
+    for _ in 0..3000 {
+        for _ in 0..3 {
+            let r = rnd();
+            // Random identifiers (never a valid frame: consumed IDs get a bad CRC).
+            let id = (r & 0x7FF) as u16;
+            let len = ((r >> 11) % 9) as u8;
+            let mut data = (r >> 16).to_le_bytes();
+            for b in &mut data[len as usize..] {
+                *b = 0;
+            }
+            let mut f = can_proto::Frame { id, len, data };
+            if consumed.contains(&id) && can_proto::Message::decode(&f).is_ok() {
+                f.data[0] ^= 0xFF;
+            }
+            dirty.hub.broadcast(usize::MAX, Received::Frame(f));
+            injected += 1;
+        }
+        if rnd() % 50 == 0 {
+            dirty.hub.broadcast(usize::MAX, Received::Foreign);
+        }
+        let a = clean.step();
+        let b = dirty.step();
+        assert_eq!(a.daemon.voltage_v, b.daemon.voltage_v, "garbage changed the command at {} s", a.plant.t_s);
+        assert_eq!(a.daemon.state, b.daemon.state);
+    }
+    let c = dirty.cycle.counters();
+    assert!(c.ignored + c.wrong_length + c.crc_errors + c.foreign >= injected, "{c:?}");
+    assert_eq!(dirty.cycle.supervisor().state(), SupervisorState::Driving);
+}
