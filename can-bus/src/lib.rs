@@ -69,3 +69,6 @@ pub trait Bus {
     /// Queues a frame for sending without blocking.
     fn try_send(&mut self, frame: &Frame) -> Result<(), SendError>;
 }
+
+mod queue;
+pub use queue::QueueBus;

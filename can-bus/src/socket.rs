@@ -39,8 +39,11 @@ impl SocketCanBus {
         let socket = CanSocket::open(interface)?;
         socket.set_nonblocking(true)?;
         if !options.receive_ids.is_empty() {
-            let filters: Vec<CanFilter> =
-                options.receive_ids.iter().map(|&id| CanFilter::new(id as u32, libc::CAN_SFF_MASK | libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG)).collect();
+            let filters: Vec<CanFilter> = options
+                .receive_ids
+                .iter()
+                .map(|&id| CanFilter::new(id as u32, libc::CAN_SFF_MASK | libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG))
+                .collect();
             socket.set_filters(&filters)?;
         }
         if options.error_frames {

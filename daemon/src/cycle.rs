@@ -3,14 +3,16 @@
 //! heartbeat). Pure apart from the [`Bus`] it is handed: no clock (the
 //! caller passes `now_s`), no allocation, no lock, no formatting.
 
-use crate::control::{ClfConfig, ControlInput, Controller, ControllerKind, JoystickPosition, Measurement, ReferenceShaper, ShaperLimits, WheelReference};
+use crate::control::{
+    ClfConfig, ControlInput, Controller, ControllerKind, JoystickPosition, Measurement, ReferenceShaper, ShaperLimits, WheelReference,
+};
 use crate::supervisor::{Action, Supervisor, SupervisorConfig, SupervisorInput, Transition};
 use can_bus::{Bus, Received};
 use can_proto::defs::{self, Node};
 use can_proto::e2e::AliveCounter;
 use can_proto::{
-    AliveChecker, CounterCheck, DaemonStatus, DecodeError, EmergencyStop, FaultCode, Frame, Heartbeat, Inclinometer, Joystick, MotorFeedback,
-    NmtState, SupervisorState, VoltageCommand,
+    AliveChecker, CounterCheck, DaemonStatus, DecodeError, EmergencyStop, FaultCode, Frame, Heartbeat, Inclinometer, Joystick,
+    MotorFeedback, NmtState, SupervisorState, VoltageCommand,
 };
 use epw_model::Params;
 use serde::{Deserialize, Serialize};
@@ -353,7 +355,14 @@ impl ScanCycle {
     /// Replaces the parameters that are safe to change at standstill
     /// (controller, shaping, supervisor limits). Returns false, changing
     /// nothing, when the chair is not at standstill.
-    pub fn apply_at_standstill(&mut self, params: Params, shaping: ShaperLimits, clf: ClfConfig, supervisor: SupervisorConfig, controller: ControllerKind) -> bool {
+    pub fn apply_at_standstill(
+        &mut self,
+        params: Params,
+        shaping: ShaperLimits,
+        clf: ClfConfig,
+        supervisor: SupervisorConfig,
+        controller: ControllerKind,
+    ) -> bool {
         if !self.supervisor.at_standstill() || !self.shaper.at_rest() {
             return false;
         }

@@ -10,5 +10,7 @@
 pub mod control;
 pub mod cycle;
 pub mod decode;
+pub mod rt;
+pub mod service;
 pub mod sim;
 pub mod supervisor;

@@ -3,6 +3,7 @@
 use anyhow::Result;
 use clap::{Parser, Subcommand, ValueEnum};
 use epwd::control::ControllerKind;
+use epwd::service::{self, DaemonConfig, Request};
 use epwd::sim::{self, Scenario};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -24,6 +25,35 @@ enum Which {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run the drive controller on a CAN interface (the systemd service).
+    Run {
+        /// The configuration file.
+        #[arg(long, default_value = "/etc/epwd/epwd.toml")]
+        config: PathBuf,
+        /// Override `can.interface`.
+        #[arg(long)]
+        interface: Option<String>,
+        /// Override `service.status_socket`.
+        #[arg(long)]
+        status_socket: Option<PathBuf>,
+    },
+    /// Validate a configuration file and print the effective configuration.
+    CheckConfig {
+        /// The configuration file.
+        file: PathBuf,
+    },
+    /// Ask a running epwd for its state, faults, counters and timing.
+    Status {
+        /// The status socket.
+        #[arg(long, default_value = "/run/epwd/epwd.sock")]
+        socket: PathBuf,
+    },
+    /// Ask a running epwd to clear a latched fault (joystick at neutral).
+    Reset {
+        /// The status socket.
+        #[arg(long, default_value = "/run/epwd/epwd.sock")]
+        socket: PathBuf,
+    },
     /// Run a scenario against the model plant in simulated time and write
     /// CSV traces, summary.json and the paper's figures.
     Simulate {
@@ -60,6 +90,23 @@ const EXIT_BAD_INPUT: u8 = 2;
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
+        Command::Run { config, interface, status_socket } => run_daemon(&config, interface, status_socket),
+        Command::CheckConfig { file } => match DaemonConfig::load(Some(&file)) {
+            Ok(c) => {
+                println!("# {}: valid. Effective configuration (file, then EPWD_ environment):", file.display());
+                match toml::to_string_pretty(&c) {
+                    Ok(t) => print!("{t}"),
+                    Err(e) => eprintln!("error: cannot print the configuration: {e}"),
+                }
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(EXIT_BAD_INPUT)
+            }
+        },
+        Command::Status { socket } => ask(&socket, "status"),
+        Command::Reset { socket } => ask(&socket, "reset"),
         Command::Decode { file, csv, quiet } => match epwd::decode::run(&file, csv.as_deref(), quiet) {
             Ok(stats) => {
                 if stats.has_errors() {
@@ -114,5 +161,95 @@ fn simulate(scenario: &Scenario, which: Which, out: &std::path::Path) -> Result<
         report.output_wall_s * 1e3,
         out.display()
     );
+    Ok(())
+}
+
+fn ask(socket: &std::path::Path, command: &str) -> ExitCode {
+    match service::query(socket, command) {
+        Ok(v) => {
+            println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+            if v.get("error").is_some() { ExitCode::FAILURE } else { ExitCode::SUCCESS }
+        }
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run_daemon(config: &std::path::Path, interface: Option<String>, status_socket: Option<PathBuf>) -> ExitCode {
+    let mut cfg = match DaemonConfig::load(Some(config)) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(EXIT_BAD_INPUT);
+        }
+    };
+    if let Some(i) = interface {
+        cfg.can.interface = i;
+    }
+    if let Some(s) = status_socket {
+        cfg.service.status_socket = s;
+    }
+    if let Err((k, why)) = cfg.validate() {
+        eprintln!("error: `{k}`: {why}");
+        return ExitCode::from(EXIT_BAD_INPUT);
+    }
+    service::init_logging(&cfg.service.log);
+    let consumed = vec![
+        can_proto::defs::EMERGENCY_STOP.id,
+        can_proto::defs::JOYSTICK.id,
+        can_proto::defs::MOTOR_FEEDBACK_R.id,
+        can_proto::defs::MOTOR_FEEDBACK_L.id,
+        can_proto::defs::INCLINOMETER.id,
+    ];
+    let bus = match can_bus::SocketCanBus::open(&cfg.can.interface, &can_bus::SocketOptions { receive_ids: consumed, error_frames: true }) {
+        Ok(b) => b,
+        Err(e) => {
+            tracing::error!("cannot open CAN interface {}: {e}", cfg.can.interface);
+            eprintln!("error: cannot open CAN interface {}: {e}", cfg.can.interface);
+            return ExitCode::FAILURE;
+        }
+    };
+    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: cannot start the runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let path = config.to_path_buf();
+    let result = rt.block_on(async move {
+        let (tx, rx) = tokio::sync::mpsc::channel(8);
+        spawn_signals(tx)?;
+        service::run(cfg, Some(path), bus, rx).await
+    });
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn spawn_signals(tx: tokio::sync::mpsc::Sender<Request>) -> Result<()> {
+    use tokio::signal::unix::{SignalKind, signal};
+    let mut term = signal(SignalKind::terminate())?;
+    let mut int = signal(SignalKind::interrupt())?;
+    let mut hup = signal(SignalKind::hangup())?;
+    tokio::spawn(async move {
+        loop {
+            let req = tokio::select! {
+                _ = term.recv() => Request::Shutdown,
+                _ = int.recv() => Request::Shutdown,
+                _ = hup.recv() => Request::Reload,
+            };
+            if tx.send(req).await.is_err() {
+                break;
+            }
+        }
+    });
     Ok(())
 }

@@ -542,7 +542,8 @@ mod tests {
 
     #[test]
     fn other_faults() {
-        let cases: [(fn(&mut SupervisorInput), FaultCode); 6] = [
+        type Case = (fn(&mut SupervisorInput), FaultCode);
+        let cases: [Case; 6] = [
             (|i| i.drive_fault = Some(FaultCode::UnderVoltage), FaultCode::UnderVoltage),
             (|i| i.bus_off = true, FaultCode::BusOff),
             (|i| i.error_passive = true, FaultCode::ErrorPassive),

@@ -58,5 +58,4 @@ mod tests {
             assert!(JoystickPosition::named(n).is_some());
         }
     }
-
 }

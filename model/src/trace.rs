@@ -96,4 +96,3 @@ pub fn write_row(w: &mut impl Write, r: &Row) -> io::Result<()> {
     }
     Ok(())
 }
-

@@ -572,7 +572,8 @@ impl Emulator {
                 }
             }
         }
-        let flood_rate = self.faults_now(t).filter_map(|k| if let FaultKind::Flood { rate_hz } = k { Some(rate_hz) } else { None }).fold(0.0, f64::max);
+        let flood_rate =
+            self.faults_now(t).filter_map(|k| if let FaultKind::Flood { rate_hz } = k { Some(rate_hz) } else { None }).fold(0.0, f64::max);
         if flood_rate > 0.0 {
             self.flood_credit += flood_rate * period;
             while self.flood_credit >= 1.0 {

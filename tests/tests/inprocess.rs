@@ -2,12 +2,12 @@
 //! in-memory bus: the whole loop (frames, E2E, watchdogs, supervisor,
 //! controller, chassis) without a kernel. Deterministic.
 
+use can_proto::{FaultCode, SupervisorState};
+use epw_plant::PlantConfig;
 use epw_tests::{Lockstep, Sample};
 use epwd::control::ControllerKind;
 use epwd::cycle::CycleConfig;
 use epwd::sim::{self, Scenario, SimRun};
-use epw_plant::PlantConfig;
-use can_proto::{FaultCode, SupervisorState};
 use std::path::PathBuf;
 
 fn scenario(name: &str) -> Scenario {
@@ -43,8 +43,15 @@ fn paper_scenario_closed_loop_over_the_bus_matches_the_lockstep_simulation() {
     // The gap to the ideal lockstep simulation comes from the one-period
     // command delay, encoder quantisation and the speed estimator.
     let sim_rows = sim::run(&s, ControllerKind::Clf).rows;
-    let gap = samples.iter().zip(&sim_rows).map(|(a, b)| (a.plant.pos_m[0] - b.pos_m[0]).hypot(a.plant.pos_m[1] - b.pos_m[1])).fold(0.0, f64::max);
-    eprintln!("in-process closed loop: max xy gap to the lockstep simulation {gap:.4} m; RMS error {:.5} vs {:.5} rad/s", over_bus.rms_error_rad_s, lockstep.rms_error_rad_s);
+    let gap = samples
+        .iter()
+        .zip(&sim_rows)
+        .map(|(a, b)| (a.plant.pos_m[0] - b.pos_m[0]).hypot(a.plant.pos_m[1] - b.pos_m[1]))
+        .fold(0.0, f64::max);
+    eprintln!(
+        "in-process closed loop: max xy gap to the lockstep simulation {gap:.4} m; RMS error {:.5} vs {:.5} rad/s",
+        over_bus.rms_error_rad_s, lockstep.rms_error_rad_s
+    );
     assert!(gap < 0.02, "trajectory gap {gap} m");
     for t in &over_bus.transitions {
         let st = t.settling_time_s.unwrap_or_else(|| panic!("never settled after {} at {}", t.to, t.t_s));
@@ -85,7 +92,12 @@ fn feedback_loss_disables_within_one_cycle_of_its_timeout() {
     let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
     driving(&mut ls);
     let t0 = ls.plant.time_s();
-    ls.plant.apply(epw_plant::Command::Fault { fault: epw_plant::FaultKind::DropFeedback { target: epw_plant::Target::FeedbackL }, duration_s: 1.0 }).unwrap();
+    ls.plant
+        .apply(epw_plant::Command::Fault {
+            fault: epw_plant::FaultKind::DropFeedback { target: epw_plant::Target::FeedbackL },
+            duration_s: 1.0,
+        })
+        .unwrap();
     let v = until(&mut ls, 100, |s| s.daemon.state == SupervisorState::Fault);
     let last = v.last().unwrap();
     assert_eq!((last.daemon.state, last.daemon.fault), (SupervisorState::Fault, FaultCode::FeedbackTimeout));
@@ -121,7 +133,10 @@ fn joystick_loss_ramps_to_standstill_and_waits_for_neutral() {
 
 #[test]
 fn off_centre_joystick_at_power_up_never_drives() {
-    let s = flat(10.0, "[[joystick]]\nt_s = 0.0\nposition = \"N\"\n[[joystick]]\nt_s = 5.0\nposition = \"C\"\n[[joystick]]\nt_s = 6.0\nposition = \"N\"\n");
+    let s = flat(
+        10.0,
+        "[[joystick]]\nt_s = 0.0\nposition = \"N\"\n[[joystick]]\nt_s = 5.0\nposition = \"C\"\n[[joystick]]\nt_s = 6.0\nposition = \"N\"\n",
+    );
     let mut ls = Lockstep::new(&s, cfg(ControllerKind::ClfObserver), PlantConfig::default());
     let v = ls.run(5000);
     assert!(v.iter().all(|x| !x.daemon.enable && x.daemon.voltage_v == [0.0, 0.0]), "no voltage before neutral");

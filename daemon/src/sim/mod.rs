@@ -8,8 +8,8 @@ pub mod plots;
 pub mod runner;
 pub mod scenario;
 
-pub use metrics::{ControllerSummary, summarize};
 pub use epw_model::trace::Row;
+pub use metrics::{ControllerSummary, summarize};
 pub use runner::{SimRun, run};
 pub use scenario::{Motor, Scenario, ScenarioError};
 

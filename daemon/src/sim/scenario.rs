@@ -32,7 +32,11 @@ impl DerefMut for Scenario {
 
 /// Reads a file, naming it in any error.
 pub fn read_file(path: &Path) -> Result<String, ScenarioError> {
-    std::fs::read_to_string(path).map_err(|e| ScenarioError { file: Some(path.to_path_buf()), key: String::new(), reason: format!("cannot read: {e}") })
+    std::fs::read_to_string(path).map_err(|e| ScenarioError {
+        file: Some(path.to_path_buf()),
+        key: String::new(),
+        reason: format!("cannot read: {e}"),
+    })
 }
 
 impl Scenario {

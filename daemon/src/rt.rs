@@ -1,0 +1,489 @@
+//! The real-time side: the scan cycle paced on absolute deadlines
+//! (`clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`, so lateness never
+//! accumulates into drift), its timing histograms, the real-time set-up
+//! (SCHED_FIFO, mlockall, pre-faulted stack, CPU affinity), and the
+//! lock-free structures it shares with the service threads: a triple buffer
+//! for snapshots out, a bounded queue for events out, atomics and a bounded
+//! queue for requests in. Nothing here allocates, locks or formats once the
+//! loop runs.
+
+use crate::control::{ClfConfig, ControllerKind, ShaperLimits};
+use crate::cycle::{Counters, ScanCycle, TimingInput};
+use crate::supervisor::{Action, SupervisorConfig, Transition};
+use can_bus::Bus;
+use can_proto::{FaultCode, SupervisorState};
+use crossbeam_queue::ArrayQueue;
+use epw_model::Params;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+/// Buckets of the timing histograms: 1 µs wide up to 512 µs, then 64 µs wide
+/// up to about 33 ms; the last bucket holds everything beyond.
+pub const BUCKETS: usize = 1024;
+
+/// A fixed-size histogram of durations in µs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Histogram {
+    /// Counts per bucket.
+    pub counts: [u64; BUCKETS],
+    /// Samples.
+    pub total: u64,
+    /// The largest sample, µs.
+    pub max_us: f64,
+}
+
+impl Default for Histogram {
+    fn default() -> Self {
+        Histogram { counts: [0; BUCKETS], total: 0, max_us: 0.0 }
+    }
+}
+
+impl Histogram {
+    fn bucket(us: f64) -> usize {
+        let us = us.max(0.0);
+        if us < 512.0 { us as usize } else { (512 + ((us - 512.0) / 64.0) as usize).min(BUCKETS - 1) }
+    }
+
+    fn bucket_upper_us(i: usize) -> f64 {
+        if i < 512 { (i + 1) as f64 } else { 512.0 + 64.0 * (i - 511) as f64 }
+    }
+
+    /// Records a sample.
+    #[inline]
+    pub fn record(&mut self, us: f64) {
+        self.counts[Self::bucket(us)] += 1;
+        self.total += 1;
+        if us > self.max_us {
+            self.max_us = us;
+        }
+    }
+
+    /// The `q` quantile (0–1), µs, as its bucket's upper edge (never more
+    /// than the maximum seen).
+    pub fn quantile_us(&self, q: f64) -> f64 {
+        if self.total == 0 {
+            return 0.0;
+        }
+        let rank = ((q * self.total as f64).ceil() as u64).clamp(1, self.total);
+        let mut seen = 0;
+        for (i, &c) in self.counts.iter().enumerate() {
+            seen += c;
+            if seen >= rank {
+                return Self::bucket_upper_us(i).min(self.max_us.max(0.0));
+            }
+        }
+        self.max_us
+    }
+
+    /// p50, p99, p99.9 and max, µs.
+    pub fn summary(&self) -> HistogramSummary {
+        HistogramSummary {
+            samples: self.total,
+            p50_us: self.quantile_us(0.5),
+            p99_us: self.quantile_us(0.99),
+            p999_us: self.quantile_us(0.999),
+            max_us: self.max_us,
+        }
+    }
+}
+
+/// A histogram's figures.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct HistogramSummary {
+    /// Samples.
+    pub samples: u64,
+    /// Median, µs.
+    pub p50_us: f64,
+    /// 99th percentile, µs.
+    pub p99_us: f64,
+    /// 99.9th percentile, µs.
+    pub p999_us: f64,
+    /// Maximum, µs.
+    pub max_us: f64,
+}
+
+/// What the loop publishes for the rest of the daemon (every 10 ms).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Snapshot {
+    /// Seconds since the loop started.
+    pub t_s: f64,
+    /// Supervisor state.
+    pub state: SupervisorState,
+    /// Active or latched fault.
+    pub fault: FaultCode,
+    /// How often each fault code was raised.
+    pub fault_counts: [u32; 15],
+    /// Frame and error counters.
+    pub counters: Counters,
+    /// The E2E error bucket's level.
+    pub e2e_bucket: f64,
+    /// Wake-up latency against the deadline.
+    pub latency: Histogram,
+    /// Execution time of the cycle's work.
+    pub exec: Histogram,
+    /// Overruns since start.
+    pub overruns: u64,
+    /// Consecutive overruns now.
+    pub overrun_streak: u32,
+    /// The last voltage command `[R, L]`, V, and Enable.
+    pub voltage_v: [f64; 2],
+    /// Enable sent.
+    pub enable: bool,
+    /// Measured wheel speeds, rad/s.
+    pub omega_rad_s: [f64; 2],
+    /// References, rad/s.
+    pub reference_rad_s: [f64; 2],
+    /// Events dropped because the event queue was full.
+    pub events_dropped: u64,
+    /// Parameters waiting for standstill to be applied.
+    pub reload_pending: bool,
+}
+
+impl Default for Snapshot {
+    fn default() -> Self {
+        Snapshot {
+            t_s: 0.0,
+            state: SupervisorState::Init,
+            fault: FaultCode::None,
+            fault_counts: [0; 15],
+            counters: Counters::default(),
+            e2e_bucket: 0.0,
+            latency: Histogram::default(),
+            exec: Histogram::default(),
+            overruns: 0,
+            overrun_streak: 0,
+            voltage_v: [0.0; 2],
+            enable: false,
+            omega_rad_s: [0.0; 2],
+            reference_rad_s: [0.0; 2],
+            events_dropped: 0,
+            reload_pending: false,
+        }
+    }
+}
+
+/// An event from the loop, for the log.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Event {
+    /// The supervisor changed state.
+    Transition {
+        /// When, s since start.
+        t_s: f64,
+        /// What.
+        transition: Transition,
+    },
+    /// A cycle overran its period.
+    Overrun {
+        /// When, s since start.
+        t_s: f64,
+        /// How long the cycle's work took, µs.
+        exec_us: f64,
+    },
+    /// Reloaded parameters were applied at standstill.
+    ReloadApplied {
+        /// When, s since start.
+        t_s: f64,
+    },
+}
+
+/// Parameters that may change at standstill (SIGHUP).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reload {
+    /// The chair.
+    pub params: Params,
+    /// Reference shaping.
+    pub shaping: ShaperLimits,
+    /// CLF tuning.
+    pub clf: ClfConfig,
+    /// Supervisor limits.
+    pub supervisor: SupervisorConfig,
+    /// The control law.
+    pub controller: ControllerKind,
+}
+
+/// What the loop and the service threads share. Lock-free throughout.
+pub struct RtShared {
+    /// Set by the service: bring the chair to a controlled stop and exit.
+    pub shutdown: AtomicBool,
+    /// Set by the service: a reset request (cleared by the loop).
+    pub reset: AtomicBool,
+    /// Cycles completed (the watchdog's proof of life).
+    pub cycles: AtomicU64,
+    /// Current consecutive overruns.
+    pub overrun_streak: AtomicU64,
+    /// Set by the loop when it has ended.
+    pub exited: AtomicBool,
+    /// Events out.
+    pub events: ArrayQueue<Event>,
+    /// Reloads in.
+    pub reloads: ArrayQueue<Reload>,
+}
+
+impl RtShared {
+    /// Shared state with room for `events` events.
+    pub fn new(events: usize) -> Arc<RtShared> {
+        Arc::new(RtShared {
+            shutdown: AtomicBool::new(false),
+            reset: AtomicBool::new(false),
+            cycles: AtomicU64::new(0),
+            overrun_streak: AtomicU64::new(0),
+            exited: AtomicBool::new(false),
+            events: ArrayQueue::new(events),
+            reloads: ArrayQueue::new(4),
+        })
+    }
+}
+
+/// A monotonic clock reading, ns.
+#[inline]
+pub fn monotonic_ns() -> i64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes into the timespec we own.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec * 1_000_000_000 + ts.tv_nsec
+}
+
+/// Sleeps until the absolute monotonic time `deadline_ns`.
+#[inline]
+pub fn sleep_until_ns(deadline_ns: i64) {
+    let ts = libc::timespec { tv_sec: deadline_ns / 1_000_000_000, tv_nsec: deadline_ns % 1_000_000_000 };
+    loop {
+        // SAFETY: a plain absolute sleep on a timespec we own.
+        let r = unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
+        if r != libc::EINTR {
+            return;
+        }
+    }
+}
+
+/// Real-time set-up requested.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RtConfig {
+    /// SCHED_FIFO priority (1–99); 0 keeps the normal scheduler.
+    pub priority: u8,
+    /// Pin the cycle thread to this CPU (`-1`: no pinning).
+    pub cpu: i32,
+    /// Lock all memory (mlockall) and pre-fault the stack.
+    pub lock_memory: bool,
+    /// Refuse to start when any of the above is refused.
+    pub require_realtime: bool,
+}
+
+impl Default for RtConfig {
+    fn default() -> Self {
+        RtConfig { priority: 80, cpu: -1, lock_memory: true, require_realtime: false }
+    }
+}
+
+impl RtConfig {
+    /// Checks every field; returns the key and why.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        if self.priority > 99 {
+            return Err(("priority", format!("must be in [0, 99] (got {})", self.priority)));
+        }
+        if self.cpu < -1 || self.cpu > 1023 {
+            return Err(("cpu", format!("must be -1 or a CPU number (got {})", self.cpu)));
+        }
+        Ok(())
+    }
+}
+
+/// What the set-up achieved: one line each for what was refused.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct RtReport {
+    /// SCHED_FIFO is in force.
+    pub fifo: bool,
+    /// Memory is locked.
+    pub memory_locked: bool,
+    /// The thread is pinned.
+    pub pinned: bool,
+    /// What was refused and why.
+    pub refused: Vec<String>,
+}
+
+#[inline(never)]
+fn prefault_stack() {
+    let mut buf = [0u8; 256 * 1024];
+    for i in (0..buf.len()).step_by(4096) {
+        // SAFETY: a volatile write into our own stack buffer, to fault it in.
+        unsafe { std::ptr::write_volatile(&mut buf[i], 1) };
+    }
+    std::hint::black_box(&buf);
+}
+
+/// Applies the real-time set-up to the calling thread.
+pub fn setup_realtime(cfg: &RtConfig) -> RtReport {
+    let mut rep = RtReport::default();
+    if cfg.lock_memory {
+        // SAFETY: mlockall has no memory-safety preconditions.
+        let r = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+        if r == 0 {
+            rep.memory_locked = true;
+        } else {
+            rep.refused
+                .push(format!("mlockall refused: {} (raise LimitMEMLOCK or run with CAP_IPC_LOCK)", std::io::Error::last_os_error()));
+        }
+        prefault_stack();
+    }
+    if cfg.cpu >= 0 {
+        // SAFETY: a zeroed cpu_set_t with one bit set, passed by pointer with its size.
+        let r = unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cfg.cpu as usize, &mut set);
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+        };
+        if r == 0 {
+            rep.pinned = true;
+        } else {
+            rep.refused.push(format!("CPU affinity {} refused: {}", cfg.cpu, std::io::Error::last_os_error()));
+        }
+    }
+    if cfg.priority > 0 {
+        use thread_priority::{RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy};
+        let value = ThreadPriorityValue::try_from(cfg.priority).map(ThreadPriority::Crossplatform);
+        let result = match value {
+            Ok(p) => thread_priority::set_thread_priority_and_policy(
+                thread_priority::thread_native_id(),
+                p,
+                ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+            )
+            .map_err(|e| format!("{e:?}")),
+            Err(e) => Err(e.to_string()),
+        };
+        match result {
+            Ok(()) => rep.fifo = true,
+            Err(e) => rep.refused.push(format!(
+                "SCHED_FIFO priority {} refused ({e}): no privilege or an RT group limit (LimitRTPRIO, CAP_SYS_NICE, /proc/sys/kernel/sched_rt_runtime_us)",
+                cfg.priority
+            )),
+        }
+    }
+    rep
+}
+
+/// Runs the scan cycle every `period_ns` until the supervisor says Exit.
+/// Publishes a snapshot every 10 ms into `snapshot`.
+pub fn run_loop<B: Bus>(
+    cycle: &mut ScanCycle,
+    bus: &mut B,
+    shared: &RtShared,
+    snapshot: &mut triple_buffer::Input<Snapshot>,
+    period_ns: i64,
+) {
+    let start = monotonic_ns();
+    let mut deadline = start + period_ns;
+    let mut latency = Histogram::default();
+    let mut exec = Histogram::default();
+    let mut overruns = 0u64;
+    let mut streak = 0u32;
+    let mut worst_since_status = 0.0f64;
+    let mut overruns_since_status = 0u32;
+    let mut events_dropped = 0u64;
+    let mut pending: Option<Reload> = None;
+    let publish_every = (10_000_000 / period_ns).max(1) as u64;
+    let mut n = 0u64;
+    loop {
+        sleep_until_ns(deadline);
+        let wake = monotonic_ns();
+        let late_us = (wake - deadline) as f64 * 1e-3;
+        latency.record(late_us);
+        worst_since_status = worst_since_status.max(late_us);
+        if let Some(r) = shared.reloads.pop() {
+            pending = Some(r);
+        }
+        if let Some(r) = pending
+            && cycle.apply_at_standstill(r.params, r.shaping, r.clf, r.supervisor, r.controller)
+        {
+            pending = None;
+            if shared.events.push(Event::ReloadApplied { t_s: (wake - start) as f64 * 1e-9 }).is_err() {
+                events_dropped += 1;
+            }
+        }
+        let timing = TimingInput {
+            overrun_streak: streak,
+            worst_latency_us: worst_since_status,
+            overruns_since_status,
+            reset_request: shared.reset.swap(false, Ordering::AcqRel),
+            shutdown: shared.shutdown.load(Ordering::Acquire),
+        };
+        let now_s = (wake - start) as f64 * 1e-9;
+        let out = cycle.step(bus, now_s, timing);
+        if out.status_sent {
+            worst_since_status = 0.0;
+            overruns_since_status = 0;
+        }
+        if let Some(t) = out.transition
+            && shared.events.push(Event::Transition { t_s: now_s, transition: t }).is_err()
+        {
+            events_dropped += 1;
+        }
+        let end = monotonic_ns();
+        let exec_us = (end - wake) as f64 * 1e-3;
+        exec.record(exec_us);
+        deadline += period_ns;
+        if end > deadline {
+            overruns += 1;
+            overruns_since_status = overruns_since_status.saturating_add(1);
+            streak = streak.saturating_add(1);
+            if shared.events.push(Event::Overrun { t_s: now_s, exec_us }).is_err() {
+                events_dropped += 1;
+            }
+            // Skip the deadlines already missed; never run cycles back to back.
+            let missed = (end - deadline) / period_ns + 1;
+            deadline += missed * period_ns;
+        } else {
+            streak = 0;
+        }
+        shared.overrun_streak.store(streak as u64, Ordering::Release);
+        shared.cycles.fetch_add(1, Ordering::AcqRel);
+        n += 1;
+        let exiting = out.action == Action::Exit;
+        if n % publish_every == 0 || exiting {
+            let s = snapshot.input_buffer_mut();
+            s.t_s = now_s;
+            s.state = out.state;
+            s.fault = out.fault;
+            s.fault_counts = cycle.supervisor().fault_counts;
+            s.counters = *cycle.counters();
+            s.e2e_bucket = cycle.supervisor().e2e_bucket();
+            s.latency = latency;
+            s.exec = exec;
+            s.overruns = overruns;
+            s.overrun_streak = streak;
+            s.voltage_v = out.voltage_v;
+            s.enable = out.enable;
+            s.omega_rad_s = out.measurement.omega_rad_s;
+            s.reference_rad_s = out.reference.omega_rad_s;
+            s.events_dropped = events_dropped;
+            s.reload_pending = pending.is_some();
+            snapshot.publish();
+        }
+        if exiting {
+            break;
+        }
+    }
+    shared.exited.store(true, Ordering::Release);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn histogram_quantiles() {
+        let mut h = Histogram::default();
+        for us in 1..=1000 {
+            h.record(us as f64 - 0.5);
+        }
+        let s = h.summary();
+        assert_eq!(s.samples, 1000);
+        assert!((s.p50_us - 500.0).abs() <= 1.0, "{s:?}");
+        assert!((s.p99_us - 990.0).abs() <= 64.0, "{s:?}");
+        assert_eq!(s.max_us, 999.5);
+        h.record(1e9);
+        assert_eq!(h.counts[BUCKETS - 1], 1);
+        assert_eq!(Histogram::default().quantile_us(0.5), 0.0);
+    }
+}

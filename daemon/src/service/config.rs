@@ -1,0 +1,181 @@
+//! The daemon's configuration: a TOML file, then `EPWD_` environment
+//! overrides (`EPWD_CAN__INTERFACE=can1`, `EPWD_CYCLE__PERIOD_MS=2`), through
+//! the `config` crate. Every field has its unit in its name, a default (Table
+//! 1 and the simulator's), a range, and unknown keys are refused.
+
+use crate::control::{ClfConfig, ShaperLimits};
+use crate::cycle::CycleConfig;
+use crate::rt::RtConfig;
+use crate::supervisor::SupervisorConfig;
+use epw_model::Params;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The CAN interface.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CanConfig {
+    /// Interface name, e.g. `can0` or `vcan0`.
+    pub interface: String,
+}
+
+impl Default for CanConfig {
+    fn default() -> Self {
+        CanConfig { interface: "can0".into() }
+    }
+}
+
+/// The non-real-time side.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServiceConfig {
+    /// The status socket (owner-only), for `epwd status` and `epwd reset`.
+    pub status_socket: PathBuf,
+    /// Where logs go: `auto` (journald under systemd, else stderr), `journald`, `stderr`.
+    pub log: String,
+    /// How long SIGTERM may take before the daemon gives up waiting, s (on
+    /// top of the supervisor's stop timeout).
+    pub shutdown_grace_s: f64,
+}
+
+impl Default for ServiceConfig {
+    fn default() -> Self {
+        ServiceConfig { status_socket: "/run/epwd/epwd.sock".into(), log: "auto".into(), shutdown_grace_s: 2.0 }
+    }
+}
+
+/// Everything `epwd run` reads.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct DaemonConfig {
+    /// The bus.
+    pub can: CanConfig,
+    /// The scan cycle.
+    pub cycle: CycleConfig,
+    /// Real-time set-up.
+    pub realtime: RtConfig,
+    /// Supervisor limits and timeouts.
+    pub supervisor: SupervisorConfig,
+    /// The wheelchair (Table 1 unless overridden).
+    pub params: Params,
+    /// Reference shaping.
+    pub shaping: ShaperLimits,
+    /// CLF tuning.
+    pub clf: ClfConfig,
+    /// The service.
+    pub service: ServiceConfig,
+}
+
+/// A configuration that was refused: where, which key, why.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{source_name}: {}{reason}", if key.is_empty() { String::new() } else { format!("`{key}`: ") })]
+pub struct ConfigError {
+    /// The file, or `environment`.
+    pub source_name: String,
+    /// The key.
+    pub key: String,
+    /// Why.
+    pub reason: String,
+}
+
+impl DaemonConfig {
+    /// Checks every section.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let pre = |s: &str, r: Result<(), (&'static str, String)>| r.map_err(|(k, why)| (format!("{s}.{k}"), why));
+        if self.can.interface.is_empty() || self.can.interface.len() > 15 {
+            return Err(("can.interface".into(), format!("must be 1 to 15 characters (got {:?})", self.can.interface)));
+        }
+        pre("cycle", self.cycle.validate())?;
+        pre("realtime", self.realtime.validate())?;
+        pre("supervisor", self.supervisor.validate())?;
+        self.params.validate().map_err(|e| (format!("params.{}", e.key), e.reason))?;
+        pre("shaping", self.shaping.validate())?;
+        pre("clf", self.clf.validate())?;
+        if !["auto", "journald", "stderr"].contains(&self.service.log.as_str()) {
+            return Err(("service.log".into(), format!("must be auto, journald or stderr (got {:?})", self.service.log)));
+        }
+        let g = self.service.shutdown_grace_s;
+        if !(g.is_finite() && (0.0..=60.0).contains(&g)) {
+            return Err(("service.shutdown_grace_s".into(), format!("must be in [0, 60] s (got {g})")));
+        }
+        if self.supervisor.feedback_timeout_ms < self.cycle.period_ms {
+            return Err(("supervisor.feedback_timeout_ms".into(), format!("must be at least one period ({} ms)", self.cycle.period_ms)));
+        }
+        Ok(())
+    }
+
+    /// Loads `file` (if any), then the `EPWD_` environment, and checks it.
+    pub fn load(file: Option<&Path>) -> Result<DaemonConfig, ConfigError> {
+        Self::load_with_env(file, None)
+    }
+
+    /// As [`DaemonConfig::load`], with the environment given (for tests).
+    pub fn load_with_env(file: Option<&Path>, env: Option<std::collections::HashMap<String, String>>) -> Result<DaemonConfig, ConfigError> {
+        let name = file.map(|f| f.display().to_string()).unwrap_or_else(|| "defaults".into());
+        let mut b = config::Config::builder();
+        if let Some(f) = file {
+            if !f.exists() {
+                return Err(ConfigError { source_name: name, key: String::new(), reason: "no such file".into() });
+            }
+            b = b.add_source(config::File::from(f).format(config::FileFormat::Toml));
+        }
+        let mut env_src = config::Environment::with_prefix("EPWD").prefix_separator("_").separator("__").try_parsing(true);
+        if let Some(e) = env {
+            env_src = env_src.source(Some(e.into_iter().collect()));
+        }
+        b = b.add_source(env_src);
+        let built = b.build().map_err(|e| ConfigError { source_name: name.clone(), key: String::new(), reason: e.to_string() })?;
+        let cfg: DaemonConfig = built.try_deserialize().map_err(|e| {
+            let msg = e.to_string();
+            // config reports `unknown field `x`` with the path in the message.
+            ConfigError { source_name: name.clone(), key: String::new(), reason: msg }
+        })?;
+        cfg.validate().map_err(|(key, reason)| ConfigError { source_name: name, key, reason })?;
+        Ok(cfg)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::HashMap;
+
+    fn write(text: &str) -> PathBuf {
+        let p = std::env::temp_dir().join(format!("epwd-cfg-{}-{}.toml", std::process::id(), text.len()));
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    #[test]
+    fn defaults_are_table_1_and_valid() {
+        let c = DaemonConfig::load_with_env(None, Some(HashMap::new())).unwrap();
+        assert_eq!(c.params, Params::TABLE_1);
+        assert_eq!(c.cycle.period_ms, 1.0);
+        assert_eq!(c.supervisor.feedback_timeout_ms, 5.0);
+    }
+
+    #[test]
+    fn file_then_environment() {
+        let p = write("[can]\ninterface = \"vcan0\"\n[cycle]\nperiod_ms = 2.0\n");
+        let env = HashMap::from([("EPWD_CYCLE__PERIOD_MS".to_string(), "4".to_string())]);
+        let c = DaemonConfig::load_with_env(Some(&p), Some(env)).unwrap();
+        assert_eq!(c.can.interface, "vcan0");
+        assert_eq!(c.cycle.period_ms, 4.0);
+    }
+
+    #[test]
+    fn refusals_name_the_key() {
+        let p = write("[cycle]\nperiod_ms = 20.0\n");
+        let e = DaemonConfig::load_with_env(Some(&p), Some(HashMap::new())).unwrap_err();
+        assert_eq!(e.key, "cycle.period_ms", "{e}");
+        let p = write("[cycle]\nperiod_mss = 2.0\n");
+        let e = DaemonConfig::load_with_env(Some(&p), Some(HashMap::new())).unwrap_err();
+        assert!(e.to_string().contains("period_mss"), "{e}");
+        let p = write("[params]\nmass_kg = -1.0\n");
+        assert_eq!(DaemonConfig::load_with_env(Some(&p), Some(HashMap::new())).unwrap_err().key, "params.mass_kg");
+        let e = DaemonConfig::load_with_env(Some(Path::new("/nonexistent.toml")), Some(HashMap::new())).unwrap_err();
+        assert!(e.to_string().contains("no such file"));
+        let env = HashMap::from([("EPWD_BOGUS__X".to_string(), "1".to_string())]);
+        assert!(DaemonConfig::load_with_env(None, Some(env)).unwrap_err().to_string().contains("bogus"));
+    }
+}

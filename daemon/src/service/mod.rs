@@ -1,0 +1,310 @@
+//! The non-real-time side of epwd, on tokio: it starts the scan-cycle thread,
+//! then logs its events, answers the status socket, talks to systemd
+//! (READY, STATUS, WATCHDOG only while the cycle is alive and on time),
+//! turns SIGTERM/SIGINT into a controlled stop and SIGHUP into a reload.
+//! It shares nothing with the cycle but the lock-free structures of
+//! [`crate::rt`].
+
+pub mod config;
+
+use crate::cycle::ScanCycle;
+use crate::rt::{self, Event, Reload, RtShared, Snapshot};
+use anyhow::{Context, Result};
+use can_bus::Bus;
+use can_proto::{FaultCode, SupervisorState};
+pub use config::DaemonConfig;
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::sync::mpsc;
+
+/// Requests from outside the daemon (signals, tests).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Request {
+    /// SIGTERM/SIGINT: a controlled stop, the zero command, exit 0.
+    Shutdown,
+    /// SIGHUP: reload what is safe to change at standstill.
+    Reload,
+}
+
+/// Sets up logging: journald under systemd (or when asked), stderr otherwise.
+pub fn init_logging(mode: &str) {
+    use tracing_subscriber::prelude::*;
+    let filter = tracing_subscriber::EnvFilter::try_from_env("EPWD_LOG").unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let journald = mode == "journald" || (mode == "auto" && std::env::var_os("JOURNAL_STREAM").is_some());
+    if journald && let Ok(layer) = tracing_journald::layer() {
+        let _ = tracing_subscriber::registry().with(filter).with(layer).try_init();
+        return;
+    }
+    let _ = tracing_subscriber::registry()
+        .with(filter)
+        .with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr).with_target(false))
+        .try_init();
+}
+
+fn fault_names(counts: &[u32; 15]) -> serde_json::Map<String, serde_json::Value> {
+    counts
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| **c > 0)
+        .filter_map(|(i, c)| FaultCode::from_code(i as u8).map(|f| (f.name().to_string(), json!(c))))
+        .collect()
+}
+
+/// The status document `epwd status` prints.
+pub fn status_json(s: &Snapshot, realtime: &rt::RtReport, period_ms: f64) -> serde_json::Value {
+    json!({
+        "state": s.state.name(),
+        "fault": s.fault.name(),
+        "uptime_s": s.t_s,
+        "faults_raised": fault_names(&s.fault_counts),
+        "counters": s.counters,
+        "rejected_frames": s.counters.rejected(),
+        "e2e_error_bucket": s.e2e_bucket,
+        "cycle": {
+            "period_ms": period_ms,
+            "cycles": s.counters.cycles,
+            "overruns": s.overruns,
+            "overrun_streak": s.overrun_streak,
+            "wakeup_latency_us": s.latency.summary(),
+            "execution_time_us": s.exec.summary(),
+        },
+        "realtime": realtime,
+        "command": { "voltage_v": s.voltage_v, "enable": s.enable },
+        "wheel_speed_rad_s": s.omega_rad_s,
+        "reference_rad_s": s.reference_rad_s,
+        "events_dropped": s.events_dropped,
+        "reload_pending": s.reload_pending,
+    })
+}
+
+fn log_event(e: &Event) {
+    match *e {
+        Event::Transition { t_s, transition: t } => {
+            let (from, to, cause) = (t.from.name(), t.to.name(), t.cause.name());
+            if t.to == SupervisorState::Fault {
+                tracing::error!(t_s, from, to, cause, "supervisor: {from} -> {to} ({cause})");
+            } else if t.cause != FaultCode::None {
+                tracing::warn!(t_s, from, to, cause, "supervisor: {from} -> {to} ({cause})");
+            } else {
+                tracing::info!(t_s, from, to, "supervisor: {from} -> {to}");
+            }
+        }
+        Event::Overrun { t_s, exec_us } => tracing::warn!(t_s, exec_us, "scan cycle overran its period ({exec_us:.0} µs of work)"),
+        Event::ReloadApplied { t_s } => tracing::info!(t_s, "reloaded parameters applied at standstill"),
+    }
+}
+
+/// Binds the status socket with owner-only permissions.
+fn bind_status_socket(path: &Path) -> Result<tokio::net::UnixListener> {
+    use std::os::unix::fs::PermissionsExt;
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    if path.exists() {
+        std::fs::remove_file(path).with_context(|| format!("cannot remove stale {}", path.display()))?;
+    }
+    let l = tokio::net::UnixListener::bind(path).with_context(|| format!("cannot bind status socket {}", path.display()))?;
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600))?;
+    Ok(l)
+}
+
+/// Asks a running daemon over its status socket (`status` or `reset`).
+pub fn query(socket: &Path, command: &str) -> Result<serde_json::Value> {
+    use std::io::{BufRead, Write};
+    let mut s = std::os::unix::net::UnixStream::connect(socket)
+        .with_context(|| format!("cannot connect to {} (is epwd running?)", socket.display()))?;
+    s.set_read_timeout(Some(Duration::from_secs(5)))?;
+    s.write_all(command.as_bytes())?;
+    s.write_all(b"\n")?;
+    let mut line = String::new();
+    std::io::BufReader::new(s).read_line(&mut line)?;
+    serde_json::from_str(&line).with_context(|| format!("bad reply from epwd: {line:?}"))
+}
+
+/// Runs the daemon on `bus` until a shutdown request has brought the chair to
+/// rest (or the supervisor gave up). `config_path` is re-read on reload.
+pub async fn run<B: Bus + Send + 'static>(
+    cfg: DaemonConfig,
+    config_path: Option<PathBuf>,
+    bus: B,
+    mut requests: mpsc::Receiver<Request>,
+) -> Result<()> {
+    let shared = RtShared::new(1024);
+    let (snap_in, mut snap_out) = triple_buffer::triple_buffer(&Snapshot::default());
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<rt::RtReport>();
+    let period_ns = (cfg.cycle.period_ms * 1e6).round() as i64;
+    let rt_cfg = cfg.realtime;
+    let cycle_cfg = cfg.cycle;
+    let c = cfg.clone();
+    let shared_rt = shared.clone();
+    let thread = std::thread::Builder::new()
+        .name("epwd-cycle".into())
+        .stack_size(1 << 20)
+        .spawn(move || {
+            let report = rt::setup_realtime(&rt_cfg);
+            let refuse = rt_cfg.require_realtime && !report.refused.is_empty();
+            let _ = ready_tx.send(report);
+            if refuse {
+                shared_rt.exited.store(true, Ordering::Release);
+                return;
+            }
+            let mut bus = bus;
+            let mut snap_in = snap_in;
+            let mut cycle = ScanCycle::new(cycle_cfg, c.params, c.shaping, c.clf, c.supervisor);
+            rt::run_loop(&mut cycle, &mut bus, &shared_rt, &mut snap_in, period_ns);
+        })
+        .context("cannot start the scan-cycle thread")?;
+
+    let report = tokio::task::spawn_blocking(move || ready_rx.recv()).await?.context("the scan-cycle thread died during set-up")?;
+    for r in &report.refused {
+        tracing::warn!("real-time set-up: {r}");
+    }
+    if cfg.realtime.require_realtime && !report.refused.is_empty() {
+        let _ = thread.join();
+        anyhow::bail!("require_realtime = true and the real-time set-up was refused: {}", report.refused.join("; "));
+    }
+    tracing::info!(interface = %cfg.can.interface, period_ms = cfg.cycle.period_ms, fifo = report.fifo, memory_locked = report.memory_locked, "epwd running");
+
+    let listener = bind_status_socket(&cfg.service.status_socket)?;
+    let mut watchdog_usec = 0u64;
+    let watchdog = sd_notify::watchdog_enabled(false, &mut watchdog_usec);
+    let watchdog_every = Duration::from_micros((watchdog_usec / 2).max(10_000));
+    let mut watchdog_tick = tokio::time::interval(if watchdog { watchdog_every } else { Duration::from_secs(3600) });
+    let mut poll = tokio::time::interval(Duration::from_millis(10));
+    let mut ready_sent = false;
+    let mut last_state = None;
+    let mut last_cycles = 0u64;
+    let mut shutdown_deadline: Option<tokio::time::Instant> = None;
+    let overrun_limit = cfg.supervisor.overrun_streak as u64;
+    let period_ms = cfg.cycle.period_ms;
+    let mut reload_cfg = cfg.clone();
+    loop {
+        tokio::select! {
+            _ = poll.tick() => {
+                while let Some(e) = shared.events.pop() {
+                    log_event(&e);
+                }
+                let s = *snap_out.read();
+                if !ready_sent && shared.cycles.load(Ordering::Acquire) >= 10 {
+                    let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Ready]);
+                    ready_sent = true;
+                }
+                if last_state != Some((s.state, s.fault)) {
+                    last_state = Some((s.state, s.fault));
+                    let status = format!("{} ({})", s.state.name(), s.fault.name());
+                    let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Status(&status)]);
+                }
+                if shared.exited.load(Ordering::Acquire) {
+                    break;
+                }
+                if let Some(d) = shutdown_deadline && tokio::time::Instant::now() > d {
+                    tracing::error!("the scan cycle did not stop in time; exiting (the drives' watchdogs zero the motors)");
+                    anyhow::bail!("shutdown timed out");
+                }
+            }
+            _ = watchdog_tick.tick(), if watchdog => {
+                let cycles = shared.cycles.load(Ordering::Acquire);
+                let on_time = shared.overrun_streak.load(Ordering::Acquire) < overrun_limit;
+                if cycles > last_cycles && on_time {
+                    let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Watchdog]);
+                }
+                last_cycles = cycles;
+            }
+            req = requests.recv() => {
+                match req {
+                    Some(Request::Shutdown) | None => {
+                        if shutdown_deadline.is_none() {
+                            tracing::info!("shutdown requested: controlled stop");
+                            let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Stopping]);
+                            shared.shutdown.store(true, Ordering::Release);
+                            shutdown_deadline = Some(tokio::time::Instant::now() + Duration::from_secs_f64(cfg.supervisor.stop_timeout_s + cfg.service.shutdown_grace_s));
+                        }
+                    }
+                    Some(Request::Reload) => reload(&config_path, &mut reload_cfg, &shared),
+                }
+            }
+            conn = listener.accept() => {
+                if let Ok((stream, _)) = conn {
+                    let s = *snap_out.read();
+                    let shared = shared.clone();
+                    let report = report.clone();
+                    tokio::spawn(async move {
+                        let (r, mut w) = stream.into_split();
+                        let mut line = String::new();
+                        let mut reader = BufReader::new(r);
+                        let reply = match tokio::time::timeout(Duration::from_secs(2), reader.read_line(&mut line)).await {
+                            Ok(Ok(_)) => match line.trim() {
+                                "status" | "" => status_json(&s, &report, period_ms),
+                                "reset" => {
+                                    shared.reset.store(true, Ordering::Release);
+                                    json!({"reset": "requested", "state": s.state.name(), "fault": s.fault.name(),
+                                           "note": "accepted only with the joystick at neutral and the cause gone"})
+                                }
+                                other => json!({"error": format!("unknown command {other:?}; use status or reset")}),
+                            },
+                            _ => json!({"error": "no command received"}),
+                        };
+                        let _ = w.write_all(format!("{reply}\n").as_bytes()).await;
+                    });
+                }
+            }
+        }
+    }
+    while let Some(e) = shared.events.pop() {
+        log_event(&e);
+    }
+    let _ = thread.join();
+    let _ = std::fs::remove_file(&cfg.service.status_socket);
+    let s = *snap_out.read();
+    tracing::info!(state = s.state.name(), cycles = s.counters.cycles, overruns = s.overruns, "epwd stopped");
+    Ok(())
+}
+
+/// SIGHUP: re-read the file; hand what is safe at standstill to the cycle and
+/// report what needs a restart.
+fn reload(path: &Option<PathBuf>, current: &mut DaemonConfig, shared: &Arc<RtShared>) {
+    let Some(p) = path else {
+        tracing::warn!("reload: no configuration file to re-read");
+        return;
+    };
+    let new = match DaemonConfig::load(Some(p)) {
+        Ok(c) => c,
+        Err(e) => {
+            tracing::error!("reload refused, keeping the running configuration: {e}");
+            return;
+        }
+    };
+    let mut not_applied = Vec::new();
+    if new.can != current.can {
+        not_applied.push("can.*");
+    }
+    let mut cyc_new = new.cycle;
+    cyc_new.controller = current.cycle.controller;
+    if cyc_new != current.cycle {
+        not_applied.push("cycle.* (except controller)");
+    }
+    if new.realtime != current.realtime {
+        not_applied.push("realtime.*");
+    }
+    if new.service != current.service {
+        not_applied.push("service.*");
+    }
+    let r = Reload { params: new.params, shaping: new.shaping, clf: new.clf, supervisor: new.supervisor, controller: new.cycle.controller };
+    if shared.reloads.push(r).is_err() {
+        tracing::warn!("reload: too many reloads pending; try again");
+        return;
+    }
+    tracing::info!("reload: params, shaping, clf, supervisor and cycle.controller will apply at the next standstill");
+    if !not_applied.is_empty() {
+        tracing::warn!("reload: not applied (restart needed): {}", not_applied.join(", "));
+    }
+    current.params = new.params;
+    current.shaping = new.shaping;
+    current.clf = new.clf;
+    current.supervisor = new.supervisor;
+    current.cycle.controller = new.cycle.controller;
+}

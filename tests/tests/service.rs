@@ -1,0 +1,133 @@
+//! The whole daemon (`service::run`: the real-time thread, the status socket,
+//! shutdown) against the emulator on another thread, over a lock-free
+//! in-memory bus, in real time. No kernel CAN needed; the vcan bench runs the
+//! same daemon over SocketCAN.
+
+use can_bus::QueueBus;
+use epw_plant::{Command, Emulator, PlantConfig};
+use epwd::service::{self, DaemonConfig, Request};
+use epwd::sim::Scenario;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Runs the emulator on its own thread, paced at 1 ms, until `stop`.
+/// Returns the last applied voltage and Enable of the right drive.
+fn emulator_thread(
+    mut bus: QueueBus,
+    stop: Arc<AtomicBool>,
+    commands: Arc<crossbeam_like::Mailbox>,
+) -> std::thread::JoinHandle<(Vec<(bool, f64)>, Emulator)> {
+    std::thread::spawn(move || {
+        let s = Scenario::parse("duration_s = 600.0\n[[joystick]]\nt_s = 0.3\nposition = \"N\"\n").unwrap();
+        let mut emu = Emulator::new(PlantConfig::default(), s.params, epw_model::Ground::FLAT, Some(s.base.clone()), vec![]);
+        let mut trace = Vec::new();
+        let start = Instant::now();
+        let mut n = 0u32;
+        while !stop.load(Ordering::Acquire) {
+            if let Some(c) = commands.take() {
+                emu.apply(c).unwrap();
+            }
+            emu.step(&mut bus);
+            let d = emu.drives()[0];
+            trace.push((d.enabled, d.voltage_v));
+            n += 1;
+            let next = start + Duration::from_millis(n as u64);
+            if let Some(w) = next.checked_duration_since(Instant::now()) {
+                std::thread::sleep(w);
+            }
+        }
+        (trace, emu)
+    })
+}
+
+mod crossbeam_like {
+    use std::sync::Mutex;
+    /// A one-slot mailbox for the test harness (not the daemon).
+    #[derive(Default)]
+    pub struct Mailbox(Mutex<Option<epw_plant::Command>>);
+    impl Mailbox {
+        pub fn put(&self, c: epw_plant::Command) {
+            *self.0.lock().unwrap() = Some(c);
+        }
+        pub fn take(&self) -> Option<epw_plant::Command> {
+            self.0.lock().unwrap().take()
+        }
+    }
+}
+
+#[test]
+fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
+    let (daemon_bus, plant_bus) = QueueBus::pair(8192);
+    let sock = std::env::temp_dir().join(format!("epwd-svc-{}.sock", std::process::id()));
+    let mut cfg = DaemonConfig::default();
+    cfg.service.status_socket = sock.clone();
+    cfg.service.log = "stderr".into();
+    cfg.realtime.priority = 0; // an ordinary test process
+    cfg.realtime.lock_memory = false;
+    // A loaded CI machine without real-time scheduling: tolerate late cycles.
+    cfg.supervisor.feedback_timeout_ms = 50.0;
+    cfg.supervisor.overrun_streak = 1000;
+    let stop = Arc::new(AtomicBool::new(false));
+    let mailbox = Arc::new(crossbeam_like::Mailbox::default());
+    let emu = emulator_thread(plant_bus, stop.clone(), mailbox.clone());
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+    let (tx, rx) = tokio::sync::mpsc::channel(4);
+    let daemon = rt.spawn(service::run(cfg, None, daemon_bus, rx));
+
+    // It drives.
+    let t0 = Instant::now();
+    let status = loop {
+        std::thread::sleep(Duration::from_millis(100));
+        if let Ok(v) = service::query(&sock, "status")
+            && v["state"] == "Driving"
+        {
+            break v;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "never reached Driving");
+    };
+    assert!(status["cycle"]["wakeup_latency_us"]["p50_us"].is_number());
+    assert!(status["counters"]["valid_feedback_r"].as_u64().unwrap() > 100);
+    let mode = std::fs::metadata(&sock).map(|m| std::os::unix::fs::PermissionsExt::mode(&m.permissions()) & 0o777).unwrap();
+    assert_eq!(mode, 0o600, "owner-only status socket");
+    let bad = service::query(&sock, "explode").unwrap();
+    assert!(bad["error"].as_str().unwrap().contains("unknown command"));
+
+    // An emergency stop latches; reset at neutral clears it.
+    mailbox.put(Command::Fault { fault: epw_plant::FaultKind::EmergencyStop, duration_s: 0.1 });
+    let t1 = Instant::now();
+    loop {
+        std::thread::sleep(Duration::from_millis(50));
+        if service::query(&sock, "status").unwrap()["state"] == "Fault" {
+            break;
+        }
+        assert!(t1.elapsed() < Duration::from_secs(10), "never latched");
+    }
+    mailbox.put(Command::Joystick { x: 0.0, y: 0.0 });
+    std::thread::sleep(Duration::from_millis(200));
+    assert_eq!(service::query(&sock, "reset").unwrap()["reset"], "requested");
+    let t2 = Instant::now();
+    loop {
+        std::thread::sleep(Duration::from_millis(50));
+        let st = service::query(&sock, "status").unwrap();
+        if st["state"] == "Ready" {
+            break;
+        }
+        assert!(t2.elapsed() < Duration::from_secs(5), "reset did not clear: {st}");
+    }
+    mailbox.put(Command::JoystickScenario);
+    std::thread::sleep(Duration::from_millis(1500));
+
+    // Shutdown: a controlled stop, the zero command, Ok.
+    rt.block_on(tx.send(Request::Shutdown)).unwrap();
+    let result = rt.block_on(async { tokio::time::timeout(Duration::from_secs(10), daemon).await });
+    let result = result.expect("daemon exited within 10 s").expect("task");
+    assert!(result.is_ok(), "{result:?}");
+    std::thread::sleep(Duration::from_millis(50));
+    stop.store(true, Ordering::Release);
+    let (trace, emu) = emu.join().unwrap();
+    let (enabled, v) = *trace.last().unwrap();
+    assert!(!enabled && v == 0.0, "the drives hold the zero command");
+    assert!(emu.status().speed_rad_s[0].abs() < 0.1, "the chair stopped: {:?}", emu.status().speed_rad_s);
+    assert!(!sock.exists(), "socket removed on exit");
+}
