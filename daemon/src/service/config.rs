@@ -157,10 +157,10 @@ mod tests {
     #[test]
     fn file_then_environment() {
         let p = write("[can]\ninterface = \"vcan0\"\n[cycle]\nperiod_ms = 2.0\n");
-        let env = HashMap::from([("EPWD_CYCLE__PERIOD_MS".to_string(), "4".to_string())]);
+        let env = HashMap::from([("EPWD_CYCLE__PERIOD_MS".to_string(), "3".to_string())]);
         let c = DaemonConfig::load_with_env(Some(&p), Some(env)).unwrap();
         assert_eq!(c.can.interface, "vcan0");
-        assert_eq!(c.cycle.period_ms, 4.0);
+        assert_eq!(c.cycle.period_ms, 3.0);
     }
 
     #[test]
