@@ -36,7 +36,7 @@ impl Default for ShaperLimits {
             max_accel_m_s2: 0.5,
             max_jerk_m_s3: 2.0,
             max_yaw_rate_rad_s: 0.8,
-            max_yaw_accel_rad_s2: 1.5,
+            max_yaw_accel_rad_s2: 1.0,
             max_yaw_jerk_rad_s3: 6.0,
             deadband: 0.05,
         }

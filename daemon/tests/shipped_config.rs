@@ -1,0 +1,35 @@
+//! The shipped `config/epwd.toml` is valid, names every key the daemon has,
+//! and its values are the defaults (so the comments document the truth).
+
+use epwd::service::DaemonConfig;
+use std::path::PathBuf;
+
+#[test]
+fn shipped_config_is_complete_valid_and_the_defaults() {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/epwd.toml");
+    let loaded = DaemonConfig::load_with_env(Some(&path), Some(Default::default())).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(loaded, DaemonConfig::default(), "config/epwd.toml shows the defaults");
+    let text: toml::Table = toml::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let defaults: toml::Table = toml::from_str(&toml::to_string(&DaemonConfig::default()).unwrap()).unwrap();
+    for (section, keys) in &defaults {
+        let shipped = text.get(section).and_then(|v| v.as_table()).unwrap_or_else(|| panic!("[{section}] missing"));
+        for key in keys.as_table().unwrap().keys() {
+            assert!(shipped.contains_key(key), "config/epwd.toml lacks {section}.{key}");
+        }
+    }
+}
+
+#[test]
+fn check_config_prints_the_effective_configuration() {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/epwd.toml");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_epwd")).arg("check-config").arg(&path).output().unwrap();
+    assert!(out.status.success());
+    let s = String::from_utf8_lossy(&out.stdout);
+    assert!(s.contains("valid") && s.contains("feedback_timeout_ms = 5.0"), "{s}");
+    let bad = std::env::temp_dir().join(format!("epwd-bad-{}.toml", std::process::id()));
+    std::fs::write(&bad, "[supervisor]\nfeedback_timeout_ms = 0.1\n").unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_epwd")).arg("check-config").arg(&bad).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("supervisor.feedback_timeout_ms") && e.contains(&bad.display().to_string()), "{e}");
+}
