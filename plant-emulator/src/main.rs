@@ -1,1 +1,366 @@
-fn main() {}
+//! `epw-plant`: the emulated wheelchair on a CAN interface. A thin main over
+//! the library: parse flags, open the bus, pace [`Emulator::step`] on
+//! absolute deadlines, serve the control socket, write the trace.
+
+use anyhow::{Context, Result, bail};
+use can_bus::{Bus, Received, RecvError, SendError, SocketCanBus, SocketOptions};
+use can_proto::{Frame, busload};
+use clap::{Parser, Subcommand};
+use crossbeam_queue::ArrayQueue;
+use epw_model::scenario::{Scenario, ScenarioError};
+use epw_model::trace::{CSV_HEADER, Row, write_row};
+use epw_model::{Ground, Params};
+use epw_plant::{Command, Emulator, PlantConfig, config::faults_from_scenario};
+use std::io::{BufRead, BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+#[derive(Parser)]
+#[command(name = "epw-plant", version, about = "The emulated wheelchair (drive boards, chassis, joystick, tilt sensor) on a CAN interface")]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Play the chair on a CAN interface.
+    Run {
+        /// The CAN interface (e.g. vcan0).
+        #[arg(long)]
+        interface: String,
+        /// Emulator settings (config/plant.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// A scenario: parameters, ground, joystick timeline, disturbances, faults.
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Write the trace (the simulator's CSV columns) here.
+        #[arg(long)]
+        trace: Option<PathBuf>,
+        /// The control socket (JSON lines): joystick, slope, disturbances, faults.
+        #[arg(long)]
+        control_socket: Option<PathBuf>,
+        /// Exit when the scenario's duration has run.
+        #[arg(long)]
+        exit_at_end: bool,
+        /// Run as fast as possible (no pacing; no real devices behave so).
+        #[arg(long)]
+        free_run: bool,
+        /// Stop after this many seconds of emulated time.
+        #[arg(long)]
+        duration_s: Option<f64>,
+    },
+    /// Send one control command to a running epw-plant and print its reply.
+    Ctl {
+        /// The control socket.
+        #[arg(long)]
+        socket: PathBuf,
+        /// The command as JSON, e.g. '{"cmd":"joystick","x":0,"y":1}'.
+        json: String,
+    },
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::SeqCst);
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    tracing_subscriber::fmt().with_writer(std::io::stderr).with_target(false).init();
+    match cli.command {
+        Cmd::Ctl { socket, json } => match ctl(&socket, &json) {
+            Ok(reply) => {
+                println!("{reply}");
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::FAILURE
+            }
+        },
+        Cmd::Run { interface, config, scenario, trace, control_socket, exit_at_end, free_run, duration_s } => {
+            let setup = match load(config.as_deref(), scenario.as_deref()) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            match run(setup, &interface, trace, control_socket, exit_at_end, free_run, duration_s) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+    }
+}
+
+struct Setup {
+    cfg: PlantConfig,
+    scenario: Option<Scenario>,
+    faults: Vec<epw_plant::Fault>,
+}
+
+fn read(path: &Path) -> Result<String, ScenarioError> {
+    std::fs::read_to_string(path).map_err(|e| ScenarioError {
+        file: Some(path.into()),
+        key: String::new(),
+        reason: format!("cannot read: {e}"),
+    })
+}
+
+fn load(config: Option<&Path>, scenario: Option<&Path>) -> Result<Setup, ScenarioError> {
+    let cfg = match config {
+        Some(p) => PlantConfig::parse(&read(p)?).map_err(|e| ScenarioError { file: Some(p.into()), ..e })?,
+        None => PlantConfig::default(),
+    };
+    let (scenario, faults) = match scenario {
+        Some(p) => {
+            let s = Scenario::parse(&read(p)?).map_err(|e| ScenarioError { file: Some(p.into()), ..e })?;
+            let f = faults_from_scenario(&s.faults, s.duration_s).map_err(|e| ScenarioError { file: Some(p.into()), ..e })?;
+            (Some(s), f)
+        }
+        None => (None, Vec::new()),
+    };
+    Ok(Setup { cfg, scenario, faults })
+}
+
+fn ctl(socket: &Path, json: &str) -> Result<String> {
+    let mut s = std::os::unix::net::UnixStream::connect(socket).with_context(|| format!("cannot connect to {}", socket.display()))?;
+    s.write_all(json.trim().as_bytes())?;
+    s.write_all(b"\n")?;
+    let mut line = String::new();
+    std::io::BufReader::new(s).read_line(&mut line)?;
+    Ok(line.trim().to_string())
+}
+
+/// A bus that spaces what it sends as a 1 Mbit/s wire would (each frame's
+/// worst-case stuffed length), and measures the load of everything it sends
+/// and hears.
+struct PacedBus<B> {
+    inner: B,
+    pace: bool,
+    wire_free_ns: i64,
+    bits: u64,
+}
+
+fn monotonic_ns() -> i64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: writes into our timespec.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec * 1_000_000_000 + ts.tv_nsec
+}
+
+fn sleep_until_ns(t: i64) {
+    let ts = libc::timespec { tv_sec: t / 1_000_000_000, tv_nsec: t % 1_000_000_000 };
+    // SAFETY: an absolute sleep on our timespec.
+    while unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) } == libc::EINTR {}
+}
+
+impl<B: Bus> Bus for PacedBus<B> {
+    fn try_recv(&mut self) -> Result<Option<Received>, RecvError> {
+        let r = self.inner.try_recv();
+        if let Ok(Some(Received::Frame(f))) = &r {
+            self.bits += busload::stuffed_bits(f.len) as u64;
+        }
+        r
+    }
+
+    fn try_send(&mut self, frame: &Frame) -> Result<(), SendError> {
+        let bits = busload::stuffed_bits(frame.len) as i64;
+        if self.pace {
+            let now = monotonic_ns();
+            if self.wire_free_ns > now {
+                sleep_until_ns(self.wire_free_ns);
+            }
+            self.wire_free_ns = self.wire_free_ns.max(now) + bits * 1000;
+        }
+        self.bits += bits as u64;
+        self.inner.try_send(frame)
+    }
+}
+
+fn serve_control(path: PathBuf, requests: Arc<ArrayQueue<(Command, std::sync::mpsc::SyncSender<String>)>>) -> Result<()> {
+    use std::os::unix::fs::PermissionsExt;
+    if path.exists() {
+        std::fs::remove_file(&path)?;
+    }
+    let listener = std::os::unix::net::UnixListener::bind(&path).with_context(|| format!("cannot bind {}", path.display()))?;
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600))?;
+    std::thread::Builder::new().name("plant-control".into()).spawn(move || {
+        for conn in listener.incoming().flatten() {
+            let requests = requests.clone();
+            std::thread::spawn(move || {
+                let Ok(read_half) = conn.try_clone() else { return };
+                let mut w = conn;
+                for line in std::io::BufReader::new(read_half).lines() {
+                    let Ok(line) = line else { break };
+                    if line.trim().is_empty() {
+                        continue;
+                    }
+                    let reply = match serde_json::from_str::<Command>(&line) {
+                        Ok(cmd) => {
+                            let (tx, rx) = std::sync::mpsc::sync_channel(1);
+                            if requests.push((cmd, tx)).is_err() {
+                                serde_json::json!({"ok": false, "error": "busy: too many commands pending"}).to_string()
+                            } else {
+                                rx.recv_timeout(std::time::Duration::from_secs(2))
+                                    .unwrap_or_else(|_| "{\"ok\":false,\"error\":\"no answer\"}".into())
+                            }
+                        }
+                        Err(e) => serde_json::json!({"ok": false, "error": format!("bad command: {e}")}).to_string(),
+                    };
+                    if writeln!(w, "{reply}").is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+    })?;
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run(
+    setup: Setup,
+    interface: &str,
+    trace: Option<PathBuf>,
+    control: Option<PathBuf>,
+    exit_at_end: bool,
+    free_run: bool,
+    duration_s: Option<f64>,
+) -> Result<()> {
+    let Setup { cfg, scenario, faults } = setup;
+    let end_s = duration_s.or(if exit_at_end { scenario.as_ref().map(|s| s.duration_s) } else { None });
+    let socket = SocketCanBus::open(
+        interface,
+        &SocketOptions { receive_ids: vec![can_proto::defs::VOLTAGE_COMMAND.id, can_proto::defs::DAEMON_STATUS.id], error_frames: true },
+    )
+    .with_context(|| format!("cannot open CAN interface {interface}"))?;
+    let mut bus = PacedBus { inner: socket, pace: cfg.pace_bus && !free_run, wire_free_ns: 0, bits: 0 };
+    let mut emu = Emulator::new(cfg, Params::TABLE_1, Ground::FLAT, scenario, faults);
+    // SAFETY: installing an async-signal-safe handler (an atomic store).
+    unsafe {
+        libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
+    }
+    let requests = Arc::new(ArrayQueue::new(64));
+    if let Some(p) = &control {
+        serve_control(p.clone(), requests.clone())?;
+    }
+    let rows: Arc<ArrayQueue<Row>> = Arc::new(ArrayQueue::new(1 << 16));
+    let dropped = Arc::new(AtomicU64::new(0));
+    let writer_done = Arc::new(AtomicBool::new(false));
+    let writer = match trace {
+        Some(path) => {
+            let file = std::fs::File::create(&path).with_context(|| format!("cannot write {}", path.display()))?;
+            let (rows, done) = (rows.clone(), writer_done.clone());
+            Some(std::thread::spawn(move || -> std::io::Result<u64> {
+                let mut w = BufWriter::new(file);
+                writeln!(w, "{CSV_HEADER}")?;
+                let mut n = 0;
+                loop {
+                    while let Some(r) = rows.pop() {
+                        write_row(&mut w, &r)?;
+                        n += 1;
+                    }
+                    if done.load(Ordering::Acquire) && rows.is_empty() {
+                        break;
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(5));
+                }
+                w.flush()?;
+                Ok(n)
+            }))
+        }
+        None => None,
+    };
+
+    // Real-time priority where permitted.
+    if !free_run {
+        use thread_priority::{RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy};
+        let p = ThreadPriorityValue::try_from(70u8).map(ThreadPriority::Crossplatform).map_err(|e| e.to_string());
+        let r = p.and_then(|p| {
+            thread_priority::set_thread_priority_and_policy(
+                thread_priority::thread_native_id(),
+                p,
+                ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+            )
+            .map_err(|e| format!("{e:?}"))
+        });
+        if let Err(e) = r {
+            tracing::warn!("SCHED_FIFO refused ({e}); running with the normal scheduler");
+        }
+    }
+    let period_ns = (emu.config().period_ms * 1e6).round() as i64;
+    let start = monotonic_ns();
+    let mut deadline = start;
+    let mut work_us: Vec<f64> = Vec::with_capacity(1 << 20);
+    let mut late = 0u64;
+    tracing::info!(interface, period_ms = emu.config().period_ms, pace = bus.pace, "epw-plant running");
+    while !STOP.load(Ordering::Acquire) {
+        if end_s.is_some_and(|e| emu.time_s() >= e - 1e-9) {
+            break;
+        }
+        if !free_run {
+            sleep_until_ns(deadline);
+        }
+        let t0 = monotonic_ns();
+        while let Some((cmd, reply)) = requests.pop() {
+            let r = emu.apply(cmd);
+            let msg = match r {
+                Ok(()) => serde_json::json!({"ok": true, "status": emu.status()}),
+                Err(e) => serde_json::json!({"ok": false, "error": e, "status": emu.status()}),
+            };
+            let _ = reply.try_send(msg.to_string());
+        }
+        let row = emu.step(&mut bus);
+        if writer.is_some() && rows.push(row).is_err() {
+            dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        let t1 = monotonic_ns();
+        if work_us.len() < work_us.capacity() {
+            work_us.push((t1 - t0) as f64 * 1e-3);
+        }
+        deadline += period_ns;
+        if !free_run && t1 > deadline {
+            late += 1;
+            deadline = t1;
+        }
+    }
+    let wall_s = (monotonic_ns() - start) as f64 * 1e-9;
+    writer_done.store(true, Ordering::Release);
+    let written = match writer {
+        Some(w) => Some(w.join().map_err(|_| anyhow::anyhow!("trace writer panicked"))?.context("writing the trace")?),
+        None => None,
+    };
+    if let Some(p) = &control {
+        let _ = std::fs::remove_file(p);
+    }
+    work_us.sort_by(f64::total_cmp);
+    let q = |f: f64| work_us.get(((work_us.len() as f64 - 1.0) * f) as usize).copied().unwrap_or(0.0);
+    let c = emu.counters();
+    let report = serde_json::json!({
+        "emulated_s": emu.time_s(),
+        "wall_s": wall_s,
+        "times_real_time": emu.time_s() / wall_s.max(1e-9),
+        "work_per_period_us": {"p50": q(0.5), "p99": q(0.99), "max": q(1.0)},
+        "late_periods": late,
+        "bus_load_measured": bus.bits as f64 / wall_s.max(1e-9) / busload::BITRATE_BPS,
+        "counters": c,
+        "trace_rows": written,
+        "trace_rows_dropped": dropped.load(Ordering::Relaxed),
+    });
+    println!("{report}");
+    if dropped.load(Ordering::Relaxed) > 0 {
+        bail!("{} trace rows were dropped (the writer fell behind)", dropped.load(Ordering::Relaxed));
+    }
+    Ok(())
+}
