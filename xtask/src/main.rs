@@ -7,6 +7,8 @@ use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+mod vm;
+
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("xtask lives in the workspace").to_path_buf()
 }
@@ -56,8 +58,17 @@ fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.first().map(String::as_str) {
         Some("test") => test(),
+        Some("vm") => {
+            let cmd: Vec<String> = args.iter().skip(1).skip_while(|a| *a == "--").cloned().collect();
+            if cmd.is_empty() {
+                bail!("usage: cargo xtask vm -- CMD");
+            }
+            let guest = vm::prepare(&root())?;
+            let code = guest.run(&cmd.join(" "), 1, 1800)?;
+            std::process::exit(code);
+        }
         other => {
-            eprintln!("usage: cargo xtask test");
+            eprintln!("usage: cargo xtask test | vm -- CMD");
             if let Some(o) = other {
                 bail!("unknown task {o:?}");
             }
