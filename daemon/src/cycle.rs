@@ -538,14 +538,16 @@ impl ScanCycle {
             m.roll_rad = inc.roll_rad;
         }
 
-        // The armature-equation residual, only while the bridges were on.
+        // The armature-equation residual at low frequency, only while the
+        // bridges were on: u − Ra i − k ω, low-pass filtered. (La di/dt is left
+        // out: it averages to nothing over the filter, and the transport delay
+        // between command and feedback makes it noise cycle by cycle.)
         let p = &self.params;
         if self.last_enable {
             let alpha = (dt / (self.supervisor.config().implausible_filter_ms * 1e-3)).min(1.0);
             let mut worst = 0.0f64;
             for w in 0..2 {
-                let didt = (m.current_a[w] - self.last_current_a[w]) / dt;
-                let r = self.last_voltage_v[w] - p.ra_ohm * m.current_a[w] - p.k_nm_per_a * m.omega_rad_s[w] - p.la_h * didt;
+                let r = self.last_voltage_v[w] - p.ra_ohm * m.current_a[w] - p.k_nm_per_a * m.omega_rad_s[w];
                 worst = if r.abs() > worst.abs() { r } else { worst };
             }
             self.residual_v += alpha * (worst - self.residual_v);

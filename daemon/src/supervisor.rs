@@ -41,7 +41,7 @@ pub struct SupervisorConfig {
     pub e2e_error_leak_per_s: f64,
     /// Consecutive scan-cycle overruns that fault.
     pub overrun_streak: u32,
-    /// Armature-equation residual `|u − Ra i − k ω − La di/dt|` (filtered)
+    /// Armature-equation residual `|u − Ra i − k ω|` (low-pass filtered)
     /// above which encoder or current is implausible, V.
     pub implausible_v: f64,
     /// Time constant of that residual's filter, ms.
@@ -63,7 +63,7 @@ impl Default for SupervisorConfig {
             e2e_error_leak_per_s: 20.0,
             overrun_streak: 10,
             implausible_v: 6.0,
-            implausible_filter_ms: 20.0,
+            implausible_filter_ms: 50.0,
         }
     }
 }

@@ -34,6 +34,10 @@ pub struct PlantConfig {
     pub heartbeat_period_ms: f64,
     /// Pace what it sends as a 1 Mbit/s wire would (vcan has no bit rate).
     pub pace_bus: bool,
+    /// Holding torque of each wheel's electromagnetic parking brake, which
+    /// engages whenever that drive's bridge is off (Enable off, watchdog), N·m;
+    /// 0 for no brake.
+    pub brake_torque_nm: f64,
 }
 
 impl Default for PlantConfig {
@@ -52,6 +56,7 @@ impl Default for PlantConfig {
             truth_period_ms: 20.0,
             heartbeat_period_ms: 100.0,
             pace_bus: true,
+            brake_torque_nm: 40.0,
         }
     }
 }
@@ -59,7 +64,8 @@ impl Default for PlantConfig {
 impl PlantConfig {
     /// Checks every field; returns the key and why.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        let checks: [(&'static str, f64, f64, f64); 9] = [
+        let checks: [(&'static str, f64, f64, f64); 10] = [
+            ("brake_torque_nm", self.brake_torque_nm, 0.0, 1000.0),
             ("period_ms", self.period_ms, 0.1, 10.0),
             ("command_timeout_ms", self.command_timeout_ms, 1.0, 10_000.0),
             ("current_quantum_a", self.current_quantum_a, 0.0, 1.0),

@@ -510,8 +510,19 @@ impl Emulator {
         let vb = self.plant.params().battery_v;
         let u = [self.drives[R].voltage_v.clamp(-vb, vb), self.drives[L].voltage_v.clamp(-vb, vb)];
         let disturbance_nm = self.disturbance_at(t);
+        // A drive whose bridge is off holds its wheel with the parking brake:
+        // a friction torque up to brake_torque_nm, smoothed within 0.01 rad/s
+        // of standstill like Coulomb friction (docs/model.md), so on a 4° ramp
+        // it holds with a creep of about 3 mrad/s (0.5 mm/s at the rim).
+        let mut load_nm = disturbance_nm;
         let before = self.plant.output();
-        let out = self.plant.step(PlantInput { voltage_v: u, disturbance_nm }, period);
+        for w in [R, L] {
+            if !self.drives[w].enabled && self.cfg.brake_torque_nm > 0.0 {
+                let omega = before.state.omega_rad_s[w];
+                load_nm[w] += self.cfg.brake_torque_nm * epw_model::friction_sign(omega, 0.01);
+            }
+        }
+        let out = self.plant.step(PlantInput { voltage_v: u, disturbance_nm: load_nm }, period);
 
         // Feedback, every period, from the state at the end of it.
         let st = out.state;

@@ -92,7 +92,12 @@ fn newest_rt_kernel() -> Result<String> {
     let mut names: Vec<(u32, String)> = list
         .lines()
         .filter_map(|l| l.split_whitespace().next())
-        .filter_map(|n| n.strip_prefix("linux-image-6.1.0-").and_then(|r| r.strip_suffix("-rt-amd64")).and_then(|v| v.parse().ok()).map(|v| (v, n.to_string())))
+        .filter_map(|n| {
+            n.strip_prefix("linux-image-6.1.0-")
+                .and_then(|r| r.strip_suffix("-rt-amd64"))
+                .and_then(|v| v.parse().ok())
+                .map(|v| (v, n.to_string()))
+        })
         .collect();
     names.sort();
     names.pop().map(|(_, n)| n).context("no linux-image-6.1.0-*-rt-amd64 package found by apt-cache search")
@@ -103,7 +108,11 @@ fn download(debs: &Path) -> Result<()> {
     let have_kernel = std::fs::read_dir(debs)?.flatten().any(|e| e.file_name().to_string_lossy().starts_with("linux-image-6.1.0-"));
     let mut wanted: Vec<String> = ["busybox-static", "can-utils", "rt-tests"]
         .iter()
-        .filter(|p| !std::fs::read_dir(debs).map(|d| d.flatten().any(|e| e.file_name().to_string_lossy().starts_with(&format!("{p}_")))).unwrap_or(false))
+        .filter(|p| {
+            !std::fs::read_dir(debs)
+                .map(|d| d.flatten().any(|e| e.file_name().to_string_lossy().starts_with(&format!("{p}_"))))
+                .unwrap_or(false)
+        })
         .map(|s| s.to_string())
         .collect();
     if !have_kernel {
@@ -235,7 +244,11 @@ pub fn prepare(root: &Path) -> Result<Guest> {
             sh("dpkg -x", Command::new("dpkg").arg("-x").arg(e.path()).arg(&x))?;
         }
     }
-    let kver = std::fs::read_dir(x.join("lib/modules"))?.flatten().map(|e| e.file_name().to_string_lossy().to_string()).max().context("no kernel modules unpacked")?;
+    let kver = std::fs::read_dir(x.join("lib/modules"))?
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .max()
+        .context("no kernel modules unpacked")?;
     let kernel = x.join(format!("boot/vmlinuz-{kver}"));
     let initrd = dir.join("initramfs.cpio");
     let tree = dir.join("initramfs");
@@ -274,7 +287,12 @@ pub fn prepare(root: &Path) -> Result<Guest> {
     use std::os::unix::fs::PermissionsExt;
     std::fs::set_permissions(&init, std::fs::Permissions::from_mode(0o755))?;
     let list = output(Command::new("sh").arg("-c").arg("find . -print").current_dir(&tree))?;
-    let mut cpio = Command::new("cpio").args(["-o", "-H", "newc", "--quiet"]).current_dir(&tree).stdin(Stdio::piped()).stdout(std::fs::File::create(&initrd)?).spawn()?;
+    let mut cpio = Command::new("cpio")
+        .args(["-o", "-H", "newc", "--quiet"])
+        .current_dir(&tree)
+        .stdin(Stdio::piped())
+        .stdout(std::fs::File::create(&initrd)?)
+        .spawn()?;
     cpio.stdin.take().unwrap().write_all(list.as_bytes())?;
     if !cpio.wait()?.success() {
         bail!("cpio failed");
