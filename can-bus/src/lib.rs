@@ -68,6 +68,11 @@ pub trait Bus {
     fn try_recv(&mut self) -> Result<Option<Received>, RecvError>;
     /// Queues a frame for sending without blocking.
     fn try_send(&mut self, frame: &Frame) -> Result<(), SendError>;
+    /// How long ago the item last returned by `try_recv` reached the socket,
+    /// s, when the bus knows (the kernel's receive timestamp); `None` otherwise.
+    fn rx_age_s(&self) -> Option<f64> {
+        None
+    }
 }
 
 mod queue;

@@ -3,7 +3,8 @@
 //! (bus-off, error-passive, restart), and a transmit that never blocks: a
 //! full queue (ENOBUFS, EAGAIN) is reported as [`SendError::QueueFull`].
 //!
-//! Reads go through `read_raw_frame` (a plain `can_frame`, no allocation).
+//! Reads go through `read_frame_with_timestamp` (`recvmsg` into stack buffers),
+//! so each frame carries the kernel's arrival time.
 
 use crate::{Bus, ControllerState, Received, RecvError, SendError};
 use can_proto::Frame;
@@ -22,6 +23,7 @@ pub struct SocketOptions {
 /// A SocketCAN raw socket.
 pub struct SocketCanBus {
     socket: CanSocket,
+    last_age_s: Option<f64>,
 }
 
 // Linux <linux/can/error.h>.
@@ -49,7 +51,10 @@ impl SocketCanBus {
         if options.error_frames {
             socket.set_error_filter(CAN_ERR_CRTL | CAN_ERR_BUSOFF | CAN_ERR_RESTARTED)?;
         }
-        Ok(SocketCanBus { socket })
+        // The kernel stamps each frame as it reaches the socket, so a late
+        // cycle still knows when the sample arrived.
+        let _ = socket.set_recv_timestamp(true);
+        Ok(SocketCanBus { socket, last_age_s: None })
     }
 }
 
@@ -63,30 +68,39 @@ fn recv_error(e: &io::Error) -> RecvError {
 
 impl Bus for SocketCanBus {
     fn try_recv(&mut self) -> Result<Option<Received>, RecvError> {
-        let raw = match self.socket.read_raw_frame() {
-            Ok(f) => f,
+        use socketcan::EmbeddedFrame;
+        let (frame, stamp) = match self.socket.read_frame_with_timestamp() {
+            Ok(x) => x,
             Err(e) if e.kind() == io::ErrorKind::WouldBlock || e.kind() == io::ErrorKind::Interrupted => return Ok(None),
+            Err(e) if e.kind() == io::ErrorKind::InvalidData => {
+                // No timestamp delivered: read the next one without it.
+                self.last_age_s = None;
+                return Ok(None);
+            }
             Err(e) => return Err(recv_error(&e)),
         };
-        let id = raw.can_id;
-        if id & libc::CAN_ERR_FLAG != 0 {
-            let class = id & libc::CAN_ERR_MASK;
-            let ctrl = raw.data[1];
-            return Ok(Some(Received::Error(ControllerState {
-                bus_off: class & CAN_ERR_BUSOFF != 0,
-                error_passive: class & CAN_ERR_CRTL != 0 && ctrl & (CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE) != 0,
-                warning: class & CAN_ERR_CRTL != 0 && ctrl & (CAN_ERR_CRTL_RX_WARNING | CAN_ERR_CRTL_TX_WARNING) != 0,
-                restarted: class & CAN_ERR_RESTARTED != 0,
-            })));
-        }
-        if id & (libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG) != 0 || raw.can_dlc > 8 {
-            return Ok(Some(Received::Foreign));
-        }
-        let len = raw.can_dlc as usize;
-        match Frame::new((id & libc::CAN_SFF_MASK) as u16, &raw.data[..len]) {
-            Some(f) => Ok(Some(Received::Frame(f))),
-            None => Ok(Some(Received::Foreign)),
-        }
+        self.last_age_s = std::time::SystemTime::now().duration_since(stamp).ok().map(|d| d.as_secs_f64());
+        Ok(Some(match frame {
+            CanFrame::Data(d) => match Frame::try_from(&d) {
+                Ok(f) => Received::Frame(f),
+                Err(_) => Received::Foreign,
+            },
+            CanFrame::Remote(_) => Received::Foreign,
+            CanFrame::Error(e) => {
+                let class = e.error_bits();
+                let ctrl = e.data().get(1).copied().unwrap_or(0);
+                Received::Error(ControllerState {
+                    bus_off: class & CAN_ERR_BUSOFF != 0,
+                    error_passive: class & CAN_ERR_CRTL != 0 && ctrl & (CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE) != 0,
+                    warning: class & CAN_ERR_CRTL != 0 && ctrl & (CAN_ERR_CRTL_RX_WARNING | CAN_ERR_CRTL_TX_WARNING) != 0,
+                    restarted: class & CAN_ERR_RESTARTED != 0,
+                })
+            }
+        }))
+    }
+
+    fn rx_age_s(&self) -> Option<f64> {
+        self.last_age_s
     }
 
     fn try_send(&mut self, frame: &Frame) -> Result<(), SendError> {

@@ -99,12 +99,15 @@ pub struct SpeedEstimator {
     est_position_rad: f64,
     est_speed_rad_s: f64,
     est_accel_rad_s2: f64,
+    nominal_dt_s: f64,
 }
 
 impl SpeedEstimator {
-    /// An estimator for `counts_per_rev` with bandwidth `bw_rad_s`.
-    pub fn new(counts_per_rev: u32, bw_rad_s: f64) -> SpeedEstimator {
+    /// An estimator for `counts_per_rev` with bandwidth `bw_rad_s`, updated
+    /// every `period_s` nominally.
+    pub fn new(counts_per_rev: u32, bw_rad_s: f64, period_s: f64) -> SpeedEstimator {
         SpeedEstimator {
+            nominal_dt_s: period_s,
             rad_per_count: core::f64::consts::TAU / counts_per_rev as f64,
             k1: 3.0 * bw_rad_s,
             k2: 3.0 * bw_rad_s * bw_rad_s,
@@ -123,6 +126,14 @@ impl SpeedEstimator {
     /// Advances `dt_s`, with a new count when one arrived.
     #[inline]
     pub fn update(&mut self, counts: Option<u32>, dt_s: f64) -> f64 {
+        self.update_aged(counts, dt_s, 0.0)
+    }
+
+    /// As [`SpeedEstimator::update`], for a count that reached the socket
+    /// `age_s` ago: the sample is carried forward to now at the estimated
+    /// speed, so a late cycle does not read lateness as slowing down.
+    #[inline]
+    pub fn update_aged(&mut self, counts: Option<u32>, dt_s: f64, age_s: f64) -> f64 {
         if let Some(c) = counts {
             match self.last_counts {
                 None => {
@@ -140,12 +151,20 @@ impl SpeedEstimator {
         }
         if counts.is_none() {
             // No sample this period: predict only.
-            self.est_speed_rad_s += dt_s * self.est_accel_rad_s2;
-            self.est_position_rad += dt_s * self.est_speed_rad_s;
+            self.predict(dt_s);
             return self.est_speed_rad_s;
         }
+        // After a long gap, predict across it and correct over one nominal
+        // step only: the loop's gains are designed for bw·dt well below 1,
+        // and one 6 ms step at 150 rad/s would ring.
+        let dt_s = if dt_s > 1.5 * self.nominal_dt_s {
+            self.predict(dt_s - self.nominal_dt_s);
+            self.nominal_dt_s
+        } else {
+            dt_s
+        };
         // Semi-implicit update of the tracking loop.
-        let e = self.position_rad - self.est_position_rad;
+        let e = self.position_rad + self.est_speed_rad_s * age_s.clamp(0.0, 0.05) - self.est_position_rad;
         self.est_accel_rad_s2 += dt_s * self.k3 * e;
         self.est_speed_rad_s += dt_s * (self.est_accel_rad_s2 + self.k2 * e);
         self.est_position_rad += dt_s * (self.est_speed_rad_s + self.k1 * e);
@@ -155,6 +174,11 @@ impl SpeedEstimator {
             self.position_rad = 0.0;
         }
         self.est_speed_rad_s
+    }
+
+    fn predict(&mut self, dt_s: f64) {
+        self.est_speed_rad_s += dt_s * self.est_accel_rad_s2;
+        self.est_position_rad += dt_s * self.est_speed_rad_s;
     }
 
     /// The current estimate, rad/s.
@@ -297,6 +321,7 @@ pub struct ScanCycle {
     next_heartbeat_s: f64,
     last_controller_invalid: bool,
     booted: bool,
+    last_now_s: Option<f64>,
 }
 
 const CHK_FB_R: usize = 0;
@@ -314,7 +339,7 @@ impl ScanCycle {
             supervisor: Supervisor::new(supervisor),
             shaper: ReferenceShaper::new(shaping, params.wheel_radius_m, params.track_width_m),
             controller: Controller::new(cfg.controller, &params, clf),
-            estimators: [SpeedEstimator::new(cfg.counts_per_rev, cfg.speed_filter_bandwidth_rad_s); 2],
+            estimators: [SpeedEstimator::new(cfg.counts_per_rev, cfg.speed_filter_bandwidth_rad_s, cfg.period_s()); 2],
             image: InputImage::default(),
             checkers: [AliveChecker::default(); 5],
             tx_counter: AliveCounter::default(),
@@ -329,6 +354,7 @@ impl ScanCycle {
             next_heartbeat_s: 0.0,
             last_controller_invalid: false,
             booted: false,
+            last_now_s: None,
         }
     }
 
@@ -419,9 +445,10 @@ impl ScanCycle {
 
     /// Drains the bus into the input image. Returns the rejected count and
     /// the newest encoder counts per side.
-    fn drain(&mut self, bus: &mut impl Bus, now_s: f64) -> (u32, [Option<u32>; 2]) {
+    fn drain(&mut self, bus: &mut impl Bus, now_s: f64) -> (u32, [Option<u32>; 2], [f64; 2]) {
         let mut rejected = 0u32;
         let mut counts = [None; 2];
+        let mut ages = [0.0; 2];
         self.image.emergency_stop = false;
         for n in 0..=self.cfg.max_frames_per_cycle {
             if n == self.cfg.max_frames_per_cycle {
@@ -459,8 +486,10 @@ impl ScanCycle {
                     Ok(fb) => {
                         let w = fb.side.index();
                         if self.counter_ok(if w == 0 { CHK_FB_R } else { CHK_FB_L }, fb.counter, &mut rejected) {
-                            self.image.feedback[w] = Some((fb, now_s));
+                            let age = bus.rx_age_s().unwrap_or(0.0);
+                            self.image.feedback[w] = Some((fb, now_s - age.clamp(0.0, 0.05)));
                             counts[w] = Some(fb.position_counts);
+                            ages[w] = age;
                             if w == 0 {
                                 self.counters.valid_feedback_r += 1;
                             } else {
@@ -500,14 +529,23 @@ impl ScanCycle {
                 _ => self.counters.ignored += 1,
             }
         }
-        (rejected, counts)
+        (rejected, counts, ages)
     }
 
     /// One scan cycle at time `now_s` (monotonic, s).
     pub fn step(&mut self, bus: &mut impl Bus, now_s: f64, timing: TimingInput) -> CycleOutput {
-        let dt = self.cfg.period_s();
+        // The time since the last cycle, not the nominal period: after an
+        // overrun (skipped deadlines) the estimator, the shaper and the
+        // observer must integrate the time that really passed, or a 5 ms
+        // stall reads as a fivefold speed jump. Bounded to [0.2, 20] periods.
+        let period = self.cfg.period_s();
+        let dt = match self.last_now_s {
+            Some(prev) => (now_s - prev).clamp(0.2 * period, 20.0 * period),
+            None => period,
+        };
+        self.last_now_s = Some(now_s);
         self.counters.cycles += 1;
-        let (rejected, counts) = self.drain(bus, now_s);
+        let (rejected, counts, ages) = self.drain(bus, now_s);
 
         // Measurement.
         let age = |t: Option<f64>| t.map(|t| (now_s - t).max(0.0));
@@ -520,7 +558,7 @@ impl ScanCycle {
             if !fresh {
                 self.estimators[w].reset();
             }
-            m.omega_rad_s[w] = self.estimators[w].update(counts[w], dt);
+            m.omega_rad_s[w] = self.estimators[w].update_aged(counts[w], dt, ages[w]);
             if let Some((fb, _)) = self.image.feedback[w] {
                 m.current_a[w] = fb.current_a;
                 let f = fb.flags;
@@ -650,7 +688,7 @@ mod tests {
     #[test]
     fn speed_estimator_tracks_a_ramp_through_wrap() {
         let cpr = defs::COUNTS_PER_REV;
-        let mut e = SpeedEstimator::new(cpr, 150.0);
+        let mut e = SpeedEstimator::new(cpr, 150.0, 1e-3);
         let dt = 1e-3;
         let mut theta = 4_294_000_000.0f64; // near the wrap
         let mut last = 0.0;
@@ -667,5 +705,9 @@ mod tests {
         // A missed sample keeps the estimate, and the next one catches up.
         let s = e.update(None, dt);
         assert!((s - last).abs() < 0.05);
+        // A 6 ms gap (a late cycle) then a sample: no ringing.
+        theta += 3.0 * 0.007 / core::f64::consts::TAU * cpr as f64;
+        let s = e.update(Some((theta as u64 % (1u64 << 32)) as u32), 0.006);
+        assert!((s - 3.0).abs() < 0.05, "{s}");
     }
 }

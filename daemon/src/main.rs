@@ -36,6 +36,9 @@ enum Command {
         /// Override `service.status_socket`.
         #[arg(long)]
         status_socket: Option<PathBuf>,
+        /// Write every cycle (reference, estimate, command) to this CSV.
+        #[arg(long)]
+        trace: Option<PathBuf>,
     },
     /// Validate a configuration file and print the effective configuration.
     CheckConfig {
@@ -90,7 +93,7 @@ const EXIT_BAD_INPUT: u8 = 2;
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Command::Run { config, interface, status_socket } => run_daemon(&config, interface, status_socket),
+        Command::Run { config, interface, status_socket, trace } => run_daemon(&config, interface, status_socket, trace),
         Command::CheckConfig { file } => match DaemonConfig::load(Some(&file)) {
             Ok(c) => {
                 println!("# {}: valid. Effective configuration (file, then EPWD_ environment):", file.display());
@@ -177,7 +180,7 @@ fn ask(socket: &std::path::Path, command: &str) -> ExitCode {
     }
 }
 
-fn run_daemon(config: &std::path::Path, interface: Option<String>, status_socket: Option<PathBuf>) -> ExitCode {
+fn run_daemon(config: &std::path::Path, interface: Option<String>, status_socket: Option<PathBuf>, trace: Option<PathBuf>) -> ExitCode {
     let mut cfg = match DaemonConfig::load(Some(config)) {
         Ok(c) => c,
         Err(e) => {
@@ -222,7 +225,7 @@ fn run_daemon(config: &std::path::Path, interface: Option<String>, status_socket
     let result = rt.block_on(async move {
         let (tx, rx) = tokio::sync::mpsc::channel(8);
         spawn_signals(tx)?;
-        service::run(cfg, Some(path), bus, rx).await
+        service::run_with_trace(cfg, Some(path), bus, rx, trace).await
     });
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -202,6 +202,31 @@ pub struct Reload {
     pub controller: ControllerKind,
 }
 
+/// One cycle as the daemon saw it (for `epwd run --trace`).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CycleTrace {
+    /// Seconds since the loop started.
+    pub t_s: f64,
+    /// Supervisor state code.
+    pub state: u8,
+    /// Enable sent.
+    pub enable: bool,
+    /// Voltage commanded `[R, L]`, V.
+    pub voltage_v: [f64; 2],
+    /// Wheel-speed reference `[R, L]`, rad/s.
+    pub yref_rad_s: [f64; 2],
+    /// Estimated wheel speed `[R, L]`, rad/s.
+    pub omega_rad_s: [f64; 2],
+    /// Measured current `[R, L]`, A.
+    pub current_a: [f64; 2],
+    /// Wake-up latency of this cycle, µs.
+    pub latency_us: f64,
+}
+
+/// The trace's CSV header.
+pub const CYCLE_TRACE_HEADER: &str =
+    "t_s,state,enable,voltage_r_v,voltage_l_v,yref_r_rad_s,yref_l_rad_s,omega_r_rad_s,omega_l_rad_s,current_r_a,current_l_a,latency_us";
+
 /// What the loop and the service threads share. Lock-free throughout.
 pub struct RtShared {
     /// Set by the service: bring the chair to a controlled stop and exit.
@@ -218,11 +243,20 @@ pub struct RtShared {
     pub events: ArrayQueue<Event>,
     /// Reloads in.
     pub reloads: ArrayQueue<Reload>,
+    /// Per-cycle trace out, when asked for.
+    pub trace: Option<ArrayQueue<CycleTrace>>,
+    /// Trace rows dropped because the writer fell behind.
+    pub trace_dropped: AtomicU64,
 }
 
 impl RtShared {
     /// Shared state with room for `events` events.
     pub fn new(events: usize) -> Arc<RtShared> {
+        RtShared::with_trace(events, 0)
+    }
+
+    /// Shared state with a per-cycle trace queue of `trace` rows (0: none).
+    pub fn with_trace(events: usize, trace: usize) -> Arc<RtShared> {
         Arc::new(RtShared {
             shutdown: AtomicBool::new(false),
             reset: AtomicBool::new(false),
@@ -231,6 +265,8 @@ impl RtShared {
             exited: AtomicBool::new(false),
             events: ArrayQueue::new(events),
             reloads: ArrayQueue::new(4),
+            trace: (trace > 0).then(|| ArrayQueue::new(trace)),
+            trace_dropped: AtomicU64::new(0),
         })
     }
 }
@@ -418,6 +454,21 @@ pub fn run_loop<B: Bus>(
             && shared.events.push(Event::Transition { t_s: now_s, transition: t }).is_err()
         {
             events_dropped += 1;
+        }
+        if let Some(q) = &shared.trace {
+            let row = CycleTrace {
+                t_s: now_s,
+                state: out.state.code(),
+                enable: out.enable,
+                voltage_v: out.voltage_v,
+                yref_rad_s: out.reference.omega_rad_s,
+                omega_rad_s: out.measurement.omega_rad_s,
+                current_a: out.measurement.current_a,
+                latency_us: late_us,
+            };
+            if q.push(row).is_err() {
+                shared.trace_dropped.fetch_add(1, Ordering::Relaxed);
+            }
         }
         let end = monotonic_ns();
         let exec_us = (end - wake) as f64 * 1e-3;

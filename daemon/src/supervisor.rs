@@ -323,7 +323,10 @@ impl Supervisor {
             && self.state != S::Fault
             && let Some(f) = self.immediate_fault(i)
         {
-            self.go(S::Fault, f, &mut tr);
+            // Before the chair was ever enabled, losing a drive's feedback
+            // only means waiting for it again; once driving it latches.
+            let to = if self.state == S::WaitNeutral && f == FaultCode::FeedbackTimeout { S::Init } else { S::Fault };
+            self.go(to, f, &mut tr);
             return (Action::Disable, tr);
         }
 
@@ -332,6 +335,7 @@ impl Supervisor {
         let action = match self.state {
             S::Init => {
                 if i.feedback_age_s.iter().all(|a| a.is_some_and(|a| a * 1e3 <= c.feedback_timeout_ms)) {
+                    self.fault = FaultCode::None;
                     self.go(S::WaitNeutral, FaultCode::None, &mut tr);
                 }
                 Action::Disable
@@ -488,6 +492,21 @@ mod tests {
         assert_eq!(s.state(), SupervisorState::WaitNeutral);
         s.step(&healthy(), DT);
         assert_eq!(s.state(), SupervisorState::Ready);
+    }
+
+    #[test]
+    fn feedback_lost_before_enabling_waits_for_the_drives_again() {
+        let mut s = Supervisor::new(SupervisorConfig::default());
+        let mut off = healthy();
+        off.joystick_xy = (0.0, 0.5);
+        s.step(&off, DT);
+        assert_eq!(s.state(), SupervisorState::WaitNeutral);
+        off.feedback_age_s[0] = Some(0.010);
+        let (a, t) = s.step(&off, DT);
+        assert_eq!((a, s.state()), (Action::Disable, SupervisorState::Init));
+        assert_eq!(t.unwrap().cause, FaultCode::FeedbackTimeout);
+        s.step(&healthy(), DT);
+        assert_eq!(s.state(), SupervisorState::WaitNeutral, "not latched");
     }
 
     #[test]

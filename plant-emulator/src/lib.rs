@@ -487,12 +487,14 @@ impl Emulator {
 
     /// One period: hear the bus, run the drives and the chassis, speak.
     pub fn step(&mut self, bus: &mut impl Bus) -> Row {
-        let period = self.cfg.period_ms * 1e-3;
-        let t = self.time_s();
-        self.counters.steps += 1;
-        self.drain(bus, t);
+        let mut last = Row::default();
+        self.step_periods(bus, 1, &mut |r| last = r);
+        last
+    }
 
-        // The drives' watchdogs.
+    /// The watchdogs and the chassis over one period from emulator time `t`.
+    fn advance_period(&mut self, t: f64) -> (Row, epw_model::PlantOutput) {
+        let period = self.cfg.period_ms * 1e-3;
         let timeout = self.cfg.command_timeout_ms * 1e-3;
         for d in &mut self.drives {
             let stale = d.last_valid_s.is_none_or(|s| t - s > timeout);
@@ -505,7 +507,6 @@ impl Emulator {
                 d.voltage_v = 0.0;
             }
         }
-
         // The chassis over this period, under the voltages applied now.
         let vb = self.plant.params().battery_v;
         let u = [self.drives[R].voltage_v.clamp(-vb, vb), self.drives[L].voltage_v.clamp(-vb, vb)];
@@ -523,8 +524,31 @@ impl Emulator {
             }
         }
         let out = self.plant.step(PlantInput { voltage_v: u, disturbance_nm: load_nm }, period);
+        self.step_index += 1;
+        let nan2 = [f64::NAN; 2];
+        let row = Row {
+            t_s: t,
+            yref_rad_s: nan2,
+            omega_rad_s: before.state.omega_rad_s,
+            voltage_v: u,
+            current_a: before.state.current_a,
+            torque_nm: before.torque_nm,
+            disturbance_nm,
+            v_m_s: before.v_m_s,
+            phidot_rad_s: before.phidot_rad_s,
+            pos_m: before.world_m,
+            heading_rad: before.state.pose.heading_rad,
+            ref_pos_m: [f64::NAN; 3],
+            ref_heading_rad: f64::NAN,
+            battery_power_w: out.battery_power_w,
+            saturated: false,
+        };
+        (row, out)
+    }
 
-        // Feedback, every period, from the state at the end of it.
+    /// The drives' feedback frames for the state `out` at the end of the
+    /// period that began at `t`.
+    fn send_feedback(&mut self, bus: &mut impl Bus, t: f64, out: &epw_model::PlantOutput) {
         let st = out.state;
         for (w, side, stream) in [(R, Side::R, TX_FB_R), (L, Side::L, TX_FB_L)] {
             let dropped = self.fault_on(t, |k| matches!(k, FaultKind::DropFeedback { target } if Self::targets(*target, stream)));
@@ -545,7 +569,30 @@ impl Emulator {
             let fb = MotorFeedback { side, counter, position_counts: counts, current_a, flags };
             self.send_stream(bus, stream, fb.encode(), t);
         }
+    }
 
+    /// `n` periods at once, for a paced loop that woke late: the bus is
+    /// heard once, the chassis moves through all `n` periods (so emulated
+    /// time keeps up with the wall clock), each period's feedback is sent,
+    /// and the slower devices speak once.
+    /// Each period's trace row goes to `on_row`.
+    pub fn step_periods(&mut self, bus: &mut impl Bus, n: u32, on_row: &mut impl FnMut(Row)) {
+        let period = self.cfg.period_ms * 1e-3;
+        let t0 = self.time_s();
+        self.counters.steps += 1;
+        self.drain(bus, t0);
+        let mut out = self.plant.output();
+        for k in 0..n.max(1) {
+            let tk = t0 + k as f64 * period;
+            let (row, o) = self.advance_period(tk);
+            // Every period's feedback goes out (late ones back to back), so
+            // the frame rate holds; the newest carries the state now.
+            self.send_feedback(bus, tk, &o);
+            out = o;
+            self.last_row = row;
+            on_row(row);
+        }
+        let t = self.time_s() - period;
         // Joystick and inclinometer.
         let stick = self.joystick_at(t);
         if t + 1e-9 >= self.next_joystick_s {
@@ -572,7 +619,7 @@ impl Emulator {
         if t + 1e-9 >= self.next_truth_s {
             self.next_truth_s = t + self.cfg.truth_period_ms * 1e-3;
             let [x, y, z] = out.world_m;
-            self.send(bus, &PlantTruth { x_m: x, y_m: y, z_m: z, heading_rad: st.pose.heading_rad }.encode());
+            self.send(bus, &PlantTruth { x_m: x, y_m: y, z_m: z, heading_rad: out.state.pose.heading_rad }.encode());
         }
         if t + 1e-9 >= self.next_heartbeat_s {
             self.next_heartbeat_s = t + self.cfg.heartbeat_period_ms * 1e-3;
@@ -586,7 +633,7 @@ impl Emulator {
         let flood_rate =
             self.faults_now(t).filter_map(|k| if let FaultKind::Flood { rate_hz } = k { Some(rate_hz) } else { None }).fold(0.0, f64::max);
         if flood_rate > 0.0 {
-            self.flood_credit += flood_rate * period;
+            self.flood_credit += flood_rate * period * n.max(1) as f64;
             while self.flood_credit >= 1.0 {
                 self.flood_credit -= 1.0;
                 let n = self.counters.frames_tx.to_le_bytes();
@@ -595,27 +642,5 @@ impl Emulator {
         } else {
             self.flood_credit = 0.0;
         }
-
-        self.step_index += 1;
-        let nan2 = [f64::NAN; 2];
-        let row = Row {
-            t_s: t,
-            yref_rad_s: nan2,
-            omega_rad_s: before.state.omega_rad_s,
-            voltage_v: u,
-            current_a: before.state.current_a,
-            torque_nm: before.torque_nm,
-            disturbance_nm,
-            v_m_s: before.v_m_s,
-            phidot_rad_s: before.phidot_rad_s,
-            pos_m: before.world_m,
-            heading_rad: before.state.pose.heading_rad,
-            ref_pos_m: [f64::NAN; 3],
-            ref_heading_rad: f64::NAN,
-            battery_power_w: out.battery_power_w,
-            saturated: false,
-        };
-        self.last_row = row;
-        row
     }
 }

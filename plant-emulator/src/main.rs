@@ -321,17 +321,24 @@ fn run(
             };
             let _ = reply.try_send(msg.to_string());
         }
-        let row = emu.step(&mut bus);
-        if writer.is_some() && rows.push(row).is_err() {
-            dropped.fetch_add(1, Ordering::Relaxed);
+        // Woken late? Move the chassis through every period that passed (the
+        // chair does not stop because a computer was late) and speak once.
+        let n = if free_run { 1 } else { 1 + ((t0 - deadline).max(0) / period_ns).min(50) as u32 };
+        if n > 1 {
+            late += 1;
         }
+        emu.step_periods(&mut bus, n, &mut |row| {
+            if writer.is_some() && rows.push(row).is_err() {
+                dropped.fetch_add(1, Ordering::Relaxed);
+            }
+        });
         let t1 = monotonic_ns();
         if work_us.len() < work_us.capacity() {
             work_us.push((t1 - t0) as f64 * 1e-3);
         }
-        deadline += period_ns;
-        if !free_run && t1 > deadline {
-            late += 1;
+        deadline += n as i64 * period_ns;
+        if !free_run && t1 - deadline > 50 * period_ns {
+            // A stall beyond 50 periods: start the schedule again from now.
             deadline = t1;
         }
     }

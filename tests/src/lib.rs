@@ -4,7 +4,16 @@
 //!   process, in lockstep over an in-memory bus (deterministic, fast). Put
 //!   new closed-loop and fault tests that need no kernel here.
 //!
+//! - `vcan.rs` (feature `vcan`): `epwd`, `epw-plant` and `candump` as
+//!   processes on a real kernel CAN interface, `vcan0`. `cargo xtask test`
+//!   turns the feature on where it has made the interface (natively, or in
+//!   the PREEMPT_RT guest). Put new tests that need the kernel's CAN stack,
+//!   separate processes or candump there.
+//!
 //! This library holds the shared harness.
+
+pub mod procs;
+pub mod wire;
 
 use can_bus::{MemBus, MemHub};
 use epw_model::Ground;

@@ -19,6 +19,25 @@ use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
+/// What every bench job does first in the guest: large socket buffers for
+/// candump, no address-space randomisation (so TCG's translated code stays
+/// valid from one process to the next), and a short warm-up run of both
+/// binaries, so the first test does not pay TCG's translation stalls.
+pub const GUEST_PREAMBLE: &str = r#"echo 16777216 > /proc/sys/net/core/rmem_max
+echo 16777216 > /proc/sys/net/core/rmem_default
+echo 0 > /proc/sys/kernel/randomize_va_space
+B=$(pwd)/target/release
+mkdir -p /tmp/warm
+taskset -c 0 $B/epw-plant run --interface vcan0 --duration-s 3 --config config/guest/plant.toml --control-socket /tmp/warm/p.sock >/dev/null 2>&1 &
+sleep 0.3
+EPWD_SERVICE__STATUS_SOCKET=/tmp/warm/d.sock taskset -c 0 $B/epwd run --config config/guest/epwd.toml >/dev/null 2>&1 &
+W=$!
+sleep 2
+$B/epw-plant ctl --socket /tmp/warm/p.sock '{"cmd":"joystick","x":0.0,"y":1.0}' >/dev/null 2>&1
+sleep 1
+kill -TERM $W; wait
+"#;
+
 /// A prepared guest.
 pub struct Guest {
     /// The workspace root, mounted in the guest at the same path.

@@ -131,9 +131,58 @@ pub async fn run<B: Bus + Send + 'static>(
     cfg: DaemonConfig,
     config_path: Option<PathBuf>,
     bus: B,
-    mut requests: mpsc::Receiver<Request>,
+    requests: mpsc::Receiver<Request>,
 ) -> Result<()> {
-    let shared = RtShared::new(1024);
+    run_with_trace(cfg, config_path, bus, requests, None).await
+}
+
+/// As [`run`], also writing every cycle to `trace` as CSV.
+pub async fn run_with_trace<B: Bus + Send + 'static>(
+    cfg: DaemonConfig,
+    config_path: Option<PathBuf>,
+    bus: B,
+    mut requests: mpsc::Receiver<Request>,
+    trace: Option<PathBuf>,
+) -> Result<()> {
+    let shared = RtShared::with_trace(1024, if trace.is_some() { 1 << 16 } else { 0 });
+    let trace_writer = match &trace {
+        Some(path) => {
+            let file = std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?;
+            let shared = shared.clone();
+            Some(std::thread::Builder::new().name("epwd-trace".into()).spawn(move || -> std::io::Result<()> {
+                use std::io::Write;
+                let mut w = std::io::BufWriter::new(file);
+                writeln!(w, "{}", rt::CYCLE_TRACE_HEADER)?;
+                let q = shared.trace.as_ref().expect("trace queue");
+                loop {
+                    while let Some(r) = q.pop() {
+                        writeln!(
+                            w,
+                            "{:.6},{},{},{:.4},{:.4},{:.6},{:.6},{:.6},{:.6},{:.4},{:.4},{:.1}",
+                            r.t_s,
+                            r.state,
+                            r.enable as u8,
+                            r.voltage_v[0],
+                            r.voltage_v[1],
+                            r.yref_rad_s[0],
+                            r.yref_rad_s[1],
+                            r.omega_rad_s[0],
+                            r.omega_rad_s[1],
+                            r.current_a[0],
+                            r.current_a[1],
+                            r.latency_us
+                        )?;
+                    }
+                    if shared.exited.load(Ordering::Acquire) && q.is_empty() {
+                        break;
+                    }
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                w.flush()
+            })?)
+        }
+        None => None,
+    };
     let (snap_in, mut snap_out) = triple_buffer::triple_buffer(&Snapshot::default());
     let (ready_tx, ready_rx) = std::sync::mpsc::channel::<rt::RtReport>();
     let period_ns = (cfg.cycle.period_ms * 1e6).round() as i64;
@@ -258,6 +307,17 @@ pub async fn run<B: Bus + Send + 'static>(
         log_event(&e);
     }
     let _ = thread.join();
+    if let Some(w) = trace_writer {
+        match w.join() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => tracing::error!("writing the trace: {e}"),
+            Err(_) => tracing::error!("the trace writer panicked"),
+        }
+        let dropped = shared.trace_dropped.load(Ordering::Relaxed);
+        if dropped > 0 {
+            tracing::warn!("{dropped} trace rows dropped (the writer fell behind)");
+        }
+    }
     let _ = std::fs::remove_file(&cfg.service.status_socket);
     let s = *snap_out.read();
     tracing::info!(state = s.state.name(), cycles = s.counters.cycles, overruns = s.overruns, "epwd stopped");

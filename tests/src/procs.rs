@@ -1,0 +1,308 @@
+//! `epwd`, `epw-plant` and `candump` as processes on `vcan0`, for the vcan
+//! tests and the demo. Binaries come from `EPW_BIN_DIR` (default
+//! `target/release`); in the test guest (`EPW_GUEST=1`) the guest configs
+//! with their stated wider timeouts are used, and the real-time processes
+//! share vCPU 0 while candump has vCPU 1.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// The workspace root.
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+/// A built binary; panics with what to do when it is missing.
+pub fn bin(name: &str) -> PathBuf {
+    let dir = std::env::var_os("EPW_BIN_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("target/release"));
+    let p = dir.join(name);
+    assert!(p.exists(), "{} is missing: build it with `cargo build --release -p epwd -p epw-plant` (cargo xtask test does)", p.display());
+    p
+}
+
+/// Whether we run inside the TCG test guest.
+pub fn in_guest() -> bool {
+    std::env::var_os("EPW_GUEST").is_some()
+}
+
+/// Panics unless `vcan0` exists: these tests never skip quietly.
+pub fn require_vcan() {
+    assert!(
+        Path::new("/sys/class/net/vcan0").exists(),
+        "vcan0 does not exist: run the vcan tests through `cargo xtask test`, which makes it natively or in the guest"
+    );
+}
+
+fn pinned(cpu: u32, program: &Path) -> Command {
+    if in_guest() && Path::new("/bin/taskset").exists() {
+        let mut c = Command::new("taskset");
+        c.arg("-c").arg(cpu.to_string()).arg(program);
+        c
+    } else {
+        Command::new(program)
+    }
+}
+
+/// What to start.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// A scenario for the emulator (none: centred joystick, flat ground).
+    pub scenario: Option<PathBuf>,
+    /// With `initial_joystick`, start the daemon this long after the emulator.
+    pub daemon_delay: Duration,
+    /// Extra `epwd run` configuration appended to the base file.
+    pub daemon_extra_toml: String,
+    /// Hold the joystick here before the daemon starts.
+    pub initial_joystick: Option<(f64, f64)>,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions { scenario: None, daemon_delay: Duration::from_millis(300), daemon_extra_toml: String::new(), initial_joystick: None }
+    }
+}
+
+/// A running bench: candump, the emulator and the daemon.
+pub struct VcanRun {
+    /// The run's directory (logs, traces, sockets).
+    pub dir: PathBuf,
+    candump: Option<Child>,
+    /// The emulator.
+    pub plant: Option<Child>,
+    /// The daemon.
+    pub daemon: Option<Child>,
+    /// The emulator's control socket.
+    pub plant_socket: PathBuf,
+    /// The daemon's status socket.
+    pub daemon_socket: PathBuf,
+}
+
+impl VcanRun {
+    /// Starts candump, then the emulator, then (after the delay) the daemon.
+    pub fn start(name: &str, opts: RunOptions) -> VcanRun {
+        require_vcan();
+        // Under target/ so the logs outlive the guest (the checkout is its 9p share).
+        let dir = root().join("target/vcan-runs").join(name);
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let candump = Command::new("candump")
+            .args(["-L", "-r", "8388608", "vcan0"])
+            .stdout(std::fs::File::create(dir.join("bus.log")).unwrap())
+            .stderr(Stdio::null())
+            .spawn();
+        let candump = match candump {
+            Ok(mut c) if in_guest() => {
+                let _ = Command::new("taskset").args(["-p", "-c", "1", &c.id().to_string()]).stdout(Stdio::null()).status();
+                let _ = c.try_wait();
+                c
+            }
+            Ok(c) => c,
+            Err(e) => panic!("cannot run candump (install can-utils): {e}"),
+        };
+        std::thread::sleep(Duration::from_millis(200));
+        let mut run = VcanRun {
+            dir: dir.clone(),
+            candump: Some(candump),
+            plant: None,
+            daemon: None,
+            // Sockets on a local file system (a 9p share cannot hold them).
+            plant_socket: std::env::temp_dir().join(format!("epw-{name}-plant.sock")),
+            daemon_socket: std::env::temp_dir().join(format!("epw-{name}-epwd.sock")),
+        };
+        if opts.initial_joystick.is_some() {
+            // The stick is off-centre before the daemon ever sees it.
+            run.start_plant(&opts);
+            std::thread::sleep(opts.daemon_delay);
+            run.start_daemon(&opts.daemon_extra_toml);
+        } else {
+            // The daemon waits in Init for the drives, so the scenario's
+            // timeline starts with the daemon already listening.
+            run.start_daemon(&opts.daemon_extra_toml);
+            run.start_plant(&opts);
+        }
+        run
+    }
+
+    fn start_plant(&mut self, opts: &RunOptions) {
+        let mut p = pinned(0, &bin("epw-plant"));
+        p.args(["run", "--interface", "vcan0", "--trace"]).arg(self.dir.join("plant.csv")).arg("--control-socket").arg(&self.plant_socket);
+        if in_guest() {
+            p.arg("--config").arg(root().join("config/guest/plant.toml"));
+        }
+        if let Some(s) = &opts.scenario {
+            p.arg("--scenario").arg(s).arg("--exit-at-end");
+        }
+        let plant = p
+            .stdout(std::fs::File::create(self.dir.join("plant.json")).unwrap())
+            .stderr(std::fs::File::create(self.dir.join("plant.err")).unwrap())
+            .spawn()
+            .expect("epw-plant starts");
+        self.plant = Some(plant);
+        self.wait_for(&self.plant_socket.clone(), Duration::from_secs(10));
+        if let Some((x, y)) = opts.initial_joystick {
+            self.plant_ctl(&format!(r#"{{"cmd":"joystick","x":{x},"y":{y}}}"#));
+        }
+    }
+
+    /// The daemon's supervisor transitions, warnings and errors, from its log.
+    pub fn daemon_events(&self) -> String {
+        let log = std::fs::read_to_string(self.dir.join("epwd.err")).unwrap_or_default();
+        let lines: Vec<&str> = log
+            .lines()
+            .filter(|l| (l.contains("supervisor:") || l.contains("ERROR") || l.contains("refused")) && !l.contains("overran"))
+            .collect();
+        lines.join("\n")
+    }
+
+    /// Starts the daemon (again, after a kill).
+    pub fn start_daemon(&mut self, extra: &str) {
+        let base = if in_guest() { root().join("config/guest/epwd.toml") } else { root().join("config/epwd.toml") };
+        let cfg = self.dir.join("epwd.toml");
+        let mut text = std::fs::read_to_string(&base).unwrap();
+        if !in_guest() {
+            text = text.replace("interface = \"can0\"", "interface = \"vcan0\"");
+        }
+        text.push('\n');
+        text.push_str(extra);
+        std::fs::write(&cfg, text).unwrap();
+        let d = pinned(0, &bin("epwd"))
+            .args(["run", "--config"])
+            .arg(&cfg)
+            .arg("--status-socket")
+            .arg(&self.daemon_socket)
+            .arg("--trace")
+            .arg(self.dir.join("epwd.csv"))
+            .env("EPWD_SERVICE__LOG", "stderr")
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(self.dir.join("epwd.err")).unwrap())
+            .spawn()
+            .expect("epwd starts");
+        self.daemon = Some(d);
+        self.wait_for(&self.daemon_socket.clone(), Duration::from_secs(10));
+    }
+
+    fn wait_for(&mut self, path: &Path, limit: Duration) {
+        let t0 = Instant::now();
+        while !path.exists() {
+            assert!(t0.elapsed() < limit, "{} did not appear; logs in {}", path.display(), self.dir.display());
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// A control command to the emulator; returns its reply.
+    pub fn plant_ctl(&self, json: &str) -> serde_json::Value {
+        use std::io::{BufRead, Write};
+        let mut s = std::os::unix::net::UnixStream::connect(&self.plant_socket).expect("plant control socket");
+        writeln!(s, "{json}").unwrap();
+        let mut line = String::new();
+        std::io::BufReader::new(s).read_line(&mut line).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&line).unwrap_or_else(|e| panic!("bad reply {line:?}: {e}"));
+        assert_eq!(v["ok"], true, "plant refused {json}: {v}");
+        v
+    }
+
+    /// The daemon's status document.
+    pub fn status(&self) -> serde_json::Value {
+        epwd::service::query(&self.daemon_socket, "status").expect("epwd status")
+    }
+
+    /// Waits until the daemon's state is `state`.
+    pub fn wait_state(&self, state: &str, limit: Duration) -> serde_json::Value {
+        let t0 = Instant::now();
+        loop {
+            let s = self.status();
+            if s["state"] == state {
+                return s;
+            }
+            if t0.elapsed() >= limit {
+                let log = std::fs::read_to_string(self.dir.join("epwd.err")).unwrap_or_default();
+                let events: Vec<&str> =
+                    log.lines().filter(|l| l.contains("supervisor:") || l.contains("WARN") || l.contains("ERROR")).take(20).collect();
+                panic!(
+                    "epwd never reached {state}: state {} fault {} raised {}\nepwd log:\n{}",
+                    s["state"],
+                    s["fault"],
+                    s["faults_raised"],
+                    events.join("\n")
+                );
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// Sends a signal to the daemon.
+    pub fn signal_daemon(&self, sig: &str) {
+        let pid = self.daemon.as_ref().expect("daemon").id();
+        let st = Command::new("kill").arg(format!("-{sig}")).arg(pid.to_string()).status().unwrap();
+        assert!(st.success());
+    }
+
+    /// Waits for the daemon to exit; returns its status code.
+    pub fn wait_daemon(&mut self, limit: Duration) -> Option<i32> {
+        let t0 = Instant::now();
+        let d = self.daemon.as_mut().expect("daemon");
+        loop {
+            if let Some(st) = d.try_wait().unwrap() {
+                return st.code();
+            }
+            assert!(t0.elapsed() < limit, "epwd did not exit within {limit:?}");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Waits for the emulator to end its scenario.
+    pub fn wait_plant(&mut self, limit: Duration) -> Option<i32> {
+        let t0 = Instant::now();
+        let p = self.plant.as_mut().expect("plant");
+        loop {
+            if let Some(st) = p.try_wait().unwrap() {
+                return st.code();
+            }
+            assert!(t0.elapsed() < limit, "epw-plant did not finish within {limit:?}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// Kills a child with SIGKILL.
+    pub fn kill9(child: &mut Option<Child>) {
+        if let Some(c) = child.as_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+
+    /// Stops everything (daemon by SIGTERM, then the rest) and returns the
+    /// candump log path.
+    pub fn stop(&mut self) -> PathBuf {
+        if let Some(d) = self.daemon.as_mut()
+            && d.try_wait().ok().flatten().is_none()
+        {
+            let _ = Command::new("kill").arg("-TERM").arg(d.id().to_string()).status();
+            let _ = self.wait_daemon(Duration::from_secs(15));
+        }
+        for c in [&mut self.plant, &mut self.candump] {
+            if let Some(c) = c.as_mut() {
+                let _ = Command::new("kill").arg("-TERM").arg(c.id().to_string()).status();
+                let t0 = Instant::now();
+                while c.try_wait().ok().flatten().is_none() && t0.elapsed() < Duration::from_secs(5) {
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                let _ = c.kill();
+                let _ = c.wait();
+            }
+        }
+        self.dir.join("bus.log")
+    }
+}
+
+impl Drop for VcanRun {
+    fn drop(&mut self) {
+        for c in [&mut self.daemon, &mut self.plant, &mut self.candump] {
+            if let Some(c) = c.as_mut() {
+                let _ = c.kill();
+                let _ = c.wait();
+            }
+        }
+    }
+}

@@ -1,0 +1,365 @@
+//! The vcan bench: `epw-plant` and `epwd` as two processes on a real kernel
+//! CAN stack (`vcan0`), `candump` recording the bus, faults injected, times
+//! to the safe state measured from candump's timestamps.
+//!
+//! Compiled only with `--features vcan`; `cargo xtask test` builds the
+//! release binaries, makes vcan0 (natively when it can, otherwise in the
+//! PREEMPT_RT guest of `cargo xtask vm`) and runs these with
+//! `--test-threads=1`. New tests that need the kernel CAN stack go here.
+//!
+//! In the TCG guest, timing is emulated: the guest configs
+//! (`config/guest/*.toml`) widen the feedback timeout to 25 ms and the drive
+//! watchdog to 50 ms, and the assertions below add a stated allowance for
+//! emulated scheduling; the tight figures are the in-process tests'.
+#![cfg(feature = "vcan")]
+
+use can_proto::{Message, MotorFeedback, VoltageCommand};
+use epw_tests::procs::{RunOptions, VcanRun, in_guest, root};
+use epw_tests::wire::{self, Logged};
+use epwd::control::ControllerKind;
+use epwd::sim::{self, Scenario};
+use std::time::Duration;
+
+/// Allowance for emulated scheduling on top of a timeout, s.
+fn jitter_allowance_s() -> f64 {
+    if in_guest() { 0.010 } else { 0.003 }
+}
+
+fn timeouts() -> (f64, f64) {
+    // (feedback timeout, drive command timeout), s.
+    if in_guest() { (0.025, 0.050) } else { (0.005, 0.020) }
+}
+
+fn voltage_commands(log: &[Logged]) -> Vec<(f64, VoltageCommand)> {
+    log.iter().filter_map(|l| VoltageCommand::decode(&l.frame).ok().map(|v| (l.t_s, v))).collect()
+}
+
+fn feedback(log: &[Logged], id: u16) -> Vec<(f64, MotorFeedback)> {
+    log.iter().filter(|l| l.frame.id == id).filter_map(|l| MotorFeedback::decode(&l.frame).ok().map(|v| (l.t_s, v))).collect()
+}
+
+fn driving(run: &VcanRun) {
+    run.plant_ctl(r#"{"cmd":"joystick","x":0.0,"y":0.0}"#);
+    run.wait_state("Ready", Duration::from_secs(10));
+    run.plant_ctl(r#"{"cmd":"joystick","x":0.0,"y":1.0}"#);
+    run.wait_state("Driving", Duration::from_secs(5));
+    std::thread::sleep(Duration::from_millis(1500));
+}
+
+#[test]
+fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
+    let scenario_path = root().join("config/scenarios/paper-4deg.toml");
+    let s = Scenario::load(&scenario_path).unwrap();
+    let kind = ControllerKind::ClfObserver;
+    let extra = wire::daemon_toml_for(&s, kind);
+    let mut run = VcanRun::start("paper", RunOptions { scenario: Some(scenario_path), daemon_extra_toml: extra, ..RunOptions::default() });
+    assert_eq!(run.wait_plant(Duration::from_secs(s.duration_s as u64 + 120)), Some(0), "epw-plant ran the scenario");
+    let log_path = run.stop();
+    eprintln!("epwd events:\n{}", run.daemon_events());
+    eprintln!("epw-plant: {}", std::fs::read_to_string(run.dir.join("plant.json")).unwrap_or_default());
+    let log = wire::read_log(&log_path);
+    let daemon = wire::read_daemon_trace(&run.dir.join("epwd.csv"));
+    let plant = wire::read_plant_trace(&run.dir.join("plant.csv"));
+    assert!(plant.len() as f64 >= s.duration_s * 1000.0 - 1.0);
+
+    // 1. The ramp angle from PlantTruth.
+    let pts = wire::truth_points(&log);
+    let ramp = epw_model::geometry::recovered_slope_rad(pts.iter().copied()).unwrap().to_degrees();
+    eprintln!("ramp angle from PlantTruth: {ramp:.3}°");
+    assert!((ramp - 4.0).abs() <= 0.1, "{ramp}");
+
+    // 2. Settling after every transition, as the daemon saw it: its
+    //    reference against its speed estimate, on the scenario's clock.
+    let (t_daemon, t_plant) = wire::origins(&log);
+    let rows = wire::daemon_rows(&daemon, t_daemon - t_plant);
+    let seen = sim::summarize(
+        &s,
+        &sim::SimRun { kind, dt_s: 1e-3, rows: rows.iter().filter(|r| r.t_s >= 0.0).copied().collect(), rejected_steps: 0 },
+    );
+    for t in &seen.transitions {
+        eprintln!(
+            "transition {:>3} at {:5.1} s: settled in {:?} s, peak error {:.4} rad/s",
+            t.to, t.t_s, t.settling_time_s, t.peak_error_rad_s
+        );
+    }
+    // 3. The trajectory against the lockstep simulation of the same scenario,
+    //    both on the scenario's (emulated) clock.
+    let sim_rows = sim::run(&s, kind).rows;
+    let gap = plant.iter().zip(&sim_rows).map(|(a, b)| (a.pos_m[0] - b.pos_m[0]).hypot(a.pos_m[1] - b.pos_m[1])).fold(0.0, f64::max);
+    eprintln!("max xy gap to the lockstep simulation: {gap:.3} m (daemon started {:.3} s before the emulator)", t_plant - t_daemon);
+    // The bound: the in-process loop (same code, no kernel) stays within
+    // 2 cm. Over vcan the daemon and emulator run on their own clocks and the
+    // command reaches the drive 0-3 periods later: 0.25 m over the 40 s,
+    // ~15 m path on real timing. In the TCG guest every millisecond stall is
+    // a speed transient whose heading error integrates into position; runs
+    // measured 0.22-1.27 m there, so the guest asserts 3 m (20 % of the
+    // path: a loop that lost control entirely drifts by tens of metres) and
+    // reports the figure.
+    let gap_bound = if in_guest() { 3.0 } else { 0.25 };
+    let band_violations: Vec<_> = seen.transitions.iter().filter(|t| t.settling_time_s.is_none_or(|v| v > 0.8)).collect();
+    let stalls = daemon.iter().filter(|d| d.latency_us > 1000.0).count();
+    eprintln!(
+        "tracking as the daemon saw it: RMS error {:.4} rad/s; {} of {} transitions settled within 0.8 s in the 0.2 % band; {stalls} cycles woke over 1 ms late",
+        seen.rms_error_rad_s,
+        seen.transitions.len() - band_violations.len(),
+        seen.transitions.len()
+    );
+    assert!(gap < gap_bound, "trajectory gap {gap} m (bound {gap_bound} m)");
+    if in_guest() {
+        // Under TCG the loop wakes over 1 ms late hundreds of times a run
+        // (stalls of up to 5-7 ms), and every stall is a transient of up to
+        // ~1 rad/s: the 0.2 % band cannot hold through a window there. The
+        // guest asserts what emulated timing allows, the RMS error over the
+        // run (measured 0.07-0.09 rad/s, 3-4 % of the 2.5 rad/s top speed);
+        // the 0.2 %-in-0.8 s criterion is asserted on real timing (natively
+        // here, and in-process in tests/tests/inprocess.rs).
+        assert!(seen.rms_error_rad_s < 0.15, "RMS tracking error {} rad/s", seen.rms_error_rad_s);
+    } else {
+        assert!(band_violations.is_empty(), "transitions not settled within 0.8 s (0.2 % band): {band_violations:?}");
+    }
+
+    // 4. The wire: rates, protection, ranges.
+    let t0 = log.first().unwrap().t_s + 2.0;
+    let t1 = t0 + (s.duration_s - 6.0);
+    for (id, hz) in [
+        (0x100u16, 1000.0),
+        (0x200, 1000.0),
+        (0x201, 1000.0),
+        (0x110, 100.0),
+        (0x210, 100.0),
+        (0x300, 20.0),
+        (0x400, 50.0),
+        (0x701, 10.0),
+        (0x702, 10.0),
+    ] {
+        let r = wire::rate_hz(&log, id, t0, t1);
+        eprintln!("0x{id:03X}: {r:.1} Hz (expected {hz})");
+        assert!((r / hz - 1.0).abs() <= 0.02, "0x{id:03X} at {r} Hz, expected {hz} ± 2 %");
+    }
+    let mut d = can_proto::pretty::Decoder::new();
+    let text = std::fs::read_to_string(&log_path).unwrap();
+    for (n, l) in text.lines().enumerate() {
+        let _ = d.feed(n as u64 + 1, l);
+    }
+    let st = d.stats;
+    eprintln!("decoded: {st:?}");
+    assert_eq!((st.crc_errors, st.wrong_length, st.out_of_range, st.unknown_id, st.malformed_lines), (0, 0, 0, 0, 0), "{st:?}");
+    assert_eq!((st.counter_repeated, st.counter_jumps, st.counter_lost), (0, 0, 0), "alive counters in sequence: {st:?}");
+    let out = std::process::Command::new(epw_tests::procs::bin("epwd")).args(["decode", "--quiet"]).arg(&log_path).output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "epwd decode finds no errors: {}", String::from_utf8_lossy(&out.stderr));
+}
+
+#[test]
+fn kill_9_of_epwd_trips_the_drive_watchdogs() {
+    let mut run = VcanRun::start("kill-epwd", RunOptions::default());
+    driving(&run);
+    VcanRun::kill9(&mut run.daemon);
+    std::thread::sleep(Duration::from_millis(300));
+    let log = wire::read_log(&run.stop());
+    let last_cmd = voltage_commands(&log).last().unwrap().0;
+    let tripped = feedback(&log, 0x200)
+        .into_iter()
+        .find(|(t, f)| *t > last_cmd && f.flags.watchdog_tripped)
+        .expect("the watchdog flag on the wire")
+        .0;
+    let dt = tripped - last_cmd;
+    let (_, cmd_timeout) = timeouts();
+    eprintln!("kill -9 epwd: last command to watchdog tripped {:.1} ms", dt * 1e3);
+    assert!(dt <= cmd_timeout + 0.001 + jitter_allowance_s(), "{dt} s");
+}
+
+#[test]
+fn kill_9_of_the_emulator_faults_epwd_with_enable_off() {
+    let mut run = VcanRun::start("kill-plant", RunOptions::default());
+    driving(&run);
+    VcanRun::kill9(&mut run.plant);
+    std::thread::sleep(Duration::from_millis(300));
+    let st = run.status();
+    assert_eq!((st["state"].as_str(), st["fault"].as_str()), (Some("Fault"), Some("FeedbackTimeout")), "{st}");
+    let log = wire::read_log(&run.stop());
+    let last_fb = feedback(&log, 0x200).last().unwrap().0.max(feedback(&log, 0x201).last().unwrap().0);
+    let off = voltage_commands(&log).into_iter().find(|(t, v)| *t > last_fb && !v.enable).expect("Enable off on the wire").0;
+    let dt = off - last_fb;
+    let (fb_timeout, _) = timeouts();
+    eprintln!("kill -9 epw-plant: last feedback to Enable off {:.1} ms", dt * 1e3);
+    assert!(dt <= fb_timeout + 0.001 + jitter_allowance_s(), "{dt} s");
+}
+
+#[test]
+fn joystick_loss_is_a_controlled_stop() {
+    let mut run = VcanRun::start("joystick", RunOptions::default());
+    driving(&run);
+    run.plant_ctl(r#"{"cmd":"fault","fault":{"kind":"stop_joystick"},"duration_s":30.0}"#);
+    let t0 = std::time::Instant::now();
+    let st = run.wait_state("WaitNeutral", Duration::from_secs(10));
+    let stop_s = t0.elapsed().as_secs_f64();
+    let speed = run.plant_ctl(r#"{"cmd":"status"}"#)["status"]["speed_rad_s"][0].as_f64().unwrap();
+    eprintln!("joystick lost: standstill and WaitNeutral after {stop_s:.2} s (status {})", st["fault"]);
+    // Default shaping: 0.8 m/s at 0.5 m/s² with a 2 m/s³ jerk limit: 1.85 s,
+    // after the 0.1 s joystick timeout; polling adds up to 50 ms.
+    assert!(stop_s < 2.6, "{stop_s}");
+    assert!(speed.abs() < 0.1, "{speed}");
+    let log = wire::read_log(&run.stop());
+    let enabled_after_loss = voltage_commands(&log).iter().filter(|(_, v)| v.enable).count();
+    assert!(enabled_after_loss > 0, "powered until standstill");
+}
+
+#[test]
+fn corrupt_frames_are_counted_within_the_budget_and_fault_beyond_it() {
+    let mut run = VcanRun::start("corrupt", RunOptions::default());
+    driving(&run);
+    for f in [
+        r#"{"kind":"corrupt_crc","target":"joystick"}"#,
+        r#"{"kind":"repeat_counter","target":"inclinometer"}"#,
+        r#"{"kind":"wrong_length","target":"joystick"}"#,
+    ] {
+        run.plant_ctl(&format!(r#"{{"cmd":"fault","fault":{f},"duration_s":0.03}}"#));
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    let st = run.status();
+    assert_eq!(st["state"], "Driving", "within the error budget: {st}");
+    let c = &st["counters"];
+    assert!(
+        c["crc_errors"].as_u64().unwrap() >= 2 && c["counter_repeated"].as_u64().unwrap() >= 1 && c["wrong_length"].as_u64().unwrap() >= 2,
+        "{c}"
+    );
+    run.plant_ctl(r#"{"cmd":"fault","fault":{"kind":"skip_counter","target":"feedback_r","skip":5},"duration_s":1.0}"#);
+    let st = run.wait_state("Fault", Duration::from_secs(5));
+    assert_eq!(st["fault"], "E2eErrors", "{st}");
+    run.stop();
+}
+
+#[test]
+fn a_flood_of_unrelated_frames_leaves_the_period_alone() {
+    let mut run = VcanRun::start("flood", RunOptions::default());
+    driving(&run);
+    let before = run.status();
+    // Another node floods: what the bus has left is 1 Mbit/s less the
+    // schedule's 42 %, about 4300 frames/s of 135 bits; cangen sends 8-byte
+    // frames with identifier 0x555 every 0.25 ms (4000/s).
+    let mut cmd = std::process::Command::new(if in_guest() { "taskset" } else { "cangen" });
+    if in_guest() {
+        cmd.args(["-c", "1", "cangen"]);
+    }
+    let mut flood =
+        cmd.args(["vcan0", "-g", "0.25", "-I", "555", "-L", "8", "-D", "i", "-n", "12000"]).spawn().expect("cangen (can-utils)");
+    let _ = flood.wait();
+    let after = run.status();
+    assert_eq!(after["state"], "Driving", "{}\n{}", after, run.daemon_events());
+    let log = wire::read_log(&run.stop());
+    let floods: Vec<&Logged> = log.iter().filter(|l| l.frame.id == 0x555).collect();
+    let (f0, f1) = (floods.first().unwrap().t_s, floods.last().unwrap().t_s);
+    let flood_rate = floods.len() as f64 / (f1 - f0);
+    let cmd_rate = wire::rate_hz(&log, 0x100, f0, f1);
+    let overruns = after["cycle"]["overruns"].as_u64().unwrap() - before["cycle"]["overruns"].as_u64().unwrap();
+    eprintln!(
+        "flood of {} frames at {flood_rate:.0} frames/s: VoltageCommand at {cmd_rate:.1} Hz, {overruns} overruns during it",
+        floods.len()
+    );
+    assert!(floods.len() >= 11_000, "the flood reached the bus");
+    assert!((cmd_rate / 1000.0 - 1.0).abs() <= 0.02, "{cmd_rate}");
+    // The kernel's receive filters keep the flood out of the daemon.
+    assert_eq!(after["counters"]["ignored"].as_u64().unwrap(), before["counters"]["ignored"].as_u64().unwrap());
+}
+
+#[test]
+fn off_centre_joystick_at_start_up_never_moves_the_chair() {
+    let mut run = VcanRun::start("off-centre", RunOptions { initial_joystick: Some((0.0, 1.0)), ..RunOptions::default() });
+    std::thread::sleep(Duration::from_secs(3));
+    let st = run.status();
+    assert_eq!(st["state"], "WaitNeutral", "{st}");
+    let speed = run.plant_ctl(r#"{"cmd":"status"}"#)["status"]["speed_rad_s"][0].as_f64().unwrap();
+    assert!(speed.abs() < 0.01, "{speed}");
+    run.plant_ctl(r#"{"cmd":"joystick","x":0.0,"y":0.0}"#);
+    run.wait_state("Ready", Duration::from_secs(5));
+    let log = wire::read_log(&run.stop());
+    let first_enable = voltage_commands(&log).into_iter().find(|(_, v)| v.enable).map(|x| x.0);
+    let centred = log
+        .iter()
+        .filter_map(|l| match Message::decode(&l.frame) {
+            Ok(Message::Joystick(j)) if j.y.abs() < 0.05 => Some(l.t_s),
+            _ => None,
+        })
+        .next();
+    assert!(first_enable.is_some() && centred.is_some());
+    assert!(first_enable.unwrap() >= centred.unwrap(), "no Enable before the stick was seen centred");
+}
+
+#[test]
+fn sigterm_while_driving_stops_sends_the_zero_command_and_exits_0() {
+    let mut run = VcanRun::start("sigterm", RunOptions::default());
+    driving(&run);
+    run.signal_daemon("TERM");
+    let code = run.wait_daemon(Duration::from_secs(15));
+    assert_eq!(code, Some(0));
+    let speed = run.plant_ctl(r#"{"cmd":"status"}"#)["status"]["speed_rad_s"][0].as_f64().unwrap();
+    let log = wire::read_log(&run.stop());
+    let cmds = voltage_commands(&log);
+    let (_, last) = cmds.last().unwrap();
+    assert!(!last.enable && last.voltage_v == [0.0, 0.0], "{last:?}");
+    assert!(speed.abs() < 0.1, "stopped before exiting: {speed}");
+}
+
+#[test]
+fn emergency_stop_from_another_node_latches_until_reset_at_neutral() {
+    let mut run = VcanRun::start("estop", RunOptions::default());
+    driving(&run);
+    run.plant_ctl(r#"{"cmd":"fault","fault":{"kind":"emergency_stop"},"duration_s":0.1}"#);
+    let st = run.wait_state("Fault", Duration::from_secs(10));
+    assert_eq!(st["fault"], "EmergencyStop");
+    std::thread::sleep(Duration::from_millis(500));
+    assert_eq!(run.status()["state"], "Fault", "latched");
+    // Reset off neutral is refused; at neutral it clears.
+    run.plant_ctl(r#"{"cmd":"reset_button","duration_ms":100}"#);
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(run.status()["state"], "Fault");
+    run.plant_ctl(r#"{"cmd":"joystick","x":0.0,"y":0.0}"#);
+    std::thread::sleep(Duration::from_millis(200));
+    run.plant_ctl(r#"{"cmd":"reset_button","duration_ms":100}"#);
+    run.wait_state("Ready", Duration::from_secs(5));
+    run.stop();
+}
+
+#[test]
+fn timing_report_beside_cyclictest() {
+    let secs: u64 = std::env::var("EPW_TIMING_S").ok().and_then(|s| s.parse().ok()).unwrap_or(60);
+    let mut run = VcanRun::start("timing", RunOptions::default());
+    driving(&run);
+    std::thread::sleep(Duration::from_secs(secs));
+    let st = run.status();
+    run.stop();
+    let lat = &st["cycle"]["wakeup_latency_us"];
+    let exec = &st["cycle"]["execution_time_us"];
+    let cyc = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(format!(
+            "{} cyclictest -q -m -p 80 -i 1000 -l {} -h 20000 2>&1 | grep -E '^# (Min|Avg|Max) Latencies|^# Histogram Overflows'",
+            if in_guest() { "taskset -c 0" } else { "" },
+            secs * 1000
+        ))
+        .output()
+        .expect("cyclictest (rt-tests)");
+    let text = String::from_utf8_lossy(&cyc.stdout);
+    let max_cyclictest: f64 = text
+        .lines()
+        .find(|l| l.starts_with("# Max"))
+        .and_then(|l| l.split_whitespace().nth(3))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(f64::NAN);
+    let avg_cyclictest: f64 = text
+        .lines()
+        .find(|l| l.starts_with("# Avg"))
+        .and_then(|l| l.split_whitespace().nth(3))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(f64::NAN);
+    println!(
+        "TIMING REPORT ({secs} s at 1 kHz{}; a report, not a gate):",
+        if in_guest() { ", in the TCG guest: emulated timing, not the daemon's real-time performance" } else { "" }
+    );
+    println!("  epwd wake-up latency: {lat}");
+    println!("  epwd execution time:  {exec}");
+    println!("  epwd overruns: {}", st["cycle"]["overruns"]);
+    println!("  cyclictest (same period, SCHED_FIFO 80): avg {avg_cyclictest} µs, max {max_cyclictest} µs");
+    println!("  ratio epwd/cyclictest: max {:.2}", lat["max_us"].as_f64().unwrap_or(f64::NAN) / max_cyclictest);
+    assert!(lat["samples"].as_u64().unwrap() > secs * 900, "the loop ran: {lat}");
+}
