@@ -532,6 +532,27 @@ impl ScanCycle {
         (rejected, counts, ages)
     }
 
+    /// After the loop has ended: the zero command with Enable off, retried
+    /// while the transmit queue is full (up to `tries` times, `wait` between),
+    /// so the drive boards hear it even from a congested bus. Returns whether
+    /// it went out. Not for the real-time loop (it may sleep).
+    pub fn send_final_zero(&mut self, bus: &mut impl Bus, tries: u32, wait: std::time::Duration) -> bool {
+        for _ in 0..tries {
+            let cmd = VoltageCommand { counter: self.tx_counter.next_value(), enable: false, voltage_v: [0.0; 2] };
+            match bus.try_send(&cmd.encode()) {
+                Ok(()) => {
+                    self.counters.tx_frames += 1;
+                    return true;
+                }
+                Err(_) => {
+                    self.counters.tx_queue_full += 1;
+                    std::thread::sleep(wait);
+                }
+            }
+        }
+        false
+    }
+
     /// One scan cycle at time `now_s` (monotonic, s).
     pub fn step(&mut self, bus: &mut impl Bus, now_s: f64, timing: TimingInput) -> CycleOutput {
         // The time since the last cycle, not the nominal period: after an

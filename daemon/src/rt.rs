@@ -515,6 +515,12 @@ pub fn run_loop<B: Bus>(
             break;
         }
     }
+    // The loop is over: repeat the zero command (the exit cycle sent one
+    // already), retrying past a full transmit queue, before saying so.
+    for _ in 0..3 {
+        cycle.send_final_zero(bus, 20, std::time::Duration::from_millis(1));
+        sleep_until_ns(monotonic_ns() + period_ns);
+    }
     shared.exited.store(true, Ordering::Release);
 }
 

@@ -1,8 +1,10 @@
 //! `epwd`, `epw-plant` and `candump` as processes on `vcan0`, for the vcan
 //! tests and the demo. Binaries come from `EPW_BIN_DIR` (default
 //! `target/release`); in the test guest (`EPW_GUEST=1`) the guest configs
-//! with their stated wider timeouts are used, and the real-time processes
-//! share vCPU 0 while candump has vCPU 1.
+//! with their stated wider timeouts are used; the daemon has vCPU 0 and the
+//! emulator and candump share vCPU 1 (two SCHED_FIFO processes on one
+//! emulated CPU starve their own service threads: status replies took over
+//! 5 s).
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -82,8 +84,10 @@ impl VcanRun {
     /// Starts candump, then the emulator, then (after the delay) the daemon.
     pub fn start(name: &str, opts: RunOptions) -> VcanRun {
         require_vcan();
-        // Under target/ so the logs outlive the guest (the checkout is its 9p share).
-        let dir = root().join("target/vcan-runs").join(name);
+        // On a local file system: writing candump's log through the guest's
+        // 9p share is slow enough that candump falls behind the bus. `stop`
+        // copies the files under target/vcan-runs/ so they outlive the guest.
+        let dir = std::env::temp_dir().join(format!("epw-run-{name}"));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let candump = Command::new("candump")
@@ -125,7 +129,7 @@ impl VcanRun {
     }
 
     fn start_plant(&mut self, opts: &RunOptions) {
-        let mut p = pinned(0, &bin("epw-plant"));
+        let mut p = pinned(1, &bin("epw-plant"));
         p.args(["run", "--interface", "vcan0", "--trace"]).arg(self.dir.join("plant.csv")).arg("--control-socket").arg(&self.plant_socket);
         if in_guest() {
             p.arg("--config").arg(root().join("config/guest/plant.toml"));
@@ -204,7 +208,15 @@ impl VcanRun {
 
     /// The daemon's status document.
     pub fn status(&self) -> serde_json::Value {
-        epwd::service::query(&self.daemon_socket, "status").expect("epwd status")
+        // A busy guest may answer slowly: three tries.
+        let mut last = None;
+        for _ in 0..3 {
+            match epwd::service::query(&self.daemon_socket, "status") {
+                Ok(v) => return v,
+                Err(e) => last = Some(e),
+            }
+        }
+        panic!("epwd status: {:#}", last.unwrap());
     }
 
     /// Waits until the daemon's state is `state`.
@@ -272,8 +284,9 @@ impl VcanRun {
         }
     }
 
-    /// Stops everything (daemon by SIGTERM, then the rest) and returns the
-    /// candump log path.
+    /// Stops everything (daemon by SIGTERM, then the emulator), lets candump
+    /// drain what the bus carried, and returns the candump log path. The run's
+    /// files are copied under `target/vcan-runs/`.
     pub fn stop(&mut self) -> PathBuf {
         if let Some(d) = self.daemon.as_mut()
             && d.try_wait().ok().flatten().is_none()
@@ -281,7 +294,7 @@ impl VcanRun {
             let _ = Command::new("kill").arg("-TERM").arg(d.id().to_string()).status();
             let _ = self.wait_daemon(Duration::from_secs(15));
         }
-        for c in [&mut self.plant, &mut self.candump] {
+        let term = |c: &mut Option<Child>| {
             if let Some(c) = c.as_mut() {
                 let _ = Command::new("kill").arg("-TERM").arg(c.id().to_string()).status();
                 let t0 = Instant::now();
@@ -291,8 +304,29 @@ impl VcanRun {
                 let _ = c.kill();
                 let _ = c.wait();
             }
+        };
+        term(&mut self.plant);
+        // The bus is quiet now: wait until candump's log stops growing.
+        let log = self.dir.join("bus.log");
+        let t0 = Instant::now();
+        let mut last = u64::MAX;
+        loop {
+            std::thread::sleep(Duration::from_millis(300));
+            let len = std::fs::metadata(&log).map(|m| m.len()).unwrap_or(0);
+            if len == last || t0.elapsed() > Duration::from_secs(20) {
+                break;
+            }
+            last = len;
         }
-        self.dir.join("bus.log")
+        term(&mut self.candump);
+        let keep = root().join("target/vcan-runs").join(self.dir.file_name().unwrap());
+        let _ = std::fs::create_dir_all(&keep);
+        if let Ok(entries) = std::fs::read_dir(&self.dir) {
+            for e in entries.flatten() {
+                let _ = std::fs::copy(e.path(), keep.join(e.file_name()));
+            }
+        }
+        log
     }
 }
 

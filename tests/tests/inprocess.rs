@@ -271,3 +271,21 @@ fn garbage_frames_are_counted_and_change_nothing() {
     assert!(c.ignored + c.wrong_length + c.crc_errors + c.foreign >= injected, "{c:?}");
     assert_eq!(dirty.cycle.supervisor().state(), SupervisorState::Driving);
 }
+
+/// SIGHUP's reload: parameters change only at standstill.
+#[test]
+fn reloaded_parameters_apply_only_at_standstill() {
+    let s = drive_forward();
+    let mut ls = Lockstep::new(&s, cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    driving(&mut ls);
+    let slower = epwd::control::ShaperLimits { max_forward_m_s: 0.2, ..s.shaping };
+    assert!(!ls.cycle.apply_at_standstill(s.params, slower, s.clf, Default::default(), ControllerKind::Clf), "refused while driving");
+    ls.plant.apply(epw_plant::Command::Joystick { x: 0.0, y: 0.0 }).unwrap();
+    until(&mut ls, 10_000, |x| x.daemon.state == SupervisorState::Ready);
+    ls.run(50);
+    assert!(ls.cycle.apply_at_standstill(s.params, slower, s.clf, Default::default(), ControllerKind::Clf), "applied at rest");
+    ls.plant.apply(epw_plant::Command::Joystick { x: 0.0, y: 1.0 }).unwrap();
+    let v = ls.run(5000);
+    let top = v.iter().map(|x| x.daemon.reference.omega_rad_s[0]).fold(0.0, f64::max);
+    assert!((top - 0.2 / 0.2).abs() < 1e-6, "the new top speed is in force: {top} rad/s");
+}

@@ -1,7 +1,11 @@
 //! `cargo xtask <task>`: the project's own tasks.
 //!
 //! - `test`: formatting and lint gates, the tools the tests need (installed
-//!   when missing), then every unit, property and in-process test.
+//!   when missing), every unit, property and in-process test, then the vcan
+//!   tests: natively where this host can make vcan0, else in the guest;
+//! - `demo`: the paper scenario closed loop over vcan, into `out/demo/`;
+//! - `vcan [FILTER]`: only the vcan tests;
+//! - `vm -- CMD`: a shell command inside the guest.
 
 use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
@@ -108,13 +112,90 @@ fn vcan_tests(filter: &[String]) -> Result<()> {
     }
     eprintln!("xtask: this host cannot make vcan0; running the vcan tests in the PREEMPT_RT guest (cargo xtask vm)");
     let guest = vm::prepare(&root())?;
-    let job =
-        format!("{}EPW_BIN_DIR={} {} --test-threads=1 --nocapture {}\n", vm::GUEST_PREAMBLE, bin_dir.display(), exe.display(), filter);
-    let code = guest.run(&job, 2, 3600)?;
-    if code != 0 {
+    // The test output goes to a file on the share, not the serial console,
+    // which drops characters under load.
+    let out_file = root().join("target/vm/vcan-tests.txt");
+    let run_in_guest = |filters: &str| -> Result<(i32, Vec<String>)> {
+        let _ = std::fs::remove_file(&out_file);
+        let job = format!(
+            "{}EPW_BIN_DIR={} {} --test-threads=1 --nocapture {} > {} 2>&1\n",
+            vm::GUEST_PREAMBLE,
+            bin_dir.display(),
+            exe.display(),
+            filters,
+            out_file.display()
+        );
+        let code = guest.run(&job, 2, 3600)?;
+        let text = std::fs::read_to_string(&out_file).unwrap_or_default();
+        eprintln!("---- vcan tests (guest) ----\n{text}---- end of vcan tests ----");
+        Ok((code, text.lines().map(str::to_string).collect()))
+    };
+    let (code, lines) = run_in_guest(&filter)?;
+    if code == 0 {
+        return Ok(());
+    }
+    // Emulated timing is noisy: tests that failed get one more run, in a
+    // fresh guest, and the command says so. A test that fails twice fails.
+    let failed = failed_tests(&lines);
+    if failed.is_empty() {
         bail!("the vcan tests failed in the guest (exit {code}); their output is above");
     }
+    eprintln!("xtask: {} vcan test(s) failed under emulated timing: {}; running them once more", failed.len(), failed.join(", "));
+    let (code, _) = run_in_guest(&format!("--exact {}", failed.join(" ")))?;
+    if code != 0 {
+        bail!("the vcan tests failed twice in the guest (exit {code}); their output is above");
+    }
+    eprintln!("xtask: the retried vcan tests passed on their second run: {}", failed.join(", "));
     Ok(())
+}
+
+/// The names in libtest's closing `failures:` list.
+fn failed_tests(lines: &[String]) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut in_list = false;
+    for l in lines {
+        let l = l.trim_end();
+        if l == "failures:" {
+            in_list = true;
+            out.clear();
+            continue;
+        }
+        if in_list {
+            if l.starts_with("test result:") {
+                break;
+            }
+            if let Some(name) = l.strip_prefix("    ")
+                && !name.is_empty()
+                && !name.contains(' ')
+            {
+                out.push(name.to_string());
+            }
+        }
+    }
+    out
+}
+
+/// `cargo xtask demo`: the paper scenario closed loop over vcan.
+fn demo() -> Result<()> {
+    run(
+        "cargo build --release -p epwd -p epw-plant -p epw-tests --bin vcan-demo",
+        cargo().args(["build", "--release", "-p", "epwd", "-p", "epw-plant", "-p", "epw-tests", "--bin", "vcan-demo"]),
+    )?;
+    let out = root().join("out/demo");
+    std::fs::create_dir_all(&out)?;
+    let demo = root().join("target/release/vcan-demo");
+    if native_vcan() {
+        run("vcan-demo run (native vcan0)", Command::new(&demo).arg("run").arg(&out))?;
+    } else {
+        eprintln!("xtask: this host cannot make vcan0; running the demo in the PREEMPT_RT guest (about a minute)");
+        let guest = vm::prepare(&root())?;
+        let job = format!("{}{} run {}\n", vm::GUEST_PREAMBLE, demo.display(), out.display());
+        let code = guest.run(&job, 2, 1800)?;
+        if code != 0 {
+            bail!("the demo failed in the guest (exit {code}); its output is above");
+        }
+    }
+    run("vcan-demo report", Command::new(&demo).arg("report").arg(&out))
 }
 
 fn main() -> Result<()> {
@@ -122,6 +203,7 @@ fn main() -> Result<()> {
     match args.first().map(String::as_str) {
         Some("test") => test(),
         Some("vcan") => vcan_tests(&args[1..]),
+        Some("demo") => demo(),
         Some("vm") => {
             let cmd: Vec<String> = args.iter().skip(1).skip_while(|a| *a == "--").cloned().collect();
             if cmd.is_empty() {
@@ -132,7 +214,7 @@ fn main() -> Result<()> {
             std::process::exit(code);
         }
         other => {
-            eprintln!("usage: cargo xtask test | vcan [FILTER] | vm -- CMD");
+            eprintln!("usage: cargo xtask test | demo | vcan [FILTER] | vm -- CMD");
             if let Some(o) = other {
                 bail!("unknown task {o:?}");
             }

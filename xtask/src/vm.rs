@@ -28,7 +28,7 @@ echo 16777216 > /proc/sys/net/core/rmem_default
 echo 0 > /proc/sys/kernel/randomize_va_space
 B=$(pwd)/target/release
 mkdir -p /tmp/warm
-taskset -c 0 $B/epw-plant run --interface vcan0 --duration-s 3 --config config/guest/plant.toml --control-socket /tmp/warm/p.sock >/dev/null 2>&1 &
+taskset -c 1 $B/epw-plant run --interface vcan0 --duration-s 3 --config config/guest/plant.toml --control-socket /tmp/warm/p.sock >/dev/null 2>&1 &
 sleep 0.3
 EPWD_SERVICE__STATUS_SOCKET=/tmp/warm/d.sock taskset -c 0 $B/epwd run --config config/guest/epwd.toml >/dev/null 2>&1 &
 W=$!
@@ -324,6 +324,11 @@ impl Guest {
     /// and returning its exit status. `smp` vCPUs; the job should pin
     /// real-time processes to one vCPU when `smp > 1`.
     pub fn run(&self, script: &str, smp: u32, timeout_s: u64) -> Result<i32> {
+        self.run_capture(script, smp, timeout_s).map(|(c, _)| c)
+    }
+
+    /// As [`Guest::run`], also returning the console's lines.
+    pub fn run_capture(&self, script: &str, smp: u32, timeout_s: u64) -> Result<(i32, Vec<String>)> {
         let job = self.dir.join("job.sh");
         std::fs::write(&job, script)?;
         let append = format!(
@@ -349,17 +354,19 @@ impl Guest {
             .context("cannot start qemu-system-x86_64")?;
         let out = child.stdout.take().unwrap();
         let mut code = None;
+        let mut lines = Vec::new();
         for line in BufReader::new(out).lines() {
             let line = line.unwrap_or_default();
-            let line = line.trim_end_matches('\r');
+            let line = line.trim_end_matches('\r').to_string();
             if let Some(c) = line.strip_prefix("EPW-GUEST-EXIT=") {
                 code = c.trim().parse().ok();
             }
             eprintln!("guest| {line}");
+            lines.push(line);
         }
         let st = child.wait()?;
         match code {
-            Some(c) => Ok(c),
+            Some(c) => Ok((c, lines)),
             None => bail!("the guest ended without an exit status ({st}); its console is above"),
         }
     }

@@ -58,7 +58,7 @@ pub struct DisturbanceMetric {
 /// Everything reported for one controller.
 #[derive(Debug, Clone, Serialize)]
 pub struct ControllerSummary {
-    /// The controller's name.
+    /// The controller's name (or the run's, for runs over the bus).
     pub controller: &'static str,
     /// Per joystick transition.
     pub transitions: Vec<TransitionMetric>,

@@ -1,0 +1,121 @@
+//! The main job behind `cargo xtask demo`: the paper scenario closed loop
+//! over vcan, two processes and candump.
+//!
+//! - `vcan-demo run OUT`: where vcan0 exists (natively or in the guest),
+//!   runs `epw-plant` with `config/scenarios/paper-4deg.toml` and `epwd`
+//!   (the CLF with observer, the scenario's chair and shaping), candump
+//!   recording, and copies the bus log and both traces into OUT;
+//! - `vcan-demo report OUT`: reads them, compares with the lockstep
+//!   simulation of the same scenario, prints the summary table and writes
+//!   `summary.json` and the figures into OUT.
+
+use epw_tests::procs::{RunOptions, VcanRun, root};
+use epw_tests::wire;
+use epwd::control::ControllerKind;
+use epwd::sim::{self, Scenario, SimRun};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+fn scenario() -> (PathBuf, Scenario) {
+    let p = root().join("config/scenarios/paper-4deg.toml");
+    let s = Scenario::load(&p).unwrap_or_else(|e| panic!("{e}"));
+    (p, s)
+}
+
+fn run(out: &Path) {
+    let (path, s) = scenario();
+    std::fs::create_dir_all(out).unwrap();
+    eprintln!("vcan-demo: epw-plant + epwd on vcan0, {} for {} s", path.display(), s.duration_s);
+    let extra = wire::daemon_toml_for(&s, ControllerKind::ClfObserver);
+    let mut r = VcanRun::start("demo", RunOptions { scenario: Some(path), daemon_extra_toml: extra, ..RunOptions::default() });
+    let code = r.wait_plant(Duration::from_secs(s.duration_s as u64 + 120));
+    let log = r.stop();
+    for (from, to) in [
+        (log, "candump.log"),
+        (r.dir.join("plant.csv"), "plant.csv"),
+        (r.dir.join("epwd.csv"), "epwd.csv"),
+        (r.dir.join("epwd.err"), "epwd.log"),
+        (r.dir.join("plant.json"), "plant.json"),
+    ] {
+        std::fs::copy(&from, out.join(to)).unwrap_or_else(|e| panic!("{}: {e}", from.display()));
+    }
+    assert_eq!(code, Some(0), "epw-plant did not finish the scenario; see {}", out.join("epwd.log").display());
+    eprintln!("vcan-demo: run recorded in {}", out.display());
+}
+
+fn report(out: &Path) {
+    let (_, s) = scenario();
+    let log = wire::read_log(&out.join("candump.log"));
+    let plant = wire::read_plant_trace(&out.join("plant.csv"));
+    let daemon = wire::read_daemon_trace(&out.join("epwd.csv"));
+    let (t_daemon, t_plant) = wire::origins(&log);
+    let vcan_rows = wire::merged_rows(&plant, &daemon, t_daemon - t_plant);
+    let kind = ControllerKind::ClfObserver;
+    let over_vcan = SimRun { kind, dt_s: 1e-3, rows: vcan_rows, rejected_steps: 0 };
+    let mut summary_vcan = sim::summarize(&s, &over_vcan);
+    summary_vcan.controller = "vcan:clf-observer";
+    let sims: Vec<SimRun> = ControllerKind::ALL.iter().map(|&k| sim::run(&s, k)).collect();
+    let mut summaries: Vec<_> = sims.iter().map(|r| sim::summarize(&s, r)).collect();
+    summaries.push(summary_vcan.clone());
+    let mut decoder = can_proto::pretty::Decoder::new();
+    for (n, l) in std::fs::read_to_string(out.join("candump.log")).unwrap().lines().enumerate() {
+        let _ = decoder.feed(n as u64 + 1, l);
+    }
+    let st = decoder.stats;
+    let ramp = epw_model::geometry::recovered_slope_rad(wire::truth_points(&log).into_iter()).map(f64::to_degrees);
+    let gap =
+        over_vcan.rows.iter().zip(&sims[2].rows).map(|(a, b)| (a.pos_m[0] - b.pos_m[0]).hypot(a.pos_m[1] - b.pos_m[1])).fold(0.0, f64::max);
+    let lat: Vec<f64> = daemon.iter().map(|d| d.latency_us).collect();
+    let mut sorted = lat.clone();
+    sorted.sort_by(f64::total_cmp);
+    let q = |f: f64| sorted.get(((sorted.len().max(1) - 1) as f64 * f) as usize).copied().unwrap_or(f64::NAN);
+    println!("paper-4deg closed loop over vcan ({} s; epw-plant and epwd as two processes, candump recording)", s.duration_s);
+    println!("lockstep simulation of the same scenario for the three controllers, then the run over the bus:");
+    print!("{}", sim::output::table(&summaries));
+    println!("ramp angle from PlantTruth frames: {}", ramp.map(|r| format!("{r:.3}°")).unwrap_or("-".into()));
+    println!("max xy distance between the vcan run and the lockstep clf-observer run: {gap:.3} m");
+    println!(
+        "bus: {} frames, {} valid; CRC errors {}, counter repeats {}, lost {}, jumps {}, out of range {}",
+        st.frames, st.valid, st.crc_errors, st.counter_repeated, st.counter_lost, st.counter_jumps, st.out_of_range
+    );
+    println!(
+        "epwd wake-up latency over the run: p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs (timing inside a TCG guest is emulated)",
+        q(0.5),
+        q(0.99),
+        q(1.0)
+    );
+    let json = serde_json::json!({
+        "scenario": s.name,
+        "duration_s": s.duration_s,
+        "ramp_angle_from_plant_truth_deg": ramp,
+        "max_xy_gap_to_lockstep_m": gap,
+        "bus": {"frames": st.frames, "valid": st.valid, "crc_errors": st.crc_errors, "counter_repeated": st.counter_repeated,
+                "counter_lost": st.counter_lost, "counter_jumps": st.counter_jumps, "out_of_range": st.out_of_range},
+        "epwd_wakeup_latency_us": {"p50": q(0.5), "p99": q(0.99), "max": q(1.0)},
+        "controllers": summaries,
+    });
+    std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&json).unwrap()).unwrap();
+    // Figures: the lockstep open-loop and CLF beside the run over vcan
+    // (drawn as "clf-observer").
+    let figs = sim::plots::write_all(&s, &[sims[0].clone(), sims[1].clone(), over_vcan], out).unwrap();
+    let mut csv = std::io::BufWriter::new(std::fs::File::create(out.join("vcan-clf-observer.csv")).unwrap());
+    sim::output::write_csv(&mut csv, &wire::merged_rows(&plant, &daemon, t_daemon - t_plant)).unwrap();
+    println!(
+        "files in {}: candump.log, plant.csv, epwd.csv, vcan-clf-observer.csv, summary.json, {}",
+        out.display(),
+        figs.iter().map(|f| f.file_name().unwrap().to_string_lossy().to_string()).collect::<Vec<_>>().join(", ")
+    );
+    println!("(in the figures, \"clf-observer\" is the run over vcan; open-loop and clf are the lockstep simulation)");
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    match (args.get(1).map(String::as_str), args.get(2)) {
+        (Some("run"), Some(out)) => run(Path::new(out)),
+        (Some("report"), Some(out)) => report(Path::new(out)),
+        _ => {
+            eprintln!("usage: vcan-demo run OUT | report OUT");
+            std::process::exit(2);
+        }
+    }
+}
