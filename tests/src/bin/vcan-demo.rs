@@ -51,10 +51,17 @@ fn report(out: &Path) {
     let (t_daemon, t_plant) = wire::origins(&log);
     let vcan_rows = wire::merged_rows(&plant, &daemon, t_daemon - t_plant);
     let kind = ControllerKind::ClfObserver;
+    let sims: Vec<SimRun> = ControllerKind::ALL.iter().map(|&k| sim::run(&s, k)).collect();
+    // The reference path (ideal kinematics of the reference) is the
+    // scenario's; the emulator does not know it, the lockstep run does.
+    let vcan_rows: Vec<_> = vcan_rows
+        .into_iter()
+        .zip(&sims[2].rows)
+        .map(|(r, l)| epw_model::trace::Row { ref_pos_m: l.ref_pos_m, ref_heading_rad: l.ref_heading_rad, ..r })
+        .collect();
     let over_vcan = SimRun { kind, dt_s: 1e-3, rows: vcan_rows, rejected_steps: 0 };
     let mut summary_vcan = sim::summarize(&s, &over_vcan);
     summary_vcan.controller = "vcan:clf-observer";
-    let sims: Vec<SimRun> = ControllerKind::ALL.iter().map(|&k| sim::run(&s, k)).collect();
     let mut summaries: Vec<_> = sims.iter().map(|r| sim::summarize(&s, r)).collect();
     summaries.push(summary_vcan.clone());
     let mut decoder = can_proto::pretty::Decoder::new();
@@ -97,9 +104,10 @@ fn report(out: &Path) {
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&json).unwrap()).unwrap();
     // Figures: the lockstep open-loop and CLF beside the run over vcan
     // (drawn as "clf-observer").
+    let over_vcan_rows_for_csv = over_vcan.rows.clone();
     let figs = sim::plots::write_all(&s, &[sims[0].clone(), sims[1].clone(), over_vcan], out).unwrap();
     let mut csv = std::io::BufWriter::new(std::fs::File::create(out.join("vcan-clf-observer.csv")).unwrap());
-    sim::output::write_csv(&mut csv, &wire::merged_rows(&plant, &daemon, t_daemon - t_plant)).unwrap();
+    sim::output::write_csv(&mut csv, &over_vcan_rows_for_csv).unwrap();
     println!(
         "files in {}: candump.log, plant.csv, epwd.csv, vcan-clf-observer.csv, summary.json, {}",
         out.display(),
