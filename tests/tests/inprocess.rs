@@ -289,3 +289,40 @@ fn reloaded_parameters_apply_only_at_standstill() {
     let top = v.iter().map(|x| x.daemon.reference.omega_rad_s[0]).fold(0.0, f64::max);
     assert!((top - 0.2 / 0.2).abs() < 1e-6, "the new top speed is in force: {top} rad/s");
 }
+
+#[test]
+fn drive_flags_bus_errors_and_overruns_fault_within_one_cycle() {
+    use can_bus::{ControllerState, Received};
+    // A drive held in over-current.
+    let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    driving(&mut ls);
+    ls.plant
+        .apply(epw_plant::Command::Fault {
+            fault: epw_plant::FaultKind::OverCurrent { target: epw_plant::Target::FeedbackR },
+            duration_s: 1.0,
+        })
+        .unwrap();
+    let v = until(&mut ls, 3, |s| s.daemon.state == SupervisorState::Fault);
+    assert_eq!(v.last().unwrap().daemon.fault, FaultCode::OverCurrent, "the flag faults in the cycle that reads it");
+    assert!(v.len() <= 2);
+    // Bus-off and error-passive from the controller's error frames.
+    for (st, code) in [
+        (ControllerState { bus_off: true, ..Default::default() }, FaultCode::BusOff),
+        (ControllerState { error_passive: true, ..Default::default() }, FaultCode::ErrorPassive),
+    ] {
+        let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
+        driving(&mut ls);
+        ls.hub.broadcast(usize::MAX, Received::Error(st));
+        let s = ls.step();
+        assert_eq!((s.daemon.state, s.daemon.fault), (SupervisorState::Fault, code));
+        assert!(!s.daemon.enable && s.daemon.voltage_v == [0.0, 0.0]);
+    }
+    // A streak of overruns reported by the real-time loop.
+    let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    driving(&mut ls);
+    ls.timing.overrun_streak = 9;
+    assert_eq!(ls.step().daemon.state, SupervisorState::Driving);
+    ls.timing.overrun_streak = 10;
+    let s = ls.step();
+    assert_eq!((s.daemon.state, s.daemon.fault), (SupervisorState::Fault, FaultCode::Overruns));
+}
