@@ -24,6 +24,7 @@ pub struct SocketOptions {
 pub struct SocketCanBus {
     socket: CanSocket,
     last_age_s: Option<f64>,
+    timestamps: bool,
 }
 
 // Linux <linux/can/error.h>.
@@ -53,8 +54,8 @@ impl SocketCanBus {
         }
         // The kernel stamps each frame as it reaches the socket, so a late
         // cycle still knows when the sample arrived.
-        let _ = socket.set_recv_timestamp(true);
-        Ok(SocketCanBus { socket, last_age_s: None })
+        let timestamps = socket.set_recv_timestamp(true).is_ok();
+        Ok(SocketCanBus { socket, last_age_s: None, timestamps })
     }
 }
 
@@ -66,9 +67,39 @@ fn recv_error(e: &io::Error) -> RecvError {
     }
 }
 
+/// A socketcan frame as the contract sees it.
+fn classify(frame: CanFrame) -> Received {
+    use socketcan::EmbeddedFrame;
+    match frame {
+        CanFrame::Data(d) => match Frame::try_from(&d) {
+            Ok(f) => Received::Frame(f),
+            Err(_) => Received::Foreign,
+        },
+        CanFrame::Remote(_) => Received::Foreign,
+        CanFrame::Error(e) => {
+            let class = e.error_bits();
+            let ctrl = e.data().get(1).copied().unwrap_or(0);
+            Received::Error(ControllerState {
+                bus_off: class & CAN_ERR_BUSOFF != 0,
+                error_passive: class & CAN_ERR_CRTL != 0 && ctrl & (CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE) != 0,
+                warning: class & CAN_ERR_CRTL != 0 && ctrl & (CAN_ERR_CRTL_RX_WARNING | CAN_ERR_CRTL_TX_WARNING) != 0,
+                restarted: class & CAN_ERR_RESTARTED != 0,
+            })
+        }
+    }
+}
+
 impl Bus for SocketCanBus {
     fn try_recv(&mut self) -> Result<Option<Received>, RecvError> {
-        use socketcan::EmbeddedFrame;
+        if !self.timestamps {
+            // The kernel refused SO_TIMESTAMPNS: read without ages.
+            self.last_age_s = None;
+            return match self.socket.read_frame() {
+                Ok(f) => Ok(Some(classify(f))),
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock || e.kind() == io::ErrorKind::Interrupted => Ok(None),
+                Err(e) => Err(recv_error(&e)),
+            };
+        }
         let (frame, stamp) = match self.socket.read_frame_with_timestamp() {
             Ok(x) => x,
             Err(e) if e.kind() == io::ErrorKind::WouldBlock || e.kind() == io::ErrorKind::Interrupted => return Ok(None),
@@ -80,23 +111,7 @@ impl Bus for SocketCanBus {
             Err(e) => return Err(recv_error(&e)),
         };
         self.last_age_s = std::time::SystemTime::now().duration_since(stamp).ok().map(|d| d.as_secs_f64());
-        Ok(Some(match frame {
-            CanFrame::Data(d) => match Frame::try_from(&d) {
-                Ok(f) => Received::Frame(f),
-                Err(_) => Received::Foreign,
-            },
-            CanFrame::Remote(_) => Received::Foreign,
-            CanFrame::Error(e) => {
-                let class = e.error_bits();
-                let ctrl = e.data().get(1).copied().unwrap_or(0);
-                Received::Error(ControllerState {
-                    bus_off: class & CAN_ERR_BUSOFF != 0,
-                    error_passive: class & CAN_ERR_CRTL != 0 && ctrl & (CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE) != 0,
-                    warning: class & CAN_ERR_CRTL != 0 && ctrl & (CAN_ERR_CRTL_RX_WARNING | CAN_ERR_CRTL_TX_WARNING) != 0,
-                    restarted: class & CAN_ERR_RESTARTED != 0,
-                })
-            }
-        }))
+        Ok(Some(classify(frame)))
     }
 
     fn rx_age_s(&self) -> Option<f64> {
