@@ -227,6 +227,48 @@ pub struct CycleTrace {
 pub const CYCLE_TRACE_HEADER: &str =
     "t_s,state,enable,voltage_r_v,voltage_l_v,yref_r_rad_s,yref_l_rad_s,omega_r_rad_s,omega_l_rad_s,current_r_a,current_l_a,latency_us";
 
+impl CycleTrace {
+    /// Writes one CSV line (columns of [`CYCLE_TRACE_HEADER`]).
+    pub fn write_csv(&self, w: &mut impl std::io::Write) -> std::io::Result<()> {
+        writeln!(
+            w,
+            "{:.6},{},{},{:.4},{:.4},{:.6},{:.6},{:.6},{:.6},{:.4},{:.4},{:.1}",
+            self.t_s,
+            self.state,
+            self.enable as u8,
+            self.voltage_v[0],
+            self.voltage_v[1],
+            self.yref_rad_s[0],
+            self.yref_rad_s[1],
+            self.omega_rad_s[0],
+            self.omega_rad_s[1],
+            self.current_a[0],
+            self.current_a[1],
+            self.latency_us
+        )
+    }
+
+    /// Reads one CSV line written by [`CycleTrace::write_csv`].
+    pub fn parse_csv(line: &str) -> Option<CycleTrace> {
+        let mut v = [0.0f64; 12];
+        let mut n = 0;
+        for (slot, field) in v.iter_mut().zip(line.split(',')) {
+            *slot = field.trim().parse().ok()?;
+            n += 1;
+        }
+        (n == 12 && line.split(',').count() == 12).then(|| CycleTrace {
+            t_s: v[0],
+            state: v[1] as u8,
+            enable: v[2] != 0.0,
+            voltage_v: [v[3], v[4]],
+            yref_rad_s: [v[5], v[6]],
+            omega_rad_s: [v[7], v[8]],
+            current_a: [v[9], v[10]],
+            latency_us: v[11],
+        })
+    }
+}
+
 /// What the loop and the service threads share. Lock-free throughout.
 pub struct RtShared {
     /// Set by the service: bring the chair to a controlled stop and exit.
@@ -527,6 +569,27 @@ pub fn run_loop<B: Bus>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn trace_lines_round_trip() {
+        let t = CycleTrace {
+            t_s: 1.5,
+            state: 3,
+            enable: true,
+            voltage_v: [12.25, -3.5],
+            yref_rad_s: [2.5, 2.0],
+            omega_rad_s: [2.49, 2.01],
+            current_a: [4.5, 4.25],
+            latency_us: 81.5,
+        };
+        let mut buf = Vec::new();
+        t.write_csv(&mut buf).unwrap();
+        let line = String::from_utf8(buf).unwrap();
+        assert_eq!(CycleTrace::parse_csv(line.trim_end()), Some(t));
+        assert_eq!(CYCLE_TRACE_HEADER.split(',').count(), 12);
+        assert_eq!(CycleTrace::parse_csv("1,2,3"), None);
+        assert_eq!(CycleTrace::parse_csv(CYCLE_TRACE_HEADER), None);
+    }
 
     #[test]
     fn histogram_quantiles() {

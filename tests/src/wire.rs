@@ -36,43 +36,13 @@ pub fn rate_hz(log: &[Logged], id: u16, t0: f64, t1: f64) -> f64 {
     n as f64 / (t1 - t0)
 }
 
-/// The daemon's per-cycle trace.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct DaemonRow {
-    /// Seconds since the daemon's loop started.
-    pub t_s: f64,
-    /// Supervisor state code.
-    pub state: u8,
-    /// Enable.
-    pub enable: bool,
-    /// Voltage `[R, L]`.
-    pub voltage_v: [f64; 2],
-    /// Reference `[R, L]`.
-    pub yref_rad_s: [f64; 2],
-    /// Estimated speed `[R, L]`.
-    pub omega_rad_s: [f64; 2],
-    /// Wake-up latency, µs.
-    pub latency_us: f64,
-}
+/// The daemon's per-cycle trace row (`epwd run --trace`).
+pub use epwd::rt::CycleTrace as DaemonRow;
 
 /// Reads `epwd run --trace`.
 pub fn read_daemon_trace(path: &Path) -> Vec<DaemonRow> {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    text.lines()
-        .skip(1)
-        .filter_map(|l| {
-            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect();
-            (v.len() == 12).then(|| DaemonRow {
-                t_s: v[0],
-                state: v[1] as u8,
-                enable: v[2] != 0.0,
-                voltage_v: [v[3], v[4]],
-                yref_rad_s: [v[5], v[6]],
-                omega_rad_s: [v[7], v[8]],
-                latency_us: v[11],
-            })
-        })
-        .collect()
+    text.lines().skip(1).filter_map(DaemonRow::parse_csv).collect()
 }
 
 /// Reads `epw-plant run --trace` (the simulator's columns).

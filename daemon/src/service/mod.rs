@@ -156,22 +156,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
                 let q = shared.trace.as_ref().expect("trace queue");
                 loop {
                     while let Some(r) = q.pop() {
-                        writeln!(
-                            w,
-                            "{:.6},{},{},{:.4},{:.4},{:.6},{:.6},{:.6},{:.6},{:.4},{:.4},{:.1}",
-                            r.t_s,
-                            r.state,
-                            r.enable as u8,
-                            r.voltage_v[0],
-                            r.voltage_v[1],
-                            r.yref_rad_s[0],
-                            r.yref_rad_s[1],
-                            r.omega_rad_s[0],
-                            r.omega_rad_s[1],
-                            r.current_a[0],
-                            r.current_a[1],
-                            r.latency_us
-                        )?;
+                        r.write_csv(&mut w)?;
                     }
                     if shared.exited.load(Ordering::Acquire) && q.is_empty() {
                         break;
