@@ -5,8 +5,7 @@
 pub mod metrics;
 pub mod output;
 pub mod plots;
-pub mod runner;
-pub mod scenario;
+pub use epw_control::sim::{runner, scenario};
 
 pub use epw_model::trace::Row;
 pub use metrics::{ControllerSummary, summarize};

@@ -1,7 +1,7 @@
 //! The simulator's scenario: the model's scenario file plus the controller's
 //! `[shaping]` and `[clf]` sections, checked here with the same rules.
 
-use crate::control::{ClfConfig, ShaperLimits};
+use crate::{ClfConfig, ShaperLimits};
 pub use epw_model::scenario::{Disturbance, JoystickEvent, Motor, ScenarioError, from_value, parse_toml};
 use std::ops::{Deref, DerefMut};
 use std::path::Path;

@@ -5,11 +5,19 @@
 //! Each is a `step(&mut self, &ControlInput, dt_s) -> ControlOutput` on
 //! `Copy` data: no I/O, no clock, no allocation. The derivations are in
 //! `docs/model.md` ("The controllers").
+//!
+//! [`sim`] is the lockstep simulator's core: one control period of shaper,
+//! controller and model plant as a pure step, used by `epwd simulate` and by
+//! the simulator console in `epw-plant`. This crate is shared so that neither
+//! of those two binaries depends on the other.
+
+#![allow(clippy::needless_range_loop)] // index loops read as the equations do
 
 mod clf;
 mod load;
 mod open_loop;
 pub mod shaping;
+pub mod sim;
 
 pub use clf::{ClfConfig, ClfController};
 pub use load::ModelLoad;
@@ -72,7 +80,8 @@ impl ControlOutput {
 }
 
 /// Which control law.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum ControllerKind {
     /// Open-loop: the static model's voltage for the demanded speed.
@@ -94,6 +103,11 @@ impl ControllerKind {
             ControllerKind::Clf => "clf",
             ControllerKind::ClfObserver => "clf-observer",
         }
+    }
+
+    /// The kind whose [`name`](Self::name) this is.
+    pub fn from_name(name: &str) -> Option<ControllerKind> {
+        ControllerKind::ALL.into_iter().find(|k| k.name() == name)
     }
 }
 
