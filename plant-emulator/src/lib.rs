@@ -8,6 +8,7 @@
 //! model and the bus contract, never the daemon's code.
 
 pub mod config;
+pub mod console;
 mod rng;
 
 pub use config::{Fault, FaultKind, PlantConfig, Target};
@@ -97,6 +98,9 @@ pub enum Command {
         torque_nm: f64,
         /// How long, s.
         duration_s: f64,
+        /// When it starts, emulator time in s; now when absent.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        start_s: Option<f64>,
     },
     /// Inject a fault from now.
     Fault {
@@ -313,7 +317,7 @@ impl Emulator {
                 self.plant.set_ground(Ground::from_degrees(deg, uphill_direction_deg));
                 Ok(())
             }
-            Command::Disturb { motor, torque_nm, duration_s } => {
+            Command::Disturb { motor, torque_nm, duration_s, start_s } => {
                 let w = match motor {
                     'R' | 'r' => R,
                     'L' | 'l' => L,
@@ -322,10 +326,14 @@ impl Emulator {
                 if !(torque_nm.is_finite() && torque_nm.abs() <= 200.0 && duration_s.is_finite() && duration_s > 0.0) {
                     return Err(format!("torque within ±200 N·m and a positive duration (got {torque_nm}, {duration_s})"));
                 }
+                let start = start_s.unwrap_or(t);
+                if !(start.is_finite() && start >= t - 1e-9) {
+                    return Err(format!("start_s must be now or later (got {start} s, the time is {t:.3} s)"));
+                }
                 let free = self.runtime_disturbances.iter_mut().find(|s| s.is_none_or(|(_, _, s0, d)| s0 + d <= t));
                 match free {
                     Some(s) => {
-                        *s = Some((w, torque_nm, t, duration_s));
+                        *s = Some((w, torque_nm, start.max(t), duration_s));
                         Ok(())
                     }
                     None => Err(format!("at most {MAX_RUNTIME} runtime disturbances at once")),

@@ -10,8 +10,10 @@ use crossbeam_queue::ArrayQueue;
 use epw_model::scenario::{Scenario, ScenarioError};
 use epw_model::trace::{CSV_HEADER, Row, write_row};
 use epw_model::{Ground, Params};
+use epw_plant::console::live::{LiveLink, LiveRequest, LiveTaps, Snapshot};
 use epw_plant::{Command, Emulator, PlantConfig, config::faults_from_scenario};
 use std::io::{BufRead, BufWriter, Write};
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -52,6 +54,21 @@ enum Cmd {
         /// Stop after this many seconds of emulated time.
         #[arg(long)]
         duration_s: Option<f64>,
+        /// Serve the simulator console here (live mode), e.g. 127.0.0.1:8080.
+        #[arg(long)]
+        ui: Option<SocketAddr>,
+        /// Where the console keeps its recordings (default: a new folder in the temp dir).
+        #[arg(long)]
+        ui_data_dir: Option<PathBuf>,
+    },
+    /// Serve the simulator console with the lockstep simulation only (no CAN needed).
+    Console {
+        /// The address to serve on; loopback unless you mean otherwise.
+        #[arg(long, default_value = "127.0.0.1:8080")]
+        ui: SocketAddr,
+        /// Where the console keeps its runs (default: a new folder in the temp dir).
+        #[arg(long)]
+        data_dir: Option<PathBuf>,
     },
     /// Send one control command to a running epw-plant and print its reply.
     Ctl {
@@ -83,7 +100,14 @@ fn main() -> ExitCode {
                 ExitCode::FAILURE
             }
         },
-        Cmd::Run { interface, config, scenario, trace, control_socket, exit_at_end, free_run, duration_s } => {
+        Cmd::Console { ui, data_dir } => match console(ui, data_dir) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::FAILURE
+            }
+        },
+        Cmd::Run { interface, config, scenario, trace, control_socket, exit_at_end, free_run, duration_s, ui, ui_data_dir } => {
             let setup = match load(config.as_deref(), scenario.as_deref()) {
                 Ok(s) => s,
                 Err(e) => {
@@ -91,7 +115,8 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             };
-            match run(setup, &interface, trace, control_socket, exit_at_end, free_run, duration_s) {
+            let ui = ui.map(|addr| (addr, ui_data_dir.unwrap_or_else(default_data_dir)));
+            match run(setup, &interface, trace, control_socket, exit_at_end, free_run, duration_s, ui) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {
                     eprintln!("error: {e:#}");
@@ -100,6 +125,69 @@ fn main() -> ExitCode {
             }
         }
     }
+}
+
+fn default_data_dir() -> PathBuf {
+    std::env::temp_dir().join(format!("epw-console-{}", std::process::id()))
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("console")
+        .enable_all()
+        .build()
+        .context("cannot start the console's runtime")
+}
+
+/// Binds the console's listener and says where it is (stdout, one line).
+async fn bind_console(addr: SocketAddr) -> Result<tokio::net::TcpListener> {
+    let listener = tokio::net::TcpListener::bind(addr).await.with_context(|| format!("cannot listen on {addr}"))?;
+    let local = listener.local_addr()?;
+    epw_plant::console::check_bind(&local);
+    println!("console: http://{local}/");
+    std::io::stdout().flush()?;
+    Ok(listener)
+}
+
+fn console(addr: SocketAddr, data_dir: Option<PathBuf>) -> Result<()> {
+    let data_dir = data_dir.unwrap_or_else(default_data_dir);
+    let rt = runtime()?;
+    rt.block_on(async move {
+        let listener = bind_console(addr).await?;
+        let console = epw_plant::console::Console::new(epw_plant::console::Mode::Sim, data_dir.clone())
+            .with_context(|| format!("cannot use {}", data_dir.display()))?;
+        tracing::info!(data_dir = %data_dir.display(), "simulator console (simulation only)");
+        let shutdown = async {
+            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending().await } } => {}
+            }
+        };
+        epw_plant::console::serve(listener, console, shutdown).await.context("the console server failed")
+    })
+}
+
+/// Starts the live console on its own threads; returns the taps for the loop.
+fn start_live_console(addr: SocketAddr, data_dir: PathBuf, interface: &str, taps: LiveTaps) -> Result<std::thread::JoinHandle<()>> {
+    let rt = runtime()?;
+    let listener = rt.block_on(bind_console(addr))?;
+    let console = epw_plant::console::Console::new(epw_plant::console::Mode::Sim, data_dir.clone())?;
+    let link = LiveLink::start(taps, interface, data_dir.clone(), console.sender())
+        .with_context(|| format!("cannot start the live console on {interface}"))?;
+    let console = epw_plant::console::Console::with_mode(&console, epw_plant::console::Mode::Live(link));
+    tracing::info!(data_dir = %data_dir.display(), "simulator console (live)");
+    Ok(std::thread::Builder::new().name("console".into()).spawn(move || {
+        let shutdown = async {
+            while !STOP.load(Ordering::Acquire) {
+                tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+            }
+        };
+        if let Err(e) = rt.block_on(epw_plant::console::serve(listener, console, shutdown)) {
+            tracing::error!("the console server failed: {e}");
+        }
+    })?)
 }
 
 struct Setup {
@@ -187,7 +275,7 @@ impl<B: Bus> Bus for PacedBus<B> {
     }
 }
 
-fn serve_control(path: PathBuf, requests: Arc<ArrayQueue<(Command, std::sync::mpsc::SyncSender<String>)>>) -> Result<()> {
+fn serve_control(path: PathBuf, requests: Arc<ArrayQueue<LiveRequest>>) -> Result<()> {
     use std::os::unix::fs::PermissionsExt;
     if path.exists() {
         std::fs::remove_file(&path)?;
@@ -236,6 +324,7 @@ fn run(
     exit_at_end: bool,
     free_run: bool,
     duration_s: Option<f64>,
+    ui: Option<(SocketAddr, PathBuf)>,
 ) -> Result<()> {
     let Setup { cfg, scenario, faults } = setup;
     let end_s = duration_s.or(if exit_at_end { scenario.as_ref().map(|s| s.duration_s) } else { None });
@@ -255,6 +344,11 @@ fn run(
     if let Some(p) = &control {
         serve_control(p.clone(), requests.clone())?;
     }
+    let taps = ui.as_ref().map(|_| LiveTaps::new(requests.clone()));
+    let console = match (ui, &taps) {
+        (Some((addr, dir)), Some(t)) => Some(start_live_console(addr, dir, interface, t.clone())?),
+        _ => None,
+    };
     let rows: Arc<ArrayQueue<Row>> = Arc::new(ArrayQueue::new(1 << 16));
     let dropped = Arc::new(AtomicU64::new(0));
     let writer_done = Arc::new(AtomicBool::new(false));
@@ -304,6 +398,8 @@ fn run(
     let mut deadline = start;
     let mut work_us: Vec<f64> = Vec::with_capacity(1 << 20);
     let mut late = 0u64;
+    let mut publish_countdown = 0u32;
+    let t1_ns = monotonic_ns;
     tracing::info!(interface, period_ms = emu.config().period_ms, pace = bus.pace, "epw-plant running");
     while !STOP.load(Ordering::Acquire) {
         if end_s.is_some_and(|e| emu.time_s() >= e - 1e-9) {
@@ -331,7 +427,22 @@ fn run(
             if writer.is_some() && rows.push(row).is_err() {
                 dropped.fetch_add(1, Ordering::Relaxed);
             }
+            if let Some(t) = &taps {
+                t.push_row(row);
+            }
         });
+        if let Some(t) = &taps {
+            publish_countdown = publish_countdown.saturating_sub(n);
+            if publish_countdown == 0 {
+                publish_countdown = 20;
+                t.publish(Snapshot {
+                    status: emu.status(),
+                    daemon: emu.daemon_status(),
+                    bus_bits: bus.bits,
+                    wall_s: (t1_ns() - start) as f64 * 1e-9,
+                });
+            }
+        }
         let t1 = monotonic_ns();
         if work_us.len() < work_us.capacity() {
             work_us.push((t1 - t0) as f64 * 1e-3);
@@ -343,6 +454,10 @@ fn run(
         }
     }
     let wall_s = (monotonic_ns() - start) as f64 * 1e-9;
+    STOP.store(true, Ordering::Release);
+    if let Some(c) = console {
+        let _ = c.join();
+    }
     writer_done.store(true, Ordering::Release);
     let written = match writer {
         Some(w) => Some(w.join().map_err(|_| anyhow::anyhow!("trace writer panicked"))?.context("writing the trace")?),

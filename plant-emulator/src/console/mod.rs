@@ -1,0 +1,434 @@
+//! The simulator console: the paper's GUI as a local web page.
+//!
+//! - `epw-plant console --ui ADDR`: simulation only. Simulate runs the
+//!   lockstep stepper of `epw-control` (the code `epwd simulate` runs) paced
+//!   at 1–10× real time; the page's joystick, slope and disturbances reach it
+//!   through a lock-free request queue.
+//! - `epw-plant run --interface vcan0 --ui ADDR`: live. The page drives the
+//!   emulated world while the real `epwd` controls it; its commands go into
+//!   the very mailbox the Unix control socket uses, and rows come out of a
+//!   bounded queue the real-time loop fills without ever blocking.
+//!
+//! HTTP (axum) serves the page and a small JSON API; one WebSocket per page
+//! carries the decimated plot data and the status strip. The page's files
+//! and uPlot (from npm, vendored under `ui/vendor/`) are compiled into the
+//! binary: nothing is fetched at run time.
+
+pub mod form;
+pub mod live;
+pub mod session;
+
+use crate::Command;
+use axum::Router;
+use axum::body::Body;
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::{Json, State};
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use form::{Form, PARAM_FIELDS, SPEEDS};
+use serde_json::{Value, json};
+use session::SimRun;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::sync::broadcast;
+
+/// The page, its script and style, and uPlot.
+pub mod assets {
+    /// `ui/index.html`.
+    pub const INDEX_HTML: &str = include_str!("../../ui/index.html");
+    /// `ui/app.js`.
+    pub const APP_JS: &str = include_str!("../../ui/app.js");
+    /// `ui/app.css`.
+    pub const APP_CSS: &str = include_str!("../../ui/app.css");
+    /// uPlot's minified script (npm `uplot`, see `ui/package.json`).
+    pub const UPLOT_JS: &str = include_str!("../../ui/vendor/uPlot.iife.min.js");
+    /// uPlot's style sheet.
+    pub const UPLOT_CSS: &str = include_str!("../../ui/vendor/uPlot.min.css");
+}
+
+const FAVICON_SVG: &str = "<svg xmlns='http://www.w3.org/2000/svg' viewBox='0 0 16 16'><circle cx='8' cy='8' r='7' fill='#1f7a3a'/></svg>";
+
+/// Where the console gets its world from.
+pub enum Mode {
+    /// The lockstep simulation, started from the page.
+    Sim,
+    /// The live emulator on a CAN bus.
+    Live(live::LiveLink),
+}
+
+/// The console's shared state (never touched by a paced thread).
+pub struct Console {
+    mode: Mode,
+    tx: broadcast::Sender<Arc<str>>,
+    run: Mutex<Option<SimRun>>,
+    next_id: AtomicU64,
+    data_dir: PathBuf,
+    last_status: Mutex<Option<Arc<str>>>,
+    /// Page commands refused before reaching the plant.
+    refused_here: AtomicU64,
+}
+
+type Shared = Arc<Console>;
+
+impl Console {
+    /// A console writing its run files into `data_dir`.
+    pub fn new(mode: Mode, data_dir: PathBuf) -> std::io::Result<Shared> {
+        std::fs::create_dir_all(&data_dir)?;
+        let (tx, _) = broadcast::channel(256);
+        Ok(Arc::new(Console {
+            mode,
+            tx,
+            run: Mutex::new(None),
+            next_id: AtomicU64::new(1),
+            data_dir,
+            last_status: Mutex::new(None),
+            refused_here: AtomicU64::new(0),
+        }))
+    }
+
+    /// The same console (its channel and folder) with another mode: the live
+    /// link needs the channel before the console can hold the link.
+    pub fn with_mode(c: &Shared, mode: Mode) -> Shared {
+        Arc::new(Console {
+            mode,
+            tx: c.tx.clone(),
+            run: Mutex::new(None),
+            next_id: AtomicU64::new(1),
+            data_dir: c.data_dir.clone(),
+            last_status: Mutex::new(None),
+            refused_here: AtomicU64::new(0),
+        })
+    }
+
+    /// Where pages' messages are sent (the live pump sends here too).
+    pub fn sender(&self) -> broadcast::Sender<Arc<str>> {
+        self.tx.clone()
+    }
+
+    fn mode_name(&self) -> &'static str {
+        match self.mode {
+            Mode::Sim => "sim",
+            Mode::Live(_) => "live",
+        }
+    }
+
+    /// Stops a simulation run, if one is going.
+    pub fn stop_run(&self) {
+        if let Ok(r) = self.run.lock()
+            && let Some(r) = r.as_ref()
+        {
+            r.stop.store(true, Ordering::Release);
+        }
+    }
+}
+
+/// Warns when the address is reachable from other machines.
+pub fn check_bind(addr: &SocketAddr) {
+    if !addr.ip().is_loopback() {
+        tracing::warn!(
+            %addr,
+            "the console is bound to a non-loopback address: anyone who can reach it can drive the emulated chair, and it has no login"
+        );
+    }
+}
+
+/// The router (tests build it on their own listener).
+pub fn router(console: Shared) -> Router {
+    Router::new()
+        .route("/", get(|| async { page(assets::INDEX_HTML, "text/html; charset=utf-8") }))
+        .route("/app.js", get(|| async { page(assets::APP_JS, "text/javascript; charset=utf-8") }))
+        .route("/app.css", get(|| async { page(assets::APP_CSS, "text/css; charset=utf-8") }))
+        .route("/vendor/uPlot.iife.min.js", get(|| async { page(assets::UPLOT_JS, "text/javascript; charset=utf-8") }))
+        .route("/vendor/uPlot.min.css", get(|| async { page(assets::UPLOT_CSS, "text/css; charset=utf-8") }))
+        .route("/favicon.ico", get(|| async { page(FAVICON_SVG, "image/svg+xml") }))
+        .route("/api/info", get(info))
+        .route("/api/check", post(check))
+        .route("/api/simulate", post(simulate))
+        .route("/api/stop", post(stop))
+        .route("/api/command", post(command))
+        .route("/api/scenario.toml", post(save_scenario))
+        .route("/api/run.csv", get(run_csv))
+        .route("/api/run.candump", get(run_candump))
+        .route("/ws", get(ws))
+        .with_state(console)
+}
+
+/// Serves the console on `listener` until `shutdown` resolves.
+pub async fn serve(
+    listener: tokio::net::TcpListener,
+    console: Shared,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
+    // Keep the newest status for pages that connect later.
+    let mut rx = console.tx.subscribe();
+    let keeper = console.clone();
+    tokio::spawn(async move {
+        loop {
+            match rx.recv().await {
+                Ok(m) if m.starts_with("{\"type\":\"status\"") => {
+                    if let Ok(mut s) = keeper.last_status.lock() {
+                        *s = Some(m);
+                    }
+                }
+                Ok(_) | Err(broadcast::error::RecvError::Lagged(_)) => {}
+                Err(broadcast::error::RecvError::Closed) => break,
+            }
+        }
+    });
+    let c = console.clone();
+    axum::serve(listener, router(console))
+        .with_graceful_shutdown(async move {
+            shutdown.await;
+            c.stop_run();
+        })
+        .await
+}
+
+fn page(body: &'static str, mime: &'static str) -> Response {
+    ([(header::CONTENT_TYPE, mime), (header::CACHE_CONTROL, "no-cache")], body).into_response()
+}
+
+fn bad(status: StatusCode, v: Value) -> Response {
+    (status, Json(v)).into_response()
+}
+
+async fn info(State(c): State<Shared>) -> Json<Value> {
+    let positions: serde_json::Map<String, Value> = epw_model::JoystickPosition::NAMES
+        .iter()
+        .filter_map(|n| epw_model::JoystickPosition::named(n).map(|p| (n.to_string(), json!([p.x, p.y]))))
+        .collect();
+    let fields: Vec<Value> = PARAM_FIELDS.iter().map(|(k, sym, unit)| json!({"key": k, "symbol": sym, "unit": unit})).collect();
+    let live = match &c.mode {
+        Mode::Sim => Value::Null,
+        Mode::Live(l) => l.info(),
+    };
+    Json(json!({
+        "mode": c.mode_name(),
+        "defaults": Form::defaults(),
+        "param_fields": fields,
+        "speeds": SPEEDS,
+        "controllers": epw_control::ControllerKind::ALL.map(|k| k.name()),
+        "positions": positions,
+        "plot_columns": session::PLOT_COLUMNS,
+        "plot_rate_hz": session::PLOT_RATE_HZ,
+        "shaping": form::controller_sections().0,
+        "live": live,
+    }))
+}
+
+async fn check(Json(form): Json<Form>) -> Json<Value> {
+    match form::check(&form) {
+        Ok(_) => Json(json!({"ok": true, "errors": {}})),
+        Err(e) => Json(json!({"ok": false, "errors": e})),
+    }
+}
+
+async fn simulate(State(c): State<Shared>, Json(f): Json<Form>) -> Response {
+    if !matches!(c.mode, Mode::Sim) {
+        return bad(StatusCode::CONFLICT, json!({"ok": false, "error": "live mode: the emulator runs all the time; use Record"}));
+    }
+    let checked = match form::check(&f) {
+        Ok(x) => x,
+        Err(e) => return bad(StatusCode::UNPROCESSABLE_ENTITY, json!({"ok": false, "errors": e})),
+    };
+    let Ok(mut slot) = c.run.lock() else { return bad(StatusCode::INTERNAL_SERVER_ERROR, json!({"ok": false})) };
+    if let Some(r) = slot.as_ref() {
+        if !r.live.done.load(Ordering::Acquire) {
+            return bad(StatusCode::CONFLICT, json!({"ok": false, "error": "a run is going: press Stop first"}));
+        }
+        let _ = std::fs::remove_file(&r.csv_path);
+    }
+    let id = c.next_id.fetch_add(1, Ordering::Relaxed);
+    let path = c.data_dir.join(format!("run-{id}.csv"));
+    match session::start_sim(id, checked, path, c.tx.clone()) {
+        Ok(run) => {
+            *slot = Some(run);
+            Json(json!({"ok": true, "run": id})).into_response()
+        }
+        Err(e) => bad(StatusCode::INTERNAL_SERVER_ERROR, json!({"ok": false, "error": format!("cannot start the run: {e}")})),
+    }
+}
+
+async fn stop(State(c): State<Shared>) -> Response {
+    match &c.mode {
+        Mode::Sim => {
+            c.stop_run();
+            Json(json!({"ok": true})).into_response()
+        }
+        Mode::Live(l) => {
+            // Stop in live mode: centre the joystick and end the recording.
+            let r = l.request(Command::Joystick { x: 0.0, y: 0.0 }).await;
+            l.stop_recording();
+            Json(json!({"ok": r.is_ok(), "error": r.err()})).into_response()
+        }
+    }
+}
+
+/// Checks a command the page sends before anything reaches the plant.
+fn precheck(cmd: &Command) -> Result<(), String> {
+    match *cmd {
+        Command::Slope { deg, .. } => form::check_slope(&deg.to_string()).map(drop),
+        Command::Joystick { x, y } if !(x.is_finite() && y.is_finite() && x.abs() <= 1.0 && y.abs() <= 1.0) => {
+            Err(format!("joystick x and y must be in [-1, 1] (got {x}, {y})"))
+        }
+        Command::Disturb { torque_nm, duration_s, start_s, .. } => {
+            if !(torque_nm.is_finite() && torque_nm.abs() <= 200.0) {
+                Err(format!("the amplitude must be within ±200 N·m (got {torque_nm})"))
+            } else if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= 3600.0) {
+                Err(format!("the duration must be in (0, 3600] s (got {duration_s})"))
+            } else if start_s.is_some_and(|s| !(s.is_finite() && s >= 0.0)) {
+                Err("the start must be a time of the run, ≥ 0 s".into())
+            } else {
+                Ok(())
+            }
+        }
+        _ => Ok(()),
+    }
+}
+
+async fn command(State(c): State<Shared>, body: String) -> Response {
+    let cmd: Command = match serde_json::from_str(&body) {
+        Ok(x) => x,
+        Err(e) => {
+            c.refused_here.fetch_add(1, Ordering::Relaxed);
+            return bad(StatusCode::BAD_REQUEST, json!({"ok": false, "error": format!("bad command: {e}")}));
+        }
+    };
+    if let Err(e) = precheck(&cmd) {
+        c.refused_here.fetch_add(1, Ordering::Relaxed);
+        return bad(StatusCode::UNPROCESSABLE_ENTITY, json!({"ok": false, "error": e}));
+    }
+    let r = match &c.mode {
+        Mode::Live(l) => l.request(cmd).await,
+        Mode::Sim => {
+            let requests = match c
+                .run
+                .lock()
+                .ok()
+                .and_then(|r| r.as_ref().filter(|r| !r.live.done.load(Ordering::Acquire)).map(|r| r.requests.clone()))
+            {
+                Some(q) => q,
+                None => return bad(StatusCode::CONFLICT, json!({"ok": false, "error": "no run is going: press Simulate first"})),
+            };
+            let (tx, rx) = std::sync::mpsc::sync_channel(1);
+            if requests.push((cmd, tx)).is_err() {
+                Err("busy: too many commands pending".to_string())
+            } else {
+                tokio::task::spawn_blocking(move || rx.recv_timeout(Duration::from_secs(2)))
+                    .await
+                    .map_err(|e| e.to_string())
+                    .and_then(|r| r.map_err(|_| "no answer from the simulation".to_string()))
+                    .and_then(|r| r)
+            }
+        }
+    };
+    match r {
+        Ok(()) => Json(json!({"ok": true})).into_response(),
+        Err(e) => bad(StatusCode::UNPROCESSABLE_ENTITY, json!({"ok": false, "error": e})),
+    }
+}
+
+async fn save_scenario(State(c): State<Shared>, Json(f): Json<Form>) -> Response {
+    let checked = match form::check(&f) {
+        Ok(x) => x,
+        Err(e) => return bad(StatusCode::UNPROCESSABLE_ENTITY, json!({"ok": false, "errors": e})),
+    };
+    // The timeline of the last run, when it was run with these settings.
+    let events = c
+        .run
+        .lock()
+        .ok()
+        .and_then(|r| {
+            r.as_ref()
+                .filter(|r| r.checked.scenario == checked.scenario && r.checked.kind == checked.kind)
+                .and_then(|r| r.events.lock().ok().map(|e| e.clone()))
+        })
+        .unwrap_or_default();
+    let text = form::scenario_toml(&checked, &events);
+    (
+        [
+            (header::CONTENT_TYPE, "application/toml; charset=utf-8"),
+            (header::CONTENT_DISPOSITION, "attachment; filename=\"console-run.toml\""),
+        ],
+        text,
+    )
+        .into_response()
+}
+
+async fn file_response(path: PathBuf, name: String, mime: &'static str) -> Response {
+    match tokio::fs::read(&path).await {
+        Ok(bytes) => (
+            [(header::CONTENT_TYPE, mime.to_string()), (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{name}\""))],
+            Body::from(bytes),
+        )
+            .into_response(),
+        Err(e) => bad(StatusCode::NOT_FOUND, json!({"ok": false, "error": format!("cannot read {}: {e}", path.display())})),
+    }
+}
+
+async fn run_csv(State(c): State<Shared>) -> Response {
+    let found = match &c.mode {
+        Mode::Sim => c.run.lock().ok().and_then(|r| r.as_ref().map(|r| (r.id, r.csv_path.clone(), r.csv_complete.load(Ordering::Acquire)))),
+        Mode::Live(l) => l.recording_csv(),
+    };
+    match found {
+        None => bad(StatusCode::NOT_FOUND, json!({"ok": false, "error": "no run yet"})),
+        Some((_, _, false)) => bad(StatusCode::CONFLICT, json!({"ok": false, "error": "the run is still going: press Stop first"})),
+        Some((id, path, true)) => file_response(path, format!("epw-run-{id}.csv"), "text/csv; charset=utf-8").await,
+    }
+}
+
+async fn run_candump(State(c): State<Shared>) -> Response {
+    match &c.mode {
+        Mode::Sim => bad(StatusCode::NOT_FOUND, json!({"ok": false, "error": "a simulation has no bus; the candump log is for live mode"})),
+        Mode::Live(l) => match l.recording_candump() {
+            None => bad(StatusCode::NOT_FOUND, json!({"ok": false, "error": "no recording yet"})),
+            Some((_, _, false)) => {
+                bad(StatusCode::CONFLICT, json!({"ok": false, "error": "the recording is still going: press Stop first"}))
+            }
+            Some((id, path, true)) => file_response(path, format!("epw-run-{id}.candump.log"), "text/plain; charset=utf-8").await,
+        },
+    }
+}
+
+async fn ws(State(c): State<Shared>, upgrade: WebSocketUpgrade) -> Response {
+    upgrade.on_upgrade(move |socket| page_socket(socket, c))
+}
+
+async fn page_socket(mut socket: WebSocket, c: Shared) {
+    let mut rx = c.tx.subscribe();
+    let last = c.last_status.lock().ok().and_then(|s| s.clone());
+    if let Some(s) = last
+        && socket.send(Message::Text(s.as_ref().into())).await.is_err()
+    {
+        return;
+    }
+    let mut lagged = 0u64;
+    loop {
+        tokio::select! {
+            m = rx.recv() => match m {
+                Ok(m) => {
+                    if socket.send(Message::Text(m.as_ref().into())).await.is_err() {
+                        break;
+                    }
+                }
+                Err(broadcast::error::RecvError::Lagged(n)) => {
+                    lagged += n;
+                    let note = json!({"type": "lagged", "messages": lagged}).to_string();
+                    if socket.send(Message::Text(note.into())).await.is_err() {
+                        break;
+                    }
+                }
+                Err(broadcast::error::RecvError::Closed) => break,
+            },
+            m = socket.recv() => match m {
+                Some(Ok(Message::Close(_))) | None | Some(Err(_)) => break,
+                Some(Ok(_)) => {}
+            },
+        }
+    }
+}

@@ -1,0 +1,431 @@
+//! The console's data path, off the real-time thread: a simulation run (the
+//! lockstep stepper paced at a multiple of real time), and the pump that
+//! takes every row from a run or from the live plant, writes them all to the
+//! run's CSV, and sends a decimated copy to the pages.
+//!
+//! The paced thread (the simulation here, the plant's real-time loop in
+//! live mode) and the console meet only in lock-free queues: rows out, and
+//! `(Command, reply)` requests in, the same mailbox the Unix control socket
+//! uses.
+
+use super::form::{Checked, TimelineEvent};
+use crate::Command;
+use crossbeam_queue::ArrayQueue;
+use epw_control::sim::Stepper;
+use epw_model::scenario::{Disturbance, Motor};
+use epw_model::trace::{CSV_HEADER, Row, write_row};
+use epw_model::{Ground, JoystickPosition, L, R};
+use serde_json::json;
+use std::fmt::Write as _;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::SyncSender;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tokio::sync::broadcast;
+
+/// A request to the paced thread and where its answer goes: `Ok` or why not.
+pub type Request = (Command, SyncSender<Result<(), String>>);
+
+/// The plot rate the pages get, samples per second of simulated time.
+pub const PLOT_RATE_HZ: f64 = 100.0;
+/// How often the pump sends to the pages, s.
+pub const PUMP_PERIOD_S: f64 = 0.05;
+
+/// An `f64` in an atomic, for figures the paced thread publishes.
+#[derive(Debug, Default)]
+pub struct AtomicF64(AtomicU64);
+
+impl AtomicF64 {
+    /// Stores `v`.
+    pub fn set(&self, v: f64) {
+        self.0.store(v.to_bits(), Ordering::Relaxed);
+    }
+    /// The value.
+    pub fn get(&self) -> f64 {
+        f64::from_bits(self.0.load(Ordering::Relaxed))
+    }
+}
+
+/// Takes rows, keeps every one in the CSV, keeps one in `stride` for the
+/// plots.
+pub struct Decimator {
+    stride: u64,
+    seen: u64,
+    cols: Vec<Vec<f64>>,
+}
+
+/// The plot columns, in the order the page reads them.
+pub const PLOT_COLUMNS: [&str; 19] =
+    ["t", "vR", "vL", "iR", "iL", "tqR", "tqL", "yrefR", "yrefL", "wR", "wL", "eR", "eL", "v", "phidot", "x", "y", "z", "hd"];
+
+impl Decimator {
+    /// One sample in `stride` control periods.
+    pub fn new(stride: u64) -> Decimator {
+        Decimator { stride: stride.max(1), seen: 0, cols: vec![Vec::with_capacity(64); PLOT_COLUMNS.len()] }
+    }
+
+    /// The stride for a control period and the plot rate.
+    pub fn stride_for(dt_s: f64) -> u64 {
+        ((1.0 / (dt_s * PLOT_RATE_HZ)).round() as u64).max(1)
+    }
+
+    /// Offers a row.
+    pub fn push(&mut self, r: &Row) {
+        let keep = self.seen % self.stride == 0;
+        self.seen += 1;
+        if !keep {
+            return;
+        }
+        let vals = [
+            r.t_s,
+            r.voltage_v[R],
+            r.voltage_v[L],
+            r.current_a[R],
+            r.current_a[L],
+            r.torque_nm[R],
+            r.torque_nm[L],
+            r.yref_rad_s[R],
+            r.yref_rad_s[L],
+            r.omega_rad_s[R],
+            r.omega_rad_s[L],
+            r.yref_rad_s[R] - r.omega_rad_s[R],
+            r.yref_rad_s[L] - r.omega_rad_s[L],
+            r.v_m_s,
+            r.phidot_rad_s,
+            r.pos_m[0],
+            r.pos_m[1],
+            r.pos_m[2],
+            r.heading_rad,
+        ];
+        for (c, v) in self.cols.iter_mut().zip(vals) {
+            c.push(v);
+        }
+    }
+
+    /// Rows offered so far.
+    pub fn seen(&self) -> u64 {
+        self.seen
+    }
+
+    /// The samples kept since the last call, as a `data` message (NaN as
+    /// null), or `None` when there are none.
+    pub fn take_message(&mut self, run_id: u64) -> Option<String> {
+        if self.cols[0].is_empty() {
+            return None;
+        }
+        let mut s = String::with_capacity(64 + self.cols.len() * self.cols[0].len() * 10);
+        let _ = write!(s, "{{\"type\":\"data\",\"run\":{run_id},\"cols\":{{");
+        for (i, (name, c)) in PLOT_COLUMNS.iter().zip(&mut self.cols).enumerate() {
+            let _ = write!(s, "{}\"{name}\":[", if i > 0 { "," } else { "" });
+            for (j, v) in c.iter().enumerate() {
+                if j > 0 {
+                    s.push(',');
+                }
+                if v.is_finite() {
+                    // Six significant figures: what a plot can show.
+                    let _ = write!(s, "{}", format_sig(*v));
+                } else {
+                    s.push_str("null");
+                }
+            }
+            s.push(']');
+            c.clear();
+        }
+        s.push_str("}}");
+        Some(s)
+    }
+}
+
+fn format_sig(v: f64) -> String {
+    if v == 0.0 {
+        return "0".into();
+    }
+    let digits = (5 - v.abs().log10().floor() as i32).clamp(0, 12) as usize;
+    let s = format!("{v:.digits$}");
+    if s.contains('.') { s.trim_end_matches('0').trim_end_matches('.').to_string() } else { s }
+}
+
+/// A CSV of every row, written as they come.
+pub struct CsvSink {
+    out: BufWriter<std::fs::File>,
+    /// Rows written.
+    pub rows: u64,
+    /// The first write error, if any (the run goes on; the page is told).
+    pub error: Option<String>,
+}
+
+impl CsvSink {
+    /// Creates the file and writes the header.
+    pub fn create(path: &std::path::Path) -> std::io::Result<CsvSink> {
+        let mut out = BufWriter::new(std::fs::File::create(path)?);
+        writeln!(out, "{CSV_HEADER}")?;
+        Ok(CsvSink { out, rows: 0, error: None })
+    }
+
+    /// Appends a row.
+    pub fn write(&mut self, r: &Row) {
+        if self.error.is_none() {
+            match write_row(&mut self.out, r) {
+                Ok(()) => self.rows += 1,
+                Err(e) => self.error = Some(e.to_string()),
+            }
+        }
+    }
+
+    /// Flushes to the file.
+    pub fn flush(&mut self) {
+        if let Err(e) = self.out.flush()
+            && self.error.is_none()
+        {
+            self.error = Some(e.to_string());
+        }
+    }
+}
+
+/// What a simulation thread shows of itself.
+#[derive(Debug, Default)]
+pub struct SimLive {
+    /// The joystick now, x.
+    pub stick_x: AtomicF64,
+    /// The joystick now, y.
+    pub stick_y: AtomicF64,
+    /// The slope now, degrees.
+    pub slope_deg: AtomicF64,
+    /// Simulated time, s.
+    pub t_s: AtomicF64,
+    /// Commands accepted.
+    pub accepted: AtomicU64,
+    /// Commands refused.
+    pub refused: AtomicU64,
+    /// Steps the controller or plant refused as not finite.
+    pub rejected_steps: AtomicU64,
+    /// Times the thread waited for the pump (the pages' copy fell behind).
+    pub waits: AtomicU64,
+    /// The thread has ended.
+    pub done: AtomicBool,
+    /// It ended by Stop, not at the end of the time.
+    pub stopped: AtomicBool,
+}
+
+/// A simulation run in progress or finished.
+pub struct SimRun {
+    /// Increases with each run.
+    pub id: u64,
+    /// The checked form it was started from.
+    pub checked: Checked,
+    /// Ask it to stop.
+    pub stop: Arc<AtomicBool>,
+    /// Commands in.
+    pub requests: Arc<ArrayQueue<Request>>,
+    /// What it shows.
+    pub live: Arc<SimLive>,
+    /// The moves made, for the saved scenario.
+    pub events: Arc<Mutex<Vec<TimelineEvent>>>,
+    /// Every row.
+    pub csv_path: PathBuf,
+    /// The pump has written the last row.
+    pub csv_complete: Arc<AtomicBool>,
+}
+
+const MAX_DISTURBANCES: usize = 16;
+
+/// Applies a page command to the simulation; the same checks as the
+/// emulator's [`crate::Emulator::apply`].
+fn apply(
+    cmd: Command,
+    t_s: f64,
+    stick: &mut JoystickPosition,
+    stepper: &mut Stepper,
+    dist: &mut [Option<Disturbance>; MAX_DISTURBANCES],
+) -> Result<Option<TimelineEvent>, String> {
+    match cmd {
+        Command::Joystick { x, y } => {
+            if !(x.is_finite() && y.is_finite() && (-1.0..=1.0).contains(&x) && (-1.0..=1.0).contains(&y)) {
+                return Err(format!("joystick x and y must be in [-1, 1] (got {x}, {y})"));
+            }
+            *stick = JoystickPosition { x, y };
+            Ok(Some(TimelineEvent::Joystick { t_s, x, y }))
+        }
+        Command::Slope { deg, uphill_direction_deg } => {
+            if !(deg.is_finite() && deg.abs() < 90.0 && uphill_direction_deg.is_finite()) {
+                return Err(format!("slope must be strictly between -90 and 90 degrees (got {deg})"));
+            }
+            stepper.set_ground(Ground::from_degrees(deg, uphill_direction_deg));
+            Ok(Some(TimelineEvent::Slope { t_s, deg }))
+        }
+        Command::Disturb { motor, torque_nm, duration_s, start_s } => {
+            let m = Motor::parse(&motor.to_string()).ok_or_else(|| format!("motor must be R or L (got {motor:?})"))?;
+            if !(torque_nm.is_finite() && torque_nm.abs() <= 200.0 && duration_s.is_finite() && duration_s > 0.0) {
+                return Err(format!("torque within ±200 N·m and a positive duration (got {torque_nm}, {duration_s})"));
+            }
+            let start = start_s.unwrap_or(t_s);
+            if !(start.is_finite() && start >= t_s - 1e-9) {
+                return Err(format!("start_s must be now or later (got {start} s, the time is {t_s:.3} s)"));
+            }
+            let start = start.max(t_s);
+            let slot = dist.iter_mut().find(|d| d.is_none_or(|d| d.end_s() <= t_s));
+            let Some(slot) = slot else { return Err(format!("at most {MAX_DISTURBANCES} disturbances at once")) };
+            *slot = Some(Disturbance { motor: m, torque_nm, start_s: start, duration_s });
+            Ok(Some(TimelineEvent::Disturb { motor: m.index(), torque_nm, start_s: start, duration_s }))
+        }
+        Command::Clear => {
+            *dist = [None; MAX_DISTURBANCES];
+            Ok(None)
+        }
+        Command::Status => Err("status is sent to the page; nothing to do".into()),
+        Command::JoystickScenario | Command::ResetButton { .. } | Command::Fault { .. } => {
+            Err("this command needs the live bus (epw-plant run --ui); the simulation has no daemon".into())
+        }
+    }
+}
+
+/// Starts a simulation run: the paced stepping thread and its pump.
+pub fn start_sim(id: u64, checked: Checked, csv_path: PathBuf, tx: broadcast::Sender<Arc<str>>) -> std::io::Result<SimRun> {
+    let csv = CsvSink::create(&csv_path)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let requests: Arc<ArrayQueue<Request>> = Arc::new(ArrayQueue::new(64));
+    let live = Arc::new(SimLive::default());
+    let events = Arc::new(Mutex::new(Vec::with_capacity(256)));
+    let csv_complete = Arc::new(AtomicBool::new(false));
+    let rows: Arc<ArrayQueue<Row>> = Arc::new(ArrayQueue::new(1 << 15));
+    live.slope_deg.set(checked.scenario.ground.slope_rad.to_degrees());
+
+    let sc = checked.scenario.clone();
+    let kind = checked.kind;
+    let speed = checked.speed;
+    {
+        let (stop, requests, live, events, rows) = (stop.clone(), requests.clone(), live.clone(), events.clone(), rows.clone());
+        std::thread::Builder::new().name("console-sim".into()).spawn(move || {
+            let mut stepper = Stepper::for_scenario(&sc, kind);
+            let dt = stepper.dt_s();
+            let total = (sc.duration_s / dt).round() as u64;
+            let mut stick = JoystickPosition::CENTRE;
+            let mut dist = [None; MAX_DISTURBANCES];
+            let start = Instant::now();
+            let batch = ((0.005 / dt).round() as u64).max(1); // 5 ms of simulated time per wake
+            let mut n = 0u64;
+            while n < total && !stop.load(Ordering::Acquire) {
+                while let Some((cmd, reply)) = requests.pop() {
+                    let r = apply(cmd, stepper.time_s(), &mut stick, &mut stepper, &mut dist);
+                    let r = r.map(|ev| {
+                        if let (Some(ev), Ok(mut e)) = (ev, events.lock()) {
+                            e.push(ev);
+                        }
+                    });
+                    if r.is_ok() { &live.accepted } else { &live.refused }.fetch_add(1, Ordering::Relaxed);
+                    let _ = reply.try_send(r);
+                }
+                live.stick_x.set(stick.x);
+                live.stick_y.set(stick.y);
+                live.slope_deg.set(stepper.ground().slope_rad.to_degrees());
+                for _ in 0..batch.min(total - n) {
+                    let t = stepper.time_s();
+                    let mut d = [0.0; 2];
+                    for x in dist.iter().flatten() {
+                        if x.active(t) {
+                            d[x.motor.index()] += x.torque_nm;
+                        }
+                    }
+                    let mut row = stepper.step(stick, d);
+                    // Nothing is lost: a simulation can wait for the pump.
+                    while let Err(r) = rows.push(row) {
+                        row = r;
+                        live.waits.fetch_add(1, Ordering::Relaxed);
+                        if stop.load(Ordering::Acquire) {
+                            break;
+                        }
+                        std::thread::sleep(Duration::from_millis(1));
+                    }
+                    n += 1;
+                }
+                live.t_s.set(stepper.time_s());
+                live.rejected_steps.store(stepper.rejected_steps(), Ordering::Relaxed);
+                let due = Duration::from_secs_f64(stepper.time_s() / speed);
+                if let Some(wait) = due.checked_sub(start.elapsed()) {
+                    std::thread::sleep(wait);
+                }
+            }
+            live.stopped.store(n < total, Ordering::Release);
+            live.done.store(true, Ordering::Release);
+        })?;
+    }
+    {
+        let (live, rows, complete) = (live.clone(), rows.clone(), csv_complete.clone());
+        let stride = Decimator::stride_for(checked.scenario.dt_s());
+        let meta = json!({"controller": checked.kind.name(), "speed": checked.speed, "end_s": checked.scenario.duration_s});
+        std::thread::Builder::new().name("console-pump".into()).spawn(move || {
+            let mut csv = csv;
+            let mut dec = Decimator::new(stride);
+            let mut last: Option<Row> = None;
+            loop {
+                let done = live.done.load(Ordering::Acquire);
+                while let Some(r) = rows.pop() {
+                    csv.write(&r);
+                    dec.push(&r);
+                    last = Some(r);
+                }
+                if let Some(m) = dec.take_message(id) {
+                    let _ = tx.send(m.into());
+                }
+                let finished = done && rows.is_empty();
+                if finished {
+                    csv.flush();
+                    complete.store(true, Ordering::Release);
+                }
+                let state = if !finished {
+                    "running"
+                } else if live.stopped.load(Ordering::Acquire) {
+                    "stopped"
+                } else {
+                    "finished"
+                };
+                let status = json!({
+                    "type": "status",
+                    "mode": "sim",
+                    "run": {"id": id, "state": state, "t_s": live.t_s.get(), "rows": csv.rows, "csv_error": csv.error, "meta": meta},
+                    "joystick": [live.stick_x.get(), live.stick_y.get()],
+                    "slope_deg": live.slope_deg.get(),
+                    "voltage_v": last.map(|r| r.voltage_v),
+                    "disturbance_nm": last.map(|r| r.disturbance_nm),
+                    "counters": {
+                        "commands_accepted": live.accepted.load(Ordering::Relaxed),
+                        "commands_refused": live.refused.load(Ordering::Relaxed),
+                        "rejected_steps": live.rejected_steps.load(Ordering::Relaxed),
+                        "sim_waits_for_pump": live.waits.load(Ordering::Relaxed),
+                    },
+                });
+                let _ = tx.send(status.to_string().into());
+                if finished {
+                    break;
+                }
+                std::thread::sleep(Duration::from_secs_f64(PUMP_PERIOD_S));
+            }
+        })?;
+    }
+    Ok(SimRun { id, checked, stop, requests, live, events, csv_path, csv_complete })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_decimator_keeps_one_row_in_stride_and_writes_nan_as_null() {
+        let mut d = Decimator::new(Decimator::stride_for(1e-3));
+        for n in 0..25 {
+            d.push(&Row { t_s: n as f64 * 1e-3, yref_rad_s: [f64::NAN, 1.0], ..Row::default() });
+        }
+        let m = d.take_message(7).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&m).unwrap();
+        assert_eq!(v["run"], 7);
+        assert_eq!(v["cols"]["t"], json!([0, 0.01, 0.02]));
+        assert_eq!(v["cols"]["yrefR"], json!([null, null, null]));
+        assert_eq!(v["cols"]["eL"], json!([1, 1, 1]));
+        assert!(d.take_message(7).is_none());
+        assert_eq!(format_sig(2.50001234), "2.50001");
+        assert_eq!(format_sig(-0.000123456789), "-0.000123457");
+        assert_eq!(format_sig(12345.678), "12345.7");
+    }
+}

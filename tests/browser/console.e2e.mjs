@@ -1,0 +1,197 @@
+// End-to-end test of the simulator console in real headless Chromium
+// (Debian's /usr/bin/chromium, driven by playwright-core from npm).
+//
+// Run by tests/tests/console_browser.rs (feature `browser`), which starts
+// `epw-plant console` and passes its URL:
+//   node tests/browser/console.e2e.mjs URL OUT_DIR [live]
+// Writes a screenshot, the downloaded CSV and scenario into OUT_DIR and
+// prints one JSON line of findings; any failed check exits non-zero.
+//
+// New browser checks go here, as another step of `main`.
+import { createRequire } from "node:module";
+import { strict as assert } from "node:assert";
+import fs from "node:fs";
+import path from "node:path";
+import { fileURLToPath } from "node:url";
+
+const here = path.dirname(fileURLToPath(import.meta.url));
+const require = createRequire(path.join(here, "../../plant-emulator/ui/package.json"));
+const { chromium } = require("playwright-core");
+
+const [url, outDir, modeArg] = process.argv.slice(2);
+const live = modeArg === "live";
+fs.mkdirSync(outDir, { recursive: true });
+const findings = { mode: live ? "live" : "sim" };
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+const log = (...a) => console.error("e2e:", ...a);
+
+async function waitFor(page, fn, arg, what, timeout = 15000) {
+  try {
+    return await page.waitForFunction(fn, arg, { timeout, polling: 100 });
+  } catch (e) {
+    throw new Error(`timed out waiting for ${what}: ${e.message.split("\n")[0]}`);
+  }
+}
+
+const last = (page, col) => page.evaluate((c) => { const a = window.epw.cols[c]; return a.length ? a[a.length - 1] : null; }, col);
+
+async function updateRate(page, ms) {
+  const a = await page.evaluate(() => window.epw.updates);
+  await sleep(ms);
+  const b = await page.evaluate(() => window.epw.updates);
+  return ((b - a) * 1000) / ms;
+}
+
+async function badInputs(page) {
+  // A negative mass, text in a number, a 95° slope: refused in place with
+  // the reason, and nothing sent.
+  const sentBefore = await page.evaluate(() => window.epw.sent);
+  await page.fill("#p-mass_kg", "-150");
+  await waitFor(page, () => (document.getElementById("err-params.mass_kg").textContent || "").includes("-150"), null, "the mass's reason");
+  findings.mass_reason = await page.textContent("#err-params\\.mass_kg");
+  assert.ok(await page.isDisabled("#simulate"), "Simulate must be disabled while a field is bad");
+  await page.fill("#p-ra_ohm", "two point two");
+  await waitFor(page, () => (document.getElementById("err-params.ra_ohm").textContent || "").includes("not a number"), null, "Ra's reason");
+  findings.text_reason = await page.textContent("#err-params\\.ra_ohm");
+  await page.fill("#slope_deg", "95");
+  await page.press("#slope_deg", "Enter");
+  await waitFor(page, () => (document.getElementById("err-slope_deg").textContent || "").includes("90"), null, "the slope's reason");
+  findings.slope_reason = await page.textContent("#err-slope_deg");
+  await page.fill("#dist-R-amp", "3 Nm");
+  await page.click("#dist-R-inject");
+  await waitFor(page, () => (document.getElementById("err-dist-R").textContent || "").includes("not a number"), null, "the amplitude's reason");
+  const sentAfter = await page.evaluate(() => window.epw.sent);
+  assert.equal(sentAfter, sentBefore, "a refused field must send no command");
+  const badClass = await page.evaluate(() => ["p-mass_kg", "p-ra_ohm", "slope_deg"].map((id) => document.getElementById(id).classList.contains("bad")));
+  assert.deepEqual(badClass, [true, true, true], "bad fields are marked");
+  if (!live) {
+    // Nothing reached a simulation either: none was started.
+    const r = (await page.request.get(new URL("/api/run.csv", url).href)).status();
+    assert.equal(r, 404, "no run may have started");
+  }
+  // Put them right again.
+  await page.fill("#p-mass_kg", "150");
+  await page.fill("#p-ra_ohm", "2.2");
+  await page.fill("#dist-R-amp", "3");
+  await page.fill("#slope_deg", "0");
+  await waitFor(page, () => !document.getElementById("err-params.mass_kg").textContent && !document.getElementById("err-params.ra_ohm").textContent, null, "the reasons to clear");
+}
+
+async function main() {
+  const browser = await chromium.launch({
+    executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
+    args: ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--disable-dev-shm-usage"],
+  });
+  const context = await browser.newContext({ acceptDownloads: true, viewport: { width: 1500, height: 1100 } });
+  const page = await context.newPage();
+  const pageErrors = [];
+  page.on("pageerror", (e) => pageErrors.push(String(e)));
+  page.on("console", (m) => m.type() === "error" && pageErrors.push(m.text()));
+  await page.goto(url);
+  await waitFor(page, () => window.epw && window.epw.ready, null, "the page to start");
+  await waitFor(page, () => document.getElementById("st-conn").textContent === "connected", null, "the WebSocket");
+  log("page loaded");
+
+  await badInputs(page);
+  log("bad inputs refused in place");
+
+  const runSeconds = Number(process.env.E2E_RUN_S || 40);
+  if (!live) {
+    await page.fill("#duration_s", String(runSeconds));
+    await page.selectOption("#speed", "2");
+    await page.selectOption("#controller", "clf");
+    await page.click("#simulate");
+    await waitFor(page, () => window.epw.lastStatus && window.epw.lastStatus.run.state === "running", null, "the run to start");
+  }
+  const t0 = await last(page, "t") ?? 0;
+  const w0 = (await last(page, "wR")) ?? 0;
+  // Press N: both wheel speeds rise towards the reference.
+  await page.click("#joy-N");
+  await waitFor(page, (t) => { const c = window.epw.cols; return c.t.length && c.t[c.t.length - 1] > t + 3; }, t0, "3 s of run after N", 30000);
+  const wR = await last(page, "wR"), wL = await last(page, "wL"), yR = await last(page, "yrefR");
+  findings.after_N = { wR, wL, yrefR: yR };
+  assert.ok(wR > w0 + 1.0 && wL > 1.0, `wheel speeds must rise after N (R ${w0} → ${wR}, L ${wL})`);
+  if (!live) {
+    const want = await page.evaluate(() => window.epw.info.shaping.max_forward_m_s / Number(document.getElementById("p-wheel_radius_m").value));
+    assert.ok(Math.abs(yR - want) < 0.01 * want, `the desired speed is full forward over r = ${want} rad/s (got ${yR})`);
+  }
+  log("N: wheels at", wR, wL);
+
+  // Slope 4°, applied on Enter.
+  const z0 = await last(page, "z");
+  await page.fill("#slope_deg", "4");
+  await page.press("#slope_deg", "Enter");
+  await waitFor(page, () => window.epw.lastStatus && Math.abs(window.epw.lastStatus.slope_deg - 4) < 1e-9, null, "the slope to reach the plant");
+  assert.equal(await page.textContent("#err-slope_deg"), "", "a good slope leaves no reason");
+  const tSlope = await last(page, "t");
+  await waitFor(page, (t) => { const c = window.epw.cols; return c.t[c.t.length - 1] > t + 2; }, tSlope, "2 s on the ramp", 30000);
+  const z1 = await last(page, "z");
+  findings.climb_m = z1 - z0;
+  assert.ok(z1 - z0 > 0.03, `climbing the 4° ramp raises z (${z0} → ${z1})`);
+  log("slope 4°: climbed", z1 - z0, "m");
+
+  // A disturbance on the right motor, now, 3 N·m for 2 s.
+  await page.fill("#dist-R-amp", "3");
+  await page.fill("#dist-R-dur", "2");
+  await page.check("#dist-R-now");
+  const vR0 = await last(page, "vR"), vL0 = await last(page, "vL");
+  await page.click("#dist-R-inject");
+  await waitFor(page, () => document.getElementById("err-dist-R").textContent === "", null, "the disturbance to be accepted");
+  const tDist = await last(page, "t");
+  await waitFor(page, (t) => { const c = window.epw.cols; return c.t[c.t.length - 1] > t + 1; }, tDist, "1 s of disturbance", 30000);
+  const vR1 = await last(page, "vR"), vL1 = await last(page, "vL");
+  findings.disturbance = { vR_before: vR0, vR_during: vR1, vL_before: vL0, vL_during: vL1 };
+  if (live || (await page.inputValue("#controller")) !== "open-loop") {
+    assert.ok(vR1 - vR0 > 0.5 && Math.abs(vL1 - vL0) < (vR1 - vR0) / 2, `the right motor's voltage rises against its load (R ${vR0} → ${vR1}, L ${vL0} → ${vL1})`);
+  }
+  log("disturbance: V_R", vR0, "→", vR1);
+
+  // Mid-run: a screenshot, and the plots' update rate.
+  const shot = path.join(outDir, live ? "console-live-mid-run.png" : "console-mid-run.png");
+  await page.screenshot({ path: shot, fullPage: true });
+  findings.screenshot = shot;
+  findings.plot_updates_per_s = await updateRate(page, 3000);
+  assert.ok(findings.plot_updates_per_s >= 10, `plots must update at least 10 times a second (got ${findings.plot_updates_per_s})`);
+  log("plots update", findings.plot_updates_per_s, "/s");
+
+  if (live) {
+    // Keep watching until the live run has lasted runSeconds.
+    const rates = [findings.plot_updates_per_s];
+    const start = await last(page, "t");
+    while ((await last(page, "t")) < t0 + runSeconds) rates.push(await updateRate(page, 2000));
+    findings.live_update_rates = rates;
+    findings.live_run_s = (await last(page, "t")) - t0;
+    assert.ok(Math.min(...rates) >= 10, `plots must keep updating at ≥ 10/s through the live run (${rates})`);
+    findings.live_status = await page.evaluate(() => window.epw.lastStatus);
+    void start;
+  }
+
+  // Stop, then download the CSV and check its columns.
+  await page.click("#stop");
+  if (!live) await waitFor(page, () => ["stopped", "finished"].includes(window.epw.lastStatus.run.state), null, "the run to stop");
+  else await sleep(300);
+  const [dl] = await Promise.all([page.waitForEvent("download", { timeout: 15000 }), page.click("#download-csv")]);
+  const csvPath = path.join(outDir, live ? "console-live-run.csv" : "console-run.csv");
+  await dl.saveAs(csvPath);
+  const csv = fs.readFileSync(csvPath, "utf8").trim().split("\n");
+  findings.csv = { path: csvPath, rows: csv.length - 1, header: csv[0].split(",") };
+  if (live) {
+    const [dl2] = await Promise.all([page.waitForEvent("download", { timeout: 15000 }), page.click("#download-candump")]);
+    const logPath = path.join(outDir, "console-live-run.candump.log");
+    await dl2.saveAs(logPath);
+    findings.candump = { path: logPath, lines: fs.readFileSync(logPath, "utf8").trim().split("\n").length };
+  } else {
+    const [dl3] = await Promise.all([page.waitForEvent("download", { timeout: 15000 }), page.click("#save-scenario")]);
+    const tomlPath = path.join(outDir, "console-run.toml");
+    await dl3.saveAs(tomlPath);
+    findings.scenario = tomlPath;
+  }
+  assert.deepEqual(pageErrors, [], "the page logged no errors");
+  await browser.close();
+  console.log(JSON.stringify(findings));
+}
+
+main().catch((e) => {
+  console.error("e2e: FAILED:", e && e.stack ? e.stack : e);
+  process.exit(1);
+});
