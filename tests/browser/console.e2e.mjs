@@ -154,17 +154,13 @@ async function main() {
   assert.ok(findings.plot_updates_per_s >= 10, `plots must update at least 10 times a second (got ${findings.plot_updates_per_s})`);
   log("plots update", findings.plot_updates_per_s, "/s");
 
-  if (live) {
-    // Keep watching until the live run has lasted runSeconds.
-    const rates = [findings.plot_updates_per_s];
-    const start = await last(page, "t");
-    while ((await last(page, "t")) < t0 + runSeconds) rates.push(await updateRate(page, 2000));
-    findings.live_update_rates = rates;
-    findings.live_run_s = (await last(page, "t")) - t0;
-    assert.ok(Math.min(...rates) >= 10, `plots must keep updating at ≥ 10/s through the live run (${rates})`);
-    findings.live_status = await page.evaluate(() => window.epw.lastStatus);
-    void start;
-  }
+  // Keep watching through the run (to 90 % of its length, then Stop).
+  const rates = [findings.plot_updates_per_s];
+  while ((await last(page, "t")) < t0 + 0.9 * runSeconds) rates.push(await updateRate(page, 2000));
+  findings.update_rates = rates;
+  findings.watched_run_s = (await last(page, "t")) - t0;
+  assert.ok(Math.min(...rates) >= 10, `plots must keep updating at ≥ 10/s through the run (${rates})`);
+  findings.last_status = await page.evaluate(() => window.epw.lastStatus);
 
   // Stop, then download the CSV and check its columns.
   await page.click("#stop");

@@ -5,7 +5,10 @@
 //!   tests: natively where this host can make vcan0, else in the guest;
 //! - `demo`: the paper scenario closed loop over vcan, into `out/demo/`;
 //! - `vcan [FILTER]`: only the vcan tests;
-//! - `vm -- CMD`: a shell command inside the guest.
+//! - `vm -- CMD`: a shell command inside the guest;
+//! - `console`: only the browser tests of the simulator console;
+//! - `ui-vendor`: copy uPlot from npm (`plant-emulator/ui/node_modules`) into
+//!   `plant-emulator/ui/vendor/`, which the binary embeds.
 
 use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
@@ -54,9 +57,81 @@ fn test() -> Result<()> {
     )?;
     ensure_cantools()?;
     run("cargo test --workspace", cargo().args(["test", "--workspace"]))?;
+    console_tests()?;
     vcan_tests(&[])?;
     eprintln!("xtask: all tests passed");
     Ok(())
+}
+
+/// Debian's Chromium (apt) and the npm packages of the console's page
+/// (`npm ci` in plant-emulator/ui: uPlot and playwright-core), installed
+/// when missing.
+fn ensure_browser_tools() -> Result<()> {
+    let ok = |c: &mut Command| c.stdout(std::process::Stdio::null()).status().map(|s| s.success()).unwrap_or(false);
+    if !Path::new("/usr/bin/chromium").exists() {
+        run("apt-get update", Command::new("apt-get").args(["update", "-q"]))?;
+        run(
+            "installing Debian's chromium (apt-get install chromium)",
+            Command::new("apt-get")
+                .args(["install", "-y", "-q", "--no-install-recommends", "chromium"])
+                .env("DEBIAN_FRONTEND", "noninteractive"),
+        )?;
+    }
+    if !ok(Command::new("node").arg("--version")) || !ok(Command::new("npm").arg("--version")) {
+        run("apt-get update", Command::new("apt-get").args(["update", "-q"]))?;
+        run(
+            "installing node and npm (apt-get install nodejs npm)",
+            Command::new("apt-get").args(["install", "-y", "-q", "nodejs", "npm"]).env("DEBIAN_FRONTEND", "noninteractive"),
+        )?;
+    }
+    let ui = root().join("plant-emulator/ui");
+    let stamp = ui.join("node_modules/.package-lock.json");
+    let lock = ui.join("package-lock.json");
+    let fresh = std::fs::metadata(&stamp).and_then(|s| s.modified()).ok() >= std::fs::metadata(&lock).and_then(|l| l.modified()).ok();
+    if !stamp.exists() || !fresh {
+        run("npm ci in plant-emulator/ui", Command::new("npm").args(["ci", "--no-audit", "--no-fund"]).current_dir(&ui))?;
+    }
+    Ok(())
+}
+
+const VENDORED: [(&str, &str); 3] = [
+    ("uplot/dist/uPlot.iife.min.js", "uPlot.iife.min.js"),
+    ("uplot/dist/uPlot.min.css", "uPlot.min.css"),
+    ("uplot/LICENSE", "uPlot.LICENSE"),
+];
+
+/// The embedded uPlot files must be npm's, byte for byte.
+fn check_vendored() -> Result<()> {
+    let ui = root().join("plant-emulator/ui");
+    for (from, to) in VENDORED {
+        let npm = std::fs::read(ui.join("node_modules").join(from)).with_context(|| format!("reading node_modules/{from}"))?;
+        let ours = std::fs::read(ui.join("vendor").join(to)).with_context(|| format!("reading vendor/{to}"))?;
+        if npm != ours {
+            bail!("plant-emulator/ui/vendor/{to} differs from npm's {from}: run `cargo xtask ui-vendor`");
+        }
+    }
+    eprintln!("xtask: the embedded uPlot equals npm's (plant-emulator/ui/package-lock.json)");
+    Ok(())
+}
+
+fn ui_vendor() -> Result<()> {
+    ensure_browser_tools()?;
+    let ui = root().join("plant-emulator/ui");
+    for (from, to) in VENDORED {
+        std::fs::copy(ui.join("node_modules").join(from), ui.join("vendor").join(to)).with_context(|| format!("copying {from}"))?;
+    }
+    check_vendored()
+}
+
+/// The simulator console in headless Chromium.
+fn console_tests() -> Result<()> {
+    ensure_browser_tools()?;
+    check_vendored()?;
+    run("cargo build --release -p epw-plant", cargo().args(["build", "--release", "-p", "epw-plant"]))?;
+    run(
+        "console tests in headless Chromium",
+        cargo().args(["test", "--release", "-p", "epw-tests", "--features", "browser", "--test", "console_browser", "--", "--nocapture"]),
+    )
 }
 
 /// The test executable built for `--features vcan`.
@@ -204,6 +279,8 @@ fn main() -> Result<()> {
         Some("test") => test(),
         Some("vcan") => vcan_tests(&args[1..]),
         Some("demo") => demo(),
+        Some("console") => console_tests(),
+        Some("ui-vendor") => ui_vendor(),
         Some("vm") => {
             let cmd: Vec<String> = args.iter().skip(1).skip_while(|a| *a == "--").cloned().collect();
             if cmd.is_empty() {
@@ -214,7 +291,7 @@ fn main() -> Result<()> {
             std::process::exit(code);
         }
         other => {
-            eprintln!("usage: cargo xtask test | demo | vcan [FILTER] | vm -- CMD");
+            eprintln!("usage: cargo xtask test | demo | vcan [FILTER] | vm -- CMD | console | ui-vendor");
             if let Some(o) = other {
                 bail!("unknown task {o:?}");
             }

@@ -337,17 +337,19 @@ async fn save_scenario(State(c): State<Shared>, Json(f): Json<Form>) -> Response
         Ok(x) => x,
         Err(e) => return bad(StatusCode::UNPROCESSABLE_ENTITY, json!({"ok": false, "errors": e})),
     };
-    // The timeline of the last run, when it was run with these settings.
-    let events = c
+    // The last run with these parameters, length and controller: save it as
+    // run (its starting slope and its timeline), so it can be repeated.
+    let same = |r: &&SimRun| {
+        r.checked.scenario.params == checked.scenario.params
+            && r.checked.scenario.duration_s == checked.scenario.duration_s
+            && r.checked.kind == checked.kind
+    };
+    let (checked, events) = c
         .run
         .lock()
         .ok()
-        .and_then(|r| {
-            r.as_ref()
-                .filter(|r| r.checked.scenario == checked.scenario && r.checked.kind == checked.kind)
-                .and_then(|r| r.events.lock().ok().map(|e| e.clone()))
-        })
-        .unwrap_or_default();
+        .and_then(|r| r.as_ref().filter(same).map(|r| (r.checked.clone(), r.events.lock().map(|e| e.clone()).unwrap_or_default())))
+        .unwrap_or((checked, Vec::new()));
     let text = form::scenario_toml(&checked, &events);
     (
         [
