@@ -69,7 +69,9 @@ async function post(path, body) {
 
 // Checks the whole form with the server's rules (the scenario file's); shows
 // every reason in place. Returns true when all is well.
+let checkSeq = 0;
 async function checkForm() {
+  const seq = ++checkSeq;
   let localBad = false;
   for (const input of document.querySelectorAll("#params input, #duration_s")) {
     const p = parseNumber(input.value);
@@ -77,6 +79,8 @@ async function checkForm() {
     if (p.error) localBad = true;
   }
   const r = await post("/api/check", formValues());
+  // An answer to an older check must not undo a newer one's marks.
+  if (seq !== checkSeq) return !localBad && r.body && r.body.ok && Object.keys(epw.errors).length === 0;
   const errs = (r.body && r.body.errors) || {};
   for (const input of document.querySelectorAll("#params input, #duration_s, #slope_deg")) {
     if (errs[input.name] || !parseNumber(input.value).error) showError(input.name, errs[input.name] || "");
@@ -456,6 +460,7 @@ async function main() {
     stick = { x: 0, y: 0 }; drawPad(); highlightButton();
     $("pad").focus();
   });
+  $("reset").addEventListener("click", () => command({ cmd: "reset_button", duration_ms: 200 }, "run"));
   $("stop").addEventListener("click", async () => {
     await post("/api/stop");
     stick = { x: 0, y: 0 }; drawPad(); highlightButton();

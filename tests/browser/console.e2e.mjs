@@ -35,6 +35,17 @@ async function waitFor(page, fn, arg, what, timeout = 15000) {
 
 const last = (page, col) => page.evaluate((c) => { const a = window.epw.cols[c]; return a.length ? a[a.length - 1] : null; }, col);
 
+// The mean of a column over the last `s` seconds of samples (a single
+// sample is too noisy over a live bus under emulated timing).
+const mean = (page, col, s) =>
+  page.evaluate(([c, s]) => {
+    const t = window.epw.cols.t, a = window.epw.cols[c];
+    const t1 = t[t.length - 1];
+    let n = 0, sum = 0;
+    for (let i = t.length - 1; i >= 0 && t[i] > t1 - s; i--) if (a[i] !== null) { sum += a[i]; n++; }
+    return n ? sum / n : null;
+  }, [col, s]);
+
 async function updateRate(page, ms) {
   const a = await page.evaluate(() => window.epw.updates);
   await sleep(ms);
@@ -103,12 +114,29 @@ async function main() {
     await page.click("#simulate");
     await waitFor(page, () => window.epw.lastStatus && window.epw.lastStatus.run.state === "running", null, "the run to start");
   }
+  if (live) {
+    // epwd latches faults (a drive watchdog under the guest's emulated
+    // timing, say) until the reset button is pressed at neutral: do what a
+    // user would, and say so.
+    await waitFor(page, () => window.epw.lastStatus && window.epw.lastStatus.daemon, null, "epwd's status frame");
+    findings.resets = [];
+    for (let i = 0; i < 5; i++) {
+      const d = await page.evaluate(() => window.epw.lastStatus.daemon);
+      if (d.state === "Ready" || d.state === "Driving") break;
+      findings.resets.push(d);
+      await page.click("#reset");
+      await sleep(1500);
+    }
+    const d = await page.evaluate(() => window.epw.lastStatus.daemon);
+    assert.ok(d.state === "Ready" || d.state === "Driving", `epwd must be ready to drive (${JSON.stringify(d)})`);
+    log("epwd", d.state, "after", findings.resets.length, "reset(s)");
+  }
   const t0 = await last(page, "t") ?? 0;
   const w0 = (await last(page, "wR")) ?? 0;
   // Press N: both wheel speeds rise towards the reference.
   await page.click("#joy-N");
   await waitFor(page, (t) => { const c = window.epw.cols; return c.t.length && c.t[c.t.length - 1] > t + 3; }, t0, "3 s of run after N", 30000);
-  const wR = await last(page, "wR"), wL = await last(page, "wL"), yR = await last(page, "yrefR");
+  const wR = await mean(page, "wR", 0.3), wL = await mean(page, "wL", 0.3), yR = await last(page, "yrefR");
   findings.after_N = { wR, wL, yrefR: yR };
   assert.ok(wR > w0 + 1.0 && wL > 1.0, `wheel speeds must rise after N (R ${w0} → ${wR}, L ${wL})`);
   if (!live) {
@@ -134,12 +162,12 @@ async function main() {
   await page.fill("#dist-R-amp", "3");
   await page.fill("#dist-R-dur", "2");
   await page.check("#dist-R-now");
-  const vR0 = await last(page, "vR"), vL0 = await last(page, "vL");
+  const vR0 = await mean(page, "vR", 0.5), vL0 = await mean(page, "vL", 0.5);
   await page.click("#dist-R-inject");
   await waitFor(page, () => document.getElementById("err-dist-R").textContent === "", null, "the disturbance to be accepted");
   const tDist = await last(page, "t");
   await waitFor(page, (t) => { const c = window.epw.cols; return c.t[c.t.length - 1] > t + 1; }, tDist, "1 s of disturbance", 30000);
-  const vR1 = await last(page, "vR"), vL1 = await last(page, "vL");
+  const vR1 = await mean(page, "vR", 0.5), vL1 = await mean(page, "vL", 0.5);
   findings.disturbance = { vR_before: vR0, vR_during: vR1, vL_before: vL0, vL_during: vL1 };
   if (live || (await page.inputValue("#controller")) !== "open-loop") {
     assert.ok(vR1 - vR0 > 0.5 && Math.abs(vL1 - vL0) < (vR1 - vR0) / 2, `the right motor's voltage rises against its load (R ${vR0} → ${vR1}, L ${vL0} → ${vL1})`);
@@ -154,9 +182,11 @@ async function main() {
   assert.ok(findings.plot_updates_per_s >= 10, `plots must update at least 10 times a second (got ${findings.plot_updates_per_s})`);
   log("plots update", findings.plot_updates_per_s, "/s");
 
-  // Keep watching through the run (to 90 % of its length, then Stop).
+  // Keep watching through the run (live: all of it; a simulation: to 90 %
+  // of its length, then Stop before it ends by itself).
   const rates = [findings.plot_updates_per_s];
-  while ((await last(page, "t")) < t0 + 0.9 * runSeconds) rates.push(await updateRate(page, 2000));
+  const watchTo = t0 + (live ? 1.0 : 0.9) * runSeconds;
+  while ((await last(page, "t")) < watchTo) rates.push(await updateRate(page, 2000));
   findings.update_rates = rates;
   findings.watched_run_s = (await last(page, "t")) - t0;
   assert.ok(Math.min(...rates) >= 10, `plots must keep updating at ≥ 10/s through the run (${rates})`);

@@ -6,7 +6,9 @@
 //! - `demo`: the paper scenario closed loop over vcan, into `out/demo/`;
 //! - `vcan [FILTER]`: only the vcan tests;
 //! - `vm -- CMD`: a shell command inside the guest;
-//! - `console`: only the browser tests of the simulator console;
+//! - `console`: only the browser test of the simulator console (simulation);
+//! - `console-live`: the console live over vcan in the guest, the page in
+//!   Chromium on this host;
 //! - `ui-vendor`: copy uPlot from npm (`plant-emulator/ui/node_modules`) into
 //!   `plant-emulator/ui/vendor/`, which the binary embeds.
 
@@ -59,6 +61,7 @@ fn test() -> Result<()> {
     run("cargo test --workspace", cargo().args(["test", "--workspace"]))?;
     console_tests()?;
     vcan_tests(&[])?;
+    console_live()?;
     eprintln!("xtask: all tests passed");
     Ok(())
 }
@@ -132,6 +135,110 @@ fn console_tests() -> Result<()> {
         "console tests in headless Chromium",
         cargo().args(["test", "--release", "-p", "epw-tests", "--features", "browser", "--test", "console_browser", "--", "--nocapture"]),
     )
+}
+
+/// The console live: `epwd` and `epw-plant run --ui` on vcan0 in the guest,
+/// the page in headless Chromium on this host through a forwarded port,
+/// for a 40 s live run. The guest records the CPU time of every emulator
+/// thread while the page is open.
+fn console_live() -> Result<()> {
+    ensure_browser_tools()?;
+    run("cargo build --release -p epwd -p epw-plant", cargo().args(["build", "--release", "-p", "epwd", "-p", "epw-plant"]))?;
+    let root = root();
+    let d = root.join("target/console-e2e-live");
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d)?;
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    let job = format!(
+        r#"{pre}
+D={d}
+mkdir -p /tmp/live
+# The paper's shaping (0.5 m/s full forward), as in the console's simulation:
+# at epwd's default 0.8 m/s the Table 1 chair is at 24 V up 4°, with no
+# headroom left to fight a disturbance.
+EPWD_SHAPING__MAX_FORWARD_M_S=0.5 EPWD_SERVICE__STATUS_SOCKET=/tmp/live/d.sock taskset -c 0 $B/epwd run --config config/guest/epwd.toml > $D/epwd.log 2>&1 &
+E=$!
+taskset -c 1 $B/epw-plant run --interface vcan0 --config config/guest/plant.toml --ui 0.0.0.0:8080 --ui-data-dir /tmp/live/data > $D/plant.out 2> $D/plant.log &
+P=$!
+for i in $(seq 1 150); do grep -q "console:" $D/plant.out && break; sleep 0.2; done
+cpu() {{ for t in /proc/$P/task/*; do echo "$(cat $t/comm) $(cut -d' ' -f14,15 $t/stat)"; done; }}
+cpu > $D/cpu-start.txt; cut -d' ' -f1 /proc/uptime > $D/uptime-start.txt
+echo ready > $D/guest-ready
+for i in $(seq 1 2000); do [ -e $D/host-done ] && break; sleep 0.2; done
+cpu > $D/cpu-end.txt; cut -d' ' -f1 /proc/uptime > $D/uptime-end.txt
+kill -TERM $P; wait $P; P_RC=$?
+kill -TERM $E; wait $E
+echo "plant exit $P_RC"
+[ -e $D/host-done ]
+"#,
+        pre = vm::GUEST_PREAMBLE,
+        d = d.display()
+    );
+    let guest = vm::prepare(&root)?;
+    eprintln!("xtask: the console live in the guest, page on this host at http://127.0.0.1:{port}/");
+    let g = std::thread::spawn(move || guest.run_full(&job, 2, 1200, Some(port)));
+    let t0 = std::time::Instant::now();
+    while !d.join("guest-ready").exists() {
+        if g.is_finished() || t0.elapsed().as_secs() > 600 {
+            let r = g.join();
+            bail!("the guest did not start the live console ({:?})", r.map(|r| r.map(|x| x.0)));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
+    let e2e = Command::new("node")
+        .arg(root.join("tests/browser/console.e2e.mjs"))
+        .arg(format!("http://127.0.0.1:{port}/"))
+        .arg(&d)
+        .arg("live")
+        .env("E2E_RUN_S", "40")
+        .stderr(std::process::Stdio::inherit())
+        .output();
+    std::fs::write(d.join("host-done"), "done\n")?;
+    let guest_code = g.join().map_err(|_| anyhow::anyhow!("the guest thread panicked"))??.0;
+    let e2e = e2e.context("cannot run node")?;
+    let findings = String::from_utf8_lossy(&e2e.stdout).lines().last().unwrap_or("{}").to_string();
+    std::fs::write(d.join("findings.json"), &findings)?;
+    // CPU per emulator thread over the page's session (guest time).
+    let read = |f: &str| std::fs::read_to_string(d.join(f)).unwrap_or_default();
+    let parse = |t: String| -> std::collections::BTreeMap<String, f64> {
+        let mut m = std::collections::BTreeMap::new();
+        for l in t.lines() {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            if f.len() == 3 {
+                let ticks = f[1].parse::<f64>().unwrap_or(0.0) + f[2].parse::<f64>().unwrap_or(0.0);
+                *m.entry(f[0].to_string()).or_insert(0.0) += ticks / 100.0;
+            }
+        }
+        m
+    };
+    let (c0, c1) = (parse(read("cpu-start.txt")), parse(read("cpu-end.txt")));
+    let wall = read("uptime-end.txt").trim().parse::<f64>().unwrap_or(0.0) - read("uptime-start.txt").trim().parse::<f64>().unwrap_or(0.0);
+    let mut report = String::new();
+    for (name, end) in &c1 {
+        let used = end - c0.get(name).copied().unwrap_or(0.0);
+        report.push_str(&format!("  {name:<16} {used:7.2} s CPU  {:5.1} % of one vCPU\n", 100.0 * used / wall.max(1e-9)));
+    }
+    let summary = format!("console live CPU in the TCG guest over {wall:.1} s of page session (emulated timing; thread by thread):\n{report}");
+    std::fs::write(d.join("cpu.txt"), &summary)?;
+    eprintln!("{summary}console live findings: {findings}");
+    if !e2e.status.success() {
+        bail!("the live console browser test failed ({}); its output is above, the guest's logs in {}", e2e.status, d.display());
+    }
+    if guest_code != 0 {
+        bail!("the live console's guest job failed (exit {guest_code}); logs in {}", d.display());
+    }
+    let csv = std::fs::read_to_string(d.join("console-live-run.csv")).context("the downloaded live CSV")?;
+    let header = csv.lines().next().unwrap_or("");
+    if !header.starts_with("t_s,yref_r_rad_s,omega_r_rad_s") || csv.lines().count() < 20_000 {
+        bail!("the live CSV is not the simulator's columns over the run ({} lines, header {header:?})", csv.lines().count());
+    }
+    let dump = d.join("console-live-run.candump.log");
+    let decode = Command::new(root.join("target/release/epwd")).arg("decode").arg(&dump).stdout(std::process::Stdio::null()).status()?;
+    if decode.code() == Some(2) {
+        bail!("the live candump log is not readable by epwd decode");
+    }
+    eprintln!("xtask: the live console passed; files in {}", d.display());
+    Ok(())
 }
 
 /// The test executable built for `--features vcan`.
@@ -280,6 +387,7 @@ fn main() -> Result<()> {
         Some("vcan") => vcan_tests(&args[1..]),
         Some("demo") => demo(),
         Some("console") => console_tests(),
+        Some("console-live") => console_live(),
         Some("ui-vendor") => ui_vendor(),
         Some("vm") => {
             let cmd: Vec<String> = args.iter().skip(1).skip_while(|a| *a == "--").cloned().collect();
@@ -291,7 +399,7 @@ fn main() -> Result<()> {
             std::process::exit(code);
         }
         other => {
-            eprintln!("usage: cargo xtask test | demo | vcan [FILTER] | vm -- CMD | console | ui-vendor");
+            eprintln!("usage: cargo xtask test | demo | vcan [FILTER] | vm -- CMD | console | console-live | ui-vendor");
             if let Some(o) = other {
                 bail!("unknown task {o:?}");
             }

@@ -240,6 +240,7 @@ mkdir -p "$epw_root"
 mount -t 9p -o trans=virtio,version=9p2000.L,msize=512000,cache=none host0 "$epw_root" || echo "EPW-GUEST: 9p mount failed"
 ip link set lo up
 ip link add dev vcan0 type vcan && ip link set up vcan0
+if [ -e /sys/class/net/eth0 ]; then ip link set eth0 up && ip addr add 10.0.2.15/24 dev eth0; fi
 export HOME=/tmp TMPDIR=/tmp EPW_GUEST=1
 cd "$epw_root"
 echo "EPW-GUEST-READY"
@@ -290,7 +291,9 @@ pub fn prepare(root: &Path) -> Result<Guest> {
         }
     }
     std::fs::copy("/lib64/ld-linux-x86-64.so.2", tree.join("lib64/ld-linux-x86-64.so.2")).context("the host's loader")?;
-    let wanted = ["virtio_pci", "9pnet_virtio", "9p", "can_dev", "can", "can_raw", "can_bcm", "vcan"];
+    // e1000: a network card for the console's live test (QEMU user
+    // networking, host port forwarded to the guest's console only).
+    let wanted = ["virtio_pci", "9pnet_virtio", "9p", "can_dev", "can", "can_raw", "can_bcm", "vcan", "e1000"];
     let order = module_order(&x.join(format!("lib/modules/{kver}")), &wanted)?;
     let mut names = String::new();
     for f in &order {
@@ -329,6 +332,13 @@ impl Guest {
 
     /// As [`Guest::run`], also returning the console's lines.
     pub fn run_capture(&self, script: &str, smp: u32, timeout_s: u64) -> Result<(i32, Vec<String>)> {
+        self.run_full(script, smp, timeout_s, None)
+    }
+
+    /// As [`Guest::run_capture`], with host port `forward` (on 127.0.0.1)
+    /// forwarded to the guest's port 8080 through QEMU's user networking;
+    /// `restrict=on` leaves the guest no other way out.
+    pub fn run_full(&self, script: &str, smp: u32, timeout_s: u64, forward: Option<u16>) -> Result<(i32, Vec<String>)> {
         let job = self.dir.join("job.sh");
         std::fs::write(&job, script)?;
         let append = format!(
@@ -348,6 +358,15 @@ impl Guest {
             .arg(append)
             .arg("-virtfs")
             .arg(format!("local,path={},mount_tag=host0,security_model=none", self.root.display()))
+            .args(match forward {
+                Some(port) => vec![
+                    "-netdev".to_string(),
+                    format!("user,id=n0,restrict=on,hostfwd=tcp:127.0.0.1:{port}-10.0.2.15:8080"),
+                    "-device".to_string(),
+                    "e1000,netdev=n0".to_string(),
+                ],
+                None => Vec::new(),
+            })
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .spawn()
