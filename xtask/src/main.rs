@@ -218,7 +218,8 @@ echo "plant exit $P_RC"
         let used = end - c0.get(name).copied().unwrap_or(0.0);
         report.push_str(&format!("  {name:<16} {used:7.2} s CPU  {:5.1} % of one vCPU\n", 100.0 * used / wall.max(1e-9)));
     }
-    let summary = format!("console live CPU in the TCG guest over {wall:.1} s of page session (emulated timing; thread by thread):\n{report}");
+    let summary =
+        format!("console live CPU in the TCG guest over {wall:.1} s of page session (emulated timing; thread by thread):\n{report}");
     std::fs::write(d.join("cpu.txt"), &summary)?;
     eprintln!("{summary}console live findings: {findings}");
     if !e2e.status.success() {
