@@ -51,7 +51,7 @@ impl LoadRow {
 /// The default schedule for a control rate (messages sent every control
 /// cycle follow it; the others their own cycle time). Event-driven
 /// messages count zero.
-pub fn schedule(control_rate_hz: f64) -> [LoadRow; 14] {
+pub fn schedule(control_rate_hz: f64) -> [LoadRow; defs::ALL.len()] {
     core::array::from_fn(|i| {
         let def = &defs::ALL[i];
         let frames_per_s = match def.cycle_ms {

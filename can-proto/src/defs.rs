@@ -202,6 +202,12 @@ pub(crate) mod sig {
         SignalDef::new("Z", 36, 14, true, 0.001, 0.0, -8.192, 8.191, "m", "Emulated chassis height"),
         SignalDef::new("Heading", 50, 14, true, 0.0005, 0.0, -4.096, 4.0955, "rad", "Emulated heading, wrapped to (-pi, pi]"),
     ];
+    pub const REFERENCE: [SignalDef; 4] = [
+        CRC,
+        COUNTER,
+        SignalDef::new("ReferenceR", 16, 16, true, 0.001, 0.0, -32.768, 32.767, "rad/s", "Right wheel-speed reference after shaping"),
+        SignalDef::new("ReferenceL", 32, 16, true, 0.001, 0.0, -32.768, 32.767, "rad/s", "Left wheel-speed reference after shaping"),
+    ];
     pub const HEARTBEAT: [SignalDef; 1] = [SignalDef::new("State", 0, 8, false, 1.0, 0.0, 0.0, 127.0, "", "CANopen NMT state (see VAL_)")];
 }
 
@@ -303,6 +309,20 @@ pub const DAEMON_STATUS: MessageDef = MessageDef {
     comment: "Supervisor state, fault, and scan-cycle timing",
 };
 
+/// `DriveReference`, `0x310` (telemetry: what the daemon asks of each wheel).
+pub const DRIVE_REFERENCE: MessageDef = MessageDef {
+    name: "DriveReference",
+    id: 0x310,
+    dlc: 6,
+    sender: Node::Epwd,
+    other_senders: &[],
+    receivers: &[Node::Plant],
+    cycle_ms: 10,
+    data_id: Some(0x0E07),
+    signals: &sig::REFERENCE,
+    comment: "The wheel-speed references the controller tracks (shaped joystick), for the console and logs; zero when not driving",
+};
+
 /// `PlantTruth`, `0x400` (test telemetry, emulator only).
 pub const PLANT_TRUTH: MessageDef = MessageDef {
     name: "PlantTruth",
@@ -340,7 +360,7 @@ const fn heartbeat(node: Node) -> MessageDef {
 }
 
 /// Every message, in identifier order.
-pub static ALL: [MessageDef; 14] = [
+pub static ALL: [MessageDef; 15] = [
     EMERGENCY_STOP,
     VOLTAGE_COMMAND,
     JOYSTICK,
@@ -348,6 +368,7 @@ pub static ALL: [MessageDef; 14] = [
     MOTOR_FEEDBACK_L,
     INCLINOMETER,
     DAEMON_STATUS,
+    DRIVE_REFERENCE,
     PLANT_TRUTH,
     heartbeat(Node::Epwd),
     heartbeat(Node::DriveR),
@@ -360,7 +381,8 @@ pub static ALL: [MessageDef; 14] = [
 // Safety first, checked at compile time: stop lowest, then commands,
 // feedback, status, telemetry.
 const _: () = assert!(EMERGENCY_STOP.id < VOLTAGE_COMMAND.id && VOLTAGE_COMMAND.id < JOYSTICK.id && JOYSTICK.id < MOTOR_FEEDBACK_R.id);
-const _: () = assert!(MOTOR_FEEDBACK_L.id < INCLINOMETER.id && INCLINOMETER.id < DAEMON_STATUS.id && DAEMON_STATUS.id < PLANT_TRUTH.id);
+const _: () = assert!(MOTOR_FEEDBACK_L.id < INCLINOMETER.id && INCLINOMETER.id < DAEMON_STATUS.id && DAEMON_STATUS.id < DRIVE_REFERENCE.id);
+const _: () = assert!(DRIVE_REFERENCE.id < PLANT_TRUTH.id);
 
 /// The definition of the message with this identifier.
 pub fn by_id(id: u16) -> Option<&'static MessageDef> {

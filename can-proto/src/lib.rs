@@ -33,6 +33,6 @@ pub use defs::{MessageDef, Node};
 pub use e2e::{AliveChecker, CounterCheck};
 pub use frame::Frame;
 pub use messages::{
-    DaemonStatus, DecodeError, DriveFlags, EmergencyStop, FaultCode, Heartbeat, Inclinometer, Joystick, Message, MotorFeedback, NmtState,
-    PlantTruth, Side, StopReason, SupervisorState, VoltageCommand,
+    DaemonStatus, DecodeError, DriveFlags, DriveReference, EmergencyStop, FaultCode, Heartbeat, Inclinometer, Joystick, Message,
+    MotorFeedback, NmtState, PlantTruth, Side, StopReason, SupervisorState, VoltageCommand,
 };

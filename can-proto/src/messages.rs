@@ -459,6 +459,27 @@ impl DaemonStatus {
     }
 }
 
+/// The daemon's wheel-speed references (telemetry, 100 Hz).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriveReference {
+    /// Alive counter.
+    pub counter: u8,
+    /// References `[R, L]`, rad/s (1 mrad/s, ±32.767; saturating, NaN as 0).
+    pub omega_rad_s: [f64; 2],
+}
+
+impl DriveReference {
+    /// The frame.
+    pub fn encode(&self) -> Frame {
+        Enc::new(&defs::DRIVE_REFERENCE).put(2, self.omega_rad_s[0]).put(3, self.omega_rad_s[1]).finish(self.counter)
+    }
+    /// From a frame.
+    pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
+        let d = Dec::new(&defs::DRIVE_REFERENCE, frame)?;
+        Ok(DriveReference { counter: d.counter, omega_rad_s: [d.get(2)?, d.get(3)?] })
+    }
+}
+
 /// The emulated chassis' true pose (test telemetry; not protected).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlantTruth {
@@ -540,6 +561,8 @@ pub enum Message {
     Inclinometer(Inclinometer),
     /// `DaemonStatus`.
     DaemonStatus(DaemonStatus),
+    /// `DriveReference`.
+    DriveReference(DriveReference),
     /// `PlantTruth`.
     PlantTruth(PlantTruth),
     /// `Heartbeat_*`.
@@ -556,6 +579,7 @@ impl Message {
             0x200 | 0x201 => Message::MotorFeedback(MotorFeedback::decode(frame)?),
             0x210 => Message::Inclinometer(Inclinometer::decode(frame)?),
             0x300 => Message::DaemonStatus(DaemonStatus::decode(frame)?),
+            0x310 => Message::DriveReference(DriveReference::decode(frame)?),
             0x400 => Message::PlantTruth(PlantTruth::decode(frame)?),
             0x701..=0x77F => Message::Heartbeat(Heartbeat::decode(frame)?),
             id => return Err(DecodeError::UnknownId(id)),
@@ -571,6 +595,7 @@ impl Message {
             Message::MotorFeedback(m) => m.encode(),
             Message::Inclinometer(m) => m.encode(),
             Message::DaemonStatus(m) => m.encode(),
+            Message::DriveReference(m) => m.encode(),
             Message::PlantTruth(m) => m.encode(),
             Message::Heartbeat(m) => m.encode(),
         }

@@ -18,6 +18,7 @@ fn frames() -> Vec<Frame> {
         Inclinometer { counter: 2, pitch_rad: 4f64.to_radians(), roll_rad: (-89.99f64).to_radians() }.encode(),
         DaemonStatus { counter: 1, state: SupervisorState::Fault, fault: FaultCode::EmergencyStop, worst_latency_us: 65535, overruns: 7 }
             .encode(),
+        DriveReference { counter: 11, omega_rad_s: [32.767, -2.5] }.encode(),
         PlantTruth { x_m: -131.072, y_m: 5.521, z_m: 0.3851, heading_rad: -3.0 }.encode(),
         Heartbeat { node: Node::Inclinometer, state: NmtState::PreOperational }.encode(),
     ];

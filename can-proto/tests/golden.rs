@@ -13,7 +13,7 @@ fn frame(id: u16, bytes: &[u8]) -> Frame {
 
 #[test]
 fn golden_vectors() {
-    let cases: [(Message, Frame); 9] = [
+    let cases: [(Message, Frame); 10] = [
         (
             Message::EmergencyStop(EmergencyStop { counter: 5, source: 4, reason: StopReason::Button }),
             frame(0x010, &[0xB2, 0x05, 0x04, 0x01]),
@@ -62,6 +62,11 @@ fn golden_vectors() {
             frame(0x300, &[0xA0, 0x31, 0x00, 0xFA, 0x00, 0x02, 0x00]),
         ),
         (
+            // 2.5 rad/s = 2500 = 0x09C4; -1.234 rad/s = -1234 = 0xFB2E; CRC over 07 0E | 07 C4 09 2E FB.
+            Message::DriveReference(DriveReference { counter: 7, omega_rad_s: [2.5, -1.234] }),
+            frame(0x310, &[0x4A, 0x07, 0xC4, 0x09, 0x2E, 0xFB]),
+        ),
+        (
             // X = 5521 mm in bits 0-17 (0x01591), Y = -250 mm in bits 18-35, Z = 385 mm, heading 1000 × 0.5 mrad.
             Message::PlantTruth(PlantTruth { x_m: 5.521, y_m: -0.25, z_m: 0.385, heading_rad: 0.5 }),
             frame(0x400, &[0x91, 0x15, 0x18, 0xFC, 0x1F, 0x18, 0xA0, 0x0F]),
@@ -85,6 +90,9 @@ fn golden_vectors() {
             (Message::MotorFeedback(a), Message::MotorFeedback(b)) => {
                 assert_eq!((a.side, a.position_counts, a.flags, a.counter), (b.side, b.position_counts, b.flags, b.counter));
                 assert!((a.current_a - b.current_a).abs() < 1e-9);
+            }
+            (Message::DriveReference(a), Message::DriveReference(b)) => {
+                assert!(a.omega_rad_s.iter().zip(b.omega_rad_s).all(|(x, y)| (x - y).abs() < 1e-9) && a.counter == b.counter);
             }
             (Message::Joystick(a), Message::Joystick(b)) => {
                 assert!((a.x - b.x).abs() < 1e-9 && (a.y - b.y).abs() < 1e-9 && a.reset_button == b.reset_button);
@@ -181,6 +189,13 @@ proptest! {
     fn status_round_trips(c in 0u8..16, s in 0u8..6, f in 0u8..15, lat: u16, ovr: u16) {
         let m = DaemonStatus { counter: c, state: SupervisorState::from_code(s).unwrap(), fault: FaultCode::from_code(f).unwrap(), worst_latency_us: lat, overruns: ovr };
         prop_assert_eq!(DaemonStatus::decode(&m.encode()).unwrap(), m);
+    }
+
+    #[test]
+    fn reference_round_trips(c in 0u8..16, r in -32.768f64..=32.767, l in -32.768f64..=32.767) {
+        let d = DriveReference::decode(&DriveReference { counter: c, omega_rad_s: [r, l] }.encode()).unwrap();
+        prop_assert_eq!(d.counter, c);
+        prop_assert!((d.omega_rad_s[0] - round(r, 0.001)).abs() < 1e-9 && (d.omega_rad_s[1] - round(l, 0.001)).abs() < 1e-9);
     }
 
     #[test]

@@ -11,8 +11,8 @@ use can_bus::{Bus, Received};
 use can_proto::defs::{self, Node};
 use can_proto::e2e::AliveCounter;
 use can_proto::{
-    AliveChecker, CounterCheck, DaemonStatus, DecodeError, EmergencyStop, FaultCode, Frame, Heartbeat, Inclinometer, Joystick,
-    MotorFeedback, NmtState, SupervisorState, VoltageCommand,
+    AliveChecker, CounterCheck, DaemonStatus, DecodeError, DriveReference, EmergencyStop, FaultCode, Frame, Heartbeat, Inclinometer,
+    Joystick, MotorFeedback, NmtState, SupervisorState, VoltageCommand,
 };
 use epw_model::Params;
 use serde::{Deserialize, Serialize};
@@ -33,6 +33,8 @@ pub struct CycleConfig {
     pub max_frames_per_cycle: u32,
     /// DaemonStatus period, ms.
     pub status_period_ms: f64,
+    /// DriveReference (the wheel-speed references, telemetry) period, ms.
+    pub reference_period_ms: f64,
     /// Heartbeat period, ms.
     pub heartbeat_period_ms: f64,
 }
@@ -46,6 +48,7 @@ impl Default for CycleConfig {
             speed_filter_bandwidth_rad_s: 150.0,
             max_frames_per_cycle: 512,
             status_period_ms: 50.0,
+            reference_period_ms: 10.0,
             heartbeat_period_ms: 100.0,
         }
     }
@@ -69,7 +72,11 @@ impl CycleConfig {
         if !(1..=100_000).contains(&self.max_frames_per_cycle) {
             return Err(("max_frames_per_cycle", format!("must be in [1, 100000] (got {})", self.max_frames_per_cycle)));
         }
-        for (k, v) in [("status_period_ms", self.status_period_ms), ("heartbeat_period_ms", self.heartbeat_period_ms)] {
+        for (k, v) in [
+            ("status_period_ms", self.status_period_ms),
+            ("reference_period_ms", self.reference_period_ms),
+            ("heartbeat_period_ms", self.heartbeat_period_ms),
+        ] {
             if !(v.is_finite() && (p..=10_000.0).contains(&v)) {
                 return Err((k, format!("must be in [{p}, 10000] ms (got {v})")));
             }
@@ -311,6 +318,7 @@ pub struct ScanCycle {
     checkers: [AliveChecker; 5],
     tx_counter: AliveCounter,
     status_counter: AliveCounter,
+    reference_counter: AliveCounter,
     counters: Counters,
     last_voltage_v: [f64; 2],
     last_enable: bool,
@@ -318,6 +326,7 @@ pub struct ScanCycle {
     last_current_a: [f64; 2],
     residual_v: f64,
     next_status_s: f64,
+    next_reference_s: f64,
     next_heartbeat_s: f64,
     last_controller_invalid: bool,
     booted: bool,
@@ -344,6 +353,7 @@ impl ScanCycle {
             checkers: [AliveChecker::default(); 5],
             tx_counter: AliveCounter::default(),
             status_counter: AliveCounter::default(),
+            reference_counter: AliveCounter::default(),
             counters: Counters::default(),
             last_voltage_v: [0.0; 2],
             last_enable: false,
@@ -351,6 +361,7 @@ impl ScanCycle {
             last_current_a: [0.0; 2],
             residual_v: 0.0,
             next_status_s: 0.0,
+            next_reference_s: 0.0,
             next_heartbeat_s: 0.0,
             last_controller_invalid: false,
             booted: false,
@@ -683,6 +694,11 @@ impl ScanCycle {
             };
             self.send(bus, &st.encode());
             status_sent = true;
+        }
+        if now_s + 1e-9 >= self.next_reference_s {
+            self.next_reference_s = now_s + self.cfg.reference_period_ms * 1e-3;
+            let r = DriveReference { counter: self.reference_counter.next_value(), omega_rad_s: reference.omega_rad_s };
+            self.send(bus, &r.encode());
         }
         if now_s + 1e-9 >= self.next_heartbeat_s {
             self.next_heartbeat_s = now_s + self.cfg.heartbeat_period_ms * 1e-3;

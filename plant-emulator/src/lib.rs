@@ -17,8 +17,8 @@ use can_bus::{Bus, Received};
 use can_proto::defs::{self, Node};
 use can_proto::e2e::AliveCounter;
 use can_proto::{
-    AliveChecker, CounterCheck, DaemonStatus, DriveFlags, EmergencyStop, Frame, Heartbeat, Inclinometer, Joystick, MotorFeedback, NmtState,
-    PlantTruth, Side, StopReason, VoltageCommand,
+    AliveChecker, CounterCheck, DaemonStatus, DriveFlags, DriveReference, EmergencyStop, Frame, Heartbeat, Inclinometer, Joystick,
+    MotorFeedback, NmtState, PlantTruth, Side, StopReason, VoltageCommand,
 };
 use epw_model::scenario::Scenario;
 use epw_model::trace::Row;
@@ -59,6 +59,8 @@ pub struct PlantCounters {
     pub tx_errors: u64,
     /// Watchdog trips (both drives).
     pub watchdog_trips: u64,
+    /// DriveReference frames refused (CRC, length, range).
+    pub references_rejected: u64,
 }
 
 /// A command from outside (the control socket, the console, tests).
@@ -150,6 +152,8 @@ pub struct PlantStatus {
 }
 
 const MAX_RUNTIME: usize = 16;
+/// A DriveReference older than this is not shown as the reference, s.
+pub const REFERENCE_STALE_S: f64 = 0.1;
 const FLOOD_ID: u16 = 0x555;
 
 /// The emulator.
@@ -177,6 +181,7 @@ pub struct Emulator {
     reset_until_s: f64,
     last_joystick: JoystickPosition,
     last_daemon_status: Option<DaemonStatus>,
+    last_reference: Option<(f64, [f64; 2])>,
     rng: rng::SplitMix64,
     last_row: Row,
 }
@@ -218,6 +223,7 @@ impl Emulator {
             reset_until_s: f64::NEG_INFINITY,
             last_joystick: JoystickPosition::CENTRE,
             last_daemon_status: None,
+            last_reference: None,
             rng: rng::SplitMix64::new(cfg.seed),
             last_row: Row::default(),
         }
@@ -453,6 +459,11 @@ impl Emulator {
                 if let Ok(s) = DaemonStatus::decode(&frame) {
                     self.last_daemon_status = Some(s);
                 }
+            } else if frame.id == defs::DRIVE_REFERENCE.id {
+                match DriveReference::decode(&frame) {
+                    Ok(r) => self.last_reference = Some((t, r.omega_rad_s)),
+                    Err(_) => self.counters.references_rejected += 1,
+                }
             } else {
                 self.counters.ignored += 1;
             }
@@ -533,10 +544,15 @@ impl Emulator {
         }
         let out = self.plant.step(PlantInput { voltage_v: u, disturbance_nm: load_nm }, period);
         self.step_index += 1;
-        let nan2 = [f64::NAN; 2];
+        // The daemon's reference as last heard (held); unknown when none
+        // came for REFERENCE_STALE_S.
+        let yref_rad_s = match self.last_reference {
+            Some((t0, r)) if t - t0 <= REFERENCE_STALE_S => r,
+            _ => [f64::NAN; 2],
+        };
         let row = Row {
             t_s: t,
-            yref_rad_s: nan2,
+            yref_rad_s,
             omega_rad_s: before.state.omega_rad_s,
             voltage_v: u,
             current_a: before.state.current_a,

@@ -60,6 +60,9 @@ enum Cmd {
         /// Where the console keeps its recordings (default: a new folder in the temp dir).
         #[arg(long)]
         ui_data_dir: Option<PathBuf>,
+        /// Run every console thread on this CPU (keep them off the real-time loop's).
+        #[arg(long)]
+        ui_cpu: Option<usize>,
     },
     /// Serve the simulator console with the lockstep simulation only (no CAN needed).
     Console {
@@ -107,7 +110,7 @@ fn main() -> ExitCode {
                 ExitCode::FAILURE
             }
         },
-        Cmd::Run { interface, config, scenario, trace, control_socket, exit_at_end, free_run, duration_s, ui, ui_data_dir } => {
+        Cmd::Run { interface, config, scenario, trace, control_socket, exit_at_end, free_run, duration_s, ui, ui_data_dir, ui_cpu } => {
             let setup = match load(config.as_deref(), scenario.as_deref()) {
                 Ok(s) => s,
                 Err(e) => {
@@ -115,7 +118,7 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             };
-            let ui = ui.map(|addr| (addr, ui_data_dir.unwrap_or_else(default_data_dir)));
+            let ui = ui.map(|addr| (addr, ui_data_dir.unwrap_or_else(default_data_dir), ui_cpu));
             match run(setup, &interface, trace, control_socket, exit_at_end, free_run, duration_s, ui) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {
@@ -169,16 +172,57 @@ fn console(addr: SocketAddr, data_dir: Option<PathBuf>) -> Result<()> {
     })
 }
 
-/// Starts the live console on its own threads; returns the taps for the loop.
-fn start_live_console(addr: SocketAddr, data_dir: PathBuf, interface: &str, taps: LiveTaps) -> Result<std::thread::JoinHandle<()>> {
-    let rt = runtime()?;
-    let listener = rt.block_on(bind_console(addr))?;
-    let console = epw_plant::console::Console::new(epw_plant::console::Mode::Sim, data_dir.clone())?;
-    let link = LiveLink::start(taps, interface, data_dir.clone(), console.sender())
-        .with_context(|| format!("cannot start the live console on {interface}"))?;
-    let console = epw_plant::console::Console::with_mode(&console, epw_plant::console::Mode::Live(link));
-    tracing::info!(data_dir = %data_dir.display(), "simulator console (live)");
-    Ok(std::thread::Builder::new().name("console".into()).spawn(move || {
+/// Pins the calling thread (and the threads it starts later) to one CPU.
+fn pin_to_cpu(cpu: usize) -> Result<()> {
+    // SAFETY: a zeroed cpu_set_t with one bit set, passed by pointer with its size.
+    let rc = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if rc != 0 {
+        bail!("cannot pin the console to CPU {cpu}: {}", std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
+/// Starts the live console on its own threads, all of them on `cpu` when
+/// given (keep them off the real-time loop's CPU).
+fn start_live_console(
+    addr: SocketAddr,
+    data_dir: PathBuf,
+    interface: &str,
+    taps: LiveTaps,
+    cpu: Option<usize>,
+) -> Result<std::thread::JoinHandle<()>> {
+    let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<()>>(1);
+    let interface = interface.to_string();
+    let handle = std::thread::Builder::new().name("console".into()).spawn(move || {
+        // Everything the console starts is created from this thread, so it
+        // inherits this thread's CPU.
+        let setup = (|| -> Result<_> {
+            if let Some(c) = cpu {
+                pin_to_cpu(c)?;
+            }
+            let rt = runtime()?;
+            let listener = rt.block_on(bind_console(addr))?;
+            let console = epw_plant::console::Console::new(epw_plant::console::Mode::Sim, data_dir.clone())?;
+            let link = LiveLink::start(taps, &interface, data_dir.clone(), console.sender())
+                .with_context(|| format!("cannot start the live console on {interface}"))?;
+            let console = epw_plant::console::Console::with_mode(&console, epw_plant::console::Mode::Live(link));
+            tracing::info!(data_dir = %data_dir.display(), cpu = ?cpu, "simulator console (live)");
+            Ok((rt, listener, console))
+        })();
+        let (rt, listener, console) = match setup {
+            Ok(x) => {
+                let _ = ready_tx.send(Ok(()));
+                x
+            }
+            Err(e) => {
+                let _ = ready_tx.send(Err(e));
+                return;
+            }
+        };
         let shutdown = async {
             while !STOP.load(Ordering::Acquire) {
                 tokio::time::sleep(std::time::Duration::from_millis(100)).await;
@@ -187,7 +231,9 @@ fn start_live_console(addr: SocketAddr, data_dir: PathBuf, interface: &str, taps
         if let Err(e) = rt.block_on(epw_plant::console::serve(listener, console, shutdown)) {
             tracing::error!("the console server failed: {e}");
         }
-    })?)
+    })?;
+    ready_rx.recv().map_err(|_| anyhow::anyhow!("the console thread ended while starting"))??;
+    Ok(handle)
 }
 
 struct Setup {
@@ -324,13 +370,16 @@ fn run(
     exit_at_end: bool,
     free_run: bool,
     duration_s: Option<f64>,
-    ui: Option<(SocketAddr, PathBuf)>,
+    ui: Option<(SocketAddr, PathBuf, Option<usize>)>,
 ) -> Result<()> {
     let Setup { cfg, scenario, faults } = setup;
     let end_s = duration_s.or(if exit_at_end { scenario.as_ref().map(|s| s.duration_s) } else { None });
     let socket = SocketCanBus::open(
         interface,
-        &SocketOptions { receive_ids: vec![can_proto::defs::VOLTAGE_COMMAND.id, can_proto::defs::DAEMON_STATUS.id], error_frames: true },
+        &SocketOptions {
+            receive_ids: vec![can_proto::defs::VOLTAGE_COMMAND.id, can_proto::defs::DAEMON_STATUS.id, can_proto::defs::DRIVE_REFERENCE.id],
+            error_frames: true,
+        },
     )
     .with_context(|| format!("cannot open CAN interface {interface}"))?;
     let mut bus = PacedBus { inner: socket, pace: cfg.pace_bus && !free_run, wire_free_ns: 0, bits: 0 };
@@ -346,7 +395,7 @@ fn run(
     }
     let taps = ui.as_ref().map(|_| LiveTaps::new(requests.clone()));
     let console = match (ui, &taps) {
-        (Some((addr, dir)), Some(t)) => Some(start_live_console(addr, dir, interface, t.clone())?),
+        (Some((addr, dir, cpu)), Some(t)) => Some(start_live_console(addr, dir, interface, t.clone(), cpu)?),
         _ => None,
     };
     let rows: Arc<ArrayQueue<Row>> = Arc::new(ArrayQueue::new(1 << 16));

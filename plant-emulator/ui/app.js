@@ -325,7 +325,7 @@ function onStatus(s) {
     $("st-daemon").textContent = d ? `${d.state}${d.fault && d.fault !== "None" ? " · " + d.fault : ""}` : "not heard";
     $("st-bus").textContent = s.bus_load === null ? "–" : `${(s.bus_load * 100).toFixed(1)} %`;
     const k = s.counters || {};
-    $("st-errors").textContent = `${k.commands_rejected ?? 0} bad, ${k.commands_out_of_sequence ?? 0} out of sequence, ${k.tx_errors ?? 0} tx`;
+    $("st-errors").textContent = `${(k.commands_rejected ?? 0) + (k.references_rejected ?? 0)} bad, ${k.commands_out_of_sequence ?? 0} out of sequence, ${k.tx_errors ?? 0} tx`;
   } else {
     $("st-daemon").textContent = "none (simulation)";
     $("st-bus").textContent = "no bus";

@@ -139,7 +139,9 @@ async function main() {
   const wR = await mean(page, "wR", 0.3), wL = await mean(page, "wL", 0.3), yR = await last(page, "yrefR");
   findings.after_N = { wR, wL, yrefR: yR };
   assert.ok(wR > w0 + 1.0 && wL > 1.0, `wheel speeds must rise after N (R ${w0} → ${wR}, L ${wL})`);
-  if (!live) {
+  {
+    // Live, the desired speed is epwd's, from its DriveReference frames
+    // (the live test starts epwd with the paper's 0.5 m/s too).
     const want = await page.evaluate(() => window.epw.info.shaping.max_forward_m_s / Number(document.getElementById("p-wheel_radius_m").value));
     assert.ok(Math.abs(yR - want) < 0.01 * want, `the desired speed is full forward over r = ${want} rad/s (got ${yR})`);
   }
@@ -170,7 +172,9 @@ async function main() {
   const vR1 = await mean(page, "vR", 0.5), vL1 = await mean(page, "vL", 0.5);
   findings.disturbance = { vR_before: vR0, vR_during: vR1, vL_before: vL0, vL_during: vL1 };
   if (live || (await page.inputValue("#controller")) !== "open-loop") {
-    assert.ok(vR1 - vR0 > 0.5 && Math.abs(vL1 - vL0) < (vR1 - vR0) / 2, `the right motor's voltage rises against its load (R ${vR0} → ${vR1}, L ${vL0} → ${vL1})`);
+    // The disturbed motor's voltage rises, by more than the other's changes
+    // (the chassis couples them: the load also yaws the chair).
+    assert.ok(vR1 - vR0 > 0.5 && Math.abs(vL1 - vL0) < vR1 - vR0, `the right motor's voltage rises against its load (R ${vR0} → ${vR1}, L ${vL0} → ${vL1})`);
   }
   log("disturbance: V_R", vR0, "→", vR1);
 
@@ -191,6 +195,10 @@ async function main() {
   findings.watched_run_s = (await last(page, "t")) - t0;
   assert.ok(Math.min(...rates) >= 10, `plots must keep updating at ≥ 10/s through the run (${rates})`);
   findings.last_status = await page.evaluate(() => window.epw.lastStatus);
+  if (live) {
+    const d = findings.last_status.daemon;
+    assert.ok(d && d.state === "Driving" && d.fault === "None", `epwd must still be driving at the end of the live run (${JSON.stringify(d)})`);
+  }
 
   // Stop, then download the CSV and check its columns.
   await page.click("#stop");

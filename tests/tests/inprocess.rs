@@ -326,3 +326,24 @@ fn drive_flags_bus_errors_and_overruns_fault_within_one_cycle() {
     let s = ls.step();
     assert_eq!((s.daemon.state, s.daemon.fault), (SupervisorState::Fault, FaultCode::Overruns));
 }
+
+#[test]
+fn the_emulator_hears_the_daemons_references_within_one_reference_period() {
+    // DriveReference (0x310, every 10 ms) carries the shaped references to
+    // the emulator, which puts them in its rows (the console's desired speeds).
+    let s = scenario("paper-4deg.toml");
+    let mut ls = Lockstep::new(&s, cfg(ControllerKind::Clf), PlantConfig::default());
+    let samples = ls.run(6000);
+    let known: Vec<&Sample> = samples.iter().filter(|x| x.plant.yref_rad_s[0].is_finite()).collect();
+    assert!(known.len() > 5900, "references heard from the first frames on ({} of 6000 rows)", known.len());
+    // The reference moves at most max_accel/r · 10 ms between frames, plus 1 mrad/s of scaling.
+    let worst = samples
+        .iter()
+        .filter(|x| x.plant.yref_rad_s[0].is_finite())
+        .flat_map(|x| (0..2).map(move |w| (x.plant.yref_rad_s[w] - x.daemon.reference.omega_rad_s[w]).abs()))
+        .fold(0.0, f64::max);
+    let bound = s.shaping.max_accel_m_s2 / s.params.wheel_radius_m * 0.011 + 1e-3;
+    assert!(worst <= bound, "held reference within one period of the daemon's: {worst} > {bound} rad/s");
+    assert!(samples.iter().any(|x| x.plant.yref_rad_s[0] > 2.0), "the N move shows");
+    assert_eq!(ls.plant.counters().references_rejected, 0);
+}

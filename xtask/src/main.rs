@@ -61,9 +61,7 @@ fn test() -> Result<()> {
     run("cargo test --workspace", cargo().args(["test", "--workspace"]))?;
     console_tests()?;
     vcan_tests(&[])?;
-    // `console-live` is not in this gate yet: under the guest's emulated
-    // timing epwd sometimes latches a FeedbackTimeout mid-run with the
-    // console beside the emulator (docs/console.md); run it on its own.
+    console_live()?;
     eprintln!("xtask: all tests passed");
     Ok(())
 }
@@ -155,14 +153,13 @@ fn console_live() -> Result<()> {
         r#"{pre}
 D={d}
 mkdir -p /tmp/live
-# The paper's shaping (0.5 m/s full forward), as in the console's simulation:
-# at epwd's default 0.8 m/s the Table 1 chair is at 24 V up 4°, with no
-# headroom left to fight a disturbance.
-EPWD_SHAPING__MAX_FORWARD_M_S=0.5 EPWD_SERVICE__STATUS_SOCKET=/tmp/live/d.sock taskset -c 0 $B/epwd run --config config/guest/epwd.toml > $D/epwd.log 2>&1 &
+# Logs on tmpfs (9p writes stall the guest), copied to the share at the end.
+# The configs widen the feedback timeouts for this test and say why.
+taskset -c 0 $B/epwd run --config config/guest/console-live-epwd.toml > /tmp/live/epwd.log 2>&1 &
 E=$!
-taskset -c 1 $B/epw-plant run --interface vcan0 --config config/guest/plant.toml --ui 0.0.0.0:8080 --ui-data-dir /tmp/live/data > $D/plant.out 2> $D/plant.log &
+taskset -c 1 $B/epw-plant run --interface vcan0 --config config/guest/console-live-plant.toml --ui 0.0.0.0:8080 --ui-data-dir /tmp/live/data > /tmp/live/plant.out 2> /tmp/live/plant.log &
 P=$!
-for i in $(seq 1 150); do grep -q "console:" $D/plant.out && break; sleep 0.2; done
+for i in $(seq 1 150); do grep -q "console:" /tmp/live/plant.out && break; sleep 0.2; done
 cpu() {{ for t in /proc/$P/task/*; do echo "$(cat $t/comm) $(cut -d' ' -f14,15 $t/stat)"; done; }}
 cpu > $D/cpu-start.txt; cut -d' ' -f1 /proc/uptime > $D/uptime-start.txt
 echo ready > $D/guest-ready
@@ -170,6 +167,7 @@ for i in $(seq 1 2000); do [ -e $D/host-done ] && break; sleep 0.2; done
 cpu > $D/cpu-end.txt; cut -d' ' -f1 /proc/uptime > $D/uptime-end.txt
 kill -TERM $P; wait $P; P_RC=$?
 kill -TERM $E; wait $E
+cp /tmp/live/epwd.log /tmp/live/plant.out /tmp/live/plant.log $D/
 echo "plant exit $P_RC"
 [ -e $D/host-done ]
 "#,
@@ -187,7 +185,11 @@ echo "plant exit $P_RC"
         }
         std::thread::sleep(std::time::Duration::from_millis(200));
     }
-    let e2e = Command::new("node")
+    // The browser runs niced: on a two-core host it competes with the
+    // guest's emulated vCPUs, and a vCPU starved for 25 ms trips epwd's
+    // feedback timeout inside the guest.
+    let e2e = Command::new("nice")
+        .args(["-n", "10", "node"])
         .arg(root.join("tests/browser/console.e2e.mjs"))
         .arg(format!("http://127.0.0.1:{port}/"))
         .arg(&d)

@@ -291,9 +291,11 @@ pub fn prepare(root: &Path) -> Result<Guest> {
         }
     }
     std::fs::copy("/lib64/ld-linux-x86-64.so.2", tree.join("lib64/ld-linux-x86-64.so.2")).context("the host's loader")?;
-    // e1000: a network card for the console's live test (QEMU user
-    // networking, host port forwarded to the guest's console only).
-    let wanted = ["virtio_pci", "9pnet_virtio", "9p", "can_dev", "can", "can_raw", "can_bcm", "vcan", "e1000"];
+    // virtio_net: a network card for the console's live test (QEMU user
+    // networking, host port forwarded to the guest's console only); virtio
+    // rather than an emulated e1000, whose register traps cost the vCPUs
+    // far more under TCG.
+    let wanted = ["virtio_pci", "9pnet_virtio", "9p", "can_dev", "can", "can_raw", "can_bcm", "vcan", "virtio_net"];
     let order = module_order(&x.join(format!("lib/modules/{kver}")), &wanted)?;
     let mut names = String::new();
     for f in &order {
@@ -363,7 +365,7 @@ impl Guest {
                     "-netdev".to_string(),
                     format!("user,id=n0,restrict=on,hostfwd=tcp:127.0.0.1:{port}-10.0.2.15:8080"),
                     "-device".to_string(),
-                    "e1000,netdev=n0".to_string(),
+                    "virtio-net-pci,netdev=n0".to_string(),
                 ],
                 None => Vec::new(),
             })

@@ -218,7 +218,9 @@ fn candump_loop(mut bus: SocketCanBus, iface: &str, rec: &Mutex<Option<Recording
             }
         }
         batch.clear();
-        std::thread::sleep(Duration::from_millis(2));
+        // 10 ms: ~30 frames a wake at the default schedule, well within the
+        // socket's buffer; fewer wakes disturb the real-time loop less.
+        std::thread::sleep(Duration::from_millis(10));
     }
 }
 
@@ -276,6 +278,7 @@ fn pump_loop(taps: &LiveTaps, rec: &Mutex<Option<Recording>>, stop: &AtomicBool,
                     "commands_out_of_sequence": st.counters.commands_out_of_sequence,
                     "tx_errors": st.counters.tx_errors,
                     "watchdog_trips": st.counters.watchdog_trips,
+                    "references_rejected": st.counters.references_rejected,
                     "rows_dropped": taps.rows_dropped.load(Ordering::Relaxed),
                 },
             });

@@ -78,6 +78,7 @@ impl Decimator {
         if !keep {
             return;
         }
+        let e = r.error_rad_s();
         let vals = [
             r.t_s,
             r.voltage_v[R],
@@ -90,8 +91,8 @@ impl Decimator {
             r.yref_rad_s[L],
             r.omega_rad_s[R],
             r.omega_rad_s[L],
-            r.yref_rad_s[R] - r.omega_rad_s[R],
-            r.yref_rad_s[L] - r.omega_rad_s[L],
+            e[R],
+            e[L],
             r.v_m_s,
             r.phidot_rad_s,
             r.pos_m[0],
