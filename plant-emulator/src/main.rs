@@ -91,7 +91,9 @@ extern "C" fn on_signal(_: libc::c_int) {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    tracing_subscriber::fmt().with_writer(std::io::stderr).with_target(false).init();
+    // A log line that cannot be written is dropped (the default reports it
+    // with eprintln!, which panics when stderr is a closed pipe).
+    tracing_subscriber::fmt().with_writer(std::io::stderr).with_target(false).log_internal_errors(false).init();
     match cli.command {
         Cmd::Ctl { socket, json } => match ctl(&socket, &json) {
             Ok(reply) => {

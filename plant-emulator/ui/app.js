@@ -119,7 +119,8 @@ function setStick(x, y, immediate) {
   stick = { x, y };
   drawPad();
   highlightButton();
-  stickPending = { cmd: "joystick", x: Math.round(x * 1e4) / 1e4, y: Math.round(y * 1e4) / 1e4 };
+  // Full precision: a diagonal from the keys is exactly the named NE, NW, ….
+  stickPending = { cmd: "joystick", x, y };
   if (immediate) {
     clearTimeout(stickTimer);
     stickTimer = null;

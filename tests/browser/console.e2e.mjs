@@ -131,6 +131,27 @@ async function main() {
     assert.ok(d.state === "Ready" || d.state === "Driving", `epwd must be ready to drive (${JSON.stringify(d)})`);
     log("epwd", d.state, "after", findings.resets.length, "reset(s)");
   }
+  if (!live) {
+    // The arrow keys and the drag pad move the stick; releasing centres it.
+    const stickIs = (x, y) => waitFor(page, ([x, y]) => { const j = window.epw.lastStatus.joystick; return Math.abs(j[0] - x) < 0.02 && Math.abs(j[1] - y) < 0.02; }, [x, y], `the stick at ${x}, ${y}`);
+    await page.focus("#pad");
+    await page.keyboard.down("ArrowUp");
+    await page.keyboard.down("ArrowRight");
+    await stickIs(Math.SQRT1_2, Math.SQRT1_2);
+    await page.keyboard.up("ArrowUp");
+    await page.keyboard.up("ArrowRight");
+    await stickIs(0, 0);
+    const b = await page.locator("#pad").boundingBox();
+    const r = b.width / 2;
+    await page.mouse.move(b.x + r, b.y + r);
+    await page.mouse.down();
+    await page.mouse.move(b.x + r - 0.5 * (r - 12), b.y + r, { steps: 4 }); // half left
+    await stickIs(-0.5, 0);
+    await page.mouse.up();
+    await stickIs(0, 0);
+    findings.keys_and_pad = "ok";
+    log("arrow keys and drag pad move the stick");
+  }
   const t0 = await last(page, "t") ?? 0;
   const w0 = (await last(page, "wR")) ?? 0;
   // Press N: both wheel speeds rise towards the reference.

@@ -41,7 +41,10 @@ pub fn init_logging(mode: &str) {
     }
     let _ = tracing_subscriber::registry()
         .with(filter)
-        .with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr).with_target(false))
+        // A log line that cannot be written is dropped: tracing-subscriber's
+        // default reports it with eprintln!, which panics when stderr itself
+        // is the broken pipe (a journal stream that went away).
+        .with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr).with_target(false).log_internal_errors(false))
         .try_init();
 }
 
