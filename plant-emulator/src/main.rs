@@ -160,7 +160,7 @@ fn console(addr: SocketAddr, data_dir: Option<PathBuf>) -> Result<()> {
     let rt = runtime()?;
     rt.block_on(async move {
         let listener = bind_console(addr).await?;
-        let console = epw_plant::console::Console::new(epw_plant::console::Mode::Sim, data_dir.clone())
+        let console = epw_plant::console::Console::new(epw_plant::console::Mode::Sim, data_dir.clone(), epw_plant::console::channel())
             .with_context(|| format!("cannot use {}", data_dir.display()))?;
         tracing::info!(data_dir = %data_dir.display(), "simulator console (simulation only)");
         let shutdown = async {
@@ -208,10 +208,10 @@ fn start_live_console(
             }
             let rt = runtime()?;
             let listener = rt.block_on(bind_console(addr))?;
-            let console = epw_plant::console::Console::new(epw_plant::console::Mode::Sim, data_dir.clone())?;
-            let link = LiveLink::start(taps, &interface, data_dir.clone(), console.sender())
+            let tx = epw_plant::console::channel();
+            let link = LiveLink::start(taps, &interface, data_dir.clone(), tx.clone())
                 .with_context(|| format!("cannot start the live console on {interface}"))?;
-            let console = epw_plant::console::Console::with_mode(&console, epw_plant::console::Mode::Live(link));
+            let console = epw_plant::console::Console::new(epw_plant::console::Mode::Live(link), data_dir.clone(), tx)?;
             tracing::info!(data_dir = %data_dir.display(), cpu = ?cpu, "simulator console (live)");
             Ok((rt, listener, console))
         })();

@@ -137,6 +137,9 @@ fn bad_input_is_refused_with_its_reason_and_starts_nothing() {
     let (st, r) = http(&c, "POST", "/api/command", Some("{\"cmd\":\"joystick\",\"x\":0,\"y\":1}"));
     assert_eq!(st, 409);
     assert!(r.contains("Simulate"), "{r}");
+    // The two it refused itself (malformed, out of range) never reached a simulation.
+    assert_eq!(json_of(&http(&c, "GET", "/api/info", None).1)["commands_refused_here"], 2);
+    assert_eq!(http(&c, "POST", "/api/record", None).0, 409, "recording is live mode's");
 }
 
 #[test]

@@ -448,7 +448,9 @@ async function main() {
   $("simulate").addEventListener("click", async () => {
     if (!(await checkForm())) { epw.refusedInPlace++; return; }
     if (info.mode === "live") {
-      showError("run", "live mode: the emulator is running; Stop centres the joystick and closes the recording");
+      // Live: a new recording (CSV and candump log) from now.
+      const r = await post("/api/record");
+      showError("run", r.body.ok ? "" : r.body.error || `refused (${r.status})`);
       return;
     }
     const r = await post("/api/simulate", formValues());
@@ -474,7 +476,8 @@ async function main() {
   $("download-candump").addEventListener("click", () => download("/api/run.candump", undefined, "epw-run.candump.log"));
   $("download-candump").hidden = info.mode !== "live";
   if (info.mode === "live") {
-    $("simulate").textContent = "Live";
+    $("simulate").textContent = "Record";
+    $("simulate").title = "start a new recording (CSV and candump log) from now; Stop centres the joystick and closes it";
     for (const el of document.querySelectorAll("#params input, #duration_s, #controller, #speed")) el.disabled = true;
     $("params-box").title = "The emulator runs with the parameters it was started with (--scenario); edit and save a scenario here.";
     for (const el of document.querySelectorAll("#params input")) el.disabled = false;

@@ -130,6 +130,10 @@ async function main() {
     const d = await page.evaluate(() => window.epw.lastStatus.daemon);
     assert.ok(d.state === "Ready" || d.state === "Driving", `epwd must be ready to drive (${JSON.stringify(d)})`);
     log("epwd", d.state, "after", findings.resets.length, "reset(s)");
+    // A fresh recording from here (the button reads Record in live mode).
+    const before = await page.evaluate(() => window.epw.lastStatus.run.id);
+    await page.click("#simulate");
+    await waitFor(page, (b) => window.epw.lastStatus.run.id > b && window.epw.lastStatus.run.state === "recording", before, "a new recording");
   }
   if (!live) {
     // The arrow keys and the drag pad move the stick; releasing centres it.

@@ -124,3 +124,29 @@ fn steps_allocate_nothing() {
     assert!(allocations() > after);
     drop(v);
 }
+
+#[test]
+fn the_consoles_taps_in_the_emulator_loop_allocate_nothing() {
+    // What the emulator's real-time loop does for the live console each
+    // period (offer the row, now and then replace the snapshot), and the
+    // console's mailbox it drains, with the console not keeping up: the
+    // queues are full and the rows are counted as dropped.
+    use epw_plant::console::live::{LiveTaps, Snapshot};
+    let taps = LiveTaps::new(std::sync::Arc::new(crossbeam_queue::ArrayQueue::new(64)));
+    let s = Scenario::parse("duration_s = 1.0\n").unwrap();
+    let mut ls = Lockstep::new(&s, CycleConfig::default(), epw_plant::PlantConfig::default());
+    let row = ls.plant.step(&mut ls.plant_bus);
+    let before = allocations();
+    for n in 0..100_000u32 {
+        taps.push_row(row);
+        if n % 20 == 0 {
+            taps.publish(Snapshot { status: ls.plant.status(), daemon: ls.plant.daemon_status(), bus_bits: n as u64, wall_s: n as f64 * 1e-3 });
+        }
+        while let Some((cmd, reply)) = taps.requests.pop() {
+            let _ = ls.plant.apply(cmd);
+            let _ = reply.try_send(String::new());
+        }
+    }
+    assert_eq!(allocations() - before, 0, "the loop's side of the console allocated");
+    assert_eq!(taps.rows_dropped.load(std::sync::atomic::Ordering::Relaxed), 100_000 - (1 << 16));
+}

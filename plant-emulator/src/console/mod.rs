@@ -75,10 +75,11 @@ pub struct Console {
 type Shared = Arc<Console>;
 
 impl Console {
-    /// A console writing its run files into `data_dir`.
-    pub fn new(mode: Mode, data_dir: PathBuf) -> std::io::Result<Shared> {
+    /// A console writing its run files into `data_dir` and sending the
+    /// pages' messages on `tx` (from [`channel`]; the live pump sends on it
+    /// too).
+    pub fn new(mode: Mode, data_dir: PathBuf, tx: broadcast::Sender<Arc<str>>) -> std::io::Result<Shared> {
         std::fs::create_dir_all(&data_dir)?;
-        let (tx, _) = broadcast::channel(256);
         Ok(Arc::new(Console {
             mode,
             tx,
@@ -88,25 +89,6 @@ impl Console {
             last_status: Mutex::new(None),
             refused_here: AtomicU64::new(0),
         }))
-    }
-
-    /// The same console (its channel and folder) with another mode: the live
-    /// link needs the channel before the console can hold the link.
-    pub fn with_mode(c: &Shared, mode: Mode) -> Shared {
-        Arc::new(Console {
-            mode,
-            tx: c.tx.clone(),
-            run: Mutex::new(None),
-            next_id: AtomicU64::new(1),
-            data_dir: c.data_dir.clone(),
-            last_status: Mutex::new(None),
-            refused_here: AtomicU64::new(0),
-        })
-    }
-
-    /// Where pages' messages are sent (the live pump sends here too).
-    pub fn sender(&self) -> broadcast::Sender<Arc<str>> {
-        self.tx.clone()
     }
 
     fn mode_name(&self) -> &'static str {
@@ -124,6 +106,11 @@ impl Console {
             r.stop.store(true, Ordering::Release);
         }
     }
+}
+
+/// The channel the pages' messages go out on.
+pub fn channel() -> broadcast::Sender<Arc<str>> {
+    broadcast::channel(256).0
 }
 
 /// Warns when the address is reachable from other machines.
@@ -149,6 +136,7 @@ pub fn router(console: Shared) -> Router {
         .route("/api/check", post(check))
         .route("/api/simulate", post(simulate))
         .route("/api/stop", post(stop))
+        .route("/api/record", post(record))
         .route("/api/command", post(command))
         .route("/api/scenario.toml", post(save_scenario))
         .route("/api/run.csv", get(run_csv))
@@ -217,6 +205,7 @@ async fn info(State(c): State<Shared>) -> Json<Value> {
         "plot_rate_hz": session::PLOT_RATE_HZ,
         "shaping": form::controller_sections().0,
         "live": live,
+        "commands_refused_here": c.refused_here.load(Ordering::Relaxed),
     }))
 }
 
@@ -229,7 +218,7 @@ async fn check(Json(form): Json<Form>) -> Json<Value> {
 
 async fn simulate(State(c): State<Shared>, Json(f): Json<Form>) -> Response {
     if !matches!(c.mode, Mode::Sim) {
-        return bad(StatusCode::CONFLICT, json!({"ok": false, "error": "live mode: the emulator runs all the time; use Record"}));
+        return bad(StatusCode::CONFLICT, json!({"ok": false, "error": "live mode: the emulator runs all the time; Live starts a new recording"}));
     }
     let checked = match form::check(&f) {
         Ok(x) => x,
@@ -265,6 +254,18 @@ async fn stop(State(c): State<Shared>) -> Response {
             l.stop_recording();
             Json(json!({"ok": r.is_ok(), "error": r.err()})).into_response()
         }
+    }
+}
+
+/// Live mode: close the recording and start a new one (the CSV and the
+/// candump log start again from now).
+async fn record(State(c): State<Shared>) -> Response {
+    match &c.mode {
+        Mode::Sim => bad(StatusCode::CONFLICT, json!({"ok": false, "error": "simulation mode: Simulate starts a run"})),
+        Mode::Live(l) => match l.start_recording() {
+            Ok(id) => Json(json!({"ok": true, "run": id})).into_response(),
+            Err(e) => bad(StatusCode::INTERNAL_SERVER_ERROR, json!({"ok": false, "error": format!("cannot start a recording: {e}")})),
+        },
     }
 }
 
