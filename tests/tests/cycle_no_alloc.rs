@@ -140,7 +140,12 @@ fn the_consoles_taps_in_the_emulator_loop_allocate_nothing() {
     for n in 0..100_000u32 {
         taps.push_row(row);
         if n % 20 == 0 {
-            taps.publish(Snapshot { status: ls.plant.status(), daemon: ls.plant.daemon_status(), bus_bits: n as u64, wall_s: n as f64 * 1e-3 });
+            taps.publish(Snapshot {
+                status: ls.plant.status(),
+                daemon: ls.plant.daemon_status(),
+                bus_bits: n as u64,
+                wall_s: n as f64 * 1e-3,
+            });
         }
         while let Some((cmd, reply)) = taps.requests.pop() {
             let _ = ls.plant.apply(cmd);

@@ -218,7 +218,10 @@ async fn check(Json(form): Json<Form>) -> Json<Value> {
 
 async fn simulate(State(c): State<Shared>, Json(f): Json<Form>) -> Response {
     if !matches!(c.mode, Mode::Sim) {
-        return bad(StatusCode::CONFLICT, json!({"ok": false, "error": "live mode: the emulator runs all the time; Live starts a new recording"}));
+        return bad(
+            StatusCode::CONFLICT,
+            json!({"ok": false, "error": "live mode: the emulator runs all the time; Record starts a new recording"}),
+        );
     }
     let checked = match form::check(&f) {
         Ok(x) => x,
