@@ -192,7 +192,7 @@ function padEvents() {
 const PLOTS = [
   ["voltage", "Motor voltage (V)", [["vR", "V_R", "#c0392b"], ["vL", "V_L", "#2e64b0"]]],
   ["current", "Armature current (A)", [["iR", "i_R", "#c0392b"], ["iL", "i_L", "#2e64b0"]]],
-  ["torque", "Motor torque (N·m)", [["tqR", "τ_R", "#c0392b"], ["tqL", "τ_L", "#2e64b0"]]],
+  ["torque", "Motor torque and disturbance (N·m)", [["tqR", "τ_R", "#c0392b"], ["tqL", "τ_L", "#2e64b0"], ["dR", "load R", "#e08a80", [4, 3]], ["dL", "load L", "#80a0d8", [4, 3]]]],
   ["speedR", "Right wheel (rad/s)", [["yrefR", "desired", "#999", [6, 4]], ["wR", "actual", "#c0392b"]]],
   ["speedL", "Left wheel (rad/s)", [["yrefL", "desired", "#999", [6, 4]], ["wL", "actual", "#2e64b0"]]],
   ["error", "Speed error, desired − actual (rad/s)", [["eR", "e_R", "#c0392b"], ["eL", "e_L", "#2e64b0"]]],

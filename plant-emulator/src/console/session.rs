@@ -1,12 +1,11 @@
-//! The console's data path, off the real-time thread: a simulation run (the
-//! lockstep stepper paced at a multiple of real time), and the pump that
-//! takes every row from a run or from the live plant, writes them all to the
-//! run's CSV, and sends a decimated copy to the pages.
+//! The console's simulation mode, and the pieces both modes use: a run (the
+//! lockstep stepper paced at a multiple of real time) with its pump, which
+//! takes every row, writes them all to the run's CSV and sends a decimated
+//! copy to the pages; the [`Decimator`] and the [`CsvSink`] (live mode's
+//! pump in [`super::live`] uses them too).
 //!
-//! The paced thread (the simulation here, the plant's real-time loop in
-//! live mode) and the console meet only in lock-free queues: rows out, and
-//! `(Command, reply)` requests in, the same mailbox the Unix control socket
-//! uses.
+//! The paced thread and the console meet only in lock-free queues: rows
+//! out, and `(Command, reply)` requests in.
 
 use super::form::{Checked, TimelineEvent};
 use crate::Command;
@@ -57,8 +56,8 @@ pub struct Decimator {
 }
 
 /// The plot columns, in the order the page reads them.
-pub const PLOT_COLUMNS: [&str; 19] =
-    ["t", "vR", "vL", "iR", "iL", "tqR", "tqL", "yrefR", "yrefL", "wR", "wL", "eR", "eL", "v", "phidot", "x", "y", "z", "hd"];
+pub const PLOT_COLUMNS: [&str; 21] =
+    ["t", "vR", "vL", "iR", "iL", "tqR", "tqL", "yrefR", "yrefL", "wR", "wL", "eR", "eL", "v", "phidot", "x", "y", "z", "hd", "dR", "dL"];
 
 impl Decimator {
     /// One sample in `stride` control periods.
@@ -99,6 +98,8 @@ impl Decimator {
             r.pos_m[1],
             r.pos_m[2],
             r.heading_rad,
+            r.disturbance_nm[R],
+            r.disturbance_nm[L],
         ];
         for (c, v) in self.cols.iter_mut().zip(vals) {
             c.push(v);
