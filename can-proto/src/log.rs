@@ -210,9 +210,33 @@ pub fn parse_line(line: &str) -> Result<LogLine<'_>, LogError> {
     Ok(LogLine { timestamp_s, interface, frame })
 }
 
+/// Writes `frame` as one `candump -l` line, without the newline:
+/// `(1436509052.249713) vcan0 123#11223344` — what [`parse_line`] reads.
+pub fn write_line(out: &mut impl fmt::Write, timestamp_s: f64, interface: &str, frame: &crate::Frame) -> fmt::Result {
+    write!(out, "({timestamp_s:.6}) {interface} {:03X}#", frame.id)?;
+    for b in frame.bytes() {
+        write!(out, "{b:02X}")?;
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[cfg(feature = "std")]
+    #[test]
+    fn written_lines_read_back() {
+        for f in [crate::Frame::new(0x310, &[0x4A, 0x07, 0xC4, 0x09, 0x2E, 0xFB]).unwrap(), crate::Frame::new(0x010, &[]).unwrap()] {
+            let mut s = String::new();
+            write_line(&mut s, 1436509052.249713, "vcan0", &f).unwrap();
+            let l = parse_line(&s).unwrap();
+            assert_eq!((l.timestamp_s, l.interface, l.frame.to_frame()), (Some(1436509052.249713), "vcan0", Some(f)), "{s}");
+        }
+        let mut s = String::new();
+        write_line(&mut s, 0.5, "can0", &crate::Frame::new(0x100, &[0xCF, 0x13]).unwrap()).unwrap();
+        assert_eq!(s, "(0.500000) can0 100#CF13");
+    }
 
     #[test]
     fn log_format() {

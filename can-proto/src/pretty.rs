@@ -256,10 +256,8 @@ mod tests {
     use crate::messages::VoltageCommand;
 
     fn log_line(t: f64, f: crate::Frame) -> String {
-        let mut s = format!("({t:.6}) vcan0 {:03X}#", f.id);
-        for b in f.bytes() {
-            s.push_str(&format!("{b:02X}"));
-        }
+        let mut s = String::new();
+        crate::log::write_line(&mut s, t, "vcan0", &f).unwrap();
         s
     }
 

@@ -119,6 +119,65 @@ fn default_press_ms() -> f64 {
     200.0
 }
 
+impl Command {
+    /// The command's own values, checked with the rules every receiver
+    /// applies (the emulator, the console's simulation, the console before
+    /// it sends anything). What depends on the time is checked where the
+    /// time is known ([`disturbance_start`]).
+    pub fn check(&self) -> Result<(), CommandError> {
+        match *self {
+            Command::Joystick { x, y } if !(x.is_finite() && y.is_finite() && (-1.0..=1.0).contains(&x) && (-1.0..=1.0).contains(&y)) => {
+                Err(format!("joystick x and y must be in [-1, 1] (got {x}, {y})"))
+            }
+            Command::ResetButton { duration_ms } if !(duration_ms.is_finite() && duration_ms > 0.0 && duration_ms <= 10_000.0) => {
+                Err(format!("duration_ms must be in (0, 10000] (got {duration_ms})"))
+            }
+            Command::Slope { deg, uphill_direction_deg } if !(deg.is_finite() && deg.abs() < 90.0 && uphill_direction_deg.is_finite()) => {
+                Err(format!("slope must be strictly between -90 and 90 degrees (got {deg})"))
+            }
+            Command::Disturb { motor, torque_nm, duration_s, .. } => {
+                if motor_index(motor).is_none() {
+                    Err(format!("motor must be R or L (got {motor:?})"))
+                } else if !(torque_nm.is_finite() && torque_nm.abs() <= 200.0) {
+                    Err(format!("the torque must be within ±200 N·m (got {torque_nm})"))
+                } else if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= 3600.0) {
+                    Err(format!("the duration must be in (0, 3600] s (got {duration_s})"))
+                } else {
+                    Ok(())
+                }
+            }
+            Command::Fault { duration_s, .. } if !(duration_s.is_finite() && duration_s > 0.0) => {
+                Err(format!("duration_s must be positive (got {duration_s})"))
+            }
+            Command::Fault { fault: FaultKind::Flood { rate_hz }, .. }
+                if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 20_000.0) =>
+            {
+                Err(format!("rate_hz must be in (0, 20000] (got {rate_hz})"))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+/// The wheel index of a motor letter (`R`/`L`, either case).
+pub fn motor_index(motor: char) -> Option<usize> {
+    match motor {
+        'R' | 'r' => Some(R),
+        'L' | 'l' => Some(L),
+        _ => None,
+    }
+}
+
+/// When a disturbance asked to start at `start_s` (now when `None`) starts,
+/// the time being `now_s`: now or later, never in the past.
+pub fn disturbance_start(start_s: Option<f64>, now_s: f64) -> Result<f64, CommandError> {
+    let start = start_s.unwrap_or(now_s);
+    if !(start.is_finite() && start >= now_s - 1e-9) {
+        return Err(format!("start_s must be now or later (got {start} s, the time is {now_s:.3} s)"));
+    }
+    Ok(start.max(now_s))
+}
+
 /// Why a command was refused.
 pub type CommandError = String;
 
@@ -296,12 +355,10 @@ impl Emulator {
                 None => Err(format!("at most {MAX_RUNTIME} runtime faults at once")),
             }
         };
+        cmd.check()?;
         match cmd {
             Command::Status => Ok(()),
             Command::Joystick { x, y } => {
-                if !(x.is_finite() && y.is_finite() && (-1.0..=1.0).contains(&x) && (-1.0..=1.0).contains(&y)) {
-                    return Err(format!("joystick x and y must be in [-1, 1] (got {x}, {y})"));
-                }
                 self.joystick_override = Some(JoystickPosition { x, y });
                 Ok(())
             }
@@ -310,52 +367,26 @@ impl Emulator {
                 Ok(())
             }
             Command::ResetButton { duration_ms } => {
-                if !(duration_ms.is_finite() && duration_ms > 0.0 && duration_ms <= 10_000.0) {
-                    return Err(format!("duration_ms must be in (0, 10000] (got {duration_ms})"));
-                }
                 self.reset_until_s = t + duration_ms * 1e-3;
                 Ok(())
             }
             Command::Slope { deg, uphill_direction_deg } => {
-                if !(deg.is_finite() && deg.abs() < 90.0 && uphill_direction_deg.is_finite()) {
-                    return Err(format!("slope must be strictly between -90 and 90 degrees (got {deg})"));
-                }
                 self.plant.set_ground(Ground::from_degrees(deg, uphill_direction_deg));
                 Ok(())
             }
             Command::Disturb { motor, torque_nm, duration_s, start_s } => {
-                let w = match motor {
-                    'R' | 'r' => R,
-                    'L' | 'l' => L,
-                    _ => return Err(format!("motor must be R or L (got {motor:?})")),
-                };
-                if !(torque_nm.is_finite() && torque_nm.abs() <= 200.0 && duration_s.is_finite() && duration_s > 0.0) {
-                    return Err(format!("torque within ±200 N·m and a positive duration (got {torque_nm}, {duration_s})"));
-                }
-                let start = start_s.unwrap_or(t);
-                if !(start.is_finite() && start >= t - 1e-9) {
-                    return Err(format!("start_s must be now or later (got {start} s, the time is {t:.3} s)"));
-                }
+                let w = motor_index(motor).unwrap_or(R);
+                let start = disturbance_start(start_s, t)?;
                 let free = self.runtime_disturbances.iter_mut().find(|s| s.is_none_or(|(_, _, s0, d)| s0 + d <= t));
                 match free {
                     Some(s) => {
-                        *s = Some((w, torque_nm, start.max(t), duration_s));
+                        *s = Some((w, torque_nm, start, duration_s));
                         Ok(())
                     }
                     None => Err(format!("at most {MAX_RUNTIME} runtime disturbances at once")),
                 }
             }
-            Command::Fault { fault, duration_s } => {
-                if !(duration_s.is_finite() && duration_s > 0.0) {
-                    return Err(format!("duration_s must be positive (got {duration_s})"));
-                }
-                if let FaultKind::Flood { rate_hz } = fault
-                    && !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 20_000.0)
-                {
-                    return Err(format!("rate_hz must be in (0, 20000] (got {rate_hz})"));
-                }
-                slot(&mut self.runtime_faults, Fault { kind: fault, start_s: t, duration_s })
-            }
+            Command::Fault { fault, duration_s } => slot(&mut self.runtime_faults, Fault { kind: fault, start_s: t, duration_s }),
             Command::Clear => {
                 self.runtime_faults = [None; MAX_RUNTIME];
                 self.runtime_disturbances = [None; MAX_RUNTIME];

@@ -195,6 +195,7 @@ fn start_live_console(
     data_dir: PathBuf,
     interface: &str,
     taps: LiveTaps,
+    period_s: f64,
     cpu: Option<usize>,
 ) -> Result<std::thread::JoinHandle<()>> {
     let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<()>>(1);
@@ -209,7 +210,7 @@ fn start_live_console(
             let rt = runtime()?;
             let listener = rt.block_on(bind_console(addr))?;
             let tx = epw_plant::console::channel();
-            let link = LiveLink::start(taps, &interface, data_dir.clone(), tx.clone())
+            let link = LiveLink::start(taps, &interface, period_s, data_dir.clone(), tx.clone())
                 .with_context(|| format!("cannot start the live console on {interface}"))?;
             let console = epw_plant::console::Console::new(epw_plant::console::Mode::Live(link), data_dir.clone(), tx)?;
             tracing::info!(data_dir = %data_dir.display(), cpu = ?cpu, "simulator console (live)");
@@ -397,7 +398,7 @@ fn run(
     }
     let taps = ui.as_ref().map(|_| LiveTaps::new(requests.clone()));
     let console = match (ui, &taps) {
-        (Some((addr, dir, cpu)), Some(t)) => Some(start_live_console(addr, dir, interface, t.clone(), cpu)?),
+        (Some((addr, dir, cpu)), Some(t)) => Some(start_live_console(addr, dir, interface, t.clone(), emu.config().period_ms * 1e-3, cpu)?),
         _ => None,
     };
     let rows: Arc<ArrayQueue<Row>> = Arc::new(ArrayQueue::new(1 << 16));
@@ -450,7 +451,6 @@ fn run(
     let mut work_us: Vec<f64> = Vec::with_capacity(1 << 20);
     let mut late = 0u64;
     let mut publish_countdown = 0u32;
-    let t1_ns = monotonic_ns;
     tracing::info!(interface, period_ms = emu.config().period_ms, pace = bus.pace, "epw-plant running");
     while !STOP.load(Ordering::Acquire) {
         if end_s.is_some_and(|e| emu.time_s() >= e - 1e-9) {
@@ -490,7 +490,7 @@ fn run(
                     status: emu.status(),
                     daemon: emu.daemon_status(),
                     bus_bits: bus.bits,
-                    wall_s: (t1_ns() - start) as f64 * 1e-9,
+                    wall_s: (monotonic_ns() - start) as f64 * 1e-9,
                 });
             }
         }

@@ -208,13 +208,6 @@ pub fn check(form: &Form) -> Result<Checked, FieldErrors> {
     }
 }
 
-/// Checks one live slope entry (the same rule as `ground.slope_deg`).
-pub fn check_slope(text: &str) -> Result<f64, String> {
-    let v = number(text)?;
-    let n = Numbers { params: BTreeMap::new(), duration_s: 1.0, slope_deg: v };
-    Scenario::parse(&scenario_text(&n)).map(|_| v).map_err(|e| e.reason)
-}
-
 /// What happened during a run, for the saved scenario.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -337,9 +330,11 @@ mod tests {
         assert!(e["duration_s"].contains("3600"), "{e:?}");
         assert!(e.contains_key("controller"));
         assert_eq!(e.len(), 5, "{e:?}");
-        assert!(check_slope("95").is_err());
-        assert!(check_slope("4°").unwrap_err().contains("not a number"));
-        assert_eq!(check_slope(" 4 "), Ok(4.0));
+        // The slope field alone, as the page checks it on Enter.
+        let slope = |t: &str| check(&Form { slope_deg: t.into(), ..Form::defaults() });
+        assert!(slope("95").unwrap_err().contains_key("slope_deg"));
+        assert!(slope("4°").unwrap_err()["slope_deg"].contains("not a number"));
+        assert!((slope(" 4 ").unwrap().scenario.ground.slope_rad.to_degrees() - 4.0).abs() < 1e-12);
     }
 
     #[test]

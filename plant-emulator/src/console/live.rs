@@ -98,8 +98,15 @@ pub struct LiveLink {
 }
 
 impl LiveLink {
-    /// Starts the pump and the candump recorder, and a first recording.
-    pub fn start(taps: LiveTaps, interface: &str, data_dir: PathBuf, tx: broadcast::Sender<Arc<str>>) -> std::io::Result<LiveLink> {
+    /// Starts the pump and the candump recorder, and a first recording;
+    /// `period_s` is the emulator's period (one row each).
+    pub fn start(
+        taps: LiveTaps,
+        interface: &str,
+        period_s: f64,
+        data_dir: PathBuf,
+        tx: broadcast::Sender<Arc<str>>,
+    ) -> std::io::Result<LiveLink> {
         std::fs::create_dir_all(&data_dir)?;
         let link = LiveLink {
             taps,
@@ -117,7 +124,7 @@ impl LiveLink {
         }
         {
             let (taps, rec, stop) = (link.taps.clone(), link.rec.clone(), link.stop.clone());
-            std::thread::Builder::new().name("console-pump".into()).spawn(move || pump_loop(&taps, &rec, &stop, &tx))?;
+            std::thread::Builder::new().name("console-pump".into()).spawn(move || pump_loop(&taps, period_s, &rec, &stop, &tx))?;
         }
         Ok(link)
     }
@@ -188,7 +195,6 @@ impl Drop for LiveLink {
 }
 
 fn candump_loop(mut bus: SocketCanBus, iface: &str, rec: &Mutex<Option<Recording>>, stop: &AtomicBool) {
-    use std::fmt::Write as _;
     let mut line = String::with_capacity(64);
     let mut batch: Vec<(f64, can_proto::Frame)> = Vec::with_capacity(4096);
     while !stop.load(Ordering::Acquire) {
@@ -208,10 +214,7 @@ fn candump_loop(mut bus: SocketCanBus, iface: &str, rec: &Mutex<Option<Recording
         {
             for (t, f) in &batch {
                 line.clear();
-                let _ = write!(line, "({t:.6}) {iface} {:03X}#", f.id);
-                for b in &f.data[..f.len as usize] {
-                    let _ = write!(line, "{b:02X}");
-                }
+                let _ = can_proto::log::write_line(&mut line, *t, iface, f);
                 if writeln!(out, "{line}").is_ok() {
                     r.candump_lines += 1;
                 }
@@ -224,8 +227,8 @@ fn candump_loop(mut bus: SocketCanBus, iface: &str, rec: &Mutex<Option<Recording
     }
 }
 
-fn pump_loop(taps: &LiveTaps, rec: &Mutex<Option<Recording>>, stop: &AtomicBool, tx: &broadcast::Sender<Arc<str>>) {
-    let mut dec = Decimator::new(Decimator::stride_for(1e-3));
+fn pump_loop(taps: &LiveTaps, period_s: f64, rec: &Mutex<Option<Recording>>, stop: &AtomicBool, tx: &broadcast::Sender<Arc<str>>) {
+    let mut dec = Decimator::new(Decimator::stride_for(period_s));
     let mut last_bits = (0u64, 0.0f64);
     let mut bus_load = None;
     while !stop.load(Ordering::Acquire) {

@@ -272,28 +272,6 @@ async fn record(State(c): State<Shared>) -> Response {
     }
 }
 
-/// Checks a command the page sends before anything reaches the plant.
-fn precheck(cmd: &Command) -> Result<(), String> {
-    match *cmd {
-        Command::Slope { deg, .. } => form::check_slope(&deg.to_string()).map(drop),
-        Command::Joystick { x, y } if !(x.is_finite() && y.is_finite() && x.abs() <= 1.0 && y.abs() <= 1.0) => {
-            Err(format!("joystick x and y must be in [-1, 1] (got {x}, {y})"))
-        }
-        Command::Disturb { torque_nm, duration_s, start_s, .. } => {
-            if !(torque_nm.is_finite() && torque_nm.abs() <= 200.0) {
-                Err(format!("the amplitude must be within ±200 N·m (got {torque_nm})"))
-            } else if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= 3600.0) {
-                Err(format!("the duration must be in (0, 3600] s (got {duration_s})"))
-            } else if start_s.is_some_and(|s| !(s.is_finite() && s >= 0.0)) {
-                Err("the start must be a time of the run, ≥ 0 s".into())
-            } else {
-                Ok(())
-            }
-        }
-        _ => Ok(()),
-    }
-}
-
 async fn command(State(c): State<Shared>, body: String) -> Response {
     let cmd: Command = match serde_json::from_str(&body) {
         Ok(x) => x,
@@ -302,7 +280,8 @@ async fn command(State(c): State<Shared>, body: String) -> Response {
             return bad(StatusCode::BAD_REQUEST, json!({"ok": false, "error": format!("bad command: {e}")}));
         }
     };
-    if let Err(e) = precheck(&cmd) {
+    // The emulator's own checks, here, before anything reaches the plant.
+    if let Err(e) = cmd.check() {
         c.refused_here.fetch_add(1, Ordering::Relaxed);
         return bad(StatusCode::UNPROCESSABLE_ENTITY, json!({"ok": false, "error": e}));
     }

@@ -8,7 +8,7 @@
 //! out, and `(Command, reply)` requests in.
 
 use super::form::{Checked, TimelineEvent};
-use crate::Command;
+use crate::{Command, disturbance_start, motor_index};
 use crossbeam_queue::ArrayQueue;
 use epw_control::sim::Stepper;
 use epw_model::scenario::{Disturbance, Motor};
@@ -233,8 +233,8 @@ pub struct SimRun {
 
 const MAX_DISTURBANCES: usize = 16;
 
-/// Applies a page command to the simulation; the same checks as the
-/// emulator's [`crate::Emulator::apply`].
+/// Applies a page command to the simulation, with the emulator's checks
+/// ([`Command::check`], [`disturbance_start`]).
 fn apply(
     cmd: Command,
     t_s: f64,
@@ -242,31 +242,19 @@ fn apply(
     stepper: &mut Stepper,
     dist: &mut [Option<Disturbance>; MAX_DISTURBANCES],
 ) -> Result<Option<TimelineEvent>, String> {
+    cmd.check()?;
     match cmd {
         Command::Joystick { x, y } => {
-            if !(x.is_finite() && y.is_finite() && (-1.0..=1.0).contains(&x) && (-1.0..=1.0).contains(&y)) {
-                return Err(format!("joystick x and y must be in [-1, 1] (got {x}, {y})"));
-            }
             *stick = JoystickPosition { x, y };
             Ok(Some(TimelineEvent::Joystick { t_s, x, y }))
         }
         Command::Slope { deg, uphill_direction_deg } => {
-            if !(deg.is_finite() && deg.abs() < 90.0 && uphill_direction_deg.is_finite()) {
-                return Err(format!("slope must be strictly between -90 and 90 degrees (got {deg})"));
-            }
             stepper.set_ground(Ground::from_degrees(deg, uphill_direction_deg));
             Ok(Some(TimelineEvent::Slope { t_s, deg }))
         }
         Command::Disturb { motor, torque_nm, duration_s, start_s } => {
-            let m = Motor::parse(&motor.to_string()).ok_or_else(|| format!("motor must be R or L (got {motor:?})"))?;
-            if !(torque_nm.is_finite() && torque_nm.abs() <= 200.0 && duration_s.is_finite() && duration_s > 0.0) {
-                return Err(format!("torque within ±200 N·m and a positive duration (got {torque_nm}, {duration_s})"));
-            }
-            let start = start_s.unwrap_or(t_s);
-            if !(start.is_finite() && start >= t_s - 1e-9) {
-                return Err(format!("start_s must be now or later (got {start} s, the time is {t_s:.3} s)"));
-            }
-            let start = start.max(t_s);
+            let m = if motor_index(motor) == Some(L) { Motor::L } else { Motor::R };
+            let start = disturbance_start(start_s, t_s)?;
             let slot = dist.iter_mut().find(|d| d.is_none_or(|d| d.end_s() <= t_s));
             let Some(slot) = slot else { return Err(format!("at most {MAX_DISTURBANCES} disturbances at once")) };
             *slot = Some(Disturbance { motor: m, torque_nm, start_s: start, duration_s });
