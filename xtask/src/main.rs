@@ -24,7 +24,13 @@ fn root() -> PathBuf {
 
 fn run(what: &str, cmd: &mut Command) -> Result<()> {
     eprintln!("xtask: {what}");
-    let status = cmd.current_dir(root()).status().with_context(|| format!("cannot start: {what}"))?;
+    // The workspace root unless the caller chose a folder (npm ci runs in
+    // plant-emulator/ui: overriding it made npm look for a lock file at the
+    // root, which only a fresh clone, with no node_modules yet, showed).
+    if cmd.get_current_dir().is_none() {
+        cmd.current_dir(root());
+    }
+    let status = cmd.status().with_context(|| format!("cannot start: {what}"))?;
     if !status.success() {
         bail!("{what} failed ({status})");
     }
@@ -75,9 +81,7 @@ fn ensure_browser_tools() -> Result<()> {
         run("apt-get update", Command::new("apt-get").args(["update", "-q"]))?;
         run(
             "installing Debian's chromium (apt-get install chromium)",
-            Command::new("apt-get")
-                .args(["install", "-y", "-q", "--no-install-recommends", "chromium"])
-                .env("DEBIAN_FRONTEND", "noninteractive"),
+            Command::new("apt-get").args(["install", "-y", "-q", "chromium"]).env("DEBIAN_FRONTEND", "noninteractive"),
         )?;
     }
     if !ok(Command::new("node").arg("--version")) || !ok(Command::new("npm").arg("--version")) {
