@@ -29,6 +29,9 @@ pub struct CycleConfig {
     pub counts_per_rev: u32,
     /// Bandwidth of the encoder speed estimator (a tracking loop), rad/s.
     pub speed_filter_bandwidth_rad_s: f64,
+    /// How often each drive samples its encoder and sends `MotorFeedback`,
+    /// ms: the speed estimator's time base (the bus contract's 1 ms).
+    pub feedback_period_ms: f64,
     /// At most this many frames are drained per cycle; the rest wait.
     pub max_frames_per_cycle: u32,
     /// DaemonStatus period, ms.
@@ -46,6 +49,7 @@ impl Default for CycleConfig {
             controller: ControllerKind::ClfObserver,
             counts_per_rev: defs::COUNTS_PER_REV,
             speed_filter_bandwidth_rad_s: 150.0,
+            feedback_period_ms: defs::MOTOR_FEEDBACK_R.cycle_ms as f64,
             max_frames_per_cycle: 512,
             status_period_ms: 50.0,
             reference_period_ms: 10.0,
@@ -64,10 +68,15 @@ impl CycleConfig {
         if self.counts_per_rev < 16 {
             return Err(("counts_per_rev", format!("must be at least 16 (got {})", self.counts_per_rev)));
         }
+        let f = self.feedback_period_ms;
+        if !(f.is_finite() && (0.1..=100.0).contains(&f)) {
+            return Err(("feedback_period_ms", format!("must be in [0.1, 100] ms (got {f})")));
+        }
+        // The tracking loop runs once per drive sample.
         let b = self.speed_filter_bandwidth_rad_s;
-        let nyquist = 0.5 / (p * 1e-3);
+        let nyquist = 0.5 / (f * 1e-3);
         if !(b.is_finite() && b > 0.0 && b <= nyquist) {
-            return Err(("speed_filter_bandwidth_rad_s", format!("must be in (0, {nyquist}] rad/s at this period (got {b})")));
+            return Err(("speed_filter_bandwidth_rad_s", format!("must be in (0, {nyquist}] rad/s at this feedback period (got {b})")));
         }
         if !(1..=100_000).contains(&self.max_frames_per_cycle) {
             return Err(("max_frames_per_cycle", format!("must be in [1, 100000] (got {})", self.max_frames_per_cycle)));
@@ -88,6 +97,11 @@ impl CycleConfig {
     pub fn period_s(&self) -> f64 {
         self.period_ms * 1e-3
     }
+
+    /// The drives' sampling period, s.
+    pub fn feedback_period_s(&self) -> f64 {
+        self.feedback_period_ms * 1e-3
+    }
 }
 
 /// The wheel speed from a wrapping encoder count: a third-order tracking
@@ -95,26 +109,57 @@ impl CycleConfig {
 /// quantisation without differentiating it and follows a constant
 /// acceleration without lag (a second-order loop lags by 2a/bw: 0.027 rad/s
 /// at 2 rad/s² and 150 rad/s, five times the 0.2 % band).
+///
+/// The loop runs on the drive's clock, not on arrival times: the drive
+/// samples its encoder every `sample_period_s`, so consecutive samples are
+/// that far apart, or a whole number of periods when the alive counter says
+/// frames were lost. When a frame reached the socket says nothing about when
+/// it was sampled (arbitration, a late sender); timing samples by arrival
+/// read that jitter as speed (0.3 ms of it gave 27 V voltage steps).
+/// Arrival times serve only to notice what the counter cannot say (a sender
+/// that stopped and resumed: see [`SpeedEstimator::sample`]) and to check
+/// the drive's rate against the configured period.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct SpeedEstimator {
     rad_per_count: f64,
     k1: f64,
     k2: f64,
     k3: f64,
-    last_counts: Option<u32>,
+    sample_period_s: f64,
+    last: Option<LastSample>,
     position_rad: f64,
     est_position_rad: f64,
     est_speed_rad_s: f64,
     est_accel_rad_s2: f64,
-    nominal_dt_s: f64,
+    resyncs: u64,
+    window_start_s: f64,
+    window_steps: u32,
+    rate_ratio: Option<f64>,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct LastSample {
+    counts: u32,
+    counter: u8,
+    arrival_s: f64,
+}
+
+/// Counter steps one sample may cover: the alive check tolerates two lost
+/// frames (a step of 3); anything else is a broken chain.
+const MAX_SAMPLE_STEPS: u8 = 3;
+/// Samples per window of the rate check (1 s at 1 kHz).
+pub const RATE_WINDOW_SAMPLES: u32 = 1000;
+/// How long the speed is carried forward at the estimated acceleration
+/// after the newest sample arrived, s (beyond it the supervisor's feedback
+/// timeout acts).
+const MAX_EXTRAPOLATION_S: f64 = 0.05;
+
 impl SpeedEstimator {
-    /// An estimator for `counts_per_rev` with bandwidth `bw_rad_s`, updated
-    /// every `period_s` nominally.
-    pub fn new(counts_per_rev: u32, bw_rad_s: f64, period_s: f64) -> SpeedEstimator {
+    /// An estimator for `counts_per_rev` with bandwidth `bw_rad_s`, for a
+    /// drive that samples every `sample_period_s`.
+    pub fn new(counts_per_rev: u32, bw_rad_s: f64, sample_period_s: f64) -> SpeedEstimator {
         SpeedEstimator {
-            nominal_dt_s: period_s,
+            sample_period_s,
             rad_per_count: core::f64::consts::TAU / counts_per_rev as f64,
             k1: 3.0 * bw_rad_s,
             k2: 3.0 * bw_rad_s * bw_rad_s,
@@ -125,62 +170,67 @@ impl SpeedEstimator {
 
     /// Forgets the stream (after a feedback loss).
     pub fn reset(&mut self) {
-        self.last_counts = None;
+        self.last = None;
         self.est_speed_rad_s = 0.0;
         self.est_accel_rad_s2 = 0.0;
+        self.window_steps = 0;
+        self.rate_ratio = None;
     }
 
-    /// Advances `dt_s`, with a new count when one arrived.
+    /// One accepted drive sample: its encoder count, its alive counter and
+    /// when it reached the socket (`arrival_s`, the caller's clock).
+    ///
+    /// The counter's step says how many drive periods passed since the last
+    /// sample (1, or up to 3 with lost frames). Frames may come late or back
+    /// to back; they may not come *later than their counter allows*: a gap
+    /// in arrival longer than (step + ½) periods means the sender stopped
+    /// without stepping its counter, or the counter chain broke, so the
+    /// number of periods is unknown. Then the position is re-anchored on
+    /// this sample and the speed and acceleration are kept (a resync),
+    /// instead of reading an unknown time as speed.
     #[inline]
-    pub fn update(&mut self, counts: Option<u32>, dt_s: f64) -> f64 {
-        self.update_aged(counts, dt_s, 0.0)
-    }
-
-    /// As [`SpeedEstimator::update`], for a count that reached the socket
-    /// `age_s` ago: the sample is carried forward to now at the estimated
-    /// speed, so a late cycle does not read lateness as slowing down.
-    #[inline]
-    pub fn update_aged(&mut self, counts: Option<u32>, dt_s: f64, age_s: f64) -> f64 {
-        if let Some(c) = counts {
-            match self.last_counts {
-                None => {
-                    self.position_rad = 0.0;
-                    self.est_position_rad = 0.0;
-                    self.est_speed_rad_s = 0.0;
-                    self.est_accel_rad_s2 = 0.0;
-                }
-                Some(prev) => self.position_rad += c.wrapping_sub(prev) as i32 as f64 * self.rad_per_count,
-            }
-            self.last_counts = Some(c);
-        }
-        if self.last_counts.is_none() {
-            return 0.0;
-        }
-        if counts.is_none() {
-            // No sample this period: predict only.
-            self.predict(dt_s);
-            return self.est_speed_rad_s;
-        }
-        // After a long gap, predict across it and correct over one nominal
-        // step only: the loop's gains are designed for bw·dt well below 1,
-        // and one 6 ms step at 150 rad/s would ring.
-        let dt_s = if dt_s > 1.5 * self.nominal_dt_s {
-            self.predict(dt_s - self.nominal_dt_s);
-            self.nominal_dt_s
-        } else {
-            dt_s
+    pub fn sample(&mut self, counts: u32, counter: u8, arrival_s: f64) {
+        let t = self.sample_period_s;
+        let Some(prev) = self.last else {
+            self.position_rad = 0.0;
+            self.est_speed_rad_s = 0.0;
+            self.est_accel_rad_s2 = 0.0;
+            self.est_position_rad = 0.0;
+            self.last = Some(LastSample { counts, counter, arrival_s });
+            self.window_start_s = arrival_s;
+            self.window_steps = 0;
+            return;
         };
-        // Semi-implicit update of the tracking loop.
-        let e = self.position_rad + self.est_speed_rad_s * age_s.clamp(0.0, 0.05) - self.est_position_rad;
-        self.est_accel_rad_s2 += dt_s * self.k3 * e;
-        self.est_speed_rad_s += dt_s * (self.est_accel_rad_s2 + self.k2 * e);
-        self.est_position_rad += dt_s * (self.est_speed_rad_s + self.k1 * e);
+        self.last = Some(LastSample { counts, counter, arrival_s });
+        self.position_rad += counts.wrapping_sub(prev.counts) as i32 as f64 * self.rad_per_count;
+        let steps = counter.wrapping_sub(prev.counter) & 0x0F;
+        let gap_s = arrival_s - prev.arrival_s;
+        self.window_steps += u32::from(steps.max(1));
+        if steps == 0 || steps > MAX_SAMPLE_STEPS || gap_s > (f64::from(steps) + 0.5) * t {
+            self.resyncs += 1;
+            self.est_position_rad = self.position_rad + t * self.est_speed_rad_s;
+        } else {
+            // The estimate is for the sample after the last; lost frames
+            // move it on to this one.
+            if steps > 1 {
+                self.predict(f64::from(steps - 1) * t);
+            }
+            // Semi-implicit update of the tracking loop over one period.
+            let e = self.position_rad - self.est_position_rad;
+            self.est_accel_rad_s2 += t * self.k3 * e;
+            self.est_speed_rad_s += t * (self.est_accel_rad_s2 + self.k2 * e);
+            self.est_position_rad += t * (self.est_speed_rad_s + self.k1 * e);
+        }
+        if self.window_steps >= RATE_WINDOW_SAMPLES {
+            self.rate_ratio = Some((arrival_s - self.window_start_s) / (f64::from(self.window_steps) * t));
+            self.window_start_s = arrival_s;
+            self.window_steps = 0;
+        }
         // Keep the numbers small over long runs.
         if self.position_rad.abs() > 1e6 {
             self.est_position_rad -= self.position_rad;
             self.position_rad = 0.0;
         }
-        self.est_speed_rad_s
     }
 
     fn predict(&mut self, dt_s: f64) {
@@ -188,9 +238,29 @@ impl SpeedEstimator {
         self.est_position_rad += dt_s * self.est_speed_rad_s;
     }
 
-    /// The current estimate, rad/s.
-    pub fn speed_rad_s(&self) -> f64 {
-        self.est_speed_rad_s
+    /// The speed at `now_s` (the caller's clock), rad/s: the newest
+    /// sample's estimate carried forward at the estimated acceleration;
+    /// zero before the first sample.
+    #[inline]
+    pub fn speed_at(&self, now_s: f64) -> f64 {
+        match self.last {
+            Some(l) => self.est_speed_rad_s + self.est_accel_rad_s2 * (now_s - l.arrival_s).clamp(0.0, MAX_EXTRAPOLATION_S),
+            None => 0.0,
+        }
+    }
+
+    /// Samples whose timing the counter could not give (see
+    /// [`SpeedEstimator::sample`]).
+    pub fn resyncs(&self) -> u64 {
+        self.resyncs
+    }
+
+    /// The drive's sample rate against the configured period over the last
+    /// full window of [`RATE_WINDOW_SAMPLES`] periods: arrival time spanned
+    /// over counted periods (1 when they agree; 2 when the drive samples at
+    /// half the configured rate). `None` until a window is full.
+    pub fn rate_ratio(&self) -> Option<f64> {
+        self.rate_ratio
     }
 }
 
@@ -241,6 +311,10 @@ pub struct Counters {
     pub drain_limit_hits: u64,
     /// Controller outputs rejected as not finite.
     pub controller_invalid: u64,
+    /// Feedback samples the speed estimator could not time by their alive
+    /// counter (a sender that stopped, a broken chain; see
+    /// `SpeedEstimator::sample`): re-anchored, speed kept.
+    pub feedback_resyncs: u64,
 }
 
 impl Counters {
@@ -348,7 +422,7 @@ impl ScanCycle {
             supervisor: Supervisor::new(supervisor),
             shaper: ReferenceShaper::new(shaping, params.wheel_radius_m, params.track_width_m),
             controller: Controller::new(cfg.controller, &params, clf),
-            estimators: [SpeedEstimator::new(cfg.counts_per_rev, cfg.speed_filter_bandwidth_rad_s, cfg.period_s()); 2],
+            estimators: [SpeedEstimator::new(cfg.counts_per_rev, cfg.speed_filter_bandwidth_rad_s, cfg.feedback_period_s()); 2],
             image: InputImage::default(),
             checkers: [AliveChecker::default(); 5],
             tx_counter: AliveCounter::default(),
@@ -454,12 +528,10 @@ impl ScanCycle {
         *rejected += 1;
     }
 
-    /// Drains the bus into the input image. Returns the rejected count and
-    /// the newest encoder counts per side.
-    fn drain(&mut self, bus: &mut impl Bus, now_s: f64) -> (u32, [Option<u32>; 2], [f64; 2]) {
+    /// Drains the bus into the input image and every accepted encoder
+    /// sample into its speed estimator. Returns the rejected count.
+    fn drain(&mut self, bus: &mut impl Bus, now_s: f64) -> u32 {
         let mut rejected = 0u32;
-        let mut counts = [None; 2];
-        let mut ages = [0.0; 2];
         self.image.emergency_stop = false;
         for n in 0..=self.cfg.max_frames_per_cycle {
             if n == self.cfg.max_frames_per_cycle {
@@ -499,8 +571,7 @@ impl ScanCycle {
                         if self.counter_ok(if w == 0 { CHK_FB_R } else { CHK_FB_L }, fb.counter, &mut rejected) {
                             let age = bus.rx_age_s().unwrap_or(0.0);
                             self.image.feedback[w] = Some((fb, now_s - age.clamp(0.0, 0.05)));
-                            counts[w] = Some(fb.position_counts);
-                            ages[w] = age;
+                            self.estimators[w].sample(fb.position_counts, fb.counter, now_s - age.clamp(0.0, 1.0));
                             if w == 0 {
                                 self.counters.valid_feedback_r += 1;
                             } else {
@@ -540,7 +611,7 @@ impl ScanCycle {
                 _ => self.counters.ignored += 1,
             }
         }
-        (rejected, counts, ages)
+        rejected
     }
 
     /// After the loop has ended: the zero command with Enable off, retried
@@ -577,20 +648,24 @@ impl ScanCycle {
         };
         self.last_now_s = Some(now_s);
         self.counters.cycles += 1;
-        let (rejected, counts, ages) = self.drain(bus, now_s);
+        let rejected = self.drain(bus, now_s);
 
         // Measurement.
         let age = |t: Option<f64>| t.map(|t| (now_s - t).max(0.0));
         let mut m = Measurement::default();
         let mut feedback_age = [None; 2];
         let mut drive_fault = None;
+        let mut rate_error = 0.0f64;
+        let mut resyncs = 0;
         for w in 0..2 {
             feedback_age[w] = age(self.image.feedback[w].map(|(_, t)| t));
             let fresh = feedback_age[w].is_some_and(|a| a * 1e3 <= self.supervisor.config().feedback_timeout_ms);
             if !fresh {
                 self.estimators[w].reset();
             }
-            m.omega_rad_s[w] = self.estimators[w].update_aged(counts[w], dt, ages[w]);
+            m.omega_rad_s[w] = self.estimators[w].speed_at(now_s);
+            resyncs += self.estimators[w].resyncs();
+            rate_error = self.estimators[w].rate_ratio().map_or(rate_error, |r| rate_error.max((r - 1.0).abs()));
             if let Some((fb, _)) = self.image.feedback[w] {
                 m.current_a[w] = fb.current_a;
                 let f = fb.flags;
@@ -603,6 +678,7 @@ impl ScanCycle {
                 }
             }
         }
+        self.counters.feedback_resyncs = resyncs;
         if let Some((inc, _)) = self.image.inclinometer {
             m.pitch_rad = inc.pitch_rad;
             m.roll_rad = inc.roll_rad;
@@ -642,6 +718,7 @@ impl ScanCycle {
             error_passive: self.image.error_passive,
             overrun_streak: timing.overrun_streak,
             residual_v: self.residual_v,
+            feedback_rate_error: rate_error,
             reset_request: timing.reset_request,
             shutdown: timing.shutdown,
             references_at_rest: self.shaper.at_rest(),
@@ -722,29 +799,101 @@ impl ScanCycle {
 mod tests {
     use super::*;
 
+    /// A wheel at `w_rad_s` sampled by a drive every millisecond, counts
+    /// from near the 32-bit wrap: (counts, counter) of sample `k`.
+    fn drive_sample(k: u64, w_rad_s: f64) -> (u32, u8) {
+        let cpr = defs::COUNTS_PER_REV as f64;
+        let theta0 = 4_294_000_000.0f64;
+        let counts = theta0 + w_rad_s * k as f64 * 1e-3 / core::f64::consts::TAU * cpr;
+        ((counts as u64 % (1u64 << 32)) as u32, (k % 16) as u8)
+    }
+
+    fn estimator() -> SpeedEstimator {
+        SpeedEstimator::new(defs::COUNTS_PER_REV, 150.0, 1e-3)
+    }
+
     #[test]
-    fn speed_estimator_tracks_a_ramp_through_wrap() {
-        let cpr = defs::COUNTS_PER_REV;
-        let mut e = SpeedEstimator::new(cpr, 150.0, 1e-3);
-        let dt = 1e-3;
-        let mut theta = 4_294_000_000.0f64; // near the wrap
-        let mut last = 0.0;
-        for n in 0..2000 {
-            let w = 3.0; // rad/s
-            theta += w * dt / core::f64::consts::TAU * cpr as f64;
-            let counts = (theta as u64 % (1u64 << 32)) as u32;
-            last = e.update(Some(counts), dt);
-            if n > 200 {
-                assert!((last - w).abs() < 0.02, "step {n}: {last}");
+    fn speed_estimator_tracks_through_the_wrap_whatever_the_arrival_jitter() {
+        // Arrivals up to 0.6 ms late (a fixed pseudo-random pattern): the
+        // estimate is the same as with punctual arrivals, as the loop runs
+        // on the drive's clock.
+        let (mut punctual, mut late) = (estimator(), estimator());
+        let mut worst = 0.0f64;
+        for k in 0..3000u64 {
+            let (c, n) = drive_sample(k, 3.0);
+            let t = k as f64 * 1e-3;
+            punctual.sample(c, n, t);
+            late.sample(c, n, t + ((k * 7919) % 600) as f64 * 1e-6);
+            if k > 200 {
+                worst = worst.max((late.speed_at(t + 1e-3) - 3.0).abs());
+                assert!((punctual.speed_at(t) - 3.0).abs() < 0.02, "sample {k}: {}", punctual.speed_at(t));
             }
         }
-        assert!((last - 3.0).abs() < 0.01);
-        // A missed sample keeps the estimate, and the next one catches up.
-        let s = e.update(None, dt);
-        assert!((s - last).abs() < 0.05);
-        // A 6 ms gap (a late cycle) then a sample: no ringing.
-        theta += 3.0 * 0.007 / core::f64::consts::TAU * cpr as f64;
-        let s = e.update(Some((theta as u64 % (1u64 << 32)) as u32), 0.006);
-        assert!((s - 3.0).abs() < 0.05, "{s}");
+        assert!(worst < 0.02, "late arrivals moved the estimate by {worst} rad/s");
+        assert_eq!((punctual.resyncs(), late.resyncs()), (0, 0));
+        // The rate check sees the configured period.
+        let r = late.rate_ratio().unwrap();
+        assert!((r - 1.0).abs() < 0.01, "{r}");
+    }
+
+    #[test]
+    fn lost_frames_bunched_frames_and_a_silent_sender_read_as_no_speed_change() {
+        let mut e = estimator();
+        let mut k = 0u64;
+        let feed = |e: &mut SpeedEstimator, k: u64, arrival_s: f64| {
+            let (c, n) = drive_sample(k, 2.0);
+            e.sample(c, n, arrival_s);
+        };
+        while k < 500 {
+            feed(&mut e, k, k as f64 * 1e-3);
+            k += 1;
+        }
+        let steady = e.speed_at(k as f64 * 1e-3);
+        assert!((steady - 2.0).abs() < 0.01, "{steady}");
+        // Two frames lost on the bus: the counter steps by 3.
+        k += 2;
+        feed(&mut e, k, k as f64 * 1e-3);
+        assert!((e.speed_at(k as f64 * 1e-3) - 2.0).abs() < 0.01, "after lost frames: {}", e.speed_at(k as f64 * 1e-3));
+        // A sender 5 periods late, then 5 frames back to back.
+        let t_late = (k + 6) as f64 * 1e-3;
+        for _ in 0..5 {
+            k += 1;
+            feed(&mut e, k, t_late);
+            assert!((e.speed_at(t_late) - 2.0).abs() < 0.01, "bunched frame {k}: {}", e.speed_at(t_late));
+        }
+        assert_eq!(e.resyncs(), 1, "only the late first frame of the bunch has no timing");
+        k += 1;
+        feed(&mut e, k, t_late + 1e-3);
+        // A sender that stopped for 8 periods without stepping its counter:
+        // the arrival gap says so, the position re-anchors, the speed holds.
+        // (Timed by the counter alone, it would read 9 × 2 rad/s.)
+        let before = e.resyncs();
+        let mut silent = e;
+        let (c, _) = drive_sample(k + 9, 2.0);
+        let (_, n) = drive_sample(k + 1, 2.0);
+        silent.sample(c, n, t_late + 10e-3);
+        assert_eq!(silent.resyncs(), before + 1);
+        assert!((silent.speed_at(t_late + 10e-3) - 2.0).abs() < 0.01, "{}", silent.speed_at(t_late + 10e-3));
+        for j in 1..100u64 {
+            let (c, _) = drive_sample(k + 9 + j, 2.0);
+            let (_, n) = drive_sample(k + 1 + j, 2.0);
+            silent.sample(c, n, t_late + (10 + j) as f64 * 1e-3);
+            assert!((silent.speed_at(t_late + (10 + j) as f64 * 1e-3) - 2.0).abs() < 0.01, "after the silence, sample {j}");
+        }
+    }
+
+    #[test]
+    fn a_drive_at_another_rate_shows_in_the_rate_ratio_and_a_reset_forgets() {
+        // The drive samples every 2 ms; epwd is configured for 1 ms.
+        let mut e = estimator();
+        assert_eq!(e.rate_ratio(), None);
+        for k in 0..1001u64 {
+            let (c, _) = drive_sample(2 * k, 1.0);
+            e.sample(c, (k % 16) as u8, k as f64 * 2e-3);
+        }
+        let r = e.rate_ratio().unwrap();
+        assert!((r - 2.0).abs() < 0.01, "{r}");
+        e.reset();
+        assert_eq!((e.rate_ratio(), e.speed_at(10.0)), (None, 0.0));
     }
 }

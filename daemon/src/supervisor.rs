@@ -46,6 +46,11 @@ pub struct SupervisorConfig {
     pub implausible_v: f64,
     /// Time constant of that residual's filter, ms.
     pub implausible_filter_ms: f64,
+    /// A drive whose samples, counted over a second, span a time that
+    /// differs from the configured feedback period by more than this
+    /// fraction is implausible (a drive configured for another rate makes
+    /// every speed wrong by that factor).
+    pub feedback_rate_tolerance: f64,
 }
 
 impl Default for SupervisorConfig {
@@ -64,6 +69,7 @@ impl Default for SupervisorConfig {
             overrun_streak: 10,
             implausible_v: 6.0,
             implausible_filter_ms: 50.0,
+            feedback_rate_tolerance: 0.2,
         }
     }
 }
@@ -71,7 +77,7 @@ impl Default for SupervisorConfig {
 impl SupervisorConfig {
     /// Checks every field; returns the key and why.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        let checks: [(&'static str, f64, f64, f64); 12] = [
+        let checks: [(&'static str, f64, f64, f64); 13] = [
             ("feedback_timeout_ms", self.feedback_timeout_ms, 0.5, 1000.0),
             ("joystick_timeout_ms", self.joystick_timeout_ms, 10.0, 5000.0),
             ("inclinometer_timeout_ms", self.inclinometer_timeout_ms, 10.0, 5000.0),
@@ -84,6 +90,7 @@ impl SupervisorConfig {
             ("e2e_error_leak_per_s", self.e2e_error_leak_per_s, 0.0, 100_000.0),
             ("implausible_v", self.implausible_v, 0.1, 100.0),
             ("implausible_filter_ms", self.implausible_filter_ms, 0.1, 10_000.0),
+            ("feedback_rate_tolerance", self.feedback_rate_tolerance, 0.01, 1.0),
         ];
         for (k, v, lo, hi) in checks {
             if !(v.is_finite() && v >= lo && v <= hi) {
@@ -129,6 +136,9 @@ pub struct SupervisorInput {
     pub overrun_streak: u32,
     /// The filtered armature-equation residual, V.
     pub residual_v: f64,
+    /// The worst drive's |sample rate ratio − 1| over the last second (0
+    /// until known): see `SpeedEstimator::rate_ratio`.
+    pub feedback_rate_error: f64,
     /// A reset was requested from outside (`epwd reset`).
     pub reset_request: bool,
     /// A shutdown was requested (SIGTERM/SIGINT).
@@ -284,7 +294,7 @@ impl Supervisor {
         if i.overrun_streak >= c.overrun_streak {
             return Some(FaultCode::Overruns);
         }
-        if i.residual_v.abs() > c.implausible_v {
+        if i.residual_v.abs() > c.implausible_v || i.feedback_rate_error > c.feedback_rate_tolerance {
             return Some(FaultCode::Implausible);
         }
         if i.controller_invalid {
@@ -562,12 +572,13 @@ mod tests {
     #[test]
     fn other_faults() {
         type Case = (fn(&mut SupervisorInput), FaultCode);
-        let cases: [Case; 6] = [
+        let cases: [Case; 7] = [
             (|i| i.drive_fault = Some(FaultCode::UnderVoltage), FaultCode::UnderVoltage),
             (|i| i.bus_off = true, FaultCode::BusOff),
             (|i| i.error_passive = true, FaultCode::ErrorPassive),
             (|i| i.overrun_streak = 10, FaultCode::Overruns),
             (|i| i.residual_v = 7.0, FaultCode::Implausible),
+            (|i| i.feedback_rate_error = 0.25, FaultCode::Implausible),
             (|i| i.controller_invalid = true, FaultCode::Internal),
         ];
         for (f, code) in cases {

@@ -12,6 +12,7 @@
 //!
 //! This library holds the shared harness.
 
+pub mod jitter;
 pub mod procs;
 pub mod wire;
 

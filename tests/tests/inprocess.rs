@@ -6,7 +6,7 @@ use can_proto::{FaultCode, SupervisorState};
 use epw_plant::PlantConfig;
 use epw_tests::{Lockstep, Sample};
 use epwd::control::ControllerKind;
-use epwd::cycle::CycleConfig;
+use epwd::cycle::{CycleConfig, TimingInput};
 use epwd::sim::{self, Scenario, SimRun};
 use std::path::PathBuf;
 
@@ -346,4 +346,84 @@ fn the_emulator_hears_the_daemons_references_within_one_reference_period() {
     assert!(worst <= bound, "held reference within one period of the daemon's: {worst} > {bound} rad/s");
     assert!(samples.iter().any(|x| x.plant.yref_rad_s[0] > 2.0), "the N move shows");
     assert_eq!(ls.plant.counters().references_rejected, 0);
+}
+
+/// The right motor's voltage steps between consecutive periods from
+/// `from_s` on: (mean |ΔV|, largest |ΔV|, steps over 5 V), V.
+fn voltage_steps(v: &[(f64, f64)], from_s: f64) -> (f64, f64, usize) {
+    let d: Vec<f64> = v.windows(2).filter(|w| w[0].0 >= from_s).map(|w| (w[1].1 - w[0].1).abs()).collect();
+    (d.iter().sum::<f64>() / d.len() as f64, d.iter().copied().fold(0.0, f64::max), d.iter().filter(|&&x| x > 5.0).count())
+}
+
+/// Drives forward for `duration_s` with the feedback arriving up to
+/// `max_delay_s` late and the emulator stalling `stall` periods (then
+/// catching up, frames back to back) every `stall_every` periods; returns
+/// (t, V_R) per daemon cycle, whether the daemon drove without a fault, the
+/// largest speed-estimate error after 3 s and the estimator's resyncs.
+fn drive_with_late_feedback(duration_s: f64, max_delay_s: f64, stall_every: usize, stall: u32) -> (Vec<(f64, f64)>, bool, f64, u64) {
+    let s = flat(duration_s, "[[joystick]]\nt_s = 0.1\nposition = \"N\"\n");
+    let Lockstep { mut cycle, mut plant, daemon_bus, mut plant_bus, .. } =
+        Lockstep::new(&s, cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    let mut bus = epw_tests::jitter::JitterBus::new(daemon_bus, max_delay_s, 7);
+    let n = (duration_s * 1000.0) as usize;
+    let mut v = Vec::with_capacity(n);
+    let mut ok = true;
+    let mut worst_speed_err = 0.0f64;
+    for k in 0..n {
+        let t = k as f64 * 1e-3;
+        let phase = k % stall_every.max(1);
+        if stall == 0 || phase >= stall as usize {
+            let periods = if stall > 0 && phase == stall as usize { stall + 1 } else { 1 };
+            plant.step_periods(&mut plant_bus, periods, &mut |_| {});
+        }
+        bus.set_now(t);
+        let out = cycle.step(&mut bus, t, TimingInput::default());
+        ok &= out.fault == FaultCode::None;
+        if t > 3.0 {
+            worst_speed_err = worst_speed_err.max((out.measurement.omega_rad_s[0] - plant.status().speed_rad_s[0]).abs());
+        }
+        v.push((t, out.voltage_v[0]));
+    }
+    (v, ok, worst_speed_err, cycle.counters().feedback_resyncs)
+}
+
+#[test]
+fn late_and_bunched_feedback_does_not_make_the_voltages_chatter() {
+    // The drive samples its encoder every millisecond on its own clock; when
+    // the frame reaches epwd says nothing about when it was sampled. Here the
+    // frames arrive up to 0.6 ms late (a loaded bus, a late sender), and every
+    // 97th period the emulator stalls 4 periods and then sends 5 frames back
+    // to back. The ideal lockstep run is the baseline.
+    let (ideal, ok, _, resyncs) = drive_with_late_feedback(8.0, 0.0, 1, 0);
+    assert!(ok, "the ideal run faulted");
+    assert_eq!(resyncs, 0, "punctual frames are all timed by their counters");
+    let (late, ok, speed_err, resyncs) = drive_with_late_feedback(8.0, 0.6e-3, 97, 4);
+    assert!(ok, "the late-feedback run faulted");
+    // Each bunch's first frame comes later than its counter allows.
+    assert!(resyncs >= 2 * 80, "{resyncs} resyncs");
+    let (m0, max0, big0) = voltage_steps(&ideal, 3.0);
+    let (m1, max1, big1) = voltage_steps(&late, 3.0);
+    eprintln!(
+        "V_R steps per period from 3 s: ideal mean {m0:.3} V, max {max0:.2} V, {big0} over 5 V; late feedback mean {m1:.3} V, max {max1:.2} V, {big1} over 5 V; speed estimate error up to {speed_err:.3} rad/s; {resyncs} resyncs"
+    );
+    assert!(m1 < 0.15, "mean voltage step {m1:.3} V (ideal {m0:.3} V)");
+    assert!(max1 < 1.5 && big1 == 0, "largest voltage step {max1:.2} V, {big1} over 5 V");
+}
+
+#[test]
+fn drives_sampling_at_another_rate_than_configured_fault_as_implausible() {
+    // epwd told the drives sample every 0.5 ms; they sample every 1 ms, so
+    // every speed would read double. At rest (no residual to see it), the
+    // rate check faults within its one-second window.
+    let s = flat(5.0, "");
+    let c = CycleConfig { feedback_period_ms: 0.5, ..cfg(ControllerKind::ClfObserver) };
+    let mut ls = Lockstep::new(&s, c, PlantConfig::default());
+    let v = until(&mut ls, 3000, |x| x.daemon.state == SupervisorState::Fault);
+    let last = v.last().unwrap();
+    assert_eq!((last.daemon.state, last.daemon.fault), (SupervisorState::Fault, FaultCode::Implausible));
+    let t = ls.plant.time_s();
+    assert!((0.9..=1.2).contains(&t), "faulted at {t} s");
+    // Configured right, the same run does not fault.
+    let mut ls = Lockstep::new(&s, cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    assert!(ls.run(3000).iter().all(|x| x.daemon.state != SupervisorState::Fault));
 }

@@ -56,6 +56,7 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
     let extra = wire::daemon_toml_for(&s, kind);
     let mut run = VcanRun::start("paper", RunOptions { scenario: Some(scenario_path), daemon_extra_toml: extra, ..RunOptions::default() });
     assert_eq!(run.wait_plant(Duration::from_secs(s.duration_s as u64 + 120)), Some(0), "epw-plant ran the scenario");
+    let daemon_counters = run.status()["counters"].clone();
     let log_path = run.stop();
     eprintln!("epwd events:\n{}", run.daemon_events());
     eprintln!("epw-plant: {}", std::fs::read_to_string(run.dir.join("plant.json")).unwrap_or_default());
@@ -121,6 +122,24 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
     } else {
         assert!(band_violations.is_empty(), "transitions not settled within 0.8 s (0.2 % band): {band_violations:?}");
     }
+
+    // 3b. The voltage command is smooth: the drives' samples are timed by
+    //     their own clock, so late frames do not read as speed
+    //     (docs/daemon.md, "The speed estimator"). Timed by arrival, this run
+    //     in the guest had V_R jump by over 10 V between consecutive periods
+    //     688-931 times, mean |ΔV_R| 2.3-2.4 V.
+    let steps: Vec<f64> =
+        plant.windows(2).filter(|w| (5.0..35.0).contains(&w[0].t_s)).map(|w| (w[1].voltage_v[0] - w[0].voltage_v[0]).abs()).collect();
+    let mean_step = steps.iter().sum::<f64>() / steps.len() as f64;
+    let big_steps = steps.iter().filter(|&&d| d > 10.0).count();
+    eprintln!(
+        "V_R steps per period, 5-35 s: mean {mean_step:.3} V, largest {:.2} V, {big_steps} over 10 V; estimator resyncs {}",
+        steps.iter().copied().fold(0.0, f64::max),
+        daemon_counters["feedback_resyncs"]
+    );
+    // VOLTAGE_STEP_BOUNDS
+    assert!(mean_step < 0.5, "mean voltage step {mean_step} V");
+    assert!(big_steps < 20, "{big_steps} voltage steps over 10 V");
 
     // 4. The wire: rates, protection, ranges.
     let t0 = log.first().unwrap().t_s + 2.0;
