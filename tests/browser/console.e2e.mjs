@@ -200,14 +200,10 @@ async function main() {
   const dR = await mean(page, "dR", 0.5), dL = await mean(page, "dL", 0.5);
   findings.disturbance.load_nm = [dR, dL];
   assert.ok(Math.abs(dR - 3) < 1e-9 && dL === 0, `3 N·m on R and none on L in the plant's rows (${dR}, ${dL})`);
-  if (!live) {
-    // The controller answers it: the disturbed motor's voltage rises, by more
-    // than the other's changes (the chassis couples them). Live, the
-    // voltages chatter under the guest's emulated timing (docs/console.md)
-    // and this is epwd's behaviour, which the vcan tests check; the means are
-    // recorded.
-    assert.ok(vR1 - vR0 > 0.5 && Math.abs(vL1 - vL0) < vR1 - vR0, `the right motor's voltage rises against its load (R ${vR0} → ${vR1}, L ${vL0} → ${vL1})`);
-  }
+  // The controller answers it: the disturbed motor's voltage rises, by more
+  // than the other's changes (the chassis couples them). Live, that is
+  // epwd's answer over vcan, as the emulator applied it.
+  assert.ok(vR1 - vR0 > 0.5 && Math.abs(vL1 - vL0) < vR1 - vR0, `the right motor's voltage rises against its load (R ${vR0} → ${vR1}, L ${vL0} → ${vL1})`);
   log("disturbance: V_R", vR0, "→", vR1);
 
   // Mid-run: a screenshot, and the plots' update rate.

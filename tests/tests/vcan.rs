@@ -93,12 +93,10 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
     // The bound: the in-process loop (same code, no kernel) stays within
     // 2 cm. Over vcan the daemon and emulator run on their own clocks and the
     // command reaches the drive 0-3 periods later: 0.25 m over the 40 s,
-    // ~15 m path on real timing. In the TCG guest every millisecond stall is
-    // a speed transient whose heading error integrates into position; runs
-    // measured 0.22-1.27 m there, so the guest asserts 3 m (20 % of the
-    // path: a loop that lost control entirely drifts by tens of metres) and
-    // reports the figure.
-    let gap_bound = if in_guest() { 3.0 } else { 0.25 };
+    // ~15 m path, natively and in the TCG guest alike (measured in the guest:
+    // 0.006 m; it was 0.22-1.27 m there while the speed estimator timed
+    // samples by their arrival and read every stall as speed).
+    let gap_bound = 0.25;
     let band_violations: Vec<_> = seen.transitions.iter().filter(|t| t.settling_time_s.is_none_or(|v| v > 0.8)).collect();
     let stalls = daemon.iter().filter(|d| d.latency_us > 1000.0).count();
     eprintln!(
@@ -109,16 +107,14 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
     );
     assert!(gap < gap_bound, "trajectory gap {gap} m (bound {gap_bound} m)");
     if in_guest() {
-        // Under TCG the loop wakes over 1 ms late hundreds of times a run
-        // (stalls of up to 5-7 ms), and every stall is a transient of up to
-        // ~1 rad/s: the 0.2 % band cannot hold through a window there. The
-        // guest asserts what emulated timing allows, the RMS error over the
-        // run (measured 0.06-0.16 rad/s, 3-6 % of the 2.5 rad/s top speed);
-        // the 0.2 %-in-0.8 s criterion is asserted on real timing (natively
-        // here, and in-process in tests/tests/inprocess.rs).
-        // Measured 0.06-0.16 rad/s; the gate (0.5 rad/s, 20 % of top speed)
-        // catches a loop that lost control, not emulated jitter.
-        assert!(seen.rms_error_rad_s < 0.5, "RMS tracking error {} rad/s", seen.rms_error_rad_s);
+        // Under TCG the loop wakes over 1 ms late tens to hundreds of times a
+        // run (stalls of up to 5-7 ms), each a small transient as the daemon
+        // sees it: the 0.2 % band (5 mrad/s) cannot hold through a window
+        // there. The guest asserts the RMS error over the run (measured
+        // 0.0006 rad/s; 0.06-0.16 rad/s while samples were timed by
+        // arrival); the 0.2 %-in-0.8 s criterion is asserted on real timing
+        // (natively here, and in-process in tests/tests/inprocess.rs).
+        assert!(seen.rms_error_rad_s < 0.02, "RMS tracking error {} rad/s", seen.rms_error_rad_s);
     } else {
         assert!(band_violations.is_empty(), "transitions not settled within 0.8 s (0.2 % band): {band_violations:?}");
     }
@@ -137,9 +133,11 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
         steps.iter().copied().fold(0.0, f64::max),
         daemon_counters["feedback_resyncs"]
     );
-    // VOLTAGE_STEP_BOUNDS
-    assert!(mean_step < 0.5, "mean voltage step {mean_step} V");
-    assert!(big_steps < 20, "{big_steps} voltage steps over 10 V");
+    // Measured in the guest: mean 0.058 V, largest 0.84 V (in process,
+    // ideal timing: 0.06 V). The bounds leave room for emulated stalls and
+    // sit far below what arrival timing gave.
+    assert!(mean_step < 0.3, "mean voltage step {mean_step} V");
+    assert!(big_steps == 0, "{big_steps} voltage steps over 10 V");
 
     // 4. The wire: rates, protection, ranges.
     let t0 = log.first().unwrap().t_s + 2.0;
