@@ -48,7 +48,8 @@ enum Cmd {
         /// Exit when the scenario's duration has run.
         #[arg(long)]
         exit_at_end: bool,
-        /// Run as fast as possible (no pacing; no real devices behave so).
+        /// Run as fast as possible (no pacing; no real devices behave so, and
+        /// epwd refuses such a feedback rate as implausible).
         #[arg(long)]
         free_run: bool,
         /// Stop after this many seconds of emulated time.
