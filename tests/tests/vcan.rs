@@ -94,7 +94,7 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
     // 2 cm. Over vcan the daemon and emulator run on their own clocks and the
     // command reaches the drive 0-3 periods later: 0.25 m over the 40 s,
     // ~15 m path, natively and in the TCG guest alike (measured in the guest:
-    // 0.006 m; it was 0.22-1.27 m there while the speed estimator timed
+    // 0.006-0.015 m; it was 0.22-1.27 m there while the speed estimator timed
     // samples by their arrival and read every stall as speed).
     let gap_bound = 0.25;
     let band_violations: Vec<_> = seen.transitions.iter().filter(|t| t.settling_time_s.is_none_or(|v| v > 0.8)).collect();
@@ -111,7 +111,7 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
         // run (stalls of up to 5-7 ms), each a small transient as the daemon
         // sees it: the 0.2 % band (5 mrad/s) cannot hold through a window
         // there. The guest asserts the RMS error over the run (measured
-        // 0.0006 rad/s; 0.06-0.16 rad/s while samples were timed by
+        // 0.0006-0.0007 rad/s; 0.06-0.16 rad/s while samples were timed by
         // arrival); the 0.2 %-in-0.8 s criterion is asserted on real timing
         // (natively here, and in-process in tests/tests/inprocess.rs).
         assert!(seen.rms_error_rad_s < 0.02, "RMS tracking error {} rad/s", seen.rms_error_rad_s);
@@ -133,7 +133,7 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
         steps.iter().copied().fold(0.0, f64::max),
         daemon_counters["feedback_resyncs"]
     );
-    // Measured in the guest: mean 0.058 V, largest 0.84 V (in process,
+    // Measured in the guest: mean 0.058-0.065 V, largest 0.78-2.51 V (in process,
     // ideal timing: 0.06 V). The bounds leave room for emulated stalls and
     // sit far below what arrival timing gave.
     assert!(mean_step < 0.3, "mean voltage step {mean_step} V");
