@@ -133,7 +133,7 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
         steps.iter().copied().fold(0.0, f64::max),
         daemon_counters["feedback_resyncs"]
     );
-    // Measured in the guest: mean 0.058-0.065 V, largest 0.78-2.51 V (in process,
+    // Measured in the guest: mean 0.052-0.065 V, largest 0.78-2.51 V (in process,
     // ideal timing: 0.06 V). The bounds leave room for emulated stalls and
     // sit far below what arrival timing gave.
     assert!(mean_step < 0.3, "mean voltage step {mean_step} V");
