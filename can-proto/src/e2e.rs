@@ -72,9 +72,18 @@ pub struct AliveChecker {
     max_delta: u8,
 }
 
+/// The counter step a receiver tolerates by default: up to two lost frames.
+pub const DEFAULT_MAX_DELTA: u8 = 3;
+
+/// How far the 4-bit alive counter moved from `from` to `to` (0..=15).
+#[inline]
+pub const fn counter_step(from: u8, to: u8) -> u8 {
+    to.wrapping_sub(from) & 0x0F
+}
+
 impl Default for AliveChecker {
     fn default() -> Self {
-        AliveChecker::new(3)
+        AliveChecker::new(DEFAULT_MAX_DELTA)
     }
 }
 
@@ -105,7 +114,7 @@ impl AliveChecker {
             self.last = Some(c);
             return CounterCheck::First;
         };
-        let delta = c.wrapping_sub(last) & 0x0F;
+        let delta = counter_step(last, c);
         let verdict = match delta {
             0 => return CounterCheck::Repeated,
             1 => CounterCheck::Ok,
@@ -134,6 +143,11 @@ impl AliveCounter {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn counter_step_wraps_at_sixteen() {
+        assert_eq!((counter_step(15, 0), counter_step(3, 3), counter_step(5, 4), counter_step(14, 1)), (1, 0, 15, 3));
+    }
 
     #[test]
     fn counter_sequence_wraps_and_checks_ok() {

@@ -144,9 +144,9 @@ struct LastSample {
     arrival_s: f64,
 }
 
-/// Counter steps one sample may cover: the alive check tolerates two lost
-/// frames (a step of 3); anything else is a broken chain.
-const MAX_SAMPLE_STEPS: u8 = 3;
+/// Counter steps one sample may cover: what the alive check tolerates (two
+/// lost frames, a step of 3); anything else is a broken chain.
+const MAX_SAMPLE_STEPS: u8 = can_proto::e2e::DEFAULT_MAX_DELTA;
 /// Samples per window of the rate check (1 s at 1 kHz).
 pub const RATE_WINDOW_SAMPLES: u32 = 1000;
 /// How long the speed is carried forward at the estimated acceleration
@@ -203,7 +203,7 @@ impl SpeedEstimator {
         };
         self.last = Some(LastSample { counts, counter, arrival_s });
         self.position_rad += counts.wrapping_sub(prev.counts) as i32 as f64 * self.rad_per_count;
-        let steps = counter.wrapping_sub(prev.counter) & 0x0F;
+        let steps = can_proto::e2e::counter_step(prev.counter, counter);
         let gap_s = arrival_s - prev.arrival_s;
         self.window_steps += u32::from(steps.max(1));
         if steps == 0 || steps > MAX_SAMPLE_STEPS || gap_s > (f64::from(steps) + 0.5) * t {

@@ -94,7 +94,7 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
     // 2 cm. Over vcan the daemon and emulator run on their own clocks and the
     // command reaches the drive 0-3 periods later: 0.25 m over the 40 s,
     // ~15 m path, natively and in the TCG guest alike (measured in the guest:
-    // 0.006-0.015 m; it was 0.22-1.27 m there while the speed estimator timed
+    // 0.006-0.020 m; it was 0.22-1.27 m there while the speed estimator timed
     // samples by their arrival and read every stall as speed).
     let gap_bound = 0.25;
     let band_violations: Vec<_> = seen.transitions.iter().filter(|t| t.settling_time_s.is_none_or(|v| v > 0.8)).collect();
