@@ -1,12 +1,15 @@
 //! The DBC loads in cantools (Python) and decodes frames this crate encodes
 //! to the same physical values; cantools re-encoding them gives the same
-//! bytes. Needs `python3` with `cantools` (`cargo xtask test` installs it);
-//! without it this test fails and says what to install.
+//! bytes. Needs a Python with `cantools`: `cargo xtask test` installs it in
+//! a virtual environment, `target/py`, which this test uses when it exists
+//! (`EPW_PYTHON` names another); without it this test fails and says what
+//! to run.
 
 use can_proto::defs;
 use can_proto::signal::word_of;
 use can_proto::*;
 use std::io::Write;
+use std::path::Path;
 use std::process::{Command, Stdio};
 
 fn frames() -> Vec<Frame> {
@@ -50,17 +53,20 @@ fn cantools_decodes_what_can_proto_encodes() {
     }
     job.push_str("]}");
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/cantools_check.py");
-    let mut child = Command::new("python3")
-        .arg(script)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("python3 is needed for the cantools check: install python3 and `python3 -m pip install cantools`");
+    let venv = concat!(env!("CARGO_MANIFEST_DIR"), "/../target/py/bin/python3");
+    let python = std::env::var("EPW_PYTHON").unwrap_or_else(|_| if Path::new(venv).exists() { venv.to_string() } else { "python3".into() });
+    let mut child =
+        Command::new(&python).arg(script).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap_or_else(|e| {
+            panic!("{python} is needed for the cantools check ({e}): `cargo xtask test` makes target/py with cantools")
+        });
     child.stdin.take().unwrap().write_all(job.as_bytes()).unwrap();
     let out = child.wait_with_output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "cantools check failed ({}):\n{stdout}\n{stderr}", out.status);
+    assert!(
+        out.status.success(),
+        "cantools check with {python} failed (`cargo xtask test` makes target/py with cantools) ({}):\n{stdout}\n{stderr}",
+        out.status
+    );
     assert!(stdout.contains(&format!("checked {} frames, 0 mismatches", fs.len())), "{stdout}");
 }

@@ -760,8 +760,7 @@ impl ScanCycle {
         let state = self.supervisor.state();
         let fault = self.supervisor.fault();
         let mut status_sent = false;
-        if now_s + 1e-9 >= self.next_status_s {
-            self.next_status_s = now_s + self.cfg.status_period_ms * 1e-3;
+        if due(&mut self.next_status_s, now_s, self.cfg.status_period_ms * 1e-3, self.cfg.period_s()) {
             let st = DaemonStatus {
                 counter: self.status_counter.next_value(),
                 state,
@@ -772,13 +771,11 @@ impl ScanCycle {
             self.send(bus, &st.encode());
             status_sent = true;
         }
-        if now_s + 1e-9 >= self.next_reference_s {
-            self.next_reference_s = now_s + self.cfg.reference_period_ms * 1e-3;
+        if due(&mut self.next_reference_s, now_s, self.cfg.reference_period_ms * 1e-3, self.cfg.period_s()) {
             let r = DriveReference { counter: self.reference_counter.next_value(), omega_rad_s: reference.omega_rad_s };
             self.send(bus, &r.encode());
         }
-        if now_s + 1e-9 >= self.next_heartbeat_s {
-            self.next_heartbeat_s = now_s + self.cfg.heartbeat_period_ms * 1e-3;
+        if due(&mut self.next_heartbeat_s, now_s, self.cfg.heartbeat_period_ms * 1e-3, self.cfg.period_s()) {
             let nmt = if !self.booted {
                 self.booted = true;
                 NmtState::BootUp
@@ -795,9 +792,52 @@ impl ScanCycle {
     }
 }
 
+/// Whether a periodic frame is due in the cycle at `now_s`, and if so moves
+/// `next_s` on. The frame keeps its own grid: the next time is the last due
+/// time plus the period, not now plus the period (which slipped a whole
+/// cycle whenever a wake-up came a little earlier than the one before:
+/// DaemonStatus went out at 19.8 Hz instead of 20 over vcan). A cycle is due
+/// when the grid time falls within half a control period of it; after a gap
+/// longer than the period (a stall, or the first cycle) the grid restarts
+/// from now.
+fn due(next_s: &mut f64, now_s: f64, period_s: f64, cycle_period_s: f64) -> bool {
+    if now_s + 0.5 * cycle_period_s < *next_s {
+        return false;
+    }
+    *next_s += period_s;
+    if *next_s <= now_s + 0.5 * cycle_period_s {
+        *next_s = now_s + period_s;
+    }
+    true
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn periodic_frames_keep_their_rate_under_wake_up_jitter() {
+        // Wake-ups 0-20 µs late, in a pattern where a wake-up is often a
+        // little earlier than the one before (what slipped a cycle when the
+        // next time was now plus the period).
+        let mut next = 0.0;
+        let mut sent = 0;
+        for k in 1..=10_000u32 {
+            let late_s = f64::from((k * 7919) % 21) * 1e-6;
+            if due(&mut next, f64::from(k) * 1e-3 + late_s, 0.050, 1e-3) {
+                sent += 1;
+            }
+        }
+        // The first cycle, then every 50 ms from 50 ms to 10 s: none slipped.
+        assert_eq!(sent, 201, "10 s at 50 ms");
+        // After a stall the grid restarts from the cycle that resumes.
+        let mut next = 0.0;
+        assert!(due(&mut next, 1.0, 0.050, 1e-3));
+        assert!(!due(&mut next, 1.049, 0.050, 1e-3));
+        assert!(due(&mut next, 1.050, 0.050, 1e-3));
+        assert!(due(&mut next, 5.0, 0.050, 1e-3));
+        assert!((next - 5.05).abs() < 1e-12, "{next}");
+    }
 
     /// A wheel at `w_rad_s` sampled by a drive every millisecond, counts
     /// from near the 32-bit wrap: (counts, counter) of sample `k`.

@@ -533,7 +533,7 @@ pub fn run_loop<B: Bus>(
         shared.cycles.fetch_add(1, Ordering::AcqRel);
         n += 1;
         let exiting = out.action == Action::Exit;
-        if n % publish_every == 0 || exiting {
+        if n.is_multiple_of(publish_every) || exiting {
             let s = snapshot.input_buffer_mut();
             s.t_s = now_s;
             s.state = out.state;

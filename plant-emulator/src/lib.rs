@@ -547,7 +547,11 @@ impl Emulator {
         let period = self.cfg.period_ms * 1e-3;
         let timeout = self.cfg.command_timeout_ms * 1e-3;
         for d in &mut self.drives {
-            let stale = d.last_valid_s.is_none_or(|s| t - s > timeout);
+            // Stale once a whole timeout has passed since the period that
+            // received the last valid command (≥, to a nanosecond: the
+            // periods' times are sums of floats), so the watchdog trips
+            // within the timeout plus one period of the command's arrival.
+            let stale = d.last_valid_s.is_none_or(|s| t - s >= timeout - 1e-9);
             if stale && t > timeout {
                 if !d.watchdog_tripped {
                     self.counters.watchdog_trips += 1;

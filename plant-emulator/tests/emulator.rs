@@ -63,7 +63,9 @@ fn drive_watchdog_trips_at_its_timeout_and_recovers_only_on_valid_enabled_comman
         }
     }
     let n = tripped_at.expect("tripped");
-    assert!((19..=21).contains(&n), "tripped {n} ms after the last command");
+    // The last command was received in the period before the loop; the
+    // watchdog trips in the period a whole timeout (20 periods) after it.
+    assert_eq!(n, 19, "tripped {} ms after the period that received the last command", n + 1);
     // A corrupted command does not recover it.
     let mut bad = VoltageCommand { counter: r.counter, enable: true, voltage_v: [6.0, 6.0] }.encode();
     bad.data[0] ^= 1;

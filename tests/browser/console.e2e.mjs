@@ -46,10 +46,17 @@ const mean = (page, col, s) =>
     return n ? sum / n : null;
   }, [col, s]);
 
+// Plot redraws per second. Simulated, per second of this host's clock (the
+// server paces the simulation on it). Live, per second of the guest's clock
+// (the emulator's time in the rows): the guest runs on virtual time, faster
+// or slower than this host's, so a rate over wall time would measure the
+// host's load, not the console.
+const updatesAndT = (page) => page.evaluate(() => { const t = window.epw.cols.t; return [window.epw.updates, t.length ? t[t.length - 1] : 0]; });
 async function updateRate(page, ms) {
-  const a = await page.evaluate(() => window.epw.updates);
+  const [a, ta] = await updatesAndT(page);
   await sleep(ms);
-  const b = await page.evaluate(() => window.epw.updates);
+  const [b, tb] = await updatesAndT(page);
+  if (live) return tb > ta ? (b - a) / (tb - ta) : 0;
   return ((b - a) * 1000) / ms;
 }
 
@@ -115,21 +122,18 @@ async function main() {
     await waitFor(page, () => window.epw.lastStatus && window.epw.lastStatus.run.state === "running", null, "the run to start");
   }
   if (live) {
-    // epwd latches faults (a drive watchdog under the guest's emulated
-    // timing, say) until the reset button is pressed at neutral: do what a
-    // user would, and say so.
+    // epwd reaches Ready by itself: the guest runs on virtual time, so no
+    // host stall trips a timeout, and nothing here presses reset (a reset
+    // would hide a fault this test must see).
     await waitFor(page, () => window.epw.lastStatus && window.epw.lastStatus.daemon, null, "epwd's status frame");
-    findings.resets = [];
-    for (let i = 0; i < 5; i++) {
-      const d = await page.evaluate(() => window.epw.lastStatus.daemon);
-      if (d.state === "Ready" || d.state === "Driving") break;
-      findings.resets.push(d);
-      await page.click("#reset");
-      await sleep(1500);
+    try {
+      await waitFor(page, () => ["Ready", "Driving", "Fault"].includes(window.epw.lastStatus.daemon.state), null, "epwd to be ready", 30000);
+    } catch (e) {
+      /* judged below, with the state in the message */
     }
     const d = await page.evaluate(() => window.epw.lastStatus.daemon);
-    assert.ok(d.state === "Ready" || d.state === "Driving", `epwd must be ready to drive (${JSON.stringify(d)})`);
-    log("epwd", d.state, "after", findings.resets.length, "reset(s)");
+    assert.ok(d.state === "Ready" || d.state === "Driving", `epwd must reach Ready by itself, without a reset (${JSON.stringify(d)})`);
+    log("epwd", d.state);
     // A fresh recording from here (the button reads Record in live mode).
     const before = await page.evaluate(() => window.epw.lastStatus.run.id);
     await page.click("#simulate");

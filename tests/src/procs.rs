@@ -1,10 +1,11 @@
 //! `epwd`, `epw-plant` and `candump` as processes on `vcan0`, for the vcan
 //! tests and the demo. Binaries come from `EPW_BIN_DIR` (default
-//! `target/release`); in the test guest (`EPW_GUEST=1`) the guest configs
-//! with their stated wider timeouts are used; the daemon has vCPU 0 and the
-//! emulator and candump share vCPU 1 (two SCHED_FIFO processes on one
-//! emulated CPU starve their own service threads: status replies took over
-//! 5 s).
+//! `target/release`). Natively and in the test guest (`EPW_GUEST=1`, one
+//! vCPU on virtual time, `cargo xtask vm`) alike, both run with the shipped
+//! configurations (`config/epwd.toml` on vcan0, the emulator's defaults):
+//! the guest's clocks follow its instructions, so it keeps the real
+//! timeouts. Both processes share the guest's one vCPU by their SCHED_FIFO
+//! priorities (epwd 80, the emulator 70).
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -36,14 +37,22 @@ pub fn require_vcan() {
     );
 }
 
-fn pinned(cpu: u32, program: &Path) -> Command {
-    if in_guest() && Path::new("/bin/taskset").exists() {
-        let mut c = Command::new("taskset");
-        c.arg("-c").arg(cpu.to_string()).arg(program);
-        c
-    } else {
-        Command::new(program)
+/// `base` with the keys of `extra` laid over it, section by section (the
+/// shipped config already has the sections a test overrides).
+pub fn merge_toml(base: &str, extra: &str) -> String {
+    fn merge(into: &mut toml::Table, from: toml::Table) {
+        for (k, v) in from {
+            match (into.get_mut(&k), v) {
+                (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge(a, b),
+                (_, v) => {
+                    into.insert(k, v);
+                }
+            }
+        }
     }
+    let mut t: toml::Table = base.parse().expect("the base config parses");
+    merge(&mut t, extra.parse().expect("the extra config parses"));
+    toml::to_string(&t).expect("the merged config serialises")
 }
 
 /// What to start.
@@ -96,11 +105,6 @@ impl VcanRun {
             .stderr(Stdio::null())
             .spawn();
         let candump = match candump {
-            Ok(mut c) if in_guest() => {
-                let _ = Command::new("taskset").args(["-p", "-c", "1", &c.id().to_string()]).stdout(Stdio::null()).status();
-                let _ = c.try_wait();
-                c
-            }
             Ok(c) => c,
             Err(e) => panic!("cannot run candump (install can-utils): {e}"),
         };
@@ -129,11 +133,8 @@ impl VcanRun {
     }
 
     fn start_plant(&mut self, opts: &RunOptions) {
-        let mut p = pinned(1, &bin("epw-plant"));
+        let mut p = Command::new(bin("epw-plant"));
         p.args(["run", "--interface", "vcan0", "--trace"]).arg(self.dir.join("plant.csv")).arg("--control-socket").arg(&self.plant_socket);
-        if in_guest() {
-            p.arg("--config").arg(root().join("config/guest/plant.toml"));
-        }
         if let Some(s) = &opts.scenario {
             p.arg("--scenario").arg(s).arg("--exit-at-end");
         }
@@ -161,16 +162,13 @@ impl VcanRun {
 
     /// Starts the daemon (again, after a kill).
     pub fn start_daemon(&mut self, extra: &str) {
-        let base = if in_guest() { root().join("config/guest/epwd.toml") } else { root().join("config/epwd.toml") };
+        let base = root().join("config/epwd.toml");
         let cfg = self.dir.join("epwd.toml");
         let mut text = std::fs::read_to_string(&base).unwrap();
-        if !in_guest() {
-            text = text.replace("interface = \"can0\"", "interface = \"vcan0\"");
-        }
-        text.push('\n');
-        text.push_str(extra);
-        std::fs::write(&cfg, text).unwrap();
-        let d = pinned(0, &bin("epwd"))
+        assert!(text.contains("interface = \"can0\""), "config/epwd.toml names its interface");
+        text = text.replace("interface = \"can0\"", "interface = \"vcan0\"");
+        std::fs::write(&cfg, merge_toml(&text, extra)).unwrap();
+        let d = Command::new(bin("epwd"))
             .args(["run", "--config"])
             .arg(&cfg)
             .arg("--status-socket")
@@ -208,15 +206,10 @@ impl VcanRun {
 
     /// The daemon's status document.
     pub fn status(&self) -> serde_json::Value {
-        // A busy guest may answer slowly: three tries.
-        let mut last = None;
-        for _ in 0..3 {
-            match epwd::service::query(&self.daemon_socket, "status") {
-                Ok(v) => return v,
-                Err(e) => last = Some(e),
-            }
+        match epwd::service::query(&self.daemon_socket, "status") {
+            Ok(v) => v,
+            Err(e) => panic!("epwd status: {e:#}"),
         }
-        panic!("epwd status: {:#}", last.unwrap());
     }
 
     /// Waits until the daemon's state is `state`.
@@ -278,7 +271,7 @@ impl VcanRun {
 
     /// Kills a child with SIGKILL.
     pub fn kill9(child: &mut Option<Child>) {
-        if let Some(c) = child.as_mut() {
+        if let Some(mut c) = child.take() {
             let _ = c.kill();
             let _ = c.wait();
         }
@@ -319,6 +312,13 @@ impl VcanRun {
             last = len;
         }
         term(&mut self.candump);
+        self.keep_files();
+        log
+    }
+
+    /// Copies the run's files under `target/vcan-runs/` (they outlive the
+    /// guest there), also when a test fails before `stop`.
+    fn keep_files(&self) {
         let keep = root().join("target/vcan-runs").join(self.dir.file_name().unwrap());
         let _ = std::fs::create_dir_all(&keep);
         if let Ok(entries) = std::fs::read_dir(&self.dir) {
@@ -326,17 +326,33 @@ impl VcanRun {
                 let _ = std::fs::copy(e.path(), keep.join(e.file_name()));
             }
         }
-        log
     }
 }
 
 impl Drop for VcanRun {
     fn drop(&mut self) {
+        let running = [&self.daemon, &self.plant, &self.candump].iter().any(|c| c.is_some());
         for c in [&mut self.daemon, &mut self.plant, &mut self.candump] {
             if let Some(c) = c.as_mut() {
                 let _ = c.kill();
                 let _ = c.wait();
             }
         }
+        if running && std::thread::panicking() {
+            self.keep_files();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn merge_toml_overrides_keys_and_keeps_the_rest() {
+        let m = super::merge_toml("[a]\nx = 1\ny = 2\n[b]\nz = 3\n", "[a]\ny = 5\n[c]\nw = 6\n");
+        let t: toml::Table = m.parse().unwrap();
+        assert_eq!(t["a"]["x"].as_integer(), Some(1));
+        assert_eq!(t["a"]["y"].as_integer(), Some(5));
+        assert_eq!(t["b"]["z"].as_integer(), Some(3));
+        assert_eq!(t["c"]["w"].as_integer(), Some(6));
     }
 }

@@ -7,10 +7,12 @@
 //! PREEMPT_RT guest of `cargo xtask vm`) and runs these with
 //! `--test-threads=1`. New tests that need the kernel CAN stack go here.
 //!
-//! In the TCG guest, timing is emulated: the guest configs
-//! (`config/guest/*.toml`) widen the feedback timeout to 25 ms and the drive
-//! watchdog to 50 ms, and the assertions below add a stated allowance for
-//! emulated scheduling; the tight figures are the in-process tests'.
+//! The bounds are the native ones, natively and in the guest alike, with the
+//! shipped configurations: the guest runs on virtual time (`-icount`, one
+//! vCPU; `xtask/src/vm.rs`), where a host stall is invisible, so nothing
+//! here widens a bound for it. The guest's timing is that of its virtual
+//! CPU, not epwd's real-time performance (`cargo bench -p epw-tests --bench
+//! rt_latency` measures that on the host's kernel).
 #![cfg(feature = "vcan")]
 
 use can_proto::{Message, MotorFeedback, VoltageCommand};
@@ -20,17 +22,12 @@ use epwd::control::ControllerKind;
 use epwd::sim::{self, Scenario};
 use std::time::Duration;
 
-/// Allowance for emulated scheduling on top of a timeout, s.
-fn jitter_allowance_s() -> f64 {
-    // Emulated scheduling stalls the guest for up to ~7 ms, sometimes
-    // several in a row; natively 3 ms covers an ordinary kernel.
-    if in_guest() { 0.030 } else { 0.003 }
-}
-
-fn timeouts() -> (f64, f64) {
-    // (feedback timeout, drive command timeout), s.
-    if in_guest() { (0.025, 0.050) } else { (0.005, 0.020) }
-}
+/// The shipped timeouts (`config/epwd.toml`, the emulator's defaults):
+/// (feedback timeout, drive command timeout), s.
+const FEEDBACK_TIMEOUT_S: f64 = 0.005;
+const DRIVE_COMMAND_TIMEOUT_S: f64 = 0.020;
+/// One control period, s: a timeout is noticed at the first period after it.
+const PERIOD_S: f64 = 0.001;
 
 fn voltage_commands(log: &[Logged]) -> Vec<(f64, VoltageCommand)> {
     log.iter().filter_map(|l| VoltageCommand::decode(&l.frame).ok().map(|v| (l.t_s, v))).collect()
@@ -106,18 +103,8 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
         seen.transitions.len()
     );
     assert!(gap < gap_bound, "trajectory gap {gap} m (bound {gap_bound} m)");
-    if in_guest() {
-        // Under TCG the loop wakes over 1 ms late tens to hundreds of times a
-        // run (stalls of up to 5-7 ms), each a small transient as the daemon
-        // sees it: the 0.2 % band (5 mrad/s) cannot hold through a window
-        // there. The guest asserts the RMS error over the run (measured
-        // 0.0006-0.0007 rad/s; 0.06-0.16 rad/s while samples were timed by
-        // arrival); the 0.2 %-in-0.8 s criterion is asserted on real timing
-        // (natively here, and in-process in tests/tests/inprocess.rs).
-        assert!(seen.rms_error_rad_s < 0.02, "RMS tracking error {} rad/s", seen.rms_error_rad_s);
-    } else {
-        assert!(band_violations.is_empty(), "transitions not settled within 0.8 s (0.2 % band): {band_violations:?}");
-    }
+    assert!(band_violations.is_empty(), "transitions not settled within 0.8 s (0.2 % band): {band_violations:?}");
+    assert!(seen.rms_error_rad_s < 0.02, "RMS tracking error {} rad/s", seen.rms_error_rad_s);
 
     // 3b. The voltage command is smooth: the drives' samples are timed by
     //     their own clock, so late frames do not read as speed
@@ -155,9 +142,7 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
     ] {
         let r = wire::rate_hz(&log, id, t0, t1);
         eprintln!("0x{id:03X}: {r:.1} Hz (expected {hz})");
-        // 2 % natively; in the guest the loops skip deadlines emulation makes
-        // them miss (measured 1-2 % low, 8 % on a loaded host): 10 % there.
-        let tol = if in_guest() { 0.10 } else { 0.02 };
+        let tol = 0.02;
         assert!((r / hz - 1.0).abs() <= tol, "0x{id:03X} at {r} Hz, expected {hz} ± {} %", tol * 100.0);
     }
     let mut d = can_proto::pretty::Decoder::new();
@@ -187,9 +172,8 @@ fn kill_9_of_epwd_trips_the_drive_watchdogs() {
         .expect("the watchdog flag on the wire")
         .0;
     let dt = tripped - last_cmd;
-    let (_, cmd_timeout) = timeouts();
     eprintln!("kill -9 epwd: last command to watchdog tripped {:.1} ms", dt * 1e3);
-    assert!(dt <= cmd_timeout + 0.001 + jitter_allowance_s(), "{dt} s");
+    assert!(dt <= DRIVE_COMMAND_TIMEOUT_S + PERIOD_S + 1e-6, "{dt} s");
 }
 
 #[test]
@@ -204,9 +188,8 @@ fn kill_9_of_the_emulator_faults_epwd_with_enable_off() {
     let last_fb = feedback(&log, 0x200).last().unwrap().0.max(feedback(&log, 0x201).last().unwrap().0);
     let off = voltage_commands(&log).into_iter().find(|(t, v)| *t > last_fb && !v.enable).expect("Enable off on the wire").0;
     let dt = off - last_fb;
-    let (fb_timeout, _) = timeouts();
     eprintln!("kill -9 epw-plant: last feedback to Enable off {:.1} ms", dt * 1e3);
-    assert!(dt <= fb_timeout + 0.001 + jitter_allowance_s(), "{dt} s");
+    assert!(dt <= FEEDBACK_TIMEOUT_S + PERIOD_S + 1e-6, "{dt} s");
 }
 
 #[test]
@@ -220,9 +203,8 @@ fn joystick_loss_is_a_controlled_stop() {
     let speed = run.plant_ctl(r#"{"cmd":"status"}"#)["status"]["speed_rad_s"][0].as_f64().unwrap();
     eprintln!("joystick lost: standstill and WaitNeutral after {stop_s:.2} s (status {})", st["fault"]);
     // Default shaping: 0.8 m/s at 0.5 m/s² with a 2 m/s³ jerk limit: 1.85 s,
-    // after the 0.1 s joystick timeout; polling adds up to 50 ms. In the guest
-    // the status replies themselves can take a second (measured 2.1-4.8 s).
-    let bound = if in_guest() { 8.0 } else { 2.6 };
+    // after the 0.1 s joystick timeout; polling adds up to 50 ms.
+    let bound = 2.6;
     assert!(stop_s < bound, "{stop_s}");
     assert!(speed.abs() < 0.1, "{speed}");
     let log = wire::read_log(&run.stop());
@@ -249,7 +231,12 @@ fn corrupt_frames_are_counted_within_the_budget_and_fault_beyond_it() {
         c["crc_errors"].as_u64().unwrap() >= 2 && c["counter_repeated"].as_u64().unwrap() >= 1 && c["wrong_length"].as_u64().unwrap() >= 2,
         "{c}"
     );
-    run.plant_ctl(r#"{"cmd":"fault","fault":{"kind":"skip_counter","target":"feedback_r","skip":5},"duration_s":1.0}"#);
+    // Beyond the budget: the inclinometer's counter jumping by 5 on every
+    // frame (100 Hz) fills the error bucket (10, leaking 20/s) in about
+    // 125 ms, before its 200 ms timeout. (On a drive's 1 kHz feedback the
+    // shipped 5 ms feedback timeout trips first, before ten errors: that
+    // fault is FeedbackTimeout, as the kill -9 test shows.)
+    run.plant_ctl(r#"{"cmd":"fault","fault":{"kind":"skip_counter","target":"inclinometer","skip":5},"duration_s":1.0}"#);
     let st = run.wait_state("Fault", Duration::from_secs(5));
     assert_eq!(st["fault"], "E2eErrors", "{st}");
     run.stop();
@@ -263,10 +250,7 @@ fn a_flood_of_unrelated_frames_leaves_the_period_alone() {
     // Another node floods: what the bus has left is 1 Mbit/s less the
     // schedule's 42 %, about 4300 frames/s of 135 bits; cangen sends 8-byte
     // frames with identifier 0x555 every 0.25 ms (4000/s).
-    let mut cmd = std::process::Command::new(if in_guest() { "taskset" } else { "cangen" });
-    if in_guest() {
-        cmd.args(["-c", "1", "cangen"]);
-    }
+    let mut cmd = std::process::Command::new("cangen");
     let mut flood =
         cmd.args(["vcan0", "-g", "0.25", "-I", "555", "-L", "8", "-D", "i", "-n", "12000"]).spawn().expect("cangen (can-utils)");
     let _ = flood.wait();
@@ -282,14 +266,8 @@ fn a_flood_of_unrelated_frames_leaves_the_period_alone() {
         "flood of {} frames at {flood_rate:.0} frames/s: VoltageCommand at {cmd_rate:.1} Hz, {overruns} overruns during it",
         floods.len()
     );
-    // cangen reaches 1500-1800 frames/s under TCG (its own sleeps), not the
-    // 4000/s asked; natively it reaches the rate.
     assert!(floods.len() >= 3000, "the flood reached the bus: {} frames", floods.len());
-    // Natively the period holds to 2 %; in the guest the loop skips the
-    // deadlines emulation makes it miss with or without a flood (measured
-    // 921-990 Hz there), so the gate is 15 % and the figure is reported.
-    let tol = if in_guest() { 0.15 } else { 0.02 };
-    assert!((cmd_rate / 1000.0 - 1.0).abs() <= tol, "{cmd_rate}");
+    assert!((cmd_rate / 1000.0 - 1.0).abs() <= 0.02, "{cmd_rate}");
     // The kernel's receive filters keep the flood out of the daemon.
     assert_eq!(after["counters"]["ignored"].as_u64().unwrap(), before["counters"]["ignored"].as_u64().unwrap());
 }
@@ -365,8 +343,7 @@ fn timing_report_beside_cyclictest() {
     let cyc = std::process::Command::new("sh")
         .arg("-c")
         .arg(format!(
-            "{} cyclictest -q -m -p 80 -i 1000 -l {} -h 20000 2>&1 | grep -E '^# (Min|Avg|Max) Latencies|^# Histogram Overflows'",
-            if in_guest() { "taskset -c 0" } else { "" },
+            "cyclictest -q -m -p 80 -i 1000 -l {} -h 20000 2>&1 | grep -E '^# (Min|Avg|Max) Latencies|^# Histogram Overflows'",
             secs * 1000
         ))
         .output()
@@ -386,7 +363,11 @@ fn timing_report_beside_cyclictest() {
         .unwrap_or(f64::NAN);
     println!(
         "TIMING REPORT ({secs} s at 1 kHz{}; a report, not a gate):",
-        if in_guest() { ", in the TCG guest: emulated timing, not the daemon's real-time performance" } else { "" }
+        if in_guest() {
+            ", in the TCG guest on virtual time (-icount): the figures of a virtual CPU, not the daemon's real-time performance"
+        } else {
+            ""
+        }
     );
     println!("  epwd wake-up latency: {lat}");
     println!("  epwd execution time:  {exec}");

@@ -9,6 +9,8 @@
 //! - `console`: only the browser test of the simulator console (simulation);
 //! - `console-live`: the console live over vcan in the guest, the page in
 //!   Chromium on this host;
+//! - `tools`: only install what the tests need (cantools in `target/py`,
+//!   Chromium and the page's npm packages, the guest's host tools);
 //! - `ui-vendor`: copy uPlot from npm (`plant-emulator/ui/node_modules`) into
 //!   `plant-emulator/ui/vendor/`, which the binary embeds.
 
@@ -41,20 +43,51 @@ fn cargo() -> Command {
     Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
 }
 
-/// python3 with cantools, for the DBC cross-check; installed with pip when
-/// missing (PyPI is one of the reachable registries).
+/// A Python virtual environment under `target/py` with cantools, for the
+/// DBC cross-check (PyPI is one of the reachable registries). A virtual
+/// environment, because Debian's own Python refuses `pip install`
+/// (EXTERNALLY-MANAGED) and a fresh Debian has no pip; `python3 -m venv`
+/// needs Debian's `python3-venv`, installed with apt when missing.
 fn ensure_cantools() -> Result<()> {
-    let ok = |c: &mut Command| c.status().map(|s| s.success()).unwrap_or(false);
-    if !ok(Command::new("python3").args(["-c", "import sys"])) {
-        bail!("python3 is needed for the cantools check of the DBC: install it (apt-get install python3 python3-pip)");
-    }
-    if ok(Command::new("python3").args(["-c", "import cantools"])) {
+    let ok = |c: &mut Command| {
+        c.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).status().map(|s| s.success()).unwrap_or(false)
+    };
+    let venv = root().join("target/py");
+    let py = venv.join("bin/python3");
+    if py.exists() && ok(Command::new(&py).args(["-c", "import cantools"])) {
         return Ok(());
     }
+    if !ok(Command::new("python3").args(["-c", "import sys"])) {
+        apt_install(&["python3", "python3-venv"])?;
+    }
+    if !ok(Command::new("python3").args(["-c", "import ensurepip, venv"])) {
+        apt_install(&["python3-venv"])?;
+    }
+    let _ = std::fs::remove_dir_all(&venv);
+    run("python3 -m venv target/py", Command::new("python3").arg("-m").arg("venv").arg(&venv))?;
     run(
-        "installing cantools (python3 -m pip install cantools)",
-        Command::new("python3").args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", "cantools"]),
+        "installing cantools into target/py (pip install cantools)",
+        Command::new(&py).args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", "cantools"]),
     )
+}
+
+/// `apt-get install` as root, or what to run when not root.
+fn apt_install(packages: &[&str]) -> Result<()> {
+    // SAFETY: geteuid has no preconditions.
+    let root_user = unsafe { vm_geteuid() } == 0;
+    if !root_user {
+        bail!("these Debian packages are needed: sudo apt-get install -y {}", packages.join(" "));
+    }
+    run("apt-get update", Command::new("apt-get").args(["update", "-q"]))?;
+    run(
+        &format!("apt-get install {}", packages.join(" ")),
+        Command::new("apt-get").args(["install", "-y", "-q"]).args(packages).env("DEBIAN_FRONTEND", "noninteractive"),
+    )
+}
+
+unsafe extern "C" {
+    #[link_name = "geteuid"]
+    fn vm_geteuid() -> u32;
 }
 
 fn test() -> Result<()> {
@@ -90,6 +123,18 @@ fn ensure_browser_tools() -> Result<()> {
             "installing node and npm (apt-get install nodejs npm)",
             Command::new("apt-get").args(["install", "-y", "-q", "nodejs", "npm"]).env("DEBIAN_FRONTEND", "noninteractive"),
         )?;
+    }
+    let major = Command::new("node")
+        .args(["-p", "process.versions.node.split('.')[0]"])
+        .output()
+        .ok()
+        .and_then(|o| String::from_utf8_lossy(&o.stdout).trim().parse::<u32>().ok())
+        .unwrap_or(0);
+    if major < 20 {
+        bail!(
+            "the console's browser tests need Node >= 20 (playwright-core 1.66's engines); this node is major version {major} \
+             (Debian 12's nodejs is 18, Debian 13's is 20): put a Node 20 or newer first on PATH"
+        );
     }
     let ui = root().join("plant-emulator/ui");
     let stamp = ui.join("node_modules/.package-lock.json");
@@ -158,16 +203,22 @@ fn console_live() -> Result<()> {
 D={d}
 mkdir -p /tmp/live
 # Logs on tmpfs (9p writes stall the guest), copied to the share at the end.
-# The configs widen the feedback timeouts for this test and say why.
-taskset -c 0 $B/epwd run --config config/guest/console-live-epwd.toml > /tmp/live/epwd.log 2>&1 &
+# The shipped configurations, with one stated difference: full forward is
+# the paper's 0.5 m/s, as in the console's simulation (at the default
+# 0.8 m/s the Table 1 chair needs 23.8 V of 24 V up 4°, leaving no headroom
+# against the test's disturbance).
+EPWD_CAN__INTERFACE=vcan0 EPWD_SERVICE__LOG=stderr EPWD_SHAPING__MAX_FORWARD_M_S=0.5 \
+  $B/epwd run --config config/epwd.toml --status-socket /tmp/live/d.sock > /tmp/live/epwd.log 2>&1 &
 E=$!
-taskset -c 1 $B/epw-plant run --interface vcan0 --config config/guest/console-live-plant.toml --ui 0.0.0.0:8080 --ui-data-dir /tmp/live/data > /tmp/live/plant.out 2> /tmp/live/plant.log &
+$B/epw-plant run --interface vcan0 --ui 0.0.0.0:8080 --ui-data-dir /tmp/live/data > /tmp/live/plant.out 2> /tmp/live/plant.log &
 P=$!
 for i in $(seq 1 150); do grep -q "console:" /tmp/live/plant.out && break; sleep 0.2; done
 cpu() {{ for t in /proc/$P/task/*; do echo "$(cat $t/comm) $(cut -d' ' -f14,15 $t/stat)"; done; }}
 cpu > $D/cpu-start.txt; cut -d' ' -f1 /proc/uptime > $D/uptime-start.txt
 echo ready > $D/guest-ready
-for i in $(seq 1 2000); do [ -e $D/host-done ] && break; sleep 0.2; done
+# Guest time: on virtual time an idle guest runs ahead of the host's clock,
+# so the wait is long; QEMU's own timeout (wall time) bounds the test.
+for i in $(seq 1 20000); do [ -e $D/host-done ] && break; sleep 0.2; done
 cpu > $D/cpu-end.txt; cut -d' ' -f1 /proc/uptime > $D/uptime-end.txt
 kill -TERM $P; wait $P; P_RC=$?
 kill -TERM $E; wait $E
@@ -180,7 +231,7 @@ echo "plant exit $P_RC"
     );
     let guest = vm::prepare(&root)?;
     eprintln!("xtask: the console live in the guest, page on this host at http://127.0.0.1:{port}/");
-    let g = std::thread::spawn(move || guest.run_full(&job, 2, 1200, Some(port)));
+    let g = std::thread::spawn(move || guest.run_full(&job, 1200, Some(port)));
     let t0 = std::time::Instant::now();
     while !d.join("guest-ready").exists() {
         if g.is_finished() || t0.elapsed().as_secs() > 600 {
@@ -189,11 +240,11 @@ echo "plant exit $P_RC"
         }
         std::thread::sleep(std::time::Duration::from_millis(200));
     }
-    // The browser runs niced: on a two-core host it competes with the
-    // guest's emulated vCPUs, and a vCPU starved for 25 ms trips epwd's
-    // feedback timeout inside the guest.
-    let e2e = Command::new("nice")
-        .args(["-n", "10", "node"])
+    // The guest is on virtual time: the browser competing with QEMU for the
+    // host's two cores slows the guest in wall time but stalls nothing
+    // inside it, and the page judges the run on the guest's clock (the
+    // emulator's time in its rows).
+    let e2e = Command::new("node")
         .arg(root.join("tests/browser/console.e2e.mjs"))
         .arg(format!("http://127.0.0.1:{port}/"))
         .arg(&d)
@@ -226,8 +277,9 @@ echo "plant exit $P_RC"
         let used = end - c0.get(name).copied().unwrap_or(0.0);
         report.push_str(&format!("  {name:<16} {used:7.2} s CPU  {:5.1} % of one vCPU\n", 100.0 * used / wall.max(1e-9)));
     }
-    let summary =
-        format!("console live CPU in the TCG guest over {wall:.1} s of page session (emulated timing; thread by thread):\n{report}");
+    let summary = format!(
+        "console live CPU in the guest over {wall:.1} s of guest time of page session (virtual time: a virtual CPU's figures; thread by thread):\n{report}"
+    );
     std::fs::write(d.join("cpu.txt"), &summary)?;
     eprintln!("{summary}console live findings: {findings}");
     if !e2e.status.success() {
@@ -306,64 +358,30 @@ fn vcan_tests(filter: &[String]) -> Result<()> {
     // The test output goes to a file on the share, not the serial console,
     // which drops characters under load.
     let out_file = root().join("target/vm/vcan-tests.txt");
-    let run_in_guest = |filters: &str| -> Result<(i32, Vec<String>)> {
+    let run_in_guest = |filters: &str| -> Result<(i32, String)> {
         let _ = std::fs::remove_file(&out_file);
+        // The binaries and the test executable run from the guest's RAM
+        // (GUEST_PREAMBLE says why). The output streams to the share: only
+        // the test runner waits for those writes, never the two processes.
         let job = format!(
-            "{}EPW_BIN_DIR={} {} --test-threads=1 --nocapture {} > {} 2>&1\n",
+            "{}cp {} $B/vcan-tests\nEPW_BIN_DIR=$B $B/vcan-tests --test-threads=1 --nocapture {} > {} 2>&1\n",
             vm::GUEST_PREAMBLE,
-            bin_dir.display(),
             exe.display(),
             filters,
             out_file.display()
         );
-        let code = guest.run(&job, 2, 3600)?;
+        let code = guest.run(&job, 3600)?;
         let text = std::fs::read_to_string(&out_file).unwrap_or_default();
         eprintln!("---- vcan tests (guest) ----\n{text}---- end of vcan tests ----");
-        Ok((code, text.lines().map(str::to_string).collect()))
+        Ok((code, text))
     };
-    let (code, lines) = run_in_guest(&filter)?;
-    if code == 0 {
-        return Ok(());
-    }
-    // Emulated timing is noisy: tests that failed get one more run, in a
-    // fresh guest, and the command says so. A test that fails twice fails.
-    let failed = failed_tests(&lines);
-    if failed.is_empty() {
+    // One run, no retry: the guest is on virtual time, so a failure is the
+    // code's, not the host's timing, and one failure fails the gate.
+    let (code, _) = run_in_guest(&filter)?;
+    if code != 0 {
         bail!("the vcan tests failed in the guest (exit {code}); their output is above");
     }
-    eprintln!("xtask: {} vcan test(s) failed under emulated timing: {}; running them once more", failed.len(), failed.join(", "));
-    let (code, _) = run_in_guest(&format!("--exact {}", failed.join(" ")))?;
-    if code != 0 {
-        bail!("the vcan tests failed twice in the guest (exit {code}); their output is above");
-    }
-    eprintln!("xtask: the retried vcan tests passed on their second run: {}", failed.join(", "));
     Ok(())
-}
-
-/// The names in libtest's closing `failures:` list.
-fn failed_tests(lines: &[String]) -> Vec<String> {
-    let mut out = Vec::new();
-    let mut in_list = false;
-    for l in lines {
-        let l = l.trim_end();
-        if l == "failures:" {
-            in_list = true;
-            out.clear();
-            continue;
-        }
-        if in_list {
-            if l.starts_with("test result:") {
-                break;
-            }
-            if let Some(name) = l.strip_prefix("    ")
-                && !name.is_empty()
-                && !name.contains(' ')
-            {
-                out.push(name.to_string());
-            }
-        }
-    }
-    out
 }
 
 /// `cargo xtask demo`: the paper scenario closed loop over vcan.
@@ -380,8 +398,8 @@ fn demo() -> Result<()> {
     } else {
         eprintln!("xtask: this host cannot make vcan0; running the demo in the PREEMPT_RT guest (about a minute)");
         let guest = vm::prepare(&root())?;
-        let job = format!("{}{} run {}\n", vm::GUEST_PREAMBLE, demo.display(), out.display());
-        let code = guest.run(&job, 2, 1800)?;
+        let job = format!("{}EPW_BIN_DIR=$B $B/vcan-demo run {}\n", vm::GUEST_PREAMBLE, out.display());
+        let code = guest.run(&job, 1800)?;
         if code != 0 {
             bail!("the demo failed in the guest (exit {code}); its output is above");
         }
@@ -398,17 +416,22 @@ fn main() -> Result<()> {
         Some("console") => console_tests(),
         Some("console-live") => console_live(),
         Some("ui-vendor") => ui_vendor(),
+        Some("tools") => {
+            ensure_cantools()?;
+            ensure_browser_tools()?;
+            vm::ensure_host_tools()
+        }
         Some("vm") => {
             let cmd: Vec<String> = args.iter().skip(1).skip_while(|a| *a == "--").cloned().collect();
             if cmd.is_empty() {
                 bail!("usage: cargo xtask vm -- CMD");
             }
             let guest = vm::prepare(&root())?;
-            let code = guest.run(&cmd.join(" "), 1, 1800)?;
+            let code = guest.run(&cmd.join(" "), 1800)?;
             std::process::exit(code);
         }
         other => {
-            eprintln!("usage: cargo xtask test | demo | vcan [FILTER] | vm -- CMD | console | console-live | ui-vendor");
+            eprintln!("usage: cargo xtask test | demo | vcan [FILTER] | vm -- CMD | console | console-live | ui-vendor | tools");
             if let Some(o) = other {
                 bail!("unknown task {o:?}");
             }

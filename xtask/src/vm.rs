@@ -20,23 +20,42 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 /// What every bench job does first in the guest: large socket buffers for
-/// candump, no address-space randomisation (so TCG's translated code stays
-/// valid from one process to the next), and a short warm-up run of both
-/// binaries, so the first test does not pay TCG's translation stalls.
+/// candump, no address-space randomisation (one source of run-to-run
+/// difference fewer), and the binaries copied from the 9p share into the
+/// guest's RAM (`$B`, `/tmp/epw-bin`). The last matters on virtual time:
+/// a page of a program first touched mid-run would be read over 9p from
+/// the host, and while the guest waits for the host, idle, its clock jumps
+/// to the next timer, so the wait lasts in guest time what the host took:
+/// a stall that depends on the host's load. No warm-up run: TCG's
+/// translation costs host time only, which the guest does not see.
 pub const GUEST_PREAMBLE: &str = r#"echo 16777216 > /proc/sys/net/core/rmem_max
 echo 16777216 > /proc/sys/net/core/rmem_default
 echo 0 > /proc/sys/kernel/randomize_va_space
-B=$(pwd)/target/release
-mkdir -p /tmp/warm
-taskset -c 1 $B/epw-plant run --interface vcan0 --duration-s 3 --config config/guest/plant.toml --control-socket /tmp/warm/p.sock >/dev/null 2>&1 &
-sleep 0.3
-EPWD_SERVICE__STATUS_SOCKET=/tmp/warm/d.sock taskset -c 0 $B/epwd run --config config/guest/epwd.toml >/dev/null 2>&1 &
-W=$!
-sleep 2
-$B/epw-plant ctl --socket /tmp/warm/p.sock '{"cmd":"joystick","x":0.0,"y":1.0}' >/dev/null 2>&1
-sleep 1
-kill -TERM $W; wait
+B=/tmp/epw-bin
+mkdir -p $B
+cp target/release/epwd target/release/epw-plant $B/
+[ -e target/release/vcan-demo ] && cp target/release/vcan-demo $B/
 "#;
+
+/// The guest runs on virtual time: `-icount shift=N,sleep=off` makes each
+/// emulated instruction last 2^N ns of guest time, and an idle guest jumps
+/// to its next timer, so the guest's clocks follow the instructions it
+/// executes and not the host's: a stall of the host (another process, a
+/// full disk cache, the browser of the live test) is invisible inside.
+/// The guest is then a machine of 2^-N G instructions per second of its own
+/// time. N = 1 (500 M/s): the vcan suite with epwd, the emulator, candump
+/// and the test runner on one vCPU keeps every deadline with room (N = 2,
+/// 250 M/s, is faster in wall time but leaves less CPU per guest second),
+/// and a guest second costs about one host second (measured in
+/// docs/daemon.md, "The guest bench"). The figures the guest shows are
+/// this virtual CPU's, never epwd's real-time performance (that comes from
+/// the host's kernel: `cargo bench -p epw-tests --bench rt_latency`).
+///
+/// One vCPU: with `-icount` QEMU runs every vCPU in one host thread in
+/// turn, and two vCPUs did not reach the init's ready line (measured in
+/// docs/daemon.md). Both processes share it by their SCHED_FIFO priorities
+/// (epwd 80 over the emulator's 70), as on a one-core chair computer.
+pub const ICOUNT_SHIFT: u32 = 1;
 
 /// A prepared guest.
 pub struct Guest {
@@ -101,30 +120,72 @@ pub fn ensure_host_tools() -> Result<()> {
     sh("apt-get install", Command::new("apt-get").args(["install", "-y", "-qq"]).args(&missing).env("DEBIAN_FRONTEND", "noninteractive"))
 }
 
-fn newest_rt_kernel() -> Result<String> {
-    let search = |_: ()| output(Command::new("apt-cache").args(["search", "--names-only", "^linux-image-6\\.1\\.0-[0-9]+-rt-amd64$"]));
-    let mut list = search(())?;
-    if list.trim().is_empty() {
-        sh("apt-get update", Command::new("apt-get").args(["update", "-qq"]))?;
-        list = search(())?;
+/// The version part of a Debian RT kernel image package name
+/// (`linux-image-6.1.0-50-rt-amd64` → `6.1.0-50`,
+/// `linux-image-6.12.48+deb13-rt-amd64` → `6.12.48+deb13`); `None` for the
+/// meta-packages (`linux-image-6.12-rt-amd64`, `linux-image-rt-amd64`), which
+/// carry no kernel.
+pub fn rt_kernel_version(package: &str) -> Option<&str> {
+    let v = package.strip_prefix("linux-image-")?.strip_suffix("-rt-amd64")?;
+    let numbers = v.split(|c: char| !c.is_ascii_digit()).filter(|n| !n.is_empty()).count();
+    let starts_with_digit = v.chars().next().is_some_and(|c| c.is_ascii_digit());
+    (starts_with_digit && numbers >= 3 && !v.contains("unsigned") && !v.contains("dbg")).then_some(v)
+}
+
+/// Orders kernel versions as `sort -V` does: digit runs by value, the rest
+/// by bytes.
+pub fn version_cmp(a: &str, b: &str) -> std::cmp::Ordering {
+    fn chunks(s: &str) -> Vec<(bool, &str)> {
+        let mut out = Vec::new();
+        let mut start = 0;
+        let b = s.as_bytes();
+        for i in 1..=b.len() {
+            if i == b.len() || b[i].is_ascii_digit() != b[start].is_ascii_digit() {
+                out.push((b[start].is_ascii_digit(), &s[start..i]));
+                start = i;
+            }
+        }
+        out
     }
-    let mut names: Vec<(u32, String)> = list
-        .lines()
-        .filter_map(|l| l.split_whitespace().next())
-        .filter_map(|n| {
-            n.strip_prefix("linux-image-6.1.0-")
-                .and_then(|r| r.strip_suffix("-rt-amd64"))
-                .and_then(|v| v.parse().ok())
-                .map(|v| (v, n.to_string()))
-        })
-        .collect();
-    names.sort();
-    names.pop().map(|(_, n)| n).context("no linux-image-6.1.0-*-rt-amd64 package found by apt-cache search")
+    let (ca, cb) = (chunks(a), chunks(b));
+    for (x, y) in ca.iter().zip(&cb) {
+        let o = match (x, y) {
+            ((true, x), (true, y)) => x
+                .trim_start_matches('0')
+                .len()
+                .cmp(&y.trim_start_matches('0').len())
+                .then(x.trim_start_matches('0').cmp(y.trim_start_matches('0'))),
+            ((_, x), (_, y)) => x.cmp(y),
+        };
+        if o.is_ne() {
+            return o;
+        }
+    }
+    ca.len().cmp(&cb.len())
+}
+
+/// The newest PREEMPT_RT kernel image that this host's apt offers (Debian
+/// 12 has `linux-image-6.1.0-N-rt-amd64` and, from its security updates,
+/// `linux-image-6.12.N+deb12-rt-amd64`; Debian 13 has the 6.12 ones).
+fn newest_rt_kernel() -> Result<String> {
+    let search = || output(Command::new("apt-cache").args(["search", "--names-only", "^linux-image-.*-rt-amd64$"]));
+    let mut list = search()?;
+    if list.lines().filter_map(|l| l.split_whitespace().next()).all(|n| rt_kernel_version(n).is_none()) {
+        sh("apt-get update", Command::new("apt-get").args(["update", "-qq"]))?;
+        list = search()?;
+    }
+    let mut names: Vec<&str> =
+        list.lines().filter_map(|l| l.split_whitespace().next()).filter(|n| rt_kernel_version(n).is_some()).collect();
+    names.sort_by(|a, b| version_cmp(rt_kernel_version(a).unwrap(), rt_kernel_version(b).unwrap()));
+    names.pop().map(str::to_string).context(
+        "apt offers no PREEMPT_RT kernel image (linux-image-<version>-rt-amd64): the vcan bench needs Debian's (Debian 12 or 13, amd64, main archive in the apt sources)",
+    )
 }
 
 fn download(debs: &Path) -> Result<()> {
     std::fs::create_dir_all(debs)?;
-    let have_kernel = std::fs::read_dir(debs)?.flatten().any(|e| e.file_name().to_string_lossy().starts_with("linux-image-6.1.0-"));
+    let have_kernel =
+        std::fs::read_dir(debs)?.flatten().any(|e| e.file_name().to_string_lossy().split('_').next().and_then(rt_kernel_version).is_some());
     let mut wanted: Vec<String> = ["busybox-static", "can-utils", "rt-tests"]
         .iter()
         .filter(|p| {
@@ -153,38 +214,84 @@ fn norm(m: &str) -> String {
     m.replace('-', "_")
 }
 
-/// The modules to load, dependencies first.
+/// A module's name from its file (`can-raw.ko`, `can-raw.ko.xz` → `can_raw`).
+fn module_name(file: &str) -> Option<String> {
+    let stem = file.strip_suffix(".ko").or_else(|| file.strip_suffix(".ko.xz")).or_else(|| file.strip_suffix(".ko.zst"))?;
+    Some(norm(stem))
+}
+
+/// The modules to load, dependencies first. Modules built into the kernel
+/// (its `modules.builtin`) are left out; 6.12's Debian kernels build some
+/// of the 6.1 modules in and compress the rest (`.ko.xz`).
 fn module_order(moddir: &Path, wanted: &[&str]) -> Result<Vec<PathBuf>> {
     let mut files = BTreeMap::new();
     for e in walk(moddir)? {
         let name = e.file_name().unwrap_or_default().to_string_lossy().to_string();
-        if let Some(stem) = name.strip_suffix(".ko") {
-            files.insert(norm(stem), e.clone());
+        if let Some(m) = module_name(&name) {
+            files.insert(m, e.clone());
         }
     }
+    let builtin: BTreeSet<String> = std::fs::read_to_string(moddir.join("modules.builtin"))
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| l.rsplit('/').next().and_then(module_name))
+        .collect();
     let mut order = Vec::new();
     let mut done = BTreeSet::new();
-    fn visit(m: &str, files: &BTreeMap<String, PathBuf>, done: &mut BTreeSet<String>, order: &mut Vec<PathBuf>, depth: u32) -> Result<()> {
+    fn visit(
+        m: &str,
+        files: &BTreeMap<String, PathBuf>,
+        builtin: &BTreeSet<String>,
+        done: &mut BTreeSet<String>,
+        order: &mut Vec<PathBuf>,
+        depth: u32,
+    ) -> Result<()> {
         let m = norm(m);
-        if done.contains(&m) {
+        if done.contains(&m) || builtin.contains(&m) {
             return Ok(());
         }
         if depth > 32 {
             bail!("module dependency loop at {m}");
         }
-        let f = files.get(&m).with_context(|| format!("kernel module {m} not found in the package"))?;
+        let f = files.get(&m).with_context(|| format!("kernel module {m} is neither in the package nor built in"))?;
         let deps = output(Command::new("modinfo").args(["-F", "depends"]).arg(f))?;
         for d in deps.trim().split(',').filter(|d| !d.is_empty()) {
-            visit(d, files, done, order, depth + 1)?;
+            visit(d, files, builtin, done, order, depth + 1)?;
         }
         done.insert(m);
         order.push(f.clone());
         Ok(())
     }
     for m in wanted {
-        visit(m, &files, &mut done, &mut order, 0)?;
+        visit(m, &files, &builtin, &mut done, &mut order, 0)?;
     }
     Ok(order)
+}
+
+/// Copies a module into the initramfs as a plain `.ko` (busybox's insmod
+/// reads no compressed modules); returns its new file name.
+fn copy_module(f: &Path, into: &Path) -> Result<String> {
+    let name = f.file_name().unwrap().to_string_lossy().to_string();
+    let (plain, tool) = if let Some(s) = name.strip_suffix(".xz") {
+        (s.to_string(), Some("xz"))
+    } else if let Some(s) = name.strip_suffix(".zst") {
+        (s.to_string(), Some("zstd"))
+    } else {
+        (name.clone(), None)
+    };
+    match tool {
+        None => {
+            std::fs::copy(f, into.join(&plain))?;
+        }
+        Some(tool) => {
+            let out = Command::new(tool).arg("-dc").arg(f).output().with_context(|| format!("{tool} (to unpack {name})"))?;
+            if !out.status.success() {
+                bail!("{tool} -dc {} failed", f.display());
+            }
+            std::fs::write(into.join(&plain), out.stdout)?;
+        }
+    }
+    Ok(plain)
 }
 
 fn walk(dir: &Path) -> Result<Vec<PathBuf>> {
@@ -299,8 +406,7 @@ pub fn prepare(root: &Path) -> Result<Guest> {
     let order = module_order(&x.join(format!("lib/modules/{kver}")), &wanted)?;
     let mut names = String::new();
     for f in &order {
-        let n = f.file_name().unwrap().to_string_lossy().to_string();
-        std::fs::copy(f, tree.join("modules").join(&n))?;
+        let n = copy_module(f, &tree.join("modules"))?;
         names.push_str(&n);
         names.push('\n');
     }
@@ -326,21 +432,34 @@ pub fn prepare(root: &Path) -> Result<Guest> {
 
 impl Guest {
     /// Runs `script` (shell) in the guest, streaming its console to stderr
-    /// and returning its exit status. `smp` vCPUs; the job should pin
-    /// real-time processes to one vCPU when `smp > 1`.
-    pub fn run(&self, script: &str, smp: u32, timeout_s: u64) -> Result<i32> {
-        self.run_capture(script, smp, timeout_s).map(|(c, _)| c)
+    /// and returning its exit status.
+    pub fn run(&self, script: &str, timeout_s: u64) -> Result<i32> {
+        self.run_capture(script, timeout_s).map(|(c, _)| c)
     }
 
     /// As [`Guest::run`], also returning the console's lines.
-    pub fn run_capture(&self, script: &str, smp: u32, timeout_s: u64) -> Result<(i32, Vec<String>)> {
-        self.run_full(script, smp, timeout_s, None)
+    pub fn run_capture(&self, script: &str, timeout_s: u64) -> Result<(i32, Vec<String>)> {
+        self.run_full(script, timeout_s, None)
+    }
+
+    /// The QEMU options of the guest's CPU and clock: one vCPU on virtual
+    /// time (see [`ICOUNT_SHIFT`]), unless `EPW_GUEST_ICOUNT` (`off` or a
+    /// shift) and `EPW_GUEST_SMP` say otherwise, for measurements only.
+    pub fn cpu_args() -> Vec<String> {
+        let smp = std::env::var("EPW_GUEST_SMP").ok().and_then(|s| s.parse::<u32>().ok()).unwrap_or(1);
+        let mut args = vec!["-smp".to_string(), smp.to_string()];
+        match std::env::var("EPW_GUEST_ICOUNT").ok().as_deref() {
+            Some("off") => {}
+            Some(shift) => args.extend(["-icount".to_string(), format!("shift={shift},sleep=off")]),
+            None => args.extend(["-icount".to_string(), format!("shift={ICOUNT_SHIFT},sleep=off")]),
+        }
+        args
     }
 
     /// As [`Guest::run_capture`], with host port `forward` (on 127.0.0.1)
     /// forwarded to the guest's port 8080 through QEMU's user networking;
     /// `restrict=on` leaves the guest no other way out.
-    pub fn run_full(&self, script: &str, smp: u32, timeout_s: u64, forward: Option<u16>) -> Result<(i32, Vec<String>)> {
+    pub fn run_full(&self, script: &str, timeout_s: u64, forward: Option<u16>) -> Result<(i32, Vec<String>)> {
         let job = self.dir.join("job.sh");
         std::fs::write(&job, script)?;
         let append = format!(
@@ -351,7 +470,8 @@ impl Guest {
         let mut child = Command::new("timeout")
             .arg(format!("{timeout_s}"))
             .arg("qemu-system-x86_64")
-            .args(["-accel", "tcg", "-m", "2048", "-smp", &smp.to_string(), "-nographic", "-no-reboot", "-nodefaults", "-serial", "stdio"])
+            .args(["-accel", "tcg", "-m", "2048", "-nographic", "-no-reboot", "-nodefaults", "-serial", "stdio"])
+            .args(Self::cpu_args())
             .arg("-kernel")
             .arg(&self.kernel)
             .arg("-initrd")

@@ -107,6 +107,7 @@ pub fn summarize(s: &Scenario, run: &SimRun) -> ControllerSummary {
     let run_max_ref = rows.iter().flat_map(|r| r.yref_rad_s).fold(0.0f64, |a, v| a.max(v.abs()));
     let band_for = |basis: f64| SETTLE_FRACTION * if basis > 1e-6 { basis } else { run_max_ref.max(1e-6) };
     let bounds = boundaries(s);
+    let full_forward_rad_s = s.shaping.max_forward_m_s / s.params.wheel_radius_m;
 
     let mut transitions = Vec::with_capacity(s.joystick.len());
     for j in &s.joystick {
@@ -117,7 +118,14 @@ pub fn summarize(s: &Scenario, run: &SimRun) -> ControllerSummary {
         }
         let before = if i0 > 0 { rows[i0 - 1].yref_rad_s } else { [0.0; 2] };
         let after = rows[i1 - 1].yref_rad_s;
-        let band = [band_for(before[0].abs().max(after[0].abs())), band_for(before[1].abs().max(after[1].abs()))];
+        // The paper's criterion: 0.2 % of the larger of the speeds before and
+        // after the move, over both wheels, and never less than 0.2 % of
+        // full forward (docs/model.md, "Metrics"): a spin at 0.6 rad/s
+        // stopping would get 1.2 mrad/s, below what the speed estimator
+        // resolves at rest (±1.4 mrad/s measured: the encoder's 12 µrad
+        // count at 1 kHz through its 150 rad/s filter).
+        let basis = before.iter().chain(&after).fold(full_forward_rad_s, |a, v| a.max(v.abs()));
+        let band = [band_for(basis); 2];
         let mut last_out = None;
         let (mut peak, mut sq) = (0.0f64, 0.0);
         for (k, r) in rows[i0..i1].iter().enumerate() {

@@ -72,7 +72,7 @@ impl Decimator {
 
     /// Offers a row.
     pub fn push(&mut self, r: &Row) {
-        let keep = self.seen % self.stride == 0;
+        let keep = self.seen.is_multiple_of(self.stride);
         self.seen += 1;
         if !keep {
             return;

@@ -7,7 +7,12 @@
 //!   recording, and copies the bus log and both traces into OUT;
 //! - `vcan-demo report OUT`: reads them, compares with the lockstep
 //!   simulation of the same scenario, prints the summary table and writes
-//!   `summary.json` and the figures into OUT.
+//!   `summary.json` and the figures into OUT;
+//! - `vcan-demo compare A B`: how far two recorded runs differ (the guest
+//!   bench's determinism figure): the emulator's rows period by period on
+//!   the scenario's clock, and epwd's trace aligned to it. A and B are run
+//!   folders (`out/demo`, or `target/vcan-runs/epw-run-paper` after the vcan
+//!   tests).
 
 use epw_tests::procs::{RunOptions, VcanRun, root};
 use epw_tests::wire;
@@ -116,13 +121,73 @@ fn report(out: &Path) {
     println!("(in the figures, \"clf-observer\" is the run over vcan; open-loop and clf are the lockstep simulation)");
 }
 
+/// A run folder's candump log (`candump.log` from `run`, `bus.log` from the
+/// vcan tests).
+fn bus_log(dir: &Path) -> PathBuf {
+    let demo = dir.join("candump.log");
+    if demo.exists() { demo } else { dir.join("bus.log") }
+}
+
+fn compare(a: &Path, b: &Path) {
+    let load = |d: &Path| {
+        let log = wire::read_log(&bus_log(d));
+        let (t_daemon, t_plant) = wire::origins(&log);
+        let plant = wire::read_plant_trace(&d.join("plant.csv"));
+        let daemon = wire::daemon_rows(&wire::read_daemon_trace(&d.join("epwd.csv")), t_daemon - t_plant);
+        (plant, daemon, t_plant - t_daemon)
+    };
+    let (pa, da, lead_a) = load(a);
+    let (pb, db, lead_b) = load(b);
+    let max = |it: &mut dyn Iterator<Item = f64>| it.fold(0.0f64, f64::max);
+    let n = pa.len().min(pb.len());
+    let identical = pa[..n].iter().zip(&pb[..n]).all(|(x, y)| x == y) && pa.len() == pb.len();
+    println!(
+        "emulator rows: {} and {} rows, {n} compared period by period{}",
+        pa.len(),
+        pb.len(),
+        if identical { ", identical" } else { "" }
+    );
+    let pairs = || pa[..n].iter().zip(&pb[..n]);
+    println!(
+        "  true wheel speed |Δω| max {:.3e} rad/s; applied voltage |ΔV| max {:.3e} V; current |Δi| max {:.3e} A; position |Δxy| max {:.3e} m",
+        max(&mut pairs().map(|(x, y)| (x.omega_rad_s[0] - y.omega_rad_s[0]).abs().max((x.omega_rad_s[1] - y.omega_rad_s[1]).abs()))),
+        max(&mut pairs().map(|(x, y)| (x.voltage_v[0] - y.voltage_v[0]).abs().max((x.voltage_v[1] - y.voltage_v[1]).abs()))),
+        max(&mut pairs().map(|(x, y)| (x.current_a[0] - y.current_a[0]).abs().max((x.current_a[1] - y.current_a[1]).abs()))),
+        max(&mut pairs().map(|(x, y)| (x.pos_m[0] - y.pos_m[0]).hypot(x.pos_m[1] - y.pos_m[1]))),
+    );
+    // epwd's cycles, on the scenario's clock: each of A's cycles against B's
+    // nearest one in time (their phases against the emulator's periods may
+    // differ by less than a period).
+    let mut j = 0;
+    let (mut dw, mut dv, mut dt) = (0.0f64, 0.0f64, 0.0f64);
+    let mut count = 0;
+    for x in da.iter().filter(|r| (0.0..=40.0).contains(&r.t_s)) {
+        while j + 1 < db.len() && (db[j + 1].t_s - x.t_s).abs() <= (db[j].t_s - x.t_s).abs() {
+            j += 1;
+        }
+        let y = &db[j];
+        dt = dt.max((x.t_s - y.t_s).abs());
+        dw = dw.max((x.omega_rad_s[0] - y.omega_rad_s[0]).abs()).max((x.omega_rad_s[1] - y.omega_rad_s[1]).abs());
+        dv = dv.max((x.voltage_v[0] - y.voltage_v[0]).abs()).max((x.voltage_v[1] - y.voltage_v[1]).abs());
+        count += 1;
+    }
+    println!(
+        "epwd traces: {count} cycles compared; epwd started {:.6} s and {:.6} s before the emulator; cycle times differ by up to {:.1} µs",
+        lead_a,
+        lead_b,
+        dt * 1e6
+    );
+    println!("  speed estimate |Δω| max {dw:.3e} rad/s; commanded voltage |ΔV| max {dv:.3e} V");
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     match (args.get(1).map(String::as_str), args.get(2)) {
         (Some("run"), Some(out)) => run(Path::new(out)),
         (Some("report"), Some(out)) => report(Path::new(out)),
+        (Some("compare"), Some(a)) if args.len() == 4 => compare(Path::new(a), Path::new(&args[3])),
         _ => {
-            eprintln!("usage: vcan-demo run OUT | report OUT");
+            eprintln!("usage: vcan-demo run OUT | report OUT | compare RUN_A RUN_B");
             std::process::exit(2);
         }
     }
