@@ -3,7 +3,8 @@
 //! -accel tcg`, in which the vcan tests, `epwd`, `epw-plant` and `candump`
 //! run against a real kernel CAN stack where the host has none.
 //!
-//! - packages (`linux-image-6.1.0-*-rt-amd64`, the newest; `busybox-static`,
+//! - packages (the newest `linux-image-*-rt-amd64` that apt offers: 6.12 in
+//!   Debian 13 and Debian 12's security updates, else 6.1; `busybox-static`,
 //!   `can-utils`, `rt-tests`) are fetched with `apt-get download` into
 //!   `target/vm/debs` and unpacked with `dpkg -x`;
 //! - the initramfs holds busybox, can-utils, cyclictest, the host's glibc
@@ -11,7 +12,8 @@
 //!   `modinfo -F depends` gives) and an `/init` that mounts the checkout over
 //!   9p at the same absolute path, makes `vcan0`, runs the job and prints
 //!   `EPW-GUEST-EXIT=<status>`;
-//! - a job is a shell script in `target/vm/`; its exit status is the guest's.
+//! - a job is a shell script in `target/vm/`; its exit status is the guest's;
+//! - the guest runs on virtual time, one vCPU ([`ICOUNT_SHIFT`]).
 
 use anyhow::{Context, Result, bail};
 use std::collections::{BTreeMap, BTreeSet};
@@ -510,5 +512,31 @@ impl Guest {
             Some(c) => Ok((c, lines)),
             None => bail!("the guest ended without an exit status ({st}); its console is above"),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rt_kernel_packages_are_recognised_and_ordered() {
+        assert_eq!(rt_kernel_version("linux-image-6.1.0-50-rt-amd64"), Some("6.1.0-50"));
+        assert_eq!(rt_kernel_version("linux-image-6.12.48+deb13-rt-amd64"), Some("6.12.48+deb13"));
+        assert_eq!(rt_kernel_version("linux-image-6.12-rt-amd64"), None, "a meta-package");
+        assert_eq!(rt_kernel_version("linux-image-rt-amd64"), None);
+        assert_eq!(rt_kernel_version("linux-image-6.1.0-50-rt-amd64-unsigned"), None);
+        assert_eq!(rt_kernel_version("linux-image-6.1.0-50-amd64"), None);
+        let mut v = vec!["6.12.9+deb13", "6.1.0-50", "6.12.117+deb12", "6.1.0-9", "6.12.118+deb12"];
+        v.sort_by(|a, b| version_cmp(a, b));
+        assert_eq!(v, ["6.1.0-9", "6.1.0-50", "6.12.9+deb13", "6.12.117+deb12", "6.12.118+deb12"]);
+    }
+
+    #[test]
+    fn module_names_from_files() {
+        assert_eq!(module_name("can-raw.ko").as_deref(), Some("can_raw"));
+        assert_eq!(module_name("vcan.ko.xz").as_deref(), Some("vcan"));
+        assert_eq!(module_name("9pnet_virtio.ko.zst").as_deref(), Some("9pnet_virtio"));
+        assert_eq!(module_name("modules.dep"), None);
     }
 }
