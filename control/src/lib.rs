@@ -69,7 +69,15 @@ impl ControlOutput {
     pub const REJECTED: ControlOutput =
         ControlOutput { voltage_v: [0.0; 2], unsaturated_v: [0.0; 2], saturated: [false; 2], load_nm: [0.0; 2], valid: false };
 
+    /// Clips the law's voltage at the battery. A non-finite voltage (a law
+    /// whose state overflowed) is no command: the output is then
+    /// [`ControlOutput::REJECTED`], which the scan cycle sends as zero volts
+    /// with Enable off and the supervisor faults as Internal. (It was sent
+    /// with `valid: true`: `NaN.clamp(..)` is NaN.)
     fn saturate(unsaturated_v: [f64; 2], battery_v: f64, load_nm: [f64; 2]) -> ControlOutput {
+        if !unsaturated_v.iter().chain(&load_nm).all(|v| v.is_finite()) || !battery_v.is_finite() {
+            return ControlOutput { unsaturated_v, ..ControlOutput::REJECTED };
+        }
         let mut out = ControlOutput { unsaturated_v, load_nm, valid: true, ..ControlOutput::default() };
         for w in 0..2 {
             out.voltage_v[w] = unsaturated_v[w].clamp(-battery_v, battery_v);
@@ -159,4 +167,22 @@ pub(crate) fn input_is_finite(input: &ControlInput, dt_s: f64) -> bool {
         && m.omega_rad_s.iter().chain(&m.current_a).chain(&r.omega_rad_s).chain(&r.domega_rad_s2).all(|v| v.is_finite())
         && m.pitch_rad.is_finite()
         && m.roll_rad.is_finite()
+}
+
+#[cfg(test)]
+mod saturate_tests {
+    use super::ControlOutput;
+
+    #[test]
+    fn a_non_finite_voltage_is_no_command() {
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let out = ControlOutput::saturate([bad, 3.0], 24.0, [0.0; 2]);
+            assert!(!out.valid, "{bad}: {out:?}");
+            assert_eq!(out.voltage_v, [0.0; 2]);
+            let out = ControlOutput::saturate([3.0, 3.0], 24.0, [0.0, bad]);
+            assert!(!out.valid, "a non-finite load estimate: {out:?}");
+        }
+        let out = ControlOutput::saturate([30.0, -3.0], 24.0, [0.0; 2]);
+        assert!(out.valid && out.voltage_v == [24.0, -3.0] && out.saturated == [true, false], "{out:?}");
+    }
 }

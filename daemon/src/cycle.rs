@@ -333,7 +333,11 @@ pub struct InputImage {
     pub joystick: Option<(Joystick, f64)>,
     /// The inclinometer and when it arrived.
     pub inclinometer: Option<(Inclinometer, f64)>,
-    /// An EmergencyStop arrived this cycle.
+    /// When the newest EmergencyStop that passed its CRC arrived (its
+    /// fields, in range or not, do not matter: every such frame is a stop).
+    pub emergency_stop_s: Option<f64>,
+    /// An EmergencyStop stands: one arrived within
+    /// `[supervisor] emergency_stop_hold_ms` (set each cycle).
     pub emergency_stop: bool,
     /// The bus controller is bus-off (from error frames; cleared on restart).
     pub bus_off: bool,
@@ -532,7 +536,6 @@ impl ScanCycle {
     /// sample into its speed estimator. Returns the rejected count.
     fn drain(&mut self, bus: &mut impl Bus, now_s: f64) -> u32 {
         let mut rejected = 0u32;
-        self.image.emergency_stop = false;
         for n in 0..=self.cfg.max_frames_per_cycle {
             if n == self.cfg.max_frames_per_cycle {
                 self.counters.drain_limit_hits += 1;
@@ -603,10 +606,17 @@ impl ScanCycle {
                     Ok(m) => {
                         // A stop request is honoured even out of sequence.
                         let _ = self.counter_ok(CHK_ESTOP, m.counter, &mut rejected);
-                        self.image.emergency_stop = true;
+                        self.image.emergency_stop_s = Some(now_s);
                         self.counters.valid_emergency_stop += 1;
                     }
-                    Err(e) => self.count_decode_error(e, &mut rejected),
+                    Err(e) => {
+                        // Its CRC passed (the codec checks length and CRC
+                        // first), only a field is out of range: still a stop.
+                        if matches!(e, DecodeError::OutOfRange { .. }) {
+                            self.image.emergency_stop_s = Some(now_s);
+                        }
+                        self.count_decode_error(e, &mut rejected)
+                    }
                 },
                 _ => self.counters.ignored += 1,
             }
@@ -649,6 +659,8 @@ impl ScanCycle {
         self.last_now_s = Some(now_s);
         self.counters.cycles += 1;
         let rejected = self.drain(bus, now_s);
+        let hold_s = self.supervisor.config().emergency_stop_hold_ms * 1e-3;
+        self.image.emergency_stop = self.image.emergency_stop_s.is_some_and(|t| now_s - t <= hold_s);
 
         // Measurement.
         let age = |t: Option<f64>| t.map(|t| (now_s - t).max(0.0));
@@ -694,7 +706,8 @@ impl ScanCycle {
             let mut worst = 0.0f64;
             for w in 0..2 {
                 let r = self.last_voltage_v[w] - p.ra_ohm * m.current_a[w] - p.k_nm_per_a * m.omega_rad_s[w];
-                worst = if r.abs() > worst.abs() { r } else { worst };
+                // A NaN residual is the worst, not ignored.
+                worst = if r.is_nan() || r.abs() > worst.abs() { r } else { worst };
             }
             self.residual_v += alpha * (worst - self.residual_v);
         } else {
@@ -738,8 +751,12 @@ impl ScanCycle {
         let (voltage_v, enable) = match action {
             Action::Drive | Action::Hold | Action::Stop => {
                 let out = self.controller.step(&ControlInput { reference, measurement: m }, dt);
-                self.last_controller_invalid = !out.valid;
-                if out.valid {
+                // The last guard before the bridges: only a finite command
+                // within the battery goes out with Enable.
+                let battery_v = self.params.battery_v;
+                let sendable = out.valid && out.voltage_v.iter().all(|v| v.is_finite() && v.abs() <= battery_v);
+                self.last_controller_invalid = !sendable;
+                if sendable {
                     (out.voltage_v, true)
                 } else {
                     self.counters.controller_invalid += 1;

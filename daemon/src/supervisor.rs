@@ -51,6 +51,10 @@ pub struct SupervisorConfig {
     /// fraction is implausible (a drive configured for another rate makes
     /// every speed wrong by that factor).
     pub feedback_rate_tolerance: f64,
+    /// An EmergencyStop stands while one was received within this time, ms:
+    /// its sender repeats it every 20 ms while it is held, so resets are
+    /// refused until it has been silent for this long.
+    pub emergency_stop_hold_ms: f64,
 }
 
 impl Default for SupervisorConfig {
@@ -70,6 +74,7 @@ impl Default for SupervisorConfig {
             implausible_v: 6.0,
             implausible_filter_ms: 50.0,
             feedback_rate_tolerance: 0.2,
+            emergency_stop_hold_ms: 100.0,
         }
     }
 }
@@ -77,7 +82,7 @@ impl Default for SupervisorConfig {
 impl SupervisorConfig {
     /// Checks every field; returns the key and why.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        let checks: [(&'static str, f64, f64, f64); 13] = [
+        let checks: [(&'static str, f64, f64, f64); 14] = [
             ("feedback_timeout_ms", self.feedback_timeout_ms, 0.5, 1000.0),
             ("joystick_timeout_ms", self.joystick_timeout_ms, 10.0, 5000.0),
             ("inclinometer_timeout_ms", self.inclinometer_timeout_ms, 10.0, 5000.0),
@@ -91,6 +96,9 @@ impl SupervisorConfig {
             ("implausible_v", self.implausible_v, 0.1, 100.0),
             ("implausible_filter_ms", self.implausible_filter_ms, 0.1, 10_000.0),
             ("feedback_rate_tolerance", self.feedback_rate_tolerance, 0.01, 1.0),
+            // Above the protocol's 20 ms repeat, so a held stop is never
+            // seen as released between two of its frames.
+            ("emergency_stop_hold_ms", self.emergency_stop_hold_ms, 40.0, 10_000.0),
         ];
         for (k, v, lo, hi) in checks {
             if !(v.is_finite() && v >= lo && v <= hi) {
@@ -126,7 +134,8 @@ pub struct SupervisorInput {
     pub max_abs_speed_rad_s: f64,
     /// Rejected frames this cycle (CRC, counter, length, range).
     pub rejected_frames: u32,
-    /// A valid EmergencyStop arrived this cycle.
+    /// An EmergencyStop stands: one that passed its CRC arrived within
+    /// `emergency_stop_hold_ms`.
     pub emergency_stop: bool,
     /// The CAN controller is bus-off.
     pub bus_off: bool,
@@ -294,7 +303,10 @@ impl Supervisor {
         if i.overrun_streak >= c.overrun_streak {
             return Some(FaultCode::Overruns);
         }
-        if i.residual_v.abs() > c.implausible_v || i.feedback_rate_error > c.feedback_rate_tolerance {
+        // A NaN residual or rate error faults too (a NaN compares false with
+        // everything: `> limit` alone let it through).
+        let beyond = |v: f64, limit: f64| v.is_nan() || v > limit;
+        if beyond(i.residual_v.abs(), c.implausible_v) || beyond(i.feedback_rate_error, c.feedback_rate_tolerance) {
             return Some(FaultCode::Implausible);
         }
         if i.controller_invalid {
@@ -343,6 +355,13 @@ impl Supervisor {
         let joystick_lost = i.joystick_age_s.is_none_or(|a| a * 1e3 > c.joystick_timeout_ms);
         let tilt_lost = i.inclinometer_age_s.is_none_or(|a| a * 1e3 > c.inclinometer_timeout_ms);
         let action = match self.state {
+            // A standing EmergencyStop latches from every state: in Init and
+            // WaitNeutral too, where the chair is already disabled (they
+            // ignored it, so a stop pressed while waiting was forgotten).
+            S::Init | S::WaitNeutral if i.emergency_stop => {
+                self.go(S::Fault, FaultCode::EmergencyStop, &mut tr);
+                Action::Disable
+            }
             S::Init => {
                 if i.feedback_age_s.iter().all(|a| a.is_some_and(|a| a * 1e3 <= c.feedback_timeout_ms)) {
                     self.fault = FaultCode::None;
@@ -572,7 +591,9 @@ mod tests {
     #[test]
     fn other_faults() {
         type Case = (fn(&mut SupervisorInput), FaultCode);
-        let cases: [Case; 7] = [
+        let cases: [Case; 9] = [
+            (|i| i.residual_v = f64::NAN, FaultCode::Implausible),
+            (|i| i.feedback_rate_error = f64::NAN, FaultCode::Implausible),
             (|i| i.drive_fault = Some(FaultCode::UnderVoltage), FaultCode::UnderVoltage),
             (|i| i.bus_off = true, FaultCode::BusOff),
             (|i| i.error_passive = true, FaultCode::ErrorPassive),

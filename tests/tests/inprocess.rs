@@ -177,6 +177,99 @@ fn emergency_stop_stops_and_latches_until_reset_at_neutral() {
     assert_eq!(ls2.cycle.supervisor().state(), SupervisorState::Ready);
 }
 
+/// The chair at rest, Ready, stick centred, on flat ground.
+fn ready_at_rest() -> Lockstep {
+    let mut ls = Lockstep::new(&flat(30.0, ""), cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    let v = until(&mut ls, 3000, |s| s.daemon.state == SupervisorState::Ready);
+    assert_eq!(v.last().unwrap().daemon.state, SupervisorState::Ready);
+    ls
+}
+
+/// Issue 13, item 3 (reproduced over vcan: 183 VoltageCommand frames with
+/// Enable in 18 windows during a held stop): an EmergencyStop held for 8 s
+/// while `epwd reset` is pressed every 150 ms with the stick centred. The
+/// stop stands while its frames keep coming (every 20 ms); no reset may
+/// clear it, in any state.
+#[test]
+fn a_held_emergency_stop_cannot_be_reset() {
+    let mut ls = ready_at_rest();
+    ls.plant.apply(epw_plant::Command::Fault { fault: epw_plant::FaultKind::EmergencyStop, duration_s: 8.0 }).unwrap();
+    let (mut enabled, mut left_fault, mut resets, mut stopping_cycles) = (0, 0, 0, 0);
+    let mut seen_fault = false;
+    for k in 0..8000 {
+        ls.timing.reset_request = k % 150 == 149;
+        resets += ls.timing.reset_request as u32;
+        let s = ls.step();
+        seen_fault |= s.daemon.state == SupervisorState::Fault;
+        if !seen_fault {
+            // The controlled stop from rest: holding torque until at rest.
+            stopping_cycles += 1;
+            continue;
+        }
+        enabled += s.daemon.enable as u32;
+        if s.daemon.state != SupervisorState::Fault {
+            left_fault += 1;
+        }
+    }
+    ls.timing.reset_request = false;
+    assert!(seen_fault && resets >= 50);
+    assert!(stopping_cycles <= 3, "at rest, the stop latches within a few cycles ({stopping_cycles})");
+    assert_eq!(ls.cycle.supervisor().fault(), FaultCode::EmergencyStop);
+    assert_eq!((left_fault, enabled), (0, 0), "cycles out of Fault, cycles with Enable, during the held stop ({resets} resets)");
+    // Released (no frame for the hold time), a reset at neutral clears it.
+    ls.run(200);
+    ls.timing.reset_request = true;
+    ls.run(1);
+    ls.timing.reset_request = false;
+    let v = until(&mut ls, 500, |s| s.daemon.state == SupervisorState::Ready);
+    assert_eq!(v.last().unwrap().daemon.state, SupervisorState::Ready, "reset after release");
+}
+
+/// A stop pressed while epwd waits (Init or WaitNeutral) latches too: it
+/// used to be forgotten there.
+#[test]
+fn an_emergency_stop_while_waiting_for_neutral_latches() {
+    let s = flat(30.0, "");
+    let mut ls = Lockstep::new(&s, cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    ls.plant.apply(epw_plant::Command::Joystick { x: 0.0, y: 1.0 }).unwrap();
+    let v = until(&mut ls, 3000, |s| s.daemon.state == SupervisorState::WaitNeutral);
+    assert_eq!(v.last().unwrap().daemon.state, SupervisorState::WaitNeutral);
+    ls.plant.apply(epw_plant::Command::Fault { fault: epw_plant::FaultKind::EmergencyStop, duration_s: 0.05 }).unwrap();
+    ls.run(30);
+    assert_eq!((ls.cycle.supervisor().state(), ls.cycle.supervisor().fault()), (SupervisorState::Fault, FaultCode::EmergencyStop));
+    // Centring the stick alone does not drive off.
+    ls.plant.apply(epw_plant::Command::Joystick { x: 0.0, y: 0.0 }).unwrap();
+    let v = ls.run(500);
+    assert!(v.iter().all(|s| !s.daemon.enable && s.daemon.state == SupervisorState::Fault));
+}
+
+/// Every EmergencyStop that passes its CRC is a stop, whatever its fields:
+/// an unknown reason code or source used to be refused as out of range.
+#[test]
+fn an_emergency_stop_with_fields_out_of_range_is_honoured() {
+    use can_bus::Received;
+    let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    driving(&mut ls);
+    let def = &can_proto::defs::EMERGENCY_STOP;
+    let mut f = can_proto::EmergencyStop { counter: 0, source: 4, reason: can_proto::StopReason::Tilt }.encode();
+    f.data[3] = 0xEE; // no such reason
+    f.data[2] = 0xFF; // no such node
+    can_proto::e2e::protect(def, &mut f.data, 1);
+    assert!(matches!(can_proto::EmergencyStop::decode(&f), Err(can_proto::DecodeError::OutOfRange { .. })));
+    ls.hub.broadcast(usize::MAX, Received::Frame(f));
+    let v = until(&mut ls, 5, |s| s.daemon.state == SupervisorState::Stopping);
+    assert_eq!((v.last().unwrap().daemon.state, v.last().unwrap().daemon.fault), (SupervisorState::Stopping, FaultCode::EmergencyStop));
+    assert_eq!(ls.cycle.counters().out_of_range, 1, "counted as out of range all the same");
+    // A frame whose CRC fails is not a stop.
+    let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    driving(&mut ls);
+    let mut bad = can_proto::EmergencyStop { counter: 0, source: 4, reason: can_proto::StopReason::Tilt }.encode();
+    bad.data[0] ^= 0x5A;
+    ls.hub.broadcast(usize::MAX, Received::Frame(bad));
+    let v = ls.run(50);
+    assert!(v.iter().all(|s| s.daemon.state == SupervisorState::Driving));
+}
+
 #[test]
 fn shutdown_is_a_controlled_stop_ending_in_the_zero_command() {
     let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
@@ -253,7 +346,12 @@ fn garbage_frames_are_counted_and_change_nothing() {
                 *b = 0;
             }
             let mut f = can_proto::Frame { id, len, data };
-            if consumed.contains(&id) && can_proto::Message::decode(&f).is_ok() {
+            // Whatever passes its CRC on a consumed identifier is corrupted:
+            // an EmergencyStop that passes its CRC is a stop even with its
+            // fields out of range.
+            let crc_passes =
+                can_proto::defs::by_id(id).is_some_and(|d| d.dlc == len && can_proto::e2e::check(d, &f.data[..len as usize]).is_ok());
+            if consumed.contains(&id) && (crc_passes || can_proto::Message::decode(&f).is_ok()) {
                 f.data[0] ^= 0xFF;
             }
             dirty.hub.broadcast(usize::MAX, Received::Frame(f));

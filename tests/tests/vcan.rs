@@ -330,6 +330,51 @@ fn emergency_stop_from_another_node_latches_until_reset_at_neutral() {
     run.stop();
 }
 
+/// Issue 13, item 3, the procedure that reproduced it: an EmergencyStop
+/// held for 8 s while epwd is Ready at standstill, `epwd reset` every
+/// 150 ms with the stick centred. While the stop stands (its frames every
+/// 20 ms), not one VoltageCommand with Enable and not one DaemonStatus out
+/// of Fault may appear on the wire.
+#[test]
+fn a_held_emergency_stop_survives_repeated_resets() {
+    let mut run = VcanRun::start("estop-held", RunOptions::default());
+    run.plant_ctl(r#"{"cmd":"joystick","x":0.0,"y":0.0}"#);
+    run.wait_state("Ready", Duration::from_secs(10));
+    run.plant_ctl(r#"{"cmd":"fault","fault":{"kind":"emergency_stop"},"duration_s":8.0}"#);
+    run.wait_state("Fault", Duration::from_secs(5));
+    let t0 = std::time::Instant::now();
+    let mut resets = 0;
+    while t0.elapsed() < Duration::from_secs(6) {
+        epwd::service::query(&run.daemon_socket, "reset").expect("epwd reset");
+        resets += 1;
+        std::thread::sleep(Duration::from_millis(150));
+    }
+    let log = wire::read_log(&run.stop());
+    let stops: Vec<f64> = log.iter().filter(|l| l.frame.id == 0x010).map(|l| l.t_s).collect();
+    let first_fault = log
+        .iter()
+        .find_map(|l| match Message::decode(&l.frame) {
+            Ok(Message::DaemonStatus(d)) if d.state == can_proto::SupervisorState::Fault => Some(l.t_s),
+            _ => None,
+        })
+        .expect("DaemonStatus in Fault");
+    let last_stop = *stops.last().expect("EmergencyStop frames");
+    let held = |t: f64| t > first_fault && t <= last_stop;
+    let enabled = voltage_commands(&log).iter().filter(|(t, v)| held(*t) && v.enable).count();
+    let not_fault = log
+        .iter()
+        .filter(|l| held(l.t_s))
+        .filter(|l| matches!(Message::decode(&l.frame), Ok(Message::DaemonStatus(d)) if d.state != can_proto::SupervisorState::Fault))
+        .count();
+    eprintln!(
+        "held stop: {} EmergencyStop frames over {:.2} s, {resets} resets: {enabled} VoltageCommand with Enable, {not_fault} DaemonStatus out of Fault",
+        stops.len(),
+        last_stop - stops[0]
+    );
+    assert!(resets >= 30 && stops.len() >= 200, "{resets} resets, {} stop frames", stops.len());
+    assert_eq!((enabled, not_fault), (0, 0));
+}
+
 #[test]
 fn timing_report_beside_cyclictest() {
     let secs: u64 = std::env::var("EPW_TIMING_S").ok().and_then(|s| s.parse().ok()).unwrap_or(60);

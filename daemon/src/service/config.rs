@@ -119,10 +119,13 @@ impl DaemonConfig {
             }
             b = b.add_source(config::File::from(f).format(config::FileFormat::Toml));
         }
-        let mut env_src = config::Environment::with_prefix("EPWD").prefix_separator("_").separator("__").try_parsing(true);
-        if let Some(e) = env {
-            env_src = env_src.source(Some(e.into_iter().collect()));
-        }
+        let env: std::collections::HashMap<String, String> = env.unwrap_or_else(|| std::env::vars().collect());
+        let overrides = config_overrides(env).map_err(|(key, reason)| ConfigError { source_name: "environment".into(), key, reason })?;
+        let env_src = config::Environment::with_prefix("EPWD")
+            .prefix_separator("_")
+            .separator("__")
+            .try_parsing(true)
+            .source(Some(overrides.into_iter().collect()));
         b = b.add_source(env_src);
         let built = b.build().map_err(|e| ConfigError { source_name: name.clone(), key: String::new(), reason: e.to_string() })?;
         let cfg: DaemonConfig = built.try_deserialize().map_err(|e| {
@@ -133,6 +136,36 @@ impl DaemonConfig {
         cfg.validate().map_err(|(key, reason)| ConfigError { source_name: name, key, reason })?;
         Ok(cfg)
     }
+}
+
+/// `EPWD_` variables that are not configuration keys: the log filter.
+pub const NON_CONFIG_ENV: [&str; 1] = ["EPWD_LOG"];
+
+/// The configuration overrides among the environment's `EPWD_` variables:
+/// `EPWD_<SECTION>__<KEY>`. `EPWD_LOG` (the log filter) is not one; any
+/// other `EPWD_` variable without the `__` is refused with its name, so a
+/// misspelt override (`EPWD_CAN_INTERFACE`) is not ignored silently.
+pub fn config_overrides(
+    env: impl IntoIterator<Item = (String, String)>,
+) -> Result<std::collections::HashMap<String, String>, (String, String)> {
+    let mut out = std::collections::HashMap::new();
+    for (k, v) in env {
+        let Some(rest) = k.strip_prefix("EPWD_") else { continue };
+        if NON_CONFIG_ENV.contains(&k.as_str()) {
+            continue;
+        }
+        if !rest.contains("__") {
+            return Err((
+                k.clone(),
+                format!(
+                    "not a configuration key: overrides are EPWD_<SECTION>__<KEY> (for example EPWD_CAN__INTERFACE), and {} is the only other EPWD_ variable",
+                    NON_CONFIG_ENV.join(", ")
+                ),
+            ));
+        }
+        out.insert(k, v);
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -177,5 +210,22 @@ mod tests {
         assert!(e.to_string().contains("no such file"));
         let env = HashMap::from([("EPWD_BOGUS__X".to_string(), "1".to_string())]);
         assert!(DaemonConfig::load_with_env(None, Some(env)).unwrap_err().to_string().contains("bogus"));
+    }
+
+    #[test]
+    fn the_log_filter_variable_is_not_a_config_key() {
+        // Issue 13 item 2: EPWD_LOG=debug made `epwd check-config` exit 2
+        // (`unknown field log`).
+        let env = HashMap::from([("EPWD_LOG".to_string(), "debug".to_string()), ("EPWD_CAN__INTERFACE".to_string(), "vcan1".to_string())]);
+        let c = DaemonConfig::load_with_env(None, Some(env)).unwrap();
+        assert_eq!(c.can.interface, "vcan1");
+        // A misspelt override is refused by name, not ignored.
+        let env = HashMap::from([("EPWD_CAN_INTERFACE".to_string(), "vcan1".to_string())]);
+        let e = DaemonConfig::load_with_env(None, Some(env)).unwrap_err();
+        assert_eq!(e.key, "EPWD_CAN_INTERFACE", "{e}");
+        assert!(e.reason.contains("EPWD_<SECTION>__<KEY>"), "{e}");
+        // Other programs' variables are none of ours.
+        let env = HashMap::from([("PATH".to_string(), "/bin".to_string()), ("EPWDX".to_string(), "1".to_string())]);
+        assert!(DaemonConfig::load_with_env(None, Some(env)).is_ok());
     }
 }
