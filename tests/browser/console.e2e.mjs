@@ -47,17 +47,25 @@ const mean = (page, col, s) =>
   }, [col, s]);
 
 // Plot redraws per second. Simulated, per second of this host's clock (the
-// server paces the simulation on it). Live, per second of the guest's clock
-// (the emulator's time in the rows): the guest runs on virtual time, faster
-// or slower than this host's, so a rate over wall time would measure the
-// host's load, not the console.
+// server paces the simulation on it). Live, the guest runs on virtual time,
+// faster or slower than this host: a window passes when the page redrew at
+// least 10 times a second on either clock. Per second of the guest's clock
+// (the emulator's time in the rows) when the guest is the slower one: the
+// server sends 20 messages a guest second; per second of this host's clock
+// when the guest runs ahead of what a browser draws (it coalesces the rows
+// into its frames, 60 a second at most). On a chair, where both clocks are
+// one, that is at least 10 redraws a second either way. Returns
+// [rate judged, per guest s, per host s].
 const updatesAndT = (page) => page.evaluate(() => { const t = window.epw.cols.t; return [window.epw.updates, t.length ? t[t.length - 1] : 0]; });
 async function updateRate(page, ms) {
   const [a, ta] = await updatesAndT(page);
+  const w0 = Date.now();
   await sleep(ms);
   const [b, tb] = await updatesAndT(page);
-  if (live) return tb > ta ? (b - a) / (tb - ta) : 0;
-  return ((b - a) * 1000) / ms;
+  const perHost = ((b - a) * 1000) / (Date.now() - w0);
+  if (!live) return [perHost, null, perHost];
+  const perGuest = tb > ta ? (b - a) / (tb - ta) : 0;
+  return [Math.max(perGuest, perHost), perGuest, perHost];
 }
 
 async function badInputs(page) {
@@ -214,16 +222,20 @@ async function main() {
   const shot = path.join(outDir, live ? "console-live-mid-run.png" : "console-mid-run.png");
   await page.screenshot({ path: shot, fullPage: true });
   findings.screenshot = shot;
-  findings.plot_updates_per_s = await updateRate(page, 3000);
-  assert.ok(findings.plot_updates_per_s >= 10, `plots must update at least 10 times a second (got ${findings.plot_updates_per_s})`);
-  log("plots update", findings.plot_updates_per_s, "/s");
+  const first = await updateRate(page, 3000);
+  findings.plot_updates_per_s = first[0];
+  assert.ok(first[0] >= 10, `plots must update at least 10 times a second (got ${JSON.stringify(first)})`);
+  log("plots update", JSON.stringify(first), "/s (judged, per guest s, per host s)");
 
   // Keep watching through the run (live: all of it; a simulation: to 90 %
   // of its length, then Stop before it ends by itself).
-  const rates = [findings.plot_updates_per_s];
+  const windows = [first];
   const watchTo = t0 + (live ? 1.0 : 0.9) * runSeconds;
-  while ((await last(page, "t")) < watchTo) rates.push(await updateRate(page, 2000));
+  while ((await last(page, "t")) < watchTo) windows.push(await updateRate(page, 2000));
+  const rates = windows.map((w) => w[0]);
   findings.update_rates = rates;
+  if (live) findings.update_rates_per_guest_s = windows.map((w) => w[1]);
+  findings.update_rates_per_host_s = windows.map((w) => w[2]);
   findings.watched_run_s = (await last(page, "t")) - t0;
   assert.ok(Math.min(...rates) >= 10, `plots must keep updating at ≥ 10/s through the run (${rates})`);
   findings.last_status = await page.evaluate(() => window.epw.lastStatus);
