@@ -24,6 +24,20 @@ pub struct ControllerState {
     pub warning: bool,
     /// The controller restarted after bus-off.
     pub restarted: bool,
+    /// The controller is back to error-active (its error counters fell
+    /// below 96; Linux's CAN_ERR_CRTL_ACTIVE).
+    pub error_active: bool,
+}
+
+impl ControllerState {
+    /// Whether this report says the controller is no longer error-passive:
+    /// back to error-active, or a state report of error-warning without a
+    /// passive bit (the kernel reports each state change as it happens, so
+    /// a loose connector that recovers clears the error-passive condition
+    /// without a bus-off and restart).
+    pub fn leaves_error_passive(&self) -> bool {
+        self.error_active || (self.warning && !self.error_passive)
+    }
 }
 
 /// One thing read from the bus.

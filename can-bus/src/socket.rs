@@ -35,6 +35,7 @@ const CAN_ERR_CRTL_RX_WARNING: u8 = 0x04;
 const CAN_ERR_CRTL_TX_WARNING: u8 = 0x08;
 const CAN_ERR_CRTL_RX_PASSIVE: u8 = 0x10;
 const CAN_ERR_CRTL_TX_PASSIVE: u8 = 0x20;
+const CAN_ERR_CRTL_ACTIVE: u8 = 0x40;
 
 impl SocketCanBus {
     /// Opens `interface` (e.g. `can0`, `vcan0`).
@@ -79,13 +80,21 @@ fn classify(frame: CanFrame) -> Received {
         CanFrame::Error(e) => {
             let class = e.error_bits();
             let ctrl = e.data().get(1).copied().unwrap_or(0);
-            Received::Error(ControllerState {
-                bus_off: class & CAN_ERR_BUSOFF != 0,
-                error_passive: class & CAN_ERR_CRTL != 0 && ctrl & (CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE) != 0,
-                warning: class & CAN_ERR_CRTL != 0 && ctrl & (CAN_ERR_CRTL_RX_WARNING | CAN_ERR_CRTL_TX_WARNING) != 0,
-                restarted: class & CAN_ERR_RESTARTED != 0,
-            })
+            Received::Error(controller_state(class, ctrl))
         }
+    }
+}
+
+/// The controller's state from an error frame's class bits and its
+/// controller byte (`data[1]`, meaningful with CAN_ERR_CRTL).
+pub fn controller_state(class: u32, ctrl: u8) -> ControllerState {
+    let crtl = class & CAN_ERR_CRTL != 0;
+    ControllerState {
+        bus_off: class & CAN_ERR_BUSOFF != 0,
+        error_passive: crtl && ctrl & (CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE) != 0,
+        warning: crtl && ctrl & (CAN_ERR_CRTL_RX_WARNING | CAN_ERR_CRTL_TX_WARNING) != 0,
+        restarted: class & CAN_ERR_RESTARTED != 0,
+        error_active: crtl && ctrl & CAN_ERR_CRTL_ACTIVE != 0,
     }
 }
 
@@ -129,5 +138,27 @@ impl Bus for SocketCanBus {
                 None => SendError::Os(0),
             }),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn error_frames_decode_to_controller_states() {
+        let passive = controller_state(CAN_ERR_CRTL, CAN_ERR_CRTL_TX_PASSIVE);
+        assert!(passive.error_passive && !passive.leaves_error_passive());
+        let active = controller_state(CAN_ERR_CRTL, CAN_ERR_CRTL_ACTIVE);
+        assert!(active.error_active && active.leaves_error_passive());
+        let warning = controller_state(CAN_ERR_CRTL, CAN_ERR_CRTL_RX_WARNING);
+        assert!(warning.warning && warning.leaves_error_passive(), "passive → warning is a recovery");
+        // An overflow report (controller byte 0x01) says nothing of the state.
+        assert!(!controller_state(CAN_ERR_CRTL, 0x01).leaves_error_passive());
+        let off = controller_state(CAN_ERR_BUSOFF, 0);
+        assert!(off.bus_off && !off.error_passive);
+        assert!(controller_state(CAN_ERR_RESTARTED, 0).restarted);
+        // The controller byte means nothing without CAN_ERR_CRTL.
+        assert_eq!(controller_state(0, 0xFF), ControllerState::default());
     }
 }

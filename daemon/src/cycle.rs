@@ -562,6 +562,13 @@ impl ScanCycle {
                         self.image.bus_off = false;
                         self.image.error_passive = false;
                     }
+                    if st.leaves_error_passive() {
+                        // Back below error-passive without a bus-off (a
+                        // loose connector that recovered): the cause is gone,
+                        // so the latched fault can be reset. It used to clear
+                        // only on a restart after bus-off.
+                        self.image.error_passive = false;
+                    }
                     self.image.bus_off |= st.bus_off;
                     self.image.error_passive |= st.error_passive;
                     continue;

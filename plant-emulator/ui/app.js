@@ -9,6 +9,8 @@ const epw = (window.epw = {
   cols: {},
   plots: {},
   updates: 0,
+  // The newest sample time the plots show (set at each redraw).
+  drawnT: null,
   updateTimes: [],
   lastStatus: null,
   runId: null,
@@ -229,6 +231,7 @@ function queueRedraw() {
     drawPath2d();
     drawPath3d();
     epw.updates++;
+    epw.drawnT = c.t.length ? c.t[c.t.length - 1] : null;
     const now = performance.now();
     epw.updateTimes.push(now);
     while (epw.updateTimes.length && epw.updateTimes[0] < now - 1000) epw.updateTimes.shift();

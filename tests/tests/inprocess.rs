@@ -425,6 +425,37 @@ fn drive_flags_bus_errors_and_overruns_fault_within_one_cycle() {
     assert_eq!((s.daemon.state, s.daemon.fault), (SupervisorState::Fault, FaultCode::Overruns));
 }
 
+/// Issue 13, item 6: a controller that went error-passive and recovered
+/// (back to error-warning or error-active, no bus-off) can be reset; while
+/// it stays passive it cannot.
+#[test]
+fn error_passive_clears_when_the_controller_recovers() {
+    use can_bus::{ControllerState, Received};
+    for recovery in [ControllerState { error_active: true, ..Default::default() }, ControllerState { warning: true, ..Default::default() }]
+    {
+        let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
+        driving(&mut ls);
+        ls.hub.broadcast(usize::MAX, Received::Error(ControllerState { error_passive: true, ..Default::default() }));
+        assert_eq!(ls.step().daemon.fault, FaultCode::ErrorPassive);
+        ls.plant.apply(epw_plant::Command::Joystick { x: 0.0, y: 0.0 }).unwrap();
+        ls.run(100);
+        // Still passive: a reset at neutral is refused.
+        ls.timing.reset_request = true;
+        ls.run(1);
+        ls.timing.reset_request = false;
+        ls.run(50);
+        assert_eq!(ls.cycle.supervisor().state(), SupervisorState::Fault, "refused while passive");
+        // Recovered: the same reset clears it.
+        ls.hub.broadcast(usize::MAX, Received::Error(recovery));
+        ls.run(1);
+        ls.timing.reset_request = true;
+        ls.run(1);
+        ls.timing.reset_request = false;
+        let v = until(&mut ls, 500, |s| s.daemon.state == SupervisorState::Ready);
+        assert_eq!(v.last().unwrap().daemon.state, SupervisorState::Ready, "after {recovery:?}");
+    }
+}
+
 #[test]
 fn the_emulator_hears_the_daemons_references_within_one_reference_period() {
     // DriveReference (0x310, every 10 ms) carries the shaped references to
