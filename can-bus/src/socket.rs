@@ -85,6 +85,22 @@ fn classify(frame: CanFrame) -> Received {
     }
 }
 
+/// The longest a frame can plausibly have waited in the socket, s. The
+/// kernel stamps frames on CLOCK_REALTIME (SO_TIMESTAMPNS), which jumps when
+/// the time is set (a first time sync on a board without a real-time clock,
+/// `date -s`): a frame received before a jump forward would read as hours
+/// old and fault FeedbackTimeout at speed. An age beyond this, or negative
+/// (a jump back), is not believed: the frame counts as just arrived. The
+/// cycle drains the socket every period, and a stall this long faults as
+/// overruns anyway.
+pub const MAX_PLAUSIBLE_AGE_S: f64 = 0.5;
+
+/// A frame's age from its kernel stamp, or `None` (just arrived) when the
+/// wall clock moved under it.
+pub fn age_from_stamp(now: std::time::SystemTime, stamp: std::time::SystemTime) -> Option<f64> {
+    now.duration_since(stamp).ok().map(|d| d.as_secs_f64()).filter(|&a| a <= MAX_PLAUSIBLE_AGE_S)
+}
+
 /// The controller's state from an error frame's class bits and its
 /// controller byte (`data[1]`, meaningful with CAN_ERR_CRTL).
 pub fn controller_state(class: u32, ctrl: u8) -> ControllerState {
@@ -109,17 +125,21 @@ impl Bus for SocketCanBus {
                 Err(e) => Err(recv_error(&e)),
             };
         }
-        let (frame, stamp) = match self.socket.read_frame_with_timestamp() {
+        // All the stamps the kernel gave: a frame without SO_TIMESTAMPNS is
+        // kept, as just arrived (`read_frame_with_timestamp` refused it as
+        // InvalidData after reading it, so that frame was lost).
+        let (frame, stamps) = match self.socket.read_frame_with_timestamps() {
             Ok(x) => x,
             Err(e) if e.kind() == io::ErrorKind::WouldBlock || e.kind() == io::ErrorKind::Interrupted => return Ok(None),
             Err(e) if e.kind() == io::ErrorKind::InvalidData => {
-                // No timestamp delivered: read the next one without it.
+                // A read of another size than a classic frame: not the
+                // contract's, and counted as such.
                 self.last_age_s = None;
-                return Ok(None);
+                return Ok(Some(Received::Foreign));
             }
             Err(e) => return Err(recv_error(&e)),
         };
-        self.last_age_s = std::time::SystemTime::now().duration_since(stamp).ok().map(|d| d.as_secs_f64());
+        self.last_age_s = stamps.socket.and_then(|stamp| age_from_stamp(std::time::SystemTime::now(), stamp));
         Ok(Some(classify(frame)))
     }
 
@@ -144,6 +164,18 @@ impl Bus for SocketCanBus {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_wall_clock_jump_does_not_age_a_frame() {
+        use std::time::{Duration, SystemTime};
+        let t = SystemTime::UNIX_EPOCH + Duration::from_secs(1_000_000);
+        assert_eq!(age_from_stamp(t + Duration::from_micros(300), t), Some(0.0003));
+        // `date -s` one hour ahead between the stamp and the read.
+        assert_eq!(age_from_stamp(t + Duration::from_secs(3600), t), None);
+        // The clock set back.
+        assert_eq!(age_from_stamp(t, t + Duration::from_secs(60)), None);
+        assert_eq!(age_from_stamp(t + Duration::from_millis(400), t), Some(0.4));
+    }
 
     #[test]
     fn error_frames_decode_to_controller_states() {
