@@ -30,11 +30,16 @@ pub struct ClfConfig {
     /// Account for the chassis inertia reflected to each motor (`M_e`); with
     /// `false` the law uses Table 1's `J` alone, as Eq. 26 is printed.
     pub coupled_inertia: bool,
+    /// Time constant of the low-pass filter on the measured current's
+    /// derivative (the law's La·di/dt term), ms; 0: the raw backward
+    /// difference. One current sample 15 A off gave +24 V then −24 V
+    /// unfiltered (docs/model.md, "di/dt").
+    pub current_derivative_filter_ms: f64,
 }
 
 impl Default for ClfConfig {
     fn default() -> Self {
-        ClfConfig { observer: false, observer_bandwidth_rad_s: 50.0, coupled_inertia: true }
+        ClfConfig { observer: false, observer_bandwidth_rad_s: 50.0, coupled_inertia: true, current_derivative_filter_ms: 5.0 }
     }
 }
 
@@ -44,6 +49,10 @@ impl ClfConfig {
         let b = self.observer_bandwidth_rad_s;
         if !(b.is_finite() && b > 0.0 && b <= 1000.0) {
             return Err(("observer_bandwidth_rad_s", format!("must be in (0, 1000] rad/s (got {b})")));
+        }
+        let f = self.current_derivative_filter_ms;
+        if !(f.is_finite() && (0.0..=100.0).contains(&f)) {
+            return Err(("current_derivative_filter_ms", format!("must be in [0, 100] ms (got {f})")));
         }
         Ok(())
     }
@@ -59,6 +68,8 @@ pub struct ClfController {
     config: ClfConfig,
     load: ModelLoad,
     last_current_a: Option<[f64; 2]>,
+    /// The filtered di/dt, A/s.
+    didt_a_s: [f64; 2],
     /// Observer internal state `z` and its estimate `d̂` of the load the
     /// model misses, N·m.
     observer_z: [f64; 2],
@@ -78,6 +89,7 @@ impl ClfController {
             config,
             load: ModelLoad::new(params, &derived),
             last_current_a: None,
+            didt_a_s: [0.0; 2],
             observer_z: [0.0; 2],
             disturbance_nm: [0.0; 2],
             observer_started: false,
@@ -87,6 +99,7 @@ impl ClfController {
     /// Forgets the current derivative and the observer's estimate.
     pub fn reset(&mut self) {
         self.last_current_a = None;
+        self.didt_a_s = [0.0; 2];
         self.observer_z = [0.0; 2];
         self.disturbance_nm = [0.0; 2];
         self.observer_started = false;
@@ -116,12 +129,20 @@ impl ClfController {
         let viscous = self.derived.viscous_total_nm_s_per_rad;
         let model_load = self.load.torque_nm(w, m.pitch_rad, m.roll_rad);
 
-        // di/dt from the measured current (backward difference).
-        let didt = match self.last_current_a {
+        // di/dt from the measured current: the backward difference through a
+        // first-order low-pass (one glitched sample moves the term by
+        // La·Δi/(τ + dt) instead of La·Δi/dt, and then cancels).
+        let raw = match self.last_current_a {
             Some(prev) => [(i[0] - prev[0]) / dt_s, (i[1] - prev[1]) / dt_s],
             None => [0.0; 2],
         };
         self.last_current_a = Some(i);
+        let tau_s = self.config.current_derivative_filter_ms * 1e-3;
+        let alpha = dt_s / (tau_s + dt_s);
+        for k in 0..2 {
+            self.didt_a_s[k] += alpha * (raw[k] - self.didt_a_s[k]);
+        }
+        let didt = self.didt_a_s;
 
         // The load-torque observer (docs/model.md): d̂ = z − L·M_e·ω,
         // ż = L (k i − (B+μv) ω − T_model − d̂), so d̂̇ = L (d − d̂).
@@ -154,5 +175,44 @@ impl ClfController {
             u[k] = ra_over_k * (inertial[k] + viscous * w[k] + load[k]) + p.k_nm_per_a * w[k] + p.la_h * didt[k];
         }
         ControlOutput::saturate(u, p.battery_v, load)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{ControlInput, Measurement, WheelReference};
+
+    /// Issue 13, item 7: one current sample 15 A off, at a steady 2.5 rad/s.
+    fn glitch_response(filter_ms: f64) -> (f64, f64) {
+        let p = Params::TABLE_1;
+        let mut c = ClfController::new(&p, ClfConfig { current_derivative_filter_ms: filter_ms, ..ClfConfig::default() });
+        let reference = WheelReference { omega_rad_s: [2.5; 2], domega_rad_s2: [0.0; 2] };
+        let steady = Measurement { omega_rad_s: [2.5; 2], current_a: [3.0; 2], ..Measurement::default() };
+        let mut base = 0.0;
+        for _ in 0..200 {
+            base = c.step(&ControlInput { reference, measurement: steady }, 1e-3).voltage_v[0];
+        }
+        let mut glitch = steady;
+        glitch.current_a[0] += 15.0;
+        let (mut up, mut down) = (0.0f64, 0.0f64);
+        for k in 0..50 {
+            let m = if k == 0 { glitch } else { steady };
+            let v = c.step(&ControlInput { reference, measurement: m }, 1e-3).voltage_v[0] - base;
+            up = up.max(v);
+            down = down.min(v);
+        }
+        (up, down)
+    }
+
+    #[test]
+    fn a_current_glitch_does_not_swing_the_voltage_rail_to_rail() {
+        // Unfiltered, as reported: to the 24 V rail (from about 10.4 V), then
+        // 25 V down.
+        let (up, down) = glitch_response(0.0);
+        assert!(up > 13.0 && down < -20.0, "unfiltered: +{up} / {down} V");
+        let (up, down) = glitch_response(ClfConfig::default().current_derivative_filter_ms);
+        eprintln!("filtered: +{up:.2} / {down:.2} V");
+        assert!(up < 5.0 && down > -5.0, "filtered: +{up} / {down} V");
     }
 }
