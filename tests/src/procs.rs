@@ -288,7 +288,9 @@ impl VcanRun {
             let _ = self.wait_daemon(Duration::from_secs(15));
         }
         let term = |c: &mut Option<Child>| {
-            if let Some(c) = c.as_mut() {
+            if let Some(c) = c.as_mut()
+                && c.try_wait().ok().flatten().is_none()
+            {
                 let _ = Command::new("kill").arg("-TERM").arg(c.id().to_string()).status();
                 let t0 = Instant::now();
                 while c.try_wait().ok().flatten().is_none() && t0.elapsed() < Duration::from_secs(5) {
