@@ -281,6 +281,8 @@ pub struct RtShared {
     pub overrun_streak: AtomicU64,
     /// Set by the loop when it has ended.
     pub exited: AtomicBool,
+    /// Set when the cycle thread panicked (before `exited`).
+    pub panicked: AtomicBool,
     /// Events out.
     pub events: ArrayQueue<Event>,
     /// Reloads in.
@@ -305,6 +307,7 @@ impl RtShared {
             cycles: AtomicU64::new(0),
             overrun_streak: AtomicU64::new(0),
             exited: AtomicBool::new(false),
+            panicked: AtomicBool::new(false),
             events: ArrayQueue::new(events),
             reloads: ArrayQueue::new(4),
             trace: (trace > 0).then(|| ArrayQueue::new(trace)),
@@ -439,6 +442,72 @@ pub fn setup_realtime(cfg: &RtConfig) -> RtReport {
         }
     }
     rep
+}
+
+/// The name of the scan-cycle thread (the panic hook knows it by it).
+pub const CYCLE_THREAD_NAME: &str = "epwd-cycle";
+
+static CYCLE_PANIC_BACKTRACE: std::sync::Mutex<Option<std::backtrace::Backtrace>> = std::sync::Mutex::new(None);
+
+/// Installs (once per process) a panic hook that, on the scan-cycle thread,
+/// only captures the backtrace and prints nothing: the default hook prints
+/// and resolves the backtrace (with `RUST_BACKTRACE` set, hundreds of ms
+/// with debug info) before the unwinding reaches [`run_loop_guarded`], and
+/// the drives' 20 ms watchdog would zero the motors first. The service
+/// logs the message and the backtrace after the zero command is out
+/// ([`take_cycle_panic_backtrace`]). Other threads keep the previous hook.
+pub fn install_panic_hook() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if std::thread::current().name() == Some(CYCLE_THREAD_NAME) {
+                let bt = std::backtrace::Backtrace::force_capture();
+                if let Ok(mut slot) = CYCLE_PANIC_BACKTRACE.lock() {
+                    *slot = Some(bt);
+                }
+            } else {
+                previous(info);
+            }
+        }));
+    });
+}
+
+/// The backtrace of the scan cycle's panic, captured by the hook.
+pub fn take_cycle_panic_backtrace() -> Option<std::backtrace::Backtrace> {
+    CYCLE_PANIC_BACKTRACE.lock().ok().and_then(|mut s| s.take())
+}
+
+/// [`run_loop`], and if the cycle panics (a bug: its state is then
+/// unknown), the safe state at once instead of a dead thread: the zero
+/// command with Enable off, repeated, without the controller or the
+/// supervisor; then `panicked` and `exited` are set, and the service ends
+/// the process with an error so that systemd restarts it (the drives'
+/// watchdogs are the backstop if even the bus is gone). Returns the panic's
+/// message.
+pub fn run_loop_guarded<B: Bus>(
+    cycle: &mut ScanCycle,
+    bus: &mut B,
+    shared: &RtShared,
+    snapshot: &mut triple_buffer::Input<Snapshot>,
+    period_ns: i64,
+) -> Option<String> {
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run_loop(cycle, bus, shared, snapshot, period_ns)));
+    let payload = result.err()?;
+    for _ in 0..3 {
+        let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            cycle.send_final_zero(bus, 20, std::time::Duration::from_millis(1));
+        }));
+        sleep_until_ns(monotonic_ns() + period_ns);
+    }
+    shared.panicked.store(true, Ordering::Release);
+    shared.exited.store(true, Ordering::Release);
+    let msg = payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "a panic without a message".into());
+    Some(msg)
 }
 
 /// Runs the scan cycle every `period_ns` until the supervisor says Exit.

@@ -177,6 +177,13 @@ fn emergency_stop_stops_and_latches_until_reset_at_neutral() {
     assert_eq!(ls2.cycle.supervisor().state(), SupervisorState::Ready);
 }
 
+/// `epwd reset` for one cycle.
+fn press_reset(ls: &mut Lockstep) {
+    ls.timing.reset_request = true;
+    ls.run(1);
+    ls.timing.reset_request = false;
+}
+
 /// The chair at rest, Ready, stick centred, on flat ground.
 fn ready_at_rest() -> Lockstep {
     let mut ls = Lockstep::new(&flat(30.0, ""), cfg(ControllerKind::ClfObserver), PlantConfig::default());
@@ -218,9 +225,7 @@ fn a_held_emergency_stop_cannot_be_reset() {
     assert_eq!((left_fault, enabled), (0, 0), "cycles out of Fault, cycles with Enable, during the held stop ({resets} resets)");
     // Released (no frame for the hold time), a reset at neutral clears it.
     ls.run(200);
-    ls.timing.reset_request = true;
-    ls.run(1);
-    ls.timing.reset_request = false;
+    press_reset(&mut ls);
     let v = until(&mut ls, 500, |s| s.daemon.state == SupervisorState::Ready);
     assert_eq!(v.last().unwrap().daemon.state, SupervisorState::Ready, "reset after release");
 }
@@ -440,17 +445,13 @@ fn error_passive_clears_when_the_controller_recovers() {
         ls.plant.apply(epw_plant::Command::Joystick { x: 0.0, y: 0.0 }).unwrap();
         ls.run(100);
         // Still passive: a reset at neutral is refused.
-        ls.timing.reset_request = true;
-        ls.run(1);
-        ls.timing.reset_request = false;
+        press_reset(&mut ls);
         ls.run(50);
         assert_eq!(ls.cycle.supervisor().state(), SupervisorState::Fault, "refused while passive");
         // Recovered: the same reset clears it.
         ls.hub.broadcast(usize::MAX, Received::Error(recovery));
         ls.run(1);
-        ls.timing.reset_request = true;
-        ls.run(1);
-        ls.timing.reset_request = false;
+        press_reset(&mut ls);
         let v = until(&mut ls, 500, |s| s.daemon.state == SupervisorState::Ready);
         assert_eq!(v.last().unwrap().daemon.state, SupervisorState::Ready, "after {recovery:?}");
     }

@@ -11,13 +11,16 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+/// The right drive in one period: Enable, voltage (V), watchdog tripped.
+type DriveSample = (bool, f64, bool);
+
 /// Runs the emulator on its own thread, paced at 1 ms, until `stop`.
-/// Returns the last applied voltage and Enable of the right drive.
+/// Returns, per period, the right drive's Enable, voltage and watchdog flag.
 fn emulator_thread(
     mut bus: QueueBus,
     stop: Arc<AtomicBool>,
     commands: Arc<crossbeam_like::Mailbox>,
-) -> std::thread::JoinHandle<(Vec<(bool, f64)>, Emulator)> {
+) -> std::thread::JoinHandle<(Vec<DriveSample>, Emulator)> {
     std::thread::spawn(move || {
         let s = Scenario::parse("duration_s = 600.0\n[[joystick]]\nt_s = 0.3\nposition = \"N\"\n").unwrap();
         let mut emu = Emulator::new(PlantConfig::default(), s.params, epw_model::Ground::FLAT, Some(s.base.clone()), vec![]);
@@ -30,7 +33,7 @@ fn emulator_thread(
             }
             emu.step(&mut bus);
             let d = emu.drives()[0];
-            trace.push((d.enabled, d.voltage_v));
+            trace.push((d.enabled, d.voltage_v, d.watchdog_tripped));
             n += 1;
             let next = start + Duration::from_millis(n as u64);
             if let Some(w) = next.checked_duration_since(Instant::now()) {
@@ -56,10 +59,9 @@ mod crossbeam_like {
     }
 }
 
-#[test]
-fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
-    let (daemon_bus, plant_bus) = QueueBus::pair(8192);
-    let sock = std::env::temp_dir().join(format!("epwd-svc-{}.sock", std::process::id()));
+/// The daemon's configuration for these tests, and its status socket.
+fn test_config(name: &str) -> (DaemonConfig, std::path::PathBuf) {
+    let sock = std::env::temp_dir().join(format!("epwd-{name}-{}.sock", std::process::id()));
     let mut cfg = DaemonConfig::default();
     cfg.service.status_socket = sock.clone();
     cfg.service.log = "stderr".into();
@@ -68,6 +70,18 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
     // A loaded CI machine without real-time scheduling: tolerate late cycles.
     cfg.supervisor.feedback_timeout_ms = 50.0;
     cfg.supervisor.overrun_streak = 1000;
+    (cfg, sock)
+}
+
+/// The tests here run the daemon and the emulator in real time on ordinary
+/// threads: one at a time, so that they do not load each other.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+#[test]
+fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (daemon_bus, plant_bus) = QueueBus::pair(8192);
+    let (cfg, sock) = test_config("svc");
     let stop = Arc::new(AtomicBool::new(false));
     let mailbox = Arc::new(crossbeam_like::Mailbox::default());
     let emu = emulator_thread(plant_bus, stop.clone(), mailbox.clone());
@@ -126,8 +140,66 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
     std::thread::sleep(Duration::from_millis(50));
     stop.store(true, Ordering::Release);
     let (trace, emu) = emu.join().unwrap();
-    let (enabled, v) = *trace.last().unwrap();
+    let (enabled, v, _) = *trace.last().unwrap();
     assert!(!enabled && v == 0.0, "the drives hold the zero command");
     assert!(emu.status().speed_rad_s[0].abs() < 0.1, "the chair stopped: {:?}", emu.status().speed_rad_s);
+    assert!(!sock.exists(), "socket removed on exit");
+}
+
+/// A bus that panics in the scan cycle's drain after `after` reads: a bug
+/// on the real-time thread, injected.
+struct PanicsAfter {
+    bus: QueueBus,
+    reads: u64,
+    after: u64,
+}
+
+impl can_bus::Bus for PanicsAfter {
+    fn try_recv(&mut self) -> Result<Option<can_bus::Received>, can_bus::RecvError> {
+        self.reads += 1;
+        if self.reads == self.after {
+            panic!("injected: a bug in the scan cycle");
+        }
+        self.bus.try_recv()
+    }
+    fn try_send(&mut self, frame: &can_proto::Frame) -> Result<(), can_bus::SendError> {
+        self.bus.try_send(frame)
+    }
+}
+
+/// Issue 13, item 9: a panic on the real-time thread while driving. The
+/// thread used to die without the final zero command, the status socket
+/// serving its last snapshot. Chosen behaviour: catch it on the thread,
+/// send the zero command with Enable off at once (before the drives'
+/// 20 ms watchdog), and end the daemon with an error, so that systemd
+/// restarts it.
+#[test]
+fn a_panic_on_the_real_time_thread_sends_the_zero_command_and_fails_the_daemon() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (daemon_bus, plant_bus) = QueueBus::pair(8192);
+    let (cfg, sock) = test_config("svc-panic");
+    let stop = Arc::new(AtomicBool::new(false));
+    let mailbox = Arc::new(crossbeam_like::Mailbox::default());
+    let emu = emulator_thread(plant_bus, stop.clone(), mailbox.clone());
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+    let (_tx, rx) = tokio::sync::mpsc::channel(4);
+    // Reads: a few per cycle; 20 000 is a few seconds in, driving.
+    let bus = PanicsAfter { bus: daemon_bus, reads: 0, after: 20_000 };
+    let daemon = rt.spawn(service::run(cfg, None, bus, rx));
+    let result = rt.block_on(async { tokio::time::timeout(Duration::from_secs(30), daemon).await });
+    let result = result.expect("the daemon ended within 30 s").expect("task");
+    let err = format!("{:#}", result.expect_err("a panicked cycle fails the daemon"));
+    assert!(err.contains("injected"), "{err}");
+    std::thread::sleep(Duration::from_millis(5));
+    stop.store(true, Ordering::Release);
+    let (trace, emu) = emu.join().unwrap();
+    let (enabled, v, _) = *trace.last().unwrap();
+    assert!(!enabled && v == 0.0, "the drives hold the zero command");
+    // It was driving, and the bridges went off by epwd's zero command, not
+    // by the drives' watchdog (which trips later, when epwd has exited).
+    let driving = trace.iter().rposition(|&(e, v, _)| e && v > 1.0).expect("it was driving");
+    let (_, _, tripped) = trace[driving + 1];
+    assert!(!trace[driving + 1].0 && !tripped, "Enable off by the command, before the watchdog: {:?}", &trace[driving..driving + 3]);
+    let _ = emu;
     assert!(!sock.exists(), "socket removed on exit");
 }

@@ -171,6 +171,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
         }
         None => None,
     };
+    rt::install_panic_hook();
     let (snap_in, mut snap_out) = triple_buffer::triple_buffer(&Snapshot::default());
     let (ready_tx, ready_rx) = std::sync::mpsc::channel::<rt::RtReport>();
     let period_ns = (cfg.cycle.period_ms * 1e6).round() as i64;
@@ -179,7 +180,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
     let c = cfg.clone();
     let shared_rt = shared.clone();
     let thread = std::thread::Builder::new()
-        .name("epwd-cycle".into())
+        .name(rt::CYCLE_THREAD_NAME.into())
         .stack_size(1 << 20)
         .spawn(move || {
             let report = rt::setup_realtime(&rt_cfg);
@@ -187,12 +188,12 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
             let _ = ready_tx.send(report);
             if refuse {
                 shared_rt.exited.store(true, Ordering::Release);
-                return;
+                return None;
             }
             let mut bus = bus;
             let mut snap_in = snap_in;
             let mut cycle = ScanCycle::new(cycle_cfg, c.params, c.shaping, c.clf, c.supervisor);
-            rt::run_loop(&mut cycle, &mut bus, &shared_rt, &mut snap_in, period_ns);
+            rt::run_loop_guarded(&mut cycle, &mut bus, &shared_rt, &mut snap_in, period_ns)
         })
         .context("cannot start the scan-cycle thread")?;
 
@@ -294,7 +295,10 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
     while let Some(e) = shared.events.pop() {
         log_event(&e);
     }
-    let _ = thread.join();
+    let panic = match thread.join() {
+        Ok(p) => p,
+        Err(_) => Some("the scan-cycle thread died outside its guard".into()),
+    };
     if let Some(w) = trace_writer {
         match w.join() {
             Ok(Ok(())) => {}
@@ -308,6 +312,11 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
     }
     let _ = std::fs::remove_file(&cfg.service.status_socket);
     let s = *snap_out.read();
+    if let Some(msg) = panic {
+        let bt = rt::take_cycle_panic_backtrace().map(|b| b.to_string()).unwrap_or_default();
+        tracing::error!(cycles = s.counters.cycles, "the scan cycle panicked ({msg}); the zero command with Enable off was sent\n{bt}");
+        anyhow::bail!("the scan cycle panicked: {msg}");
+    }
     tracing::info!(state = s.state.name(), cycles = s.counters.cycles, overruns = s.overruns, "epwd stopped");
     Ok(())
 }
