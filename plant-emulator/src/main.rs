@@ -133,8 +133,16 @@ fn main() -> ExitCode {
     }
 }
 
+/// A fresh folder for the console's run files: not a predictable name (a
+/// link planted at `/tmp/epw-console-<pid>` would have received them); the
+/// console creates it with mode 0700.
 fn default_data_dir() -> PathBuf {
-    std::env::temp_dir().join(format!("epw-console-{}", std::process::id()))
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.subsec_nanos()).unwrap_or(0);
+    let mut x = (u64::from(std::process::id()) << 32) ^ u64::from(nanos) ^ 0x9E37_79B9_7F4A_7C15;
+    x ^= x >> 33;
+    x = x.wrapping_mul(0xFF51_AFD7_ED55_8CCD);
+    x ^= x >> 33;
+    std::env::temp_dir().join(format!("epw-console-{}-{x:016x}", std::process::id()))
 }
 
 fn runtime() -> Result<tokio::runtime::Runtime> {

@@ -52,16 +52,15 @@ fn start(ui: &str) -> (Console, std::process::ChildStderr) {
 
 /// One request; returns the status and the body.
 fn http(c: &Console, method: &str, path: &str, body: Option<&str>) -> (u16, String) {
+    http_with(c, method, path, &format!("Host: {}\r\nContent-Type: application/json\r\n", c.addr), body)
+}
+
+/// One request with these header lines (each ending in CRLF).
+fn http_with(c: &Console, method: &str, path: &str, headers: &str, body: Option<&str>) -> (u16, String) {
     let mut s = TcpStream::connect(&c.addr).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
     let body = body.unwrap_or("");
-    write!(
-        s,
-        "{method} {path} HTTP/1.1\r\nHost: {}\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
-        c.addr,
-        body.len()
-    )
-    .unwrap();
+    write!(s, "{method} {path} HTTP/1.1\r\n{headers}Connection: close\r\nContent-Length: {}\r\n\r\n{body}", body.len()).unwrap();
     let mut raw = Vec::new();
     s.read_to_end(&mut raw).unwrap();
     let text = String::from_utf8_lossy(&raw).to_string();
@@ -217,4 +216,77 @@ fn the_console_outlives_its_closed_output() {
     assert_eq!(st, 200, "{r}");
     std::thread::sleep(Duration::from_millis(300));
     assert_eq!(http(&c, "GET", "/api/info", None).0, 200, "still serving after logging to a closed stderr");
+}
+
+/// Issue 13, item 13: the console is a web server on the user's machine,
+/// and any page the user visits can send it requests. Another site's page
+/// is refused: its Origin, a Host that is a name (DNS rebinding), a command
+/// that is not JSON (what a page may post without asking). Counted.
+#[test]
+fn requests_from_other_sites_are_refused() {
+    let (c, _stderr) = start("127.0.0.1:0");
+    let port = c.addr.rsplit(':').next().unwrap().to_string();
+    let cmd = Some("{\"cmd\":\"joystick\",\"x\":0,\"y\":1}");
+    let json_ct = "Content-Type: application/json\r\n";
+    // Another site's page posting a command, stopping a run, opening /ws.
+    let evil = format!("Host: {}\r\nOrigin: http://evil.example\r\n{json_ct}", c.addr);
+    let (st, r) = http_with(&c, "POST", "/api/command", &evil, cmd);
+    assert_eq!(st, 403, "{r}");
+    assert!(r.contains("another site"), "{r}");
+    assert_eq!(http_with(&c, "POST", "/api/stop", &evil, None).0, 403);
+    let ws = format!(
+        "Host: {}\r\nOrigin: http://evil.example\r\nUpgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Version: 13\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n",
+        c.addr
+    );
+    assert_eq!(http_with(&c, "GET", "/ws", &ws, None).0, 403, "a WebSocket from another site");
+    // DNS rebinding: the page's own name resolving to 127.0.0.1.
+    let rebound = format!("Host: evil.example:{port}\r\n{json_ct}");
+    assert_eq!(http_with(&c, "GET", "/api/info", &rebound, None).0, 421);
+    assert_eq!(http_with(&c, "GET", "/", &rebound, None).0, 421, "not even the page");
+    // A command as text/plain or a form: refused before it is read.
+    let text = format!("Host: {}\r\nContent-Type: text/plain\r\n", c.addr);
+    let (st, r) = http_with(&c, "POST", "/api/command", &text, cmd);
+    assert_eq!(st, 415, "{r}");
+    let form_ct = format!("Host: {}\r\nContent-Type: application/x-www-form-urlencoded\r\n", c.addr);
+    assert_eq!(http_with(&c, "POST", "/api/command", &form_ct, cmd).0, 415);
+    // The console's own page: same origin, by address or as localhost.
+    let own = format!("Host: {}\r\nOrigin: http://{}\r\n{json_ct}", c.addr, c.addr);
+    assert_eq!(http_with(&c, "POST", "/api/command", &own, cmd).0, 409, "reaches the handler (no run going)");
+    assert_eq!(http_with(&c, "GET", "/api/info", &format!("Host: localhost:{port}\r\n"), None).0, 200);
+    let info = json_of(&http(&c, "GET", "/api/info", None).1);
+    assert_eq!(info["commands_refused_here"], 7, "{info}");
+}
+
+/// The run files go into a private folder (0700, this user's), never
+/// through a link planted in it or in its place.
+#[test]
+fn the_data_folder_is_private_and_no_link_is_followed() {
+    use std::os::unix::fs::PermissionsExt;
+    let base = std::env::temp_dir().join(format!("epw-console-priv-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    std::fs::create_dir_all(&base).unwrap();
+    let _cleanup = TempDir(base.clone());
+    // A link where the folder should be: refused, with the reason.
+    let target = base.join("elsewhere");
+    std::fs::create_dir(&target).unwrap();
+    let link = base.join("data");
+    std::os::unix::fs::symlink(&target, &link).unwrap();
+    let out =
+        Command::new(env!("CARGO_BIN_EXE_epw-plant")).args(["console", "--ui", "127.0.0.1:0", "--data-dir"]).arg(&link).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a directory of this user's"), "{}", String::from_utf8_lossy(&out.stderr));
+    // A fresh folder: created 0700; a run file over a planted link replaces
+    // the link, and the link's target is untouched.
+    let dir = base.join("fresh");
+    let victim = base.join("victim.txt");
+    std::fs::write(&victim, "keep").unwrap();
+    epw_plant::console::private_dir(&dir).unwrap();
+    assert_eq!(std::fs::metadata(&dir).unwrap().permissions().mode() & 0o777, 0o700);
+    let file = dir.join("run-1.csv");
+    std::os::unix::fs::symlink(&victim, &file).unwrap();
+    let mut f = epw_plant::console::create_private_file(&file).unwrap();
+    f.write_all(b"t_s\n").unwrap();
+    assert_eq!(std::fs::read_to_string(&victim).unwrap(), "keep", "the link's target is untouched");
+    assert!(!std::fs::symlink_metadata(&file).unwrap().file_type().is_symlink());
+    assert_eq!(std::fs::metadata(&file).unwrap().permissions().mode() & 0o777, 0o600);
 }

@@ -25,7 +25,13 @@ const findings = { mode: live ? "live" : "sim" };
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 const log = (...a) => console.error("e2e:", ...a);
 
-async function waitFor(page, fn, arg, what, timeout = 15000) {
+// Every wait on this host's clock is a failure detector, not a figure: the
+// guest (live) runs on virtual time and the host may be loaded (another
+// guest beside it made one 8 MB download take over 15 s), so they are long;
+// a passing run never waits for them.
+const HOST_WAIT_MS = 180000;
+
+async function waitFor(page, fn, arg, what, timeout = HOST_WAIT_MS) {
   try {
     return await page.waitForFunction(fn, arg, { timeout, polling: 100 });
   } catch (e) {
@@ -35,21 +41,39 @@ async function waitFor(page, fn, arg, what, timeout = 15000) {
 
 const last = (page, col) => page.evaluate((c) => { const a = window.epw.cols[c]; return a.length ? a[a.length - 1] : null; }, col);
 
-// The mean of a column over the last `s` seconds of samples (a single
-// sample is too noisy over a live bus under emulated timing).
-const mean = (page, col, s) =>
-  page.evaluate(([c, s]) => {
-    const t = window.epw.cols.t, a = window.epw.cols[c];
-    const t1 = t[t.length - 1];
-    let n = 0, sum = 0;
-    for (let i = t.length - 1; i >= 0 && t[i] > t1 - s; i--) if (a[i] !== null) { sum += a[i]; n++; }
-    return n ? sum / n : null;
-  }, [col, s]);
 
 // Plot redraws per second, over a window of this host's clock, and per
 // second of the guest's clock (the emulator's time in the rows) when live.
 // Returns [per host s, per guest s or null].
 const updatesAndT = (page) => page.evaluate(() => { const t = window.epw.cols.t; return [window.epw.updates, t.length ? t[t.length - 1] : 0]; });
+// Checks are anchored where a command took effect in the run's own rows,
+// not where this host sent it: live, the guest runs on virtual time, and a
+// command that a loaded host takes a while to deliver lands seconds of
+// guest time later (a run beside another guest had the wheels at 0.3 rad/s
+// "3 s after N", as this host counted it from the click).
+// The first sample time after `after` at which `col` is at least `min`.
+const effectAt = (page, col, after, min, what) =>
+  waitFor(
+    page,
+    ([col, after, min]) => {
+      const t = window.epw.cols.t, a = window.epw.cols[col];
+      for (let i = 0; i < t.length; i++) if (t[i] > after && a[i] !== null && a[i] >= min) return t[i];
+      return false;
+    },
+    [col, after, min],
+    what,
+  ).then((h) => h.jsonValue());
+// Waits until the rows reach time `t`.
+const rowsReach = (page, t, what) => waitFor(page, (t) => { const c = window.epw.cols.t; return c.length && c[c.length - 1] >= t; }, t, what);
+// The mean of `col` over the samples with a <= t < b.
+const meanBetween = (page, col, a, b) =>
+  page.evaluate(([col, a, b]) => {
+    const t = window.epw.cols.t, v = window.epw.cols[col];
+    let n = 0, sum = 0;
+    for (let i = 0; i < t.length; i++) if (t[i] >= a && t[i] < b && v[i] !== null) { sum += v[i]; n++; }
+    return n ? sum / n : null;
+  }, [col, a, b]);
+
 async function updateRate(page, ms) {
   const [a, ta] = await updatesAndT(page);
   const w0 = Date.now();
@@ -113,6 +137,7 @@ async function main() {
   });
   const context = await browser.newContext({ acceptDownloads: true, viewport: { width: 1500, height: 1100 } });
   const page = await context.newPage();
+  page.setDefaultTimeout(HOST_WAIT_MS);
   const pageErrors = [];
   page.on("pageerror", (e) => pageErrors.push(String(e)));
   page.on("console", (m) => m.type() === "error" && pageErrors.push(m.text()));
@@ -138,7 +163,7 @@ async function main() {
     // would hide a fault this test must see).
     await waitFor(page, () => window.epw.lastStatus && window.epw.lastStatus.daemon, null, "epwd's status frame");
     try {
-      await waitFor(page, () => ["Ready", "Driving", "Fault"].includes(window.epw.lastStatus.daemon.state), null, "epwd to be ready", 30000);
+      await waitFor(page, () => ["Ready", "Driving", "Fault"].includes(window.epw.lastStatus.daemon.state), null, "epwd to be ready");
     } catch (e) {
       /* judged below, with the state in the message */
     }
@@ -173,10 +198,13 @@ async function main() {
   }
   const t0 = await last(page, "t") ?? 0;
   const w0 = (await last(page, "wR")) ?? 0;
-  // Press N: both wheel speeds rise towards the reference.
+  // Press N: both wheel speeds rise towards the reference, judged 3 s after
+  // the reference starts to rise in the rows.
   await page.click("#joy-N");
-  await waitFor(page, (t) => { const c = window.epw.cols; return c.t.length && c.t[c.t.length - 1] > t + 3; }, t0, "3 s of run after N", 30000);
-  const wR = await mean(page, "wR", 0.3), wL = await mean(page, "wL", 0.3), yR = await last(page, "yrefR");
+  const tN = await effectAt(page, "yrefR", t0, 0.01, "the reference to rise after N");
+  await rowsReach(page, tN + 3.05, "3 s of run after N");
+  const wR = await meanBetween(page, "wR", tN + 2.7, tN + 3.0), wL = await meanBetween(page, "wL", tN + 2.7, tN + 3.0);
+  const yR = await meanBetween(page, "yrefR", tN + 2.9, tN + 3.0);
   findings.after_N = { wR, wL, yrefR: yR };
   assert.ok(wR > w0 + 1.0 && wL > 1.0, `wheel speeds must rise after N (R ${w0} → ${wR}, L ${wL})`);
   {
@@ -194,7 +222,7 @@ async function main() {
   await waitFor(page, () => window.epw.lastStatus && Math.abs(window.epw.lastStatus.slope_deg - 4) < 1e-9, null, "the slope to reach the plant");
   assert.equal(await page.textContent("#err-slope_deg"), "", "a good slope leaves no reason");
   const tSlope = await last(page, "t");
-  await waitFor(page, (t) => { const c = window.epw.cols; return c.t[c.t.length - 1] > t + 2; }, tSlope, "2 s on the ramp", 30000);
+  await waitFor(page, (t) => { const c = window.epw.cols; return c.t[c.t.length - 1] > t + 2; }, tSlope, "2 s on the ramp");
   const z1 = await last(page, "z");
   findings.climb_m = z1 - z0;
   assert.ok(z1 - z0 > 0.03, `climbing the 4° ramp raises z (${z0} → ${z1})`);
@@ -204,15 +232,18 @@ async function main() {
   await page.fill("#dist-R-amp", "3");
   await page.fill("#dist-R-dur", "2");
   await page.check("#dist-R-now");
-  const vR0 = await mean(page, "vR", 0.5), vL0 = await mean(page, "vL", 0.5);
+  const tClick = await last(page, "t");
   await page.click("#dist-R-inject");
   await waitFor(page, () => document.getElementById("err-dist-R").textContent === "", null, "the disturbance to be accepted");
-  const tDist = await last(page, "t");
-  await waitFor(page, (t) => { const c = window.epw.cols; return c.t[c.t.length - 1] > t + 1; }, tDist, "1 s of disturbance", 30000);
-  const vR1 = await mean(page, "vR", 0.5), vL1 = await mean(page, "vL", 0.5);
+  // Judged from where the load appears in the plant's rows: 0.5 s before it,
+  // and 0.5–1 s into it.
+  const tDist = await effectAt(page, "dR", tClick, 2.999, "the disturbance in the plant's rows");
+  await rowsReach(page, tDist + 1.05, "1 s of disturbance");
+  const vR0 = await meanBetween(page, "vR", tDist - 0.5, tDist), vL0 = await meanBetween(page, "vL", tDist - 0.5, tDist);
+  const vR1 = await meanBetween(page, "vR", tDist + 0.5, tDist + 1.0), vL1 = await meanBetween(page, "vL", tDist + 0.5, tDist + 1.0);
   findings.disturbance = { vR_before: vR0, vR_during: vR1, vL_before: vL0, vL_during: vL1 };
   // It reached the plant: its load column shows 3 N·m on R, nothing on L.
-  const dR = await mean(page, "dR", 0.5), dL = await mean(page, "dL", 0.5);
+  const dR = await meanBetween(page, "dR", tDist + 0.5, tDist + 1.0), dL = await meanBetween(page, "dL", tDist + 0.5, tDist + 1.0);
   findings.disturbance.load_nm = [dR, dL];
   assert.ok(Math.abs(dR - 3) < 1e-9 && dL === 0, `3 N·m on R and none on L in the plant's rows (${dR}, ${dL})`);
   // The controller answers it: the disturbed motor's voltage rises, by more
@@ -242,11 +273,14 @@ async function main() {
   assert.ok(await judge(first), `plots must update at least 10 times a second, or live follow the data (got ${JSON.stringify(first)})`);
   log("plots update", JSON.stringify(first), "(per host s, per guest s, redraws)");
 
-  // Keep watching through the run (live: all of it; a simulation: to 90 %
-  // of its length, then Stop before it ends by itself).
+  // Keep watching through the run (live: all of it; a simulation: until
+  // 10 s of simulated time are left, then Stop before it ends by itself: a
+  // 2 s window is 4 s of a run at 2×, more on a loaded host, so stopping at
+  // 90 % of 40 s could find the run already finished and Stop disabled).
   const windows = [first];
   let failed = (await judge(first)) ? 0 : 1;
-  const watchTo = t0 + (live ? 1.0 : 0.9) * runSeconds;
+  // (t0 is when N was pressed; a simulation ends at runSeconds of its own.)
+  const watchTo = live ? t0 + runSeconds : Math.max(t0 + 5, runSeconds - 10);
   while ((await last(page, "t")) < watchTo) {
     const w = await updateRate(page, 2000);
     windows.push(w);
@@ -267,18 +301,18 @@ async function main() {
   await page.click("#stop");
   if (!live) await waitFor(page, () => ["stopped", "finished"].includes(window.epw.lastStatus.run.state), null, "the run to stop");
   else await sleep(300);
-  const [dl] = await Promise.all([page.waitForEvent("download", { timeout: 15000 }), page.click("#download-csv")]);
+  const [dl] = await Promise.all([page.waitForEvent("download", { timeout: HOST_WAIT_MS }), page.click("#download-csv")]);
   const csvPath = path.join(outDir, live ? "console-live-run.csv" : "console-run.csv");
   await dl.saveAs(csvPath);
   const csv = fs.readFileSync(csvPath, "utf8").trim().split("\n");
   findings.csv = { path: csvPath, rows: csv.length - 1, header: csv[0].split(",") };
   if (live) {
-    const [dl2] = await Promise.all([page.waitForEvent("download", { timeout: 15000 }), page.click("#download-candump")]);
+    const [dl2] = await Promise.all([page.waitForEvent("download", { timeout: HOST_WAIT_MS }), page.click("#download-candump")]);
     const logPath = path.join(outDir, "console-live-run.candump.log");
     await dl2.saveAs(logPath);
     findings.candump = { path: logPath, lines: fs.readFileSync(logPath, "utf8").trim().split("\n").length };
   } else {
-    const [dl3] = await Promise.all([page.waitForEvent("download", { timeout: 15000 }), page.click("#save-scenario")]);
+    const [dl3] = await Promise.all([page.waitForEvent("download", { timeout: HOST_WAIT_MS }), page.click("#save-scenario")]);
     const tomlPath = path.join(outDir, "console-run.toml");
     await dl3.saveAs(tomlPath);
     findings.scenario = tomlPath;

@@ -107,7 +107,7 @@ impl LiveLink {
         data_dir: PathBuf,
         tx: broadcast::Sender<Arc<str>>,
     ) -> std::io::Result<LiveLink> {
-        std::fs::create_dir_all(&data_dir)?;
+        super::private_dir(&data_dir)?;
         let link = LiveLink {
             taps,
             interface: interface.to_string(),
@@ -155,7 +155,7 @@ impl LiveLink {
         let csv_path = self.data_dir.join(format!("live-{id}.csv"));
         let candump_path = self.data_dir.join(format!("live-{id}.candump.log"));
         let csv = CsvSink::create(&csv_path)?;
-        let candump = BufWriter::new(std::fs::File::create(&candump_path)?);
+        let candump = BufWriter::new(super::create_private_file(&candump_path)?);
         if let Ok(mut r) = self.rec.lock() {
             *r = Some(Recording { id, csv_path, candump_path, csv: Some(csv), candump: Some(candump), candump_lines: 0 });
         }
@@ -194,6 +194,10 @@ impl Drop for LiveLink {
     }
 }
 
+/// The most frames one live candump log takes (about 10 minutes of the
+/// bus, ~90 MB); the recording stops growing there.
+pub const MAX_CANDUMP_LINES: u64 = 2_000_000;
+
 fn candump_loop(mut bus: SocketCanBus, iface: &str, rec: &Mutex<Option<Recording>>, stop: &AtomicBool) {
     let mut line = String::with_capacity(64);
     let mut batch: Vec<(f64, can_proto::Frame)> = Vec::with_capacity(4096);
@@ -213,6 +217,9 @@ fn candump_loop(mut bus: SocketCanBus, iface: &str, rec: &Mutex<Option<Recording
             && let Some(out) = r.candump.as_mut()
         {
             for (t, f) in &batch {
+                if r.candump_lines >= MAX_CANDUMP_LINES {
+                    break;
+                }
                 line.clear();
                 let _ = can_proto::log::write_line(&mut line, *t, iface, f);
                 if writeln!(out, "{line}").is_ok() {
@@ -256,7 +263,13 @@ fn pump_loop(taps: &LiveTaps, period_s: f64, rec: &Mutex<Option<Recording>>, sto
                 .ok()
                 .and_then(|g| {
                     g.as_ref().map(|r| {
-                        (if r.csv.is_some() { "recording" } else { "stopped" }, r.csv.as_ref().map_or(0, |c| c.rows), r.candump_lines)
+                        let capped = r.csv.as_ref().is_some_and(|c| c.capped()) || r.candump_lines >= MAX_CANDUMP_LINES;
+                        let state = match (r.csv.is_some(), capped) {
+                            (true, false) => "recording",
+                            (true, true) => "capped",
+                            (false, _) => "stopped",
+                        };
+                        (state, r.csv.as_ref().map_or(0, |c| c.rows), r.candump_lines)
                     })
                 })
                 .unwrap_or(("none", 0, 0));

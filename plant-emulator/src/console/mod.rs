@@ -79,7 +79,7 @@ impl Console {
     /// pages' messages on `tx` (from [`channel`]; the live pump sends on it
     /// too).
     pub fn new(mode: Mode, data_dir: PathBuf, tx: broadcast::Sender<Arc<str>>) -> std::io::Result<Shared> {
-        std::fs::create_dir_all(&data_dir)?;
+        private_dir(&data_dir)?;
         Ok(Arc::new(Console {
             mode,
             tx,
@@ -106,6 +106,102 @@ impl Console {
             r.stop.store(true, Ordering::Release);
         }
     }
+}
+
+/// Makes `dir` the console's private folder: created with mode 0700 if it
+/// is not there; if it is, it must be a directory of this user's (not a
+/// link), and it is set to 0700. Run files go in it with
+/// [`create_private_file`].
+pub fn private_dir(dir: &std::path::Path) -> std::io::Result<()> {
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+    match std::fs::symlink_metadata(dir) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            if let Some(parent) = dir.parent().filter(|p| !p.as_os_str().is_empty()) {
+                std::fs::create_dir_all(parent)?;
+            }
+            std::fs::DirBuilder::new().mode(0o700).create(dir)
+        }
+        Err(e) => Err(e),
+        Ok(m) => {
+            // SAFETY: geteuid has no preconditions.
+            let me = unsafe { libc::geteuid() };
+            if !m.is_dir() || m.uid() != me {
+                return Err(std::io::Error::new(
+                    std::io::ErrorKind::PermissionDenied,
+                    format!(
+                        "{} is not a directory of this user's (a link, a file, or another user's): refused as the console's data folder",
+                        dir.display()
+                    ),
+                ));
+            }
+            std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o700))
+        }
+    }
+}
+
+/// Creates a run file afresh, mode 0600, never through a link: whatever
+/// stands at `path` (a file of an earlier session, or a link planted there)
+/// is removed first (a link, not its target), and the file is created with
+/// `O_EXCL`, which refuses a link planted in between.
+pub fn create_private_file(path: &std::path::Path) -> std::io::Result<std::fs::File> {
+    use std::os::unix::fs::OpenOptionsExt;
+    match std::fs::remove_file(path) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(e),
+    }
+    std::fs::OpenOptions::new().write(true).create_new(true).mode(0o600).open(path)
+}
+
+/// Whether a request's Host is this console: an IP address (with its port)
+/// or `localhost`. A name other than localhost means the page was reached
+/// through DNS, which is how DNS rebinding lets another site's script read
+/// the console's answers: refused.
+pub fn host_allowed(host: &str) -> bool {
+    let name = if let Some(rest) = host.strip_prefix('[') {
+        // [v6]:port
+        return rest.split_once(']').is_some_and(|(ip, port)| ip.parse::<std::net::Ipv6Addr>().is_ok() && port_ok(port));
+    } else {
+        match host.rsplit_once(':') {
+            Some((n, port)) if port_ok(&format!(":{port}")) => n,
+            _ => host,
+        }
+    };
+    name.eq_ignore_ascii_case("localhost") || name.parse::<std::net::Ipv4Addr>().is_ok()
+}
+
+fn port_ok(p: &str) -> bool {
+    p.is_empty() || p.strip_prefix(':').is_some_and(|d| d.parse::<u16>().is_ok())
+}
+
+/// Whether a request's Origin, if it has one, is the console itself
+/// (`http://` + its Host): a page of another site sends its own origin.
+pub fn origin_allowed(origin: Option<&str>, host: &str) -> bool {
+    origin.is_none_or(|o| o.strip_prefix("http://").is_some_and(|h| h.eq_ignore_ascii_case(host)))
+}
+
+/// Refuses requests from other sites before any handler runs: a Host that
+/// is not an address or localhost (DNS rebinding), an Origin that is not
+/// the console's own (another page posting to it, or opening `/ws`).
+async fn same_site(State(c): State<Shared>, req: axum::extract::Request, next: axum::middleware::Next) -> Response {
+    let h = req.headers();
+    let host = h.get(header::HOST).and_then(|v| v.to_str().ok()).unwrap_or("");
+    let origin = h.get(header::ORIGIN).map(|v| v.to_str().unwrap_or("\u{0}"));
+    if !host_allowed(host) {
+        c.refused_here.fetch_add(1, Ordering::Relaxed);
+        return bad(
+            StatusCode::MISDIRECTED_REQUEST,
+            json!({"ok": false, "error": format!("Host {host:?} is not this console: use its address or localhost")}),
+        );
+    }
+    if !origin_allowed(origin, host) {
+        c.refused_here.fetch_add(1, Ordering::Relaxed);
+        return bad(
+            StatusCode::FORBIDDEN,
+            json!({"ok": false, "error": format!("requests from another site are refused (Origin {:?})", origin.unwrap_or(""))}),
+        );
+    }
+    next.run(req).await
 }
 
 /// The channel the pages' messages go out on.
@@ -142,6 +238,7 @@ pub fn router(console: Shared) -> Router {
         .route("/api/run.csv", get(run_csv))
         .route("/api/run.candump", get(run_candump))
         .route("/ws", get(ws))
+        .layer(axum::middleware::from_fn_with_state(console.clone(), same_site))
         .with_state(console)
 }
 
@@ -272,7 +369,15 @@ async fn record(State(c): State<Shared>) -> Response {
     }
 }
 
-async fn command(State(c): State<Shared>, body: String) -> Response {
+async fn command(State(c): State<Shared>, headers: axum::http::HeaderMap, body: String) -> Response {
+    // JSON with its content type only: a form or text/plain body is what a
+    // page of another site can post without asking (a "simple" request).
+    let json =
+        headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).is_some_and(|v| v.trim_start().starts_with("application/json"));
+    if !json {
+        c.refused_here.fetch_add(1, Ordering::Relaxed);
+        return bad(StatusCode::UNSUPPORTED_MEDIA_TYPE, json!({"ok": false, "error": "a command is JSON: Content-Type: application/json"}));
+    }
     let cmd: Command = match serde_json::from_str(&body) {
         Ok(x) => x,
         Err(e) => {
@@ -415,5 +520,25 @@ async fn page_socket(mut socket: WebSocket, c: Shared) {
                 Some(Ok(_)) => {}
             },
         }
+    }
+}
+
+#[cfg(test)]
+mod same_site_tests {
+    use super::{host_allowed, origin_allowed};
+
+    #[test]
+    fn hosts_and_origins() {
+        for ok in ["127.0.0.1:8080", "127.0.0.1", "localhost:8080", "LOCALHOST", "10.0.2.15:8080", "[::1]:8080", "[::1]"] {
+            assert!(host_allowed(ok), "{ok}");
+        }
+        for bad in ["evil.example", "evil.example:8080", "", "127.0.0.1.evil.example", "[::1]:x", "localhost:99999", "127.0.0.1:8080:1"] {
+            assert!(!host_allowed(bad), "{bad}");
+        }
+        assert!(origin_allowed(None, "127.0.0.1:8080"));
+        assert!(origin_allowed(Some("http://127.0.0.1:8080"), "127.0.0.1:8080"));
+        assert!(!origin_allowed(Some("http://evil.example"), "127.0.0.1:8080"));
+        assert!(!origin_allowed(Some("null"), "127.0.0.1:8080"));
+        assert!(!origin_allowed(Some("https://127.0.0.1:8080"), "127.0.0.1:8080"));
     }
 }

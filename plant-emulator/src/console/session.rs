@@ -149,25 +149,44 @@ fn format_sig(v: f64) -> String {
     if s.contains('.') { s.trim_end_matches('0').trim_end_matches('.').to_string() } else { s }
 }
 
-/// A CSV of every row, written as they come.
+/// The most rows one CSV takes: a live recording left running stops
+/// growing here (10 minutes at 1 kHz, about 110 MB), and says so.
+pub const MAX_CSV_ROWS: u64 = 600_000;
+
+/// A CSV of every row, written as they come, up to [`MAX_CSV_ROWS`].
 pub struct CsvSink {
     out: BufWriter<std::fs::File>,
     /// Rows written.
     pub rows: u64,
     /// The first write error, if any (the run goes on; the page is told).
     pub error: Option<String>,
+    cap_rows: u64,
 }
 
 impl CsvSink {
-    /// Creates the file and writes the header.
+    /// Creates the file ([`super::create_private_file`]) and writes the
+    /// header.
     pub fn create(path: &std::path::Path) -> std::io::Result<CsvSink> {
-        let mut out = BufWriter::new(std::fs::File::create(path)?);
-        writeln!(out, "{CSV_HEADER}")?;
-        Ok(CsvSink { out, rows: 0, error: None })
+        CsvSink::with_cap(path, MAX_CSV_ROWS)
     }
 
-    /// Appends a row.
+    /// As [`CsvSink::create`], stopping at `cap_rows` rows.
+    pub fn with_cap(path: &std::path::Path, cap_rows: u64) -> std::io::Result<CsvSink> {
+        let mut out = BufWriter::new(super::create_private_file(path)?);
+        writeln!(out, "{CSV_HEADER}")?;
+        Ok(CsvSink { out, rows: 0, error: None, cap_rows })
+    }
+
+    /// Whether the file reached its cap.
+    pub fn capped(&self) -> bool {
+        self.rows >= self.cap_rows
+    }
+
+    /// Appends a row (none beyond the cap).
     pub fn write(&mut self, r: &Row) {
+        if self.capped() {
+            return;
+        }
         if self.error.is_none() {
             match write_row(&mut self.out, r) {
                 Ok(()) => self.rows += 1,
@@ -400,6 +419,21 @@ pub fn start_sim(id: u64, checked: Checked, csv_path: PathBuf, tx: broadcast::Se
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_csv_stops_growing_at_its_cap() {
+        let dir = std::env::temp_dir().join(format!("epw-csv-cap-{}", std::process::id()));
+        super::super::private_dir(&dir).unwrap();
+        let path = dir.join("run.csv");
+        let mut c = CsvSink::with_cap(&path, 100).unwrap();
+        for k in 0..250 {
+            c.write(&Row { t_s: k as f64 * 1e-3, ..Row::default() });
+        }
+        c.flush();
+        assert!(c.capped() && c.rows == 100);
+        assert_eq!(std::fs::read_to_string(&path).unwrap().lines().count(), 101, "the header and 100 rows");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn the_decimator_keeps_one_row_in_stride_and_writes_nan_as_null() {
