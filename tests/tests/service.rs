@@ -214,7 +214,10 @@ fn a_panic_on_the_real_time_thread_sends_the_zero_command_and_fails_the_daemon()
     let before: Vec<_> = sent.iter().filter(|(after, _)| !after).map(|(_, v)| *v).collect();
     let after: Vec<_> = sent.iter().filter(|(after, _)| *after).map(|(_, v)| *v).collect();
     assert!(before.iter().rev().take(100).all(|v| v.enable) && before.last().unwrap().voltage_v[0] > 1.0, "it was driving");
-    assert!(!after.is_empty() && after.iter().all(|v| !v.enable && v.voltage_v == [0.0, 0.0]), "after the panic, only the zero command: {after:?}");
+    assert!(
+        !after.is_empty() && after.iter().all(|v| !v.enable && v.voltage_v == [0.0, 0.0]),
+        "after the panic, only the zero command: {after:?}"
+    );
     let mut last = before.last().unwrap().counter;
     for v in &after {
         assert_eq!(can_proto::e2e::counter_step(last, v.counter), 1, "in counter sequence");
