@@ -23,7 +23,8 @@ fn emulator_thread(
 ) -> std::thread::JoinHandle<(Vec<DriveSample>, Emulator)> {
     std::thread::spawn(move || {
         let s = Scenario::parse("duration_s = 600.0\n[[joystick]]\nt_s = 0.3\nposition = \"N\"\n").unwrap();
-        let mut emu = Emulator::new(PlantConfig::default(), s.params, epw_model::Ground::FLAT, Some(s.base.clone()), vec![]);
+        let plant = PlantConfig { command_timeout_ms: 500.0, ..PlantConfig::default() };
+        let mut emu = Emulator::new(plant, s.params, epw_model::Ground::FLAT, Some(s.base.clone()), vec![]);
         let mut trace = Vec::new();
         let start = Instant::now();
         let mut n = 0u32;
@@ -67,9 +68,14 @@ fn test_config(name: &str) -> (DaemonConfig, std::path::PathBuf) {
     cfg.service.log = "stderr".into();
     cfg.realtime.priority = 0; // an ordinary test process
     cfg.realtime.lock_memory = false;
-    // A loaded CI machine without real-time scheduling: tolerate late cycles.
-    cfg.supervisor.feedback_timeout_ms = 50.0;
-    cfg.supervisor.overrun_streak = 1000;
+    // Ordinary threads on a machine that may be loaded (a debug build in
+    // CI): what these tests prove is not timing (the vcan bench proves the
+    // shipped timeouts on virtual time), so stalls of up to half a second
+    // must not fault. The emulator's drive watchdog is widened to match.
+    cfg.supervisor.feedback_timeout_ms = 500.0;
+    cfg.supervisor.joystick_timeout_ms = 2000.0;
+    cfg.supervisor.inclinometer_timeout_ms = 2000.0;
+    cfg.supervisor.overrun_streak = 100_000;
     (cfg, sock)
 }
 
@@ -146,29 +152,33 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
     assert!(!sock.exists(), "socket removed on exit");
 }
 
-/// A bus that panics in the scan cycle's drain after `after` reads: a bug
-/// on the real-time thread, injected. It keeps every VoltageCommand the
-/// daemon sent, and whether the panic had fired.
-struct PanicsAfter {
+/// A bus that panics in the scan cycle's drain once the daemon has been
+/// driving for `after` commands (enabled, over 1 V): a bug on the
+/// real-time thread, injected mid-drive whatever the machine's speed. It
+/// keeps every VoltageCommand the daemon sent, and whether the panic had
+/// fired.
+struct PanicsWhileDriving {
     bus: QueueBus,
-    reads: u64,
-    after: u64,
+    driving: u32,
+    after: u32,
+    fired: bool,
     sent: Arc<std::sync::Mutex<Vec<(bool, can_proto::VoltageCommand)>>>,
 }
 
-impl can_bus::Bus for PanicsAfter {
+impl can_bus::Bus for PanicsWhileDriving {
     fn try_recv(&mut self) -> Result<Option<can_bus::Received>, can_bus::RecvError> {
-        self.reads += 1;
-        if self.reads == self.after {
+        if !self.fired && self.driving >= self.after {
+            self.fired = true;
             panic!("injected: a bug in the scan cycle");
         }
         self.bus.try_recv()
     }
     fn try_send(&mut self, frame: &can_proto::Frame) -> Result<(), can_bus::SendError> {
-        if let Ok(v) = can_proto::VoltageCommand::decode(frame)
-            && let Ok(mut s) = self.sent.lock()
-        {
-            s.push((self.reads >= self.after, v));
+        if let Ok(v) = can_proto::VoltageCommand::decode(frame) {
+            self.driving = if v.enable && v.voltage_v[0] > 1.0 { self.driving + 1 } else { 0 };
+            if let Ok(mut s) = self.sent.lock() {
+                s.push((self.fired, v));
+            }
         }
         self.bus.try_send(frame)
     }
@@ -190,12 +200,12 @@ fn a_panic_on_the_real_time_thread_sends_the_zero_command_and_fails_the_daemon()
     let emu = emulator_thread(plant_bus, stop.clone(), mailbox.clone());
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     let (_tx, rx) = tokio::sync::mpsc::channel(4);
-    // Reads: a few per cycle; 20 000 is a few seconds in, driving.
     let sent = Arc::new(std::sync::Mutex::new(Vec::new()));
-    let bus = PanicsAfter { bus: daemon_bus, reads: 0, after: 20_000, sent: sent.clone() };
+    // Half a second of driving, then the panic.
+    let bus = PanicsWhileDriving { bus: daemon_bus, driving: 0, after: 500, fired: false, sent: sent.clone() };
     let daemon = rt.spawn(service::run(cfg, None, bus, rx));
-    let result = rt.block_on(async { tokio::time::timeout(Duration::from_secs(30), daemon).await });
-    let result = result.expect("the daemon ended within 30 s").expect("task");
+    let result = rt.block_on(async { tokio::time::timeout(Duration::from_secs(60), daemon).await });
+    let result = result.expect("the daemon ended within 60 s").expect("task");
     let err = format!("{:#}", result.expect_err("a panicked cycle fails the daemon"));
     assert!(err.contains("injected"), "{err}");
     std::thread::sleep(Duration::from_millis(5));
@@ -213,7 +223,7 @@ fn a_panic_on_the_real_time_thread_sends_the_zero_command_and_fails_the_daemon()
     let sent = sent.lock().unwrap().clone();
     let before: Vec<_> = sent.iter().filter(|(after, _)| !after).map(|(_, v)| *v).collect();
     let after: Vec<_> = sent.iter().filter(|(after, _)| *after).map(|(_, v)| *v).collect();
-    assert!(before.iter().rev().take(100).all(|v| v.enable) && before.last().unwrap().voltage_v[0] > 1.0, "it was driving");
+    assert!(before.iter().rev().take(500).all(|v| v.enable && v.voltage_v[0] > 1.0), "it was driving");
     assert!(
         !after.is_empty() && after.iter().all(|v| !v.enable && v.voltage_v == [0.0, 0.0]),
         "after the panic, only the zero command: {after:?}"
