@@ -28,6 +28,13 @@ const FEEDBACK_TIMEOUT_S: f64 = 0.005;
 const DRIVE_COMMAND_TIMEOUT_S: f64 = 0.020;
 /// One control period, s: a timeout is noticed at the first period after it.
 const PERIOD_S: f64 = 0.001;
+/// What the noticing node takes, in that period, to put its answer on the
+/// wire, s: its own work before it sends (epwd's cycle, ≤ 108 µs in the
+/// guest) or the frames it sends first in the period (the emulator paces
+/// them 135 µs apart). Where in its period the timeout falls is the phase
+/// between the two processes, set by their start: without this the bound
+/// would hold only for most phases (the figures came within 0.3 ms of it).
+const WORK_AND_WIRE_S: f64 = 0.0003;
 
 fn voltage_commands(log: &[Logged]) -> Vec<(f64, VoltageCommand)> {
     log.iter().filter_map(|l| VoltageCommand::decode(&l.frame).ok().map(|v| (l.t_s, v))).collect()
@@ -173,7 +180,7 @@ fn kill_9_of_epwd_trips_the_drive_watchdogs() {
         .0;
     let dt = tripped - last_cmd;
     eprintln!("kill -9 epwd: last command to watchdog tripped {:.1} ms", dt * 1e3);
-    assert!(dt <= DRIVE_COMMAND_TIMEOUT_S + PERIOD_S + 1e-6, "{dt} s");
+    assert!(dt <= DRIVE_COMMAND_TIMEOUT_S + PERIOD_S + WORK_AND_WIRE_S, "{dt} s");
 }
 
 #[test]
@@ -189,7 +196,7 @@ fn kill_9_of_the_emulator_faults_epwd_with_enable_off() {
     let off = voltage_commands(&log).into_iter().find(|(t, v)| *t > last_fb && !v.enable).expect("Enable off on the wire").0;
     let dt = off - last_fb;
     eprintln!("kill -9 epw-plant: last feedback to Enable off {:.1} ms", dt * 1e3);
-    assert!(dt <= FEEDBACK_TIMEOUT_S + PERIOD_S + 1e-6, "{dt} s");
+    assert!(dt <= FEEDBACK_TIMEOUT_S + PERIOD_S + WORK_AND_WIRE_S, "{dt} s");
 }
 
 #[test]
