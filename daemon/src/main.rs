@@ -57,8 +57,9 @@ enum Command {
         #[arg(long, default_value = "/run/epwd/epwd.sock")]
         socket: PathBuf,
     },
-    /// Run a scenario against the model plant in simulated time and write
-    /// CSV traces, summary.json and the paper's figures.
+    /// Run a scenario in simulated time (the scan cycle against the plant
+    /// emulator over an in-memory bus) and write CSV traces, summary.json
+    /// and the paper's figures.
     Simulate {
         /// The scenario file (config/scenarios/*.toml).
         #[arg(long)]
@@ -69,6 +70,22 @@ enum Command {
         /// Which controller to run.
         #[arg(long, value_enum, default_value = "all")]
         controller: Which,
+        /// Also write the simulated bus traffic as a candump log (simulated
+        /// timestamps): this file for one controller, `<stem>-<controller>`
+        /// beside it for several.
+        #[arg(long)]
+        candump: Option<PathBuf>,
+    },
+    /// Serve the simulator console (the paper's GUI, in a browser): the
+    /// page's runs are the scan cycle against the plant emulator in
+    /// simulated time, no CAN needed.
+    Console {
+        /// The address to serve on; loopback unless you mean otherwise.
+        #[arg(long, default_value = "127.0.0.1:8080")]
+        ui: std::net::SocketAddr,
+        /// Where the console keeps its runs (default: a new private folder in the temp dir).
+        #[arg(long)]
+        data_dir: Option<PathBuf>,
     },
     /// Decode a candump log (`candump -l`/`-L` log format, or candump's
     /// default format) into one line per frame with names and units; CRC
@@ -109,6 +126,16 @@ fn main() -> ExitCode {
             }
         },
         Command::Status { socket } => ask(&socket, "status"),
+        Command::Console { ui, data_dir } => {
+            init_console_log();
+            match epw_plant::console::run_sim(ui, data_dir, sim::console::engine_factory()) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
         Command::Reset { socket } => ask(&socket, "reset"),
         Command::Decode { file, csv, quiet } => match epwd::decode::run(&file, csv.as_deref(), quiet) {
             Ok(stats) => {
@@ -123,15 +150,19 @@ fn main() -> ExitCode {
                 ExitCode::from(EXIT_BAD_INPUT)
             }
         },
-        Command::Simulate { scenario, out, controller } => {
-            let scenario = match Scenario::load(&scenario) {
+        Command::Simulate { scenario, out, controller, candump } => {
+            let path = scenario;
+            let scenario = match Scenario::load(&path).and_then(|s| {
+                sim::lockstep::check_scenario(&s).map_err(|e| sim::ScenarioError { file: Some(path.clone()), ..e })?;
+                Ok(s)
+            }) {
                 Ok(s) => s,
                 Err(e) => {
                     eprintln!("error: {e}");
                     return ExitCode::from(EXIT_BAD_INPUT);
                 }
             };
-            match simulate(&scenario, controller, &out) {
+            match simulate(&scenario, controller, &out, candump.as_deref()) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {
                     eprintln!("error: {e:#}");
@@ -142,14 +173,14 @@ fn main() -> ExitCode {
     }
 }
 
-fn simulate(scenario: &Scenario, which: Which, out: &std::path::Path) -> Result<()> {
+fn simulate(scenario: &Scenario, which: Which, out: &std::path::Path, candump: Option<&std::path::Path>) -> Result<()> {
     let kinds: Vec<ControllerKind> = match which {
         Which::All => ControllerKind::ALL.to_vec(),
         Which::OpenLoop => vec![ControllerKind::OpenLoop],
         Which::Clf => vec![ControllerKind::Clf],
         Which::ClfObserver => vec![ControllerKind::ClfObserver],
     };
-    let report = sim::simulate_to_dir(scenario, &kinds, out, |line| eprintln!("epwd: {line}"))?;
+    let report = sim::simulate_to_dir(scenario, &kinds, out, candump, |line| eprintln!("epwd: {line}"))?;
     println!("scenario {} ({} s, slope {:.2}°)", scenario.name, scenario.duration_s, scenario.ground.slope_rad.to_degrees());
     print!("{}", sim::output::table(&report.summaries));
     let d = sim::output::disturbance_table(&report.summaries);
@@ -255,4 +286,16 @@ fn spawn_signals(tx: tokio::sync::mpsc::Sender<Request>) -> Result<()> {
         }
     });
     Ok(())
+}
+
+/// Log lines of the console to stderr (a line that cannot be written is
+/// dropped, not a panic).
+fn init_console_log() {
+    let filter = tracing_subscriber::EnvFilter::try_from_env("EPWD_LOG").unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .log_internal_errors(false)
+        .try_init();
 }

@@ -43,7 +43,11 @@ fn paper_4deg_reproduces_the_papers_results() {
         let a = c.ramp_angle_deg.unwrap();
         assert!((a - 4.0).abs() <= 0.02, "{}: {a}°", c.controller);
         assert_eq!(c.rejected_steps, 0);
-        assert_eq!(c.saturated_fraction, 0.0, "the paper's scenario stays below 24 V");
+        // The ideal loop peaks at 23.92 V (the NW -> N turn at 20 s); the
+        // real cycle's command ripple (one period of delay, the encoder's
+        // quantum through the speed estimator, the wire's 1 mV) touches
+        // 24 V there for a cycle or two.
+        assert!(c.saturated_fraction <= 1e-4, "{}: the paper's scenario stays below 24 V ({})", c.controller, c.saturated_fraction);
     }
     // Beyond the paper: the observer brings the error under a constant
     // disturbance back inside 0.2 % within 1 s, and settles transitions
@@ -64,7 +68,9 @@ fn paper_4deg_reproduces_the_papers_results() {
 }
 
 /// Halving the integration step changes no reported metric by more than 1 %
-/// (settling times by more than one control step).
+/// (settling times by more than one control step; errors also by the
+/// speed estimator's resolution, 5e-4 rad/s, a tenth of the 0.2 % settling band: the encoder's 12 µrad counts
+/// fall differently when the plant's path moves by a rounding).
 #[test]
 fn halving_the_integration_step_changes_no_metric_by_more_than_one_percent() {
     let base = scenario("paper-4deg.toml");
@@ -75,21 +81,21 @@ fn halving_the_integration_step_changes_no_metric_by_more_than_one_percent() {
         let close = |what: &str, x: f64, y: f64, floor: f64| {
             assert!((x - y).abs() <= 0.01 * x.abs().max(y.abs()) + floor, "{}: {what}: {x} vs {y}", a.controller);
         };
-        close("rms", a.rms_error_rad_s, b.rms_error_rad_s, 1e-9);
+        close("rms", a.rms_error_rad_s, b.rms_error_rad_s, 1e-5);
         close("ramp", a.ramp_angle_deg.unwrap(), b.ramp_angle_deg.unwrap(), 1e-9);
         close("energy", a.energy_net_j, b.energy_net_j, 1e-9);
         close("drift", a.path_deviation_max_m, b.path_deviation_max_m, 1e-9);
         for (x, y) in a.transitions.iter().zip(&b.transitions) {
-            close("peak", x.peak_error_rad_s, y.peak_error_rad_s, 1e-9);
-            close("transition rms", x.rms_error_rad_s, y.rms_error_rad_s, 1e-9);
+            close("peak", x.peak_error_rad_s, y.peak_error_rad_s, 5e-4);
+            close("transition rms", x.rms_error_rad_s, y.rms_error_rad_s, 5e-4);
             assert_eq!(x.settling_time_s.is_some(), y.settling_time_s.is_some());
             if let (Some(p), Some(q)) = (x.settling_time_s, y.settling_time_s) {
                 close("settling", p, q, dt + 1e-9);
             }
         }
         for (x, y) in a.disturbances.iter().zip(&b.disturbances) {
-            close("dist peak", x.peak_error_rad_s, y.peak_error_rad_s, 1e-9);
-            close("dist rms", x.rms_error_rad_s, y.rms_error_rad_s, 1e-9);
+            close("dist peak", x.peak_error_rad_s, y.peak_error_rad_s, 5e-4);
+            close("dist rms", x.rms_error_rad_s, y.rms_error_rad_s, 5e-4);
         }
     }
 }
@@ -161,7 +167,10 @@ fn turning_on_the_spot_leaves_x_and_y_fixed() {
     for kind in ControllerKind::ALL {
         let r = run(&s, kind);
         let max_xy = r.rows.iter().map(|row| row.pos_m[0].hypot(row.pos_m[1])).fold(0.0, f64::max);
-        assert!(max_xy < 1e-9, "{}: moved {max_xy} m", kind.name());
+        // Fixed to the encoder's resolution: each wheel's speed is estimated
+        // from its own counts, so the two are mirror images only to within
+        // a count (12 µrad, 2.4 µm at the rim).
+        assert!(max_xy < 1e-5, "{}: moved {max_xy} m", kind.name());
         let turned = r.rows.iter().map(|row| row.heading_rad.abs()).fold(0.0, f64::max);
         assert!(turned > 0.5, "{}: turned only {turned} rad", kind.name());
     }

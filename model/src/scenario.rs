@@ -76,6 +76,8 @@ struct ScenarioFile {
     #[serde(default)]
     params: Params,
     #[serde(default)]
+    plant: toml::Table,
+    #[serde(default)]
     ground: GroundFile,
     #[serde(default)]
     shaping: toml::Table,
@@ -171,8 +173,14 @@ pub struct Scenario {
     pub control_rate_hz: f64,
     /// RK4 sub-steps per control period.
     pub substeps: u32,
-    /// The wheelchair.
+    /// The wheelchair as the controller believes it (`[params]`).
     pub params: Params,
+    /// The wheelchair as it is (the world the emulator moves): `[params]`
+    /// with the Table 1 keys of `[plant]` over it.
+    pub world: Params,
+    /// The other `[plant]` keys: the emulator's (sensors, delays, battery,
+    /// brakes), for it to check.
+    pub plant: toml::Table,
     /// The ground.
     pub ground: Ground,
     /// The `[shaping]` section, for the controller to check.
@@ -237,6 +245,26 @@ pub fn from_value<T: serde::de::DeserializeOwned>(value: toml::Value, prefix: &s
     })
 }
 
+/// Splits a `[plant]` table: its Table 1 keys over `belief` give the world's
+/// parameters (checked, errors name `plant.<key>`); the rest is returned
+/// for the emulator.
+pub fn world_params(belief: &Params, plant: &toml::Table) -> Result<(Params, toml::Table), ScenarioError> {
+    let Ok(toml::Value::Table(mut table)) = toml::Value::try_from(belief) else {
+        return Err(err("plant", "the parameters do not serialise"));
+    };
+    let mut rest = toml::Table::new();
+    for (k, v) in plant {
+        if table.contains_key(k) {
+            table.insert(k.clone(), v.clone());
+        } else {
+            rest.insert(k.clone(), v.clone());
+        }
+    }
+    let world: Params = from_value(toml::Value::Table(table), "plant")?;
+    world.validate().map_err(|e| err(format!("plant.{}", e.key), e.reason))?;
+    Ok((world, rest))
+}
+
 fn err(key: impl Into<String>, reason: impl Into<String>) -> ScenarioError {
     ScenarioError { file: None, key: key.into(), reason: reason.into() }
 }
@@ -255,6 +283,7 @@ impl ScenarioFile {
             return Err(err("substeps", format!("must be in [1, 100] (got {})", self.substeps)));
         }
         self.params.validate().map_err(|e| err(format!("params.{}", e.key), e.reason))?;
+        let (world, plant) = world_params(&self.params, &self.plant)?;
         let s = self.ground.slope_deg;
         if !(s.is_finite() && s.abs() < 90.0) {
             return Err(err("ground.slope_deg", format!("must be strictly between -90 and 90 degrees (got {s})")));
@@ -323,6 +352,8 @@ impl ScenarioFile {
             control_rate_hz: rate,
             substeps: self.substeps as u32,
             params: self.params,
+            world,
+            plant,
             ground,
             shaping: self.shaping,
             clf: self.clf,

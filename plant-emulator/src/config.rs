@@ -38,6 +38,27 @@ pub struct PlantConfig {
     /// engages whenever that drive's bridge is off (Enable off, watchdog), N·m;
     /// 0 for no brake.
     pub brake_torque_nm: f64,
+    /// Time from a bridge switching off to its brake holding, ms (real
+    /// electromagnetic brakes: 50-200 ms; 0 holds at once).
+    pub brake_engage_ms: f64,
+    /// Time from a bridge switching on to its brake letting go, ms; the
+    /// brake drags until then.
+    pub brake_release_ms: f64,
+    /// A constant offset on the measured current, A (a sensor's zero error).
+    pub current_offset_a: f64,
+    /// Time from a drive sampling its encoder and current to its
+    /// MotorFeedback reaching the bus, ms (sent at the first emulator period
+    /// at or after it: whole periods).
+    pub feedback_delay_ms: f64,
+    /// A further random delay, uniform in [0, this), ms; a drive's frames
+    /// keep their order.
+    pub feedback_jitter_ms: f64,
+    /// The battery's internal resistance, Ω: the bridges' supply sags by
+    /// this times the battery current.
+    pub battery_internal_resistance_ohm: f64,
+    /// State of charge, 0-1: the open-circuit voltage is
+    /// `battery_v × (0.9 + 0.1 × soc)` (24 V full, 21.6 V empty for Table 1).
+    pub battery_state_of_charge: f64,
 }
 
 impl Default for PlantConfig {
@@ -57,6 +78,13 @@ impl Default for PlantConfig {
             heartbeat_period_ms: 100.0,
             pace_bus: true,
             brake_torque_nm: 40.0,
+            brake_engage_ms: 0.0,
+            brake_release_ms: 0.0,
+            current_offset_a: 0.0,
+            feedback_delay_ms: 0.0,
+            feedback_jitter_ms: 0.0,
+            battery_internal_resistance_ohm: 0.0,
+            battery_state_of_charge: 1.0,
         }
     }
 }
@@ -64,8 +92,15 @@ impl Default for PlantConfig {
 impl PlantConfig {
     /// Checks every field; returns the key and why.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        let checks: [(&'static str, f64, f64, f64); 10] = [
+        let checks: [(&'static str, f64, f64, f64); 17] = [
             ("brake_torque_nm", self.brake_torque_nm, 0.0, 1000.0),
+            ("brake_engage_ms", self.brake_engage_ms, 0.0, 2000.0),
+            ("brake_release_ms", self.brake_release_ms, 0.0, 2000.0),
+            ("current_offset_a", self.current_offset_a, -10.0, 10.0),
+            ("feedback_delay_ms", self.feedback_delay_ms, 0.0, 100.0),
+            ("feedback_jitter_ms", self.feedback_jitter_ms, 0.0, 100.0),
+            ("battery_internal_resistance_ohm", self.battery_internal_resistance_ohm, 0.0, 2.0),
+            ("battery_state_of_charge", self.battery_state_of_charge, 0.0, 1.0),
             ("period_ms", self.period_ms, 0.1, 10.0),
             ("command_timeout_ms", self.command_timeout_ms, 1.0, 10_000.0),
             ("current_quantum_a", self.current_quantum_a, 0.0, 1.0),
@@ -88,6 +123,47 @@ impl PlantConfig {
             return Err(("counts_per_rev", format!("must be at least 16 (got {})", self.counts_per_rev)));
         }
         Ok(())
+    }
+
+    /// This configuration with a scenario's `[plant]` keys that are the
+    /// emulator's (the Table 1 keys are the model's: see
+    /// `epw_model::scenario::Scenario::world`); errors name `plant.<key>`.
+    pub fn with_overrides(&self, plant: &toml::Table) -> Result<PlantConfig, ScenarioError> {
+        if plant.is_empty() {
+            return Ok(*self);
+        }
+        let Ok(toml::Value::Table(mut base)) = toml::Value::try_from(self) else {
+            return Err(ScenarioError { file: None, key: "plant".into(), reason: "the emulator's settings do not serialise".into() });
+        };
+        for (k, v) in plant {
+            base.insert(k.clone(), v.clone());
+        }
+        let c: PlantConfig = from_value(toml::Value::Table(base), "plant")?;
+        c.validate().map_err(|(k, r)| ScenarioError { file: None, key: format!("plant.{k}"), reason: r })?;
+        Ok(c)
+    }
+
+    /// Parses the emulator's config file: its settings, and its `[plant]`
+    /// table of Table 1 keys that make the emulated chair differ from the
+    /// scenario's (or Table 1's) parameters.
+    pub fn parse_file(text: &str) -> Result<(PlantConfig, toml::Table), ScenarioError> {
+        let mut table: toml::Table = epw_model::scenario::parse_toml(text)?;
+        let world = match table.remove("plant") {
+            None => toml::Table::new(),
+            Some(toml::Value::Table(t)) => t,
+            Some(_) => return Err(ScenarioError { file: None, key: "plant".into(), reason: "must be a table of Table 1 keys".into() }),
+        };
+        let (_, rest) = epw_model::scenario::world_params(&epw_model::Params::default(), &world)?;
+        if let Some(k) = rest.keys().next() {
+            return Err(ScenarioError {
+                file: None,
+                key: format!("plant.{k}"),
+                reason: "not a Table 1 key (the emulator's own settings are top-level keys in this file)".into(),
+            });
+        }
+        let c: PlantConfig = from_value(toml::Value::Table(table), "")?;
+        c.validate().map_err(|(k, r)| ScenarioError { file: None, key: k.into(), reason: r })?;
+        Ok((c, world))
     }
 
     /// Parses `config/plant.toml` text.

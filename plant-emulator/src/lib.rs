@@ -36,6 +36,12 @@ pub struct DriveBoard {
     pub enabled: bool,
     /// Its watchdog has tripped.
     pub watchdog_tripped: bool,
+    /// Its parking brake holds (it engages `brake_engage_ms` after the
+    /// bridge switches off and lets go `brake_release_ms` after it switches
+    /// on).
+    pub brake_applied: bool,
+    /// When the brake began to change towards the bridge's state, s.
+    pub brake_change_since_s: Option<f64>,
 }
 
 /// What the emulator has counted.
@@ -243,7 +249,14 @@ pub struct Emulator {
     last_reference: Option<(f64, [f64; 2])>,
     rng: rng::SplitMix64,
     last_row: Row,
+    /// MotorFeedback frames waiting for their delay: (due, frame).
+    delayed: [Option<(f64, Frame)>; MAX_DELAYED],
+    last_due_s: [f64; 2],
+    external_disturbance_nm: [f64; 2],
 }
+
+/// Feedback frames in flight at once (100 ms of delay at 1 kHz, two drives).
+const MAX_DELAYED: usize = 256;
 
 const TX_FB_R: usize = 0;
 const TX_FB_L: usize = 1;
@@ -257,7 +270,8 @@ impl Emulator {
     /// checked with [`config::faults_from_scenario`].
     pub fn new(cfg: PlantConfig, params: Params, ground: Ground, scenario: Option<Scenario>, scenario_faults: Vec<Fault>) -> Emulator {
         let ground = scenario.as_ref().map(|s| s.ground).unwrap_or(ground);
-        let params = scenario.as_ref().map(|s| s.params).unwrap_or(params);
+        // The world: the scenario's chair as it is, not as configured.
+        let params = scenario.as_ref().map(|s| s.world).unwrap_or(params);
         Emulator {
             cfg,
             plant: Plant::new(params, ground, cfg.substeps),
@@ -265,7 +279,7 @@ impl Emulator {
             scenario_faults,
             runtime_faults: [None; MAX_RUNTIME],
             runtime_disturbances: [None; MAX_RUNTIME],
-            drives: [DriveBoard::default(); 2],
+            drives: [DriveBoard { brake_applied: true, ..DriveBoard::default() }; 2],
             checkers: [AliveChecker::default(); 2],
             counters: PlantCounters::default(),
             step_index: 0,
@@ -285,7 +299,16 @@ impl Emulator {
             last_reference: None,
             rng: rng::SplitMix64::new(cfg.seed),
             last_row: Row::default(),
+            delayed: [None; MAX_DELAYED],
+            last_due_s: [f64::NEG_INFINITY; 2],
+            external_disturbance_nm: [0.0; 2],
         }
+    }
+
+    /// A load torque `[R, L]` (N·m) from outside that acts until changed, on
+    /// top of the scenario's and the commands' (the console's simulation).
+    pub fn set_external_disturbance(&mut self, disturbance_nm: [f64; 2]) {
+        self.external_disturbance_nm = disturbance_nm;
     }
 
     /// Emulator time, s.
@@ -513,7 +536,7 @@ impl Emulator {
     }
 
     fn disturbance_at(&self, t: f64) -> [f64; 2] {
-        let mut d = [0.0; 2];
+        let mut d = self.external_disturbance_nm;
         if let Some(s) = &self.scenario {
             for x in &s.disturbances {
                 if x.active(t) {
@@ -529,7 +552,40 @@ impl Emulator {
         d
     }
 
+    /// The bridges' supply now: the open-circuit voltage at the state of
+    /// charge less the internal resistance's drop at the last period's
+    /// battery current (regenerated power raises it, to the open circuit).
+    pub fn supply_v(&self) -> f64 {
+        let c = &self.cfg;
+        let v_oc = self.plant.params().battery_v * (0.9 + 0.1 * c.battery_state_of_charge);
+        if c.battery_internal_resistance_ohm <= 0.0 {
+            return v_oc;
+        }
+        let i_batt = (self.last_row.battery_power_w / v_oc).max(0.0);
+        (v_oc - c.battery_internal_resistance_ohm * i_batt).max(0.0)
+    }
+
+    /// Each parking brake moves towards its bridge's state (holds while off,
+    /// lets go while on) once the change has lasted its delay.
+    fn update_brakes(&mut self, t: f64) {
+        let (engage_s, release_s) = (self.cfg.brake_engage_ms * 1e-3, self.cfg.brake_release_ms * 1e-3);
+        for d in &mut self.drives {
+            let want = !d.enabled;
+            if want == d.brake_applied {
+                d.brake_change_since_s = None;
+                continue;
+            }
+            let since = *d.brake_change_since_s.get_or_insert(t);
+            let delay = if want { engage_s } else { release_s };
+            if t - since >= delay - 1e-9 {
+                d.brake_applied = want;
+                d.brake_change_since_s = None;
+            }
+        }
+    }
+
     fn quantise_current(&mut self, i: f64) -> f64 {
+        let i = i + self.cfg.current_offset_a;
         let noisy = if self.cfg.current_noise_a > 0.0 { i + self.cfg.current_noise_a * self.rng.gaussian() } else { i };
         let q = self.cfg.current_quantum_a;
         if q > 0.0 { (noisy / q).round() * q } else { noisy }
@@ -561,9 +617,11 @@ impl Emulator {
                 d.voltage_v = 0.0;
             }
         }
-        // The chassis over this period, under the voltages applied now.
-        let vb = self.plant.params().battery_v;
+        // The chassis over this period, under the voltages applied now, which
+        // the bridges cannot make above the battery's terminal voltage.
+        let vb = self.supply_v();
         let u = [self.drives[R].voltage_v.clamp(-vb, vb), self.drives[L].voltage_v.clamp(-vb, vb)];
+        self.update_brakes(t);
         let disturbance_nm = self.disturbance_at(t);
         // A drive whose bridge is off holds its wheel with the parking brake:
         // a friction torque up to brake_torque_nm, smoothed within 0.01 rad/s
@@ -572,7 +630,7 @@ impl Emulator {
         let mut load_nm = disturbance_nm;
         let before = self.plant.output();
         for w in [R, L] {
-            if !self.drives[w].enabled && self.cfg.brake_torque_nm > 0.0 {
+            if self.drives[w].brake_applied && self.cfg.brake_torque_nm > 0.0 {
                 let omega = before.state.omega_rad_s[w];
                 load_nm[w] += self.cfg.brake_torque_nm * epw_model::friction_sign(omega, 0.01);
             }
@@ -626,7 +684,54 @@ impl Emulator {
             };
             let counter = self.next_counter(stream, t);
             let fb = MotorFeedback { side, counter, position_counts: counts, current_a, flags };
-            self.send_stream(bus, stream, fb.encode(), t);
+            if self.cfg.feedback_delay_ms > 0.0 || self.cfg.feedback_jitter_ms > 0.0 {
+                self.delay_feedback(bus, w, stream, fb.encode(), t);
+            } else {
+                self.send_stream(bus, stream, fb.encode(), t);
+            }
+        }
+    }
+
+    /// Holds a drive's feedback frame for its delay (in order per drive); a
+    /// full queue sends it at once (counted as a send error).
+    fn delay_feedback(&mut self, bus: &mut impl Bus, w: usize, stream: usize, mut frame: Frame, t: f64) {
+        let period = self.cfg.period_ms * 1e-3;
+        let jitter = if self.cfg.feedback_jitter_ms > 0.0 { self.cfg.feedback_jitter_ms * 1e-3 * self.rng.uniform() } else { 0.0 };
+        let due = (t + period + self.cfg.feedback_delay_ms * 1e-3 + jitter).max(self.last_due_s[w]);
+        self.last_due_s[w] = due;
+        // The frame faults apply as it is made (its stream's, at its time).
+        if self.fault_on(t, |k| matches!(k, FaultKind::CorruptCrc { target } if Self::targets(*target, stream))) {
+            frame.data[0] ^= 0xA5;
+        }
+        if self.fault_on(t, |k| matches!(k, FaultKind::WrongLength { target } if Self::targets(*target, stream))) && frame.len > 0 {
+            frame.len -= 1;
+            frame.data[frame.len as usize] = 0;
+        }
+        match self.delayed.iter_mut().find(|s| s.is_none()) {
+            Some(slot) => *slot = Some((due, frame)),
+            None => {
+                self.counters.tx_errors += 1;
+                self.send(bus, &frame);
+            }
+        }
+    }
+
+    /// Sends the delayed frames that are due by `now`, oldest first.
+    fn send_due_feedback(&mut self, bus: &mut impl Bus, now: f64) {
+        loop {
+            let mut best: Option<(usize, f64)> = None;
+            for (i, s) in self.delayed.iter().enumerate() {
+                if let Some((due, _)) = s
+                    && *due <= now + 1e-9
+                    && best.is_none_or(|(_, b)| *due < b)
+                {
+                    best = Some((i, *due));
+                }
+            }
+            let Some((i, _)) = best else { break };
+            if let Some((_, f)) = self.delayed[i].take() {
+                self.send(bus, &f);
+            }
         }
     }
 
@@ -651,6 +756,7 @@ impl Emulator {
             self.last_row = row;
             on_row(row);
         }
+        self.send_due_feedback(bus, self.time_s());
         let t = self.time_s() - period;
         // Joystick and inclinometer.
         let stick = self.joystick_at(t);

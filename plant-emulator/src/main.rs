@@ -65,15 +65,6 @@ enum Cmd {
         #[arg(long)]
         ui_cpu: Option<usize>,
     },
-    /// Serve the simulator console with the lockstep simulation only (no CAN needed).
-    Console {
-        /// The address to serve on; loopback unless you mean otherwise.
-        #[arg(long, default_value = "127.0.0.1:8080")]
-        ui: SocketAddr,
-        /// Where the console keeps its runs (default: a new folder in the temp dir).
-        #[arg(long)]
-        data_dir: Option<PathBuf>,
-    },
     /// Send one control command to a running epw-plant and print its reply.
     Ctl {
         /// The control socket.
@@ -106,13 +97,6 @@ fn main() -> ExitCode {
                 ExitCode::FAILURE
             }
         },
-        Cmd::Console { ui, data_dir } => match console(ui, data_dir) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("error: {e:#}");
-                ExitCode::FAILURE
-            }
-        },
         Cmd::Run { interface, config, scenario, trace, control_socket, exit_at_end, free_run, duration_s, ui, ui_data_dir, ui_cpu } => {
             let setup = match load(config.as_deref(), scenario.as_deref()) {
                 Ok(s) => s,
@@ -121,7 +105,7 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             };
-            let ui = ui.map(|addr| (addr, ui_data_dir.unwrap_or_else(default_data_dir), ui_cpu));
+            let ui = ui.map(|addr| (addr, ui_data_dir.unwrap_or_else(epw_plant::console::default_data_dir), ui_cpu));
             match run(setup, &interface, trace, control_socket, exit_at_end, free_run, duration_s, ui) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {
@@ -131,56 +115,6 @@ fn main() -> ExitCode {
             }
         }
     }
-}
-
-/// A fresh folder for the console's run files: not a predictable name (a
-/// link planted at `/tmp/epw-console-<pid>` would have received them); the
-/// console creates it with mode 0700.
-fn default_data_dir() -> PathBuf {
-    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.subsec_nanos()).unwrap_or(0);
-    let mut x = (u64::from(std::process::id()) << 32) ^ u64::from(nanos) ^ 0x9E37_79B9_7F4A_7C15;
-    x ^= x >> 33;
-    x = x.wrapping_mul(0xFF51_AFD7_ED55_8CCD);
-    x ^= x >> 33;
-    std::env::temp_dir().join(format!("epw-console-{}-{x:016x}", std::process::id()))
-}
-
-fn runtime() -> Result<tokio::runtime::Runtime> {
-    tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .thread_name("console")
-        .enable_all()
-        .build()
-        .context("cannot start the console's runtime")
-}
-
-/// Binds the console's listener and says where it is (stdout, one line).
-async fn bind_console(addr: SocketAddr) -> Result<tokio::net::TcpListener> {
-    let listener = tokio::net::TcpListener::bind(addr).await.with_context(|| format!("cannot listen on {addr}"))?;
-    let local = listener.local_addr()?;
-    epw_plant::console::check_bind(&local);
-    println!("console: http://{local}/");
-    std::io::stdout().flush()?;
-    Ok(listener)
-}
-
-fn console(addr: SocketAddr, data_dir: Option<PathBuf>) -> Result<()> {
-    let data_dir = data_dir.unwrap_or_else(default_data_dir);
-    let rt = runtime()?;
-    rt.block_on(async move {
-        let listener = bind_console(addr).await?;
-        let console = epw_plant::console::Console::new(epw_plant::console::Mode::Sim, data_dir.clone(), epw_plant::console::channel())
-            .with_context(|| format!("cannot use {}", data_dir.display()))?;
-        tracing::info!(data_dir = %data_dir.display(), "simulator console (simulation only)");
-        let shutdown = async {
-            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending().await } } => {}
-            }
-        };
-        epw_plant::console::serve(listener, console, shutdown).await.context("the console server failed")
-    })
 }
 
 /// Pins the calling thread (and the threads it starts later) to one CPU.
@@ -216,8 +150,8 @@ fn start_live_console(
             if let Some(c) = cpu {
                 pin_to_cpu(c)?;
             }
-            let rt = runtime()?;
-            let listener = rt.block_on(bind_console(addr))?;
+            let rt = epw_plant::console::runtime()?;
+            let listener = rt.block_on(epw_plant::console::bind_console(addr))?;
             let tx = epw_plant::console::channel();
             let link = LiveLink::start(taps, &interface, period_s, data_dir.clone(), tx.clone())
                 .with_context(|| format!("cannot start the live console on {interface}"))?;
@@ -252,6 +186,8 @@ struct Setup {
     cfg: PlantConfig,
     scenario: Option<Scenario>,
     faults: Vec<epw_plant::Fault>,
+    /// The emulated chair (the world).
+    params: Params,
 }
 
 fn read(path: &Path) -> Result<String, ScenarioError> {
@@ -263,19 +199,25 @@ fn read(path: &Path) -> Result<String, ScenarioError> {
 }
 
 fn load(config: Option<&Path>, scenario: Option<&Path>) -> Result<Setup, ScenarioError> {
-    let cfg = match config {
-        Some(p) => PlantConfig::parse(&read(p)?).map_err(|e| ScenarioError { file: Some(p.into()), ..e })?,
-        None => PlantConfig::default(),
+    let (mut cfg, world) = match config {
+        Some(p) => PlantConfig::parse_file(&read(p)?).map_err(|e| ScenarioError { file: Some(p.into()), ..e })?,
+        None => (PlantConfig::default(), toml::Table::new()),
     };
-    let (scenario, faults) = match scenario {
+    let in_config = |e: ScenarioError| ScenarioError { file: config.map(Into::into), ..e };
+    let (scenario, faults, params) = match scenario {
         Some(p) => {
-            let s = Scenario::parse(&read(p)?).map_err(|e| ScenarioError { file: Some(p.into()), ..e })?;
-            let f = faults_from_scenario(&s.faults, s.duration_s).map_err(|e| ScenarioError { file: Some(p.into()), ..e })?;
-            (Some(s), f)
+            let in_file = |e: ScenarioError| ScenarioError { file: Some(p.into()), ..e };
+            let mut s = Scenario::parse(&read(p)?).map_err(in_file)?;
+            let f = faults_from_scenario(&s.faults, s.duration_s).map_err(in_file)?;
+            // The scenario's world, then the config's [plant] over it.
+            cfg = cfg.with_overrides(&s.plant).map_err(in_file)?;
+            s.world = epw_model::scenario::world_params(&s.world, &world).map_err(in_config)?.0;
+            let params = s.world;
+            (Some(s), f, params)
         }
-        None => (None, Vec::new()),
+        None => (None, Vec::new(), epw_model::scenario::world_params(&epw_model::Params::default(), &world).map_err(in_config)?.0),
     };
-    Ok(Setup { cfg, scenario, faults })
+    Ok(Setup { cfg, scenario, faults, params })
 }
 
 fn ctl(socket: &Path, json: &str) -> Result<String> {
@@ -384,7 +326,7 @@ fn run(
     duration_s: Option<f64>,
     ui: Option<(SocketAddr, PathBuf, Option<usize>)>,
 ) -> Result<()> {
-    let Setup { cfg, scenario, faults } = setup;
+    let Setup { cfg, scenario, faults, params } = setup;
     let end_s = duration_s.or(if exit_at_end { scenario.as_ref().map(|s| s.duration_s) } else { None });
     let socket = SocketCanBus::open(
         interface,
@@ -395,7 +337,7 @@ fn run(
     )
     .with_context(|| format!("cannot open CAN interface {interface}"))?;
     let mut bus = PacedBus { inner: socket, pace: cfg.pace_bus && !free_run, wire_free_ns: 0, bits: 0 };
-    let mut emu = Emulator::new(cfg, Params::TABLE_1, Ground::FLAT, scenario, faults);
+    let mut emu = Emulator::new(cfg, params, Ground::FLAT, scenario, faults);
     // SAFETY: installing an async-signal-safe handler (an atomic store).
     unsafe {
         libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);

@@ -2,7 +2,7 @@
 // (Debian's /usr/bin/chromium, driven by playwright-core from npm).
 //
 // Run by tests/tests/console_browser.rs (feature `browser`), which starts
-// `epw-plant console` and passes its URL:
+// `epwd console` and passes its URL:
 //   node tests/browser/console.e2e.mjs URL OUT_DIR [live]
 // Writes a screenshot, the downloaded CSV and scenario into OUT_DIR and
 // prints one JSON line of findings; any failed check exits non-zero.

@@ -1,7 +1,7 @@
 //! The simulator console end to end in real headless Chromium (Debian's
 //! `/usr/bin/chromium`, driven by playwright-core from npm): the browser
 //! steps are in `tests/browser/console.e2e.mjs`; this test starts
-//! `epw-plant console` (release build), runs the script against it, checks
+//! `epwd console` (release build), runs the script against it, checks
 //! what the page downloaded, and states the server's CPU cost.
 //!
 //! `cargo xtask test` installs Chromium (apt) and playwright-core (npm ci in
@@ -37,13 +37,13 @@ fn the_console_runs_the_paper_study_in_headless_chromium() {
     let _ = std::fs::remove_dir_all(&out);
     std::fs::create_dir_all(&out).unwrap();
 
-    let mut server = Command::new(bin("epw-plant"))
+    let mut server = Command::new(bin("epwd"))
         .args(["console", "--ui", "127.0.0.1:0", "--data-dir"])
         .arg(out.join("data"))
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()
-        .expect("start epw-plant console");
+        .expect("start epwd console");
     let mut line = String::new();
     BufReader::new(server.stdout.take().unwrap()).read_line(&mut line).unwrap();
     let url = line.trim().strip_prefix("console: ").unwrap_or_else(|| panic!("no address from the console: {line:?}")).to_string();

@@ -21,7 +21,7 @@ fn cfg(kind: ControllerKind) -> CycleConfig {
 /// The run as the simulator's rows: the daemon's reference, the plant's truth.
 fn as_run(kind: ControllerKind, samples: &[Sample]) -> SimRun {
     let rows = samples.iter().map(|s| epw_model::trace::Row { yref_rad_s: s.daemon.reference.omega_rad_s, ..s.plant }).collect();
-    SimRun { kind, dt_s: 1e-3, rows, rejected_steps: 0 }
+    SimRun { kind, dt_s: 1e-3, rows, status: Vec::new(), rejected_steps: 0 }
 }
 
 #[test]
@@ -37,22 +37,12 @@ fn paper_scenario_closed_loop_over_the_bus_matches_the_lockstep_simulation() {
     assert_eq!(c.rejected(), 0, "{c:?}");
     assert_eq!(ls.plant.counters().watchdog_trips, 0);
     let over_bus = sim::summarize(&s, &as_run(ControllerKind::Clf, &samples));
-    let lockstep = sim::summarize(&s, &sim::run(&s, ControllerKind::Clf));
     let ramp = over_bus.ramp_angle_deg.unwrap();
     assert!((ramp - 4.0).abs() < 0.02, "{ramp}");
-    // The gap to the ideal lockstep simulation comes from the one-period
-    // command delay, encoder quantisation and the speed estimator.
-    let sim_rows = sim::run(&s, ControllerKind::Clf).rows;
-    let gap = samples
-        .iter()
-        .zip(&sim_rows)
-        .map(|(a, b)| (a.plant.pos_m[0] - b.pos_m[0]).hypot(a.plant.pos_m[1] - b.pos_m[1]))
-        .fold(0.0, f64::max);
-    eprintln!(
-        "in-process closed loop: max xy gap to the lockstep simulation {gap:.4} m; RMS error {:.5} vs {:.5} rad/s",
-        over_bus.rms_error_rad_s, lockstep.rms_error_rad_s
-    );
-    assert!(gap < 0.02, "trajectory gap {gap} m");
+    // `epwd simulate` is this loop: its rows are these samples' rows.
+    let simulated = sim::run(&s, ControllerKind::Clf);
+    assert_eq!(simulated.rows.len(), samples.len());
+    assert!(simulated.rows.iter().zip(&samples).all(|(a, b)| a == &b.plant), "epwd simulate is not the lockstep loop");
     for t in &over_bus.transitions {
         let st = t.settling_time_s.unwrap_or_else(|| panic!("never settled after {} at {}", t.to, t.t_s));
         assert!(st <= 0.8, "settling {st} s after {} at {} s", t.to, t.t_s);

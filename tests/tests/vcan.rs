@@ -81,7 +81,13 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
     let rows = wire::daemon_rows(&daemon, t_daemon - t_plant);
     let seen = sim::summarize(
         &s,
-        &sim::SimRun { kind, dt_s: 1e-3, rows: rows.iter().filter(|r| r.t_s >= 0.0).copied().collect(), rejected_steps: 0 },
+        &sim::SimRun {
+            kind,
+            dt_s: 1e-3,
+            rows: rows.iter().filter(|r| r.t_s >= 0.0).copied().collect(),
+            status: Vec::new(),
+            rejected_steps: 0,
+        },
     );
     for t in &seen.transitions {
         eprintln!(

@@ -179,7 +179,7 @@ fn ui_vendor() -> Result<()> {
 fn console_tests() -> Result<()> {
     ensure_browser_tools()?;
     check_vendored()?;
-    run("cargo build --release -p epw-plant", cargo().args(["build", "--release", "-p", "epw-plant"]))?;
+    run("cargo build --release -p epwd", cargo().args(["build", "--release", "-p", "epwd"]))?;
     run(
         "console tests in headless Chromium",
         cargo().args(["test", "--release", "-p", "epw-tests", "--features", "browser", "--test", "console_browser", "--", "--nocapture"]),

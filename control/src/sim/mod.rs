@@ -1,11 +1,8 @@
-//! The lockstep simulator's core: a scenario and one control period of
-//! shaper + controller + model plant as a pure step ([`Stepper`]), with no
-//! clock and no I/O. `epwd simulate` runs it over a whole timeline
-//! ([`run`]); the simulator console in `epw-plant` runs it paced, with the
-//! joystick, slope and disturbances coming from the page.
+//! The simulator's scenario: the model's scenario file with the
+//! controller's `[shaping]` and `[clf]` sections checked. The simulator
+//! itself (the daemon's scan cycle against the plant emulator) is
+//! `epwd::sim`; this crate's steps run inside it unchanged.
 
-pub mod runner;
 pub mod scenario;
 
-pub use runner::{SimRun, Stepper, disturbance_at, run};
 pub use scenario::{Motor, Scenario, ScenarioError};

@@ -3,7 +3,7 @@
 //! the reference path, and battery energy. Definitions in docs/model.md
 //! ("Metrics").
 
-use super::runner::SimRun;
+use super::lockstep::SimRun;
 use super::scenario::{Motor, Scenario};
 use epw_model::geometry::recovered_slope_rad;
 use serde::Serialize;

@@ -1,15 +1,18 @@
-//! The lockstep simulator: a scenario (parameters, ground, joystick
-//! timeline, disturbances) run against the `epw-model` plant in simulated
-//! time, with the very controller and shaper code the daemon runs.
+//! The simulator: a scenario (the chair as believed and as it is, ground,
+//! joystick timeline, disturbances, faults) run by the daemon's very scan
+//! cycle against the plant emulator over the in-memory bus, in simulated
+//! time ([`lockstep`]), and many such runs ([`sweep`]).
 
+pub mod console;
+pub mod lockstep;
 pub mod metrics;
 pub mod output;
 pub mod plots;
-pub use epw_control::sim::{runner, scenario};
+pub use epw_control::sim::scenario;
 
 pub use epw_model::trace::Row;
+pub use lockstep::{CycleStatus, DaemonSetup, Lockstep, Sample, SimRun, run, run_with};
 pub use metrics::{ControllerSummary, summarize};
-pub use runner::{SimRun, run};
 pub use scenario::{Motor, Scenario, ScenarioError};
 
 use crate::control::ControllerKind;
@@ -29,33 +32,51 @@ pub struct SimulateReport {
 }
 
 /// Runs the controllers through the scenario and writes CSV traces,
-/// `summary.json` and the figures into `out_dir`. `progress` receives one
-/// line per stage (the binary sends it to stderr).
+/// `summary.json` and the figures into `out_dir`, and with `candump` the
+/// bus traffic of each run as a candump log on simulated time (one file for
+/// one controller; `<stem>-<controller>.log` beside it for several).
+/// `progress` receives one line per stage (the binary sends it to stderr).
 pub fn simulate_to_dir(
     scenario: &Scenario,
     kinds: &[ControllerKind],
     out_dir: &Path,
+    candump: Option<&Path>,
     mut progress: impl FnMut(&str),
 ) -> anyhow::Result<SimulateReport> {
     use anyhow::Context;
+    lockstep::check_scenario(scenario)?;
     std::fs::create_dir_all(out_dir).with_context(|| format!("cannot create output directory {}", out_dir.display()))?;
+    let mut files = Vec::new();
     let t0 = std::time::Instant::now();
-    let runs: Vec<SimRun> = kinds
-        .iter()
-        .map(|&k| {
-            progress(&format!("simulating {} ({} s at {} Hz)", k.name(), scenario.duration_s, scenario.control_rate_hz));
-            run(scenario, k)
-        })
-        .collect();
+    let mut runs: Vec<SimRun> = Vec::with_capacity(kinds.len());
+    for &k in kinds {
+        progress(&format!(
+            "simulating {} ({} s at {} Hz, the scan cycle against the emulator)",
+            k.name(),
+            scenario.duration_s,
+            scenario.control_rate_hz
+        ));
+        let setup = DaemonSetup::for_scenario(scenario, k);
+        let run = match candump {
+            None => run_with(scenario, setup, epw_plant::PlantConfig::default(), false, |_, _| {})?,
+            Some(path) => {
+                let path = if kinds.len() == 1 { path.to_path_buf() } else { candump_path_for(path, k) };
+                let (run, lines) = output::run_with_candump(scenario, setup, &path)?;
+                progress(&format!("wrote {} frames to {}", lines, path.display()));
+                files.push(path);
+                run
+            }
+        };
+        runs.push(run);
+    }
     let simulate_wall_s = t0.elapsed().as_secs_f64();
     let t1 = std::time::Instant::now();
     let summaries: Vec<ControllerSummary> = runs.iter().map(|r| summarize(scenario, r)).collect();
-    let mut files = Vec::new();
     for r in &runs {
         let path = out_dir.join(format!("{}.csv", r.kind.name()));
         progress(&format!("writing {}", path.display()));
         let f = std::fs::File::create(&path).with_context(|| format!("cannot write {}", path.display()))?;
-        output::write_csv(std::io::BufWriter::new(f), &r.rows).with_context(|| format!("cannot write {}", path.display()))?;
+        output::write_run_csv(std::io::BufWriter::new(f), r).with_context(|| format!("cannot write {}", path.display()))?;
         files.push(path);
     }
     let summary_path = out_dir.join("summary.json");
@@ -66,6 +87,8 @@ pub fn simulate_to_dir(
         "control_rate_hz": scenario.control_rate_hz,
         "substeps": scenario.substeps,
         "slope_deg": scenario.ground.slope_rad.to_degrees(),
+        "simulator": "the scan cycle (supervisor, speed estimator, E2E, codecs) against the plant emulator over the in-memory bus",
+        "world_differs_from_belief": scenario.world != scenario.params || !scenario.plant.is_empty(),
         "settle_band_fraction": metrics::SETTLE_FRACTION,
         "controllers": summaries,
     });
@@ -75,4 +98,11 @@ pub fn simulate_to_dir(
     progress("drawing figures");
     files.extend(plots::write_all(scenario, &runs, out_dir)?);
     Ok(SimulateReport { summaries, files, simulate_wall_s, output_wall_s: t1.elapsed().as_secs_f64() })
+}
+
+/// `<stem>-<controller>.<ext>` beside `path`.
+fn candump_path_for(path: &Path, k: ControllerKind) -> PathBuf {
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "bus".into());
+    let ext = path.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
+    path.with_file_name(format!("{stem}-{}{ext}", k.name()))
 }

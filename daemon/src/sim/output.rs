@@ -1,8 +1,77 @@
 //! Writing a run: CSV traces, `summary.json`, and the terminal table.
 
+use super::lockstep::{DaemonSetup, SimRun, run_with};
 use super::metrics::ControllerSummary;
+use epw_control::sim::Scenario;
+use std::io::{self, Write};
+use std::path::Path;
 
 pub use epw_model::trace::{CSV_HEADER, write_csv};
+
+/// The columns a simulated run adds to [`CSV_HEADER`]: what the daemon did.
+pub const STATUS_HEADER: &str = "state,fault,enable,brake_r,brake_l,omega_est_r_rad_s,omega_est_l_rad_s";
+
+/// A simulated run as CSV: the trace's columns, then [`STATUS_HEADER`]'s
+/// (state and fault by name, Enable and brakes as 0/1).
+pub fn write_run_csv(mut w: impl Write, run: &SimRun) -> io::Result<()> {
+    writeln!(w, "{CSV_HEADER},{STATUS_HEADER}")?;
+    let mut line = Vec::with_capacity(512);
+    for (k, r) in run.rows.iter().enumerate() {
+        line.clear();
+        epw_model::trace::write_row(&mut line, r)?;
+        if line.last() == Some(&b'\n') {
+            line.pop();
+        }
+        w.write_all(&line)?;
+        match run.status.get(k) {
+            Some(s) => writeln!(
+                w,
+                ",{},{},{},{},{},{:.6},{:.6}",
+                s.state.name(),
+                s.fault.name(),
+                u8::from(s.enable),
+                u8::from(s.brake_applied[0]),
+                u8::from(s.brake_applied[1]),
+                s.omega_estimated_rad_s[0],
+                s.omega_estimated_rad_s[1]
+            )?,
+            None => writeln!(w, ",,,,,,,")?,
+        }
+    }
+    w.flush()
+}
+
+/// Runs the scenario writing the bus traffic to `path` as a candump log
+/// (`candump -l` format, simulated timestamps, interface `vcan0` so
+/// canplayer can put it on the bench's bus). Returns the run and the
+/// number of frames.
+pub fn run_with_candump(s: &Scenario, setup: DaemonSetup, path: &Path) -> anyhow::Result<(SimRun, u64)> {
+    use anyhow::Context;
+    let f = std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?;
+    let mut out = io::BufWriter::new(f);
+    let mut frames = 0u64;
+    let mut line = String::with_capacity(64);
+    let mut err: Option<io::Error> = None;
+    let run = run_with(s, setup, epw_plant::PlantConfig::default(), true, |x, ls| {
+        let t = x.plant.t_s;
+        ls.drain_tap(|f| {
+            line.clear();
+            if can_proto::log::write_line(&mut line, t, "vcan0", f).is_ok() {
+                frames += 1;
+                if let Err(e) = out.write_all(line.as_bytes()).and_then(|_| out.write_all(b"\n"))
+                    && err.is_none()
+                {
+                    err = Some(e);
+                }
+            }
+        });
+    })?;
+    if let Some(e) = err {
+        return Err(e).with_context(|| format!("cannot write {}", path.display()));
+    }
+    out.flush().with_context(|| format!("cannot write {}", path.display()))?;
+    Ok((run, frames))
+}
 
 fn opt(v: Option<f64>, unit: &str) -> String {
     match v {

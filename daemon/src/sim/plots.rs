@@ -3,7 +3,7 @@
 //! a disturbance), Figure 6 (2-D path and 3-D trajectory), and voltage,
 //! current and torque over time.
 
-use super::runner::SimRun;
+use super::lockstep::SimRun;
 use super::scenario::Scenario;
 use epw_model::{L, R};
 use plotters::coord::Shift;

@@ -248,7 +248,7 @@ pub enum TimelineEvent {
 pub fn scenario_toml(checked: &Checked, events: &[TimelineEvent]) -> String {
     let s = &checked.scenario;
     let mut t = String::new();
-    let _ = writeln!(t, "# Saved by the epw simulator console (epw-plant console).");
+    let _ = writeln!(t, "# Saved by the epw simulator console (epwd console).");
     let _ = writeln!(t, "# Run it again: epwd simulate --scenario THIS_FILE --out out/console");
     let _ = writeln!(t, "name = \"console-run\"");
     let _ = writeln!(t, "description = \"A run made in the simulator console with the {} controller\"", checked.kind.name());

@@ -1,9 +1,10 @@
 //! The simulator console: the paper's GUI as a local web page.
 //!
-//! - `epw-plant console --ui ADDR`: simulation only. Simulate runs the
-//!   lockstep stepper of `epw-control` (the code `epwd simulate` runs) paced
-//!   at 1–10× real time; the page's joystick, slope and disturbances reach it
-//!   through a lock-free request queue.
+//! - `epwd console --ui ADDR`: simulation only. Simulate runs the engine
+//!   `epwd` gives ([`session::SimEngine`]: the daemon's scan cycle against
+//!   this crate's emulator, what `epwd simulate` runs) paced at 1–10× real
+//!   time; the page's joystick, slope, disturbances, faults and reset button
+//!   reach it through a lock-free request queue.
 //! - `epw-plant run --interface vcan0 --ui ADDR`: live. The page drives the
 //!   emulated world while the real `epwd` controls it; its commands go into
 //!   the very mailbox the Unix control socket uses, and rows come out of a
@@ -54,8 +55,10 @@ const FAVICON_SVG: &str = "<svg xmlns='http://www.w3.org/2000/svg' viewBox='0 0 
 
 /// Where the console gets its world from.
 pub enum Mode {
-    /// The lockstep simulation, started from the page.
-    Sim,
+    /// The lockstep simulation, started from the page, stepped by the
+    /// engines this makes (`epwd console`: the daemon's scan cycle against
+    /// the emulator).
+    Sim(session::EngineFactory),
     /// The live emulator on a CAN bus.
     Live(live::LiveLink),
 }
@@ -93,7 +96,7 @@ impl Console {
 
     fn mode_name(&self) -> &'static str {
         match self.mode {
-            Mode::Sim => "sim",
+            Mode::Sim(_) => "sim",
             Mode::Live(_) => "live",
         }
     }
@@ -204,6 +207,62 @@ async fn same_site(State(c): State<Shared>, req: axum::extract::Request, next: a
     next.run(req).await
 }
 
+/// A fresh folder for the console's run files: not a predictable name (a
+/// link planted at `/tmp/epw-console-<pid>` would have received them); the
+/// console creates it with mode 0700.
+pub fn default_data_dir() -> PathBuf {
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.subsec_nanos()).unwrap_or(0);
+    let mut x = (u64::from(std::process::id()) << 32) ^ u64::from(nanos) ^ 0x9E37_79B9_7F4A_7C15;
+    x ^= x >> 33;
+    x = x.wrapping_mul(0xFF51_AFD7_ED55_8CCD);
+    x ^= x >> 33;
+    std::env::temp_dir().join(format!("epw-console-{}-{x:016x}", std::process::id()))
+}
+
+pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    use anyhow::Context;
+    tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("console")
+        .enable_all()
+        .build()
+        .context("cannot start the console's runtime")
+}
+
+/// Binds the console's listener and says where it is (stdout, one line).
+pub async fn bind_console(addr: SocketAddr) -> anyhow::Result<tokio::net::TcpListener> {
+    use anyhow::Context;
+    use std::io::Write;
+    let listener = tokio::net::TcpListener::bind(addr).await.with_context(|| format!("cannot listen on {addr}"))?;
+    let local = listener.local_addr()?;
+    check_bind(&local);
+    println!("console: http://{local}/");
+    std::io::stdout().flush()?;
+    Ok(listener)
+}
+
+/// Serves the console in simulation mode on `addr` until SIGINT or
+/// SIGTERM, stepping runs with the engines `engine` makes.
+pub fn run_sim(addr: SocketAddr, data_dir: Option<PathBuf>, engine: session::EngineFactory) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let data_dir = data_dir.unwrap_or_else(default_data_dir);
+    let rt = runtime()?;
+    rt.block_on(async move {
+        let listener = bind_console(addr).await?;
+        let console =
+            Console::new(Mode::Sim(engine), data_dir.clone(), channel()).with_context(|| format!("cannot use {}", data_dir.display()))?;
+        tracing::info!(data_dir = %data_dir.display(), "simulator console (simulation only)");
+        let shutdown = async {
+            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending().await } } => {}
+            }
+        };
+        serve(listener, console, shutdown).await.context("the console server failed")
+    })
+}
+
 /// The channel the pages' messages go out on.
 pub fn channel() -> broadcast::Sender<Arc<str>> {
     broadcast::channel(256).0
@@ -288,7 +347,7 @@ async fn info(State(c): State<Shared>) -> Json<Value> {
         .collect();
     let fields: Vec<Value> = PARAM_FIELDS.iter().map(|(k, sym, unit)| json!({"key": k, "symbol": sym, "unit": unit})).collect();
     let live = match &c.mode {
-        Mode::Sim => Value::Null,
+        Mode::Sim(_) => Value::Null,
         Mode::Live(l) => l.info(),
     };
     Json(json!({
@@ -314,7 +373,7 @@ async fn check(Json(form): Json<Form>) -> Json<Value> {
 }
 
 async fn simulate(State(c): State<Shared>, Json(f): Json<Form>) -> Response {
-    if !matches!(c.mode, Mode::Sim) {
+    if !matches!(c.mode, Mode::Sim(_)) {
         return bad(
             StatusCode::CONFLICT,
             json!({"ok": false, "error": "live mode: the emulator runs all the time; Record starts a new recording"}),
@@ -333,7 +392,10 @@ async fn simulate(State(c): State<Shared>, Json(f): Json<Form>) -> Response {
     }
     let id = c.next_id.fetch_add(1, Ordering::Relaxed);
     let path = c.data_dir.join(format!("run-{id}.csv"));
-    match session::start_sim(id, checked, path, c.tx.clone()) {
+    let Mode::Sim(engine) = &c.mode else {
+        return bad(StatusCode::CONFLICT, json!({"ok": false, "error": "live mode: the world is the emulator on the bus"}));
+    };
+    match session::start_sim(id, checked, path, c.tx.clone(), engine.clone()) {
         Ok(run) => {
             *slot = Some(run);
             Json(json!({"ok": true, "run": id})).into_response()
@@ -344,7 +406,7 @@ async fn simulate(State(c): State<Shared>, Json(f): Json<Form>) -> Response {
 
 async fn stop(State(c): State<Shared>) -> Response {
     match &c.mode {
-        Mode::Sim => {
+        Mode::Sim(_) => {
             c.stop_run();
             Json(json!({"ok": true})).into_response()
         }
@@ -361,7 +423,7 @@ async fn stop(State(c): State<Shared>) -> Response {
 /// candump log start again from now).
 async fn record(State(c): State<Shared>) -> Response {
     match &c.mode {
-        Mode::Sim => bad(StatusCode::CONFLICT, json!({"ok": false, "error": "simulation mode: Simulate starts a run"})),
+        Mode::Sim(_) => bad(StatusCode::CONFLICT, json!({"ok": false, "error": "simulation mode: Simulate starts a run"})),
         Mode::Live(l) => match l.start_recording() {
             Ok(id) => Json(json!({"ok": true, "run": id})).into_response(),
             Err(e) => bad(StatusCode::INTERNAL_SERVER_ERROR, json!({"ok": false, "error": format!("cannot start a recording: {e}")})),
@@ -392,7 +454,7 @@ async fn command(State(c): State<Shared>, headers: axum::http::HeaderMap, body: 
     }
     let r = match &c.mode {
         Mode::Live(l) => l.request(cmd).await,
-        Mode::Sim => {
+        Mode::Sim(_) => {
             let requests = match c
                 .run
                 .lock()
@@ -462,7 +524,9 @@ async fn file_response(path: PathBuf, name: String, mime: &'static str) -> Respo
 
 async fn run_csv(State(c): State<Shared>) -> Response {
     let found = match &c.mode {
-        Mode::Sim => c.run.lock().ok().and_then(|r| r.as_ref().map(|r| (r.id, r.csv_path.clone(), r.csv_complete.load(Ordering::Acquire)))),
+        Mode::Sim(_) => {
+            c.run.lock().ok().and_then(|r| r.as_ref().map(|r| (r.id, r.csv_path.clone(), r.csv_complete.load(Ordering::Acquire))))
+        }
         Mode::Live(l) => l.recording_csv(),
     };
     match found {
@@ -474,7 +538,9 @@ async fn run_csv(State(c): State<Shared>) -> Response {
 
 async fn run_candump(State(c): State<Shared>) -> Response {
     match &c.mode {
-        Mode::Sim => bad(StatusCode::NOT_FOUND, json!({"ok": false, "error": "a simulation has no bus; the candump log is for live mode"})),
+        Mode::Sim(_) => {
+            bad(StatusCode::NOT_FOUND, json!({"ok": false, "error": "a simulation has no bus; the candump log is for live mode"}))
+        }
         Mode::Live(l) => match l.recording_candump() {
             None => bad(StatusCode::NOT_FOUND, json!({"ok": false, "error": "no recording yet"})),
             Some((_, _, false)) => {

@@ -1,5 +1,6 @@
-//! The console's simulation mode, and the pieces both modes use: a run (the
-//! lockstep stepper paced at a multiple of real time) with its pump, which
+//! The console's simulation mode, and the pieces both modes use: a run (a
+//! [`SimEngine`] paced at a multiple of real time: `epwd console` gives the
+//! daemon's scan cycle against this emulator) with its pump, which
 //! takes every row, writes them all to the run's CSV and sends a decimated
 //! copy to the pages; the [`Decimator`] and the [`CsvSink`] (live mode's
 //! pump in [`super::live`] uses them too).
@@ -10,7 +11,8 @@
 use super::form::{Checked, TimelineEvent};
 use crate::{Command, disturbance_start, motor_index};
 use crossbeam_queue::ArrayQueue;
-use epw_control::sim::Stepper;
+use epw_control::ControllerKind;
+use epw_control::sim::Scenario;
 use epw_model::scenario::{Disturbance, Motor};
 use epw_model::trace::{CSV_HEADER, Row, write_row};
 use epw_model::{Ground, JoystickPosition, L, R};
@@ -23,6 +25,38 @@ use std::sync::mpsc::SyncSender;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::broadcast;
+
+/// What the console's simulation steps: one control period at a time, the
+/// joystick and the load torques given from outside. The emulator crate
+/// never sees the daemon; `epwd console` passes an engine that runs the
+/// daemon's scan cycle against [`crate::Emulator`] over an in-memory bus.
+pub trait SimEngine {
+    /// The time of the next step, s.
+    fn time_s(&self) -> f64;
+    /// The control period, s.
+    fn dt_s(&self) -> f64;
+    /// The ground now.
+    fn ground(&self) -> Ground;
+    /// Changes the ground from the next step on.
+    fn set_ground(&mut self, ground: Ground);
+    /// Steps whose command was refused (not finite, implausible).
+    fn rejected_steps(&self) -> u64;
+    /// One period with the stick at `stick` and the load torques `[R, L]`
+    /// (N·m); the row of the period (the world's state, the daemon's reference).
+    fn step(&mut self, stick: JoystickPosition, disturbance_nm: [f64; 2]) -> Row;
+    /// A command for the emulated devices (a fault, the reset button).
+    fn apply(&mut self, cmd: Command) -> Result<(), String> {
+        Err(format!("{cmd:?} needs the live bus (epw-plant run --ui)"))
+    }
+    /// The daemon's supervisor state and fault, by name, if there is one.
+    fn daemon_state(&self) -> Option<(&'static str, &'static str)> {
+        None
+    }
+}
+
+/// Makes an engine for a checked scenario and controller (in the paced
+/// thread: the engine need not be `Send`).
+pub type EngineFactory = Arc<dyn Fn(&Scenario, ControllerKind) -> Result<Box<dyn SimEngine>, String> + Send + Sync>;
 
 /// A request to the paced thread and where its answer goes: `Ok` or why not.
 pub type Request = (Command, SyncSender<Result<(), String>>);
@@ -228,6 +262,20 @@ pub struct SimLive {
     pub done: AtomicBool,
     /// It ended by Stop, not at the end of the time.
     pub stopped: AtomicBool,
+    /// The daemon's state and fault names, if the engine has a daemon.
+    pub daemon: Mutex<Option<(&'static str, &'static str)>>,
+}
+
+impl SimLive {
+    fn set_daemon(&self, state: &'static str, fault: &'static str) {
+        if let Ok(mut d) = self.daemon.lock() {
+            *d = Some((state, fault));
+        }
+    }
+
+    fn daemon(&self) -> Option<(&'static str, &'static str)> {
+        self.daemon.lock().ok().and_then(|d| *d)
+    }
 }
 
 /// A simulation run in progress or finished.
@@ -258,7 +306,7 @@ fn apply(
     cmd: Command,
     t_s: f64,
     stick: &mut JoystickPosition,
-    stepper: &mut Stepper,
+    stepper: &mut dyn SimEngine,
     dist: &mut [Option<Disturbance>; MAX_DISTURBANCES],
 ) -> Result<Option<TimelineEvent>, String> {
     cmd.check()?;
@@ -284,14 +332,19 @@ fn apply(
             Ok(None)
         }
         Command::Status => Err("status is sent to the page; nothing to do".into()),
-        Command::JoystickScenario | Command::ResetButton { .. } | Command::Fault { .. } => {
-            Err("this command needs the live bus (epw-plant run --ui); the simulation has no daemon".into())
-        }
+        Command::JoystickScenario => Err("the simulation's joystick is the page's".into()),
+        Command::ResetButton { .. } | Command::Fault { .. } => stepper.apply(cmd).map(|()| None),
     }
 }
 
 /// Starts a simulation run: the paced stepping thread and its pump.
-pub fn start_sim(id: u64, checked: Checked, csv_path: PathBuf, tx: broadcast::Sender<Arc<str>>) -> std::io::Result<SimRun> {
+pub fn start_sim(
+    id: u64,
+    checked: Checked,
+    csv_path: PathBuf,
+    tx: broadcast::Sender<Arc<str>>,
+    engine: EngineFactory,
+) -> std::io::Result<SimRun> {
     let csv = CsvSink::create(&csv_path)?;
     let stop = Arc::new(AtomicBool::new(false));
     let requests: Arc<ArrayQueue<Request>> = Arc::new(ArrayQueue::new(64));
@@ -307,7 +360,15 @@ pub fn start_sim(id: u64, checked: Checked, csv_path: PathBuf, tx: broadcast::Se
     {
         let (stop, requests, live, events, rows) = (stop.clone(), requests.clone(), live.clone(), events.clone(), rows.clone());
         std::thread::Builder::new().name("console-sim".into()).spawn(move || {
-            let mut stepper = Stepper::for_scenario(&sc, kind);
+            let mut stepper = match engine(&sc, kind) {
+                Ok(e) => e,
+                Err(e) => {
+                    tracing::warn!(error = %e, "cannot start the simulation");
+                    live.stopped.store(true, Ordering::Release);
+                    live.done.store(true, Ordering::Release);
+                    return;
+                }
+            };
             let dt = stepper.dt_s();
             let total = (sc.duration_s / dt).round() as u64;
             let mut stick = JoystickPosition::CENTRE;
@@ -317,7 +378,7 @@ pub fn start_sim(id: u64, checked: Checked, csv_path: PathBuf, tx: broadcast::Se
             let mut n = 0u64;
             while n < total && !stop.load(Ordering::Acquire) {
                 while let Some((cmd, reply)) = requests.pop() {
-                    let r = apply(cmd, stepper.time_s(), &mut stick, &mut stepper, &mut dist);
+                    let r = apply(cmd, stepper.time_s(), &mut stick, &mut *stepper, &mut dist);
                     let r = r.map(|ev| {
                         if let (Some(ev), Ok(mut e)) = (ev, events.lock()) {
                             e.push(ev);
@@ -351,6 +412,9 @@ pub fn start_sim(id: u64, checked: Checked, csv_path: PathBuf, tx: broadcast::Se
                 }
                 live.t_s.set(stepper.time_s());
                 live.rejected_steps.store(stepper.rejected_steps(), Ordering::Relaxed);
+                if let Some((st, f)) = stepper.daemon_state() {
+                    live.set_daemon(st, f);
+                }
                 let due = Duration::from_secs_f64(stepper.time_s() / speed);
                 if let Some(wait) = due.checked_sub(start.elapsed()) {
                     std::thread::sleep(wait);
@@ -396,6 +460,7 @@ pub fn start_sim(id: u64, checked: Checked, csv_path: PathBuf, tx: broadcast::Se
                     "run": {"id": id, "state": state, "t_s": live.t_s.get(), "rows": csv.rows, "csv_error": csv.error, "meta": meta},
                     "joystick": [live.stick_x.get(), live.stick_y.get()],
                     "slope_deg": live.slope_deg.get(),
+                    "daemon": live.daemon().map(|(st, f)| json!({"state": st, "fault": f})),
                     "voltage_v": last.map(|r| r.voltage_v),
                     "disturbance_nm": last.map(|r| r.disturbance_nm),
                     "counters": {

@@ -64,7 +64,7 @@ fn report(out: &Path) {
         .zip(&sims[2].rows)
         .map(|(r, l)| epw_model::trace::Row { ref_pos_m: l.ref_pos_m, ref_heading_rad: l.ref_heading_rad, ..r })
         .collect();
-    let over_vcan = SimRun { kind, dt_s: 1e-3, rows: vcan_rows, rejected_steps: 0 };
+    let over_vcan = SimRun { kind, dt_s: 1e-3, rows: vcan_rows, status: Vec::new(), rejected_steps: 0 };
     let mut summary_vcan = sim::summarize(&s, &over_vcan);
     summary_vcan.controller = "vcan:clf-observer";
     let mut summaries: Vec<_> = sims.iter().map(|r| sim::summarize(&s, r)).collect();

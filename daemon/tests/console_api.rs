@@ -1,4 +1,4 @@
-//! The console's HTTP API against the real binary (`epw-plant console` on a
+//! The console's HTTP API against the real binary (`epwd console` on a
 //! free loopback port), with a plain HTTP/1.1 client: what the page relies
 //! on, on any machine, without a browser. The browser end to end is
 //! `tests/tests/console_browser.rs`.
@@ -35,7 +35,7 @@ fn start(ui: &str) -> (Console, std::process::ChildStderr) {
     static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
     let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let dir = std::env::temp_dir().join(format!("epw-console-api-{}-{n}", std::process::id()));
-    let mut child = Command::new(env!("CARGO_BIN_EXE_epw-plant"))
+    let mut child = Command::new(env!("CARGO_BIN_EXE_epwd"))
         .args(["console", "--ui", ui, "--data-dir"])
         .arg(&dir)
         .stdout(Stdio::piped())
@@ -99,7 +99,7 @@ fn the_page_and_its_library_are_served_from_the_binary() {
     assert!(page.contains("epw simulator console") && page.contains("/vendor/uPlot.iife.min.js"));
     let (st, js) = http(&c, "GET", "/vendor/uPlot.iife.min.js", None);
     assert_eq!(st, 200);
-    let vendored = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/ui/vendor/uPlot.iife.min.js")).unwrap();
+    let vendored = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../plant-emulator/ui/vendor/uPlot.iife.min.js")).unwrap();
     assert_eq!(js, vendored, "uPlot comes from the binary, not a CDN");
     let (st, info) = http(&c, "GET", "/api/info", None);
     assert_eq!(st, 200);
@@ -178,7 +178,7 @@ fn a_run_saved_as_a_scenario_repeats_exactly_in_the_lockstep_simulator() {
     assert_eq!(s.disturbances.len(), 2);
     assert_eq!(s.disturbances[1].start_s, 2.0);
     // The same run, from the file, in the lockstep simulator: the same rows.
-    let replay = epw_control::sim::run(&s, epw_control::ControllerKind::ClfObserver);
+    let replay = epwd::sim::run(&s, epwd::control::ControllerKind::ClfObserver);
     let mut text = Vec::new();
     for r in &replay.rows {
         write_row(&mut text, r).unwrap();
@@ -271,8 +271,7 @@ fn the_data_folder_is_private_and_no_link_is_followed() {
     std::fs::create_dir(&target).unwrap();
     let link = base.join("data");
     std::os::unix::fs::symlink(&target, &link).unwrap();
-    let out =
-        Command::new(env!("CARGO_BIN_EXE_epw-plant")).args(["console", "--ui", "127.0.0.1:0", "--data-dir"]).arg(&link).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_epwd")).args(["console", "--ui", "127.0.0.1:0", "--data-dir"]).arg(&link).output().unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("not a directory of this user's"), "{}", String::from_utf8_lossy(&out.stderr));
     // A fresh folder: created 0700; a run file over a planted link replaces
