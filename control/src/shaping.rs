@@ -196,6 +196,21 @@ impl ReferenceShaper {
         self.linear.value == 0.0 && self.linear.rate == 0.0 && self.yaw.value == 0.0 && self.yaw.rate == 0.0
     }
 
+    /// Before a controlled stop: each axis whose shaped value runs ahead of
+    /// the chair's measured `(ν, ψ̇)` (same sign, larger: the motors
+    /// saturated on a ramp) restarts from the measured value with no rate,
+    /// so the stop ramps down from the speed the chair has instead of
+    /// holding full voltage while the reference comes down to it. An axis
+    /// behind or opposite the measurement is left alone.
+    pub fn restart_from_measured(&mut self, v_m_s: f64, yaw_rate_rad_s: f64) {
+        for (axis, m) in [(&mut self.linear, v_m_s), (&mut self.yaw, yaw_rate_rad_s)] {
+            if m.is_finite() && axis.value * m > 0.0 && m.abs() < axis.value.abs() {
+                axis.value = m;
+                axis.rate = 0.0;
+            }
+        }
+    }
+
     /// Sets the shaped state to rest at once (after a fault stop).
     pub fn halt(&mut self) {
         self.linear = Axis::default();

@@ -409,6 +409,7 @@ pub struct ScanCycle {
     last_controller_invalid: bool,
     booted: bool,
     last_now_s: Option<f64>,
+    last_action: Action,
 }
 
 const CHK_FB_R: usize = 0;
@@ -444,6 +445,7 @@ impl ScanCycle {
             last_controller_invalid: false,
             booted: false,
             last_now_s: None,
+            last_action: Action::Disable,
         }
     }
 
@@ -746,6 +748,16 @@ impl ScanCycle {
         };
         let (action, transition) = self.supervisor.step(&input, dt);
 
+        // A stop begins from the speed the chair has, not from a reference
+        // that saturation left ahead of it (found by the fault sweep: the
+        // chair accelerated for 0.6 s after an EmergencyStop uphill).
+        if matches!(action, Action::Hold | Action::Stop) && self.last_action == Action::Drive {
+            let r = self.params.wheel_radius_m;
+            let v = 0.5 * r * (m.omega_rad_s[0] + m.omega_rad_s[1]);
+            let w = r / self.params.track_width_m * (m.omega_rad_s[0] - m.omega_rad_s[1]);
+            self.shaper.restart_from_measured(v, w);
+        }
+        self.last_action = action;
         let reference = match action {
             Action::Drive => self.shaper.step(JoystickPosition { x: jx, y: jy }, dt),
             Action::Hold | Action::Stop => self.shaper.step_toward(0.0, 0.0, dt),

@@ -76,6 +76,30 @@ enum Command {
         #[arg(long)]
         candump: Option<PathBuf>,
     },
+    /// Run a sweep: many simulated cases over a spec's space (plant, slope,
+    /// controller, timeline, faults), each checked against the safety
+    /// invariants; writes cases.csv, summary.json and the maps. Exit status
+    /// 1 if any invariant was broken, 2 for a bad spec or flag.
+    #[command(args_conflicts_with_subcommands = true)]
+    Sweep {
+        #[command(subcommand)]
+        action: Option<SweepAction>,
+        /// The spec (config/sweeps/*.toml).
+        #[arg(long)]
+        spec: Option<PathBuf>,
+        /// Output directory.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Run only the cases i with i mod N = K (for a batch system's array job).
+        #[arg(long)]
+        shard: Option<sim::sweep::Shard>,
+        /// Run one case alone: print its row; with --out, write its scenario there.
+        #[arg(long)]
+        case: Option<u64>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Serve the simulator console (the paper's GUI, in a browser): the
     /// page's runs are the scan cycle against the plant emulator in
     /// simulated time, no CAN needed.
@@ -104,6 +128,22 @@ enum Command {
     },
 }
 
+#[derive(Subcommand)]
+enum SweepAction {
+    /// Join shard outputs into one, equal to the unsharded sweep's.
+    Merge {
+        /// The spec the shards ran.
+        #[arg(long)]
+        spec: PathBuf,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// The shards' output directories.
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+    },
+}
+
 /// Exit status for a refused input file or flag.
 const EXIT_BAD_INPUT: u8 = 2;
 
@@ -126,6 +166,7 @@ fn main() -> ExitCode {
             }
         },
         Command::Status { socket } => ask(&socket, "status"),
+        Command::Sweep { action, spec, out, shard, case, quiet } => sweep(action, spec, out, shard, case, quiet),
         Command::Console { ui, data_dir } => {
             init_console_log();
             match epw_plant::console::run_sim(ui, data_dir, sim::console::engine_factory()) {
@@ -298,4 +339,87 @@ fn init_console_log() {
         .with_target(false)
         .log_internal_errors(false)
         .try_init();
+}
+
+fn sweep(
+    action: Option<SweepAction>,
+    spec: Option<PathBuf>,
+    out: Option<PathBuf>,
+    shard: Option<sim::sweep::Shard>,
+    case: Option<u64>,
+    quiet: bool,
+) -> ExitCode {
+    let bad = |msg: String| {
+        eprintln!("error: {msg}");
+        ExitCode::from(EXIT_BAD_INPUT)
+    };
+    let load = |p: &std::path::Path| sim::sweep::Spec::load(p).map_err(|e| format!("{e:#}"));
+    let report = |s: &sim::sweep::Summary, out: &std::path::Path| {
+        println!("sweep {}: {} cases ({} of the spec's {}), {} errors", s.name, s.cases, s.shard, s.cases_in_spec, s.errors);
+        for (k, n) in &s.violations {
+            println!("  {k:<26} {n}");
+        }
+        for (c, x) in &s.by_controller {
+            println!(
+                "  {c:<13} {} cases, RMS error median {:.5} p95 {:.5} max {:.5} rad/s, roll-back max {:.4} m, {} violations",
+                x.cases, x.rms_error_median_rad_s, x.rms_error_p95_rad_s, x.rms_error_max_rad_s, x.roll_back_max_m, x.violations
+            );
+        }
+        println!("  cases with violations: {} (first: {:?}); files in {}", s.cases_with_violations, s.violating_cases, out.display());
+        if s.cases_with_violations > 0 || s.errors > 0 { ExitCode::FAILURE } else { ExitCode::SUCCESS }
+    };
+    match action {
+        Some(SweepAction::Merge { spec, out, shards }) => {
+            let spec = match load(&spec) {
+                Ok(s) => s,
+                Err(e) => return bad(e),
+            };
+            match sim::sweep::merge(&spec, &shards, &out) {
+                Ok(s) => report(&s, &out),
+                Err(e) => bad(format!("{e:#}")),
+            }
+        }
+        None => {
+            let Some(spec_path) = spec else { return bad("--spec is required".into()) };
+            let spec = match load(&spec_path) {
+                Ok(s) => s,
+                Err(e) => return bad(e),
+            };
+            if let Some(i) = case {
+                if i >= spec.cases {
+                    return bad(format!("--case {i}: the spec has {} cases", spec.cases));
+                }
+                println!("{}", sim::sweep::header(&spec));
+                let line = sim::sweep::row(&spec, i);
+                println!("{line}");
+                if let Some(out) = out {
+                    match spec.case(i) {
+                        Ok(c) => {
+                            let p = out.join(format!("case-{i}.toml"));
+                            if let Err(e) = std::fs::create_dir_all(&out).and_then(|_| std::fs::write(&p, &c.text)) {
+                                return bad(format!("cannot write {}: {e}", p.display()));
+                            }
+                            eprintln!(
+                                "epwd: again with traces: epwd simulate --scenario {} --controller {} --out <dir>",
+                                p.display(),
+                                c.kind.name()
+                            );
+                        }
+                        Err(e) => return bad(format!("{e:#}")),
+                    }
+                }
+                let violated = line.rsplit(',').next().is_some_and(|v| v != "0");
+                return if violated { ExitCode::FAILURE } else { ExitCode::SUCCESS };
+            }
+            let Some(out) = out else { return bad("--out is required".into()) };
+            let t0 = std::time::Instant::now();
+            match sim::sweep::run(&spec, &out, shard, !quiet && std::io::IsTerminal::is_terminal(&std::io::stderr())) {
+                Ok(s) => {
+                    eprintln!("epwd: {} cases in {:.1} s on {} threads", s.cases, t0.elapsed().as_secs_f64(), rayon::current_num_threads());
+                    report(&s, &out)
+                }
+                Err(e) => bad(format!("{e:#}")),
+            }
+        }
+    }
 }

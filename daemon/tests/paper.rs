@@ -175,3 +175,29 @@ fn turning_on_the_spot_leaves_x_and_y_fixed() {
         assert!(turned > 0.5, "{}: turned only {turned} rad", kind.name());
     }
 }
+
+/// The world is not the belief: the user is 40 % heavier than configured
+/// (`[plant] mass_kg` 210 kg against `[params]`' 150 kg). Both CLF laws stay
+/// stable and drive the whole study without a fault, and the observer
+/// still brings the error under each constant disturbance back below 0.2 %
+/// within 1 s.
+#[test]
+fn a_user_40_percent_heavier_than_configured_keeps_both_clf_laws_stable() {
+    let text = std::fs::read_to_string(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/scenarios/paper-4deg.toml")).unwrap();
+    let s = Scenario::parse(&format!("{text}\n[plant]\nmass_kg = 210.0\n")).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!((s.params.mass_kg, s.world.mass_kg), (150.0, 210.0));
+    for kind in [ControllerKind::Clf, ControllerKind::ClfObserver] {
+        let r = run(&s, kind);
+        assert!(r.rows.iter().all(|x| x.omega_rad_s.iter().chain(&x.voltage_v).all(|v| v.is_finite())), "{}: not finite", kind.name());
+        assert!(r.status.iter().all(|x| x.fault == can_proto::FaultCode::None), "{}: a fault", kind.name());
+        let c = summarize(&s, &r);
+        assert!(c.rms_error_rad_s < 0.1, "{}: RMS error {}", kind.name(), c.rms_error_rad_s);
+        if kind == ControllerKind::ClfObserver {
+            for d in &c.disturbances {
+                let t = d.recovery_time_s.unwrap_or_else(|| panic!("observer never recovered from {:?} at 210 kg", d.motor));
+                assert!(t <= 1.0, "observer recovery {t} s at 210 kg");
+            }
+        }
+        eprintln!("{} at 210 kg (configured 150 kg): RMS error {:.5} rad/s", kind.name(), c.rms_error_rad_s);
+    }
+}

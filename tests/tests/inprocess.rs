@@ -547,3 +547,34 @@ fn drives_sampling_at_another_rate_than_configured_fault_as_implausible() {
     let mut ls = Lockstep::new(&s, cfg(ControllerKind::ClfObserver), PlantConfig::default());
     assert!(ls.run(3000).iter().all(|x| x.daemon.state != SupervisorState::Fault));
 }
+
+/// Found by the fault sweep (config/sweeps/faults.toml, case 5594): full
+/// forward up a 6° ramp saturates the motors at 24 V while the shaped
+/// reference runs ahead of the chair; an EmergencyStop then ramped the
+/// reference down from where it was, still above the chair's speed, so the
+/// chair kept accelerating at full voltage for 0.6 s after the stop began
+/// (0.516 to 0.559 m/s) and stopped 5 cm beyond its stopping distance. A
+/// controlled stop must begin from the speed the chair has.
+#[test]
+fn an_emergency_stop_while_saturated_uphill_never_speeds_the_chair_up() {
+    let s = flat(
+        6.0,
+        "[ground]\nslope_deg = 6.0\n[[joystick]]\nt_s = 0.3\nx = 0.0\ny = 1.0\n\
+         [[fault]]\nkind = \"emergency_stop\"\nstart_s = 1.9\nduration_s = 0.05\n",
+    );
+    for kind in [ControllerKind::Clf, ControllerKind::ClfObserver] {
+        let mut ls = Lockstep::new(&s, cfg(kind), PlantConfig::default());
+        let v = ls.run(6000);
+        let k0 = v.iter().position(|x| x.daemon.state == SupervisorState::Stopping).expect("the stop began");
+        assert!(v[k0 - 1].plant.saturated, "{}: the case needs saturation before the stop", kind.name());
+        let v0 = v[k0].plant.v_m_s;
+        let peak = v[k0..].iter().map(|x| x.plant.v_m_s).fold(f64::MIN, f64::max);
+        assert!(peak <= v0 + 0.002, "{}: the chair sped up from {v0:.4} to {peak:.4} m/s after the stop began", kind.name());
+        let lim = s.shaping;
+        let bound = epwd::sim::sweep::stopping_distance_bound_m(v0, lim.max_accel_m_s2, lim.max_jerk_m_s3);
+        let p0 = v[k0].plant.pos_m;
+        let end = v[k0..].iter().find(|x| x.plant.v_m_s.abs() < 0.005).expect("came to rest").plant.pos_m;
+        let d = (end[0] - p0[0]).hypot(end[1] - p0[1]);
+        assert!(d <= bound, "{}: stopped in {d:.3} m, bound {bound:.3} m", kind.name());
+    }
+}

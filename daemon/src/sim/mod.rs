@@ -8,6 +8,7 @@ pub mod lockstep;
 pub mod metrics;
 pub mod output;
 pub mod plots;
+pub mod sweep;
 pub use epw_control::sim::scenario;
 
 pub use epw_model::trace::Row;

@@ -240,3 +240,63 @@ pub fn write_all(s: &Scenario, runs: &[SimRun], dir: &Path) -> anyhow::Result<Ve
     electrical_figure(runs, &files[3])?;
     Ok(files.to_vec())
 }
+
+/// A colour from blue (low) through yellow to red (high), `t` in [0, 1].
+fn heat(t: f64) -> RGBColor {
+    let t = t.clamp(0.0, 1.0);
+    let (r, g, b) = if t < 0.5 {
+        let u = t * 2.0;
+        (40.0 + 215.0 * u, 90.0 + 150.0 * u, 200.0 - 160.0 * u)
+    } else {
+        let u = (t - 0.5) * 2.0;
+        (255.0, 240.0 - 200.0 * u, 40.0 - 20.0 * u)
+    };
+    RGBColor(r as u8, g as u8, b as u8)
+}
+
+/// A sweep's robustness map: each case a dot at (x, y) coloured by its
+/// metric on one scale for every panel (one panel per controller).
+pub fn sweep_map(path: &Path, m: &super::sweep::MapSpec, pts: &[(String, f64, f64, f64)]) -> anyhow::Result<()> {
+    let mut ctrls: Vec<&str> = pts.iter().map(|p| p.0.as_str()).collect();
+    ctrls.sort_unstable();
+    ctrls.dedup();
+    let n = ctrls.len().max(1);
+    let root = SVGBackend::new(path, (420 * n as u32 + 90, 460)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (z0, z1) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.3), b.max(p.3)));
+    let (z0, z1) = if z0.is_finite() { (z0, if z1 > z0 { z1 } else { z0 + 1e-12 }) } else { (0.0, 1.0) };
+    let (x0, x1, y0, y1) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY), |(a, b, c, d), p| {
+        (a.min(p.1), b.max(p.1), c.min(p.2), d.max(p.2))
+    });
+    let pad =
+        |lo: f64, hi: f64| if lo.is_finite() && hi > lo { ((hi - lo) * 0.04, lo, hi) } else { (0.5, lo.min(0.0), lo.max(0.0) + 1e-9) };
+    let (px, x0, x1) = pad(x0, x1);
+    let (py, y0, y1) = pad(y0, y1);
+    let (main, legend) = root.split_horizontally(420 * n as u32);
+    let panels = main.split_evenly((1, n));
+    for (area, c) in panels.iter().zip(&ctrls) {
+        let mut chart = ChartBuilder::on(area)
+            .caption(format!("{} — {}", c, m.metric), ("sans-serif", 15))
+            .margin(10)
+            .x_label_area_size(36)
+            .y_label_area_size(56)
+            .build_cartesian_2d((x0 - px)..(x1 + px), (y0 - py)..(y1 + py))?;
+        chart.configure_mesh().x_desc(m.x.as_str()).y_desc(m.y.as_str()).light_line_style(WHITE.mix(0.0)).draw()?;
+        chart.draw_series(pts.iter().filter(|p| p.0 == *c).map(|p| Circle::new((p.1, p.2), 3, heat((p.3 - z0) / (z1 - z0)).filled())))?;
+    }
+    // The colour scale.
+    let steps = 40;
+    let (w, h) = legend.dim_in_pixel();
+    let top = 40i32;
+    let bar_h = h as i32 - 100;
+    for k in 0..steps {
+        let t = 1.0 - k as f64 / (steps - 1) as f64;
+        let y = top + k * bar_h / steps;
+        legend.draw(&Rectangle::new([(10, y), (30, y + bar_h / steps + 1)], heat(t).filled()))?;
+    }
+    let _ = w;
+    legend.draw(&Text::new(format!("{z1:.4}"), (34, top), ("sans-serif", 12)))?;
+    legend.draw(&Text::new(format!("{z0:.4}"), (34, top + bar_h - 12), ("sans-serif", 12)))?;
+    root.present()?;
+    Ok(())
+}
