@@ -1,8 +1,9 @@
 //! Speed of the pure steps and of the whole lockstep simulation.
 //!
-//! `cargo bench -p epwd --bench control`. Targets (issue 2): one controller
-//! step under 200 ns; the 40 s paper scenario for all three controllers in
-//! under 100 ms of wall time on one core; output writing measured apart.
+//! `cargo bench -p epwd --bench control`. Targets: one controller step
+//! under 200 ns; the 40 s paper scenario through the whole lockstep (scan
+//! cycle + emulator + codecs) at 1000x real time or better: 40 ms per
+//! controller on one core; output writing measured apart.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use epw_model::{Ground, Params, Plant, PlantInput};
@@ -46,7 +47,22 @@ fn whole_runs(c: &mut Criterion) {
     let s = scenario();
     let mut g = c.benchmark_group("paper_4deg_40s");
     g.sample_size(20);
+    // The whole lockstep: the scan cycle (supervisor, estimator, E2E,
+    // codecs) against the emulator over the in-memory bus, rows kept.
     g.bench_function("simulate_all_three_controllers", |b| b.iter(|| ControllerKind::ALL.map(|k| sim::run(black_box(&s), k).rows.len())));
+    // One controller streamed (what a sweep case costs: no rows kept).
+    for kind in ControllerKind::ALL {
+        g.bench_function(format!("lockstep_streamed/{}", kind.name()), |b| {
+            b.iter(|| {
+                let mut ls = sim::Lockstep::with_setup(&s, sim::DaemonSetup::for_scenario(&s, kind), epw_plant::PlantConfig::default()).unwrap();
+                let mut x = 0.0;
+                for _ in 0..40_000 {
+                    x += ls.step().plant.v_m_s;
+                }
+                x
+            })
+        });
+    }
     let runs: Vec<_> = ControllerKind::ALL.iter().map(|&k| sim::run(&s, k)).collect();
     g.bench_function("summaries", |b| b.iter(|| runs.iter().map(|r| sim::summarize(&s, r).rms_error_rad_s).sum::<f64>()));
     g.sample_size(10);

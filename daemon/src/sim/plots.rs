@@ -256,7 +256,7 @@ fn heat(t: f64) -> RGBColor {
 
 /// A sweep's robustness map: each case a dot at (x, y) coloured by its
 /// metric on one scale for every panel (one panel per controller).
-pub fn sweep_map(path: &Path, m: &super::sweep::MapSpec, pts: &[(String, f64, f64, f64)]) -> anyhow::Result<()> {
+pub fn sweep_map(path: &Path, (x_label, y_label, metric): (&str, &str, &str), pts: &[(String, f64, f64, f64)]) -> anyhow::Result<()> {
     let mut ctrls: Vec<&str> = pts.iter().map(|p| p.0.as_str()).collect();
     ctrls.sort_unstable();
     ctrls.dedup();
@@ -276,12 +276,12 @@ pub fn sweep_map(path: &Path, m: &super::sweep::MapSpec, pts: &[(String, f64, f6
     let panels = main.split_evenly((1, n));
     for (area, c) in panels.iter().zip(&ctrls) {
         let mut chart = ChartBuilder::on(area)
-            .caption(format!("{} — {}", c, m.metric), ("sans-serif", 15))
+            .caption(format!("{c} — {metric}"), ("sans-serif", 15))
             .margin(10)
             .x_label_area_size(36)
             .y_label_area_size(56)
             .build_cartesian_2d((x0 - px)..(x1 + px), (y0 - py)..(y1 + py))?;
-        chart.configure_mesh().x_desc(m.x.as_str()).y_desc(m.y.as_str()).light_line_style(WHITE.mix(0.0)).draw()?;
+        chart.configure_mesh().x_desc(x_label).y_desc(y_label).light_line_style(WHITE.mix(0.0)).draw()?;
         chart.draw_series(pts.iter().filter(|p| p.0 == *c).map(|p| Circle::new((p.1, p.2), 3, heat((p.3 - z0) / (z1 - z0)).filled())))?;
     }
     // The colour scale.
