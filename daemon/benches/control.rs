@@ -54,7 +54,8 @@ fn whole_runs(c: &mut Criterion) {
     for kind in ControllerKind::ALL {
         g.bench_function(format!("lockstep_streamed/{}", kind.name()), |b| {
             b.iter(|| {
-                let mut ls = sim::Lockstep::with_setup(&s, sim::DaemonSetup::for_scenario(&s, kind), epw_plant::PlantConfig::default()).unwrap();
+                let mut ls =
+                    sim::Lockstep::with_setup(&s, sim::DaemonSetup::for_scenario(&s, kind), epw_plant::PlantConfig::default()).unwrap();
                 let mut x = 0.0;
                 for _ in 0..40_000 {
                     x += ls.step().plant.v_m_s;

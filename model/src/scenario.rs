@@ -35,12 +35,18 @@ impl fmt::Display for ScenarioError {
 
 impl std::error::Error for ScenarioError {}
 
-/// Which motor.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
+/// Which wheel and its gearmotor: the one wheel type of the code above the
+/// bus (`[R, L]` arrays are indexed by [`Motor::index`]; the bus contract's
+/// own `can_proto::Side` is converted at the codec's edge, since can-proto
+/// depends on nothing of ours). Read from `"R"`/`"L"` (or `"r"`, `"right"`,
+/// `"l"`, `"left"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub enum Motor {
     /// The right gearmotor.
+    #[serde(alias = "r", alias = "right")]
     R,
     /// The left gearmotor.
+    #[serde(alias = "l", alias = "left")]
     L,
 }
 
@@ -195,10 +201,38 @@ pub struct Scenario {
     pub disturbances: Vec<Disturbance>,
 }
 
+/// The summed load torques `[R, L]` (N·m) of the disturbances acting at
+/// `t_s`: the one evaluation of a disturbance timeline (the scenario's, the
+/// emulator's runtime ones, the console's).
+pub fn disturbance_sum<'a>(disturbances: impl IntoIterator<Item = &'a Disturbance>, t_s: f64) -> [f64; 2] {
+    let mut d = [0.0; 2];
+    for x in disturbances {
+        if x.active(t_s) {
+            d[x.motor.index()] += x.torque_nm;
+        }
+    }
+    d
+}
+
 impl Scenario {
     /// The control period, s.
     pub fn dt_s(&self) -> f64 {
         1.0 / self.control_rate_hz
+    }
+
+    /// The joystick at `t_s`: the newest event at or before it (centre
+    /// before the first). `cursor` carries the search forward between calls
+    /// of a run whose time only increases (start it at 0).
+    pub fn joystick_at(&self, cursor: &mut usize, t_s: f64) -> JoystickPosition {
+        while *cursor < self.joystick.len() && self.joystick[*cursor].t_s <= t_s + 1e-12 {
+            *cursor += 1;
+        }
+        if *cursor == 0 { JoystickPosition::CENTRE } else { self.joystick[*cursor - 1].position }
+    }
+
+    /// The scenario's disturbance torques `[R, L]` at `t_s`, N·m.
+    pub fn disturbance_at(&self, t_s: f64) -> [f64; 2] {
+        disturbance_sum(&self.disturbances, t_s)
     }
 
     /// Parses and checks scenario text.

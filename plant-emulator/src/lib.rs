@@ -101,7 +101,7 @@ pub enum Command {
     /// A load torque on one motor from now.
     Disturb {
         /// `R` or `L`.
-        motor: char,
+        motor: epw_model::scenario::Motor,
         /// Torque, N·m, positive opposing forward rotation.
         torque_nm: f64,
         /// How long, s.
@@ -141,10 +141,8 @@ impl Command {
             Command::Slope { deg, uphill_direction_deg } if !(deg.is_finite() && deg.abs() < 90.0 && uphill_direction_deg.is_finite()) => {
                 Err(format!("slope must be strictly between -90 and 90 degrees (got {deg})"))
             }
-            Command::Disturb { motor, torque_nm, duration_s, .. } => {
-                if motor_index(motor).is_none() {
-                    Err(format!("motor must be R or L (got {motor:?})"))
-                } else if !(torque_nm.is_finite() && torque_nm.abs() <= 200.0) {
+            Command::Disturb { torque_nm, duration_s, .. } => {
+                if !(torque_nm.is_finite() && torque_nm.abs() <= 200.0) {
                     Err(format!("the torque must be within ±200 N·m (got {torque_nm})"))
                 } else if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= 3600.0) {
                     Err(format!("the duration must be in (0, 3600] s (got {duration_s})"))
@@ -162,15 +160,6 @@ impl Command {
             }
             _ => Ok(()),
         }
-    }
-}
-
-/// The wheel index of a motor letter (`R`/`L`, either case).
-pub fn motor_index(motor: char) -> Option<usize> {
-    match motor {
-        'R' | 'r' => Some(R),
-        'L' | 'l' => Some(L),
-        _ => None,
     }
 }
 
@@ -228,7 +217,7 @@ pub struct Emulator {
     scenario: Option<Scenario>,
     scenario_faults: Vec<Fault>,
     runtime_faults: [Option<Fault>; MAX_RUNTIME],
-    runtime_disturbances: [Option<(usize, f64, f64, f64)>; MAX_RUNTIME],
+    runtime_disturbances: [Option<epw_model::scenario::Disturbance>; MAX_RUNTIME],
     drives: [DriveBoard; 2],
     checkers: [AliveChecker; 2],
     counters: PlantCounters,
@@ -398,12 +387,11 @@ impl Emulator {
                 Ok(())
             }
             Command::Disturb { motor, torque_nm, duration_s, start_s } => {
-                let w = motor_index(motor).unwrap_or(R);
                 let start = disturbance_start(start_s, t)?;
-                let free = self.runtime_disturbances.iter_mut().find(|s| s.is_none_or(|(_, _, s0, d)| s0 + d <= t));
+                let free = self.runtime_disturbances.iter_mut().find(|s| s.is_none_or(|d| d.end_s() <= t));
                 match free {
                     Some(s) => {
-                        *s = Some((w, torque_nm, start, duration_s));
+                        *s = Some(epw_model::scenario::Disturbance { motor, torque_nm, start_s: start, duration_s });
                         Ok(())
                     }
                     None => Err(format!("at most {MAX_RUNTIME} runtime disturbances at once")),
@@ -528,28 +516,17 @@ impl Emulator {
         if let Some(p) = self.joystick_override {
             return p;
         }
-        let Some(s) = &self.scenario else { return JoystickPosition::CENTRE };
-        while self.joystick_cursor < s.joystick.len() && s.joystick[self.joystick_cursor].t_s <= t + 1e-12 {
-            self.joystick_cursor += 1;
+        match &self.scenario {
+            Some(s) => s.joystick_at(&mut self.joystick_cursor, t),
+            None => JoystickPosition::CENTRE,
         }
-        if self.joystick_cursor == 0 { JoystickPosition::CENTRE } else { s.joystick[self.joystick_cursor - 1].position }
     }
 
     fn disturbance_at(&self, t: f64) -> [f64; 2] {
-        let mut d = self.external_disturbance_nm;
-        if let Some(s) = &self.scenario {
-            for x in &s.disturbances {
-                if x.active(t) {
-                    d[x.motor.index()] += x.torque_nm;
-                }
-            }
-        }
-        for (w, tau, s0, dur) in self.runtime_disturbances.iter().flatten() {
-            if t >= *s0 && t < s0 + dur {
-                d[*w] += tau;
-            }
-        }
-        d
+        let scenario = self.scenario.as_ref().map(|s| s.disturbance_at(t)).unwrap_or_default();
+        let runtime = epw_model::scenario::disturbance_sum(self.runtime_disturbances.iter().flatten(), t);
+        let e = self.external_disturbance_nm;
+        [e[R] + scenario[R] + runtime[R], e[L] + scenario[L] + runtime[L]]
     }
 
     /// The bridges' supply now: the open-circuit voltage at the state of

@@ -5,6 +5,7 @@
 
 use can_bus::{Bus, MemBus, MemHub, Received};
 use can_proto::{Frame, Message, MotorFeedback, Side, VoltageCommand};
+use epw_model::scenario::Motor;
 use epw_model::{Ground, Params, Plant, PlantInput};
 use epw_plant::{Command, Emulator, FaultKind, PlantConfig, Target};
 
@@ -226,10 +227,14 @@ fn bad_commands_and_configs_are_refused() {
     let mut r = Rig::new(PlantConfig::default());
     assert!(r.emu.apply(Command::Joystick { x: 2.0, y: 0.0 }).is_err());
     assert!(r.emu.apply(Command::Slope { deg: 95.0, uphill_direction_deg: 0.0 }).is_err());
-    assert!(r.emu.apply(Command::Disturb { motor: 'X', torque_nm: 1.0, duration_s: 1.0, start_s: None }).is_err());
-    let e = r.emu.apply(Command::Disturb { motor: 'R', torque_nm: 1.0, duration_s: 1.0, start_s: Some(-1.0) }).unwrap_err();
+    // A motor other than R or L is refused where the command is read.
+    let e = serde_json::from_str::<Command>("{\"cmd\":\"disturb\",\"motor\":\"X\",\"torque_nm\":1.0,\"duration_s\":1.0}").unwrap_err();
+    assert!(e.to_string().contains("unknown variant"), "{e}");
+    let ok: Command = serde_json::from_str("{\"cmd\":\"disturb\",\"motor\":\"l\",\"torque_nm\":1.0,\"duration_s\":1.0}").unwrap();
+    assert!(matches!(ok, Command::Disturb { motor: Motor::L, .. }));
+    let e = r.emu.apply(Command::Disturb { motor: Motor::R, torque_nm: 1.0, duration_s: 1.0, start_s: Some(-1.0) }).unwrap_err();
     assert!(e.contains("now or later"), "{e}");
-    r.emu.apply(Command::Disturb { motor: 'R', torque_nm: 1.0, duration_s: 1.0, start_s: Some(5.0) }).unwrap();
+    r.emu.apply(Command::Disturb { motor: Motor::R, torque_nm: 1.0, duration_s: 1.0, start_s: Some(5.0) }).unwrap();
     assert!(r.emu.apply(Command::Fault { fault: FaultKind::Flood { rate_hz: f64::NAN }, duration_s: 1.0 }).is_err());
     assert!(serde_json::from_str::<Command>("{\"cmd\":\"joystick\",\"x\":\"up\",\"y\":0}").is_err());
     r.emu.apply(Command::Slope { deg: 4.0, uphill_direction_deg: 0.0 }).unwrap();

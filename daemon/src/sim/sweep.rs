@@ -964,8 +964,10 @@ fn write_outputs(spec: &Spec, out: &Path, s: &Summary) -> Result<()> {
     std::fs::write(&p, serde_json::to_string_pretty(&json)? + "\n").with_context(|| format!("cannot write {}", p.display()))?;
     for (n, (m, pts)) in spec.maps.iter().zip(&s.maps).enumerate() {
         let p = out.join(format!("map-{n}-{}.svg", m.metric));
-        let label = |k: &str| if spec.vary.iter().any(|v| v.key == k && v.relative) { format!("{k} (x configured)") } else { k.to_string() };
-        super::plots::sweep_map(&p, (&label(&m.x), &label(&m.y), &m.metric), pts).with_context(|| format!("cannot draw {}", p.display()))?;
+        let label =
+            |k: &str| if spec.vary.iter().any(|v| v.key == k && v.relative) { format!("{k} (x configured)") } else { k.to_string() };
+        super::plots::sweep_map(&p, (&label(&m.x), &label(&m.y), &m.metric), pts)
+            .with_context(|| format!("cannot draw {}", p.display()))?;
     }
     Ok(())
 }

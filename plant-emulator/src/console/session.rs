@@ -9,11 +9,11 @@
 //! out, and `(Command, reply)` requests in.
 
 use super::form::{Checked, TimelineEvent};
-use crate::{Command, disturbance_start, motor_index};
+use crate::{Command, disturbance_start};
 use crossbeam_queue::ArrayQueue;
 use epw_control::ControllerKind;
 use epw_control::sim::Scenario;
-use epw_model::scenario::{Disturbance, Motor};
+use epw_model::scenario::Disturbance;
 use epw_model::trace::{CSV_HEADER, Row, write_row};
 use epw_model::{Ground, JoystickPosition, L, R};
 use serde_json::json;
@@ -320,7 +320,7 @@ fn apply(
             Ok(Some(TimelineEvent::Slope { t_s, deg }))
         }
         Command::Disturb { motor, torque_nm, duration_s, start_s } => {
-            let m = if motor_index(motor) == Some(L) { Motor::L } else { Motor::R };
+            let m = motor;
             let start = disturbance_start(start_s, t_s)?;
             let slot = dist.iter_mut().find(|d| d.is_none_or(|d| d.end_s() <= t_s));
             let Some(slot) = slot else { return Err(format!("at most {MAX_DISTURBANCES} disturbances at once")) };
@@ -392,12 +392,7 @@ pub fn start_sim(
                 live.slope_deg.set(stepper.ground().slope_rad.to_degrees());
                 for _ in 0..batch.min(total - n) {
                     let t = stepper.time_s();
-                    let mut d = [0.0; 2];
-                    for x in dist.iter().flatten() {
-                        if x.active(t) {
-                            d[x.motor.index()] += x.torque_nm;
-                        }
-                    }
+                    let d = epw_model::scenario::disturbance_sum(dist.iter().flatten(), t);
                     let mut row = stepper.step(stick, d);
                     // Nothing is lost: a simulation can wait for the pump.
                     while let Err(r) = rows.push(row) {
