@@ -6,6 +6,7 @@
 use crate::control::{
     ClfConfig, ControlInput, Controller, ControllerKind, JoystickPosition, Measurement, ReferenceShaper, ShaperLimits, WheelReference,
 };
+pub use crate::estimator::{RATE_WINDOW_SAMPLES, SpeedEstimator};
 use crate::supervisor::{Action, Supervisor, SupervisorConfig, SupervisorInput, Transition};
 use can_bus::{Bus, Received};
 use can_proto::defs::{self, Node};
@@ -101,166 +102,6 @@ impl CycleConfig {
     /// The drives' sampling period, s.
     pub fn feedback_period_s(&self) -> f64 {
         self.feedback_period_ms * 1e-3
-    }
-}
-
-/// The wheel speed from a wrapping encoder count: a third-order tracking
-/// loop on the position (poles at −bw, triple), which filters the count's
-/// quantisation without differentiating it and follows a constant
-/// acceleration without lag (a second-order loop lags by 2a/bw: 0.027 rad/s
-/// at 2 rad/s² and 150 rad/s, five times the 0.2 % band).
-///
-/// The loop runs on the drive's clock, not on arrival times: the drive
-/// samples its encoder every `sample_period_s`, so consecutive samples are
-/// that far apart, or a whole number of periods when the alive counter says
-/// frames were lost. When a frame reached the socket says nothing about when
-/// it was sampled (arbitration, a late sender); timing samples by arrival
-/// read that jitter as speed (0.3 ms of it gave 27 V voltage steps).
-/// Arrival times serve only to notice what the counter cannot say (a sender
-/// that stopped and resumed: see [`SpeedEstimator::sample`]) and to check
-/// the drive's rate against the configured period.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct SpeedEstimator {
-    rad_per_count: f64,
-    k1: f64,
-    k2: f64,
-    k3: f64,
-    sample_period_s: f64,
-    last: Option<LastSample>,
-    position_rad: f64,
-    est_position_rad: f64,
-    est_speed_rad_s: f64,
-    est_accel_rad_s2: f64,
-    resyncs: u64,
-    window_start_s: f64,
-    window_steps: u32,
-    rate_ratio: Option<f64>,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-struct LastSample {
-    counts: u32,
-    counter: u8,
-    arrival_s: f64,
-}
-
-/// Counter steps one sample may cover: what the alive check tolerates (two
-/// lost frames, a step of 3); anything else is a broken chain.
-const MAX_SAMPLE_STEPS: u8 = can_proto::e2e::DEFAULT_MAX_DELTA;
-/// Samples per window of the rate check (1 s at 1 kHz).
-pub const RATE_WINDOW_SAMPLES: u32 = 1000;
-/// How long the speed is carried forward at the estimated acceleration
-/// after the newest sample arrived, s (beyond it the supervisor's feedback
-/// timeout acts).
-const MAX_EXTRAPOLATION_S: f64 = 0.05;
-
-impl SpeedEstimator {
-    /// An estimator for `counts_per_rev` with bandwidth `bw_rad_s`, for a
-    /// drive that samples every `sample_period_s`.
-    pub fn new(counts_per_rev: u32, bw_rad_s: f64, sample_period_s: f64) -> SpeedEstimator {
-        SpeedEstimator {
-            sample_period_s,
-            rad_per_count: core::f64::consts::TAU / counts_per_rev as f64,
-            k1: 3.0 * bw_rad_s,
-            k2: 3.0 * bw_rad_s * bw_rad_s,
-            k3: bw_rad_s * bw_rad_s * bw_rad_s,
-            ..SpeedEstimator::default()
-        }
-    }
-
-    /// Forgets the stream (after a feedback loss).
-    pub fn reset(&mut self) {
-        self.last = None;
-        self.est_speed_rad_s = 0.0;
-        self.est_accel_rad_s2 = 0.0;
-        self.window_steps = 0;
-        self.rate_ratio = None;
-    }
-
-    /// One accepted drive sample: its encoder count, its alive counter and
-    /// when it reached the socket (`arrival_s`, the caller's clock).
-    ///
-    /// The counter's step says how many drive periods passed since the last
-    /// sample (1, or up to 3 with lost frames). Frames may come late or back
-    /// to back; they may not come *later than their counter allows*: a gap
-    /// in arrival longer than (step + ½) periods means the sender stopped
-    /// without stepping its counter, or the counter chain broke, so the
-    /// number of periods is unknown. Then the position is re-anchored on
-    /// this sample and the speed and acceleration are kept (a resync),
-    /// instead of reading an unknown time as speed.
-    #[inline]
-    pub fn sample(&mut self, counts: u32, counter: u8, arrival_s: f64) {
-        let t = self.sample_period_s;
-        let Some(prev) = self.last else {
-            self.position_rad = 0.0;
-            self.est_speed_rad_s = 0.0;
-            self.est_accel_rad_s2 = 0.0;
-            self.est_position_rad = 0.0;
-            self.last = Some(LastSample { counts, counter, arrival_s });
-            self.window_start_s = arrival_s;
-            self.window_steps = 0;
-            return;
-        };
-        self.last = Some(LastSample { counts, counter, arrival_s });
-        self.position_rad += counts.wrapping_sub(prev.counts) as i32 as f64 * self.rad_per_count;
-        let steps = can_proto::e2e::counter_step(prev.counter, counter);
-        let gap_s = arrival_s - prev.arrival_s;
-        self.window_steps += u32::from(steps.max(1));
-        if steps == 0 || steps > MAX_SAMPLE_STEPS || gap_s > (f64::from(steps) + 0.5) * t {
-            self.resyncs += 1;
-            self.est_position_rad = self.position_rad + t * self.est_speed_rad_s;
-        } else {
-            // The estimate is for the sample after the last; lost frames
-            // move it on to this one.
-            if steps > 1 {
-                self.predict(f64::from(steps - 1) * t);
-            }
-            // Semi-implicit update of the tracking loop over one period.
-            let e = self.position_rad - self.est_position_rad;
-            self.est_accel_rad_s2 += t * self.k3 * e;
-            self.est_speed_rad_s += t * (self.est_accel_rad_s2 + self.k2 * e);
-            self.est_position_rad += t * (self.est_speed_rad_s + self.k1 * e);
-        }
-        if self.window_steps >= RATE_WINDOW_SAMPLES {
-            self.rate_ratio = Some((arrival_s - self.window_start_s) / (f64::from(self.window_steps) * t));
-            self.window_start_s = arrival_s;
-            self.window_steps = 0;
-        }
-        // Keep the numbers small over long runs.
-        if self.position_rad.abs() > 1e6 {
-            self.est_position_rad -= self.position_rad;
-            self.position_rad = 0.0;
-        }
-    }
-
-    fn predict(&mut self, dt_s: f64) {
-        self.est_speed_rad_s += dt_s * self.est_accel_rad_s2;
-        self.est_position_rad += dt_s * self.est_speed_rad_s;
-    }
-
-    /// The speed at `now_s` (the caller's clock), rad/s: the newest
-    /// sample's estimate carried forward at the estimated acceleration;
-    /// zero before the first sample.
-    #[inline]
-    pub fn speed_at(&self, now_s: f64) -> f64 {
-        match self.last {
-            Some(l) => self.est_speed_rad_s + self.est_accel_rad_s2 * (now_s - l.arrival_s).clamp(0.0, MAX_EXTRAPOLATION_S),
-            None => 0.0,
-        }
-    }
-
-    /// Samples whose timing the counter could not give (see
-    /// [`SpeedEstimator::sample`]).
-    pub fn resyncs(&self) -> u64 {
-        self.resyncs
-    }
-
-    /// The drive's sample rate against the configured period over the last
-    /// full window of [`RATE_WINDOW_SAMPLES`] periods: arrival time spanned
-    /// over counted periods (1 when they agree; 2 when the drive samples at
-    /// half the configured rate). `None` until a window is full.
-    pub fn rate_ratio(&self) -> Option<f64> {
-        self.rate_ratio
     }
 }
 
@@ -654,61 +495,89 @@ impl ScanCycle {
         false
     }
 
-    /// One scan cycle at time `now_s` (monotonic, s).
+    /// One scan cycle at time `now_s` (monotonic, s), stage by stage: drain
+    /// the bus into the input image, measure, supervise, control, send the
+    /// command, send what is due. Each stage is one function below.
     pub fn step(&mut self, bus: &mut impl Bus, now_s: f64, timing: TimingInput) -> CycleOutput {
-        // The time since the last cycle, not the nominal period: after an
-        // overrun (skipped deadlines) the estimator, the shaper and the
-        // observer must integrate the time that really passed, or a 5 ms
-        // stall reads as a fivefold speed jump. Bounded to [0.2, 20] periods.
+        let dt = self.elapsed(now_s);
+        self.counters.cycles += 1;
+        let rejected = self.drain(bus, now_s);
+        let hold_s = self.supervisor.config().emergency_stop_hold_ms * 1e-3;
+        self.image.emergency_stop = self.image.emergency_stop_s.is_some_and(|t| now_s - t <= hold_s);
+        let measured = self.measure(now_s);
+        self.update_residual(&measured.m, dt);
+        let input = self.supervisor_input(&measured, rejected, timing, now_s);
+        let (action, transition) = self.supervisor.step(&input, dt);
+        let (jx, jy) = input.joystick_xy;
+        let (reference, voltage_v, enable) = self.control(action, &measured.m, JoystickPosition { x: jx, y: jy }, dt);
+        self.send_command(bus, voltage_v, enable);
+        let (state, fault) = (self.supervisor.state(), self.supervisor.fault());
+        let status_sent = self.send_periodic(bus, now_s, timing, &reference, state, fault);
+        CycleOutput { action, state, fault, transition, voltage_v, enable, reference, measurement: measured.m, status_sent }
+    }
+
+    /// The time since the last cycle, s. After an overrun (skipped
+    /// deadlines) the estimator, the shaper and the observer must integrate
+    /// the time that really passed, or a 5 ms stall reads as a fivefold
+    /// speed jump. Bounded to [0.2, 20] periods; one period at the first.
+    fn elapsed(&mut self, now_s: f64) -> f64 {
         let period = self.cfg.period_s();
         let dt = match self.last_now_s {
             Some(prev) => (now_s - prev).clamp(0.2 * period, 20.0 * period),
             None => period,
         };
         self.last_now_s = Some(now_s);
-        self.counters.cycles += 1;
-        let rejected = self.drain(bus, now_s);
-        let hold_s = self.supervisor.config().emergency_stop_hold_ms * 1e-3;
-        self.image.emergency_stop = self.image.emergency_stop_s.is_some_and(|t| now_s - t <= hold_s);
+        dt
+    }
 
-        // Measurement.
+    /// The measurement from the input image: each drive's estimated speed
+    /// (reset when its feedback is stale), current and flags, the tilt.
+    fn measure(&mut self, now_s: f64) -> Measured {
         let age = |t: Option<f64>| t.map(|t| (now_s - t).max(0.0));
-        let mut m = Measurement::default();
-        let mut feedback_age = [None; 2];
-        let mut drive_fault = None;
-        let mut rate_error = 0.0f64;
+        let mut x = Measured::default();
         let mut resyncs = 0;
         for w in 0..2 {
-            feedback_age[w] = age(self.image.feedback[w].map(|(_, t)| t));
-            let fresh = feedback_age[w].is_some_and(|a| a * 1e3 <= self.supervisor.config().feedback_timeout_ms);
+            x.feedback_age_s[w] = age(self.image.feedback[w].map(|(_, t)| t));
+            let fresh = x.feedback_age_s[w].is_some_and(|a| a * 1e3 <= self.supervisor.config().feedback_timeout_ms);
             if !fresh {
                 self.estimators[w].reset();
             }
-            m.omega_rad_s[w] = self.estimators[w].speed_at(now_s);
+            x.m.omega_rad_s[w] = self.estimators[w].speed_at(now_s);
             resyncs += self.estimators[w].resyncs();
-            rate_error = self.estimators[w].rate_ratio().map_or(rate_error, |r| rate_error.max((r - 1.0).abs()));
+            x.rate_error = self.estimators[w].rate_ratio().map_or(x.rate_error, |r| x.rate_error.max((r - 1.0).abs()));
             if let Some((fb, _)) = self.image.feedback[w] {
-                m.current_a[w] = fb.current_a;
-                let f = fb.flags;
-                if f.over_current {
-                    drive_fault = Some(FaultCode::OverCurrent);
-                } else if f.under_voltage {
-                    drive_fault = Some(FaultCode::UnderVoltage);
-                } else if f.over_temperature || (f.watchdog_tripped && self.enabled_cycles > 5) {
-                    drive_fault = Some(FaultCode::DriveFault);
-                }
+                x.m.current_a[w] = fb.current_a;
+                x.drive_fault = self.drive_fault(fb.flags).or(x.drive_fault);
             }
         }
         self.counters.feedback_resyncs = resyncs;
         if let Some((inc, _)) = self.image.inclinometer {
-            m.pitch_rad = inc.pitch_rad;
-            m.roll_rad = inc.roll_rad;
+            x.m.pitch_rad = inc.pitch_rad;
+            x.m.roll_rad = inc.roll_rad;
         }
+        x
+    }
 
-        // The armature-equation residual at low frequency, only while the
-        // bridges were on: u − Ra i − k ω, low-pass filtered. (La di/dt is left
-        // out: it averages to nothing over the filter, and the transport delay
-        // between command and feedback makes it noise cycle by cycle.)
+    /// What a drive's flags say, the most specific first. A tripped
+    /// watchdog counts only once Enable has been on for five cycles (it is
+    /// set from before the first command).
+    fn drive_fault(&self, f: can_proto::DriveFlags) -> Option<FaultCode> {
+        if f.over_current {
+            Some(FaultCode::OverCurrent)
+        } else if f.under_voltage {
+            Some(FaultCode::UnderVoltage)
+        } else if f.over_temperature || (f.watchdog_tripped && self.enabled_cycles > 5) {
+            Some(FaultCode::DriveFault)
+        } else {
+            None
+        }
+    }
+
+    /// The armature-equation residual at low frequency, only while the
+    /// bridges were on: u − Ra i − k ω, low-pass filtered. (La di/dt is left
+    /// out: it averages to nothing over the filter, and the transport delay
+    /// between command and feedback makes it noise cycle by cycle.)
+    fn update_residual(&mut self, m: &Measurement, dt: f64) {
         let p = &self.params;
         if self.last_enable {
             let alpha = (dt / (self.supervisor.config().implausible_filter_ms * 1e-3)).min(1.0);
@@ -723,15 +592,20 @@ impl ScanCycle {
             self.residual_v = 0.0;
         }
         self.last_current_a = m.current_a;
+    }
 
+    /// Everything the supervisor decides on, this cycle.
+    fn supervisor_input(&self, x: &Measured, rejected: u32, timing: TimingInput, now_s: f64) -> SupervisorInput {
+        let age = |t: Option<f64>| t.map(|t| (now_s - t).max(0.0));
         let (jx, jy, reset_button) = self.image.joystick.map(|(j, _)| (j.x, j.y, j.reset_button)).unwrap_or((0.0, 0.0, false));
-        let input = SupervisorInput {
-            feedback_age_s: feedback_age,
+        let m = &x.m;
+        SupervisorInput {
+            feedback_age_s: x.feedback_age_s,
             joystick_age_s: age(self.image.joystick.map(|(_, t)| t)),
             joystick_xy: (jx, jy),
             reset_button,
             inclinometer_age_s: age(self.image.inclinometer.map(|(_, t)| t)),
-            drive_fault,
+            drive_fault: x.drive_fault,
             max_abs_current_a: m.current_a[0].abs().max(m.current_a[1].abs()),
             max_abs_speed_rad_s: m.omega_rad_s[0].abs().max(m.omega_rad_s[1].abs()),
             rejected_frames: rejected,
@@ -740,14 +614,17 @@ impl ScanCycle {
             error_passive: self.image.error_passive,
             overrun_streak: timing.overrun_streak,
             residual_v: self.residual_v,
-            feedback_rate_error: rate_error,
+            feedback_rate_error: x.rate_error,
             reset_request: timing.reset_request,
             shutdown: timing.shutdown,
             references_at_rest: self.shaper.at_rest(),
             controller_invalid: self.last_controller_invalid,
-        };
-        let (action, transition) = self.supervisor.step(&input, dt);
+        }
+    }
 
+    /// The supervisor's action made into a reference and a command: the
+    /// shaper, the controller, and the last guard before the bridges.
+    fn control(&mut self, action: Action, m: &Measurement, stick: JoystickPosition, dt: f64) -> (WheelReference, [f64; 2], bool) {
         // A stop begins from the speed the chair has, not from a reference
         // that saturation left ahead of it (found by the fault sweep: the
         // chair accelerated for 0.6 s after an EmergencyStop uphill).
@@ -759,7 +636,7 @@ impl ScanCycle {
         }
         self.last_action = action;
         let reference = match action {
-            Action::Drive => self.shaper.step(JoystickPosition { x: jx, y: jy }, dt),
+            Action::Drive => self.shaper.step(stick, dt),
             Action::Hold | Action::Stop => self.shaper.step_toward(0.0, 0.0, dt),
             Action::Disable | Action::Exit => {
                 self.shaper.halt();
@@ -769,7 +646,7 @@ impl ScanCycle {
         };
         let (voltage_v, enable) = match action {
             Action::Drive | Action::Hold | Action::Stop => {
-                let out = self.controller.step(&ControlInput { reference, measurement: m }, dt);
+                let out = self.controller.step(&ControlInput { reference, measurement: *m }, dt);
                 // The last guard before the bridges: only a finite command
                 // within the battery goes out with Enable.
                 let battery_v = self.params.battery_v;
@@ -787,14 +664,29 @@ impl ScanCycle {
                 ([0.0; 2], false)
             }
         };
+        (reference, voltage_v, enable)
+    }
+
+    /// The VoltageCommand of this cycle.
+    fn send_command(&mut self, bus: &mut impl Bus, voltage_v: [f64; 2], enable: bool) {
         let cmd = VoltageCommand { counter: self.tx_counter.next_value(), enable, voltage_v };
         self.send(bus, &cmd.encode());
         self.last_voltage_v = voltage_v;
         self.last_enable = enable;
         self.enabled_cycles = if enable { self.enabled_cycles.saturating_add(1) } else { 0 };
+    }
 
-        let state = self.supervisor.state();
-        let fault = self.supervisor.fault();
+    /// DaemonStatus, DriveReference and Heartbeat when each is due; whether
+    /// a DaemonStatus went out.
+    fn send_periodic(
+        &mut self,
+        bus: &mut impl Bus,
+        now_s: f64,
+        timing: TimingInput,
+        reference: &WheelReference,
+        state: SupervisorState,
+        fault: FaultCode,
+    ) -> bool {
         let mut status_sent = false;
         if due(&mut self.next_status_s, now_s, self.cfg.status_period_ms * 1e-3, self.cfg.period_s()) {
             let st = DaemonStatus {
@@ -824,8 +716,17 @@ impl ScanCycle {
             };
             self.send(bus, &Heartbeat { node: Node::Epwd, state: nmt }.encode());
         }
-        CycleOutput { action, state, fault, transition, voltage_v, enable, reference, measurement: m, status_sent }
+        status_sent
     }
+}
+
+/// One cycle's measurement and what came with it.
+#[derive(Debug, Clone, Copy, Default)]
+struct Measured {
+    m: Measurement,
+    feedback_age_s: [Option<f64>; 2],
+    drive_fault: Option<FaultCode>,
+    rate_error: f64,
 }
 
 /// Whether a periodic frame is due in the cycle at `now_s`, and if so moves

@@ -11,6 +11,7 @@
 pub use epw_control as control;
 pub mod cycle;
 pub mod decode;
+pub mod estimator;
 pub mod rt;
 pub mod service;
 pub mod sim;
