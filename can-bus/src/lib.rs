@@ -6,9 +6,11 @@
 //! waits, `try_send` refuses with [`SendError::QueueFull`] rather than wait.
 
 mod mem;
+mod paced;
 mod socket;
 
 pub use mem::{MemBus, MemHub};
+pub use paced::PacedBus;
 pub use socket::{SocketCanBus, SocketOptions};
 
 use can_proto::Frame;

@@ -3,8 +3,8 @@
 //! absolute deadlines, serve the control socket, write the trace.
 
 use anyhow::{Context, Result, bail};
-use can_bus::{Bus, Received, RecvError, SendError, SocketCanBus, SocketOptions};
-use can_proto::{Frame, busload};
+use can_bus::{SocketCanBus, SocketOptions};
+use can_proto::busload;
 use clap::{Parser, Subcommand};
 use crossbeam_queue::ArrayQueue;
 use epw_model::scenario::{Scenario, ScenarioError};
@@ -12,7 +12,7 @@ use epw_model::trace::{CSV_HEADER, Row, write_row};
 use epw_model::{Ground, Params};
 use epw_plant::console::live::{LiveLink, LiveRequest, LiveTaps, Snapshot};
 use epw_plant::{Command, Emulator, PlantConfig, config::faults_from_scenario};
-use std::io::{BufRead, BufWriter, Write};
+use std::io::{BufRead, Write};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -117,20 +117,6 @@ fn main() -> ExitCode {
     }
 }
 
-/// Pins the calling thread (and the threads it starts later) to one CPU.
-fn pin_to_cpu(cpu: usize) -> Result<()> {
-    // SAFETY: a zeroed cpu_set_t with one bit set, passed by pointer with its size.
-    let rc = unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
-    };
-    if rc != 0 {
-        bail!("cannot pin the console to CPU {cpu}: {}", std::io::Error::last_os_error());
-    }
-    Ok(())
-}
-
 /// Starts the live console on its own threads, all of them on `cpu` when
 /// given (keep them off the real-time loop's CPU).
 fn start_live_console(
@@ -148,7 +134,7 @@ fn start_live_console(
         // inherits this thread's CPU.
         let setup = (|| -> Result<_> {
             if let Some(c) = cpu {
-                pin_to_cpu(c)?;
+                epw_rt::pin_to_cpu(c).map_err(|e| anyhow::anyhow!("cannot pin the console: {e}"))?;
             }
             let rt = epw_plant::console::runtime()?;
             let listener = rt.block_on(epw_plant::console::bind_console(addr))?;
@@ -229,52 +215,6 @@ fn ctl(socket: &Path, json: &str) -> Result<String> {
     Ok(line.trim().to_string())
 }
 
-/// A bus that spaces what it sends as a 1 Mbit/s wire would (each frame's
-/// worst-case stuffed length), and measures the load of everything it sends
-/// and hears.
-struct PacedBus<B> {
-    inner: B,
-    pace: bool,
-    wire_free_ns: i64,
-    bits: u64,
-}
-
-fn monotonic_ns() -> i64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: writes into our timespec.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec * 1_000_000_000 + ts.tv_nsec
-}
-
-fn sleep_until_ns(t: i64) {
-    let ts = libc::timespec { tv_sec: t / 1_000_000_000, tv_nsec: t % 1_000_000_000 };
-    // SAFETY: an absolute sleep on our timespec.
-    while unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) } == libc::EINTR {}
-}
-
-impl<B: Bus> Bus for PacedBus<B> {
-    fn try_recv(&mut self) -> Result<Option<Received>, RecvError> {
-        let r = self.inner.try_recv();
-        if let Ok(Some(Received::Frame(f))) = &r {
-            self.bits += busload::stuffed_bits(f.len) as u64;
-        }
-        r
-    }
-
-    fn try_send(&mut self, frame: &Frame) -> Result<(), SendError> {
-        let bits = busload::stuffed_bits(frame.len) as i64;
-        if self.pace {
-            let now = monotonic_ns();
-            if self.wire_free_ns > now {
-                sleep_until_ns(self.wire_free_ns);
-            }
-            self.wire_free_ns = self.wire_free_ns.max(now) + bits * 1000;
-        }
-        self.bits += bits as u64;
-        self.inner.try_send(frame)
-    }
-}
-
 fn serve_control(path: PathBuf, requests: Arc<ArrayQueue<LiveRequest>>) -> Result<()> {
     use std::os::unix::fs::PermissionsExt;
     if path.exists() {
@@ -336,7 +276,7 @@ fn run(
         },
     )
     .with_context(|| format!("cannot open CAN interface {interface}"))?;
-    let mut bus = PacedBus { inner: socket, pace: cfg.pace_bus && !free_run, wire_free_ns: 0, bits: 0 };
+    let mut bus = can_bus::PacedBus::new(socket, cfg.pace_bus && !free_run);
     let mut emu = Emulator::new(cfg, params, Ground::FLAT, scenario, faults);
     // SAFETY: installing an async-signal-safe handler (an atomic store).
     unsafe {
@@ -358,59 +298,35 @@ fn run(
     let writer = match trace {
         Some(path) => {
             let file = std::fs::File::create(&path).with_context(|| format!("cannot write {}", path.display()))?;
-            let (rows, done) = (rows.clone(), writer_done.clone());
-            Some(std::thread::spawn(move || -> std::io::Result<u64> {
-                let mut w = BufWriter::new(file);
-                writeln!(w, "{CSV_HEADER}")?;
-                let mut n = 0;
-                loop {
-                    while let Some(r) = rows.pop() {
-                        write_row(&mut w, &r)?;
-                        n += 1;
-                    }
-                    if done.load(Ordering::Acquire) && rows.is_empty() {
-                        break;
-                    }
-                    std::thread::sleep(std::time::Duration::from_millis(5));
-                }
-                w.flush()?;
-                Ok(n)
-            }))
+            Some(epw_rt::spawn_queue_writer("epw-plant-trace", file, CSV_HEADER, rows.clone(), writer_done.clone(), |w, r: &Row| {
+                write_row(w, r)
+            })?)
         }
         None => None,
     };
 
     // Real-time priority where permitted.
     if !free_run {
-        use thread_priority::{RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy};
-        let p = ThreadPriorityValue::try_from(70u8).map(ThreadPriority::Crossplatform).map_err(|e| e.to_string());
-        let r = p.and_then(|p| {
-            thread_priority::set_thread_priority_and_policy(
-                thread_priority::thread_native_id(),
-                p,
-                ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
-            )
-            .map_err(|e| format!("{e:?}"))
-        });
+        let r = epw_rt::set_fifo(70);
         if let Err(e) = r {
             tracing::warn!("SCHED_FIFO refused ({e}); running with the normal scheduler");
         }
     }
     let period_ns = (emu.config().period_ms * 1e6).round() as i64;
-    let start = monotonic_ns();
+    let start = epw_rt::monotonic_ns();
     let mut deadline = start;
     let mut work_us: Vec<f64> = Vec::with_capacity(1 << 20);
     let mut late = 0u64;
     let mut publish_countdown = 0u32;
-    tracing::info!(interface, period_ms = emu.config().period_ms, pace = bus.pace, "epw-plant running");
+    tracing::info!(interface, period_ms = emu.config().period_ms, pace = bus.paces(), "epw-plant running");
     while !STOP.load(Ordering::Acquire) {
         if end_s.is_some_and(|e| emu.time_s() >= e - 1e-9) {
             break;
         }
         if !free_run {
-            sleep_until_ns(deadline);
+            epw_rt::sleep_until_ns(deadline);
         }
-        let t0 = monotonic_ns();
+        let t0 = epw_rt::monotonic_ns();
         while let Some((cmd, reply)) = requests.pop() {
             let r = emu.apply(cmd);
             let msg = match r {
@@ -440,12 +356,12 @@ fn run(
                 t.publish(Snapshot {
                     status: emu.status(),
                     daemon: emu.daemon_status(),
-                    bus_bits: bus.bits,
-                    wall_s: (monotonic_ns() - start) as f64 * 1e-9,
+                    bus_bits: bus.bits(),
+                    wall_s: (epw_rt::monotonic_ns() - start) as f64 * 1e-9,
                 });
             }
         }
-        let t1 = monotonic_ns();
+        let t1 = epw_rt::monotonic_ns();
         if work_us.len() < work_us.capacity() {
             work_us.push((t1 - t0) as f64 * 1e-3);
         }
@@ -455,7 +371,7 @@ fn run(
             deadline = t1;
         }
     }
-    let wall_s = (monotonic_ns() - start) as f64 * 1e-9;
+    let wall_s = (epw_rt::monotonic_ns() - start) as f64 * 1e-9;
     STOP.store(true, Ordering::Release);
     if let Some(c) = console {
         let _ = c.join();
@@ -477,7 +393,7 @@ fn run(
         "times_real_time": emu.time_s() / wall_s.max(1e-9),
         "work_per_period_us": {"p50": q(0.5), "p99": q(0.99), "max": q(1.0)},
         "late_periods": late,
-        "bus_load_measured": bus.bits as f64 / wall_s.max(1e-9) / busload::BITRATE_BPS,
+        "bus_load_measured": bus.bits() as f64 / wall_s.max(1e-9) / busload::BITRATE_BPS,
         "counters": c,
         "trace_rows": written,
         "trace_rows_dropped": dropped.load(Ordering::Relaxed),

@@ -151,23 +151,15 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
     let trace_writer = match &trace {
         Some(path) => {
             let file = std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?;
-            let shared = shared.clone();
-            Some(std::thread::Builder::new().name("epwd-trace".into()).spawn(move || -> std::io::Result<()> {
-                use std::io::Write;
-                let mut w = std::io::BufWriter::new(file);
-                writeln!(w, "{}", rt::CYCLE_TRACE_HEADER)?;
-                let q = shared.trace.as_ref().expect("trace queue");
-                loop {
-                    while let Some(r) = q.pop() {
-                        r.write_csv(&mut w)?;
-                    }
-                    if shared.exited.load(Ordering::Acquire) && q.is_empty() {
-                        break;
-                    }
-                    std::thread::sleep(Duration::from_millis(5));
-                }
-                w.flush()
-            })?)
+            let (pop, done) = (shared.clone(), shared.clone());
+            Some(epw_rt::spawn_writer(
+                "epwd-trace",
+                file,
+                rt::CYCLE_TRACE_HEADER,
+                move || pop.trace.as_ref().and_then(|q| q.pop()),
+                move || done.exited.load(Ordering::Acquire) && done.trace.as_ref().is_none_or(|q| q.is_empty()),
+                |w, r: &rt::CycleTrace| r.write_csv(w),
+            )?)
         }
         None => None,
     };
@@ -301,7 +293,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
     };
     if let Some(w) = trace_writer {
         match w.join() {
-            Ok(Ok(())) => {}
+            Ok(Ok(_)) => {}
             Ok(Err(e)) => tracing::error!("writing the trace: {e}"),
             Err(_) => tracing::error!("the trace writer panicked"),
         }

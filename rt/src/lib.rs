@@ -1,0 +1,201 @@
+//! epw-rt: the real-time plumbing of `epwd` and `epw-plant`, written once.
+//!
+//! - the clock: [`monotonic_ns`] and [`sleep_until_ns`] (CLOCK_MONOTONIC,
+//!   absolute deadlines);
+//! - the thread: [`setup_realtime`] (mlockall and a pre-faulted stack, CPU
+//!   affinity, SCHED_FIFO) with what it achieved in an [`RtReport`], and
+//!   [`set_fifo`] and [`pin_to_cpu`] alone;
+//! - the trace writer: [`spawn_writer`], a thread that drains a lock-free
+//!   queue the real-time loop fills (never waiting) into a buffered file.
+//!
+//! The only code here that touches the kernel is these calls; the loops that
+//! use them stay in their crates.
+
+use crossbeam_queue::ArrayQueue;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// A monotonic clock reading, ns.
+#[inline]
+pub fn monotonic_ns() -> i64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes into the timespec we own.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec * 1_000_000_000 + ts.tv_nsec
+}
+
+/// Sleeps until the absolute monotonic time `deadline_ns`.
+#[inline]
+pub fn sleep_until_ns(deadline_ns: i64) {
+    let ts = libc::timespec { tv_sec: deadline_ns / 1_000_000_000, tv_nsec: deadline_ns % 1_000_000_000 };
+    loop {
+        // SAFETY: a plain absolute sleep on a timespec we own.
+        let r = unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
+        if r != libc::EINTR {
+            return;
+        }
+    }
+}
+
+/// Real-time set-up requested.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RtConfig {
+    /// SCHED_FIFO priority (1–99); 0 keeps the normal scheduler.
+    pub priority: u8,
+    /// Pin the cycle thread to this CPU (`-1`: no pinning).
+    pub cpu: i32,
+    /// Lock all memory (mlockall) and pre-fault the stack.
+    pub lock_memory: bool,
+    /// Refuse to start when any of the above is refused.
+    pub require_realtime: bool,
+}
+
+impl Default for RtConfig {
+    fn default() -> Self {
+        RtConfig { priority: 80, cpu: -1, lock_memory: true, require_realtime: false }
+    }
+}
+
+impl RtConfig {
+    /// Checks every field; returns the key and why.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        if self.priority > 99 {
+            return Err(("priority", format!("must be in [0, 99] (got {})", self.priority)));
+        }
+        if self.cpu < -1 || self.cpu > 1023 {
+            return Err(("cpu", format!("must be -1 or a CPU number (got {})", self.cpu)));
+        }
+        Ok(())
+    }
+}
+
+/// What the set-up achieved: one line each for what was refused.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct RtReport {
+    /// SCHED_FIFO is in force.
+    pub fifo: bool,
+    /// Memory is locked.
+    pub memory_locked: bool,
+    /// The thread is pinned.
+    pub pinned: bool,
+    /// What was refused and why.
+    pub refused: Vec<String>,
+}
+
+#[inline(never)]
+fn prefault_stack() {
+    let mut buf = [0u8; 256 * 1024];
+    for i in (0..buf.len()).step_by(4096) {
+        // SAFETY: a volatile write into our own stack buffer, to fault it in.
+        unsafe { std::ptr::write_volatile(&mut buf[i], 1) };
+    }
+    std::hint::black_box(&buf);
+}
+
+/// Applies the real-time set-up to the calling thread.
+pub fn setup_realtime(cfg: &RtConfig) -> RtReport {
+    let mut rep = RtReport::default();
+    if cfg.lock_memory {
+        // SAFETY: mlockall has no memory-safety preconditions.
+        let r = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+        if r == 0 {
+            rep.memory_locked = true;
+        } else {
+            rep.refused
+                .push(format!("mlockall refused: {} (raise LimitMEMLOCK or run with CAP_IPC_LOCK)", std::io::Error::last_os_error()));
+        }
+        prefault_stack();
+    }
+    if cfg.cpu >= 0 {
+        match pin_to_cpu(cfg.cpu as usize) {
+            Ok(()) => rep.pinned = true,
+            Err(e) => rep.refused.push(e),
+        }
+    }
+    if cfg.priority > 0 {
+        match set_fifo(cfg.priority) {
+            Ok(()) => rep.fifo = true,
+            Err(e) => rep.refused.push(format!(
+                "SCHED_FIFO priority {} refused ({e}): no privilege or an RT group limit (LimitRTPRIO, CAP_SYS_NICE, /proc/sys/kernel/sched_rt_runtime_us)",
+                cfg.priority
+            )),
+        }
+    }
+    rep
+}
+
+/// Pins the calling thread (and the threads it starts later) to `cpu`.
+pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
+    // SAFETY: a zeroed cpu_set_t with one bit set, passed by pointer with its size.
+    let rc = unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if rc == 0 { Ok(()) } else { Err(format!("CPU affinity {cpu} refused: {}", std::io::Error::last_os_error())) }
+}
+
+/// Puts the calling thread under SCHED_FIFO at `priority` (1-99).
+pub fn set_fifo(priority: u8) -> Result<(), String> {
+    use thread_priority::{RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy};
+    let p = ThreadPriorityValue::try_from(priority).map(ThreadPriority::Crossplatform).map_err(|e| e.to_string())?;
+    thread_priority::set_thread_priority_and_policy(
+        thread_priority::thread_native_id(),
+        p,
+        ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+    )
+    .map_err(|e| format!("{e:?}"))
+}
+
+/// Starts a thread named `name` that writes `header` and then every item
+/// `pop` gives (the real-time loop's lock-free queue, which it fills
+/// without ever waiting) with `write` to `file`, buffered, polling every
+/// 5 ms; once `finished` says so (the loop has ended and the queue is
+/// empty) it flushes and returns the number of items written.
+pub fn spawn_writer<T>(
+    name: &str,
+    file: std::fs::File,
+    header: &'static str,
+    mut pop: impl FnMut() -> Option<T> + Send + 'static,
+    finished: impl Fn() -> bool + Send + 'static,
+    mut write: impl FnMut(&mut std::io::BufWriter<std::fs::File>, &T) -> std::io::Result<()> + Send + 'static,
+) -> std::io::Result<std::thread::JoinHandle<std::io::Result<u64>>> {
+    std::thread::Builder::new().name(name.into()).spawn(move || {
+        use std::io::Write;
+        let mut w = std::io::BufWriter::new(file);
+        writeln!(w, "{header}")?;
+        let mut n = 0u64;
+        loop {
+            while let Some(r) = pop() {
+                write(&mut w, &r)?;
+                n += 1;
+            }
+            if finished() {
+                // One last drain: items pushed between the pop and the check.
+                while let Some(r) = pop() {
+                    write(&mut w, &r)?;
+                    n += 1;
+                }
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        w.flush()?;
+        Ok(n)
+    })
+}
+
+/// [`spawn_writer`] for an `Arc<ArrayQueue>` and a done flag.
+pub fn spawn_queue_writer<T: Send + 'static>(
+    name: &str,
+    file: std::fs::File,
+    header: &'static str,
+    queue: Arc<ArrayQueue<T>>,
+    done: Arc<AtomicBool>,
+    write: impl FnMut(&mut std::io::BufWriter<std::fs::File>, &T) -> std::io::Result<()> + Send + 'static,
+) -> std::io::Result<std::thread::JoinHandle<std::io::Result<u64>>> {
+    let q = queue.clone();
+    spawn_writer(name, file, header, move || q.pop(), move || done.load(Ordering::Acquire) && queue.is_empty(), write)
+}
