@@ -88,6 +88,43 @@ impl MessageDef {
     pub fn signal(&self, name: &str) -> Option<&'static SignalDef> {
         self.signals.iter().find(|s| s.name == name)
     }
+
+    /// The position of the signal called `name`, for the codecs to address
+    /// signals by name with no lookup at run time (`const`; an unknown name
+    /// fails the build).
+    pub const fn index_of(&self, name: &str) -> usize {
+        let mut i = 0;
+        while i < self.signals.len() {
+            if str_eq(self.signals[i].name, name) {
+                return i;
+            }
+            i += 1;
+        }
+        panic!("no such signal in this message");
+    }
+}
+
+const fn str_eq(a: &str, b: &str) -> bool {
+    let (a, b) = (a.as_bytes(), b.as_bytes());
+    if a.len() != b.len() {
+        return false;
+    }
+    let mut i = 0;
+    while i < a.len() {
+        if a[i] != b[i] {
+            return false;
+        }
+        i += 1;
+    }
+    true
+}
+
+/// The messages a device made of `plays` listens to: those with one of
+/// them among the receivers and none of them as the sender (a node does not
+/// hear its own frames). The sockets' receive filters come from this, so
+/// the table is their one source.
+pub fn consumed_by(plays: &'static [Node]) -> impl Iterator<Item = &'static MessageDef> {
+    ALL.iter().filter(move |m| m.receivers.iter().any(|r| plays.contains(r)) && !plays.contains(&m.sender))
 }
 
 /// The E2E CRC: byte 0.
@@ -337,7 +374,8 @@ pub const PLANT_TRUTH: MessageDef = MessageDef {
     comment: "Ground truth pose of the emulated chassis, for tests; never on a real chair",
 };
 
-const fn heartbeat(node: Node) -> MessageDef {
+/// The Heartbeat message of `node`.
+pub const fn heartbeat(node: Node) -> MessageDef {
     MessageDef {
         name: match node {
             Node::Epwd => "Heartbeat_EPWD",

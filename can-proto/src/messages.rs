@@ -53,6 +53,41 @@ impl fmt::Display for DecodeError {
 #[cfg(feature = "std")]
 impl std::error::Error for DecodeError {}
 
+/// Signal positions by name, resolved from the message table at compile
+/// time (a name the table does not have fails the build).
+mod at {
+    use crate::defs;
+    pub const ES_SOURCE: usize = defs::EMERGENCY_STOP.index_of("Source");
+    pub const ES_REASON: usize = defs::EMERGENCY_STOP.index_of("Reason");
+    pub const VC_ENABLE: usize = defs::VOLTAGE_COMMAND.index_of("Enable");
+    pub const VC_VOLTAGE_R: usize = defs::VOLTAGE_COMMAND.index_of("VoltageR");
+    pub const VC_VOLTAGE_L: usize = defs::VOLTAGE_COMMAND.index_of("VoltageL");
+    pub const JOY_RESET: usize = defs::JOYSTICK.index_of("ButtonReset");
+    pub const JOY_PROFILE: usize = defs::JOYSTICK.index_of("ButtonProfile");
+    pub const JOY_X: usize = defs::JOYSTICK.index_of("X");
+    pub const JOY_Y: usize = defs::JOYSTICK.index_of("Y");
+    pub const FB_WATCHDOG: usize = defs::MOTOR_FEEDBACK_R.index_of("WatchdogTripped");
+    pub const FB_OVER_CURRENT: usize = defs::MOTOR_FEEDBACK_R.index_of("OverCurrent");
+    pub const FB_UNDER_VOLTAGE: usize = defs::MOTOR_FEEDBACK_R.index_of("UnderVoltage");
+    pub const FB_OVER_TEMPERATURE: usize = defs::MOTOR_FEEDBACK_R.index_of("OverTemperature");
+    pub const FB_POSITION: usize = defs::MOTOR_FEEDBACK_R.index_of("Position");
+    pub const FB_CURRENT: usize = defs::MOTOR_FEEDBACK_R.index_of("Current");
+    pub const INC_PITCH: usize = defs::INCLINOMETER.index_of("Pitch");
+    pub const INC_ROLL: usize = defs::INCLINOMETER.index_of("Roll");
+    pub const ST_STATE: usize = defs::DAEMON_STATUS.index_of("State");
+    pub const ST_FAULT: usize = defs::DAEMON_STATUS.index_of("FaultCode");
+    pub const ST_LATENCY: usize = defs::DAEMON_STATUS.index_of("WorstLatency");
+    pub const ST_OVERRUNS: usize = defs::DAEMON_STATUS.index_of("Overruns");
+    pub const REF_R: usize = defs::DRIVE_REFERENCE.index_of("ReferenceR");
+    pub const REF_L: usize = defs::DRIVE_REFERENCE.index_of("ReferenceL");
+    pub const PT_X: usize = defs::PLANT_TRUTH.index_of("X");
+    pub const PT_Y: usize = defs::PLANT_TRUTH.index_of("Y");
+    pub const PT_Z: usize = defs::PLANT_TRUTH.index_of("Z");
+    pub const PT_HEADING: usize = defs::PLANT_TRUTH.index_of("Heading");
+    /// Heartbeat's one signal.
+    pub const HB_STATE: usize = defs::heartbeat(defs::Node::Epwd).index_of("State");
+}
+
 /// A frame builder for one message definition.
 struct Enc {
     def: &'static MessageDef,
@@ -236,12 +271,15 @@ pub struct EmergencyStop {
 impl EmergencyStop {
     /// The frame.
     pub fn encode(&self) -> Frame {
-        Enc::new(&defs::EMERGENCY_STOP).put_raw(2, self.source as i64).put_raw(3, self.reason.code() as i64).finish(self.counter)
+        Enc::new(&defs::EMERGENCY_STOP)
+            .put_raw(at::ES_SOURCE, self.source as i64)
+            .put_raw(at::ES_REASON, self.reason.code() as i64)
+            .finish(self.counter)
     }
     /// From a frame.
     pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
         let d = Dec::new(&defs::EMERGENCY_STOP, frame)?;
-        Ok(EmergencyStop { counter: d.counter, source: d.get(2)? as u8, reason: d.code(3, StopReason::from_code)? })
+        Ok(EmergencyStop { counter: d.counter, source: d.get(at::ES_SOURCE)? as u8, reason: d.code(at::ES_REASON, StopReason::from_code)? })
     }
 }
 
@@ -259,12 +297,20 @@ pub struct VoltageCommand {
 impl VoltageCommand {
     /// The frame (voltages saturate at ±30 V; NaN is sent as 0 V).
     pub fn encode(&self) -> Frame {
-        Enc::new(&defs::VOLTAGE_COMMAND).flag(2, self.enable).put(3, self.voltage_v[0]).put(4, self.voltage_v[1]).finish(self.counter)
+        Enc::new(&defs::VOLTAGE_COMMAND)
+            .flag(at::VC_ENABLE, self.enable)
+            .put(at::VC_VOLTAGE_R, self.voltage_v[0])
+            .put(at::VC_VOLTAGE_L, self.voltage_v[1])
+            .finish(self.counter)
     }
     /// From a frame.
     pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
         let d = Dec::new(&defs::VOLTAGE_COMMAND, frame)?;
-        Ok(VoltageCommand { counter: d.counter, enable: d.flag(2), voltage_v: [d.get(3)?, d.get(4)?] })
+        Ok(VoltageCommand {
+            counter: d.counter,
+            enable: d.flag(at::VC_ENABLE),
+            voltage_v: [d.get(at::VC_VOLTAGE_R)?, d.get(at::VC_VOLTAGE_L)?],
+        })
     }
 }
 
@@ -286,12 +332,23 @@ pub struct Joystick {
 impl Joystick {
     /// The frame.
     pub fn encode(&self) -> Frame {
-        Enc::new(&defs::JOYSTICK).flag(2, self.reset_button).flag(3, self.profile_button).put(4, self.x).put(5, self.y).finish(self.counter)
+        Enc::new(&defs::JOYSTICK)
+            .flag(at::JOY_RESET, self.reset_button)
+            .flag(at::JOY_PROFILE, self.profile_button)
+            .put(at::JOY_X, self.x)
+            .put(at::JOY_Y, self.y)
+            .finish(self.counter)
     }
     /// From a frame.
     pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
         let d = Dec::new(&defs::JOYSTICK, frame)?;
-        Ok(Joystick { counter: d.counter, reset_button: d.flag(2), profile_button: d.flag(3), x: d.get(4)?, y: d.get(5)? })
+        Ok(Joystick {
+            counter: d.counter,
+            reset_button: d.flag(at::JOY_RESET),
+            profile_button: d.flag(at::JOY_PROFILE),
+            x: d.get(at::JOY_X)?,
+            y: d.get(at::JOY_Y)?,
+        })
     }
 }
 
@@ -367,12 +424,12 @@ impl MotorFeedback {
     /// The frame (current saturates at its range).
     pub fn encode(&self) -> Frame {
         Enc::new(self.side.feedback_def())
-            .flag(2, self.flags.watchdog_tripped)
-            .flag(3, self.flags.over_current)
-            .flag(4, self.flags.under_voltage)
-            .flag(5, self.flags.over_temperature)
-            .put_raw(6, self.position_counts as i64)
-            .put(7, self.current_a)
+            .flag(at::FB_WATCHDOG, self.flags.watchdog_tripped)
+            .flag(at::FB_OVER_CURRENT, self.flags.over_current)
+            .flag(at::FB_UNDER_VOLTAGE, self.flags.under_voltage)
+            .flag(at::FB_OVER_TEMPERATURE, self.flags.over_temperature)
+            .put_raw(at::FB_POSITION, self.position_counts as i64)
+            .put(at::FB_CURRENT, self.current_a)
             .finish(self.counter)
     }
     /// From a frame of either side.
@@ -387,13 +444,13 @@ impl MotorFeedback {
             side,
             counter: d.counter,
             flags: DriveFlags {
-                watchdog_tripped: d.flag(2),
-                over_current: d.flag(3),
-                under_voltage: d.flag(4),
-                over_temperature: d.flag(5),
+                watchdog_tripped: d.flag(at::FB_WATCHDOG),
+                over_current: d.flag(at::FB_OVER_CURRENT),
+                under_voltage: d.flag(at::FB_UNDER_VOLTAGE),
+                over_temperature: d.flag(at::FB_OVER_TEMPERATURE),
             },
-            position_counts: d.raw(6) as u32,
-            current_a: d.get(7)?,
+            position_counts: d.raw(at::FB_POSITION) as u32,
+            current_a: d.get(at::FB_CURRENT)?,
         })
     }
 }
@@ -412,12 +469,15 @@ pub struct Inclinometer {
 impl Inclinometer {
     /// The frame.
     pub fn encode(&self) -> Frame {
-        Enc::new(&defs::INCLINOMETER).put(2, self.pitch_rad.to_degrees()).put(3, self.roll_rad.to_degrees()).finish(self.counter)
+        Enc::new(&defs::INCLINOMETER)
+            .put(at::INC_PITCH, self.pitch_rad.to_degrees())
+            .put(at::INC_ROLL, self.roll_rad.to_degrees())
+            .finish(self.counter)
     }
     /// From a frame.
     pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
         let d = Dec::new(&defs::INCLINOMETER, frame)?;
-        Ok(Inclinometer { counter: d.counter, pitch_rad: d.get(2)?.to_radians(), roll_rad: d.get(3)?.to_radians() })
+        Ok(Inclinometer { counter: d.counter, pitch_rad: d.get(at::INC_PITCH)?.to_radians(), roll_rad: d.get(at::INC_ROLL)?.to_radians() })
     }
 }
 
@@ -440,10 +500,10 @@ impl DaemonStatus {
     /// The frame.
     pub fn encode(&self) -> Frame {
         Enc::new(&defs::DAEMON_STATUS)
-            .put_raw(2, self.state.code() as i64)
-            .put_raw(3, self.fault.code() as i64)
-            .put_raw(4, self.worst_latency_us as i64)
-            .put_raw(5, self.overruns as i64)
+            .put_raw(at::ST_STATE, self.state.code() as i64)
+            .put_raw(at::ST_FAULT, self.fault.code() as i64)
+            .put_raw(at::ST_LATENCY, self.worst_latency_us as i64)
+            .put_raw(at::ST_OVERRUNS, self.overruns as i64)
             .finish(self.counter)
     }
     /// From a frame.
@@ -451,10 +511,10 @@ impl DaemonStatus {
         let d = Dec::new(&defs::DAEMON_STATUS, frame)?;
         Ok(DaemonStatus {
             counter: d.counter,
-            state: d.code(2, SupervisorState::from_code)?,
-            fault: d.code(3, FaultCode::from_code)?,
-            worst_latency_us: d.raw(4) as u16,
-            overruns: d.raw(5) as u16,
+            state: d.code(at::ST_STATE, SupervisorState::from_code)?,
+            fault: d.code(at::ST_FAULT, FaultCode::from_code)?,
+            worst_latency_us: d.raw(at::ST_LATENCY) as u16,
+            overruns: d.raw(at::ST_OVERRUNS) as u16,
         })
     }
 }
@@ -471,12 +531,12 @@ pub struct DriveReference {
 impl DriveReference {
     /// The frame.
     pub fn encode(&self) -> Frame {
-        Enc::new(&defs::DRIVE_REFERENCE).put(2, self.omega_rad_s[0]).put(3, self.omega_rad_s[1]).finish(self.counter)
+        Enc::new(&defs::DRIVE_REFERENCE).put(at::REF_R, self.omega_rad_s[0]).put(at::REF_L, self.omega_rad_s[1]).finish(self.counter)
     }
     /// From a frame.
     pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
         let d = Dec::new(&defs::DRIVE_REFERENCE, frame)?;
-        Ok(DriveReference { counter: d.counter, omega_rad_s: [d.get(2)?, d.get(3)?] })
+        Ok(DriveReference { counter: d.counter, omega_rad_s: [d.get(at::REF_R)?, d.get(at::REF_L)?] })
     }
 }
 
@@ -497,12 +557,17 @@ impl PlantTruth {
     /// The frame (values saturate at their ranges).
     pub fn encode(&self) -> Frame {
         let h = wrap_pi(self.heading_rad);
-        Enc::new(&defs::PLANT_TRUTH).put(0, self.x_m).put(1, self.y_m).put(2, self.z_m).put(3, h).finish(0)
+        Enc::new(&defs::PLANT_TRUTH)
+            .put(at::PT_X, self.x_m)
+            .put(at::PT_Y, self.y_m)
+            .put(at::PT_Z, self.z_m)
+            .put(at::PT_HEADING, h)
+            .finish(0)
     }
     /// From a frame.
     pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
         let d = Dec::new(&defs::PLANT_TRUTH, frame)?;
-        Ok(PlantTruth { x_m: d.get(0)?, y_m: d.get(1)?, z_m: d.get(2)?, heading_rad: d.get(3)? })
+        Ok(PlantTruth { x_m: d.get(at::PT_X)?, y_m: d.get(at::PT_Y)?, z_m: d.get(at::PT_Z)?, heading_rad: d.get(at::PT_HEADING)? })
     }
 }
 
@@ -536,13 +601,13 @@ impl Heartbeat {
     }
     /// The frame.
     pub fn encode(&self) -> Frame {
-        Enc::new(Heartbeat::def(self.node)).put_raw(0, self.state.code() as i64).finish(0)
+        Enc::new(Heartbeat::def(self.node)).put_raw(at::HB_STATE, self.state.code() as i64).finish(0)
     }
     /// From a frame.
     pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
         let node = frame.id.checked_sub(0x700).and_then(|n| Node::from_id(n as u8)).ok_or(DecodeError::UnknownId(frame.id))?;
         let d = Dec::new(Heartbeat::def(node), frame)?;
-        Ok(Heartbeat { node, state: d.code(0, NmtState::from_code)? })
+        Ok(Heartbeat { node, state: d.code(at::HB_STATE, NmtState::from_code)? })
     }
 }
 

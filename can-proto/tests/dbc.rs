@@ -92,3 +92,16 @@ fn parsed_dbc_equals_the_rust_definitions() {
         }
     }
 }
+
+/// The receive filters come from the table: epwd consumes exactly the five
+/// messages it decodes, the emulator the three its devices act on.
+#[test]
+fn the_receive_filters_follow_the_table() {
+    use can_proto::defs::{self, Node};
+    let epwd: Vec<u16> = defs::consumed_by(&[Node::Epwd]).map(|m| m.id).collect();
+    let want = [defs::EMERGENCY_STOP.id, defs::JOYSTICK.id, defs::MOTOR_FEEDBACK_R.id, defs::MOTOR_FEEDBACK_L.id, defs::INCLINOMETER.id];
+    assert_eq!(epwd, want);
+    static PLANT: [Node; 5] = [Node::DriveR, Node::DriveL, Node::Joystick, Node::Inclinometer, Node::Plant];
+    let plant: Vec<u16> = defs::consumed_by(&PLANT).map(|m| m.id).collect();
+    assert_eq!(plant, [defs::VOLTAGE_COMMAND.id, defs::DAEMON_STATUS.id, defs::DRIVE_REFERENCE.id]);
+}

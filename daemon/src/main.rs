@@ -271,13 +271,8 @@ fn run_daemon(config: &std::path::Path, interface: Option<String>, status_socket
         return ExitCode::from(EXIT_BAD_INPUT);
     }
     service::init_logging(&cfg.service.log);
-    let consumed = vec![
-        can_proto::defs::EMERGENCY_STOP.id,
-        can_proto::defs::JOYSTICK.id,
-        can_proto::defs::MOTOR_FEEDBACK_R.id,
-        can_proto::defs::MOTOR_FEEDBACK_L.id,
-        can_proto::defs::INCLINOMETER.id,
-    ];
+    // The receive filter: what the message table says epwd consumes.
+    let consumed: Vec<u16> = can_proto::defs::consumed_by(&[can_proto::defs::Node::Epwd]).map(|m| m.id).collect();
     let bus = match can_bus::SocketCanBus::open(&cfg.can.interface, &can_bus::SocketOptions { receive_ids: consumed, error_frames: true }) {
         Ok(b) => b,
         Err(e) => {

@@ -77,6 +77,15 @@ enum Cmd {
 
 static STOP: AtomicBool = AtomicBool::new(false);
 
+/// The nodes the emulator plays.
+const EMULATED: [can_proto::defs::Node; 5] = [
+    can_proto::defs::Node::DriveR,
+    can_proto::defs::Node::DriveL,
+    can_proto::defs::Node::Joystick,
+    can_proto::defs::Node::Inclinometer,
+    can_proto::defs::Node::Plant,
+];
+
 extern "C" fn on_signal(_: libc::c_int) {
     STOP.store(true, Ordering::SeqCst);
 }
@@ -271,7 +280,8 @@ fn run(
     let socket = SocketCanBus::open(
         interface,
         &SocketOptions {
-            receive_ids: vec![can_proto::defs::VOLTAGE_COMMAND.id, can_proto::defs::DAEMON_STATUS.id, can_proto::defs::DRIVE_REFERENCE.id],
+            // What the table says the devices it plays consume.
+            receive_ids: can_proto::defs::consumed_by(&EMULATED).map(|m| m.id).collect(),
             error_frames: true,
         },
     )
