@@ -18,6 +18,7 @@ mod load;
 mod open_loop;
 pub mod shaping;
 pub mod sim;
+pub mod stability;
 
 pub use clf::{ClfConfig, ClfController};
 pub use load::ModelLoad;

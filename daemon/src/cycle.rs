@@ -49,7 +49,7 @@ impl Default for CycleConfig {
             period_ms: 1.0,
             controller: ControllerKind::ClfObserver,
             counts_per_rev: defs::COUNTS_PER_REV,
-            speed_filter_bandwidth_rad_s: 150.0,
+            speed_filter_bandwidth_rad_s: epw_control::stability::DEFAULT_ESTIMATOR_BANDWIDTH_RAD_S,
             feedback_period_ms: defs::MOTOR_FEEDBACK_R.cycle_ms as f64,
             max_frames_per_cycle: 512,
             status_period_ms: 50.0,
@@ -73,11 +73,19 @@ impl CycleConfig {
         if !(f.is_finite() && (0.1..=100.0).contains(&f)) {
             return Err(("feedback_period_ms", format!("must be in [0.1, 100] ms (got {f})")));
         }
-        // The tracking loop runs once per drive sample.
+        // The tracking loop runs once per drive sample: at most half the
+        // bandwidth at which its update goes unstable (docs/model.md,
+        // "Discrete-time stability"; 260 rad/s at 1 ms).
         let b = self.speed_filter_bandwidth_rad_s;
-        let nyquist = 0.5 / (f * 1e-3);
-        if !(b.is_finite() && b > 0.0 && b <= nyquist) {
-            return Err(("speed_filter_bandwidth_rad_s", format!("must be in (0, {nyquist}] rad/s at this feedback period (got {b})")));
+        let limit = epw_control::stability::tracking_loop_limit_rad_s(f * 1e-3);
+        let max = epw_control::stability::MAX_FRACTION_OF_LIMIT * limit;
+        if !(b.is_finite() && b > 0.0 && b <= max) {
+            return Err((
+                "speed_filter_bandwidth_rad_s",
+                format!(
+                    "must be in (0, {max:.0}] rad/s at this feedback period: the estimator's loop is unstable from {limit:.0} rad/s (got {b})"
+                ),
+            ));
         }
         if !(1..=100_000).contains(&self.max_frames_per_cycle) {
             return Err(("max_frames_per_cycle", format!("must be in [1, 100000] (got {})", self.max_frames_per_cycle)));

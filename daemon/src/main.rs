@@ -154,6 +154,21 @@ fn main() -> ExitCode {
         Command::CheckConfig { file } => match DaemonConfig::load(Some(&file)) {
             Ok(c) => {
                 println!("# {}: valid. Effective configuration (file, then EPWD_ environment):", file.display());
+                if let Ok(m) = epw_control::stability::check(
+                    &c.params,
+                    &c.clf,
+                    c.cycle.period_s(),
+                    c.cycle.feedback_period_s(),
+                    c.cycle.speed_filter_bandwidth_rad_s,
+                ) {
+                    println!(
+                        "# stability, each loop's gain as a fraction of where it goes unstable (at most {} accepted): CLF {:.3}, observer {:.3}, La·di/dt {:.3}",
+                        epw_control::stability::MAX_FRACTION_OF_LIMIT,
+                        m.clf,
+                        m.observer,
+                        m.armature_feed_forward
+                    );
+                }
                 match toml::to_string_pretty(&c) {
                     Ok(t) => print!("{t}"),
                     Err(e) => eprintln!("error: cannot print the configuration: {e}"),

@@ -52,6 +52,14 @@ impl Scenario {
         shaping.validate().map_err(|(k, r)| ScenarioError { file: None, key: format!("shaping.{k}"), reason: r })?;
         let clf: ClfConfig = from_value(toml::Value::Table(base.clf.clone()), "clf")?;
         clf.validate().map_err(|(k, r)| ScenarioError { file: None, key: format!("clf.{k}"), reason: r })?;
+        crate::stability::check(
+            &base.params,
+            &clf,
+            base.dt_s(),
+            crate::stability::FEEDBACK_PERIOD_S,
+            crate::stability::DEFAULT_ESTIMATOR_BANDWIDTH_RAD_S,
+        )
+        .map_err(|(k, r)| ScenarioError { file: None, key: k.into(), reason: r })?;
         Ok(Scenario { base, shaping, clf })
     }
 }
@@ -68,5 +76,8 @@ mod tests {
         assert_eq!(e.key, "clf.bogus", "{e}");
         let s = Scenario::parse("duration_s = 1.0\n[shaping]\nmax_forward_m_s = 0.3\n").unwrap();
         assert_eq!(s.shaping.max_forward_m_s, 0.3);
+        // Issue 13 item 1: the pair that oscillated at 200 Hz is refused.
+        let e = Scenario::parse("duration_s = 1.0\ncontrol_rate_hz = 200.0\n[clf]\nobserver_bandwidth_rad_s = 600.0\n").unwrap_err();
+        assert_eq!(e.key, "clf.observer_bandwidth_rad_s", "{e}");
     }
 }

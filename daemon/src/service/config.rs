@@ -98,6 +98,14 @@ impl DaemonConfig {
         if !(g.is_finite() && (0.0..=60.0).contains(&g)) {
             return Err(("service.shutdown_grace_s".into(), format!("must be in [0, 60] s (got {g})")));
         }
+        epw_control::stability::check(
+            &self.params,
+            &self.clf,
+            self.cycle.period_s(),
+            self.cycle.feedback_period_s(),
+            self.cycle.speed_filter_bandwidth_rad_s,
+        )
+        .map_err(|(k, why)| (k.to_string(), why))?;
         if self.supervisor.feedback_timeout_ms < self.cycle.period_ms {
             return Err(("supervisor.feedback_timeout_ms".into(), format!("must be at least one period ({} ms)", self.cycle.period_ms)));
         }
@@ -189,11 +197,11 @@ mod tests {
 
     #[test]
     fn file_then_environment() {
-        let p = write("[can]\ninterface = \"vcan0\"\n[cycle]\nperiod_ms = 2.0\n");
-        let env = HashMap::from([("EPWD_CYCLE__PERIOD_MS".to_string(), "3".to_string())]);
+        let p = write("[can]\ninterface = \"vcan0\"\n[cycle]\nperiod_ms = 0.5\n");
+        let env = HashMap::from([("EPWD_CYCLE__PERIOD_MS".to_string(), "1".to_string())]);
         let c = DaemonConfig::load_with_env(Some(&p), Some(env)).unwrap();
         assert_eq!(c.can.interface, "vcan0");
-        assert_eq!(c.cycle.period_ms, 3.0);
+        assert_eq!(c.cycle.period_ms, 1.0);
     }
 
     #[test]
