@@ -149,6 +149,15 @@ const EXIT_BAD_INPUT: u8 = 2;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // The one-shot commands print to stdout, which may be a pipe that
+    // closes early (`epwd check-config … | head`): they end quietly by the
+    // signal, as cat does, instead of panicking in println!. The service
+    // and the console keep SIGPIPE ignored (a status client that hangs up
+    // must never stop the daemon).
+    if !matches!(cli.command, Command::Run { .. } | Command::Console { .. }) {
+        // SAFETY: restoring the default disposition of one signal at start-up, before any thread.
+        unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
+    }
     match cli.command {
         Command::Run { config, interface, status_socket, trace } => run_daemon(&config, interface, status_socket, trace),
         Command::CheckConfig { file } => match DaemonConfig::load(Some(&file)) {

@@ -95,3 +95,19 @@ fn simulate_writes_every_promised_file() {
     assert!(out.status.success());
     assert!(dir.join("one/clf.csv").exists() && !dir.join("one/open-loop.csv").exists());
 }
+
+/// A reader that closes the pipe early ends the one-shot commands quietly
+/// (SIGPIPE, as cat), never with a panic's backtrace.
+#[test]
+fn a_closed_stdout_pipe_is_not_a_panic() {
+    use std::io::Read;
+    use std::process::{Command, Stdio};
+    let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/epwd.toml");
+    let mut child =
+        Command::new(env!("CARGO_BIN_EXE_epwd")).args(["check-config", cfg]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    drop(child.stdout.take());
+    let mut err = String::new();
+    child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+    let _ = child.wait().unwrap();
+    assert!(!err.contains("panicked"), "{err}");
+}
