@@ -161,10 +161,22 @@ pub(crate) mod sig {
         SignalDef::new("Source", 16, 8, false, 1.0, 0.0, 0.0, 127.0, "", "Node id of the node that requests the stop"),
         SignalDef::new("Reason", 24, 8, false, 1.0, 0.0, 0.0, 5.0, "", "Why (see VAL_)"),
     ];
-    pub const VOLTAGE: [SignalDef; 5] = [
+    pub const VOLTAGE: [SignalDef; 6] = [
         CRC,
         COUNTER,
         SignalDef::new("Enable", 12, 1, false, 1.0, 0.0, 0.0, 1.0, "", "1: drive the motors; 0: zero volts, bridge off"),
+        SignalDef::new(
+            "ReleaseBrake",
+            13,
+            1,
+            false,
+            1.0,
+            0.0,
+            0.0,
+            1.0,
+            "",
+            "1: let the parking brake go (only with Enable); 0: engage it. The drive engages it whenever the bridge is off",
+        ),
         SignalDef::new("VoltageR", 16, 16, true, 0.001, 0.0, -30.0, 30.0, "V", "Right motor terminal voltage"),
         SignalDef::new("VoltageL", 32, 16, true, 0.001, 0.0, -30.0, 30.0, "V", "Left motor terminal voltage"),
     ];

@@ -60,6 +60,7 @@ mod at {
     pub const ES_SOURCE: usize = defs::EMERGENCY_STOP.index_of("Source");
     pub const ES_REASON: usize = defs::EMERGENCY_STOP.index_of("Reason");
     pub const VC_ENABLE: usize = defs::VOLTAGE_COMMAND.index_of("Enable");
+    pub const VC_RELEASE_BRAKE: usize = defs::VOLTAGE_COMMAND.index_of("ReleaseBrake");
     pub const VC_VOLTAGE_R: usize = defs::VOLTAGE_COMMAND.index_of("VoltageR");
     pub const VC_VOLTAGE_L: usize = defs::VOLTAGE_COMMAND.index_of("VoltageL");
     pub const JOY_RESET: usize = defs::JOYSTICK.index_of("ButtonReset");
@@ -290,6 +291,10 @@ pub struct VoltageCommand {
     pub counter: u8,
     /// Drive the motors (false: zero volts, bridges off).
     pub enable: bool,
+    /// Let the parking brakes go (only with `enable`; false engages them:
+    /// the daemon holds torque while they close and opens them only once
+    /// the torque is there).
+    pub release_brake: bool,
     /// Voltage `[R, L]`, V, within ±30 V, 1 mV resolution.
     pub voltage_v: [f64; 2],
 }
@@ -299,6 +304,7 @@ impl VoltageCommand {
     pub fn encode(&self) -> Frame {
         Enc::new(&defs::VOLTAGE_COMMAND)
             .flag(at::VC_ENABLE, self.enable)
+            .flag(at::VC_RELEASE_BRAKE, self.release_brake)
             .put(at::VC_VOLTAGE_R, self.voltage_v[0])
             .put(at::VC_VOLTAGE_L, self.voltage_v[1])
             .finish(self.counter)
@@ -309,6 +315,7 @@ impl VoltageCommand {
         Ok(VoltageCommand {
             counter: d.counter,
             enable: d.flag(at::VC_ENABLE),
+            release_brake: d.flag(at::VC_RELEASE_BRAKE),
             voltage_v: [d.get(at::VC_VOLTAGE_R)?, d.get(at::VC_VOLTAGE_L)?],
         })
     }

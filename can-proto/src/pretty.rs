@@ -266,12 +266,15 @@ mod tests {
         let mut d = Decoder::new();
         let mut lines = Vec::new();
         for c in 0..5u8 {
-            lines.push(log_line(c as f64 * 0.001, VoltageCommand { counter: c, enable: true, voltage_v: [1.5, -2.25] }.encode()));
+            lines.push(log_line(
+                c as f64 * 0.001,
+                VoltageCommand { counter: c, enable: true, release_brake: false, voltage_v: [1.5, -2.25] }.encode(),
+            ));
         }
         // A repeat, a loss of one, a corrupted CRC, garbage, an unknown ID.
-        lines.push(log_line(0.005, VoltageCommand { counter: 4, enable: true, voltage_v: [1.5, -2.25] }.encode()));
-        lines.push(log_line(0.006, VoltageCommand { counter: 6, enable: true, voltage_v: [1.5, -2.25] }.encode()));
-        let mut bad = VoltageCommand { counter: 7, enable: true, voltage_v: [1.5, -2.25] }.encode();
+        lines.push(log_line(0.005, VoltageCommand { counter: 4, enable: true, release_brake: false, voltage_v: [1.5, -2.25] }.encode()));
+        lines.push(log_line(0.006, VoltageCommand { counter: 6, enable: true, release_brake: false, voltage_v: [1.5, -2.25] }.encode()));
+        let mut bad = VoltageCommand { counter: 7, enable: true, release_brake: false, voltage_v: [1.5, -2.25] }.encode();
         bad.data[0] ^= 0x55;
         lines.push(log_line(0.007, bad));
         lines.push("this is not candump".into());
@@ -307,10 +310,13 @@ mod tests {
     #[test]
     fn csv_columns() {
         let def = &crate::defs::VOLTAGE_COMMAND;
-        assert_eq!(csv_header(def), "t_s,interface,CRC,AliveCounter,Enable,VoltageR_V,VoltageL_V,e2e");
+        assert_eq!(csv_header(def), "t_s,interface,CRC,AliveCounter,Enable,ReleaseBrake,VoltageR_V,VoltageL_V,e2e");
         let mut d = Decoder::new();
-        let r = d.feed(1, &log_line(1.0, VoltageCommand { counter: 0, enable: false, voltage_v: [0.001, 0.0] }.encode())).unwrap().unwrap();
+        let r = d
+            .feed(1, &log_line(1.0, VoltageCommand { counter: 0, enable: false, release_brake: false, voltage_v: [0.001, 0.0] }.encode()))
+            .unwrap()
+            .unwrap();
         let row = csv_row(&r, def);
-        assert!(row.starts_with("1.000000,vcan0,") && row.ends_with(",0,0.001,0.000,ok"), "{row}");
+        assert!(row.starts_with("1.000000,vcan0,") && row.ends_with(",0,0,0.001,0.000,ok"), "{row}");
     }
 }

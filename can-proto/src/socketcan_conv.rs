@@ -71,7 +71,7 @@ mod tests {
 
     #[test]
     fn round_trip_through_socketcan() {
-        let f = VoltageCommand { counter: 7, enable: true, voltage_v: [12.5, -3.25] }.encode();
+        let f = VoltageCommand { counter: 7, enable: true, release_brake: false, voltage_v: [12.5, -3.25] }.encode();
         let sc: CanFrame = f.into();
         assert_eq!(sc.id(), Id::Standard(StandardId::new(0x100).unwrap()));
         assert_eq!(sc.data(), f.bytes());

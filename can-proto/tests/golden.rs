@@ -20,7 +20,7 @@ fn golden_vectors() {
         ),
         (
             // byte 1 = counter 3 | Enable (bit 12) = 0x13; 12.345 V = 12345 = 0x3039; -1 V = -1000 = 0xFC18.
-            Message::VoltageCommand(VoltageCommand { counter: 3, enable: true, voltage_v: [12.345, -1.0] }),
+            Message::VoltageCommand(VoltageCommand { counter: 3, enable: true, release_brake: false, voltage_v: [12.345, -1.0] }),
             frame(0x100, &[0xCF, 0x13, 0x39, 0x30, 0x18, 0xFC]),
         ),
         (
@@ -104,7 +104,7 @@ fn golden_vectors() {
 
 #[test]
 fn decode_errors_say_what_is_wrong() {
-    let good = VoltageCommand { counter: 1, enable: true, voltage_v: [1.0, 2.0] }.encode();
+    let good = VoltageCommand { counter: 1, enable: true, release_brake: false, voltage_v: [1.0, 2.0] }.encode();
     let mut short = good;
     short.len = 5;
     assert_eq!(Message::decode(&short), Err(DecodeError::WrongLength { id: 0x100, expected: 6, got: 5 }));
@@ -138,7 +138,7 @@ fn decode_errors_say_what_is_wrong() {
 
 #[test]
 fn encode_saturates_and_never_sends_nan() {
-    let f = VoltageCommand { counter: 0, enable: true, voltage_v: [f64::NAN, 100.0] }.encode();
+    let f = VoltageCommand { counter: 0, enable: true, release_brake: false, voltage_v: [f64::NAN, 100.0] }.encode();
     let v = VoltageCommand::decode(&f).unwrap();
     assert_eq!(v.voltage_v, [0.0, 30.0]);
     let f = PlantTruth { x_m: 1e6, y_m: -1e6, z_m: f64::INFINITY, heading_rad: 7.0 }.encode();
@@ -154,7 +154,7 @@ fn round(v: f64, scale: f64) -> f64 {
 proptest! {
     #[test]
     fn voltage_command_round_trips(c in 0u8..16, en: bool, r in -30.0f64..=30.0, l in -30.0f64..=30.0) {
-        let m = VoltageCommand { counter: c, enable: en, voltage_v: [r, l] };
+        let m = VoltageCommand { counter: c, enable: en, release_brake: false, voltage_v: [r, l] };
         let d = VoltageCommand::decode(&m.encode()).unwrap();
         prop_assert_eq!(d.counter, c);
         prop_assert_eq!(d.enable, en);

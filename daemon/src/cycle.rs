@@ -41,6 +41,20 @@ pub struct CycleConfig {
     pub reference_period_ms: f64,
     /// Heartbeat period, ms.
     pub heartbeat_period_ms: f64,
+    /// The chair's parking brakes' closing time, ms: after a controlled
+    /// stop the torque is held this long with `ReleaseBrake` off before
+    /// the bridges go off.
+    pub brake_engage_ms: f64,
+    /// Their opening time, ms: after `ReleaseBrake` the chair is held at
+    /// rest this long before it follows the joystick.
+    pub brake_release_ms: f64,
+    /// At rest in Ready this long, the brakes close (hill hold without the
+    /// motors' torque alone), s; 0: never.
+    pub park_after_s: f64,
+    /// The command's slew limit from the bridges coming on until it has
+    /// caught the controller's output (no voltage step on enable or
+    /// reset), V/s.
+    pub enable_slew_v_per_s: f64,
 }
 
 impl Default for CycleConfig {
@@ -55,6 +69,10 @@ impl Default for CycleConfig {
             status_period_ms: 50.0,
             reference_period_ms: 10.0,
             heartbeat_period_ms: 100.0,
+            brake_engage_ms: 150.0,
+            brake_release_ms: 150.0,
+            park_after_s: 5.0,
+            enable_slew_v_per_s: 300.0,
         }
     }
 }
@@ -99,7 +117,28 @@ impl CycleConfig {
                 return Err((k, format!("must be in [{p}, 10000] ms (got {v})")));
             }
         }
+        for (k, v, lo, hi) in [
+            ("brake_engage_ms", self.brake_engage_ms, 0.0, 2000.0),
+            ("brake_release_ms", self.brake_release_ms, 0.0, 2000.0),
+            ("park_after_s", self.park_after_s, 0.0, 3600.0),
+            ("enable_slew_v_per_s", self.enable_slew_v_per_s, 10.0, 100_000.0),
+        ] {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                return Err((k, format!("must be in [{lo}, {hi}] (got {v})")));
+            }
+        }
         Ok(())
+    }
+
+    /// The brakes' timing and the enable ramp.
+    pub fn brake_timing(&self) -> crate::brake::BrakeTiming {
+        crate::brake::BrakeTiming {
+            engage_s: self.brake_engage_ms * 1e-3,
+            release_s: self.brake_release_ms * 1e-3,
+            park_after_s: self.park_after_s,
+            enable_slew_v_per_s: self.enable_slew_v_per_s,
+            transport_s: 2.0 * self.period_s(),
+        }
     }
 
     /// The period, s.
@@ -224,6 +263,8 @@ pub struct CycleOutput {
     pub voltage_v: [f64; 2],
     /// Enable sent.
     pub enable: bool,
+    /// ReleaseBrake sent.
+    pub release_brake: bool,
     /// The reference used.
     pub reference: WheelReference,
     /// The measurement used.
@@ -259,6 +300,8 @@ pub struct ScanCycle {
     booted: bool,
     last_now_s: Option<f64>,
     last_action: Action,
+    brake: crate::brake::BrakeSequencer,
+    last_release_brake: bool,
 }
 
 const CHK_FB_R: usize = 0;
@@ -295,6 +338,8 @@ impl ScanCycle {
             booted: false,
             last_now_s: None,
             last_action: Action::Disable,
+            brake: crate::brake::BrakeSequencer::new(cfg.brake_timing()),
+            last_release_brake: false,
         }
     }
 
@@ -488,7 +533,7 @@ impl ScanCycle {
     /// it went out. Not for the real-time loop (it may sleep).
     pub fn send_final_zero(&mut self, bus: &mut impl Bus, tries: u32, wait: std::time::Duration) -> bool {
         for _ in 0..tries {
-            let cmd = VoltageCommand { counter: self.tx_counter.next_value(), enable: false, voltage_v: [0.0; 2] };
+            let cmd = VoltageCommand { counter: self.tx_counter.next_value(), enable: false, release_brake: false, voltage_v: [0.0; 2] };
             match bus.try_send(&cmd.encode()) {
                 Ok(()) => {
                     self.counters.tx_frames += 1;
@@ -517,11 +562,22 @@ impl ScanCycle {
         let input = self.supervisor_input(&measured, rejected, timing, now_s);
         let (action, transition) = self.supervisor.step(&input, dt);
         let (jx, jy) = input.joystick_xy;
-        let (reference, voltage_v, enable) = self.control(action, &measured.m, JoystickPosition { x: jx, y: jy }, dt);
-        self.send_command(bus, voltage_v, enable);
+        let stick = JoystickPosition { x: jx, y: jy };
+        // The brakes: a controlled stop's end waits (as Hold) until they
+        // have closed; the shaper waits until they have opened.
+        let rest = self.supervisor.config().rest_speed_rad_s;
+        let at_rest = self.shaper.at_rest() && measured.m.omega_rad_s.iter().all(|w| w.abs() < rest);
+        let wants_to_move = self.shaper.demand(stick) != (0.0, 0.0);
+        let b = self.brake.step(now_s, action, transition, self.last_enable, at_rest, wants_to_move);
+        let action = b.action;
+        let (reference, voltage_v, enable) = self.control(action, &measured.m, stick, b.may_move, dt);
+        // No voltage step when the bridges come on: the ramp.
+        let voltage_v = self.brake.slew(enable, self.last_enable, voltage_v, dt);
+        let release_brake = enable && b.release_brake;
+        self.send_command(bus, voltage_v, enable, release_brake);
         let (state, fault) = (self.supervisor.state(), self.supervisor.fault());
         let status_sent = self.send_periodic(bus, now_s, timing, &reference, state, fault);
-        CycleOutput { action, state, fault, transition, voltage_v, enable, reference, measurement: measured.m, status_sent }
+        CycleOutput { action, state, fault, transition, voltage_v, enable, release_brake, reference, measurement: measured.m, status_sent }
     }
 
     /// The time since the last cycle, s. After an overrun (skipped
@@ -632,7 +688,14 @@ impl ScanCycle {
 
     /// The supervisor's action made into a reference and a command: the
     /// shaper, the controller, and the last guard before the bridges.
-    fn control(&mut self, action: Action, m: &Measurement, stick: JoystickPosition, dt: f64) -> (WheelReference, [f64; 2], bool) {
+    fn control(
+        &mut self,
+        action: Action,
+        m: &Measurement,
+        stick: JoystickPosition,
+        may_move: bool,
+        dt: f64,
+    ) -> (WheelReference, [f64; 2], bool) {
         // A stop begins from the speed the chair has, not from a reference
         // that saturation left ahead of it (found by the fault sweep: the
         // chair accelerated for 0.6 s after an EmergencyStop uphill).
@@ -644,7 +707,9 @@ impl ScanCycle {
         }
         self.last_action = action;
         let reference = match action {
-            Action::Drive => self.shaper.step(stick, dt),
+            Action::Drive if may_move => self.shaper.step(stick, dt),
+            // The brakes are not open yet: hold at rest.
+            Action::Drive => self.shaper.step_toward(0.0, 0.0, dt),
             Action::Hold | Action::Stop => self.shaper.step_toward(0.0, 0.0, dt),
             Action::Disable | Action::Exit => {
                 self.shaper.halt();
@@ -676,8 +741,9 @@ impl ScanCycle {
     }
 
     /// The VoltageCommand of this cycle.
-    fn send_command(&mut self, bus: &mut impl Bus, voltage_v: [f64; 2], enable: bool) {
-        let cmd = VoltageCommand { counter: self.tx_counter.next_value(), enable, voltage_v };
+    fn send_command(&mut self, bus: &mut impl Bus, voltage_v: [f64; 2], enable: bool, release_brake: bool) {
+        let cmd = VoltageCommand { counter: self.tx_counter.next_value(), enable, release_brake, voltage_v };
+        self.last_release_brake = release_brake;
         self.send(bus, &cmd.encode());
         self.last_voltage_v = voltage_v;
         self.last_enable = enable;

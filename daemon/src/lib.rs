@@ -9,6 +9,7 @@
 #![allow(clippy::needless_range_loop)] // index loops read as the equations do
 
 pub use epw_control as control;
+pub mod brake;
 pub mod cycle;
 pub mod decode;
 pub mod estimator;

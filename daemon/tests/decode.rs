@@ -14,7 +14,7 @@ fn decodes_a_log_and_survives_garbage() {
     std::fs::create_dir_all(&dir).unwrap();
     let mut log = Vec::<u8>::new();
     for c in 0..4u8 {
-        let v = VoltageCommand { counter: c, enable: true, voltage_v: [6.5, -6.5] }.encode();
+        let v = VoltageCommand { counter: c, enable: true, release_brake: false, voltage_v: [6.5, -6.5] }.encode();
         log.extend(format!("(1700000000.{:06}) vcan0 100#{}\n", c as u32 * 1000, hex(&v)).as_bytes());
         let fb =
             MotorFeedback { side: Side::L, counter: c, position_counts: 1000 * c as u32, current_a: 1.25, flags: DriveFlags::default() }
@@ -26,10 +26,10 @@ fn decodes_a_log_and_survives_garbage() {
     let spaced: Vec<String> = j.bytes().iter().map(|b| format!("{b:02X}")).collect();
     log.extend(format!("  vcan0  110   [6]  {}\n", spaced.join(" ")).as_bytes());
     // A corrupted CRC, a repeated counter, garbage, invalid UTF-8, an unknown id, an extended frame, a blank line.
-    let mut bad = VoltageCommand { counter: 4, enable: true, voltage_v: [6.5, -6.5] }.encode();
+    let mut bad = VoltageCommand { counter: 4, enable: true, release_brake: false, voltage_v: [6.5, -6.5] }.encode();
     bad.data[3] ^= 0x01;
     log.extend(format!("(1700000000.004000) vcan0 100#{}\n", hex(&bad)).as_bytes());
-    let rep = VoltageCommand { counter: 3, enable: true, voltage_v: [6.5, -6.5] }.encode();
+    let rep = VoltageCommand { counter: 3, enable: true, release_brake: false, voltage_v: [6.5, -6.5] }.encode();
     log.extend(format!("(1700000000.005000) vcan0 100#{}\n", hex(&rep)).as_bytes());
     log.extend(b"complete nonsense here\n");
     log.extend(b"(1700000000.006000) vcan0 100#\xff\xfe\n");
@@ -60,7 +60,7 @@ fn decodes_a_log_and_survives_garbage() {
     assert!(stderr.contains("1 CRC errors") && stderr.contains("1 repeated"), "{stderr}");
     let vc = std::fs::read_to_string(csv.join("VoltageCommand.csv")).unwrap();
     let rows: Vec<&str> = vc.lines().collect();
-    assert_eq!(rows[0], "t_s,interface,CRC,AliveCounter,Enable,VoltageR_V,VoltageL_V,e2e");
+    assert_eq!(rows[0], "t_s,interface,CRC,AliveCounter,Enable,ReleaseBrake,VoltageR_V,VoltageL_V,e2e");
     assert_eq!(rows.len(), 1 + 6);
     assert!(rows[5].ends_with(",crc") && rows[6].ends_with(",repeated"), "{vc}");
     assert!(csv.join("MotorFeedbackL.csv").exists() && csv.join("Joystick.csv").exists());

@@ -117,14 +117,16 @@ fn bad_specs_and_flags_are_refused_with_the_reason() {
     assert_eq!(o.status.code(), Some(2));
 }
 
-/// The invariants can fail: open loop holds a 6° ramp only with the
-/// configured mass's gravity torque, so with the user 50 % heavier than
-/// configured it rolls while Ready, which the sweep counts (and exits 1);
-/// the observer holds the same chair.
+/// The invariants can fail: on a chair whose brakes have failed (no
+/// holding torque), open loop holds a 6° ramp only with the configured
+/// mass's gravity torque, so with the user 50 % heavier than configured it
+/// rolls while Ready, which the sweep counts (and exits 1); the observer
+/// holds the same chair by its torque.
 #[test]
 fn an_unsafe_case_is_counted_and_fails_the_sweep() {
     let d = tmp("unsafe");
-    std::fs::write(d.join("base.toml"), "duration_s = 3.0\n[ground]\nslope_deg = 6.0\n[plant]\nmass_kg = 225.0\n").unwrap();
+    std::fs::write(d.join("base.toml"), "duration_s = 3.0\n[ground]\nslope_deg = 6.0\n[plant]\nmass_kg = 225.0\nbrake_torque_nm = 0.0\n")
+        .unwrap();
     let p = d.join("spec.toml");
     std::fs::write(
         &p,

@@ -17,7 +17,8 @@ fn main() {
     let mut work = Vec::with_capacity(n);
     let start = Instant::now();
     for k in 0..n {
-        let _ = tester.try_send(&VoltageCommand { counter: (k & 0x0F) as u8, enable: true, voltage_v: [15.0, 14.0] }.encode());
+        let _ = tester
+            .try_send(&VoltageCommand { counter: (k & 0x0F) as u8, enable: true, release_brake: true, voltage_v: [15.0, 14.0] }.encode());
         let t0 = Instant::now();
         emu.step(&mut plant_bus);
         work.push(t0.elapsed().as_secs_f64() * 1e6);

@@ -36,9 +36,11 @@ pub struct DriveBoard {
     pub enabled: bool,
     /// Its watchdog has tripped.
     pub watchdog_tripped: bool,
-    /// Its parking brake holds (it engages `brake_engage_ms` after the
-    /// bridge switches off and lets go `brake_release_ms` after it switches
-    /// on).
+    /// The last valid command asked to let the brake go (with Enable).
+    pub release_brake: bool,
+    /// Its parking brake holds: it engages `brake_engage_ms` after the
+    /// bridge switches off or `ReleaseBrake` goes, and lets go
+    /// `brake_release_ms` after both are on.
     pub brake_applied: bool,
     /// When the brake began to change towards the bridge's state, s.
     pub brake_change_since_s: Option<f64>,
@@ -491,6 +493,7 @@ impl Emulator {
                                 d.watchdog_tripped = false;
                             }
                             d.enabled = cmd.enable && !d.watchdog_tripped;
+                            d.release_brake = d.enabled && cmd.release_brake;
                             d.voltage_v = if d.enabled { cmd.voltage_v[w] } else { 0.0 };
                             self.counters.commands_applied += 1;
                         }
@@ -542,12 +545,13 @@ impl Emulator {
         (v_oc - c.battery_internal_resistance_ohm * i_batt).max(0.0)
     }
 
-    /// Each parking brake moves towards its bridge's state (holds while off,
-    /// lets go while on) once the change has lasted its delay.
+    /// Each parking brake moves towards what its drive asks (holds while the
+    /// bridge is off or `ReleaseBrake` is not set, lets go while both are
+    /// on) once the change has lasted its delay.
     fn update_brakes(&mut self, t: f64) {
         let (engage_s, release_s) = (self.cfg.brake_engage_ms * 1e-3, self.cfg.brake_release_ms * 1e-3);
         for d in &mut self.drives {
-            let want = !d.enabled;
+            let want = !d.enabled || !d.release_brake;
             if want == d.brake_applied {
                 d.brake_change_since_s = None;
                 continue;
@@ -591,6 +595,7 @@ impl Emulator {
                 }
                 d.watchdog_tripped = true;
                 d.enabled = false;
+                d.release_brake = false;
                 d.voltage_v = 0.0;
             }
         }

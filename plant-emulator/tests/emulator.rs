@@ -25,7 +25,7 @@ impl Rig {
     }
 
     fn command(&mut self, enable: bool, v: [f64; 2]) {
-        let f = VoltageCommand { counter: self.counter, enable, voltage_v: v }.encode();
+        let f = VoltageCommand { counter: self.counter, enable, release_brake: enable, voltage_v: v }.encode();
         self.counter = (self.counter + 1) & 0x0F;
         self.tester.try_send(&f).unwrap();
     }
@@ -68,7 +68,7 @@ fn drive_watchdog_trips_at_its_timeout_and_recovers_only_on_valid_enabled_comman
     // watchdog trips in the period a whole timeout (20 periods) after it.
     assert_eq!(n, 19, "tripped {} ms after the period that received the last command", n + 1);
     // A corrupted command does not recover it.
-    let mut bad = VoltageCommand { counter: r.counter, enable: true, voltage_v: [6.0, 6.0] }.encode();
+    let mut bad = VoltageCommand { counter: r.counter, enable: true, release_brake: true, voltage_v: [6.0, 6.0] }.encode();
     bad.data[0] ^= 1;
     r.tester.try_send(&bad).unwrap();
     r.step();
@@ -98,7 +98,8 @@ fn enable_off_gives_zero_volts_within_one_period() {
     r.step();
     assert!(r.emu.drives().iter().all(|d| !d.enabled && d.voltage_v == 0.0));
     // Repeated counters are not applied.
-    let stale = VoltageCommand { counter: r.counter.wrapping_sub(1) & 0x0F, enable: true, voltage_v: [5.0, 5.0] }.encode();
+    let stale =
+        VoltageCommand { counter: r.counter.wrapping_sub(1) & 0x0F, enable: true, release_brake: true, voltage_v: [5.0, 5.0] }.encode();
     r.tester.try_send(&stale).unwrap();
     r.step();
     assert!(r.emu.drives().iter().all(|d| !d.enabled));

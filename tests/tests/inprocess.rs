@@ -578,3 +578,98 @@ fn an_emergency_stop_while_saturated_uphill_never_speeds_the_chair_up() {
         assert!(d <= bound, "{}: stopped in {d:.3} m, bound {bound:.3} m", kind.name());
     }
 }
+
+/// Downhill travel the daemon did not ask for (its reference at rest, or
+/// the chair moving against it), m: the roll-back.
+fn roll_back_m(samples: &[Sample], slope_deg: f64, r_m: f64) -> f64 {
+    let sin = slope_deg.to_radians().sin();
+    samples
+        .windows(2)
+        .map(|w| {
+            let dz = w[1].plant.pos_m[2] - w[0].plant.pos_m[2];
+            let ref_v = 0.5 * r_m * (w[1].daemon.reference.omega_rad_s[0] + w[1].daemon.reference.omega_rad_s[1]);
+            let unasked = ref_v.abs() < 1e-6 || ref_v * w[1].plant.v_m_s < 0.0;
+            if dz < 0.0 && unasked { -dz / sin } else { 0.0 }
+        })
+        .sum()
+}
+
+/// Issue 13 items 11 and 12: with brakes that take 150 ms to open and to
+/// close (the emulated chair's, `[plant]`), the daemon opens them only once
+/// the command has ramped to the holding torque, holds the chair at rest
+/// until they are open, parks it on them after 5 s at rest, and after a
+/// controlled stop that ends without the bridges (the joystick lost) holds
+/// the torque until they have closed. Starting, stopping, parking, starting
+/// from parked and the joystick-loss stop, on the paper's 4° ramp and on
+/// 6°, roll the chair back by at most 5 mm in all; the command never steps
+/// by more than the slew limit when the bridges come on.
+#[test]
+fn hill_hold_with_slow_brakes_rolls_back_at_most_5_mm() {
+    for slope in [4.0, 6.0] {
+        let s = flat(
+            24.0,
+            &format!(
+                "[ground]\nslope_deg = {slope}\n[plant]\nbrake_engage_ms = 150.0\nbrake_release_ms = 150.0\n\
+                 [shaping]\nmax_forward_m_s = 0.5\n\
+                 [[joystick]]\nt_s = 0.5\nposition = \"N\"\n[[joystick]]\nt_s = 3.0\nposition = \"C\"\n\
+                 [[joystick]]\nt_s = 12.0\nposition = \"N\"\n[[joystick]]\nt_s = 15.0\nposition = \"C\"\n\
+                 [[joystick]]\nt_s = 17.0\nposition = \"N\"\n\
+                 [[fault]]\nkind = \"stop_joystick\"\nstart_s = 19.0\nduration_s = 4.0\n"
+            ),
+        );
+        for kind in [ControllerKind::Clf, ControllerKind::ClfObserver] {
+            let mut ls = Lockstep::new(&s, cfg(kind), PlantConfig::default());
+            let v = ls.run(24_000);
+            // It drove, parked (brakes on with the bridges on), drove again,
+            // and ended the joystick-loss stop with the bridges off.
+            assert!(v.iter().any(|x| x.daemon.state == SupervisorState::Driving));
+            assert!(
+                v.iter().any(|x| x.daemon.enable && x.brake_applied == [true; 2] && x.plant.t_s > 8.0),
+                "{}: never parked",
+                kind.name()
+            );
+            let last = v.last().unwrap();
+            assert_eq!((last.daemon.state, last.daemon.enable), (SupervisorState::WaitNeutral, false));
+            // The bridges went off only once the brakes held.
+            for w in v.windows(2) {
+                if w[0].daemon.enable && !w[1].daemon.enable {
+                    assert_eq!(
+                        w[1].brake_applied,
+                        [true; 2],
+                        "{}: bridges off at {} s before the brakes held",
+                        kind.name(),
+                        w[1].plant.t_s
+                    );
+                }
+            }
+            // No voltage step when the bridges come on.
+            let slew = cfg(kind).enable_slew_v_per_s * 1e-3 + 1e-9;
+            for w in v.windows(2) {
+                if !w[0].daemon.enable && w[1].daemon.enable {
+                    assert!(
+                        w[1].daemon.voltage_v.iter().all(|u| u.abs() <= slew),
+                        "{}: a step of {:?}",
+                        kind.name(),
+                        w[1].daemon.voltage_v
+                    );
+                }
+            }
+            let rb = roll_back_m(&v, slope, s.params.wheel_radius_m);
+            // The same chair without the sequencing (the bridges off the
+            // moment the stop ends, the brakes asked to open with the first
+            // command, no ramp): what it prevents.
+            let bare =
+                CycleConfig { brake_engage_ms: 0.0, brake_release_ms: 0.0, park_after_s: 0.0, enable_slew_v_per_s: 100_000.0, ..cfg(kind) };
+            let mut ls = Lockstep::new(&s, bare, PlantConfig::default());
+            let before = roll_back_m(&ls.run(24_000), slope, s.params.wheel_radius_m);
+            eprintln!(
+                "{slope}° {}: roll-back {:.2} mm over start, stop, park, start from parked, joystick-loss stop ({:.2} mm without the sequencing)",
+                kind.name(),
+                rb * 1e3,
+                before * 1e3
+            );
+            assert!(rb <= 0.005, "{slope}° {}: rolled back {:.2} mm", kind.name(), rb * 1e3);
+            assert!(before > rb, "the sequencing must help");
+        }
+    }
+}

@@ -490,6 +490,8 @@ pub fn run_case(spec: &Spec, case: &Case) -> Result<CaseResult> {
     let mut stop: Option<(f64, f64, [f64; 3], f64)> = None; // (v0, bound, where, travelled)
     let mut stop_done = false;
     let mut first_fault = FaultCode::None;
+    let mut fault_since: Option<(f64, bool)> = None;
+    let engage_s = setup.cycle.brake_engage_ms * 1e-3 + 2.0 * setup.cycle.period_s();
     let mut last_state = SupervisorState::Init;
     for _ in 0..steps {
         let x = ls.step();
@@ -507,8 +509,22 @@ pub fn run_case(spec: &Spec, case: &Case) -> Result<CaseResult> {
         if finite && d.voltage_v.iter().any(|u| u.abs() > battery + 1e-9) {
             v[1] += 1;
         }
+        // Enable in Fault: never, but for the brakes' closing time after a
+        // controlled stop (an EmergencyStop's end), torque held with
+        // ReleaseBrake off at rest.
+        if let Some(tr) = d.transition
+            && tr.to == SupervisorState::Fault
+        {
+            fault_since = Some((t, tr.from == SupervisorState::Stopping));
+        }
+        if d.state != SupervisorState::Fault {
+            fault_since = None;
+        }
         if d.state == SupervisorState::Fault && d.enable {
-            v[2] += 1;
+            let allowed = fault_since.is_some_and(|(t0, controlled)| controlled && t - t0 <= engage_s + dt + 1e-9) && !d.release_brake;
+            if !allowed {
+                v[2] += 1;
+            }
         }
         if let Some((f, limit)) = bound {
             if armed.is_none() && t + 1e-9 >= f.start_s {

@@ -1,0 +1,309 @@
+//! Hill hold and brake sequencing (issue 13, items 11 and 12): the parking
+//! brakes open only once the motors hold the chair, close only at
+//! standstill with the torque held until they have closed, and the command
+//! never steps when the bridges come on. Pure: the cycle calls
+//! [`BrakeSequencer::step`] once per period with what the supervisor
+//! decided, and sends what it returns.
+//!
+//! The bus contract ties the brakes to the bridges (a drive whose bridge is
+//! off holds its brake) and gives the daemon `ReleaseBrake` to open them
+//! while the bridge is on. A real brake takes 50–200 ms to open or close
+//! (`brake_release_ms`, `brake_engage_ms`, the chair's figures):
+//!
+//! ```text
+//! bridges on ── command ramps from 0 (enable_slew_v_per_s) ── brake still closed
+//!     └─ ramp done (the torque is there) ── ReleaseBrake ── brake_release_ms ── drive
+//! controlled stop at rest ── ReleaseBrake off, torque held ── brake_engage_ms ── bridges off
+//! at rest in Ready for park_after_s ── ReleaseBrake off, torque held (parked); a deflection opens it again
+//! a fault ── bridges off at once (the drive closes the brake; nothing waits)
+//! ```
+
+use crate::supervisor::{Action, Transition};
+use can_proto::SupervisorState;
+
+/// The brakes' timing and the enable ramp, declared with the cycle's keys.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BrakeTiming {
+    /// Closing time of the chair's brakes, s.
+    pub engage_s: f64,
+    /// Opening time, s.
+    pub release_s: f64,
+    /// At rest in Ready this long, the brakes close (0: never), s.
+    pub park_after_s: f64,
+    /// The command's slew limit from the bridges coming on until it has
+    /// caught the controller's output, V/s.
+    pub enable_slew_v_per_s: f64,
+    /// Added to both brake times: the command reaches the drives up to a
+    /// period after it is decided and the drive acts on it in its own next
+    /// period (two control periods), s.
+    pub transport_s: f64,
+}
+
+/// Where the brakes are.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum BrakeState {
+    /// Closed (the bridges off, or parked).
+    Engaged,
+    /// Asked to open at `since_s`; not trusted open yet.
+    Releasing {
+        /// When the request went out, s.
+        since_s: f64,
+    },
+    /// Open.
+    Released,
+    /// Asked to close at `since_s`, the torque held meanwhile.
+    Engaging {
+        /// When the request went out, s.
+        since_s: f64,
+        /// Then switch the bridges off (a controlled stop's end), or stay
+        /// on holding (parking).
+        then_disable: bool,
+    },
+}
+
+/// What the cycle does this period after the sequencer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BrakeOutput {
+    /// The action to carry out (a controlled stop's Disable or Exit waits
+    /// as Hold while the brakes close).
+    pub action: Action,
+    /// `ReleaseBrake` on the wire.
+    pub release_brake: bool,
+    /// The shaper may follow the joystick (the brakes are open).
+    pub may_move: bool,
+}
+
+/// The sequencer's state.
+#[derive(Debug, Clone, Copy)]
+pub struct BrakeSequencer {
+    timing: BrakeTiming,
+    state: BrakeState,
+    /// The action the disable waits to become (Disable or Exit).
+    pending: Option<Action>,
+    at_rest_since_s: Option<f64>,
+    ramp_v: Option<[f64; 2]>,
+}
+
+impl BrakeSequencer {
+    /// Brakes closed, bridges off.
+    pub fn new(timing: BrakeTiming) -> BrakeSequencer {
+        BrakeSequencer { timing, state: BrakeState::Engaged, pending: None, at_rest_since_s: None, ramp_v: None }
+    }
+
+    /// Where the brakes are.
+    pub fn state(&self) -> BrakeState {
+        self.state
+    }
+
+    /// New timing (a reload at standstill).
+    pub fn set_timing(&mut self, timing: BrakeTiming) {
+        self.timing = timing;
+    }
+
+    /// One period at `now_s`: the supervisor's `action` and `transition`,
+    /// whether the chair is at rest (measured and shaped), and whether the
+    /// joystick asks to move.
+    pub fn step(
+        &mut self,
+        now_s: f64,
+        action: Action,
+        transition: Option<Transition>,
+        was_enabled: bool,
+        at_rest: bool,
+        wants_to_move: bool,
+    ) -> BrakeOutput {
+        let t = self.timing;
+        // A controlled stop has ended (the supervisor left Stopping for a
+        // state without the bridges): hold the torque while the brakes
+        // close, then carry the action out. Anything else that disables
+        // (a fault) does so at once, and any new transition while waiting
+        // (a fault during the wait) cuts the wait short.
+        let disabling = matches!(action, Action::Disable | Action::Exit);
+        if disabling {
+            let controlled = transition.is_some_and(|tr| tr.from == SupervisorState::Stopping);
+            match self.pending {
+                None if controlled && was_enabled && at_rest && self.state != BrakeState::Engaged => {
+                    self.pending = Some(action);
+                    self.state = BrakeState::Engaging { since_s: now_s, then_disable: true };
+                }
+                Some(_) if transition.is_none() => self.pending = Some(action),
+                _ => self.cut(),
+            }
+        } else if self.pending.is_some() {
+            // The supervisor enables again: forget the wait.
+            self.pending = None;
+        }
+        if let BrakeState::Engaging { since_s, then_disable } = self.state
+            && now_s - since_s >= t.engage_s + t.transport_s - 1e-9
+        {
+            self.state = BrakeState::Engaged;
+            if then_disable {
+                let a = self.pending.take().unwrap_or(Action::Disable);
+                self.cut();
+                return BrakeOutput { action: a, release_brake: false, may_move: false };
+            }
+        }
+        if self.pending.is_some() {
+            return BrakeOutput { action: Action::Hold, release_brake: false, may_move: false };
+        }
+        if disabling {
+            return BrakeOutput { action, release_brake: false, may_move: false };
+        }
+        // Enabled: Drive, Hold or Stop.
+        self.at_rest_since_s = if at_rest && !wants_to_move { Some(self.at_rest_since_s.unwrap_or(now_s)) } else { None };
+        match self.state {
+            BrakeState::Released => {
+                let parked = t.park_after_s > 0.0
+                    && action == Action::Hold
+                    && self.at_rest_since_s.is_some_and(|s| now_s - s >= t.park_after_s - 1e-9);
+                if parked {
+                    self.state = BrakeState::Engaging { since_s: now_s, then_disable: false };
+                }
+            }
+            BrakeState::Engaged => {
+                // Open once the torque is there (the ramp has caught the
+                // controller) and the joystick asks to move.
+                if self.ramp_v.is_none() && wants_to_move && action == Action::Drive {
+                    self.state = BrakeState::Releasing { since_s: now_s };
+                }
+            }
+            BrakeState::Releasing { since_s } => {
+                if now_s - since_s >= t.release_s + t.transport_s - 1e-9 {
+                    self.state = BrakeState::Released;
+                }
+            }
+            BrakeState::Engaging { .. } => {
+                if wants_to_move && action == Action::Drive {
+                    // Parking interrupted: open again.
+                    self.state = BrakeState::Releasing { since_s: now_s };
+                }
+            }
+        }
+        let release_brake = matches!(self.state, BrakeState::Releasing { .. } | BrakeState::Released);
+        BrakeOutput { action, release_brake, may_move: self.state == BrakeState::Released }
+    }
+
+    /// The bridges go off: the brakes close by themselves, the ramp starts
+    /// again next time.
+    fn cut(&mut self) {
+        self.pending = None;
+        self.state = BrakeState::Engaged;
+        self.ramp_v = None;
+        self.at_rest_since_s = None;
+    }
+
+    /// The command after the enable ramp: from the period the bridges come
+    /// on (`enable` now, not before), the voltage moves towards the
+    /// controller's `v` by at most the slew limit per period, until it has
+    /// caught it; then it is `v` itself.
+    pub fn slew(&mut self, enable: bool, was_enabled: bool, v: [f64; 2], dt_s: f64) -> [f64; 2] {
+        if !enable {
+            self.ramp_v = None;
+            return v;
+        }
+        if !was_enabled {
+            self.ramp_v = Some([0.0; 2]);
+        }
+        let Some(mut r) = self.ramp_v else { return v };
+        let step = self.timing.enable_slew_v_per_s * dt_s;
+        for w in 0..2 {
+            let d = v[w] - r[w];
+            r[w] = if d.abs() <= step + 1e-9 { v[w] } else { r[w] + step.copysign(d) };
+        }
+        if r == v {
+            self.ramp_v = None;
+        } else {
+            self.ramp_v = Some(r);
+        }
+        r
+    }
+
+    /// The enable ramp is still running.
+    pub fn ramping(&self) -> bool {
+        self.ramp_v.is_some()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const T: BrakeTiming = BrakeTiming { engage_s: 0.15, release_s: 0.15, park_after_s: 1.0, enable_slew_v_per_s: 300.0, transport_s: 0.0 };
+
+    #[test]
+    fn the_command_ramps_from_zero_when_the_bridges_come_on() {
+        let mut b = BrakeSequencer::new(T);
+        let mut out = b.slew(true, false, [7.8, 7.8], 1e-3);
+        assert_eq!(out, [0.3, 0.3]);
+        let mut n = 1;
+        while b.ramping() {
+            out = b.slew(true, true, [7.8, 7.8], 1e-3);
+            n += 1;
+        }
+        assert_eq!(out, [7.8, 7.8]);
+        assert_eq!(n, 26, "7.8 V at 300 V/s: 26 ms");
+        // Then it follows the controller at once.
+        assert_eq!(b.slew(true, true, [9.0, -3.0], 1e-3), [9.0, -3.0]);
+    }
+
+    #[test]
+    fn the_brake_opens_only_after_the_ramp_and_the_shaper_waits_for_it() {
+        let mut b = BrakeSequencer::new(T);
+        b.slew(true, false, [5.0, 5.0], 1e-3);
+        let o = b.step(0.0, Action::Drive, None, true, true, true);
+        assert!(!o.release_brake && !o.may_move, "ramping: closed");
+        while b.ramping() {
+            b.slew(true, true, [5.0, 5.0], 1e-3);
+        }
+        let o = b.step(0.02, Action::Drive, None, true, true, true);
+        assert!(o.release_brake && !o.may_move);
+        let o = b.step(0.02 + 0.149, Action::Drive, None, true, true, true);
+        assert!(!o.may_move);
+        let o = b.step(0.02 + 0.15, Action::Drive, None, true, true, true);
+        assert!(o.release_brake && o.may_move);
+    }
+
+    #[test]
+    fn a_controlled_stop_holds_until_the_brake_has_closed_a_fault_does_not() {
+        let stop_end =
+            Transition { from: SupervisorState::Stopping, to: SupervisorState::WaitNeutral, cause: can_proto::FaultCode::JoystickTimeout };
+        for fault_during in [false, true] {
+            let mut b = BrakeSequencer::new(T);
+            b.state = BrakeState::Released;
+            let o = b.step(1.0, Action::Disable, Some(stop_end), true, true, false);
+            assert_eq!((o.action, o.release_brake), (Action::Hold, false));
+            if fault_during {
+                let f = Transition {
+                    from: SupervisorState::WaitNeutral,
+                    to: SupervisorState::Fault,
+                    cause: can_proto::FaultCode::FeedbackTimeout,
+                };
+                let o = b.step(1.05, Action::Disable, Some(f), true, true, false);
+                assert_eq!(o.action, Action::Disable, "a fault cuts the wait");
+                continue;
+            }
+            assert_eq!(b.step(1.149, Action::Disable, None, true, true, false).action, Action::Hold);
+            assert_eq!(b.step(1.15, Action::Disable, None, true, true, false).action, Action::Disable);
+        }
+        // A fault while driving: off at once.
+        let mut b = BrakeSequencer::new(T);
+        b.state = BrakeState::Released;
+        let f = Transition { from: SupervisorState::Driving, to: SupervisorState::Fault, cause: can_proto::FaultCode::FeedbackTimeout };
+        assert_eq!(b.step(1.0, Action::Disable, Some(f), true, false, true).action, Action::Disable);
+    }
+
+    #[test]
+    fn at_rest_in_ready_it_parks_and_a_deflection_opens_it_again() {
+        let mut b = BrakeSequencer::new(T);
+        b.state = BrakeState::Released;
+        assert!(b.step(0.0, Action::Hold, None, true, true, false).release_brake);
+        assert!(b.step(0.999, Action::Hold, None, true, true, false).release_brake);
+        let o = b.step(1.0, Action::Hold, None, true, true, false);
+        assert!(!o.release_brake && o.action == Action::Hold, "parking: closing, torque held");
+        b.step(1.2, Action::Hold, None, true, true, false);
+        assert_eq!(b.state(), BrakeState::Engaged);
+        let o = b.step(2.0, Action::Drive, None, true, true, true);
+        assert!(o.release_brake && !o.may_move);
+        assert!(b.step(2.15, Action::Drive, None, true, true, true).may_move);
+    }
+}
