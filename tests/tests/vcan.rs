@@ -434,3 +434,64 @@ fn timing_report_beside_cyclictest() {
     println!("  ratio epwd/cyclictest: max {:.2}", lat["max_us"].as_f64().unwrap_or(f64::NAN) / max_cyclictest);
     assert!(lat["samples"].as_u64().unwrap() > secs * 900, "the loop ran: {lat}");
 }
+
+/// Issue 13 items 11-12 over vcan: with the emulated chair's brakes taking
+/// 150 ms to open and to close, a start, a stop, parking, a start from
+/// parked and a joystick-loss stop roll the chair back by at most 5 mm on
+/// the paper's 4° ramp and on 6°, measured from the emulator's own trace
+/// (downhill travel while the daemon's reference, as heard on the bus, is at
+/// rest or points the other way); and every Enable rising edge on the wire
+/// starts from a command within one period's slew of zero.
+#[test]
+fn hill_hold_over_vcan_rolls_back_at_most_5_mm() {
+    for slope in [4.0, 6.0] {
+        let path = std::env::temp_dir().join(format!("epw-hill-hold-{slope}.toml"));
+        std::fs::write(
+            &path,
+            format!(
+                "duration_s = 19.0\n[ground]\nslope_deg = {slope}\n[plant]\nbrake_engage_ms = 150.0\nbrake_release_ms = 150.0\n\
+                 [[joystick]]\nt_s = 0.5\nposition = \"N\"\n[[joystick]]\nt_s = 3.0\nposition = \"C\"\n\
+                 [[joystick]]\nt_s = 10.0\nposition = \"N\"\n[[joystick]]\nt_s = 12.0\nposition = \"C\"\n\
+                 [[joystick]]\nt_s = 13.5\nposition = \"N\"\n\
+                 [[fault]]\nkind = \"stop_joystick\"\nstart_s = 15.0\nduration_s = 3.9\n"
+            ),
+        )
+        .unwrap();
+        let extra = "[shaping]\nmax_forward_m_s = 0.5\n".to_string();
+        let mut run = VcanRun::start(
+            &format!("hill-{slope}"),
+            RunOptions { scenario: Some(path), daemon_extra_toml: extra, ..RunOptions::default() },
+        );
+        assert_eq!(run.wait_plant(Duration::from_secs(19 + 120)), Some(0), "epw-plant ran the scenario");
+        let log_path = run.stop();
+        let plant = wire::read_plant_trace(&run.dir.join("plant.csv"));
+        let log = wire::read_log(&log_path);
+        let sin = (slope as f64).to_radians().sin();
+        let r = epw_model::Params::TABLE_1.wheel_radius_m;
+        let mut roll_back = 0.0;
+        for w in plant.windows(2) {
+            let dz = w[1].pos_m[2] - w[0].pos_m[2];
+            let ref_v = 0.5 * r * (w[1].yref_rad_s[0] + w[1].yref_rad_s[1]);
+            let unasked = !ref_v.is_finite() || ref_v.abs() < 1e-6 || ref_v * w[1].v_m_s < 0.0;
+            if dz < 0.0 && unasked {
+                roll_back += -dz / sin;
+            }
+        }
+        let cmds = voltage_commands(&log);
+        let rising: Vec<_> = cmds.windows(2).filter(|w| !w[0].1.enable && w[1].1.enable).map(|w| w[1].1.voltage_v).collect();
+        let drove = plant.iter().map(|x| x.v_m_s).fold(0.0, f64::max);
+        let parked = cmds.iter().any(|(t, c)| c.enable && !c.release_brake && *t > cmds[0].0 + 8.0);
+        eprintln!(
+            "hill hold over vcan at {slope}°: roll-back {:.2} mm; {} Enable rising edges, first commands {:?}; top speed {drove:.3} m/s; parked {parked}",
+            roll_back * 1e3,
+            rising.len(),
+            rising
+        );
+        assert!(drove > 0.4 && parked, "the run must drive and park");
+        assert!(
+            !rising.is_empty() && rising.iter().all(|v| v.iter().all(|u| u.abs() <= 0.3 + 1e-3)),
+            "a voltage step when the bridges came on: {rising:?}"
+        );
+        assert!(roll_back <= 0.005, "rolled back {:.2} mm at {slope}°", roll_back * 1e3);
+    }
+}
