@@ -466,7 +466,7 @@ fn hill_hold_over_vcan_rolls_back_at_most_5_mm() {
         let log_path = run.stop();
         let plant = wire::read_plant_trace(&run.dir.join("plant.csv"));
         let log = wire::read_log(&log_path);
-        let sin = (slope as f64).to_radians().sin();
+        let sin = f64::to_radians(slope).sin();
         let r = epw_model::Params::TABLE_1.wheel_radius_m;
         let mut roll_back = 0.0;
         for w in plant.windows(2) {
