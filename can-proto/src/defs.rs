@@ -230,7 +230,7 @@ pub(crate) mod sig {
         CRC,
         COUNTER,
         SignalDef::new("State", 12, 4, false, 1.0, 0.0, 0.0, 5.0, "", "Supervisor state (see VAL_)"),
-        SignalDef::new("FaultCode", 16, 8, false, 1.0, 0.0, 0.0, 14.0, "", "Active or latched fault (see VAL_)"),
+        SignalDef::new("FaultCode", 16, 8, false, 1.0, 0.0, 0.0, 18.0, "", "Active or latched fault (see VAL_)"),
         SignalDef::new(
             "WorstLatency",
             24,

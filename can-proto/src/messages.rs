@@ -223,6 +223,17 @@ code_enum!(
         InclinometerTimeout = 13,
         /// An internal error (a non-finite controller output).
         Internal = 14,
+        /// The wheels moved beyond the bound while the daemon held them
+        /// (Ready, WaitNeutral, or holding torque).
+        UnintendedMotion = 15,
+        /// A wheel did not follow its reference, beyond the bound for
+        /// longer than the time, while the command was not saturated.
+        TrackingError = 16,
+        /// A wheel faster than the overspeed bound.
+        Overspeed = 17,
+        /// A VoltageCommand on the bus that this daemon did not send (a
+        /// second controller).
+        ForeignCommand = 18,
     }
 );
 

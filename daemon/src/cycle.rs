@@ -203,6 +203,8 @@ pub struct Counters {
     /// counter (a sender that stopped, a broken chain; see
     /// `SpeedEstimator::sample`): re-anchored, speed kept.
     pub feedback_resyncs: u64,
+    /// VoltageCommand frames from another sender.
+    pub foreign_commands: u64,
 }
 
 impl Counters {
@@ -231,6 +233,11 @@ pub struct InputImage {
     pub bus_off: bool,
     /// The bus controller is error-passive.
     pub error_passive: bool,
+    /// A VoltageCommand from another sender arrived this cycle.
+    pub foreign_command: bool,
+    /// Wheel travel `[R, L]` since this stretch of Ready or WaitNeutral
+    /// began, rad (signed: the estimator's noise averages out).
+    pub standstill_travel_rad: [f64; 2],
 }
 
 /// What the real-time loop reports into the cycle.
@@ -521,6 +528,18 @@ impl ScanCycle {
                         self.count_decode_error(e, &mut rejected)
                     }
                 },
+                // The daemon's own message from another sender (its own
+                // frames never come back to its socket): a second
+                // controller on the bus.
+                id if id == defs::VOLTAGE_COMMAND.id => match VoltageCommand::decode(&frame) {
+                    // One that passes its CRC (whatever its fields) is a
+                    // second controller's; a corrupt one is counted as such.
+                    Ok(_) | Err(DecodeError::OutOfRange { .. }) => {
+                        self.counters.foreign_commands += 1;
+                        self.image.foreign_command = true;
+                    }
+                    Err(e) => self.count_decode_error(e, &mut rejected),
+                },
                 _ => self.counters.ignored += 1,
             }
         }
@@ -559,8 +578,10 @@ impl ScanCycle {
         self.image.emergency_stop = self.image.emergency_stop_s.is_some_and(|t| now_s - t <= hold_s);
         let measured = self.measure(now_s);
         self.update_residual(&measured.m, dt);
+        self.update_standstill_travel(&measured.m, dt);
         let input = self.supervisor_input(&measured, rejected, timing, now_s);
         let (action, transition) = self.supervisor.step(&input, dt);
+        self.image.foreign_command = false;
         let (jx, jy) = input.joystick_xy;
         let stick = JoystickPosition { x: jx, y: jy };
         // The brakes: a controlled stop's end waits (as Hold) until they
@@ -658,6 +679,15 @@ impl ScanCycle {
         self.last_current_a = m.current_a;
     }
 
+    /// How far each wheel has turned since the chair was last asked to
+    /// hold still (Ready or WaitNeutral with the references at rest).
+    fn update_standstill_travel(&mut self, m: &Measurement, dt: f64) {
+        let holding = matches!(self.supervisor.state(), SupervisorState::Ready | SupervisorState::WaitNeutral) && self.shaper.at_rest();
+        for w in 0..2 {
+            self.image.standstill_travel_rad[w] = if holding { self.image.standstill_travel_rad[w] + m.omega_rad_s[w] * dt } else { 0.0 };
+        }
+    }
+
     /// Everything the supervisor decides on, this cycle.
     fn supervisor_input(&self, x: &Measured, rejected: u32, timing: TimingInput, now_s: f64) -> SupervisorInput {
         let age = |t: Option<f64>| t.map(|t| (now_s - t).max(0.0));
@@ -683,6 +713,15 @@ impl ScanCycle {
             shutdown: timing.shutdown,
             references_at_rest: self.shaper.at_rest(),
             controller_invalid: self.last_controller_invalid,
+            standstill_travel_m: self.params.wheel_radius_m
+                * self.image.standstill_travel_rad[0].abs().max(self.image.standstill_travel_rad[1].abs()),
+            max_abs_error_rad_s: {
+                let r = self.shaper.reference().omega_rad_s;
+                (r[0] - m.omega_rad_s[0]).abs().max((r[1] - m.omega_rad_s[1]).abs())
+            },
+            saturated: self.last_voltage_v.iter().any(|v| v.abs() >= self.params.battery_v - 0.5),
+            foreign_command: self.image.foreign_command,
+            tracking_judged: self.cfg.controller != ControllerKind::OpenLoop,
         }
     }
 

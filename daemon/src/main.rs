@@ -296,7 +296,9 @@ fn run_daemon(config: &std::path::Path, interface: Option<String>, status_socket
     }
     service::init_logging(&cfg.service.log);
     // The receive filter: what the message table says epwd consumes.
-    let consumed: Vec<u16> = can_proto::defs::consumed_by(&[can_proto::defs::Node::Epwd]).map(|m| m.id).collect();
+    // And its own VoltageCommand: heard, it is another controller's.
+    let mut consumed: Vec<u16> = can_proto::defs::consumed_by(&[can_proto::defs::Node::Epwd]).map(|m| m.id).collect();
+    consumed.push(can_proto::defs::VOLTAGE_COMMAND.id);
     let bus = match can_bus::SocketCanBus::open(&cfg.can.interface, &can_bus::SocketOptions { receive_ids: consumed, error_frames: true }) {
         Ok(b) => b,
         Err(e) => {

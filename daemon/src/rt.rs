@@ -113,7 +113,7 @@ pub struct Snapshot {
     /// Active or latched fault.
     pub fault: FaultCode,
     /// How often each fault code was raised.
-    pub fault_counts: [u32; 15],
+    pub fault_counts: [u32; crate::supervisor::FAULT_CODES],
     /// Frame and error counters.
     pub counters: Counters,
     /// The E2E error bucket's level.
@@ -146,7 +146,7 @@ impl Default for Snapshot {
             t_s: 0.0,
             state: SupervisorState::Init,
             fault: FaultCode::None,
-            fault_counts: [0; 15],
+            fault_counts: [0; crate::supervisor::FAULT_CODES],
             counters: Counters::default(),
             e2e_bucket: 0.0,
             latency: Histogram::default(),

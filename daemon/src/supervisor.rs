@@ -55,6 +55,19 @@ pub struct SupervisorConfig {
     /// its sender repeats it every 20 ms while it is held, so resets are
     /// refused until it has been silent for this long.
     pub emergency_stop_hold_ms: f64,
+    /// Wheel travel (at the rim, either wheel) allowed in one stretch of
+    /// Ready or WaitNeutral, m: beyond it the chair moves unasked (a brake
+    /// slipping, the motors not holding) and it faults UnintendedMotion.
+    pub standstill_motion_m: f64,
+    /// A wheel's speed error beyond this while Driving with the command not
+    /// saturated, for longer than `tracking_error_ms`, faults
+    /// TrackingError, rad/s (1 rad/s: 0.2 m/s at the rim).
+    pub tracking_error_rad_s: f64,
+    /// See `tracking_error_rad_s`, ms.
+    pub tracking_error_ms: f64,
+    /// A wheel faster than this faults Overspeed, rad/s (6 rad/s: 1.2 m/s,
+    /// half again the fastest shaped forward speed of the shipped config).
+    pub overspeed_rad_s: f64,
 }
 
 impl Default for SupervisorConfig {
@@ -75,6 +88,10 @@ impl Default for SupervisorConfig {
             implausible_filter_ms: 50.0,
             feedback_rate_tolerance: 0.2,
             emergency_stop_hold_ms: 100.0,
+            standstill_motion_m: 0.05,
+            tracking_error_rad_s: 1.0,
+            tracking_error_ms: 500.0,
+            overspeed_rad_s: 6.0,
         }
     }
 }
@@ -82,7 +99,11 @@ impl Default for SupervisorConfig {
 impl SupervisorConfig {
     /// Checks every field; returns the key and why.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        let checks: [(&'static str, f64, f64, f64); 14] = [
+        let checks: [(&'static str, f64, f64, f64); 18] = [
+            ("standstill_motion_m", self.standstill_motion_m, 0.001, 10.0),
+            ("tracking_error_rad_s", self.tracking_error_rad_s, 0.01, 100.0),
+            ("tracking_error_ms", self.tracking_error_ms, 1.0, 60_000.0),
+            ("overspeed_rad_s", self.overspeed_rad_s, 0.1, 100.0),
             ("feedback_timeout_ms", self.feedback_timeout_ms, 0.5, 1000.0),
             ("joystick_timeout_ms", self.joystick_timeout_ms, 10.0, 5000.0),
             ("inclinometer_timeout_ms", self.inclinometer_timeout_ms, 10.0, 5000.0),
@@ -156,6 +177,19 @@ pub struct SupervisorInput {
     pub references_at_rest: bool,
     /// The controller produced a non-finite output last cycle.
     pub controller_invalid: bool,
+    /// Wheel travel at the rim since this stretch of Ready or WaitNeutral
+    /// began, m (the cycle integrates its speed estimate; 0 elsewhere).
+    pub standstill_travel_m: f64,
+    /// The larger wheel's speed error `|ω_ref − ω|`, rad/s.
+    pub max_abs_error_rad_s: f64,
+    /// The last command was at the battery's limit (tracking is not
+    /// judged then).
+    pub saturated: bool,
+    /// A VoltageCommand that this daemon did not send was heard.
+    pub foreign_command: bool,
+    /// The control law closes the loop on the speed (open loop does not
+    /// track by design: the paper's baseline), so tracking is judged.
+    pub tracking_judged: bool,
 }
 
 /// What the cycle must do this period.
@@ -192,6 +226,9 @@ pub struct Transition {
     pub cause: FaultCode,
 }
 
+/// How many fault codes the contract has (the counters' length).
+pub const FAULT_CODES: usize = FaultCode::ALL.len();
+
 /// The supervisor.
 #[derive(Debug, Clone)]
 pub struct Supervisor {
@@ -201,11 +238,13 @@ pub struct Supervisor {
     after_stop: AfterStop,
     stop_elapsed_s: f64,
     over_current_s: f64,
+    /// How long a wheel has been off its reference while Driving unsaturated, s.
+    tracking_error_s: f64,
     e2e_bucket: f64,
     last_reset_button: bool,
     exited: bool,
     /// How many times each fault code has been raised.
-    pub fault_counts: [u32; 15],
+    pub fault_counts: [u32; crate::supervisor::FAULT_CODES],
     /// Transitions made.
     pub transitions: u64,
 }
@@ -220,10 +259,11 @@ impl Supervisor {
             after_stop: AfterStop::WaitNeutral,
             stop_elapsed_s: 0.0,
             over_current_s: 0.0,
+            tracking_error_s: 0.0,
             e2e_bucket: 0.0,
             last_reset_button: false,
             exited: false,
-            fault_counts: [0; 15],
+            fault_counts: [0; crate::supervisor::FAULT_CODES],
             transitions: 0,
         }
     }
@@ -263,8 +303,11 @@ impl Supervisor {
         if to == self.state && cause == self.fault {
             return;
         }
-        if cause != FaultCode::None && cause != self.fault {
-            self.fault_counts[cause.code() as usize] += 1;
+        if cause != FaultCode::None
+            && cause != self.fault
+            && let Some(n) = self.fault_counts.get_mut(cause.code() as usize)
+        {
+            *n += 1;
         }
         *out = Some(Transition { from: self.state, to, cause });
         self.state = to;
@@ -312,6 +355,18 @@ impl Supervisor {
         if i.controller_invalid {
             return Some(FaultCode::Internal);
         }
+        if i.foreign_command {
+            return Some(FaultCode::ForeignCommand);
+        }
+        if i.max_abs_speed_rad_s.is_nan() || i.max_abs_speed_rad_s > c.overspeed_rad_s {
+            return Some(FaultCode::Overspeed);
+        }
+        if i.standstill_travel_m > c.standstill_motion_m {
+            return Some(FaultCode::UnintendedMotion);
+        }
+        if self.tracking_error_s * 1e3 >= c.tracking_error_ms {
+            return Some(FaultCode::TrackingError);
+        }
         None
     }
 
@@ -326,6 +381,12 @@ impl Supervisor {
             self.over_current_s += dt_s;
         } else {
             self.over_current_s = 0.0;
+        }
+        let off_reference = i.max_abs_error_rad_s.is_nan() || i.max_abs_error_rad_s > c.tracking_error_rad_s;
+        if self.state == S::Driving && off_reference && !i.saturated && i.tracking_judged {
+            self.tracking_error_s += dt_s;
+        } else {
+            self.tracking_error_s = 0.0;
         }
         let reset_edge = (i.reset_button && !self.last_reset_button) || i.reset_request;
         self.last_reset_button = i.reset_button;
@@ -414,7 +475,9 @@ impl Supervisor {
                 if i.emergency_stop && self.after_stop == AfterStop::WaitNeutral {
                     self.after_stop = AfterStop::Fault(FaultCode::EmergencyStop);
                     self.fault = FaultCode::EmergencyStop;
-                    self.fault_counts[FaultCode::EmergencyStop.code() as usize] += 1;
+                    if let Some(n) = self.fault_counts.get_mut(FaultCode::EmergencyStop.code() as usize) {
+                        *n += 1;
+                    }
                 }
                 let at_rest = i.references_at_rest && i.max_abs_speed_rad_s < c.rest_speed_rad_s;
                 if at_rest {
@@ -479,6 +542,56 @@ mod tests {
         s.step(&healthy(), DT);
         assert_eq!(s.state(), SupervisorState::Ready);
         s
+    }
+
+    /// Issue 13 item 10: a wheel off its reference for longer than the
+    /// time while driving unsaturated faults; saturated it does not (the
+    /// battery's limit is not a failure); a wheel beyond the overspeed
+    /// bound, travel at standstill beyond its bound and a foreign command
+    /// fault at once; each clears with a reset once it has gone.
+    #[test]
+    fn motion_and_tracking_are_supervised() {
+        let mut driving = healthy();
+        driving.joystick_xy = (0.0, 1.0);
+        let mut s = ready();
+        s.step(&driving, DT);
+        assert_eq!(s.state(), SupervisorState::Driving);
+        let mut off = driving;
+        off.max_abs_error_rad_s = 1.5;
+        off.tracking_judged = true;
+        off.saturated = true;
+        for _ in 0..2000 {
+            s.step(&off, DT);
+        }
+        assert_eq!(s.state(), SupervisorState::Driving, "saturated: not judged");
+        off.saturated = false;
+        for _ in 0..499 {
+            s.step(&off, DT);
+        }
+        assert_eq!(s.state(), SupervisorState::Driving, "not yet 500 ms");
+        let (a, _) = s.step(&off, DT);
+        assert_eq!((a, s.fault()), (Action::Disable, FaultCode::TrackingError));
+        for (set, code) in [
+            ((|i: &mut SupervisorInput| i.max_abs_speed_rad_s = 6.1) as fn(&mut SupervisorInput), FaultCode::Overspeed),
+            (|i| i.max_abs_speed_rad_s = f64::NAN, FaultCode::Overspeed),
+            (|i| i.standstill_travel_m = 0.051, FaultCode::UnintendedMotion),
+            (|i| i.foreign_command = true, FaultCode::ForeignCommand),
+        ] {
+            let mut s = ready();
+            let mut i = healthy();
+            set(&mut i);
+            let (a, _) = s.step(&i, DT);
+            assert_eq!((a, s.fault()), (Action::Disable, code));
+            // Still there: no reset; gone: a reset at neutral clears it.
+            let mut r = i;
+            r.reset_request = true;
+            s.step(&r, DT);
+            assert_eq!(s.state(), SupervisorState::Fault);
+            let mut r = healthy();
+            r.reset_request = true;
+            s.step(&r, DT);
+            assert_eq!(s.state(), SupervisorState::WaitNeutral);
+        }
     }
 
     #[test]

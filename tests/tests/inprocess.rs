@@ -328,7 +328,9 @@ fn garbage_frames_are_counted_and_change_nothing() {
         seed ^= seed << 17;
         seed
     };
-    let consumed = [0x010u16, 0x110, 0x200, 0x201, 0x210];
+    // (0x100: a VoltageCommand that passes its CRC is a second
+    // controller's, which faults by design.)
+    let consumed = [0x010u16, 0x100, 0x110, 0x200, 0x201, 0x210];
     let mut injected = 0;
     for _ in 0..3000 {
         for _ in 0..3 {
@@ -672,4 +674,37 @@ fn hill_hold_with_slow_brakes_rolls_back_at_most_5_mm() {
             assert!(before > rb, "the sequencing must help");
         }
     }
+}
+
+/// Issue 13 item 8: a VoltageCommand that the daemon did not send (a second
+/// controller on the bus) faults ForeignCommand in the cycle that hears it,
+/// Enable off; its own commands never count (they never come back).
+#[test]
+fn a_foreign_voltage_command_faults_at_once() {
+    let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    driving(&mut ls);
+    assert_eq!(ls.cycle.counters().foreign_commands, 0);
+    let f = can_proto::VoltageCommand { counter: 3, enable: true, release_brake: true, voltage_v: [5.0, 5.0] }.encode();
+    ls.hub.broadcast(usize::MAX, can_bus::Received::Frame(f));
+    let x = ls.step();
+    assert_eq!((x.daemon.state, x.daemon.fault, x.daemon.enable), (SupervisorState::Fault, FaultCode::ForeignCommand, false));
+    assert_eq!(ls.cycle.counters().foreign_commands, 1);
+}
+
+/// Issue 13 item 10: a chair that moves while the daemon holds it (here
+/// its brakes have failed, no holding torque, and a 30 N·m push on one wheel
+/// at standstill, which the plain CLF yields to) faults UnintendedMotion
+/// once a wheel has travelled 5 cm, and the bridges go off.
+#[test]
+fn motion_while_holding_faults_unintended_motion() {
+    let s =
+        flat(6.0, "[plant]\nbrake_torque_nm = 0.0\n[[disturbance]]\nmotor = \"R\"\ntorque_nm = 30.0\nstart_s = 1.0\nduration_s = 4.0\n");
+    let mut ls = Lockstep::new(&s, cfg(ControllerKind::Clf), PlantConfig::default());
+    let v = until(&mut ls, 6000, |x| x.daemon.state == SupervisorState::Fault);
+    let last = v.last().unwrap();
+    assert_eq!((last.daemon.fault, last.daemon.enable), (FaultCode::UnintendedMotion, false), "{:?}", last.daemon.state);
+    let start = v.iter().find(|x| x.plant.t_s >= 1.0).unwrap().plant.pos_m;
+    let moved = (last.plant.pos_m[0] - start[0]).hypot(last.plant.pos_m[1] - start[1]);
+    eprintln!("unintended motion: faulted {:.3} s after the push, the chair having moved {:.1} mm", last.plant.t_s - 1.0, moved * 1e3);
+    assert!(moved < 0.06, "moved {moved} m");
 }

@@ -76,6 +76,7 @@ fn test_config(name: &str) -> (DaemonConfig, std::path::PathBuf) {
     cfg.supervisor.joystick_timeout_ms = 2000.0;
     cfg.supervisor.inclinometer_timeout_ms = 2000.0;
     cfg.supervisor.overrun_streak = 100_000;
+    cfg.supervisor.tracking_error_ms = 5000.0;
     (cfg, sock)
 }
 
@@ -234,4 +235,24 @@ fn a_panic_on_the_real_time_thread_sends_the_zero_command_and_fails_the_daemon()
         last = v.counter;
     }
     assert!(!sock.exists(), "socket removed on exit");
+}
+
+/// Issue 13 item 8: a second epwd on the same status socket is refused
+/// before its scan cycle sends anything (it used to remove the first one's
+/// live socket and drive beside it, their commands interleaving).
+#[test]
+fn a_second_instance_is_refused_before_it_touches_the_bus() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (cfg, sock) = test_config("twice");
+    let first = service::acquire_instance_lock(&sock).expect("the first instance's lock");
+    let (daemon_bus, mut other_end) = QueueBus::pair(64);
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
+    let (_tx, rx) = tokio::sync::mpsc::channel(4);
+    let e = rt.block_on(service::run(cfg.clone(), None, daemon_bus, rx)).unwrap_err();
+    assert!(format!("{e:#}").contains("another epwd is running"), "{e:#}");
+    use can_bus::Bus;
+    assert!(matches!(other_end.try_recv(), Ok(None)), "the refused instance sent a frame");
+    // Once the first is gone, the lock is free.
+    drop(first);
+    drop(service::acquire_instance_lock(&sock).expect("free again"));
 }

@@ -48,7 +48,7 @@ pub fn init_logging(mode: &str) {
         .try_init();
 }
 
-fn fault_names(counts: &[u32; 15]) -> serde_json::Map<String, serde_json::Value> {
+fn fault_names(counts: &[u32; crate::supervisor::FAULT_CODES]) -> serde_json::Map<String, serde_json::Value> {
     counts
         .iter()
         .enumerate()
@@ -102,6 +102,40 @@ fn log_event(e: &Event) {
 }
 
 /// Binds the status socket with owner-only permissions.
+/// One epwd per status socket: an exclusive `flock` on `<socket>.lock`,
+/// taken before anything touches the bus and held for the process's life
+/// (the kernel drops it when the process ends, however it ends). A second
+/// instance is refused here, before its scan cycle sends a single command;
+/// it used to remove the first one's live socket and drive beside it.
+pub fn acquire_instance_lock(socket: &Path) -> Result<std::fs::File> {
+    use std::os::unix::fs::OpenOptionsExt;
+    use std::os::unix::io::AsRawFd;
+    if let Some(dir) = socket.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let mut name = socket.as_os_str().to_os_string();
+    name.push(".lock");
+    let path = std::path::PathBuf::from(name);
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .read(true)
+        .write(true)
+        .mode(0o600)
+        .open(&path)
+        .with_context(|| format!("cannot open the instance lock {}", path.display()))?;
+    // SAFETY: flock on a descriptor we own.
+    let r = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+    if r != 0 {
+        let e = std::io::Error::last_os_error();
+        if e.raw_os_error() == Some(libc::EWOULDBLOCK) {
+            anyhow::bail!("another epwd is running on {} (it holds {}): refusing to drive beside it", socket.display(), path.display());
+        }
+        return Err(e).with_context(|| format!("cannot lock {}", path.display()));
+    }
+    Ok(f)
+}
+
 fn bind_status_socket(path: &Path) -> Result<tokio::net::UnixListener> {
     use std::os::unix::fs::PermissionsExt;
     if let Some(dir) = path.parent() {
@@ -147,6 +181,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
     mut requests: mpsc::Receiver<Request>,
     trace: Option<PathBuf>,
 ) -> Result<()> {
+    let _instance = acquire_instance_lock(&cfg.service.status_socket)?;
     let shared = RtShared::with_trace(1024, if trace.is_some() { 1 << 16 } else { 0 });
     let trace_writer = match &trace {
         Some(path) => {
