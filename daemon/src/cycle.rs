@@ -680,9 +680,14 @@ impl ScanCycle {
     }
 
     /// How far each wheel has turned since the chair was last asked to
-    /// hold still (Ready or WaitNeutral with the references at rest).
+    /// hold still on the motors' torque alone (Ready, the references at
+    /// rest, the bridges on and the brakes open). Parked or with the
+    /// bridges off the brakes hold it: what they let through is theirs.
     fn update_standstill_travel(&mut self, m: &Measurement, dt: f64) {
-        let holding = matches!(self.supervisor.state(), SupervisorState::Ready | SupervisorState::WaitNeutral) && self.shaper.at_rest();
+        let holding = self.supervisor.state() == SupervisorState::Ready
+            && self.shaper.at_rest()
+            && self.last_enable
+            && self.brake.state() == crate::brake::BrakeState::Released;
         for w in 0..2 {
             self.image.standstill_travel_rad[w] = if holding { self.image.standstill_travel_rad[w] + m.omega_rad_s[w] * dt } else { 0.0 };
         }

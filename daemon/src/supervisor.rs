@@ -55,9 +55,10 @@ pub struct SupervisorConfig {
     /// its sender repeats it every 20 ms while it is held, so resets are
     /// refused until it has been silent for this long.
     pub emergency_stop_hold_ms: f64,
-    /// Wheel travel (at the rim, either wheel) allowed in one stretch of
-    /// Ready or WaitNeutral, m: beyond it the chair moves unasked (a brake
-    /// slipping, the motors not holding) and it faults UnintendedMotion.
+    /// Wheel travel (at the rim, either wheel) allowed while the motors
+    /// alone hold the chair at rest (Ready, the brakes open), m: beyond it
+    /// the chair moves unasked and it faults UnintendedMotion (the bridges
+    /// off: the brakes take it).
     pub standstill_motion_m: f64,
     /// A wheel's speed error beyond this while Driving with the command not
     /// saturated, for longer than `tracking_error_ms`, faults
@@ -88,7 +89,7 @@ impl Default for SupervisorConfig {
             implausible_filter_ms: 50.0,
             feedback_rate_tolerance: 0.2,
             emergency_stop_hold_ms: 100.0,
-            standstill_motion_m: 0.05,
+            standstill_motion_m: 0.015,
             tracking_error_rad_s: 1.0,
             tracking_error_ms: 500.0,
             overspeed_rad_s: 6.0,
@@ -177,8 +178,9 @@ pub struct SupervisorInput {
     pub references_at_rest: bool,
     /// The controller produced a non-finite output last cycle.
     pub controller_invalid: bool,
-    /// Wheel travel at the rim since this stretch of Ready or WaitNeutral
-    /// began, m (the cycle integrates its speed estimate; 0 elsewhere).
+    /// Wheel travel at the rim since the motors alone began to hold the
+    /// chair at rest, m (the cycle integrates its speed estimate, signed; 0
+    /// elsewhere).
     pub standstill_travel_m: f64,
     /// The larger wheel's speed error `|ω_ref − ω|`, rad/s.
     pub max_abs_error_rad_s: f64,
@@ -574,7 +576,7 @@ mod tests {
         for (set, code) in [
             ((|i: &mut SupervisorInput| i.max_abs_speed_rad_s = 6.1) as fn(&mut SupervisorInput), FaultCode::Overspeed),
             (|i| i.max_abs_speed_rad_s = f64::NAN, FaultCode::Overspeed),
-            (|i| i.standstill_travel_m = 0.051, FaultCode::UnintendedMotion),
+            (|i| i.standstill_travel_m = 0.016, FaultCode::UnintendedMotion),
             (|i| i.foreign_command = true, FaultCode::ForeignCommand),
         ] {
             let mut s = ready();

@@ -111,3 +111,37 @@ fn a_closed_stdout_pipe_is_not_a_panic() {
     let _ = child.wait().unwrap();
     assert!(!err.contains("panicked"), "{err}");
 }
+
+/// `epwd simulate --candump` writes the simulated bus as a candump log on
+/// simulated time, which `epwd decode` reads with no protection error: the
+/// traffic of the real cycle and the emulator, frame for frame.
+#[test]
+fn simulate_writes_a_candump_log_that_decode_reads() {
+    use std::process::Command;
+    let dir = std::env::temp_dir().join(format!("epwd-candump-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let sc = dir.join("s.toml");
+    std::fs::write(&sc, "duration_s = 1.0\n[[joystick]]\nt_s = 0.2\nposition = \"N\"\n").unwrap();
+    let log = dir.join("bus.log");
+    let o = Command::new(env!("CARGO_BIN_EXE_epwd"))
+        .args(["simulate", "--controller", "clf", "--scenario"])
+        .arg(&sc)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .arg("--candump")
+        .arg(&log)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&log).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    // 1 s: a VoltageCommand and two MotorFeedback every 1 ms, and the rest.
+    assert!(lines.len() > 3000, "{} frames", lines.len());
+    assert!(lines[0].starts_with("(0.000000) vcan0 "), "{}", lines[0]);
+    let d = Command::new(env!("CARGO_BIN_EXE_epwd")).args(["decode", "--quiet"]).arg(&log).output().unwrap();
+    let summary = String::from_utf8_lossy(&d.stdout).to_string() + &String::from_utf8_lossy(&d.stderr);
+    assert!(d.status.success(), "protection errors in the simulated bus: {summary}");
+    assert!(summary.contains(&format!("{} frames: {} valid", lines.len(), lines.len())), "{summary}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -414,6 +414,10 @@ impl Emulator {
     }
 
     fn fault_on(&self, t: f64, pred: impl Fn(&FaultKind) -> bool) -> bool {
+        // Most periods of most runs have no fault at all: skip the search.
+        if self.scenario_faults.is_empty() && self.runtime_faults.iter().all(Option::is_none) {
+            return false;
+        }
         self.faults_now(t).any(|k| pred(&k))
     }
 

@@ -697,14 +697,17 @@ fn a_foreign_voltage_command_faults_at_once() {
 /// once a wheel has travelled 5 cm, and the bridges go off.
 #[test]
 fn motion_while_holding_faults_unintended_motion() {
-    let s =
-        flat(6.0, "[plant]\nbrake_torque_nm = 0.0\n[[disturbance]]\nmotor = \"R\"\ntorque_nm = 30.0\nstart_s = 1.0\nduration_s = 4.0\n");
+    let s = flat(
+        6.0,
+        "[[joystick]]\nt_s = 0.2\nposition = \"N\"\n[[joystick]]\nt_s = 1.0\nposition = \"C\"\n\
+         [[disturbance]]\nmotor = \"R\"\ntorque_nm = 30.0\nstart_s = 3.0\nduration_s = 2.0\n",
+    );
     let mut ls = Lockstep::new(&s, cfg(ControllerKind::Clf), PlantConfig::default());
     let v = until(&mut ls, 6000, |x| x.daemon.state == SupervisorState::Fault);
     let last = v.last().unwrap();
     assert_eq!((last.daemon.fault, last.daemon.enable), (FaultCode::UnintendedMotion, false), "{:?}", last.daemon.state);
-    let start = v.iter().find(|x| x.plant.t_s >= 1.0).unwrap().plant.pos_m;
+    let start = v.iter().find(|x| x.plant.t_s >= 3.0).unwrap().plant.pos_m;
     let moved = (last.plant.pos_m[0] - start[0]).hypot(last.plant.pos_m[1] - start[1]);
-    eprintln!("unintended motion: faulted {:.3} s after the push, the chair having moved {:.1} mm", last.plant.t_s - 1.0, moved * 1e3);
-    assert!(moved < 0.06, "moved {moved} m");
+    eprintln!("unintended motion: faulted {:.3} s after the push, the chair having moved {:.1} mm", last.plant.t_s - 3.0, moved * 1e3);
+    assert!(last.plant.t_s > 3.0 && moved < 0.015, "faulted at {} s, moved {moved} m", last.plant.t_s);
 }
