@@ -183,6 +183,14 @@ impl BrakeSequencer {
         BrakeOutput { action, release_brake, may_move: self.state == BrakeState::Released }
     }
 
+    /// Parks at once (the motors alone are not holding the chair at rest:
+    /// it creeps), if the brakes are open; a deflection opens them again.
+    pub fn park_now(&mut self, now_s: f64) {
+        if self.state == BrakeState::Released && self.pending.is_none() {
+            self.state = BrakeState::Engaging { since_s: now_s, then_disable: false };
+        }
+    }
+
     /// The bridges go off: the brakes close by themselves, the ramp starts
     /// again next time.
     fn cut(&mut self) {

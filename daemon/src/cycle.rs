@@ -589,6 +589,13 @@ impl ScanCycle {
         let rest = self.supervisor.config().rest_speed_rad_s;
         let at_rest = self.shaper.at_rest() && measured.m.omega_rad_s.iter().all(|w| w.abs() < rest);
         let wants_to_move = self.shaper.demand(stick) != (0.0, 0.0);
+        // Creeping while the motors alone hold it (a heavier user than
+        // configured on a ramp): park on the brakes at half the travel the
+        // supervisor allows, before it has to fault.
+        let travel_m = input.standstill_travel_m;
+        if action == Action::Hold && travel_m > 0.5 * self.supervisor.config().standstill_motion_m {
+            self.brake.park_now(now_s);
+        }
         let b = self.brake.step(now_s, action, transition, self.last_enable, at_rest, wants_to_move);
         let action = b.action;
         let (reference, voltage_v, enable) = self.control(action, &measured.m, stick, b.may_move, dt);

@@ -59,12 +59,17 @@ fn paper_4deg_reproduces_the_papers_results() {
     for t in &obs.transitions {
         assert!(t.settling_time_s.is_some_and(|v| v <= 0.3), "observer after {} at {}: {:?}", t.to, t.t_s, t.settling_time_s);
     }
-    // And the plain CLF keeps a steady error under a disturbance (Eq. 26
-    // with the model's T_L cannot see it), which the observer removes.
-    for (c, o) in clf.disturbances.iter().zip(&obs.disturbances) {
+    // And the plain CLF keeps a steady error under a disturbance while
+    // driving (Eq. 26 with the model's T_L cannot see it), which the
+    // observer removes. The third push comes while the chair holds at rest:
+    // the CLF yields to it, and once it has crept half the standstill bound
+    // the brakes park it (hill hold), so its error returns to zero there.
+    for (c, o) in clf.disturbances.iter().zip(&obs.disturbances).take(2) {
         assert!(c.recovery_time_s.is_none());
         assert!(o.final_error_rad_s.abs() < 0.1 * c.final_error_rad_s.abs());
     }
+    let parked = clf.disturbances[2].recovery_time_s.expect("parked on the brakes");
+    assert!(parked < 2.0, "parked after {parked} s");
 }
 
 /// Halving the integration step changes no reported metric by more than 1 %
