@@ -331,7 +331,9 @@ function onStatus(s) {
     const k = s.counters || {};
     $("st-errors").textContent = `${(k.commands_rejected ?? 0) + (k.references_rejected ?? 0)} bad, ${k.commands_out_of_sequence ?? 0} out of sequence, ${k.tx_errors ?? 0} tx`;
   } else {
-    $("st-daemon").textContent = "none (simulation)";
+    // The simulation runs the daemon's own scan cycle: its state is real.
+    const d = s.daemon;
+    $("st-daemon").textContent = d ? `${d.state}${d.fault && d.fault !== "None" ? " · " + d.fault : ""} (simulated)` : "–";
     $("st-bus").textContent = "no bus";
     const k = s.counters || {};
     $("st-errors").textContent = `${k.rejected_steps ?? 0} rejected steps`;
