@@ -188,10 +188,13 @@ impl Plant {
         let mut power_integral = 0.0;
         for _ in 0..self.substeps {
             let i0 = [x[0], x[1]];
-            let k1 = self.deriv(&x, u, td);
-            let k2 = self.deriv(&axpy(&x, 0.5 * h, &k1), u, td);
-            let k3 = self.deriv(&axpy(&x, 0.5 * h, &k2), u, td);
-            let k4 = self.deriv(&axpy(&x, h, &k3), u, td);
+            // The heading's sine and cosine once per sub-step; the stages
+            // rotate them by their small heading offset (see `trig_near`).
+            let base = (x[8], x[8].sin_cos());
+            let k1 = self.deriv_near(&x, u, td, base);
+            let k2 = self.deriv_near(&axpy(&x, 0.5 * h, &k1), u, td, base);
+            let k3 = self.deriv_near(&axpy(&x, 0.5 * h, &k2), u, td, base);
+            let k4 = self.deriv_near(&axpy(&x, h, &k3), u, td, base);
             for k in 0..N {
                 x[k] += h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]);
             }
@@ -239,13 +242,18 @@ impl Plant {
         [grav + coul * friction_sign(omega[R], eps), grav + coul * friction_sign(omega[L], eps)]
     }
 
+    /// `deriv` with the heading's sine and cosine from those at a nearby
+    /// heading `base` (the sub-step's start).
     #[inline]
-    fn deriv(&self, x: &[f64; N], u: [f64; 2], td: [f64; 2]) -> [f64; N] {
+    fn deriv_near(&self, x: &[f64; N], u: [f64; 2], td: [f64; 2], base: (f64, (f64, f64))) -> [f64; N] {
+        self.deriv_with(x, u, td, trig_near(x[8], base))
+    }
+
+    fn deriv_with(&self, x: &[f64; N], u: [f64; 2], td: [f64; 2], (sp, cp): (f64, f64)) -> [f64; N] {
         let p = &self.params;
         let d = &self.derived;
         let i = [x[0], x[1]];
         let w = [x[2], x[3]];
-        let (sp, cp) = x[8].sin_cos();
         let load = self.load_nm(w, sp, cp);
         let net = [
             p.k_nm_per_a * i[R] - d.viscous_total_nm_s_per_rad * w[R] - load[R] - td[R],
@@ -265,6 +273,27 @@ impl Plant {
             p.wheel_radius_m / p.track_width_m * (w[R] - w[L]),
         ]
     }
+}
+
+/// `(sin ψ, cos ψ)` from those at a nearby `ψ0`: rotated by δ = ψ − ψ0
+/// with sin δ and cos δ from their series, exact to rounding for |δ| below
+/// 0.01 rad (the terms left out are under δ⁷/5040 ≈ 2·10⁻¹⁸; a sub-step turns
+/// the chair by under 0.001 rad); otherwise computed directly. It saves
+/// three of the four sine-cosine pairs of each RK4 sub-step (a third of
+/// the lockstep simulator's time went to them).
+#[inline]
+fn trig_near(psi: f64, (psi0, (s0, c0)): (f64, (f64, f64))) -> (f64, f64) {
+    let d = psi - psi0;
+    if d == 0.0 {
+        return (s0, c0);
+    }
+    if d.abs() >= 0.01 {
+        return psi.sin_cos();
+    }
+    let d2 = d * d;
+    let sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0));
+    let cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0));
+    (s0 * cd + c0 * sd, c0 * cd - s0 * sd)
 }
 
 #[inline]
@@ -290,6 +319,18 @@ pub fn steady_speed_rad_s(params: &Params, voltage_v: f64, load_nm: f64) -> f64 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn trig_near_agrees_with_sin_cos_to_rounding() {
+        for psi0 in [0.0, 0.3, -1.2, 2.9, 100.0] {
+            let base = (psi0, f64::sin_cos(psi0));
+            for d in [0.0, 1e-9, 1.5e-4, -7e-4, 0.0099, 0.02] {
+                let (s, c) = trig_near(psi0 + d, base);
+                let (s1, c1) = (psi0 + d).sin_cos();
+                assert!((s - s1).abs() < 4e-16 && (c - c1).abs() < 4e-16, "{psi0} {d}: {s} {s1} {c} {c1}");
+            }
+        }
+    }
 
     fn run(plant: &mut Plant, u: [f64; 2], seconds: f64, dt: f64) -> PlantOutput {
         let mut out = plant.output();
