@@ -68,8 +68,8 @@ impl SignalDef {
     pub fn checked(&self, word: u64) -> Option<f64> {
         let v = self.physical(word);
         // Compare in raw units to be exact at the limits.
-        let lo = ((self.min - self.offset) / self.scale).round();
-        let hi = ((self.max - self.offset) / self.scale).round();
+        let lo = round((self.min - self.offset) / self.scale);
+        let hi = round((self.max - self.offset) / self.scale);
         let raw = self.raw(word) as f64;
         let (lo, hi) = if lo <= hi { (lo, hi) } else { (hi, lo) };
         (raw >= lo && raw <= hi).then_some(v)
@@ -87,8 +87,27 @@ impl SignalDef {
     #[inline]
     pub fn put(&self, word: &mut u64, physical: f64) {
         let v = if physical.is_nan() { 0.0f64.clamp(self.min, self.max) } else { physical.clamp(self.min, self.max) };
-        let raw = ((v - self.offset) / self.scale).round() as i64;
+        let raw = round((v - self.offset) / self.scale) as i64;
         self.put_raw(word, raw);
+    }
+}
+
+/// `f64::round` (half away from zero) without `std`, so the codecs build
+/// for firmware (`--no-default-features`): exact for |x| < 2⁵², and x
+/// itself beyond (already an integer) or when not finite.
+#[inline]
+pub fn round(x: f64) -> f64 {
+    if !x.is_finite() || x.abs() >= 4_503_599_627_370_496.0 {
+        return x;
+    }
+    let t = x as i64 as f64;
+    let f = x - t;
+    if f >= 0.5 {
+        t + 1.0
+    } else if f <= -0.5 {
+        t - 1.0
+    } else {
+        t
     }
 }
 
@@ -101,6 +120,22 @@ pub fn word_of(data: &[u8; 8]) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[cfg(feature = "std")]
+    #[test]
+    fn the_no_std_round_is_std_round() {
+        let mut x = -3.0e6;
+        while x < 3.0e6 {
+            for v in [x, x + 0.5, x - 0.5, x + 0.4999999999, x + 0.5000000001, -x] {
+                assert_eq!(round(v), v.round(), "{v}");
+            }
+            x += 1234.567;
+        }
+        for v in [0.49999999999999994, -0.49999999999999994, 2.5, -2.5, 1e17, f64::INFINITY] {
+            assert_eq!(round(v), v.round(), "{v}");
+        }
+        assert!(round(f64::NAN).is_nan());
+    }
 
     const S: SignalDef = SignalDef::new("s", 18, 14, true, 0.001, 0.0, -8.0, 8.0, "m", "");
     const U: SignalDef = SignalDef::new("u", 16, 32, false, 1.0, 0.0, 0.0, 4294967295.0, "", "");

@@ -96,6 +96,8 @@ fn test() -> Result<()> {
         "cargo clippy --workspace --all-targets -- -D warnings",
         cargo().args(["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"]),
     )?;
+    // The codecs without std, as drive-board firmware would build them.
+    run("cargo build -p can-proto --no-default-features", cargo().args(["build", "-p", "can-proto", "--no-default-features"]))?;
     ensure_cantools()?;
     run("cargo test --workspace", cargo().args(["test", "--workspace"]))?;
     console_tests()?;
