@@ -95,11 +95,6 @@ impl BrakeSequencer {
         self.state
     }
 
-    /// New timing (a reload at standstill).
-    pub fn set_timing(&mut self, timing: BrakeTiming) {
-        self.timing = timing;
-    }
-
     /// One period at `now_s`: the supervisor's `action` and `transition`,
     /// whether the chair is at rest (measured and shaped), and whether the
     /// joystick asks to move.

@@ -308,7 +308,6 @@ pub struct ScanCycle {
     last_now_s: Option<f64>,
     last_action: Action,
     brake: crate::brake::BrakeSequencer,
-    last_release_brake: bool,
 }
 
 const CHK_FB_R: usize = 0;
@@ -346,7 +345,6 @@ impl ScanCycle {
             last_now_s: None,
             last_action: Action::Disable,
             brake: crate::brake::BrakeSequencer::new(cfg.brake_timing()),
-            last_release_brake: false,
         }
     }
 
@@ -794,7 +792,6 @@ impl ScanCycle {
     /// The VoltageCommand of this cycle.
     fn send_command(&mut self, bus: &mut impl Bus, voltage_v: [f64; 2], enable: bool, release_brake: bool) {
         let cmd = VoltageCommand { counter: self.tx_counter.next_value(), enable, release_brake, voltage_v };
-        self.last_release_brake = release_brake;
         self.send(bus, &cmd.encode());
         self.last_voltage_v = voltage_v;
         self.last_enable = enable;
