@@ -20,6 +20,7 @@ pub mod crc;
 pub mod dbc;
 pub mod defs;
 pub mod e2e;
+pub mod encode;
 pub mod frame;
 pub mod log;
 pub mod messages;

@@ -12,6 +12,7 @@ pub use epw_control as control;
 pub mod brake;
 pub mod cycle;
 pub mod decode;
+pub mod encode;
 pub mod estimator;
 pub mod rt;
 pub mod service;

@@ -126,6 +126,23 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Print one frame in `cansend` syntax (`010#...`) with a valid alive
+    /// counter and CRC, from signal values: `epwd encode Joystick Y=0.3`,
+    /// `epwd encode EmergencyStop Source=4 Reason=Button`. Signals not given
+    /// are zero. `--list` shows every message and its signals.
+    Encode {
+        /// The message (its DBC name, any case).
+        #[arg(required_unless_present = "list")]
+        message: Option<String>,
+        /// `Signal=value`: a number in the signal's unit, true/false, or a name of its value table.
+        assignments: Vec<String>,
+        /// The alive counter, 0..=15 (a receiver accepts a stream whose counter steps by 1 per frame).
+        #[arg(long, default_value_t = 0)]
+        counter: u8,
+        /// List the messages and their signals instead.
+        #[arg(long, conflicts_with = "message")]
+        list: bool,
+    },
 }
 
 #[derive(Subcommand)]
@@ -202,6 +219,22 @@ fn main() -> ExitCode {
             }
         }
         Command::Reset { socket } => ask(&socket, "reset"),
+        Command::Encode { list: true, .. } => {
+            print!("{}", epwd::encode::list());
+            ExitCode::SUCCESS
+        }
+        Command::Encode { message, assignments, counter, .. } => {
+            match epwd::encode::encode_line(message.as_deref().unwrap_or_default(), &assignments, counter) {
+                Ok(line) => {
+                    println!("{line}");
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(EXIT_BAD_INPUT)
+                }
+            }
+        }
         Command::Decode { file, csv, quiet } => match epwd::decode::run(&file, csv.as_deref(), quiet) {
             Ok(stats) => {
                 if stats.has_errors() {
