@@ -113,8 +113,8 @@ mod tests {
         let f = encode(&defs::EMERGENCY_STOP, &[("Source", 4.0), ("Reason", StopReason::Button.code() as f64)], 3).unwrap();
         assert_eq!(f, e.encode());
         let v = VoltageCommand { counter: 15, enable: true, release_brake: true, voltage_v: [12.5, -3.25] };
-        let f = encode(&defs::VOLTAGE_COMMAND, &[("Enable", 1.0), ("ReleaseBrake", 1.0), ("VoltageR", 12.5), ("VoltageL", -3.25)], 15)
-            .unwrap();
+        let f =
+            encode(&defs::VOLTAGE_COMMAND, &[("Enable", 1.0), ("ReleaseBrake", 1.0), ("VoltageR", 12.5), ("VoltageL", -3.25)], 15).unwrap();
         assert_eq!(f, v.encode());
         let m = MotorFeedback {
             side: Side::L,
@@ -127,7 +127,7 @@ mod tests {
         let f = encode(&defs::MOTOR_FEEDBACK_L, &[("Position", pos), ("Current", -4.5), ("OverCurrent", 1.0)], 0).unwrap();
         assert_eq!(f, m.encode());
         let h = Heartbeat { node: defs::Node::DriveR, state: NmtState::Operational };
-        let f = encode(&defs::by_id(defs::Node::DriveR.heartbeat_id()).unwrap(), &[("State", h.state as u8 as f64)], 0).unwrap();
+        let f = encode(defs::by_id(defs::Node::DriveR.heartbeat_id()).unwrap(), &[("State", h.state as u8 as f64)], 0).unwrap();
         assert_eq!(f, h.encode());
     }
 

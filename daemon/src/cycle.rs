@@ -308,6 +308,12 @@ pub struct ScanCycle {
     last_now_s: Option<f64>,
     last_action: Action,
     brake: crate::brake::BrakeSequencer,
+    /// A commissioning test's motor voltages `[R, L]` (`epwd commission`),
+    /// applied in place of the controller's while the supervisor holds the
+    /// chair Ready; `None` in service.
+    test_voltage_v: Option<[f64; 2]>,
+    /// The wheel speeds measured in the last cycle `[R, L]`, rad/s.
+    last_omega_rad_s: [f64; 2],
 }
 
 const CHK_FB_R: usize = 0;
@@ -345,7 +351,37 @@ impl ScanCycle {
             last_now_s: None,
             last_action: Action::Disable,
             brake: crate::brake::BrakeSequencer::new(cfg.brake_timing()),
+            test_voltage_v: None,
+            last_omega_rad_s: [0.0; 2],
         }
+    }
+
+    /// Drives the motors with these voltages `[R, L]` from the next cycle
+    /// on (a commissioning test, `epwd commission`), or ends the test
+    /// (`None`). The voltages apply only while the supervisor holds the
+    /// chair `Ready` (stick centred, no fault) with the brakes open; any
+    /// fault, stop or deflection takes over as in service. While a test
+    /// runs, the checks that compare the chair with the configured model
+    /// are suspended (tracking, the armature residual, motion while
+    /// holding: the test moves the wheels on purpose, and its parameters
+    /// are what it is there to find); every other check stands. When it
+    /// ends, the reference starts from the measured speed, so the chair is
+    /// brought to rest within the shaper's limits.
+    pub fn set_test_voltage(&mut self, voltage_v: Option<[f64; 2]>) {
+        let voltage_v =
+            voltage_v.map(|v| v.map(|x| if x.is_finite() { x.clamp(-self.params.battery_v, self.params.battery_v) } else { 0.0 }));
+        if self.test_voltage_v.is_some() && voltage_v.is_none() {
+            let m = self.last_omega_rad_s;
+            let r = self.params.wheel_radius_m;
+            self.shaper.restart_from_measured(0.5 * r * (m[0] + m[1]), r / self.params.track_width_m * (m[0] - m[1]));
+            self.controller.reset();
+        }
+        self.test_voltage_v = voltage_v;
+    }
+
+    /// A commissioning test is running ([`ScanCycle::set_test_voltage`]).
+    pub fn testing(&self) -> bool {
+        self.test_voltage_v.is_some()
     }
 
     /// The counters so far.
@@ -575,6 +611,7 @@ impl ScanCycle {
         let hold_s = self.supervisor.config().emergency_stop_hold_ms * 1e-3;
         self.image.emergency_stop = self.image.emergency_stop_s.is_some_and(|t| now_s - t <= hold_s);
         let measured = self.measure(now_s);
+        self.last_omega_rad_s = measured.m.omega_rad_s;
         self.update_residual(&measured.m, dt);
         self.update_standstill_travel(&measured.m, dt);
         let input = self.supervisor_input(&measured, rejected, timing, now_s);
@@ -585,8 +622,8 @@ impl ScanCycle {
         // The brakes: a controlled stop's end waits (as Hold) until they
         // have closed; the shaper waits until they have opened.
         let rest = self.supervisor.config().rest_speed_rad_s;
-        let at_rest = self.shaper.at_rest() && measured.m.omega_rad_s.iter().all(|w| w.abs() < rest);
-        let wants_to_move = self.shaper.demand(stick) != (0.0, 0.0);
+        let at_rest = self.shaper.at_rest() && measured.m.omega_rad_s.iter().all(|w| w.abs() < rest) && self.test_voltage_v.is_none();
+        let wants_to_move = self.shaper.demand(stick) != (0.0, 0.0) || self.test_voltage_v.is_some();
         // Creeping while the motors alone hold it (a heavier user than
         // configured on a ramp): park on the brakes at half the travel the
         // supervisor allows, before it has to fault.
@@ -594,9 +631,23 @@ impl ScanCycle {
         if action == Action::Hold && travel_m > 0.5 * self.supervisor.config().standstill_motion_m {
             self.brake.park_now(now_s);
         }
-        let b = self.brake.step(now_s, action, transition, self.last_enable, at_rest, wants_to_move);
+        // A commissioning test moves the wheels from Ready: to the brakes it is a drive.
+        let brake_action = if self.test_voltage_v.is_some() && action == Action::Hold { Action::Drive } else { action };
+        let mut b = self.brake.step(now_s, brake_action, transition, self.last_enable, at_rest, wants_to_move);
+        if brake_action != action && b.action == brake_action {
+            b.action = action;
+        }
         let action = b.action;
-        let (reference, voltage_v, enable) = self.control(action, &measured.m, stick, b.may_move, dt);
+        let (reference, voltage_v, enable) = match self.test_voltage_v {
+            Some(v)
+                if matches!(action, Action::Hold | Action::Drive) && self.supervisor.state() == SupervisorState::Ready && b.may_move =>
+            {
+                self.last_action = action;
+                self.last_controller_invalid = false;
+                (WheelReference::default(), v, true)
+            }
+            _ => self.control(action, &measured.m, stick, b.may_move, dt),
+        };
         // No voltage step when the bridges come on: the ramp.
         let voltage_v = self.brake.slew(enable, self.last_enable, voltage_v, dt);
         let release_brake = enable && b.release_brake;
@@ -669,7 +720,7 @@ impl ScanCycle {
     /// between command and feedback makes it noise cycle by cycle.)
     fn update_residual(&mut self, m: &Measurement, dt: f64) {
         let p = &self.params;
-        if self.last_enable {
+        if self.last_enable && self.test_voltage_v.is_none() {
             let alpha = (dt / (self.supervisor.config().implausible_filter_ms * 1e-3)).min(1.0);
             let mut worst = 0.0f64;
             for w in 0..2 {
@@ -692,7 +743,8 @@ impl ScanCycle {
         let holding = self.supervisor.state() == SupervisorState::Ready
             && self.shaper.at_rest()
             && self.last_enable
-            && self.brake.state() == crate::brake::BrakeState::Released;
+            && self.brake.state() == crate::brake::BrakeState::Released
+            && self.test_voltage_v.is_none();
         for w in 0..2 {
             self.image.standstill_travel_rad[w] = if holding { self.image.standstill_travel_rad[w] + m.omega_rad_s[w] * dt } else { 0.0 };
         }
@@ -731,7 +783,7 @@ impl ScanCycle {
             },
             saturated: self.last_voltage_v.iter().any(|v| v.abs() >= self.params.battery_v - 0.5),
             foreign_command: self.image.foreign_command,
-            tracking_judged: self.cfg.controller != ControllerKind::OpenLoop,
+            tracking_judged: self.cfg.controller != ControllerKind::OpenLoop && self.test_voltage_v.is_none(),
         }
     }
 

@@ -41,11 +41,11 @@ pub fn encode_line(message: &str, assignments: &[String], counter: u8) -> Result
     let def = find(message)?;
     let mut pairs: Vec<(&str, f64)> = Vec::with_capacity(assignments.len());
     for a in assignments {
-        let (name, text) = a.split_once('=').filter(|(n, v)| !n.is_empty() && !v.is_empty()).ok_or_else(|| EncodeArgError::Syntax(a.clone()))?;
+        let (name, text) =
+            a.split_once('=').filter(|(n, v)| !n.is_empty() && !v.is_empty()).ok_or_else(|| EncodeArgError::Syntax(a.clone()))?;
         pairs.push((name, value_of(def, name, text)?));
     }
-    let frame =
-        encode::encode(def, &pairs, counter).map_err(|e| EncodeArgError::Encode { message: def.name, reason: e.to_string() })?;
+    let frame = encode::encode(def, &pairs, counter).map_err(|e| EncodeArgError::Encode { message: def.name, reason: e.to_string() })?;
     let mut s = String::new();
     let _ = encode::write_cansend(&mut s, &frame);
     Ok(s)
@@ -74,7 +74,8 @@ fn value_of(def: &MessageDef, signal: &str, text: &str) -> Result<f64, EncodeArg
     if let Some(&(code, _)) = table.and_then(|t| t.iter().find(|(_, n)| n.eq_ignore_ascii_case(text))) {
         return Ok(code as f64);
     }
-    let names = table.map(|t| format!(" ({})", t.iter().map(|(c, n)| format!("{n}={c}")).collect::<Vec<_>>().join(", "))).unwrap_or_default();
+    let names =
+        table.map(|t| format!(" ({})", t.iter().map(|(c, n)| format!("{n}={c}")).collect::<Vec<_>>().join(", "))).unwrap_or_default();
     Err(EncodeArgError::Value { signal: signal.to_string(), value: text.to_string(), names })
 }
 

@@ -10,6 +10,7 @@
 
 pub use epw_control as control;
 pub mod brake;
+pub mod commission;
 pub mod cycle;
 pub mod decode;
 pub mod encode;

@@ -107,6 +107,11 @@ pub struct Plant {
     cos_uphill: f64,
     state: PlantState,
     substeps: u32,
+    /// The drive wheels are off the ground (the chair on blocks, for
+    /// commissioning): each wheel turns free, the chassis stays put.
+    on_blocks: bool,
+    /// `1 / (J + I_w)`: what each wheel's net torque accelerates on blocks.
+    blocks_inertia_inv: f64,
 }
 
 impl Plant {
@@ -125,7 +130,22 @@ impl Plant {
             cos_uphill,
             state: PlantState::default(),
             substeps: substeps.max(1),
+            on_blocks: false,
+            blocks_inertia_inv: 1.0 / (params.j_kg_m2 + params.wheel_inertia_kg_m2),
         }
+    }
+
+    /// Lifts the drive wheels off the ground (`true`) or sets them down:
+    /// on blocks each wheel is its gearmotor's inertia `J` and its own
+    /// `I_w`, with the viscous friction `B + μv` and no rolling load
+    /// (no Coulomb rolling friction, no gravity); the chassis does not move.
+    pub fn set_on_blocks(&mut self, on_blocks: bool) {
+        self.on_blocks = on_blocks;
+    }
+
+    /// The drive wheels are off the ground.
+    pub fn on_blocks(&self) -> bool {
+        self.on_blocks
     }
 
     /// The parameters in use.
@@ -254,6 +274,20 @@ impl Plant {
         let d = &self.derived;
         let i = [x[0], x[1]];
         let w = [x[2], x[3]];
+        if self.on_blocks {
+            let a = |s: usize| (p.k_nm_per_a * i[s] - d.viscous_total_nm_s_per_rad * w[s] - td[s]) * self.blocks_inertia_inv;
+            return [
+                (u[R] - p.ra_ohm * i[R] - p.k_nm_per_a * w[R]) / p.la_h,
+                (u[L] - p.ra_ohm * i[L] - p.k_nm_per_a * w[L]) / p.la_h,
+                a(R),
+                a(L),
+                w[R],
+                w[L],
+                0.0,
+                0.0,
+                0.0,
+            ];
+        }
         let load = self.load_nm(w, sp, cp);
         let net = [
             p.k_nm_per_a * i[R] - d.viscous_total_nm_s_per_rad * w[R] - load[R] - td[R],
@@ -319,6 +353,22 @@ pub fn steady_speed_rad_s(params: &Params, voltage_v: f64, load_nm: f64) -> f64 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn on_blocks_each_wheel_is_a_free_first_order_motor_and_the_chassis_stays() {
+        let p = Params::TABLE_1;
+        let mut plant = Plant::new(p, Ground::from_degrees(4.0, 0.0), 8);
+        plant.set_on_blocks(true);
+        for _ in 0..20_000 {
+            plant.step(PlantInput { voltage_v: [12.0, -6.0], disturbance_nm: [0.0; 2] }, 1e-3);
+        }
+        let s = plant.state();
+        // Steady state: k i = bv ω, u = Ra i + k ω (no load, no coupling, no slope).
+        let bv = p.b_nm_s_per_rad + p.mu_viscous_nm_s_per_rad;
+        let w = |u: f64| u / (p.ra_ohm * bv / p.k_nm_per_a + p.k_nm_per_a);
+        assert!((s.omega_rad_s[R] - w(12.0)).abs() < 1e-6 && (s.omega_rad_s[L] - w(-6.0)).abs() < 1e-6, "{s:?}");
+        assert_eq!(s.pose, Pose::default());
+    }
 
     #[test]
     fn trig_near_agrees_with_sin_cos_to_rounding() {

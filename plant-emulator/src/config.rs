@@ -59,6 +59,10 @@ pub struct PlantConfig {
     /// State of charge, 0-1: the open-circuit voltage is
     /// `battery_v × (0.9 + 0.1 × soc)` (24 V full, 21.6 V empty for Table 1).
     pub battery_state_of_charge: f64,
+    /// The drive wheels are off the ground (the chair on blocks, as for the
+    /// first stage of `epwd commission`): the wheels turn free, the chassis
+    /// stays put.
+    pub on_blocks: bool,
 }
 
 impl Default for PlantConfig {
@@ -85,6 +89,7 @@ impl Default for PlantConfig {
             feedback_jitter_ms: 0.0,
             battery_internal_resistance_ohm: 0.0,
             battery_state_of_charge: 1.0,
+            on_blocks: false,
         }
     }
 }

@@ -9,7 +9,7 @@
 
 pub mod config;
 pub mod console;
-mod rng;
+pub mod rng;
 
 pub use config::{Fault, FaultKind, PlantConfig, Target};
 
@@ -263,9 +263,11 @@ impl Emulator {
         let ground = scenario.as_ref().map(|s| s.ground).unwrap_or(ground);
         // The world: the scenario's chair as it is, not as configured.
         let params = scenario.as_ref().map(|s| s.world).unwrap_or(params);
+        let mut plant = Plant::new(params, ground, cfg.substeps);
+        plant.set_on_blocks(cfg.on_blocks);
         Emulator {
             cfg,
-            plant: Plant::new(params, ground, cfg.substeps),
+            plant,
             scenario,
             scenario_faults,
             runtime_faults: [None; MAX_RUNTIME],

@@ -495,3 +495,39 @@ fn hill_hold_over_vcan_rolls_back_at_most_5_mm() {
         assert!(roll_back <= 0.005, "rolled back {:.2} mm at {slope}°", roll_back * 1e3);
     }
 }
+
+/// Issue 14, item 5: a person at the bench sends an EmergencyStop by hand,
+/// `epwd encode … | cansend`: epwd accepts it (valid CRC and counter) and
+/// latches the stop; the same frame with one bit of its CRC flipped is
+/// refused and counted.
+#[test]
+fn frames_from_epwd_encode_are_accepted_by_epwd() {
+    let mut run = VcanRun::start("encode", RunOptions::default());
+    run.plant_ctl(r#"{"cmd":"joystick","x":0.0,"y":0.0}"#);
+    run.wait_state("Ready", Duration::from_secs(10));
+    let encode = |args: &[&str]| {
+        let out = std::process::Command::new(epw_tests::procs::bin("epwd")).arg("encode").args(args).output().expect("epwd encode");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8(out.stdout).unwrap().trim().to_string()
+    };
+    let cansend = |line: &str| {
+        let st = std::process::Command::new("cansend").args(["vcan0", line]).status().expect("cansend");
+        assert!(st.success(), "cansend {line}");
+    };
+    // A corrupt one first: refused, and the state stays Ready.
+    let good = encode(&["EmergencyStop", "Source=4", "Reason=Button", "--counter", "0"]);
+    let (id, hex) = good.split_once('#').unwrap();
+    let crc = u8::from_str_radix(&hex[..2], 16).unwrap() ^ 0x01;
+    let before = run.status()["counters"]["crc_errors"].as_u64().unwrap_or(0);
+    cansend(&format!("{id}#{crc:02X}{}", &hex[2..]));
+    std::thread::sleep(Duration::from_millis(200));
+    let st = run.status();
+    assert_eq!(st["state"], "Ready", "a corrupt stop is not acted on: {st}");
+    assert_eq!(st["counters"]["crc_errors"].as_u64().unwrap_or(0), before + 1, "{st}");
+    for c in 1..4u8 {
+        cansend(&encode(&["EmergencyStop", "Source=4", "Reason=Button", "--counter", &c.to_string()]));
+    }
+    let st = run.wait_state("Fault", Duration::from_secs(5));
+    assert_eq!(st["fault"], "EmergencyStop", "{st}");
+    run.stop();
+}
