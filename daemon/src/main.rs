@@ -126,6 +126,64 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Run the commissioning test program on the chair (docs/commissioning.md):
+    /// on blocks (drive wheels off the ground) or on the floor, within
+    /// voltage, speed and distance limits, the supervisor active: any fault,
+    /// emergency stop or joystick deflection ends it at once. Asks for
+    /// confirmation before anything moves; records the bus as a candump log
+    /// for `epwd identify`. With `--simulate SCENARIO` it runs against the
+    /// emulated chair of that scenario in the lockstep simulator instead.
+    Commission {
+        /// Where the chair is.
+        #[arg(long, value_enum)]
+        stage: epwd::commission::Stage,
+        /// The configuration (the cycle, the supervisor, and what epwd believes of the chair).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Override `can.interface`.
+        #[arg(long)]
+        interface: Option<String>,
+        /// Run against this scenario's emulated chair (its `[plant]`) in simulated time, no CAN.
+        #[arg(long, conflicts_with = "interface")]
+        simulate: Option<PathBuf>,
+        /// Output directory: commission-<stage>.log (candump) and commission-<stage>.json.
+        #[arg(long)]
+        out: PathBuf,
+        /// Do not ask for confirmation (the chair is ready as the stage requires).
+        #[arg(long)]
+        yes: bool,
+        /// The largest motor voltage applied, V (default: 12 on blocks, 8 on the floor).
+        #[arg(long)]
+        max_voltage_v: Option<f64>,
+        /// A wheel faster than this ends the test, rad/s (default: 6 on blocks, 3.5 on the floor).
+        #[arg(long)]
+        max_speed_rad_s: Option<f64>,
+        /// Travel further than this from the start ends the test, m (floor; default 2.5).
+        #[arg(long)]
+        max_distance_m: Option<f64>,
+    },
+    /// Identify a chair's parameters from `epwd commission` logs: writes a
+    /// commented `[params]` file with a 99 % interval for each value that
+    /// `epwd check-config` accepts, and SVG plots of each fit.
+    Identify {
+        /// Logs, each on blocks or on the floor as its name says (`blocks`/`floor`).
+        logs: Vec<PathBuf>,
+        /// An on-blocks log, whatever its name.
+        #[arg(long)]
+        blocks: Vec<PathBuf>,
+        /// An on-floor log, whatever its name.
+        #[arg(long)]
+        floor: Vec<PathBuf>,
+        /// The configuration the logs were made with (the encoder's counts, the wheels' geometry).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// The parameters file to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Also draw each fit against its measurement into this directory.
+        #[arg(long)]
+        plots: Option<PathBuf>,
+    },
     /// Print one frame in `cansend` syntax (`010#...`) with a valid alive
     /// counter and CRC, from signal values: `epwd encode Joystick Y=0.3`,
     /// `epwd encode EmergencyStop Source=4 Reason=Button`. Signals not given
@@ -219,6 +277,22 @@ fn main() -> ExitCode {
             }
         }
         Command::Reset { socket } => ask(&socket, "reset"),
+        Command::Commission { stage, config, interface, simulate, out, yes, max_voltage_v, max_speed_rad_s, max_distance_m } => {
+            let mut limits = epwd::commission::Limits::for_stage(stage);
+            if let Some(v) = max_voltage_v {
+                limits.max_voltage_v = v;
+            }
+            if let Some(v) = max_speed_rad_s {
+                limits.max_speed_rad_s = v;
+            }
+            if let Some(v) = max_distance_m {
+                limits.max_distance_m = v;
+            }
+            commission(stage, config.as_deref(), interface, simulate.as_deref(), &out, yes, limits)
+        }
+        Command::Identify { logs, blocks, floor, config, out, plots } => {
+            identify(logs, blocks, floor, config.as_deref(), &out, plots.as_deref())
+        }
         Command::Encode { list: true, .. } => {
             print!("{}", epwd::encode::list());
             ExitCode::SUCCESS
@@ -476,4 +550,187 @@ fn sweep(
             }
         }
     }
+}
+
+/// `epwd commission`.
+fn commission(
+    stage: epwd::commission::Stage,
+    config: Option<&std::path::Path>,
+    interface: Option<String>,
+    simulate: Option<&std::path::Path>,
+    out: &std::path::Path,
+    yes: bool,
+    limits: epwd::commission::Limits,
+) -> ExitCode {
+    use epwd::commission::{Phase, Stage};
+    let bad = |msg: String| {
+        eprintln!("error: {msg}");
+        ExitCode::from(EXIT_BAD_INPUT)
+    };
+    if let Err((k, why)) = limits.validate() {
+        return bad(format!("`{k}`: {why}"));
+    }
+    let mut cfg = match DaemonConfig::load(config) {
+        Ok(c) => c,
+        Err(e) => return bad(e.to_string()),
+    };
+    if let Some(i) = interface {
+        cfg.can.interface = i;
+    }
+    if let Err(e) = std::fs::create_dir_all(out) {
+        return bad(format!("cannot create {}: {e}", out.display()));
+    }
+    let how = match stage {
+        Stage::Blocks => "the drive wheels OFF THE GROUND (the chair on blocks), nobody in it, nothing touching the wheels",
+        Stage::Floor => {
+            "the chair ON LEVEL FLOOR with 3 m clear all round, nobody in it (or its user, if the mass is to include them), the attendant beside it"
+        }
+    };
+    eprintln!(
+        "epwd commission, stage {}: {} s of motor tests within {} V, {} rad/s{}.",
+        stage.name(),
+        epwd::commission::program(stage).iter().map(|s| s.duration_s).sum::<f64>(),
+        limits.max_voltage_v,
+        limits.max_speed_rad_s,
+        if stage == Stage::Floor { format!(" and {} m from the start", limits.max_distance_m) } else { String::new() }
+    );
+    eprintln!("It needs {how}. Any joystick deflection, fault or emergency stop ends it at once.");
+    if simulate.is_none() && !yes {
+        if !std::io::IsTerminal::is_terminal(&std::io::stdin()) {
+            return bad("no terminal to confirm on: pass --yes once the chair is ready".into());
+        }
+        eprint!("Type yes to start: ");
+        let mut line = String::new();
+        if std::io::stdin().read_line(&mut line).is_err() || line.trim() != "yes" {
+            eprintln!("epwd: not started");
+            return ExitCode::FAILURE;
+        }
+    }
+    let (log, phase, dropped) = if let Some(path) = simulate {
+        let mut s = match Scenario::load(path) {
+            Ok(s) => s,
+            Err(e) => return bad(e.to_string()),
+        };
+        s.params = cfg.params;
+        s.plant.insert("on_blocks".into(), toml::Value::Boolean(stage == Stage::Blocks));
+        let setup = sim::lockstep::DaemonSetup { cycle: cfg.cycle, supervisor: cfg.supervisor };
+        match epwd::commission::run_lockstep(&s, setup, epw_plant::PlantConfig::default(), stage, limits) {
+            Ok((log, phase)) => (log, phase, 0),
+            Err(e) => return bad(e.to_string()),
+        }
+    } else {
+        let bus = match can_bus::SocketCanBus::open(&cfg.can.interface, &can_bus::SocketOptions { receive_ids: vec![], error_frames: true })
+        {
+            Ok(b) => b,
+            Err(e) => {
+                eprintln!("error: cannot open CAN interface {}: {e}", cfg.can.interface);
+                return ExitCode::FAILURE;
+            }
+        };
+        let (tx, rx) = std::sync::mpsc::sync_channel(64);
+        let segments = epwd::commission::program(stage);
+        let printer = std::thread::spawn(move || {
+            for p in rx {
+                match p {
+                    epwd::commission::Progress::Segment { n, t_s } => {
+                        eprintln!("epwd: {t_s:6.1} s  {}/{}: {}", n + 1, segments.len(), segments[n].name)
+                    }
+                    epwd::commission::Progress::Finished(phase) => eprintln!("epwd: ended: {phase:?}"),
+                }
+            }
+        });
+        let _ = epw_rt::set_fifo(cfg.realtime.priority);
+        let (rec, phase) = epwd::commission::run_on_bus(&cfg, bus, stage, limits, tx);
+        let _ = printer.join();
+        let (log, dropped) = rec.log(&cfg.can.interface);
+        (log, phase, dropped)
+    };
+    let log_path = out.join(format!("commission-{}.log", stage.name()));
+    let json_path = out.join(format!("commission-{}.json", stage.name()));
+    let (result, reason) = match phase {
+        Phase::Done => ("done", serde_json::Value::Null),
+        Phase::Aborted(a) => ("aborted", serde_json::json!({ "why": a.to_string(), "detail": a })),
+        _ => ("unfinished", serde_json::Value::Null),
+    };
+    let summary = serde_json::json!({
+        "stage": stage.name(), "result": result, "abort": reason, "limits": limits,
+        "frames": log.lines().count(), "frames_not_recorded": dropped, "log": log_path.display().to_string(),
+        "simulated": simulate.map(|p| p.display().to_string()),
+    });
+    if let Err(e) =
+        std::fs::write(&log_path, &log).and_then(|_| std::fs::write(&json_path, serde_json::to_string_pretty(&summary).unwrap_or_default()))
+    {
+        eprintln!("error: cannot write into {}: {e}", out.display());
+        return ExitCode::FAILURE;
+    }
+    println!("{}: {result}; {} frames in {}", stage.name(), log.lines().count(), log_path.display());
+    match phase {
+        Phase::Done => ExitCode::SUCCESS,
+        Phase::Aborted(a) => {
+            eprintln!("epwd: the test ended early: {a}");
+            ExitCode::FAILURE
+        }
+        _ => ExitCode::FAILURE,
+    }
+}
+
+/// `epwd identify`.
+fn identify(
+    logs: Vec<PathBuf>,
+    blocks: Vec<PathBuf>,
+    floor: Vec<PathBuf>,
+    config: Option<&std::path::Path>,
+    out: &std::path::Path,
+    plots: Option<&std::path::Path>,
+) -> ExitCode {
+    use epwd::commission::{Stage, identify as id};
+    let bad = |msg: String| {
+        eprintln!("error: {msg}");
+        ExitCode::from(EXIT_BAD_INPUT)
+    };
+    let cfg = match DaemonConfig::load(config) {
+        Ok(c) => c,
+        Err(e) => return bad(e.to_string()),
+    };
+    let mut b = blocks;
+    let mut f = floor;
+    for l in logs {
+        let name = l.file_name().map(|n| n.to_string_lossy().to_lowercase()).unwrap_or_default();
+        if name.contains("blocks") {
+            b.push(l);
+        } else if name.contains("floor") {
+            f.push(l);
+        } else {
+            return bad(format!("{}: its name says neither blocks nor floor: pass it as --blocks or --floor", l.display()));
+        }
+    }
+    let cpr = cfg.cycle.counts_per_rev;
+    let read = |v: &[PathBuf], stage: Stage| v.iter().map(|p| id::read_log(p, stage, cpr)).collect::<anyhow::Result<Vec<_>>>();
+    let (rb, rf) = match (read(&b, Stage::Blocks), read(&f, Stage::Floor)) {
+        (Ok(rb), Ok(rf)) => (rb, rf),
+        (Err(e), _) | (_, Err(e)) => return bad(format!("{e:#}")),
+    };
+    let ident = match id::identify(&rb, &rf, &cfg.params, cpr) {
+        Ok(i) => i,
+        Err(e) => return bad(format!("{e:#}")),
+    };
+    let text = id::params_toml(&ident);
+    if let Err(e) = std::fs::write(out, &text) {
+        eprintln!("error: cannot write {}: {e}", out.display());
+        return ExitCode::FAILURE;
+    }
+    let json = out.with_extension("json");
+    let _ = std::fs::write(&json, serde_json::to_string_pretty(&ident).unwrap_or_default());
+    print!("{text}");
+    if let Some(dir) = plots {
+        match id::plots(&ident, &rb[0], rf.first(), &cfg.params, dir) {
+            Ok(files) => eprintln!("epwd: {} plots in {}", files.len(), dir.display()),
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                return ExitCode::FAILURE;
+            }
+        }
+    }
+    eprintln!("epwd: wrote {} and {}; check it with: epwd check-config {}", out.display(), json.display(), out.display());
+    ExitCode::SUCCESS
 }

@@ -466,3 +466,130 @@ mod tests {
         }
     }
 }
+
+/// A bus that keeps every frame it hears and sends, with the time, into
+/// storage reserved before the test (no allocation while it runs), for
+/// the test's candump log.
+pub struct RecordingBus<B> {
+    inner: B,
+    frames: Vec<(f64, can_proto::Frame)>,
+    dropped: u64,
+    clock: fn() -> f64,
+}
+
+impl<B: can_bus::Bus> RecordingBus<B> {
+    /// Records up to `capacity` frames, stamped by `clock` (s).
+    pub fn new(inner: B, capacity: usize, clock: fn() -> f64) -> RecordingBus<B> {
+        RecordingBus { inner, frames: Vec::with_capacity(capacity), dropped: 0, clock }
+    }
+
+    fn keep(&mut self, f: &can_proto::Frame) {
+        if self.frames.len() < self.frames.capacity() {
+            self.frames.push(((self.clock)(), *f));
+        } else {
+            self.dropped += 1;
+        }
+    }
+
+    /// The record as candump log text, and how many frames did not fit.
+    pub fn log(&self, interface: &str) -> (String, u64) {
+        use std::fmt::Write;
+        let mut s = String::with_capacity(self.frames.len() * 40);
+        for (t, f) in &self.frames {
+            let _ = can_proto::log::write_line(&mut s, *t, interface, f);
+            let _ = writeln!(s);
+        }
+        (s, self.dropped)
+    }
+}
+
+impl<B: can_bus::Bus> can_bus::Bus for RecordingBus<B> {
+    fn try_recv(&mut self) -> Result<Option<can_bus::Received>, can_bus::RecvError> {
+        let r = self.inner.try_recv()?;
+        if let Some(can_bus::Received::Frame(f)) = &r {
+            self.keep(f);
+        }
+        Ok(r)
+    }
+
+    fn try_send(&mut self, frame: &can_proto::Frame) -> Result<(), can_bus::SendError> {
+        self.inner.try_send(frame)?;
+        self.keep(frame);
+        Ok(())
+    }
+}
+
+/// The wall clock, s since the epoch (candump's timestamps).
+pub fn wall_clock_s() -> f64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// What a test run on a bus reports as it goes (sent from the cycle's
+/// thread through a bounded channel, never blocking it).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Progress {
+    /// Segment `n` of the program has begun, `t_s` into it.
+    Segment {
+        /// The segment.
+        n: usize,
+        /// Time into the program, s.
+        t_s: f64,
+    },
+    /// It ended.
+    Finished(Phase),
+}
+
+/// Runs the test on a bus with the daemon's configuration, paced on
+/// absolute deadlines of the cycle's period: the scan cycle (supervisor
+/// active) with the program's voltages, then half a second at rest.
+/// Returns the bus record and how it ended.
+pub fn run_on_bus<B: can_bus::Bus>(
+    cfg: &crate::service::DaemonConfig,
+    bus: B,
+    stage: Stage,
+    limits: Limits,
+    progress: std::sync::mpsc::SyncSender<Progress>,
+) -> (RecordingBus<B>, Phase) {
+    let mut cycle = crate::cycle::ScanCycle::new(cfg.cycle, cfg.params, cfg.shaping, cfg.clf, cfg.supervisor);
+    let mut c = Commission::new(stage, limits, cfg.params.wheel_radius_m, cfg.params.track_width_m);
+    let dt = cfg.cycle.period_s();
+    let total_s = c.duration_s() + limits.ready_timeout_s + 2.0;
+    // A 1 kHz bus carries about 3000 frames/s.
+    let mut bus = RecordingBus::new(bus, (total_s * 6000.0) as usize, wall_clock_s);
+    let period_ns = (cfg.cycle.period_ms * 1e6).round() as i64;
+    let start = epw_rt::monotonic_ns();
+    let mut deadline = start + period_ns;
+    let mut last_seg = None;
+    let mut after = 0usize;
+    loop {
+        epw_rt::sleep_until_ns(deadline);
+        let now_s = (deadline - start) as f64 * 1e-9;
+        let out = cycle.step(&mut bus, now_s, crate::cycle::TimingInput::default());
+        let stick = cycle.image().joystick.map(|(j, _)| (j.x, j.y)).unwrap_or((0.0, 0.0));
+        let v = c.step(&out, stick, dt);
+        cycle.set_test_voltage(v);
+        if let Phase::Running(n) = c.phase()
+            && last_seg != Some(n)
+        {
+            last_seg = Some(n);
+            let _ = progress.try_send(Progress::Segment { n, t_s: c.elapsed_s() });
+        }
+        if c.finished() {
+            after += 1;
+            if after == 1 {
+                let _ = progress.try_send(Progress::Finished(c.phase()));
+            }
+            if after as f64 * dt > 0.5 {
+                break;
+            }
+        }
+        deadline += period_ns;
+        let now = epw_rt::monotonic_ns();
+        if now > deadline {
+            deadline += ((now - deadline) / period_ns + 1) * period_ns;
+        }
+    }
+    // The zero command, bridges off.
+    cycle.send_final_zero(&mut bus, 10, std::time::Duration::from_millis(1));
+    (bus, c.phase())
+}
