@@ -15,6 +15,7 @@ pub mod cycle;
 pub mod decode;
 pub mod encode;
 pub mod estimator;
+pub mod replay;
 pub mod rt;
 pub mod service;
 pub mod sim;

@@ -184,6 +184,22 @@ enum Command {
         #[arg(long)]
         plots: Option<PathBuf>,
     },
+    /// Feed a recorded candump log's inbound frames (joystick, feedback,
+    /// inclinometer, stop) through the real scan cycle on the log's own
+    /// periods and compare its VoltageCommands with the recorded ones: with
+    /// the recording's configuration they agree exactly; with another, it
+    /// reports where and by how much they differ. Exit status 0 when every
+    /// command is identical, 1 when some differ, 2 for a bad file or flag.
+    Replay {
+        /// The candump log (`candump -l` or `-L`), from before epwd started.
+        log: PathBuf,
+        /// The configuration to replay with (default: the built-in defaults).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Write every differing cycle to this CSV (t_s, cycle, recorded and replayed volts and Enable).
+        #[arg(long)]
+        csv: Option<PathBuf>,
+    },
     /// Print one frame in `cansend` syntax (`010#...`) with a valid alive
     /// counter and CRC, from signal values: `epwd encode Joystick Y=0.3`,
     /// `epwd encode EmergencyStop Source=4 Reason=Button`. Signals not given
@@ -293,6 +309,7 @@ fn main() -> ExitCode {
         Command::Identify { logs, blocks, floor, config, out, plots } => {
             identify(logs, blocks, floor, config.as_deref(), &out, plots.as_deref())
         }
+        Command::Replay { log, config, csv } => replay(&log, config.as_deref(), csv.as_deref()),
         Command::Encode { list: true, .. } => {
             print!("{}", epwd::encode::list());
             ExitCode::SUCCESS
@@ -733,4 +750,70 @@ fn identify(
     }
     eprintln!("epwd: wrote {} and {}; check it with: epwd check-config {}", out.display(), json.display(), out.display());
     ExitCode::SUCCESS
+}
+
+/// `epwd replay`.
+fn replay(log: &std::path::Path, config: Option<&std::path::Path>, csv: Option<&std::path::Path>) -> ExitCode {
+    use std::io::Write;
+    let bad = |msg: String| {
+        eprintln!("error: {msg}");
+        ExitCode::from(EXIT_BAD_INPUT)
+    };
+    let cfg = match DaemonConfig::load(config) {
+        Ok(c) => c,
+        Err(e) => return bad(e.to_string()),
+    };
+    let text = match std::fs::read_to_string(log) {
+        Ok(t) => t,
+        Err(e) => return bad(format!("cannot read {}: {e}", log.display())),
+    };
+    let mut out = match csv.map(std::fs::File::create).transpose() {
+        Ok(f) => f.map(std::io::BufWriter::new),
+        Err(e) => return bad(format!("cannot write the CSV: {e}")),
+    };
+    if let Some(o) = out.as_mut() {
+        let _ = writeln!(o, "t_s,cycle,recorded_r_v,recorded_l_v,replayed_r_v,replayed_l_v,recorded_enable,replayed_enable");
+    }
+    let r = epwd::replay::replay(&text, &cfg, |d| {
+        if let Some(o) = out.as_mut() {
+            let _ = writeln!(
+                o,
+                "{:.6},{},{},{},{},{},{},{}",
+                d.t_s, d.cycle, d.recorded_v[0], d.recorded_v[1], d.replayed_v[0], d.replayed_v[1], d.enable[0] as u8, d.enable[1] as u8
+            );
+        }
+    });
+    let r = match r {
+        Ok(r) => r,
+        Err(e) => return bad(format!("{}: {e:#}", log.display())),
+    };
+    if let Some(mut o) = out
+        && o.flush().is_err()
+    {
+        eprintln!("error: cannot write the CSV");
+    }
+    println!("{}", serde_json::to_string_pretty(&r).unwrap_or_default());
+    if !r.from_start {
+        eprintln!("epwd: the log begins after epwd started: the replay starts cold, so the first cycles may differ");
+    }
+    if r.close_to_reading > 0 {
+        eprintln!(
+            "epwd: {} inbound frames were logged within 50 µs before a command: which cycle read them is uncertain",
+            r.close_to_reading
+        );
+    }
+    if r.differing == 0 {
+        eprintln!("epwd: all {} commands identical", r.cycles);
+        ExitCode::SUCCESS
+    } else {
+        eprintln!(
+            "epwd: {} of {} commands differ, from {:.3} s; largest difference R {:.3} V, L {:.3} V",
+            r.differing,
+            r.cycles,
+            r.first_difference_s.unwrap_or(0.0),
+            r.max_abs_difference_v[0],
+            r.max_abs_difference_v[1]
+        );
+        ExitCode::FAILURE
+    }
 }

@@ -393,8 +393,12 @@ pub fn run_loop<B: Bus>(
     snapshot: &mut triple_buffer::Input<Snapshot>,
     period_ns: i64,
 ) {
-    let start = monotonic_ns();
-    let mut deadline = start + period_ns;
+    // On the clock's grid of whole periods (phase 0): see
+    // `epw_rt::grid_start_ns`.
+    // The first cycle at time 0, as the lockstep simulator's.
+    let start = epw_rt::grid_start_ns(period_ns, 0);
+    let mut deadline = start;
+    let period_ms = period_ns as f64 * 1e-6;
     let mut latency = Histogram::default();
     let mut exec = Histogram::default();
     let mut overruns = 0u64;
@@ -429,7 +433,12 @@ pub fn run_loop<B: Bus>(
             reset_request: shared.reset.swap(false, Ordering::AcqRel),
             shutdown: shared.shutdown.load(Ordering::Acquire),
         };
-        let now_s = (wake - start) as f64 * 1e-9;
+        // The cycle's time is its deadline's, `k × period` as the lockstep
+        // simulator counts it: the wake-up's latency is the loop's, not the
+        // control's (the command goes out microseconds later either way),
+        // and a cycle is then a function of what it read and which period
+        // it is, so `epwd replay` can run it again exactly.
+        let now_s = ((deadline - start) / period_ns) as f64 * period_ms * 1e-3;
         let out = cycle.step(bus, now_s, timing);
         if out.status_sent {
             worst_since_status = 0.0;

@@ -228,6 +228,8 @@ pub struct Emulator {
     next_inclinometer_s: f64,
     next_truth_s: f64,
     next_heartbeat_s: f64,
+    /// Heartbeats still to send in this round (one per period).
+    heartbeats_left: usize,
     next_estop_s: f64,
     flood_credit: f64,
     tx: [AliveCounter; 5],
@@ -253,6 +255,8 @@ const TX_FB_R: usize = 0;
 const TX_FB_L: usize = 1;
 const TX_JOY: usize = 2;
 const TX_INC: usize = 3;
+/// The nodes the emulator sends heartbeats for, in turn.
+const HEARTBEAT_NODES: [Node; 5] = [Node::DriveR, Node::DriveL, Node::Joystick, Node::Inclinometer, Node::Plant];
 const TX_ESTOP: usize = 4;
 
 impl Emulator {
@@ -280,6 +284,7 @@ impl Emulator {
             next_inclinometer_s: 0.0,
             next_truth_s: 0.0,
             next_heartbeat_s: 0.0,
+            heartbeats_left: 0,
             next_estop_s: 0.0,
             flood_credit: 0.0,
             tx: [AliveCounter::default(); 5],
@@ -774,13 +779,20 @@ impl Emulator {
             let [x, y, z] = out.world_m;
             self.send(bus, &PlantTruth { x_m: x, y_m: y, z_m: z, heading_rad: out.state.pose.heading_rad }.encode());
         }
+        // The nodes' heartbeats, one node per period (each node keeps its own
+        // timer, as CANopen nodes do): never five frames at once in one
+        // period, which on a paced wire would push the next period's
+        // feedback late.
         if t + 1e-9 >= self.next_heartbeat_s {
             self.next_heartbeat_s = t + self.cfg.heartbeat_period_ms * 1e-3;
+            self.heartbeats_left = HEARTBEAT_NODES.len();
+        }
+        if self.heartbeats_left > 0 {
+            let node = HEARTBEAT_NODES[HEARTBEAT_NODES.len() - self.heartbeats_left];
+            self.heartbeats_left -= 1;
             if !self.fault_on(t, |k| matches!(k, FaultKind::StopHeartbeats)) {
-                for node in [Node::DriveR, Node::DriveL, Node::Joystick, Node::Inclinometer, Node::Plant] {
-                    let state = if self.step_index == 0 { NmtState::BootUp } else { NmtState::Operational };
-                    self.send(bus, &Heartbeat { node, state }.encode());
-                }
+                let state = if self.step_index <= HEARTBEAT_NODES.len() as u64 { NmtState::BootUp } else { NmtState::Operational };
+                self.send(bus, &Heartbeat { node, state }.encode());
             }
         }
         let flood_rate =

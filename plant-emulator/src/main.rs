@@ -323,7 +323,10 @@ fn run(
         }
     }
     let period_ns = (emu.config().period_ms * 1e6).round() as i64;
-    let start = epw_rt::monotonic_ns();
+    // On the clock's grid, a fifth of a period after epwd's cycle (phase
+    // 0): the drives' frames reach epwd mid-period, never while its cycle
+    // is reading or computing (epw_rt::grid_start_ns).
+    let start = epw_rt::grid_start_ns(period_ns, period_ns / 5);
     let mut deadline = start;
     let mut work_us: Vec<f64> = Vec::with_capacity(1 << 20);
     let mut late = 0u64;

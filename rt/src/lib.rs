@@ -25,6 +25,21 @@ pub fn monotonic_ns() -> i64 {
     ts.tv_sec * 1_000_000_000 + ts.tv_nsec
 }
 
+/// The first instant after now (at least `period_ns` ahead) whose
+/// monotonic time is `phase_ns` past a whole number of periods: a loop
+/// started there keeps a fixed phase to any other loop on this clock with
+/// the same period, whenever either started. epwd's cycle runs at phase 0
+/// and the emulator's drives at a fifth of a period, so each one's frames
+/// reach the other at the same point of its period in every run (the
+/// bench's determinism, and what lets `epwd replay` tell exactly which
+/// cycle read each frame).
+pub fn grid_start_ns(period_ns: i64, phase_ns: i64) -> i64 {
+    let now = monotonic_ns() + period_ns;
+    let p = period_ns.max(1);
+    let base = now - now.rem_euclid(p) + phase_ns.rem_euclid(p);
+    if base < now { base + p } else { base }
+}
+
 /// Sleeps until the absolute monotonic time `deadline_ns`.
 #[inline]
 pub fn sleep_until_ns(deadline_ns: i64) {
@@ -34,6 +49,19 @@ pub fn sleep_until_ns(deadline_ns: i64) {
         let r = unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
         if r != libc::EINTR {
             return;
+        }
+    }
+}
+
+#[cfg(test)]
+mod grid_tests {
+    #[test]
+    fn grid_starts_are_on_the_phase_and_ahead() {
+        for (period, phase) in [(1_000_000i64, 0i64), (1_000_000, 200_000), (2_500_000, 2_400_000)] {
+            let now = super::monotonic_ns();
+            let s = super::grid_start_ns(period, phase);
+            assert_eq!(s.rem_euclid(period), phase);
+            assert!(s >= now + period && s < now + 3 * period, "{s} {now}");
         }
     }
 }

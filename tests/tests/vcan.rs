@@ -64,6 +64,21 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
     let log_path = run.stop();
     eprintln!("epwd events:\n{}", run.daemon_events());
     eprintln!("epw-plant: {}", std::fs::read_to_string(run.dir.join("plant.json")).unwrap_or_default());
+    // Issue 14, item 4: the recorded run through the real scan cycle again,
+    // with the recording's configuration: every command identical.
+    let replay = std::process::Command::new(epw_tests::procs::bin("epwd"))
+        .arg("replay")
+        .arg(&log_path)
+        .arg("--config")
+        .arg(run.dir.join("epwd.toml"))
+        .output()
+        .expect("epwd replay");
+    let report: serde_json::Value = serde_json::from_slice(&replay.stdout).expect("the replay report");
+    eprintln!("replay of the recorded run: {report}");
+    assert!(replay.status.success(), "replay differs: {}", String::from_utf8_lossy(&replay.stderr));
+    assert!(report["cycles"].as_u64().unwrap() as f64 >= s.duration_s * 1000.0, "{report}");
+    assert_eq!(report["differing"], 0);
+    assert_eq!(report["from_start"], true);
     let log = wire::read_log(&log_path);
     let daemon = wire::read_daemon_trace(&run.dir.join("epwd.csv"));
     let plant = wire::read_plant_trace(&run.dir.join("plant.csv"));
@@ -530,4 +545,136 @@ fn frames_from_epwd_encode_are_accepted_by_epwd() {
     let st = run.wait_state("Fault", Duration::from_secs(5));
     assert_eq!(st["fault"], "EmergencyStop", "{st}");
     run.stop();
+}
+
+/// Issue 14, item 3, over the kernel's CAN stack: `epwd commission` on
+/// vcan0 against `epw-plant` playing chair-b (config/commission/chair-b.toml:
+/// eight parameters 20-40 % off Table 1, 16-bit encoders, noisy offset
+/// currents), on blocks and then on the floor; `epwd identify` on the two
+/// logs epwd recorded. Every identified value within the issue's bounds
+/// (electrical 3 %, mechanical 5 %) and its 99 % interval holding the truth.
+#[test]
+fn commissioning_chair_b_over_vcan_identifies_it() {
+    epw_tests::procs::require_vcan();
+    let dir = std::env::temp_dir().join("epw-run-commission");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let chair = std::fs::read_to_string(root().join("config/commission/chair-b.toml")).unwrap();
+    let cfg = dir.join("epwd.toml");
+    let base = std::fs::read_to_string(root().join("config/epwd.toml")).unwrap().replace("interface = \"can0\"", "interface = \"vcan0\"");
+    std::fs::write(&cfg, epw_tests::procs::merge_toml(&base, "[cycle]\ncounts_per_rev = 65536\n")).unwrap();
+    for stage in ["blocks", "floor"] {
+        let scenario = dir.join(format!("chair-b-{stage}.toml"));
+        std::fs::write(&scenario, chair.replace("[plant]\n", &format!("[plant]\non_blocks = {}\n", stage == "blocks"))).unwrap();
+        let mut plant = std::process::Command::new(epw_tests::procs::bin("epw-plant"))
+            .args(["run", "--interface", "vcan0", "--scenario"])
+            .arg(&scenario)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::fs::File::create(dir.join(format!("plant-{stage}.err"))).unwrap())
+            .spawn()
+            .expect("epw-plant starts");
+        let out = std::process::Command::new(epw_tests::procs::bin("epwd"))
+            .args(["commission", "--stage", stage, "--yes", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&dir)
+            .output()
+            .expect("epwd commission");
+        let _ = plant.kill();
+        let _ = plant.wait();
+        eprintln!("{}", String::from_utf8_lossy(&out.stderr));
+        assert!(out.status.success(), "commission {stage}: {}", String::from_utf8_lossy(&out.stdout));
+    }
+    let params = dir.join("params.toml");
+    let out = std::process::Command::new(epw_tests::procs::bin("epwd"))
+        .arg("identify")
+        .arg(dir.join("commission-blocks.log"))
+        .arg(dir.join("commission-floor.log"))
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&params)
+        .output()
+        .expect("epwd identify");
+    assert!(out.status.success(), "identify: {}", String::from_utf8_lossy(&out.stderr));
+    let keep = root().join("target/vcan-runs/commission");
+    let _ = std::fs::create_dir_all(&keep);
+    for f in
+        ["commission-blocks.log", "commission-floor.log", "params.toml", "params.json", "commission-blocks.json", "commission-floor.json"]
+    {
+        let _ = std::fs::copy(dir.join(f), keep.join(f));
+    }
+    let id: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("params.json")).unwrap()).unwrap();
+    let truth = epwd::sim::Scenario::load(&root().join("config/commission/chair-b.toml")).unwrap().world;
+    let rows = [
+        ("ra_ohm", &id["ra_ohm"], truth.ra_ohm, 3.0),
+        ("la_h", &id["la_h"], truth.la_h, 3.0),
+        ("k_nm_per_a", &id["k_nm_per_a"], truth.k_nm_per_a, 3.0),
+        ("J + I_w", &id["inertia_kg_m2"], truth.j_kg_m2 + truth.wheel_inertia_kg_m2, 5.0),
+        ("B + μv", &id["viscous_nm_s_per_rad"], truth.b_nm_s_per_rad + truth.mu_viscous_nm_s_per_rad, 5.0),
+        ("mass_kg", &id["chassis"]["mass_kg"], truth.mass_kg, 5.0),
+        ("yaw_inertia_kg_m2", &id["chassis"]["yaw_inertia_kg_m2"], truth.yaw_inertia_kg_m2, 5.0),
+        ("mu_coulomb", &id["chassis"]["mu_coulomb"], truth.mu_coulomb, 5.0),
+    ];
+    let mut failed = Vec::new();
+    for (name, e, t, bound) in rows {
+        let (v, h) = (e["value"].as_f64().unwrap(), e["half_width"].as_f64().unwrap());
+        let err = (v / t - 1.0) * 100.0;
+        eprintln!("over vcan: {name:<18} true {t:<10.6} identified {v:.6} ± {h:.6} ({err:+.3} %)");
+        if err.abs() > bound || (v - t).abs() > h {
+            failed.push(name);
+        }
+    }
+    assert!(failed.is_empty(), "outside the bound or the interval: {failed:?}");
+}
+
+/// Issue 14, item 4: a recorded log played back onto vcan0 with canplayer
+/// is heard unchanged, frame for frame, and decodes with no protection
+/// error (the bus's own tools and epwd's agree on the format both ways).
+#[test]
+fn a_log_played_back_with_canplayer_is_heard_unchanged() {
+    epw_tests::procs::require_vcan();
+    let dir = std::env::temp_dir().join("epw-run-canplayer");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    // Two seconds of the paper's study from the lockstep simulator.
+    let s = Scenario::load(&root().join("config/scenarios/paper-4deg.toml")).unwrap();
+    let mut ls = epwd::sim::lockstep::Lockstep::with_setup(
+        &s,
+        epwd::sim::lockstep::DaemonSetup::for_scenario(&s, ControllerKind::ClfObserver),
+        epw_plant::PlantConfig::default(),
+    )
+    .unwrap();
+    ls.tap();
+    let mut text = String::new();
+    let mut sent = Vec::new();
+    for _ in 0..2000 {
+        let t = ls.t_s;
+        ls.step();
+        ls.drain_tap(|f| {
+            can_proto::log::write_line(&mut text, 1.0e9 + t, "vcan0", f).unwrap();
+            text.push('\n');
+            sent.push(*f);
+        });
+    }
+    let input = dir.join("recorded.log");
+    std::fs::write(&input, &text).unwrap();
+    let heard_path = dir.join("heard.log");
+    let mut candump = std::process::Command::new("candump")
+        .args(["-L", "vcan0"])
+        .stdout(std::fs::File::create(&heard_path).unwrap())
+        .spawn()
+        .expect("candump");
+    std::thread::sleep(Duration::from_millis(300));
+    let st = std::process::Command::new("canplayer").arg("-I").arg(&input).status().expect("canplayer");
+    assert!(st.success(), "canplayer");
+    std::thread::sleep(Duration::from_millis(500));
+    let _ = candump.kill();
+    let _ = candump.wait();
+    let heard: Vec<can_proto::Frame> = wire::read_log(&heard_path).iter().map(|l| l.frame).collect();
+    eprintln!("canplayer: {} frames recorded, {} heard", sent.len(), heard.len());
+    assert_eq!(heard.len(), sent.len());
+    assert!(heard == sent, "the frames differ");
+    let dec = std::process::Command::new(epw_tests::procs::bin("epwd")).args(["decode", "--quiet"]).arg(&heard_path).status().unwrap();
+    assert!(dec.success(), "epwd decode found protection errors in what canplayer sent");
 }

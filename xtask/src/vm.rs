@@ -388,7 +388,7 @@ pub fn prepare(root: &Path) -> Result<Guest> {
         std::fs::create_dir_all(tree.join(d))?;
     }
     std::fs::copy(x.join("bin/busybox"), tree.join("bin/busybox"))?;
-    for b in ["candump", "cansend", "cangen", "canbusload"] {
+    for b in ["candump", "cansend", "cangen", "canbusload", "canplayer"] {
         copy_with_libs(&x.join(format!("usr/bin/{b}")), &tree, &format!("usr/bin/{b}"))?;
     }
     copy_with_libs(&x.join("usr/bin/cyclictest"), &tree, "usr/bin/cyclictest")?;
