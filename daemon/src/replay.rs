@@ -67,7 +67,8 @@ pub struct Report {
     pub first_difference_s: Option<f64>,
     /// Inbound frames fed.
     pub inbound_frames: u64,
-    /// Inbound frames logged within `CLOSE_S` before a command.
+    /// Inbound frames logged within `CLOSE_S` before a command (not at
+    /// its very time: the simulator's logs stamp a whole cycle alike).
     pub close_to_reading: u64,
     /// Periods with no recorded command (overruns, or frames candump lost).
     pub skipped_periods: u64,
@@ -180,7 +181,9 @@ pub fn replay(text: &str, cfg: &DaemonConfig, mut on_difference: impl FnMut(&Dif
     for (t, f) in entries.iter().rev() {
         if f.id == cmd_id {
             next_cmd = *t;
-        } else if consumed.binary_search(&f.id).is_ok() && next_cmd - t < CLOSE_S {
+        } else if consumed.binary_search(&f.id).is_ok() && next_cmd - t < CLOSE_S && next_cmd > *t {
+            // (A frame stamped with the command's own time is the lockstep
+            // simulator's log, where the log's order is the reading's.)
             report.close_to_reading += 1;
         }
     }
