@@ -448,30 +448,16 @@ pub fn by_name(name: &str) -> Option<&'static MessageDef> {
 pub type ValueTable = (&'static str, &'static str, &'static [(u8, &'static str)]);
 
 /// Value tables for the DBC's `VAL_`.
-pub const VALUE_TABLES: [ValueTable; 3] = [
-    ("DaemonStatus", "State", &[(0, "Init"), (1, "WaitNeutral"), (2, "Ready"), (3, "Driving"), (4, "Stopping"), (5, "Fault")]),
-    (
-        "DaemonStatus",
-        "FaultCode",
-        &[
-            (0, "None"),
-            (1, "FeedbackTimeout"),
-            (2, "JoystickTimeout"),
-            (3, "E2eErrors"),
-            (4, "OverCurrent"),
-            (5, "DriveFault"),
-            (6, "UnderVoltage"),
-            (7, "Implausible"),
-            (8, "BusOff"),
-            (9, "ErrorPassive"),
-            (10, "Overruns"),
-            (11, "EmergencyStop"),
-            (12, "OutOfRange"),
-            (13, "InclinometerTimeout"),
-            (14, "Internal"),
-        ],
-    ),
-    ("EmergencyStop", "Reason", &[(0, "Unspecified"), (1, "Button"), (2, "DriveFault"), (3, "Tilt"), (4, "Supervisor"), (5, "Test")]),
+pub const VALUE_TABLES: [ValueTable; 9] = [
+    ("DaemonStatus", "State", crate::messages::SupervisorState::TABLE),
+    ("DaemonStatus", "FaultCode", crate::messages::FaultCode::TABLE),
+    ("EmergencyStop", "Reason", crate::messages::StopReason::TABLE),
+    ("Heartbeat_EPWD", "State", crate::messages::NmtState::TABLE),
+    ("Heartbeat_DRIVE_R", "State", crate::messages::NmtState::TABLE),
+    ("Heartbeat_DRIVE_L", "State", crate::messages::NmtState::TABLE),
+    ("Heartbeat_JOYSTICK", "State", crate::messages::NmtState::TABLE),
+    ("Heartbeat_INCLINOMETER", "State", crate::messages::NmtState::TABLE),
+    ("Heartbeat_PLANT", "State", crate::messages::NmtState::TABLE),
 ];
 
 #[cfg(test)]

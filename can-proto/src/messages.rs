@@ -162,6 +162,8 @@ macro_rules! code_enum {
         impl $name {
             /// Every value.
             pub const ALL: &'static [$name] = &[$($name::$v),+];
+            /// Every value's code and name: the DBC's value table.
+            pub const TABLE: &'static [(u8, &'static str)] = &[$(($n, stringify!($v))),+];
             /// The value with this code.
             pub fn from_code(c: u8) -> Option<$name> { match c { $($n => Some($name::$v),)+ _ => None } }
             /// Its code on the wire.

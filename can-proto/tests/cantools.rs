@@ -21,9 +21,13 @@ fn frames() -> Vec<Frame> {
         Inclinometer { counter: 2, pitch_rad: 4f64.to_radians(), roll_rad: (-89.99f64).to_radians() }.encode(),
         DaemonStatus { counter: 1, state: SupervisorState::Fault, fault: FaultCode::EmergencyStop, worst_latency_us: 65535, overruns: 7 }
             .encode(),
+        // The newest fault code: a value table written by hand once lagged the enum.
+        DaemonStatus { counter: 2, state: SupervisorState::Stopping, fault: FaultCode::ForeignCommand, worst_latency_us: 0, overruns: 0 }
+            .encode(),
         DriveReference { counter: 11, omega_rad_s: [32.767, -2.5] }.encode(),
         PlantTruth { x_m: -131.072, y_m: 5.521, z_m: 0.3851, heading_rad: -3.0 }.encode(),
         Heartbeat { node: Node::Inclinometer, state: NmtState::PreOperational }.encode(),
+        Heartbeat { node: Node::Epwd, state: NmtState::Operational }.encode(),
     ];
     for (k, pos) in [0u32, 1, 524_288, 0xFFFF_FFFF].into_iter().enumerate() {
         let side = if k % 2 == 0 { Side::R } else { Side::L };
@@ -45,7 +49,17 @@ fn cantools_decodes_what_can_proto_encodes() {
         let expected: serde_json::Map<String, serde_json::Value> =
             def.signals.iter().map(|s| (s.name.to_string(), serde_json::json!(s.physical(word)))).collect();
         let hex: String = f.bytes().iter().map(|b| format!("{b:02x}")).collect();
-        let item = serde_json::json!({"id": f.id, "data": hex, "expected": expected});
+        // The value-table names can-proto gives each coded signal.
+        let names: serde_json::Map<String, serde_json::Value> = defs::VALUE_TABLES
+            .iter()
+            .filter(|(m, _, _)| *m == def.name)
+            .map(|(_, sig, table)| {
+                let raw = def.signal(sig).unwrap().raw(word) as u8;
+                let label = table.iter().find(|(c, _)| *c == raw).map(|(_, n)| *n).unwrap_or("?");
+                (sig.to_string(), serde_json::json!(label))
+            })
+            .collect();
+        let item = serde_json::json!({"id": f.id, "data": hex, "expected": expected, "names": names});
         if i > 0 {
             job.push(',');
         }
