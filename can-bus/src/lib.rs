@@ -89,6 +89,12 @@ pub trait Bus {
     fn rx_age_s(&self) -> Option<f64> {
         None
     }
+    /// The kernel's receive stamp of the item last returned by `try_recv`
+    /// (CLOCK_REALTIME, ns since the epoch, as candump logs it), when the
+    /// bus has one.
+    fn rx_stamp_ns(&self) -> Option<i64> {
+        None
+    }
 }
 
 mod queue;

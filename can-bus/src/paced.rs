@@ -56,6 +56,10 @@ impl<B: Bus> Bus for PacedBus<B> {
     fn rx_age_s(&self) -> Option<f64> {
         self.inner.rx_age_s()
     }
+
+    fn rx_stamp_ns(&self) -> Option<i64> {
+        self.inner.rx_stamp_ns()
+    }
 }
 
 #[cfg(test)]

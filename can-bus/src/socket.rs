@@ -24,6 +24,7 @@ pub struct SocketOptions {
 pub struct SocketCanBus {
     socket: CanSocket,
     last_age_s: Option<f64>,
+    last_stamp_ns: Option<i64>,
     timestamps: bool,
 }
 
@@ -56,7 +57,7 @@ impl SocketCanBus {
         // The kernel stamps each frame as it reaches the socket, so a late
         // cycle still knows when the sample arrived.
         let timestamps = socket.set_recv_timestamp(true).is_ok();
-        Ok(SocketCanBus { socket, last_age_s: None, timestamps })
+        Ok(SocketCanBus { socket, last_age_s: None, last_stamp_ns: None, timestamps })
     }
 }
 
@@ -119,6 +120,7 @@ impl Bus for SocketCanBus {
         if !self.timestamps {
             // The kernel refused SO_TIMESTAMPNS: read without ages.
             self.last_age_s = None;
+            self.last_stamp_ns = None;
             return match self.socket.read_frame() {
                 Ok(f) => Ok(Some(classify(f))),
                 Err(e) if e.kind() == io::ErrorKind::WouldBlock || e.kind() == io::ErrorKind::Interrupted => Ok(None),
@@ -135,16 +137,23 @@ impl Bus for SocketCanBus {
                 // A read of another size than a classic frame: not the
                 // contract's, and counted as such.
                 self.last_age_s = None;
+                self.last_stamp_ns = None;
                 return Ok(Some(Received::Foreign));
             }
             Err(e) => return Err(recv_error(&e)),
         };
         self.last_age_s = stamps.socket.and_then(|stamp| age_from_stamp(std::time::SystemTime::now(), stamp));
+        self.last_stamp_ns =
+            stamps.socket.and_then(|s| s.duration_since(std::time::UNIX_EPOCH).ok()).and_then(|d| i64::try_from(d.as_nanos()).ok());
         Ok(Some(classify(frame)))
     }
 
     fn rx_age_s(&self) -> Option<f64> {
         self.last_age_s
+    }
+
+    fn rx_stamp_ns(&self) -> Option<i64> {
+        self.last_stamp_ns
     }
 
     fn try_send(&mut self, frame: &Frame) -> Result<(), SendError> {

@@ -141,8 +141,18 @@ pub const CRC: SignalDef = SignalDef::new(
     "CRC-8 SAE J1850 over the data ID (low byte, high byte) and data bytes 1..DLC-1",
 );
 /// The E2E alive counter: the low nibble of byte 1.
-pub const COUNTER: SignalDef =
-    SignalDef::new("AliveCounter", 8, 4, false, 1.0, 0.0, 0.0, 15.0, "", "Alive counter, +1 per frame sent, wraps 15 to 0");
+pub const COUNTER: SignalDef = SignalDef::new(
+    "AliveCounter",
+    8,
+    4,
+    false,
+    1.0,
+    0.0,
+    0.0,
+    14.0,
+    "",
+    "Alive counter, +1 per frame sent, wraps 14 to 0 (E2E Profile 1; 15 is invalid)",
+);
 
 /// Counts per wheel revolution that the DBC's `Position` scaling assumes:
 /// a 4096-line quadrature encoder (16384 counts) on the motor behind a 32:1

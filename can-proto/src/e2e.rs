@@ -3,9 +3,11 @@
 //! byte 0, computed over the message's 16-bit data ID (low byte, then high
 //! byte: Profile 1's "BOTH" inclusion) followed by data bytes `1..DLC`.
 //!
-//! The counter runs 0..=15 and wraps (Profile 1 stops at 14; we use the
-//! whole nibble). The receiver's [`AliveChecker`] tells a repeated frame, a
-//! few lost frames and a jump apart.
+//! The counter runs 0..=14 and wraps, as Profile 1's does: 15 is not a
+//! counter value, and a receiver refuses it (off-the-shelf E2E checkers
+//! and drive firmware built on AUTOSAR's E2E library accept nothing else;
+//! docs/can-protocol.md). The receiver's [`AliveChecker`] tells a repeated
+//! frame, a few lost frames, a jump and an invalid value apart.
 
 use crate::crc;
 use crate::defs::MessageDef;
@@ -52,9 +54,12 @@ pub enum CounterCheck {
     /// The counter jumped further than the tolerance: the stream is out of
     /// sequence. The checker resynchronises on this frame.
     Jump {
-        /// The counter difference, 2..=15.
+        /// The counter difference, 2..=14.
         delta: u8,
     },
+    /// 15, which is not a counter value (Profile 1): refused, not
+    /// remembered.
+    Invalid,
 }
 
 impl CounterCheck {
@@ -75,10 +80,17 @@ pub struct AliveChecker {
 /// The counter step a receiver tolerates by default: up to two lost frames.
 pub const DEFAULT_MAX_DELTA: u8 = 3;
 
-/// How far the 4-bit alive counter moved from `from` to `to` (0..=15).
+/// The number of alive-counter values: 0..=14 (Profile 1).
+pub const COUNTER_VALUES: u8 = 15;
+
+/// How far the alive counter moved from `from` to `to` (0..=14), or
+/// `u8::MAX` when either is not a counter value.
 #[inline]
 pub const fn counter_step(from: u8, to: u8) -> u8 {
-    to.wrapping_sub(from) & 0x0F
+    if from >= COUNTER_VALUES || to >= COUNTER_VALUES {
+        return u8::MAX;
+    }
+    (to + COUNTER_VALUES - from) % COUNTER_VALUES
 }
 
 impl Default for AliveChecker {
@@ -89,12 +101,12 @@ impl Default for AliveChecker {
 
 impl AliveChecker {
     /// A checker that tolerates a counter step of up to `max_delta`
-    /// (`max_delta − 1` lost frames); `max_delta` is clamped to 1..=14.
+    /// (`max_delta − 1` lost frames); `max_delta` is clamped to 1..=13.
     pub const fn new(max_delta: u8) -> AliveChecker {
         let max_delta = if max_delta < 1 {
             1
-        } else if max_delta > 14 {
-            14
+        } else if max_delta > COUNTER_VALUES - 2 {
+            COUNTER_VALUES - 2
         } else {
             max_delta
         };
@@ -110,6 +122,9 @@ impl AliveChecker {
     /// remembered again; a jump resynchronises).
     pub fn check(&mut self, counter: u8) -> CounterCheck {
         let c = counter & 0x0F;
+        if c >= COUNTER_VALUES {
+            return CounterCheck::Invalid;
+        }
         let Some(last) = self.last else {
             self.last = Some(c);
             return CounterCheck::First;
@@ -126,7 +141,7 @@ impl AliveChecker {
     }
 }
 
-/// The sender's side: the next counter value, wrapping at 16.
+/// The sender's side: the next counter value, 0..=14, wrapping to 0.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct AliveCounter(u8);
 
@@ -135,7 +150,7 @@ impl AliveCounter {
     #[inline]
     pub fn next_value(&mut self) -> u8 {
         let c = self.0;
-        self.0 = (self.0 + 1) & 0x0F;
+        self.0 = (self.0 + 1) % COUNTER_VALUES;
         c
     }
 }
@@ -145,8 +160,22 @@ mod tests {
     use super::*;
 
     #[test]
-    fn counter_step_wraps_at_sixteen() {
-        assert_eq!((counter_step(15, 0), counter_step(3, 3), counter_step(5, 4), counter_step(14, 1)), (1, 0, 15, 3));
+    fn counter_step_wraps_at_fifteen() {
+        assert_eq!((counter_step(14, 0), counter_step(3, 3), counter_step(5, 4), counter_step(13, 1)), (1, 0, 14, 3));
+        assert_eq!((counter_step(15, 0), counter_step(2, 15)), (u8::MAX, u8::MAX));
+    }
+
+    #[test]
+    fn the_sender_never_sends_15_and_the_receiver_refuses_it() {
+        let mut tx = AliveCounter::default();
+        let seq: Vec<u8> = (0..31).map(|_| tx.next_value()).collect();
+        assert_eq!(&seq[..16], &[0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 0]);
+        assert!(!seq.contains(&15));
+        let mut rx = AliveChecker::default();
+        assert_eq!(rx.check(13), CounterCheck::First);
+        assert_eq!(rx.check(15), CounterCheck::Invalid);
+        assert_eq!(rx.check(14), CounterCheck::Ok, "15 was not remembered");
+        assert!(!CounterCheck::Invalid.is_usable());
     }
 
     #[test]
@@ -162,19 +191,19 @@ mod tests {
     #[test]
     fn repeat_loss_and_jump_are_told_apart() {
         let mut rx = AliveChecker::new(3);
-        assert_eq!(rx.check(14), CounterCheck::First);
-        assert_eq!(rx.check(15), CounterCheck::Ok);
-        assert_eq!(rx.check(15), CounterCheck::Repeated);
-        assert_eq!(rx.check(15), CounterCheck::Repeated);
-        assert_eq!(rx.check(0), CounterCheck::Ok, "wrap 15 -> 0");
+        assert_eq!(rx.check(13), CounterCheck::First);
+        assert_eq!(rx.check(14), CounterCheck::Ok);
+        assert_eq!(rx.check(14), CounterCheck::Repeated);
+        assert_eq!(rx.check(14), CounterCheck::Repeated);
+        assert_eq!(rx.check(0), CounterCheck::Ok, "wrap 14 -> 0");
         assert_eq!(rx.check(2), CounterCheck::Lost { missing: 1 });
         assert_eq!(rx.check(5), CounterCheck::Lost { missing: 2 });
         assert_eq!(rx.check(10), CounterCheck::Jump { delta: 5 });
         assert_eq!(rx.check(11), CounterCheck::Ok, "resynchronised on the jump");
-        assert_eq!(rx.check(1), CounterCheck::Jump { delta: 6 }, "11 -> 1 wraps: a step of 6 is beyond 3");
+        assert_eq!(rx.check(1), CounterCheck::Jump { delta: 5 }, "11 -> 1 wraps: a step of 5 is beyond 3");
         rx.reset();
         assert_eq!(rx.check(7), CounterCheck::First);
-        assert_eq!(rx.check(6), CounterCheck::Jump { delta: 15 }, "going backwards is a jump");
+        assert_eq!(rx.check(6), CounterCheck::Jump { delta: 14 }, "going backwards is a jump");
     }
 
     #[test]

@@ -30,7 +30,7 @@ pub enum EncodeError<'a> {
     },
     /// The same signal was given twice.
     Repeated(&'static str),
-    /// The alive counter is a 4-bit value.
+    /// The alive counter runs 0..=14.
     CounterRange(u8),
 }
 
@@ -42,7 +42,7 @@ impl core::fmt::Display for EncodeError<'_> {
             EncodeError::NotFinite(s) => write!(f, "`{s}`: not a finite number"),
             EncodeError::OutOfRange { signal, value, min, max } => write!(f, "`{signal}` = {value} is outside [{min}, {max}]"),
             EncodeError::Repeated(s) => write!(f, "`{s}` given twice"),
-            EncodeError::CounterRange(c) => write!(f, "alive counter {c} is outside 0..=15"),
+            EncodeError::CounterRange(c) => write!(f, "alive counter {c} is outside 0..=14 (E2E Profile 1)"),
         }
     }
 }
@@ -56,7 +56,7 @@ pub fn is_protection(def: &MessageDef, s: &SignalDef) -> bool {
 /// its range and written at the signal's resolution; the others zero), the
 /// alive counter `counter` and a valid CRC for protected messages.
 pub fn encode<'a>(def: &MessageDef, values: &[(&'a str, f64)], counter: u8) -> Result<Frame, EncodeError<'a>> {
-    if counter > 15 {
+    if counter >= crate::e2e::COUNTER_VALUES {
         return Err(EncodeError::CounterRange(counter));
     }
     let mut word = 0u64;
@@ -112,9 +112,9 @@ mod tests {
         let e = EmergencyStop { counter: 3, source: 4, reason: StopReason::Button };
         let f = encode(&defs::EMERGENCY_STOP, &[("Source", 4.0), ("Reason", StopReason::Button.code() as f64)], 3).unwrap();
         assert_eq!(f, e.encode());
-        let v = VoltageCommand { counter: 15, enable: true, release_brake: true, voltage_v: [12.5, -3.25] };
+        let v = VoltageCommand { counter: 14, enable: true, release_brake: true, voltage_v: [12.5, -3.25] };
         let f =
-            encode(&defs::VOLTAGE_COMMAND, &[("Enable", 1.0), ("ReleaseBrake", 1.0), ("VoltageR", 12.5), ("VoltageL", -3.25)], 15).unwrap();
+            encode(&defs::VOLTAGE_COMMAND, &[("Enable", 1.0), ("ReleaseBrake", 1.0), ("VoltageR", 12.5), ("VoltageL", -3.25)], 14).unwrap();
         assert_eq!(f, v.encode());
         let m = MotorFeedback {
             side: Side::L,
@@ -140,7 +140,7 @@ mod tests {
         assert!(matches!(encode(d, &[("X", 1.5)], 0), Err(EncodeError::OutOfRange { signal: "X", .. })));
         assert_eq!(encode(d, &[("X", f64::NAN)], 0), Err(EncodeError::NotFinite("X")));
         assert_eq!(encode(d, &[("X", 0.1), ("X", 0.2)], 0), Err(EncodeError::Repeated("X")));
-        assert_eq!(encode(d, &[], 16), Err(EncodeError::CounterRange(16)));
+        assert_eq!(encode(d, &[], 15), Err(EncodeError::CounterRange(15)));
         // The limits themselves are valid.
         assert!(encode(d, &[("X", 1.0), ("Y", -1.0)], 0).is_ok());
     }

@@ -162,7 +162,7 @@ impl Decoder {
             match c {
                 CounterCheck::Repeated => self.stats.counter_repeated += 1,
                 CounterCheck::Lost { missing } => self.stats.counter_lost += missing as u64,
-                CounterCheck::Jump { .. } => self.stats.counter_jumps += 1,
+                CounterCheck::Jump { .. } | CounterCheck::Invalid => self.stats.counter_jumps += 1,
                 _ => {}
             }
             rec.counter = Some(c);
@@ -218,6 +218,7 @@ pub fn format_record(rec: &Record) -> String {
         Some(CounterCheck::Jump { delta }) => {
             let _ = write!(s, "  !counter jumped by {delta}");
         }
+        Some(CounterCheck::Invalid) => s.push_str("  !counter 15 (not a counter value)"),
         _ => {}
     }
     s

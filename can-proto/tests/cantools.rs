@@ -16,7 +16,7 @@ fn frames() -> Vec<Frame> {
     let mut v = vec![
         EmergencyStop { counter: 5, source: 4, reason: StopReason::Tilt }.encode(),
         VoltageCommand { counter: 3, enable: true, release_brake: false, voltage_v: [12.345, -29.999] }.encode(),
-        VoltageCommand { counter: 15, enable: false, release_brake: false, voltage_v: [0.0, 30.0] }.encode(),
+        VoltageCommand { counter: 14, enable: false, release_brake: false, voltage_v: [0.0, 30.0] }.encode(),
         Joystick { counter: 9, x: -1.0, y: std::f64::consts::FRAC_1_SQRT_2, reset_button: true, profile_button: true }.encode(),
         Inclinometer { counter: 2, pitch_rad: 4f64.to_radians(), roll_rad: (-89.99f64).to_radians() }.encode(),
         DaemonStatus { counter: 1, state: SupervisorState::Fault, fault: FaultCode::EmergencyStop, worst_latency_us: 65535, overruns: 7 }

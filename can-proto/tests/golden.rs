@@ -24,8 +24,9 @@ fn golden_vectors() {
             frame(0x100, &[0xCF, 0x13, 0x39, 0x30, 0x18, 0xFC]),
         ),
         (
-            Message::Joystick(Joystick { counter: 15, x: -0.5, y: 1.0, reset_button: true, profile_button: false }),
-            frame(0x110, &[0x3C, 0x1F, 0x78, 0xEC, 0x10, 0x27]),
+            // The highest counter value, 14 (E2E Profile 1).
+            Message::Joystick(Joystick { counter: 14, x: -0.5, y: 1.0, reset_button: true, profile_button: false }),
+            frame(0x110, &[0x56, 0x1E, 0x78, 0xEC, 0x10, 0x27]),
         ),
         (
             Message::MotorFeedback(MotorFeedback {

@@ -253,6 +253,12 @@ pub struct TimingInput {
     pub reset_request: bool,
     /// A shutdown was requested.
     pub shutdown: bool,
+    /// This cycle's deadline on the wall clock (ns since the epoch, a whole
+    /// number of periods: `epw_rt::Grid`), when the loop keeps one: a
+    /// frame's age is then the deadline's time less its kernel stamp in
+    /// whole microseconds, as a candump log has it (so `epwd replay`
+    /// computes the same age from the log).
+    pub deadline_wall_ns: Option<i64>,
 }
 
 /// What one cycle did.
@@ -280,6 +286,25 @@ pub struct CycleOutput {
     /// since-status timing figures).
     pub status_sent: bool,
 }
+
+/// How long ago the frame the bus just gave reached the socket, s: from
+/// the cycle's wall-clock deadline and the frame's kernel stamp in whole
+/// microseconds when both are known (what a candump log records, so a
+/// replay reproduces it), else as the bus says, else 0. A frame stamped
+/// after the deadline (read in the wake-up's latency) is 0 old; one older
+/// than [`MAX_BELIEVED_AGE_S`] is not believed (a wall-clock step).
+fn frame_age_s(bus: &impl Bus, deadline_wall_ns: Option<i64>) -> f64 {
+    match (deadline_wall_ns, bus.rx_stamp_ns()) {
+        (Some(d), Some(stamp)) => {
+            let age = (d - stamp.div_euclid(1000) * 1000) as f64 * 1e-9;
+            if age > MAX_BELIEVED_AGE_S { 0.0 } else { age.max(0.0) }
+        }
+        _ => bus.rx_age_s().unwrap_or(0.0),
+    }
+}
+
+/// The oldest a frame is believed to be, s (older: the wall clock stepped).
+const MAX_BELIEVED_AGE_S: f64 = 0.5;
 
 /// The scan cycle's state.
 pub struct ScanCycle {
@@ -448,7 +473,7 @@ impl ScanCycle {
                 *rejected += 1;
                 false
             }
-            CounterCheck::Jump { .. } => {
+            CounterCheck::Jump { .. } | CounterCheck::Invalid => {
                 self.counters.counter_jumps += 1;
                 *rejected += 1;
                 false
@@ -471,7 +496,7 @@ impl ScanCycle {
 
     /// Drains the bus into the input image and every accepted encoder
     /// sample into its speed estimator. Returns the rejected count.
-    fn drain(&mut self, bus: &mut impl Bus, now_s: f64) -> u32 {
+    fn drain(&mut self, bus: &mut impl Bus, now_s: f64, timing_deadline_wall_ns: Option<i64>) -> u32 {
         let mut rejected = 0u32;
         for n in 0..=self.cfg.max_frames_per_cycle {
             if n == self.cfg.max_frames_per_cycle {
@@ -516,7 +541,7 @@ impl ScanCycle {
                     Ok(fb) => {
                         let w = fb.side.index();
                         if self.counter_ok(if w == 0 { CHK_FB_R } else { CHK_FB_L }, fb.counter, &mut rejected) {
-                            let age = bus.rx_age_s().unwrap_or(0.0);
+                            let age = frame_age_s(bus, timing_deadline_wall_ns);
                             self.image.feedback[w] = Some((fb, now_s - age.clamp(0.0, 0.05)));
                             self.estimators[w].sample(fb.position_counts, fb.counter, now_s - age.clamp(0.0, 1.0));
                             if w == 0 {
@@ -607,7 +632,7 @@ impl ScanCycle {
     pub fn step(&mut self, bus: &mut impl Bus, now_s: f64, timing: TimingInput) -> CycleOutput {
         let dt = self.elapsed(now_s);
         self.counters.cycles += 1;
-        let rejected = self.drain(bus, now_s);
+        let rejected = self.drain(bus, now_s, timing.deadline_wall_ns);
         let hold_s = self.supervisor.config().emergency_stop_hold_ms * 1e-3;
         self.image.emergency_stop = self.image.emergency_stop_s.is_some_and(|t| now_s - t <= hold_s);
         let measured = self.measure(now_s);
@@ -956,7 +981,7 @@ mod tests {
         let cpr = defs::COUNTS_PER_REV as f64;
         let theta0 = 4_294_000_000.0f64;
         let counts = theta0 + w_rad_s * k as f64 * 1e-3 / core::f64::consts::TAU * cpr;
-        ((counts as u64 % (1u64 << 32)) as u32, (k % 16) as u8)
+        ((counts as u64 % (1u64 << 32)) as u32, (k % 15) as u8)
     }
 
     fn estimator() -> SpeedEstimator {
@@ -1040,7 +1065,7 @@ mod tests {
         assert_eq!(e.rate_ratio(), None);
         for k in 0..1001u64 {
             let (c, _) = drive_sample(2 * k, 1.0);
-            e.sample(c, (k % 16) as u8, k as f64 * 2e-3);
+            e.sample(c, (k % 15) as u8, k as f64 * 2e-3);
         }
         let r = e.rate_ratio().unwrap();
         assert!((r - 2.0).abs() < 0.01, "{r}");

@@ -128,7 +128,7 @@ mod tests {
         assert!(e.contains("Button=1"), "{e}");
         let e = encode_line("Joystick", &["Y=2".into()], 0).unwrap_err().to_string();
         assert!(e.contains("outside"), "{e}");
-        assert!(encode_line("Joystick", &[], 16).unwrap_err().to_string().contains("0..=15"));
+        assert!(encode_line("Joystick", &[], 15).unwrap_err().to_string().contains("0..=14"));
     }
 
     #[test]

@@ -210,7 +210,7 @@ enum Command {
         message: Option<String>,
         /// `Signal=value`: a number in the signal's unit, true/false, or a name of its value table.
         assignments: Vec<String>,
-        /// The alive counter, 0..=15 (a receiver accepts a stream whose counter steps by 1 per frame).
+        /// The alive counter, 0..=14 (a receiver accepts a stream whose counter steps by 1 per frame, 14 to 0).
         #[arg(long, default_value_t = 0)]
         counter: u8,
         /// List the messages and their signals instead.

@@ -25,9 +25,41 @@
 use crate::cycle::{ScanCycle, TimingInput};
 use crate::service::DaemonConfig;
 use anyhow::{Context, Result, bail};
-use can_bus::{Bus, MemHub, Received};
+use can_bus::{Bus, Received, RecvError, SendError};
 use can_proto::defs::{self, Node};
 use can_proto::{Frame, VoltageCommand};
+use std::collections::VecDeque;
+
+/// The replay's bus: the log's frames with their stamps in, the cycle's
+/// frames out.
+struct ReplayBus {
+    inbound: VecDeque<(Frame, i64)>,
+    last_stamp_ns: Option<i64>,
+    sent: Vec<Frame>,
+}
+
+impl Bus for ReplayBus {
+    fn try_recv(&mut self) -> Result<Option<Received>, RecvError> {
+        Ok(self.inbound.pop_front().map(|(f, s)| {
+            self.last_stamp_ns = Some(s);
+            Received::Frame(f)
+        }))
+    }
+
+    fn try_send(&mut self, frame: &Frame) -> Result<(), SendError> {
+        self.sent.push(*frame);
+        Ok(())
+    }
+
+    fn rx_stamp_ns(&self) -> Option<i64> {
+        self.last_stamp_ns
+    }
+}
+
+/// A log time as whole microseconds in ns (a candump log's resolution).
+fn stamp_ns(t_s: f64) -> i64 {
+    (t_s * 1e6).round() as i64 * 1000
+}
 
 /// Frames logged this close before a command may have reached the socket
 /// after the cycle had read it, s.
@@ -107,9 +139,8 @@ pub fn replay(text: &str, cfg: &DaemonConfig, mut on_difference: impl FnMut(&Dif
     let t0 = first.0;
     report.from_start = VoltageCommand::decode(&first.1).is_ok_and(|c| c.counter == 0 && !c.enable);
     let period_s = cfg.cycle.period_s();
-    let hub = MemHub::new(1 << 16);
-    let mut feeder = hub.endpoint();
-    let mut bus = hub.endpoint();
+    let mut bus = ReplayBus { inbound: VecDeque::with_capacity(64), last_stamp_ns: None, sent: Vec::with_capacity(8) };
+    let period_ns = (cfg.cycle.period_ms * 1e6).round() as i64;
     let mut cycle = ScanCycle::new(cfg.cycle, cfg.params, cfg.shaping, cfg.clf, cfg.supervisor);
     let mut last_k: Option<u64> = None;
     let mut sq = [0.0f64; 2];
@@ -117,7 +148,7 @@ pub fn replay(text: &str, cfg: &DaemonConfig, mut on_difference: impl FnMut(&Dif
         if f.id != cmd_id {
             // Frames before epwd's first command are read by its first cycle.
             if consumed.binary_search(&f.id).is_ok() {
-                let _ = feeder.try_send(f);
+                bus.inbound.push_back((*f, stamp_ns(*t)));
                 report.inbound_frames += 1;
             }
             continue;
@@ -140,16 +171,15 @@ pub fn replay(text: &str, cfg: &DaemonConfig, mut on_difference: impl FnMut(&Dif
         }
         last_k = Some(k);
         let now_s = k as f64 * cfg.cycle.period_ms * 1e-3;
-        cycle.step(&mut bus, now_s, TimingInput::default());
+        // The deadline's wall-clock time: the whole period the command went
+        // out in (epwd's deadlines are whole periods of the wall clock, and
+        // its command leaves within the period: `epw_rt::Grid`).
+        let c = stamp_ns(*t);
+        let deadline_wall_ns = (c + period_ns / 10).div_euclid(period_ns) * period_ns;
+        cycle.step(&mut bus, now_s, TimingInput { deadline_wall_ns: Some(deadline_wall_ns), ..TimingInput::default() });
         // The cycle's own frames: its command, and what else it sends.
-        let mut replayed: Option<Frame> = None;
-        while let Ok(Some(item)) = feeder.try_recv() {
-            if let Received::Frame(o) = item
-                && o.id == cmd_id
-            {
-                replayed = Some(o);
-            }
-        }
+        let replayed = bus.sent.iter().rev().find(|o| o.id == cmd_id).copied();
+        bus.sent.clear();
         report.cycles += 1;
         let Some(r) = replayed else { bail!("the cycle sent no VoltageCommand at {t:.6} s") };
         if r == *f {

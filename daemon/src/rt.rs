@@ -393,11 +393,13 @@ pub fn run_loop<B: Bus>(
     snapshot: &mut triple_buffer::Input<Snapshot>,
     period_ns: i64,
 ) {
-    // On the clock's grid of whole periods (phase 0): see
-    // `epw_rt::grid_start_ns`.
-    // The first cycle at time 0, as the lockstep simulator's.
-    let start = epw_rt::grid_start_ns(period_ns, 0);
+    // On the wall clock's grid of whole periods (phase 0): see
+    // `epw_rt::Grid`. The first cycle at time 0, as the lockstep simulator's.
+    let mut grid = epw_rt::Grid::new(period_ns, 0);
+    let start = grid.deadline_ns();
     let mut deadline = start;
+    // The cycles counted since the first, skipped ones included.
+    let mut k: u64 = 0;
     let period_ms = period_ns as f64 * 1e-6;
     let mut latency = Histogram::default();
     let mut exec = Histogram::default();
@@ -432,13 +434,14 @@ pub fn run_loop<B: Bus>(
             overruns_since_status,
             reset_request: shared.reset.swap(false, Ordering::AcqRel),
             shutdown: shared.shutdown.load(Ordering::Acquire),
+            deadline_wall_ns: Some(grid.deadline_wall_ns()),
         };
         // The cycle's time is its deadline's, `k × period` as the lockstep
         // simulator counts it: the wake-up's latency is the loop's, not the
         // control's (the command goes out microseconds later either way),
         // and a cycle is then a function of what it read and which period
         // it is, so `epwd replay` can run it again exactly.
-        let now_s = ((deadline - start) / period_ns) as f64 * period_ms * 1e-3;
+        let now_s = k as f64 * period_ms * 1e-3;
         let out = cycle.step(bus, now_s, timing);
         if out.status_sent {
             worst_since_status = 0.0;
@@ -467,8 +470,8 @@ pub fn run_loop<B: Bus>(
         let end = monotonic_ns();
         let exec_us = (end - wake) as f64 * 1e-3;
         exec.record(exec_us);
-        deadline += period_ns;
-        if end > deadline {
+        let next = grid.deadline_ns() + period_ns;
+        let steps = if end > next {
             overruns += 1;
             overruns_since_status = overruns_since_status.saturating_add(1);
             streak = streak.saturating_add(1);
@@ -476,11 +479,14 @@ pub fn run_loop<B: Bus>(
                 events_dropped += 1;
             }
             // Skip the deadlines already missed; never run cycles back to back.
-            let missed = (end - deadline) / period_ns + 1;
-            deadline += missed * period_ns;
+            (end - next) / period_ns + 2
         } else {
             streak = 0;
-        }
+            1
+        };
+        grid.advance(steps);
+        k += steps as u64;
+        deadline = grid.deadline_ns();
         shared.overrun_streak.store(streak as u64, Ordering::Release);
         shared.cycles.fetch_add(1, Ordering::AcqRel);
         n += 1;

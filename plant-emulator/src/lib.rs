@@ -492,7 +492,7 @@ impl Emulator {
                     Ok(cmd) => {
                         for w in [R, L] {
                             match self.checkers[w].check(cmd.counter) {
-                                CounterCheck::Repeated | CounterCheck::Jump { .. } => {
+                                CounterCheck::Repeated | CounterCheck::Jump { .. } | CounterCheck::Invalid => {
                                     self.counters.commands_out_of_sequence += 1;
                                     continue;
                                 }

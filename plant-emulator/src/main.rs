@@ -323,10 +323,11 @@ fn run(
         }
     }
     let period_ns = (emu.config().period_ms * 1e6).round() as i64;
-    // On the clock's grid, a fifth of a period after epwd's cycle (phase
-    // 0): the drives' frames reach epwd mid-period, never while its cycle
-    // is reading or computing (epw_rt::grid_start_ns).
-    let start = epw_rt::grid_start_ns(period_ns, period_ns / 5);
+    // On the wall clock's grid, a fifth of a period after epwd's cycle
+    // (phase 0): the drives' frames reach epwd mid-period, never while its
+    // cycle is reading or computing (epw_rt::Grid).
+    let mut grid = epw_rt::Grid::new(period_ns, period_ns / 5);
+    let start = grid.deadline_ns();
     let mut deadline = start;
     let mut work_us: Vec<f64> = Vec::with_capacity(1 << 20);
     let mut late = 0u64;
@@ -378,10 +379,15 @@ fn run(
         if work_us.len() < work_us.capacity() {
             work_us.push((t1 - t0) as f64 * 1e-3);
         }
-        deadline += n as i64 * period_ns;
-        if !free_run && t1 - deadline > 50 * period_ns {
+        if free_run {
+            deadline += n as i64 * period_ns;
+        } else if t1 - (grid.deadline_ns() + n as i64 * period_ns) > 50 * period_ns {
             // A stall beyond 50 periods: start the schedule again from now.
-            deadline = t1;
+            grid = epw_rt::Grid::new(period_ns, period_ns / 5);
+            deadline = grid.deadline_ns();
+        } else {
+            grid.advance(n as i64);
+            deadline = grid.deadline_ns();
         }
     }
     let wall_s = (epw_rt::monotonic_ns() - start) as f64 * 1e-9;

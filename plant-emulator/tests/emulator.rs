@@ -26,7 +26,7 @@ impl Rig {
 
     fn command(&mut self, enable: bool, v: [f64; 2]) {
         let f = VoltageCommand { counter: self.counter, enable, release_brake: enable, voltage_v: v }.encode();
-        self.counter = (self.counter + 1) & 0x0F;
+        self.counter = (self.counter + 1) % can_proto::e2e::COUNTER_VALUES;
         self.tester.try_send(&f).unwrap();
     }
 
@@ -98,8 +98,13 @@ fn enable_off_gives_zero_volts_within_one_period() {
     r.step();
     assert!(r.emu.drives().iter().all(|d| !d.enabled && d.voltage_v == 0.0));
     // Repeated counters are not applied.
-    let stale =
-        VoltageCommand { counter: r.counter.wrapping_sub(1) & 0x0F, enable: true, release_brake: true, voltage_v: [5.0, 5.0] }.encode();
+    let stale = VoltageCommand {
+        counter: (r.counter + can_proto::e2e::COUNTER_VALUES - 1) % can_proto::e2e::COUNTER_VALUES,
+        enable: true,
+        release_brake: true,
+        voltage_v: [5.0, 5.0],
+    }
+    .encode();
     r.tester.try_send(&stale).unwrap();
     r.step();
     assert!(r.emu.drives().iter().all(|d| !d.enabled));
@@ -197,7 +202,7 @@ fn every_fault_injection_does_what_it_says_on_the_wire() {
     // Skip counters.
     let (v, _) = run(FaultKind::SkipCounter { target: Target::FeedbackR, skip: 3 });
     let c: Vec<u8> = all(&v).iter().filter(|x| x.id == 0x200).map(|x| MotorFeedback::decode(x).unwrap().counter).collect();
-    assert!(c.windows(2).all(|w| w[1] == (w[0] + 4) & 0x0F));
+    assert!(c.windows(2).all(|w| w[1] == (w[0] + 4) % can_proto::e2e::COUNTER_VALUES));
     // Wrong lengths.
     let (v, _) = run(FaultKind::WrongLength { target: Target::Inclinometer });
     assert!(all(&v).iter().filter(|x| x.id == 0x210).all(|x| x.len == 5));

@@ -25,19 +25,88 @@ pub fn monotonic_ns() -> i64 {
     ts.tv_sec * 1_000_000_000 + ts.tv_nsec
 }
 
-/// The first instant after now (at least `period_ns` ahead) whose
-/// monotonic time is `phase_ns` past a whole number of periods: a loop
-/// started there keeps a fixed phase to any other loop on this clock with
-/// the same period, whenever either started. epwd's cycle runs at phase 0
-/// and the emulator's drives at a fifth of a period, so each one's frames
-/// reach the other at the same point of its period in every run (the
-/// bench's determinism, and what lets `epwd replay` tell exactly which
-/// cycle read each frame).
-pub fn grid_start_ns(period_ns: i64, phase_ns: i64) -> i64 {
-    let now = monotonic_ns() + period_ns;
-    let p = period_ns.max(1);
-    let base = now - now.rem_euclid(p) + phase_ns.rem_euclid(p);
-    if base < now { base + p } else { base }
+/// A wall-clock reading (CLOCK_REALTIME, the kernel's frame stamps'), ns
+/// since the epoch.
+#[inline]
+pub fn realtime_ns() -> i64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: clock_gettime writes into the timespec we own.
+    unsafe { libc::clock_gettime(libc::CLOCK_REALTIME, &mut ts) };
+    ts.tv_sec * 1_000_000_000 + ts.tv_nsec
+}
+
+/// A loop's deadlines on the wall clock's grid: each deadline is a whole
+/// number of periods of CLOCK_REALTIME plus `phase_ns`, slept to on the
+/// monotonic clock. Two loops with the same period keep a fixed phase to
+/// each other whenever each started (epwd's cycle at phase 0, the
+/// emulator's drives a fifth of a period later: each one's frames reach the
+/// other at the same point of its period in every run), and the deadline's
+/// wall-clock time is known to a frame's kernel stamp and to a candump log
+/// of it (what lets `epwd replay` rerun a recorded cycle exactly).
+///
+/// The grid follows the wall clock's slew (NTP): the monotonic deadline is
+/// recomputed from both clocks at each advance. A step of the wall clock
+/// (`date -s`, a first time sync) re-bases the grid on the new time
+/// instead of sleeping to the old one.
+#[derive(Debug, Clone, Copy)]
+pub struct Grid {
+    period_ns: i64,
+    phase_ns: i64,
+    /// The deadline's wall-clock time, ns.
+    wall_ns: i64,
+    /// The deadline on the monotonic clock, ns.
+    mono_ns: i64,
+    offset_ns: i64,
+}
+
+/// A change of the wall clock against the monotonic one beyond this between
+/// two deadlines is a step, not a slew, ns.
+const WALL_STEP_NS: i64 = 1_000_000;
+
+impl Grid {
+    /// A grid whose first deadline is at least one period ahead.
+    pub fn new(period_ns: i64, phase_ns: i64) -> Grid {
+        let period_ns = period_ns.max(1);
+        let offset_ns = realtime_ns() - monotonic_ns();
+        let mut g = Grid { period_ns, phase_ns: phase_ns.rem_euclid(period_ns), wall_ns: 0, mono_ns: 0, offset_ns };
+        g.rebase();
+        g
+    }
+
+    /// The next grid instant at least a period after now.
+    fn rebase(&mut self) {
+        let now_wall = monotonic_ns() + self.offset_ns + self.period_ns;
+        let base = now_wall - now_wall.rem_euclid(self.period_ns) + self.phase_ns;
+        self.wall_ns = if base < now_wall { base + self.period_ns } else { base };
+        self.mono_ns = self.wall_ns - self.offset_ns;
+    }
+
+    /// The deadline, on the monotonic clock (for [`sleep_until_ns`]), ns.
+    pub fn deadline_ns(&self) -> i64 {
+        self.mono_ns
+    }
+
+    /// The deadline's wall-clock time, a whole number of periods plus the
+    /// phase, ns since the epoch.
+    pub fn deadline_wall_ns(&self) -> i64 {
+        self.wall_ns
+    }
+
+    /// Moves on by `periods` (1 for the next; more to skip missed ones).
+    /// Returns `false` when the wall clock stepped and the grid was re-based
+    /// (the deadlines' count no longer follows the wall clock's).
+    pub fn advance(&mut self, periods: i64) -> bool {
+        let offset = realtime_ns() - monotonic_ns();
+        let stepped = (offset - self.offset_ns).abs() > WALL_STEP_NS;
+        self.offset_ns = offset;
+        if stepped {
+            self.rebase();
+            return false;
+        }
+        self.wall_ns += periods.max(1) * self.period_ns;
+        self.mono_ns = self.wall_ns - self.offset_ns;
+        true
+    }
 }
 
 /// Sleeps until the absolute monotonic time `deadline_ns`.
@@ -56,12 +125,18 @@ pub fn sleep_until_ns(deadline_ns: i64) {
 #[cfg(test)]
 mod grid_tests {
     #[test]
-    fn grid_starts_are_on_the_phase_and_ahead() {
+    fn grid_deadlines_are_on_the_wall_clocks_phase_and_ahead() {
         for (period, phase) in [(1_000_000i64, 0i64), (1_000_000, 200_000), (2_500_000, 2_400_000)] {
             let now = super::monotonic_ns();
-            let s = super::grid_start_ns(period, phase);
-            assert_eq!(s.rem_euclid(period), phase);
-            assert!(s >= now + period && s < now + 3 * period, "{s} {now}");
+            let mut g = super::Grid::new(period, phase);
+            assert_eq!(g.deadline_wall_ns().rem_euclid(period), phase);
+            assert!(g.deadline_ns() >= now + period - 1000 && g.deadline_ns() < now + 3 * period, "{} {now}", g.deadline_ns());
+            let w = g.deadline_wall_ns();
+            assert!(g.advance(3));
+            assert_eq!(g.deadline_wall_ns(), w + 3 * period);
+            // The monotonic deadline stands for the wall-clock one.
+            let off = super::realtime_ns() - super::monotonic_ns();
+            assert!((g.deadline_ns() + off - g.deadline_wall_ns()).abs() < 100_000);
         }
     }
 }

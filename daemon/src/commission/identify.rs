@@ -103,7 +103,7 @@ pub fn read_log(path: &Path, stage: Stage, counts_per_rev: u32) -> Result<Record
                 if let Some((c, k)) = last[w] {
                     let delta = fb.position_counts.wrapping_sub(c) as i32;
                     theta[w] += delta as f64 * rad_per_count;
-                    cont = fb.counter == (k + 1) % 16;
+                    cont = can_proto::e2e::counter_step(k, fb.counter) == 1;
                 } else {
                     theta[w] = fb.position_counts as f64 * rad_per_count;
                     cont = false;

@@ -557,14 +557,15 @@ pub fn run_on_bus<B: can_bus::Bus>(
     // A 1 kHz bus carries about 3000 frames/s.
     let mut bus = RecordingBus::new(bus, (total_s * 6000.0) as usize, wall_clock_s);
     let period_ns = (cfg.cycle.period_ms * 1e6).round() as i64;
-    let start = epw_rt::monotonic_ns();
-    let mut deadline = start + period_ns;
+    let mut grid = epw_rt::Grid::new(period_ns, 0);
+    let mut k = 0u64;
     let mut last_seg = None;
     let mut after = 0usize;
     loop {
-        epw_rt::sleep_until_ns(deadline);
-        let now_s = (deadline - start) as f64 * 1e-9;
-        let out = cycle.step(&mut bus, now_s, crate::cycle::TimingInput::default());
+        epw_rt::sleep_until_ns(grid.deadline_ns());
+        let now_s = k as f64 * cfg.cycle.period_ms * 1e-3;
+        let timing = crate::cycle::TimingInput { deadline_wall_ns: Some(grid.deadline_wall_ns()), ..Default::default() };
+        let out = cycle.step(&mut bus, now_s, timing);
         let stick = cycle.image().joystick.map(|(j, _)| (j.x, j.y)).unwrap_or((0.0, 0.0));
         let v = c.step(&out, stick, dt);
         cycle.set_test_voltage(v);
@@ -583,11 +584,11 @@ pub fn run_on_bus<B: can_bus::Bus>(
                 break;
             }
         }
-        deadline += period_ns;
         let now = epw_rt::monotonic_ns();
-        if now > deadline {
-            deadline += ((now - deadline) / period_ns + 1) * period_ns;
-        }
+        let next = grid.deadline_ns() + period_ns;
+        let steps = if now > next { (now - next) / period_ns + 2 } else { 1 };
+        grid.advance(steps);
+        k += steps as u64;
     }
     // The zero command, bridges off.
     cycle.send_final_zero(&mut bus, 10, std::time::Duration::from_millis(1));
