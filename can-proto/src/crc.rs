@@ -1,54 +1,42 @@
 //! CRC-8 SAE J1850: polynomial 0x1D, initial value 0xFF, final XOR 0xFF,
-//! no reflection (check value 0x4B over "123456789"), table-driven.
+//! no reflection (check value 0x4B over "123456789"), from the `crc`
+//! crate's catalogue (`CRC_8_SAE_J1850`, table-driven, no allocation,
+//! `no_std`). It replaced a table written here by hand: the same
+//! 256-entry table, the same speed (`cargo bench -p can-proto --bench
+//! e2e`), one less thing of ours to get wrong.
 
-const POLY: u8 = 0x1D;
+use crc::{CRC_8_SAE_J1850, Crc, Digest};
 
-const fn make_table() -> [u8; 256] {
-    let mut t = [0u8; 256];
-    let mut i = 0;
-    while i < 256 {
-        let mut c = i as u8;
-        let mut b = 0;
-        while b < 8 {
-            c = if c & 0x80 != 0 { (c << 1) ^ POLY } else { c << 1 };
-            b += 1;
-        }
-        t[i] = c;
-        i += 1;
-    }
-    t
-}
+/// The algorithm.
+pub const J1850: Crc<u8> = Crc::<u8>::new(&CRC_8_SAE_J1850);
 
-static TABLE: [u8; 256] = make_table();
-
-/// Continues a CRC-8 SAE J1850 over `bytes` from an un-finalised `state`
-/// (start from [`INIT`]); finish with [`finish`].
+/// A CRC in progress: feed it with `update`, end with `finalize`.
 #[inline]
-pub fn update(mut state: u8, bytes: &[u8]) -> u8 {
-    for &b in bytes {
-        state = TABLE[(state ^ b) as usize];
-    }
-    state
-}
-
-/// The initial value.
-pub const INIT: u8 = 0xFF;
-
-/// The final XOR.
-#[inline]
-pub fn finish(state: u8) -> u8 {
-    state ^ 0xFF
+pub fn digest() -> Digest<'static, u8> {
+    J1850.digest()
 }
 
 /// CRC-8 SAE J1850 of `bytes`.
 #[inline]
 pub fn crc8_sae_j1850(bytes: &[u8]) -> u8 {
-    finish(update(INIT, bytes))
+    J1850.checksum(bytes)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The definition, bit by bit: the reference the crate is held to.
+    fn bitwise(bytes: &[u8]) -> u8 {
+        let mut c = 0xFFu8;
+        for &b in bytes {
+            c ^= b;
+            for _ in 0..8 {
+                c = if c & 0x80 != 0 { (c << 1) ^ 0x1D } else { c << 1 };
+            }
+        }
+        c ^ 0xFF
+    }
 
     #[test]
     fn check_value() {
@@ -58,19 +46,31 @@ mod tests {
     #[test]
     fn autosar_vectors() {
         // AUTOSAR SWS CRC Library, CRC8 (SAE J1850) examples.
-        assert_eq!(crc8_sae_j1850(&[0x00, 0x00, 0x00, 0x00]), 0x59);
-        assert_eq!(crc8_sae_j1850(&[0xF2, 0x01, 0x83]), 0x37);
-        assert_eq!(crc8_sae_j1850(&[0x0F, 0xAA, 0x00, 0x55]), 0x79);
-        assert_eq!(crc8_sae_j1850(&[0x00, 0xFF, 0x55, 0x11]), 0xB8);
-        assert_eq!(crc8_sae_j1850(&[0x33, 0x22, 0x55, 0xAA, 0xBB, 0xCC, 0xDD, 0xEE, 0xFF]), 0xCB);
-        assert_eq!(crc8_sae_j1850(&[0x92, 0x6B, 0x55]), 0x8C);
-        assert_eq!(crc8_sae_j1850(&[0xFF, 0xFF, 0xFF, 0xFF]), 0x74);
+        for (data, crc) in [
+            (&[0x00, 0x00, 0x00, 0x00][..], 0x59),
+            (&[0xF2, 0x01, 0x83], 0x37),
+            (&[0x0F, 0xAA, 0x00, 0x55], 0x79),
+            (&[0x00, 0xFF, 0x55, 0x11], 0xB8),
+            (&[0x33, 0x22, 0x55, 0xAA, 0xBB, 0xCC, 0xDD, 0xEE, 0xFF], 0xCB),
+            (&[0x92, 0x6B, 0x55], 0x8C),
+            (&[0xFF, 0xFF, 0xFF, 0xFF], 0x74),
+        ] {
+            assert_eq!(crc8_sae_j1850(data), crc, "{data:02X?}");
+            assert_eq!(bitwise(data), crc, "{data:02X?}");
+        }
     }
 
     #[test]
-    fn incremental_equals_whole() {
-        let data = [1u8, 2, 3, 4, 5, 6, 7, 8, 9];
-        let s = update(update(INIT, &data[..4]), &data[4..]);
-        assert_eq!(finish(s), crc8_sae_j1850(&data));
+    fn incremental_equals_whole_and_the_definition() {
+        let data: [u8; 64] = core::array::from_fn(|i| (i as u8).wrapping_mul(37).wrapping_add(11));
+        for cut in [0, 1, 2, 7, 8, 33, 64] {
+            let mut d = digest();
+            d.update(&data[..cut]);
+            d.update(&data[cut..]);
+            assert_eq!(d.finalize(), crc8_sae_j1850(&data));
+        }
+        for n in 0..=64 {
+            assert_eq!(crc8_sae_j1850(&data[..n]), bitwise(&data[..n]), "{n}");
+        }
     }
 }

@@ -15,8 +15,10 @@ use crate::defs::MessageDef;
 /// The CRC of a frame's data for a data ID (byte 0 is not covered).
 #[inline]
 pub fn crc_of(data_id: u16, data: &[u8]) -> u8 {
-    let s = crc::update(crc::INIT, &data_id.to_le_bytes());
-    crc::finish(crc::update(s, data.get(1..).unwrap_or(&[])))
+    let mut d = crc::digest();
+    d.update(&data_id.to_le_bytes());
+    d.update(data.get(1..).unwrap_or(&[]));
+    d.finalize()
 }
 
 /// Writes the counter and then the CRC into `data[..def.dlc]`.

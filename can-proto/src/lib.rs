@@ -20,6 +20,8 @@ pub mod crc;
 pub mod dbc;
 pub mod defs;
 pub mod e2e;
+#[cfg(feature = "embedded-can")]
+pub mod embedded;
 pub mod encode;
 pub mod frame;
 pub mod log;

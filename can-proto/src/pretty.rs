@@ -38,6 +38,10 @@ pub struct Stats {
     pub counter_lost: u64,
     /// Counter jumps beyond tolerance.
     pub counter_jumps: u64,
+    /// Error frames (`candump -e`): the controller's view of the bus.
+    pub error_frames: u64,
+    /// Of those, bus-off.
+    pub bus_off: u64,
 }
 
 impl Stats {
@@ -66,6 +70,8 @@ pub struct Record {
     pub error: Option<DecodeError>,
     /// The alive-counter verdict, for protected frames whose CRC was good.
     pub counter: Option<CounterCheck>,
+    /// The direction, when the log has it (`candump -x`).
+    pub direction: Option<log::Direction>,
 }
 
 impl Record {
@@ -112,7 +118,7 @@ impl Decoder {
         self.stats.lines += 1;
         let parsed = match log::parse_line(line) {
             Ok(p) => p,
-            Err(log::LogError::Empty) => return Ok(None),
+            Err(log::LogError::Empty | log::LogError::Continuation) => return Ok(None),
             Err(e) => {
                 self.stats.malformed_lines += 1;
                 return Err(e);
@@ -128,7 +134,15 @@ impl Decoder {
             values: Vec::new(),
             error: None,
             counter: None,
+            direction: parsed.direction,
         };
+        if let Some(e) = parsed.frame.error_frame() {
+            self.stats.error_frames += 1;
+            if e.class & 0x040 != 0 {
+                self.stats.bus_off += 1;
+            }
+            return Ok(Some(rec));
+        }
         let Some(frame) = parsed.frame.to_frame() else {
             self.stats.not_contract += 1;
             return Ok(Some(rec));
@@ -181,8 +195,17 @@ pub fn format_record(rec: &Record) -> String {
         let _ = write!(s, "({t:.6}) ");
     }
     let f = &rec.frame;
+    let dir = match rec.direction {
+        Some(log::Direction::Rx) => " RX",
+        Some(log::Direction::Tx) => " TX",
+        None => "",
+    };
+    if let Some(e) = f.error_frame() {
+        let _ = write!(s, "{}{dir} ERROR FRAME  {e}", rec.interface);
+        return s;
+    }
     let id = if f.extended { format!("{:08X}", f.id) } else { format!("{:03X}", f.id) };
-    let _ = write!(s, "{} {} ", rec.interface, id);
+    let _ = write!(s, "{}{dir} {} ", rec.interface, id);
     let Some(def) = rec.def else {
         let kind = if f.extended {
             "extended (not in contract)"

@@ -26,7 +26,7 @@ pub fn run(file: &Path, csv_dir: Option<&Path>, quiet: bool) -> Result<Stats> {
     let s = &stats;
     eprintln!(
         "{} lines, {} frames: {} valid; {} malformed lines, {} not in contract, {} unknown id, {} wrong length, {} CRC errors, {} out of range, \
-         {} repeated, {} lost, {} counter jumps",
+         {} repeated, {} lost, {} counter jumps; {} error frames ({} bus-off)",
         s.lines,
         s.frames,
         s.valid,
@@ -38,7 +38,9 @@ pub fn run(file: &Path, csv_dir: Option<&Path>, quiet: bool) -> Result<Stats> {
         s.out_of_range,
         s.counter_repeated,
         s.counter_lost,
-        s.counter_jumps
+        s.counter_jumps,
+        s.error_frames,
+        s.bus_off
     );
     Ok(stats)
 }

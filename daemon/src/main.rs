@@ -23,6 +23,12 @@ enum Which {
     All,
 }
 
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum StatusFormat {
+    Json,
+    Openmetrics,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run the drive controller on a CAN interface (the systemd service).
@@ -50,6 +56,9 @@ enum Command {
         /// The status socket.
         #[arg(long, default_value = "/run/epwd/epwd.sock")]
         socket: PathBuf,
+        /// `json`, or `openmetrics` (the OpenMetrics text format, for a fleet's monitoring).
+        #[arg(long, value_enum, default_value = "json")]
+        format: StatusFormat,
     },
     /// Ask a running epwd to clear a latched fault (joystick at neutral).
     Reset {
@@ -280,7 +289,23 @@ fn main() -> ExitCode {
                 ExitCode::from(EXIT_BAD_INPUT)
             }
         },
-        Command::Status { socket } => ask(&socket, "status"),
+        Command::Status { socket, format: StatusFormat::Json } => ask(&socket, "status"),
+        Command::Status { socket, format: StatusFormat::Openmetrics } => match service::query(&socket, "metrics") {
+            Ok(v) => match v.get("openmetrics").and_then(|t| t.as_str()) {
+                Some(t) => {
+                    print!("{t}");
+                    ExitCode::SUCCESS
+                }
+                None => {
+                    eprintln!("error: this epwd does not serve metrics: {v}");
+                    ExitCode::FAILURE
+                }
+            },
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::FAILURE
+            }
+        },
         Command::Sweep { action, spec, out, shard, case, quiet } => sweep(action, spec, out, shard, case, quiet),
         Command::Console { ui, data_dir } => {
             init_console_log();

@@ -31,11 +31,13 @@ pub struct Histogram {
     pub total: u64,
     /// The largest sample, µs.
     pub max_us: f64,
+    /// The sum of the samples, µs.
+    pub sum_us: f64,
 }
 
 impl Default for Histogram {
     fn default() -> Self {
-        Histogram { counts: [0; BUCKETS], total: 0, max_us: 0.0 }
+        Histogram { counts: [0; BUCKETS], total: 0, max_us: 0.0, sum_us: 0.0 }
     }
 }
 
@@ -54,9 +56,29 @@ impl Histogram {
     pub fn record(&mut self, us: f64) {
         self.counts[Self::bucket(us)] += 1;
         self.total += 1;
+        self.sum_us += us.max(0.0);
         if us > self.max_us {
             self.max_us = us;
         }
+    }
+
+    /// The cumulative count at each of `edges_us` (upper bounds, rising;
+    /// a sample counts at the first edge at or above its bucket's upper
+    /// edge), for an OpenMetrics histogram.
+    pub fn cumulative_at(&self, edges_us: &[f64]) -> Vec<u64> {
+        let mut out = vec![0u64; edges_us.len()];
+        for (i, &c) in self.counts.iter().enumerate() {
+            if c == 0 {
+                continue;
+            }
+            let upper = Self::bucket_upper_us(i);
+            for (k, e) in edges_us.iter().enumerate() {
+                if upper <= *e {
+                    out[k] += c;
+                }
+            }
+        }
+        out
     }
 
     /// The `q` quantile (0–1), µs, as its bucket's upper edge (never more
@@ -516,10 +538,13 @@ pub fn run_loop<B: Bus>(
         }
     }
     // The loop is over: repeat the zero command (the exit cycle sent one
-    // already), retrying past a full transmit queue, before saying so.
+    // already) at the next three deadlines, retrying past a full transmit
+    // queue, before saying so. On the grid, as cycles would send them (a
+    // replay of the log reads them as the cycles of a daemon at rest).
     for _ in 0..3 {
+        grid.advance(1);
+        sleep_until_ns(grid.deadline_ns());
         cycle.send_final_zero(bus, 20, std::time::Duration::from_millis(1));
-        sleep_until_ns(monotonic_ns() + period_ns);
     }
     shared.exited.store(true, Ordering::Release);
 }

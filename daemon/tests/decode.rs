@@ -74,3 +74,27 @@ fn decodes_a_log_and_survives_garbage() {
     let out = Command::new(env!("CARGO_BIN_EXE_epwd")).args(["decode", "/nonexistent.log"]).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
 }
+
+/// Issue 16: `candump -e` error frames and `candump -x` directions are read
+/// (they were refused as bad lines), and error frames are shown decoded.
+#[test]
+fn error_frames_and_directions_from_candump_e_and_x_are_shown() {
+    let j = Joystick { counter: 0, x: 0.0, y: 0.5, reset_button: false, profile_button: false }.encode();
+    let log = format!(
+        "(1700000000.000000) vcan0 110#{} R\n(1700000000.001000) vcan0 20000004#0010000000000000\n  vcan0  20000040   [8]  00 00 00 00 00 00 00 00   ERRORFRAME\n\tbus-off\n  vcan0  TX - -  110   [6]  {}\n",
+        hex(&j),
+        j.bytes().iter().map(|b| format!("{b:02X}")).collect::<Vec<_>>().join(" ")
+    );
+    let dir = std::env::temp_dir().join(format!("epwd-decode-e-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("bus.log");
+    std::fs::write(&file, log).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_epwd")).arg("decode").arg(&file).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stdout.contains("vcan0 RX 110 Joystick"), "{stdout}");
+    assert!(stdout.contains("vcan0 TX 110 Joystick"), "{stdout}");
+    assert!(stdout.contains("ERROR FRAME  controller-problem{rx-error-passive}"), "{stdout}");
+    assert!(stdout.contains("ERROR FRAME  bus-off"), "{stdout}");
+    assert!(stderr.contains("0 malformed lines") && stderr.contains("2 error frames (1 bus-off)"), "{stderr}");
+}

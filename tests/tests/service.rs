@@ -88,7 +88,11 @@ static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let (daemon_bus, plant_bus) = QueueBus::pair(8192);
-    let (cfg, sock) = test_config("svc");
+    let (mut cfg, sock) = test_config("svc");
+    let textfile = sock.with_extension("prom");
+    let _ = std::fs::remove_file(&textfile);
+    cfg.service.metrics_textfile = Some(textfile.clone());
+    cfg.service.metrics_interval_s = 0.2;
     let stop = Arc::new(AtomicBool::new(false));
     let mailbox = Arc::new(crossbeam_like::Mailbox::default());
     let emu = emulator_thread(plant_bus, stop.clone(), mailbox.clone());
@@ -113,6 +117,19 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
     assert_eq!(mode, 0o600, "owner-only status socket");
     let bad = service::query(&sock, "explode").unwrap();
     assert!(bad["error"].as_str().unwrap().contains("unknown command"));
+    // Issue 16: the same as OpenMetrics, from the socket and in the textfile.
+    let m = service::query(&sock, "metrics").unwrap();
+    let text = m["openmetrics"].as_str().expect("metrics");
+    let exp = openmetrics_parser::openmetrics::parse_openmetrics(text).unwrap_or_else(|e| panic!("{e:?}\n{text}"));
+    assert!(exp.families.contains_key("epwd_wakeup_latency_seconds") && exp.families.contains_key("epwd_protection_errors"));
+    assert!(text.contains("epwd_state{state=\"Driving\"} 1"), "{text}");
+    let t = Instant::now();
+    while !textfile.exists() {
+        assert!(t.elapsed() < Duration::from_secs(5), "no textfile");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let file = std::fs::read_to_string(&textfile).unwrap();
+    openmetrics_parser::openmetrics::parse_openmetrics(&file).unwrap_or_else(|e| panic!("{e:?}\n{file}"));
 
     // An emergency stop latches; reset at neutral clears it.
     mailbox.put(Command::Fault { fault: epw_plant::FaultKind::EmergencyStop, duration_s: 0.1 });

@@ -96,8 +96,20 @@ fn test() -> Result<()> {
         "cargo clippy --workspace --all-targets -- -D warnings",
         cargo().args(["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"]),
     )?;
-    // The codecs without std, as drive-board firmware would build them.
-    run("cargo build -p can-proto --no-default-features", cargo().args(["build", "-p", "can-proto", "--no-default-features"]))?;
+    // The codecs without std, as drive-board firmware would build them,
+    // with the embedded-can Frame trait.
+    run(
+        "cargo build -p can-proto --no-default-features --features embedded-can",
+        cargo().args(["build", "-p", "can-proto", "--no-default-features", "--features", "embedded-can"]),
+    )?;
+    run(
+        "cargo clippy -p can-proto --features embedded-can --all-targets -- -D warnings",
+        cargo().args(["clippy", "-p", "can-proto", "--features", "embedded-can", "--all-targets", "--", "-D", "warnings"]),
+    )?;
+    run(
+        "cargo test -p can-proto --features embedded-can --lib",
+        cargo().args(["test", "-p", "can-proto", "--features", "embedded-can", "--lib"]),
+    )?;
     ensure_cantools()?;
     run("cargo test --workspace", cargo().args(["test", "--workspace"]))?;
     console_tests()?;

@@ -36,11 +36,25 @@ pub struct ServiceConfig {
     /// How long SIGTERM may take before the daemon gives up waiting, s (on
     /// top of the supervisor's stop timeout).
     pub shutdown_grace_s: f64,
+    /// Write the OpenMetrics exposition (`epwd status --format openmetrics`)
+    /// to this file every `metrics_interval_s`, for a node exporter's
+    /// textfile collector (e.g. `/var/lib/prometheus/node-exporter/epwd.prom`):
+    /// metrics with no network socket, as the unit's `IPAddressDeny=any`
+    /// wants. Unset: none.
+    pub metrics_textfile: Option<PathBuf>,
+    /// How often the textfile is written, s.
+    pub metrics_interval_s: f64,
 }
 
 impl Default for ServiceConfig {
     fn default() -> Self {
-        ServiceConfig { status_socket: "/run/epwd/epwd.sock".into(), log: "auto".into(), shutdown_grace_s: 2.0 }
+        ServiceConfig {
+            status_socket: "/run/epwd/epwd.sock".into(),
+            log: "auto".into(),
+            shutdown_grace_s: 2.0,
+            metrics_textfile: None,
+            metrics_interval_s: 10.0,
+        }
     }
 }
 
@@ -97,6 +111,10 @@ impl DaemonConfig {
         let g = self.service.shutdown_grace_s;
         if !(g.is_finite() && (0.0..=60.0).contains(&g)) {
             return Err(("service.shutdown_grace_s".into(), format!("must be in [0, 60] s (got {g})")));
+        }
+        let m = self.service.metrics_interval_s;
+        if !(m.is_finite() && (0.1..=3600.0).contains(&m)) {
+            return Err(("service.metrics_interval_s".into(), format!("must be in [0.1, 3600] s (got {m})")));
         }
         epw_control::stability::check(
             &self.params,

@@ -6,6 +6,7 @@
 //! [`crate::rt`].
 
 pub mod config;
+pub mod metrics;
 
 use crate::cycle::ScanCycle;
 use crate::rt::{self, Event, Reload, RtShared, Snapshot};
@@ -247,8 +248,23 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
     let overrun_limit = cfg.supervisor.overrun_streak as u64;
     let period_ms = cfg.cycle.period_ms;
     let mut reload_cfg = cfg.clone();
+    let textfile = cfg.service.metrics_textfile.clone();
+    let mut metrics_tick = tokio::time::interval(Duration::from_secs_f64(cfg.service.metrics_interval_s.max(0.1)));
     loop {
         tokio::select! {
+            _ = metrics_tick.tick(), if textfile.is_some() => {
+                if let Some(p) = &textfile {
+                    let s = *snap_out.read();
+                    let text = metrics::openmetrics(&s, period_ms);
+                    let p = p.clone();
+                    // Off the runtime's threads: a slow disk must not hold the loop.
+                    tokio::task::spawn_blocking(move || {
+                        if let Err(e) = metrics::write_textfile(&p, &text) {
+                            tracing::warn!("cannot write the metrics textfile {}: {e}", p.display());
+                        }
+                    });
+                }
+            }
             _ = poll.tick() => {
                 while let Some(e) = shared.events.pop() {
                     log_event(&e);
@@ -309,7 +325,8 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
                                     json!({"reset": "requested", "state": s.state.name(), "fault": s.fault.name(),
                                            "note": "accepted only with the joystick at neutral and the cause gone"})
                                 }
-                                other => json!({"error": format!("unknown command {other:?}; use status or reset")}),
+                                "metrics" => json!({"openmetrics": metrics::openmetrics(&s, period_ms)}),
+                                other => json!({"error": format!("unknown command {other:?}; use status, metrics or reset")}),
                             },
                             _ => json!({"error": "no command received"}),
                         };

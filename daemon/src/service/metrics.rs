@@ -1,0 +1,178 @@
+//! epwd's state in the OpenMetrics text format (`epwd status --format
+//! openmetrics`, and the textfile a node exporter's textfile collector
+//! reads: `[service] metrics_textfile`), for clinics and manufacturers
+//! watching many chairs. Off the real-time path: built from the snapshot
+//! the cycle publishes.
+//!
+//! Families (all prefixed `epwd_`): `state` (one sample per supervisor
+//! state, 1 for the current one), `fault` (likewise per fault code),
+//! `faults_raised` (counter per code), `cycles`, `overruns`, `frames` (counter
+//! per kind: received, valid per message, sent), `protection_errors` (counter
+//! per kind: CRC, length, range, repeated, lost, jumps), `bus_errors`
+//! (error frames, receive and send errors), `uptime_seconds`,
+//! `bus_load_schedule_ratio` (the contract's schedule against 1 Mbit/s),
+//! `frames_per_second` (measured, as epwd sees the bus), and the scan
+//! cycle's `wakeup_latency_seconds` and `execution_time_seconds` as
+//! histograms. The battery is not on the bus yet (issue 15): no family.
+
+use crate::rt::{Histogram, Snapshot};
+use can_proto::{FaultCode, SupervisorState};
+use std::fmt::Write;
+
+/// Histogram bucket edges, µs (the cycle's histograms have 1 µs buckets
+/// to 512 µs, then 64 µs).
+const EDGES_US: [f64; 14] = [5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 300.0, 500.0, 1000.0, 2000.0, 5000.0, 10_000.0, 20_000.0, 50_000.0];
+/// The same edges in seconds, as written.
+const EDGES_S: [&str; 14] = [
+    "0.000005", "0.00001", "0.00002", "0.00005", "0.0001", "0.0002", "0.0003", "0.0005", "0.001", "0.002", "0.005", "0.01", "0.02", "0.05",
+];
+
+fn family(out: &mut String, name: &str, kind: &str, unit: Option<&str>, help: &str) {
+    let _ = writeln!(out, "# TYPE epwd_{name} {kind}");
+    if let Some(u) = unit {
+        let _ = writeln!(out, "# UNIT epwd_{name} {u}");
+    }
+    let _ = writeln!(out, "# HELP epwd_{name} {help}");
+}
+
+fn histogram(out: &mut String, name: &str, help: &str, h: &Histogram) {
+    // (No UNIT line: the name says it; openmetrics-parser refuses units on histograms.)
+    family(out, name, "histogram", None, help);
+    for (e, c) in EDGES_S.iter().zip(h.cumulative_at(&EDGES_US)) {
+        let _ = writeln!(out, "epwd_{name}_bucket{{le=\"{e}\"}} {c}");
+    }
+    let _ = writeln!(out, "epwd_{name}_bucket{{le=\"+Inf\"}} {}", h.total);
+    let _ = writeln!(out, "epwd_{name}_sum {}", h.sum_us * 1e-6);
+    let _ = writeln!(out, "epwd_{name}_count {}", h.total);
+}
+
+/// The exposition, ending with `# EOF`.
+pub fn openmetrics(s: &Snapshot, period_ms: f64) -> String {
+    let mut o = String::with_capacity(8192);
+    family(&mut o, "state", "gauge", None, "Supervisor state: 1 for the current one.");
+    for st in SupervisorState::ALL {
+        let _ = writeln!(o, "epwd_state{{state=\"{}\"}} {}", st.name(), (*st == s.state) as u8);
+    }
+    family(&mut o, "fault", "gauge", None, "The active or latched fault: 1 for the current one (None when there is none).");
+    for f in FaultCode::ALL {
+        let _ = writeln!(o, "epwd_fault{{code=\"{}\"}} {}", f.name(), (*f == s.fault) as u8);
+    }
+    family(&mut o, "faults_raised", "counter", None, "Faults raised since start, by code.");
+    for f in FaultCode::ALL.iter().filter(|f| **f != FaultCode::None) {
+        let _ = writeln!(o, "epwd_faults_raised_total{{code=\"{}\"}} {}", f.name(), s.fault_counts[f.code() as usize]);
+    }
+    let c = &s.counters;
+    family(&mut o, "uptime_seconds", "gauge", Some("seconds"), "Time since the scan cycle started.");
+    let _ = writeln!(o, "epwd_uptime_seconds {}", s.t_s);
+    family(&mut o, "cycles", "counter", None, "Scan cycles run.");
+    let _ = writeln!(o, "epwd_cycles_total {}", c.cycles);
+    family(&mut o, "overruns", "counter", None, "Scan cycles that overran their period.");
+    let _ = writeln!(o, "epwd_overruns_total {}", s.overruns);
+    family(&mut o, "frames", "counter", None, "Frames by kind: received, valid per message, ignored, sent.");
+    for (k, v) in [
+        ("received", c.frames_rx),
+        ("feedback_r", c.valid_feedback_r),
+        ("feedback_l", c.valid_feedback_l),
+        ("joystick", c.valid_joystick),
+        ("inclinometer", c.valid_inclinometer),
+        ("emergency_stop", c.valid_emergency_stop),
+        ("ignored", c.ignored),
+        ("foreign", c.foreign),
+        ("foreign_command", c.foreign_commands),
+        ("sent", c.tx_frames),
+    ] {
+        let _ = writeln!(o, "epwd_frames_total{{kind=\"{k}\"}} {v}");
+    }
+    family(&mut o, "protection_errors", "counter", None, "Frames refused by the end-to-end protection or the contract, by kind.");
+    for (k, v) in [
+        ("crc", c.crc_errors),
+        ("wrong_length", c.wrong_length),
+        ("out_of_range", c.out_of_range),
+        ("counter_repeated", c.counter_repeated),
+        ("counter_lost", c.counter_lost),
+        ("counter_jump", c.counter_jumps),
+    ] {
+        let _ = writeln!(o, "epwd_protection_errors_total{{kind=\"{k}\"}} {v}");
+    }
+    family(&mut o, "bus_errors", "counter", None, "The CAN interface's errors, by kind.");
+    for (k, v) in [("error_frames", c.error_frames), ("receive", c.rx_errors), ("send", c.tx_errors), ("send_queue_full", c.tx_queue_full)]
+    {
+        let _ = writeln!(o, "epwd_bus_errors_total{{kind=\"{k}\"}} {v}");
+    }
+    family(
+        &mut o,
+        "bus_load_schedule_ratio",
+        "gauge",
+        Some("ratio"),
+        "The contract's frames at their periods at this control rate, nominal bits, against 1 Mbit/s.",
+    );
+    let _ = writeln!(
+        o,
+        "epwd_bus_load_schedule_ratio {}",
+        can_proto::busload::total(&can_proto::busload::schedule(1000.0 / period_ms.max(1e-3))).0
+    );
+    family(
+        &mut o,
+        "frames_per_second",
+        "gauge",
+        None,
+        "Frames received and sent per second since start (the bus's measured traffic as epwd sees it).",
+    );
+    let rate = if s.t_s > 0.0 { (c.frames_rx + c.tx_frames) as f64 / s.t_s } else { 0.0 };
+    let _ = writeln!(o, "epwd_frames_per_second {rate}");
+    histogram(&mut o, "wakeup_latency_seconds", "The scan cycle's wake-up latency after its deadline.", &s.latency);
+    histogram(&mut o, "execution_time_seconds", "The scan cycle's own work per period.", &s.exec);
+    o.push_str("# EOF\n");
+    o
+}
+
+/// Writes the exposition to `path` for a textfile collector: to a
+/// temporary file beside it, then renamed over it (a reader never sees
+/// half a file).
+pub fn write_textfile(path: &std::path::Path, text: &str) -> std::io::Result<()> {
+    let tmp = path.with_extension("prom.tmp");
+    std::fs::write(&tmp, text)?;
+    std::fs::rename(&tmp, path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_exposition_parses_as_openmetrics_with_every_family() {
+        let mut s = Snapshot::default();
+        s.state = SupervisorState::Fault;
+        s.fault = FaultCode::FeedbackTimeout;
+        s.fault_counts[FaultCode::FeedbackTimeout.code() as usize] = 2;
+        s.counters.crc_errors = 3;
+        s.counters.cycles = 1000;
+        for us in [3.0, 7.0, 40.0, 800.0, 9000.0] {
+            s.latency.record(us);
+            s.exec.record(us / 10.0);
+        }
+        let text = openmetrics(&s, 1.0);
+        let exp = openmetrics_parser::openmetrics::parse_openmetrics(&text).unwrap_or_else(|e| panic!("{e:?}\n{text}"));
+        for f in [
+            "epwd_state",
+            "epwd_fault",
+            "epwd_faults_raised",
+            "epwd_cycles",
+            "epwd_frames",
+            "epwd_protection_errors",
+            "epwd_bus_errors",
+            "epwd_bus_load_schedule_ratio",
+            "epwd_frames_per_second",
+            "epwd_wakeup_latency_seconds",
+            "epwd_execution_time_seconds",
+        ] {
+            assert!(exp.families.contains_key(f), "{f} missing:\n{text}");
+        }
+        assert!(text.contains("epwd_state{state=\"Fault\"} 1") && text.contains("epwd_state{state=\"Ready\"} 0"));
+        assert!(text.contains("epwd_faults_raised_total{code=\"FeedbackTimeout\"} 2"));
+        assert!(text.contains("epwd_protection_errors_total{kind=\"crc\"} 3"));
+        assert!(text.contains("epwd_wakeup_latency_seconds_bucket{le=\"0.00001\"} 2"), "{text}");
+        assert!(text.contains("epwd_wakeup_latency_seconds_bucket{le=\"+Inf\"} 5") && text.contains("epwd_wakeup_latency_seconds_count 5"));
+        assert!(text.ends_with("# EOF\n"));
+    }
+}
