@@ -3,8 +3,8 @@
 //! generator, the bus-load table and `docs/can-protocol.md` follow it.
 //!
 //! Identifier plan (lower is higher priority): emergency stop `0x010`;
-//! commands `0x100`–`0x1FF`; feedback and sensors `0x200`–`0x2FF`; status
-//! `0x300`; test telemetry `0x400`; heartbeats `0x700 + node id`.
+//! commands `0x020`–`0x1FF`; feedback and sensors `0x040`–`0x2FF`; status
+//! `0x060`; test telemetry `0x120`; heartbeats `0x700 + node id`.
 
 use crate::signal::SignalDef;
 
@@ -284,10 +284,10 @@ pub const EMERGENCY_STOP: MessageDef = MessageDef {
     comment: "Latched stop request from any node; repeated every 20 ms while the request stands",
 };
 
-/// `VoltageCommand`, `0x100`.
+/// `VoltageCommand`, `0x020`.
 pub const VOLTAGE_COMMAND: MessageDef = MessageDef {
     name: "VoltageCommand",
-    id: 0x100,
+    id: 0x020,
     dlc: 6,
     sender: Node::Epwd,
     other_senders: &[],
@@ -298,10 +298,10 @@ pub const VOLTAGE_COMMAND: MessageDef = MessageDef {
     comment: "Motor voltages, every control cycle; each drive board applies its own",
 };
 
-/// `Joystick`, `0x110`.
+/// `Joystick`, `0x030`.
 pub const JOYSTICK: MessageDef = MessageDef {
     name: "Joystick",
-    id: 0x110,
+    id: 0x030,
     dlc: 6,
     sender: Node::Joystick,
     other_senders: &[],
@@ -312,10 +312,10 @@ pub const JOYSTICK: MessageDef = MessageDef {
     comment: "Joystick deflection and buttons",
 };
 
-/// `MotorFeedbackR`, `0x200`.
+/// `MotorFeedbackR`, `0x040`.
 pub const MOTOR_FEEDBACK_R: MessageDef = MessageDef {
     name: "MotorFeedbackR",
-    id: 0x200,
+    id: 0x040,
     dlc: 8,
     sender: Node::DriveR,
     other_senders: &[],
@@ -326,10 +326,10 @@ pub const MOTOR_FEEDBACK_R: MessageDef = MessageDef {
     comment: "Right drive: encoder, current, status, every control cycle",
 };
 
-/// `MotorFeedbackL`, `0x201`.
+/// `MotorFeedbackL`, `0x041`.
 pub const MOTOR_FEEDBACK_L: MessageDef = MessageDef {
     name: "MotorFeedbackL",
-    id: 0x201,
+    id: 0x041,
     dlc: 8,
     sender: Node::DriveL,
     other_senders: &[],
@@ -340,10 +340,10 @@ pub const MOTOR_FEEDBACK_L: MessageDef = MessageDef {
     comment: "Left drive: encoder, current, status, every control cycle",
 };
 
-/// `Inclinometer`, `0x210`.
+/// `Inclinometer`, `0x050`.
 pub const INCLINOMETER: MessageDef = MessageDef {
     name: "Inclinometer",
-    id: 0x210,
+    id: 0x050,
     dlc: 6,
     sender: Node::Inclinometer,
     other_senders: &[],
@@ -354,10 +354,10 @@ pub const INCLINOMETER: MessageDef = MessageDef {
     comment: "Chassis pitch and roll",
 };
 
-/// `DaemonStatus`, `0x300`.
+/// `DaemonStatus`, `0x060`.
 pub const DAEMON_STATUS: MessageDef = MessageDef {
     name: "DaemonStatus",
-    id: 0x300,
+    id: 0x060,
     dlc: 7,
     sender: Node::Epwd,
     other_senders: &[],
@@ -368,10 +368,10 @@ pub const DAEMON_STATUS: MessageDef = MessageDef {
     comment: "Supervisor state, fault, and scan-cycle timing",
 };
 
-/// `DriveReference`, `0x310` (telemetry: what the daemon asks of each wheel).
+/// `DriveReference`, `0x070` (telemetry: what the daemon asks of each wheel).
 pub const DRIVE_REFERENCE: MessageDef = MessageDef {
     name: "DriveReference",
-    id: 0x310,
+    id: 0x070,
     dlc: 6,
     sender: Node::Epwd,
     other_senders: &[],
@@ -382,10 +382,10 @@ pub const DRIVE_REFERENCE: MessageDef = MessageDef {
     comment: "The wheel-speed references the controller tracks (shaped joystick), for the console and logs; zero when not driving",
 };
 
-/// `PlantTruth`, `0x400` (test telemetry, emulator only).
+/// `PlantTruth`, `0x120` (test telemetry, emulator only).
 pub const PLANT_TRUTH: MessageDef = MessageDef {
     name: "PlantTruth",
-    id: 0x400,
+    id: 0x120,
     dlc: 8,
     sender: Node::Plant,
     other_senders: &[],
@@ -443,6 +443,26 @@ pub static ALL: [MessageDef; 15] = [
 const _: () = assert!(EMERGENCY_STOP.id < VOLTAGE_COMMAND.id && VOLTAGE_COMMAND.id < JOYSTICK.id && JOYSTICK.id < MOTOR_FEEDBACK_R.id);
 const _: () = assert!(MOTOR_FEEDBACK_L.id < INCLINOMETER.id && INCLINOMETER.id < DAEMON_STATUS.id && DAEMON_STATUS.id < DRIVE_REFERENCE.id);
 const _: () = assert!(DRIVE_REFERENCE.id < PLANT_TRUTH.id);
+// Inside CiA 301's restricted identifiers (0x001-0x07F, 0x101-0x180), so no
+// CANopen device's predefined or configured COB-ID collides.
+const _: () = {
+    let ids = [
+        EMERGENCY_STOP.id,
+        VOLTAGE_COMMAND.id,
+        JOYSTICK.id,
+        MOTOR_FEEDBACK_R.id,
+        MOTOR_FEEDBACK_L.id,
+        INCLINOMETER.id,
+        DAEMON_STATUS.id,
+        DRIVE_REFERENCE.id,
+        PLANT_TRUTH.id,
+    ];
+    let mut i = 0;
+    while i < ids.len() {
+        assert!((ids[i] >= 0x001 && ids[i] <= 0x07F) || (ids[i] >= 0x101 && ids[i] <= 0x180));
+        i += 1;
+    }
+};
 
 /// The definition of the message with this identifier.
 pub fn by_id(id: u16) -> Option<&'static MessageDef> {

@@ -57,12 +57,12 @@ mod tests {
             Id::Standard(s) => s,
             Id::Extended(_) => panic!("extended"),
         };
-        assert_eq!((id.as_raw(), j.dlc(), j.is_extended(), j.is_remote_frame()), (0x110, 6, false, false));
+        assert_eq!((id.as_raw(), j.dlc(), j.is_extended(), j.is_remote_frame()), (0x030, 6, false, false));
         let back = <crate::Frame as embedded_can::Frame>::new(id, embedded_can::Frame::data(&j)).unwrap();
         assert_eq!(back, j);
         assert!(matches!(Message::decode(&back), Ok(Message::Joystick(x)) if x.counter == 3 && x.profile_button));
-        assert!(<crate::Frame as embedded_can::Frame>::new(ExtendedId::new(0x110).unwrap(), &[1]).is_none());
-        assert!(<crate::Frame as embedded_can::Frame>::new_remote(StandardId::new(0x110).unwrap(), 2).is_none());
-        assert!(<crate::Frame as embedded_can::Frame>::new(StandardId::new(0x110).unwrap(), &[0; 9]).is_none());
+        assert!(<crate::Frame as embedded_can::Frame>::new(ExtendedId::new(0x030).unwrap(), &[1]).is_none());
+        assert!(<crate::Frame as embedded_can::Frame>::new_remote(StandardId::new(0x030).unwrap(), 2).is_none());
+        assert!(<crate::Frame as embedded_can::Frame>::new(StandardId::new(0x030).unwrap(), &[0; 9]).is_none());
     }
 }

@@ -401,15 +401,15 @@ mod tests {
     #[cfg(feature = "std")]
     #[test]
     fn written_lines_read_back() {
-        for f in [crate::Frame::new(0x310, &[0x4A, 0x07, 0xC4, 0x09, 0x2E, 0xFB]).unwrap(), crate::Frame::new(0x010, &[]).unwrap()] {
+        for f in [crate::Frame::new(0x070, &[0x4A, 0x07, 0xC4, 0x09, 0x2E, 0xFB]).unwrap(), crate::Frame::new(0x010, &[]).unwrap()] {
             let mut s = String::new();
             write_line(&mut s, 1436509052.249713, "vcan0", &f).unwrap();
             let l = parse_line(&s).unwrap();
             assert_eq!((l.timestamp_s, l.interface, l.frame.to_frame()), (Some(1436509052.249713), "vcan0", Some(f)), "{s}");
         }
         let mut s = String::new();
-        write_line(&mut s, 0.5, "can0", &crate::Frame::new(0x100, &[0xCF, 0x13]).unwrap()).unwrap();
-        assert_eq!(s, "(0.500000) can0 100#CF13");
+        write_line(&mut s, 0.5, "can0", &crate::Frame::new(0x020, &[0xCF, 0x13]).unwrap()).unwrap();
+        assert_eq!(s, "(0.500000) can0 020#CF13");
     }
 
     #[test]
@@ -425,7 +425,7 @@ mod tests {
         let l = parse_line("(1.5) can0 7FF#R3").unwrap();
         assert!(l.frame.remote && l.frame.len == 3);
         assert_eq!(parse_line("(1.5) can0 123##1AABB"), Err(LogError::CanFd));
-        let l = parse_line("(1.000000) vcan0 100#01.02.03").unwrap();
+        let l = parse_line("(1.000000) vcan0 020#01.02.03").unwrap();
         assert_eq!(l.frame.len, 3);
     }
 

@@ -657,15 +657,25 @@ pub enum Message {
 impl Message {
     /// Decodes any frame of the contract.
     pub fn decode(frame: &Frame) -> Result<Message, DecodeError> {
+        // By the table's identifiers (one source: defs.rs).
+        const ESTOP: u16 = defs::EMERGENCY_STOP.id;
+        const VOLTAGE: u16 = defs::VOLTAGE_COMMAND.id;
+        const JOY: u16 = defs::JOYSTICK.id;
+        const FB_R: u16 = defs::MOTOR_FEEDBACK_R.id;
+        const FB_L: u16 = defs::MOTOR_FEEDBACK_L.id;
+        const INC: u16 = defs::INCLINOMETER.id;
+        const STATUS: u16 = defs::DAEMON_STATUS.id;
+        const REFERENCE: u16 = defs::DRIVE_REFERENCE.id;
+        const TRUTH: u16 = defs::PLANT_TRUTH.id;
         Ok(match frame.id {
-            0x010 => Message::EmergencyStop(EmergencyStop::decode(frame)?),
-            0x100 => Message::VoltageCommand(VoltageCommand::decode(frame)?),
-            0x110 => Message::Joystick(Joystick::decode(frame)?),
-            0x200 | 0x201 => Message::MotorFeedback(MotorFeedback::decode(frame)?),
-            0x210 => Message::Inclinometer(Inclinometer::decode(frame)?),
-            0x300 => Message::DaemonStatus(DaemonStatus::decode(frame)?),
-            0x310 => Message::DriveReference(DriveReference::decode(frame)?),
-            0x400 => Message::PlantTruth(PlantTruth::decode(frame)?),
+            ESTOP => Message::EmergencyStop(EmergencyStop::decode(frame)?),
+            VOLTAGE => Message::VoltageCommand(VoltageCommand::decode(frame)?),
+            JOY => Message::Joystick(Joystick::decode(frame)?),
+            FB_R | FB_L => Message::MotorFeedback(MotorFeedback::decode(frame)?),
+            INC => Message::Inclinometer(Inclinometer::decode(frame)?),
+            STATUS => Message::DaemonStatus(DaemonStatus::decode(frame)?),
+            REFERENCE => Message::DriveReference(DriveReference::decode(frame)?),
+            TRUTH => Message::PlantTruth(PlantTruth::decode(frame)?),
             0x701..=0x77F => Message::Heartbeat(Heartbeat::decode(frame)?),
             id => return Err(DecodeError::UnknownId(id)),
         })

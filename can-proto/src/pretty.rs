@@ -319,7 +319,7 @@ mod tests {
         );
         assert!(out[5].contains("!counter repeated"), "{}", out[5]);
         assert!(out[6].contains("1 frame(s) lost"), "{}", out[6]);
-        assert!(out[7].contains("!0x100: CRC"), "{}", out[7]);
+        assert!(out[7].contains("!0x020: CRC"), "{}", out[7]);
         assert!(out[8].contains("unknown [2] 01 02"), "{}", out[8]);
         assert_eq!(errors.len(), 1);
         assert_eq!(errors[0].0, 9);

@@ -73,7 +73,7 @@ mod tests {
     fn round_trip_through_socketcan() {
         let f = VoltageCommand { counter: 7, enable: true, release_brake: false, voltage_v: [12.5, -3.25] }.encode();
         let sc: CanFrame = f.into();
-        assert_eq!(sc.id(), Id::Standard(StandardId::new(0x100).unwrap()));
+        assert_eq!(sc.id(), Id::Standard(StandardId::new(0x020).unwrap()));
         assert_eq!(sc.data(), f.bytes());
         let back = Frame::try_from(&sc).unwrap();
         assert_eq!(back, f);
@@ -82,9 +82,9 @@ mod tests {
 
     #[test]
     fn refuses_what_is_not_in_the_contract() {
-        let ext = CanFrame::Data(CanDataFrame::new(ExtendedId::new(0x100).unwrap(), &[1]).unwrap());
+        let ext = CanFrame::Data(CanDataFrame::new(ExtendedId::new(0x020).unwrap(), &[1]).unwrap());
         assert_eq!(Frame::try_from(&ext), Err(NotAContractFrame::Extended));
-        let rtr = CanFrame::Remote(CanRemoteFrame::new_remote(StandardId::new(0x100).unwrap(), 2).unwrap());
+        let rtr = CanFrame::Remote(CanRemoteFrame::new_remote(StandardId::new(0x020).unwrap(), 2).unwrap());
         assert_eq!(Frame::try_from(&rtr), Err(NotAContractFrame::Remote));
     }
 }

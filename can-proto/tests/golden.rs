@@ -21,12 +21,12 @@ fn golden_vectors() {
         (
             // byte 1 = counter 3 | Enable (bit 12) = 0x13; 12.345 V = 12345 = 0x3039; -1 V = -1000 = 0xFC18.
             Message::VoltageCommand(VoltageCommand { counter: 3, enable: true, release_brake: false, voltage_v: [12.345, -1.0] }),
-            frame(0x100, &[0xCF, 0x13, 0x39, 0x30, 0x18, 0xFC]),
+            frame(0x020, &[0xCF, 0x13, 0x39, 0x30, 0x18, 0xFC]),
         ),
         (
             // The highest counter value, 14 (E2E Profile 1).
             Message::Joystick(Joystick { counter: 14, x: -0.5, y: 1.0, reset_button: true, profile_button: false }),
-            frame(0x110, &[0x56, 0x1E, 0x78, 0xEC, 0x10, 0x27]),
+            frame(0x030, &[0x56, 0x1E, 0x78, 0xEC, 0x10, 0x27]),
         ),
         (
             Message::MotorFeedback(MotorFeedback {
@@ -36,7 +36,7 @@ fn golden_vectors() {
                 current_a: -4.321,
                 flags: DriveFlags { over_current: true, ..DriveFlags::default() },
             }),
-            frame(0x200, &[0xB6, 0x29, 0xEF, 0xBE, 0xAD, 0xDE, 0x1F, 0xEF]),
+            frame(0x040, &[0xB6, 0x29, 0xEF, 0xBE, 0xAD, 0xDE, 0x1F, 0xEF]),
         ),
         (
             Message::MotorFeedback(MotorFeedback {
@@ -46,11 +46,11 @@ fn golden_vectors() {
                 current_a: 10.5,
                 flags: DriveFlags { watchdog_tripped: true, ..DriveFlags::default() },
             }),
-            frame(0x201, &[0x62, 0x10, 0xE8, 0x03, 0x00, 0x00, 0x04, 0x29]),
+            frame(0x041, &[0x62, 0x10, 0xE8, 0x03, 0x00, 0x00, 0x04, 0x29]),
         ),
         (
             Message::Inclinometer(Inclinometer { counter: 2, pitch_rad: 4f64.to_radians(), roll_rad: (-1.25f64).to_radians() }),
-            frame(0x210, &[0x2F, 0x02, 0x90, 0x01, 0x83, 0xFF]),
+            frame(0x050, &[0x2F, 0x02, 0x90, 0x01, 0x83, 0xFF]),
         ),
         (
             Message::DaemonStatus(DaemonStatus {
@@ -60,17 +60,17 @@ fn golden_vectors() {
                 worst_latency_us: 250,
                 overruns: 2,
             }),
-            frame(0x300, &[0xA0, 0x31, 0x00, 0xFA, 0x00, 0x02, 0x00]),
+            frame(0x060, &[0xA0, 0x31, 0x00, 0xFA, 0x00, 0x02, 0x00]),
         ),
         (
             // 2.5 rad/s = 2500 = 0x09C4; -1.234 rad/s = -1234 = 0xFB2E; CRC over 07 0E | 07 C4 09 2E FB.
             Message::DriveReference(DriveReference { counter: 7, omega_rad_s: [2.5, -1.234] }),
-            frame(0x310, &[0x4A, 0x07, 0xC4, 0x09, 0x2E, 0xFB]),
+            frame(0x070, &[0x4A, 0x07, 0xC4, 0x09, 0x2E, 0xFB]),
         ),
         (
             // X = 5521 mm in bits 0-17 (0x01591), Y = -250 mm in bits 18-35, Z = 385 mm, heading 1000 × 0.5 mrad.
             Message::PlantTruth(PlantTruth { x_m: 5.521, y_m: -0.25, z_m: 0.385, heading_rad: 0.5 }),
-            frame(0x400, &[0x91, 0x15, 0x18, 0xFC, 0x1F, 0x18, 0xA0, 0x0F]),
+            frame(0x120, &[0x91, 0x15, 0x18, 0xFC, 0x1F, 0x18, 0xA0, 0x0F]),
         ),
         (Message::Heartbeat(Heartbeat { node: Node::DriveR, state: NmtState::Operational }), frame(0x702, &[0x05])),
     ];
@@ -108,13 +108,13 @@ fn decode_errors_say_what_is_wrong() {
     let good = VoltageCommand { counter: 1, enable: true, release_brake: false, voltage_v: [1.0, 2.0] }.encode();
     let mut short = good;
     short.len = 5;
-    assert_eq!(Message::decode(&short), Err(DecodeError::WrongLength { id: 0x100, expected: 6, got: 5 }));
+    assert_eq!(Message::decode(&short), Err(DecodeError::WrongLength { id: 0x020, expected: 6, got: 5 }));
     for byte in 0..6 {
         for bit in 0..8 {
             let mut f = good;
             f.data[byte] ^= 1 << bit;
             assert!(
-                matches!(Message::decode(&f), Err(DecodeError::CrcMismatch { id: 0x100, .. })),
+                matches!(Message::decode(&f), Err(DecodeError::CrcMismatch { id: 0x020, .. })),
                 "a single bit flip at {byte}.{bit} is caught"
             );
         }
@@ -124,16 +124,16 @@ fn decode_errors_say_what_is_wrong() {
     f.data[2] = 0x40;
     f.data[3] = 0x75; // 30016 mV
     f.data[0] = e2e::crc_of(defs::VOLTAGE_COMMAND.data_id.unwrap(), f.bytes());
-    assert_eq!(Message::decode(&f), Err(DecodeError::OutOfRange { id: 0x100, signal: "VoltageR" }));
+    assert_eq!(Message::decode(&f), Err(DecodeError::OutOfRange { id: 0x020, signal: "VoltageR" }));
     // An unknown supervisor state code.
     let mut st =
         DaemonStatus { counter: 0, state: SupervisorState::Init, fault: FaultCode::None, worst_latency_us: 0, overruns: 0 }.encode();
     st.data[1] |= 0xF0;
     st.data[0] = e2e::crc_of(defs::DAEMON_STATUS.data_id.unwrap(), st.bytes());
-    assert_eq!(Message::decode(&st), Err(DecodeError::OutOfRange { id: 0x300, signal: "State" }));
+    assert_eq!(Message::decode(&st), Err(DecodeError::OutOfRange { id: 0x060, signal: "State" }));
     // Feedback frames swapped between sides fail their CRC (distinct data IDs).
     let mut r = MotorFeedback { side: Side::R, counter: 0, position_counts: 5, current_a: 1.0, flags: DriveFlags::default() }.encode();
-    r.id = 0x201;
+    r.id = 0x041;
     assert!(matches!(Message::decode(&r), Err(DecodeError::CrcMismatch { .. })));
 }
 

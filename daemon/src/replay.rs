@@ -284,8 +284,8 @@ mod tests {
     fn bad_logs_are_refused_with_a_reason() {
         let cfg = DaemonConfig::load(None).unwrap();
         assert!(replay("", &cfg, |_| {}).unwrap_err().to_string().contains("no VoltageCommand"));
-        assert!(replay("vcan0 100#00\n", &cfg, |_| {}).unwrap_err().to_string().contains("timestamp"));
-        let many: String = (0..6).map(|i| format!("({:.6}) vcan0 100#000000000000\n", i as f64 * 1e-4)).collect();
+        assert!(replay("vcan0 020#00\n", &cfg, |_| {}).unwrap_err().to_string().contains("timestamp"));
+        let many: String = (0..6).map(|i| format!("({:.6}) vcan0 020#000000000000\n", i as f64 * 1e-4)).collect();
         assert!(replay(&many, &cfg, |_| {}).unwrap_err().to_string().contains("more often than one per period"));
     }
 }

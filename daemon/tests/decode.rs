@@ -15,24 +15,24 @@ fn decodes_a_log_and_survives_garbage() {
     let mut log = Vec::<u8>::new();
     for c in 0..4u8 {
         let v = VoltageCommand { counter: c, enable: true, release_brake: false, voltage_v: [6.5, -6.5] }.encode();
-        log.extend(format!("(1700000000.{:06}) vcan0 100#{}\n", c as u32 * 1000, hex(&v)).as_bytes());
+        log.extend(format!("(1700000000.{:06}) vcan0 020#{}\n", c as u32 * 1000, hex(&v)).as_bytes());
         let fb =
             MotorFeedback { side: Side::L, counter: c, position_counts: 1000 * c as u32, current_a: 1.25, flags: DriveFlags::default() }
                 .encode();
-        log.extend(format!("(1700000000.{:06}) vcan0 201#{}\n", c as u32 * 1000 + 500, hex(&fb)).as_bytes());
+        log.extend(format!("(1700000000.{:06}) vcan0 041#{}\n", c as u32 * 1000 + 500, hex(&fb)).as_bytes());
     }
     // The default candump format too.
     let j = Joystick { counter: 0, x: 0.0, y: 1.0, reset_button: false, profile_button: false }.encode();
     let spaced: Vec<String> = j.bytes().iter().map(|b| format!("{b:02X}")).collect();
-    log.extend(format!("  vcan0  110   [6]  {}\n", spaced.join(" ")).as_bytes());
+    log.extend(format!("  vcan0  030   [6]  {}\n", spaced.join(" ")).as_bytes());
     // A corrupted CRC, a repeated counter, garbage, invalid UTF-8, an unknown id, an extended frame, a blank line.
     let mut bad = VoltageCommand { counter: 4, enable: true, release_brake: false, voltage_v: [6.5, -6.5] }.encode();
     bad.data[3] ^= 0x01;
-    log.extend(format!("(1700000000.004000) vcan0 100#{}\n", hex(&bad)).as_bytes());
+    log.extend(format!("(1700000000.004000) vcan0 020#{}\n", hex(&bad)).as_bytes());
     let rep = VoltageCommand { counter: 3, enable: true, release_brake: false, voltage_v: [6.5, -6.5] }.encode();
-    log.extend(format!("(1700000000.005000) vcan0 100#{}\n", hex(&rep)).as_bytes());
+    log.extend(format!("(1700000000.005000) vcan0 020#{}\n", hex(&rep)).as_bytes());
     log.extend(b"complete nonsense here\n");
-    log.extend(b"(1700000000.006000) vcan0 100#\xff\xfe\n");
+    log.extend(b"(1700000000.006000) vcan0 020#\xff\xfe\n");
     log.extend(b"(1700000000.007000) vcan0 555#0102\n");
     log.extend(b"(1700000000.008000) vcan0 12345678#01\n\n");
     let file = dir.join("bus.log");
@@ -44,14 +44,14 @@ fn decodes_a_log_and_survives_garbage() {
     assert_eq!(out.status.code(), Some(1), "protection errors give status 1: {stderr}");
     assert!(!stderr.contains("panicked"));
     let lines: Vec<&str> = stdout.lines().collect();
-    assert!(lines[0].starts_with("(1700000000.000000) vcan0 100 VoltageCommand") && lines[0].contains("VoltageR=6.500 V"), "{}", lines[0]);
+    assert!(lines[0].starts_with("(1700000000.000000) vcan0 020 VoltageCommand") && lines[0].contains("VoltageR=6.500 V"), "{}", lines[0]);
     assert!(
         lines[1].contains("MotorFeedbackL") && lines[1].contains("Current=1.250 A") && lines[1].contains("Position=0.00000 rad"),
         "{}",
         lines[1]
     );
     assert!(lines[8].contains("Joystick") && lines[8].contains("Y=1.0000"), "{}", lines[8]);
-    assert!(lines[9].contains("!0x100: CRC"), "{}", lines[9]);
+    assert!(lines[9].contains("!0x020: CRC"), "{}", lines[9]);
     assert!(lines[10].contains("!counter repeated"), "{}", lines[10]);
     assert!(lines[11].contains("unknown [2] 01 02"), "{}", lines[11]);
     assert!(lines[12].contains("extended (not in contract)"), "{}", lines[12]);
@@ -81,7 +81,7 @@ fn decodes_a_log_and_survives_garbage() {
 fn error_frames_and_directions_from_candump_e_and_x_are_shown() {
     let j = Joystick { counter: 0, x: 0.0, y: 0.5, reset_button: false, profile_button: false }.encode();
     let log = format!(
-        "(1700000000.000000) vcan0 110#{} R\n(1700000000.001000) vcan0 20000004#0010000000000000\n  vcan0  20000040   [8]  00 00 00 00 00 00 00 00   ERRORFRAME\n\tbus-off\n  vcan0  TX - -  110   [6]  {}\n",
+        "(1700000000.000000) vcan0 030#{} R\n(1700000000.001000) vcan0 20000004#0010000000000000\n  vcan0  20000040   [8]  00 00 00 00 00 00 00 00   ERRORFRAME\n\tbus-off\n  vcan0  TX - -  030   [6]  {}\n",
         hex(&j),
         j.bytes().iter().map(|b| format!("{b:02X}")).collect::<Vec<_>>().join(" ")
     );
@@ -92,8 +92,8 @@ fn error_frames_and_directions_from_candump_e_and_x_are_shown() {
     let out = Command::new(env!("CARGO_BIN_EXE_epwd")).arg("decode").arg(&file).output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stdout.contains("vcan0 RX 110 Joystick"), "{stdout}");
-    assert!(stdout.contains("vcan0 TX 110 Joystick"), "{stdout}");
+    assert!(stdout.contains("vcan0 RX 030 Joystick"), "{stdout}");
+    assert!(stdout.contains("vcan0 TX 030 Joystick"), "{stdout}");
     assert!(stdout.contains("ERROR FRAME  controller-problem{rx-error-passive}"), "{stdout}");
     assert!(stdout.contains("ERROR FRAME  bus-off"), "{stdout}");
     assert!(stderr.contains("0 malformed lines") && stderr.contains("2 error frames (1 bus-off)"), "{stderr}");

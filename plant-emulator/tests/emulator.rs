@@ -183,29 +183,29 @@ fn every_fault_injection_does_what_it_says_on_the_wire() {
     // Drop feedback (one side).
     let (v, _) = run(FaultKind::DropFeedback { target: Target::FeedbackL });
     let f = all(&v);
-    assert!(f.iter().all(|x| x.id != 0x201) && f.iter().filter(|x| x.id == 0x200).count() == 100);
+    assert!(f.iter().all(|x| x.id != 0x041) && f.iter().filter(|x| x.id == 0x040).count() == 100);
     // Stop joystick.
     let (v, _) = run(FaultKind::StopJoystick);
-    assert!(all(&v).iter().all(|x| x.id != 0x110));
+    assert!(all(&v).iter().all(|x| x.id != 0x030));
     // Corrupt CRCs.
     let (v, _) = run(FaultKind::CorruptCrc { target: Target::Feedback });
     assert!(
         all(&v)
             .iter()
-            .filter(|x| x.id == 0x200 || x.id == 0x201)
+            .filter(|x| x.id == 0x040 || x.id == 0x041)
             .all(|x| matches!(Message::decode(x), Err(can_proto::DecodeError::CrcMismatch { .. })))
     );
     // Repeat counters.
     let (v, _) = run(FaultKind::RepeatCounter { target: Target::FeedbackR });
-    let c: Vec<u8> = all(&v).iter().filter(|x| x.id == 0x200).map(|x| MotorFeedback::decode(x).unwrap().counter).collect();
+    let c: Vec<u8> = all(&v).iter().filter(|x| x.id == 0x040).map(|x| MotorFeedback::decode(x).unwrap().counter).collect();
     assert!(c.windows(2).all(|w| w[0] == w[1]));
     // Skip counters.
     let (v, _) = run(FaultKind::SkipCounter { target: Target::FeedbackR, skip: 3 });
-    let c: Vec<u8> = all(&v).iter().filter(|x| x.id == 0x200).map(|x| MotorFeedback::decode(x).unwrap().counter).collect();
+    let c: Vec<u8> = all(&v).iter().filter(|x| x.id == 0x040).map(|x| MotorFeedback::decode(x).unwrap().counter).collect();
     assert!(c.windows(2).all(|w| w[1] == (w[0] + 4) % can_proto::e2e::COUNTER_VALUES));
     // Wrong lengths.
     let (v, _) = run(FaultKind::WrongLength { target: Target::Inclinometer });
-    assert!(all(&v).iter().filter(|x| x.id == 0x210).all(|x| x.len == 5));
+    assert!(all(&v).iter().filter(|x| x.id == 0x050).all(|x| x.len == 5));
     // Stop heartbeats.
     let (v, _) = run(FaultKind::StopHeartbeats);
     assert!(all(&v).iter().all(|x| x.id < 0x700));
@@ -215,7 +215,7 @@ fn every_fault_injection_does_what_it_says_on_the_wire() {
     assert!((499..=501).contains(&n), "{n}");
     // Hold a drive in over-current.
     let (v, _) = run(FaultKind::OverCurrent { target: Target::FeedbackL });
-    assert!(all(&v).iter().filter(|x| x.id == 0x201).all(|x| {
+    assert!(all(&v).iter().filter(|x| x.id == 0x041).all(|x| {
         let m = MotorFeedback::decode(x).unwrap();
         m.flags.over_current && m.current_a > 30.0
     }));
@@ -225,7 +225,7 @@ fn every_fault_injection_does_what_it_says_on_the_wire() {
     // And a fault ends when its time is up.
     let (_, mut r) = run(FaultKind::StopJoystick);
     let later: Vec<Frame> = (0..20).flat_map(|_| r.step()).collect();
-    assert!(later.iter().any(|x| x.id == 0x110));
+    assert!(later.iter().any(|x| x.id == 0x030));
 }
 
 #[test]

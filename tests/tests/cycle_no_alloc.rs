@@ -55,7 +55,7 @@ fn ten_thousand_cycles_allocate_nothing() {
         for n in 0..10_000u64 {
             ls.plant.step(&mut ls.plant_bus);
             if n % 70 == 0 {
-                ls.hub.broadcast(usize::MAX, Received::Frame(can_proto::Frame { id: 0x200, len: 8, data: n.to_le_bytes() }));
+                ls.hub.broadcast(usize::MAX, Received::Frame(can_proto::Frame { id: 0x040, len: 8, data: n.to_le_bytes() }));
                 ls.hub.broadcast(usize::MAX, Received::Foreign);
             }
             if n == 9000 {

@@ -328,9 +328,9 @@ fn garbage_frames_are_counted_and_change_nothing() {
         seed ^= seed << 17;
         seed
     };
-    // (0x100: a VoltageCommand that passes its CRC is a second
+    // (0x020: a VoltageCommand that passes its CRC is a second
     // controller's, which faults by design.)
-    let consumed = [0x010u16, 0x100, 0x110, 0x200, 0x201, 0x210];
+    let consumed = [0x010u16, 0x020, 0x030, 0x040, 0x041, 0x050];
     let mut injected = 0;
     for _ in 0..3000 {
         for _ in 0..3 {
@@ -451,7 +451,7 @@ fn error_passive_clears_when_the_controller_recovers() {
 
 #[test]
 fn the_emulator_hears_the_daemons_references_within_one_reference_period() {
-    // DriveReference (0x310, every 10 ms) carries the shaped references to
+    // DriveReference (0x070, every 10 ms) carries the shaped references to
     // the emulator, which puts them in its rows (the console's desired speeds).
     let s = scenario("paper-4deg.toml");
     let mut ls = Lockstep::new(&s, cfg(ControllerKind::Clf), PlantConfig::default());

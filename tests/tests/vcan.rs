@@ -159,12 +159,12 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
     let t1 = t0 + (s.duration_s - 6.0);
     for (id, hz) in [
         (0x100u16, 1000.0),
-        (0x200, 1000.0),
-        (0x201, 1000.0),
-        (0x110, 100.0),
-        (0x210, 100.0),
-        (0x300, 20.0),
-        (0x400, 50.0),
+        (0x040, 1000.0),
+        (0x041, 1000.0),
+        (0x030, 100.0),
+        (0x050, 100.0),
+        (0x060, 20.0),
+        (0x120, 50.0),
         (0x701, 10.0),
         (0x702, 10.0),
     ] {
@@ -194,7 +194,7 @@ fn kill_9_of_epwd_trips_the_drive_watchdogs() {
     std::thread::sleep(Duration::from_millis(300));
     let log = wire::read_log(&run.stop());
     let last_cmd = voltage_commands(&log).last().unwrap().0;
-    let tripped = feedback(&log, 0x200)
+    let tripped = feedback(&log, 0x040)
         .into_iter()
         .find(|(t, f)| *t > last_cmd && f.flags.watchdog_tripped)
         .expect("the watchdog flag on the wire")
@@ -213,7 +213,7 @@ fn kill_9_of_the_emulator_faults_epwd_with_enable_off() {
     let st = run.status();
     assert_eq!((st["state"].as_str(), st["fault"].as_str()), (Some("Fault"), Some("FeedbackTimeout")), "{st}");
     let log = wire::read_log(&run.stop());
-    let last_fb = feedback(&log, 0x200).last().unwrap().0.max(feedback(&log, 0x201).last().unwrap().0);
+    let last_fb = feedback(&log, 0x040).last().unwrap().0.max(feedback(&log, 0x041).last().unwrap().0);
     let off = voltage_commands(&log).into_iter().find(|(t, v)| *t > last_fb && !v.enable).expect("Enable off on the wire").0;
     let dt = off - last_fb;
     eprintln!("kill -9 epw-plant: last feedback to Enable off {:.1} ms", dt * 1e3);
@@ -288,7 +288,7 @@ fn a_flood_of_unrelated_frames_leaves_the_period_alone() {
     let floods: Vec<&Logged> = log.iter().filter(|l| l.frame.id == 0x555).collect();
     let (f0, f1) = (floods.first().unwrap().t_s, floods.last().unwrap().t_s);
     let flood_rate = floods.len() as f64 / (f1 - f0);
-    let cmd_rate = wire::rate_hz(&log, 0x100, f0, f1);
+    let cmd_rate = wire::rate_hz(&log, 0x020, f0, f1);
     let overruns = after["cycle"]["overruns"].as_u64().unwrap() - before["cycle"]["overruns"].as_u64().unwrap();
     eprintln!(
         "flood of {} frames at {flood_rate:.0} frames/s: VoltageCommand at {cmd_rate:.1} Hz, {overruns} overruns during it",

@@ -141,9 +141,7 @@ mod tests {
 
     #[test]
     fn the_exposition_parses_as_openmetrics_with_every_family() {
-        let mut s = Snapshot::default();
-        s.state = SupervisorState::Fault;
-        s.fault = FaultCode::FeedbackTimeout;
+        let mut s = Snapshot { state: SupervisorState::Fault, fault: FaultCode::FeedbackTimeout, ..Snapshot::default() };
         s.fault_counts[FaultCode::FeedbackTimeout.code() as usize] = 2;
         s.counters.crc_errors = 3;
         s.counters.cycles = 1000;
