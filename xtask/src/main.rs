@@ -71,6 +71,29 @@ fn ensure_cantools() -> Result<()> {
     )
 }
 
+/// A cargo tool from crates.io, at a pinned version, into `target/tools`
+/// when it is not there; returns the directory to put first on PATH.
+fn ensure_cargo_tool(name: &str, version: &str) -> Result<PathBuf> {
+    let dir = root().join("target/tools");
+    let bin = dir.join("bin").join(name);
+    let installed = Command::new(&bin)
+        .arg("--version")
+        .output()
+        .map(|o| o.status.success() && String::from_utf8_lossy(&o.stdout).contains(version))
+        .unwrap_or(false);
+    if !installed {
+        run(
+            &format!("installing {name} {version} into target/tools (cargo install --locked)"),
+            cargo().args(["install", "--locked", "--quiet", name, "--version", version, "--root"]).arg(&dir),
+        )?;
+    }
+    Ok(dir.join("bin"))
+}
+
+/// The pinned cargo tools the gate installs.
+const CARGO_DENY_VERSION: &str = "0.20.2";
+const CARGO_MACHETE_VERSION: &str = "0.9.2";
+
 /// `apt-get install` as root, or what to run when not root.
 fn apt_install(packages: &[&str]) -> Result<()> {
     // SAFETY: geteuid has no preconditions.
@@ -96,6 +119,14 @@ fn test() -> Result<()> {
         "cargo clippy --workspace --all-targets -- -D warnings",
         cargo().args(["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"]),
     )?;
+    // Licences, duplicate crates and sources of the shipped tree (deny.toml;
+    // advisories need the RustSec database from GitHub, which CI cannot
+    // reach), and no dependency that nothing uses.
+    let tools = ensure_cargo_tool("cargo-deny", CARGO_DENY_VERSION)?;
+    ensure_cargo_tool("cargo-machete", CARGO_MACHETE_VERSION)?;
+    let path = format!("{}:{}", tools.display(), std::env::var("PATH").unwrap_or_default());
+    run("cargo deny check bans licenses sources", cargo().env("PATH", &path).args(["deny", "check", "bans", "licenses", "sources"]))?;
+    run("cargo machete (unused dependencies)", Command::new(tools.join("cargo-machete")).current_dir(root()))?;
     // The codecs without std, as drive-board firmware would build them,
     // with the embedded-can Frame trait.
     run(
