@@ -66,6 +66,19 @@ enum Command {
         #[arg(long, default_value = "/run/epwd/epwd.sock")]
         socket: PathBuf,
     },
+    /// Ask a running epwd to reload its configuration file, and wait until
+    /// the cycle has applied it (at standstill): the unit's ExecReload, so
+    /// `systemctl reload` returns only once the change is in effect. Exit 0:
+    /// applied; 1: refused (the file does not load) or not applied within
+    /// --wait-s (it still applies at the next standstill).
+    Reload {
+        /// The status socket.
+        #[arg(long, default_value = "/run/epwd/epwd.sock")]
+        socket: PathBuf,
+        /// How long to wait for standstill, s (0 to 3600).
+        #[arg(long, default_value_t = epwd::service::RELOAD_WAIT_S)]
+        wait_s: f64,
+    },
     /// Run a scenario in simulated time (the scan cycle against the plant
     /// emulator over an in-memory bus) and write CSV traces, summary.json
     /// and the paper's figures.
@@ -318,6 +331,22 @@ fn main() -> ExitCode {
             }
         }
         Command::Reset { socket } => ask(&socket, "reset"),
+        Command::Reload { socket, wait_s } => {
+            if !(0.0..=3600.0).contains(&wait_s) {
+                eprintln!("error: --wait-s must be between 0 and 3600 s, not {wait_s}");
+                return ExitCode::from(2);
+            }
+            match service::query_timeout(&socket, &format!("reload {wait_s}"), std::time::Duration::from_secs_f64(wait_s + 5.0)) {
+                Ok(v) => {
+                    println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+                    if v["reload"] == "applied" { ExitCode::SUCCESS } else { ExitCode::FAILURE }
+                }
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
         Command::Commission { stage, config, interface, simulate, out, yes, max_voltage_v, max_speed_rad_s, max_distance_m } => {
             let mut limits = epwd::commission::Limits::for_stage(stage);
             if let Some(v) = max_voltage_v {
@@ -472,7 +501,7 @@ fn run_daemon(config: &std::path::Path, interface: Option<String>, status_socket
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            tracing::error!("{e:#}");
+            tracing::error!(message_id = epwd::service::journal::FAILED, epw_error = %format!("{e:#}"), "{e:#}");
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }

@@ -206,6 +206,9 @@ pub enum Event {
     ReloadApplied {
         /// When, s since start.
         t_s: f64,
+        /// The reload's [`Reload::generation`] (any older one pending was
+        /// replaced by it).
+        generation: u64,
     },
 }
 
@@ -222,6 +225,8 @@ pub struct Reload {
     pub supervisor: SupervisorConfig,
     /// The control law.
     pub controller: ControllerKind,
+    /// The reload's number, counted by the service from 1.
+    pub generation: u64,
 }
 
 /// One cycle as the daemon saw it (for `epwd run --trace`).
@@ -309,6 +314,9 @@ pub struct RtShared {
     pub events: ArrayQueue<Event>,
     /// Reloads in.
     pub reloads: ArrayQueue<Reload>,
+    /// The generation of the last reload applied (0: none), so the service
+    /// knows it even when the event queue was full.
+    pub reload_applied: AtomicU64,
     /// Per-cycle trace out, when asked for.
     pub trace: Option<ArrayQueue<CycleTrace>>,
     /// Trace rows dropped because the writer fell behind.
@@ -332,6 +340,7 @@ impl RtShared {
             panicked: AtomicBool::new(false),
             events: ArrayQueue::new(events),
             reloads: ArrayQueue::new(4),
+            reload_applied: AtomicU64::new(0),
             trace: (trace > 0).then(|| ArrayQueue::new(trace)),
             trace_dropped: AtomicU64::new(0),
         })
@@ -446,7 +455,8 @@ pub fn run_loop<B: Bus>(
             && cycle.apply_at_standstill(r.params, r.shaping, r.clf, r.supervisor, r.controller)
         {
             pending = None;
-            if shared.events.push(Event::ReloadApplied { t_s: (wake - start) as f64 * 1e-9 }).is_err() {
+            shared.reload_applied.store(r.generation, Ordering::Release);
+            if shared.events.push(Event::ReloadApplied { t_s: (wake - start) as f64 * 1e-9, generation: r.generation }).is_err() {
                 events_dropped += 1;
             }
         }

@@ -273,3 +273,72 @@ fn a_second_instance_is_refused_before_it_touches_the_bus() {
     drop(first);
     drop(service::acquire_instance_lock(&sock).expect("free again"));
 }
+
+/// Issue 16: the socket's `reload` (the unit's ExecReload, `epwd reload`)
+/// answers only once the cycle has applied the file, which it does at
+/// standstill: while driving it is still pending; at rest it is applied;
+/// a file that does not load is refused and the running one kept.
+#[test]
+fn reload_over_the_socket_returns_once_applied_at_standstill() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (daemon_bus, plant_bus) = QueueBus::pair(8192);
+    let (cfg, sock) = test_config("reload");
+    let file = sock.with_extension("toml");
+    let write = |c: &DaemonConfig| std::fs::write(&file, toml::to_string(c).unwrap()).unwrap();
+    write(&cfg);
+    let stop = Arc::new(AtomicBool::new(false));
+    let mailbox = Arc::new(crossbeam_like::Mailbox::default());
+    let emu = emulator_thread(plant_bus, stop.clone(), mailbox.clone());
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+    let (tx, rx) = tokio::sync::mpsc::channel(4);
+    let daemon = rt.spawn(service::run(cfg.clone(), Some(file.clone()), daemon_bus, rx));
+    let wait_for = |what: &str, limit_s: u64, ok: &dyn Fn(&serde_json::Value) -> bool| {
+        let t0 = Instant::now();
+        loop {
+            std::thread::sleep(Duration::from_millis(50));
+            if let Ok(v) = service::query(&sock, "status")
+                && ok(&v)
+            {
+                return v;
+            }
+            assert!(t0.elapsed() < Duration::from_secs(limit_s), "never {what}");
+        }
+    };
+    wait_for("Driving", 20, &|v| v["state"] == "Driving");
+
+    // While driving: accepted, not applied within the wait.
+    let mut changed = cfg.clone();
+    changed.shaping.max_accel_m_s2 *= 0.5;
+    write(&changed);
+    let r = service::query_timeout(&sock, "reload 0.3", Duration::from_secs(5)).unwrap();
+    assert_eq!((r["reload"].as_str(), r["generation"].as_u64()), (Some("pending"), Some(1)), "{r}");
+    let st = service::query(&sock, "status").unwrap();
+    assert_eq!((st["reloads"]["requested"].as_u64(), st["reloads"]["applied"].as_u64()), (Some(1), Some(0)), "{st}");
+
+    // At rest: the next reload (which replaces the pending one) is applied
+    // before the answer comes.
+    mailbox.put(Command::Joystick { x: 0.0, y: 0.0 });
+    let r = service::query_timeout(&sock, "reload 20", Duration::from_secs(30)).unwrap();
+    assert_eq!((r["reload"].as_str(), r["generation"].as_u64()), (Some("applied"), Some(2)), "{r}");
+    let st = service::query(&sock, "status").unwrap();
+    assert_eq!((st["reloads"]["applied"].as_u64(), st["reload_pending"].as_bool()), (Some(2), Some(false)), "{st}");
+    let w = st["wheel_speed_rad_s"][0].as_f64().unwrap();
+    assert!(w.abs() < 0.1, "applied only at standstill: {st}");
+
+    // A file that does not load: refused, nothing queued.
+    std::fs::write(&file, "[cycle]\nperiod_ms = \"fast\"\n").unwrap();
+    let r = service::query_timeout(&sock, "reload 1", Duration::from_secs(5)).unwrap();
+    assert_eq!(r["reload"], "refused", "{r}");
+    assert!(r["error"].as_str().unwrap().contains("period_ms"), "{r}");
+    let bad = service::query(&sock, "reload soon").unwrap();
+    assert!(bad["error"].as_str().unwrap().contains("bad reload command"), "{bad}");
+    let st = service::query(&sock, "status").unwrap();
+    assert_eq!(st["reloads"]["requested"].as_u64(), Some(2), "{st}");
+
+    rt.block_on(tx.send(Request::Shutdown)).unwrap();
+    let result = rt.block_on(async { tokio::time::timeout(Duration::from_secs(10), daemon).await });
+    assert!(result.expect("daemon exited within 10 s").expect("task").is_ok());
+    stop.store(true, Ordering::Release);
+    emu.join().unwrap();
+    let _ = std::fs::remove_file(&file);
+}

@@ -15,7 +15,7 @@
 //! rt_latency` measures that on the host's kernel).
 #![cfg(feature = "vcan")]
 
-use can_proto::{Message, MotorFeedback, VoltageCommand};
+use can_proto::{Message, MotorFeedback, VoltageCommand, defs};
 use epw_tests::procs::{RunOptions, VcanRun, in_guest, root};
 use epw_tests::wire::{self, Logged};
 use epwd::control::ControllerKind;
@@ -158,13 +158,13 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
     let t0 = log.first().unwrap().t_s + 2.0;
     let t1 = t0 + (s.duration_s - 6.0);
     for (id, hz) in [
-        (0x100u16, 1000.0),
-        (0x040, 1000.0),
-        (0x041, 1000.0),
-        (0x030, 100.0),
-        (0x050, 100.0),
-        (0x060, 20.0),
-        (0x120, 50.0),
+        (defs::VOLTAGE_COMMAND.id, 1000.0),
+        (defs::MOTOR_FEEDBACK_R.id, 1000.0),
+        (defs::MOTOR_FEEDBACK_L.id, 1000.0),
+        (defs::JOYSTICK.id, 100.0),
+        (defs::INCLINOMETER.id, 100.0),
+        (defs::DAEMON_STATUS.id, 20.0),
+        (defs::PLANT_TRUTH.id, 50.0),
         (0x701, 10.0),
         (0x702, 10.0),
     ] {

@@ -18,6 +18,7 @@ use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+mod systemd_guest;
 mod vm;
 
 fn root() -> PathBuf {
@@ -145,6 +146,7 @@ fn test() -> Result<()> {
     run("cargo test --workspace", cargo().args(["test", "--workspace"]))?;
     console_tests()?;
     vcan_tests(&[])?;
+    systemd_tests(&[])?;
     console_live()?;
     eprintln!("xtask: all tests passed");
     Ok(())
@@ -429,6 +431,31 @@ fn vcan_tests(filter: &[String]) -> Result<()> {
     Ok(())
 }
 
+/// The systemd tests (`tests/tests/systemd.rs`) in the guest whose PID 1
+/// is systemd (`systemd_guest`), on virtual time like the vcan guest.
+fn systemd_tests(filter: &[String]) -> Result<()> {
+    run("cargo build --release -p epwd -p epw-plant", cargo().args(["build", "--release", "-p", "epwd", "-p", "epw-plant"]))?;
+    let exe = systemd_guest::test_executable(cargo().current_dir(root()))?;
+    eprintln!("xtask: the systemd tests in the guest whose PID 1 is systemd");
+    let guest = systemd_guest::prepare(&root())?;
+    let out_file = root().join("target/vm/systemd-tests.txt");
+    let _ = std::fs::remove_file(&out_file);
+    let job = format!(
+        "{}cp {} $B/systemd-tests\nEPW_BIN_DIR=$B $B/systemd-tests --test-threads=1 --nocapture {} > {} 2>&1\n",
+        vm::GUEST_PREAMBLE,
+        exe.display(),
+        filter.join(" "),
+        out_file.display()
+    );
+    let code = guest.run(&job, 1800)?;
+    let text = std::fs::read_to_string(&out_file).unwrap_or_default();
+    eprintln!("---- systemd tests (guest) ----\n{text}---- end of systemd tests ----");
+    if code != 0 {
+        bail!("the systemd tests failed in the guest (exit {code}); their output is above");
+    }
+    Ok(())
+}
+
 /// `cargo xtask demo`: the paper scenario closed loop over vcan.
 fn demo() -> Result<()> {
     run(
@@ -466,6 +493,13 @@ fn main() -> Result<()> {
             ensure_browser_tools()?;
             vm::ensure_host_tools()
         }
+        Some("systemd") => systemd_tests(&args[1..]),
+        Some("systemd-vm") => {
+            let cmd: Vec<String> = args.iter().skip(1).skip_while(|a| *a == "--").cloned().collect();
+            let guest = systemd_guest::prepare(&root())?;
+            let code = guest.run(&format!("{}{}", vm::GUEST_PREAMBLE, cmd.join(" ")), 1800)?;
+            std::process::exit(code);
+        }
         Some("vm") => {
             let cmd: Vec<String> = args.iter().skip(1).skip_while(|a| *a == "--").cloned().collect();
             if cmd.is_empty() {
@@ -476,7 +510,9 @@ fn main() -> Result<()> {
             std::process::exit(code);
         }
         other => {
-            eprintln!("usage: cargo xtask test | demo | vcan [FILTER] | vm -- CMD | console | console-live | ui-vendor | tools");
+            eprintln!(
+                "usage: cargo xtask test | demo | vcan [FILTER] | systemd [FILTER] | vm -- CMD | systemd-vm -- CMD | console | console-live | ui-vendor | tools"
+            );
             if let Some(o) = other {
                 bail!("unknown task {o:?}");
             }

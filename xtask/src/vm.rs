@@ -67,6 +67,8 @@ pub struct Guest {
     pub dir: PathBuf,
     kernel: PathBuf,
     initrd: PathBuf,
+    /// More kernel command line (the systemd guest's).
+    append: String,
 }
 
 fn have(cmd: &str) -> bool {
@@ -429,10 +431,15 @@ pub fn prepare(root: &Path) -> Result<Guest> {
     if !cpio.wait()?.success() {
         bail!("cpio failed");
     }
-    Ok(Guest { root: root.to_path_buf(), dir, kernel, initrd })
+    Ok(Guest { root: root.to_path_buf(), dir, kernel, initrd, append: String::new() })
 }
 
 impl Guest {
+    /// The same kernel with another initramfs and more command line.
+    pub fn with_initrd(self, initrd: PathBuf, append: &str) -> Guest {
+        Guest { initrd, append: append.to_string(), ..self }
+    }
+
     /// Runs `script` (shell) in the guest, streaming its console to stderr
     /// and returning its exit status.
     pub fn run(&self, script: &str, timeout_s: u64) -> Result<i32> {
@@ -465,9 +472,10 @@ impl Guest {
         let job = self.dir.join("job.sh");
         std::fs::write(&job, script)?;
         let append = format!(
-            "console=ttyS0 quiet loglevel=3 panic=-1 tsc=reliable mitigations=off epw_root={} epw_job={}",
+            "console=ttyS0 quiet loglevel=3 panic=-1 tsc=reliable mitigations=off epw_root={} epw_job={} {}",
             self.root.display(),
-            job.display()
+            job.display(),
+            self.append
         );
         let mut child = Command::new("timeout")
             .arg(format!("{timeout_s}"))

@@ -6,6 +6,7 @@
 //! [`crate::rt`].
 
 pub mod config;
+pub mod journal;
 pub mod metrics;
 
 use crate::cycle::ScanCycle;
@@ -36,7 +37,9 @@ pub fn init_logging(mode: &str) {
     use tracing_subscriber::prelude::*;
     let filter = tracing_subscriber::EnvFilter::try_from_env("EPWD_LOG").unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     let journald = mode == "journald" || (mode == "auto" && std::env::var_os("JOURNAL_STREAM").is_some());
-    if journald && let Ok(layer) = tracing_journald::layer() {
+    // Fields under their own names (MESSAGE_ID, EPW_*), not F_-prefixed:
+    // see [`journal`].
+    if journald && let Ok(layer) = tracing_journald::layer().map(|l| l.with_field_prefix(None)) {
         let _ = tracing_subscriber::registry().with(filter).with(layer).try_init();
         return;
     }
@@ -87,18 +90,53 @@ pub fn status_json(s: &Snapshot, realtime: &rt::RtReport, period_ms: f64) -> ser
 
 fn log_event(e: &Event) {
     match *e {
-        Event::Transition { t_s, transition: t } => {
-            let (from, to, cause) = (t.from.name(), t.to.name(), t.cause.name());
+        Event::Transition { t_s: epw_t_s, transition: t } => {
+            let (epw_from, epw_to, epw_cause) = (t.from.name(), t.to.name(), t.cause.name());
             if t.to == SupervisorState::Fault {
-                tracing::error!(t_s, from, to, cause, "supervisor: {from} -> {to} ({cause})");
+                let epw_fault_code = t.cause.code();
+                tracing::error!(
+                    message_id = journal::FAULT,
+                    epw_t_s,
+                    epw_from,
+                    epw_to,
+                    epw_cause,
+                    epw_fault_code,
+                    "supervisor: {epw_from} -> {epw_to} ({epw_cause})"
+                );
             } else if t.cause != FaultCode::None {
-                tracing::warn!(t_s, from, to, cause, "supervisor: {from} -> {to} ({cause})");
+                tracing::warn!(
+                    message_id = journal::TRANSITION,
+                    epw_t_s,
+                    epw_from,
+                    epw_to,
+                    epw_cause,
+                    "supervisor: {epw_from} -> {epw_to} ({epw_cause})"
+                );
             } else {
-                tracing::info!(t_s, from, to, "supervisor: {from} -> {to}");
+                tracing::info!(
+                    message_id = journal::TRANSITION,
+                    epw_t_s,
+                    epw_from,
+                    epw_to,
+                    epw_cause,
+                    "supervisor: {epw_from} -> {epw_to}"
+                );
             }
         }
-        Event::Overrun { t_s, exec_us } => tracing::warn!(t_s, exec_us, "scan cycle overran its period ({exec_us:.0} µs of work)"),
-        Event::ReloadApplied { t_s } => tracing::info!(t_s, "reloaded parameters applied at standstill"),
+        Event::Overrun { t_s: epw_t_s, exec_us: epw_exec_us } => {
+            tracing::warn!(
+                message_id = journal::OVERRUN,
+                epw_t_s,
+                epw_exec_us,
+                "scan cycle overran its period ({epw_exec_us:.0} µs of work)"
+            )
+        }
+        Event::ReloadApplied { t_s: epw_t_s, generation: epw_generation } => tracing::info!(
+            message_id = journal::RELOAD_APPLIED,
+            epw_t_s,
+            epw_generation,
+            "reload {epw_generation}: parameters applied at standstill"
+        ),
     }
 }
 
@@ -150,12 +188,19 @@ fn bind_status_socket(path: &Path) -> Result<tokio::net::UnixListener> {
     Ok(l)
 }
 
-/// Asks a running daemon over its status socket (`status` or `reset`).
+/// Asks a running daemon over its status socket (`status`, `metrics`,
+/// `reset`).
 pub fn query(socket: &Path, command: &str) -> Result<serde_json::Value> {
+    query_timeout(socket, command, Duration::from_secs(5))
+}
+
+/// As [`query`], waiting up to `timeout` for the reply (`reload` waits for
+/// standstill).
+pub fn query_timeout(socket: &Path, command: &str, timeout: Duration) -> Result<serde_json::Value> {
     use std::io::{BufRead, Write};
     let mut s = std::os::unix::net::UnixStream::connect(socket)
         .with_context(|| format!("cannot connect to {} (is epwd running?)", socket.display()))?;
-    s.set_read_timeout(Some(Duration::from_secs(5)))?;
+    s.set_read_timeout(Some(timeout))?;
     s.write_all(command.as_bytes())?;
     s.write_all(b"\n")?;
     let mut line = String::new();
@@ -226,14 +271,25 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
         .context("cannot start the scan-cycle thread")?;
 
     let report = tokio::task::spawn_blocking(move || ready_rx.recv()).await?.context("the scan-cycle thread died during set-up")?;
-    for r in &report.refused {
-        tracing::warn!("real-time set-up: {r}");
+    for epw_refused in &report.refused {
+        tracing::warn!(message_id = journal::REALTIME_REFUSED, epw_refused = %epw_refused, "real-time set-up: {epw_refused}");
     }
     if cfg.realtime.require_realtime && !report.refused.is_empty() {
         let _ = thread.join();
         anyhow::bail!("require_realtime = true and the real-time set-up was refused: {}", report.refused.join("; "));
     }
-    tracing::info!(interface = %cfg.can.interface, period_ms = cfg.cycle.period_ms, fifo = report.fifo, memory_locked = report.memory_locked, "epwd running");
+    tracing::info!(
+        message_id = journal::STARTED,
+        epw_interface = %cfg.can.interface,
+        epw_period_ms = cfg.cycle.period_ms,
+        epw_fifo = report.fifo,
+        epw_memory_locked = report.memory_locked,
+        "epwd running on {} ({} ms cycle, SCHED_FIFO {}, memory locked {})",
+        cfg.can.interface,
+        cfg.cycle.period_ms,
+        report.fifo,
+        report.memory_locked
+    );
 
     let listener = bind_status_socket(&cfg.service.status_socket)?;
     let mut watchdog_usec = 0u64;
@@ -250,6 +306,12 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
     let mut reload_cfg = cfg.clone();
     let textfile = cfg.service.metrics_textfile.clone();
     let mut metrics_tick = tokio::time::interval(Duration::from_secs_f64(cfg.service.metrics_interval_s.max(0.1)));
+    // Reloads: numbered from 1; the socket's `reload` asks the loop for one
+    // and waits on `applied` until the cycle has applied it at standstill.
+    let mut reloads_requested = 0u64;
+    let mut reloads_applied = 0u64;
+    let (applied_tx, applied_rx) = tokio::sync::watch::channel(0u64);
+    let (reload_tx, mut reload_rx) = mpsc::channel::<tokio::sync::oneshot::Sender<Result<u64, String>>>(4);
     loop {
         tokio::select! {
             _ = metrics_tick.tick(), if textfile.is_some() => {
@@ -268,6 +330,15 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
             _ = poll.tick() => {
                 while let Some(e) = shared.events.pop() {
                     log_event(&e);
+                }
+                let applied = shared.reload_applied.load(Ordering::Acquire);
+                if applied > reloads_applied {
+                    reloads_applied = applied;
+                    applied_tx.send_replace(applied);
+                    if applied == reloads_requested {
+                        // The reload is over (RELOADING=1 ... READY=1).
+                        let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Ready]);
+                    }
                 }
                 let s = *snap_out.read();
                 if !ready_sent && shared.cycles.load(Ordering::Acquire) >= 10 {
@@ -299,34 +370,54 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
                 match req {
                     Some(Request::Shutdown) | None => {
                         if shutdown_deadline.is_none() {
-                            tracing::info!("shutdown requested: controlled stop");
+                            tracing::info!(message_id = journal::SHUTDOWN_REQUESTED, "shutdown requested: controlled stop");
                             let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Stopping]);
                             shared.shutdown.store(true, Ordering::Release);
                             shutdown_deadline = Some(tokio::time::Instant::now() + Duration::from_secs_f64(cfg.supervisor.stop_timeout_s + cfg.service.shutdown_grace_s));
                         }
                     }
-                    Some(Request::Reload) => reload(&config_path, &mut reload_cfg, &shared),
+                    Some(Request::Reload) => {
+                        let _ = reload(&config_path, &mut reload_cfg, &shared, &mut reloads_requested);
+                    }
                 }
+            }
+            Some(reply) = reload_rx.recv() => {
+                let _ = reply.send(reload(&config_path, &mut reload_cfg, &shared, &mut reloads_requested));
             }
             conn = listener.accept() => {
                 if let Ok((stream, _)) = conn {
                     let s = *snap_out.read();
                     let shared = shared.clone();
                     let report = report.clone();
+                    let reload_tx = reload_tx.clone();
+                    let mut applied_rx = applied_rx.clone();
+                    let reloads = json!({"requested": reloads_requested, "applied": reloads_applied});
                     tokio::spawn(async move {
                         let (r, mut w) = stream.into_split();
                         let mut line = String::new();
                         let mut reader = BufReader::new(r);
                         let reply = match tokio::time::timeout(Duration::from_secs(2), reader.read_line(&mut line)).await {
                             Ok(Ok(_)) => match line.trim() {
-                                "status" | "" => status_json(&s, &report, period_ms),
+                                "status" | "" => {
+                                    let mut v = status_json(&s, &report, period_ms);
+                                    v["reloads"] = reloads;
+                                    v
+                                }
+                                cmd if cmd == "reload" || cmd.starts_with("reload ") => {
+                                    match cmd["reload".len()..].trim().parse::<f64>().ok().or(cmd.eq("reload").then_some(RELOAD_WAIT_S)) {
+                                        Some(wait_s) if wait_s.is_finite() && wait_s >= 0.0 => {
+                                            reload_and_wait(&reload_tx, &mut applied_rx, wait_s.min(3600.0)).await
+                                        }
+                                        _ => json!({"error": format!("bad reload command {cmd:?}: reload [seconds to wait, 0 to 3600]")}),
+                                    }
+                                }
                                 "reset" => {
                                     shared.reset.store(true, Ordering::Release);
                                     json!({"reset": "requested", "state": s.state.name(), "fault": s.fault.name(),
                                            "note": "accepted only with the joystick at neutral and the cause gone"})
                                 }
                                 "metrics" => json!({"openmetrics": metrics::openmetrics(&s, period_ms)}),
-                                other => json!({"error": format!("unknown command {other:?}; use status, metrics or reset")}),
+                                other => json!({"error": format!("unknown command {other:?}; use status, metrics, reset or reload [seconds]")}),
                             },
                             _ => json!({"error": "no command received"}),
                         };
@@ -358,26 +449,77 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
     let s = *snap_out.read();
     if let Some(msg) = panic {
         let bt = rt::take_cycle_panic_backtrace().map(|b| b.to_string()).unwrap_or_default();
-        tracing::error!(cycles = s.counters.cycles, "the scan cycle panicked ({msg}); the zero command with Enable off was sent\n{bt}");
+        tracing::error!(
+            message_id = journal::CYCLE_PANIC,
+            epw_cycles = s.counters.cycles,
+            epw_panic = %msg,
+            "the scan cycle panicked ({msg}); the zero command with Enable off was sent\n{bt}"
+        );
         anyhow::bail!("the scan cycle panicked: {msg}");
     }
-    tracing::info!(state = s.state.name(), cycles = s.counters.cycles, overruns = s.overruns, "epwd stopped");
+    tracing::info!(
+        message_id = journal::STOPPED,
+        epw_state = s.state.name(),
+        epw_cycles = s.counters.cycles,
+        epw_overruns = s.overruns,
+        "epwd stopped in {} after {} cycles",
+        s.state.name(),
+        s.counters.cycles
+    );
     Ok(())
 }
 
-/// SIGHUP: re-read the file; hand what is safe at standstill to the cycle and
-/// report what needs a restart.
-fn reload(path: &Option<PathBuf>, current: &mut DaemonConfig, shared: &Arc<RtShared>) {
+/// How long the socket's `reload` waits for standstill unless told.
+pub const RELOAD_WAIT_S: f64 = 60.0;
+
+/// The socket's `reload`: asks the loop for a reload, then waits up to
+/// `wait_s` for the cycle to apply it at standstill.
+async fn reload_and_wait(
+    reload_tx: &mpsc::Sender<tokio::sync::oneshot::Sender<Result<u64, String>>>,
+    applied: &mut tokio::sync::watch::Receiver<u64>,
+    wait_s: f64,
+) -> serde_json::Value {
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    if reload_tx.send(tx).await.is_err() {
+        return json!({"reload": "refused", "error": "epwd is stopping"});
+    }
+    let generation = match rx.await {
+        Ok(Ok(g)) => g,
+        Ok(Err(e)) => return json!({"reload": "refused", "error": e}),
+        Err(_) => return json!({"reload": "refused", "error": "epwd is stopping"}),
+    };
+    match tokio::time::timeout(Duration::from_secs_f64(wait_s), applied.wait_for(|a| *a >= generation)).await {
+        Ok(Ok(_)) => json!({"reload": "applied", "generation": generation}),
+        _ => json!({"reload": "pending", "generation": generation,
+                    "note": "not yet applied: it applies at the next standstill"}),
+    }
+}
+
+/// SIGHUP or the socket's `reload`: re-read the file; hand what is safe at
+/// standstill to the cycle and report what needs a restart. Tells systemd
+/// `RELOADING=1` (the loop sends `READY=1` once the cycle has applied it, or
+/// here when it is refused), so `Type=notify-reload` works where systemd
+/// has it (253 and later). Returns the reload's generation, or why it was
+/// refused.
+fn reload(path: &Option<PathBuf>, current: &mut DaemonConfig, shared: &Arc<RtShared>, requested: &mut u64) -> Result<u64, String> {
+    let _ = sd_notify::notify(
+        false,
+        &[
+            sd_notify::NotifyState::Reloading,
+            sd_notify::NotifyState::monotonic_usec_now().unwrap_or(sd_notify::NotifyState::MonotonicUsec(0)),
+        ],
+    );
+    let refuse = |why: String| {
+        tracing::error!(message_id = journal::RELOAD_REFUSED, epw_error = %why, "reload refused, keeping the running configuration: {why}");
+        let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Ready]);
+        Err(why)
+    };
     let Some(p) = path else {
-        tracing::warn!("reload: no configuration file to re-read");
-        return;
+        return refuse("no configuration file to re-read".into());
     };
     let new = match DaemonConfig::load(Some(p)) {
         Ok(c) => c,
-        Err(e) => {
-            tracing::error!("reload refused, keeping the running configuration: {e}");
-            return;
-        }
+        Err(e) => return refuse(format!("{e:#}")),
     };
     let mut not_applied = Vec::new();
     if new.can != current.can {
@@ -394,18 +536,33 @@ fn reload(path: &Option<PathBuf>, current: &mut DaemonConfig, shared: &Arc<RtSha
     if new.service != current.service {
         not_applied.push("service.*");
     }
-    let r = Reload { params: new.params, shaping: new.shaping, clf: new.clf, supervisor: new.supervisor, controller: new.cycle.controller };
+    let generation = *requested + 1;
+    let r = Reload {
+        params: new.params,
+        shaping: new.shaping,
+        clf: new.clf,
+        supervisor: new.supervisor,
+        controller: new.cycle.controller,
+        generation,
+    };
     if shared.reloads.push(r).is_err() {
-        tracing::warn!("reload: too many reloads pending; try again");
-        return;
+        return refuse("too many reloads pending; try again".into());
     }
-    tracing::info!("reload: params, shaping, clf, supervisor and cycle.controller will apply at the next standstill");
+    *requested = generation;
+    let epw_not_applied = not_applied.join(", ");
+    tracing::info!(
+        message_id = journal::RELOAD_REQUESTED,
+        epw_generation = generation,
+        epw_not_applied,
+        "reload {generation}: params, shaping, clf, supervisor and cycle.controller will apply at the next standstill"
+    );
     if !not_applied.is_empty() {
-        tracing::warn!("reload: not applied (restart needed): {}", not_applied.join(", "));
+        tracing::warn!("reload {generation}: not applied (restart needed): {epw_not_applied}");
     }
     current.params = new.params;
     current.shaping = new.shaping;
     current.clf = new.clf;
     current.supervisor = new.supervisor;
     current.cycle.controller = new.cycle.controller;
+    Ok(generation)
 }

@@ -1,0 +1,92 @@
+//! What epwd writes to the journal: one `MESSAGE_ID` per kind of entry and
+//! the structured fields each carries, so that
+//! `journalctl -u epwd@can0 MESSAGE_ID=<id>` finds every fault, and a fleet's
+//! log collector can count them without parsing text.
+//!
+//! The journald layer writes tracing's fields under their own names,
+//! upper-cased (no `F_` prefix): a `message_id` field becomes `MESSAGE_ID`,
+//! `epw_cause` becomes `EPW_CAUSE`. Every field of ours starts with `EPW_`,
+//! so none can be mistaken for one of journald's. The table in
+//! `docs/daemon.md` ("The journal") lists them; a test checks that it
+//! agrees with [`KINDS`].
+
+/// The scan cycle is running (after the real-time set-up):
+/// `EPW_INTERFACE`, `EPW_PERIOD_MS`, `EPW_FIFO`, `EPW_MEMORY_LOCKED`.
+pub const STARTED: &str = "a17dc2686b354c7f8334b28e0d06902d";
+/// epwd has stopped after a controlled stop: `EPW_STATE`, `EPW_CYCLES`, `EPW_OVERRUNS`.
+pub const STOPPED: &str = "d149be10a5744638a35f361b494164e6";
+/// A supervisor transition that is not into Fault: `EPW_T_S`, `EPW_FROM`,
+/// `EPW_TO`, `EPW_CAUSE` (`None` for an ordinary one, else why: a joystick
+/// timeout's controlled stop, for example).
+pub const TRANSITION: &str = "57ff8cd3f6ca4325a494ebdbdad9d025";
+/// The supervisor entered Fault: `EPW_T_S`, `EPW_FROM`, `EPW_TO`, `EPW_CAUSE`
+/// (the fault code's name, as in `docs/can-protocol.md`), `EPW_FAULT_CODE`.
+pub const FAULT: &str = "613e1f168cb049c491ddd99b765d7912";
+/// A cycle overran its period: `EPW_T_S`, `EPW_EXEC_US`.
+pub const OVERRUN: &str = "5f9de6b8f8f54984b31d1bcc5443e4d9";
+/// A reload was accepted and waits for standstill: `EPW_GENERATION`,
+/// `EPW_NOT_APPLIED` (the sections that need a restart, or empty).
+pub const RELOAD_REQUESTED: &str = "b96fb5d1d3e4457894c783b0b4b76287";
+/// A reload was applied at standstill: `EPW_T_S`, `EPW_GENERATION`.
+pub const RELOAD_APPLIED: &str = "ed8a736e0bd1472db44fc0a4b64179f2";
+/// A reload was refused (the file does not load), the running
+/// configuration kept: `EPW_ERROR`.
+pub const RELOAD_REFUSED: &str = "7b62f2ccbff9440f9ebac2658f3209ac";
+/// SIGTERM or SIGINT: a controlled stop begins.
+pub const SHUTDOWN_REQUESTED: &str = "6984f6a2f600454b8efe33828caf26a7";
+/// Part of the real-time set-up was refused (no SCHED_FIFO, no mlockall):
+/// `EPW_REFUSED`.
+pub const REALTIME_REFUSED: &str = "2b9b6e8ff97b4d5d864c254841be30f0";
+/// The scan cycle panicked; the zero command with Enable off was sent:
+/// `EPW_CYCLES`, `EPW_PANIC`.
+pub const CYCLE_PANIC: &str = "d0ac543f2723430ba8319756a3afaf3c";
+/// The daemon ended with an error (a shutdown that timed out, a bus that
+/// failed): `EPW_ERROR`.
+pub const FAILED: &str = "464f5f90d0ba479785b3cd67d556db02";
+
+/// Every kind: (name in the docs, MESSAGE_ID).
+pub const KINDS: [(&str, &str); 12] = [
+    ("started", STARTED),
+    ("stopped", STOPPED),
+    ("transition", TRANSITION),
+    ("fault", FAULT),
+    ("overrun", OVERRUN),
+    ("reload-requested", RELOAD_REQUESTED),
+    ("reload-applied", RELOAD_APPLIED),
+    ("reload-refused", RELOAD_REFUSED),
+    ("shutdown-requested", SHUTDOWN_REQUESTED),
+    ("realtime-refused", REALTIME_REFUSED),
+    ("cycle-panic", CYCLE_PANIC),
+    ("failed", FAILED),
+];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn message_ids_are_distinct_128_bit_ids() {
+        let mut seen = std::collections::BTreeSet::new();
+        for (name, id) in KINDS {
+            assert_eq!(id.len(), 32, "{name}");
+            assert!(id.bytes().all(|b| b.is_ascii_hexdigit() && !b.is_ascii_uppercase()), "{name}: {id}");
+            assert!(seen.insert(id), "{name}: {id} used twice");
+        }
+    }
+
+    #[test]
+    fn the_docs_table_lists_every_kind_with_its_id() {
+        let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/daemon.md")).unwrap();
+        let start = doc.find("## The journal").expect("docs/daemon.md has a section \"The journal\"");
+        let section = &doc[start..];
+        let rows: Vec<(&str, &str)> = section
+            .lines()
+            .take_while(|l| !l.starts_with("## ") || l.starts_with("## The journal"))
+            .filter_map(|l| {
+                let cells: Vec<&str> = l.split('|').map(|c| c.trim().trim_matches('`')).collect();
+                (cells.len() > 3 && cells[2].len() == 32 && cells[2].bytes().all(|b| b.is_ascii_hexdigit())).then(|| (cells[1], cells[2]))
+            })
+            .collect();
+        assert_eq!(rows, KINDS.to_vec(), "docs/daemon.md's journal table and journal::KINDS");
+    }
+}
