@@ -97,6 +97,11 @@ enum Command {
         /// beside it for several.
         #[arg(long)]
         candump: Option<PathBuf>,
+        /// Unshaped references: each joystick move reaches the controllers
+        /// as a raw step, as in the paper's runs (the scenario's `[shaping]
+        /// enabled = false` does the same).
+        #[arg(long)]
+        no_shaping: bool,
     },
     /// Run a sweep: many simulated cases over a spec's space (plant, slope,
     /// controller, timeline, faults), each checked against the safety
@@ -393,9 +398,12 @@ fn main() -> ExitCode {
                 ExitCode::from(EXIT_BAD_INPUT)
             }
         },
-        Command::Simulate { scenario, out, controller, candump } => {
+        Command::Simulate { scenario, out, controller, candump, no_shaping } => {
             let path = scenario;
-            let scenario = match Scenario::load(&path).and_then(|s| {
+            let scenario = match Scenario::load(&path).and_then(|mut s| {
+                if no_shaping {
+                    s.shaping.enabled = false;
+                }
                 sim::lockstep::check_scenario(&s).map_err(|e| sim::ScenarioError { file: Some(path.clone()), ..e })?;
                 Ok(s)
             }) {
@@ -424,8 +432,18 @@ fn simulate(scenario: &Scenario, which: Which, out: &std::path::Path, candump: O
         Which::ClfObserver => vec![ControllerKind::ClfObserver],
     };
     let report = sim::simulate_to_dir(scenario, &kinds, out, candump, |line| eprintln!("epwd: {line}"))?;
-    println!("scenario {} ({} s, slope {:.2}°)", scenario.name, scenario.duration_s, scenario.ground.slope_rad.to_degrees());
+    println!(
+        "scenario {} ({} s, slope {:.2}°{})",
+        scenario.name,
+        scenario.duration_s,
+        scenario.ground.slope_rad.to_degrees(),
+        if scenario.shaping.enabled { "" } else { ", unshaped steps" }
+    );
     print!("{}", sim::output::table(&report.summaries));
+    println!(
+        "\nPer joystick move: response (stick to within 0.2 % of where the move ends) / settle (against the reference), peak fore-aft acceleration and jerk:"
+    );
+    print!("{}", sim::output::transition_table(&report.summaries));
     let d = sim::output::disturbance_table(&report.summaries);
     if !d.is_empty() {
         println!("\nRMS error of the disturbed wheel during each disturbance:");

@@ -95,6 +95,28 @@ struct ScenarioFile {
     fault: Vec<toml::Table>,
     #[serde(default)]
     disturbance: Vec<DisturbanceFile>,
+    #[serde(default)]
+    tremor: Vec<TremorFile>,
+    /// A sampled stick (CSV `t_s,x,y`), relative to the scenario's file.
+    joystick_trace: Option<String>,
+    /// `replace` (the trace is the stick) or `add` (on top of the timeline).
+    joystick_trace_mode: Option<String>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TremorFile {
+    amplitude: f64,
+    frequency_hz: f64,
+    #[serde(default = "both_axes")]
+    axis: String,
+    #[serde(default)]
+    start_s: f64,
+    duration_s: Option<f64>,
+}
+
+fn both_axes() -> String {
+    "both".into()
 }
 
 fn default_rate() -> f64 {
@@ -129,6 +151,34 @@ struct DisturbanceFile {
     torque_nm: f64,
     start_s: f64,
     duration_s: f64,
+}
+
+/// A synthetic tremor on top of the stick: `amplitude·sin(2π f (t − start))`
+/// on the axes named, while it lasts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tremor {
+    /// Deflection amplitude, of full scale.
+    pub amplitude: f64,
+    /// Frequency, Hz.
+    pub frequency_hz: f64,
+    /// On x (side), y (forward).
+    pub on_x: bool,
+    /// On y.
+    pub on_y: bool,
+    /// Start, s.
+    pub start_s: f64,
+    /// End, s.
+    pub end_s: f64,
+}
+
+/// How a sampled stick trace combines with the timeline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TraceMode {
+    /// The trace is the stick (a recording).
+    #[default]
+    Replace,
+    /// The trace is added to the timeline's position (a tremor on a drive).
+    Add,
 }
 
 /// A joystick move at a time.
@@ -199,6 +249,13 @@ pub struct Scenario {
     pub joystick: Vec<JoystickEvent>,
     /// Disturbances.
     pub disturbances: Vec<Disturbance>,
+    /// Synthetic tremors on top of the stick.
+    pub tremors: Vec<Tremor>,
+    /// A sampled stick `(t_s, x, y)`, ascending in time, interpolated
+    /// linearly (held after its last sample).
+    pub joystick_trace: Vec<[f64; 3]>,
+    /// How the trace combines with the timeline.
+    pub joystick_trace_mode: TraceMode,
 }
 
 /// The summed load torques `[R, L]` (N·m) of the disturbances acting at
@@ -227,7 +284,42 @@ impl Scenario {
         while *cursor < self.joystick.len() && self.joystick[*cursor].t_s <= t_s + 1e-12 {
             *cursor += 1;
         }
-        if *cursor == 0 { JoystickPosition::CENTRE } else { self.joystick[*cursor - 1].position }
+        let timeline = if *cursor == 0 { JoystickPosition::CENTRE } else { self.joystick[*cursor - 1].position };
+        if self.tremors.is_empty() && self.joystick_trace.is_empty() {
+            return timeline;
+        }
+        let mut p = match (self.joystick_trace.is_empty(), self.joystick_trace_mode) {
+            (true, _) => timeline,
+            (false, mode) => {
+                let tr = &self.joystick_trace;
+                let i = tr.partition_point(|s| s[0] <= t_s);
+                let (x, y) = if i == 0 {
+                    (tr[0][1], tr[0][2])
+                } else if i == tr.len() {
+                    (tr[i - 1][1], tr[i - 1][2])
+                } else {
+                    let (a, b) = (tr[i - 1], tr[i]);
+                    let f = (t_s - a[0]) / (b[0] - a[0]);
+                    (a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2]))
+                };
+                match mode {
+                    TraceMode::Replace => JoystickPosition { x, y },
+                    TraceMode::Add => JoystickPosition { x: timeline.x + x, y: timeline.y + y },
+                }
+            }
+        };
+        for tr in &self.tremors {
+            if t_s >= tr.start_s && t_s < tr.end_s {
+                let d = tr.amplitude * (std::f64::consts::TAU * tr.frequency_hz * (t_s - tr.start_s)).sin();
+                if tr.on_x {
+                    p.x += d;
+                }
+                if tr.on_y {
+                    p.y += d;
+                }
+            }
+        }
+        JoystickPosition { x: p.x.clamp(-1.0, 1.0), y: p.y.clamp(-1.0, 1.0) }
     }
 
     /// The scenario's disturbance torques `[R, L]` at `t_s`, N·m.
@@ -235,10 +327,17 @@ impl Scenario {
         disturbance_sum(&self.disturbances, t_s)
     }
 
-    /// Parses and checks scenario text.
+    /// Parses and checks scenario text (a `joystick_trace` relative to the
+    /// working directory).
     pub fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::parse_in(text, None)
+    }
+
+    /// Parses and checks scenario text whose `joystick_trace` is relative
+    /// to `dir` (the scenario file's directory).
+    pub fn parse_in(text: &str, dir: Option<&std::path::Path>) -> Result<Scenario, ScenarioError> {
         let raw: ScenarioFile = parse_toml(text)?;
-        raw.check()
+        raw.check(dir)
     }
 }
 
@@ -304,7 +403,7 @@ fn err(key: impl Into<String>, reason: impl Into<String>) -> ScenarioError {
 }
 
 impl ScenarioFile {
-    fn check(self) -> Result<Scenario, ScenarioError> {
+    fn check(self, dir: Option<&std::path::Path>) -> Result<Scenario, ScenarioError> {
         let d = self.duration_s;
         if !(d.is_finite() && d > 0.0 && d <= 3600.0) {
             return Err(err("duration_s", format!("must be in (0, 3600] s (got {d})")));
@@ -379,6 +478,46 @@ impl ScenarioFile {
             disturbances.push(Disturbance { motor, torque_nm: x.torque_nm, start_s: x.start_s, duration_s: x.duration_s });
         }
 
+        let mut tremors = Vec::with_capacity(self.tremor.len());
+        for (n, t) in self.tremor.iter().enumerate() {
+            let key = |f: &str| format!("tremor[{n}].{f}");
+            if !(t.amplitude.is_finite() && (0.0..=1.0).contains(&t.amplitude)) {
+                return Err(err(key("amplitude"), format!("must be in [0, 1] (got {})", t.amplitude)));
+            }
+            if !(t.frequency_hz.is_finite() && (0.1..=50.0).contains(&t.frequency_hz)) {
+                return Err(err(key("frequency_hz"), format!("must be in [0.1, 50] Hz (got {})", t.frequency_hz)));
+            }
+            let (on_x, on_y) = match t.axis.to_ascii_lowercase().as_str() {
+                "x" => (true, false),
+                "y" => (false, true),
+                "both" => (true, true),
+                other => return Err(err(key("axis"), format!("must be \"x\", \"y\" or \"both\" (got {other:?})"))),
+            };
+            if !(t.start_s.is_finite() && t.start_s >= 0.0 && t.start_s < d) {
+                return Err(err(key("start_s"), format!("must be within the run, [0, {d}) s (got {})", t.start_s)));
+            }
+            let end_s = match t.duration_s {
+                None => d,
+                Some(x) if x.is_finite() && x > 0.0 => t.start_s + x,
+                Some(x) => return Err(err(key("duration_s"), format!("must be positive (got {x})"))),
+            };
+            tremors.push(Tremor { amplitude: t.amplitude, frequency_hz: t.frequency_hz, on_x, on_y, start_s: t.start_s, end_s });
+        }
+        let joystick_trace_mode = match self.joystick_trace_mode.as_deref() {
+            None | Some("replace") => TraceMode::Replace,
+            Some("add") => TraceMode::Add,
+            Some(other) => return Err(err("joystick_trace_mode", format!("must be \"replace\" or \"add\" (got {other:?})"))),
+        };
+        let joystick_trace = match &self.joystick_trace {
+            None => Vec::new(),
+            Some(f) => {
+                let path = dir.map(|d| d.join(f)).unwrap_or_else(|| std::path::PathBuf::from(f));
+                let text =
+                    std::fs::read_to_string(&path).map_err(|e| err("joystick_trace", format!("cannot read {}: {e}", path.display())))?;
+                read_stick_trace(&text).map_err(|why| err("joystick_trace", format!("{}: {why}", path.display())))?
+            }
+        };
+
         Ok(Scenario {
             name: self.name.unwrap_or_else(|| "unnamed".into()),
             description: self.description.unwrap_or_default(),
@@ -394,8 +533,54 @@ impl ScenarioFile {
             faults: self.fault,
             joystick,
             disturbances,
+            tremors,
+            joystick_trace,
+            joystick_trace_mode,
         })
     }
+}
+
+/// Reads a stick trace: CSV lines `t_s,x,y` (a header line allowed, `#`
+/// comments and blank lines skipped), times strictly ascending and
+/// non-negative, deflections in [-1, 1]. Errors name the line.
+pub fn read_stick_trace(text: &str) -> Result<Vec<[f64; 3]>, String> {
+    let mut out: Vec<[f64; 3]> = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+        if cells.len() != 3 {
+            return Err(format!("line {}: expected t_s,x,y (got {line:?})", n + 1));
+        }
+        let parsed: Result<Vec<f64>, _> = cells.iter().map(|c| c.parse::<f64>()).collect();
+        let Ok(v) = parsed else {
+            if out.is_empty() && n == 0 {
+                continue; // the header
+            }
+            return Err(format!("line {}: not numbers: {line:?}", n + 1));
+        };
+        let (t, x, y) = (v[0], v[1], v[2]);
+        if !(t.is_finite() && t >= 0.0) {
+            return Err(format!("line {}: t_s must be finite and ≥ 0 (got {t})", n + 1));
+        }
+        if let Some(last) = out.last()
+            && t <= last[0]
+        {
+            return Err(format!("line {}: t_s must be later than the previous sample's {} (got {t})", n + 1, last[0]));
+        }
+        for (name, a) in [("x", x), ("y", y)] {
+            if !(a.is_finite() && (-1.0..=1.0).contains(&a)) {
+                return Err(format!("line {}: {name} must be in [-1, 1] (got {a})", n + 1));
+            }
+        }
+        out.push([t, x, y]);
+    }
+    if out.is_empty() {
+        return Err("no samples".into());
+    }
+    Ok(out)
 }
 
 #[cfg(test)]

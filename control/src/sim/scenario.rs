@@ -42,12 +42,17 @@ pub fn read_file(path: &Path) -> Result<String, ScenarioError> {
 impl Scenario {
     /// Reads and checks a scenario file.
     pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
-        Scenario::parse(&read_file(path)?).map_err(|e| ScenarioError { file: Some(path.to_path_buf()), ..e })
+        Scenario::parse_in(&read_file(path)?, path.parent()).map_err(|e| ScenarioError { file: Some(path.to_path_buf()), ..e })
     }
 
     /// Parses and checks scenario text.
     pub fn parse(text: &str) -> Result<Scenario, ScenarioError> {
-        let base = epw_model::scenario::Scenario::parse(text)?;
+        Scenario::parse_in(text, None)
+    }
+
+    /// Parses and checks scenario text, a `joystick_trace` relative to `dir`.
+    pub fn parse_in(text: &str, dir: Option<&Path>) -> Result<Scenario, ScenarioError> {
+        let base = epw_model::scenario::Scenario::parse_in(text, dir)?;
         let shaping: ShaperLimits = from_value(toml::Value::Table(base.shaping.clone()), "shaping")?;
         shaping.validate().map_err(|(k, r)| ScenarioError { file: None, key: format!("shaping.{k}"), reason: r })?;
         let clf: ClfConfig = from_value(toml::Value::Table(base.clf.clone()), "clf")?;

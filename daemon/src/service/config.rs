@@ -104,6 +104,12 @@ impl DaemonConfig {
         pre("supervisor", self.supervisor.validate())?;
         self.params.validate().map_err(|e| (format!("params.{}", e.key), e.reason))?;
         pre("shaping", self.shaping.validate())?;
+        if !self.shaping.enabled {
+            return Err((
+                "shaping.enabled".into(),
+                "must be true: unshaped steps are for the simulator's comparison with the paper (epwd simulate --no-shaping), never for a chair".into(),
+            ));
+        }
         pre("clf", self.clf.validate())?;
         if !["auto", "journald", "stderr"].contains(&self.service.log.as_str()) {
             return Err(("service.log".into(), format!("must be auto, journald or stderr (got {:?})", self.service.log)));

@@ -392,6 +392,9 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
                     let reload_tx = reload_tx.clone();
                     let mut applied_rx = applied_rx.clone();
                     let reloads = json!({"requested": reloads_requested, "applied": reloads_applied});
+                    // Pending from the service's own count, not the cycle's
+                    // snapshot (published every 10 ms, so it may lag).
+                    let reload_pending = reloads_requested > reloads_applied;
                     tokio::spawn(async move {
                         let (r, mut w) = stream.into_split();
                         let mut line = String::new();
@@ -401,6 +404,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
                                 "status" | "" => {
                                     let mut v = status_json(&s, &report, period_ms);
                                     v["reloads"] = reloads;
+                                    v["reload_pending"] = json!(reload_pending);
                                     v
                                 }
                                 cmd if cmd == "reload" || cmd.starts_with("reload ") => {

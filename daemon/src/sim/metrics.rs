@@ -29,7 +29,24 @@ pub struct TransitionMetric {
     pub peak_error_rad_s: f64,
     /// RMS wheel-speed error in the window (both wheels), rad/s.
     pub rms_error_rad_s: f64,
+    /// What the user waits: the time from the joystick move until both
+    /// wheels' speeds stay within the band of where the move ends (the
+    /// reference at the window's end), s; `None` if they never do. With
+    /// shaping this includes the shaper's ramp, which `settling_time_s`
+    /// (measured against the shaped reference) does not.
+    pub response_time_s: Option<f64>,
+    /// Peak fore-aft acceleration of the chassis in the window, m/s²
+    /// (central difference of the chassis speed over ±10 ms).
+    pub peak_accel_m_s2: f64,
+    /// Peak fore-aft jerk of the chassis in the window, m/s³ (the same
+    /// difference of that acceleration).
+    pub peak_jerk_m_s3: f64,
 }
+
+/// The half-width of the central differences of the felt acceleration and
+/// jerk, s: long enough that the controllers' per-period voltage ripple
+/// does not read as jerk, short against the shaper's 0.25 s jerk phases.
+pub const FELT_DIFFERENCE_S: f64 = 0.010;
 
 /// The error while one disturbance acts.
 #[derive(Debug, Clone, Serialize)]
@@ -65,6 +82,9 @@ pub struct ControllerSummary {
     /// The worst settling time over all transitions, s (`None` if one never
     /// settled).
     pub max_settling_time_s: Option<f64>,
+    /// The worst response time over all transitions, s (`None` if one
+    /// never reached where its move ends).
+    pub max_response_time_s: Option<f64>,
     /// Per disturbance.
     pub disturbances: Vec<DisturbanceMetric>,
     /// RMS wheel-speed error over the whole run, rad/s.
@@ -97,6 +117,10 @@ fn boundaries(s: &Scenario) -> Vec<f64> {
     b.sort_by(f64::total_cmp);
     b.dedup();
     b
+}
+
+fn n_window(i0: usize, i1: usize) -> usize {
+    i1 - i0
 }
 
 /// The summary of one run.
@@ -142,6 +166,25 @@ pub fn summarize(s: &Scenario, run: &SimRun) -> ControllerSummary {
             Some(k) if k + 1 == n => None,
             Some(k) => Some((k + 1) as f64 * dt),
         };
+        let mut last_away = None;
+        for (k, r) in rows[i0..i1].iter().enumerate() {
+            if (r.omega_rad_s[0] - after[0]).abs() > band[0] || (r.omega_rad_s[1] - after[1]).abs() > band[1] {
+                last_away = Some(k);
+            }
+        }
+        let response_time_s = match last_away {
+            None => Some(0.0),
+            Some(k) if k + 1 == n_window(i0, i1) => None,
+            Some(k) => Some((k + 1) as f64 * dt),
+        };
+        let h = ((FELT_DIFFERENCE_S / dt).round() as usize).max(1);
+        let accel = |k: usize| (rows[k + h].v_m_s - rows[k - h].v_m_s) / (2 * h) as f64 / dt;
+        let (mut peak_accel, mut peak_jerk) = (0.0f64, 0.0f64);
+        let (lo, hi) = (i0.max(2 * h), i1.min(rows.len().saturating_sub(2 * h)));
+        for k in lo..hi {
+            peak_accel = peak_accel.max(accel(k).abs());
+            peak_jerk = peak_jerk.max(((accel(k + h) - accel(k - h)) / (2 * h) as f64 / dt).abs());
+        }
         let to = j.label.map(str::to_string).unwrap_or_else(|| format!("{:.2},{:.2}", j.position.x, j.position.y));
         transitions.push(TransitionMetric {
             t_s: j.t_s,
@@ -151,9 +194,13 @@ pub fn summarize(s: &Scenario, run: &SimRun) -> ControllerSummary {
             settling_time_s,
             peak_error_rad_s: peak,
             rms_error_rad_s: (sq / (2 * n) as f64).sqrt(),
+            response_time_s,
+            peak_accel_m_s2: peak_accel,
+            peak_jerk_m_s3: peak_jerk,
         });
     }
     let max_settling_time_s = transitions.iter().try_fold(0.0f64, |acc, t| t.settling_time_s.map(|v| acc.max(v)));
+    let max_response_time_s = transitions.iter().try_fold(0.0f64, |acc, t| t.response_time_s.map(|v| acc.max(v)));
 
     let mut disturbances = Vec::with_capacity(s.disturbances.len());
     for d in &s.disturbances {
@@ -198,6 +245,7 @@ pub fn summarize(s: &Scenario, run: &SimRun) -> ControllerSummary {
         controller: run.kind.name(),
         transitions,
         max_settling_time_s,
+        max_response_time_s,
         disturbances,
         rms_error_rad_s: (sq_all / (2 * rows.len().max(1)) as f64).sqrt(),
         ramp_angle_deg: ramp,

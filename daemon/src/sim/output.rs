@@ -84,8 +84,8 @@ fn opt(v: Option<f64>, unit: &str) -> String {
 pub fn table(summaries: &[ControllerSummary]) -> String {
     let mut s = String::new();
     s.push_str(&format!(
-        "{:<13} {:>11} {:>9} {:>12} {:>13} {:>9} {:>11} {:>10} {:>6}\n",
-        "controller", "max settle", "settled", "RMS err", "dist RMS err", "ramp", "path drift", "energy", "sat"
+        "{:<13} {:>11} {:>13} {:>9} {:>12} {:>13} {:>9} {:>11} {:>10} {:>6}\n",
+        "controller", "max settle", "max response", "settled", "RMS err", "dist RMS err", "ramp", "path drift", "energy", "sat"
     ));
     for c in summaries {
         let settled = c.transitions.iter().filter(|t| t.settling_time_s.is_some()).count();
@@ -95,9 +95,10 @@ pub fn table(summaries: &[ControllerSummary]) -> String {
             (c.disturbances.iter().map(|d| d.rms_error_rad_s.powi(2)).sum::<f64>() / c.disturbances.len() as f64).sqrt()
         };
         s.push_str(&format!(
-            "{:<13} {:>11} {:>9} {:>12} {:>13} {:>9} {:>11} {:>10} {:>6}\n",
+            "{:<13} {:>11} {:>13} {:>9} {:>12} {:>13} {:>9} {:>11} {:>10} {:>6}\n",
             c.controller,
             opt(c.max_settling_time_s, " s"),
+            opt(c.max_response_time_s, " s"),
             format!("{settled}/{}", c.transitions.len()),
             format!("{:.5} r/s", c.rms_error_rad_s),
             format!("{:.5} r/s", dist_rms),
@@ -106,6 +107,39 @@ pub fn table(summaries: &[ControllerSummary]) -> String {
             format!("{:.2} kJ", c.energy_net_j / 1000.0),
             format!("{:.1}%", 100.0 * c.saturated_fraction),
         ));
+    }
+    s
+}
+
+/// Per joystick transition and controller: the response time (stick
+/// move to within 0.2 % of where the move ends), the tracking settle
+/// (against the reference), and the peak fore-aft acceleration and jerk.
+pub fn transition_table(summaries: &[ControllerSummary]) -> String {
+    let mut s = String::new();
+    let Some(first) = summaries.first() else {
+        return s;
+    };
+    s.push_str(&format!("{:<16}", "transition"));
+    for c in summaries {
+        s.push_str(&format!(" {:>38}", format!("{}: response / settle, a, j", c.controller)));
+    }
+    s.push('\n');
+    for (k, t) in first.transitions.iter().enumerate() {
+        s.push_str(&format!("{:<16}", format!("{:>5.1} s → {}", t.t_s, t.to)));
+        for c in summaries {
+            let Some(m) = c.transitions.get(k) else { continue };
+            s.push_str(&format!(
+                " {:>38}",
+                format!(
+                    "{} / {}, {:.2} m/s², {:.1} m/s³",
+                    opt(m.response_time_s, " s"),
+                    opt(m.settling_time_s, " s"),
+                    m.peak_accel_m_s2,
+                    m.peak_jerk_m_s3
+                )
+            ));
+        }
+        s.push('\n');
     }
     s
 }
