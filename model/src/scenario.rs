@@ -605,6 +605,47 @@ start_s = 3.0
 duration_s = 1.0
 "#;
 
+    /// Issue 15: a synthetic tremor rides on the timeline; a sampled stick
+    /// replaces it or adds to it; bad traces are refused with the line.
+    #[test]
+    fn tremors_and_stick_traces_drive_the_stick() {
+        let s = Scenario::parse(&format!(
+            "{OK}[[tremor]]\namplitude = 0.2\nfrequency_hz = 5.0\naxis = \"x\"\nstart_s = 1.0\nduration_s = 0.5\n"
+        ))
+        .unwrap();
+        let mut c = 0;
+        let at = |t: f64| s.joystick_at(&mut 0, t);
+        assert_eq!(s.joystick_at(&mut c, 0.9), JoystickPosition::named("N").unwrap(), "before the tremor");
+        let p = at(1.05); // a quarter period in: +0.2 on x
+        assert!((p.x - 0.2).abs() < 1e-9 && (p.y - 1.0).abs() < 1e-12, "{p:?}");
+        assert_eq!(at(1.6), JoystickPosition::named("N").unwrap(), "after it");
+        let e = Scenario::parse(&format!("{OK}[[tremor]]\namplitude = 2.0\nfrequency_hz = 5.0\n")).unwrap_err();
+        assert_eq!(e.key, "tremor[0].amplitude");
+
+        let dir = std::env::temp_dir().join(format!("epw-trace-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("stick.csv"), "t_s,x,y\n0.0,0.0,0.0\n1.0,0.0,1.0\n2.0,0.5,1.0\n").unwrap();
+        let s = Scenario::parse_in(&format!("joystick_trace = \"stick.csv\"\n{OK}"), Some(&dir)).unwrap();
+        let p = s.joystick_at(&mut 0, 0.5);
+        assert!((p.y - 0.5).abs() < 1e-12 && p.x == 0.0, "interpolated: {p:?}");
+        assert_eq!(s.joystick_at(&mut 0, 4.0), JoystickPosition { x: 0.5, y: 1.0 }, "held after the last sample");
+        let s = Scenario::parse_in(&format!("joystick_trace = \"stick.csv\"\njoystick_trace_mode = \"add\"\n{OK}"), Some(&dir)).unwrap();
+        assert_eq!(s.joystick_at(&mut 0, 2.5), JoystickPosition { x: 1.0, y: 1.0 }, "added to the timeline's (0.5, 0.5), clamped");
+        for (bad, why) in [
+            ("0.0,0,0\n0.0,0,0\n", "line 2: t_s must be later"),
+            ("0.0,0,1.5\n", "line 1: y must be in"),
+            ("0.0,0\n", "line 1: expected t_s,x,y"),
+            ("t,x,y\n", "no samples"),
+            ("0,0,0\nx,y,z\n", "line 2: not numbers"),
+        ] {
+            let e = read_stick_trace(bad).unwrap_err();
+            assert!(e.contains(why), "{bad:?}: {e}");
+        }
+        let e = Scenario::parse_in(&format!("joystick_trace = \"missing.csv\"\n{OK}"), Some(&dir)).unwrap_err();
+        assert!(e.key == "joystick_trace" && e.reason.contains("cannot read"), "{e:?}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
     #[test]
     fn parses_a_good_file() {
         let s = Scenario::parse(OK).unwrap();
