@@ -66,6 +66,20 @@ enum Command {
         #[arg(long, default_value = "/run/epwd/epwd.sock")]
         socket: PathBuf,
     },
+    /// List the black-box fault log: every fault with its time, cause, the
+    /// state it left and the last cycles before it (the rotated `.1` file
+    /// first). A torn tail (power lost mid-write) is reported and skipped.
+    Faults {
+        /// The log (default: the config's `[service] fault_log`).
+        #[arg(long)]
+        file: Option<PathBuf>,
+        /// The configuration naming the log.
+        #[arg(long, default_value = "/etc/epwd/epwd.toml")]
+        config: PathBuf,
+        /// Every record as JSON, one per line, with its cycles.
+        #[arg(long)]
+        json: bool,
+    },
     /// Ask a running epwd to reload its configuration file, and wait until
     /// the cycle has applied it (at standstill): the unit's ExecReload, so
     /// `systemctl reload` returns only once the change is in effect. Exit 0:
@@ -336,6 +350,13 @@ fn main() -> ExitCode {
             }
         }
         Command::Reset { socket } => ask(&socket, "reset"),
+        Command::Faults { file, config, json } => match list_faults(file, &config, json) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::FAILURE
+            }
+        },
         Command::Reload { socket, wait_s } => {
             if !(0.0..=3600.0).contains(&wait_s) {
                 eprintln!("error: --wait-s must be between 0 and 3600 s, not {wait_s}");
@@ -456,6 +477,55 @@ fn simulate(scenario: &Scenario, which: Which, out: &std::path::Path, candump: O
         report.output_wall_s * 1e3,
         out.display()
     );
+    Ok(())
+}
+
+fn list_faults(file: Option<PathBuf>, config: &std::path::Path, json: bool) -> Result<()> {
+    use epwd::service::blackbox;
+    let path = match file {
+        Some(f) => f,
+        None => DaemonConfig::load(Some(config))
+            .map_err(|e| anyhow::anyhow!("{e}"))?
+            .service
+            .fault_log
+            .filter(|p| !p.as_os_str().is_empty())
+            .ok_or_else(|| anyhow::anyhow!("{} sets no [service] fault_log; give --file", config.display()))?,
+    };
+    let mut torn = Vec::new();
+    let mut records = Vec::new();
+    for p in [blackbox::rotated(&path), path.clone()] {
+        let c = blackbox::read(&p)?;
+        if c.torn_tail_bytes > 0 {
+            torn.push(format!("{}: a torn tail of {} bytes skipped", p.display(), c.torn_tail_bytes));
+        }
+        records.extend(c.records);
+    }
+    if json {
+        for r in &records {
+            println!("{}", serde_json::to_string(r)?);
+        }
+    } else {
+        println!("{} fault(s) in {}", records.len(), path.display());
+        for r in &records {
+            let last = r.cycles.last();
+            println!(
+                "{:.3} (t = {:.3} s): {} -> {} ({}, code {}); last cycle: speeds {:?} rad/s, voltages {:?} V, Enable {}; {} cycles kept",
+                r.time_unix_s,
+                r.t_s,
+                r.from,
+                r.to,
+                r.cause,
+                r.fault_code,
+                last.map(|c| c.omega_rad_s).unwrap_or_default(),
+                last.map(|c| c.voltage_v).unwrap_or_default(),
+                last.map(|c| c.enable).unwrap_or(false),
+                r.cycles.len()
+            );
+        }
+    }
+    for t in torn {
+        eprintln!("warning: {t}");
+    }
     Ok(())
 }
 

@@ -319,6 +319,9 @@ pub struct RtShared {
     pub reload_applied: AtomicU64,
     /// Per-cycle trace out, when asked for.
     pub trace: Option<ArrayQueue<CycleTrace>>,
+    /// The last cycles, always (the oldest replaced when full): what the
+    /// black-box fault log keeps before a fault.
+    pub recent: ArrayQueue<CycleTrace>,
     /// Trace rows dropped because the writer fell behind.
     pub trace_dropped: AtomicU64,
 }
@@ -342,6 +345,7 @@ impl RtShared {
             reloads: ArrayQueue::new(4),
             reload_applied: AtomicU64::new(0),
             trace: (trace > 0).then(|| ArrayQueue::new(trace)),
+            recent: ArrayQueue::new(256),
             trace_dropped: AtomicU64::new(0),
         })
     }
@@ -484,20 +488,22 @@ pub fn run_loop<B: Bus>(
         {
             events_dropped += 1;
         }
-        if let Some(q) = &shared.trace {
-            let row = CycleTrace {
-                t_s: now_s,
-                state: out.state.code(),
-                enable: out.enable,
-                voltage_v: out.voltage_v,
-                yref_rad_s: out.reference.omega_rad_s,
-                omega_rad_s: out.measurement.omega_rad_s,
-                current_a: out.measurement.current_a,
-                latency_us: late_us,
-            };
-            if q.push(row).is_err() {
-                shared.trace_dropped.fetch_add(1, Ordering::Relaxed);
-            }
+        let row = CycleTrace {
+            t_s: now_s,
+            state: out.state.code(),
+            enable: out.enable,
+            voltage_v: out.voltage_v,
+            yref_rad_s: out.reference.omega_rad_s,
+            omega_rad_s: out.measurement.omega_rad_s,
+            current_a: out.measurement.current_a,
+            latency_us: late_us,
+        };
+        // Lock-free and allocation-free: the oldest row goes when full.
+        let _ = shared.recent.force_push(row);
+        if let Some(q) = &shared.trace
+            && q.push(row).is_err()
+        {
+            shared.trace_dropped.fetch_add(1, Ordering::Relaxed);
         }
         let end = monotonic_ns();
         let exec_us = (end - wake) as f64 * 1e-3;

@@ -37,6 +37,19 @@ pub fn require_vcan() {
     );
 }
 
+/// candump recording vcan0 into `log` (candump -L, an 8 MiB socket
+/// buffer), given 200 ms to open its socket.
+pub fn candump_to(log: &Path) -> Child {
+    let candump = Command::new("candump")
+        .args(["-L", "-r", "8388608", "vcan0"])
+        .stdout(std::fs::File::create(log).unwrap())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot run candump (install can-utils): {e}"));
+    std::thread::sleep(Duration::from_millis(200));
+    candump
+}
+
 /// `base` with the keys of `extra` laid over it, section by section (the
 /// shipped config already has the sections a test overrides).
 pub fn merge_toml(base: &str, extra: &str) -> String {
@@ -99,16 +112,7 @@ impl VcanRun {
         let dir = std::env::temp_dir().join(format!("epw-run-{name}"));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        let candump = Command::new("candump")
-            .args(["-L", "-r", "8388608", "vcan0"])
-            .stdout(std::fs::File::create(dir.join("bus.log")).unwrap())
-            .stderr(Stdio::null())
-            .spawn();
-        let candump = match candump {
-            Ok(c) => c,
-            Err(e) => panic!("cannot run candump (install can-utils): {e}"),
-        };
-        std::thread::sleep(Duration::from_millis(200));
+        let candump = candump_to(&dir.join("bus.log"));
         let mut run = VcanRun {
             dir: dir.clone(),
             candump: Some(candump),
@@ -167,6 +171,8 @@ impl VcanRun {
         let mut text = std::fs::read_to_string(&base).unwrap();
         assert!(text.contains("interface = \"can0\""), "config/epwd.toml names its interface");
         text = text.replace("interface = \"can0\"", "interface = \"vcan0\"");
+        // The fault log in the run's directory, not /var/lib/epwd.
+        let text = merge_toml(&text, &format!("[service]\nfault_log = {:?}\n", self.dir.join("faults.log").display().to_string()));
         std::fs::write(&cfg, merge_toml(&text, extra)).unwrap();
         let d = Command::new(bin("epwd"))
             .args(["run", "--config"])

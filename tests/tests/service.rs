@@ -66,6 +66,7 @@ fn test_config(name: &str) -> (DaemonConfig, std::path::PathBuf) {
     let mut cfg = DaemonConfig::default();
     cfg.service.status_socket = sock.clone();
     cfg.service.log = "stderr".into();
+    cfg.service.fault_log = None; // the tests that want one set their own
     cfg.realtime.priority = 0; // an ordinary test process
     cfg.realtime.lock_memory = false;
     // Ordinary threads on a machine that may be loaded (a debug build in
@@ -93,6 +94,9 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
     let _ = std::fs::remove_file(&textfile);
     cfg.service.metrics_textfile = Some(textfile.clone());
     cfg.service.metrics_interval_s = 0.2;
+    let fault_log = sock.with_extension("faults");
+    let _ = std::fs::remove_file(&fault_log);
+    cfg.service.fault_log = Some(fault_log.clone());
     let stop = Arc::new(AtomicBool::new(false));
     let mailbox = Arc::new(crossbeam_like::Mailbox::default());
     let emu = emulator_thread(plant_bus, stop.clone(), mailbox.clone());
@@ -141,6 +145,27 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
         }
         assert!(t1.elapsed() < Duration::from_secs(10), "never latched");
     }
+    // Issue 15: the black box has it, with the 200 cycles before it.
+    let t = Instant::now();
+    let log = loop {
+        let c = epwd::service::blackbox::read(&fault_log).unwrap();
+        if !c.records.is_empty() {
+            break c;
+        }
+        assert!(t.elapsed() < Duration::from_secs(5), "no fault record");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert_eq!(log.torn_tail_bytes, 0);
+    let r = &log.records[0];
+    assert_eq!((r.cause.as_str(), r.to.as_str()), ("EmergencyStop", "Fault"), "{} -> {} ({})", r.from, r.to, r.cause);
+    assert_eq!(r.cycles.len(), epwd::service::blackbox::CYCLES_KEPT);
+    let (first, last) = (&r.cycles[0], r.cycles.last().unwrap());
+    // The fault's own cycle last; 200 cycles back (more than 199 ms when a
+    // debug build on a loaded machine skipped periods).
+    assert!((r.t_s - last.t_s).abs() < 1e-9 && last.state == "Fault", "{last:?} at {}", r.t_s);
+    assert!(first.t_s <= r.t_s - 0.199 + 1e-9, "{} {}", first.t_s, r.t_s);
+    assert!(r.cycles.iter().any(|c| c.state == "Driving"), "it was driving before");
+    let _ = std::fs::remove_file(&fault_log);
     mailbox.put(Command::Joystick { x: 0.0, y: 0.0 });
     std::thread::sleep(Duration::from_millis(200));
     assert_eq!(service::query(&sock, "reset").unwrap()["reset"], "requested");

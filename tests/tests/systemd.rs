@@ -14,7 +14,7 @@
 #![cfg(feature = "systemd")]
 
 use can_proto::{MotorFeedback, VoltageCommand, defs};
-use epw_tests::procs::{bin, root};
+use epw_tests::procs::{bin, candump_to, root};
 use epw_tests::wire::{self, Logged};
 use epwd::service::journal;
 use std::path::{Path, PathBuf};
@@ -156,13 +156,7 @@ impl Bench {
         let dir = std::env::temp_dir().join(format!("epw-systemd-{name}"));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        let candump = Command::new("candump")
-            .args(["-L", "-r", "8388608", "vcan0"])
-            .stdout(std::fs::File::create(dir.join("bus.log")).unwrap())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("candump");
-        std::thread::sleep(Duration::from_millis(200));
+        let candump = candump_to(&dir.join("bus.log"));
         // `systemctl start` of a Type=notify unit returns at READY=1.
         sh_ok(&format!("systemctl start {UNIT}"));
         assert_eq!(show("ActiveState"), "active");
@@ -449,6 +443,22 @@ fn e_faults_and_transitions_are_journal_entries_with_a_message_id_per_kind() {
     let drove =
         wait_journal("transition to Driving", journal::TRANSITION, |e| e["_PID"].as_str() == Some(&pid) && e["EPW_TO"] == "Driving");
     assert_eq!((drove["EPW_FROM"].as_str(), drove["EPW_CAUSE"].as_str()), (Some("Ready"), Some("None")), "{drove}");
+    // The black box under the unit's StateDirectory, read by `epwd faults`.
+    let t0 = Instant::now();
+    let record = loop {
+        let (code, out) = sh("epwd faults --config /etc/epwd/epwd.toml --json");
+        if let Some(r) =
+            out.lines().filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok()).find(|r| r["cause"] == "EmergencyStop")
+        {
+            assert_eq!(code, 0);
+            break r;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "no EmergencyStop in the fault log: {out}");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert_eq!(record["cycles"].as_array().map(|c| c.len()), Some(200), "the last 200 ms of cycles");
+    let st = std::fs::metadata("/var/lib/epwd/faults.log").unwrap();
+    assert_eq!(std::os::unix::fs::MetadataExt::uid(&st).to_string(), sh_ok("id -u epwd").trim(), "written by the service's user");
     // No field under the journald layer's default F_ prefix.
     let (_, all) = sh(&format!("journalctl --no-pager -o json -u {UNIT} _PID={pid}"));
     for l in all.lines() {

@@ -351,18 +351,25 @@ echo "plant exit $P_RC"
 
 /// The test executable built for `--features vcan`.
 fn vcan_test_executable() -> Result<PathBuf> {
+    test_executable("vcan", "vcan")
+}
+
+/// Builds (release) the integration test `test` of epw-tests with
+/// `feature` on, and returns its executable's path from cargo's messages.
+fn test_executable(feature: &str, test: &str) -> Result<PathBuf> {
     let out = cargo()
-        .args(["test", "--release", "-p", "epw-tests", "--features", "vcan", "--test", "vcan", "--no-run", "--message-format=json"])
+        .args(["test", "--release", "-p", "epw-tests", "--features", feature, "--test", test, "--no-run", "--message-format=json"])
         .current_dir(root())
         .stderr(std::process::Stdio::inherit())
         .output()?;
     if !out.status.success() {
-        bail!("building the vcan tests failed");
+        bail!("building the {test} tests failed");
     }
     let text = String::from_utf8_lossy(&out.stdout);
+    let name = format!("\"name\":\"{test}\"");
     for line in text.lines() {
         if line.contains("\"reason\":\"compiler-artifact\"")
-            && line.contains("\"name\":\"vcan\"")
+            && line.contains(&name)
             && let Some(i) = line.find("\"executable\":\"")
         {
             let rest = &line[i + 14..];
@@ -371,7 +378,7 @@ fn vcan_test_executable() -> Result<PathBuf> {
             }
         }
     }
-    bail!("no vcan test executable in cargo's output")
+    bail!("no {test} test executable in cargo's output")
 }
 
 /// Whether this host can make vcan interfaces itself.
@@ -435,7 +442,7 @@ fn vcan_tests(filter: &[String]) -> Result<()> {
 /// is systemd (`systemd_guest`), on virtual time like the vcan guest.
 fn systemd_tests(filter: &[String]) -> Result<()> {
     run("cargo build --release -p epwd -p epw-plant", cargo().args(["build", "--release", "-p", "epwd", "-p", "epw-plant"]))?;
-    let exe = systemd_guest::test_executable(cargo().current_dir(root()))?;
+    let exe = test_executable("systemd", "systemd")?;
     eprintln!("xtask: the systemd tests in the guest whose PID 1 is systemd");
     let guest = systemd_guest::prepare(&root())?;
     let out_file = root().join("target/vm/systemd-tests.txt");

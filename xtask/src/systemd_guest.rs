@@ -164,13 +164,7 @@ fn download(debs: &Path) -> Result<()> {
     if wanted.is_empty() {
         return Ok(());
     }
-    eprintln!("xtask systemd guest: apt-get download {}", wanted.join(" "));
-    let ok = Command::new("apt-get").arg("download").args(&wanted).current_dir(debs).status()?.success();
-    if !ok {
-        sh("apt-get update", Command::new("apt-get").args(["update", "-qq"]))?;
-        sh("apt-get download", Command::new("apt-get").arg("download").args(&wanted).current_dir(debs))?;
-    }
-    Ok(())
+    vm::apt_download(debs, &wanted)
 }
 
 /// Moves `/bin`, `/sbin`, `/lib`, `/lib64` into `/usr` and leaves symlinks,
@@ -323,29 +317,4 @@ pub fn prepare(root: &Path) -> Result<Guest> {
         Command::new("sh").arg("-c").arg(format!("find . -print | cpio -o -H newc --quiet > {}", initrd.display())).current_dir(&work),
     )?;
     Ok(base.with_initrd(initrd, "systemd.show_status=error systemd.log_level=info"))
-}
-
-/// The systemd tests' executable (`tests/tests/systemd.rs`, feature
-/// `systemd`).
-pub fn test_executable(cargo: &mut Command) -> Result<PathBuf> {
-    let out = cargo
-        .args(["test", "--release", "-p", "epw-tests", "--features", "systemd", "--test", "systemd", "--no-run", "--message-format=json"])
-        .stderr(std::process::Stdio::inherit())
-        .output()?;
-    if !out.status.success() {
-        bail!("building the systemd tests failed");
-    }
-    let text = String::from_utf8_lossy(&out.stdout);
-    for line in text.lines() {
-        if line.contains("\"reason\":\"compiler-artifact\"")
-            && line.contains("\"name\":\"systemd\"")
-            && let Some(i) = line.find("\"executable\":\"")
-        {
-            let rest = &line[i + 14..];
-            if let Some(j) = rest.find('"') {
-                return Ok(PathBuf::from(&rest[..j]));
-            }
-        }
-    }
-    bail!("no systemd test executable in cargo's output")
 }

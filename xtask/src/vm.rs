@@ -205,11 +205,18 @@ fn download(debs: &Path) -> Result<()> {
     if wanted.is_empty() {
         return Ok(());
     }
-    eprintln!("xtask vm: apt-get download {}", wanted.join(" "));
-    let ok = Command::new("apt-get").arg("download").args(&wanted).current_dir(debs).status()?.success();
+    apt_download(debs, &wanted)
+}
+
+/// `apt-get download` of `packages` into `debs`, after an `apt-get update`
+/// if the first try fails (a fresh machine's lists may be stale).
+pub fn apt_download<S: AsRef<std::ffi::OsStr> + std::fmt::Display>(debs: &Path, packages: &[S]) -> Result<()> {
+    let names: Vec<String> = packages.iter().map(|p| p.to_string()).collect();
+    eprintln!("xtask vm: apt-get download {}", names.join(" "));
+    let ok = Command::new("apt-get").arg("download").args(packages).current_dir(debs).status()?.success();
     if !ok {
         sh("apt-get update", Command::new("apt-get").args(["update", "-qq"]))?;
-        sh("apt-get download", Command::new("apt-get").arg("download").args(&wanted).current_dir(debs))?;
+        sh("apt-get download", Command::new("apt-get").arg("download").args(packages).current_dir(debs))?;
     }
     Ok(())
 }

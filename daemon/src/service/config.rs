@@ -44,6 +44,13 @@ pub struct ServiceConfig {
     pub metrics_textfile: Option<PathBuf>,
     /// How often the textfile is written, s.
     pub metrics_interval_s: f64,
+    /// The black-box fault log (`epwd faults` reads it): every fault with
+    /// the last 200 ms of cycles, durable across kill -9 and power loss.
+    /// Default `/var/lib/epwd/faults.log` (the unit's StateDirectory); `""`
+    /// for none.
+    pub fault_log: Option<PathBuf>,
+    /// The fault log's size cap, bytes: past it the file becomes `<file>.1`.
+    pub fault_log_max_bytes: u64,
 }
 
 impl Default for ServiceConfig {
@@ -54,6 +61,8 @@ impl Default for ServiceConfig {
             shutdown_grace_s: 2.0,
             metrics_textfile: None,
             metrics_interval_s: 10.0,
+            fault_log: Some("/var/lib/epwd/faults.log".into()),
+            fault_log_max_bytes: 4 << 20,
         }
     }
 }
@@ -117,6 +126,12 @@ impl DaemonConfig {
         let g = self.service.shutdown_grace_s;
         if !(g.is_finite() && (0.0..=60.0).contains(&g)) {
             return Err(("service.shutdown_grace_s".into(), format!("must be in [0, 60] s (got {g})")));
+        }
+        if !(65_536..=1 << 30).contains(&self.service.fault_log_max_bytes) {
+            return Err((
+                "service.fault_log_max_bytes".into(),
+                format!("must be in [65536, 1073741824] bytes (got {})", self.service.fault_log_max_bytes),
+            ));
         }
         let m = self.service.metrics_interval_s;
         if !(m.is_finite() && (0.1..=3600.0).contains(&m)) {

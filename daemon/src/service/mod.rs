@@ -5,6 +5,7 @@
 //! It shares nothing with the cycle but the lock-free structures of
 //! [`crate::rt`].
 
+pub mod blackbox;
 pub mod config;
 pub mod journal;
 pub mod metrics;
@@ -137,6 +138,44 @@ fn log_event(e: &Event) {
             epw_generation,
             "reload {epw_generation}: parameters applied at standstill"
         ),
+    }
+}
+
+/// Moves the cycle's newest rows into the service's window.
+fn drain_recent(shared: &RtShared, recent: &mut std::collections::VecDeque<rt::CycleTrace>) {
+    while let Some(r) = shared.recent.pop() {
+        if recent.len() >= blackbox::CYCLES_KEPT + 64 {
+            recent.pop_front();
+        }
+        recent.push_back(r);
+    }
+}
+
+/// The black-box record of a transition into Fault: the transition and the
+/// cycles up to it (at most 200).
+fn fault_record(e: &Event, recent: &std::collections::VecDeque<rt::CycleTrace>) -> Option<blackbox::FaultRecord> {
+    let Event::Transition { t_s, transition: t } = *e else { return None };
+    if t.to != SupervisorState::Fault {
+        return None;
+    }
+    let upto: Vec<&rt::CycleTrace> = recent.iter().filter(|r| r.t_s <= t_s + 1e-9).collect();
+    let from = upto.len().saturating_sub(blackbox::CYCLES_KEPT);
+    Some(blackbox::FaultRecord {
+        time_unix_s: std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0),
+        t_s,
+        from: t.from.name().into(),
+        to: t.to.name().into(),
+        cause: t.cause.name().into(),
+        fault_code: t.cause.code(),
+        cycles: upto[from..].iter().map(|r| blackbox::CycleSample::from(*r).into()).collect(),
+    })
+}
+
+fn write_fault(path: &Path, record: &blackbox::FaultRecord, max_bytes: u64) {
+    match blackbox::append(path, record, max_bytes) {
+        Ok(0) => {}
+        Ok(torn) => tracing::warn!("fault log {}: cut off a torn tail of {torn} bytes before appending", path.display()),
+        Err(e) => tracing::error!("cannot write the fault log {}: {e:#}", path.display()),
     }
 }
 
@@ -312,6 +351,9 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
     let mut reloads_applied = 0u64;
     let (applied_tx, applied_rx) = tokio::sync::watch::channel(0u64);
     let (reload_tx, mut reload_rx) = mpsc::channel::<tokio::sync::oneshot::Sender<Result<u64, String>>>(4);
+    // The black box: the last cycles, kept here off the real-time thread.
+    let mut recent = std::collections::VecDeque::with_capacity(blackbox::CYCLES_KEPT + 64);
+    let fault_log = cfg.service.fault_log.clone().filter(|p| !p.as_os_str().is_empty()).map(|p| (p, cfg.service.fault_log_max_bytes));
     loop {
         tokio::select! {
             _ = metrics_tick.tick(), if textfile.is_some() => {
@@ -328,8 +370,16 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
                 }
             }
             _ = poll.tick() => {
+                drain_recent(&shared, &mut recent);
                 while let Some(e) = shared.events.pop() {
                     log_event(&e);
+                    if let Some((path, max)) = &fault_log
+                        && let Some(record) = fault_record(&e, &recent)
+                    {
+                        let (path, max) = (path.clone(), *max);
+                        // Off the runtime's threads: the write is fsynced.
+                        tokio::task::spawn_blocking(move || write_fault(&path, &record, max));
+                    }
                 }
                 let applied = shared.reload_applied.load(Ordering::Acquire);
                 if applied > reloads_applied {
@@ -431,8 +481,14 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
             }
         }
     }
+    drain_recent(&shared, &mut recent);
     while let Some(e) = shared.events.pop() {
         log_event(&e);
+        if let Some((path, max)) = &fault_log
+            && let Some(record) = fault_record(&e, &recent)
+        {
+            write_fault(path, &record, *max);
+        }
     }
     let panic = match thread.join() {
         Ok(p) => p,
