@@ -91,6 +91,56 @@ fn ensure_cargo_tool(name: &str, version: &str) -> Result<PathBuf> {
     Ok(dir.join("bin"))
 }
 
+/// Where cargo-deny 0.20 looks for the RustSec database of
+/// `https://github.com/RustSec/advisory-db` under deny.toml's `db-path`.
+const ADVISORY_DB_DIR: &str = "target/advisory-dbs/advisory-db-3157b0e258782691";
+
+/// Clones deny/advisory-db.bundle (a one-commit snapshot of the RustSec
+/// database) to where cargo-deny reads it offline.
+fn advisory_db_from_bundle() -> Result<()> {
+    let dir = root().join(ADVISORY_DB_DIR);
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir)?;
+    }
+    std::fs::create_dir_all(dir.parent().unwrap())?;
+    run(
+        "the RustSec advisory database from deny/advisory-db.bundle",
+        Command::new("git").args(["-c", "init.defaultBranch=main", "clone", "-q"]).arg(root().join("deny/advisory-db.bundle")).arg(&dir),
+    )
+}
+
+/// `cargo xtask advisory-db-update`, on a machine that reaches GitHub: the
+/// newest RustSec database as a one-commit bundle (its upstream commit's
+/// date, which cargo-deny's staleness check reads) in deny/.
+fn advisory_db_update() -> Result<()> {
+    let tmp = root().join("target/advisory-db-update");
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp)?;
+    }
+    run(
+        "git clone --depth 1 https://github.com/RustSec/advisory-db",
+        Command::new("git").args(["clone", "-q", "--depth", "1", "https://github.com/RustSec/advisory-db"]).arg(tmp.join("upstream")),
+    )?;
+    let up = tmp.join("upstream");
+    let out = Command::new("git").args(["log", "-1", "--format=%H%n%cD"]).current_dir(&up).output()?;
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    let mut lines = text.lines();
+    let (commit, date) = (lines.next().unwrap_or_default().to_string(), lines.next().unwrap_or_default().to_string());
+    std::fs::remove_dir_all(up.join(".git"))?;
+    let git = |args: &[&str]| {
+        let mut c = Command::new("git");
+        c.args(["-c", "init.defaultBranch=main", "-c", "user.name=epw", "-c", "user.email=epw@localhost"]).args(args).current_dir(&up);
+        c.env("GIT_AUTHOR_DATE", &date).env("GIT_COMMITTER_DATE", &date);
+        c
+    };
+    run("git init", &mut git(&["init", "-q"]))?;
+    run("git add", &mut git(&["add", "-A"]))?;
+    run("git commit", &mut git(&["commit", "-q", "-m", &format!("RustSec advisory-db snapshot of {commit}")]))?;
+    run("git bundle", git(&["bundle", "create"]).arg(root().join("deny/advisory-db.bundle")).args(["HEAD", "main"]))?;
+    eprintln!("xtask: deny/advisory-db.bundle is now RustSec's {commit} of {date}; commit it");
+    Ok(())
+}
+
 /// The pinned cargo tools the gate installs.
 const CARGO_DENY_VERSION: &str = "0.20.2";
 const CARGO_MACHETE_VERSION: &str = "0.9.2";
@@ -120,13 +170,15 @@ fn test() -> Result<()> {
         "cargo clippy --workspace --all-targets -- -D warnings",
         cargo().args(["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"]),
     )?;
-    // Licences, duplicate crates and sources of the shipped tree (deny.toml;
-    // advisories need the RustSec database from GitHub, which CI cannot
-    // reach), and no dependency that nothing uses.
+    // Advisories, licences, duplicate crates and sources of the shipped tree
+    // (deny.toml), offline: the RustSec database is the snapshot in
+    // deny/advisory-db.bundle (CI reaches no GitHub); and no dependency
+    // that nothing uses.
     let tools = ensure_cargo_tool("cargo-deny", CARGO_DENY_VERSION)?;
     ensure_cargo_tool("cargo-machete", CARGO_MACHETE_VERSION)?;
+    advisory_db_from_bundle()?;
     let path = format!("{}:{}", tools.display(), std::env::var("PATH").unwrap_or_default());
-    run("cargo deny check bans licenses sources", cargo().env("PATH", &path).args(["deny", "check", "bans", "licenses", "sources"]))?;
+    run("cargo deny --offline check", cargo().env("PATH", &path).args(["deny", "--offline", "check"]))?;
     run("cargo machete (unused dependencies)", Command::new(tools.join("cargo-machete")).current_dir(root()))?;
     // The codecs without std, as drive-board firmware would build them,
     // with the embedded-can Frame trait.
@@ -501,6 +553,7 @@ fn main() -> Result<()> {
             vm::ensure_host_tools()
         }
         Some("systemd") => systemd_tests(&args[1..]),
+        Some("advisory-db-update") => advisory_db_update(),
         Some("systemd-vm") => {
             let cmd: Vec<String> = args.iter().skip(1).skip_while(|a| *a == "--").cloned().collect();
             let guest = systemd_guest::prepare(&root())?;
@@ -518,7 +571,7 @@ fn main() -> Result<()> {
         }
         other => {
             eprintln!(
-                "usage: cargo xtask test | demo | vcan [FILTER] | systemd [FILTER] | vm -- CMD | systemd-vm -- CMD | console | console-live | ui-vendor | tools"
+                "usage: cargo xtask test | demo | vcan [FILTER] | systemd [FILTER] | vm -- CMD | systemd-vm -- CMD | advisory-db-update | console | console-live | ui-vendor | tools"
             );
             if let Some(o) = other {
                 bail!("unknown task {o:?}");
