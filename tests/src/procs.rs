@@ -37,6 +37,19 @@ pub fn require_vcan() {
     );
 }
 
+/// A control command to the emulator on its control socket; panics unless
+/// it answers `ok`. Returns its reply.
+pub fn plant_ctl_at(socket: &Path, json: &str) -> serde_json::Value {
+    use std::io::{BufRead, Write};
+    let mut s = std::os::unix::net::UnixStream::connect(socket).expect("plant control socket");
+    writeln!(s, "{json}").unwrap();
+    let mut line = String::new();
+    std::io::BufReader::new(s).read_line(&mut line).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&line).unwrap_or_else(|e| panic!("bad reply {line:?}: {e}"));
+    assert_eq!(v["ok"], true, "plant refused {json}: {v}");
+    v
+}
+
 /// candump recording vcan0 into `log` (candump -L, an 8 MiB socket
 /// buffer), given 200 ms to open its socket.
 pub fn candump_to(log: &Path) -> Child {
@@ -200,14 +213,7 @@ impl VcanRun {
 
     /// A control command to the emulator; returns its reply.
     pub fn plant_ctl(&self, json: &str) -> serde_json::Value {
-        use std::io::{BufRead, Write};
-        let mut s = std::os::unix::net::UnixStream::connect(&self.plant_socket).expect("plant control socket");
-        writeln!(s, "{json}").unwrap();
-        let mut line = String::new();
-        std::io::BufReader::new(s).read_line(&mut line).unwrap();
-        let v: serde_json::Value = serde_json::from_str(&line).unwrap_or_else(|e| panic!("bad reply {line:?}: {e}"));
-        assert_eq!(v["ok"], true, "plant refused {json}: {v}");
-        v
+        plant_ctl_at(&self.plant_socket, json)
     }
 
     /// The daemon's status document.

@@ -14,7 +14,7 @@
 #![cfg(feature = "systemd")]
 
 use can_proto::{MotorFeedback, VoltageCommand, defs};
-use epw_tests::procs::{bin, candump_to, root};
+use epw_tests::procs::{bin, candump_to, plant_ctl_at, root};
 use epw_tests::wire::{self, Logged};
 use epwd::service::journal;
 use std::path::{Path, PathBuf};
@@ -177,14 +177,7 @@ impl Bench {
     }
 
     fn plant_ctl(&self, json: &str) -> serde_json::Value {
-        use std::io::{BufRead, Write};
-        let mut s = std::os::unix::net::UnixStream::connect(&self.plant_socket).expect("plant control socket");
-        writeln!(s, "{json}").unwrap();
-        let mut line = String::new();
-        std::io::BufReader::new(s).read_line(&mut line).unwrap();
-        let v: serde_json::Value = serde_json::from_str(&line).unwrap_or_else(|e| panic!("bad reply {line:?}: {e}"));
-        assert_eq!(v["ok"], true, "plant refused {json}: {v}");
-        v
+        plant_ctl_at(&self.plant_socket, json)
     }
 
     fn speed_rad_s(&self) -> f64 {
