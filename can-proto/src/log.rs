@@ -353,11 +353,8 @@ pub fn parse_line(line: &str) -> Result<LogLine<'_>, LogError> {
 /// Writes `frame` as one `candump -l` line, without the newline:
 /// `(1436509052.249713) vcan0 123#11223344` — what [`parse_line`] reads.
 pub fn write_line(out: &mut impl fmt::Write, timestamp_s: f64, interface: &str, frame: &crate::Frame) -> fmt::Result {
-    write!(out, "({timestamp_s:.6}) {interface} {:03X}#", frame.id)?;
-    for b in frame.bytes() {
-        write!(out, "{b:02X}")?;
-    }
-    Ok(())
+    write!(out, "({timestamp_s:.6}) {interface} ")?;
+    crate::encode::write_cansend(out, frame)
 }
 
 #[cfg(test)]

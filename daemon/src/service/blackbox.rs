@@ -27,13 +27,13 @@ pub const MAX_RECORD_BYTES: u32 = 1 << 20;
 
 const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
-/// One cycle as the record keeps it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// One cycle as the record keeps it ([`CycleTrace`] with its state named).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CycleSample {
     /// s since the daemon started.
     pub t_s: f64,
     /// Supervisor state's name.
-    pub state: &'static str,
+    pub state: String,
     /// Enable sent.
     pub enable: bool,
     /// Commanded voltages `[R, L]`, V.
@@ -50,7 +50,7 @@ impl From<&CycleTrace> for CycleSample {
     fn from(c: &CycleTrace) -> Self {
         CycleSample {
             t_s: c.t_s,
-            state: can_proto::SupervisorState::from_code(c.state).map(|s| s.name()).unwrap_or("?"),
+            state: can_proto::SupervisorState::from_code(c.state).map(|s| s.name()).unwrap_or("?").to_string(),
             enable: c.enable,
             voltage_v: c.voltage_v,
             yref_rad_s: c.yref_rad_s,
@@ -76,40 +76,7 @@ pub struct FaultRecord {
     /// The fault code.
     pub fault_code: u8,
     /// The cycles before it, oldest first (up to [`CYCLES_KEPT`]).
-    pub cycles: Vec<CycleSampleOwned>,
-}
-
-/// [`CycleSample`] as read back (its state's name owned).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct CycleSampleOwned {
-    /// s since the daemon started.
-    pub t_s: f64,
-    /// Supervisor state's name.
-    pub state: String,
-    /// Enable sent.
-    pub enable: bool,
-    /// Commanded voltages `[R, L]`, V.
-    pub voltage_v: [f64; 2],
-    /// References `[R, L]`, rad/s.
-    pub yref_rad_s: [f64; 2],
-    /// Estimated speeds `[R, L]`, rad/s.
-    pub omega_rad_s: [f64; 2],
-    /// Currents `[R, L]`, A.
-    pub current_a: [f64; 2],
-}
-
-impl From<CycleSample> for CycleSampleOwned {
-    fn from(c: CycleSample) -> Self {
-        CycleSampleOwned {
-            t_s: c.t_s,
-            state: c.state.to_string(),
-            enable: c.enable,
-            voltage_v: c.voltage_v,
-            yref_rad_s: c.yref_rad_s,
-            omega_rad_s: c.omega_rad_s,
-            current_a: c.current_a,
-        }
-    }
+    pub cycles: Vec<CycleSample>,
 }
 
 /// What a read found.
@@ -228,7 +195,7 @@ mod tests {
             cause: "EmergencyStop".into(),
             fault_code: 3,
             cycles: (0..4)
-                .map(|k| CycleSampleOwned {
+                .map(|k| CycleSample {
                     t_s: n as f64 - 0.2 + k as f64 * 1e-3,
                     state: "Driving".into(),
                     enable: true,

@@ -167,7 +167,7 @@ fn fault_record(e: &Event, recent: &std::collections::VecDeque<rt::CycleTrace>) 
         to: t.to.name().into(),
         cause: t.cause.name().into(),
         fault_code: t.cause.code(),
-        cycles: upto[from..].iter().map(|r| blackbox::CycleSample::from(*r).into()).collect(),
+        cycles: upto[from..].iter().map(|r| blackbox::CycleSample::from(*r)).collect(),
     })
 }
 

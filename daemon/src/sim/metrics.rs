@@ -119,10 +119,6 @@ fn boundaries(s: &Scenario) -> Vec<f64> {
     b
 }
 
-fn n_window(i0: usize, i1: usize) -> usize {
-    i1 - i0
-}
-
 /// The summary of one run.
 pub fn summarize(s: &Scenario, run: &SimRun) -> ControllerSummary {
     let rows = &run.rows;
@@ -174,7 +170,7 @@ pub fn summarize(s: &Scenario, run: &SimRun) -> ControllerSummary {
         }
         let response_time_s = match last_away {
             None => Some(0.0),
-            Some(k) if k + 1 == n_window(i0, i1) => None,
+            Some(k) if k + 1 == n => None,
             Some(k) => Some((k + 1) as f64 * dt),
         };
         let h = ((FELT_DIFFERENCE_S / dt).round() as usize).max(1);
