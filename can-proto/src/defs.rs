@@ -3,7 +3,8 @@
 //! generator, the bus-load table and `docs/can-protocol.md` follow it.
 //!
 //! Identifier plan (lower is higher priority): emergency stop `0x010`;
-//! commands `0x020`–`0x1FF`; feedback and sensors `0x040`–`0x2FF`; status
+//! commands `0x020`–`0x03F` (the joystick and the inhibit inputs too);
+//! feedback and sensors `0x040`–`0x05F`; status
 //! `0x060`; test telemetry `0x120`; heartbeats `0x700 + node id`.
 
 use crate::signal::SignalDef;
@@ -236,11 +237,22 @@ pub(crate) mod sig {
         SignalDef::new("Pitch", 16, 16, true, 0.01, 0.0, -90.0, 90.0, "deg", "Chassis pitch, nose up positive"),
         SignalDef::new("Roll", 32, 16, true, 0.01, 0.0, -90.0, 90.0, "deg", "Chassis roll, right side down positive"),
     ];
-    pub const STATUS: [SignalDef; 6] = [
+    pub const STATUS: [SignalDef; 12] = [
         CRC,
         COUNTER,
-        SignalDef::new("State", 12, 4, false, 1.0, 0.0, 0.0, 5.0, "", "Supervisor state (see VAL_)"),
-        SignalDef::new("FaultCode", 16, 8, false, 1.0, 0.0, 0.0, 18.0, "", "Active or latched fault (see VAL_)"),
+        SignalDef::new("State", 12, 4, false, 1.0, 0.0, 0.0, 6.0, "", "Supervisor state (see VAL_)"),
+        SignalDef::new(
+            "FaultCode",
+            16,
+            8,
+            false,
+            1.0,
+            0.0,
+            0.0,
+            20.0,
+            "",
+            "Active or latched fault, or why it stops or stays inhibited (see VAL_)",
+        ),
         SignalDef::new(
             "WorstLatency",
             24,
@@ -253,7 +265,69 @@ pub(crate) mod sig {
             "us",
             "Worst scan-cycle wake-up latency since the last status, saturating",
         ),
-        SignalDef::new("Overruns", 40, 16, false, 1.0, 0.0, 0.0, 65535.0, "", "Scan-cycle overruns since the last status, saturating"),
+        SignalDef::new("Overruns", 40, 8, false, 1.0, 0.0, 0.0, 255.0, "", "Scan-cycle overruns since the last status, saturating"),
+        SignalDef::new(
+            "Profile",
+            48,
+            4,
+            false,
+            1.0,
+            0.0,
+            0.0,
+            15.0,
+            "",
+            "The active drive profile: its position in the configuration's list, from 0",
+        ),
+        SignalDef::new("Battery", 52, 3, false, 1.0, 0.0, 0.0, 4.0, "", "The battery's level against the configured thresholds (see VAL_)"),
+        SignalDef::new("InhibitCharger", 56, 1, false, 1.0, 0.0, 0.0, 1.0, "", "Drive inhibited: the charger is connected"),
+        SignalDef::new("InhibitSeat", 57, 1, false, 1.0, 0.0, 0.0, 1.0, "", "Drive inhibited: the seat is raised"),
+        SignalDef::new("InhibitExternal", 58, 1, false, 1.0, 0.0, 0.0, 1.0, "", "Drive inhibited: the external inhibit input is set"),
+        SignalDef::new(
+            "InhibitSilent",
+            59,
+            1,
+            false,
+            1.0,
+            0.0,
+            0.0,
+            1.0,
+            "",
+            "Drive inhibited: the DriveInhibit frames stopped (or never came where required)",
+        ),
+    ];
+    pub const SUPPLY: [SignalDef; 3] = [
+        CRC,
+        COUNTER,
+        SignalDef::new(
+            "BatteryVoltage",
+            16,
+            16,
+            false,
+            0.001,
+            0.0,
+            0.0,
+            65.535,
+            "V",
+            "The battery voltage at the drive's bridge (its DC link), measured: what the bridge can apply to the motor",
+        ),
+    ];
+    pub const INHIBIT: [SignalDef; 5] = [
+        CRC,
+        COUNTER,
+        SignalDef::new("Charger", 12, 1, false, 1.0, 0.0, 0.0, 1.0, "", "The charger is connected: the chair must not drive"),
+        SignalDef::new("SeatRaised", 13, 1, false, 1.0, 0.0, 0.0, 1.0, "", "The seat is raised (or tilted) beyond its drive limit"),
+        SignalDef::new(
+            "External",
+            14,
+            1,
+            false,
+            1.0,
+            0.0,
+            0.0,
+            1.0,
+            "",
+            "Another inhibit input (an attendant's switch, a ramp of a vehicle)",
+        ),
     ];
     pub const TRUTH: [SignalDef; 4] = [
         SignalDef::new("X", 0, 18, true, 0.001, 0.0, -131.072, 131.071, "m", "Emulated chassis x (world)"),
@@ -312,6 +386,20 @@ pub const JOYSTICK: MessageDef = MessageDef {
     comment: "Joystick deflection and buttons",
 };
 
+/// `DriveInhibit`, `0x031`.
+pub const DRIVE_INHIBIT: MessageDef = MessageDef {
+    name: "DriveInhibit",
+    id: 0x031,
+    dlc: 2,
+    sender: Node::Joystick,
+    other_senders: &[],
+    receivers: &[Node::Epwd],
+    cycle_ms: 20,
+    data_id: Some(0x0E08),
+    signals: &sig::INHIBIT,
+    comment: "The drive inhibit inputs (charger, seat, external), from the joystick module that has the charger socket and the inputs; any set: the chair does not drive",
+};
+
 /// `MotorFeedbackR`, `0x040`.
 pub const MOTOR_FEEDBACK_R: MessageDef = MessageDef {
     name: "MotorFeedbackR",
@@ -340,6 +428,34 @@ pub const MOTOR_FEEDBACK_L: MessageDef = MessageDef {
     comment: "Left drive: encoder, current, status, every control cycle",
 };
 
+/// `DriveSupplyR`, `0x042`.
+pub const DRIVE_SUPPLY_R: MessageDef = MessageDef {
+    name: "DriveSupplyR",
+    id: 0x042,
+    dlc: 4,
+    sender: Node::DriveR,
+    other_senders: &[],
+    receivers: &[Node::Epwd],
+    cycle_ms: 10,
+    data_id: Some(0x0E09),
+    signals: &sig::SUPPLY,
+    comment: "Right drive: the battery voltage at its bridge",
+};
+
+/// `DriveSupplyL`, `0x043`.
+pub const DRIVE_SUPPLY_L: MessageDef = MessageDef {
+    name: "DriveSupplyL",
+    id: 0x043,
+    dlc: 4,
+    sender: Node::DriveL,
+    other_senders: &[],
+    receivers: &[Node::Epwd],
+    cycle_ms: 10,
+    data_id: Some(0x0E0A),
+    signals: &sig::SUPPLY,
+    comment: "Left drive: the battery voltage at its bridge",
+};
+
 /// `Inclinometer`, `0x050`.
 pub const INCLINOMETER: MessageDef = MessageDef {
     name: "Inclinometer",
@@ -358,14 +474,14 @@ pub const INCLINOMETER: MessageDef = MessageDef {
 pub const DAEMON_STATUS: MessageDef = MessageDef {
     name: "DaemonStatus",
     id: 0x060,
-    dlc: 7,
+    dlc: 8,
     sender: Node::Epwd,
     other_senders: &[],
     receivers: &[Node::Plant],
     cycle_ms: 50,
     data_id: Some(0x0E06),
     signals: &sig::STATUS,
-    comment: "Supervisor state, fault, and scan-cycle timing",
+    comment: "Supervisor state, fault, scan-cycle timing, the active profile, the battery's level and what inhibits driving",
 };
 
 /// `DriveReference`, `0x070` (telemetry: what the daemon asks of each wheel).
@@ -420,12 +536,15 @@ pub const fn heartbeat(node: Node) -> MessageDef {
 }
 
 /// Every message, in identifier order.
-pub static ALL: [MessageDef; 15] = [
+pub static ALL: [MessageDef; 18] = [
     EMERGENCY_STOP,
     VOLTAGE_COMMAND,
     JOYSTICK,
+    DRIVE_INHIBIT,
     MOTOR_FEEDBACK_R,
     MOTOR_FEEDBACK_L,
+    DRIVE_SUPPLY_R,
+    DRIVE_SUPPLY_L,
     INCLINOMETER,
     DAEMON_STATUS,
     DRIVE_REFERENCE,
@@ -441,6 +560,8 @@ pub static ALL: [MessageDef; 15] = [
 // Safety first, checked at compile time: stop lowest, then commands,
 // feedback, status, telemetry.
 const _: () = assert!(EMERGENCY_STOP.id < VOLTAGE_COMMAND.id && VOLTAGE_COMMAND.id < JOYSTICK.id && JOYSTICK.id < MOTOR_FEEDBACK_R.id);
+const _: () = assert!(JOYSTICK.id < DRIVE_INHIBIT.id && DRIVE_INHIBIT.id < MOTOR_FEEDBACK_R.id);
+const _: () = assert!(MOTOR_FEEDBACK_L.id < DRIVE_SUPPLY_R.id && DRIVE_SUPPLY_L.id < INCLINOMETER.id);
 const _: () = assert!(MOTOR_FEEDBACK_L.id < INCLINOMETER.id && INCLINOMETER.id < DAEMON_STATUS.id && DAEMON_STATUS.id < DRIVE_REFERENCE.id);
 const _: () = assert!(DRIVE_REFERENCE.id < PLANT_TRUTH.id);
 // Inside CiA 301's restricted identifiers (0x001-0x07F, 0x101-0x180), so no
@@ -450,8 +571,11 @@ const _: () = {
         EMERGENCY_STOP.id,
         VOLTAGE_COMMAND.id,
         JOYSTICK.id,
+        DRIVE_INHIBIT.id,
         MOTOR_FEEDBACK_R.id,
         MOTOR_FEEDBACK_L.id,
+        DRIVE_SUPPLY_R.id,
+        DRIVE_SUPPLY_L.id,
         INCLINOMETER.id,
         DAEMON_STATUS.id,
         DRIVE_REFERENCE.id,
@@ -478,9 +602,10 @@ pub fn by_name(name: &str) -> Option<&'static MessageDef> {
 pub type ValueTable = (&'static str, &'static str, &'static [(u8, &'static str)]);
 
 /// Value tables for the DBC's `VAL_`.
-pub const VALUE_TABLES: [ValueTable; 9] = [
+pub const VALUE_TABLES: [ValueTable; 10] = [
     ("DaemonStatus", "State", crate::messages::SupervisorState::TABLE),
     ("DaemonStatus", "FaultCode", crate::messages::FaultCode::TABLE),
+    ("DaemonStatus", "Battery", crate::messages::BatteryLevel::TABLE),
     ("EmergencyStop", "Reason", crate::messages::StopReason::TABLE),
     ("Heartbeat_EPWD", "State", crate::messages::NmtState::TABLE),
     ("Heartbeat_DRIVE_R", "State", crate::messages::NmtState::TABLE),

@@ -36,6 +36,6 @@ pub use defs::{MessageDef, Node};
 pub use e2e::{AliveChecker, CounterCheck};
 pub use frame::Frame;
 pub use messages::{
-    DaemonStatus, DecodeError, DriveFlags, DriveReference, EmergencyStop, FaultCode, Heartbeat, Inclinometer, Joystick, Message,
-    MotorFeedback, NmtState, PlantTruth, Side, StopReason, SupervisorState, VoltageCommand,
+    BatteryLevel, DaemonStatus, DecodeError, DriveFlags, DriveInhibit, DriveReference, DriveSupply, EmergencyStop, FaultCode, Heartbeat,
+    Inclinometer, InhibitFlags, Joystick, Message, MotorFeedback, NmtState, PlantTruth, Side, StopReason, SupervisorState, VoltageCommand,
 };

@@ -79,6 +79,16 @@ mod at {
     pub const ST_FAULT: usize = defs::DAEMON_STATUS.index_of("FaultCode");
     pub const ST_LATENCY: usize = defs::DAEMON_STATUS.index_of("WorstLatency");
     pub const ST_OVERRUNS: usize = defs::DAEMON_STATUS.index_of("Overruns");
+    pub const ST_PROFILE: usize = defs::DAEMON_STATUS.index_of("Profile");
+    pub const ST_BATTERY: usize = defs::DAEMON_STATUS.index_of("Battery");
+    pub const ST_INH_CHARGER: usize = defs::DAEMON_STATUS.index_of("InhibitCharger");
+    pub const ST_INH_SEAT: usize = defs::DAEMON_STATUS.index_of("InhibitSeat");
+    pub const ST_INH_EXTERNAL: usize = defs::DAEMON_STATUS.index_of("InhibitExternal");
+    pub const ST_INH_SILENT: usize = defs::DAEMON_STATUS.index_of("InhibitSilent");
+    pub const SUP_BATTERY: usize = defs::DRIVE_SUPPLY_R.index_of("BatteryVoltage");
+    pub const INH_CHARGER: usize = defs::DRIVE_INHIBIT.index_of("Charger");
+    pub const INH_SEAT: usize = defs::DRIVE_INHIBIT.index_of("SeatRaised");
+    pub const INH_EXTERNAL: usize = defs::DRIVE_INHIBIT.index_of("External");
     pub const REF_R: usize = defs::DRIVE_REFERENCE.index_of("ReferenceR");
     pub const REF_L: usize = defs::DRIVE_REFERENCE.index_of("ReferenceL");
     pub const PT_X: usize = defs::PLANT_TRUTH.index_of("X");
@@ -189,6 +199,9 @@ code_enum!(
         Stopping = 4,
         /// Latched fault: zero volts, Enable off.
         Fault = 5,
+        /// A drive inhibit input is set (charger, seat raised, external):
+        /// zero volts, Enable off, brakes on; DaemonStatus says which.
+        Inhibited = 6,
     }
 );
 
@@ -236,6 +249,30 @@ code_enum!(
         /// A VoltageCommand on the bus that this daemon did not send (a
         /// second controller).
         ForeignCommand = 18,
+        /// A drive inhibit input was set (the cause of a controlled stop and
+        /// of `Inhibited`; not a fault: it clears when the input does).
+        Inhibited = 19,
+        /// The battery fell below `[battery] stop_below_v`: a controlled
+        /// stop, then latched until it is back above with a reset.
+        BatteryLow = 20,
+    }
+);
+
+code_enum!(
+    /// The battery's level against the configured thresholds, as
+    /// `DaemonStatus` carries it.
+    BatteryLevel {
+        /// No DriveSupply frame within its timeout: saturation at the
+        /// configured nominal voltage, no derating.
+        Unknown = 0,
+        /// Above `derate_below_v`.
+        Normal = 1,
+        /// Below `derate_below_v`: speed derated.
+        Derated = 2,
+        /// Below `warn_below_v`: derated, and a warning.
+        Low = 3,
+        /// Below `stop_below_v`: a controlled stop.
+        Critical = 4,
     }
 );
 
@@ -396,6 +433,13 @@ impl Side {
             Side::L => &defs::MOTOR_FEEDBACK_L,
         }
     }
+    /// The supply message definition of this side.
+    pub fn supply_def(self) -> &'static MessageDef {
+        match self {
+            Side::R => &defs::DRIVE_SUPPLY_R,
+            Side::L => &defs::DRIVE_SUPPLY_L,
+        }
+    }
     /// The drive board node of this side.
     pub fn node(self) -> Node {
         match self {
@@ -512,8 +556,57 @@ pub struct DaemonStatus {
     pub fault: FaultCode,
     /// Worst wake-up latency since the last status, µs (saturating).
     pub worst_latency_us: u16,
-    /// Overruns since the last status (saturating).
-    pub overruns: u16,
+    /// Overruns since the last status (saturating at 255).
+    pub overruns: u8,
+    /// The active drive profile's position in the configured list.
+    pub profile: u8,
+    /// The battery's level.
+    pub battery: BatteryLevel,
+    /// What inhibits driving now.
+    pub inhibit: InhibitFlags,
+}
+
+/// What inhibits driving, as `DaemonStatus` reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+pub struct InhibitFlags {
+    /// The charger is connected.
+    pub charger: bool,
+    /// The seat is raised.
+    pub seat_raised: bool,
+    /// The external inhibit input is set.
+    pub external: bool,
+    /// The DriveInhibit frames stopped (or, where required, never came).
+    pub silent: bool,
+}
+
+impl InhibitFlags {
+    /// Whether any is set.
+    pub fn any(&self) -> bool {
+        self.charger || self.seat_raised || self.external || self.silent
+    }
+
+    /// The names of those set, for logs and `epwd status` (`"charger,seat"`;
+    /// `""` for none).
+    pub fn names(&self) -> impl Iterator<Item = &'static str> + '_ {
+        [(self.charger, "charger"), (self.seat_raised, "seat-raised"), (self.external, "external"), (self.silent, "inhibit-input-silent")]
+            .into_iter()
+            .filter_map(|(on, n)| on.then_some(n))
+    }
+}
+
+impl Default for DaemonStatus {
+    fn default() -> Self {
+        DaemonStatus {
+            counter: 0,
+            state: SupervisorState::Init,
+            fault: FaultCode::None,
+            worst_latency_us: 0,
+            overruns: 0,
+            profile: 0,
+            battery: BatteryLevel::Unknown,
+            inhibit: InhibitFlags::default(),
+        }
+    }
 }
 
 impl DaemonStatus {
@@ -524,6 +617,12 @@ impl DaemonStatus {
             .put_raw(at::ST_FAULT, self.fault.code() as i64)
             .put_raw(at::ST_LATENCY, self.worst_latency_us as i64)
             .put_raw(at::ST_OVERRUNS, self.overruns as i64)
+            .put_raw(at::ST_PROFILE, self.profile.min(15) as i64)
+            .put_raw(at::ST_BATTERY, self.battery.code() as i64)
+            .flag(at::ST_INH_CHARGER, self.inhibit.charger)
+            .flag(at::ST_INH_SEAT, self.inhibit.seat_raised)
+            .flag(at::ST_INH_EXTERNAL, self.inhibit.external)
+            .flag(at::ST_INH_SILENT, self.inhibit.silent)
             .finish(self.counter)
     }
     /// From a frame.
@@ -534,7 +633,77 @@ impl DaemonStatus {
             state: d.code(at::ST_STATE, SupervisorState::from_code)?,
             fault: d.code(at::ST_FAULT, FaultCode::from_code)?,
             worst_latency_us: d.raw(at::ST_LATENCY) as u16,
-            overruns: d.raw(at::ST_OVERRUNS) as u16,
+            overruns: d.raw(at::ST_OVERRUNS) as u8,
+            profile: d.raw(at::ST_PROFILE) as u8,
+            battery: d.code(at::ST_BATTERY, BatteryLevel::from_code)?,
+            inhibit: InhibitFlags {
+                charger: d.flag(at::ST_INH_CHARGER),
+                seat_raised: d.flag(at::ST_INH_SEAT),
+                external: d.flag(at::ST_INH_EXTERNAL),
+                silent: d.flag(at::ST_INH_SILENT),
+            },
+        })
+    }
+}
+
+/// A drive board's measured battery voltage at its bridge.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriveSupply {
+    /// Which drive sent it.
+    pub side: Side,
+    /// Alive counter.
+    pub counter: u8,
+    /// The voltage, V (1 mV, 0 to 65.535; saturating, NaN as 0).
+    pub battery_v: f64,
+}
+
+impl DriveSupply {
+    /// The frame.
+    pub fn encode(&self) -> Frame {
+        Enc::new(self.side.supply_def()).put(at::SUP_BATTERY, self.battery_v).finish(self.counter)
+    }
+    /// From a frame of either side.
+    pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
+        let side = match frame.id {
+            id if id == defs::DRIVE_SUPPLY_R.id => Side::R,
+            id if id == defs::DRIVE_SUPPLY_L.id => Side::L,
+            id => return Err(DecodeError::UnknownId(id)),
+        };
+        let d = Dec::new(side.supply_def(), frame)?;
+        Ok(DriveSupply { side, counter: d.counter, battery_v: d.get(at::SUP_BATTERY)? })
+    }
+}
+
+/// The drive inhibit inputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct DriveInhibit {
+    /// Alive counter.
+    pub counter: u8,
+    /// The charger is connected.
+    pub charger: bool,
+    /// The seat is raised.
+    pub seat_raised: bool,
+    /// Another inhibit input.
+    pub external: bool,
+}
+
+impl DriveInhibit {
+    /// The frame.
+    pub fn encode(&self) -> Frame {
+        Enc::new(&defs::DRIVE_INHIBIT)
+            .flag(at::INH_CHARGER, self.charger)
+            .flag(at::INH_SEAT, self.seat_raised)
+            .flag(at::INH_EXTERNAL, self.external)
+            .finish(self.counter)
+    }
+    /// From a frame.
+    pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
+        let d = Dec::new(&defs::DRIVE_INHIBIT, frame)?;
+        Ok(DriveInhibit {
+            counter: d.counter,
+            charger: d.flag(at::INH_CHARGER),
+            seat_raised: d.flag(at::INH_SEAT),
+            external: d.flag(at::INH_EXTERNAL),
         })
     }
 }
@@ -640,8 +809,12 @@ pub enum Message {
     VoltageCommand(VoltageCommand),
     /// `Joystick`.
     Joystick(Joystick),
+    /// `DriveInhibit`.
+    DriveInhibit(DriveInhibit),
     /// `MotorFeedbackR` or `MotorFeedbackL`.
     MotorFeedback(MotorFeedback),
+    /// `DriveSupplyR` or `DriveSupplyL`.
+    DriveSupply(DriveSupply),
     /// `Inclinometer`.
     Inclinometer(Inclinometer),
     /// `DaemonStatus`.
@@ -663,6 +836,9 @@ impl Message {
         const JOY: u16 = defs::JOYSTICK.id;
         const FB_R: u16 = defs::MOTOR_FEEDBACK_R.id;
         const FB_L: u16 = defs::MOTOR_FEEDBACK_L.id;
+        const INHIBIT: u16 = defs::DRIVE_INHIBIT.id;
+        const SUP_R: u16 = defs::DRIVE_SUPPLY_R.id;
+        const SUP_L: u16 = defs::DRIVE_SUPPLY_L.id;
         const INC: u16 = defs::INCLINOMETER.id;
         const STATUS: u16 = defs::DAEMON_STATUS.id;
         const REFERENCE: u16 = defs::DRIVE_REFERENCE.id;
@@ -672,6 +848,8 @@ impl Message {
             VOLTAGE => Message::VoltageCommand(VoltageCommand::decode(frame)?),
             JOY => Message::Joystick(Joystick::decode(frame)?),
             FB_R | FB_L => Message::MotorFeedback(MotorFeedback::decode(frame)?),
+            INHIBIT => Message::DriveInhibit(DriveInhibit::decode(frame)?),
+            SUP_R | SUP_L => Message::DriveSupply(DriveSupply::decode(frame)?),
             INC => Message::Inclinometer(Inclinometer::decode(frame)?),
             STATUS => Message::DaemonStatus(DaemonStatus::decode(frame)?),
             REFERENCE => Message::DriveReference(DriveReference::decode(frame)?),
@@ -688,6 +866,8 @@ impl Message {
             Message::VoltageCommand(m) => m.encode(),
             Message::Joystick(m) => m.encode(),
             Message::MotorFeedback(m) => m.encode(),
+            Message::DriveInhibit(m) => m.encode(),
+            Message::DriveSupply(m) => m.encode(),
             Message::Inclinometer(m) => m.encode(),
             Message::DaemonStatus(m) => m.encode(),
             Message::DriveReference(m) => m.encode(),

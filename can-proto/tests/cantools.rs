@@ -19,11 +19,30 @@ fn frames() -> Vec<Frame> {
         VoltageCommand { counter: 14, enable: false, release_brake: false, voltage_v: [0.0, 30.0] }.encode(),
         Joystick { counter: 9, x: -1.0, y: std::f64::consts::FRAC_1_SQRT_2, reset_button: true, profile_button: true }.encode(),
         Inclinometer { counter: 2, pitch_rad: 4f64.to_radians(), roll_rad: (-89.99f64).to_radians() }.encode(),
-        DaemonStatus { counter: 1, state: SupervisorState::Fault, fault: FaultCode::EmergencyStop, worst_latency_us: 65535, overruns: 7 }
-            .encode(),
-        // The newest fault code: a value table written by hand once lagged the enum.
-        DaemonStatus { counter: 2, state: SupervisorState::Stopping, fault: FaultCode::ForeignCommand, worst_latency_us: 0, overruns: 0 }
-            .encode(),
+        DaemonStatus {
+            counter: 1,
+            state: SupervisorState::Fault,
+            fault: FaultCode::EmergencyStop,
+            worst_latency_us: 65535,
+            overruns: 7,
+            ..DaemonStatus::default()
+        }
+        .encode(),
+        // The newest codes: a value table written by hand once lagged the enum.
+        DaemonStatus {
+            counter: 2,
+            state: SupervisorState::Inhibited,
+            fault: FaultCode::BatteryLow,
+            worst_latency_us: 0,
+            overruns: 255,
+            profile: 15,
+            battery: BatteryLevel::Critical,
+            inhibit: InhibitFlags { charger: true, seat_raised: true, external: true, silent: true },
+        }
+        .encode(),
+        DriveSupply { side: Side::R, counter: 3, battery_v: 25.601 }.encode(),
+        DriveSupply { side: Side::L, counter: 14, battery_v: 65.535 }.encode(),
+        DriveInhibit { counter: 6, charger: true, seat_raised: false, external: true }.encode(),
         DriveReference { counter: 11, omega_rad_s: [32.767, -2.5] }.encode(),
         PlantTruth { x_m: -131.072, y_m: 5.521, z_m: 0.3851, heading_rad: -3.0 }.encode(),
         Heartbeat { node: Node::Inclinometer, state: NmtState::PreOperational }.encode(),

@@ -93,13 +93,22 @@ fn parsed_dbc_equals_the_rust_definitions() {
     }
 }
 
-/// The receive filters come from the table: epwd consumes exactly the five
-/// messages it decodes, the emulator the three its devices act on.
+/// The receive filters come from the table: epwd consumes exactly the
+/// eight messages it decodes, the emulator the three its devices act on.
 #[test]
 fn the_receive_filters_follow_the_table() {
     use can_proto::defs::{self, Node};
     let epwd: Vec<u16> = defs::consumed_by(&[Node::Epwd]).map(|m| m.id).collect();
-    let want = [defs::EMERGENCY_STOP.id, defs::JOYSTICK.id, defs::MOTOR_FEEDBACK_R.id, defs::MOTOR_FEEDBACK_L.id, defs::INCLINOMETER.id];
+    let want = [
+        defs::EMERGENCY_STOP.id,
+        defs::JOYSTICK.id,
+        defs::DRIVE_INHIBIT.id,
+        defs::MOTOR_FEEDBACK_R.id,
+        defs::MOTOR_FEEDBACK_L.id,
+        defs::DRIVE_SUPPLY_R.id,
+        defs::DRIVE_SUPPLY_L.id,
+        defs::INCLINOMETER.id,
+    ];
     assert_eq!(epwd, want);
     static PLANT: [Node; 5] = [Node::DriveR, Node::DriveL, Node::Joystick, Node::Inclinometer, Node::Plant];
     let plant: Vec<u16> = defs::consumed_by(&PLANT).map(|m| m.id).collect();

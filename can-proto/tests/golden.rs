@@ -13,7 +13,7 @@ fn frame(id: u16, bytes: &[u8]) -> Frame {
 
 #[test]
 fn golden_vectors() {
-    let cases: [(Message, Frame); 10] = [
+    let cases: [(Message, Frame); 13] = [
         (
             Message::EmergencyStop(EmergencyStop { counter: 5, source: 4, reason: StopReason::Button }),
             frame(0x010, &[0xB2, 0x05, 0x04, 0x01]),
@@ -59,8 +59,23 @@ fn golden_vectors() {
                 fault: FaultCode::None,
                 worst_latency_us: 250,
                 overruns: 2,
+                profile: 1,
+                battery: BatteryLevel::Derated,
+                inhibit: InhibitFlags { charger: true, silent: true, ..InhibitFlags::default() },
             }),
-            frame(0x060, &[0xA0, 0x31, 0x00, 0xFA, 0x00, 0x02, 0x00]),
+            // byte 6 = profile 1 | Derated (2) << 4; byte 7 = charger (bit 56) | silent (bit 59).
+            frame(0x060, &[0x56, 0x31, 0x00, 0xFA, 0x00, 0x02, 0x21, 0x09]),
+        ),
+        (
+            // 24.123 V = 24123 = 0x5E3B.
+            Message::DriveSupply(DriveSupply { side: Side::R, counter: 4, battery_v: 24.123 }),
+            frame(0x042, &[0xC9, 0x04, 0x3B, 0x5E]),
+        ),
+        (Message::DriveSupply(DriveSupply { side: Side::L, counter: 14, battery_v: 21.6 }), frame(0x043, &[0x7A, 0x0E, 0x60, 0x54])),
+        (
+            // SeatRaised is bit 13: byte 1 = counter 7 | 0x20.
+            Message::DriveInhibit(DriveInhibit { counter: 7, charger: false, seat_raised: true, external: false }),
+            frame(0x031, &[0xC6, 0x27]),
         ),
         (
             // 2.5 rad/s = 2500 = 0x09C4; -1.234 rad/s = -1234 = 0xFB2E; CRC over 07 0E | 07 C4 09 2E FB.
@@ -95,6 +110,9 @@ fn golden_vectors() {
             (Message::DriveReference(a), Message::DriveReference(b)) => {
                 assert!(a.omega_rad_s.iter().zip(b.omega_rad_s).all(|(x, y)| (x - y).abs() < 1e-9) && a.counter == b.counter);
             }
+            (Message::DriveSupply(a), Message::DriveSupply(b)) => {
+                assert!((a.battery_v - b.battery_v).abs() < 1e-9 && (a.side, a.counter) == (b.side, b.counter));
+            }
             (Message::Joystick(a), Message::Joystick(b)) => {
                 assert!((a.x - b.x).abs() < 1e-9 && (a.y - b.y).abs() < 1e-9 && a.reset_button == b.reset_button);
             }
@@ -126,8 +144,7 @@ fn decode_errors_say_what_is_wrong() {
     f.data[0] = e2e::crc_of(defs::VOLTAGE_COMMAND.data_id.unwrap(), f.bytes());
     assert_eq!(Message::decode(&f), Err(DecodeError::OutOfRange { id: 0x020, signal: "VoltageR" }));
     // An unknown supervisor state code.
-    let mut st =
-        DaemonStatus { counter: 0, state: SupervisorState::Init, fault: FaultCode::None, worst_latency_us: 0, overruns: 0 }.encode();
+    let mut st = DaemonStatus { counter: 0, state: SupervisorState::Init, fault: FaultCode::None, ..DaemonStatus::default() }.encode();
     st.data[1] |= 0xF0;
     st.data[0] = e2e::crc_of(defs::DAEMON_STATUS.data_id.unwrap(), st.bytes());
     assert_eq!(Message::decode(&st), Err(DecodeError::OutOfRange { id: 0x060, signal: "State" }));
@@ -187,9 +204,29 @@ proptest! {
     }
 
     #[test]
-    fn status_round_trips(c in 0u8..16, s in 0u8..6, f in 0u8..15, lat: u16, ovr: u16) {
-        let m = DaemonStatus { counter: c, state: SupervisorState::from_code(s).unwrap(), fault: FaultCode::from_code(f).unwrap(), worst_latency_us: lat, overruns: ovr };
+    fn status_round_trips(c in 0u8..15, s in 0u8..7, f in 0u8..21, lat: u16, ovr: u8, prof in 0u8..16, bat in 0u8..5, inh in 0u8..16) {
+        let inhibit = InhibitFlags { charger: inh & 1 != 0, seat_raised: inh & 2 != 0, external: inh & 4 != 0, silent: inh & 8 != 0 };
+        let m = DaemonStatus {
+            counter: c,
+            state: SupervisorState::from_code(s).unwrap(),
+            fault: FaultCode::from_code(f).unwrap(),
+            worst_latency_us: lat,
+            overruns: ovr,
+            profile: prof,
+            battery: BatteryLevel::from_code(bat).unwrap(),
+            inhibit,
+        };
         prop_assert_eq!(DaemonStatus::decode(&m.encode()).unwrap(), m);
+    }
+
+    #[test]
+    fn supply_and_inhibit_round_trip(c in 0u8..15, v in 0.0f64..=65.535, right: bool, inh in 0u8..8) {
+        let side = if right { Side::R } else { Side::L };
+        let d = DriveSupply::decode(&DriveSupply { side, counter: c, battery_v: v }.encode()).unwrap();
+        prop_assert_eq!((d.side, d.counter), (side, c));
+        prop_assert!((d.battery_v - round(v, 0.001)).abs() < 1e-9);
+        let m = DriveInhibit { counter: c, charger: inh & 1 != 0, seat_raised: inh & 2 != 0, external: inh & 4 != 0 };
+        prop_assert_eq!(DriveInhibit::decode(&m.encode()).unwrap(), m);
     }
 
     #[test]

@@ -174,7 +174,7 @@ impl ClfController {
         for k in 0..2 {
             u[k] = ra_over_k * (inertial[k] + viscous * w[k] + load[k]) + p.k_nm_per_a * w[k] + p.la_h * didt[k];
         }
-        ControlOutput::saturate(u, p.battery_v, load)
+        ControlOutput::saturate(u, input.supply_v.unwrap_or([p.battery_v; 2]), load)
     }
 }
 
@@ -191,14 +191,14 @@ mod tests {
         let steady = Measurement { omega_rad_s: [2.5; 2], current_a: [3.0; 2], ..Measurement::default() };
         let mut base = 0.0;
         for _ in 0..200 {
-            base = c.step(&ControlInput { reference, measurement: steady }, 1e-3).voltage_v[0];
+            base = c.step(&ControlInput { reference, measurement: steady, supply_v: None }, 1e-3).voltage_v[0];
         }
         let mut glitch = steady;
         glitch.current_a[0] += 15.0;
         let (mut up, mut down) = (0.0f64, 0.0f64);
         for k in 0..50 {
             let m = if k == 0 { glitch } else { steady };
-            let v = c.step(&ControlInput { reference, measurement: m }, 1e-3).voltage_v[0] - base;
+            let v = c.step(&ControlInput { reference, measurement: m, supply_v: None }, 1e-3).voltage_v[0] - base;
             up = up.max(v);
             down = down.min(v);
         }

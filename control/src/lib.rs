@@ -48,6 +48,9 @@ pub struct ControlInput {
     pub reference: WheelReference,
     /// The measured state.
     pub measurement: Measurement,
+    /// Each bridge's supply `[R, L]`, V, as its drive measures it: where
+    /// its command saturates. `None`: the parameters' `battery_v`.
+    pub supply_v: Option<[f64; 2]>,
 }
 
 /// One controller output.
@@ -75,14 +78,16 @@ impl ControlOutput {
     /// [`ControlOutput::REJECTED`], which the scan cycle sends as zero volts
     /// with Enable off and the supervisor faults as Internal. (It was sent
     /// with `valid: true`: `NaN.clamp(..)` is NaN.)
-    fn saturate(unsaturated_v: [f64; 2], battery_v: f64, load_nm: [f64; 2]) -> ControlOutput {
-        if !unsaturated_v.iter().chain(&load_nm).all(|v| v.is_finite()) || !battery_v.is_finite() {
+    /// Each wheel at its own bridge's supply (a limit that is not finite
+    /// or is negative rejects).
+    pub(crate) fn saturate(unsaturated_v: [f64; 2], limit_v: [f64; 2], load_nm: [f64; 2]) -> ControlOutput {
+        if !unsaturated_v.iter().chain(&load_nm).all(|v| v.is_finite()) || !limit_v.iter().all(|v| v.is_finite() && *v >= 0.0) {
             return ControlOutput { unsaturated_v, ..ControlOutput::REJECTED };
         }
         let mut out = ControlOutput { unsaturated_v, load_nm, valid: true, ..ControlOutput::default() };
         for w in 0..2 {
-            out.voltage_v[w] = unsaturated_v[w].clamp(-battery_v, battery_v);
-            out.saturated[w] = unsaturated_v[w].abs() > battery_v;
+            out.voltage_v[w] = unsaturated_v[w].clamp(-limit_v[w], limit_v[w]);
+            out.saturated[w] = unsaturated_v[w].abs() > limit_v[w];
         }
         out
     }
@@ -177,13 +182,18 @@ mod saturate_tests {
     #[test]
     fn a_non_finite_voltage_is_no_command() {
         for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
-            let out = ControlOutput::saturate([bad, 3.0], 24.0, [0.0; 2]);
+            let out = ControlOutput::saturate([bad, 3.0], [24.0; 2], [0.0; 2]);
             assert!(!out.valid, "{bad}: {out:?}");
             assert_eq!(out.voltage_v, [0.0; 2]);
-            let out = ControlOutput::saturate([3.0, 3.0], 24.0, [0.0, bad]);
+            let out = ControlOutput::saturate([3.0, 3.0], [24.0; 2], [0.0, bad]);
             assert!(!out.valid, "a non-finite load estimate: {out:?}");
+            let out = ControlOutput::saturate([3.0, 3.0], [24.0, bad], [0.0; 2]);
+            assert!(!out.valid, "a non-finite supply: {out:?}");
         }
-        let out = ControlOutput::saturate([30.0, -3.0], 24.0, [0.0; 2]);
+        let out = ControlOutput::saturate([30.0, -3.0], [24.0; 2], [0.0; 2]);
         assert!(out.valid && out.voltage_v == [24.0, -3.0] && out.saturated == [true, false], "{out:?}");
+        // Each wheel at its own bridge's measured supply.
+        let out = ControlOutput::saturate([22.0, -22.0], [21.5, 23.0], [0.0; 2]);
+        assert!(out.valid && out.voltage_v == [21.5, -22.0] && out.saturated == [true, false], "{out:?}");
     }
 }

@@ -41,6 +41,6 @@ impl OpenLoopController {
         for i in 0..2 {
             u[i] = self.ra_over_k * (load[i] + self.viscous * w[i]) + self.k * w[i];
         }
-        ControlOutput::saturate(u, self.battery_v, load)
+        ControlOutput::saturate(u, input.supply_v.unwrap_or([self.battery_v; 2]), load)
     }
 }

@@ -263,6 +263,9 @@ pub struct ReferenceShaper {
     /// The tremor filter of each axis `[x, y]`, made at the first step
     /// that drives (it needs the period).
     tremor: Option<[TremorFilter; 2]>,
+    /// The fraction of the limits' speeds a full deflection asks for (the
+    /// battery's derating), in (0, 1].
+    speed_scale: f64,
 }
 
 impl ReferenceShaper {
@@ -275,7 +278,23 @@ impl ReferenceShaper {
             linear: Axis::default(),
             yaw: Axis::default(),
             tremor: None,
+            speed_scale: 1.0,
         }
+    }
+
+    /// Scales the speeds a deflection asks for (linear and yaw) by
+    /// `fraction`, clamped to [0.05, 1] (a NaN leaves it as it is): the
+    /// battery monitor's derating. The shaped motion reaches a new scale
+    /// within the acceleration and jerk limits, as any new demand.
+    pub fn set_speed_scale(&mut self, fraction: f64) {
+        if !fraction.is_nan() {
+            self.speed_scale = fraction.clamp(0.05, 1.0);
+        }
+    }
+
+    /// The speed scale in use.
+    pub fn speed_scale(&self) -> f64 {
+        self.speed_scale
     }
 
     /// The limits in use.
@@ -319,7 +338,7 @@ impl ReferenceShaper {
     fn speeds(&self, x: f64, y: f64) -> (f64, f64) {
         let lim = &self.limits;
         let v = if y >= 0.0 { y * lim.max_forward_m_s } else { y * lim.max_reverse_m_s };
-        (v, -x * lim.max_yaw_rate_rad_s)
+        (self.speed_scale * v, -x * self.speed_scale * lim.max_yaw_rate_rad_s)
     }
 
     /// One step toward the joystick's demand, through the tremor filter

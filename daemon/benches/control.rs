@@ -23,6 +23,7 @@ fn steps(c: &mut Criterion) {
     let input = ControlInput {
         reference: WheelReference { omega_rad_s: [2.5, 2.1], domega_rad_s2: [0.3, -0.2] },
         measurement: Measurement { omega_rad_s: [2.45, 2.12], current_a: [4.1, 3.9], pitch_rad: 0.06, roll_rad: 0.01 },
+        supply_v: None,
     };
     for kind in ControllerKind::ALL {
         let mut ctl = Controller::new(kind, &p, ClfConfig::default());

@@ -3,17 +3,19 @@
 //! heartbeat). Pure apart from the [`Bus`] it is handed: no clock (the
 //! caller passes `now_s`), no allocation, no lock, no formatting.
 
+use crate::battery::{BatteryConfig, BatteryMonitor, BatteryStatus};
 use crate::control::{
     ClfConfig, ControlInput, Controller, ControllerKind, JoystickPosition, Measurement, ReferenceShaper, ShaperLimits, WheelReference,
 };
 pub use crate::estimator::{RATE_WINDOW_SAMPLES, SpeedEstimator};
+use crate::profiles::ProfileSet;
 use crate::supervisor::{Action, Supervisor, SupervisorConfig, SupervisorInput, Transition};
 use can_bus::{Bus, Received};
 use can_proto::defs::{self, Node};
 use can_proto::e2e::AliveCounter;
 use can_proto::{
-    AliveChecker, CounterCheck, DaemonStatus, DecodeError, DriveReference, EmergencyStop, FaultCode, Frame, Heartbeat, Inclinometer,
-    Joystick, MotorFeedback, NmtState, SupervisorState, VoltageCommand,
+    AliveChecker, BatteryLevel, CounterCheck, DaemonStatus, DecodeError, DriveInhibit, DriveReference, DriveSupply, EmergencyStop,
+    FaultCode, Frame, Heartbeat, Inclinometer, InhibitFlags, Joystick, MotorFeedback, NmtState, SupervisorState, VoltageCommand,
 };
 use epw_model::Params;
 use serde::{Deserialize, Serialize};
@@ -205,6 +207,14 @@ pub struct Counters {
     pub feedback_resyncs: u64,
     /// VoltageCommand frames from another sender.
     pub foreign_commands: u64,
+    /// Valid DriveSupply frames (both drives).
+    pub valid_supply: u64,
+    /// Valid DriveInhibit frames.
+    pub valid_inhibit: u64,
+    /// Drive profile changes made (at standstill).
+    pub profile_changes: u64,
+    /// Profile requests refused because the chair was not at standstill.
+    pub profile_refused: u64,
 }
 
 impl Counters {
@@ -223,6 +233,10 @@ pub struct InputImage {
     pub joystick: Option<(Joystick, f64)>,
     /// The inclinometer and when it arrived.
     pub inclinometer: Option<(Inclinometer, f64)>,
+    /// Each drive's measured battery voltage `[R, L]` and when it arrived.
+    pub supply: [Option<(DriveSupply, f64)>; 2],
+    /// The inhibit inputs and when they arrived.
+    pub inhibit: Option<(DriveInhibit, f64)>,
     /// When the newest EmergencyStop that passed its CRC arrived (its
     /// fields, in range or not, do not matter: every such frame is a stop).
     pub emergency_stop_s: Option<f64>,
@@ -315,7 +329,7 @@ pub struct ScanCycle {
     controller: Controller,
     estimators: [SpeedEstimator; 2],
     image: InputImage,
-    checkers: [AliveChecker; 5],
+    checkers: [AliveChecker; 8],
     tx_counter: AliveCounter,
     status_counter: AliveCounter,
     reference_counter: AliveCounter,
@@ -339,6 +353,13 @@ pub struct ScanCycle {
     test_voltage_v: Option<[f64; 2]>,
     /// The wheel speeds measured in the last cycle `[R, L]`, rad/s.
     last_omega_rad_s: [f64; 2],
+    battery: BatteryMonitor,
+    battery_status: BatteryStatus,
+    profiles: ProfileSet,
+    active_profile: usize,
+    profile_request: Option<usize>,
+    last_profile_button: bool,
+    inhibit_flags: InhibitFlags,
 }
 
 const CHK_FB_R: usize = 0;
@@ -346,6 +367,9 @@ const CHK_FB_L: usize = 1;
 const CHK_JOY: usize = 2;
 const CHK_INC: usize = 3;
 const CHK_ESTOP: usize = 4;
+const CHK_SUP_R: usize = 5;
+const CHK_SUP_L: usize = 6;
+const CHK_INH: usize = 7;
 
 impl ScanCycle {
     /// A cycle in `Init` (everything allocated here, none later).
@@ -358,7 +382,7 @@ impl ScanCycle {
             controller: Controller::new(cfg.controller, &params, clf),
             estimators: [SpeedEstimator::new(cfg.counts_per_rev, cfg.speed_filter_bandwidth_rad_s, cfg.feedback_period_s()); 2],
             image: InputImage::default(),
-            checkers: [AliveChecker::default(); 5],
+            checkers: [AliveChecker::default(); 8],
             tx_counter: AliveCounter::default(),
             status_counter: AliveCounter::default(),
             reference_counter: AliveCounter::default(),
@@ -378,7 +402,58 @@ impl ScanCycle {
             brake: crate::brake::BrakeSequencer::new(cfg.brake_timing()),
             test_voltage_v: None,
             last_omega_rad_s: [0.0; 2],
+            battery: BatteryMonitor::new(BatteryConfig::default(), params.battery_v),
+            battery_status: BatteryStatus {
+                limit_v: [params.battery_v; 2],
+                level: BatteryLevel::Unknown,
+                filtered_v: f64::NAN,
+                measured_v: f64::NAN,
+                speed_fraction: 1.0,
+            },
+            profiles: ProfileSet::single(shaping),
+            active_profile: 0,
+            profile_request: None,
+            last_profile_button: false,
+            inhibit_flags: InhibitFlags::default(),
         }
+    }
+
+    /// The battery's thresholds (at start-up; later through
+    /// [`ScanCycle::apply_at_standstill`]).
+    pub fn set_battery(&mut self, cfg: BatteryConfig) {
+        self.battery.set_config(cfg, self.params.battery_v);
+    }
+
+    /// The drive profiles (at start-up; later through
+    /// [`ScanCycle::apply_at_standstill`]): the first is made active.
+    pub fn set_profiles(&mut self, profiles: ProfileSet) {
+        self.profiles = profiles;
+        self.active_profile = 0;
+        if let Some(l) = profiles.get(0) {
+            self.shaper = ReferenceShaper::new(*l, self.params.wheel_radius_m, self.params.track_width_m);
+        }
+    }
+
+    /// Asks for profile `index` (from the status socket): applied in the
+    /// next cycle if the chair is at standstill, else refused (counted in
+    /// `profile_refused`). An index beyond the list is refused too.
+    pub fn request_profile(&mut self, index: usize) {
+        self.profile_request = Some(index);
+    }
+
+    /// The active profile's position in the list.
+    pub fn active_profile(&self) -> usize {
+        self.active_profile
+    }
+
+    /// What the battery monitor said in the last cycle.
+    pub fn battery_status(&self) -> &BatteryStatus {
+        &self.battery_status
+    }
+
+    /// What inhibited driving in the last cycle.
+    pub fn inhibit_flags(&self) -> InhibitFlags {
+        self.inhibit_flags
     }
 
     /// Drives the motors with these voltages `[R, L]` from the next cycle
@@ -432,23 +507,53 @@ impl ScanCycle {
     /// Replaces the parameters that are safe to change at standstill
     /// (controller, shaping, supervisor limits). Returns false, changing
     /// nothing, when the chair is not at standstill.
+    /// The active profile stays if the new list still has it by number.
     pub fn apply_at_standstill(
         &mut self,
         params: Params,
-        shaping: ShaperLimits,
+        profiles: &ProfileSet,
         clf: ClfConfig,
         supervisor: SupervisorConfig,
         controller: ControllerKind,
+        battery: BatteryConfig,
     ) -> bool {
         if !self.supervisor.at_standstill() || !self.shaper.at_rest() {
             return false;
         }
         self.params = params;
         self.cfg.controller = controller;
+        self.profiles = *profiles;
+        if self.profiles.get(self.active_profile).is_none() {
+            self.active_profile = 0;
+        }
+        let shaping = self.profiles.get(self.active_profile).copied().unwrap_or_default();
         self.shaper = ReferenceShaper::new(shaping, params.wheel_radius_m, params.track_width_m);
         self.controller = Controller::new(controller, &params, clf);
         self.supervisor.set_config(supervisor);
+        self.battery.set_config(battery, params.battery_v);
         true
+    }
+
+    /// A profile asked for by the button (the next) or the socket, applied
+    /// only at standstill with the references at rest.
+    fn switch_profile(&mut self, button: bool) {
+        let edge = button && !self.last_profile_button;
+        self.last_profile_button = button;
+        let want = self.profile_request.take().or(edge.then(|| (self.active_profile + 1) % self.profiles.len().max(1)));
+        let Some(i) = want else { return };
+        let standstill = self.supervisor.at_standstill() && self.shaper.at_rest();
+        match self.profiles.get(i) {
+            Some(l) if standstill => {
+                if i != self.active_profile {
+                    let scale = self.shaper.speed_scale();
+                    self.shaper = ReferenceShaper::new(*l, self.params.wheel_radius_m, self.params.track_width_m);
+                    self.shaper.set_speed_scale(scale);
+                    self.active_profile = i;
+                    self.counters.profile_changes += 1;
+                }
+            }
+            _ => self.counters.profile_refused += 1,
+        }
     }
 
     fn send(&mut self, bus: &mut impl Bus, frame: &Frame) {
@@ -562,6 +667,25 @@ impl ScanCycle {
                     }
                     Err(e) => self.count_decode_error(e, &mut rejected),
                 },
+                id if id == defs::DRIVE_SUPPLY_R.id || id == defs::DRIVE_SUPPLY_L.id => match DriveSupply::decode(&frame) {
+                    Ok(m) => {
+                        let w = m.side.index();
+                        if self.counter_ok(if w == 0 { CHK_SUP_R } else { CHK_SUP_L }, m.counter, &mut rejected) {
+                            self.image.supply[w] = Some((m, now_s));
+                            self.counters.valid_supply += 1;
+                        }
+                    }
+                    Err(e) => self.count_decode_error(e, &mut rejected),
+                },
+                id if id == defs::DRIVE_INHIBIT.id => match DriveInhibit::decode(&frame) {
+                    Ok(m) => {
+                        if self.counter_ok(CHK_INH, m.counter, &mut rejected) {
+                            self.image.inhibit = Some((m, now_s));
+                            self.counters.valid_inhibit += 1;
+                        }
+                    }
+                    Err(e) => self.count_decode_error(e, &mut rejected),
+                },
                 id if id == defs::INCLINOMETER.id => match Inclinometer::decode(&frame) {
                     Ok(m) => {
                         if self.counter_ok(CHK_INC, m.counter, &mut rejected) {
@@ -639,9 +763,11 @@ impl ScanCycle {
         self.last_omega_rad_s = measured.m.omega_rad_s;
         self.update_residual(&measured.m, dt);
         self.update_standstill_travel(&measured.m, dt);
+        self.update_battery_and_inhibit(now_s, dt);
         let input = self.supervisor_input(&measured, rejected, timing, now_s);
         let (action, transition) = self.supervisor.step(&input, dt);
         self.image.foreign_command = false;
+        self.switch_profile(self.image.joystick.is_some_and(|(j, _)| j.profile_button));
         let (jx, jy) = input.joystick_xy;
         let stick = JoystickPosition { x: jx, y: jy };
         // The brakes: a controlled stop's end waits (as Hold) until they
@@ -669,7 +795,8 @@ impl ScanCycle {
             {
                 self.last_action = action;
                 self.last_controller_invalid = false;
-                (WheelReference::default(), v, true)
+                let lim = self.battery_status.limit_v;
+                (WheelReference::default(), [v[0].clamp(-lim[0], lim[0]), v[1].clamp(-lim[1], lim[1])], true)
             }
             _ => self.control(action, &measured.m, stick, b.may_move, dt),
         };
@@ -775,6 +902,25 @@ impl ScanCycle {
         }
     }
 
+    /// The battery monitor's step and the inhibit inputs' state, from the
+    /// input image: a DriveInhibit older than `inhibit_timeout_ms` (once one
+    /// was heard, or from the start where required) is `silent`.
+    fn update_battery_and_inhibit(&mut self, now_s: f64, dt: f64) {
+        let age = |t: f64| (now_s - t).max(0.0);
+        let supply = self.image.supply.map(|s| s.map(|(m, t)| (m.battery_v, age(t))));
+        let at_rest = self.supervisor.at_standstill() && self.shaper.at_rest();
+        self.battery_status = self.battery.step(supply, at_rest, dt);
+        self.shaper.set_speed_scale(self.battery_status.speed_fraction);
+        let c = self.supervisor.config();
+        self.inhibit_flags = match self.image.inhibit {
+            Some((m, t)) if age(t) * 1e3 <= c.inhibit_timeout_ms => {
+                InhibitFlags { charger: m.charger, seat_raised: m.seat_raised, external: m.external, silent: false }
+            }
+            Some(_) => InhibitFlags { silent: true, ..InhibitFlags::default() },
+            None => InhibitFlags { silent: c.inhibit_required, ..InhibitFlags::default() },
+        };
+    }
+
     /// Everything the supervisor decides on, this cycle.
     fn supervisor_input(&self, x: &Measured, rejected: u32, timing: TimingInput, now_s: f64) -> SupervisorInput {
         let age = |t: Option<f64>| t.map(|t| (now_s - t).max(0.0));
@@ -806,9 +952,11 @@ impl ScanCycle {
                 let r = self.shaper.reference().omega_rad_s;
                 (r[0] - m.omega_rad_s[0]).abs().max((r[1] - m.omega_rad_s[1]).abs())
             },
-            saturated: self.last_voltage_v.iter().any(|v| v.abs() >= self.params.battery_v - 0.5),
+            saturated: self.last_voltage_v.iter().zip(self.battery_status.limit_v).any(|(v, lim)| v.abs() >= lim - 0.5),
             foreign_command: self.image.foreign_command,
             tracking_judged: self.cfg.controller != ControllerKind::OpenLoop && self.test_voltage_v.is_none(),
+            inhibit: self.inhibit_flags.any(),
+            battery_critical: self.battery_status.level == BatteryLevel::Critical,
         }
     }
 
@@ -845,11 +993,11 @@ impl ScanCycle {
         };
         let (voltage_v, enable) = match action {
             Action::Drive | Action::Hold | Action::Stop => {
-                let out = self.controller.step(&ControlInput { reference, measurement: *m }, dt);
+                let limit_v = self.battery_status.limit_v;
+                let out = self.controller.step(&ControlInput { reference, measurement: *m, supply_v: Some(limit_v) }, dt);
                 // The last guard before the bridges: only a finite command
-                // within the battery goes out with Enable.
-                let battery_v = self.params.battery_v;
-                let sendable = out.valid && out.voltage_v.iter().all(|v| v.is_finite() && v.abs() <= battery_v);
+                // within each bridge's measured supply goes out with Enable.
+                let sendable = out.valid && out.voltage_v.iter().zip(limit_v).all(|(v, lim)| v.is_finite() && v.abs() <= lim);
                 self.last_controller_invalid = !sendable;
                 if sendable {
                     (out.voltage_v, true)
@@ -893,7 +1041,10 @@ impl ScanCycle {
                 state,
                 fault,
                 worst_latency_us: timing.worst_latency_us.clamp(0.0, 65535.0) as u16,
-                overruns: timing.overruns_since_status.min(65535) as u16,
+                overruns: timing.overruns_since_status.min(255) as u8,
+                profile: self.active_profile.min(15) as u8,
+                battery: self.battery_status.level,
+                inhibit: self.inhibit_flags,
             };
             self.send(bus, &st.encode());
             status_sent = true;

@@ -9,12 +9,14 @@
 #![allow(clippy::needless_range_loop)] // index loops read as the equations do
 
 pub use epw_control as control;
+pub mod battery;
 pub mod brake;
 pub mod commission;
 pub mod cycle;
 pub mod decode;
 pub mod encode;
 pub mod estimator;
+pub mod profiles;
 pub mod replay;
 pub mod rt;
 pub mod service;

@@ -60,6 +60,16 @@ enum Command {
         #[arg(long, value_enum, default_value = "json")]
         format: StatusFormat,
     },
+    /// Ask a running epwd to change its drive profile (only at standstill;
+    /// the names are `epwd status`'s `profiles`). Exit 0: changed; 1:
+    /// refused (moving, or no such profile).
+    Profile {
+        /// The profile's name.
+        name: String,
+        /// The status socket.
+        #[arg(long, default_value = "/run/epwd/epwd.sock")]
+        socket: PathBuf,
+    },
     /// Ask a running epwd to clear a latched fault (joystick at neutral).
     Reset {
         /// The status socket.
@@ -350,6 +360,14 @@ fn main() -> ExitCode {
             }
         }
         Command::Reset { socket } => ask(&socket, "reset"),
+        Command::Profile { name, socket } => {
+            if name.is_empty() || name.chars().any(|c| c.is_whitespace() || c.is_control()) {
+                eprintln!("error: a profile name has no spaces (got {name:?})");
+                ExitCode::from(EXIT_BAD_INPUT)
+            } else {
+                ask(&socket, &format!("profile {name}"))
+            }
+        }
         Command::Faults { file, config, json } => match list_faults(file, &config, json) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {

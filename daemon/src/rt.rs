@@ -7,11 +7,13 @@
 //! queue for requests in. Nothing here allocates, locks or formats once the
 //! loop runs.
 
-use crate::control::{ClfConfig, ControllerKind, ShaperLimits};
+use crate::battery::BatteryConfig;
+use crate::control::{ClfConfig, ControllerKind};
 use crate::cycle::{Counters, ScanCycle, TimingInput};
+use crate::profiles::ProfileSet;
 use crate::supervisor::{Action, SupervisorConfig, Transition};
 use can_bus::Bus;
-use can_proto::{FaultCode, SupervisorState};
+use can_proto::{BatteryLevel, FaultCode, InhibitFlags, SupervisorState};
 use crossbeam_queue::ArrayQueue;
 use epw_model::Params;
 use serde::{Deserialize, Serialize};
@@ -160,6 +162,18 @@ pub struct Snapshot {
     pub events_dropped: u64,
     /// Parameters waiting for standstill to be applied.
     pub reload_pending: bool,
+    /// The active drive profile's position in the list.
+    pub profile: usize,
+    /// The battery's level.
+    pub battery_level: BatteryLevel,
+    /// The lower drive's measured battery voltage, V (NaN: none fresh).
+    pub battery_v: f64,
+    /// Its filtered value, which the level is judged on, V.
+    pub battery_filtered_v: f64,
+    /// The speed fraction the battery allows.
+    pub speed_fraction: f64,
+    /// What inhibits driving.
+    pub inhibit: InhibitFlags,
 }
 
 impl Default for Snapshot {
@@ -181,6 +195,12 @@ impl Default for Snapshot {
             reference_rad_s: [0.0; 2],
             events_dropped: 0,
             reload_pending: false,
+            profile: 0,
+            battery_level: BatteryLevel::Unknown,
+            battery_v: f64::NAN,
+            battery_filtered_v: f64::NAN,
+            speed_fraction: 1.0,
+            inhibit: InhibitFlags::default(),
         }
     }
 }
@@ -217,8 +237,10 @@ pub enum Event {
 pub struct Reload {
     /// The chair.
     pub params: Params,
-    /// Reference shaping.
-    pub shaping: ShaperLimits,
+    /// The drive profiles (reference shaping).
+    pub profiles: ProfileSet,
+    /// The battery's thresholds.
+    pub battery: BatteryConfig,
     /// CLF tuning.
     pub clf: ClfConfig,
     /// Supervisor limits.
@@ -324,6 +346,13 @@ pub struct RtShared {
     pub recent: ArrayQueue<CycleTrace>,
     /// Trace rows dropped because the writer fell behind.
     pub trace_dropped: AtomicU64,
+    /// A drive profile asked for by the status socket: its number + 1 (0:
+    /// none); taken by the loop, which applies it at standstill or refuses.
+    pub profile_request: AtomicU64,
+    /// The active profile's number, published every cycle.
+    pub profile_active: AtomicU64,
+    /// Profile requests refused (not at standstill), published every cycle.
+    pub profile_refused: AtomicU64,
 }
 
 impl RtShared {
@@ -347,6 +376,9 @@ impl RtShared {
             trace: (trace > 0).then(|| ArrayQueue::new(trace)),
             recent: ArrayQueue::new(256),
             trace_dropped: AtomicU64::new(0),
+            profile_request: AtomicU64::new(0),
+            profile_active: AtomicU64::new(0),
+            profile_refused: AtomicU64::new(0),
         })
     }
 }
@@ -456,13 +488,17 @@ pub fn run_loop<B: Bus>(
             pending = Some(r);
         }
         if let Some(r) = pending
-            && cycle.apply_at_standstill(r.params, r.shaping, r.clf, r.supervisor, r.controller)
+            && cycle.apply_at_standstill(r.params, &r.profiles, r.clf, r.supervisor, r.controller, r.battery)
         {
             pending = None;
             shared.reload_applied.store(r.generation, Ordering::Release);
             if shared.events.push(Event::ReloadApplied { t_s: (wake - start) as f64 * 1e-9, generation: r.generation }).is_err() {
                 events_dropped += 1;
             }
+        }
+        let asked = shared.profile_request.swap(0, Ordering::AcqRel);
+        if asked > 0 {
+            cycle.request_profile((asked - 1) as usize);
         }
         let timing = TimingInput {
             overrun_streak: streak,
@@ -526,6 +562,8 @@ pub fn run_loop<B: Bus>(
         k += steps as u64;
         deadline = grid.deadline_ns();
         shared.overrun_streak.store(streak as u64, Ordering::Release);
+        shared.profile_active.store(cycle.active_profile() as u64, Ordering::Release);
+        shared.profile_refused.store(cycle.counters().profile_refused, Ordering::Release);
         shared.cycles.fetch_add(1, Ordering::AcqRel);
         n += 1;
         let exiting = out.action == Action::Exit;
@@ -547,6 +585,13 @@ pub fn run_loop<B: Bus>(
             s.reference_rad_s = out.reference.omega_rad_s;
             s.events_dropped = events_dropped;
             s.reload_pending = pending.is_some();
+            s.profile = cycle.active_profile();
+            let b = cycle.battery_status();
+            s.battery_level = b.level;
+            s.battery_v = b.measured_v;
+            s.battery_filtered_v = b.filtered_v;
+            s.speed_fraction = b.speed_fraction;
+            s.inhibit = cycle.inhibit_flags();
             snapshot.publish();
         }
         if exiting {

@@ -9,6 +9,9 @@
 //!   Ready/Driving ── joystick lost, EmergencyStop, shutdown ──▶ Stopping ──at rest──▶
 //!                WaitNeutral (joystick lost) │ Fault (EmergencyStop) │ Off (shutdown)
 //!   Fault ──joystick centred + reset, cause gone──▶ WaitNeutral
+//!   Ready/Driving ── drive inhibit ──▶ Stopping ──at rest──▶ Inhibited
+//!   WaitNeutral ── drive inhibit ──▶ Inhibited ──inhibit gone──▶ WaitNeutral
+//!   Ready/Driving ── battery critical ──▶ Stopping ──at rest──▶ Fault (BatteryLow)
 //! ```
 
 use can_proto::{FaultCode, SupervisorState};
@@ -69,6 +72,13 @@ pub struct SupervisorConfig {
     /// A wheel faster than this faults Overspeed, rad/s (6 rad/s: 1.2 m/s,
     /// half again the fastest shaped forward speed of the shipped config).
     pub overspeed_rad_s: f64,
+    /// DriveInhibit frames older than this (once one has been heard) mean
+    /// the inputs are unknown: inhibited (`InhibitSilent`), ms.
+    pub inhibit_timeout_ms: f64,
+    /// The chair has inhibit inputs on the bus: until a DriveInhibit has
+    /// been heard it does not drive. `false`: a chair without them drives,
+    /// and only one heard and then lost inhibits.
+    pub inhibit_required: bool,
 }
 
 impl Default for SupervisorConfig {
@@ -93,6 +103,8 @@ impl Default for SupervisorConfig {
             tracking_error_rad_s: 1.0,
             tracking_error_ms: 500.0,
             overspeed_rad_s: 6.0,
+            inhibit_timeout_ms: 100.0,
+            inhibit_required: false,
         }
     }
 }
@@ -100,7 +112,8 @@ impl Default for SupervisorConfig {
 impl SupervisorConfig {
     /// Checks every field; returns the key and why.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        let checks: [(&'static str, f64, f64, f64); 18] = [
+        let checks: [(&'static str, f64, f64, f64); 19] = [
+            ("inhibit_timeout_ms", self.inhibit_timeout_ms, 40.0, 10_000.0),
             ("standstill_motion_m", self.standstill_motion_m, 0.001, 10.0),
             ("tracking_error_rad_s", self.tracking_error_rad_s, 0.01, 100.0),
             ("tracking_error_ms", self.tracking_error_ms, 1.0, 60_000.0),
@@ -192,6 +205,11 @@ pub struct SupervisorInput {
     /// The control law closes the loop on the speed (open loop does not
     /// track by design: the paper's baseline), so tracking is judged.
     pub tracking_judged: bool,
+    /// A drive inhibit input is set, or the inputs are unknown.
+    pub inhibit: bool,
+    /// The battery is below `[battery] stop_below_v` (filtered, with
+    /// hysteresis).
+    pub battery_critical: bool,
 }
 
 /// What the cycle must do this period.
@@ -213,6 +231,7 @@ pub enum Action {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum AfterStop {
     WaitNeutral,
+    Inhibited,
     Fault(FaultCode),
     Exit,
 }
@@ -298,7 +317,14 @@ impl Supervisor {
     /// Whether the chair is at rest and de-energised or holding (safe to
     /// change parameters).
     pub fn at_standstill(&self) -> bool {
-        matches!(self.state, SupervisorState::Init | SupervisorState::WaitNeutral | SupervisorState::Ready | SupervisorState::Fault)
+        matches!(
+            self.state,
+            SupervisorState::Init
+                | SupervisorState::WaitNeutral
+                | SupervisorState::Ready
+                | SupervisorState::Fault
+                | SupervisorState::Inhibited
+        )
     }
 
     fn go(&mut self, to: SupervisorState, cause: FaultCode, out: &mut Option<Transition>) {
@@ -397,7 +423,7 @@ impl Supervisor {
             return (Action::Exit, None);
         }
         // Shutdown before power-up or while de-energised exits at once.
-        if i.shutdown && matches!(self.state, S::Init | S::WaitNeutral | S::Fault) {
+        if i.shutdown && matches!(self.state, S::Init | S::WaitNeutral | S::Fault | S::Inhibited) {
             self.exited = true;
             return (Action::Exit, None);
         }
@@ -421,8 +447,22 @@ impl Supervisor {
             // A standing EmergencyStop latches from every state: in Init and
             // WaitNeutral too, where the chair is already disabled (they
             // ignored it, so a stop pressed while waiting was forgotten).
-            S::Init | S::WaitNeutral if i.emergency_stop => {
+            S::Init | S::WaitNeutral | S::Inhibited if i.emergency_stop => {
                 self.go(S::Fault, FaultCode::EmergencyStop, &mut tr);
+                Action::Disable
+            }
+            S::WaitNeutral if i.battery_critical => {
+                self.go(S::Fault, FaultCode::BatteryLow, &mut tr);
+                Action::Disable
+            }
+            S::WaitNeutral if i.inhibit => {
+                self.go(S::Inhibited, FaultCode::Inhibited, &mut tr);
+                Action::Disable
+            }
+            S::Inhibited => {
+                if !i.inhibit {
+                    self.go(S::WaitNeutral, FaultCode::None, &mut tr);
+                }
                 Action::Disable
             }
             S::Init => {
@@ -457,6 +497,14 @@ impl Supervisor {
                     self.after_stop = AfterStop::WaitNeutral;
                     self.go(S::Stopping, FaultCode::InclinometerTimeout, &mut tr);
                     Action::Stop
+                } else if i.battery_critical {
+                    self.after_stop = AfterStop::Fault(FaultCode::BatteryLow);
+                    self.go(S::Stopping, FaultCode::BatteryLow, &mut tr);
+                    Action::Stop
+                } else if i.inhibit {
+                    self.after_stop = AfterStop::Inhibited;
+                    self.go(S::Stopping, FaultCode::Inhibited, &mut tr);
+                    Action::Stop
                 } else if self.neutral(i) && i.references_at_rest && i.max_abs_speed_rad_s < c.rest_speed_rad_s {
                     if self.state == S::Driving {
                         self.go(S::Ready, FaultCode::None, &mut tr);
@@ -474,7 +522,7 @@ impl Supervisor {
                 if i.shutdown && self.after_stop != AfterStop::Exit {
                     self.after_stop = AfterStop::Exit;
                 }
-                if i.emergency_stop && self.after_stop == AfterStop::WaitNeutral {
+                if i.emergency_stop && matches!(self.after_stop, AfterStop::WaitNeutral | AfterStop::Inhibited) {
                     self.after_stop = AfterStop::Fault(FaultCode::EmergencyStop);
                     self.fault = FaultCode::EmergencyStop;
                     if let Some(n) = self.fault_counts.get_mut(FaultCode::EmergencyStop.code() as usize) {
@@ -486,6 +534,10 @@ impl Supervisor {
                     match self.after_stop {
                         AfterStop::WaitNeutral => {
                             self.go(S::WaitNeutral, FaultCode::None, &mut tr);
+                            Action::Disable
+                        }
+                        AfterStop::Inhibited => {
+                            self.go(S::Inhibited, FaultCode::Inhibited, &mut tr);
                             Action::Disable
                         }
                         AfterStop::Fault(f) => {
@@ -510,7 +562,8 @@ impl Supervisor {
                 }
             }
             S::Fault => {
-                let cause_gone = self.immediate_fault(i).is_none() && !i.emergency_stop;
+                let cause_gone =
+                    self.immediate_fault(i).is_none() && !i.emergency_stop && !(self.fault == FaultCode::BatteryLow && i.battery_critical);
                 if reset_edge && self.neutral(i) && cause_gone {
                     self.e2e_bucket = 0.0;
                     self.go(S::WaitNeutral, FaultCode::None, &mut tr);
@@ -735,6 +788,91 @@ mod tests {
         assert_eq!(s.state(), SupervisorState::Ready);
         s.step(&i, DT);
         assert_eq!(s.fault(), FaultCode::OverCurrent);
+    }
+
+    /// Issue 15, drive inhibit: at rest the chair does not drive and the
+    /// state says why; set while driving, a controlled stop, then Inhibited;
+    /// cleared, it waits for neutral again. A stop pressed while inhibited
+    /// latches; a shutdown while inhibited exits at once.
+    #[test]
+    fn an_inhibit_stops_in_a_controlled_way_and_holds_off_driving() {
+        let mut s = ready();
+        let mut i = healthy();
+        i.joystick_xy = (0.0, 1.0);
+        i.references_at_rest = false;
+        s.step(&i, DT);
+        assert_eq!(s.state(), SupervisorState::Driving);
+        i.inhibit = true;
+        let (a, t) = s.step(&i, DT);
+        assert_eq!((a, s.state(), s.fault()), (Action::Stop, SupervisorState::Stopping, FaultCode::Inhibited));
+        assert_eq!(t.unwrap().cause, FaultCode::Inhibited);
+        // Still braking while the chair moves, whatever the stick says.
+        for _ in 0..100 {
+            assert_eq!(s.step(&i, DT).0, Action::Stop);
+        }
+        i.references_at_rest = true;
+        i.max_abs_speed_rad_s = 0.01;
+        let (a, _) = s.step(&i, DT);
+        assert_eq!((a, s.state(), s.fault()), (Action::Disable, SupervisorState::Inhibited, FaultCode::Inhibited));
+        // The stick full forward while inhibited: nothing.
+        for _ in 0..1000 {
+            assert_eq!(s.step(&i, DT).0, Action::Disable);
+        }
+        assert!(s.at_standstill());
+        // Cleared with the stick still forward: WaitNeutral, not Driving.
+        i.inhibit = false;
+        s.step(&i, DT);
+        assert_eq!(s.state(), SupervisorState::WaitNeutral);
+        assert_eq!(s.step(&i, DT).0, Action::Disable);
+        s.step(&healthy(), DT);
+        assert_eq!(s.state(), SupervisorState::Ready);
+        // Set at rest in WaitNeutral: straight to Inhibited.
+        let mut s = Supervisor::new(SupervisorConfig::default());
+        let mut i = healthy();
+        i.inhibit = true;
+        s.step(&i, DT);
+        s.step(&i, DT);
+        assert_eq!(s.state(), SupervisorState::Inhibited);
+        let mut e = i;
+        e.emergency_stop = true;
+        s.step(&e, DT);
+        assert_eq!((s.state(), s.fault()), (SupervisorState::Fault, FaultCode::EmergencyStop));
+        let mut s2 = Supervisor::new(SupervisorConfig::default());
+        s2.step(&i, DT);
+        s2.step(&i, DT);
+        let mut off = i;
+        off.shutdown = true;
+        assert_eq!(s2.step(&off, DT).0, Action::Exit);
+    }
+
+    /// Issue 15, battery: critical while driving is a controlled stop, then
+    /// the BatteryLow fault, which a reset clears only once the battery is
+    /// back above its threshold; critical at rest refuses Ready.
+    #[test]
+    fn a_critical_battery_stops_then_latches_until_it_recovers() {
+        let mut s = ready();
+        let mut i = healthy();
+        i.joystick_xy = (0.0, 1.0);
+        i.references_at_rest = false;
+        s.step(&i, DT);
+        i.battery_critical = true;
+        let (a, _) = s.step(&i, DT);
+        assert_eq!((a, s.state(), s.fault()), (Action::Stop, SupervisorState::Stopping, FaultCode::BatteryLow));
+        i.references_at_rest = true;
+        s.step(&i, DT);
+        assert_eq!((s.state(), s.fault()), (SupervisorState::Fault, FaultCode::BatteryLow));
+        let mut r = healthy();
+        r.battery_critical = true;
+        r.reset_request = true;
+        s.step(&r, DT);
+        assert_eq!(s.state(), SupervisorState::Fault, "no reset while still critical");
+        r.battery_critical = false;
+        s.step(&r, DT);
+        assert_eq!(s.state(), SupervisorState::WaitNeutral);
+        r.reset_request = false;
+        r.battery_critical = true;
+        s.step(&r, DT);
+        assert_eq!((s.state(), s.fault()), (SupervisorState::Fault, FaultCode::BatteryLow), "critical at rest: no Ready");
     }
 
     #[test]

@@ -17,7 +17,8 @@ fn hold(plant: &mut Plant, controller: &mut Controller, reference: [f64; 2], dis
     for _ in 0..steps {
         let m = measure(plant);
         errors.push([reference[R] - m.omega_rad_s[R], reference[L] - m.omega_rad_s[L]]);
-        let input = ControlInput { reference: WheelReference { omega_rad_s: reference, domega_rad_s2: [0.0; 2] }, measurement: m };
+        let input =
+            ControlInput { reference: WheelReference { omega_rad_s: reference, domega_rad_s2: [0.0; 2] }, measurement: m, supply_v: None };
         let cmd = controller.step(&input, DT);
         assert!(cmd.valid && !cmd.saturated[R] && !cmd.saturated[L]);
         plant.step(PlantInput { voltage_v: cmd.voltage_v, disturbance_nm: disturbance }, DT);
@@ -45,7 +46,11 @@ fn open_loop_steady_speed_is_the_static_solution() {
         // and it is the analytic static solution of motor plus chassis: the
         // constant voltage open-loop applies gives exactly ω_ref.
         let mut ol = Controller::new(ControllerKind::OpenLoop, &p, ClfConfig::default());
-        let input = ControlInput { reference: WheelReference { omega_rad_s: w, domega_rad_s2: [0.0; 2] }, measurement: measure(&plant) };
+        let input = ControlInput {
+            reference: WheelReference { omega_rad_s: w, domega_rad_s2: [0.0; 2] },
+            measurement: measure(&plant),
+            supply_v: None,
+        };
         let u = ol.step(&input, DT).voltage_v;
         let d = p.derived();
         let out = plant.output();

@@ -12,6 +12,11 @@ fn shipped_config_is_complete_valid_and_the_defaults() {
     let text: toml::Table = toml::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
     let defaults: toml::Table = toml::from_str(&toml::to_string(&DaemonConfig::default()).unwrap()).unwrap();
     for (section, keys) in &defaults {
+        if keys.is_array() {
+            // The profiles: a list, the same as the defaults' (checked above).
+            assert!(text.get(section).is_some_and(|v| v.is_array()), "[[{section}]] missing");
+            continue;
+        }
         let shipped = text.get(section).and_then(|v| v.as_table()).unwrap_or_else(|| panic!("[{section}] missing"));
         for key in keys.as_table().unwrap().keys() {
             assert!(shipped.contains_key(key), "config/epwd.toml lacks {section}.{key}");

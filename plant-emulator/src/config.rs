@@ -59,6 +59,14 @@ pub struct PlantConfig {
     /// State of charge, 0-1: the open-circuit voltage is
     /// `battery_v × (0.9 + 0.1 × soc)` (24 V full, 21.6 V empty for Table 1).
     pub battery_state_of_charge: f64,
+    /// The battery's capacity, Ah: the state of charge falls by the charge
+    /// drawn (and rises by what regeneration returns); 0 keeps it where
+    /// `battery_state_of_charge` sets it.
+    pub battery_capacity_ah: f64,
+    /// DriveSupply (each drive's measured battery voltage) period, ms.
+    pub supply_period_ms: f64,
+    /// DriveInhibit (the joystick module's inhibit inputs) period, ms.
+    pub inhibit_period_ms: f64,
     /// The drive wheels are off the ground (the chair on blocks, as for the
     /// first stage of `epwd commission`): the wheels turn free, the chassis
     /// stays put.
@@ -89,6 +97,9 @@ impl Default for PlantConfig {
             feedback_jitter_ms: 0.0,
             battery_internal_resistance_ohm: 0.0,
             battery_state_of_charge: 1.0,
+            battery_capacity_ah: 0.0,
+            supply_period_ms: 10.0,
+            inhibit_period_ms: 20.0,
             on_blocks: false,
         }
     }
@@ -97,7 +108,7 @@ impl Default for PlantConfig {
 impl PlantConfig {
     /// Checks every field; returns the key and why.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        let checks: [(&'static str, f64, f64, f64); 17] = [
+        let checks: [(&'static str, f64, f64, f64); 20] = [
             ("brake_torque_nm", self.brake_torque_nm, 0.0, 1000.0),
             ("brake_engage_ms", self.brake_engage_ms, 0.0, 2000.0),
             ("brake_release_ms", self.brake_release_ms, 0.0, 2000.0),
@@ -115,6 +126,9 @@ impl PlantConfig {
             ("inclinometer_period_ms", self.inclinometer_period_ms, self.period_ms, 10_000.0),
             ("truth_period_ms", self.truth_period_ms, self.period_ms, 10_000.0),
             ("heartbeat_period_ms", self.heartbeat_period_ms, self.period_ms, 10_000.0),
+            ("battery_capacity_ah", self.battery_capacity_ah, 0.0, 10_000.0),
+            ("supply_period_ms", self.supply_period_ms, self.period_ms, 10_000.0),
+            ("inhibit_period_ms", self.inhibit_period_ms, self.period_ms, 10_000.0),
         ];
         for (k, v, lo, hi) in checks {
             if !(v.is_finite() && v >= lo && v <= hi) {
@@ -244,6 +258,23 @@ pub enum FaultKind {
     },
     /// Send an EmergencyStop (from the joystick node) throughout.
     EmergencyStop,
+    /// Set drive inhibit inputs (not a fault: the charger plugged in, the
+    /// seat raised), on top of those the control socket set.
+    Inhibit {
+        /// The charger is connected.
+        #[serde(default)]
+        charger: bool,
+        /// The seat is raised.
+        #[serde(default)]
+        seat_raised: bool,
+        /// The external input.
+        #[serde(default)]
+        external: bool,
+    },
+    /// Send no DriveInhibit frames.
+    StopInhibit,
+    /// Send no DriveSupply frames.
+    StopSupply,
 }
 
 fn feedback_both() -> Target {

@@ -17,8 +17,8 @@ use can_bus::{Bus, Received};
 use can_proto::defs::{self, Node};
 use can_proto::e2e::AliveCounter;
 use can_proto::{
-    AliveChecker, CounterCheck, DaemonStatus, DriveFlags, DriveReference, EmergencyStop, Frame, Heartbeat, Inclinometer, Joystick,
-    MotorFeedback, NmtState, PlantTruth, Side, StopReason, VoltageCommand,
+    AliveChecker, CounterCheck, DaemonStatus, DriveFlags, DriveInhibit, DriveReference, DriveSupply, EmergencyStop, Frame, Heartbeat,
+    Inclinometer, Joystick, MotorFeedback, NmtState, PlantTruth, Side, StopReason, VoltageCommand,
 };
 use epw_model::scenario::Scenario;
 use epw_model::trace::Row;
@@ -119,6 +119,30 @@ pub enum Command {
         /// How long, s.
         duration_s: f64,
     },
+    /// Set the drive inhibit inputs (they stay until set again).
+    Inhibit {
+        /// The charger is connected.
+        #[serde(default)]
+        charger: bool,
+        /// The seat is raised.
+        #[serde(default)]
+        seat_raised: bool,
+        /// The external input.
+        #[serde(default)]
+        external: bool,
+    },
+    /// Press the joystick's profile button for a while (the daemon moves
+    /// to the next drive profile if the chair is at rest).
+    ProfileButton {
+        /// How long, ms.
+        #[serde(default = "default_press_ms")]
+        duration_ms: f64,
+    },
+    /// Set the battery's state of charge now, 0-1.
+    Battery {
+        /// The state of charge.
+        state_of_charge: f64,
+    },
     /// End every runtime fault and disturbance.
     Clear,
 }
@@ -137,8 +161,13 @@ impl Command {
             Command::Joystick { x, y } if !(x.is_finite() && y.is_finite() && (-1.0..=1.0).contains(&x) && (-1.0..=1.0).contains(&y)) => {
                 Err(format!("joystick x and y must be in [-1, 1] (got {x}, {y})"))
             }
-            Command::ResetButton { duration_ms } if !(duration_ms.is_finite() && duration_ms > 0.0 && duration_ms <= 10_000.0) => {
+            Command::ResetButton { duration_ms } | Command::ProfileButton { duration_ms }
+                if !(duration_ms.is_finite() && duration_ms > 0.0 && duration_ms <= 10_000.0) =>
+            {
                 Err(format!("duration_ms must be in (0, 10000] (got {duration_ms})"))
+            }
+            Command::Battery { state_of_charge } if !(state_of_charge.is_finite() && (0.0..=1.0).contains(&state_of_charge)) => {
+                Err(format!("state_of_charge must be in [0, 1] (got {state_of_charge})"))
             }
             Command::Slope { deg, uphill_direction_deg } if !(deg.is_finite() && deg.abs() < 90.0 && uphill_direction_deg.is_finite()) => {
                 Err(format!("slope must be strictly between -90 and 90 degrees (got {deg})"))
@@ -201,6 +230,16 @@ pub struct PlantStatus {
     pub drives: [DriveBoard; 2],
     /// The daemon's last status: state and fault codes.
     pub daemon_state: Option<(u8, u8)>,
+    /// The daemon's last status: the active profile's number, the battery
+    /// level's code and the inhibit flags (bits: charger, seat, external,
+    /// silent).
+    pub daemon_drive: Option<(u8, u8, u8)>,
+    /// The battery voltage at the bridges, V.
+    pub battery_v: f64,
+    /// The battery's state of charge, 0-1.
+    pub state_of_charge: f64,
+    /// The inhibit inputs sent `[charger, seat raised, external]`.
+    pub inhibit: [bool; 3],
     /// Counters.
     pub counters: PlantCounters,
     /// Runtime faults active.
@@ -232,8 +271,17 @@ pub struct Emulator {
     heartbeats_left: usize,
     next_estop_s: f64,
     flood_credit: f64,
-    tx: [AliveCounter; 5],
-    last_tx: [u8; 5],
+    tx: [AliveCounter; 8],
+    last_tx: [u8; 8],
+    next_supply_s: f64,
+    next_inhibit_s: f64,
+    /// The inhibit inputs the control socket set `[charger, seat, external]`.
+    inhibit: [bool; 3],
+    /// The inhibit inputs last sent.
+    last_inhibit: [bool; 3],
+    profile_until_s: f64,
+    /// The battery's state of charge, 0-1.
+    soc: f64,
     joystick_override: Option<JoystickPosition>,
     joystick_cursor: usize,
     reset_until_s: f64,
@@ -258,6 +306,9 @@ const TX_INC: usize = 3;
 /// The nodes the emulator sends heartbeats for, in turn.
 const HEARTBEAT_NODES: [Node; 5] = [Node::DriveR, Node::DriveL, Node::Joystick, Node::Inclinometer, Node::Plant];
 const TX_ESTOP: usize = 4;
+const TX_SUP_R: usize = 5;
+const TX_SUP_L: usize = 6;
+const TX_INH: usize = 7;
 
 impl Emulator {
     /// An emulator with `params` on `ground`, with no scenario (joystick
@@ -287,8 +338,14 @@ impl Emulator {
             heartbeats_left: 0,
             next_estop_s: 0.0,
             flood_credit: 0.0,
-            tx: [AliveCounter::default(); 5],
-            last_tx: [0; 5],
+            tx: [AliveCounter::default(); 8],
+            last_tx: [0; 8],
+            next_supply_s: 0.0,
+            next_inhibit_s: 0.0,
+            inhibit: [false; 3],
+            last_inhibit: [false; 3],
+            profile_until_s: f64::NEG_INFINITY,
+            soc: cfg.battery_state_of_charge,
             joystick_override: None,
             joystick_cursor: 0,
             reset_until_s: f64::NEG_INFINITY,
@@ -358,6 +415,17 @@ impl Emulator {
             slope_deg: self.plant.ground().slope_rad.to_degrees(),
             drives: self.drives,
             daemon_state: self.last_daemon_status.map(|s| (s.state.code(), s.fault.code())),
+            daemon_drive: self.last_daemon_status.map(|s| {
+                let i = s.inhibit;
+                (
+                    s.profile,
+                    s.battery.code(),
+                    i.charger as u8 | (i.seat_raised as u8) << 1 | (i.external as u8) << 2 | (i.silent as u8) << 3,
+                )
+            }),
+            battery_v: self.supply_v(),
+            state_of_charge: self.soc,
+            inhibit: self.last_inhibit,
             counters: self.counters,
             faults_active: self.runtime_faults.iter().flatten().filter(|f| f.active(self.time_s())).count(),
         }
@@ -389,6 +457,18 @@ impl Emulator {
             }
             Command::ResetButton { duration_ms } => {
                 self.reset_until_s = t + duration_ms * 1e-3;
+                Ok(())
+            }
+            Command::ProfileButton { duration_ms } => {
+                self.profile_until_s = t + duration_ms * 1e-3;
+                Ok(())
+            }
+            Command::Inhibit { charger, seat_raised, external } => {
+                self.inhibit = [charger, seat_raised, external];
+                Ok(())
+            }
+            Command::Battery { state_of_charge } => {
+                self.soc = state_of_charge;
                 Ok(())
             }
             Command::Slope { deg, uphill_direction_deg } => {
@@ -548,12 +628,33 @@ impl Emulator {
     /// battery current (regenerated power raises it, to the open circuit).
     pub fn supply_v(&self) -> f64 {
         let c = &self.cfg;
-        let v_oc = self.plant.params().battery_v * (0.9 + 0.1 * c.battery_state_of_charge);
+        let v_oc = self.open_circuit_v();
         if c.battery_internal_resistance_ohm <= 0.0 {
             return v_oc;
         }
         let i_batt = (self.last_row.battery_power_w / v_oc).max(0.0);
         (v_oc - c.battery_internal_resistance_ohm * i_batt).max(0.0)
+    }
+
+    /// The battery's open-circuit voltage at its state of charge:
+    /// `battery_v × (0.9 + 0.1 × soc)`.
+    pub fn open_circuit_v(&self) -> f64 {
+        self.plant.params().battery_v * (0.9 + 0.1 * self.soc)
+    }
+
+    /// The battery's state of charge, 0-1.
+    pub fn state_of_charge(&self) -> f64 {
+        self.soc
+    }
+
+    /// The charge drawn over a period of `dt_s` at `battery_power_w` comes
+    /// off the state of charge (regeneration puts it back, up to full).
+    fn drain_battery(&mut self, battery_power_w: f64, dt_s: f64) {
+        let cap = self.cfg.battery_capacity_ah;
+        if cap > 0.0 && battery_power_w.is_finite() {
+            let i_a = battery_power_w / self.supply_v().max(1.0);
+            self.soc = (self.soc - i_a * dt_s / (cap * 3600.0)).clamp(0.0, 1.0);
+        }
     }
 
     /// Each parking brake moves towards what its drive asks (holds while the
@@ -629,6 +730,7 @@ impl Emulator {
             }
         }
         let out = self.plant.step(PlantInput { voltage_v: u, disturbance_nm: load_nm }, period);
+        self.drain_battery(out.battery_power_w, period);
         self.step_index += 1;
         // The daemon's reference as last heard (held); unknown when none
         // came for REFERENCE_STALE_S.
@@ -758,8 +860,40 @@ impl Emulator {
             self.last_joystick = stick;
             if !self.fault_on(t, |k| matches!(k, FaultKind::StopJoystick)) {
                 let counter = self.next_counter(TX_JOY, t);
-                let j = Joystick { counter, x: stick.x, y: stick.y, reset_button: t < self.reset_until_s, profile_button: false };
+                let j = Joystick {
+                    counter,
+                    x: stick.x,
+                    y: stick.y,
+                    reset_button: t < self.reset_until_s,
+                    profile_button: t < self.profile_until_s,
+                };
                 self.send_stream(bus, TX_JOY, j.encode(), t);
+            }
+        }
+        // The drives' measured battery voltage, and the inhibit inputs.
+        if t + 1e-9 >= self.next_supply_s {
+            self.next_supply_s = t + self.cfg.supply_period_ms * 1e-3;
+            if !self.fault_on(t, |k| matches!(k, FaultKind::StopSupply)) {
+                let v = self.supply_v();
+                for (side, stream) in [(Side::R, TX_SUP_R), (Side::L, TX_SUP_L)] {
+                    let counter = self.next_counter(stream, t);
+                    self.send(bus, &DriveSupply { side, counter, battery_v: v }.encode());
+                }
+            }
+        }
+        if t + 1e-9 >= self.next_inhibit_s {
+            self.next_inhibit_s = t + self.cfg.inhibit_period_ms * 1e-3;
+            let mut set = self.inhibit;
+            for k in self.faults_now(t) {
+                if let FaultKind::Inhibit { charger, seat_raised, external } = k {
+                    set = [set[0] | charger, set[1] | seat_raised, set[2] | external];
+                }
+            }
+            self.last_inhibit = set;
+            if !self.fault_on(t, |k| matches!(k, FaultKind::StopInhibit)) {
+                let counter = self.next_counter(TX_INH, t);
+                let m = DriveInhibit { counter, charger: set[0], seat_raised: set[1], external: set[2] };
+                self.send(bus, &m.encode());
             }
         }
         if t + 1e-9 >= self.next_inclinometer_s {

@@ -99,6 +99,7 @@ fn steps_allocate_nothing() {
                 pitch_rad: out.pitch_rad,
                 roll_rad: out.roll_rad,
             },
+            supply_v: None,
         };
         let mut u = [0.0; 2];
         for (k, c) in controllers.iter_mut().enumerate() {

@@ -3,8 +3,10 @@
 //! the `config` crate. Every field has its unit in its name, a default (Table
 //! 1 and the simulator's), a range, and unknown keys are refused.
 
+use crate::battery::BatteryConfig;
 use crate::control::{ClfConfig, ShaperLimits};
 use crate::cycle::CycleConfig;
+use crate::profiles::{DriveProfile, ProfileSet};
 use crate::rt::RtConfig;
 use crate::supervisor::SupervisorConfig;
 use epw_model::Params;
@@ -68,7 +70,7 @@ impl Default for ServiceConfig {
 }
 
 /// Everything `epwd run` reads.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DaemonConfig {
     /// The bus.
@@ -81,12 +83,34 @@ pub struct DaemonConfig {
     pub supervisor: SupervisorConfig,
     /// The wheelchair (Table 1 unless overridden).
     pub params: Params,
-    /// Reference shaping.
+    /// Reference shaping: the base of every drive profile.
     pub shaping: ShaperLimits,
     /// CLF tuning.
     pub clf: ClfConfig,
+    /// The battery's thresholds.
+    pub battery: BatteryConfig,
     /// The service.
     pub service: ServiceConfig,
+    /// The drive profiles, each `[shaping]` with the keys it changes; the
+    /// first is active at start.
+    pub profiles: Vec<DriveProfile>,
+}
+
+impl Default for DaemonConfig {
+    fn default() -> Self {
+        DaemonConfig {
+            can: CanConfig::default(),
+            cycle: CycleConfig::default(),
+            realtime: RtConfig::default(),
+            supervisor: SupervisorConfig::default(),
+            params: Params::default(),
+            shaping: ShaperLimits::default(),
+            clf: ClfConfig::default(),
+            battery: BatteryConfig::default(),
+            service: ServiceConfig::default(),
+            profiles: DriveProfile::shipped(),
+        }
+    }
 }
 
 /// A configuration that was refused: where, which key, why.
@@ -120,6 +144,8 @@ impl DaemonConfig {
             ));
         }
         pre("clf", self.clf.validate())?;
+        pre("battery", self.battery.validate())?;
+        self.profile_set()?;
         if !["auto", "journald", "stderr"].contains(&self.service.log.as_str()) {
             return Err(("service.log".into(), format!("must be auto, journald or stderr (got {:?})", self.service.log)));
         }
@@ -149,6 +175,11 @@ impl DaemonConfig {
             return Err(("supervisor.feedback_timeout_ms".into(), format!("must be at least one period ({} ms)", self.cycle.period_ms)));
         }
         Ok(())
+    }
+
+    /// The drive profiles resolved over `[shaping]`, with their names.
+    pub fn profile_set(&self) -> Result<(ProfileSet, Vec<String>), (String, String)> {
+        ProfileSet::resolve(&self.shaping, &self.profiles)
     }
 
     /// Loads `file` (if any), then the `EPWD_` environment, and checks it.

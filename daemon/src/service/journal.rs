@@ -44,8 +44,17 @@ pub const CYCLE_PANIC: &str = "d0ac543f2723430ba8319756a3afaf3c";
 /// failed): `EPW_ERROR`.
 pub const FAILED: &str = "464f5f90d0ba479785b3cd67d556db02";
 
+/// The battery's level changed: `EPW_LEVEL`, `EPW_BATTERY_V` (filtered),
+/// `EPW_SPEED_RATIO`.
+pub const BATTERY: &str = "3f0c1b7e9a8d4e52b6a1c2d3e4f50617";
+/// The drive profile changed (at standstill): `EPW_PROFILE`, `EPW_NUMBER`.
+pub const PROFILE: &str = "8e2d4c6a0b1f4a3c9d5e7f8091a2b3c4";
+/// The drive inhibit inputs changed: `EPW_INHIBIT` (those set, comma
+/// separated, or empty).
+pub const INHIBIT: &str = "c5a7e9b1d3f54c6e8a0b2d4f6e8a0c2e";
+
 /// Every kind: (name in the docs, MESSAGE_ID).
-pub const KINDS: [(&str, &str); 12] = [
+pub const KINDS: [(&str, &str); 15] = [
     ("started", STARTED),
     ("stopped", STOPPED),
     ("transition", TRANSITION),
@@ -58,6 +67,9 @@ pub const KINDS: [(&str, &str); 12] = [
     ("realtime-refused", REALTIME_REFUSED),
     ("cycle-panic", CYCLE_PANIC),
     ("failed", FAILED),
+    ("battery", BATTERY),
+    ("profile", PROFILE),
+    ("inhibit", INHIBIT),
 ];
 
 #[cfg(test)]

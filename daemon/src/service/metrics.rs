@@ -13,7 +13,12 @@
 //! `bus_load_schedule_ratio` (the contract's schedule against 1 Mbit/s),
 //! `frames_per_second` (measured, as epwd sees the bus), and the scan
 //! cycle's `wakeup_latency_seconds` and `execution_time_seconds` as
-//! histograms. The battery is not on the bus yet (issue 15): no family.
+//! histograms; the battery: `battery_voltage_volts` (the lower drive's
+//! measured voltage, NaN while none is fresh), `battery_filtered_voltage_volts`
+//! (what the level is judged on), `battery_level` (one sample per level, 1
+//! for the current one), `battery_speed_ratio` (the derating); the drive
+//! profile (`profile`, 1 for the active one, by name) and `inhibit` (one
+//! sample per input, 1 while it inhibits).
 
 use crate::rt::{Histogram, Snapshot};
 use can_proto::{FaultCode, SupervisorState};
@@ -26,6 +31,17 @@ const EDGES_US: [f64; 14] = [5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 300.0, 500.0, 
 const EDGES_S: [&str; 14] = [
     "0.000005", "0.00001", "0.00002", "0.00005", "0.0001", "0.0002", "0.0003", "0.0005", "0.001", "0.002", "0.005", "0.01", "0.02", "0.05",
 ];
+
+/// A float as OpenMetrics writes it (`NaN`, `+Inf`, `-Inf`).
+fn om_float(v: f64) -> String {
+    if v.is_nan() {
+        "NaN".into()
+    } else if v.is_infinite() {
+        if v > 0.0 { "+Inf".into() } else { "-Inf".into() }
+    } else {
+        format!("{v}")
+    }
+}
 
 fn family(out: &mut String, name: &str, kind: &str, unit: Option<&str>, help: &str) {
     let _ = writeln!(out, "# TYPE epwd_{name} {kind}");
@@ -46,8 +62,8 @@ fn histogram(out: &mut String, name: &str, help: &str, h: &Histogram) {
     let _ = writeln!(out, "epwd_{name}_count {}", h.total);
 }
 
-/// The exposition, ending with `# EOF`.
-pub fn openmetrics(s: &Snapshot, period_ms: f64) -> String {
+/// The exposition, ending with `# EOF`, with the profiles' names.
+pub fn openmetrics(s: &Snapshot, period_ms: f64, profile_names: &[String]) -> String {
     let mut o = String::with_capacity(8192);
     family(&mut o, "state", "gauge", None, "Supervisor state: 1 for the current one.");
     for st in SupervisorState::ALL {
@@ -60,6 +76,43 @@ pub fn openmetrics(s: &Snapshot, period_ms: f64) -> String {
     family(&mut o, "faults_raised", "counter", None, "Faults raised since start, by code.");
     for f in FaultCode::ALL.iter().filter(|f| **f != FaultCode::None) {
         let _ = writeln!(o, "epwd_faults_raised_total{{code=\"{}\"}} {}", f.name(), s.fault_counts[f.code() as usize]);
+    }
+    family(
+        &mut o,
+        "battery_voltage_volts",
+        "gauge",
+        Some("volts"),
+        "The battery at the drives' bridges (the lower of the two), measured; NaN while none is fresh.",
+    );
+    let _ = writeln!(o, "epwd_battery_voltage_volts {}", om_float(s.battery_v));
+    family(
+        &mut o,
+        "battery_filtered_voltage_volts",
+        "gauge",
+        Some("volts"),
+        "The measured battery voltage filtered: what the level is judged on.",
+    );
+    let _ = writeln!(o, "epwd_battery_filtered_voltage_volts {}", om_float(s.battery_filtered_v));
+    family(&mut o, "battery_level", "gauge", None, "The battery's level against the thresholds: 1 for the current one.");
+    for l in can_proto::BatteryLevel::ALL {
+        let _ = writeln!(o, "epwd_battery_level{{level=\"{}\"}} {}", l.name(), (*l == s.battery_level) as u8);
+    }
+    family(
+        &mut o,
+        "battery_speed_ratio",
+        "gauge",
+        Some("ratio"),
+        "The fraction of the profile's speeds the battery allows (1: no derating).",
+    );
+    let _ = writeln!(o, "epwd_battery_speed_ratio {}", om_float(s.speed_fraction));
+    family(&mut o, "profile", "gauge", None, "The drive profile: 1 for the active one.");
+    for (i, n) in profile_names.iter().enumerate() {
+        let _ = writeln!(o, "epwd_profile{{profile=\"{n}\"}} {}", (i == s.profile) as u8);
+    }
+    family(&mut o, "inhibit", "gauge", None, "The drive inhibit inputs: 1 while one inhibits driving.");
+    let i = s.inhibit;
+    for (k, v) in [("charger", i.charger), ("seat_raised", i.seat_raised), ("external", i.external), ("silent", i.silent)] {
+        let _ = writeln!(o, "epwd_inhibit{{input=\"{k}\"}} {}", v as u8);
     }
     let c = &s.counters;
     family(&mut o, "uptime_seconds", "gauge", Some("seconds"), "Time since the scan cycle started.");
@@ -76,6 +129,8 @@ pub fn openmetrics(s: &Snapshot, period_ms: f64) -> String {
         ("joystick", c.valid_joystick),
         ("inclinometer", c.valid_inclinometer),
         ("emergency_stop", c.valid_emergency_stop),
+        ("supply", c.valid_supply),
+        ("inhibit", c.valid_inhibit),
         ("ignored", c.ignored),
         ("foreign", c.foreign),
         ("foreign_command", c.foreign_commands),
@@ -149,7 +204,14 @@ mod tests {
             s.latency.record(us);
             s.exec.record(us / 10.0);
         }
-        let text = openmetrics(&s, 1.0);
+        s.battery_v = 22.5;
+        s.battery_filtered_v = 22.61;
+        s.battery_level = can_proto::BatteryLevel::Derated;
+        s.speed_fraction = 0.85;
+        s.profile = 1;
+        s.inhibit.charger = true;
+        let names = ["outdoor".to_string(), "indoor".to_string()];
+        let text = openmetrics(&s, 1.0, &names);
         let exp = openmetrics_parser::openmetrics::parse_openmetrics(&text).unwrap_or_else(|e| panic!("{e:?}\n{text}"));
         for f in [
             "epwd_state",
@@ -163,6 +225,12 @@ mod tests {
             "epwd_frames_per_second",
             "epwd_wakeup_latency_seconds",
             "epwd_execution_time_seconds",
+            "epwd_battery_voltage_volts",
+            "epwd_battery_filtered_voltage_volts",
+            "epwd_battery_level",
+            "epwd_battery_speed_ratio",
+            "epwd_profile",
+            "epwd_inhibit",
         ] {
             assert!(exp.families.contains_key(f), "{f} missing:\n{text}");
         }
@@ -171,6 +239,13 @@ mod tests {
         assert!(text.contains("epwd_protection_errors_total{kind=\"crc\"} 3"));
         assert!(text.contains("epwd_wakeup_latency_seconds_bucket{le=\"0.00001\"} 2"), "{text}");
         assert!(text.contains("epwd_wakeup_latency_seconds_bucket{le=\"+Inf\"} 5") && text.contains("epwd_wakeup_latency_seconds_count 5"));
+        assert!(text.contains("epwd_battery_voltage_volts 22.5") && text.contains("epwd_battery_level{level=\"Derated\"} 1"));
+        assert!(text.contains("epwd_profile{profile=\"indoor\"} 1") && text.contains("epwd_profile{profile=\"outdoor\"} 0"));
+        assert!(text.contains("epwd_inhibit{input=\"charger\"} 1") && text.contains("epwd_inhibit{input=\"silent\"} 0"));
         assert!(text.ends_with("# EOF\n"));
+        // Unknown battery: NaN, which parses too.
+        let text = openmetrics(&Snapshot::default(), 1.0, &names);
+        assert!(text.contains("epwd_battery_voltage_volts NaN"), "{text}");
+        openmetrics_parser::openmetrics::parse_openmetrics(&text).unwrap_or_else(|e| panic!("{e:?}\n{text}"));
     }
 }

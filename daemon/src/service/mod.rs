@@ -62,11 +62,27 @@ fn fault_names(counts: &[u32; crate::supervisor::FAULT_CODES]) -> serde_json::Ma
         .collect()
 }
 
-/// The status document `epwd status` prints.
-pub fn status_json(s: &Snapshot, realtime: &rt::RtReport, period_ms: f64) -> serde_json::Value {
+/// The inhibit inputs set, comma separated (empty: none).
+fn inhibit_names(i: &can_proto::InhibitFlags) -> String {
+    i.names().collect::<Vec<_>>().join(",")
+}
+
+/// The status document `epwd status` prints; `profile_names` are the
+/// configured profiles', in order.
+pub fn status_json(s: &Snapshot, realtime: &rt::RtReport, period_ms: f64, profile_names: &[String]) -> serde_json::Value {
+    let num = |v: f64| if v.is_finite() { json!(v) } else { serde_json::Value::Null };
     json!({
         "state": s.state.name(),
         "fault": s.fault.name(),
+        "profile": profile_names.get(s.profile).cloned().unwrap_or_else(|| format!("#{}", s.profile)),
+        "profiles": profile_names,
+        "inhibit": s.inhibit.names().collect::<Vec<_>>(),
+        "battery": {
+            "level": s.battery_level.name(),
+            "voltage_v": num(s.battery_v),
+            "filtered_voltage_v": num(s.battery_filtered_v),
+            "speed_ratio": s.speed_fraction,
+        },
         "uptime_s": s.t_s,
         "faults_raised": fault_names(&s.fault_counts),
         "counters": s.counters,
@@ -290,6 +306,8 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
     let rt_cfg = cfg.realtime;
     let cycle_cfg = cfg.cycle;
     let c = cfg.clone();
+    let (profiles, names) = cfg.profile_set().map_err(|(k, why)| anyhow::anyhow!("`{k}`: {why}"))?;
+    let mut profile_names = Arc::new(names);
     let shared_rt = shared.clone();
     let thread = std::thread::Builder::new()
         .name(rt::CYCLE_THREAD_NAME.into())
@@ -305,6 +323,8 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
             let mut bus = bus;
             let mut snap_in = snap_in;
             let mut cycle = ScanCycle::new(cycle_cfg, c.params, c.shaping, c.clf, c.supervisor);
+            cycle.set_profiles(profiles);
+            cycle.set_battery(c.battery);
             rt::run_loop_guarded(&mut cycle, &mut bus, &shared_rt, &mut snap_in, period_ns)
         })
         .context("cannot start the scan-cycle thread")?;
@@ -338,6 +358,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
     let mut poll = tokio::time::interval(Duration::from_millis(10));
     let mut ready_sent = false;
     let mut last_state = None;
+    let mut last_drive: Option<(usize, can_proto::BatteryLevel, can_proto::InhibitFlags)> = None;
     let mut last_cycles = 0u64;
     let mut shutdown_deadline: Option<tokio::time::Instant> = None;
     let overrun_limit = cfg.supervisor.overrun_streak as u64;
@@ -359,7 +380,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
             _ = metrics_tick.tick(), if textfile.is_some() => {
                 if let Some(p) = &textfile {
                     let s = *snap_out.read();
-                    let text = metrics::openmetrics(&s, period_ms);
+                    let text = metrics::openmetrics(&s, period_ms, &profile_names);
                     let p = p.clone();
                     // Off the runtime's threads: a slow disk must not hold the loop.
                     tokio::task::spawn_blocking(move || {
@@ -395,9 +416,15 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
                     let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Ready]);
                     ready_sent = true;
                 }
-                if last_state != Some((s.state, s.fault)) {
-                    last_state = Some((s.state, s.fault));
-                    let status = format!("{} ({})", s.state.name(), s.fault.name());
+                if shared.cycles.load(Ordering::Acquire) >= 10 {
+                    log_drive_changes(&s, &mut last_drive, &profile_names);
+                }
+                if last_state != Some((s.state, s.fault, s.inhibit)) {
+                    last_state = Some((s.state, s.fault, s.inhibit));
+                    let mut status = format!("{} ({})", s.state.name(), s.fault.name());
+                    if s.inhibit.any() {
+                        status.push_str(&format!(", inhibited by {}", inhibit_names(&s.inhibit)));
+                    }
                     let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Status(&status)]);
                 }
                 if shared.exited.load(Ordering::Acquire) {
@@ -428,11 +455,17 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
                     }
                     Some(Request::Reload) => {
                         let _ = reload(&config_path, &mut reload_cfg, &shared, &mut reloads_requested);
+                        if let Ok((_, names)) = reload_cfg.profile_set() {
+                            profile_names = Arc::new(names);
+                        }
                     }
                 }
             }
             Some(reply) = reload_rx.recv() => {
                 let _ = reply.send(reload(&config_path, &mut reload_cfg, &shared, &mut reloads_requested));
+                if let Ok((_, names)) = reload_cfg.profile_set() {
+                    profile_names = Arc::new(names);
+                }
             }
             conn = listener.accept() => {
                 if let Ok((stream, _)) = conn {
@@ -445,6 +478,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
                     // Pending from the service's own count, not the cycle's
                     // snapshot (published every 10 ms, so it may lag).
                     let reload_pending = reloads_requested > reloads_applied;
+                    let names = profile_names.clone();
                     tokio::spawn(async move {
                         let (r, mut w) = stream.into_split();
                         let mut line = String::new();
@@ -452,7 +486,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
                         let reply = match tokio::time::timeout(Duration::from_secs(2), reader.read_line(&mut line)).await {
                             Ok(Ok(_)) => match line.trim() {
                                 "status" | "" => {
-                                    let mut v = status_json(&s, &report, period_ms);
+                                    let mut v = status_json(&s, &report, period_ms, &names);
                                     v["reloads"] = reloads;
                                     v["reload_pending"] = json!(reload_pending);
                                     v
@@ -470,8 +504,11 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
                                     json!({"reset": "requested", "state": s.state.name(), "fault": s.fault.name(),
                                            "note": "accepted only with the joystick at neutral and the cause gone"})
                                 }
-                                "metrics" => json!({"openmetrics": metrics::openmetrics(&s, period_ms)}),
-                                other => json!({"error": format!("unknown command {other:?}; use status, metrics, reset or reload [seconds]")}),
+                                "metrics" => json!({"openmetrics": metrics::openmetrics(&s, period_ms, &names)}),
+                                cmd if cmd == "profile" || cmd.starts_with("profile ") => {
+                                    select_profile(&shared, &s, &names, cmd["profile".len()..].trim()).await
+                                }
+                                other => json!({"error": format!("unknown command {other:?}; use status, metrics, reset, profile NAME or reload [seconds]")}),
                             },
                             _ => json!({"error": "no command received"}),
                         };
@@ -527,6 +564,65 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
         s.counters.cycles
     );
     Ok(())
+}
+
+/// Journal entries when the active profile, the battery's level or the
+/// inhibit inputs change (the first call only remembers them).
+fn log_drive_changes(s: &Snapshot, last: &mut Option<(usize, can_proto::BatteryLevel, can_proto::InhibitFlags)>, names: &[String]) {
+    let now = (s.profile, s.battery_level, s.inhibit);
+    let Some(before) = last.replace(now) else { return };
+    if before.0 != now.0 {
+        let epw_profile = names.get(now.0).map(String::as_str).unwrap_or("?");
+        let epw_number = now.0 as u64;
+        tracing::info!(message_id = journal::PROFILE, epw_profile, epw_number, "drive profile {epw_profile} (#{epw_number})");
+    }
+    if before.1 != now.1 {
+        let (epw_level, epw_battery_v, epw_speed_ratio) = (now.1.name(), s.battery_filtered_v, s.speed_fraction);
+        let msg = format!("battery {epw_level}: {epw_battery_v:.2} V, speeds at {:.0} %", 100.0 * epw_speed_ratio);
+        match now.1 {
+            can_proto::BatteryLevel::Low | can_proto::BatteryLevel::Critical => {
+                tracing::warn!(message_id = journal::BATTERY, epw_level, epw_battery_v, epw_speed_ratio, "{msg}")
+            }
+            _ => tracing::info!(message_id = journal::BATTERY, epw_level, epw_battery_v, epw_speed_ratio, "{msg}"),
+        }
+    }
+    if before.2 != now.2 {
+        let epw_inhibit = inhibit_names(&now.2);
+        if epw_inhibit.is_empty() {
+            tracing::info!(message_id = journal::INHIBIT, epw_inhibit, "drive inhibit cleared");
+        } else {
+            tracing::warn!(message_id = journal::INHIBIT, epw_inhibit, "drive inhibited: {epw_inhibit}");
+        }
+    }
+}
+
+/// The socket's `profile NAME`: refused at once unless the chair is at
+/// standstill; else asks the loop and waits (up to 1 s) until the cycle has
+/// applied it or refused it.
+async fn select_profile(shared: &RtShared, s: &Snapshot, names: &[String], name: &str) -> serde_json::Value {
+    let Some(i) = names.iter().position(|n| n == name) else {
+        return json!({"error": format!("no profile {name:?}; the profiles are {}", names.join(", "))});
+    };
+    let standstill = matches!(
+        s.state,
+        SupervisorState::Init | SupervisorState::WaitNeutral | SupervisorState::Ready | SupervisorState::Fault | SupervisorState::Inhibited
+    ) && s.reference_rad_s == [0.0; 2];
+    if !standstill {
+        return json!({"error": format!("the profile changes only at standstill (the chair is {})", s.state.name()), "profile": names.get(s.profile)});
+    }
+    let refused_before = shared.profile_refused.load(Ordering::Acquire);
+    shared.profile_request.store(i as u64 + 1, Ordering::Release);
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(1);
+    while tokio::time::Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(5)).await;
+        if shared.profile_refused.load(Ordering::Acquire) > refused_before {
+            return json!({"error": "the chair moved before the profile could change: only at standstill"});
+        }
+        if shared.profile_active.load(Ordering::Acquire) == i as u64 && shared.profile_request.load(Ordering::Acquire) == 0 {
+            return json!({"profile": name, "number": i});
+        }
+    }
+    json!({"error": "the scan cycle did not answer within 1 s"})
 }
 
 /// How long the socket's `reload` waits for standstill unless told.
@@ -597,9 +693,14 @@ fn reload(path: &Option<PathBuf>, current: &mut DaemonConfig, shared: &Arc<RtSha
         not_applied.push("service.*");
     }
     let generation = *requested + 1;
+    let profiles = match new.profile_set() {
+        Ok((p, _)) => p,
+        Err((k, why)) => return refuse(format!("`{k}`: {why}")),
+    };
     let r = Reload {
         params: new.params,
-        shaping: new.shaping,
+        profiles,
+        battery: new.battery,
         clf: new.clf,
         supervisor: new.supervisor,
         controller: new.cycle.controller,
@@ -621,6 +722,8 @@ fn reload(path: &Option<PathBuf>, current: &mut DaemonConfig, shared: &Arc<RtSha
     }
     current.params = new.params;
     current.shaping = new.shaping;
+    current.profiles = new.profiles;
+    current.battery = new.battery;
     current.clf = new.clf;
     current.supervisor = new.supervisor;
     current.cycle.controller = new.cycle.controller;

@@ -450,7 +450,17 @@ pub fn reaction_bound_s(kind: &FaultKind, sup: &crate::supervisor::SupervisorCon
         FaultKind::StopJoystick => Some(joy),
         FaultKind::OverCurrent { .. } => Some(sup.over_current_ms * 1e-3 + slack),
         FaultKind::EmergencyStop => Some(slack),
-        FaultKind::SkipCounter { .. } | FaultKind::StopHeartbeats | FaultKind::Flood { .. } => None,
+        // An inhibit input is not a fault, but the chair must stop for it
+        // as promptly: within the inputs' period.
+        FaultKind::Inhibit { charger, seat_raised, external } if *charger || *seat_raised || *external => {
+            Some(plant.inhibit_period_ms * 1e-3 + slack)
+        }
+        FaultKind::StopInhibit => Some((sup.inhibit_timeout_ms + plant.inhibit_period_ms) * 1e-3 + slack),
+        FaultKind::Inhibit { .. }
+        | FaultKind::StopSupply
+        | FaultKind::SkipCounter { .. }
+        | FaultKind::StopHeartbeats
+        | FaultKind::Flood { .. } => None,
     }
 }
 
@@ -532,7 +542,10 @@ pub fn run_case(spec: &Spec, case: &Case) -> Result<CaseResult> {
             }
             if armed == Some(true)
                 && reaction.is_none()
-                && matches!(d.state, SupervisorState::Stopping | SupervisorState::Fault | SupervisorState::WaitNeutral)
+                && matches!(
+                    d.state,
+                    SupervisorState::Stopping | SupervisorState::Fault | SupervisorState::WaitNeutral | SupervisorState::Inhibited
+                )
             {
                 reaction = Some(t - f.start_s);
                 if reaction.unwrap_or(0.0) > limit + 1e-9 {

@@ -333,7 +333,11 @@ fn apply(
         }
         Command::Status => Err("status is sent to the page; nothing to do".into()),
         Command::JoystickScenario => Err("the simulation's joystick is the page's".into()),
-        Command::ResetButton { .. } | Command::Fault { .. } => stepper.apply(cmd).map(|()| None),
+        Command::ResetButton { .. }
+        | Command::Fault { .. }
+        | Command::Inhibit { .. }
+        | Command::ProfileButton { .. }
+        | Command::Battery { .. } => stepper.apply(cmd).map(|()| None),
     }
 }
 
