@@ -299,6 +299,12 @@ pub struct CycleOutput {
     /// Whether a DaemonStatus went out this cycle (the caller resets its
     /// since-status timing figures).
     pub status_sent: bool,
+    /// What the battery monitor said.
+    pub battery: BatteryStatus,
+    /// What inhibited driving.
+    pub inhibit: InhibitFlags,
+    /// The active drive profile's position in the list.
+    pub profile: usize,
 }
 
 /// How long ago the frame the bus just gave reached the socket, s: from
@@ -806,7 +812,21 @@ impl ScanCycle {
         self.send_command(bus, voltage_v, enable, release_brake);
         let (state, fault) = (self.supervisor.state(), self.supervisor.fault());
         let status_sent = self.send_periodic(bus, now_s, timing, &reference, state, fault);
-        CycleOutput { action, state, fault, transition, voltage_v, enable, release_brake, reference, measurement: measured.m, status_sent }
+        CycleOutput {
+            action,
+            state,
+            fault,
+            transition,
+            voltage_v,
+            enable,
+            release_brake,
+            reference,
+            measurement: measured.m,
+            status_sent,
+            battery: self.battery_status,
+            inhibit: self.inhibit_flags,
+            profile: self.active_profile,
+        }
     }
 
     /// The time since the last cycle, s. After an overrun (skipped

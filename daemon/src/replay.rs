@@ -22,7 +22,7 @@
 //!   are not in a candump log: after one, the runs part (reported as the
 //!   first difference).
 
-use crate::cycle::{ScanCycle, TimingInput};
+use crate::cycle::TimingInput;
 use crate::service::DaemonConfig;
 use anyhow::{Context, Result, bail};
 use can_bus::{Bus, Received, RecvError, SendError};
@@ -141,7 +141,7 @@ pub fn replay(text: &str, cfg: &DaemonConfig, mut on_difference: impl FnMut(&Dif
     let period_s = cfg.cycle.period_s();
     let mut bus = ReplayBus { inbound: VecDeque::with_capacity(64), last_stamp_ns: None, sent: Vec::with_capacity(8) };
     let period_ns = (cfg.cycle.period_ms * 1e6).round() as i64;
-    let mut cycle = ScanCycle::new(cfg.cycle, cfg.params, cfg.shaping, cfg.clf, cfg.supervisor);
+    let mut cycle = cfg.scan_cycle();
     let mut last_k: Option<u64> = None;
     let mut sq = [0.0f64; 2];
     for (t, f) in &entries {

@@ -14,7 +14,6 @@
 
 use can_bus::QueueBus;
 use epw_model::Ground;
-use epwd::cycle::ScanCycle;
 use epwd::rt::{self, BUCKETS, Histogram, RtConfig, RtShared, Snapshot};
 use epwd::sim::Scenario;
 use std::path::PathBuf;
@@ -95,7 +94,7 @@ fn main() {
         .stack_size(1 << 20)
         .spawn(move || {
             let report = rt::setup_realtime(&RtConfig { priority: PRIORITY, cpu: -1, lock_memory: true, require_realtime: false });
-            let mut cycle = ScanCycle::new(c.cycle, c.params, c.shaping, c.clf, c.supervisor);
+            let mut cycle = c.scan_cycle();
             let mut bus = daemon_bus;
             let mut snap_in = snap_in;
             rt::run_loop(&mut cycle, &mut bus, &shared_rt, &mut snap_in, PERIOD_NS);

@@ -550,7 +550,7 @@ pub fn run_on_bus<B: can_bus::Bus>(
     limits: Limits,
     progress: std::sync::mpsc::SyncSender<Progress>,
 ) -> (RecordingBus<B>, Phase) {
-    let mut cycle = crate::cycle::ScanCycle::new(cfg.cycle, cfg.params, cfg.shaping, cfg.clf, cfg.supervisor);
+    let mut cycle = cfg.scan_cycle();
     let mut c = Commission::new(stage, limits, cfg.params.wheel_radius_m, cfg.params.track_width_m);
     let dt = cfg.cycle.period_s();
     let total_s = c.duration_s() + limits.ready_timeout_s + 2.0;

@@ -182,6 +182,21 @@ impl DaemonConfig {
         ProfileSet::resolve(&self.shaping, &self.profiles)
     }
 
+    /// The scan cycle this configuration makes, as the service runs it (the
+    /// profiles, the first active, and the battery's thresholds set): one
+    /// constructor for the service, `epwd replay`, commissioning and the
+    /// benches, so a replay runs the very cycle the chair ran. A
+    /// configuration that did not validate gets `[shaping]` as its one
+    /// profile.
+    pub fn scan_cycle(&self) -> crate::cycle::ScanCycle {
+        let mut cycle = crate::cycle::ScanCycle::new(self.cycle, self.params, self.shaping, self.clf, self.supervisor);
+        if let Ok((profiles, _)) = self.profile_set() {
+            cycle.set_profiles(profiles);
+        }
+        cycle.set_battery(self.battery);
+        cycle
+    }
+
     /// Loads `file` (if any), then the `EPWD_` environment, and checks it.
     pub fn load(file: Option<&Path>) -> Result<DaemonConfig, ConfigError> {
         Self::load_with_env(file, None)

@@ -10,7 +10,6 @@ pub mod config;
 pub mod journal;
 pub mod metrics;
 
-use crate::cycle::ScanCycle;
 use crate::rt::{self, Event, Reload, RtShared, Snapshot};
 use anyhow::{Context, Result};
 use can_bus::Bus;
@@ -306,7 +305,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
     let rt_cfg = cfg.realtime;
     let cycle_cfg = cfg.cycle;
     let c = cfg.clone();
-    let (profiles, names) = cfg.profile_set().map_err(|(k, why)| anyhow::anyhow!("`{k}`: {why}"))?;
+    let (_, names) = cfg.profile_set().map_err(|(k, why)| anyhow::anyhow!("`{k}`: {why}"))?;
     let mut profile_names = Arc::new(names);
     let shared_rt = shared.clone();
     let thread = std::thread::Builder::new()
@@ -322,9 +321,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
             }
             let mut bus = bus;
             let mut snap_in = snap_in;
-            let mut cycle = ScanCycle::new(cycle_cfg, c.params, c.shaping, c.clf, c.supervisor);
-            cycle.set_profiles(profiles);
-            cycle.set_battery(c.battery);
+            let mut cycle = DaemonConfig { cycle: cycle_cfg, ..c }.scan_cycle();
             rt::run_loop_guarded(&mut cycle, &mut bus, &shared_rt, &mut snap_in, period_ns)
         })
         .context("cannot start the scan-cycle thread")?;

@@ -26,6 +26,8 @@ pub struct DaemonSetup {
     pub cycle: CycleConfig,
     /// `[supervisor]`.
     pub supervisor: SupervisorConfig,
+    /// `[battery]`.
+    pub battery: crate::battery::BatteryConfig,
 }
 
 impl DaemonSetup {
@@ -34,6 +36,7 @@ impl DaemonSetup {
         DaemonSetup {
             cycle: CycleConfig { period_ms: 1e3 / s.control_rate_hz, controller: kind, ..CycleConfig::default() },
             supervisor: SupervisorConfig::default(),
+            battery: crate::battery::BatteryConfig::default(),
         }
     }
 }
@@ -62,7 +65,6 @@ pub struct Lockstep {
     ground: Ground,
     wheel_radius_m: f64,
     track_width_m: f64,
-    battery_v: f64,
     last_row: Row,
 }
 
@@ -77,6 +79,8 @@ pub struct Sample {
     pub daemon: CycleOutput,
     /// Each wheel's parking brake holds.
     pub brake_applied: [bool; 2],
+    /// The battery's true voltage at the bridges (the emulator's), V.
+    pub supply_v: f64,
 }
 
 impl Sample {
@@ -91,8 +95,8 @@ impl Lockstep {
     /// the default supervisor) and the emulator by `plant_cfg` with the
     /// scenario's `[plant]` keys over it.
     pub fn new(scenario: &Scenario, cycle_cfg: CycleConfig, plant_cfg: PlantConfig) -> Lockstep {
-        Self::with_setup(scenario, DaemonSetup { cycle: cycle_cfg, supervisor: SupervisorConfig::default() }, plant_cfg)
-            .unwrap_or_else(|e| panic!("scenario: {e}"))
+        let setup = DaemonSetup { cycle: cycle_cfg, supervisor: SupervisorConfig::default(), battery: Default::default() };
+        Self::with_setup(scenario, setup, plant_cfg).unwrap_or_else(|e| panic!("scenario: {e}"))
     }
 
     /// A run of `scenario` with the daemon as `setup` says; refuses a
@@ -104,7 +108,8 @@ impl Lockstep {
         let faults = epw_plant::config::faults_from_scenario(&scenario.faults, scenario.duration_s)?;
         let plant_cfg = PlantConfig { substeps: scenario.substeps, ..plant_cfg }.with_overrides(&scenario.plant)?;
         let plant = Emulator::new(plant_cfg, scenario.world, Ground::FLAT, Some(scenario.base.clone()), faults);
-        let cycle = ScanCycle::new(setup.cycle, scenario.params, scenario.shaping, scenario.clf, setup.supervisor);
+        let mut cycle = ScanCycle::new(setup.cycle, scenario.params, scenario.shaping, scenario.clf, setup.supervisor);
+        cycle.set_battery(setup.battery);
         Ok(Lockstep {
             cycle,
             plant,
@@ -119,7 +124,6 @@ impl Lockstep {
             ground: scenario.ground,
             wheel_radius_m: scenario.params.wheel_radius_m,
             track_width_m: scenario.params.track_width_m,
-            battery_v: scenario.params.battery_v,
             last_row: Row::default(),
         })
     }
@@ -162,8 +166,10 @@ impl Lockstep {
         if g != self.ground {
             self.ground = g;
         }
-        let saturated =
-            daemon.enable && (daemon.voltage_v[R].abs() >= self.battery_v - 1e-9 || daemon.voltage_v[L].abs() >= self.battery_v - 1e-9);
+        // At the limit the daemon saturated against (the measured supply,
+        // or the nominal while none is fresh).
+        let lim = daemon.battery.limit_v;
+        let saturated = daemon.enable && (daemon.voltage_v[R].abs() >= lim[R] - 1e-9 || daemon.voltage_v[L].abs() >= lim[L] - 1e-9);
         let plant = Row {
             yref_rad_s: reference,
             ref_pos_m: self.ref_pose.world(&self.ground),
@@ -175,7 +181,7 @@ impl Lockstep {
         self.cycles += 1;
         self.t_s = self.cycles as f64 * self.cycle.config().period_ms * 1e-3;
         let d = self.plant.drives();
-        Sample { plant, daemon, brake_applied: [d[R].brake_applied, d[L].brake_applied] }
+        Sample { plant, daemon, brake_applied: [d[R].brake_applied, d[L].brake_applied], supply_v: self.plant.supply_v() }
     }
 
     /// Runs `n` periods.
@@ -207,6 +213,14 @@ pub struct CycleStatus {
     pub brake_applied: [bool; 2],
     /// The daemon's estimated wheel speed `[R, L]`, rad/s.
     pub omega_estimated_rad_s: [f64; 2],
+    /// The battery's true voltage (the emulator's), V.
+    pub supply_v: f64,
+    /// What the daemon's battery monitor said.
+    pub battery: crate::battery::BatteryStatus,
+    /// What inhibited driving.
+    pub inhibit: can_proto::InhibitFlags,
+    /// The active drive profile.
+    pub profile: usize,
 }
 
 impl From<&Sample> for CycleStatus {
@@ -217,6 +231,10 @@ impl From<&Sample> for CycleStatus {
             enable: s.daemon.enable,
             brake_applied: s.brake_applied,
             omega_estimated_rad_s: s.omega_estimated_rad_s(),
+            supply_v: s.supply_v,
+            battery: s.daemon.battery,
+            inhibit: s.daemon.inhibit,
+            profile: s.daemon.profile,
         }
     }
 }

@@ -9,7 +9,8 @@ use std::path::Path;
 pub use epw_model::trace::{CSV_HEADER, write_csv};
 
 /// The columns a simulated run adds to [`CSV_HEADER`]: what the daemon did.
-pub const STATUS_HEADER: &str = "state,fault,enable,brake_r,brake_l,omega_est_r_rad_s,omega_est_l_rad_s";
+pub const STATUS_HEADER: &str = "state,fault,enable,brake_r,brake_l,omega_est_r_rad_s,omega_est_l_rad_s,\
+supply_v,battery_measured_v,battery_filtered_v,battery_level,speed_ratio,inhibit,profile";
 
 /// A simulated run as CSV: the trace's columns, then [`STATUS_HEADER`]'s
 /// (state and fault by name, Enable and brakes as 0/1).
@@ -26,16 +27,23 @@ pub fn write_run_csv(mut w: impl Write, run: &SimRun) -> io::Result<()> {
         match run.status.get(k) {
             Some(s) => writeln!(
                 w,
-                ",{},{},{},{},{},{:.6},{:.6}",
+                ",{},{},{},{},{},{:.6},{:.6},{:.4},{:.4},{:.4},{},{:.4},{},{}",
                 s.state.name(),
                 s.fault.name(),
                 u8::from(s.enable),
                 u8::from(s.brake_applied[0]),
                 u8::from(s.brake_applied[1]),
                 s.omega_estimated_rad_s[0],
-                s.omega_estimated_rad_s[1]
+                s.omega_estimated_rad_s[1],
+                s.supply_v,
+                s.battery.measured_v,
+                s.battery.filtered_v,
+                s.battery.level.name(),
+                s.battery.speed_fraction,
+                s.inhibit.names().collect::<Vec<_>>().join("+"),
+                s.profile
             )?,
-            None => writeln!(w, ",,,,,,,")?,
+            None => writeln!(w, ",,,,,,,,,,,,,,")?,
         }
     }
     w.flush()

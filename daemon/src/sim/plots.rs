@@ -238,7 +238,55 @@ pub fn write_all(s: &Scenario, runs: &[SimRun], dir: &Path) -> anyhow::Result<Ve
     wheel_figure(s, runs, R, &files[1], "Fig. 5 right wheel")?;
     path_figure(runs, &files[2])?;
     electrical_figure(runs, &files[3])?;
-    Ok(files.to_vec())
+    let mut files = files.to_vec();
+    // The battery figure, for a scenario that gives the battery a
+    // resistance, a charge or a capacity.
+    if s.plant.keys().any(|k| k.starts_with("battery_")) {
+        let f = dir.join("battery.svg");
+        battery_figure(runs, &crate::battery::BatteryConfig::default(), &f)?;
+        files.push(f);
+    }
+    Ok(files)
+}
+
+/// The battery over a run (the shipped `[battery]` thresholds): (a) the
+/// true supply at the bridges, the daemon's measured and filtered values and
+/// the thresholds; (b) the speed-fraction the daemon allowed and the chair's
+/// speed; (c) the command against the limit it saturated at (right wheel).
+fn battery_figure(runs: &[SimRun], cfg: &crate::battery::BatteryConfig, path: &Path) -> anyhow::Result<()> {
+    let root = SVGBackend::new(path, (1400, 1050)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let areas = root.split_evenly((3, 1));
+    let Some(run) = runs.last() else { return Ok(()) };
+    let n = run.rows.len().min(run.status.len());
+    let step = n.div_ceil(MAX_POINTS).max(1);
+    let pick = |f: &dyn Fn(usize) -> f64| -> Vec<(f64, f64)> {
+        (0..n).step_by(step).map(|k| (run.rows[k].t_s, f(k))).filter(|p| p.1.is_finite()).collect()
+    };
+    let t_end = run.rows.get(n.saturating_sub(1)).map_or(1.0, |r| r.t_s);
+    let level = |v: f64| vec![(0.0, v), (t_end, v)];
+    let grey = RGBColor(150, 150, 150);
+    let volts: Vec<Series> = vec![
+        ("supply at the bridges (true)".into(), REF_COLOR, pick(&|k| run.status[k].supply_v)),
+        ("measured by epwd".into(), COLORS[1], pick(&|k| run.status[k].battery.measured_v)),
+        ("filtered (judged)".into(), COLORS[0], pick(&|k| run.status[k].battery.filtered_v)),
+        (format!("derate {} V", cfg.derate_below_v), grey, level(cfg.derate_below_v)),
+        (format!("warn {} V", cfg.warn_below_v), RGBColor(230, 160, 30), level(cfg.warn_below_v)),
+        (format!("stop {} V", cfg.stop_below_v), RGBColor(200, 0, 0), level(cfg.stop_below_v)),
+    ];
+    panel(&areas[0], &format!("battery ({})", run.kind.name()), "t (s)", "V", &volts)?;
+    let speed: Vec<Series> = vec![
+        ("speed fraction allowed".into(), COLORS[0], pick(&|k| run.status[k].battery.speed_fraction)),
+        ("chair speed ν (m/s)".into(), COLORS[2], pick(&|k| run.rows[k].v_m_s)),
+    ];
+    panel(&areas[1], "derating", "t (s)", "fraction, m/s", &speed)?;
+    let cmd: Vec<Series> = vec![
+        ("command, right wheel".into(), COLORS[1], pick(&|k| run.rows[k].voltage_v[R])),
+        ("limit it saturates at".into(), REF_COLOR, pick(&|k| run.status[k].battery.limit_v[R])),
+    ];
+    panel(&areas[2], "command against the measured supply", "t (s)", "V", &cmd)?;
+    root.present()?;
+    Ok(())
 }
 
 /// A colour from blue (low) through yellow to red (high), `t` in [0, 1].

@@ -1,0 +1,347 @@
+//! Driving as users need it (issue 15), in process: the daemon's scan cycle
+//! against the plant emulator in lockstep over the in-memory bus. The
+//! battery on the bus (saturation at the measured supply, derating, the
+//! controlled stop of a long climb), the drive inhibit and the switch-off
+//! (a sweep over when they come, the slope, the input and the control
+//! law), and the drive profiles (switched only at standstill).
+//!
+//! New tests of what the person in the chair feels while driving go here;
+//! faults and their reactions go in `inprocess.rs`, the sweeps' own tests
+//! in `sweep.rs`.
+
+use can_proto::{BatteryLevel, FaultCode, SupervisorState};
+use epw_plant::{Command, FaultKind, PlantConfig};
+use epw_tests::{Lockstep, Sample};
+use epwd::battery::BatteryConfig;
+use epwd::control::ControllerKind;
+use epwd::cycle::CycleConfig;
+use epwd::profiles::{DriveProfile, ProfileSet};
+use epwd::sim::Scenario;
+use std::path::PathBuf;
+
+fn scenario(name: &str) -> Scenario {
+    Scenario::load(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/scenarios").join(name)).unwrap()
+}
+
+fn cfg(kind: ControllerKind) -> CycleConfig {
+    CycleConfig { controller: kind, ..CycleConfig::default() }
+}
+
+fn max_abs_speed(s: &Sample) -> f64 {
+    s.plant.omega_rad_s[0].abs().max(s.plant.omega_rad_s[1].abs())
+}
+
+/// The long climb of `config/scenarios/long-climb.toml` (the figure in
+/// docs/driving.md): the level only falls while climbing, through every
+/// threshold in order; every command is within the supply its bridge
+/// measured, and that measurement is the true supply within 0.1 V; the
+/// speeds are derated; at Critical the chair comes to a controlled stop
+/// (the bridges on until it is at rest, no roll-back) and the BatteryLow
+/// fault latches.
+#[test]
+fn a_long_climb_derates_warns_and_stops_in_a_controlled_way() {
+    let s = scenario("long-climb.toml");
+    let mut ls = Lockstep::new(&s, cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    let n = (s.duration_s * 1000.0) as usize;
+    let samples = ls.run(n);
+    let rank = |l: BatteryLevel| match l {
+        BatteryLevel::Unknown => 9,
+        BatteryLevel::Normal => 0,
+        BatteryLevel::Derated => 1,
+        BatteryLevel::Low => 2,
+        BatteryLevel::Critical => 3,
+    };
+    let mut first_at = [f64::NAN; 4];
+    let mut worst_over_limit = 0.0f64;
+    let mut worst_measure = 0.0f64;
+    let mut last_rank = 0;
+    let stop_at = samples.iter().position(|x| x.daemon.state == SupervisorState::Stopping).expect("never stopped");
+    for x in &samples[..stop_at] {
+        let b = x.daemon.battery;
+        let r = rank(b.level);
+        assert!(r >= last_rank && r != 9, "t {}: level {:?} after rank {last_rank}", x.plant.t_s, b.level);
+        last_rank = r;
+        if first_at[r].is_nan() {
+            first_at[r] = x.plant.t_s;
+        }
+        for w in 0..2 {
+            worst_over_limit = worst_over_limit.max(x.daemon.voltage_v[w].abs() - b.limit_v[w]);
+        }
+        worst_measure = worst_measure.max((b.measured_v - x.supply_v).abs());
+    }
+    first_at[3] = samples[stop_at].plant.t_s;
+    assert!(worst_over_limit <= 0.0, "a command beyond the measured supply by {worst_over_limit} V");
+    assert!(worst_measure < 0.1, "the daemon's measured supply is {worst_measure} V off the truth");
+    assert!(first_at.iter().all(|t| t.is_finite()), "levels reached at {first_at:?}");
+    let stop = &samples[stop_at];
+    assert_eq!(stop.daemon.fault, FaultCode::BatteryLow);
+    assert_eq!(stop.daemon.battery.level, BatteryLevel::Critical);
+    // Derated: at the stop the chair climbed at under half its full speed.
+    let v_full = samples[(first_at[0] as usize + 8) * 1000].plant.v_m_s;
+    assert!(stop.plant.v_m_s < 0.5 * v_full, "{} m/s at the stop, {v_full} m/s before derating", stop.plant.v_m_s);
+    // The controlled stop: bridges on until at rest, then Fault, the chair
+    // held by the brakes (no roll-back down the ramp).
+    let fault_at = samples.iter().position(|x| x.daemon.state == SupervisorState::Fault).expect("never faulted");
+    for x in &samples[stop_at..fault_at] {
+        assert!(x.daemon.enable, "t {}: the bridges cut while stopping", x.plant.t_s);
+    }
+    assert!(max_abs_speed(&samples[fault_at]) < 0.05, "faulted at {} rad/s", max_abs_speed(&samples[fault_at]));
+    assert_eq!(samples.last().unwrap().daemon.fault, FaultCode::BatteryLow);
+    let x_stop = samples[fault_at].plant.pos_m[0];
+    // (The emulated brakes creep about 0.6 mm/s at the rim on 5°.)
+    let x_end = samples[(fault_at + 2000).min(samples.len() - 1)].plant.pos_m[0];
+    assert!(x_end > x_stop - 0.003, "rolled back {} m in the 2 s after the stop", x_stop - x_end);
+    let peak_decel = samples[stop_at..fault_at].windows(21).map(|w| (w[20].plant.v_m_s - w[0].plant.v_m_s) / 0.02).fold(0.0f64, f64::min);
+    assert!(peak_decel > -0.6, "the stop braked at {peak_decel} m/s² (limit 0.5)");
+    println!(
+        "long climb: Derated at {:.1} s, Low at {:.1} s, Critical (stop) at {:.1} s from {:.3} m/s (full {:.3} m/s), at rest {:.2} s later, peak deceleration {:.2} m/s²; worst |measured − true supply| {:.3} V",
+        first_at[1],
+        first_at[2],
+        stop.plant.t_s,
+        stop.plant.v_m_s,
+        v_full,
+        samples[fault_at].plant.t_s - stop.plant.t_s,
+        -peak_decel,
+        worst_measure
+    );
+}
+
+/// With no DriveSupply on the bus the level is Unknown, the command
+/// saturates at the nominal `battery_v` and nothing is derated.
+#[test]
+fn without_supply_frames_the_nominal_applies() {
+    let s = Scenario::parse("duration_s = 6.0\n[[joystick]]\nt_s = 0.5\nposition = \"N\"\n").unwrap();
+    let mut ls = Lockstep::new(&s, cfg(ControllerKind::Clf), PlantConfig::default());
+    ls.plant.apply(Command::Fault { fault: FaultKind::StopSupply, duration_s: 100.0 }).unwrap();
+    let v = ls.run(6000);
+    let last = v.last().unwrap();
+    assert_eq!((last.daemon.battery.level, last.daemon.battery.limit_v), (BatteryLevel::Unknown, [24.0; 2]));
+    assert_eq!(last.daemon.battery.speed_fraction, 1.0);
+    assert!(last.plant.v_m_s > 0.79, "{}", last.plant.v_m_s);
+    assert_eq!(ls.cycle.counters().valid_supply, 0);
+}
+
+/// What interrupts the drive in the sweep below.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Interrupt {
+    Charger,
+    Seat,
+    External,
+    /// The DriveInhibit frames stop.
+    Silent,
+    /// The daemon is switched off (SIGTERM: `systemctl stop`, the power
+    /// button).
+    SwitchOff,
+}
+
+/// Runs one case: the chair drives `stick` on `slope_deg` from 0.5 s; at
+/// `onset_s` the interrupt comes; 5 s later it goes (the stick still held),
+/// 1 s after that the stick is centred, then pushed again. Returns the
+/// violated invariants' names.
+fn inhibit_case(kind: ControllerKind, slope_deg: f64, stick: &str, onset_s: f64, what: Interrupt) -> Vec<String> {
+    let text = format!("duration_s = 20.0\n[ground]\nslope_deg = {slope_deg}\n[[joystick]]\nt_s = 0.5\nposition = \"{stick}\"\n");
+    let s = Scenario::parse(&text).unwrap();
+    let mut ls = Lockstep::new(&s, cfg(kind), PlantConfig::default());
+    let sup = *ls.cycle.supervisor().config();
+    let mut bad = Vec::new();
+    let mut v = Vec::new();
+    let k_onset = (onset_s * 1000.0) as usize;
+    for _ in 0..k_onset {
+        v.push(ls.step());
+    }
+    let was_driving = v.last().unwrap().daemon.state == SupervisorState::Driving;
+    let speed_before = max_abs_speed(v.last().unwrap());
+    match what {
+        Interrupt::Charger => ls.plant.apply(Command::Inhibit { charger: true, seat_raised: false, external: false }).unwrap(),
+        Interrupt::Seat => ls.plant.apply(Command::Inhibit { charger: false, seat_raised: true, external: false }).unwrap(),
+        Interrupt::External => ls.plant.apply(Command::Inhibit { charger: false, seat_raised: false, external: true }).unwrap(),
+        Interrupt::Silent => ls.plant.apply(Command::Fault { fault: FaultKind::StopInhibit, duration_s: 5.0 }).unwrap(),
+        Interrupt::SwitchOff => ls.timing.shutdown = true,
+    }
+    // The interrupt's reaction bound: the inputs' period (or the silence's
+    // timeout), three cycles of slack.
+    let bound_s = match what {
+        Interrupt::Silent => (sup.inhibit_timeout_ms + 20.0) * 1e-3 + 0.004,
+        Interrupt::SwitchOff => 0.004,
+        _ => 0.020 + 0.004,
+    };
+    let mut reacted: Option<f64> = None;
+    let mut at_rest_s: Option<f64> = None;
+    let mut exited = false;
+    for k in 0..5000 {
+        let x = ls.step();
+        let t = k as f64 * 1e-3;
+        let st = x.daemon.state;
+        if reacted.is_none() && matches!(st, SupervisorState::Stopping | SupervisorState::Inhibited) {
+            reacted = Some(t);
+        }
+        if x.daemon.action == epwd::supervisor::Action::Exit {
+            exited = true;
+        }
+        let moving = max_abs_speed(&x) > sup.rest_speed_rad_s;
+        if reacted.is_some() && at_rest_s.is_none() && !moving && matches!(st, SupervisorState::Inhibited) {
+            at_rest_s = Some(t);
+        }
+        if moving && !x.daemon.enable && !exited && at_rest_s.is_none() && reacted.is_some() {
+            bad.push(format!("bridges cut while moving at {:.3} rad/s, t+{t:.3} s", max_abs_speed(&x)));
+            break;
+        }
+        if st == SupervisorState::Fault {
+            bad.push(format!("Fault {:?} at t+{t:.3} s", x.daemon.fault));
+            break;
+        }
+        // Inhibited, the torque is held only while the brakes close, at a
+        // zero reference; it never drives.
+        if at_rest_s.is_some() && (st == SupervisorState::Driving || x.daemon.reference.omega_rad_s != [0.0; 2] || moving) {
+            bad.push(format!("drove while inhibited at t+{t:.3} s ({st:?})"));
+            break;
+        }
+        v.push(x);
+        if exited {
+            break;
+        }
+    }
+    let after = &v[k_onset..];
+    if what != Interrupt::SwitchOff {
+        match reacted {
+            Some(r) if r <= bound_s => {}
+            r => bad.push(format!("reacted after {r:?} s (bound {bound_s} s)")),
+        }
+        match at_rest_s {
+            Some(t) if t <= sup.stop_timeout_s => {}
+            t => bad.push(format!("not Inhibited at rest within the stop timeout ({t:?})")),
+        }
+        let want = match what {
+            Interrupt::Charger => "charger",
+            Interrupt::Seat => "seat-raised",
+            Interrupt::External => "external",
+            _ => "inhibit-input-silent",
+        };
+        let last = v.last().unwrap();
+        if !last.daemon.inhibit.names().any(|n| n == want) || last.daemon.fault != FaultCode::Inhibited {
+            bad.push(format!("the state does not say why: {:?} {:?}", last.daemon.fault, last.daemon.inhibit));
+        }
+    } else if !exited {
+        bad.push("the switch-off did not end in Exit".into());
+    }
+    // The stop's deceleration: within the shaper's limit and a margin for
+    // the slope's pull (measured over 20 ms windows of the true speed).
+    let peak = after.windows(21).map(|w| ((w[20].plant.v_m_s - w[0].plant.v_m_s) / 0.02).abs()).fold(0.0f64, f64::max);
+    if was_driving && peak > 0.5 + 0.35 {
+        bad.push(format!("peak acceleration {peak:.2} m/s² during the stop"));
+    }
+    if !bad.is_empty() || what == Interrupt::SwitchOff {
+        return bad;
+    }
+    // The inhibit goes with the stick still held: WaitNeutral, no motion.
+    match what {
+        Interrupt::Silent => {
+            let left = 5000 - v.len().saturating_sub(k_onset);
+            for _ in 0..left {
+                v.push(ls.step());
+            }
+        }
+        _ => ls.plant.apply(Command::Inhibit { charger: false, seat_raised: false, external: false }).unwrap(),
+    }
+    let x0 = ls.plant.status().pos_m;
+    for _ in 0..1000 {
+        let x = ls.step();
+        if x.daemon.enable || x.daemon.state == SupervisorState::Driving {
+            bad.push(format!("drove when the inhibit went with the stick held ({:?})", x.daemon.state));
+            break;
+        }
+    }
+    let x1 = ls.plant.status().pos_m;
+    if (x1[0] - x0[0]).hypot(x1[1] - x0[1]) > 0.01 {
+        bad.push("moved while waiting for neutral".into());
+    }
+    if ls.cycle.supervisor().state() != SupervisorState::WaitNeutral {
+        bad.push(format!("{:?} after the inhibit went, the stick held", ls.cycle.supervisor().state()));
+    }
+    // Centre, then drive again.
+    ls.plant.apply(Command::Joystick { x: 0.0, y: 0.0 }).unwrap();
+    for _ in 0..100 {
+        ls.step();
+    }
+    ls.plant.apply(Command::JoystickScenario).unwrap();
+    for _ in 0..2000 {
+        ls.step();
+    }
+    if ls.cycle.supervisor().state() != SupervisorState::Driving {
+        bad.push(format!("did not drive again ({:?})", ls.cycle.supervisor().state()));
+    }
+    let _ = speed_before;
+    bad
+}
+
+/// Issue 15, drive inhibit: over when it comes (at rest, accelerating,
+/// cruising, turning), the slope (flat, up and down 4°), the input (each of
+/// the three, the frames' silence) and the switch-off, and the control law:
+/// the chair reacts within the inputs' period, comes to a controlled stop
+/// (the bridges on until at rest, the deceleration within the shaper's
+/// limit and the slope's pull), the state says why, it does not drive while
+/// inhibited, and when the inhibit goes with the stick held it waits for
+/// neutral before it drives again. Violations counted: none.
+#[test]
+fn an_inhibit_or_a_switch_off_is_a_controlled_stop_over_the_space() {
+    let mut cases = 0;
+    let mut violations = Vec::new();
+    for kind in [ControllerKind::Clf, ControllerKind::ClfObserver] {
+        for slope in [0.0, 4.0, -4.0] {
+            for (stick, onset) in [("N", 0.3), ("N", 1.2), ("N", 4.0), ("NE", 4.0)] {
+                for what in [Interrupt::Charger, Interrupt::Seat, Interrupt::External, Interrupt::Silent, Interrupt::SwitchOff] {
+                    // One input for the moments already covered by another.
+                    if what == Interrupt::External && onset != 4.0 {
+                        continue;
+                    }
+                    cases += 1;
+                    for v in inhibit_case(kind, slope, stick, onset, what) {
+                        violations.push(format!("{} slope {slope} {stick} at {onset} s, {what:?}: {v}", kind.name()));
+                    }
+                }
+            }
+        }
+    }
+    println!("inhibit and switch-off sweep: {cases} cases, {} violations", violations.len());
+    assert!(violations.is_empty(), "{} of {cases} cases:\n{}", violations.len(), violations.join("\n"));
+}
+
+/// Issue 15, drive profiles: the button at standstill moves to the next
+/// (indoor: 0.5 m/s at full forward); pressed while driving it is refused
+/// and the profile kept; DaemonStatus tells the bus which is active.
+#[test]
+fn profiles_switch_only_at_standstill() {
+    let s = Scenario::parse("duration_s = 30.0\n[[joystick]]\nt_s = 2.0\nposition = \"N\"\n").unwrap();
+    let mut ls = Lockstep::new(&s, cfg(ControllerKind::ClfObserver), PlantConfig::default());
+    let (set, names) = ProfileSet::resolve(&Default::default(), &DriveProfile::shipped()).unwrap();
+    ls.cycle.set_profiles(set);
+    ls.cycle.set_battery(BatteryConfig::default());
+    ls.run(500);
+    ls.plant.apply(Command::ProfileButton { duration_ms: 100.0 }).unwrap();
+    ls.run(500);
+    assert_eq!((ls.cycle.active_profile(), names[1].as_str()), (1, "indoor"));
+    assert_eq!(ls.plant.status().daemon_drive.map(|d| d.0), Some(1), "DaemonStatus carries the profile");
+    // Full forward in indoor: 0.5 m/s.
+    let v = ls.run(6000);
+    let top = v.iter().map(|x| x.plant.v_m_s).fold(0.0f64, f64::max);
+    assert!((top - 0.5).abs() < 0.01, "indoor top speed {top} m/s");
+    // Pressed while driving: refused, the profile kept, the speed too.
+    ls.plant.apply(Command::ProfileButton { duration_ms: 100.0 }).unwrap();
+    let v = ls.run(3000);
+    assert_eq!((ls.cycle.active_profile(), ls.cycle.counters().profile_refused), (1, 1));
+    assert!(v.iter().all(|x| x.plant.v_m_s < 0.51), "sped up after a refused switch");
+    // The socket's request while driving: refused too.
+    ls.cycle.request_profile(0);
+    ls.run(10);
+    assert_eq!((ls.cycle.active_profile(), ls.cycle.counters().profile_refused), (1, 2));
+    // Stopped: the request applies, and so does a number out of range not.
+    ls.plant.apply(Command::Joystick { x: 0.0, y: 0.0 }).unwrap();
+    ls.run(4000);
+    ls.cycle.request_profile(7);
+    ls.run(10);
+    assert_eq!(ls.cycle.active_profile(), 1, "no profile 7");
+    ls.cycle.request_profile(2);
+    ls.run(10);
+    assert_eq!(ls.cycle.active_profile(), 2);
+    assert_eq!(ls.cycle.counters().profile_changes, 2);
+}
