@@ -116,6 +116,16 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
         assert!(t0.elapsed() < Duration::from_secs(20), "never reached Driving");
     };
     assert!(status["cycle"]["wakeup_latency_us"]["p50_us"].is_number());
+    // Issue 15: the profile, the battery as the drives measure it, no inhibit.
+    assert_eq!(status["profile"], "outdoor", "{status}");
+    assert_eq!(status["profiles"], serde_json::json!(["outdoor", "indoor", "attendant"]));
+    assert_eq!(status["battery"]["level"], "Normal", "{status}");
+    assert!((status["battery"]["voltage_v"].as_f64().unwrap() - 24.0).abs() < 0.5, "{status}");
+    assert_eq!(status["inhibit"], serde_json::json!([]));
+    let moving = service::query(&sock, "profile indoor").unwrap();
+    assert!(moving["error"].as_str().unwrap().contains("only at standstill"), "{moving}");
+    let unknown = service::query(&sock, "profile sport").unwrap();
+    assert!(unknown["error"].as_str().unwrap().contains("outdoor, indoor, attendant"), "{unknown}");
     assert!(status["counters"]["valid_feedback_r"].as_u64().unwrap() > 100);
     let mode = std::fs::metadata(&sock).map(|m| std::os::unix::fs::PermissionsExt::mode(&m.permissions()) & 0o777).unwrap();
     assert_eq!(mode, 0o600, "owner-only status socket");
@@ -177,6 +187,30 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
             break;
         }
         assert!(t2.elapsed() < Duration::from_secs(5), "reset did not clear: {st}");
+    }
+    // At rest the profile changes, and the status says so.
+    let p = service::query(&sock, "profile indoor").unwrap();
+    assert_eq!(p["profile"], "indoor", "{p}");
+    assert_eq!(service::query(&sock, "status").unwrap()["profile"], "indoor");
+    // An inhibit input: Inhibited, and the state says why; cleared, Ready again.
+    mailbox.put(Command::Inhibit { charger: true, seat_raised: false, external: false });
+    let t3 = Instant::now();
+    loop {
+        std::thread::sleep(Duration::from_millis(50));
+        let st = service::query(&sock, "status").unwrap();
+        if st["state"] == "Inhibited" {
+            assert_eq!((st["fault"].as_str(), st["inhibit"].clone()), (Some("Inhibited"), serde_json::json!(["charger"])), "{st}");
+            let m = service::query(&sock, "metrics").unwrap();
+            assert!(m["openmetrics"].as_str().unwrap().contains("epwd_inhibit{input=\"charger\"} 1"));
+            break;
+        }
+        assert!(t3.elapsed() < Duration::from_secs(5), "never Inhibited: {st}");
+    }
+    mailbox.put(Command::Inhibit { charger: false, seat_raised: false, external: false });
+    let t4 = Instant::now();
+    while service::query(&sock, "status").unwrap()["state"] != "Ready" {
+        assert!(t4.elapsed() < Duration::from_secs(5), "not Ready after the inhibit went");
+        std::thread::sleep(Duration::from_millis(50));
     }
     mailbox.put(Command::JoystickScenario);
     std::thread::sleep(Duration::from_millis(1500));
