@@ -338,7 +338,63 @@ function onStatus(s) {
     const k = s.counters || {};
     $("st-errors").textContent = `${k.rejected_steps ?? 0} rejected steps`;
   }
+  renderDrive(s.drive);
+  renderResponses(s.responses);
   updateButtons();
+}
+
+// ---------- the drive panel: profile, battery, inhibit, faults ----------
+
+function renderDrive(d) {
+  epw.drive = d || null;
+  if (!d) return;
+  $("drv-profile").textContent = d.profile;
+  $("drv-profiles").textContent = d.profiles ? `of ${d.profiles.join(", ")}` : "(epwd's list)";
+  const b = d.battery || {};
+  const lvl = $("drv-battery");
+  lvl.textContent = b.level || "–";
+  lvl.classList.toggle("warn", b.level === "Low" || b.level === "Critical");
+  const parts = [];
+  if (b.supply_v !== undefined) parts.push(`${fmt(b.supply_v)} V at the bridges`);
+  if (b.state_of_charge !== undefined) parts.push(`${fmt(100 * b.state_of_charge, 0)} % charge`);
+  if (b.speed_ratio !== undefined) parts.push(`speeds ${fmt(100 * b.speed_ratio, 0)} %`);
+  $("drv-volts").textContent = parts.join(", ");
+  const inh = $("drv-inhibit");
+  inh.textContent = d.inhibit && d.inhibit.length ? d.inhibit.join(", ") : "none";
+  inh.classList.toggle("warn", !!(d.inhibit && d.inhibit.length));
+  const i = d.inputs || {};
+  // The boxes follow the emulator unless the user is changing one.
+  if (!epw.inhibitPending) {
+    $("inh-charger").checked = !!i.charger;
+    $("inh-seat").checked = !!i.seat_raised;
+    $("inh-external").checked = !!i.external;
+  }
+  const list = $("drv-faults");
+  const faults = d.faults || [];
+  const key = JSON.stringify(faults);
+  if (key !== epw.faultsKey) {
+    epw.faultsKey = key;
+    list.innerHTML = faults.length
+      ? faults.slice().reverse().map((f) => `<li>${fmt(f.t_s, 2)} s: ${f.from ? f.from + " → " : ""}${f.to} (${f.cause})</li>`).join("")
+      : `<li class="hint">none</li>`;
+  }
+}
+
+function renderResponses(r) {
+  if (!r) return;
+  const key = JSON.stringify(r);
+  if (key === epw.responsesKey) return;
+  epw.responsesKey = key;
+  epw.responses = r;
+  $("responses").tBodies[0].innerHTML = r
+    .map((t) => `<tr><td>${fmt(t.t_s, 2)}</td><td>${t.to}</td><td>${t.response_s === null ? "never" : fmt(t.response_s, 3)}</td><td>${t.settle_s === null ? "never" : fmt(t.settle_s, 3)}</td><td>${fmt(t.peak_accel_m_s2, 2)}</td><td>${fmt(t.peak_jerk_m_s3, 1)}</td></tr>`)
+    .join("");
+}
+
+async function sendInhibit() {
+  epw.inhibitPending = true;
+  await command({ cmd: "inhibit", charger: $("inh-charger").checked, seat_raised: $("inh-seat").checked, external: $("inh-external").checked }, "drive");
+  epw.inhibitPending = false;
 }
 
 function connect() {
@@ -469,6 +525,15 @@ async function main() {
     $("pad").focus();
   });
   $("reset").addEventListener("click", () => command({ cmd: "reset_button", duration_ms: 200 }, "run"));
+  $("profile-btn").addEventListener("click", () => command({ cmd: "profile_button", duration_ms: 200 }, "drive"));
+  for (const id of ["inh-charger", "inh-seat", "inh-external"]) $(id).addEventListener("change", sendInhibit);
+  $("soc-set").addEventListener("click", async () => {
+    const p = parseNumber($("soc").value);
+    const bad = p.error || (p.value < 0 || p.value > 100 ? "must be in [0, 100] %" : "");
+    if (bad) { epw.refusedInPlace++; showError("soc", bad); return; }
+    showError("soc", "");
+    await command({ cmd: "battery", state_of_charge: p.value / 100 }, "soc");
+  });
   $("stop").addEventListener("click", async () => {
     await post("/api/stop");
     stick = { x: 0, y: 0 }; drawPad(); highlightButton();

@@ -196,6 +196,31 @@ async function main() {
     findings.keys_and_pad = "ok";
     log("arrow keys and drag pad move the stick");
   }
+  // Issue 15: the drive panel. The battery's level and the profile as epwd
+  // reports them; simulated, the inhibit inputs and the profile button at
+  // rest (three presses: round the shipped three, back to the first).
+  await waitFor(page, () => window.epw.drive && window.epw.drive.battery && window.epw.drive.battery.level === "Normal", null, "the battery's level");
+  findings.drive_at_rest = await page.evaluate(() => window.epw.drive);
+  if (!live) {
+    assert.equal(await page.textContent("#drv-profile"), "outdoor");
+    await page.check("#inh-charger");
+    await waitFor(page, () => window.epw.lastStatus.daemon.state === "Inhibited" && document.getElementById("drv-inhibit").textContent === "charger", null, "Inhibited by the charger");
+    await waitFor(page, () => (document.getElementById("drv-faults").textContent || "").includes("Inhibited"), null, "the stop in the history");
+    await page.uncheck("#inh-charger");
+    await waitFor(page, () => window.epw.lastStatus.daemon.state === "Ready" && document.getElementById("drv-inhibit").textContent === "none", null, "Ready once the charger is out");
+    const seen = [];
+    for (let k = 0; k < 3; k++) {
+      const before = await page.textContent("#drv-profile");
+      await page.click("#profile-btn");
+      await waitFor(page, (b) => document.getElementById("drv-profile").textContent !== b, before, "the next profile");
+      seen.push(await page.textContent("#drv-profile"));
+    }
+    findings.profiles_seen = seen;
+    assert.deepEqual(seen, ["indoor", "attendant", "outdoor"], "the button goes round the profiles at rest");
+    log("drive panel: inhibit and profiles", JSON.stringify(seen));
+  } else {
+    assert.equal(await page.textContent("#drv-profile"), "#0", "epwd's first profile");
+  }
   const t0 = await last(page, "t") ?? 0;
   const w0 = (await last(page, "wR")) ?? 0;
   // Press N: both wheel speeds rise towards the reference, judged 3 s after
@@ -292,6 +317,14 @@ async function main() {
   findings.watched_run_s = (await last(page, "t")) - t0;
   assert.ok(failed === 0, live ? `plots must follow the data in every window (${JSON.stringify(windows)})` : `plots must keep updating at ≥ 10/s through the run (${rates})`);
   findings.last_status = await page.evaluate(() => window.epw.lastStatus);
+  if (!live) {
+    // The response figures of the N move, measured on the run's rows.
+    const r = await page.evaluate(() => window.epw.responses || []);
+    findings.responses = r;
+    const n = r.find((t) => t.to === "N");
+    assert.ok(n && n.response_s > 0.5 && n.response_s < 3 && n.peak_accel_m_s2 > 0.1, `the N move's response in the table (${JSON.stringify(r)})`);
+    assert.ok((await page.locator("#responses tbody tr").count()) >= 1, "the table has rows");
+  }
   if (live) {
     const d = findings.last_status.daemon;
     assert.ok(d && d.state === "Driving" && d.fault === "None", `epwd must still be driving at the end of the live run (${JSON.stringify(d)})`);

@@ -238,6 +238,9 @@ fn pump_loop(taps: &LiveTaps, period_s: f64, rec: &Mutex<Option<Recording>>, sto
     let mut dec = Decimator::new(Decimator::stride_for(period_s));
     let mut last_bits = (0u64, 0.0f64);
     let mut bus_load = None;
+    // The daemon's stops and faults as DaemonStatus showed them, newest last.
+    let mut history: std::collections::VecDeque<Value> = std::collections::VecDeque::with_capacity(21);
+    let mut last_daemon: Option<(can_proto::SupervisorState, can_proto::FaultCode)> = None;
     while !stop.load(Ordering::Acquire) {
         let mut rid = 0;
         if let Ok(mut g) = rec.lock() {
@@ -277,6 +280,26 @@ fn pump_loop(taps: &LiveTaps, period_s: f64, rec: &Mutex<Option<Recording>>, sto
                 json!({"state": d.state.name(), "fault": d.fault.name(), "worst_latency_us": d.worst_latency_us, "overruns": d.overruns})
             });
             let st = &s.status;
+            if let Some(d) = s.daemon {
+                let now = (d.state, d.fault);
+                if last_daemon.is_some_and(|l| l != now) && d.fault != can_proto::FaultCode::None {
+                    history.push_back(json!({"t_s": st.t_s, "to": d.state.name(), "cause": d.fault.name()}));
+                    if history.len() > 20 {
+                        history.pop_front();
+                    }
+                }
+                last_daemon = Some(now);
+            }
+            let drive = s.daemon.map(|d| {
+                json!({
+                    "profile": format!("#{}", d.profile),
+                    "profiles": Value::Null,
+                    "battery": {"level": d.battery.name(), "supply_v": st.battery_v, "state_of_charge": st.state_of_charge},
+                    "inhibit": d.inhibit.names().collect::<Vec<_>>(),
+                    "inputs": {"charger": st.inhibit[0], "seat_raised": st.inhibit[1], "external": st.inhibit[2]},
+                    "faults": history,
+                })
+            });
             let status = json!({
                 "type": "status",
                 "mode": "live",
@@ -285,6 +308,7 @@ fn pump_loop(taps: &LiveTaps, period_s: f64, rec: &Mutex<Option<Recording>>, sto
                 "slope_deg": st.slope_deg,
                 "voltage_v": st.voltage_v,
                 "daemon": daemon,
+                "drive": drive,
                 "bus_load": bus_load,
                 "drives": st.drives,
                 "counters": {

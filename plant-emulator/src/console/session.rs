@@ -16,7 +16,7 @@ use epw_control::sim::Scenario;
 use epw_model::scenario::Disturbance;
 use epw_model::trace::{CSV_HEADER, Row, write_row};
 use epw_model::{Ground, JoystickPosition, L, R};
-use serde_json::json;
+use serde_json::{Value, json};
 use std::fmt::Write as _;
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
@@ -50,6 +50,16 @@ pub trait SimEngine {
     }
     /// The daemon's supervisor state and fault, by name, if there is one.
     fn daemon_state(&self) -> Option<(&'static str, &'static str)> {
+        None
+    }
+    /// The drive panel: the profile, the battery, the inhibit inputs and
+    /// the fault history (the page's `drive` object), if there is a daemon.
+    fn drive(&self) -> Option<Value> {
+        None
+    }
+    /// The response figures per joystick move so far (the page's
+    /// `responses` table), if the engine measures them.
+    fn responses(&self) -> Option<Value> {
         None
     }
 }
@@ -264,6 +274,10 @@ pub struct SimLive {
     pub stopped: AtomicBool,
     /// The daemon's state and fault names, if the engine has a daemon.
     pub daemon: Mutex<Option<(&'static str, &'static str)>>,
+    /// The drive panel ([`SimEngine::drive`]).
+    pub drive: Mutex<Option<Value>>,
+    /// The response figures ([`SimEngine::responses`]).
+    pub responses: Mutex<Option<Value>>,
 }
 
 impl SimLive {
@@ -380,6 +394,7 @@ pub fn start_sim(
             let start = Instant::now();
             let batch = ((0.005 / dt).round() as u64).max(1); // 5 ms of simulated time per wake
             let mut n = 0u64;
+            let mut next_responses_s = 0.5;
             while n < total && !stop.load(Ordering::Acquire) {
                 while let Some((cmd, reply)) = requests.pop() {
                     let r = apply(cmd, stepper.time_s(), &mut stick, &mut *stepper, &mut dist);
@@ -411,6 +426,17 @@ pub fn start_sim(
                 }
                 live.t_s.set(stepper.time_s());
                 live.rejected_steps.store(stepper.rejected_steps(), Ordering::Relaxed);
+                if let Ok(mut d) = live.drive.lock() {
+                    *d = stepper.drive();
+                }
+                // The response figures every half second of simulated time
+                // and at the end (a pass over the rows so far).
+                if stepper.time_s() >= next_responses_s || n >= total {
+                    next_responses_s = stepper.time_s() + 0.5;
+                    if let Ok(mut r) = live.responses.lock() {
+                        *r = stepper.responses();
+                    }
+                }
                 if let Some((st, f)) = stepper.daemon_state() {
                     live.set_daemon(st, f);
                 }
@@ -460,6 +486,8 @@ pub fn start_sim(
                     "joystick": [live.stick_x.get(), live.stick_y.get()],
                     "slope_deg": live.slope_deg.get(),
                     "daemon": live.daemon().map(|(st, f)| json!({"state": st, "fault": f})),
+                    "drive": live.drive.lock().ok().and_then(|d| d.clone()),
+                    "responses": live.responses.lock().ok().and_then(|d| d.clone()),
                     "voltage_v": last.map(|r| r.voltage_v),
                     "disturbance_nm": last.map(|r| r.disturbance_nm),
                     "counters": {
