@@ -1,7 +1,8 @@
 //! Nothing that runs every cycle allocates: a counting global allocator
 //! (one per test binary, so it lives here once) watches 10,000 steps of
 //! every controller, the shaper and the plant, and 10,000 cycles of the
-//! daemon driving the emulated chair through joystick moves, garbage frames
+//! daemon driving the emulated chair through joystick moves, garbage frames,
+//! profile switches, an inhibit, a draining battery
 //! and a fault. Counts are per thread and taken around the calls measured,
 //! so the harness does not blur the figure.
 
@@ -49,10 +50,30 @@ fn ten_thousand_cycles_allocate_nothing() {
     )
     .unwrap();
     for kind in epwd::control::ControllerKind::ALL {
-        let mut ls = Lockstep::new(&s, CycleConfig { controller: kind, ..CycleConfig::default() }, epw_plant::PlantConfig::default());
+        // A draining, sagging battery (the derating runs), the shipped
+        // profiles with a switch at rest and a refused one while driving,
+        // and an inhibit while driving (the controlled stop, Inhibited,
+        // WaitNeutral): every path of issue 15 in the cycle.
+        let plant_cfg = epw_plant::PlantConfig {
+            battery_capacity_ah: 0.02,
+            battery_state_of_charge: 0.6,
+            battery_internal_resistance_ohm: 0.05,
+            ..epw_plant::PlantConfig::default()
+        };
+        let mut ls = Lockstep::new(&s, CycleConfig { controller: kind, ..CycleConfig::default() }, plant_cfg);
+        let (profiles, _) = epwd::profiles::ProfileSet::resolve(&s.shaping, &epwd::profiles::DriveProfile::shipped()).unwrap();
+        ls.cycle.set_profiles(profiles);
         let mut in_cycle = 0u64;
         let mut driving = 0;
+        let mut inhibited = 0;
         for n in 0..10_000u64 {
+            match n {
+                200 => ls.plant.apply(epw_plant::Command::ProfileButton { duration_ms: 50.0 }).unwrap(),
+                3000 => ls.cycle.request_profile(2),
+                8000 => ls.plant.apply(epw_plant::Command::Inhibit { charger: false, seat_raised: true, external: false }).unwrap(),
+                8800 => ls.plant.apply(epw_plant::Command::Inhibit { charger: false, seat_raised: false, external: false }).unwrap(),
+                _ => {}
+            }
             ls.plant.step(&mut ls.plant_bus);
             if n % 70 == 0 {
                 ls.hub.broadcast(usize::MAX, Received::Frame(can_proto::Frame { id: 0x040, len: 8, data: n.to_le_bytes() }));
@@ -66,7 +87,13 @@ fn ten_thousand_cycles_allocate_nothing() {
             in_cycle += allocations() - before;
             assert!(out.voltage_v.iter().all(|v| v.is_finite()));
             driving += (out.state == can_proto::SupervisorState::Driving) as u32;
+            inhibited += (out.state == can_proto::SupervisorState::Inhibited) as u32;
         }
+        let c = ls.cycle.counters();
+        assert!(c.valid_supply > 1900 && c.valid_inhibit > 450, "{c:?}");
+        assert_eq!((c.profile_changes, c.profile_refused), (1, 1), "{}", kind.name());
+        assert!(inhibited > 100, "{}: inhibited for {inhibited} cycles", kind.name());
+        assert_ne!(ls.cycle.battery_status().level, can_proto::BatteryLevel::Normal, "the battery drained");
         assert!(ls.cycle.counters().valid_feedback_r > 9000 && ls.cycle.counters().crc_errors > 100);
         assert!(driving > 5000, "{}: drove for only {driving} cycles", kind.name());
         assert_eq!(in_cycle, 0, "{}: the scan cycle allocated {in_cycle} times", kind.name());
