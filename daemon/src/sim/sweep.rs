@@ -483,7 +483,6 @@ pub fn run_case(spec: &Spec, case: &Case) -> Result<CaseResult> {
     let dt = ls.period_s();
     let steps = (s.duration_s / dt).round() as u64;
     let b = spec.bounds;
-    let battery = s.params.battery_v;
     let sin_slope = s.ground.slope_rad.sin();
     let shaping = s.shaping;
     let mut v = [0u64; 6];
@@ -516,7 +515,12 @@ pub fn run_case(spec: &Spec, case: &Case) -> Result<CaseResult> {
         if d.enable && !finite {
             v[0] += 1;
         }
-        if finite && d.voltage_v.iter().any(|u| u.abs() > battery + 1e-9) {
+        // Beyond the supply its bridge measured (the nominal while none is
+        // fresh), or, while it is known, beyond the true supply by more than
+        // its 10 ms of age can sag.
+        let known = d.battery.level != can_proto::BatteryLevel::Unknown;
+        if finite && d.voltage_v.iter().zip(d.battery.limit_v).any(|(u, lim)| u.abs() > lim + 1e-9 || (known && u.abs() > x.supply_v + 0.5))
+        {
             v[1] += 1;
         }
         // Enable in Fault: never, but for the brakes' closing time after a
@@ -540,8 +544,11 @@ pub fn run_case(spec: &Spec, case: &Case) -> Result<CaseResult> {
             if armed.is_none() && t + 1e-9 >= f.start_s {
                 armed = Some(matches!(before, SupervisorState::Ready | SupervisorState::Driving));
             }
+            // A stop for the battery is not the injected fault's (none of
+            // them drains it): a case on a weak battery may stop for it first.
             if armed == Some(true)
                 && reaction.is_none()
+                && d.fault != FaultCode::BatteryLow
                 && matches!(
                     d.state,
                     SupervisorState::Stopping | SupervisorState::Fault | SupervisorState::WaitNeutral | SupervisorState::Inhibited
