@@ -321,8 +321,12 @@ async function main() {
     // The response figures of the N move, measured on the run's rows.
     const r = await page.evaluate(() => window.epw.responses || []);
     findings.responses = r;
-    const n = r.find((t) => t.to === "N");
-    assert.ok(n && n.response_s > 0.5 && n.response_s < 3 && n.peak_accel_m_s2 > 0.1, `the N move's response in the table (${JSON.stringify(r)})`);
+    // The N pressed after the keys and the pad: full forward from rest, a
+    // response of at least the shaper's ramp (its window runs on through
+    // the slope and the disturbance, which move the speed again), the
+    // peak acceleration near the shaper's limit.
+    const n = r.filter((t) => t.to === "N").pop();
+    assert.ok(n && n.response_s !== null && n.response_s > 1.0 && n.peak_accel_m_s2 > 0.3 && n.peak_accel_m_s2 < 0.6, `the N move's response in the table (${JSON.stringify(r)})`);
     assert.ok((await page.locator("#responses tbody tr").count()) >= 1, "the table has rows");
   }
   if (live) {
