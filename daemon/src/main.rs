@@ -527,7 +527,7 @@ fn list_faults(file: Option<PathBuf>, config: &std::path::Path, json: bool) -> R
         for r in &records {
             let last = r.cycles.last();
             println!(
-                "{:.3} (t = {:.3} s): {} -> {} ({}, code {}); last cycle: speeds {:?} rad/s, voltages {:?} V, Enable {}; {} cycles kept",
+                "{:.3} (t = {:.3} s): {} -> {} ({}, code {}); last cycle: speeds {:?} rad/s, voltages {:?} V, Enable {}; battery {} {}, profile {}{}; {} cycles kept",
                 r.time_unix_s,
                 r.t_s,
                 r.from,
@@ -537,6 +537,10 @@ fn list_faults(file: Option<PathBuf>, config: &std::path::Path, json: bool) -> R
                 last.map(|c| c.omega_rad_s).unwrap_or_default(),
                 last.map(|c| c.voltage_v).unwrap_or_default(),
                 last.map(|c| c.enable).unwrap_or(false),
+                r.battery_v.map(|v| format!("{v:.2} V")).unwrap_or_else(|| "unknown".into()),
+                r.battery_level,
+                if r.profile.is_empty() { "?" } else { &r.profile },
+                if r.inhibit.is_empty() { String::new() } else { format!(", inhibited by {}", r.inhibit.join(",")) },
                 r.cycles.len()
             );
         }

@@ -169,6 +169,8 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
     let r = &log.records[0];
     assert_eq!((r.cause.as_str(), r.to.as_str()), ("EmergencyStop", "Fault"), "{} -> {} ({})", r.from, r.to, r.cause);
     assert_eq!(r.cycles.len(), epwd::service::blackbox::CYCLES_KEPT);
+    assert_eq!((r.battery_level.as_str(), r.profile.as_str()), ("Normal", "outdoor"), "{r:?}");
+    assert!(r.battery_v.is_some_and(|v| (v - 24.0).abs() < 0.5), "{:?}", r.battery_v);
     let (first, last) = (&r.cycles[0], r.cycles.last().unwrap());
     // The fault's own cycle last; 200 cycles back (more than 199 ms when a
     // debug build on a loaded machine skipped periods).

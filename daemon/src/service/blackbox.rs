@@ -77,6 +77,20 @@ pub struct FaultRecord {
     pub fault_code: u8,
     /// The cycles before it, oldest first (up to [`CYCLES_KEPT`]).
     pub cycles: Vec<CycleSample>,
+    /// The battery as the drives measured it when the record was made
+    /// (within 10 ms of the fault), V; `None` while unknown (and in
+    /// records written before issue 15).
+    #[serde(default)]
+    pub battery_v: Option<f64>,
+    /// The battery's level then.
+    #[serde(default)]
+    pub battery_level: String,
+    /// The drive profile then.
+    #[serde(default)]
+    pub profile: String,
+    /// What inhibited driving then.
+    #[serde(default)]
+    pub inhibit: Vec<String>,
 }
 
 /// What a read found.
@@ -194,6 +208,10 @@ mod tests {
             to: "Fault".into(),
             cause: "EmergencyStop".into(),
             fault_code: 3,
+            battery_v: Some(23.1),
+            battery_level: "Normal".into(),
+            profile: "outdoor".into(),
+            inhibit: vec![],
             cycles: (0..4)
                 .map(|k| CycleSample {
                     t_s: n as f64 - 0.2 + k as f64 * 1e-3,

@@ -168,7 +168,12 @@ fn drain_recent(shared: &RtShared, recent: &mut std::collections::VecDeque<rt::C
 
 /// The black-box record of a transition into Fault: the transition and the
 /// cycles up to it (at most 200).
-fn fault_record(e: &Event, recent: &std::collections::VecDeque<rt::CycleTrace>) -> Option<blackbox::FaultRecord> {
+fn fault_record(
+    e: &Event,
+    recent: &std::collections::VecDeque<rt::CycleTrace>,
+    s: &Snapshot,
+    profile_names: &[String],
+) -> Option<blackbox::FaultRecord> {
     let Event::Transition { t_s, transition: t } = *e else { return None };
     if t.to != SupervisorState::Fault {
         return None;
@@ -183,6 +188,10 @@ fn fault_record(e: &Event, recent: &std::collections::VecDeque<rt::CycleTrace>) 
         cause: t.cause.name().into(),
         fault_code: t.cause.code(),
         cycles: upto[from..].iter().map(|r| blackbox::CycleSample::from(*r)).collect(),
+        battery_v: s.battery_v.is_finite().then_some(s.battery_v),
+        battery_level: s.battery_level.name().into(),
+        profile: profile_names.get(s.profile).cloned().unwrap_or_else(|| format!("#{}", s.profile)),
+        inhibit: s.inhibit.names().map(str::to_string).collect(),
     })
 }
 
@@ -392,7 +401,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
                 while let Some(e) = shared.events.pop() {
                     log_event(&e);
                     if let Some((path, max)) = &fault_log
-                        && let Some(record) = fault_record(&e, &recent)
+                        && let Some(record) = fault_record(&e, &recent, &snap_out.read().clone(), &profile_names)
                     {
                         let (path, max) = (path.clone(), *max);
                         // Off the runtime's threads: the write is fsynced.
@@ -484,6 +493,11 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
                             Ok(Ok(_)) => match line.trim() {
                                 "status" | "" => {
                                     let mut v = status_json(&s, &report, period_ms, &names);
+                                    // The profile from the cycle's own atomic, not the
+                                    // snapshot (up to 10 ms old): a `profile` that just
+                                    // answered is what `status` says next.
+                                    let p = shared.profile_active.load(Ordering::Acquire) as usize;
+                                    v["profile"] = json!(names.get(p).cloned().unwrap_or_else(|| format!("#{p}")));
                                     v["reloads"] = reloads;
                                     v["reload_pending"] = json!(reload_pending);
                                     v
@@ -519,7 +533,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
     while let Some(e) = shared.events.pop() {
         log_event(&e);
         if let Some((path, max)) = &fault_log
-            && let Some(record) = fault_record(&e, &recent)
+            && let Some(record) = fault_record(&e, &recent, &snap_out.read().clone(), &profile_names)
         {
             write_fault(path, &record, *max);
         }
