@@ -260,21 +260,39 @@ pub enum FaultKind {
     EmergencyStop,
     /// Set drive inhibit inputs (not a fault: the charger plugged in, the
     /// seat raised), on top of those the control socket set.
-    Inhibit {
-        /// The charger is connected.
-        #[serde(default)]
-        charger: bool,
-        /// The seat is raised.
-        #[serde(default)]
-        seat_raised: bool,
-        /// The external input.
-        #[serde(default)]
-        external: bool,
-    },
+    Inhibit(InhibitInputs),
     /// Send no DriveInhibit frames.
     StopInhibit,
     /// Send no DriveSupply frames.
     StopSupply,
+}
+
+/// The joystick module's drive inhibit inputs (those not named are off).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InhibitInputs {
+    /// The charger is connected.
+    pub charger: bool,
+    /// The seat is raised.
+    pub seat_raised: bool,
+    /// The external input.
+    pub external: bool,
+}
+
+impl InhibitInputs {
+    /// Each input set in either.
+    pub fn or(self, o: InhibitInputs) -> InhibitInputs {
+        InhibitInputs {
+            charger: self.charger | o.charger,
+            seat_raised: self.seat_raised | o.seat_raised,
+            external: self.external | o.external,
+        }
+    }
+
+    /// Whether any is set.
+    pub fn any(&self) -> bool {
+        self.charger || self.seat_raised || self.external
+    }
 }
 
 fn feedback_both() -> Target {
@@ -340,6 +358,15 @@ mod tests {
         assert!(e.key.starts_with("fault[0]") && e.reason.contains("melt"), "{e}");
         let t: toml::Table = toml::from_str("kind = \"stop_joystick\"\nstart_s = 11.0\nduration_s = 2.0").unwrap();
         assert_eq!(faults_from_scenario(&[t], 10.0).unwrap_err().key, "fault[0].start_s");
+        // The inhibit inputs, as a scenario's fault and as the page's and
+        // the control socket's command: those not named are off, an unknown
+        // one is refused.
+        let t: toml::Table = toml::from_str("kind = \"inhibit\"\nseat_raised = true\nstart_s = 1.0\nduration_s = 2.0").unwrap();
+        let f = faults_from_scenario(&[t], 10.0).unwrap();
+        assert_eq!(f[0].kind, FaultKind::Inhibit(InhibitInputs { seat_raised: true, ..InhibitInputs::default() }));
+        let c: crate::Command = serde_json::from_str(r#"{"cmd":"inhibit","charger":true}"#).unwrap();
+        assert_eq!(c, crate::Command::Inhibit(InhibitInputs { charger: true, ..InhibitInputs::default() }));
+        assert!(serde_json::from_str::<crate::Command>(r#"{"cmd":"inhibit","kettle":true}"#).is_err());
         assert!(PlantConfig::parse("period_ms = 0.0").is_err());
         assert_eq!(PlantConfig::parse("nope = 1").unwrap_err().key, "nope");
     }

@@ -11,7 +11,7 @@ pub mod config;
 pub mod console;
 pub mod rng;
 
-pub use config::{Fault, FaultKind, PlantConfig, Target};
+pub use config::{Fault, FaultKind, InhibitInputs, PlantConfig, Target};
 
 use can_bus::{Bus, Received};
 use can_proto::defs::{self, Node};
@@ -120,17 +120,7 @@ pub enum Command {
         duration_s: f64,
     },
     /// Set the drive inhibit inputs (they stay until set again).
-    Inhibit {
-        /// The charger is connected.
-        #[serde(default)]
-        charger: bool,
-        /// The seat is raised.
-        #[serde(default)]
-        seat_raised: bool,
-        /// The external input.
-        #[serde(default)]
-        external: bool,
-    },
+    Inhibit(InhibitInputs),
     /// Press the joystick's profile button for a while (the daemon moves
     /// to the next drive profile if the chair is at rest).
     ProfileButton {
@@ -238,8 +228,8 @@ pub struct PlantStatus {
     pub battery_v: f64,
     /// The battery's state of charge, 0-1.
     pub state_of_charge: f64,
-    /// The inhibit inputs sent `[charger, seat raised, external]`.
-    pub inhibit: [bool; 3],
+    /// The inhibit inputs sent.
+    pub inhibit: InhibitInputs,
     /// Counters.
     pub counters: PlantCounters,
     /// Runtime faults active.
@@ -275,10 +265,10 @@ pub struct Emulator {
     last_tx: [u8; 8],
     next_supply_s: f64,
     next_inhibit_s: f64,
-    /// The inhibit inputs the control socket set `[charger, seat, external]`.
-    inhibit: [bool; 3],
+    /// The inhibit inputs the control socket set.
+    inhibit: InhibitInputs,
     /// The inhibit inputs last sent.
-    last_inhibit: [bool; 3],
+    last_inhibit: InhibitInputs,
     profile_until_s: f64,
     /// The battery's state of charge, 0-1.
     soc: f64,
@@ -342,8 +332,8 @@ impl Emulator {
             last_tx: [0; 8],
             next_supply_s: 0.0,
             next_inhibit_s: 0.0,
-            inhibit: [false; 3],
-            last_inhibit: [false; 3],
+            inhibit: InhibitInputs::default(),
+            last_inhibit: InhibitInputs::default(),
             profile_until_s: f64::NEG_INFINITY,
             soc: cfg.battery_state_of_charge,
             joystick_override: None,
@@ -463,8 +453,8 @@ impl Emulator {
                 self.profile_until_s = t + duration_ms * 1e-3;
                 Ok(())
             }
-            Command::Inhibit { charger, seat_raised, external } => {
-                self.inhibit = [charger, seat_raised, external];
+            Command::Inhibit(i) => {
+                self.inhibit = i;
                 Ok(())
             }
             Command::Battery { state_of_charge } => {
@@ -885,14 +875,14 @@ impl Emulator {
             self.next_inhibit_s = t + self.cfg.inhibit_period_ms * 1e-3;
             let mut set = self.inhibit;
             for k in self.faults_now(t) {
-                if let FaultKind::Inhibit { charger, seat_raised, external } = k {
-                    set = [set[0] | charger, set[1] | seat_raised, set[2] | external];
+                if let FaultKind::Inhibit(i) = k {
+                    set = set.or(i);
                 }
             }
             self.last_inhibit = set;
             if !self.fault_on(t, |k| matches!(k, FaultKind::StopInhibit)) {
                 let counter = self.next_counter(TX_INH, t);
-                let m = DriveInhibit { counter, charger: set[0], seat_raised: set[1], external: set[2] };
+                let m = DriveInhibit { counter, charger: set.charger, seat_raised: set.seat_raised, external: set.external };
                 self.send(bus, &m.encode());
             }
         }

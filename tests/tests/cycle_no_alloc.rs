@@ -70,8 +70,14 @@ fn ten_thousand_cycles_allocate_nothing() {
             match n {
                 200 => ls.plant.apply(epw_plant::Command::ProfileButton { duration_ms: 50.0 }).unwrap(),
                 3000 => ls.cycle.request_profile(2),
-                8000 => ls.plant.apply(epw_plant::Command::Inhibit { charger: false, seat_raised: true, external: false }).unwrap(),
-                8800 => ls.plant.apply(epw_plant::Command::Inhibit { charger: false, seat_raised: false, external: false }).unwrap(),
+                8000 => ls
+                    .plant
+                    .apply(epw_plant::Command::Inhibit(epw_plant::InhibitInputs { charger: false, seat_raised: true, external: false }))
+                    .unwrap(),
+                8800 => ls
+                    .plant
+                    .apply(epw_plant::Command::Inhibit(epw_plant::InhibitInputs { charger: false, seat_raised: false, external: false }))
+                    .unwrap(),
                 _ => {}
             }
             ls.plant.step(&mut ls.plant_bus);

@@ -152,9 +152,15 @@ fn inhibit_case(kind: ControllerKind, slope_deg: f64, stick: &str, onset_s: f64,
     let was_driving = v.last().unwrap().daemon.state == SupervisorState::Driving;
     let speed_before = max_abs_speed(v.last().unwrap());
     match what {
-        Interrupt::Charger => ls.plant.apply(Command::Inhibit { charger: true, seat_raised: false, external: false }).unwrap(),
-        Interrupt::Seat => ls.plant.apply(Command::Inhibit { charger: false, seat_raised: true, external: false }).unwrap(),
-        Interrupt::External => ls.plant.apply(Command::Inhibit { charger: false, seat_raised: false, external: true }).unwrap(),
+        Interrupt::Charger => {
+            ls.plant.apply(Command::Inhibit(epw_plant::InhibitInputs { charger: true, seat_raised: false, external: false })).unwrap()
+        }
+        Interrupt::Seat => {
+            ls.plant.apply(Command::Inhibit(epw_plant::InhibitInputs { charger: false, seat_raised: true, external: false })).unwrap()
+        }
+        Interrupt::External => {
+            ls.plant.apply(Command::Inhibit(epw_plant::InhibitInputs { charger: false, seat_raised: false, external: true })).unwrap()
+        }
         Interrupt::Silent => ls.plant.apply(Command::Fault { fault: FaultKind::StopInhibit, duration_s: 5.0 }).unwrap(),
         Interrupt::SwitchOff => ls.timing.shutdown = true,
     }
@@ -241,7 +247,7 @@ fn inhibit_case(kind: ControllerKind, slope_deg: f64, stick: &str, onset_s: f64,
                 v.push(ls.step());
             }
         }
-        _ => ls.plant.apply(Command::Inhibit { charger: false, seat_raised: false, external: false }).unwrap(),
+        _ => ls.plant.apply(Command::Inhibit(epw_plant::InhibitInputs { charger: false, seat_raised: false, external: false })).unwrap(),
     }
     let x0 = ls.plant.status().pos_m;
     for _ in 0..1000 {

@@ -373,32 +373,15 @@ fn reloaded_parameters_apply_only_at_standstill() {
     let s = drive_forward();
     let mut ls = Lockstep::new(&s, cfg(ControllerKind::ClfObserver), PlantConfig::default());
     driving(&mut ls);
-    let slower = epwd::control::ShaperLimits { max_forward_m_s: 0.2, ..s.shaping };
-    assert!(
-        !ls.cycle.apply_at_standstill(
-            s.params,
-            &epwd::profiles::ProfileSet::single(slower),
-            s.clf,
-            Default::default(),
-            ControllerKind::Clf,
-            Default::default()
-        ),
-        "refused while driving"
-    );
+    let slower = epwd::profiles::ProfileSet::single(epwd::control::ShaperLimits { max_forward_m_s: 0.2, ..s.shaping });
+    let apply = |ls: &mut Lockstep| {
+        ls.cycle.apply_at_standstill(s.params, &slower, s.clf, Default::default(), ControllerKind::Clf, Default::default())
+    };
+    assert!(!apply(&mut ls), "refused while driving");
     ls.plant.apply(epw_plant::Command::Joystick { x: 0.0, y: 0.0 }).unwrap();
     until(&mut ls, 10_000, |x| x.daemon.state == SupervisorState::Ready);
     ls.run(50);
-    assert!(
-        ls.cycle.apply_at_standstill(
-            s.params,
-            &epwd::profiles::ProfileSet::single(slower),
-            s.clf,
-            Default::default(),
-            ControllerKind::Clf,
-            Default::default()
-        ),
-        "applied at rest"
-    );
+    assert!(apply(&mut ls), "applied at rest");
     ls.plant.apply(epw_plant::Command::Joystick { x: 0.0, y: 1.0 }).unwrap();
     let v = ls.run(5000);
     let top = v.iter().map(|x| x.daemon.reference.omega_rad_s[0]).fold(0.0, f64::max);

@@ -195,7 +195,7 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
     assert_eq!(p["profile"], "indoor", "{p}");
     assert_eq!(service::query(&sock, "status").unwrap()["profile"], "indoor");
     // An inhibit input: Inhibited, and the state says why; cleared, Ready again.
-    mailbox.put(Command::Inhibit { charger: true, seat_raised: false, external: false });
+    mailbox.put(Command::Inhibit(epw_plant::InhibitInputs { charger: true, seat_raised: false, external: false }));
     let t3 = Instant::now();
     loop {
         std::thread::sleep(Duration::from_millis(50));
@@ -208,7 +208,7 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
         }
         assert!(t3.elapsed() < Duration::from_secs(5), "never Inhibited: {st}");
     }
-    mailbox.put(Command::Inhibit { charger: false, seat_raised: false, external: false });
+    mailbox.put(Command::Inhibit(epw_plant::InhibitInputs { charger: false, seat_raised: false, external: false }));
     let t4 = Instant::now();
     while service::query(&sock, "status").unwrap()["state"] != "Ready" {
         assert!(t4.elapsed() < Duration::from_secs(5), "not Ready after the inhibit went");

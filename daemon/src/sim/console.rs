@@ -134,7 +134,7 @@ impl SimEngine for ConsoleEngine {
                 "state_of_charge": p.state_of_charge,
             },
             "inhibit": d.inhibit.names().collect::<Vec<_>>(),
-            "inputs": {"charger": p.inhibit[0], "seat_raised": p.inhibit[1], "external": p.inhibit[2]},
+            "inputs": p.inhibit,
             "faults": self.history,
         }))
     }

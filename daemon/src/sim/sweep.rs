@@ -452,11 +452,9 @@ pub fn reaction_bound_s(kind: &FaultKind, sup: &crate::supervisor::SupervisorCon
         FaultKind::EmergencyStop => Some(slack),
         // An inhibit input is not a fault, but the chair must stop for it
         // as promptly: within the inputs' period.
-        FaultKind::Inhibit { charger, seat_raised, external } if *charger || *seat_raised || *external => {
-            Some(plant.inhibit_period_ms * 1e-3 + slack)
-        }
+        FaultKind::Inhibit(i) if i.any() => Some(plant.inhibit_period_ms * 1e-3 + slack),
         FaultKind::StopInhibit => Some((sup.inhibit_timeout_ms + plant.inhibit_period_ms) * 1e-3 + slack),
-        FaultKind::Inhibit { .. }
+        FaultKind::Inhibit(_)
         | FaultKind::StopSupply
         | FaultKind::SkipCounter { .. }
         | FaultKind::StopHeartbeats

@@ -296,7 +296,7 @@ fn pump_loop(taps: &LiveTaps, period_s: f64, rec: &Mutex<Option<Recording>>, sto
                     "profiles": Value::Null,
                     "battery": {"level": d.battery.name(), "supply_v": st.battery_v, "state_of_charge": st.state_of_charge},
                     "inhibit": d.inhibit.names().collect::<Vec<_>>(),
-                    "inputs": {"charger": st.inhibit[0], "seat_raised": st.inhibit[1], "external": st.inhibit[2]},
+                    "inputs": st.inhibit,
                     "faults": history,
                 })
             });

@@ -349,7 +349,7 @@ fn apply(
         Command::JoystickScenario => Err("the simulation's joystick is the page's".into()),
         Command::ResetButton { .. }
         | Command::Fault { .. }
-        | Command::Inhibit { .. }
+        | Command::Inhibit(_)
         | Command::ProfileButton { .. }
         | Command::Battery { .. } => stepper.apply(cmd).map(|()| None),
     }
