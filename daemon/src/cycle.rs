@@ -1080,7 +1080,8 @@ impl ScanCycle {
             } else {
                 match state {
                     SupervisorState::Fault => NmtState::Stopped,
-                    SupervisorState::Init | SupervisorState::WaitNeutral => NmtState::PreOperational,
+                    // Inhibited: up, but not driving (as while waiting for neutral).
+                    SupervisorState::Init | SupervisorState::WaitNeutral | SupervisorState::Inhibited => NmtState::PreOperational,
                     _ => NmtState::Operational,
                 }
             };

@@ -43,7 +43,8 @@ proptest! {
     /// Any tuning the checks accept, at any accepted control period, drives
     /// the real loop without a fault, bounded and still: over the last half
     /// second, under a constant disturbance, the error swings by less than
-    /// 0.01 rad/s and the voltage by less than 1.5 V (standard deviations),
+    /// 0.01 rad/s about its trend and does not grow, and the voltage swings
+    /// by less than 1.5 V (standard deviations),
     /// off the battery's limit. (An unstable loop swings between the
     /// battery's limits: 12 V and more. The voltage's ripple grows with the
     /// period: 0.04 V with the observer at 1 ms, up to 0.66 V at 2 ms with
@@ -72,15 +73,36 @@ proptest! {
         prop_assert!(r.status.iter().all(|x| x.fault == can_proto::FaultCode::None), "a fault");
         let tail: Vec<_> = r.rows.iter().filter(|x| x.t_s >= 2.5).collect();
         prop_assert!(tail.iter().all(|x| x.voltage_v.iter().all(|v| v.is_finite() && v.abs() < s.params.battery_v - 0.5)));
-        // Stable: no swing about its level (a weak tuning may leave a steady
-        // error under the disturbance; an unstable one oscillates or grows).
+        // Stable: no swing about its trend, and the trend settling, not
+        // growing. A weak tuning may leave a steady error under the
+        // disturbance, or still be settling towards it (with C1 = 1/s the
+        // error moves with a 1 s time constant: 0.016 rad/s of standard
+        // deviation about its mean over the last half second, rising or
+        // falling, which is no swing); an unstable loop oscillates or
+        // grows. So the swing is measured about the straight-line trend,
+        // and the trend's rate over the second half of the tail may not
+        // exceed its rate over the first (an exponential approach slows; a
+        // divergence speeds up).
+        let fit = |rows: &[&epw_model::trace::Row], w: usize| {
+            let n = rows.len() as f64;
+            let tm = rows.iter().map(|x| x.t_s).sum::<f64>() / n;
+            let mean = rows.iter().map(|x| x.error_rad_s()[w]).sum::<f64>() / n;
+            let slope = rows.iter().map(|x| (x.t_s - tm) * (x.error_rad_s()[w] - mean)).sum::<f64>()
+                / rows.iter().map(|x| (x.t_s - tm).powi(2)).sum::<f64>();
+            let sd = (rows.iter().map(|x| (x.error_rad_s()[w] - mean - slope * (x.t_s - tm)).powi(2)).sum::<f64>() / n).sqrt();
+            (slope, sd)
+        };
         let n = tail.len() as f64;
+        let (early, late) = tail.split_at(tail.len() / 2);
         for w in 0..2 {
-            let mean = tail.iter().map(|x| x.error_rad_s()[w]).sum::<f64>() / n;
-            let sd = (tail.iter().map(|x| (x.error_rad_s()[w] - mean).powi(2)).sum::<f64>() / n).sqrt();
+            let (_, sd) = fit(&tail, w);
+            let (s1, s2) = (fit(early, w).0, fit(late, w).0);
             let vmean = tail.iter().map(|x| x.voltage_v[w]).sum::<f64>() / n;
             let vsd = (tail.iter().map(|x| (x.voltage_v[w] - vmean).powi(2)).sum::<f64>() / n).sqrt();
-            prop_assert!(sd < 0.01 && vsd < 1.5, "wheel {w}: error sd {sd:.4} rad/s, voltage sd {vsd:.3} V at {period_ms} ms, C1 {c1:.1}, L {l:.1}, filter {filter_ms:.1} ms");
+            prop_assert!(
+                sd < 0.01 && vsd < 1.5 && s2.abs() <= s1.abs() + 0.01,
+                "wheel {w}: error swing {sd:.4} rad/s about its trend, trend {s1:.4} then {s2:.4} rad/s², voltage sd {vsd:.3} V at {period_ms} ms, C1 {c1:.1}, L {l:.1}, filter {filter_ms:.1} ms"
+            );
         }
     }
 }

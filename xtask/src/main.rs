@@ -40,6 +40,9 @@ fn run(what: &str, cmd: &mut Command) -> Result<()> {
     Ok(())
 }
 
+/// The gate's seed for every property test (see `test`).
+const PROPTEST_SEED: &str = "20261215";
+
 fn cargo() -> Command {
     Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
 }
@@ -195,7 +198,15 @@ fn test() -> Result<()> {
         cargo().args(["test", "-p", "can-proto", "--features", "embedded-can", "--lib"]),
     )?;
     ensure_cantools()?;
-    run("cargo test --workspace", cargo().args(["test", "--workspace"]))?;
+    // The property tests draw from one fixed seed in the gate, so the gate
+    // gives the same answer every time (a draw that fails is then a finding
+    // to fix, found again by anyone); `PROPTEST_RNG_SEED=<n> cargo test`
+    // explores others.
+    let mut t = cargo();
+    if std::env::var_os("PROPTEST_RNG_SEED").is_none() {
+        t.env("PROPTEST_RNG_SEED", PROPTEST_SEED);
+    }
+    run("cargo test --workspace", t.args(["test", "--workspace"]))?;
     console_tests()?;
     vcan_tests(&[])?;
     systemd_tests(&[])?;
