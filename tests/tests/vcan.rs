@@ -162,6 +162,9 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
         (defs::MOTOR_FEEDBACK_R.id, 1000.0),
         (defs::MOTOR_FEEDBACK_L.id, 1000.0),
         (defs::JOYSTICK.id, 100.0),
+        (defs::DRIVE_INHIBIT.id, 50.0),
+        (defs::DRIVE_SUPPLY_R.id, 100.0),
+        (defs::DRIVE_SUPPLY_L.id, 100.0),
         (defs::INCLINOMETER.id, 100.0),
         (defs::DAEMON_STATUS.id, 20.0),
         (defs::PLANT_TRUTH.id, 50.0),
@@ -336,6 +339,66 @@ fn sigterm_while_driving_stops_sends_the_zero_command_and_exits_0() {
     let (_, last) = cmds.last().unwrap();
     assert!(!last.enable && last.voltage_v == [0.0, 0.0], "{last:?}");
     assert!(speed.abs() < 0.1, "stopped before exiting: {speed}");
+}
+
+/// Issue 15 over SocketCAN: the drives' DriveSupply and the joystick
+/// module's DriveInhibit on the wire at their rates; epwd's status shows the
+/// battery as measured and the profile; a seat raised while driving is a
+/// controlled stop into Inhibited (DaemonStatus on the wire says why,
+/// Enable on until the chair is at rest); the profile changes only at rest.
+#[test]
+fn a_drive_inhibit_over_vcan_is_a_controlled_stop_and_the_state_says_why() {
+    let mut run = VcanRun::start("inhibit", RunOptions::default());
+    driving(&run);
+    let st = run.status();
+    assert_eq!((st["battery"]["level"].as_str(), st["profile"].as_str()), (Some("Normal"), Some("outdoor")), "{st}");
+    assert!((st["battery"]["voltage_v"].as_f64().unwrap() - 24.0).abs() < 0.01, "{st}");
+    let refused = epwd::service::query(&run.daemon_socket, "profile indoor").unwrap();
+    assert!(refused["error"].as_str().unwrap_or("").contains("only at standstill"), "{refused}");
+    run.plant_ctl(r#"{"cmd":"inhibit","seat_raised":true}"#);
+    let st = run.wait_state("Inhibited", Duration::from_secs(10));
+    assert_eq!((st["fault"].as_str(), st["inhibit"].clone()), (Some("Inhibited"), serde_json::json!(["seat-raised"])), "{st}");
+    // Held a while (DaemonStatus goes out every 50 ms), the stick still forward.
+    std::thread::sleep(Duration::from_millis(500));
+    assert_eq!(run.status()["state"], "Inhibited");
+    run.plant_ctl(r#"{"cmd":"joystick","x":0.0,"y":0.0}"#);
+    run.plant_ctl(r#"{"cmd":"inhibit"}"#);
+    run.wait_state("Ready", Duration::from_secs(10));
+    let ok = epwd::service::query(&run.daemon_socket, "profile indoor").unwrap();
+    assert_eq!(ok["profile"], "indoor", "{ok}");
+    let log = wire::read_log(&run.stop());
+    // The rates on the wire: 100/s from each drive, 50/s of inhibit inputs.
+    let (t0, t1) = (log[0].t_s + 1.0, log.last().unwrap().t_s - 0.5);
+    for (id, hz) in [(defs::DRIVE_SUPPLY_R.id, 100.0), (defs::DRIVE_SUPPLY_L.id, 100.0), (defs::DRIVE_INHIBIT.id, 50.0)] {
+        let r = wire::rate_hz(&log, id, t0, t1);
+        assert!((r / hz - 1.0).abs() <= 0.02, "0x{id:03X} at {r} Hz, expected {hz}");
+    }
+    // From the first DriveInhibit with the seat raised: Stopping, then
+    // Inhibited, never Fault; Enable on until DaemonStatus says Inhibited.
+    let t_set = log
+        .iter()
+        .find_map(|l| matches!(can_proto::DriveInhibit::decode(&l.frame), Ok(i) if i.seat_raised).then_some(l.t_s))
+        .expect("the seat's frame");
+    let states: Vec<(f64, can_proto::DaemonStatus)> = log
+        .iter()
+        .filter(|l| l.t_s >= t_set)
+        .filter_map(|l| match Message::decode(&l.frame) {
+            Ok(Message::DaemonStatus(d)) => Some((l.t_s, d)),
+            _ => None,
+        })
+        .collect();
+    let t_inhibited = states.iter().find(|(_, d)| d.state == can_proto::SupervisorState::Inhibited).expect("Inhibited on the wire").0;
+    let first = states.iter().find(|(_, d)| d.state != can_proto::SupervisorState::Driving).unwrap().1;
+    assert_eq!((first.state, first.fault), (can_proto::SupervisorState::Stopping, can_proto::FaultCode::Inhibited));
+    assert!(states.iter().all(|(_, d)| d.state != can_proto::SupervisorState::Fault));
+    let inhibited = states.iter().find(|(_, d)| d.state == can_proto::SupervisorState::Inhibited).unwrap().1;
+    assert!(inhibited.inhibit.seat_raised && !inhibited.inhibit.charger, "{inhibited:?}");
+    let cut_while_stopping = voltage_commands(&log).iter().filter(|(t, v)| *t > t_set && *t < t_inhibited - 0.2 && !v.enable).count();
+    eprintln!(
+        "inhibit over vcan: seat raised at {t_set:.3} s, Inhibited on the wire {:.2} s later, {cut_while_stopping} commands without Enable before",
+        t_inhibited - t_set
+    );
+    assert_eq!(cut_while_stopping, 0, "a cut, not a controlled stop");
 }
 
 #[test]
