@@ -591,6 +591,17 @@ mod tests {
         }
     }
 
+    /// A supervisor Driving full forward, and its input.
+    fn driving() -> (Supervisor, SupervisorInput) {
+        let mut s = ready();
+        let mut i = healthy();
+        i.joystick_xy = (0.0, 1.0);
+        i.references_at_rest = false;
+        s.step(&i, DT);
+        assert_eq!(s.state(), SupervisorState::Driving);
+        (s, i)
+    }
+
     fn ready() -> Supervisor {
         let mut s = Supervisor::new(SupervisorConfig::default());
         s.step(&healthy(), DT);
@@ -708,12 +719,7 @@ mod tests {
 
     #[test]
     fn joystick_loss_is_a_controlled_stop_then_wait_neutral() {
-        let mut s = ready();
-        let mut i = healthy();
-        i.joystick_xy = (0.0, 1.0);
-        i.references_at_rest = false;
-        s.step(&i, DT);
-        assert_eq!(s.state(), SupervisorState::Driving);
+        let (mut s, mut i) = driving();
         i.joystick_age_s = Some(0.1001);
         let (a, _) = s.step(&i, DT);
         assert_eq!((a, s.state(), s.fault()), (Action::Stop, SupervisorState::Stopping, FaultCode::JoystickTimeout));
@@ -796,12 +802,7 @@ mod tests {
     /// latches; a shutdown while inhibited exits at once.
     #[test]
     fn an_inhibit_stops_in_a_controlled_way_and_holds_off_driving() {
-        let mut s = ready();
-        let mut i = healthy();
-        i.joystick_xy = (0.0, 1.0);
-        i.references_at_rest = false;
-        s.step(&i, DT);
-        assert_eq!(s.state(), SupervisorState::Driving);
+        let (mut s, mut i) = driving();
         i.inhibit = true;
         let (a, t) = s.step(&i, DT);
         assert_eq!((a, s.state(), s.fault()), (Action::Stop, SupervisorState::Stopping, FaultCode::Inhibited));
@@ -850,11 +851,7 @@ mod tests {
     /// back above its threshold; critical at rest refuses Ready.
     #[test]
     fn a_critical_battery_stops_then_latches_until_it_recovers() {
-        let mut s = ready();
-        let mut i = healthy();
-        i.joystick_xy = (0.0, 1.0);
-        i.references_at_rest = false;
-        s.step(&i, DT);
+        let (mut s, mut i) = driving();
         i.battery_critical = true;
         let (a, _) = s.step(&i, DT);
         assert_eq!((a, s.state(), s.fault()), (Action::Stop, SupervisorState::Stopping, FaultCode::BatteryLow));
