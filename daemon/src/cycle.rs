@@ -436,8 +436,16 @@ impl ScanCycle {
         self.profiles = profiles;
         self.active_profile = 0;
         if let Some(l) = profiles.get(0) {
-            self.shaper = ReferenceShaper::new(*l, self.params.wheel_radius_m, self.params.track_width_m);
+            self.use_shaping(*l);
         }
+    }
+
+    /// A fresh shaper (at rest) with these limits for the chair's geometry,
+    /// keeping the battery's speed scale.
+    fn use_shaping(&mut self, limits: ShaperLimits) {
+        let scale = self.shaper.speed_scale();
+        self.shaper = ReferenceShaper::new(limits, self.params.wheel_radius_m, self.params.track_width_m);
+        self.shaper.set_speed_scale(scale);
     }
 
     /// Asks for profile `index` (from the status socket): applied in the
@@ -532,8 +540,7 @@ impl ScanCycle {
         if self.profiles.get(self.active_profile).is_none() {
             self.active_profile = 0;
         }
-        let shaping = self.profiles.get(self.active_profile).copied().unwrap_or_default();
-        self.shaper = ReferenceShaper::new(shaping, params.wheel_radius_m, params.track_width_m);
+        self.use_shaping(self.profiles.get(self.active_profile).copied().unwrap_or_default());
         self.controller = Controller::new(controller, &params, clf);
         self.supervisor.set_config(supervisor);
         self.battery.set_config(battery, params.battery_v);
@@ -551,9 +558,7 @@ impl ScanCycle {
         match self.profiles.get(i) {
             Some(l) if standstill => {
                 if i != self.active_profile {
-                    let scale = self.shaper.speed_scale();
-                    self.shaper = ReferenceShaper::new(*l, self.params.wheel_radius_m, self.params.track_width_m);
-                    self.shaper.set_speed_scale(scale);
+                    self.use_shaping(*l);
                     self.active_profile = i;
                     self.counters.profile_changes += 1;
                 }

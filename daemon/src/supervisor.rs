@@ -247,6 +247,14 @@ pub struct Transition {
     pub cause: FaultCode,
 }
 
+/// Whether the supervisor in `state` keeps the chair at rest, de-energised
+/// or holding (not Driving or Stopping): where parameters and profiles may
+/// change.
+pub fn holds_still(state: SupervisorState) -> bool {
+    use SupervisorState as S;
+    matches!(state, S::Init | S::WaitNeutral | S::Ready | S::Fault | S::Inhibited)
+}
+
 /// How many fault codes the contract has (the counters' length).
 pub const FAULT_CODES: usize = FaultCode::ALL.len();
 
@@ -317,14 +325,7 @@ impl Supervisor {
     /// Whether the chair is at rest and de-energised or holding (safe to
     /// change parameters).
     pub fn at_standstill(&self) -> bool {
-        matches!(
-            self.state,
-            SupervisorState::Init
-                | SupervisorState::WaitNeutral
-                | SupervisorState::Ready
-                | SupervisorState::Fault
-                | SupervisorState::Inhibited
-        )
+        holds_still(self.state)
     }
 
     fn go(&mut self, to: SupervisorState, cause: FaultCode, out: &mut Option<Transition>) {

@@ -220,10 +220,8 @@ pub struct PlantStatus {
     pub drives: [DriveBoard; 2],
     /// The daemon's last status: state and fault codes.
     pub daemon_state: Option<(u8, u8)>,
-    /// The daemon's last status: the active profile's number, the battery
-    /// level's code and the inhibit flags (bits: charger, seat, external,
-    /// silent).
-    pub daemon_drive: Option<(u8, u8, u8)>,
+    /// The daemon's last status: the active profile's number.
+    pub daemon_profile: Option<u8>,
     /// The battery voltage at the bridges, V.
     pub battery_v: f64,
     /// The battery's state of charge, 0-1.
@@ -405,14 +403,7 @@ impl Emulator {
             slope_deg: self.plant.ground().slope_rad.to_degrees(),
             drives: self.drives,
             daemon_state: self.last_daemon_status.map(|s| (s.state.code(), s.fault.code())),
-            daemon_drive: self.last_daemon_status.map(|s| {
-                let i = s.inhibit;
-                (
-                    s.profile,
-                    s.battery.code(),
-                    i.charger as u8 | (i.seat_raised as u8) << 1 | (i.external as u8) << 2 | (i.silent as u8) << 3,
-                )
-            }),
+            daemon_profile: self.last_daemon_status.map(|s| s.profile),
             battery_v: self.supply_v(),
             state_of_charge: self.soc,
             inhibit: self.last_inhibit,

@@ -326,7 +326,7 @@ fn profiles_switch_only_at_standstill() {
     ls.plant.apply(Command::ProfileButton { duration_ms: 100.0 }).unwrap();
     ls.run(500);
     assert_eq!((ls.cycle.active_profile(), names[1].as_str()), (1, "indoor"));
-    assert_eq!(ls.plant.status().daemon_drive.map(|d| d.0), Some(1), "DaemonStatus carries the profile");
+    assert_eq!(ls.plant.status().daemon_profile, Some(1), "DaemonStatus carries the profile");
     // Full forward in indoor: 0.5 m/s.
     let v = ls.run(6000);
     let top = v.iter().map(|x| x.plant.v_m_s).fold(0.0f64, f64::max);

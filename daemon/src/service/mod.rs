@@ -401,7 +401,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
                 while let Some(e) = shared.events.pop() {
                     log_event(&e);
                     if let Some((path, max)) = &fault_log
-                        && let Some(record) = fault_record(&e, &recent, &snap_out.read().clone(), &profile_names)
+                        && let Some(record) = fault_record(&e, &recent, snap_out.read(), &profile_names)
                     {
                         let (path, max) = (path.clone(), *max);
                         // Off the runtime's threads: the write is fsynced.
@@ -533,7 +533,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
     while let Some(e) = shared.events.pop() {
         log_event(&e);
         if let Some((path, max)) = &fault_log
-            && let Some(record) = fault_record(&e, &recent, &snap_out.read().clone(), &profile_names)
+            && let Some(record) = fault_record(&e, &recent, snap_out.read(), &profile_names)
         {
             write_fault(path, &record, *max);
         }
@@ -614,10 +614,7 @@ async fn select_profile(shared: &RtShared, s: &Snapshot, names: &[String], name:
     let Some(i) = names.iter().position(|n| n == name) else {
         return json!({"error": format!("no profile {name:?}; the profiles are {}", names.join(", "))});
     };
-    let standstill = matches!(
-        s.state,
-        SupervisorState::Init | SupervisorState::WaitNeutral | SupervisorState::Ready | SupervisorState::Fault | SupervisorState::Inhibited
-    ) && s.reference_rad_s == [0.0; 2];
+    let standstill = crate::supervisor::holds_still(s.state) && s.reference_rad_s == [0.0; 2];
     if !standstill {
         return json!({"error": format!("the profile changes only at standstill (the chair is {})", s.state.name()), "profile": names.get(s.profile)});
     }
