@@ -148,11 +148,12 @@ fn advisory_db_update() -> Result<()> {
 const CARGO_DENY_VERSION: &str = "0.20.2";
 const CARGO_MACHETE_VERSION: &str = "0.9.2";
 
-/// `apt-get install` as root, or what to run when not root.
-fn apt_install(packages: &[&str]) -> Result<()> {
+/// `apt-get install` as root; when not root (or with no apt), the error
+/// names the packages and the line to run, and nothing is attempted.
+pub(crate) fn apt_install(packages: &[&str]) -> Result<()> {
     // SAFETY: geteuid has no preconditions.
     let root_user = unsafe { vm_geteuid() } == 0;
-    if !root_user {
+    if !root_user || !vm::have("apt-get") {
         bail!("these Debian packages are needed: sudo apt-get install -y {}", packages.join(" "));
     }
     run("apt-get update", Command::new("apt-get").args(["update", "-q"]))?;
@@ -180,6 +181,13 @@ fn test() -> Result<()> {
     let tools = ensure_cargo_tool("cargo-deny", CARGO_DENY_VERSION)?;
     ensure_cargo_tool("cargo-machete", CARGO_MACHETE_VERSION)?;
     advisory_db_from_bundle()?;
+    // cargo-deny reads `cargo metadata`, which needs the sources of every
+    // package in Cargo.lock, for every platform (windows-sys too), while a
+    // build fetches only this platform's: on a machine that never fetched
+    // them, `--offline` failed. Fetch them all first (crates.io is
+    // reachable); deny.toml's [graph] targets then restricts what it judges
+    // to the targets we ship.
+    run("cargo fetch --locked (every platform's sources, for cargo deny)", cargo().args(["fetch", "--locked"]))?;
     let path = format!("{}:{}", tools.display(), std::env::var("PATH").unwrap_or_default());
     run("cargo deny --offline check", cargo().env("PATH", &path).args(["deny", "--offline", "check"]))?;
     run("cargo machete (unused dependencies)", Command::new(tools.join("cargo-machete")).current_dir(root()))?;
@@ -221,18 +229,10 @@ fn test() -> Result<()> {
 fn ensure_browser_tools() -> Result<()> {
     let ok = |c: &mut Command| c.stdout(std::process::Stdio::null()).status().map(|s| s.success()).unwrap_or(false);
     if !Path::new("/usr/bin/chromium").exists() {
-        run("apt-get update", Command::new("apt-get").args(["update", "-q"]))?;
-        run(
-            "installing Debian's chromium (apt-get install chromium)",
-            Command::new("apt-get").args(["install", "-y", "-q", "chromium"]).env("DEBIAN_FRONTEND", "noninteractive"),
-        )?;
+        apt_install(&["chromium"])?;
     }
     if !ok(Command::new("node").arg("--version")) || !ok(Command::new("npm").arg("--version")) {
-        run("apt-get update", Command::new("apt-get").args(["update", "-q"]))?;
-        run(
-            "installing node and npm (apt-get install nodejs npm)",
-            Command::new("apt-get").args(["install", "-y", "-q", "nodejs", "npm"]).env("DEBIAN_FRONTEND", "noninteractive"),
-        )?;
+        apt_install(&["nodejs", "npm"])?;
     }
     let major = Command::new("node")
         .args(["-p", "process.versions.node.split('.')[0]"])
@@ -444,6 +444,22 @@ fn test_executable(feature: &str, test: &str) -> Result<PathBuf> {
     bail!("no {test} test executable in cargo's output")
 }
 
+/// What the vcan tests run beside epwd and epw-plant on a host with vcan
+/// (`tests/src/procs.rs`, `tests/tests/vcan.rs`): can-utils' candump,
+/// cansend, cangen and canplayer, and rt-tests' cyclictest. In the guest
+/// they come from the guest's own packages (vm.rs).
+fn ensure_native_bench_tools() -> Result<()> {
+    let have = vm::have;
+    let mut missing: Vec<&str> = Vec::new();
+    if ["candump", "cansend", "cangen", "canplayer"].iter().any(|c| !have(c)) {
+        missing.push("can-utils");
+    }
+    if !have("cyclictest") {
+        missing.push("rt-tests");
+    }
+    if missing.is_empty() { Ok(()) } else { apt_install(&missing) }
+}
+
 /// Whether this host can make vcan interfaces itself.
 fn native_vcan() -> bool {
     let ok = |c: &mut Command| {
@@ -465,6 +481,7 @@ fn vcan_tests(filter: &[String]) -> Result<()> {
     let filter = filter.join(" ");
     if native_vcan() {
         eprintln!("xtask: vcan tests natively on this host's vcan0");
+        ensure_native_bench_tools()?;
         return run(
             "vcan tests (native)",
             Command::new(&exe).args(["--test-threads=1", "--nocapture"]).args(filter.split_whitespace()).env("EPW_BIN_DIR", &bin_dir),

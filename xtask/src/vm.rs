@@ -71,18 +71,9 @@ pub struct Guest {
     append: String,
 }
 
-fn have(cmd: &str) -> bool {
+/// Whether `cmd` is on PATH.
+pub(crate) fn have(cmd: &str) -> bool {
     Command::new("sh").args(["-c", &format!("command -v {cmd} >/dev/null 2>&1")]).status().map(|s| s.success()).unwrap_or(false)
-}
-
-fn is_root() -> bool {
-    // SAFETY: geteuid has no preconditions.
-    unsafe { libc_geteuid() == 0 }
-}
-
-unsafe extern "C" {
-    #[link_name = "geteuid"]
-    fn libc_geteuid() -> u32;
 }
 
 fn sh(what: &str, cmd: &mut Command) -> Result<()> {
@@ -112,16 +103,8 @@ pub fn ensure_host_tools() -> Result<()> {
     if missing.is_empty() {
         return Ok(());
     }
-    if !is_root() || !have("apt-get") {
-        bail!(
-            "the vcan bench needs these Debian packages, and this host has no vcan of its own: {}\n  install them with: sudo apt-get install -y {}",
-            missing.join(" "),
-            missing.join(" ")
-        );
-    }
-    eprintln!("xtask vm: installing {}", missing.join(" "));
-    sh("apt-get update", Command::new("apt-get").args(["update", "-qq"]))?;
-    sh("apt-get install", Command::new("apt-get").args(["install", "-y", "-qq"]).args(&missing).env("DEBIAN_FRONTEND", "noninteractive"))
+    eprintln!("xtask vm: this host has no vcan of its own; the guest needs {}", missing.join(" "));
+    crate::apt_install(&missing)
 }
 
 /// The version part of a Debian RT kernel image package name
