@@ -1,5 +1,5 @@
 //! Any message of the table from its signals' physical values, by name: the
-//! bench tools' encoder (`epwd encode`). The typed codecs in
+//! bench tools' encoder (`epw encode`). The typed codecs in
 //! [`crate::messages`] stay the real-time path; this one reads the same
 //! table, so the two cannot disagree (tested against every typed codec).
 

@@ -1,6 +1,6 @@
 //! Decoding bus traffic for people: `candump` lines to one line per frame
 //! with the message name and its signals in units, CRC and alive-counter
-//! errors flagged, and counts of everything refused. `epwd decode` is a thin
+//! errors flagged, and counts of everything refused. `epw decode` is a thin
 //! shell around [`Decoder`].
 
 use crate::defs::{self, MessageDef};

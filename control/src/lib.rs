@@ -7,7 +7,7 @@
 //! `docs/model.md` ("The controllers").
 //!
 //! [`sim`] is the lockstep simulator's core: one control period of shaper,
-//! controller and model plant as a pure step, used by `epwd simulate` and by
+//! controller and model plant as a pure step, used by `epw simulate` and by
 //! the simulator console in `epw-plant`. This crate is shared so that neither
 //! of those two binaries depends on the other.
 

@@ -43,7 +43,7 @@ pub struct ShaperLimits {
     pub tremor_notch_hz: f64,
     /// Shape the references (the default). `false` passes each demand to
     /// the controller as a raw step, as the paper's runs did: for the
-    /// simulator only (`epwd simulate --no-shaping`); epwd refuses it.
+    /// simulator only (`epw simulate --no-shaping`); epwd refuses it.
     pub enabled: bool,
 }
 

@@ -1,24 +1,14 @@
-//! epwd: the epw drive controller.
+//! epwd: the service that drives the chair.
 //!
-//! - [`control`]: the control laws and the reference shaping, pure `step`s
-//!   (the `epw-control` crate, shared with the simulator console);
-//! - [`decode`]: `epwd decode`, candump logs for people;
-//! - [`sim`]: the lockstep simulator that runs those same steps against the
-//!   `epw-model` plant in simulated time (`epwd simulate`).
+//! - [`runner`]: the scan cycle's real-time thread (the [`epw_cycle`] crate's
+//!   `ScanCycle` paced on the wall clock's grid), what it shares with the
+//!   service, its events and histograms;
+//! - [`service`]: the process around it: configuration, the status socket,
+//!   systemd's notifications and watchdog, the journal, metrics, the black
+//!   box, reload.
+//!
+//! The simulator, sweeps, console, commissioning and bus tools are the
+//! `epw-tools` crate's (`epw`), beside the service, never inside it.
 
-#![allow(clippy::needless_range_loop)] // index loops read as the equations do
-
-pub use epw_control as control;
-pub mod battery;
-pub mod brake;
-pub mod commission;
-pub mod cycle;
-pub mod decode;
-pub mod encode;
-pub mod estimator;
-pub mod profiles;
-pub mod replay;
-pub mod rt;
+pub mod runner;
 pub mod service;
-pub mod sim;
-pub mod supervisor;

@@ -3,6 +3,7 @@
 
 use epwd::service::DaemonConfig;
 use std::path::PathBuf;
+use std::process::Command;
 
 #[test]
 fn shipped_config_is_complete_valid_and_the_defaults() {
@@ -27,14 +28,51 @@ fn shipped_config_is_complete_valid_and_the_defaults() {
 #[test]
 fn check_config_prints_the_effective_configuration() {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/epwd.toml");
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_epwd")).arg("check-config").arg(&path).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_epwd")).arg("check-config").arg(&path).output().unwrap();
     assert!(out.status.success());
     let s = String::from_utf8_lossy(&out.stdout);
     assert!(s.contains("valid") && s.contains("feedback_timeout_ms = 5.0"), "{s}");
     let bad = std::env::temp_dir().join(format!("epwd-bad-{}.toml", std::process::id()));
     std::fs::write(&bad, "[supervisor]\nfeedback_timeout_ms = 0.1\n").unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_epwd")).arg("check-config").arg(&bad).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_epwd")).arg("check-config").arg(&bad).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
     let e = String::from_utf8_lossy(&out.stderr);
     assert!(e.contains("supervisor.feedback_timeout_ms") && e.contains(&bad.display().to_string()), "{e}");
+}
+
+/// A reader that closes the pipe early ends the one-shot commands quietly
+/// (SIGPIPE, as cat), never with a panic's backtrace.
+#[test]
+fn a_closed_stdout_pipe_is_not_a_panic() {
+    use std::io::Read;
+    use std::process::Stdio;
+    let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/epwd.toml");
+    let mut child =
+        Command::new(env!("CARGO_BIN_EXE_epwd")).args(["check-config", cfg]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    drop(child.stdout.take());
+    let mut err = String::new();
+    child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+    let _ = child.wait().unwrap();
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+/// Issue 13: the reproduced unstable pair (5 ms, observer 600 rad/s) is
+/// refused by `epwd check-config` with the key and the loop's figure.
+#[test]
+fn the_reproduced_unstable_pair_is_refused_by_check_config() {
+    let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/epwd.toml");
+    let o = Command::new(env!("CARGO_BIN_EXE_epwd"))
+        .args(["check-config", cfg])
+        .env("EPWD_CYCLE__PERIOD_MS", "5")
+        .env("EPWD_CLF__OBSERVER_BANDWIDTH_RAD_S", "600")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("clf.observer_bandwidth_rad_s") && err.contains("L·T = 3.000"), "{err}");
+    // The shipped configuration passes and says its margins.
+    let o = Command::new(env!("CARGO_BIN_EXE_epwd")).args(["check-config", cfg]).output().unwrap();
+    assert!(o.status.success());
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("CLF 0.025, observer 0.050"), "{out}");
 }

@@ -68,7 +68,7 @@ pub struct PlantConfig {
     /// DriveInhibit (the joystick module's inhibit inputs) period, ms.
     pub inhibit_period_ms: f64,
     /// The drive wheels are off the ground (the chair on blocks, as for the
-    /// first stage of `epwd commission`): the wheels turn free, the chassis
+    /// first stage of `epw commission`): the wheels turn free, the chassis
     /// stays put.
     pub on_blocks: bool,
 }
@@ -364,9 +364,9 @@ mod tests {
         let t: toml::Table = toml::from_str("kind = \"inhibit\"\nseat_raised = true\nstart_s = 1.0\nduration_s = 2.0").unwrap();
         let f = faults_from_scenario(&[t], 10.0).unwrap();
         assert_eq!(f[0].kind, FaultKind::Inhibit(InhibitInputs { seat_raised: true, ..InhibitInputs::default() }));
-        let c: crate::Command = serde_json::from_str(r#"{"cmd":"inhibit","charger":true}"#).unwrap();
-        assert_eq!(c, crate::Command::Inhibit(InhibitInputs { charger: true, ..InhibitInputs::default() }));
-        assert!(serde_json::from_str::<crate::Command>(r#"{"cmd":"inhibit","kettle":true}"#).is_err());
+        let c: crate::PlantCommand = serde_json::from_str(r#"{"cmd":"inhibit","charger":true}"#).unwrap();
+        assert_eq!(c, crate::PlantCommand::Inhibit(InhibitInputs { charger: true, ..InhibitInputs::default() }));
+        assert!(serde_json::from_str::<crate::PlantCommand>(r#"{"cmd":"inhibit","kettle":true}"#).is_err());
         assert!(PlantConfig::parse("period_ms = 0.0").is_err());
         assert_eq!(PlantConfig::parse("nope = 1").unwrap_err().key, "nope");
     }

@@ -8,7 +8,6 @@
 //! model and the bus contract, never the daemon's code.
 
 pub mod config;
-pub mod console;
 pub mod rng;
 
 pub use config::{Fault, FaultKind, InhibitInputs, PlantConfig, Target};
@@ -74,7 +73,7 @@ pub struct PlantCounters {
 /// A command from outside (the control socket, the console, tests).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "cmd", rename_all = "snake_case", deny_unknown_fields)]
-pub enum Command {
+pub enum PlantCommand {
     /// Reply with the state only.
     Status,
     /// Hold the joystick here (overrides the scenario).
@@ -141,28 +140,32 @@ fn default_press_ms() -> f64 {
     200.0
 }
 
-impl Command {
+impl PlantCommand {
     /// The command's own values, checked with the rules every receiver
     /// applies (the emulator, the console's simulation, the console before
     /// it sends anything). What depends on the time is checked where the
     /// time is known ([`disturbance_start`]).
     pub fn check(&self) -> Result<(), CommandError> {
         match *self {
-            Command::Joystick { x, y } if !(x.is_finite() && y.is_finite() && (-1.0..=1.0).contains(&x) && (-1.0..=1.0).contains(&y)) => {
+            PlantCommand::Joystick { x, y }
+                if !(x.is_finite() && y.is_finite() && (-1.0..=1.0).contains(&x) && (-1.0..=1.0).contains(&y)) =>
+            {
                 Err(format!("joystick x and y must be in [-1, 1] (got {x}, {y})"))
             }
-            Command::ResetButton { duration_ms } | Command::ProfileButton { duration_ms }
+            PlantCommand::ResetButton { duration_ms } | PlantCommand::ProfileButton { duration_ms }
                 if !(duration_ms.is_finite() && duration_ms > 0.0 && duration_ms <= 10_000.0) =>
             {
                 Err(format!("duration_ms must be in (0, 10000] (got {duration_ms})"))
             }
-            Command::Battery { state_of_charge } if !(state_of_charge.is_finite() && (0.0..=1.0).contains(&state_of_charge)) => {
+            PlantCommand::Battery { state_of_charge } if !(state_of_charge.is_finite() && (0.0..=1.0).contains(&state_of_charge)) => {
                 Err(format!("state_of_charge must be in [0, 1] (got {state_of_charge})"))
             }
-            Command::Slope { deg, uphill_direction_deg } if !(deg.is_finite() && deg.abs() < 90.0 && uphill_direction_deg.is_finite()) => {
+            PlantCommand::Slope { deg, uphill_direction_deg }
+                if !(deg.is_finite() && deg.abs() < 90.0 && uphill_direction_deg.is_finite()) =>
+            {
                 Err(format!("slope must be strictly between -90 and 90 degrees (got {deg})"))
             }
-            Command::Disturb { torque_nm, duration_s, .. } => {
+            PlantCommand::Disturb { torque_nm, duration_s, .. } => {
                 if !(torque_nm.is_finite() && torque_nm.abs() <= 200.0) {
                     Err(format!("the torque must be within ±200 N·m (got {torque_nm})"))
                 } else if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= 3600.0) {
@@ -171,10 +174,10 @@ impl Command {
                     Ok(())
                 }
             }
-            Command::Fault { duration_s, .. } if !(duration_s.is_finite() && duration_s > 0.0) => {
+            PlantCommand::Fault { duration_s, .. } if !(duration_s.is_finite() && duration_s > 0.0) => {
                 Err(format!("duration_s must be positive (got {duration_s})"))
             }
-            Command::Fault { fault: FaultKind::Flood { rate_hz }, .. }
+            PlantCommand::Fault { fault: FaultKind::Flood { rate_hz }, .. }
                 if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 20_000.0) =>
             {
                 Err(format!("rate_hz must be in (0, 20000] (got {rate_hz})"))
@@ -413,7 +416,7 @@ impl Emulator {
     }
 
     /// Applies a command from outside.
-    pub fn apply(&mut self, cmd: Command) -> Result<(), CommandError> {
+    pub fn apply(&mut self, cmd: PlantCommand) -> Result<(), CommandError> {
         let t = self.time_s();
         let slot = |slots: &mut [Option<Fault>; MAX_RUNTIME], f: Fault| -> Result<(), CommandError> {
             let free = slots.iter_mut().find(|s| s.is_none_or(|x| !x.active(t) && x.start_s + x.duration_s <= t));
@@ -427,36 +430,36 @@ impl Emulator {
         };
         cmd.check()?;
         match cmd {
-            Command::Status => Ok(()),
-            Command::Joystick { x, y } => {
+            PlantCommand::Status => Ok(()),
+            PlantCommand::Joystick { x, y } => {
                 self.joystick_override = Some(JoystickPosition { x, y });
                 Ok(())
             }
-            Command::JoystickScenario => {
+            PlantCommand::JoystickScenario => {
                 self.joystick_override = None;
                 Ok(())
             }
-            Command::ResetButton { duration_ms } => {
+            PlantCommand::ResetButton { duration_ms } => {
                 self.reset_until_s = t + duration_ms * 1e-3;
                 Ok(())
             }
-            Command::ProfileButton { duration_ms } => {
+            PlantCommand::ProfileButton { duration_ms } => {
                 self.profile_until_s = t + duration_ms * 1e-3;
                 Ok(())
             }
-            Command::Inhibit(i) => {
+            PlantCommand::Inhibit(i) => {
                 self.inhibit = i;
                 Ok(())
             }
-            Command::Battery { state_of_charge } => {
+            PlantCommand::Battery { state_of_charge } => {
                 self.soc = state_of_charge;
                 Ok(())
             }
-            Command::Slope { deg, uphill_direction_deg } => {
+            PlantCommand::Slope { deg, uphill_direction_deg } => {
                 self.plant.set_ground(Ground::from_degrees(deg, uphill_direction_deg));
                 Ok(())
             }
-            Command::Disturb { motor, torque_nm, duration_s, start_s } => {
+            PlantCommand::Disturb { motor, torque_nm, duration_s, start_s } => {
                 let start = disturbance_start(start_s, t)?;
                 let free = self.runtime_disturbances.iter_mut().find(|s| s.is_none_or(|d| d.end_s() <= t));
                 match free {
@@ -467,8 +470,8 @@ impl Emulator {
                     None => Err(format!("at most {MAX_RUNTIME} runtime disturbances at once")),
                 }
             }
-            Command::Fault { fault, duration_s } => slot(&mut self.runtime_faults, Fault { kind: fault, start_s: t, duration_s }),
-            Command::Clear => {
+            PlantCommand::Fault { fault, duration_s } => slot(&mut self.runtime_faults, Fault { kind: fault, start_s: t, duration_s }),
+            PlantCommand::Clear => {
                 self.runtime_faults = [None; MAX_RUNTIME];
                 self.runtime_disturbances = [None; MAX_RUNTIME];
                 self.joystick_override = None;

@@ -1,5 +1,6 @@
-//! A small seeded generator for measurement noise (SplitMix64 and a
-//! Box–Muller normal), so runs are reproducible.
+//! A small seeded generator (SplitMix64 and a Box–Muller normal), so runs
+//! are reproducible: the emulator's measurement noise, identification's
+//! resampling and the sweep's draws all use this one.
 
 #[derive(Debug, Clone, Copy)]
 pub struct SplitMix64(u64, Option<f64>);

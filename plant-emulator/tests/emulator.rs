@@ -7,7 +7,7 @@ use can_bus::{Bus, MemBus, MemHub, Received};
 use can_proto::{Frame, Message, MotorFeedback, Side, VoltageCommand};
 use epw_model::scenario::Motor;
 use epw_model::{Ground, Params, Plant, PlantInput};
-use epw_plant::{Command, Emulator, FaultKind, PlantConfig, Target};
+use epw_plant::{Emulator, FaultKind, PlantCommand, PlantConfig, Target};
 
 struct Rig {
     emu: Emulator,
@@ -170,7 +170,7 @@ fn every_fault_injection_does_what_it_says_on_the_wire() {
             r.command(true, [1.0, 1.0]);
             r.step();
         }
-        r.emu.apply(Command::Fault { fault, duration_s: 0.1 }).unwrap();
+        r.emu.apply(PlantCommand::Fault { fault, duration_s: 0.1 }).unwrap();
         let v: Vec<Vec<Frame>> = (0..100)
             .map(|_| {
                 r.command(true, [1.0, 1.0]);
@@ -231,19 +231,19 @@ fn every_fault_injection_does_what_it_says_on_the_wire() {
 #[test]
 fn bad_commands_and_configs_are_refused() {
     let mut r = Rig::new(PlantConfig::default());
-    assert!(r.emu.apply(Command::Joystick { x: 2.0, y: 0.0 }).is_err());
-    assert!(r.emu.apply(Command::Slope { deg: 95.0, uphill_direction_deg: 0.0 }).is_err());
+    assert!(r.emu.apply(PlantCommand::Joystick { x: 2.0, y: 0.0 }).is_err());
+    assert!(r.emu.apply(PlantCommand::Slope { deg: 95.0, uphill_direction_deg: 0.0 }).is_err());
     // A motor other than R or L is refused where the command is read.
-    let e = serde_json::from_str::<Command>("{\"cmd\":\"disturb\",\"motor\":\"X\",\"torque_nm\":1.0,\"duration_s\":1.0}").unwrap_err();
+    let e = serde_json::from_str::<PlantCommand>("{\"cmd\":\"disturb\",\"motor\":\"X\",\"torque_nm\":1.0,\"duration_s\":1.0}").unwrap_err();
     assert!(e.to_string().contains("unknown variant"), "{e}");
-    let ok: Command = serde_json::from_str("{\"cmd\":\"disturb\",\"motor\":\"l\",\"torque_nm\":1.0,\"duration_s\":1.0}").unwrap();
-    assert!(matches!(ok, Command::Disturb { motor: Motor::L, .. }));
-    let e = r.emu.apply(Command::Disturb { motor: Motor::R, torque_nm: 1.0, duration_s: 1.0, start_s: Some(-1.0) }).unwrap_err();
+    let ok: PlantCommand = serde_json::from_str("{\"cmd\":\"disturb\",\"motor\":\"l\",\"torque_nm\":1.0,\"duration_s\":1.0}").unwrap();
+    assert!(matches!(ok, PlantCommand::Disturb { motor: Motor::L, .. }));
+    let e = r.emu.apply(PlantCommand::Disturb { motor: Motor::R, torque_nm: 1.0, duration_s: 1.0, start_s: Some(-1.0) }).unwrap_err();
     assert!(e.contains("now or later"), "{e}");
-    r.emu.apply(Command::Disturb { motor: Motor::R, torque_nm: 1.0, duration_s: 1.0, start_s: Some(5.0) }).unwrap();
-    assert!(r.emu.apply(Command::Fault { fault: FaultKind::Flood { rate_hz: f64::NAN }, duration_s: 1.0 }).is_err());
-    assert!(serde_json::from_str::<Command>("{\"cmd\":\"joystick\",\"x\":\"up\",\"y\":0}").is_err());
-    r.emu.apply(Command::Slope { deg: 4.0, uphill_direction_deg: 0.0 }).unwrap();
+    r.emu.apply(PlantCommand::Disturb { motor: Motor::R, torque_nm: 1.0, duration_s: 1.0, start_s: Some(5.0) }).unwrap();
+    assert!(r.emu.apply(PlantCommand::Fault { fault: FaultKind::Flood { rate_hz: f64::NAN }, duration_s: 1.0 }).is_err());
+    assert!(serde_json::from_str::<PlantCommand>("{\"cmd\":\"joystick\",\"x\":\"up\",\"y\":0}").is_err());
+    r.emu.apply(PlantCommand::Slope { deg: 4.0, uphill_direction_deg: 0.0 }).unwrap();
     assert!((r.emu.status().slope_deg - 4.0).abs() < 1e-9);
     let shipped = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/plant.toml")).unwrap();
     assert_eq!(PlantConfig::parse(&shipped).unwrap(), PlantConfig::default(), "config/plant.toml shows the defaults");

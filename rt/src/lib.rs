@@ -42,7 +42,7 @@ pub fn realtime_ns() -> i64 {
 /// emulator's drives a fifth of a period later: each one's frames reach the
 /// other at the same point of its period in every run), and the deadline's
 /// wall-clock time is known to a frame's kernel stamp and to a candump log
-/// of it (what lets `epwd replay` rerun a recorded cycle exactly).
+/// of it (what lets `epw replay` rerun a recorded cycle exactly).
 ///
 /// The grid follows the wall clock's slew (NTP): the monotonic deadline is
 /// recomputed from both clocks at each advance. A step of the wall clock

@@ -1,5 +1,5 @@
 //! epwd's real-time figures on this host's kernel: the daemon's own RT loop
-//! (`epwd::rt::setup_realtime` + `epwd::rt::run_loop`: SCHED_FIFO, mlockall,
+//! (`epwd::runner::setup_realtime` + `epwd::runner::run_loop`: SCHED_FIFO, mlockall,
 //! the scan cycle every 1 ms) over the lock-free in-memory bus, with the
 //! plant emulator on its own SCHED_FIFO thread (priority 70, as `epw-plant`)
 //! driving the paper scenario, and `cyclictest` at the same period and
@@ -14,8 +14,8 @@
 
 use can_bus::QueueBus;
 use epw_model::Ground;
-use epwd::rt::{self, BUCKETS, Histogram, RtConfig, RtShared, Snapshot};
-use epwd::sim::Scenario;
+use epw_tools::sim::Scenario;
+use epwd::runner::{self, BUCKETS, CycleSnapshot, Histogram, RtConfig, RtShared};
 use std::path::PathBuf;
 use std::process::Command;
 use std::sync::Arc;
@@ -71,12 +71,12 @@ fn main() {
     let plant = std::thread::Builder::new()
         .name("rt-bench-plant".into())
         .spawn(move || {
-            let report = rt::setup_realtime(&RtConfig { priority: 70, cpu: -1, lock_memory: false, require_realtime: false });
+            let report = runner::setup_realtime(&RtConfig { priority: 70, cpu: -1, lock_memory: false, require_realtime: false });
             let mut emu = epw_plant::Emulator::new(epw_plant::PlantConfig::default(), params, Ground::FLAT, Some(base), Vec::new());
             let mut bus = plant_bus;
-            let mut deadline = rt::monotonic_ns() + PERIOD_NS;
+            let mut deadline = runner::monotonic_ns() + PERIOD_NS;
             while !plant_stop.load(Ordering::Acquire) {
-                rt::sleep_until_ns(deadline);
+                runner::sleep_until_ns(deadline);
                 emu.step(&mut bus);
                 deadline += PERIOD_NS;
             }
@@ -86,24 +86,24 @@ fn main() {
 
     // epwd's RT loop, exactly as the daemon runs it.
     let shared = RtShared::new(1024);
-    let (snap_in, mut snap_out) = triple_buffer::triple_buffer(&Snapshot::default());
+    let (snap_in, mut snap_out) = triple_buffer::triple_buffer(&CycleSnapshot::default());
     let shared_rt = shared.clone();
     let c = cfg.clone();
     let cycle_thread = std::thread::Builder::new()
         .name("epwd-cycle".into())
         .stack_size(1 << 20)
         .spawn(move || {
-            let report = rt::setup_realtime(&RtConfig { priority: PRIORITY, cpu: -1, lock_memory: true, require_realtime: false });
+            let report = runner::setup_realtime(&RtConfig { priority: PRIORITY, cpu: -1, lock_memory: true, require_realtime: false });
             let mut cycle = c.scan_cycle();
             let mut bus = daemon_bus;
             let mut snap_in = snap_in;
-            rt::run_loop(&mut cycle, &mut bus, &shared_rt, &mut snap_in, PERIOD_NS);
+            runner::run_loop(&mut cycle, &mut bus, &shared_rt, &mut snap_in, PERIOD_NS);
             report
         })
         .expect("the cycle thread");
 
     std::thread::sleep(Duration::from_secs(secs));
-    let snap: Snapshot = *snap_out.read();
+    let snap: CycleSnapshot = *snap_out.read();
     shared.shutdown.store(true, Ordering::Release);
     let cycle_report = cycle_thread.join().expect("the cycle thread ended");
     stop.store(true, Ordering::Release);

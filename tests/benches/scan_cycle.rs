@@ -7,10 +7,10 @@
 //! at 1 kHz for 5 s, first empty, then with the emulator and the cycle.
 //! Figures, not gates: run it several times and quote medians.
 
+use epw_cycle::cycle::CycleConfig;
 use epw_tests::Lockstep;
-use epwd::cycle::CycleConfig;
-use epwd::rt::{Histogram, monotonic_ns, sleep_until_ns};
-use epwd::sim::Scenario;
+use epw_tools::sim::Scenario;
+use epwd::runner::{Histogram, monotonic_ns, sleep_until_ns};
 use std::path::PathBuf;
 
 fn main() {

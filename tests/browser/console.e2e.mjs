@@ -2,7 +2,7 @@
 // (Debian's /usr/bin/chromium, driven by playwright-core from npm).
 //
 // Run by tests/tests/console_browser.rs (feature `browser`), which starts
-// `epwd console` and passes its URL:
+// `epw console` and passes its URL:
 //   node tests/browser/console.e2e.mjs URL OUT_DIR [live]
 // Writes a screenshot, the downloaded CSV and scenario into OUT_DIR and
 // prints one JSON line of findings; any failed check exits non-zero.
@@ -15,7 +15,7 @@ import path from "node:path";
 import { fileURLToPath } from "node:url";
 
 const here = path.dirname(fileURLToPath(import.meta.url));
-const require = createRequire(path.join(here, "../../plant-emulator/ui/package.json"));
+const require = createRequire(path.join(here, "../../console/ui/package.json"));
 const { chromium } = require("playwright-core");
 
 const [url, outDir, modeArg] = process.argv.slice(2);

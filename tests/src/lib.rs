@@ -17,5 +17,5 @@ pub mod procs;
 pub mod wire;
 
 /// The daemon's cycle and the emulator on one in-memory bus: the simulator
-/// itself (`epwd::sim::lockstep`), which the tests drive period by period.
-pub use epwd::sim::lockstep::{Lockstep, Sample};
+/// itself (`epw_tools::sim::lockstep`), which the tests drive period by period.
+pub use epw_tools::sim::lockstep::{Lockstep, Sample};

@@ -20,7 +20,7 @@ pub fn root() -> PathBuf {
 pub fn bin(name: &str) -> PathBuf {
     let dir = std::env::var_os("EPW_BIN_DIR").map(PathBuf::from).unwrap_or_else(|| root().join("target/release"));
     let p = dir.join(name);
-    assert!(p.exists(), "{} is missing: build it with `cargo build --release -p epwd -p epw-plant` (cargo xtask test does)", p.display());
+    assert!(p.exists(), "{} is missing: build it with `cargo build --release -p epwd -p epw-tools` (cargo xtask test does)", p.display());
     p
 }
 

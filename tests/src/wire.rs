@@ -37,7 +37,7 @@ pub fn rate_hz(log: &[Logged], id: u16, t0: f64, t1: f64) -> f64 {
 }
 
 /// The daemon's per-cycle trace row (`epwd run --trace`).
-pub use epwd::rt::CycleTrace as DaemonRow;
+pub use epwd::runner::CycleTrace as DaemonRow;
 
 /// Reads `epwd run --trace`.
 pub fn read_daemon_trace(path: &Path) -> Vec<DaemonRow> {
@@ -110,12 +110,12 @@ pub fn merged_rows(plant: &[Row], daemon: &[DaemonRow], daemon_minus_plant_s: f6
 
 /// The `epwd` configuration lines that make the daemon run a scenario's
 /// chair, shaping and CLF tuning (appended to its configuration file).
-pub fn daemon_toml_for(s: &epwd::sim::Scenario, controller: epwd::control::ControllerKind) -> String {
+pub fn daemon_toml_for(s: &epw_tools::sim::Scenario, controller: epw_control::ControllerKind) -> String {
     #[derive(serde::Serialize)]
     struct Sections<'a> {
         params: &'a epw_model::Params,
-        shaping: &'a epwd::control::ShaperLimits,
-        clf: &'a epwd::control::ClfConfig,
+        shaping: &'a epw_control::ShaperLimits,
+        clf: &'a epw_control::ClfConfig,
     }
     let mut t = toml::to_string(&Sections { params: &s.params, shaping: &s.shaping, clf: &s.clf }).expect("sections serialise");
     t.push_str(&format!("\n[cycle]\ncontroller = \"{}\"\n", controller.name()));

@@ -1,11 +1,11 @@
 //! The simulator console end to end in real headless Chromium (Debian's
 //! `/usr/bin/chromium`, driven by playwright-core from npm): the browser
 //! steps are in `tests/browser/console.e2e.mjs`; this test starts
-//! `epwd console` (release build), runs the script against it, checks
+//! `epw console` (release build), runs the script against it, checks
 //! what the page downloaded, and states the server's CPU cost.
 //!
 //! `cargo xtask test` installs Chromium (apt) and playwright-core (npm ci in
-//! `plant-emulator/ui`), builds the release binaries and turns on the
+//! `console/ui`), builds the release binaries and turns on the
 //! `browser` feature. New browser checks go into the script; checks of its
 //! downloads go here.
 #![cfg(feature = "browser")]
@@ -31,19 +31,19 @@ fn cpu_s(pid: u32) -> f64 {
 #[test]
 fn the_console_runs_the_paper_study_in_headless_chromium() {
     let root = root();
-    let pw = root.join("plant-emulator/ui/node_modules/playwright-core");
-    assert!(pw.exists(), "{} is missing: run `cargo xtask test` (it runs `npm ci` in plant-emulator/ui)", pw.display());
+    let pw = root.join("console/ui/node_modules/playwright-core");
+    assert!(pw.exists(), "{} is missing: run `cargo xtask test` (it runs `npm ci` in console/ui)", pw.display());
     let out = root.join("target/console-e2e");
     let _ = std::fs::remove_dir_all(&out);
     std::fs::create_dir_all(&out).unwrap();
 
-    let mut server = Command::new(bin("epwd"))
+    let mut server = Command::new(bin("epw"))
         .args(["console", "--ui", "127.0.0.1:0", "--data-dir"])
         .arg(out.join("data"))
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()
-        .expect("start epwd console");
+        .expect("start epw console");
     let mut line = String::new();
     BufReader::new(server.stdout.take().unwrap()).read_line(&mut line).unwrap();
     let url = line.trim().strip_prefix("console: ").unwrap_or_else(|| panic!("no address from the console: {line:?}")).to_string();

@@ -7,11 +7,11 @@
 //! so the harness does not blur the figure.
 
 use can_bus::Received;
+use epw_control::{ClfConfig, ControlInput, Controller, ControllerKind, JoystickPosition, Measurement, ReferenceShaper, ShaperLimits};
+use epw_cycle::cycle::CycleConfig;
 use epw_model::{Ground, Params, Plant, PlantInput};
 use epw_tests::Lockstep;
-use epwd::control::{ClfConfig, ControlInput, Controller, ControllerKind, JoystickPosition, Measurement, ReferenceShaper, ShaperLimits};
-use epwd::cycle::CycleConfig;
-use epwd::sim::Scenario;
+use epw_tools::sim::Scenario;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
@@ -49,7 +49,7 @@ fn ten_thousand_cycles_allocate_nothing() {
          [[joystick]]\nt_s = 6.0\nposition = \"C\"\n[[joystick]]\nt_s = 8.0\nposition = \"S\"\n",
     )
     .unwrap();
-    for kind in epwd::control::ControllerKind::ALL {
+    for kind in epw_control::ControllerKind::ALL {
         // A draining, sagging battery (the derating runs), the shipped
         // profiles with a switch at rest and a refused one while driving,
         // and an inhibit while driving (the controlled stop, Inhibited,
@@ -61,22 +61,30 @@ fn ten_thousand_cycles_allocate_nothing() {
             ..epw_plant::PlantConfig::default()
         };
         let mut ls = Lockstep::new(&s, CycleConfig { controller: kind, ..CycleConfig::default() }, plant_cfg);
-        let (profiles, _) = epwd::profiles::ProfileSet::resolve(&s.shaping, &epwd::profiles::DriveProfile::shipped()).unwrap();
+        let (profiles, _) = epw_cycle::profiles::ProfileSet::resolve(&s.shaping, &epw_cycle::profiles::DriveProfile::shipped()).unwrap();
         ls.cycle.set_profiles(profiles);
         let mut in_cycle = 0u64;
         let mut driving = 0;
         let mut inhibited = 0;
         for n in 0..10_000u64 {
             match n {
-                200 => ls.plant.apply(epw_plant::Command::ProfileButton { duration_ms: 50.0 }).unwrap(),
+                200 => ls.plant.apply(epw_plant::PlantCommand::ProfileButton { duration_ms: 50.0 }).unwrap(),
                 3000 => ls.cycle.request_profile(2),
                 8000 => ls
                     .plant
-                    .apply(epw_plant::Command::Inhibit(epw_plant::InhibitInputs { charger: false, seat_raised: true, external: false }))
+                    .apply(epw_plant::PlantCommand::Inhibit(epw_plant::InhibitInputs {
+                        charger: false,
+                        seat_raised: true,
+                        external: false,
+                    }))
                     .unwrap(),
                 8800 => ls
                     .plant
-                    .apply(epw_plant::Command::Inhibit(epw_plant::InhibitInputs { charger: false, seat_raised: false, external: false }))
+                    .apply(epw_plant::PlantCommand::Inhibit(epw_plant::InhibitInputs {
+                        charger: false,
+                        seat_raised: false,
+                        external: false,
+                    }))
                     .unwrap(),
                 _ => {}
             }
@@ -165,7 +173,7 @@ fn the_consoles_taps_in_the_emulator_loop_allocate_nothing() {
     // period (offer the row, now and then replace the snapshot), and the
     // console's mailbox it drains, with the console not keeping up: the
     // queues are full and the rows are counted as dropped.
-    use epw_plant::console::live::{LiveTaps, Snapshot};
+    use epw_console::live::{LiveSnapshot, LiveTaps};
     let taps = LiveTaps::new(std::sync::Arc::new(crossbeam_queue::ArrayQueue::new(64)));
     let s = Scenario::parse("duration_s = 1.0\n").unwrap();
     let mut ls = Lockstep::new(&s, CycleConfig::default(), epw_plant::PlantConfig::default());
@@ -174,7 +182,7 @@ fn the_consoles_taps_in_the_emulator_loop_allocate_nothing() {
     for n in 0..100_000u32 {
         taps.push_row(row);
         if n % 20 == 0 {
-            taps.publish(Snapshot {
+            taps.publish(LiveSnapshot {
                 status: ls.plant.status(),
                 daemon: ls.plant.daemon_status(),
                 bus_bits: n as u64,

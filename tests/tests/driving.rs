@@ -10,13 +10,13 @@
 //! in `sweep.rs`.
 
 use can_proto::{BatteryLevel, FaultCode, SupervisorState};
-use epw_plant::{Command, FaultKind, PlantConfig};
+use epw_control::ControllerKind;
+use epw_cycle::battery::BatteryConfig;
+use epw_cycle::cycle::CycleConfig;
+use epw_cycle::profiles::{DriveProfile, ProfileSet};
+use epw_plant::{FaultKind, PlantCommand, PlantConfig};
 use epw_tests::{Lockstep, Sample};
-use epwd::battery::BatteryConfig;
-use epwd::control::ControllerKind;
-use epwd::cycle::CycleConfig;
-use epwd::profiles::{DriveProfile, ProfileSet};
-use epwd::sim::Scenario;
+use epw_tools::sim::Scenario;
 use std::path::PathBuf;
 
 fn scenario(name: &str) -> Scenario {
@@ -112,7 +112,7 @@ fn a_long_climb_derates_warns_and_stops_in_a_controlled_way() {
 fn without_supply_frames_the_nominal_applies() {
     let s = Scenario::parse("duration_s = 6.0\n[[joystick]]\nt_s = 0.5\nposition = \"N\"\n").unwrap();
     let mut ls = Lockstep::new(&s, cfg(ControllerKind::Clf), PlantConfig::default());
-    ls.plant.apply(Command::Fault { fault: FaultKind::StopSupply, duration_s: 100.0 }).unwrap();
+    ls.plant.apply(PlantCommand::Fault { fault: FaultKind::StopSupply, duration_s: 100.0 }).unwrap();
     let v = ls.run(6000);
     let last = v.last().unwrap();
     assert_eq!((last.daemon.battery.level, last.daemon.battery.limit_v), (BatteryLevel::Unknown, [24.0; 2]));
@@ -153,15 +153,15 @@ fn inhibit_case(kind: ControllerKind, slope_deg: f64, stick: &str, onset_s: f64,
     let speed_before = max_abs_speed(v.last().unwrap());
     match what {
         Interrupt::Charger => {
-            ls.plant.apply(Command::Inhibit(epw_plant::InhibitInputs { charger: true, seat_raised: false, external: false })).unwrap()
+            ls.plant.apply(PlantCommand::Inhibit(epw_plant::InhibitInputs { charger: true, seat_raised: false, external: false })).unwrap()
         }
         Interrupt::Seat => {
-            ls.plant.apply(Command::Inhibit(epw_plant::InhibitInputs { charger: false, seat_raised: true, external: false })).unwrap()
+            ls.plant.apply(PlantCommand::Inhibit(epw_plant::InhibitInputs { charger: false, seat_raised: true, external: false })).unwrap()
         }
         Interrupt::External => {
-            ls.plant.apply(Command::Inhibit(epw_plant::InhibitInputs { charger: false, seat_raised: false, external: true })).unwrap()
+            ls.plant.apply(PlantCommand::Inhibit(epw_plant::InhibitInputs { charger: false, seat_raised: false, external: true })).unwrap()
         }
-        Interrupt::Silent => ls.plant.apply(Command::Fault { fault: FaultKind::StopInhibit, duration_s: 5.0 }).unwrap(),
+        Interrupt::Silent => ls.plant.apply(PlantCommand::Fault { fault: FaultKind::StopInhibit, duration_s: 5.0 }).unwrap(),
         Interrupt::SwitchOff => ls.timing.shutdown = true,
     }
     // The interrupt's reaction bound: the inputs' period (or the silence's
@@ -181,7 +181,7 @@ fn inhibit_case(kind: ControllerKind, slope_deg: f64, stick: &str, onset_s: f64,
         if reacted.is_none() && matches!(st, SupervisorState::Stopping | SupervisorState::Inhibited) {
             reacted = Some(t);
         }
-        if x.daemon.action == epwd::supervisor::Action::Exit {
+        if x.daemon.action == epw_cycle::supervisor::Action::Exit {
             exited = true;
         }
         let moving = max_abs_speed(&x) > sup.rest_speed_rad_s;
@@ -247,7 +247,9 @@ fn inhibit_case(kind: ControllerKind, slope_deg: f64, stick: &str, onset_s: f64,
                 v.push(ls.step());
             }
         }
-        _ => ls.plant.apply(Command::Inhibit(epw_plant::InhibitInputs { charger: false, seat_raised: false, external: false })).unwrap(),
+        _ => {
+            ls.plant.apply(PlantCommand::Inhibit(epw_plant::InhibitInputs { charger: false, seat_raised: false, external: false })).unwrap()
+        }
     }
     let x0 = ls.plant.status().pos_m;
     for _ in 0..1000 {
@@ -265,11 +267,11 @@ fn inhibit_case(kind: ControllerKind, slope_deg: f64, stick: &str, onset_s: f64,
         bad.push(format!("{:?} after the inhibit went, the stick held", ls.cycle.supervisor().state()));
     }
     // Centre, then drive again.
-    ls.plant.apply(Command::Joystick { x: 0.0, y: 0.0 }).unwrap();
+    ls.plant.apply(PlantCommand::Joystick { x: 0.0, y: 0.0 }).unwrap();
     for _ in 0..100 {
         ls.step();
     }
-    ls.plant.apply(Command::JoystickScenario).unwrap();
+    ls.plant.apply(PlantCommand::JoystickScenario).unwrap();
     for _ in 0..2000 {
         ls.step();
     }
@@ -323,7 +325,7 @@ fn profiles_switch_only_at_standstill() {
     ls.cycle.set_profiles(set);
     ls.cycle.set_battery(BatteryConfig::default());
     ls.run(500);
-    ls.plant.apply(Command::ProfileButton { duration_ms: 100.0 }).unwrap();
+    ls.plant.apply(PlantCommand::ProfileButton { duration_ms: 100.0 }).unwrap();
     ls.run(500);
     assert_eq!((ls.cycle.active_profile(), names[1].as_str()), (1, "indoor"));
     assert_eq!(ls.plant.status().daemon_profile, Some(1), "DaemonStatus carries the profile");
@@ -332,7 +334,7 @@ fn profiles_switch_only_at_standstill() {
     let top = v.iter().map(|x| x.plant.v_m_s).fold(0.0f64, f64::max);
     assert!((top - 0.5).abs() < 0.01, "indoor top speed {top} m/s");
     // Pressed while driving: refused, the profile kept, the speed too.
-    ls.plant.apply(Command::ProfileButton { duration_ms: 100.0 }).unwrap();
+    ls.plant.apply(PlantCommand::ProfileButton { duration_ms: 100.0 }).unwrap();
     let v = ls.run(3000);
     assert_eq!((ls.cycle.active_profile(), ls.cycle.counters().profile_refused), (1, 1));
     assert!(v.iter().all(|x| x.plant.v_m_s < 0.51), "sped up after a refused switch");
@@ -341,7 +343,7 @@ fn profiles_switch_only_at_standstill() {
     ls.run(10);
     assert_eq!((ls.cycle.active_profile(), ls.cycle.counters().profile_refused), (1, 2));
     // Stopped: the request applies, and so does a number out of range not.
-    ls.plant.apply(Command::Joystick { x: 0.0, y: 0.0 }).unwrap();
+    ls.plant.apply(PlantCommand::Joystick { x: 0.0, y: 0.0 }).unwrap();
     ls.run(4000);
     ls.cycle.request_profile(7);
     ls.run(10);

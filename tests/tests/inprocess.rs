@@ -3,11 +3,11 @@
 //! controller, chassis) without a kernel. Deterministic.
 
 use can_proto::{FaultCode, SupervisorState};
+use epw_control::ControllerKind;
+use epw_cycle::cycle::{CycleConfig, TimingInput};
 use epw_plant::PlantConfig;
 use epw_tests::{Lockstep, Sample};
-use epwd::control::ControllerKind;
-use epwd::cycle::{CycleConfig, TimingInput};
-use epwd::sim::{self, Scenario, SimRun};
+use epw_tools::sim::{self, Scenario, SimRun};
 use std::path::PathBuf;
 
 fn scenario(name: &str) -> Scenario {
@@ -39,10 +39,10 @@ fn paper_scenario_closed_loop_over_the_bus_matches_the_lockstep_simulation() {
     let over_bus = sim::summarize(&s, &as_run(ControllerKind::Clf, &samples));
     let ramp = over_bus.ramp_angle_deg.unwrap();
     assert!((ramp - 4.0).abs() < 0.02, "{ramp}");
-    // `epwd simulate` is this loop: its rows are these samples' rows.
+    // `epw simulate` is this loop: its rows are these samples' rows.
     let simulated = sim::run(&s, ControllerKind::Clf);
     assert_eq!(simulated.rows.len(), samples.len());
-    assert!(simulated.rows.iter().zip(&samples).all(|(a, b)| a == &b.plant), "epwd simulate is not the lockstep loop");
+    assert!(simulated.rows.iter().zip(&samples).all(|(a, b)| a == &b.plant), "epw simulate is not the lockstep loop");
     for t in &over_bus.transitions {
         let st = t.settling_time_s.unwrap_or_else(|| panic!("never settled after {} at {}", t.to, t.t_s));
         assert!(st <= 0.8, "settling {st} s after {} at {} s", t.to, t.t_s);
@@ -83,7 +83,7 @@ fn feedback_loss_disables_within_one_cycle_of_its_timeout() {
     driving(&mut ls);
     let t0 = ls.plant.time_s();
     ls.plant
-        .apply(epw_plant::Command::Fault {
+        .apply(epw_plant::PlantCommand::Fault {
             fault: epw_plant::FaultKind::DropFeedback { target: epw_plant::Target::FeedbackL },
             duration_s: 1.0,
         })
@@ -101,7 +101,7 @@ fn feedback_loss_disables_within_one_cycle_of_its_timeout() {
 fn joystick_loss_ramps_to_standstill_and_waits_for_neutral() {
     let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
     driving(&mut ls);
-    ls.plant.apply(epw_plant::Command::Fault { fault: epw_plant::FaultKind::StopJoystick, duration_s: 20.0 }).unwrap();
+    ls.plant.apply(epw_plant::PlantCommand::Fault { fault: epw_plant::FaultKind::StopJoystick, duration_s: 20.0 }).unwrap();
     let v = until(&mut ls, 200, |s| s.daemon.state == SupervisorState::Stopping);
     assert_eq!(v.last().unwrap().daemon.fault, FaultCode::JoystickTimeout);
     assert!(v.len() as f64 <= 100.0 + 10.0 + 1.0, "stop began {} ms after the last frame", v.len());
@@ -141,7 +141,7 @@ fn off_centre_joystick_at_power_up_never_drives() {
 fn emergency_stop_stops_and_latches_until_reset_at_neutral() {
     let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
     driving(&mut ls);
-    ls.plant.apply(epw_plant::Command::Fault { fault: epw_plant::FaultKind::EmergencyStop, duration_s: 0.05 }).unwrap();
+    ls.plant.apply(epw_plant::PlantCommand::Fault { fault: epw_plant::FaultKind::EmergencyStop, duration_s: 0.05 }).unwrap();
     let v = until(&mut ls, 5, |s| s.daemon.state == SupervisorState::Stopping);
     assert_eq!(v.last().unwrap().daemon.fault, FaultCode::EmergencyStop);
     let v = until(&mut ls, 10_000, |s| s.daemon.state == SupervisorState::Fault);
@@ -151,18 +151,18 @@ fn emergency_stop_stops_and_latches_until_reset_at_neutral() {
     ls.run(50);
     assert_eq!(ls.cycle.supervisor().state(), SupervisorState::Fault);
     // At neutral it is accepted.
-    ls.plant.apply(epw_plant::Command::Joystick { x: 0.0, y: 0.0 }).unwrap();
+    ls.plant.apply(epw_plant::PlantCommand::Joystick { x: 0.0, y: 0.0 }).unwrap();
     ls.run(30);
     ls.timing.reset_request = false;
     assert!(matches!(ls.cycle.supervisor().state(), SupervisorState::Ready | SupervisorState::WaitNeutral));
     // And the joystick's own reset button works the same way.
     let mut ls2 = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
     driving(&mut ls2);
-    ls2.plant.apply(epw_plant::Command::Fault { fault: epw_plant::FaultKind::EmergencyStop, duration_s: 0.05 }).unwrap();
+    ls2.plant.apply(epw_plant::PlantCommand::Fault { fault: epw_plant::FaultKind::EmergencyStop, duration_s: 0.05 }).unwrap();
     until(&mut ls2, 10_000, |s| s.daemon.state == SupervisorState::Fault);
-    ls2.plant.apply(epw_plant::Command::Joystick { x: 0.0, y: 0.0 }).unwrap();
+    ls2.plant.apply(epw_plant::PlantCommand::Joystick { x: 0.0, y: 0.0 }).unwrap();
     ls2.run(20);
-    ls2.plant.apply(epw_plant::Command::ResetButton { duration_ms: 50.0 }).unwrap();
+    ls2.plant.apply(epw_plant::PlantCommand::ResetButton { duration_ms: 50.0 }).unwrap();
     ls2.run(30);
     assert_eq!(ls2.cycle.supervisor().state(), SupervisorState::Ready);
 }
@@ -190,7 +190,7 @@ fn ready_at_rest() -> Lockstep {
 #[test]
 fn a_held_emergency_stop_cannot_be_reset() {
     let mut ls = ready_at_rest();
-    ls.plant.apply(epw_plant::Command::Fault { fault: epw_plant::FaultKind::EmergencyStop, duration_s: 8.0 }).unwrap();
+    ls.plant.apply(epw_plant::PlantCommand::Fault { fault: epw_plant::FaultKind::EmergencyStop, duration_s: 8.0 }).unwrap();
     let (mut enabled, mut left_fault, mut resets, mut stopping_cycles) = (0, 0, 0, 0);
     let mut seen_fault = false;
     for k in 0..8000 {
@@ -226,14 +226,14 @@ fn a_held_emergency_stop_cannot_be_reset() {
 fn an_emergency_stop_while_waiting_for_neutral_latches() {
     let s = flat(30.0, "");
     let mut ls = Lockstep::new(&s, cfg(ControllerKind::ClfObserver), PlantConfig::default());
-    ls.plant.apply(epw_plant::Command::Joystick { x: 0.0, y: 1.0 }).unwrap();
+    ls.plant.apply(epw_plant::PlantCommand::Joystick { x: 0.0, y: 1.0 }).unwrap();
     let v = until(&mut ls, 3000, |s| s.daemon.state == SupervisorState::WaitNeutral);
     assert_eq!(v.last().unwrap().daemon.state, SupervisorState::WaitNeutral);
-    ls.plant.apply(epw_plant::Command::Fault { fault: epw_plant::FaultKind::EmergencyStop, duration_s: 0.05 }).unwrap();
+    ls.plant.apply(epw_plant::PlantCommand::Fault { fault: epw_plant::FaultKind::EmergencyStop, duration_s: 0.05 }).unwrap();
     ls.run(30);
     assert_eq!((ls.cycle.supervisor().state(), ls.cycle.supervisor().fault()), (SupervisorState::Fault, FaultCode::EmergencyStop));
     // Centring the stick alone does not drive off.
-    ls.plant.apply(epw_plant::Command::Joystick { x: 0.0, y: 0.0 }).unwrap();
+    ls.plant.apply(epw_plant::PlantCommand::Joystick { x: 0.0, y: 0.0 }).unwrap();
     let v = ls.run(500);
     assert!(v.iter().all(|s| !s.daemon.enable && s.daemon.state == SupervisorState::Fault));
 }
@@ -270,9 +270,9 @@ fn shutdown_is_a_controlled_stop_ending_in_the_zero_command() {
     let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
     driving(&mut ls);
     ls.timing.shutdown = true;
-    let v = until(&mut ls, 10_000, |s| s.daemon.action == epwd::supervisor::Action::Exit);
+    let v = until(&mut ls, 10_000, |s| s.daemon.action == epw_cycle::supervisor::Action::Exit);
     let last = v.last().unwrap();
-    assert_eq!(last.daemon.action, epwd::supervisor::Action::Exit);
+    assert_eq!(last.daemon.action, epw_cycle::supervisor::Action::Exit);
     assert!(!last.daemon.enable && last.daemon.voltage_v == [0.0, 0.0], "the last command is zero with Enable off");
     assert!(v[..v.len() - 1].iter().all(|s| s.daemon.enable), "a controlled stop, powered until standstill");
     assert!(ls.plant.status().speed_rad_s[0].abs() < 0.05);
@@ -288,7 +288,7 @@ fn corrupt_frames_within_the_error_rate_keep_driving_and_beyond_it_fault() {
     // a short burst within the bucket is tolerated.
     let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
     driving(&mut ls);
-    ls.plant.apply(epw_plant::Command::Fault { fault: FaultKind::CorruptCrc { target: Target::Joystick }, duration_s: 0.05 }).unwrap();
+    ls.plant.apply(epw_plant::PlantCommand::Fault { fault: FaultKind::CorruptCrc { target: Target::Joystick }, duration_s: 0.05 }).unwrap();
     ls.run(500);
     assert_eq!(ls.cycle.supervisor().state(), SupervisorState::Driving, "5 bad joystick frames are within the budget");
     assert_eq!(ls.cycle.counters().crc_errors, 5);
@@ -300,7 +300,7 @@ fn corrupt_frames_within_the_error_rate_keep_driving_and_beyond_it_fault() {
     ] {
         let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
         driving(&mut ls);
-        ls.plant.apply(epw_plant::Command::Fault { fault, duration_s: 1.0 }).unwrap();
+        ls.plant.apply(epw_plant::PlantCommand::Fault { fault, duration_s: 1.0 }).unwrap();
         let v = until(&mut ls, 2000, |s| s.daemon.state == SupervisorState::Fault);
         let last = v.last().unwrap();
         assert!(matches!(last.daemon.fault, FaultCode::E2eErrors | FaultCode::FeedbackTimeout), "{counter}: {:?}", last.daemon.fault);
@@ -373,16 +373,16 @@ fn reloaded_parameters_apply_only_at_standstill() {
     let s = drive_forward();
     let mut ls = Lockstep::new(&s, cfg(ControllerKind::ClfObserver), PlantConfig::default());
     driving(&mut ls);
-    let slower = epwd::profiles::ProfileSet::single(epwd::control::ShaperLimits { max_forward_m_s: 0.2, ..s.shaping });
+    let slower = epw_cycle::profiles::ProfileSet::single(epw_control::ShaperLimits { max_forward_m_s: 0.2, ..s.shaping });
     let apply = |ls: &mut Lockstep| {
         ls.cycle.apply_at_standstill(s.params, &slower, s.clf, Default::default(), ControllerKind::Clf, Default::default())
     };
     assert!(!apply(&mut ls), "refused while driving");
-    ls.plant.apply(epw_plant::Command::Joystick { x: 0.0, y: 0.0 }).unwrap();
+    ls.plant.apply(epw_plant::PlantCommand::Joystick { x: 0.0, y: 0.0 }).unwrap();
     until(&mut ls, 10_000, |x| x.daemon.state == SupervisorState::Ready);
     ls.run(50);
     assert!(apply(&mut ls), "applied at rest");
-    ls.plant.apply(epw_plant::Command::Joystick { x: 0.0, y: 1.0 }).unwrap();
+    ls.plant.apply(epw_plant::PlantCommand::Joystick { x: 0.0, y: 1.0 }).unwrap();
     let v = ls.run(5000);
     let top = v.iter().map(|x| x.daemon.reference.omega_rad_s[0]).fold(0.0, f64::max);
     assert!((top - 0.2 / 0.2).abs() < 1e-6, "the new top speed is in force: {top} rad/s");
@@ -395,7 +395,7 @@ fn drive_flags_bus_errors_and_overruns_fault_within_one_cycle() {
     let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
     driving(&mut ls);
     ls.plant
-        .apply(epw_plant::Command::Fault {
+        .apply(epw_plant::PlantCommand::Fault {
             fault: epw_plant::FaultKind::OverCurrent { target: epw_plant::Target::FeedbackR },
             duration_s: 1.0,
         })
@@ -437,7 +437,7 @@ fn error_passive_clears_when_the_controller_recovers() {
         driving(&mut ls);
         ls.hub.broadcast(usize::MAX, Received::Error(ControllerState { error_passive: true, ..Default::default() }));
         assert_eq!(ls.step().daemon.fault, FaultCode::ErrorPassive);
-        ls.plant.apply(epw_plant::Command::Joystick { x: 0.0, y: 0.0 }).unwrap();
+        ls.plant.apply(epw_plant::PlantCommand::Joystick { x: 0.0, y: 0.0 }).unwrap();
         ls.run(100);
         // Still passive: a reset at neutral is refused.
         press_reset(&mut ls);
@@ -576,7 +576,7 @@ fn an_emergency_stop_while_saturated_uphill_never_speeds_the_chair_up() {
         let peak = v[k0..].iter().map(|x| x.plant.v_m_s).fold(f64::MIN, f64::max);
         assert!(peak <= v0 + 0.002, "{}: the chair sped up from {v0:.4} to {peak:.4} m/s after the stop began", kind.name());
         let lim = s.shaping;
-        let bound = epwd::sim::sweep::stopping_distance_bound_m(v0, lim.max_accel_m_s2, lim.max_jerk_m_s3);
+        let bound = epw_tools::sim::sweep::stopping_distance_bound_m(v0, lim.max_accel_m_s2, lim.max_jerk_m_s3);
         let p0 = v[k0].plant.pos_m;
         let end = v[k0..].iter().find(|x| x.plant.v_m_s.abs() < 0.005).expect("came to rest").plant.pos_m;
         let d = (end[0] - p0[0]).hypot(end[1] - p0[1]);

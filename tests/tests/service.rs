@@ -4,9 +4,9 @@
 //! same daemon over SocketCAN.
 
 use can_bus::QueueBus;
-use epw_plant::{Command, Emulator, PlantConfig};
+use epw_plant::{Emulator, PlantCommand, PlantConfig};
+use epw_tools::sim::Scenario;
 use epwd::service::{self, DaemonConfig, Request};
-use epwd::sim::Scenario;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -49,12 +49,12 @@ mod crossbeam_like {
     use std::sync::Mutex;
     /// A one-slot mailbox for the test harness (not the daemon).
     #[derive(Default)]
-    pub struct Mailbox(Mutex<Option<epw_plant::Command>>);
+    pub struct Mailbox(Mutex<Option<epw_plant::PlantCommand>>);
     impl Mailbox {
-        pub fn put(&self, c: epw_plant::Command) {
+        pub fn put(&self, c: epw_plant::PlantCommand) {
             *self.0.lock().unwrap() = Some(c);
         }
-        pub fn take(&self) -> Option<epw_plant::Command> {
+        pub fn take(&self) -> Option<epw_plant::PlantCommand> {
             self.0.lock().unwrap().take()
         }
     }
@@ -146,7 +146,7 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
     openmetrics_parser::openmetrics::parse_openmetrics(&file).unwrap_or_else(|e| panic!("{e:?}\n{file}"));
 
     // An emergency stop latches; reset at neutral clears it.
-    mailbox.put(Command::Fault { fault: epw_plant::FaultKind::EmergencyStop, duration_s: 0.1 });
+    mailbox.put(PlantCommand::Fault { fault: epw_plant::FaultKind::EmergencyStop, duration_s: 0.1 });
     let t1 = Instant::now();
     loop {
         std::thread::sleep(Duration::from_millis(50));
@@ -178,7 +178,7 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
     assert!(first.t_s <= r.t_s - 0.199 + 1e-9, "{} {}", first.t_s, r.t_s);
     assert!(r.cycles.iter().any(|c| c.state == "Driving"), "it was driving before");
     let _ = std::fs::remove_file(&fault_log);
-    mailbox.put(Command::Joystick { x: 0.0, y: 0.0 });
+    mailbox.put(PlantCommand::Joystick { x: 0.0, y: 0.0 });
     std::thread::sleep(Duration::from_millis(200));
     assert_eq!(service::query(&sock, "reset").unwrap()["reset"], "requested");
     let t2 = Instant::now();
@@ -195,7 +195,7 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
     assert_eq!(p["profile"], "indoor", "{p}");
     assert_eq!(service::query(&sock, "status").unwrap()["profile"], "indoor");
     // An inhibit input: Inhibited, and the state says why; cleared, Ready again.
-    mailbox.put(Command::Inhibit(epw_plant::InhibitInputs { charger: true, seat_raised: false, external: false }));
+    mailbox.put(PlantCommand::Inhibit(epw_plant::InhibitInputs { charger: true, seat_raised: false, external: false }));
     let t3 = Instant::now();
     loop {
         std::thread::sleep(Duration::from_millis(50));
@@ -208,13 +208,13 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
         }
         assert!(t3.elapsed() < Duration::from_secs(5), "never Inhibited: {st}");
     }
-    mailbox.put(Command::Inhibit(epw_plant::InhibitInputs { charger: false, seat_raised: false, external: false }));
+    mailbox.put(PlantCommand::Inhibit(epw_plant::InhibitInputs { charger: false, seat_raised: false, external: false }));
     let t4 = Instant::now();
     while service::query(&sock, "status").unwrap()["state"] != "Ready" {
         assert!(t4.elapsed() < Duration::from_secs(5), "not Ready after the inhibit went");
         std::thread::sleep(Duration::from_millis(50));
     }
-    mailbox.put(Command::JoystickScenario);
+    mailbox.put(PlantCommand::JoystickScenario);
     std::thread::sleep(Duration::from_millis(1500));
 
     // Shutdown: a controlled stop, the zero command, Ok.
@@ -378,7 +378,7 @@ fn reload_over_the_socket_returns_once_applied_at_standstill() {
 
     // At rest: the next reload (which replaces the pending one) is applied
     // before the answer comes.
-    mailbox.put(Command::Joystick { x: 0.0, y: 0.0 });
+    mailbox.put(PlantCommand::Joystick { x: 0.0, y: 0.0 });
     let r = service::query_timeout(&sock, "reload 20", Duration::from_secs(30)).unwrap();
     assert_eq!((r["reload"].as_str(), r["generation"].as_u64()), (Some("applied"), Some(2)), "{r}");
     let st = service::query(&sock, "status").unwrap();

@@ -102,6 +102,8 @@ fn readme_install_commands() -> Vec<String> {
         let mut c = line.replace("sudo ", "");
         if c.contains("target/release/epwd") {
             c = c.replace("target/release/epwd", &bin("epwd").display().to_string());
+        } else if c.contains("target/release/epw ") {
+            c = c.replace("target/release/epw ", &format!("{} ", bin("epw").display()));
         }
         if c.contains("80-can0.network") {
             network = true;

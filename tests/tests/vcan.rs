@@ -16,10 +16,10 @@
 #![cfg(feature = "vcan")]
 
 use can_proto::{Message, MotorFeedback, VoltageCommand, defs};
+use epw_control::ControllerKind;
 use epw_tests::procs::{RunOptions, VcanRun, in_guest, root};
 use epw_tests::wire::{self, Logged};
-use epwd::control::ControllerKind;
-use epwd::sim::{self, Scenario};
+use epw_tools::sim::{self, Scenario};
 use std::time::Duration;
 
 /// The shipped timeouts (`config/epwd.toml`, the emulator's defaults):
@@ -66,13 +66,13 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
     eprintln!("epw-plant: {}", std::fs::read_to_string(run.dir.join("plant.json")).unwrap_or_default());
     // Issue 14, item 4: the recorded run through the real scan cycle again,
     // with the recording's configuration: every command identical.
-    let replay = std::process::Command::new(epw_tests::procs::bin("epwd"))
+    let replay = std::process::Command::new(epw_tests::procs::bin("epw"))
         .arg("replay")
         .arg(&log_path)
         .arg("--config")
         .arg(run.dir.join("epwd.toml"))
         .output()
-        .expect("epwd replay");
+        .expect("epw replay");
     let report: serde_json::Value = serde_json::from_slice(&replay.stdout).expect("the replay report");
     eprintln!("replay of the recorded run: {report}");
     assert!(replay.status.success(), "replay differs: {}", String::from_utf8_lossy(&replay.stderr));
@@ -185,8 +185,8 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
     eprintln!("decoded: {st:?}");
     assert_eq!((st.crc_errors, st.wrong_length, st.out_of_range, st.unknown_id, st.malformed_lines), (0, 0, 0, 0, 0), "{st:?}");
     assert_eq!((st.counter_repeated, st.counter_jumps, st.counter_lost), (0, 0, 0), "alive counters in sequence: {st:?}");
-    let out = std::process::Command::new(epw_tests::procs::bin("epwd")).args(["decode", "--quiet"]).arg(&log_path).output().unwrap();
-    assert_eq!(out.status.code(), Some(0), "epwd decode finds no errors: {}", String::from_utf8_lossy(&out.stderr));
+    let out = std::process::Command::new(epw_tests::procs::bin("epw")).args(["decode", "--quiet"]).arg(&log_path).output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "epw decode finds no errors: {}", String::from_utf8_lossy(&out.stderr));
 }
 
 #[test]
@@ -575,7 +575,7 @@ fn hill_hold_over_vcan_rolls_back_at_most_5_mm() {
 }
 
 /// Issue 14, item 5: a person at the bench sends an EmergencyStop by hand,
-/// `epwd encode … | cansend`: epwd accepts it (valid CRC and counter) and
+/// `epw encode … | cansend`: epwd accepts it (valid CRC and counter) and
 /// latches the stop; the same frame with one bit of its CRC flipped is
 /// refused and counted.
 #[test]
@@ -584,7 +584,7 @@ fn frames_from_epwd_encode_are_accepted_by_epwd() {
     run.plant_ctl(r#"{"cmd":"joystick","x":0.0,"y":0.0}"#);
     run.wait_state("Ready", Duration::from_secs(10));
     let encode = |args: &[&str]| {
-        let out = std::process::Command::new(epw_tests::procs::bin("epwd")).arg("encode").args(args).output().expect("epwd encode");
+        let out = std::process::Command::new(epw_tests::procs::bin("epw")).arg("encode").args(args).output().expect("epw encode");
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         String::from_utf8(out.stdout).unwrap().trim().to_string()
     };
@@ -610,10 +610,10 @@ fn frames_from_epwd_encode_are_accepted_by_epwd() {
     run.stop();
 }
 
-/// Issue 14, item 3, over the kernel's CAN stack: `epwd commission` on
+/// Issue 14, item 3, over the kernel's CAN stack: `epw commission` on
 /// vcan0 against `epw-plant` playing chair-b (config/commission/chair-b.toml:
 /// eight parameters 20-40 % off Table 1, 16-bit encoders, noisy offset
-/// currents), on blocks and then on the floor; `epwd identify` on the two
+/// currents), on blocks and then on the floor; `epw identify` on the two
 /// logs epwd recorded. Every identified value within the issue's bounds
 /// (electrical 3 %, mechanical 5 %) and its 99 % interval holding the truth.
 #[test]
@@ -636,20 +636,20 @@ fn commissioning_chair_b_over_vcan_identifies_it() {
             .stderr(std::fs::File::create(dir.join(format!("plant-{stage}.err"))).unwrap())
             .spawn()
             .expect("epw-plant starts");
-        let out = std::process::Command::new(epw_tests::procs::bin("epwd"))
+        let out = std::process::Command::new(epw_tests::procs::bin("epw"))
             .args(["commission", "--stage", stage, "--yes", "--config"])
             .arg(&cfg)
             .arg("--out")
             .arg(&dir)
             .output()
-            .expect("epwd commission");
+            .expect("epw commission");
         let _ = plant.kill();
         let _ = plant.wait();
         eprintln!("{}", String::from_utf8_lossy(&out.stderr));
         assert!(out.status.success(), "commission {stage}: {}", String::from_utf8_lossy(&out.stdout));
     }
     let params = dir.join("params.toml");
-    let out = std::process::Command::new(epw_tests::procs::bin("epwd"))
+    let out = std::process::Command::new(epw_tests::procs::bin("epw"))
         .arg("identify")
         .arg(dir.join("commission-blocks.log"))
         .arg(dir.join("commission-floor.log"))
@@ -658,7 +658,7 @@ fn commissioning_chair_b_over_vcan_identifies_it() {
         .arg("--out")
         .arg(&params)
         .output()
-        .expect("epwd identify");
+        .expect("epw identify");
     assert!(out.status.success(), "identify: {}", String::from_utf8_lossy(&out.stderr));
     let keep = root().join("target/vcan-runs/commission");
     let _ = std::fs::create_dir_all(&keep);
@@ -668,7 +668,7 @@ fn commissioning_chair_b_over_vcan_identifies_it() {
         let _ = std::fs::copy(dir.join(f), keep.join(f));
     }
     let id: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("params.json")).unwrap()).unwrap();
-    let truth = epwd::sim::Scenario::load(&root().join("config/commission/chair-b.toml")).unwrap().world;
+    let truth = epw_tools::sim::Scenario::load(&root().join("config/commission/chair-b.toml")).unwrap().world;
     let rows = [
         ("ra_ohm", &id["ra_ohm"], truth.ra_ohm, 3.0),
         ("la_h", &id["la_h"], truth.la_h, 3.0),
@@ -702,9 +702,9 @@ fn a_log_played_back_with_canplayer_is_heard_unchanged() {
     std::fs::create_dir_all(&dir).unwrap();
     // Two seconds of the paper's study from the lockstep simulator.
     let s = Scenario::load(&root().join("config/scenarios/paper-4deg.toml")).unwrap();
-    let mut ls = epwd::sim::lockstep::Lockstep::with_setup(
+    let mut ls = epw_tools::sim::lockstep::Lockstep::with_setup(
         &s,
-        epwd::sim::lockstep::DaemonSetup::for_scenario(&s, ControllerKind::ClfObserver),
+        epw_tools::sim::lockstep::DaemonSetup::for_scenario(&s, ControllerKind::ClfObserver),
         epw_plant::PlantConfig::default(),
     )
     .unwrap();
@@ -738,6 +738,6 @@ fn a_log_played_back_with_canplayer_is_heard_unchanged() {
     eprintln!("canplayer: {} frames recorded, {} heard", sent.len(), heard.len());
     assert_eq!(heard.len(), sent.len());
     assert!(heard == sent, "the frames differ");
-    let dec = std::process::Command::new(epw_tests::procs::bin("epwd")).args(["decode", "--quiet"]).arg(&heard_path).status().unwrap();
-    assert!(dec.success(), "epwd decode found protection errors in what canplayer sent");
+    let dec = std::process::Command::new(epw_tests::procs::bin("epw")).args(["decode", "--quiet"]).arg(&heard_path).status().unwrap();
+    assert!(dec.success(), "epw decode found protection errors in what canplayer sent");
 }

@@ -11,8 +11,8 @@
 //!   Chromium on this host;
 //! - `tools`: only install what the tests need (cantools in `target/py`,
 //!   Chromium and the page's npm packages, the guest's host tools);
-//! - `ui-vendor`: copy uPlot from npm (`plant-emulator/ui/node_modules`) into
-//!   `plant-emulator/ui/vendor/`, which the binary embeds.
+//! - `ui-vendor`: copy uPlot from npm (`console/ui/node_modules`) into
+//!   `console/ui/vendor/`, which the binary embeds.
 
 use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
@@ -28,7 +28,7 @@ fn root() -> PathBuf {
 fn run(what: &str, cmd: &mut Command) -> Result<()> {
     eprintln!("xtask: {what}");
     // The workspace root unless the caller chose a folder (npm ci runs in
-    // plant-emulator/ui: overriding it made npm look for a lock file at the
+    // console/ui: overriding it made npm look for a lock file at the
     // root, which only a fresh clone, with no node_modules yet, showed).
     if cmd.get_current_dir().is_none() {
         cmd.current_dir(root());
@@ -191,6 +191,7 @@ fn test() -> Result<()> {
     let path = format!("{}:{}", tools.display(), std::env::var("PATH").unwrap_or_default());
     run("cargo deny --offline check", cargo().env("PATH", &path).args(["deny", "--offline", "check"]))?;
     run("cargo machete (unused dependencies)", Command::new(tools.join("cargo-machete")).current_dir(root()))?;
+    service_holds_only_the_chair()?;
     // The codecs without std, as drive-board firmware would build them,
     // with the embedded-can Frame trait.
     run(
@@ -223,8 +224,32 @@ fn test() -> Result<()> {
     Ok(())
 }
 
+/// What the chair's process must never link: the web console's stack, the
+/// plots, the sweep's thread pool and progress bar, identification's
+/// linear algebra, and the emulator (issue 23: the service holds only the
+/// chair, accountable crate by crate).
+const NOT_IN_THE_SERVICE: [&str; 9] =
+    ["axum", "hyper", "plotters", "rayon", "indicatif", "nalgebra", "epw-plant", "epw-console", "epw-tools"];
+
+/// `cargo tree -p epwd -e normal` has none of [`NOT_IN_THE_SERVICE`].
+fn service_holds_only_the_chair() -> Result<()> {
+    eprintln!("xtask: cargo tree -p epwd -e normal (what the service links)");
+    let out = cargo().args(["tree", "-p", "epwd", "-e", "normal", "--prefix", "none"]).current_dir(root()).output()?;
+    if !out.status.success() {
+        bail!("cargo tree -p epwd failed: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    let text = String::from_utf8_lossy(&out.stdout);
+    let crates: std::collections::BTreeSet<&str> = text.lines().filter_map(|l| l.split_whitespace().next()).collect();
+    let found: Vec<&str> = NOT_IN_THE_SERVICE.iter().copied().filter(|c| crates.contains(c)).collect();
+    if !found.is_empty() {
+        bail!("the service's dependency tree has {found:?}: those belong to the tools (epw-tools), not to epwd");
+    }
+    eprintln!("xtask: epwd links {} crates, none of {NOT_IN_THE_SERVICE:?}", crates.len());
+    Ok(())
+}
+
 /// Debian's Chromium (apt) and the npm packages of the console's page
-/// (`npm ci` in plant-emulator/ui: uPlot and playwright-core), installed
+/// (`npm ci` in console/ui: uPlot and playwright-core), installed
 /// when missing.
 fn ensure_browser_tools() -> Result<()> {
     let ok = |c: &mut Command| c.stdout(std::process::Stdio::null()).status().map(|s| s.success()).unwrap_or(false);
@@ -246,12 +271,12 @@ fn ensure_browser_tools() -> Result<()> {
              (Debian 12's nodejs is 18, Debian 13's is 20): put a Node 20 or newer first on PATH"
         );
     }
-    let ui = root().join("plant-emulator/ui");
+    let ui = root().join("console/ui");
     let stamp = ui.join("node_modules/.package-lock.json");
     let lock = ui.join("package-lock.json");
     let fresh = std::fs::metadata(&stamp).and_then(|s| s.modified()).ok() >= std::fs::metadata(&lock).and_then(|l| l.modified()).ok();
     if !stamp.exists() || !fresh {
-        run("npm ci in plant-emulator/ui", Command::new("npm").args(["ci", "--no-audit", "--no-fund"]).current_dir(&ui))?;
+        run("npm ci in console/ui", Command::new("npm").args(["ci", "--no-audit", "--no-fund"]).current_dir(&ui))?;
     }
     Ok(())
 }
@@ -264,21 +289,21 @@ const VENDORED: [(&str, &str); 3] = [
 
 /// The embedded uPlot files must be npm's, byte for byte.
 fn check_vendored() -> Result<()> {
-    let ui = root().join("plant-emulator/ui");
+    let ui = root().join("console/ui");
     for (from, to) in VENDORED {
         let npm = std::fs::read(ui.join("node_modules").join(from)).with_context(|| format!("reading node_modules/{from}"))?;
         let ours = std::fs::read(ui.join("vendor").join(to)).with_context(|| format!("reading vendor/{to}"))?;
         if npm != ours {
-            bail!("plant-emulator/ui/vendor/{to} differs from npm's {from}: run `cargo xtask ui-vendor`");
+            bail!("console/ui/vendor/{to} differs from npm's {from}: run `cargo xtask ui-vendor`");
         }
     }
-    eprintln!("xtask: the embedded uPlot equals npm's (plant-emulator/ui/package-lock.json)");
+    eprintln!("xtask: the embedded uPlot equals npm's (console/ui/package-lock.json)");
     Ok(())
 }
 
 fn ui_vendor() -> Result<()> {
     ensure_browser_tools()?;
-    let ui = root().join("plant-emulator/ui");
+    let ui = root().join("console/ui");
     for (from, to) in VENDORED {
         std::fs::copy(ui.join("node_modules").join(from), ui.join("vendor").join(to)).with_context(|| format!("copying {from}"))?;
     }
@@ -289,7 +314,7 @@ fn ui_vendor() -> Result<()> {
 fn console_tests() -> Result<()> {
     ensure_browser_tools()?;
     check_vendored()?;
-    run("cargo build --release -p epwd", cargo().args(["build", "--release", "-p", "epwd"]))?;
+    run("cargo build --release -p epw-tools", cargo().args(["build", "--release", "-p", "epw-tools"]))?;
     run(
         "console tests in headless Chromium",
         cargo().args(["test", "--release", "-p", "epw-tests", "--features", "browser", "--test", "console_browser", "--", "--nocapture"]),
@@ -302,7 +327,7 @@ fn console_tests() -> Result<()> {
 /// thread while the page is open.
 fn console_live() -> Result<()> {
     ensure_browser_tools()?;
-    run("cargo build --release -p epwd -p epw-plant", cargo().args(["build", "--release", "-p", "epwd", "-p", "epw-plant"]))?;
+    run("cargo build --release -p epwd -p epw-tools", cargo().args(["build", "--release", "-p", "epwd", "-p", "epw-tools"]))?;
     let root = root();
     let d = root.join("target/console-e2e-live");
     let _ = std::fs::remove_dir_all(&d);
@@ -404,9 +429,9 @@ echo "plant exit $P_RC"
         bail!("the live CSV is not the simulator's columns over the run ({} lines, header {header:?})", csv.lines().count());
     }
     let dump = d.join("console-live-run.candump.log");
-    let decode = Command::new(root.join("target/release/epwd")).arg("decode").arg(&dump).stdout(std::process::Stdio::null()).status()?;
+    let decode = Command::new(root.join("target/release/epw")).arg("decode").arg(&dump).stdout(std::process::Stdio::null()).status()?;
     if decode.code() == Some(2) {
-        bail!("the live candump log is not readable by epwd decode");
+        bail!("the live candump log is not readable by epw decode");
     }
     eprintln!("xtask: the live console passed; files in {}", d.display());
     Ok(())
@@ -475,7 +500,7 @@ fn native_vcan() -> bool {
 }
 
 fn vcan_tests(filter: &[String]) -> Result<()> {
-    run("cargo build --release -p epwd -p epw-plant", cargo().args(["build", "--release", "-p", "epwd", "-p", "epw-plant"]))?;
+    run("cargo build --release -p epwd -p epw-tools", cargo().args(["build", "--release", "-p", "epwd", "-p", "epw-tools"]))?;
     let exe = vcan_test_executable()?;
     let bin_dir = root().join("target/release");
     let filter = filter.join(" ");
@@ -521,7 +546,7 @@ fn vcan_tests(filter: &[String]) -> Result<()> {
 /// The systemd tests (`tests/tests/systemd.rs`) in the guest whose PID 1
 /// is systemd (`systemd_guest`), on virtual time like the vcan guest.
 fn systemd_tests(filter: &[String]) -> Result<()> {
-    run("cargo build --release -p epwd -p epw-plant", cargo().args(["build", "--release", "-p", "epwd", "-p", "epw-plant"]))?;
+    run("cargo build --release -p epwd -p epw-tools", cargo().args(["build", "--release", "-p", "epwd", "-p", "epw-tools"]))?;
     let exe = test_executable("systemd", "systemd")?;
     eprintln!("xtask: the systemd tests in the guest whose PID 1 is systemd");
     let guest = systemd_guest::prepare(&root())?;
@@ -546,8 +571,8 @@ fn systemd_tests(filter: &[String]) -> Result<()> {
 /// `cargo xtask demo`: the paper scenario closed loop over vcan.
 fn demo() -> Result<()> {
     run(
-        "cargo build --release -p epwd -p epw-plant -p epw-tests --bin vcan-demo",
-        cargo().args(["build", "--release", "-p", "epwd", "-p", "epw-plant", "-p", "epw-tests", "--bin", "vcan-demo"]),
+        "cargo build --release -p epwd -p epw-tools -p epw-tests --bin vcan-demo",
+        cargo().args(["build", "--release", "-p", "epwd", "-p", "epw-tools", "-p", "epw-tests", "--bin", "vcan-demo"]),
     )?;
     let out = root().join("out/demo");
     std::fs::create_dir_all(&out)?;

@@ -35,7 +35,7 @@ echo 16777216 > /proc/sys/net/core/rmem_default
 echo 0 > /proc/sys/kernel/randomize_va_space
 B=/tmp/epw-bin
 mkdir -p $B
-cp target/release/epwd target/release/epw-plant $B/
+cp target/release/epwd target/release/epw target/release/epw-plant $B/
 [ -e target/release/vcan-demo ] && cp target/release/vcan-demo $B/
 "#;
 

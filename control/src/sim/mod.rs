@@ -1,7 +1,7 @@
 //! The simulator's scenario: the model's scenario file with the
 //! controller's `[shaping]` and `[clf]` sections checked. The simulator
 //! itself (the daemon's scan cycle against the plant emulator) is
-//! `epwd::sim`; this crate's steps run inside it unchanged.
+//! `epw_tools::sim`; this crate's steps run inside it unchanged.
 
 pub mod scenario;
 

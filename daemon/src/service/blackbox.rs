@@ -13,7 +13,7 @@
 //! thread (on a blocking task); the cycle only pushes its rows into a
 //! lock-free ring.
 
-use crate::rt::CycleTrace;
+use crate::runner::CycleTrace;
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 use std::io::{Read, Seek, SeekFrom, Write};

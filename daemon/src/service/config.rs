@@ -3,12 +3,12 @@
 //! the `config` crate. Every field has its unit in its name, a default (Table
 //! 1 and the simulator's), a range, and unknown keys are refused.
 
-use crate::battery::BatteryConfig;
-use crate::control::{ClfConfig, ShaperLimits};
-use crate::cycle::CycleConfig;
-use crate::profiles::{DriveProfile, ProfileSet};
-use crate::rt::RtConfig;
-use crate::supervisor::SupervisorConfig;
+use crate::runner::RtConfig;
+use epw_control::{ClfConfig, ShaperLimits};
+use epw_cycle::battery::BatteryConfig;
+use epw_cycle::cycle::CycleConfig;
+use epw_cycle::profiles::{DriveProfile, ProfileSet};
+use epw_cycle::supervisor::SupervisorConfig;
 use epw_model::Params;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -140,7 +140,7 @@ impl DaemonConfig {
         if !self.shaping.enabled {
             return Err((
                 "shaping.enabled".into(),
-                "must be true: unshaped steps are for the simulator's comparison with the paper (epwd simulate --no-shaping), never for a chair".into(),
+                "must be true: unshaped steps are for the simulator's comparison with the paper (epw simulate --no-shaping), never for a chair".into(),
             ));
         }
         pre("clf", self.clf.validate())?;
@@ -184,12 +184,12 @@ impl DaemonConfig {
 
     /// The scan cycle this configuration makes, as the service runs it (the
     /// profiles, the first active, and the battery's thresholds set): one
-    /// constructor for the service, `epwd replay`, commissioning and the
+    /// constructor for the service, `epw replay`, commissioning and the
     /// benches, so a replay runs the very cycle the chair ran. A
     /// configuration that did not validate gets `[shaping]` as its one
     /// profile.
-    pub fn scan_cycle(&self) -> crate::cycle::ScanCycle {
-        let mut cycle = crate::cycle::ScanCycle::new(self.cycle, self.params, self.shaping, self.clf, self.supervisor);
+    pub fn scan_cycle(&self) -> epw_cycle::cycle::ScanCycle {
+        let mut cycle = epw_cycle::cycle::ScanCycle::new(self.cycle, self.params, self.shaping, self.clf, self.supervisor);
         if let Ok((profiles, _)) = self.profile_set() {
             cycle.set_profiles(profiles);
         }

@@ -20,7 +20,7 @@
 //! profile (`profile`, 1 for the active one, by name) and `inhibit` (one
 //! sample per input, 1 while it inhibits).
 
-use crate::rt::{Histogram, Snapshot};
+use crate::runner::{CycleSnapshot, Histogram};
 use can_proto::{FaultCode, SupervisorState};
 use std::fmt::Write;
 
@@ -63,7 +63,7 @@ fn histogram(out: &mut String, name: &str, help: &str, h: &Histogram) {
 }
 
 /// The exposition, ending with `# EOF`, with the profiles' names.
-pub fn openmetrics(s: &Snapshot, period_ms: f64, profile_names: &[String]) -> String {
+pub fn openmetrics(s: &CycleSnapshot, period_ms: f64, profile_names: &[String]) -> String {
     let mut o = String::with_capacity(8192);
     family(&mut o, "state", "gauge", None, "Supervisor state: 1 for the current one.");
     for st in SupervisorState::ALL {
@@ -196,7 +196,7 @@ mod tests {
 
     #[test]
     fn the_exposition_parses_as_openmetrics_with_every_family() {
-        let mut s = Snapshot { state: SupervisorState::Fault, fault: FaultCode::FeedbackTimeout, ..Snapshot::default() };
+        let mut s = CycleSnapshot { state: SupervisorState::Fault, fault: FaultCode::FeedbackTimeout, ..CycleSnapshot::default() };
         s.fault_counts[FaultCode::FeedbackTimeout.code() as usize] = 2;
         s.counters.crc_errors = 3;
         s.counters.cycles = 1000;
@@ -244,7 +244,7 @@ mod tests {
         assert!(text.contains("epwd_inhibit{input=\"charger\"} 1") && text.contains("epwd_inhibit{input=\"silent\"} 0"));
         assert!(text.ends_with("# EOF\n"));
         // Unknown battery: NaN, which parses too.
-        let text = openmetrics(&Snapshot::default(), 1.0, &names);
+        let text = openmetrics(&CycleSnapshot::default(), 1.0, &names);
         assert!(text.contains("epwd_battery_voltage_volts NaN"), "{text}");
         openmetrics_parser::openmetrics::parse_openmetrics(&text).unwrap_or_else(|e| panic!("{e:?}\n{text}"));
     }

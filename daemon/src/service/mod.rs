@@ -3,14 +3,14 @@
 //! (READY, STATUS, WATCHDOG only while the cycle is alive and on time),
 //! turns SIGTERM/SIGINT into a controlled stop and SIGHUP into a reload.
 //! It shares nothing with the cycle but the lock-free structures of
-//! [`crate::rt`].
+//! [`crate::runner`].
 
 pub mod blackbox;
 pub mod config;
 pub mod journal;
 pub mod metrics;
 
-use crate::rt::{self, Event, Reload, RtShared, Snapshot};
+use crate::runner::{self, CycleSnapshot, Event, Reload, RtShared};
 use anyhow::{Context, Result};
 use can_bus::Bus;
 use can_proto::{FaultCode, SupervisorState};
@@ -52,7 +52,7 @@ pub fn init_logging(mode: &str) {
         .try_init();
 }
 
-fn fault_names(counts: &[u32; crate::supervisor::FAULT_CODES]) -> serde_json::Map<String, serde_json::Value> {
+fn fault_names(counts: &[u32; epw_cycle::supervisor::FAULT_CODES]) -> serde_json::Map<String, serde_json::Value> {
     counts
         .iter()
         .enumerate()
@@ -68,7 +68,7 @@ fn inhibit_names(i: &can_proto::InhibitFlags) -> String {
 
 /// The status document `epwd status` prints; `profile_names` are the
 /// configured profiles', in order.
-pub fn status_json(s: &Snapshot, realtime: &rt::RtReport, period_ms: f64, profile_names: &[String]) -> serde_json::Value {
+pub fn status_json(s: &CycleSnapshot, realtime: &runner::RtReport, period_ms: f64, profile_names: &[String]) -> serde_json::Value {
     let num = |v: f64| if v.is_finite() { json!(v) } else { serde_json::Value::Null };
     json!({
         "state": s.state.name(),
@@ -157,7 +157,7 @@ fn log_event(e: &Event) {
 }
 
 /// Moves the cycle's newest rows into the service's window.
-fn drain_recent(shared: &RtShared, recent: &mut std::collections::VecDeque<rt::CycleTrace>) {
+fn drain_recent(shared: &RtShared, recent: &mut std::collections::VecDeque<runner::CycleTrace>) {
     while let Some(r) = shared.recent.pop() {
         if recent.len() >= blackbox::CYCLES_KEPT + 64 {
             recent.pop_front();
@@ -170,15 +170,15 @@ fn drain_recent(shared: &RtShared, recent: &mut std::collections::VecDeque<rt::C
 /// cycles up to it (at most 200).
 fn fault_record(
     e: &Event,
-    recent: &std::collections::VecDeque<rt::CycleTrace>,
-    s: &Snapshot,
+    recent: &std::collections::VecDeque<runner::CycleTrace>,
+    s: &CycleSnapshot,
     profile_names: &[String],
 ) -> Option<blackbox::FaultRecord> {
     let Event::Transition { t_s, transition: t } = *e else { return None };
     if t.to != SupervisorState::Fault {
         return None;
     }
-    let upto: Vec<&rt::CycleTrace> = recent.iter().filter(|r| r.t_s <= t_s + 1e-9).collect();
+    let upto: Vec<&runner::CycleTrace> = recent.iter().filter(|r| r.t_s <= t_s + 1e-9).collect();
     let from = upto.len().saturating_sub(blackbox::CYCLES_KEPT);
     Some(blackbox::FaultRecord {
         time_unix_s: std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0),
@@ -299,17 +299,17 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
             Some(epw_rt::spawn_writer(
                 "epwd-trace",
                 file,
-                rt::CYCLE_TRACE_HEADER,
+                runner::CYCLE_TRACE_HEADER,
                 move || pop.trace.as_ref().and_then(|q| q.pop()),
                 move || done.exited.load(Ordering::Acquire) && done.trace.as_ref().is_none_or(|q| q.is_empty()),
-                |w, r: &rt::CycleTrace| r.write_csv(w),
+                |w, r: &runner::CycleTrace| r.write_csv(w),
             )?)
         }
         None => None,
     };
-    rt::install_panic_hook();
-    let (snap_in, mut snap_out) = triple_buffer::triple_buffer(&Snapshot::default());
-    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<rt::RtReport>();
+    runner::install_panic_hook();
+    let (snap_in, mut snap_out) = triple_buffer::triple_buffer(&CycleSnapshot::default());
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<runner::RtReport>();
     let period_ns = (cfg.cycle.period_ms * 1e6).round() as i64;
     let rt_cfg = cfg.realtime;
     let cycle_cfg = cfg.cycle;
@@ -318,10 +318,10 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
     let mut profile_names = Arc::new(names);
     let shared_rt = shared.clone();
     let thread = std::thread::Builder::new()
-        .name(rt::CYCLE_THREAD_NAME.into())
+        .name(runner::CYCLE_THREAD_NAME.into())
         .stack_size(1 << 20)
         .spawn(move || {
-            let report = rt::setup_realtime(&rt_cfg);
+            let report = runner::setup_realtime(&rt_cfg);
             let refuse = rt_cfg.require_realtime && !report.refused.is_empty();
             let _ = ready_tx.send(report);
             if refuse {
@@ -331,7 +331,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
             let mut bus = bus;
             let mut snap_in = snap_in;
             let mut cycle = DaemonConfig { cycle: cycle_cfg, ..c }.scan_cycle();
-            rt::run_loop_guarded(&mut cycle, &mut bus, &shared_rt, &mut snap_in, period_ns)
+            runner::run_loop_guarded(&mut cycle, &mut bus, &shared_rt, &mut snap_in, period_ns)
         })
         .context("cannot start the scan-cycle thread")?;
 
@@ -556,7 +556,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
     let _ = std::fs::remove_file(&cfg.service.status_socket);
     let s = *snap_out.read();
     if let Some(msg) = panic {
-        let bt = rt::take_cycle_panic_backtrace().map(|b| b.to_string()).unwrap_or_default();
+        let bt = runner::take_cycle_panic_backtrace().map(|b| b.to_string()).unwrap_or_default();
         tracing::error!(
             message_id = journal::CYCLE_PANIC,
             epw_cycles = s.counters.cycles,
@@ -579,7 +579,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
 
 /// Journal entries when the active profile, the battery's level or the
 /// inhibit inputs change (the first call only remembers them).
-fn log_drive_changes(s: &Snapshot, last: &mut Option<(usize, can_proto::BatteryLevel, can_proto::InhibitFlags)>, names: &[String]) {
+fn log_drive_changes(s: &CycleSnapshot, last: &mut Option<(usize, can_proto::BatteryLevel, can_proto::InhibitFlags)>, names: &[String]) {
     let now = (s.profile, s.battery_level, s.inhibit);
     let Some(before) = last.replace(now) else { return };
     if before.0 != now.0 {
@@ -610,11 +610,11 @@ fn log_drive_changes(s: &Snapshot, last: &mut Option<(usize, can_proto::BatteryL
 /// The socket's `profile NAME`: refused at once unless the chair is at
 /// standstill; else asks the loop and waits (up to 1 s) until the cycle has
 /// applied it or refused it.
-async fn select_profile(shared: &RtShared, s: &Snapshot, names: &[String], name: &str) -> serde_json::Value {
+async fn select_profile(shared: &RtShared, s: &CycleSnapshot, names: &[String], name: &str) -> serde_json::Value {
     let Some(i) = names.iter().position(|n| n == name) else {
         return json!({"error": format!("no profile {name:?}; the profiles are {}", names.join(", "))});
     };
-    let standstill = crate::supervisor::holds_still(s.state) && s.reference_rad_s == [0.0; 2];
+    let standstill = epw_cycle::supervisor::holds_still(s.state) && s.reference_rad_s == [0.0; 2];
     if !standstill {
         return json!({"error": format!("the profile changes only at standstill (the chair is {})", s.state.name()), "profile": names.get(s.profile)});
     }

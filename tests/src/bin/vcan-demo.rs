@@ -14,10 +14,10 @@
 //!   folders (`out/demo`, or `target/vcan-runs/epw-run-paper` after the vcan
 //!   tests).
 
+use epw_control::ControllerKind;
 use epw_tests::procs::{RunOptions, VcanRun, root};
 use epw_tests::wire;
-use epwd::control::ControllerKind;
-use epwd::sim::{self, Scenario, SimRun};
+use epw_tools::sim::{self, Scenario, SimRun};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 

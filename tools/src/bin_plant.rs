@@ -1,0 +1,425 @@
+//! `epw-plant`: the emulated wheelchair on a CAN interface. A thin main over
+//! the library: parse flags, open the bus, pace [`Emulator::step`] on
+//! absolute deadlines, serve the control socket, write the trace.
+
+use anyhow::{Context, Result, bail};
+use can_bus::{SocketCanBus, SocketOptions};
+use can_proto::busload;
+use clap::{Parser, Subcommand};
+use crossbeam_queue::ArrayQueue;
+use epw_console::live::{LiveLink, LiveRequest, LiveSnapshot, LiveTaps};
+use epw_model::scenario::{Scenario, ScenarioError};
+use epw_model::trace::{CSV_HEADER, Row, write_row};
+use epw_model::{Ground, Params};
+use epw_plant::{Emulator, PlantCommand, PlantConfig, config::faults_from_scenario};
+use std::io::{BufRead, Write};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+#[derive(Parser)]
+#[command(name = "epw-plant", version, about = "The emulated wheelchair (drive boards, chassis, joystick, tilt sensor) on a CAN interface")]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Play the chair on a CAN interface.
+    Run {
+        /// The CAN interface (e.g. vcan0).
+        #[arg(long)]
+        interface: String,
+        /// Emulator settings (config/plant.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// A scenario: parameters, ground, joystick timeline, disturbances, faults.
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Write the trace (the simulator's CSV columns) here.
+        #[arg(long)]
+        trace: Option<PathBuf>,
+        /// The control socket (JSON lines): joystick, slope, disturbances, faults.
+        #[arg(long)]
+        control_socket: Option<PathBuf>,
+        /// Exit when the scenario's duration has run.
+        #[arg(long)]
+        exit_at_end: bool,
+        /// Run as fast as possible (no pacing; no real devices behave so, and
+        /// epwd refuses such a feedback rate as implausible).
+        #[arg(long)]
+        free_run: bool,
+        /// Stop after this many seconds of emulated time.
+        #[arg(long)]
+        duration_s: Option<f64>,
+        /// Serve the simulator console here (live mode), e.g. 127.0.0.1:8080.
+        #[arg(long)]
+        ui: Option<SocketAddr>,
+        /// Where the console keeps its recordings (default: a new folder in the temp dir).
+        #[arg(long)]
+        ui_data_dir: Option<PathBuf>,
+        /// Run every console thread on this CPU (keep them off the real-time loop's).
+        #[arg(long)]
+        ui_cpu: Option<usize>,
+    },
+    /// Send one control command to a running epw-plant and print its reply.
+    Ctl {
+        /// The control socket.
+        #[arg(long)]
+        socket: PathBuf,
+        /// The command as JSON, e.g. '{"cmd":"joystick","x":0,"y":1}'.
+        json: String,
+    },
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+/// The nodes the emulator plays.
+const EMULATED: [can_proto::defs::Node; 5] = [
+    can_proto::defs::Node::DriveR,
+    can_proto::defs::Node::DriveL,
+    can_proto::defs::Node::Joystick,
+    can_proto::defs::Node::Inclinometer,
+    can_proto::defs::Node::Plant,
+];
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::SeqCst);
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    // A log line that cannot be written is dropped (the default reports it
+    // with eprintln!, which panics when stderr is a closed pipe).
+    tracing_subscriber::fmt().with_writer(std::io::stderr).with_target(false).log_internal_errors(false).init();
+    match cli.command {
+        Cmd::Ctl { socket, json } => match ctl(&socket, &json) {
+            Ok(reply) => {
+                println!("{reply}");
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::FAILURE
+            }
+        },
+        Cmd::Run { interface, config, scenario, trace, control_socket, exit_at_end, free_run, duration_s, ui, ui_data_dir, ui_cpu } => {
+            let setup = match load(config.as_deref(), scenario.as_deref()) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            let ui = ui.map(|addr| (addr, ui_data_dir.unwrap_or_else(epw_console::default_data_dir), ui_cpu));
+            match run(setup, &interface, trace, control_socket, exit_at_end, free_run, duration_s, ui) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+    }
+}
+
+/// Starts the live console on its own threads, all of them on `cpu` when
+/// given (keep them off the real-time loop's CPU).
+fn start_live_console(
+    addr: SocketAddr,
+    data_dir: PathBuf,
+    interface: &str,
+    taps: LiveTaps,
+    period_s: f64,
+    cpu: Option<usize>,
+) -> Result<std::thread::JoinHandle<()>> {
+    let (ready_tx, ready_rx) = std::sync::mpsc::sync_channel::<Result<()>>(1);
+    let interface = interface.to_string();
+    let handle = std::thread::Builder::new().name("console".into()).spawn(move || {
+        // Everything the console starts is created from this thread, so it
+        // inherits this thread's CPU.
+        let setup = (|| -> Result<_> {
+            if let Some(c) = cpu {
+                epw_rt::pin_to_cpu(c).map_err(|e| anyhow::anyhow!("cannot pin the console: {e}"))?;
+            }
+            let rt = epw_console::runtime()?;
+            let listener = rt.block_on(epw_console::bind_console(addr))?;
+            let tx = epw_console::channel();
+            let link = LiveLink::start(taps, &interface, period_s, data_dir.clone(), tx.clone())
+                .with_context(|| format!("cannot start the live console on {interface}"))?;
+            let console = epw_console::Console::new(epw_console::Mode::Live(link), data_dir.clone(), tx)?;
+            tracing::info!(data_dir = %data_dir.display(), cpu = ?cpu, "simulator console (live)");
+            Ok((rt, listener, console))
+        })();
+        let (rt, listener, console) = match setup {
+            Ok(x) => {
+                let _ = ready_tx.send(Ok(()));
+                x
+            }
+            Err(e) => {
+                let _ = ready_tx.send(Err(e));
+                return;
+            }
+        };
+        let shutdown = async {
+            while !STOP.load(Ordering::Acquire) {
+                tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+            }
+        };
+        if let Err(e) = rt.block_on(epw_console::serve(listener, console, shutdown)) {
+            tracing::error!("the console server failed: {e}");
+        }
+    })?;
+    ready_rx.recv().map_err(|_| anyhow::anyhow!("the console thread ended while starting"))??;
+    Ok(handle)
+}
+
+struct Setup {
+    cfg: PlantConfig,
+    scenario: Option<Scenario>,
+    faults: Vec<epw_plant::Fault>,
+    /// The emulated chair (the world).
+    params: Params,
+}
+
+fn read(path: &Path) -> Result<String, ScenarioError> {
+    std::fs::read_to_string(path).map_err(|e| ScenarioError {
+        file: Some(path.into()),
+        key: String::new(),
+        reason: format!("cannot read: {e}"),
+    })
+}
+
+fn load(config: Option<&Path>, scenario: Option<&Path>) -> Result<Setup, ScenarioError> {
+    let (mut cfg, world) = match config {
+        Some(p) => PlantConfig::parse_file(&read(p)?).map_err(|e| ScenarioError { file: Some(p.into()), ..e })?,
+        None => (PlantConfig::default(), toml::Table::new()),
+    };
+    let in_config = |e: ScenarioError| ScenarioError { file: config.map(Into::into), ..e };
+    let (scenario, faults, params) = match scenario {
+        Some(p) => {
+            let in_file = |e: ScenarioError| ScenarioError { file: Some(p.into()), ..e };
+            let mut s = Scenario::parse(&read(p)?).map_err(in_file)?;
+            let f = faults_from_scenario(&s.faults, s.duration_s).map_err(in_file)?;
+            // The scenario's world, then the config's [plant] over it.
+            cfg = cfg.with_overrides(&s.plant).map_err(in_file)?;
+            s.world = epw_model::scenario::world_params(&s.world, &world).map_err(in_config)?.0;
+            let params = s.world;
+            (Some(s), f, params)
+        }
+        None => (None, Vec::new(), epw_model::scenario::world_params(&epw_model::Params::default(), &world).map_err(in_config)?.0),
+    };
+    Ok(Setup { cfg, scenario, faults, params })
+}
+
+fn ctl(socket: &Path, json: &str) -> Result<String> {
+    let mut s = std::os::unix::net::UnixStream::connect(socket).with_context(|| format!("cannot connect to {}", socket.display()))?;
+    s.write_all(json.trim().as_bytes())?;
+    s.write_all(b"\n")?;
+    let mut line = String::new();
+    std::io::BufReader::new(s).read_line(&mut line)?;
+    Ok(line.trim().to_string())
+}
+
+fn serve_control(path: PathBuf, requests: Arc<ArrayQueue<LiveRequest>>) -> Result<()> {
+    use std::os::unix::fs::PermissionsExt;
+    if path.exists() {
+        std::fs::remove_file(&path)?;
+    }
+    let listener = std::os::unix::net::UnixListener::bind(&path).with_context(|| format!("cannot bind {}", path.display()))?;
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600))?;
+    std::thread::Builder::new().name("plant-control".into()).spawn(move || {
+        for conn in listener.incoming().flatten() {
+            let requests = requests.clone();
+            std::thread::spawn(move || {
+                let Ok(read_half) = conn.try_clone() else { return };
+                let mut w = conn;
+                for line in std::io::BufReader::new(read_half).lines() {
+                    let Ok(line) = line else { break };
+                    if line.trim().is_empty() {
+                        continue;
+                    }
+                    let reply = match serde_json::from_str::<PlantCommand>(&line) {
+                        Ok(cmd) => {
+                            let (tx, rx) = std::sync::mpsc::sync_channel(1);
+                            if requests.push((cmd, tx)).is_err() {
+                                serde_json::json!({"ok": false, "error": "busy: too many commands pending"}).to_string()
+                            } else {
+                                rx.recv_timeout(std::time::Duration::from_secs(2))
+                                    .unwrap_or_else(|_| "{\"ok\":false,\"error\":\"no answer\"}".into())
+                            }
+                        }
+                        Err(e) => serde_json::json!({"ok": false, "error": format!("bad command: {e}")}).to_string(),
+                    };
+                    if writeln!(w, "{reply}").is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+    })?;
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run(
+    setup: Setup,
+    interface: &str,
+    trace: Option<PathBuf>,
+    control: Option<PathBuf>,
+    exit_at_end: bool,
+    free_run: bool,
+    duration_s: Option<f64>,
+    ui: Option<(SocketAddr, PathBuf, Option<usize>)>,
+) -> Result<()> {
+    let Setup { cfg, scenario, faults, params } = setup;
+    let end_s = duration_s.or(if exit_at_end { scenario.as_ref().map(|s| s.duration_s) } else { None });
+    let socket = SocketCanBus::open(
+        interface,
+        &SocketOptions {
+            // What the table says the devices it plays consume.
+            receive_ids: can_proto::defs::consumed_by(&EMULATED).map(|m| m.id).collect(),
+            error_frames: true,
+        },
+    )
+    .with_context(|| format!("cannot open CAN interface {interface}"))?;
+    let mut bus = can_bus::PacedBus::new(socket, cfg.pace_bus && !free_run);
+    let mut emu = Emulator::new(cfg, params, Ground::FLAT, scenario, faults);
+    // SAFETY: installing an async-signal-safe handler (an atomic store).
+    unsafe {
+        libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
+    }
+    let requests = Arc::new(ArrayQueue::new(64));
+    if let Some(p) = &control {
+        serve_control(p.clone(), requests.clone())?;
+    }
+    let taps = ui.as_ref().map(|_| LiveTaps::new(requests.clone()));
+    let console = match (ui, &taps) {
+        (Some((addr, dir, cpu)), Some(t)) => Some(start_live_console(addr, dir, interface, t.clone(), emu.config().period_ms * 1e-3, cpu)?),
+        _ => None,
+    };
+    let rows: Arc<ArrayQueue<Row>> = Arc::new(ArrayQueue::new(1 << 16));
+    let dropped = Arc::new(AtomicU64::new(0));
+    let writer_done = Arc::new(AtomicBool::new(false));
+    let writer = match trace {
+        Some(path) => {
+            let file = std::fs::File::create(&path).with_context(|| format!("cannot write {}", path.display()))?;
+            Some(epw_rt::spawn_queue_writer("epw-plant-trace", file, CSV_HEADER, rows.clone(), writer_done.clone(), |w, r: &Row| {
+                write_row(w, r)
+            })?)
+        }
+        None => None,
+    };
+
+    // Real-time priority where permitted.
+    if !free_run {
+        let r = epw_rt::set_fifo(70);
+        if let Err(e) = r {
+            tracing::warn!("SCHED_FIFO refused ({e}); running with the normal scheduler");
+        }
+    }
+    let period_ns = (emu.config().period_ms * 1e6).round() as i64;
+    // On the wall clock's grid, a fifth of a period after epwd's cycle
+    // (phase 0): the drives' frames reach epwd mid-period, never while its
+    // cycle is reading or computing (epw_rt::Grid).
+    let mut grid = epw_rt::Grid::new(period_ns, period_ns / 5);
+    let start = grid.deadline_ns();
+    let mut deadline = start;
+    let mut work_us: Vec<f64> = Vec::with_capacity(1 << 20);
+    let mut late = 0u64;
+    let mut publish_countdown = 0u32;
+    tracing::info!(interface, period_ms = emu.config().period_ms, pace = bus.paces(), "epw-plant running");
+    while !STOP.load(Ordering::Acquire) {
+        if end_s.is_some_and(|e| emu.time_s() >= e - 1e-9) {
+            break;
+        }
+        if !free_run {
+            epw_rt::sleep_until_ns(deadline);
+        }
+        let t0 = epw_rt::monotonic_ns();
+        while let Some((cmd, reply)) = requests.pop() {
+            let r = emu.apply(cmd);
+            let msg = match r {
+                Ok(()) => serde_json::json!({"ok": true, "status": emu.status()}),
+                Err(e) => serde_json::json!({"ok": false, "error": e, "status": emu.status()}),
+            };
+            let _ = reply.try_send(msg.to_string());
+        }
+        // Woken late? Move the chassis through every period that passed (the
+        // chair does not stop because a computer was late) and speak once.
+        let n = if free_run { 1 } else { 1 + ((t0 - deadline).max(0) / period_ns).min(50) as u32 };
+        if n > 1 {
+            late += 1;
+        }
+        emu.step_periods(&mut bus, n, &mut |row| {
+            if writer.is_some() && rows.push(row).is_err() {
+                dropped.fetch_add(1, Ordering::Relaxed);
+            }
+            if let Some(t) = &taps {
+                t.push_row(row);
+            }
+        });
+        if let Some(t) = &taps {
+            publish_countdown = publish_countdown.saturating_sub(n);
+            if publish_countdown == 0 {
+                publish_countdown = 20;
+                t.publish(LiveSnapshot {
+                    status: emu.status(),
+                    daemon: emu.daemon_status(),
+                    bus_bits: bus.bits(),
+                    wall_s: (epw_rt::monotonic_ns() - start) as f64 * 1e-9,
+                });
+            }
+        }
+        let t1 = epw_rt::monotonic_ns();
+        if work_us.len() < work_us.capacity() {
+            work_us.push((t1 - t0) as f64 * 1e-3);
+        }
+        if free_run {
+            deadline += n as i64 * period_ns;
+        } else if t1 - (grid.deadline_ns() + n as i64 * period_ns) > 50 * period_ns {
+            // A stall beyond 50 periods: start the schedule again from now.
+            grid = epw_rt::Grid::new(period_ns, period_ns / 5);
+            deadline = grid.deadline_ns();
+        } else {
+            grid.advance(n as i64);
+            deadline = grid.deadline_ns();
+        }
+    }
+    let wall_s = (epw_rt::monotonic_ns() - start) as f64 * 1e-9;
+    STOP.store(true, Ordering::Release);
+    if let Some(c) = console {
+        let _ = c.join();
+    }
+    writer_done.store(true, Ordering::Release);
+    let written = match writer {
+        Some(w) => Some(w.join().map_err(|_| anyhow::anyhow!("trace writer panicked"))?.context("writing the trace")?),
+        None => None,
+    };
+    if let Some(p) = &control {
+        let _ = std::fs::remove_file(p);
+    }
+    work_us.sort_by(f64::total_cmp);
+    let q = |f: f64| work_us.get(((work_us.len() as f64 - 1.0) * f) as usize).copied().unwrap_or(0.0);
+    let c = emu.counters();
+    let report = serde_json::json!({
+        "emulated_s": emu.time_s(),
+        "wall_s": wall_s,
+        "times_real_time": emu.time_s() / wall_s.max(1e-9),
+        "work_per_period_us": {"p50": q(0.5), "p99": q(0.99), "max": q(1.0)},
+        "late_periods": late,
+        "bus_load_measured": bus.bits() as f64 / wall_s.max(1e-9) / busload::BITRATE_BPS,
+        "counters": c,
+        "trace_rows": written,
+        "trace_rows_dropped": dropped.load(Ordering::Relaxed),
+    });
+    println!("{report}");
+    if dropped.load(Ordering::Relaxed) > 0 {
+        bail!("{} trace rows were dropped (the writer fell behind)", dropped.load(Ordering::Relaxed));
+    }
+    Ok(())
+}

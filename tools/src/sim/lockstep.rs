@@ -1,0 +1,297 @@
+//! The one simulator: the daemon's very [`ScanCycle`] (supervisor, speed
+//! estimator, E2E, every frame encoded and decoded) against the plant
+//! emulator ([`epw_plant::Emulator`]) over the in-memory bus, in lockstep on
+//! simulated time. Only the sources and sinks differ from the chair: the
+//! bus is a [`MemHub`] and the clock is this loop's.
+//!
+//! The world is the scenario's `world` (its `[params]` with the Table 1
+//! keys of `[plant]` over them) and the emulator's settings with the other
+//! `[plant]` keys; the cycle believes `[params]`.
+
+use can_bus::{Bus, MemBus, MemHub, Received};
+use can_proto::{FaultCode, SupervisorState};
+use epw_control::ControllerKind;
+use epw_control::sim::Scenario;
+use epw_cycle::cycle::{CycleConfig, CycleOutput, ScanCycle, TimingInput};
+use epw_cycle::supervisor::SupervisorConfig;
+use epw_model::scenario::ScenarioError;
+use epw_model::trace::Row;
+use epw_model::{Ground, L, Pose, R};
+use epw_plant::{Emulator, PlantConfig};
+
+/// How the daemon is set up for a simulated run (the service's sections).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DaemonSetup {
+    /// `[cycle]` (its period is the scenario's control rate).
+    pub cycle: CycleConfig,
+    /// `[supervisor]`.
+    pub supervisor: SupervisorConfig,
+    /// `[battery]`.
+    pub battery: epw_cycle::battery::BatteryConfig,
+}
+
+impl DaemonSetup {
+    /// The shipped defaults with `kind` at the scenario's control rate.
+    pub fn for_scenario(s: &Scenario, kind: ControllerKind) -> DaemonSetup {
+        DaemonSetup {
+            cycle: CycleConfig { period_ms: 1e3 / s.control_rate_hz, controller: kind, ..CycleConfig::default() },
+            supervisor: SupervisorConfig::default(),
+            battery: epw_cycle::battery::BatteryConfig::default(),
+        }
+    }
+}
+
+/// The daemon's cycle and the emulator on one in-memory bus.
+pub struct Lockstep {
+    /// The daemon's scan cycle.
+    pub cycle: ScanCycle,
+    /// The emulator (the world).
+    pub plant: Emulator,
+    /// The daemon's bus endpoint.
+    pub daemon_bus: MemBus,
+    /// The emulator's bus endpoint.
+    pub plant_bus: MemBus,
+    /// The hub (for injecting traffic).
+    pub hub: MemHub,
+    /// An endpoint that hears every frame, for a candump log.
+    tap: Option<MemBus>,
+    /// The daemon's time, s (`cycles × period`, computed as the emulator
+    /// computes its own, so the two clocks agree to the bit).
+    pub t_s: f64,
+    cycles: u64,
+    /// What the daemon is told about timing and requests each cycle.
+    pub timing: TimingInput,
+    ref_pose: Pose,
+    ground: Ground,
+    wheel_radius_m: f64,
+    track_width_m: f64,
+    last_row: Row,
+}
+
+/// One daemon cycle: the world's row and what the daemon did.
+#[derive(Debug, Clone, Copy)]
+pub struct Sample {
+    /// The plant's state (true speeds, positions) as the cycle ran, with the
+    /// daemon's reference (`yref_rad_s`), the ideal pose's position
+    /// (`ref_pos_m`) and whether the daemon's command saturated.
+    pub plant: Row,
+    /// What the daemon did (its state, fault, Enable, command, estimate).
+    pub daemon: CycleOutput,
+    /// Each wheel's parking brake holds.
+    pub brake_applied: [bool; 2],
+    /// The battery's true voltage at the bridges (the emulator's), V.
+    pub supply_v: f64,
+}
+
+impl Sample {
+    /// The daemon's estimated wheel speeds `[R, L]`, rad/s.
+    pub fn omega_estimated_rad_s(&self) -> [f64; 2] {
+        self.daemon.measurement.omega_rad_s
+    }
+}
+
+impl Lockstep {
+    /// A run of `scenario` with the daemon configured by `cycle_cfg` (and
+    /// the default supervisor) and the emulator by `plant_cfg` with the
+    /// scenario's `[plant]` keys over it.
+    pub fn new(scenario: &Scenario, cycle_cfg: CycleConfig, plant_cfg: PlantConfig) -> Lockstep {
+        let setup = DaemonSetup { cycle: cycle_cfg, supervisor: SupervisorConfig::default(), battery: Default::default() };
+        Self::with_setup(scenario, setup, plant_cfg).unwrap_or_else(|e| panic!("scenario: {e}"))
+    }
+
+    /// A run of `scenario` with the daemon as `setup` says; refuses a
+    /// scenario whose faults or `[plant]` keys the emulator does not accept.
+    pub fn with_setup(scenario: &Scenario, setup: DaemonSetup, plant_cfg: PlantConfig) -> Result<Lockstep, ScenarioError> {
+        let hub = MemHub::new(4096);
+        let daemon_bus = hub.endpoint();
+        let plant_bus = hub.endpoint();
+        let faults = epw_plant::config::faults_from_scenario(&scenario.faults, scenario.duration_s)?;
+        let plant_cfg = PlantConfig { substeps: scenario.substeps, ..plant_cfg }.with_overrides(&scenario.plant)?;
+        let plant = Emulator::new(plant_cfg, scenario.world, Ground::FLAT, Some(scenario.base.clone()), faults);
+        let mut cycle = ScanCycle::new(setup.cycle, scenario.params, scenario.shaping, scenario.clf, setup.supervisor);
+        cycle.set_battery(setup.battery);
+        Ok(Lockstep {
+            cycle,
+            plant,
+            daemon_bus,
+            plant_bus,
+            hub,
+            tap: None,
+            t_s: 0.0,
+            cycles: 0,
+            timing: TimingInput::default(),
+            ref_pose: Pose::default(),
+            ground: scenario.ground,
+            wheel_radius_m: scenario.params.wheel_radius_m,
+            track_width_m: scenario.params.track_width_m,
+            last_row: Row::default(),
+        })
+    }
+
+    /// From now on, keeps every frame on the bus for [`Lockstep::drain_tap`].
+    pub fn tap(&mut self) {
+        if self.tap.is_none() {
+            self.tap = Some(self.hub.endpoint());
+        }
+    }
+
+    /// The frames on the bus since the last call, to `each` (none unless
+    /// [`Lockstep::tap`] was called).
+    pub fn drain_tap(&mut self, mut each: impl FnMut(&can_proto::Frame)) {
+        if let Some(t) = &mut self.tap {
+            while let Ok(Some(item)) = t.try_recv() {
+                if let Received::Frame(f) = item {
+                    each(&f);
+                }
+            }
+        }
+    }
+
+    /// The daemon's control period, s.
+    pub fn period_s(&self) -> f64 {
+        self.cycle.config().period_s()
+    }
+
+    /// One daemon cycle at `t_s`: first the emulator's periods that begin by
+    /// then (its feedback of the state at their end goes out), then the
+    /// cycle. Periods of the two need not be equal.
+    pub fn step(&mut self) -> Sample {
+        while self.plant.time_s() <= self.t_s + 1e-9 {
+            self.last_row = self.plant.step(&mut self.plant_bus);
+        }
+        let daemon = self.cycle.step(&mut self.daemon_bus, self.t_s, self.timing);
+        let dt = self.period_s();
+        let reference = daemon.reference.omega_rad_s;
+        let g = self.plant.plant().ground();
+        if g != self.ground {
+            self.ground = g;
+        }
+        // At the limit the daemon saturated against (the measured supply,
+        // or the nominal while none is fresh).
+        let lim = daemon.battery.limit_v;
+        let saturated = daemon.enable && (daemon.voltage_v[R].abs() >= lim[R] - 1e-9 || daemon.voltage_v[L].abs() >= lim[L] - 1e-9);
+        let plant = Row {
+            yref_rad_s: reference,
+            ref_pos_m: self.ref_pose.world(&self.ground),
+            ref_heading_rad: self.ref_pose.heading_rad,
+            saturated,
+            ..self.last_row
+        };
+        advance_reference_pose(&mut self.ref_pose, reference, self.wheel_radius_m, self.track_width_m, dt);
+        self.cycles += 1;
+        self.t_s = self.cycles as f64 * self.cycle.config().period_ms * 1e-3;
+        let d = self.plant.drives();
+        Sample { plant, daemon, brake_applied: [d[R].brake_applied, d[L].brake_applied], supply_v: self.plant.supply_v() }
+    }
+
+    /// Runs `n` periods.
+    pub fn run(&mut self, n: usize) -> Vec<Sample> {
+        (0..n).map(|_| self.step()).collect()
+    }
+}
+
+/// Integrates the ideal (reference) pose over one step (midpoint heading).
+fn advance_reference_pose(pose: &mut Pose, omega: [f64; 2], r: f64, track: f64, dt: f64) {
+    let v = 0.5 * r * (omega[R] + omega[L]);
+    let w = r / track * (omega[R] - omega[L]);
+    let mid = pose.heading_rad + 0.5 * w * dt;
+    pose.x_plane_m += v * mid.cos() * dt;
+    pose.y_plane_m += v * mid.sin() * dt;
+    pose.heading_rad += w * dt;
+}
+
+/// What the daemon did in one cycle of a run (the CSV's extra columns).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleStatus {
+    /// Supervisor state.
+    pub state: SupervisorState,
+    /// Fault code.
+    pub fault: FaultCode,
+    /// Enable sent to the drives.
+    pub enable: bool,
+    /// Each wheel's parking brake holds `[R, L]`.
+    pub brake_applied: [bool; 2],
+    /// The daemon's estimated wheel speed `[R, L]`, rad/s.
+    pub omega_estimated_rad_s: [f64; 2],
+    /// The battery's true voltage (the emulator's), V.
+    pub supply_v: f64,
+    /// What the daemon's battery monitor said.
+    pub battery: epw_cycle::battery::BatteryStatus,
+    /// What inhibited driving.
+    pub inhibit: can_proto::InhibitFlags,
+    /// The active drive profile.
+    pub profile: usize,
+}
+
+impl From<&Sample> for CycleStatus {
+    fn from(s: &Sample) -> CycleStatus {
+        CycleStatus {
+            state: s.daemon.state,
+            fault: s.daemon.fault,
+            enable: s.daemon.enable,
+            brake_applied: s.brake_applied,
+            omega_estimated_rad_s: s.omega_estimated_rad_s(),
+            supply_v: s.supply_v,
+            battery: s.daemon.battery,
+            inhibit: s.daemon.inhibit,
+            profile: s.daemon.profile,
+        }
+    }
+}
+
+/// A finished run.
+#[derive(Debug, Clone)]
+pub struct SimRun {
+    /// The controller.
+    pub kind: ControllerKind,
+    /// The control period, s.
+    pub dt_s: f64,
+    /// One row per cycle: the world's state with the daemon's reference.
+    pub rows: Vec<Row>,
+    /// One per row: what the daemon did (empty for runs not simulated here).
+    pub status: Vec<CycleStatus>,
+    /// Cycles whose controller output was refused (the cycle's
+    /// `controller_invalid` counter).
+    pub rejected_steps: u64,
+}
+
+/// Checks what the emulator must accept of a scenario (its `[[fault]]`
+/// entries and the emulator's `[plant]` keys), naming the key.
+pub fn check_scenario(s: &Scenario) -> Result<(), ScenarioError> {
+    epw_plant::config::faults_from_scenario(&s.faults, s.duration_s)?;
+    PlantConfig::default().with_overrides(&s.plant)?;
+    Ok(())
+}
+
+/// Runs `kind` through the scenario with the shipped daemon settings and
+/// the emulator's defaults (no wire pacing: the in-memory bus has none).
+pub fn run(s: &Scenario, kind: ControllerKind) -> SimRun {
+    run_with(s, DaemonSetup::for_scenario(s, kind), PlantConfig::default(), false, |_, _| {}).unwrap_or_else(|e| panic!("scenario: {e}"))
+}
+
+/// Runs the scenario with `setup`, calling `on_cycle` with each sample and
+/// the lockstep (with `tap`, the bus is tapped from the first cycle on, for
+/// [`Lockstep::drain_tap`]).
+pub fn run_with(
+    s: &Scenario,
+    setup: DaemonSetup,
+    plant_cfg: PlantConfig,
+    tap: bool,
+    mut on_cycle: impl FnMut(&Sample, &mut Lockstep),
+) -> Result<SimRun, ScenarioError> {
+    let mut ls = Lockstep::with_setup(s, setup, plant_cfg)?;
+    if tap {
+        ls.tap();
+    }
+    let dt = ls.period_s();
+    let steps = (s.duration_s / dt).round() as usize;
+    let mut rows = Vec::with_capacity(steps);
+    let mut status = Vec::with_capacity(steps);
+    for _ in 0..steps {
+        let x = ls.step();
+        on_cycle(&x, &mut ls);
+        rows.push(x.plant);
+        status.push(CycleStatus::from(&x));
+    }
+    Ok(SimRun { kind: setup.cycle.controller, dt_s: dt, rows, status, rejected_steps: ls.cycle.counters().controller_invalid })
+}

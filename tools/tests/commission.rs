@@ -1,0 +1,145 @@
+//! Issue 14: commissioning a chair whose parameters nobody knows. The test
+//! program runs against the emulated chair-b (config/commission/chair-b.toml:
+//! eight parameters 20-40 % off Table 1, 16-bit encoders, noisy offset
+//! currents) in the lockstep simulator, on blocks and on the floor; its
+//! candump logs are identified; and the CLF with the identified parameters
+//! is compared with the CLF that knows the truth on the paper's scenario.
+//! New commissioning tests go here; those over vcan are in tests/tests/vcan.rs.
+
+use epw_control::ControllerKind;
+use epw_tools::commission::identify::{self, Identified, Record};
+use epw_tools::commission::{self, Limits, Phase, Stage};
+use epw_tools::sim::Scenario;
+use epw_tools::sim::lockstep::{self, DaemonSetup};
+use std::path::{Path, PathBuf};
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap()
+}
+
+fn chair_b() -> Scenario {
+    Scenario::load(&root().join("config/commission/chair-b.toml")).unwrap()
+}
+
+fn counts_per_rev(s: &Scenario) -> u32 {
+    s.plant.get("counts_per_rev").and_then(|v| v.as_integer()).unwrap() as u32
+}
+
+fn setup(s: &Scenario, kind: ControllerKind) -> DaemonSetup {
+    let mut d = DaemonSetup::for_scenario(s, kind);
+    d.cycle.counts_per_rev = counts_per_rev(s);
+    d
+}
+
+fn out_dir() -> PathBuf {
+    let d = root().join("target/commission-test");
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// One stage of the test program against chair-b; its log read back.
+fn record(stage: Stage) -> Record {
+    let mut s = chair_b();
+    s.plant.insert("on_blocks".into(), toml::Value::Boolean(stage == Stage::Blocks));
+    let (log, phase) = commission::run_lockstep(
+        &s,
+        setup(&s, ControllerKind::ClfObserver),
+        epw_plant::PlantConfig::default(),
+        stage,
+        Limits::for_stage(stage),
+    )
+    .unwrap();
+    assert_eq!(phase, Phase::Done, "{stage:?}");
+    let p = out_dir().join(format!("{}.log", stage.name()));
+    std::fs::write(&p, log).unwrap();
+    identify::read_log(&p, stage, counts_per_rev(&s)).unwrap()
+}
+
+fn identified() -> Identified {
+    let s = chair_b();
+    identify::identify(&[record(Stage::Blocks)], &[record(Stage::Floor)], &epw_model::Params::TABLE_1, counts_per_rev(&s)).unwrap()
+}
+
+/// The RMS tracking error of the CLF believing `params` on the paper's
+/// 4° study, driving chair-b.
+fn paper_rms_on_chair_b(params: epw_model::Params) -> f64 {
+    let mut s = Scenario::load(&root().join("config/scenarios/paper-4deg.toml")).unwrap();
+    let b = chair_b();
+    s.world = b.world;
+    s.plant = b.plant.clone();
+    s.substeps = b.substeps;
+    s.params = params;
+    let run = lockstep::run_with(&s, setup(&s, ControllerKind::Clf), epw_plant::PlantConfig::default(), false, |_, _| {}).unwrap();
+    epw_tools::sim::score::summarize(&s, &run).rms_error_rad_s
+}
+
+#[test]
+fn chair_b_is_identified_within_its_intervals_and_the_bounds_and_the_clf_tracks_as_with_the_truth() {
+    let id = identified();
+    let truth = chair_b().world;
+    let text = identify::params_toml(&id);
+    std::fs::write(out_dir().join("params.toml"), &text).unwrap();
+    let c = id.chassis.expect("the floor log gives the chassis");
+    // (name, identified, true, bound in %)
+    let rows = [
+        ("ra_ohm", id.ra_ohm, truth.ra_ohm, 3.0),
+        ("la_h", id.la_h, truth.la_h, 3.0),
+        ("k_nm_per_a", id.k_nm_per_a, truth.k_nm_per_a, 3.0),
+        ("J + I_w", id.inertia_kg_m2, truth.j_kg_m2 + truth.wheel_inertia_kg_m2, 5.0),
+        ("B + μv", id.viscous_nm_s_per_rad, truth.b_nm_s_per_rad + truth.mu_viscous_nm_s_per_rad, 5.0),
+        ("mass_kg", c.mass_kg, truth.mass_kg, 5.0),
+        ("yaw_inertia_kg_m2", c.yaw_inertia_kg_m2, truth.yaw_inertia_kg_m2, 5.0),
+        ("mu_coulomb", c.mu_coulomb, truth.mu_coulomb, 5.0),
+    ];
+    for (name, e, t, bound) in rows {
+        let err = (e.value / t - 1.0) * 100.0;
+        println!("{name:<18} true {t:<10.6} identified {:.6} ± {:.6} ({err:+.3} %)", e.value, e.half_width);
+        assert!(err.abs() <= bound, "{name}: {err:+.3} % off, bound {bound} %");
+        assert!(e.contains(t), "{name}: the true {t} is outside {} ± {}", e.value, e.half_width);
+    }
+    // The file is a configuration epwd accepts.
+    let cfg = epwd::service::DaemonConfig::load(Some(&out_dir().join("params.toml"))).unwrap();
+    assert_eq!(cfg.params, id.params);
+    // The CLF with what was identified tracks as it does with the truth.
+    let with_truth = paper_rms_on_chair_b(truth);
+    let with_identified = paper_rms_on_chair_b(id.params);
+    let with_table_1 = paper_rms_on_chair_b(epw_model::Params::TABLE_1);
+    println!(
+        "paper scenario on chair-b, CLF RMS error: truth {with_truth:.5}, identified {with_identified:.5}, Table 1 {with_table_1:.5} rad/s"
+    );
+    assert!(with_identified <= 1.10 * with_truth, "{with_identified} vs {with_truth}");
+}
+
+#[test]
+fn any_fault_or_deflection_ends_the_test_at_once_and_the_chair_comes_to_rest() {
+    // An emergency stop 5 s into the floor stage.
+    let mut s = chair_b();
+    s.plant.insert("on_blocks".into(), toml::Value::Boolean(false));
+    let mut f = toml::Table::new();
+    f.insert("kind".into(), toml::Value::String("emergency_stop".into()));
+    f.insert("start_s".into(), toml::Value::Float(5.0));
+    f.insert("duration_s".into(), toml::Value::Float(0.2));
+    s.faults.push(f);
+    let (log, phase) = commission::run_lockstep(
+        &s,
+        setup(&s, ControllerKind::ClfObserver),
+        epw_plant::PlantConfig::default(),
+        Stage::Floor,
+        Limits::for_stage(Stage::Floor),
+    )
+    .unwrap();
+    assert!(matches!(phase, Phase::Aborted(commission::Abort::Supervisor { .. })), "{phase:?}");
+    // The last commands: Enable off (the stop latched, the brakes hold).
+    let last = log.lines().rev().find_map(|l| {
+        let f = can_proto::log::parse_line(l).ok()?.frame.to_frame()?;
+        can_proto::VoltageCommand::decode(&f).ok()
+    });
+    assert!(last.is_some_and(|v| !v.enable), "{last:?}");
+    // A voltage limit too low for the wheels to turn far still completes;
+    // a speed limit below what the program reaches ends it by the limit.
+    let tight = Limits { max_speed_rad_s: 0.5, ..Limits::for_stage(Stage::Floor) };
+    let (_, phase) =
+        commission::run_lockstep(&s, setup(&s, ControllerKind::ClfObserver), epw_plant::PlantConfig::default(), Stage::Floor, tight)
+            .unwrap();
+    assert!(matches!(phase, Phase::Aborted(commission::Abort::Speed { .. })), "{phase:?}");
+}

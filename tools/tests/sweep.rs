@@ -1,0 +1,141 @@
+//! `epw sweep`: seeded cases, shards that merge to the unsharded output
+//! byte for byte, a case rerun alone, bad specs refused, and invariants
+//! that do count what they claim (a run that breaks one is caught).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn epw() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_epw"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("epwd-sweep-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+const BASE: &str = "duration_s = 2.5\n[ground]\nslope_deg = 2.0\n[[joystick]]\nt_s = 0.2\nx = 0.0\ny = 1.0\n\
+[[fault]]\nkind = \"emergency_stop\"\nstart_s = 1.0\nduration_s = 0.1\n";
+
+fn write_spec(dir: &Path, cases: u64) -> PathBuf {
+    std::fs::write(dir.join("base.toml"), BASE).unwrap();
+    let s = format!(
+        "name = \"small\"\nbase = \"base.toml\"\nseed = 3\ncases = {cases}\n\
+[[vary]]\nkey = \"controller\"\ngrid = [\"clf\", \"clf-observer\"]\n\
+[[vary]]\nkey = \"fault.0\"\ngrid = [{{ kind = \"emergency_stop\" }}, {{ kind = \"drop_feedback\", target = \"feedback_l\" }}, {{ kind = \"stop_joystick\" }}]\n\
+[[vary]]\nkey = \"plant.mass_kg\"\nuniform = [0.8, 1.3]\nrelative = true\n\
+[[vary]]\nkey = \"ground.slope_deg\"\nnormal = [0.0, 3.0]\n\
+[[map]]\nx = \"plant.mass_kg\"\ny = \"ground.slope_deg\"\nmetric = \"rms_error_rad_s\"\n"
+    );
+    let p = dir.join("spec.toml");
+    std::fs::write(&p, s).unwrap();
+    p
+}
+
+fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<_> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.is_file()).collect();
+    v.sort();
+    v.into_iter().map(|p| (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap())).collect()
+}
+
+#[test]
+fn shards_merged_equal_the_whole_sweep_byte_for_byte() {
+    let d = tmp("shards");
+    let spec = write_spec(&d, 24);
+    let whole = d.join("whole");
+    let st = epw().args(["sweep", "--quiet", "--spec"]).arg(&spec).arg("--out").arg(&whole).status().unwrap();
+    assert_eq!(st.code(), Some(0), "the small sweep has no violations");
+    let mut shard_dirs = Vec::new();
+    for k in 0..3 {
+        let o = d.join(format!("shard-{k}"));
+        let st = epw().args(["sweep", "--quiet", "--shard", &format!("{k}/3"), "--spec"]).arg(&spec).arg("--out").arg(&o).status().unwrap();
+        assert_eq!(st.code(), Some(0));
+        let rows = std::fs::read_to_string(o.join("cases.csv")).unwrap().lines().count() - 1;
+        assert_eq!(rows, 8, "shard {k}/3 of 24 cases");
+        shard_dirs.push(o);
+    }
+    let merged = d.join("merged");
+    let st = epw().args(["sweep", "merge", "--spec"]).arg(&spec).arg("--out").arg(&merged).args(&shard_dirs).status().unwrap();
+    assert_eq!(st.code(), Some(0));
+    let (a, b) = (files(&whole), files(&merged));
+    assert_eq!(a.iter().map(|x| &x.0).collect::<Vec<_>>(), vec!["cases.csv", "map-0-rms_error_rad_s.svg", "summary.json"]);
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x.0, y.0);
+        assert!(x.1 == y.1, "{} differs between the whole sweep and the merged shards", x.0);
+    }
+    // A merge missing a shard is refused.
+    let st = epw().args(["sweep", "merge", "--spec"]).arg(&spec).arg("--out").arg(d.join("bad")).args(&shard_dirs[..2]).status().unwrap();
+    assert_eq!(st.code(), Some(2));
+}
+
+#[test]
+fn a_case_reruns_alone_with_the_row_the_sweep_wrote() {
+    let d = tmp("case");
+    let spec = write_spec(&d, 12);
+    let out = d.join("out");
+    assert!(epw().args(["sweep", "--quiet", "--spec"]).arg(&spec).arg("--out").arg(&out).status().unwrap().success());
+    let csv = std::fs::read_to_string(out.join("cases.csv")).unwrap();
+    for i in [0usize, 7, 11] {
+        let o = epw().args(["sweep", "--case", &i.to_string(), "--spec"]).arg(&spec).arg("--out").arg(d.join("one")).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let text = String::from_utf8(o.stdout).unwrap();
+        assert_eq!(text.lines().nth(1), csv.lines().nth(i + 1), "case {i}");
+        // Its scenario runs in the simulator.
+        let toml = d.join("one").join(format!("case-{i}.toml"));
+        assert!(epw_tools::sim::Scenario::load(&toml).is_ok());
+    }
+    // The draws depend on (seed, case) alone: a bigger sweep has the same first rows.
+    let spec2 = write_spec(&d, 30);
+    let out2 = d.join("out2");
+    assert!(epw().args(["sweep", "--quiet", "--spec"]).arg(&spec2).arg("--out").arg(&out2).status().unwrap().success());
+    let csv2 = std::fs::read_to_string(out2.join("cases.csv")).unwrap();
+    assert_eq!(csv.lines().collect::<Vec<_>>(), csv2.lines().take(13).collect::<Vec<_>>());
+}
+
+#[test]
+fn bad_specs_and_flags_are_refused_with_the_reason() {
+    let d = tmp("bad");
+    std::fs::write(d.join("base.toml"), BASE).unwrap();
+    for (body, why) in [
+        ("name = \"x\"\nbase = \"base.toml\"\nseed = 1\n[[vary]]\nkey = \"plant.mass_kg\"\n", "exactly one of"),
+        ("name = \"x\"\nbase = \"base.toml\"\nseed = 1\n[[vary]]\nkey = \"plant.no_such_key\"\ngrid = [1.0]\n", "no_such_key"),
+        ("name = \"x\"\nbase = \"base.toml\"\nseed = 1\n[[vary]]\nkey = \"controller\"\ngrid = [\"pid\"]\n", "controller"),
+        ("name = \"x\"\nbase = \"missing.toml\"\nseed = 1\n", "missing.toml"),
+        ("name = \"x\"\nbase = \"base.toml\"\nseed = 1\nbogus = 2\n", "bogus"),
+    ] {
+        let p = d.join("spec.toml");
+        std::fs::write(&p, body).unwrap();
+        let o = epw().args(["sweep", "--spec"]).arg(&p).arg("--out").arg(d.join("o")).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{body}: {err}");
+        assert!(err.contains(why), "{body}: {err}");
+    }
+    let o = epw().args(["sweep", "--shard", "3/3", "--spec", "x", "--out", "y"]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+}
+
+/// The invariants can fail: on a chair whose brakes have failed (no
+/// holding torque), open loop holds a 6° ramp only with the configured
+/// mass's gravity torque, so with the user 50 % heavier than configured it
+/// rolls while Ready, which the sweep counts (and exits 1); the observer
+/// holds the same chair by its torque.
+#[test]
+fn an_unsafe_case_is_counted_and_fails_the_sweep() {
+    let d = tmp("unsafe");
+    std::fs::write(d.join("base.toml"), "duration_s = 3.0\n[ground]\nslope_deg = 6.0\n[plant]\nmass_kg = 225.0\nbrake_torque_nm = 0.0\n")
+        .unwrap();
+    let p = d.join("spec.toml");
+    std::fs::write(
+        &p,
+        "name = \"u\"\nbase = \"base.toml\"\nseed = 1\n[[vary]]\nkey = \"controller\"\ngrid = [\"open-loop\", \"clf-observer\"]\n",
+    )
+    .unwrap();
+    let o = epw().args(["sweep", "--quiet", "--spec"]).arg(&p).arg("--out").arg(d.join("o")).output().unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stdout));
+    let csv = std::fs::read_to_string(d.join("o/cases.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert!(rows[0].ends_with(",1,1"), "open loop rolls while Ready: {}", rows[0]);
+    assert!(rows[1].ends_with(",0,0"), "the observer holds: {}", rows[1]);
+}
