@@ -69,7 +69,7 @@ impl Default for BatteryConfig {
 impl BatteryConfig {
     /// Checks every field; returns the key and why.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        for (k, v, lo, hi) in [
+        epw_model::check::all_in_range(&[
             ("timeout_ms", self.timeout_ms, 10.0, 10_000.0),
             ("filter_s", self.filter_s, 0.0, 600.0),
             ("derate_below_v", self.derate_below_v, 1.0, 1000.0),
@@ -77,11 +77,7 @@ impl BatteryConfig {
             ("warn_below_v", self.warn_below_v, 1.0, 1000.0),
             ("stop_below_v", self.stop_below_v, 1.0, 1000.0),
             ("hysteresis_v", self.hysteresis_v, 0.0, 10.0),
-        ] {
-            if !(v.is_finite() && (lo..=hi).contains(&v)) {
-                return Err((k, format!("must be in [{lo}, {hi}] (got {v})")));
-            }
-        }
+        ])?;
         if !(self.stop_below_v < self.warn_below_v && self.warn_below_v <= self.derate_below_v) {
             return Err((
                 "stop_below_v",

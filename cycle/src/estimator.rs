@@ -161,3 +161,107 @@ impl SpeedEstimator {
         self.rate_ratio
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use can_proto::defs;
+
+    /// A wheel at `w_rad_s` sampled by a drive every millisecond, counts
+    /// from near the 32-bit wrap: (counts, counter) of sample `k`.
+    fn drive_sample(k: u64, w_rad_s: f64) -> (u32, u8) {
+        let cpr = defs::COUNTS_PER_REV as f64;
+        let theta0 = 4_294_000_000.0f64;
+        let counts = theta0 + w_rad_s * k as f64 * 1e-3 / core::f64::consts::TAU * cpr;
+        ((counts as u64 % (1u64 << 32)) as u32, (k % 15) as u8)
+    }
+
+    fn estimator() -> SpeedEstimator {
+        SpeedEstimator::new(defs::COUNTS_PER_REV, 150.0, 1e-3)
+    }
+
+    #[test]
+    fn speed_estimator_tracks_through_the_wrap_whatever_the_arrival_jitter() {
+        // Arrivals up to 0.6 ms late (a fixed pseudo-random pattern): the
+        // estimate is the same as with punctual arrivals, as the loop runs
+        // on the drive's clock.
+        let (mut punctual, mut late) = (estimator(), estimator());
+        let mut worst = 0.0f64;
+        for k in 0..3000u64 {
+            let (c, n) = drive_sample(k, 3.0);
+            let t = k as f64 * 1e-3;
+            punctual.sample(c, n, t);
+            late.sample(c, n, t + ((k * 7919) % 600) as f64 * 1e-6);
+            if k > 200 {
+                worst = worst.max((late.speed_at(t + 1e-3) - 3.0).abs());
+                assert!((punctual.speed_at(t) - 3.0).abs() < 0.02, "sample {k}: {}", punctual.speed_at(t));
+            }
+        }
+        assert!(worst < 0.02, "late arrivals moved the estimate by {worst} rad/s");
+        assert_eq!((punctual.resyncs(), late.resyncs()), (0, 0));
+        // The rate check sees the configured period.
+        let r = late.rate_ratio().unwrap();
+        assert!((r - 1.0).abs() < 0.01, "{r}");
+    }
+
+    #[test]
+    fn lost_frames_bunched_frames_and_a_silent_sender_read_as_no_speed_change() {
+        let mut e = estimator();
+        let mut k = 0u64;
+        let feed = |e: &mut SpeedEstimator, k: u64, arrival_s: f64| {
+            let (c, n) = drive_sample(k, 2.0);
+            e.sample(c, n, arrival_s);
+        };
+        while k < 500 {
+            feed(&mut e, k, k as f64 * 1e-3);
+            k += 1;
+        }
+        let steady = e.speed_at(k as f64 * 1e-3);
+        assert!((steady - 2.0).abs() < 0.01, "{steady}");
+        // Two frames lost on the bus: the counter steps by 3.
+        k += 2;
+        feed(&mut e, k, k as f64 * 1e-3);
+        assert!((e.speed_at(k as f64 * 1e-3) - 2.0).abs() < 0.01, "after lost frames: {}", e.speed_at(k as f64 * 1e-3));
+        // A sender 5 periods late, then 5 frames back to back.
+        let t_late = (k + 6) as f64 * 1e-3;
+        for _ in 0..5 {
+            k += 1;
+            feed(&mut e, k, t_late);
+            assert!((e.speed_at(t_late) - 2.0).abs() < 0.01, "bunched frame {k}: {}", e.speed_at(t_late));
+        }
+        assert_eq!(e.resyncs(), 1, "only the late first frame of the bunch has no timing");
+        k += 1;
+        feed(&mut e, k, t_late + 1e-3);
+        // A sender that stopped for 8 periods without stepping its counter:
+        // the arrival gap says so, the position re-anchors, the speed holds.
+        // (Timed by the counter alone, it would read 9 × 2 rad/s.)
+        let before = e.resyncs();
+        let mut silent = e;
+        let (c, _) = drive_sample(k + 9, 2.0);
+        let (_, n) = drive_sample(k + 1, 2.0);
+        silent.sample(c, n, t_late + 10e-3);
+        assert_eq!(silent.resyncs(), before + 1);
+        assert!((silent.speed_at(t_late + 10e-3) - 2.0).abs() < 0.01, "{}", silent.speed_at(t_late + 10e-3));
+        for j in 1..100u64 {
+            let (c, _) = drive_sample(k + 9 + j, 2.0);
+            let (_, n) = drive_sample(k + 1 + j, 2.0);
+            silent.sample(c, n, t_late + (10 + j) as f64 * 1e-3);
+            assert!((silent.speed_at(t_late + (10 + j) as f64 * 1e-3) - 2.0).abs() < 0.01, "after the silence, sample {j}");
+        }
+    }
+
+    #[test]
+    fn a_drive_at_another_rate_shows_in_the_rate_ratio_and_a_reset_forgets() {
+        // The drive samples every 2 ms; epwd is configured for 1 ms.
+        let mut e = estimator();
+        assert_eq!(e.rate_ratio(), None);
+        for k in 0..1001u64 {
+            let (c, _) = drive_sample(2 * k, 1.0);
+            e.sample(c, (k % 15) as u8, k as f64 * 2e-3);
+        }
+        let r = e.rate_ratio().unwrap();
+        assert!((r - 2.0).abs() < 0.01, "{r}");
+        e.reset();
+        assert_eq!((e.rate_ratio(), e.speed_at(10.0)), (None, 0.0));
+    }
+}

@@ -135,11 +135,7 @@ impl SupervisorConfig {
             // seen as released between two of its frames.
             ("emergency_stop_hold_ms", self.emergency_stop_hold_ms, 40.0, 10_000.0),
         ];
-        for (k, v, lo, hi) in checks {
-            if !(v.is_finite() && v >= lo && v <= hi) {
-                return Err((k, format!("must be in [{lo}, {hi}] (got {v})")));
-            }
-        }
+        epw_model::check::all_in_range(&checks)?;
         if self.overrun_streak == 0 || self.overrun_streak > 100_000 {
             return Err(("overrun_streak", format!("must be in [1, 100000] (got {})", self.overrun_streak)));
         }

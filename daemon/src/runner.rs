@@ -10,12 +10,8 @@
 use can_bus::Bus;
 use can_proto::{BatteryLevel, FaultCode, InhibitFlags, SupervisorState};
 use crossbeam_queue::ArrayQueue;
-use epw_control::{ClfConfig, ControllerKind};
-use epw_cycle::battery::BatteryConfig;
-use epw_cycle::cycle::{Counters, ScanCycle, TimingInput};
-use epw_cycle::profiles::ProfileSet;
-use epw_cycle::supervisor::{Action, SupervisorConfig, Transition};
-use epw_model::Params;
+use epw_cycle::cycle::{Counters, CycleSetup, ScanCycle, TimingInput};
+use epw_cycle::supervisor::{Action, Transition};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -235,18 +231,9 @@ pub enum Event {
 /// Parameters that may change at standstill (SIGHUP).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Reload {
-    /// The chair.
-    pub params: Params,
-    /// The drive profiles (reference shaping).
-    pub profiles: ProfileSet,
-    /// The battery's thresholds.
-    pub battery: BatteryConfig,
-    /// CLF tuning.
-    pub clf: ClfConfig,
-    /// Supervisor limits.
-    pub supervisor: SupervisorConfig,
-    /// The control law.
-    pub controller: ControllerKind,
+    /// What the cycle is to be set up from (what is safe to change at
+    /// standstill: [`ScanCycle::apply_at_standstill`]).
+    pub setup: CycleSetup,
     /// The reload's number, counted by the service from 1.
     pub generation: u64,
 }
@@ -488,7 +475,7 @@ pub fn run_loop<B: Bus>(
             pending = Some(r);
         }
         if let Some(r) = pending
-            && cycle.apply_at_standstill(r.params, &r.profiles, r.clf, r.supervisor, r.controller, r.battery)
+            && cycle.apply_at_standstill(&r.setup)
         {
             pending = None;
             shared.reload_applied.store(r.generation, Ordering::Release);

@@ -12,6 +12,7 @@
 
 #![allow(clippy::needless_range_loop)] // index loops read as the equations do
 
+pub mod check;
 pub mod geometry;
 pub mod joystick;
 pub mod params;

@@ -130,11 +130,7 @@ impl PlantConfig {
             ("supply_period_ms", self.supply_period_ms, self.period_ms, 10_000.0),
             ("inhibit_period_ms", self.inhibit_period_ms, self.period_ms, 10_000.0),
         ];
-        for (k, v, lo, hi) in checks {
-            if !(v.is_finite() && v >= lo && v <= hi) {
-                return Err((k, format!("must be in [{lo}, {hi}] (got {v})")));
-            }
-        }
+        epw_model::check::all_in_range(&checks)?;
         if !(1..=100).contains(&self.substeps) {
             return Err(("substeps", format!("must be in [1, 100] (got {})", self.substeps)));
         }

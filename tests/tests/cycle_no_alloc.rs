@@ -60,9 +60,10 @@ fn ten_thousand_cycles_allocate_nothing() {
             battery_internal_resistance_ohm: 0.05,
             ..epw_plant::PlantConfig::default()
         };
-        let mut ls = Lockstep::new(&s, CycleConfig { controller: kind, ..CycleConfig::default() }, plant_cfg);
         let (profiles, _) = epw_cycle::profiles::ProfileSet::resolve(&s.shaping, &epw_cycle::profiles::DriveProfile::shipped()).unwrap();
-        ls.cycle.set_profiles(profiles);
+        let setup =
+            epw_tools::sim::DaemonSetup::from_cycle(CycleConfig { controller: kind, ..CycleConfig::default() }).with_profiles(profiles);
+        let mut ls = Lockstep::with_setup(&s, setup, plant_cfg).unwrap();
         let mut in_cycle = 0u64;
         let mut driving = 0;
         let mut inhibited = 0;

@@ -16,7 +16,7 @@ use epw_cycle::cycle::CycleConfig;
 use epw_cycle::profiles::{DriveProfile, ProfileSet};
 use epw_plant::{FaultKind, PlantCommand, PlantConfig};
 use epw_tests::{Lockstep, Sample};
-use epw_tools::sim::Scenario;
+use epw_tools::sim::{DaemonSetup, Scenario};
 use std::path::PathBuf;
 
 fn scenario(name: &str) -> Scenario {
@@ -320,10 +320,9 @@ fn an_inhibit_or_a_switch_off_is_a_controlled_stop_over_the_space() {
 #[test]
 fn profiles_switch_only_at_standstill() {
     let s = Scenario::parse("duration_s = 30.0\n[[joystick]]\nt_s = 2.0\nposition = \"N\"\n").unwrap();
-    let mut ls = Lockstep::new(&s, cfg(ControllerKind::ClfObserver), PlantConfig::default());
     let (set, names) = ProfileSet::resolve(&Default::default(), &DriveProfile::shipped()).unwrap();
-    ls.cycle.set_profiles(set);
-    ls.cycle.set_battery(BatteryConfig::default());
+    let setup = DaemonSetup { battery: BatteryConfig::default(), ..DaemonSetup::from_cycle(cfg(ControllerKind::ClfObserver)) };
+    let mut ls = Lockstep::with_setup(&s, setup.with_profiles(set), PlantConfig::default()).unwrap();
     ls.run(500);
     ls.plant.apply(PlantCommand::ProfileButton { duration_ms: 100.0 }).unwrap();
     ls.run(500);

@@ -4,7 +4,7 @@
 
 use can_proto::{FaultCode, SupervisorState};
 use epw_control::ControllerKind;
-use epw_cycle::cycle::{CycleConfig, TimingInput};
+use epw_cycle::cycle::{CycleConfig, CycleSetup, TimingInput};
 use epw_plant::PlantConfig;
 use epw_tests::{Lockstep, Sample};
 use epw_tools::sim::{self, Scenario, SimRun};
@@ -375,7 +375,9 @@ fn reloaded_parameters_apply_only_at_standstill() {
     driving(&mut ls);
     let slower = epw_cycle::profiles::ProfileSet::single(epw_control::ShaperLimits { max_forward_m_s: 0.2, ..s.shaping });
     let apply = |ls: &mut Lockstep| {
-        ls.cycle.apply_at_standstill(s.params, &slower, s.clf, Default::default(), ControllerKind::Clf, Default::default())
+        let cycle = CycleConfig { controller: ControllerKind::Clf, ..*ls.cycle.config() };
+        let setup = CycleSetup::new(cycle, s.params, s.shaping, s.clf, Default::default()).with_profiles(slower);
+        ls.cycle.apply_at_standstill(&setup)
     };
     assert!(!apply(&mut ls), "refused while driving");
     ls.plant.apply(epw_plant::PlantCommand::Joystick { x: 0.0, y: 0.0 }).unwrap();

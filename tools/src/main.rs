@@ -500,7 +500,7 @@ fn commission(
         };
         s.params = cfg.params;
         s.plant.insert("on_blocks".into(), toml::Value::Boolean(stage == Stage::Blocks));
-        let setup = sim::lockstep::DaemonSetup { cycle: cfg.cycle, supervisor: cfg.supervisor, battery: cfg.battery };
+        let setup = sim::lockstep::DaemonSetup { cycle: cfg.cycle, supervisor: cfg.supervisor, battery: cfg.battery, profiles: None };
         match epw_tools::commission::run_lockstep(&s, setup, epw_plant::PlantConfig::default(), stage, limits) {
             Ok((log, phase)) => (log, phase, 0),
             Err(e) => return bad(e.to_string()),

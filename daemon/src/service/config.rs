@@ -189,12 +189,17 @@ impl DaemonConfig {
     /// configuration that did not validate gets `[shaping]` as its one
     /// profile.
     pub fn scan_cycle(&self) -> epw_cycle::cycle::ScanCycle {
-        let mut cycle = epw_cycle::cycle::ScanCycle::new(self.cycle, self.params, self.shaping, self.clf, self.supervisor);
-        if let Ok((profiles, _)) = self.profile_set() {
-            cycle.set_profiles(profiles);
+        epw_cycle::cycle::ScanCycle::new(&self.cycle_setup())
+    }
+
+    /// What the scan cycle is set up from (at start and at a reload).
+    pub fn cycle_setup(&self) -> epw_cycle::cycle::CycleSetup {
+        let setup =
+            epw_cycle::cycle::CycleSetup::new(self.cycle, self.params, self.shaping, self.clf, self.supervisor).with_battery(self.battery);
+        match self.profile_set() {
+            Ok((profiles, _)) => setup.with_profiles(profiles),
+            Err(_) => setup,
         }
-        cycle.set_battery(self.battery);
-        cycle
     }
 
     /// Loads `file` (if any), then the `EPWD_` environment, and checks it.

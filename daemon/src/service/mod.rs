@@ -701,19 +701,10 @@ fn reload(path: &Option<PathBuf>, current: &mut DaemonConfig, shared: &Arc<RtSha
         not_applied.push("service.*");
     }
     let generation = *requested + 1;
-    let profiles = match new.profile_set() {
-        Ok((p, _)) => p,
-        Err((k, why)) => return refuse(format!("`{k}`: {why}")),
-    };
-    let r = Reload {
-        params: new.params,
-        profiles,
-        battery: new.battery,
-        clf: new.clf,
-        supervisor: new.supervisor,
-        controller: new.cycle.controller,
-        generation,
-    };
+    if let Err((k, why)) = new.profile_set() {
+        return refuse(format!("`{k}`: {why}"));
+    }
+    let r = Reload { setup: new.cycle_setup(), generation };
     if shared.reloads.push(r).is_err() {
         return refuse("too many reloads pending; try again".into());
     }

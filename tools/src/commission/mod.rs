@@ -1,7 +1,7 @@
 //! `epw commission`: the test program that finds a chair's parameters
 //! (docs/commissioning.md). A pure step, like the scan cycle it drives:
 //! each cycle it reads what the cycle did and returns the test voltages
-//! ([`epw_cycle::cycle::ScanCycle::set_test_voltage`]); no clock, no I/O, so
+//! ([`epw_cycle::cycle::ScanCycle::set_source`]); no clock, no I/O, so
 //! the same program runs against the lockstep simulator, the in-memory bus
 //! and a real bus ([`run_lockstep`], and `epw commission` over SocketCAN).
 //!
@@ -17,7 +17,7 @@
 pub mod identify;
 
 use can_proto::{FaultCode, SupervisorState};
-use epw_cycle::cycle::CycleOutput;
+use epw_cycle::cycle::{ControlSource, CycleOutput};
 use serde::{Deserialize, Serialize};
 
 /// Where the chair is for the test.
@@ -67,16 +67,12 @@ impl Limits {
 
     /// Checks each limit; the key and why.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        for (k, v, lo, hi) in [
+        epw_model::check::all_in_range(&[
             ("max_voltage_v", self.max_voltage_v, 0.5, 24.0),
             ("max_speed_rad_s", self.max_speed_rad_s, 0.1, 30.0),
             ("max_deflection", self.max_deflection, 0.01, 0.5),
             ("ready_timeout_s", self.ready_timeout_s, 0.1, 600.0),
-        ] {
-            if !(v.is_finite() && (lo..=hi).contains(&v)) {
-                return Err((k, format!("must be in [{lo}, {hi}] (got {v})")));
-            }
-        }
+        ])?;
         if self.max_distance_m.is_nan() || self.max_distance_m < 0.1 {
             return Err(("max_distance_m", format!("must be at least 0.1 (got {})", self.max_distance_m)));
         }
@@ -425,7 +421,7 @@ pub fn run_lockstep(
         });
         let stick = ls.cycle.image().joystick.map(|(j, _)| (j.x, j.y)).unwrap_or((0.0, 0.0));
         let v = c.step(&s.daemon, stick, dt);
-        ls.cycle.set_test_voltage(v);
+        ls.cycle.set_source(ControlSource::from_test(v));
         if c.finished() {
             // Half a second more: the chair at rest on the record.
             settle += 1;
@@ -568,7 +564,7 @@ pub fn run_on_bus<B: can_bus::Bus>(
         let out = cycle.step(&mut bus, now_s, timing);
         let stick = cycle.image().joystick.map(|(j, _)| (j.x, j.y)).unwrap_or((0.0, 0.0));
         let v = c.step(&out, stick, dt);
-        cycle.set_test_voltage(v);
+        cycle.set_source(ControlSource::from_test(v));
         if let Phase::Running(n) = c.phase()
             && last_seg != Some(n)
         {

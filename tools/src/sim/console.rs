@@ -40,12 +40,12 @@ impl ConsoleEngine {
         let mut s = s.clone();
         s.joystick.clear();
         s.disturbances.clear();
-        let mut ls = Lockstep::with_setup(&s, DaemonSetup::for_scenario(&s, kind), PlantConfig::default()).map_err(|e| e.to_string())?;
         // The shipped profiles over the scenario's shaping (the first is
         // the scenario's own), so the page's profile button has somewhere
         // to go.
         let (set, profile_names) = ProfileSet::resolve(&s.shaping, &DriveProfile::shipped()).map_err(|(k, why)| format!("{k}: {why}"))?;
-        ls.cycle.set_profiles(set);
+        let setup = DaemonSetup::for_scenario(&s, kind).with_profiles(set);
+        let ls = Lockstep::with_setup(&s, setup, PlantConfig::default()).map_err(|e| e.to_string())?;
         let dt_s = ls.period_s();
         let n = (s.duration_s / dt_s).round() as usize;
         Ok(ConsoleEngine {

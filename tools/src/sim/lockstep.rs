@@ -12,7 +12,8 @@ use can_bus::{Bus, MemBus, MemHub, Received};
 use can_proto::{FaultCode, SupervisorState};
 use epw_control::ControllerKind;
 use epw_control::sim::Scenario;
-use epw_cycle::cycle::{CycleConfig, CycleOutput, ScanCycle, TimingInput};
+use epw_cycle::cycle::{CycleConfig, CycleOutput, CycleSetup, ScanCycle, TimingInput};
+use epw_cycle::profiles::ProfileSet;
 use epw_cycle::supervisor::SupervisorConfig;
 use epw_model::scenario::ScenarioError;
 use epw_model::trace::Row;
@@ -28,15 +29,40 @@ pub struct DaemonSetup {
     pub supervisor: SupervisorConfig,
     /// `[battery]`.
     pub battery: epw_cycle::battery::BatteryConfig,
+    /// The drive profiles, the first active; `None`: the scenario's
+    /// `[shaping]` alone.
+    pub profiles: Option<ProfileSet>,
 }
 
 impl DaemonSetup {
+    /// `cycle` with the default supervisor and battery, the scenario's
+    /// shaping as the one profile.
+    pub fn from_cycle(cycle: CycleConfig) -> DaemonSetup {
+        DaemonSetup { cycle, supervisor: SupervisorConfig::default(), battery: Default::default(), profiles: None }
+    }
+
+    /// The same with these drive profiles.
+    pub fn with_profiles(self, profiles: ProfileSet) -> DaemonSetup {
+        DaemonSetup { profiles: Some(profiles), ..self }
+    }
+
+    /// The scan cycle's setup for `scenario`'s chair and tuning.
+    pub fn cycle_setup(&self, scenario: &Scenario) -> CycleSetup {
+        let setup =
+            CycleSetup::new(self.cycle, scenario.params, scenario.shaping, scenario.clf, self.supervisor).with_battery(self.battery);
+        match self.profiles {
+            Some(p) => setup.with_profiles(p),
+            None => setup,
+        }
+    }
+
     /// The shipped defaults with `kind` at the scenario's control rate.
     pub fn for_scenario(s: &Scenario, kind: ControllerKind) -> DaemonSetup {
         DaemonSetup {
             cycle: CycleConfig { period_ms: 1e3 / s.control_rate_hz, controller: kind, ..CycleConfig::default() },
             supervisor: SupervisorConfig::default(),
             battery: epw_cycle::battery::BatteryConfig::default(),
+            profiles: None,
         }
     }
 }
@@ -95,7 +121,7 @@ impl Lockstep {
     /// the default supervisor) and the emulator by `plant_cfg` with the
     /// scenario's `[plant]` keys over it.
     pub fn new(scenario: &Scenario, cycle_cfg: CycleConfig, plant_cfg: PlantConfig) -> Lockstep {
-        let setup = DaemonSetup { cycle: cycle_cfg, supervisor: SupervisorConfig::default(), battery: Default::default() };
+        let setup = DaemonSetup::from_cycle(cycle_cfg);
         Self::with_setup(scenario, setup, plant_cfg).unwrap_or_else(|e| panic!("scenario: {e}"))
     }
 
@@ -108,8 +134,7 @@ impl Lockstep {
         let faults = epw_plant::config::faults_from_scenario(&scenario.faults, scenario.duration_s)?;
         let plant_cfg = PlantConfig { substeps: scenario.substeps, ..plant_cfg }.with_overrides(&scenario.plant)?;
         let plant = Emulator::new(plant_cfg, scenario.world, Ground::FLAT, Some(scenario.base.clone()), faults);
-        let mut cycle = ScanCycle::new(setup.cycle, scenario.params, scenario.shaping, scenario.clf, setup.supervisor);
-        cycle.set_battery(setup.battery);
+        let cycle = ScanCycle::new(&setup.cycle_setup(scenario));
         Ok(Lockstep {
             cycle,
             plant,

@@ -1,0 +1,286 @@
+//! The drive logic, between the input and the output stage: from the
+//! input image to this cycle's command. The measurement, the armature
+//! residual, standstill travel, the battery and the inhibit inputs, then
+//! the supervisor, the profile switch, the brakes, and the command from the
+//! cycle's [`ControlSource`].
+
+use super::{ControlSource, Decision, ScanCycle, TimingInput};
+use crate::supervisor::{Action, SupervisorInput};
+use can_proto::{BatteryLevel, FaultCode, InhibitFlags, SupervisorState};
+use epw_control::{ControlInput, ControllerKind, JoystickPosition, Measurement, WheelReference};
+
+/// One cycle's measurement and what came with it.
+#[derive(Debug, Clone, Copy, Default)]
+struct Measured {
+    m: Measurement,
+    feedback_age_s: [Option<f64>; 2],
+    drive_fault: Option<FaultCode>,
+    rate_error: f64,
+}
+
+impl ScanCycle {
+    /// The drive logic of one cycle, in order: measure, supervise, switch
+    /// profile, sequence the brakes, make the command.
+    pub(super) fn drive(&mut self, now_s: f64, dt: f64, rejected: u32, timing: TimingInput) -> Decision {
+        let hold_s = self.supervisor.config().emergency_stop_hold_ms * 1e-3;
+        self.input.image.emergency_stop = self.input.image.emergency_stop_s.is_some_and(|t| now_s - t <= hold_s);
+        let measured = self.measure(now_s);
+        self.last_omega_rad_s = measured.m.omega_rad_s;
+        self.update_residual(&measured.m, dt);
+        self.update_standstill_travel(&measured.m, dt);
+        self.update_battery_and_inhibit(now_s, dt);
+        let input = self.supervisor_input(&measured, rejected, timing, now_s);
+        let (action, transition) = self.supervisor.step(&input, dt);
+        self.input.image.foreign_command = false;
+        self.switch_profile(self.input.image.joystick.is_some_and(|(j, _)| j.profile_button));
+        let (jx, jy) = input.joystick_xy;
+        let stick = JoystickPosition { x: jx, y: jy };
+        let testing = !self.source.judged_against_model();
+        // The brakes: a controlled stop's end waits (as Hold) until they
+        // have closed; the shaper waits until they have opened.
+        let rest = self.supervisor.config().rest_speed_rad_s;
+        let at_rest = self.shaper.at_rest() && measured.m.omega_rad_s.iter().all(|w| w.abs() < rest) && !testing;
+        let wants_to_move = self.shaper.demand(stick) != (0.0, 0.0) || testing;
+        // Creeping while the motors alone hold it (a heavier user than
+        // configured on a ramp): park on the brakes at half the travel the
+        // supervisor allows, before it has to fault.
+        if action == Action::Hold && input.standstill_travel_m > 0.5 * self.supervisor.config().standstill_motion_m {
+            self.brake.park_now(now_s);
+        }
+        // A commissioning test moves the wheels from Ready: to the brakes it is a drive.
+        let brake_action = if testing && action == Action::Hold { Action::Drive } else { action };
+        let mut b = self.brake.step(now_s, brake_action, transition, self.output.last_enable, at_rest, wants_to_move);
+        if brake_action != action && b.action == brake_action {
+            b.action = action;
+        }
+        let action = b.action;
+        let (reference, voltage_v, enable) = match self.source {
+            ControlSource::Test { voltage_v }
+                if matches!(action, Action::Hold | Action::Drive) && self.supervisor.state() == SupervisorState::Ready && b.may_move =>
+            {
+                self.last_action = action;
+                self.last_controller_invalid = false;
+                let lim = self.battery_status.limit_v;
+                (WheelReference::default(), [voltage_v[0].clamp(-lim[0], lim[0]), voltage_v[1].clamp(-lim[1], lim[1])], true)
+            }
+            _ => self.control(action, &measured.m, stick, b.may_move, dt),
+        };
+        // No voltage step when the bridges come on: the ramp.
+        let voltage_v = self.brake.slew(enable, self.output.last_enable, voltage_v, dt);
+        Decision { action, transition, reference, measurement: measured.m, voltage_v, enable, release_brake: enable && b.release_brake }
+    }
+
+    /// A profile asked for by the button (the next) or the socket, applied
+    /// only at standstill with the references at rest.
+    fn switch_profile(&mut self, button: bool) {
+        let edge = button && !self.last_profile_button;
+        self.last_profile_button = button;
+        let want = self.profile_request.take().or(edge.then(|| (self.active_profile + 1) % self.profiles.len().max(1)));
+        let Some(i) = want else { return };
+        let standstill = self.supervisor.at_standstill() && self.shaper.at_rest();
+        match self.profiles.get(i) {
+            Some(l) if standstill => {
+                if i != self.active_profile {
+                    self.use_shaping(*l);
+                    self.active_profile = i;
+                    self.counters.profile_changes += 1;
+                }
+            }
+            _ => self.counters.profile_refused += 1,
+        }
+    }
+
+    /// The measurement from the input image: each drive's estimated speed
+    /// (reset when its feedback is stale), current and flags, the tilt.
+    fn measure(&mut self, now_s: f64) -> Measured {
+        let age = |t: Option<f64>| t.map(|t| (now_s - t).max(0.0));
+        let mut x = Measured::default();
+        let mut resyncs = 0;
+        for w in 0..2 {
+            x.feedback_age_s[w] = age(self.input.image.feedback[w].map(|(_, t)| t));
+            let fresh = x.feedback_age_s[w].is_some_and(|a| a * 1e3 <= self.supervisor.config().feedback_timeout_ms);
+            let est = &mut self.input.estimators[w];
+            if !fresh {
+                est.reset();
+            }
+            x.m.omega_rad_s[w] = est.speed_at(now_s);
+            resyncs += est.resyncs();
+            x.rate_error = est.rate_ratio().map_or(x.rate_error, |r| x.rate_error.max((r - 1.0).abs()));
+            if let Some((fb, _)) = self.input.image.feedback[w] {
+                x.m.current_a[w] = fb.current_a;
+                x.drive_fault = self.drive_fault(fb.flags).or(x.drive_fault);
+            }
+        }
+        self.counters.feedback_resyncs = resyncs;
+        if let Some((inc, _)) = self.input.image.inclinometer {
+            x.m.pitch_rad = inc.pitch_rad;
+            x.m.roll_rad = inc.roll_rad;
+        }
+        x
+    }
+
+    /// What a drive's flags say, the most specific first. A tripped
+    /// watchdog counts only once Enable has been on for five cycles (it is
+    /// set from before the first command).
+    fn drive_fault(&self, f: can_proto::DriveFlags) -> Option<FaultCode> {
+        if f.over_current {
+            Some(FaultCode::OverCurrent)
+        } else if f.under_voltage {
+            Some(FaultCode::UnderVoltage)
+        } else if f.over_temperature || (f.watchdog_tripped && self.output.enabled_cycles > 5) {
+            Some(FaultCode::DriveFault)
+        } else {
+            None
+        }
+    }
+
+    /// The armature-equation residual at low frequency, only while the
+    /// bridges were on: u − Ra i − k ω, low-pass filtered. (La di/dt is left
+    /// out: it averages to nothing over the filter, and the transport delay
+    /// between command and feedback makes it noise cycle by cycle.)
+    fn update_residual(&mut self, m: &Measurement, dt: f64) {
+        let p = &self.params;
+        if self.output.last_enable && self.source.judged_against_model() {
+            let alpha = (dt / (self.supervisor.config().implausible_filter_ms * 1e-3)).min(1.0);
+            let mut worst = 0.0f64;
+            for w in 0..2 {
+                let r = self.output.last_voltage_v[w] - p.ra_ohm * m.current_a[w] - p.k_nm_per_a * m.omega_rad_s[w];
+                // A NaN residual is the worst, not ignored.
+                worst = if r.is_nan() || r.abs() > worst.abs() { r } else { worst };
+            }
+            self.residual_v += alpha * (worst - self.residual_v);
+        } else {
+            self.residual_v = 0.0;
+        }
+        self.last_current_a = m.current_a;
+    }
+
+    /// How far each wheel has turned since the chair was last asked to
+    /// hold still on the motors' torque alone (Ready, the references at
+    /// rest, the bridges on and the brakes open). Parked or with the
+    /// bridges off the brakes hold it: what they let through is theirs.
+    fn update_standstill_travel(&mut self, m: &Measurement, dt: f64) {
+        let holding = self.supervisor.state() == SupervisorState::Ready
+            && self.shaper.at_rest()
+            && self.output.last_enable
+            && self.brake.state() == crate::brake::BrakeState::Released
+            && self.source.judged_against_model();
+        let travel = &mut self.input.image.standstill_travel_rad;
+        for w in 0..2 {
+            travel[w] = if holding { travel[w] + m.omega_rad_s[w] * dt } else { 0.0 };
+        }
+    }
+
+    /// The battery monitor's step and the inhibit inputs' state, from the
+    /// input image: a DriveInhibit older than `inhibit_timeout_ms` (once one
+    /// was heard, or from the start where required) is `silent`.
+    fn update_battery_and_inhibit(&mut self, now_s: f64, dt: f64) {
+        let age = |t: f64| (now_s - t).max(0.0);
+        let supply = self.input.image.supply.map(|s| s.map(|(m, t)| (m.battery_v, age(t))));
+        let at_rest = self.supervisor.at_standstill() && self.shaper.at_rest();
+        self.battery_status = self.battery.step(supply, at_rest, dt);
+        self.shaper.set_speed_scale(self.battery_status.speed_fraction);
+        let c = self.supervisor.config();
+        self.inhibit_flags = match self.input.image.inhibit {
+            Some((m, t)) if age(t) * 1e3 <= c.inhibit_timeout_ms => {
+                InhibitFlags { charger: m.charger, seat_raised: m.seat_raised, external: m.external, silent: false }
+            }
+            Some(_) => InhibitFlags { silent: true, ..InhibitFlags::default() },
+            None => InhibitFlags { silent: c.inhibit_required, ..InhibitFlags::default() },
+        };
+    }
+
+    /// Everything the supervisor decides on, this cycle.
+    fn supervisor_input(&self, x: &Measured, rejected: u32, timing: TimingInput, now_s: f64) -> SupervisorInput {
+        let age = |t: Option<f64>| t.map(|t| (now_s - t).max(0.0));
+        let image = &self.input.image;
+        let (jx, jy, reset_button) = image.joystick.map(|(j, _)| (j.x, j.y, j.reset_button)).unwrap_or((0.0, 0.0, false));
+        let m = &x.m;
+        SupervisorInput {
+            feedback_age_s: x.feedback_age_s,
+            joystick_age_s: age(image.joystick.map(|(_, t)| t)),
+            joystick_xy: (jx, jy),
+            reset_button,
+            inclinometer_age_s: age(image.inclinometer.map(|(_, t)| t)),
+            drive_fault: x.drive_fault,
+            max_abs_current_a: m.current_a[0].abs().max(m.current_a[1].abs()),
+            max_abs_speed_rad_s: m.omega_rad_s[0].abs().max(m.omega_rad_s[1].abs()),
+            rejected_frames: rejected,
+            emergency_stop: image.emergency_stop,
+            bus_off: image.bus_off,
+            error_passive: image.error_passive,
+            overrun_streak: timing.overrun_streak,
+            residual_v: self.residual_v,
+            feedback_rate_error: x.rate_error,
+            reset_request: timing.reset_request,
+            shutdown: timing.shutdown,
+            references_at_rest: self.shaper.at_rest(),
+            controller_invalid: self.last_controller_invalid,
+            standstill_travel_m: self.params.wheel_radius_m
+                * image.standstill_travel_rad[0].abs().max(image.standstill_travel_rad[1].abs()),
+            max_abs_error_rad_s: {
+                let r = self.shaper.reference().omega_rad_s;
+                (r[0] - m.omega_rad_s[0]).abs().max((r[1] - m.omega_rad_s[1]).abs())
+            },
+            saturated: self.output.last_voltage_v.iter().zip(self.battery_status.limit_v).any(|(v, lim)| v.abs() >= lim - 0.5),
+            foreign_command: image.foreign_command,
+            tracking_judged: self.cfg.controller != ControllerKind::OpenLoop && self.source.judged_against_model(),
+            inhibit: self.inhibit_flags.any(),
+            battery_critical: self.battery_status.level == BatteryLevel::Critical,
+        }
+    }
+
+    /// The supervisor's action made into a reference and a command: the
+    /// shaper, the controller, and the last guard before the bridges.
+    fn control(
+        &mut self,
+        action: Action,
+        m: &Measurement,
+        stick: JoystickPosition,
+        may_move: bool,
+        dt: f64,
+    ) -> (WheelReference, [f64; 2], bool) {
+        // A stop begins from the speed the chair has, not from a reference
+        // that saturation left ahead of it (found by the fault sweep: the
+        // chair accelerated for 0.6 s after an EmergencyStop uphill).
+        if matches!(action, Action::Hold | Action::Stop) && self.last_action == Action::Drive {
+            let r = self.params.wheel_radius_m;
+            let v = 0.5 * r * (m.omega_rad_s[0] + m.omega_rad_s[1]);
+            let w = r / self.params.track_width_m * (m.omega_rad_s[0] - m.omega_rad_s[1]);
+            self.shaper.restart_from_measured(v, w);
+        }
+        self.last_action = action;
+        let reference = match action {
+            Action::Drive if may_move => self.shaper.step(stick, dt),
+            // The brakes are not open yet: hold at rest.
+            Action::Drive => self.shaper.step_toward(0.0, 0.0, dt),
+            Action::Hold | Action::Stop => self.shaper.step_toward(0.0, 0.0, dt),
+            Action::Disable | Action::Exit => {
+                self.shaper.halt();
+                self.controller.reset();
+                WheelReference::default()
+            }
+        };
+        let (voltage_v, enable) = match action {
+            Action::Drive | Action::Hold | Action::Stop => {
+                let limit_v = self.battery_status.limit_v;
+                let out = self.controller.step(&ControlInput { reference, measurement: *m, supply_v: Some(limit_v) }, dt);
+                // The last guard before the bridges: only a finite command
+                // within each bridge's measured supply goes out with Enable.
+                let sendable = out.valid && out.voltage_v.iter().zip(limit_v).all(|(v, lim)| v.is_finite() && v.abs() <= lim);
+                self.last_controller_invalid = !sendable;
+                if sendable {
+                    (out.voltage_v, true)
+                } else {
+                    self.counters.controller_invalid += 1;
+                    ([0.0; 2], false)
+                }
+            }
+            Action::Disable | Action::Exit => {
+                self.last_controller_invalid = false;
+                ([0.0; 2], false)
+            }
+        };
+        (reference, voltage_v, enable)
+    }
+}

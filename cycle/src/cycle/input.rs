@@ -1,0 +1,297 @@
+//! The input stage: drain the bus, non-blocking, into the input image (the
+//! newest valid frame of each consumed message and when it came), each
+//! stream's alive counter checked by its own named checker, every accepted
+//! encoder sample into its wheel's speed estimator, and every frame
+//! counted. What the drive logic reads comes only from here.
+
+use super::Counters;
+use crate::estimator::SpeedEstimator;
+use can_bus::{Bus, ControllerState, Received};
+use can_proto::defs;
+use can_proto::{
+    AliveChecker, CounterCheck, DecodeError, DriveInhibit, DriveSupply, EmergencyStop, Frame, Inclinometer, Joystick, MotorFeedback,
+    VoltageCommand,
+};
+
+/// The newest valid frame of each consumed message, with its receive time.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct InputImage {
+    /// Drive feedback `[R, L]` and when it arrived.
+    pub feedback: [Option<(MotorFeedback, f64)>; 2],
+    /// The joystick and when it arrived.
+    pub joystick: Option<(Joystick, f64)>,
+    /// The inclinometer and when it arrived.
+    pub inclinometer: Option<(Inclinometer, f64)>,
+    /// Each drive's measured battery voltage `[R, L]` and when it arrived.
+    pub supply: [Option<(DriveSupply, f64)>; 2],
+    /// The inhibit inputs and when they arrived.
+    pub inhibit: Option<(DriveInhibit, f64)>,
+    /// When the newest EmergencyStop that passed its CRC arrived (its
+    /// fields, in range or not, do not matter: every such frame is a stop).
+    pub emergency_stop_s: Option<f64>,
+    /// An EmergencyStop stands: one arrived within
+    /// `[supervisor] emergency_stop_hold_ms` (set each cycle).
+    pub emergency_stop: bool,
+    /// The bus controller is bus-off (from error frames; cleared on restart).
+    pub bus_off: bool,
+    /// The bus controller is error-passive.
+    pub error_passive: bool,
+    /// A VoltageCommand from another sender arrived this cycle.
+    pub foreign_command: bool,
+    /// Wheel travel `[R, L]` since this stretch of Ready or WaitNeutral
+    /// began, rad (signed: the estimator's noise averages out).
+    pub standstill_travel_rad: [f64; 2],
+}
+
+/// One alive-counter checker per protected stream the cycle consumes (E2E
+/// Profile 1's receiver side), by name.
+#[derive(Debug, Clone, Copy, Default)]
+struct E2eCheckers {
+    /// MotorFeedback `[R, L]`.
+    feedback: [AliveChecker; 2],
+    /// DriveSupply `[R, L]`.
+    supply: [AliveChecker; 2],
+    joystick: AliveChecker,
+    inclinometer: AliveChecker,
+    emergency_stop: AliveChecker,
+    inhibit: AliveChecker,
+}
+
+/// The input stage's state.
+pub(super) struct InputStage {
+    /// The input image.
+    pub image: InputImage,
+    /// Each wheel's speed estimator `[R, L]`.
+    pub estimators: [SpeedEstimator; 2],
+    checkers: E2eCheckers,
+}
+
+/// What one drain hands over besides the image: frames refused this cycle.
+struct Drain<'a> {
+    now_s: f64,
+    deadline_wall_ns: Option<i64>,
+    counters: &'a mut Counters,
+    rejected: u32,
+}
+
+impl Drain<'_> {
+    /// Classifies a counter; returns whether the frame may be used.
+    fn accept(&mut self, checker: &mut AliveChecker, counter: u8) -> bool {
+        match checker.check(counter) {
+            CounterCheck::First | CounterCheck::Ok => true,
+            CounterCheck::Lost { missing } => {
+                self.counters.counter_lost += missing as u64;
+                self.rejected += missing as u32;
+                true
+            }
+            CounterCheck::Repeated => {
+                self.counters.counter_repeated += 1;
+                self.rejected += 1;
+                false
+            }
+            CounterCheck::Jump { .. } | CounterCheck::Invalid => {
+                self.counters.counter_jumps += 1;
+                self.rejected += 1;
+                false
+            }
+        }
+    }
+
+    fn refused(&mut self, e: DecodeError) {
+        self.counters.count_decode_error(e, &mut self.rejected);
+    }
+}
+
+impl InputStage {
+    pub fn new(estimator: SpeedEstimator) -> InputStage {
+        InputStage { image: InputImage::default(), estimators: [estimator; 2], checkers: E2eCheckers::default() }
+    }
+
+    /// Drains the bus (at most `max_frames`) into the input image and
+    /// every accepted encoder sample into its speed estimator. Returns the
+    /// frames rejected this cycle.
+    pub fn drain(
+        &mut self,
+        bus: &mut impl Bus,
+        now_s: f64,
+        deadline_wall_ns: Option<i64>,
+        max_frames: u32,
+        counters: &mut Counters,
+    ) -> u32 {
+        let mut d = Drain { now_s, deadline_wall_ns, counters, rejected: 0 };
+        for n in 0..=max_frames {
+            if n == max_frames {
+                d.counters.drain_limit_hits += 1;
+                break;
+            }
+            let item = match bus.try_recv() {
+                Ok(Some(item)) => item,
+                Ok(None) => break,
+                Err(_) => {
+                    d.counters.rx_errors += 1;
+                    break;
+                }
+            };
+            d.counters.frames_rx += 1;
+            match item {
+                Received::Frame(f) => self.frame(bus, &f, &mut d),
+                Received::Foreign => d.counters.foreign += 1,
+                Received::Error(st) => {
+                    d.counters.error_frames += 1;
+                    self.error_frame(st);
+                }
+            }
+        }
+        d.rejected
+    }
+
+    /// The bus controller's state from an error frame.
+    fn error_frame(&mut self, st: ControllerState) {
+        if st.restarted {
+            self.image.bus_off = false;
+            self.image.error_passive = false;
+        }
+        if st.leaves_error_passive() {
+            // Back below error-passive without a bus-off (a loose connector
+            // that recovered): the cause is gone, so the latched fault can
+            // be reset. It used to clear only on a restart after bus-off.
+            self.image.error_passive = false;
+        }
+        self.image.bus_off |= st.bus_off;
+        self.image.error_passive |= st.error_passive;
+    }
+
+    /// One data frame, by its identifier.
+    fn frame(&mut self, bus: &impl Bus, frame: &Frame, d: &mut Drain) {
+        match frame.id {
+            id if id == defs::MOTOR_FEEDBACK_R.id || id == defs::MOTOR_FEEDBACK_L.id => self.feedback(bus, frame, d),
+            id if id == defs::JOYSTICK.id => self.joystick(frame, d),
+            id if id == defs::DRIVE_SUPPLY_R.id || id == defs::DRIVE_SUPPLY_L.id => self.supply(frame, d),
+            id if id == defs::DRIVE_INHIBIT.id => self.inhibit(frame, d),
+            id if id == defs::INCLINOMETER.id => self.inclinometer(frame, d),
+            id if id == defs::EMERGENCY_STOP.id => self.emergency_stop(frame, d),
+            id if id == defs::VOLTAGE_COMMAND.id => self.voltage_command(frame, d),
+            _ => d.counters.ignored += 1,
+        }
+    }
+
+    fn feedback(&mut self, bus: &impl Bus, frame: &Frame, d: &mut Drain) {
+        match MotorFeedback::decode(frame) {
+            Ok(fb) => {
+                let w = fb.side.index();
+                if d.accept(&mut self.checkers.feedback[w], fb.counter) {
+                    let age = frame_age_s(bus, d.deadline_wall_ns);
+                    self.image.feedback[w] = Some((fb, d.now_s - age.clamp(0.0, 0.05)));
+                    self.estimators[w].sample(fb.position_counts, fb.counter, d.now_s - age.clamp(0.0, 1.0));
+                    if w == 0 {
+                        d.counters.valid_feedback_r += 1;
+                    } else {
+                        d.counters.valid_feedback_l += 1;
+                    }
+                }
+            }
+            Err(e) => d.refused(e),
+        }
+    }
+
+    fn joystick(&mut self, frame: &Frame, d: &mut Drain) {
+        match Joystick::decode(frame) {
+            Ok(j) => {
+                if d.accept(&mut self.checkers.joystick, j.counter) {
+                    self.image.joystick = Some((j, d.now_s));
+                    d.counters.valid_joystick += 1;
+                }
+            }
+            Err(e) => d.refused(e),
+        }
+    }
+
+    fn supply(&mut self, frame: &Frame, d: &mut Drain) {
+        match DriveSupply::decode(frame) {
+            Ok(m) => {
+                let w = m.side.index();
+                if d.accept(&mut self.checkers.supply[w], m.counter) {
+                    self.image.supply[w] = Some((m, d.now_s));
+                    d.counters.valid_supply += 1;
+                }
+            }
+            Err(e) => d.refused(e),
+        }
+    }
+
+    fn inhibit(&mut self, frame: &Frame, d: &mut Drain) {
+        match DriveInhibit::decode(frame) {
+            Ok(m) => {
+                if d.accept(&mut self.checkers.inhibit, m.counter) {
+                    self.image.inhibit = Some((m, d.now_s));
+                    d.counters.valid_inhibit += 1;
+                }
+            }
+            Err(e) => d.refused(e),
+        }
+    }
+
+    fn inclinometer(&mut self, frame: &Frame, d: &mut Drain) {
+        match Inclinometer::decode(frame) {
+            Ok(m) => {
+                if d.accept(&mut self.checkers.inclinometer, m.counter) {
+                    self.image.inclinometer = Some((m, d.now_s));
+                    d.counters.valid_inclinometer += 1;
+                }
+            }
+            Err(e) => d.refused(e),
+        }
+    }
+
+    fn emergency_stop(&mut self, frame: &Frame, d: &mut Drain) {
+        match EmergencyStop::decode(frame) {
+            Ok(m) => {
+                // A stop request is honoured even out of sequence.
+                let _ = d.accept(&mut self.checkers.emergency_stop, m.counter);
+                self.image.emergency_stop_s = Some(d.now_s);
+                d.counters.valid_emergency_stop += 1;
+            }
+            Err(e) => {
+                // Its CRC passed (the codec checks length and CRC first),
+                // only a field is out of range: still a stop.
+                if matches!(e, DecodeError::OutOfRange { .. }) {
+                    self.image.emergency_stop_s = Some(d.now_s);
+                }
+                d.refused(e)
+            }
+        }
+    }
+
+    /// The daemon's own message from another sender (its own frames never
+    /// come back to its socket): a second controller on the bus.
+    fn voltage_command(&mut self, frame: &Frame, d: &mut Drain) {
+        match VoltageCommand::decode(frame) {
+            // One that passes its CRC (whatever its fields) is a second
+            // controller's; a corrupt one is counted as such.
+            Ok(_) | Err(DecodeError::OutOfRange { .. }) => {
+                d.counters.foreign_commands += 1;
+                self.image.foreign_command = true;
+            }
+            Err(e) => d.refused(e),
+        }
+    }
+}
+
+/// How long ago the frame the bus just gave reached the socket, s: from
+/// the cycle's wall-clock deadline and the frame's kernel stamp in whole
+/// microseconds when both are known (what a candump log records, so a
+/// replay reproduces it), else as the bus says, else 0. A frame stamped
+/// after the deadline (read in the wake-up's latency) is 0 old; one older
+/// than [`MAX_BELIEVED_AGE_S`] is not believed (a wall-clock step).
+fn frame_age_s(bus: &impl Bus, deadline_wall_ns: Option<i64>) -> f64 {
+    match (deadline_wall_ns, bus.rx_stamp_ns()) {
+        (Some(d), Some(stamp)) => {
+            let age = (d - stamp.div_euclid(1000) * 1000) as f64 * 1e-9;
+            if age > MAX_BELIEVED_AGE_S { 0.0 } else { age.max(0.0) }
+        }
+        _ => bus.rx_age_s().unwrap_or(0.0),
+    }
+}
+
+/// The oldest a frame is believed to be, s (older: the wall clock stepped).
+const MAX_BELIEVED_AGE_S: f64 = 0.5;

@@ -1,0 +1,414 @@
+//! The scan cycle, stage by stage, once per period:
+//!
+//! 1. the input stage ([`input`]): drain the bus into the input image,
+//!    each stream's alive counter checked by its named checker, the
+//!    encoders into the speed estimators;
+//! 2. the drive logic ([`drive`]): the measurement, the armature residual,
+//!    the battery and the inhibit inputs, the supervisor, the profile
+//!    switch, the brakes, and the command from this cycle's
+//!    [`ControlSource`] (the joystick through the shaper and the law, or a
+//!    commissioning test's voltages);
+//! 3. the output stage ([`output`]): the VoltageCommand, then the periodic
+//!    frames when due.
+//!
+//! Pure apart from the [`Bus`] it is handed: no clock (the caller passes
+//! `now_s`), no allocation, no lock, no formatting. A second drive protocol
+//! belongs behind the input and output stages; nothing in the drive logic
+//! knows the wire.
+
+mod config;
+mod counters;
+mod drive;
+mod input;
+mod output;
+
+pub use crate::estimator::{RATE_WINDOW_SAMPLES, SpeedEstimator};
+pub use config::CycleConfig;
+pub use counters::Counters;
+pub use input::InputImage;
+
+use crate::battery::{BatteryConfig, BatteryMonitor, BatteryStatus};
+use crate::profiles::ProfileSet;
+use crate::supervisor::{Action, Supervisor, SupervisorConfig, Transition};
+use can_bus::Bus;
+use can_proto::{BatteryLevel, FaultCode, InhibitFlags, SupervisorState};
+use epw_control::{ClfConfig, Controller, Measurement, ReferenceShaper, ShaperLimits, WheelReference};
+use epw_model::Params;
+use input::InputStage;
+use output::{OutputStage, Periods, Report};
+
+/// Everything a scan cycle is set up from, at start ([`ScanCycle::new`])
+/// and at a reload ([`ScanCycle::apply_at_standstill`]): one value, so the
+/// service, the simulator, replay and commissioning make the same cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleSetup {
+    /// `[cycle]` (its `controller` is the law; at a reload only the law
+    /// changes: the period and the frames' grid stay).
+    pub cycle: CycleConfig,
+    /// What the cycle believes of the chair.
+    pub params: Params,
+    /// The drive profiles; the first is active at start.
+    pub profiles: ProfileSet,
+    /// The CLF's tuning.
+    pub clf: ClfConfig,
+    /// The supervisor's limits.
+    pub supervisor: SupervisorConfig,
+    /// The battery's thresholds.
+    pub battery: BatteryConfig,
+}
+
+impl CycleSetup {
+    /// `shaping` as the one profile and the default battery thresholds.
+    pub fn new(cycle: CycleConfig, params: Params, shaping: ShaperLimits, clf: ClfConfig, supervisor: SupervisorConfig) -> CycleSetup {
+        CycleSetup { cycle, params, profiles: ProfileSet::single(shaping), clf, supervisor, battery: BatteryConfig::default() }
+    }
+
+    /// The same with these profiles.
+    pub fn with_profiles(self, profiles: ProfileSet) -> CycleSetup {
+        CycleSetup { profiles, ..self }
+    }
+
+    /// The same with these battery thresholds.
+    pub fn with_battery(self, battery: BatteryConfig) -> CycleSetup {
+        CycleSetup { battery, ..self }
+    }
+}
+
+/// Where this cycle's command comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum ControlSource {
+    /// The joystick through the shaper and the control law: in service.
+    #[default]
+    Joystick,
+    /// A commissioning test's motor voltages `[R, L]` (`epw commission`),
+    /// applied only while the supervisor holds the chair `Ready` (stick
+    /// centred, no fault) with the brakes open; any fault, stop or
+    /// deflection takes over as in service. The checks that compare the
+    /// chair with the configured model are suspended (tracking, the
+    /// armature residual, motion while holding: the test moves the wheels
+    /// on purpose, and its parameters are what it is there to find); every
+    /// other check stands.
+    Test {
+        /// The voltages, V (clamped to the battery, a non-finite one 0).
+        voltage_v: [f64; 2],
+    },
+}
+
+impl ControlSource {
+    /// A test's voltages, or the joystick once the test has ended (`None`).
+    pub fn from_test(voltage_v: Option<[f64; 2]>) -> ControlSource {
+        voltage_v.map_or(ControlSource::Joystick, |voltage_v| ControlSource::Test { voltage_v })
+    }
+
+    /// The test's voltages, if this is a test.
+    pub fn test_voltage_v(&self) -> Option<[f64; 2]> {
+        match self {
+            ControlSource::Test { voltage_v } => Some(*voltage_v),
+            ControlSource::Joystick => None,
+        }
+    }
+
+    /// Whether the chair is judged against its configured model this cycle
+    /// (tracking, the armature residual, motion while holding).
+    pub fn judged_against_model(&self) -> bool {
+        *self == ControlSource::Joystick
+    }
+}
+
+/// What the real-time loop reports into the cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TimingInput {
+    /// Consecutive overruns up to now.
+    pub overrun_streak: u32,
+    /// Worst wake-up latency since the last status frame, µs.
+    pub worst_latency_us: f64,
+    /// Overruns since the last status frame.
+    pub overruns_since_status: u32,
+    /// A reset was requested from outside.
+    pub reset_request: bool,
+    /// A shutdown was requested.
+    pub shutdown: bool,
+    /// This cycle's deadline on the wall clock (ns since the epoch, a whole
+    /// number of periods: `epw_rt::Grid`), when the loop keeps one: a
+    /// frame's age is then the deadline's time less its kernel stamp in
+    /// whole microseconds, as a candump log has it (so `epw replay`
+    /// computes the same age from the log).
+    pub deadline_wall_ns: Option<i64>,
+}
+
+/// What one cycle did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleOutput {
+    /// The supervisor's action.
+    pub action: Action,
+    /// Its state after the step.
+    pub state: SupervisorState,
+    /// Its fault code.
+    pub fault: FaultCode,
+    /// A transition made this cycle.
+    pub transition: Option<Transition>,
+    /// The voltage commanded `[R, L]`, V.
+    pub voltage_v: [f64; 2],
+    /// Enable sent.
+    pub enable: bool,
+    /// ReleaseBrake sent.
+    pub release_brake: bool,
+    /// The reference used.
+    pub reference: WheelReference,
+    /// The measurement used.
+    pub measurement: Measurement,
+    /// Whether a DaemonStatus went out this cycle (the caller resets its
+    /// since-status timing figures).
+    pub status_sent: bool,
+    /// What the battery monitor said.
+    pub battery: BatteryStatus,
+    /// What inhibited driving.
+    pub inhibit: InhibitFlags,
+    /// The active drive profile's position in the list.
+    pub profile: usize,
+}
+
+/// The scan cycle's state: the three stages and the drive logic between
+/// them.
+pub struct ScanCycle {
+    cfg: CycleConfig,
+    params: Params,
+    counters: Counters,
+    /// Stage 1.
+    input: InputStage,
+    /// Stage 2, the drive logic.
+    supervisor: Supervisor,
+    shaper: ReferenceShaper,
+    controller: Controller,
+    brake: crate::brake::BrakeSequencer,
+    battery: BatteryMonitor,
+    battery_status: BatteryStatus,
+    profiles: ProfileSet,
+    active_profile: usize,
+    profile_request: Option<usize>,
+    last_profile_button: bool,
+    inhibit_flags: InhibitFlags,
+    source: ControlSource,
+    residual_v: f64,
+    last_current_a: [f64; 2],
+    /// The wheel speeds measured in the last cycle `[R, L]`, rad/s.
+    last_omega_rad_s: [f64; 2],
+    last_controller_invalid: bool,
+    last_now_s: Option<f64>,
+    last_action: Action,
+    /// Stage 3.
+    output: OutputStage,
+}
+
+impl ScanCycle {
+    /// A cycle in `Init` (everything allocated here, none later), its first
+    /// profile active.
+    pub fn new(setup: &CycleSetup) -> ScanCycle {
+        let CycleSetup { cycle: cfg, params, profiles, clf, supervisor, battery } = *setup;
+        let shaping = profiles.get(0).copied().unwrap_or_default();
+        ScanCycle {
+            cfg,
+            params,
+            counters: Counters::default(),
+            input: InputStage::new(SpeedEstimator::new(cfg.counts_per_rev, cfg.speed_filter_bandwidth_rad_s, cfg.feedback_period_s())),
+            supervisor: Supervisor::new(supervisor),
+            shaper: ReferenceShaper::new(shaping, params.wheel_radius_m, params.track_width_m),
+            controller: Controller::new(cfg.controller, &params, clf),
+            brake: crate::brake::BrakeSequencer::new(cfg.brake_timing()),
+            battery: BatteryMonitor::new(battery, params.battery_v),
+            battery_status: BatteryStatus {
+                limit_v: [params.battery_v; 2],
+                level: BatteryLevel::Unknown,
+                filtered_v: f64::NAN,
+                measured_v: f64::NAN,
+                speed_fraction: 1.0,
+            },
+            profiles,
+            active_profile: 0,
+            profile_request: None,
+            last_profile_button: false,
+            inhibit_flags: InhibitFlags::default(),
+            source: ControlSource::Joystick,
+            residual_v: 0.0,
+            last_current_a: [0.0; 2],
+            last_omega_rad_s: [0.0; 2],
+            last_controller_invalid: false,
+            last_now_s: None,
+            last_action: Action::Disable,
+            output: OutputStage::default(),
+        }
+    }
+
+    /// Asks for profile `index` (from the status socket): applied in the
+    /// next cycle if the chair is at standstill, else refused (counted in
+    /// `profile_refused`). An index beyond the list is refused too.
+    pub fn request_profile(&mut self, index: usize) {
+        self.profile_request = Some(index);
+    }
+
+    /// The active profile's position in the list.
+    pub fn active_profile(&self) -> usize {
+        self.active_profile
+    }
+
+    /// What the battery monitor said in the last cycle.
+    pub fn battery_status(&self) -> &BatteryStatus {
+        &self.battery_status
+    }
+
+    /// What inhibited driving in the last cycle.
+    pub fn inhibit_flags(&self) -> InhibitFlags {
+        self.inhibit_flags
+    }
+
+    /// Switches the command's source from the next cycle on: a
+    /// commissioning test's voltages, or back to the joystick. When a test
+    /// ends, the reference starts from the measured speed, so the chair is
+    /// brought to rest within the shaper's limits.
+    pub fn set_source(&mut self, source: ControlSource) {
+        let source = match source {
+            ControlSource::Test { voltage_v } => ControlSource::Test {
+                voltage_v: voltage_v.map(|x| if x.is_finite() { x.clamp(-self.params.battery_v, self.params.battery_v) } else { 0.0 }),
+            },
+            ControlSource::Joystick => ControlSource::Joystick,
+        };
+        if !self.source.judged_against_model() && source.judged_against_model() {
+            let m = self.last_omega_rad_s;
+            let r = self.params.wheel_radius_m;
+            self.shaper.restart_from_measured(0.5 * r * (m[0] + m[1]), r / self.params.track_width_m * (m[0] - m[1]));
+            self.controller.reset();
+        }
+        self.source = source;
+    }
+
+    /// This cycle's command source ([`ScanCycle::set_source`]).
+    pub fn source(&self) -> ControlSource {
+        self.source
+    }
+
+    /// The counters so far.
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// The supervisor.
+    pub fn supervisor(&self) -> &Supervisor {
+        &self.supervisor
+    }
+
+    /// The input image.
+    pub fn image(&self) -> &InputImage {
+        &self.input.image
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &CycleConfig {
+        &self.cfg
+    }
+
+    /// Replaces what is safe to change at standstill (the chair's
+    /// parameters, the law, its tuning, the profiles, the supervisor's
+    /// limits, the battery's thresholds) from `setup`. Returns false,
+    /// changing nothing, when the chair is not at standstill. The active
+    /// profile stays if the new list still has it by number.
+    pub fn apply_at_standstill(&mut self, setup: &CycleSetup) -> bool {
+        if !self.supervisor.at_standstill() || !self.shaper.at_rest() {
+            return false;
+        }
+        self.params = setup.params;
+        self.cfg.controller = setup.cycle.controller;
+        self.profiles = setup.profiles;
+        if self.profiles.get(self.active_profile).is_none() {
+            self.active_profile = 0;
+        }
+        self.use_shaping(self.profiles.get(self.active_profile).copied().unwrap_or_default());
+        self.controller = Controller::new(setup.cycle.controller, &setup.params, setup.clf);
+        self.supervisor.set_config(setup.supervisor);
+        self.battery.set_config(setup.battery, setup.params.battery_v);
+        true
+    }
+
+    /// After the loop has ended: the zero command with Enable off, retried
+    /// while the transmit queue is full (up to `tries` times, `wait` between),
+    /// so the drive boards hear it even from a congested bus. Returns whether
+    /// it went out. Not for the real-time loop (it may sleep).
+    pub fn send_final_zero(&mut self, bus: &mut impl Bus, tries: u32, wait: std::time::Duration) -> bool {
+        self.output.final_zero(bus, tries, wait, &mut self.counters)
+    }
+
+    /// One scan cycle at time `now_s` (monotonic, s): the input stage, the
+    /// drive logic, the output stage.
+    pub fn step(&mut self, bus: &mut impl Bus, now_s: f64, timing: TimingInput) -> CycleOutput {
+        let dt = self.elapsed(now_s);
+        self.counters.cycles += 1;
+        let rejected = self.input.drain(bus, now_s, timing.deadline_wall_ns, self.cfg.max_frames_per_cycle, &mut self.counters);
+        let d = self.drive(now_s, dt, rejected, timing);
+        self.output.command(bus, d.voltage_v, d.enable, d.release_brake, &mut self.counters);
+        let (state, fault) = (self.supervisor.state(), self.supervisor.fault());
+        let periods = Periods {
+            status_ms: self.cfg.status_period_ms,
+            reference_ms: self.cfg.reference_period_ms,
+            heartbeat_ms: self.cfg.heartbeat_period_ms,
+            cycle_s: self.cfg.period_s(),
+        };
+        let report = Report {
+            reference: &d.reference,
+            state,
+            fault,
+            worst_latency_us: timing.worst_latency_us,
+            overruns_since_status: timing.overruns_since_status,
+            profile: self.active_profile,
+            battery: &self.battery_status,
+            inhibit: self.inhibit_flags,
+        };
+        let status_sent = self.output.periodic(bus, now_s, periods, report, &mut self.counters);
+        CycleOutput {
+            action: d.action,
+            state,
+            fault,
+            transition: d.transition,
+            voltage_v: d.voltage_v,
+            enable: d.enable,
+            release_brake: d.release_brake,
+            reference: d.reference,
+            measurement: d.measurement,
+            status_sent,
+            battery: self.battery_status,
+            inhibit: self.inhibit_flags,
+            profile: self.active_profile,
+        }
+    }
+
+    /// The time since the last cycle, s. After an overrun (skipped
+    /// deadlines) the estimator, the shaper and the observer must integrate
+    /// the time that really passed, or a 5 ms stall reads as a fivefold
+    /// speed jump. Bounded to [0.2, 20] periods; one period at the first.
+    fn elapsed(&mut self, now_s: f64) -> f64 {
+        let period = self.cfg.period_s();
+        let dt = match self.last_now_s {
+            Some(prev) => (now_s - prev).clamp(0.2 * period, 20.0 * period),
+            None => period,
+        };
+        self.last_now_s = Some(now_s);
+        dt
+    }
+
+    /// A fresh shaper (at rest) with these limits for the chair's geometry,
+    /// keeping the battery's speed scale.
+    fn use_shaping(&mut self, limits: ShaperLimits) {
+        let scale = self.shaper.speed_scale();
+        self.shaper = ReferenceShaper::new(limits, self.params.wheel_radius_m, self.params.track_width_m);
+        self.shaper.set_speed_scale(scale);
+    }
+}
+
+/// What the drive logic decided this cycle, for the output stage.
+struct Decision {
+    action: Action,
+    transition: Option<Transition>,
+    reference: WheelReference,
+    measurement: Measurement,
+    voltage_v: [f64; 2],
+    enable: bool,
+    release_brake: bool,
+}
