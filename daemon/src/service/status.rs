@@ -1,0 +1,286 @@
+//! The status socket: a Unix socket, one line in (a command), one JSON
+//! document out. The command is parsed into [`StatusCommand`] first; each
+//! has its own handler. The client side (`epwd status`, `reset`, `reload`,
+//! `profile`) is [`query`].
+
+use super::metrics;
+use crate::runner::{self, CycleSnapshot, RtShared};
+use anyhow::{Context, Result};
+use can_proto::FaultCode;
+use serde_json::json;
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::sync::{mpsc, oneshot, watch};
+
+/// A line the status socket understands.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StatusCommand {
+    /// `status` (or an empty line): the status document.
+    Status,
+    /// `metrics`: the OpenMetrics exposition.
+    Metrics,
+    /// `reset`: ask the supervisor to clear a latched fault.
+    Reset,
+    /// `profile NAME`: change the drive profile at standstill.
+    Profile(String),
+    /// `reload [SECONDS]`: reload the file and wait up to SECONDS (0 to
+    /// 3600, default [`RELOAD_WAIT_S`]) for the cycle to apply it.
+    Reload {
+        /// How long to wait for standstill, s.
+        wait_s: f64,
+    },
+}
+
+/// How long the socket's `reload` waits for standstill unless told.
+pub const RELOAD_WAIT_S: f64 = 60.0;
+
+impl StatusCommand {
+    /// Parses one line; the error is the reply's `error`.
+    pub fn parse(line: &str) -> Result<StatusCommand, String> {
+        let line = line.trim();
+        let (word, rest) = line.split_once(char::is_whitespace).map_or((line, ""), |(w, r)| (w, r.trim()));
+        match word {
+            "status" | "" if rest.is_empty() => Ok(StatusCommand::Status),
+            "metrics" if rest.is_empty() => Ok(StatusCommand::Metrics),
+            "reset" if rest.is_empty() => Ok(StatusCommand::Reset),
+            "profile" => Ok(StatusCommand::Profile(rest.to_string())),
+            "reload" => match if rest.is_empty() { Some(RELOAD_WAIT_S) } else { rest.parse::<f64>().ok() } {
+                Some(wait_s) if wait_s.is_finite() && wait_s >= 0.0 => Ok(StatusCommand::Reload { wait_s: wait_s.min(3600.0) }),
+                _ => Err(format!("bad reload command {line:?}: reload [seconds to wait, 0 to 3600]")),
+            },
+            _ => Err(format!("unknown command {line:?}; use status, metrics, reset, profile NAME or reload [seconds]")),
+        }
+    }
+}
+
+/// A reload asked for by the socket: the service answers with its
+/// generation or why it was refused.
+pub type ReloadAsk = oneshot::Sender<Result<u64, String>>;
+
+/// What a connection's handlers read: taken when it is accepted.
+pub struct Connection {
+    /// The cycle's snapshot then.
+    pub snapshot: CycleSnapshot,
+    /// What the cycle shares.
+    pub shared: Arc<RtShared>,
+    /// What the real-time set-up achieved.
+    pub realtime: runner::RtReport,
+    /// The cycle's period, ms.
+    pub period_ms: f64,
+    /// The profiles' names, in order.
+    pub profile_names: Arc<Vec<String>>,
+    /// Reloads requested and applied, by the service's own count.
+    pub reloads: (u64, u64),
+    /// Where a reload is asked for.
+    pub reload_tx: mpsc::Sender<ReloadAsk>,
+    /// The generation the cycle has applied.
+    pub applied_rx: watch::Receiver<u64>,
+}
+
+/// Serves one connection: one command line in (within 2 s), one reply out.
+pub async fn serve(stream: tokio::net::UnixStream, mut ctx: Connection) {
+    let (r, mut w) = stream.into_split();
+    let mut line = String::new();
+    let mut reader = BufReader::new(r);
+    let reply = match tokio::time::timeout(Duration::from_secs(2), reader.read_line(&mut line)).await {
+        Ok(Ok(_)) => match StatusCommand::parse(&line) {
+            Ok(cmd) => answer(cmd, &mut ctx).await,
+            Err(e) => json!({ "error": e }),
+        },
+        _ => json!({"error": "no command received"}),
+    };
+    let _ = w.write_all(format!("{reply}\n").as_bytes()).await;
+}
+
+/// The reply to one command.
+async fn answer(cmd: StatusCommand, ctx: &mut Connection) -> serde_json::Value {
+    match cmd {
+        StatusCommand::Status => status(ctx),
+        StatusCommand::Metrics => json!({"openmetrics": metrics::openmetrics(&ctx.snapshot, ctx.period_ms, &ctx.profile_names)}),
+        StatusCommand::Reset => reset(ctx),
+        StatusCommand::Profile(name) => select_profile(&ctx.shared, &ctx.snapshot, &ctx.profile_names, &name).await,
+        StatusCommand::Reload { wait_s } => reload_and_wait(&ctx.reload_tx, &mut ctx.applied_rx, wait_s).await,
+    }
+}
+
+/// `status`: the document, with the profile from the cycle's own atomic
+/// (the snapshot may be up to 10 ms old: a `profile` that just answered is
+/// what `status` says next) and the reloads by the service's count.
+fn status(ctx: &Connection) -> serde_json::Value {
+    let names = &ctx.profile_names;
+    let mut v = status_json(&ctx.snapshot, &ctx.realtime, ctx.period_ms, names);
+    let p = ctx.shared.profile_active.load(Ordering::Acquire) as usize;
+    v["profile"] = json!(names.get(p).cloned().unwrap_or_else(|| format!("#{p}")));
+    let (requested, applied) = ctx.reloads;
+    v["reloads"] = json!({"requested": requested, "applied": applied});
+    // Pending from the service's own count, not the cycle's snapshot
+    // (published every 10 ms, so it may lag).
+    v["reload_pending"] = json!(requested > applied);
+    v
+}
+
+/// `reset`: asks the supervisor; it clears a fault only at neutral and with
+/// the cause gone.
+fn reset(ctx: &Connection) -> serde_json::Value {
+    ctx.shared.reset.store(true, Ordering::Release);
+    let s = &ctx.snapshot;
+    json!({"reset": "requested", "state": s.state.name(), "fault": s.fault.name(),
+           "note": "accepted only with the joystick at neutral and the cause gone"})
+}
+
+fn fault_names(counts: &[u32; epw_cycle::supervisor::FAULT_CODES]) -> serde_json::Map<String, serde_json::Value> {
+    counts
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| **c > 0)
+        .filter_map(|(i, c)| FaultCode::from_code(i as u8).map(|f| (f.name().to_string(), json!(c))))
+        .collect()
+}
+
+/// The inhibit inputs set, comma separated (empty: none).
+pub fn inhibit_names(i: &can_proto::InhibitFlags) -> String {
+    i.names().collect::<Vec<_>>().join(",")
+}
+
+/// The status document `epwd status` prints; `profile_names` are the
+/// configured profiles', in order.
+pub fn status_json(s: &CycleSnapshot, realtime: &runner::RtReport, period_ms: f64, profile_names: &[String]) -> serde_json::Value {
+    let num = |v: f64| if v.is_finite() { json!(v) } else { serde_json::Value::Null };
+    json!({
+        "state": s.state.name(),
+        "fault": s.fault.name(),
+        "profile": profile_names.get(s.profile).cloned().unwrap_or_else(|| format!("#{}", s.profile)),
+        "profiles": profile_names,
+        "inhibit": s.inhibit.names().collect::<Vec<_>>(),
+        "battery": {
+            "level": s.battery_level.name(),
+            "voltage_v": num(s.battery_v),
+            "filtered_voltage_v": num(s.battery_filtered_v),
+            "speed_ratio": s.speed_fraction,
+        },
+        "uptime_s": s.t_s,
+        "faults_raised": fault_names(&s.fault_counts),
+        "counters": s.counters,
+        "rejected_frames": s.counters.rejected(),
+        "e2e_error_bucket": s.e2e_bucket,
+        "cycle": {
+            "period_ms": period_ms,
+            "cycles": s.counters.cycles,
+            "overruns": s.overruns,
+            "overrun_streak": s.overrun_streak,
+            "wakeup_latency_us": s.latency.summary(),
+            "execution_time_us": s.exec.summary(),
+        },
+        "realtime": realtime,
+        "command": { "voltage_v": s.voltage_v, "enable": s.enable },
+        "wheel_speed_rad_s": s.omega_rad_s,
+        "reference_rad_s": s.reference_rad_s,
+        "events_dropped": s.events_dropped,
+        "reload_pending": s.reload_pending,
+    })
+}
+
+/// The socket's `profile NAME`: refused at once unless the chair is at
+/// standstill; else asks the loop and waits (up to 1 s) until the cycle has
+/// applied it or refused it.
+async fn select_profile(shared: &RtShared, s: &CycleSnapshot, names: &[String], name: &str) -> serde_json::Value {
+    let Some(i) = names.iter().position(|n| n == name) else {
+        return json!({"error": format!("no profile {name:?}; the profiles are {}", names.join(", "))});
+    };
+    let standstill = epw_cycle::supervisor::holds_still(s.state) && s.reference_rad_s == [0.0; 2];
+    if !standstill {
+        return json!({"error": format!("the profile changes only at standstill (the chair is {})", s.state.name()), "profile": names.get(s.profile)});
+    }
+    let refused_before = shared.profile_refused.load(Ordering::Acquire);
+    shared.profile_request.store(i as u64 + 1, Ordering::Release);
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(1);
+    while tokio::time::Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(5)).await;
+        if shared.profile_refused.load(Ordering::Acquire) > refused_before {
+            return json!({"error": "the chair moved before the profile could change: only at standstill"});
+        }
+        if shared.profile_active.load(Ordering::Acquire) == i as u64 && shared.profile_request.load(Ordering::Acquire) == 0 {
+            return json!({"profile": name, "number": i});
+        }
+    }
+    json!({"error": "the scan cycle did not answer within 1 s"})
+}
+
+/// The socket's `reload`: asks the loop for a reload, then waits up to
+/// `wait_s` for the cycle to apply it at standstill.
+async fn reload_and_wait(reload_tx: &mpsc::Sender<ReloadAsk>, applied: &mut watch::Receiver<u64>, wait_s: f64) -> serde_json::Value {
+    let (tx, rx) = oneshot::channel();
+    if reload_tx.send(tx).await.is_err() {
+        return json!({"reload": "refused", "error": "epwd is stopping"});
+    }
+    let generation = match rx.await {
+        Ok(Ok(g)) => g,
+        Ok(Err(e)) => return json!({"reload": "refused", "error": e}),
+        Err(_) => return json!({"reload": "refused", "error": "epwd is stopping"}),
+    };
+    match tokio::time::timeout(Duration::from_secs_f64(wait_s), applied.wait_for(|a| *a >= generation)).await {
+        Ok(Ok(_)) => json!({"reload": "applied", "generation": generation}),
+        _ => json!({"reload": "pending", "generation": generation,
+                    "note": "not yet applied: it applies at the next standstill"}),
+    }
+}
+
+/// Binds the status socket with owner-only permissions.
+pub fn bind_status_socket(path: &Path) -> Result<tokio::net::UnixListener> {
+    use std::os::unix::fs::PermissionsExt;
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    if path.exists() {
+        std::fs::remove_file(path).with_context(|| format!("cannot remove stale {}", path.display()))?;
+    }
+    let l = tokio::net::UnixListener::bind(path).with_context(|| format!("cannot bind status socket {}", path.display()))?;
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600))?;
+    Ok(l)
+}
+
+/// Asks a running daemon over its status socket (`status`, `metrics`,
+/// `reset`).
+pub fn query(socket: &Path, command: &str) -> Result<serde_json::Value> {
+    query_timeout(socket, command, Duration::from_secs(5))
+}
+
+/// As [`query`], waiting up to `timeout` for the reply (`reload` waits for
+/// standstill).
+pub fn query_timeout(socket: &Path, command: &str, timeout: Duration) -> Result<serde_json::Value> {
+    use std::io::{BufRead, Write};
+    let mut s = std::os::unix::net::UnixStream::connect(socket)
+        .with_context(|| format!("cannot connect to {} (is epwd running?)", socket.display()))?;
+    s.set_read_timeout(Some(timeout))?;
+    s.write_all(command.as_bytes())?;
+    s.write_all(b"\n")?;
+    let mut line = String::new();
+    std::io::BufReader::new(s).read_line(&mut line)?;
+    serde_json::from_str(&line).with_context(|| format!("bad reply from epwd: {line:?}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_line_is_a_command_or_a_reason() {
+        assert_eq!(StatusCommand::parse("status\n"), Ok(StatusCommand::Status));
+        assert_eq!(StatusCommand::parse(""), Ok(StatusCommand::Status));
+        assert_eq!(StatusCommand::parse("metrics"), Ok(StatusCommand::Metrics));
+        assert_eq!(StatusCommand::parse(" reset "), Ok(StatusCommand::Reset));
+        assert_eq!(StatusCommand::parse("profile indoor"), Ok(StatusCommand::Profile("indoor".into())));
+        assert_eq!(StatusCommand::parse("reload"), Ok(StatusCommand::Reload { wait_s: RELOAD_WAIT_S }));
+        assert_eq!(StatusCommand::parse("reload  2.5"), Ok(StatusCommand::Reload { wait_s: 2.5 }));
+        assert_eq!(StatusCommand::parse("reload 99999"), Ok(StatusCommand::Reload { wait_s: 3600.0 }));
+        for bad in ["reload -1", "reload NaN", "reload soon"] {
+            assert!(StatusCommand::parse(bad).unwrap_err().starts_with("bad reload command"), "{bad}");
+        }
+        for bad in ["status now", "reset all", "reloadx", "shutdown", "\u{0}"] {
+            assert!(StatusCommand::parse(bad).unwrap_err().starts_with("unknown command"), "{bad}");
+        }
+    }
+}
