@@ -10,118 +10,14 @@
 use can_bus::Bus;
 use can_proto::{BatteryLevel, FaultCode, InhibitFlags, SupervisorState};
 use crossbeam_queue::ArrayQueue;
-use epw_cycle::cycle::{Counters, CycleSetup, ScanCycle, TimingInput};
+use epw_cycle::cycle::{Counters, CycleOutput, CycleSetup, ScanCycle, TimingInput};
 use epw_cycle::supervisor::{Action, Transition};
-use serde::{Deserialize, Serialize};
+use epw_rt::Pacer;
+use epw_rt::pacer::Wake;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
-/// Buckets of the timing histograms: 1 µs wide up to 512 µs, then 64 µs wide
-/// up to about 33 ms; the last bucket holds everything beyond.
-pub const BUCKETS: usize = 1024;
-
-/// A fixed-size histogram of durations in µs.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Histogram {
-    /// Counts per bucket.
-    pub counts: [u64; BUCKETS],
-    /// Samples.
-    pub total: u64,
-    /// The largest sample, µs.
-    pub max_us: f64,
-    /// The sum of the samples, µs.
-    pub sum_us: f64,
-}
-
-impl Default for Histogram {
-    fn default() -> Self {
-        Histogram { counts: [0; BUCKETS], total: 0, max_us: 0.0, sum_us: 0.0 }
-    }
-}
-
-impl Histogram {
-    fn bucket(us: f64) -> usize {
-        let us = us.max(0.0);
-        if us < 512.0 { us as usize } else { (512 + ((us - 512.0) / 64.0) as usize).min(BUCKETS - 1) }
-    }
-
-    fn bucket_upper_us(i: usize) -> f64 {
-        if i < 512 { (i + 1) as f64 } else { 512.0 + 64.0 * (i - 511) as f64 }
-    }
-
-    /// Records a sample.
-    #[inline]
-    pub fn record(&mut self, us: f64) {
-        self.counts[Self::bucket(us)] += 1;
-        self.total += 1;
-        self.sum_us += us.max(0.0);
-        if us > self.max_us {
-            self.max_us = us;
-        }
-    }
-
-    /// The cumulative count at each of `edges_us` (upper bounds, rising;
-    /// a sample counts at the first edge at or above its bucket's upper
-    /// edge), for an OpenMetrics histogram.
-    pub fn cumulative_at(&self, edges_us: &[f64]) -> Vec<u64> {
-        let mut out = vec![0u64; edges_us.len()];
-        for (i, &c) in self.counts.iter().enumerate() {
-            if c == 0 {
-                continue;
-            }
-            let upper = Self::bucket_upper_us(i);
-            for (k, e) in edges_us.iter().enumerate() {
-                if upper <= *e {
-                    out[k] += c;
-                }
-            }
-        }
-        out
-    }
-
-    /// The `q` quantile (0–1), µs, as its bucket's upper edge (never more
-    /// than the maximum seen).
-    pub fn quantile_us(&self, q: f64) -> f64 {
-        if self.total == 0 {
-            return 0.0;
-        }
-        let rank = ((q * self.total as f64).ceil() as u64).clamp(1, self.total);
-        let mut seen = 0;
-        for (i, &c) in self.counts.iter().enumerate() {
-            seen += c;
-            if seen >= rank {
-                return Self::bucket_upper_us(i).min(self.max_us.max(0.0));
-            }
-        }
-        self.max_us
-    }
-
-    /// p50, p99, p99.9 and max, µs.
-    pub fn summary(&self) -> HistogramSummary {
-        HistogramSummary {
-            samples: self.total,
-            p50_us: self.quantile_us(0.5),
-            p99_us: self.quantile_us(0.99),
-            p999_us: self.quantile_us(0.999),
-            max_us: self.max_us,
-        }
-    }
-}
-
-/// A histogram's figures.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
-pub struct HistogramSummary {
-    /// Samples.
-    pub samples: u64,
-    /// Median, µs.
-    pub p50_us: f64,
-    /// 99th percentile, µs.
-    pub p99_us: f64,
-    /// 99.9th percentile, µs.
-    pub p999_us: f64,
-    /// Maximum, µs.
-    pub max_us: f64,
-}
+pub use epw_rt::pacer::{BUCKETS, Histogram, HistogramSummary};
 
 /// What the loop publishes for the rest of the daemon (every 10 ms).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -439,7 +335,9 @@ pub fn run_loop_guarded<B: Bus>(
 }
 
 /// Runs the scan cycle every `period_ns` until the supervisor says Exit.
-/// Publishes a snapshot every 10 ms into `snapshot`.
+/// Publishes a snapshot every 10 ms into `snapshot`. Each period: wait for
+/// the deadline, take what the service asked for, step the cycle, record
+/// its events and row, finish the period, publish.
 pub fn run_loop<B: Bus>(
     cycle: &mut ScanCycle,
     bus: &mut B,
@@ -449,137 +347,34 @@ pub fn run_loop<B: Bus>(
 ) {
     // On the wall clock's grid of whole periods (phase 0): see
     // `epw_rt::Grid`. The first cycle at time 0, as the lockstep simulator's.
-    let mut grid = epw_rt::Grid::new(period_ns, 0);
-    let start = grid.deadline_ns();
-    let mut deadline = start;
-    // The cycles counted since the first, skipped ones included.
-    let mut k: u64 = 0;
-    let period_ms = period_ns as f64 * 1e-6;
-    let mut latency = Histogram::default();
-    let mut exec = Histogram::default();
-    let mut overruns = 0u64;
-    let mut streak = 0u32;
-    let mut worst_since_status = 0.0f64;
-    let mut overruns_since_status = 0u32;
-    let mut events_dropped = 0u64;
-    let mut pending: Option<Reload> = None;
+    let mut pacer = Pacer::new(period_ns);
+    let mut state = LoopState { pending: None, events_dropped: 0 };
     let publish_every = (10_000_000 / period_ns).max(1) as u64;
     let mut n = 0u64;
     loop {
-        sleep_until_ns(deadline);
-        let wake = monotonic_ns();
-        let late_us = (wake - deadline) as f64 * 1e-3;
-        latency.record(late_us);
-        worst_since_status = worst_since_status.max(late_us);
-        if let Some(r) = shared.reloads.pop() {
-            pending = Some(r);
-        }
-        if let Some(r) = pending
-            && cycle.apply_at_standstill(&r.setup)
-        {
-            pending = None;
-            shared.reload_applied.store(r.generation, Ordering::Release);
-            if shared.events.push(Event::ReloadApplied { t_s: (wake - start) as f64 * 1e-9, generation: r.generation }).is_err() {
-                events_dropped += 1;
-            }
-        }
-        let asked = shared.profile_request.swap(0, Ordering::AcqRel);
-        if asked > 0 {
-            cycle.request_profile((asked - 1) as usize);
-        }
-        let timing = TimingInput {
-            overrun_streak: streak,
-            worst_latency_us: worst_since_status,
-            overruns_since_status,
-            reset_request: shared.reset.swap(false, Ordering::AcqRel),
-            shutdown: shared.shutdown.load(Ordering::Acquire),
-            deadline_wall_ns: Some(grid.deadline_wall_ns()),
-        };
+        let wake = pacer.wait();
+        state.take_requests(cycle, shared, pacer.since_start_s(wake.wake_ns));
         // The cycle's time is its deadline's, `k × period` as the lockstep
         // simulator counts it: the wake-up's latency is the loop's, not the
         // control's (the command goes out microseconds later either way),
         // and a cycle is then a function of what it read and which period
         // it is, so `epw replay` can run it again exactly.
-        let now_s = k as f64 * period_ms * 1e-3;
-        let out = cycle.step(bus, now_s, timing);
+        let out = cycle.step(bus, wake.now_s, timing_input(&pacer, shared, &wake));
         if out.status_sent {
-            worst_since_status = 0.0;
-            overruns_since_status = 0;
+            pacer.status_reported();
         }
-        if let Some(t) = out.transition
-            && shared.events.push(Event::Transition { t_s: now_s, transition: t }).is_err()
-        {
-            events_dropped += 1;
+        state.record(shared, &out, &wake);
+        if let Some(exec_us) = pacer.finish(&wake) {
+            state.push(shared, Event::Overrun { t_s: wake.now_s, exec_us });
         }
-        let row = CycleTrace {
-            t_s: now_s,
-            state: out.state.code(),
-            enable: out.enable,
-            voltage_v: out.voltage_v,
-            yref_rad_s: out.reference.omega_rad_s,
-            omega_rad_s: out.measurement.omega_rad_s,
-            current_a: out.measurement.current_a,
-            latency_us: late_us,
-        };
-        // Lock-free and allocation-free: the oldest row goes when full.
-        let _ = shared.recent.force_push(row);
-        if let Some(q) = &shared.trace
-            && q.push(row).is_err()
-        {
-            shared.trace_dropped.fetch_add(1, Ordering::Relaxed);
-        }
-        let end = monotonic_ns();
-        let exec_us = (end - wake) as f64 * 1e-3;
-        exec.record(exec_us);
-        let next = grid.deadline_ns() + period_ns;
-        let steps = if end > next {
-            overruns += 1;
-            overruns_since_status = overruns_since_status.saturating_add(1);
-            streak = streak.saturating_add(1);
-            if shared.events.push(Event::Overrun { t_s: now_s, exec_us }).is_err() {
-                events_dropped += 1;
-            }
-            // Skip the deadlines already missed; never run cycles back to back.
-            (end - next) / period_ns + 2
-        } else {
-            streak = 0;
-            1
-        };
-        grid.advance(steps);
-        k += steps as u64;
-        deadline = grid.deadline_ns();
-        shared.overrun_streak.store(streak as u64, Ordering::Release);
+        shared.overrun_streak.store(pacer.streak as u64, Ordering::Release);
         shared.profile_active.store(cycle.active_profile() as u64, Ordering::Release);
         shared.profile_refused.store(cycle.counters().profile_refused, Ordering::Release);
         shared.cycles.fetch_add(1, Ordering::AcqRel);
         n += 1;
         let exiting = out.action == Action::Exit;
         if n.is_multiple_of(publish_every) || exiting {
-            let s = snapshot.input_buffer_mut();
-            s.t_s = now_s;
-            s.state = out.state;
-            s.fault = out.fault;
-            s.fault_counts = cycle.supervisor().fault_counts;
-            s.counters = *cycle.counters();
-            s.e2e_bucket = cycle.supervisor().e2e_bucket();
-            s.latency = latency;
-            s.exec = exec;
-            s.overruns = overruns;
-            s.overrun_streak = streak;
-            s.voltage_v = out.voltage_v;
-            s.enable = out.enable;
-            s.omega_rad_s = out.measurement.omega_rad_s;
-            s.reference_rad_s = out.reference.omega_rad_s;
-            s.events_dropped = events_dropped;
-            s.reload_pending = pending.is_some();
-            s.profile = cycle.active_profile();
-            let b = cycle.battery_status();
-            s.battery_level = b.level;
-            s.battery_v = b.measured_v;
-            s.battery_filtered_v = b.filtered_v;
-            s.speed_fraction = b.speed_fraction;
-            s.inhibit = cycle.inhibit_flags();
-            snapshot.publish();
+            publish(snapshot, cycle, &out, &pacer, &state, wake.now_s);
         }
         if exiting {
             break;
@@ -590,11 +385,119 @@ pub fn run_loop<B: Bus>(
     // queue, before saying so. On the grid, as cycles would send them (a
     // replay of the log reads them as the cycles of a daemon at rest).
     for _ in 0..3 {
-        grid.advance(1);
-        sleep_until_ns(grid.deadline_ns());
+        pacer.sleep_to_next();
         cycle.send_final_zero(bus, 20, std::time::Duration::from_millis(1));
     }
     shared.exited.store(true, Ordering::Release);
+}
+
+/// What the loop keeps between periods besides the pacer.
+struct LoopState {
+    /// A reload waiting for standstill.
+    pending: Option<Reload>,
+    /// Events the service's queue had no room for.
+    events_dropped: u64,
+}
+
+impl LoopState {
+    /// An event for the service; counted when its queue is full.
+    fn push(&mut self, shared: &RtShared, e: Event) {
+        if shared.events.push(e).is_err() {
+            self.events_dropped += 1;
+        }
+    }
+
+    /// A reload (applied at standstill, else kept until then) and a
+    /// profile the service asked for.
+    fn take_requests(&mut self, cycle: &mut ScanCycle, shared: &RtShared, t_s: f64) {
+        if let Some(r) = shared.reloads.pop() {
+            self.pending = Some(r);
+        }
+        if let Some(r) = self.pending
+            && cycle.apply_at_standstill(&r.setup)
+        {
+            self.pending = None;
+            shared.reload_applied.store(r.generation, Ordering::Release);
+            self.push(shared, Event::ReloadApplied { t_s, generation: r.generation });
+        }
+        let asked = shared.profile_request.swap(0, Ordering::AcqRel);
+        if asked > 0 {
+            cycle.request_profile((asked - 1) as usize);
+        }
+    }
+
+    /// The cycle's transition as an event, its row into the black box's
+    /// ring and the trace (lock-free and allocation-free: the oldest row
+    /// goes when the ring is full; a full trace queue counts a drop).
+    fn record(&mut self, shared: &RtShared, out: &CycleOutput, wake: &Wake) {
+        if let Some(t) = out.transition {
+            self.push(shared, Event::Transition { t_s: wake.now_s, transition: t });
+        }
+        let row = CycleTrace {
+            t_s: wake.now_s,
+            state: out.state.code(),
+            enable: out.enable,
+            voltage_v: out.voltage_v,
+            yref_rad_s: out.reference.omega_rad_s,
+            omega_rad_s: out.measurement.omega_rad_s,
+            current_a: out.measurement.current_a,
+            latency_us: wake.late_us,
+        };
+        let _ = shared.recent.force_push(row);
+        if let Some(q) = &shared.trace
+            && q.push(row).is_err()
+        {
+            shared.trace_dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+/// What the loop reports into the cycle this period.
+fn timing_input(pacer: &Pacer, shared: &RtShared, wake: &Wake) -> TimingInput {
+    TimingInput {
+        overrun_streak: pacer.streak,
+        worst_latency_us: pacer.worst_since_status_us,
+        overruns_since_status: pacer.overruns_since_status,
+        reset_request: shared.reset.swap(false, Ordering::AcqRel),
+        shutdown: shared.shutdown.load(Ordering::Acquire),
+        deadline_wall_ns: Some(wake.deadline_wall_ns),
+    }
+}
+
+/// The snapshot for the service (in place, no allocation).
+fn publish(
+    snapshot: &mut triple_buffer::Input<CycleSnapshot>,
+    cycle: &ScanCycle,
+    out: &CycleOutput,
+    pacer: &Pacer,
+    state: &LoopState,
+    t_s: f64,
+) {
+    let s = snapshot.input_buffer_mut();
+    s.t_s = t_s;
+    s.state = out.state;
+    s.fault = out.fault;
+    s.fault_counts = cycle.supervisor().fault_counts;
+    s.counters = *cycle.counters();
+    s.e2e_bucket = cycle.supervisor().e2e_bucket();
+    s.latency = pacer.latency;
+    s.exec = pacer.exec;
+    s.overruns = pacer.overruns;
+    s.overrun_streak = pacer.streak;
+    s.voltage_v = out.voltage_v;
+    s.enable = out.enable;
+    s.omega_rad_s = out.measurement.omega_rad_s;
+    s.reference_rad_s = out.reference.omega_rad_s;
+    s.events_dropped = state.events_dropped;
+    s.reload_pending = state.pending.is_some();
+    s.profile = cycle.active_profile();
+    let b = cycle.battery_status();
+    s.battery_level = b.level;
+    s.battery_v = b.measured_v;
+    s.battery_filtered_v = b.filtered_v;
+    s.speed_fraction = b.speed_fraction;
+    s.inhibit = cycle.inhibit_flags();
+    snapshot.publish();
 }
 
 #[cfg(test)]

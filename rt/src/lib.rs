@@ -8,8 +8,14 @@
 //! - the trace writer: [`spawn_writer`], a thread that drains a lock-free
 //!   queue the real-time loop fills (never waiting) into a buffered file.
 //!
+//! - the pacer: [`pacer::Pacer`], a periodic loop's grid, sleep, latency
+//!   and execution-time histograms and overruns.
+//!
 //! The only code here that touches the kernel is these calls; the loops that
 //! use them stay in their crates.
+
+pub mod pacer;
+pub use pacer::Pacer;
 
 use crossbeam_queue::ArrayQueue;
 use serde::{Deserialize, Serialize};
