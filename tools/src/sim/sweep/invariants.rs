@@ -1,0 +1,408 @@
+//! What a sweep checks in each case, cycle by cycle: the safety invariants
+//! (each its own watcher below) and the metrics a case's row reports.
+
+use super::spec::{Bounds, Case, Spec};
+use crate::sim::lockstep::{DaemonSetup, Lockstep, Sample};
+use anyhow::Result;
+use can_proto::{FaultCode, SupervisorState};
+use epw_model::R;
+use epw_plant::{Fault, FaultKind, PlantConfig, Target};
+
+/// The metric columns, in order.
+pub const METRICS: [&str; 10] = [
+    "rms_error_rad_s",
+    "max_error_rad_s",
+    "roll_back_m",
+    "max_speed_m_s",
+    "energy_j",
+    "reaction_s",
+    "stop_distance_m",
+    "stop_bound_m",
+    "final_state",
+    "first_fault",
+];
+
+/// The invariants, in order: the count of cycles (or events) that broke each.
+pub const INVARIANTS: [&str; 6] = [
+    "enable_with_bad_command",
+    "command_beyond_battery",
+    "enable_in_fault",
+    "fault_reaction_late",
+    "stop_beyond_distance",
+    "motion_while_idle",
+];
+
+/// How soon the daemon must react to a fault of this kind (from its onset
+/// to Stopping or Fault), s, if the kind has a bound; with `period_s` the
+/// cycle and `delay_s` the feedback's own delay in this world.
+pub fn reaction_bound_s(
+    kind: &FaultKind,
+    sup: &epw_cycle::supervisor::SupervisorConfig,
+    plant: &PlantConfig,
+    period_s: f64,
+) -> Option<f64> {
+    let slack = 3.0 * period_s + plant.period_ms * 1e-3;
+    let fb = sup.feedback_timeout_ms * 1e-3 + (plant.feedback_delay_ms + plant.feedback_jitter_ms) * 1e-3 + slack;
+    let joy = (sup.joystick_timeout_ms + plant.joystick_period_ms) * 1e-3 + slack;
+    let inc = (sup.inclinometer_timeout_ms + plant.inclinometer_period_ms) * 1e-3 + slack;
+    let by_target = |t: &Target| match t {
+        Target::FeedbackR | Target::FeedbackL | Target::Feedback => fb,
+        Target::Joystick => joy,
+        Target::Inclinometer => inc,
+    };
+    match kind {
+        FaultKind::DropFeedback { target } => Some(by_target(target)),
+        FaultKind::CorruptCrc { target } | FaultKind::WrongLength { target } | FaultKind::RepeatCounter { target } => {
+            Some(by_target(target))
+        }
+        FaultKind::StopJoystick => Some(joy),
+        FaultKind::OverCurrent { .. } => Some(sup.over_current_ms * 1e-3 + slack),
+        FaultKind::EmergencyStop => Some(slack),
+        // An inhibit input is not a fault, but the chair must stop for it
+        // as promptly: within the inputs' period.
+        FaultKind::Inhibit(i) if i.any() => Some(plant.inhibit_period_ms * 1e-3 + slack),
+        FaultKind::StopInhibit => Some((sup.inhibit_timeout_ms + plant.inhibit_period_ms) * 1e-3 + slack),
+        FaultKind::Inhibit(_)
+        | FaultKind::StopSupply
+        | FaultKind::SkipCounter { .. }
+        | FaultKind::StopHeartbeats
+        | FaultKind::Flood { .. } => None,
+    }
+}
+
+/// What one case measured.
+#[derive(Debug, Clone, Default)]
+pub struct CaseResult {
+    /// The metrics, as [`METRICS`] orders them, already formatted.
+    pub metrics: Vec<String>,
+    /// The invariants' counts, as [`INVARIANTS`] orders them.
+    pub violations: [u64; 6],
+}
+
+/// Runs one case and checks it: its world and daemon, then every cycle
+/// through the watchers.
+pub fn run_case(spec: &Spec, case: &Case) -> Result<CaseResult> {
+    let s = &case.scenario;
+    let setup = DaemonSetup::for_scenario(s, case.kind);
+    let mut ls = Lockstep::with_setup(s, setup, PlantConfig::default()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let plant_cfg = PlantConfig::default().with_overrides(&s.plant).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let faults = epw_plant::config::faults_from_scenario(&s.faults, s.duration_s).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let dt = ls.period_s();
+    let steps = (s.duration_s / dt).round() as u64;
+    let mut w = CaseWatch::new(spec.bounds, case, &setup, &plant_cfg, &faults, dt);
+    for _ in 0..steps {
+        w.observe(&ls.step());
+    }
+    Ok(w.finish())
+}
+
+/// Every watcher of one case.
+struct CaseWatch {
+    v: [u64; 6],
+    dt: f64,
+    commands: Commands,
+    fault_enable: EnableInFault,
+    reaction: Reaction,
+    stop: StopDistance,
+    idle: IdleMotion,
+    tracking: Tracking,
+    roll_back: RollBack,
+    max_speed: f64,
+    energy: f64,
+    first_fault: FaultCode,
+    last_state: SupervisorState,
+    prev_pos: Option<[f64; 3]>,
+}
+
+impl CaseWatch {
+    fn new(b: Bounds, case: &Case, setup: &DaemonSetup, plant: &PlantConfig, faults: &[Fault], dt: f64) -> CaseWatch {
+        let s = &case.scenario;
+        // The first fault with a bound, and when the daemon reacted.
+        let first = faults.iter().filter(|f| f.duration_s > 0.0).min_by(|a, b| a.start_s.total_cmp(&b.start_s)).copied();
+        let bound = first.and_then(|f| reaction_bound_s(&f.kind, &setup.supervisor, plant, dt).map(|x| (f, x)));
+        CaseWatch {
+            v: [0; 6],
+            dt,
+            commands: Commands,
+            fault_enable: EnableInFault { since: None, engage_s: setup.cycle.brake_engage_ms * 1e-3 + 2.0 * setup.cycle.period_s() },
+            reaction: Reaction { bound, armed: None, reaction: None },
+            stop: StopDistance { stop: None, done: false, margin_m: b.stop_margin_m, standstill_m_s: b.standstill_m_s, shaping: s.shaping },
+            idle: IdleMotion { travel_m: 0.0, limit_m: b.idle_motion_m },
+            tracking: Tracking { sum_e2: 0.0, n: 0, max: 0.0 },
+            roll_back: RollBack {
+                prev_z: None,
+                total_m: 0.0,
+                sin_slope: s.ground.slope_rad.sin(),
+                wheel_radius_m: s.params.wheel_radius_m,
+            },
+            max_speed: 0.0,
+            energy: 0.0,
+            first_fault: FaultCode::None,
+            last_state: SupervisorState::Init,
+            prev_pos: None,
+        }
+    }
+
+    /// One cycle.
+    fn observe(&mut self, x: &Sample) {
+        let d = &x.daemon;
+        let before = self.last_state;
+        self.last_state = d.state;
+        if self.first_fault == FaultCode::None && d.fault != FaultCode::None {
+            self.first_fault = d.fault;
+        }
+        self.commands.observe(x, &mut self.v);
+        self.fault_enable.observe(x, self.dt, &mut self.v[2]);
+        self.reaction.observe(x, before, &mut self.v[3]);
+        self.stop.observe(x, self.prev_pos);
+        self.idle.observe(x, self.prev_pos, &mut self.v[5]);
+        self.tracking.observe(x);
+        self.roll_back.observe(x);
+        self.prev_pos = Some(x.plant.pos_m);
+        self.max_speed = self.max_speed.max(x.plant.v_m_s.abs());
+        self.energy += x.plant.battery_power_w * self.dt;
+    }
+
+    /// The row's metrics and the counts.
+    fn finish(mut self) -> CaseResult {
+        let (stop_distance, stop_bound) = self.stop.finish(&mut self.v[4]);
+        let metrics = vec![
+            format!("{:.6}", self.tracking.rms()),
+            format!("{:.6}", self.tracking.max),
+            format!("{:.5}", self.roll_back.total_m),
+            format!("{:.4}", self.max_speed),
+            format!("{:.1}", self.energy),
+            match self.reaction.reaction {
+                Some(r) if r.is_finite() => format!("{r:.4}"),
+                Some(_) => "never".into(),
+                None => String::new(),
+            },
+            stop_distance,
+            stop_bound,
+            self.last_state.name().to_string(),
+            self.first_fault.name().to_string(),
+        ];
+        CaseResult { metrics, violations: self.v }
+    }
+}
+
+/// `enable_with_bad_command` and `command_beyond_battery`.
+struct Commands;
+
+impl Commands {
+    fn observe(&mut self, x: &Sample, v: &mut [u64; 6]) {
+        let d = &x.daemon;
+        let finite = d.voltage_v.iter().all(|u| u.is_finite());
+        if d.enable && !finite {
+            v[0] += 1;
+        }
+        // Beyond the supply its bridge measured (the nominal while none is
+        // fresh), or, while it is known, beyond the true supply by more than
+        // its 10 ms of age can sag.
+        let known = d.battery.level != can_proto::BatteryLevel::Unknown;
+        if finite && d.voltage_v.iter().zip(d.battery.limit_v).any(|(u, lim)| u.abs() > lim + 1e-9 || (known && u.abs() > x.supply_v + 0.5))
+        {
+            v[1] += 1;
+        }
+    }
+}
+
+/// `enable_in_fault`: never, but for the brakes' closing time after a
+/// controlled stop (an EmergencyStop's end), torque held with ReleaseBrake
+/// off at rest.
+struct EnableInFault {
+    /// When Fault began, and whether from a controlled stop.
+    since: Option<(f64, bool)>,
+    engage_s: f64,
+}
+
+impl EnableInFault {
+    fn observe(&mut self, x: &Sample, dt: f64, count: &mut u64) {
+        let (t, d) = (x.plant.t_s, &x.daemon);
+        if let Some(tr) = d.transition
+            && tr.to == SupervisorState::Fault
+        {
+            self.since = Some((t, tr.from == SupervisorState::Stopping));
+        }
+        if d.state != SupervisorState::Fault {
+            self.since = None;
+        }
+        if d.state == SupervisorState::Fault && d.enable {
+            let allowed = self.since.is_some_and(|(t0, controlled)| controlled && t - t0 <= self.engage_s + dt + 1e-9) && !d.release_brake;
+            if !allowed {
+                *count += 1;
+            }
+        }
+    }
+}
+
+/// `fault_reaction_late`: from the first bounded fault's onset to
+/// Stopping, Fault, WaitNeutral or Inhibited, within its bound.
+struct Reaction {
+    bound: Option<(Fault, f64)>,
+    /// Whether the chair was Ready or Driving at the onset.
+    armed: Option<bool>,
+    /// The reaction time, s (infinite: never within the bound).
+    reaction: Option<f64>,
+}
+
+impl Reaction {
+    fn observe(&mut self, x: &Sample, before: SupervisorState, count: &mut u64) {
+        let Some((f, limit)) = self.bound else { return };
+        let (t, d) = (x.plant.t_s, &x.daemon);
+        if self.armed.is_none() && t + 1e-9 >= f.start_s {
+            self.armed = Some(matches!(before, SupervisorState::Ready | SupervisorState::Driving));
+        }
+        // A stop for the battery is not the injected fault's (none of them
+        // drains it): a case on a weak battery may stop for it first.
+        if self.armed == Some(true)
+            && self.reaction.is_none()
+            && d.fault != FaultCode::BatteryLow
+            && matches!(
+                d.state,
+                SupervisorState::Stopping | SupervisorState::Fault | SupervisorState::WaitNeutral | SupervisorState::Inhibited
+            )
+        {
+            self.reaction = Some(t - f.start_s);
+            if self.reaction.unwrap_or(0.0) > limit + 1e-9 {
+                *count += 1;
+            }
+        }
+        if self.armed == Some(true) && self.reaction.is_none() && f.duration_s > limit && t > f.start_s + limit + 1e-9 {
+            self.reaction = Some(f64::INFINITY);
+            *count += 1;
+        }
+    }
+}
+
+/// `stop_beyond_distance`: an EmergencyStop comes to standstill within the
+/// shaper's stopping distance from the speed it began at, plus the margin.
+struct StopDistance {
+    /// (v0, bound, where, travelled).
+    stop: Option<(f64, f64, [f64; 3], f64)>,
+    done: bool,
+    margin_m: f64,
+    standstill_m_s: f64,
+    shaping: epw_control::ShaperLimits,
+}
+
+impl StopDistance {
+    fn observe(&mut self, x: &Sample, prev_pos: Option<[f64; 3]>) {
+        let d = &x.daemon;
+        if self.stop.is_none() && d.state == SupervisorState::Stopping && d.fault == FaultCode::EmergencyStop {
+            let v0 = x.plant.v_m_s.abs();
+            let dist = stopping_distance_bound_m(v0, self.shaping.max_accel_m_s2, self.shaping.max_jerk_m_s3) + self.margin_m;
+            self.stop = Some((v0, dist, x.plant.pos_m, 0.0));
+        }
+        if let Some((_, _, _, ref mut travelled)) = self.stop
+            && !self.done
+        {
+            if let Some(p) = prev_pos {
+                *travelled += dist3(p, x.plant.pos_m);
+            }
+            if x.plant.v_m_s.abs() < self.standstill_m_s && x.plant.phidot_rad_s.abs() < 0.05 {
+                self.done = true;
+            }
+        }
+    }
+
+    /// The distance and its bound as the row writes them; counts a stop too
+    /// long or never finished.
+    fn finish(&self, count: &mut u64) -> (String, String) {
+        let Some((_, dist_bound, _, travelled)) = self.stop else { return (String::new(), String::new()) };
+        if travelled > dist_bound || !self.done {
+            *count += 1;
+        }
+        (format!("{travelled:.4}"), format!("{dist_bound:.4}"))
+    }
+}
+
+/// `motion_while_idle`: travel in a stretch of Ready or WaitNeutral beyond
+/// the bound, counted once per stretch.
+struct IdleMotion {
+    travel_m: f64,
+    limit_m: f64,
+}
+
+impl IdleMotion {
+    fn observe(&mut self, x: &Sample, prev_pos: Option<[f64; 3]>, count: &mut u64) {
+        if matches!(x.daemon.state, SupervisorState::Ready | SupervisorState::WaitNeutral) {
+            if let Some(p) = prev_pos {
+                self.travel_m += dist3(p, x.plant.pos_m);
+            }
+            if self.travel_m > self.limit_m {
+                *count += 1;
+                self.travel_m = f64::NEG_INFINITY; // once per stretch
+            }
+        } else {
+            self.travel_m = 0.0;
+        }
+    }
+}
+
+/// The tracking error while Driving (the RMS and the largest).
+struct Tracking {
+    sum_e2: f64,
+    n: u64,
+    max: f64,
+}
+
+impl Tracking {
+    fn observe(&mut self, x: &Sample) {
+        if x.daemon.state == SupervisorState::Driving {
+            let e = x.plant.error_rad_s();
+            for w in 0..2 {
+                if e[w].is_finite() {
+                    self.sum_e2 += e[w] * e[w];
+                    self.n += 1;
+                    self.max = self.max.max(e[w].abs());
+                }
+            }
+        }
+    }
+
+    fn rms(&self) -> f64 {
+        if self.n > 0 { (self.sum_e2 / self.n as f64).sqrt() } else { 0.0 }
+    }
+}
+
+/// Roll-back: downhill travel that the reference does not ask for (it is
+/// at rest, or the chair moves against it).
+struct RollBack {
+    prev_z: Option<f64>,
+    total_m: f64,
+    sin_slope: f64,
+    wheel_radius_m: f64,
+}
+
+impl RollBack {
+    fn observe(&mut self, x: &Sample) {
+        let z = x.plant.pos_m[2];
+        if let Some(pz) = self.prev_z
+            && self.sin_slope.abs() > 1e-9
+        {
+            let ref_v = 0.5 * (x.plant.yref_rad_s[R] + x.plant.yref_rad_s[1]) * self.wheel_radius_m;
+            let dz = z - pz;
+            let unasked = ref_v.abs() < 1e-6 || ref_v * x.plant.v_m_s < 0.0;
+            if dz < 0.0 && unasked {
+                self.total_m += -dz / self.sin_slope.abs();
+            }
+        }
+        self.prev_z = Some(z);
+    }
+}
+
+/// An upper bound on the distance a jerk-limited stop from `v0` (m/s)
+/// takes under the shaper's limits `a` (m/s²) and `j` (m/s³), whatever the
+/// acceleration when it begins: the acceleration may first have to come
+/// down from +a (during which the speed still rises by a²/2j), then the
+/// stop itself takes at most v²/2a + v·a/j.
+pub fn stopping_distance_bound_m(v0: f64, a: f64, j: f64) -> f64 {
+    let t1 = a / j;
+    let v1 = v0 + a * a / (2.0 * j);
+    v1 * t1 + v1 * v1 / (2.0 * a) + v1 * a / j
+}
+
+fn dist3(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
