@@ -5,6 +5,7 @@
 
 use anyhow::Result;
 use clap::{Parser, Subcommand, ValueEnum};
+use epwd::cli::CliError;
 use epwd::service::{self, DaemonConfig, Request};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -98,9 +99,6 @@ enum Command {
     },
 }
 
-/// Exit status for a refused input file or flag.
-const EXIT_BAD_INPUT: u8 = 2;
-
 fn main() -> ExitCode {
     let cli = Cli::parse();
     // The one-shot commands print to stdout, which may be a pipe that
@@ -112,87 +110,73 @@ fn main() -> ExitCode {
         // SAFETY: restoring the default disposition of one signal at start-up, before any thread.
         unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     }
-    match cli.command {
-        Command::Run { config, interface, status_socket, trace } => run_daemon(&config, interface, status_socket, trace),
-        Command::CheckConfig { file } => match DaemonConfig::load(Some(&file)) {
-            Ok(c) => {
-                println!("# {}: valid. Effective configuration (file, then EPWD_ environment):", file.display());
-                if let Ok(m) = epw_control::stability::check(
-                    &c.params,
-                    &c.clf,
-                    c.cycle.period_s(),
-                    c.cycle.feedback_period_s(),
-                    c.cycle.speed_filter_bandwidth_rad_s,
-                ) {
-                    println!(
-                        "# stability, each loop's gain as a fraction of where it goes unstable (at most {} accepted): CLF {:.3}, observer {:.3}, La·di/dt {:.3}",
-                        epw_control::stability::MAX_FRACTION_OF_LIMIT,
-                        m.clf,
-                        m.observer,
-                        m.armature_feed_forward
-                    );
-                }
-                match toml::to_string_pretty(&c) {
-                    Ok(t) => print!("{t}"),
-                    Err(e) => eprintln!("error: cannot print the configuration: {e}"),
-                }
-                ExitCode::SUCCESS
-            }
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::from(EXIT_BAD_INPUT)
-            }
-        },
+    epwd::cli::finish(dispatch(cli.command))
+}
+
+/// Each command to its function.
+fn dispatch(command: Command) -> Result<ExitCode, CliError> {
+    let failed = |e: anyhow::Error| CliError::failed(format!("{e:#}"));
+    match command {
+        Command::Run { config, interface, status_socket, trace } => Ok(run_daemon(&config, interface, status_socket, trace)),
+        Command::CheckConfig { file } => check_config(&file),
         Command::Status { socket, format: StatusFormat::Json } => ask(&socket, "status"),
-        Command::Status { socket, format: StatusFormat::Openmetrics } => match service::query(&socket, "metrics") {
-            Ok(v) => match v.get("openmetrics").and_then(|t| t.as_str()) {
-                Some(t) => {
-                    print!("{t}");
-                    ExitCode::SUCCESS
-                }
-                None => {
-                    eprintln!("error: this epwd does not serve metrics: {v}");
-                    ExitCode::FAILURE
-                }
-            },
-            Err(e) => {
-                eprintln!("error: {e:#}");
-                ExitCode::FAILURE
-            }
-        },
+        Command::Status { socket, format: StatusFormat::Openmetrics } => {
+            let v = service::query(&socket, "metrics").map_err(failed)?;
+            let t = v
+                .get("openmetrics")
+                .and_then(|t| t.as_str())
+                .ok_or_else(|| CliError::failed(format!("this epwd does not serve metrics: {v}")))?;
+            print!("{t}");
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Reset { socket } => ask(&socket, "reset"),
         Command::Profile { name, socket } => {
             if name.is_empty() || name.chars().any(|c| c.is_whitespace() || c.is_control()) {
-                eprintln!("error: a profile name has no spaces (got {name:?})");
-                ExitCode::from(EXIT_BAD_INPUT)
-            } else {
-                ask(&socket, &format!("profile {name}"))
+                return Err(CliError::input(format!("a profile name has no spaces (got {name:?})")));
             }
+            ask(&socket, &format!("profile {name}"))
         }
-        Command::Faults { file, config, json } => match list_faults(file, &config, json) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("error: {e:#}");
-                ExitCode::FAILURE
-            }
-        },
+        Command::Faults { file, config, json } => {
+            list_faults(file, &config, json).map_err(failed)?;
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Reload { socket, wait_s } => {
             if !(0.0..=3600.0).contains(&wait_s) {
-                eprintln!("error: --wait-s must be between 0 and 3600 s, not {wait_s}");
-                return ExitCode::from(2);
+                return Err(CliError::input(format!("--wait-s must be between 0 and 3600 s, not {wait_s}")));
             }
-            match service::query_timeout(&socket, &format!("reload {wait_s}"), std::time::Duration::from_secs_f64(wait_s + 5.0)) {
-                Ok(v) => {
-                    println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
-                    if v["reload"] == "applied" { ExitCode::SUCCESS } else { ExitCode::FAILURE }
-                }
-                Err(e) => {
-                    eprintln!("error: {e:#}");
-                    ExitCode::FAILURE
-                }
-            }
+            let v = service::query_timeout(&socket, &format!("reload {wait_s}"), std::time::Duration::from_secs_f64(wait_s + 5.0))
+                .map_err(failed)?;
+            println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+            Ok(if v["reload"] == "applied" { ExitCode::SUCCESS } else { ExitCode::FAILURE })
         }
     }
+}
+
+/// `epwd check-config`: valid (the effective configuration printed, with
+/// the loops' stability margins), or the key and why (exit 2).
+fn check_config(file: &std::path::Path) -> Result<ExitCode, CliError> {
+    let c = DaemonConfig::load(Some(file)).map_err(|e| CliError::input(e.to_string()))?;
+    println!("# {}: valid. Effective configuration (file, then EPWD_ environment):", file.display());
+    if let Ok(m) = epw_control::stability::check(
+        &c.params,
+        &c.clf,
+        c.cycle.period_s(),
+        c.cycle.feedback_period_s(),
+        c.cycle.speed_filter_bandwidth_rad_s,
+    ) {
+        println!(
+            "# stability, each loop's gain as a fraction of where it goes unstable (at most {} accepted): CLF {:.3}, observer {:.3}, La·di/dt {:.3}",
+            epw_control::stability::MAX_FRACTION_OF_LIMIT,
+            m.clf,
+            m.observer,
+            m.armature_feed_forward
+        );
+    }
+    match toml::to_string_pretty(&c) {
+        Ok(t) => print!("{t}"),
+        Err(e) => eprintln!("error: cannot print the configuration: {e}"),
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn list_faults(file: Option<PathBuf>, config: &std::path::Path, json: bool) -> Result<()> {
@@ -248,17 +232,12 @@ fn list_faults(file: Option<PathBuf>, config: &std::path::Path, json: bool) -> R
     Ok(())
 }
 
-fn ask(socket: &std::path::Path, command: &str) -> ExitCode {
-    match service::query(socket, command) {
-        Ok(v) => {
-            println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
-            if v.get("error").is_some() { ExitCode::FAILURE } else { ExitCode::SUCCESS }
-        }
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+/// One command to a running epwd; its reply printed (exit 1 when it
+/// refused).
+fn ask(socket: &std::path::Path, command: &str) -> Result<ExitCode, CliError> {
+    let v = service::query(socket, command).map_err(|e| CliError::failed(format!("{e:#}")))?;
+    println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+    Ok(if v.get("error").is_some() { ExitCode::FAILURE } else { ExitCode::SUCCESS })
 }
 
 fn run_daemon(config: &std::path::Path, interface: Option<String>, status_socket: Option<PathBuf>, trace: Option<PathBuf>) -> ExitCode {
@@ -266,7 +245,7 @@ fn run_daemon(config: &std::path::Path, interface: Option<String>, status_socket
         Ok(c) => c,
         Err(e) => {
             eprintln!("error: {e}");
-            return ExitCode::from(EXIT_BAD_INPUT);
+            return ExitCode::from(epwd::cli::EXIT_BAD_INPUT);
         }
     };
     if let Some(i) = interface {
@@ -277,7 +256,7 @@ fn run_daemon(config: &std::path::Path, interface: Option<String>, status_socket
     }
     if let Err((k, why)) = cfg.validate() {
         eprintln!("error: `{k}`: {why}");
-        return ExitCode::from(EXIT_BAD_INPUT);
+        return ExitCode::from(epwd::cli::EXIT_BAD_INPUT);
     }
     service::init_logging(&cfg.service.log);
     // The receive filter: what the message table says epwd consumes.

@@ -8,6 +8,7 @@ use anyhow::Result;
 use clap::{Parser, Subcommand, ValueEnum};
 use epw_control::ControllerKind;
 use epw_tools::sim::{self, Scenario};
+use epwd::cli::{self, CliError};
 use epwd::service::DaemonConfig;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -212,9 +213,6 @@ enum SweepAction {
     },
 }
 
-/// Exit status for a refused input file or flag.
-const EXIT_BAD_INPUT: u8 = 2;
-
 fn main() -> ExitCode {
     let cli = Cli::parse();
     // The one-shot commands print to stdout, which may be a pipe that
@@ -225,17 +223,18 @@ fn main() -> ExitCode {
         // SAFETY: restoring the default disposition of one signal at start-up, before any thread.
         unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
     }
-    match cli.command {
+    cli::finish(dispatch(cli.command))
+}
+
+/// Each command to its function.
+fn dispatch(command: Command) -> Result<ExitCode, CliError> {
+    let failed = |e: anyhow::Error| CliError::failed(format!("{e:#}"));
+    match command {
         Command::Sweep { action, spec, out, shard, case, quiet } => sweep(action, spec, out, shard, case, quiet),
         Command::Console { ui, data_dir } => {
             init_console_log();
-            match epw_console::run_sim(ui, data_dir, sim::console::engine_factory()) {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(e) => {
-                    eprintln!("error: {e:#}");
-                    ExitCode::FAILURE
-                }
-            }
+            epw_console::run_sim(ui, data_dir, sim::console::engine_factory()).map_err(failed)?;
+            Ok(ExitCode::SUCCESS)
         }
         Command::Commission { stage, config, interface, simulate, out, yes, max_voltage_v, max_speed_rad_s, max_distance_m } => {
             let mut limits = epw_tools::commission::Limits::for_stage(stage);
@@ -256,55 +255,31 @@ fn main() -> ExitCode {
         Command::Replay { log, config, csv } => replay(&log, config.as_deref(), csv.as_deref()),
         Command::Encode { list: true, .. } => {
             print!("{}", epw_tools::encode::list());
-            ExitCode::SUCCESS
+            Ok(ExitCode::SUCCESS)
         }
         Command::Encode { message, assignments, counter, .. } => {
-            match epw_tools::encode::encode_line(message.as_deref().unwrap_or_default(), &assignments, counter) {
-                Ok(line) => {
-                    println!("{line}");
-                    ExitCode::SUCCESS
-                }
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    ExitCode::from(EXIT_BAD_INPUT)
-                }
-            }
+            let line = epw_tools::encode::encode_line(message.as_deref().unwrap_or_default(), &assignments, counter)
+                .map_err(|e| CliError::input(e.to_string()))?;
+            println!("{line}");
+            Ok(ExitCode::SUCCESS)
         }
-        Command::Decode { file, csv, quiet } => match epw_tools::decode::run(&file, csv.as_deref(), quiet) {
-            Ok(stats) => {
-                if stats.has_errors() {
-                    ExitCode::FAILURE
-                } else {
-                    ExitCode::SUCCESS
-                }
-            }
-            Err(e) => {
-                eprintln!("error: {e:#}");
-                ExitCode::from(EXIT_BAD_INPUT)
-            }
-        },
+        Command::Decode { file, csv, quiet } => {
+            let stats = epw_tools::decode::run(&file, csv.as_deref(), quiet).map_err(|e| CliError::input(format!("{e:#}")))?;
+            Ok(if stats.has_errors() { ExitCode::FAILURE } else { ExitCode::SUCCESS })
+        }
         Command::Simulate { scenario, out, controller, candump, no_shaping } => {
             let path = scenario;
-            let scenario = match Scenario::load(&path).and_then(|mut s| {
-                if no_shaping {
-                    s.shaping.enabled = false;
-                }
-                sim::lockstep::check_scenario(&s).map_err(|e| sim::ScenarioError { file: Some(path.clone()), ..e })?;
-                Ok(s)
-            }) {
-                Ok(s) => s,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(EXIT_BAD_INPUT);
-                }
-            };
-            match simulate(&scenario, controller, &out, candump.as_deref()) {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(e) => {
-                    eprintln!("error: {e:#}");
-                    ExitCode::FAILURE
-                }
-            }
+            let scenario = Scenario::load(&path)
+                .and_then(|mut s| {
+                    if no_shaping {
+                        s.shaping.enabled = false;
+                    }
+                    sim::lockstep::check_scenario(&s).map_err(|e| sim::ScenarioError { file: Some(path.clone()), ..e })?;
+                    Ok(s)
+                })
+                .map_err(|e| CliError::input(e.to_string()))?;
+            simulate(&scenario, controller, &out, candump.as_deref()).map_err(failed)?;
+            Ok(ExitCode::SUCCESS)
         }
     }
 }
@@ -363,11 +338,8 @@ fn sweep(
     shard: Option<sim::sweep::Shard>,
     case: Option<u64>,
     quiet: bool,
-) -> ExitCode {
-    let bad = |msg: String| {
-        eprintln!("error: {msg}");
-        ExitCode::from(EXIT_BAD_INPUT)
-    };
+) -> Result<ExitCode, CliError> {
+    let bad = CliError::input;
     let load = |p: &std::path::Path| sim::sweep::Spec::load(p).map_err(|e| format!("{e:#}"));
     let report = |s: &sim::sweep::Summary, out: &std::path::Path| {
         println!("sweep {}: {} cases ({} of the spec's {}), {} errors", s.name, s.cases, s.shard, s.cases_in_spec, s.errors);
@@ -381,28 +353,28 @@ fn sweep(
             );
         }
         println!("  cases with violations: {} (first: {:?}); files in {}", s.cases_with_violations, s.violating_cases, out.display());
-        if s.cases_with_violations > 0 || s.errors > 0 { ExitCode::FAILURE } else { ExitCode::SUCCESS }
+        Ok(if s.cases_with_violations > 0 || s.errors > 0 { ExitCode::FAILURE } else { ExitCode::SUCCESS })
     };
     match action {
         Some(SweepAction::Merge { spec, out, shards }) => {
             let spec = match load(&spec) {
                 Ok(s) => s,
-                Err(e) => return bad(e),
+                Err(e) => return Err(bad(e)),
             };
             match sim::sweep::merge(&spec, &shards, &out) {
                 Ok(s) => report(&s, &out),
-                Err(e) => bad(format!("{e:#}")),
+                Err(e) => Err(bad(format!("{e:#}"))),
             }
         }
         None => {
-            let Some(spec_path) = spec else { return bad("--spec is required".into()) };
+            let Some(spec_path) = spec else { return Err(bad("--spec is required".into())) };
             let spec = match load(&spec_path) {
                 Ok(s) => s,
-                Err(e) => return bad(e),
+                Err(e) => return Err(bad(e)),
             };
             if let Some(i) = case {
                 if i >= spec.cases {
-                    return bad(format!("--case {i}: the spec has {} cases", spec.cases));
+                    return Err(bad(format!("--case {i}: the spec has {} cases", spec.cases)));
                 }
                 println!("{}", sim::sweep::header(&spec));
                 let line = sim::sweep::row(&spec, i);
@@ -412,7 +384,7 @@ fn sweep(
                         Ok(c) => {
                             let p = out.join(format!("case-{i}.toml"));
                             if let Err(e) = std::fs::create_dir_all(&out).and_then(|_| std::fs::write(&p, &c.text)) {
-                                return bad(format!("cannot write {}: {e}", p.display()));
+                                return Err(bad(format!("cannot write {}: {e}", p.display())));
                             }
                             eprintln!(
                                 "epw: again with traces: epw simulate --scenario {} --controller {} --out <dir>",
@@ -420,20 +392,20 @@ fn sweep(
                                 c.kind.name()
                             );
                         }
-                        Err(e) => return bad(format!("{e:#}")),
+                        Err(e) => return Err(bad(format!("{e:#}"))),
                     }
                 }
                 let violated = line.rsplit(',').next().is_some_and(|v| v != "0");
-                return if violated { ExitCode::FAILURE } else { ExitCode::SUCCESS };
+                return Ok(if violated { ExitCode::FAILURE } else { ExitCode::SUCCESS });
             }
-            let Some(out) = out else { return bad("--out is required".into()) };
+            let Some(out) = out else { return Err(bad("--out is required".into())) };
             let t0 = std::time::Instant::now();
             match sim::sweep::run(&spec, &out, shard, !quiet && std::io::IsTerminal::is_terminal(&std::io::stderr())) {
                 Ok(s) => {
                     eprintln!("epw: {} cases in {:.1} s on {} threads", s.cases, t0.elapsed().as_secs_f64(), rayon::current_num_threads());
                     report(&s, &out)
                 }
-                Err(e) => bad(format!("{e:#}")),
+                Err(e) => Err(bad(format!("{e:#}"))),
             }
         }
     }
@@ -448,24 +420,21 @@ fn commission(
     out: &std::path::Path,
     yes: bool,
     limits: epw_tools::commission::Limits,
-) -> ExitCode {
+) -> Result<ExitCode, CliError> {
     use epw_tools::commission::{Phase, Stage};
-    let bad = |msg: String| {
-        eprintln!("error: {msg}");
-        ExitCode::from(EXIT_BAD_INPUT)
-    };
+    let bad = CliError::input;
     if let Err((k, why)) = limits.validate() {
-        return bad(format!("`{k}`: {why}"));
+        return Err(bad(format!("`{k}`: {why}")));
     }
     let mut cfg = match DaemonConfig::load(config) {
         Ok(c) => c,
-        Err(e) => return bad(e.to_string()),
+        Err(e) => return Err(bad(e.to_string())),
     };
     if let Some(i) = interface {
         cfg.can.interface = i;
     }
     if let Err(e) = std::fs::create_dir_all(out) {
-        return bad(format!("cannot create {}: {e}", out.display()));
+        return Err(bad(format!("cannot create {}: {e}", out.display())));
     }
     let how = match stage {
         Stage::Blocks => "the drive wheels OFF THE GROUND (the chair on blocks), nobody in it, nothing touching the wheels",
@@ -484,34 +453,33 @@ fn commission(
     eprintln!("It needs {how}. Any joystick deflection, fault or emergency stop ends it at once.");
     if simulate.is_none() && !yes {
         if !std::io::IsTerminal::is_terminal(&std::io::stdin()) {
-            return bad("no terminal to confirm on: pass --yes once the chair is ready".into());
+            return Err(bad("no terminal to confirm on: pass --yes once the chair is ready".into()));
         }
         eprint!("Type yes to start: ");
         let mut line = String::new();
         if std::io::stdin().read_line(&mut line).is_err() || line.trim() != "yes" {
             eprintln!("epw: not started");
-            return ExitCode::FAILURE;
+            return Ok(ExitCode::FAILURE);
         }
     }
     let (log, phase, dropped) = if let Some(path) = simulate {
         let mut s = match Scenario::load(path) {
             Ok(s) => s,
-            Err(e) => return bad(e.to_string()),
+            Err(e) => return Err(bad(e.to_string())),
         };
         s.params = cfg.params;
         s.plant.insert("on_blocks".into(), toml::Value::Boolean(stage == Stage::Blocks));
         let setup = sim::lockstep::DaemonSetup { cycle: cfg.cycle, supervisor: cfg.supervisor, battery: cfg.battery, profiles: None };
         match epw_tools::commission::run_lockstep(&s, setup, epw_plant::PlantConfig::default(), stage, limits) {
             Ok((log, phase)) => (log, phase, 0),
-            Err(e) => return bad(e.to_string()),
+            Err(e) => return Err(bad(e.to_string())),
         }
     } else {
         let bus = match can_bus::SocketCanBus::open(&cfg.can.interface, &can_bus::SocketOptions { receive_ids: vec![], error_frames: true })
         {
             Ok(b) => b,
             Err(e) => {
-                eprintln!("error: cannot open CAN interface {}: {e}", cfg.can.interface);
-                return ExitCode::FAILURE;
+                return Err(CliError::failed(format!("cannot open CAN interface {}: {e}", cfg.can.interface)));
             }
         };
         let (tx, rx) = std::sync::mpsc::sync_channel(64);
@@ -547,18 +515,17 @@ fn commission(
     if let Err(e) =
         std::fs::write(&log_path, &log).and_then(|_| std::fs::write(&json_path, serde_json::to_string_pretty(&summary).unwrap_or_default()))
     {
-        eprintln!("error: cannot write into {}: {e}", out.display());
-        return ExitCode::FAILURE;
+        return Err(CliError::failed(format!("cannot write into {}: {e}", out.display())));
     }
     println!("{}: {result}; {} frames in {}", stage.name(), log.lines().count(), log_path.display());
-    match phase {
+    Ok(match phase {
         Phase::Done => ExitCode::SUCCESS,
         Phase::Aborted(a) => {
             eprintln!("epw: the test ended early: {a}");
             ExitCode::FAILURE
         }
         _ => ExitCode::FAILURE,
-    }
+    })
 }
 
 /// `epw identify`.
@@ -569,15 +536,12 @@ fn identify(
     config: Option<&std::path::Path>,
     out: &std::path::Path,
     plots: Option<&std::path::Path>,
-) -> ExitCode {
+) -> Result<ExitCode, CliError> {
     use epw_tools::commission::{Stage, identify as id};
-    let bad = |msg: String| {
-        eprintln!("error: {msg}");
-        ExitCode::from(EXIT_BAD_INPUT)
-    };
+    let bad = CliError::input;
     let cfg = match DaemonConfig::load(config) {
         Ok(c) => c,
-        Err(e) => return bad(e.to_string()),
+        Err(e) => return Err(bad(e.to_string())),
     };
     let mut b = blocks;
     let mut f = floor;
@@ -588,23 +552,22 @@ fn identify(
         } else if name.contains("floor") {
             f.push(l);
         } else {
-            return bad(format!("{}: its name says neither blocks nor floor: pass it as --blocks or --floor", l.display()));
+            return Err(bad(format!("{}: its name says neither blocks nor floor: pass it as --blocks or --floor", l.display())));
         }
     }
     let cpr = cfg.cycle.counts_per_rev;
     let read = |v: &[PathBuf], stage: Stage| v.iter().map(|p| id::read_log(p, stage, cpr)).collect::<anyhow::Result<Vec<_>>>();
     let (rb, rf) = match (read(&b, Stage::Blocks), read(&f, Stage::Floor)) {
         (Ok(rb), Ok(rf)) => (rb, rf),
-        (Err(e), _) | (_, Err(e)) => return bad(format!("{e:#}")),
+        (Err(e), _) | (_, Err(e)) => return Err(bad(format!("{e:#}"))),
     };
     let ident = match id::identify(&rb, &rf, &cfg.params, cpr) {
         Ok(i) => i,
-        Err(e) => return bad(format!("{e:#}")),
+        Err(e) => return Err(bad(format!("{e:#}"))),
     };
     let text = id::params_toml(&ident);
     if let Err(e) = std::fs::write(out, &text) {
-        eprintln!("error: cannot write {}: {e}", out.display());
-        return ExitCode::FAILURE;
+        return Err(CliError::failed(format!("cannot write {}: {e}", out.display())));
     }
     let json = out.with_extension("json");
     let _ = std::fs::write(&json, serde_json::to_string_pretty(&ident).unwrap_or_default());
@@ -613,33 +576,29 @@ fn identify(
         match id::plots(&ident, &rb[0], rf.first(), &cfg.params, dir) {
             Ok(files) => eprintln!("epw: {} plots in {}", files.len(), dir.display()),
             Err(e) => {
-                eprintln!("error: {e:#}");
-                return ExitCode::FAILURE;
+                return Err(CliError::failed(format!("{e:#}")));
             }
         }
     }
     eprintln!("epw: wrote {} and {}; check it with: epwd check-config {}", out.display(), json.display(), out.display());
-    ExitCode::SUCCESS
+    Ok(ExitCode::SUCCESS)
 }
 
 /// `epw replay`.
-fn replay(log: &std::path::Path, config: Option<&std::path::Path>, csv: Option<&std::path::Path>) -> ExitCode {
+fn replay(log: &std::path::Path, config: Option<&std::path::Path>, csv: Option<&std::path::Path>) -> Result<ExitCode, CliError> {
     use std::io::Write;
-    let bad = |msg: String| {
-        eprintln!("error: {msg}");
-        ExitCode::from(EXIT_BAD_INPUT)
-    };
+    let bad = CliError::input;
     let cfg = match DaemonConfig::load(config) {
         Ok(c) => c,
-        Err(e) => return bad(e.to_string()),
+        Err(e) => return Err(bad(e.to_string())),
     };
     let text = match std::fs::read_to_string(log) {
         Ok(t) => t,
-        Err(e) => return bad(format!("cannot read {}: {e}", log.display())),
+        Err(e) => return Err(bad(format!("cannot read {}: {e}", log.display()))),
     };
     let mut out = match csv.map(std::fs::File::create).transpose() {
         Ok(f) => f.map(std::io::BufWriter::new),
-        Err(e) => return bad(format!("cannot write the CSV: {e}")),
+        Err(e) => return Err(bad(format!("cannot write the CSV: {e}"))),
     };
     if let Some(o) = out.as_mut() {
         let _ = writeln!(o, "t_s,cycle,recorded_r_v,recorded_l_v,replayed_r_v,replayed_l_v,recorded_enable,replayed_enable");
@@ -655,7 +614,7 @@ fn replay(log: &std::path::Path, config: Option<&std::path::Path>, csv: Option<&
     });
     let r = match r {
         Ok(r) => r,
-        Err(e) => return bad(format!("{}: {e:#}", log.display())),
+        Err(e) => return Err(bad(format!("{}: {e:#}", log.display()))),
     };
     if let Some(mut o) = out
         && o.flush().is_err()
@@ -674,7 +633,7 @@ fn replay(log: &std::path::Path, config: Option<&std::path::Path>, csv: Option<&
     }
     if r.differing == 0 {
         eprintln!("epw: all {} commands identical", r.cycles);
-        ExitCode::SUCCESS
+        Ok(ExitCode::SUCCESS)
     } else {
         eprintln!(
             "epw: {} of {} commands differ, from {:.3} s; largest difference R {:.3} V, L {:.3} V",
@@ -684,6 +643,6 @@ fn replay(log: &std::path::Path, config: Option<&std::path::Path>, csv: Option<&
             r.max_abs_difference_v[0],
             r.max_abs_difference_v[1]
         );
-        ExitCode::FAILURE
+        Ok(ExitCode::FAILURE)
     }
 }
