@@ -397,10 +397,27 @@ impl Supervisor {
 
     /// One cycle of `dt_s`. Returns the action and the transition made, if any.
     pub fn step(&mut self, i: &SupervisorInput, dt_s: f64) -> (Action, Option<Transition>) {
-        use SupervisorState as S;
         let mut tr = None;
+        let reset_edge = self.integrate(i, dt_s);
+        if let Some(exit) = self.exit_now(i) {
+            return (exit, None);
+        }
+        if let Some(a) = self.category_0(i, &mut tr) {
+            return (a, tr);
+        }
+        let action = match self.state {
+            SupervisorState::Init | SupervisorState::WaitNeutral | SupervisorState::Inhibited => self.waiting(i, &mut tr),
+            SupervisorState::Ready | SupervisorState::Driving => self.moving(i, &mut tr),
+            SupervisorState::Stopping => self.stopping(i, dt_s, &mut tr),
+            SupervisorState::Fault => self.faulted(i, reset_edge, &mut tr),
+        };
+        (action, tr)
+    }
+
+    /// The integrators, in every state (the E2E error bucket, over-current
+    /// and tracking-error times); returns the reset's rising edge.
+    fn integrate(&mut self, i: &SupervisorInput, dt_s: f64) -> bool {
         let c = self.cfg;
-        // Integrators run in every state.
         self.e2e_bucket = (self.e2e_bucket + i.rejected_frames as f64 - c.e2e_error_leak_per_s * dt_s).max(0.0);
         if i.max_abs_current_a > c.over_current_a {
             self.over_current_s += dt_s;
@@ -408,167 +425,167 @@ impl Supervisor {
             self.over_current_s = 0.0;
         }
         let off_reference = i.max_abs_error_rad_s.is_nan() || i.max_abs_error_rad_s > c.tracking_error_rad_s;
-        if self.state == S::Driving && off_reference && !i.saturated && i.tracking_judged {
+        if self.state == SupervisorState::Driving && off_reference && !i.saturated && i.tracking_judged {
             self.tracking_error_s += dt_s;
         } else {
             self.tracking_error_s = 0.0;
         }
         let reset_edge = (i.reset_button && !self.last_reset_button) || i.reset_request;
         self.last_reset_button = i.reset_button;
+        reset_edge
+    }
 
-        if self.exited {
-            return (Action::Exit, None);
-        }
-        // Shutdown before power-up or while de-energised exits at once.
-        if i.shutdown && matches!(self.state, S::Init | S::WaitNeutral | S::Fault | S::Inhibited) {
+    /// Exit already, or a shutdown before power-up or while de-energised:
+    /// exit at once.
+    fn exit_now(&mut self, i: &SupervisorInput) -> Option<Action> {
+        use SupervisorState as S;
+        if !self.exited && i.shutdown && matches!(self.state, S::Init | S::WaitNeutral | S::Fault | S::Inhibited) {
             self.exited = true;
-            return (Action::Exit, None);
         }
+        self.exited.then_some(Action::Exit)
+    }
 
-        // Category 0: de-energise now (not while still in Init: there is
-        // nothing to stop yet, and Init waits for the drives to appear).
-        if self.state != S::Init
-            && self.state != S::Fault
-            && let Some(f) = self.immediate_fault(i)
-        {
-            // Before the chair was ever enabled, losing a drive's feedback
-            // only means waiting for it again; once driving it latches.
-            let to = if self.state == S::WaitNeutral && f == FaultCode::FeedbackTimeout { S::Init } else { S::Fault };
-            self.go(to, f, &mut tr);
-            return (Action::Disable, tr);
+    /// Category 0: de-energise now (not while still in Init: there is
+    /// nothing to stop yet, and Init waits for the drives to appear).
+    fn category_0(&mut self, i: &SupervisorInput, tr: &mut Option<Transition>) -> Option<Action> {
+        use SupervisorState as S;
+        if self.state == S::Init || self.state == S::Fault {
+            return None;
         }
+        let f = self.immediate_fault(i)?;
+        // Before the chair was ever enabled, losing a drive's feedback only
+        // means waiting for it again; once driving it latches.
+        let to = if self.state == S::WaitNeutral && f == FaultCode::FeedbackTimeout { S::Init } else { S::Fault };
+        self.go(to, f, tr);
+        Some(Action::Disable)
+    }
 
-        let joystick_lost = i.joystick_age_s.is_none_or(|a| a * 1e3 > c.joystick_timeout_ms);
+    /// Init, WaitNeutral and Inhibited: the chair is disabled, waiting for
+    /// the drives, for neutral with the tilt sensor heard, or for the
+    /// inhibit to clear.
+    fn waiting(&mut self, i: &SupervisorInput, tr: &mut Option<Transition>) -> Action {
+        use SupervisorState as S;
+        let c = self.cfg;
         let tilt_lost = i.inclinometer_age_s.is_none_or(|a| a * 1e3 > c.inclinometer_timeout_ms);
-        let action = match self.state {
+        match self.state {
             // A standing EmergencyStop latches from every state: in Init and
             // WaitNeutral too, where the chair is already disabled (they
             // ignored it, so a stop pressed while waiting was forgotten).
-            S::Init | S::WaitNeutral | S::Inhibited if i.emergency_stop => {
-                self.go(S::Fault, FaultCode::EmergencyStop, &mut tr);
-                Action::Disable
-            }
-            S::WaitNeutral if i.battery_critical => {
-                self.go(S::Fault, FaultCode::BatteryLow, &mut tr);
-                Action::Disable
-            }
-            S::WaitNeutral if i.inhibit => {
-                self.go(S::Inhibited, FaultCode::Inhibited, &mut tr);
-                Action::Disable
-            }
+            _ if i.emergency_stop => self.go(S::Fault, FaultCode::EmergencyStop, tr),
+            S::WaitNeutral if i.battery_critical => self.go(S::Fault, FaultCode::BatteryLow, tr),
+            S::WaitNeutral if i.inhibit => self.go(S::Inhibited, FaultCode::Inhibited, tr),
             S::Inhibited => {
                 if !i.inhibit {
-                    self.go(S::WaitNeutral, FaultCode::None, &mut tr);
+                    self.go(S::WaitNeutral, FaultCode::None, tr);
                 }
-                Action::Disable
             }
             S::Init => {
                 if i.feedback_age_s.iter().all(|a| a.is_some_and(|a| a * 1e3 <= c.feedback_timeout_ms)) {
                     self.fault = FaultCode::None;
-                    self.go(S::WaitNeutral, FaultCode::None, &mut tr);
+                    self.go(S::WaitNeutral, FaultCode::None, tr);
                 }
-                Action::Disable
             }
-            S::WaitNeutral => {
+            _ => {
                 if self.neutral(i) && !tilt_lost {
-                    self.go(S::Ready, FaultCode::None, &mut tr);
-                    Action::Hold
-                } else {
-                    Action::Disable
+                    self.go(S::Ready, FaultCode::None, tr);
+                    return Action::Hold;
                 }
             }
-            S::Ready | S::Driving => {
-                if i.shutdown {
-                    self.after_stop = AfterStop::Exit;
-                    self.go(S::Stopping, FaultCode::None, &mut tr);
-                    Action::Stop
-                } else if i.emergency_stop {
-                    self.after_stop = AfterStop::Fault(FaultCode::EmergencyStop);
-                    self.go(S::Stopping, FaultCode::EmergencyStop, &mut tr);
-                    Action::Stop
-                } else if joystick_lost {
-                    self.after_stop = AfterStop::WaitNeutral;
-                    self.go(S::Stopping, FaultCode::JoystickTimeout, &mut tr);
-                    Action::Stop
-                } else if tilt_lost {
-                    self.after_stop = AfterStop::WaitNeutral;
-                    self.go(S::Stopping, FaultCode::InclinometerTimeout, &mut tr);
-                    Action::Stop
-                } else if i.battery_critical {
-                    self.after_stop = AfterStop::Fault(FaultCode::BatteryLow);
-                    self.go(S::Stopping, FaultCode::BatteryLow, &mut tr);
-                    Action::Stop
-                } else if i.inhibit {
-                    self.after_stop = AfterStop::Inhibited;
-                    self.go(S::Stopping, FaultCode::Inhibited, &mut tr);
-                    Action::Stop
-                } else if self.neutral(i) && i.references_at_rest && i.max_abs_speed_rad_s < c.rest_speed_rad_s {
-                    if self.state == S::Driving {
-                        self.go(S::Ready, FaultCode::None, &mut tr);
-                    }
-                    Action::Hold
-                } else {
-                    if self.state == S::Ready && !self.neutral(i) {
-                        self.go(S::Driving, FaultCode::None, &mut tr);
-                    }
-                    Action::Drive
-                }
-            }
-            S::Stopping => {
-                self.stop_elapsed_s += dt_s;
-                if i.shutdown && self.after_stop != AfterStop::Exit {
-                    self.after_stop = AfterStop::Exit;
-                }
-                if i.emergency_stop && matches!(self.after_stop, AfterStop::WaitNeutral | AfterStop::Inhibited) {
-                    self.after_stop = AfterStop::Fault(FaultCode::EmergencyStop);
-                    self.fault = FaultCode::EmergencyStop;
-                    if let Some(n) = self.fault_counts.get_mut(FaultCode::EmergencyStop.code() as usize) {
-                        *n += 1;
-                    }
-                }
-                let at_rest = i.references_at_rest && i.max_abs_speed_rad_s < c.rest_speed_rad_s;
-                if at_rest {
-                    match self.after_stop {
-                        AfterStop::WaitNeutral => {
-                            self.go(S::WaitNeutral, FaultCode::None, &mut tr);
-                            Action::Disable
-                        }
-                        AfterStop::Inhibited => {
-                            self.go(S::Inhibited, FaultCode::Inhibited, &mut tr);
-                            Action::Disable
-                        }
-                        AfterStop::Fault(f) => {
-                            self.go(S::Fault, f, &mut tr);
-                            Action::Disable
-                        }
-                        AfterStop::Exit => {
-                            self.exited = true;
-                            Action::Exit
-                        }
-                    }
-                } else if self.stop_elapsed_s > c.stop_timeout_s {
-                    let cause = if self.after_stop == AfterStop::Exit { FaultCode::None } else { self.fault };
-                    if self.after_stop == AfterStop::Exit {
-                        self.exited = true;
-                        return (Action::Exit, tr);
-                    }
-                    self.go(S::Fault, cause, &mut tr);
-                    Action::Disable
-                } else {
-                    Action::Stop
-                }
-            }
-            S::Fault => {
-                let cause_gone =
-                    self.immediate_fault(i).is_none() && !i.emergency_stop && !(self.fault == FaultCode::BatteryLow && i.battery_critical);
-                if reset_edge && self.neutral(i) && cause_gone {
-                    self.e2e_bucket = 0.0;
-                    self.go(S::WaitNeutral, FaultCode::None, &mut tr);
-                }
-                Action::Disable
-            }
+        }
+        Action::Disable
+    }
+
+    /// Ready and Driving: a controlled stop for what asks for one (in this
+    /// order: shutdown, EmergencyStop, joystick lost, tilt sensor lost,
+    /// battery critical, inhibit), else hold at neutral and rest, else drive.
+    fn moving(&mut self, i: &SupervisorInput, tr: &mut Option<Transition>) -> Action {
+        use SupervisorState as S;
+        let c = self.cfg;
+        let joystick_lost = i.joystick_age_s.is_none_or(|a| a * 1e3 > c.joystick_timeout_ms);
+        let tilt_lost = i.inclinometer_age_s.is_none_or(|a| a * 1e3 > c.inclinometer_timeout_ms);
+        let stop = if i.shutdown {
+            Some((AfterStop::Exit, FaultCode::None))
+        } else if i.emergency_stop {
+            Some((AfterStop::Fault(FaultCode::EmergencyStop), FaultCode::EmergencyStop))
+        } else if joystick_lost {
+            Some((AfterStop::WaitNeutral, FaultCode::JoystickTimeout))
+        } else if tilt_lost {
+            Some((AfterStop::WaitNeutral, FaultCode::InclinometerTimeout))
+        } else if i.battery_critical {
+            Some((AfterStop::Fault(FaultCode::BatteryLow), FaultCode::BatteryLow))
+        } else if i.inhibit {
+            Some((AfterStop::Inhibited, FaultCode::Inhibited))
+        } else {
+            None
         };
-        (action, tr)
+        if let Some((after, cause)) = stop {
+            self.after_stop = after;
+            self.go(S::Stopping, cause, tr);
+            return Action::Stop;
+        }
+        if self.neutral(i) && i.references_at_rest && i.max_abs_speed_rad_s < c.rest_speed_rad_s {
+            if self.state == S::Driving {
+                self.go(S::Ready, FaultCode::None, tr);
+            }
+            return Action::Hold;
+        }
+        if self.state == S::Ready && !self.neutral(i) {
+            self.go(S::Driving, FaultCode::None, tr);
+        }
+        Action::Drive
+    }
+
+    /// Stopping: a controlled stop until at rest (then what the stop was
+    /// for), or its timeout (then Fault); a shutdown or an EmergencyStop
+    /// during it changes what follows.
+    fn stopping(&mut self, i: &SupervisorInput, dt_s: f64, tr: &mut Option<Transition>) -> Action {
+        use SupervisorState as S;
+        let c = self.cfg;
+        self.stop_elapsed_s += dt_s;
+        if i.shutdown && self.after_stop != AfterStop::Exit {
+            self.after_stop = AfterStop::Exit;
+        }
+        if i.emergency_stop && matches!(self.after_stop, AfterStop::WaitNeutral | AfterStop::Inhibited) {
+            self.after_stop = AfterStop::Fault(FaultCode::EmergencyStop);
+            self.fault = FaultCode::EmergencyStop;
+            if let Some(n) = self.fault_counts.get_mut(FaultCode::EmergencyStop.code() as usize) {
+                *n += 1;
+            }
+        }
+        let at_rest = i.references_at_rest && i.max_abs_speed_rad_s < c.rest_speed_rad_s;
+        if at_rest {
+            match self.after_stop {
+                AfterStop::WaitNeutral => self.go(S::WaitNeutral, FaultCode::None, tr),
+                AfterStop::Inhibited => self.go(S::Inhibited, FaultCode::Inhibited, tr),
+                AfterStop::Fault(f) => self.go(S::Fault, f, tr),
+                AfterStop::Exit => {
+                    self.exited = true;
+                    return Action::Exit;
+                }
+            }
+            Action::Disable
+        } else if self.stop_elapsed_s > c.stop_timeout_s {
+            if self.after_stop == AfterStop::Exit {
+                self.exited = true;
+                return Action::Exit;
+            }
+            self.go(S::Fault, self.fault, tr);
+            Action::Disable
+        } else {
+            Action::Stop
+        }
+    }
+
+    /// Fault: disabled until a reset's edge with the stick at neutral and
+    /// the cause gone.
+    fn faulted(&mut self, i: &SupervisorInput, reset_edge: bool, tr: &mut Option<Transition>) -> Action {
+        let cause_gone =
+            self.immediate_fault(i).is_none() && !i.emergency_stop && !(self.fault == FaultCode::BatteryLow && i.battery_critical);
+        if reset_edge && self.neutral(i) && cause_gone {
+            self.e2e_bucket = 0.0;
+            self.go(SupervisorState::WaitNeutral, FaultCode::None, tr);
+        }
+        Action::Disable
     }
 }
 
