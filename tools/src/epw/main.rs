@@ -1,0 +1,300 @@
+//! `epw`: the tools beside the chair's service: the lockstep simulator and
+//! the sweeps, the simulator console, commissioning and identification,
+//! replay of a recorded bus, and candump decoding and frame encoding. A thin
+//! main that parses flags and calls the library; the service itself is
+//! `epwd`, whose process holds only the chair.
+
+use anyhow::Result;
+use clap::{Parser, Subcommand, ValueEnum};
+use epw_tools::sim::{self, Scenario};
+use epwd::cli::{self, CliError};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+mod commission;
+mod replay;
+mod simulate;
+mod sweep;
+
+#[derive(Parser)]
+#[command(name = "epw", version, about = "epw tools: simulator, sweeps, console, commissioning, replay and bus tools")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum Which {
+    OpenLoop,
+    Clf,
+    ClfObserver,
+    All,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a scenario in simulated time (the scan cycle against the plant
+    /// emulator over an in-memory bus) and write CSV traces, summary.json
+    /// and the paper's figures.
+    Simulate {
+        /// The scenario file (config/scenarios/*.toml).
+        #[arg(long)]
+        scenario: PathBuf,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// Which controller to run.
+        #[arg(long, value_enum, default_value = "all")]
+        controller: Which,
+        /// Also write the simulated bus traffic as a candump log (simulated
+        /// timestamps): this file for one controller, `<stem>-<controller>`
+        /// beside it for several.
+        #[arg(long)]
+        candump: Option<PathBuf>,
+        /// Unshaped references: each joystick move reaches the controllers
+        /// as a raw step, as in the paper's runs (the scenario's `[shaping]
+        /// enabled = false` does the same).
+        #[arg(long)]
+        no_shaping: bool,
+    },
+    /// Run a sweep: many simulated cases over a spec's space (plant, slope,
+    /// controller, timeline, faults), each checked against the safety
+    /// invariants; writes cases.csv, summary.json and the maps. Exit status
+    /// 1 if any invariant was broken, 2 for a bad spec or flag.
+    #[command(args_conflicts_with_subcommands = true)]
+    Sweep {
+        #[command(subcommand)]
+        action: Option<SweepAction>,
+        /// The spec (config/sweeps/*.toml).
+        #[arg(long)]
+        spec: Option<PathBuf>,
+        /// Output directory.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Run only the cases i with i mod N = K (for a batch system's array job).
+        #[arg(long)]
+        shard: Option<sim::sweep::Shard>,
+        /// Run one case alone: print its row; with --out, write its scenario there.
+        #[arg(long)]
+        case: Option<u64>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Serve the simulator console (the paper's GUI, in a browser): the
+    /// page's runs are the scan cycle against the plant emulator in
+    /// simulated time, no CAN needed.
+    Console {
+        /// The address to serve on; loopback unless you mean otherwise.
+        #[arg(long, default_value = "127.0.0.1:8080")]
+        ui: std::net::SocketAddr,
+        /// Where the console keeps its runs (default: a new private folder in the temp dir).
+        #[arg(long)]
+        data_dir: Option<PathBuf>,
+    },
+    /// Decode a candump log (`candump -l`/`-L` log format, or candump's
+    /// default format) into one line per frame with names and units; CRC
+    /// and alive-counter errors are flagged. Exit status 1 if any frame had
+    /// a protection error, 2 if the file cannot be read.
+    Decode {
+        /// The log file, or `-` for standard input.
+        #[arg(default_value = "-")]
+        file: PathBuf,
+        /// Also write one CSV per message into this directory.
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// Print only the summary counts, not every frame.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Run the commissioning test program on the chair (docs/commissioning.md):
+    /// on blocks (drive wheels off the ground) or on the floor, within
+    /// voltage, speed and distance limits, the supervisor active: any fault,
+    /// emergency stop or joystick deflection ends it at once. Asks for
+    /// confirmation before anything moves; records the bus as a candump log
+    /// for `epw identify`. With `--simulate SCENARIO` it runs against the
+    /// emulated chair of that scenario in the lockstep simulator instead.
+    Commission {
+        /// Where the chair is.
+        #[arg(long, value_enum)]
+        stage: epw_tools::commission::Stage,
+        /// The configuration (the cycle, the supervisor, and what epwd believes of the chair).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Override `can.interface`.
+        #[arg(long)]
+        interface: Option<String>,
+        /// Run against this scenario's emulated chair (its `[plant]`) in simulated time, no CAN.
+        #[arg(long, conflicts_with = "interface")]
+        simulate: Option<PathBuf>,
+        /// Output directory: commission-<stage>.log (candump) and commission-<stage>.json.
+        #[arg(long)]
+        out: PathBuf,
+        /// Do not ask for confirmation (the chair is ready as the stage requires).
+        #[arg(long)]
+        yes: bool,
+        /// The largest motor voltage applied, V (default: 12 on blocks, 8 on the floor).
+        #[arg(long)]
+        max_voltage_v: Option<f64>,
+        /// A wheel faster than this ends the test, rad/s (default: 6 on blocks, 3.5 on the floor).
+        #[arg(long)]
+        max_speed_rad_s: Option<f64>,
+        /// Travel further than this from the start ends the test, m (floor; default 2.5).
+        #[arg(long)]
+        max_distance_m: Option<f64>,
+    },
+    /// Identify a chair's parameters from `epw commission` logs: writes a
+    /// commented `[params]` file with a 99 % interval for each value that
+    /// `epwd check-config` accepts, and SVG plots of each fit.
+    Identify {
+        /// Logs, each on blocks or on the floor as its name says (`blocks`/`floor`).
+        logs: Vec<PathBuf>,
+        /// An on-blocks log, whatever its name.
+        #[arg(long)]
+        blocks: Vec<PathBuf>,
+        /// An on-floor log, whatever its name.
+        #[arg(long)]
+        floor: Vec<PathBuf>,
+        /// The configuration the logs were made with (the encoder's counts, the wheels' geometry).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// The parameters file to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Also draw each fit against its measurement into this directory.
+        #[arg(long)]
+        plots: Option<PathBuf>,
+    },
+    /// Feed a recorded candump log's inbound frames (joystick, feedback,
+    /// inclinometer, stop) through the real scan cycle on the log's own
+    /// periods and compare its VoltageCommands with the recorded ones: with
+    /// the recording's configuration they agree exactly; with another, it
+    /// reports where and by how much they differ. Exit status 0 when every
+    /// command is identical, 1 when some differ, 2 for a bad file or flag.
+    Replay {
+        /// The candump log (`candump -l` or `-L`), from before epwd started.
+        log: PathBuf,
+        /// The configuration to replay with (default: the built-in defaults).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Write every differing cycle to this CSV (t_s, cycle, recorded and replayed volts and Enable).
+        #[arg(long)]
+        csv: Option<PathBuf>,
+    },
+    /// Print one frame in `cansend` syntax (`010#...`) with a valid alive
+    /// counter and CRC, from signal values: `epw encode Joystick Y=0.3`,
+    /// `epw encode EmergencyStop Source=4 Reason=Button`. Signals not given
+    /// are zero. `--list` shows every message and its signals.
+    Encode {
+        /// The message (its DBC name, any case).
+        #[arg(required_unless_present = "list")]
+        message: Option<String>,
+        /// `Signal=value`: a number in the signal's unit, true/false, or a name of its value table.
+        assignments: Vec<String>,
+        /// The alive counter, 0..=14 (a receiver accepts a stream whose counter steps by 1 per frame, 14 to 0).
+        #[arg(long, default_value_t = 0)]
+        counter: u8,
+        /// List the messages and their signals instead.
+        #[arg(long, conflicts_with = "message")]
+        list: bool,
+    },
+}
+
+#[derive(Subcommand)]
+pub(crate) enum SweepAction {
+    /// Join shard outputs into one, equal to the unsharded sweep's.
+    Merge {
+        /// The spec the shards ran.
+        #[arg(long)]
+        spec: PathBuf,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// The shards' output directories.
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    // The one-shot commands print to stdout, which may be a pipe that
+    // closes early (`epw decode … | head`): they end quietly by the signal,
+    // as cat does, instead of panicking in println!. The console keeps
+    // SIGPIPE ignored.
+    if !matches!(cli.command, Command::Console { .. }) {
+        // SAFETY: restoring the default disposition of one signal at start-up, before any thread.
+        unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
+    }
+    cli::finish(dispatch(cli.command))
+}
+
+/// Each command to its function.
+fn dispatch(command: Command) -> Result<ExitCode, CliError> {
+    let failed = |e: anyhow::Error| CliError::failed(format!("{e:#}"));
+    match command {
+        Command::Sweep { action, spec, out, shard, case, quiet } => sweep::sweep(action, spec, out, shard, case, quiet),
+        Command::Console { ui, data_dir } => {
+            init_console_log();
+            epw_console::run_sim(ui, data_dir, sim::console::engine_factory()).map_err(failed)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Commission { stage, config, interface, simulate, out, yes, max_voltage_v, max_speed_rad_s, max_distance_m } => {
+            let mut limits = epw_tools::commission::Limits::for_stage(stage);
+            if let Some(v) = max_voltage_v {
+                limits.max_voltage_v = v;
+            }
+            if let Some(v) = max_speed_rad_s {
+                limits.max_speed_rad_s = v;
+            }
+            if let Some(v) = max_distance_m {
+                limits.max_distance_m = v;
+            }
+            commission::commission(stage, config.as_deref(), interface, simulate.as_deref(), &out, yes, limits)
+        }
+        Command::Identify { logs, blocks, floor, config, out, plots } => {
+            commission::identify(logs, blocks, floor, config.as_deref(), &out, plots.as_deref())
+        }
+        Command::Replay { log, config, csv } => replay::replay(&log, config.as_deref(), csv.as_deref()),
+        Command::Encode { list: true, .. } => {
+            print!("{}", epw_tools::encode::list());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Encode { message, assignments, counter, .. } => {
+            let line = epw_tools::encode::encode_line(message.as_deref().unwrap_or_default(), &assignments, counter)
+                .map_err(|e| CliError::input(e.to_string()))?;
+            println!("{line}");
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Decode { file, csv, quiet } => {
+            let stats = epw_tools::decode::run(&file, csv.as_deref(), quiet).map_err(|e| CliError::input(format!("{e:#}")))?;
+            Ok(if stats.has_errors() { ExitCode::FAILURE } else { ExitCode::SUCCESS })
+        }
+        Command::Simulate { scenario, out, controller, candump, no_shaping } => {
+            let path = scenario;
+            let scenario = Scenario::load(&path)
+                .and_then(|mut s| {
+                    if no_shaping {
+                        s.shaping.enabled = false;
+                    }
+                    sim::lockstep::check_scenario(&s).map_err(|e| sim::ScenarioError { file: Some(path.clone()), ..e })?;
+                    Ok(s)
+                })
+                .map_err(|e| CliError::input(e.to_string()))?;
+            simulate::simulate(&scenario, controller, &out, candump.as_deref()).map_err(failed)?;
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+/// Log lines of the console to stderr (a line that cannot be written is
+/// dropped, not a panic).
+fn init_console_log() {
+    let filter = tracing_subscriber::EnvFilter::try_from_env("EPWD_LOG").unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .log_internal_errors(false)
+        .try_init();
+}

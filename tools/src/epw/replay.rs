@@ -1,0 +1,69 @@
+//! `epw replay`: a recorded bus through the real scan cycle, compared
+//! command by command.
+
+use epwd::cli::CliError;
+use epwd::service::DaemonConfig;
+use std::process::ExitCode;
+
+/// `epw replay`.
+pub fn replay(log: &std::path::Path, config: Option<&std::path::Path>, csv: Option<&std::path::Path>) -> Result<ExitCode, CliError> {
+    use std::io::Write;
+    let bad = CliError::input;
+    let cfg = match DaemonConfig::load(config) {
+        Ok(c) => c,
+        Err(e) => return Err(bad(e.to_string())),
+    };
+    let text = match std::fs::read_to_string(log) {
+        Ok(t) => t,
+        Err(e) => return Err(bad(format!("cannot read {}: {e}", log.display()))),
+    };
+    let mut out = match csv.map(std::fs::File::create).transpose() {
+        Ok(f) => f.map(std::io::BufWriter::new),
+        Err(e) => return Err(bad(format!("cannot write the CSV: {e}"))),
+    };
+    if let Some(o) = out.as_mut() {
+        let _ = writeln!(o, "t_s,cycle,recorded_r_v,recorded_l_v,replayed_r_v,replayed_l_v,recorded_enable,replayed_enable");
+    }
+    let r = epw_tools::replay::replay(&text, &cfg, |d| {
+        if let Some(o) = out.as_mut() {
+            let _ = writeln!(
+                o,
+                "{:.6},{},{},{},{},{},{},{}",
+                d.t_s, d.cycle, d.recorded_v[0], d.recorded_v[1], d.replayed_v[0], d.replayed_v[1], d.enable[0] as u8, d.enable[1] as u8
+            );
+        }
+    });
+    let r = match r {
+        Ok(r) => r,
+        Err(e) => return Err(bad(format!("{}: {e:#}", log.display()))),
+    };
+    if let Some(mut o) = out
+        && o.flush().is_err()
+    {
+        eprintln!("error: cannot write the CSV");
+    }
+    println!("{}", serde_json::to_string_pretty(&r).unwrap_or_default());
+    if !r.from_start {
+        eprintln!("epw: the log begins after epwd started: the replay starts cold, so the first cycles may differ");
+    }
+    if r.close_to_reading > 0 {
+        eprintln!(
+            "epw: {} inbound frames were logged within 50 µs before a command: which cycle read them is uncertain",
+            r.close_to_reading
+        );
+    }
+    if r.differing == 0 {
+        eprintln!("epw: all {} commands identical", r.cycles);
+        Ok(ExitCode::SUCCESS)
+    } else {
+        eprintln!(
+            "epw: {} of {} commands differ, from {:.3} s; largest difference R {:.3} V, L {:.3} V",
+            r.differing,
+            r.cycles,
+            r.first_difference_s.unwrap_or(0.0),
+            r.max_abs_difference_v[0],
+            r.max_abs_difference_v[1]
+        );
+        Ok(ExitCode::FAILURE)
+    }
+}

@@ -1,0 +1,41 @@
+//! `epw simulate`: a scenario in simulated time, its table and files.
+
+use crate::Which;
+use anyhow::Result;
+use epw_control::ControllerKind;
+use epw_tools::sim::{self, Scenario};
+
+pub fn simulate(scenario: &Scenario, which: Which, out: &std::path::Path, candump: Option<&std::path::Path>) -> Result<()> {
+    let kinds: Vec<ControllerKind> = match which {
+        Which::All => ControllerKind::ALL.to_vec(),
+        Which::OpenLoop => vec![ControllerKind::OpenLoop],
+        Which::Clf => vec![ControllerKind::Clf],
+        Which::ClfObserver => vec![ControllerKind::ClfObserver],
+    };
+    let report = sim::simulate_to_dir(scenario, &kinds, out, candump, |line| eprintln!("epw: {line}"))?;
+    println!(
+        "scenario {} ({} s, slope {:.2}°{})",
+        scenario.name,
+        scenario.duration_s,
+        scenario.ground.slope_rad.to_degrees(),
+        if scenario.shaping.enabled { "" } else { ", unshaped steps" }
+    );
+    print!("{}", sim::output::table(&report.summaries));
+    println!(
+        "\nPer joystick move: response (stick to within 0.2 % of where the move ends) / settle (against the reference), peak fore-aft acceleration and jerk:"
+    );
+    print!("{}", sim::output::transition_table(&report.summaries));
+    let d = sim::output::disturbance_table(&report.summaries);
+    if !d.is_empty() {
+        println!("\nRMS error of the disturbed wheel during each disturbance:");
+        print!("{d}");
+    }
+    eprintln!(
+        "epw: simulated in {:.1} ms, wrote {} files in {:.1} ms into {}",
+        report.simulate_wall_s * 1e3,
+        report.files.len(),
+        report.output_wall_s * 1e3,
+        out.display()
+    );
+    Ok(())
+}
