@@ -363,12 +363,14 @@ function renderDrive(d) {
   inh.textContent = d.inhibit && d.inhibit.length ? d.inhibit.join(", ") : "none";
   inh.classList.toggle("warn", !!(d.inhibit && d.inhibit.length));
   const i = d.inputs || {};
-  // The boxes follow the emulator unless the user is changing one.
-  if (!epw.inhibitPending) {
-    $("inh-charger").checked = !!i.charger;
-    $("inh-seat").checked = !!i.seat_raised;
-    $("inh-external").checked = !!i.external;
-  }
+  // The boxes follow the emulator, except just after the user changed one:
+  // the change is held until a status frame reports it (or the command is
+  // refused, or 5 s pass). A frame the server made before the simulation
+  // applied the change can arrive after the command's answer; followed at
+  // once, it flipped the box back (CI saw Playwright's check() fail so).
+  const w = epw.inhibitWanted;
+  if (w && (INHIBIT_BOXES.every(([, key]) => !!i[key] === w.v[key]) || performance.now() > w.until_ms)) epw.inhibitWanted = null;
+  if (!epw.inhibitWanted) for (const [id, key] of INHIBIT_BOXES) $(id).checked = !!i[key];
   const list = $("drv-faults");
   const faults = d.faults || [];
   const key = JSON.stringify(faults);
@@ -391,10 +393,17 @@ function renderResponses(r) {
     .join("");
 }
 
+// The inhibit boxes and the emulator's input each one sets.
+const INHIBIT_BOXES = [["inh-charger", "charger"], ["inh-seat", "seat_raised"], ["inh-external", "external"]];
+const INHIBIT_HOLD_MS = 5000;
+
 async function sendInhibit() {
-  epw.inhibitPending = true;
-  await command({ cmd: "inhibit", charger: $("inh-charger").checked, seat_raised: $("inh-seat").checked, external: $("inh-external").checked }, "drive");
-  epw.inhibitPending = false;
+  const v = Object.fromEntries(INHIBIT_BOXES.map(([id, key]) => [key, $(id).checked]));
+  const wanted = { v, until_ms: performance.now() + INHIBIT_HOLD_MS };
+  epw.inhibitWanted = wanted;
+  const ok = await command({ cmd: "inhibit", ...v }, "drive");
+  // Refused: the boxes follow the emulator again at the next frame.
+  if (!ok && epw.inhibitWanted === wanted) epw.inhibitWanted = null;
 }
 
 function connect() {
@@ -526,7 +535,7 @@ async function main() {
   });
   $("reset").addEventListener("click", () => command({ cmd: "reset_button", duration_ms: 200 }, "run"));
   $("profile-btn").addEventListener("click", () => command({ cmd: "profile_button", duration_ms: 200 }, "drive"));
-  for (const id of ["inh-charger", "inh-seat", "inh-external"]) $(id).addEventListener("change", sendInhibit);
+  for (const [id] of INHIBIT_BOXES) $(id).addEventListener("change", sendInhibit);
   $("soc-set").addEventListener("click", async () => {
     const p = parseNumber($("soc").value);
     const bad = p.error || (p.value < 0 || p.value > 100 ? "must be in [0, 100] %" : "");

@@ -141,6 +141,28 @@ async function main() {
   const pageErrors = [];
   page.on("pageerror", (e) => pageErrors.push(String(e)));
   page.on("console", (m) => m.type() === "error" && pageErrors.push(m.text()));
+  // A gate on the page's WebSocket, so a step can hold the server's frames
+  // and hand the page one of its choosing (the race of a stale status frame,
+  // made deterministic). Installed before the page's own script runs.
+  await page.addInitScript(() => {
+    const Native = window.WebSocket;
+    const gate = { hold: false, queue: [], handler: null };
+    gate.deliver = (data) => gate.handler({ data });
+    gate.release = () => {
+      gate.hold = false;
+      for (const e of gate.queue.splice(0)) gate.handler(e);
+    };
+    window.__wsGate = gate;
+    window.WebSocket = class extends Native {
+      set onmessage(fn) {
+        gate.handler = fn;
+        super.onmessage = (e) => (gate.hold ? gate.queue.push(e) : fn(e));
+      }
+      get onmessage() {
+        return gate.handler;
+      }
+    };
+  });
   await page.goto(url);
   await waitFor(page, () => window.epw && window.epw.ready, null, "the page to start");
   await waitFor(page, () => document.getElementById("st-conn").textContent === "connected", null, "the WebSocket");
@@ -203,7 +225,22 @@ async function main() {
   findings.drive_at_rest = await page.evaluate(() => window.epw.drive);
   if (!live) {
     assert.equal(await page.textContent("#drv-profile"), "outdoor");
-    await page.check("#inh-charger");
+    // A status frame the server made before the simulation applied the
+    // change may reach the page after the command's answer: it must not
+    // flip the box back. (CI once failed here: Playwright's check() saw
+    // "Clicking the checkbox did not change its state".) The frames are
+    // held, the box clicked, the answer awaited, and the frame from before
+    // the click handed to the page; then the held frames go on in order.
+    const stale = await page.evaluate(() => JSON.stringify(window.epw.lastStatus));
+    assert.equal(JSON.parse(stale).drive.inputs.charger, false, "the charger is out before the click");
+    const sent0 = await page.evaluate(() => { window.__wsGate.hold = true; return window.epw.sent; });
+    await page.click("#inh-charger");
+    await waitFor(page, (s0) => window.epw.sent > s0, sent0, "the inhibit command's answer");
+    await page.evaluate((f) => window.__wsGate.deliver(f), stale);
+    const keptChecked = await page.isChecked("#inh-charger");
+    await page.evaluate(() => window.__wsGate.release());
+    assert.ok(keptChecked, "a stale status frame must not uncheck the box the user just checked");
+    findings.stale_frame_kept_box = keptChecked;
     await waitFor(page, () => window.epw.lastStatus.daemon.state === "Inhibited" && document.getElementById("drv-inhibit").textContent === "charger", null, "Inhibited by the charger");
     await waitFor(page, () => (document.getElementById("drv-faults").textContent || "").includes("Inhibited"), null, "the stop in the history");
     await page.uncheck("#inh-charger");
