@@ -65,6 +65,14 @@ pub enum CounterCheck {
 }
 
 impl CounterCheck {
+    /// Whether the frame may be used: the first, the next, or one after a
+    /// tolerated loss; a repeated, jumped or invalid counter refuses it.
+    pub fn usable(self) -> bool {
+        matches!(self, CounterCheck::First | CounterCheck::Ok | CounterCheck::Lost { .. })
+    }
+}
+
+impl CounterCheck {
     /// Whether the frame's data may be used (new data, in sequence or with a
     /// tolerated loss).
     pub fn is_usable(self) -> bool {

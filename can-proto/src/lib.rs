@@ -28,6 +28,7 @@ pub mod log;
 pub mod messages;
 #[cfg(feature = "std")]
 pub mod pretty;
+pub mod protection;
 pub mod signal;
 #[cfg(feature = "socketcan")]
 pub mod socketcan_conv;
@@ -39,3 +40,4 @@ pub use messages::{
     BatteryLevel, DaemonStatus, DecodeError, DriveFlags, DriveInhibit, DriveReference, DriveSupply, EmergencyStop, FaultCode, Heartbeat,
     Inclinometer, InhibitFlags, Joystick, Message, MotorFeedback, NmtState, PlantTruth, Side, StopReason, SupervisorState, VoltageCommand,
 };
+pub use protection::ProtectionCounters;

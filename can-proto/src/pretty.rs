@@ -3,6 +3,7 @@
 //! errors flagged, and counts of everything refused. `epw decode` is a thin
 //! shell around [`Decoder`].
 
+use crate::ProtectionCounters;
 use crate::defs::{self, MessageDef};
 use crate::e2e::{self, AliveChecker, CounterCheck};
 use crate::log::{self, LogFrame};
@@ -26,18 +27,8 @@ pub struct Stats {
     pub not_contract: u64,
     /// Unknown identifiers.
     pub unknown_id: u64,
-    /// Wrong lengths.
-    pub wrong_length: u64,
-    /// CRC mismatches.
-    pub crc_errors: u64,
-    /// Values out of range.
-    pub out_of_range: u64,
-    /// Repeated alive counters.
-    pub counter_repeated: u64,
-    /// Lost frames (sum of the gaps within tolerance).
-    pub counter_lost: u64,
-    /// Counter jumps beyond tolerance.
-    pub counter_jumps: u64,
+    /// Refused or lost frames, by cause (the scan cycle counts the same).
+    pub protection: ProtectionCounters,
     /// Error frames (`candump -e`): the controller's view of the bus.
     pub error_frames: u64,
     /// Of those, bus-off.
@@ -47,7 +38,13 @@ pub struct Stats {
 impl Stats {
     /// Whether any protection error was seen.
     pub fn has_errors(&self) -> bool {
-        self.crc_errors + self.counter_repeated + self.counter_lost + self.counter_jumps + self.wrong_length + self.out_of_range > 0
+        self.protection.crc_errors
+            + self.protection.counter_repeated
+            + self.protection.counter_lost
+            + self.protection.counter_jumps
+            + self.protection.wrong_length
+            + self.protection.out_of_range
+            > 0
     }
 }
 
@@ -158,11 +155,8 @@ impl Decoder {
         match Message::decode(&frame) {
             Ok(_) => {}
             Err(e) => {
-                match e {
-                    DecodeError::WrongLength { .. } => self.stats.wrong_length += 1,
-                    DecodeError::CrcMismatch { .. } => self.stats.crc_errors += 1,
-                    DecodeError::OutOfRange { .. } => self.stats.out_of_range += 1,
-                    DecodeError::UnknownId(_) => self.stats.unknown_id += 1,
+                if !self.stats.protection.count(&e) {
+                    self.stats.unknown_id += 1;
                 }
                 rec.error = Some(e);
             }
@@ -173,12 +167,7 @@ impl Decoder {
             && let Ok(counter) = e2e::check(def, frame.bytes())
         {
             let c = self.checkers.entry(def.id).or_default().check(counter);
-            match c {
-                CounterCheck::Repeated => self.stats.counter_repeated += 1,
-                CounterCheck::Lost { missing } => self.stats.counter_lost += missing as u64,
-                CounterCheck::Jump { .. } | CounterCheck::Invalid => self.stats.counter_jumps += 1,
-                _ => {}
-            }
+            self.stats.protection.count_alive(c);
             rec.counter = Some(c);
         }
         if rec.is_clean() {
@@ -325,7 +314,15 @@ mod tests {
         assert_eq!(errors[0].0, 9);
         let s = d.stats;
         assert_eq!(
-            (s.frames, s.valid, s.crc_errors, s.counter_repeated, s.counter_lost, s.unknown_id, s.malformed_lines),
+            (
+                s.frames,
+                s.valid,
+                s.protection.crc_errors,
+                s.protection.counter_repeated,
+                s.protection.counter_lost,
+                s.unknown_id,
+                s.malformed_lines
+            ),
             (9, 5, 1, 1, 1, 1, 1)
         );
         assert!(s.has_errors());

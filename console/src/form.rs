@@ -1,12 +1,12 @@
 //! The console's form: the parameters panel, run length, slope, controller
 //! and pace, as the page sends them (every number as the text typed), checked
 //! with the very rules the scenario files are checked with
-//! ([`epw_control::sim::Scenario::parse`]), field by field, so each bad field
+//! ([`epw_plant::scenario::Scenario::parse`]), field by field, so each bad field
 //! gets its own reason in place. Also the scenario TOML the page saves.
 
 use epw_control::ControllerKind;
-use epw_control::sim::Scenario;
 use epw_model::{JoystickPosition, Params};
+use epw_plant::scenario::Scenario;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;

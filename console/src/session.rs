@@ -11,10 +11,10 @@
 use super::form::{Checked, TimelineEvent};
 use crossbeam_queue::ArrayQueue;
 use epw_control::ControllerKind;
-use epw_control::sim::Scenario;
 use epw_model::scenario::Disturbance;
 use epw_model::trace::{CSV_HEADER, Row, write_row};
 use epw_model::{Ground, JoystickPosition, L, R};
+use epw_plant::scenario::Scenario;
 use epw_plant::{PlantCommand, disturbance_start};
 use serde_json::{Value, json};
 use std::fmt::Write as _;

@@ -6,10 +6,9 @@
 //! `Copy` data: no I/O, no clock, no allocation. The derivations are in
 //! `docs/model.md` ("The controllers").
 //!
-//! [`sim`] is the lockstep simulator's core: one control period of shaper,
-//! controller and model plant as a pure step, used by `epw simulate` and by
-//! the simulator console in `epw-plant`. This crate is shared so that neither
-//! of those two binaries depends on the other.
+//! The simulator's scenario, whose `[shaping]` and `[clf]` sections are
+//! these types, is `epw_plant::Scenario`: nothing of the simulator is in
+//! this crate, which the service links.
 
 #![allow(clippy::needless_range_loop)] // index loops read as the equations do
 
@@ -17,7 +16,6 @@ mod clf;
 mod load;
 mod open_loop;
 pub mod shaping;
-pub mod sim;
 pub mod stability;
 
 pub use clf::{ClfConfig, ClfController};

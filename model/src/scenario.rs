@@ -234,17 +234,8 @@ pub struct Scenario {
     /// The wheelchair as it is (the world the emulator moves): `[params]`
     /// with the Table 1 keys of `[plant]` over it.
     pub world: Params,
-    /// The other `[plant]` keys: the emulator's (sensors, delays, battery,
-    /// brakes), for it to check.
-    pub plant: toml::Table,
     /// The ground.
     pub ground: Ground,
-    /// The `[shaping]` section, for the controller to check.
-    pub shaping: toml::Table,
-    /// The `[clf]` section, for the controller to check.
-    pub clf: toml::Table,
-    /// The `[[fault]]` entries, for the plant emulator to check.
-    pub faults: Vec<toml::Table>,
     /// Joystick timeline, ascending in time.
     pub joystick: Vec<JoystickEvent>,
     /// Disturbances.
@@ -334,10 +325,56 @@ impl Scenario {
     }
 
     /// Parses and checks scenario text whose `joystick_trace` is relative
-    /// to `dir` (the scenario file's directory).
+    /// to `dir` (the scenario file's directory). A file with sections for
+    /// the controller or the emulator is refused here, naming the section:
+    /// those are read by the simulator's scenario (`epw_plant::Scenario`),
+    /// which this crate cannot check, and dropping them would lose them.
     pub fn parse_in(text: &str, dir: Option<&std::path::Path>) -> Result<Scenario, ScenarioError> {
+        let (scenario, sections) = Scenario::parse_parts(text, dir)?;
+        match sections.first_present() {
+            None => Ok(scenario),
+            Some(key) => Err(err(key, "read by the simulator's scenario (epw_plant::Scenario), not the model's")),
+        }
+    }
+
+    /// Parses and checks the model's part of scenario text and hands back
+    /// the sections other crates check (the simulator's scenario loader
+    /// turns each into its typed value at once).
+    pub fn parse_parts(text: &str, dir: Option<&std::path::Path>) -> Result<(Scenario, Sections), ScenarioError> {
         let raw: ScenarioFile = parse_toml(text)?;
         raw.check(dir)
+    }
+}
+
+/// The sections of a scenario file that belong to other crates, as the
+/// file gave them, for the one step that parses them into their types:
+/// the emulator's `[plant]` keys (the Table 1 keys already taken into
+/// [`Scenario::world`]), the controller's `[shaping]` and `[clf]`, and the
+/// `[[fault]]` entries. No checked scenario holds these.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Sections {
+    /// The `[plant]` keys that are not Table 1's.
+    pub plant: toml::Table,
+    /// `[shaping]`.
+    pub shaping: toml::Table,
+    /// `[clf]`.
+    pub clf: toml::Table,
+    /// `[[fault]]`.
+    pub faults: Vec<toml::Table>,
+}
+
+impl Sections {
+    /// The first section that has anything in it, by its key.
+    pub fn first_present(&self) -> Option<&'static str> {
+        [
+            ("plant", self.plant.is_empty()),
+            ("shaping", self.shaping.is_empty()),
+            ("clf", self.clf.is_empty()),
+            ("fault", self.faults.is_empty()),
+        ]
+        .into_iter()
+        .find(|(_, empty)| !empty)
+        .map(|(k, _)| k)
     }
 }
 
@@ -403,7 +440,7 @@ fn err(key: impl Into<String>, reason: impl Into<String>) -> ScenarioError {
 }
 
 impl ScenarioFile {
-    fn check(self, dir: Option<&std::path::Path>) -> Result<Scenario, ScenarioError> {
+    fn check(self, dir: Option<&std::path::Path>) -> Result<(Scenario, Sections), ScenarioError> {
         let d = self.duration_s;
         if !(d.is_finite() && d > 0.0 && d <= 3600.0) {
             return Err(err("duration_s", format!("must be in (0, 3600] s (got {d})")));
@@ -518,7 +555,7 @@ impl ScenarioFile {
             }
         };
 
-        Ok(Scenario {
+        let scenario = Scenario {
             name: self.name.unwrap_or_else(|| "unnamed".into()),
             description: self.description.unwrap_or_default(),
             duration_s: d,
@@ -526,17 +563,14 @@ impl ScenarioFile {
             substeps: self.substeps as u32,
             params: self.params,
             world,
-            plant,
             ground,
-            shaping: self.shaping,
-            clf: self.clf,
-            faults: self.fault,
             joystick,
             disturbances,
             tremors,
             joystick_trace,
             joystick_trace_mode,
-        })
+        };
+        Ok((scenario, Sections { plant, shaping: self.shaping, clf: self.clf, faults: self.fault }))
     }
 }
 

@@ -140,20 +140,14 @@ impl PlantConfig {
         Ok(())
     }
 
-    /// This configuration with a scenario's `[plant]` keys that are the
-    /// emulator's (the Table 1 keys are the model's: see
-    /// `epw_model::scenario::Scenario::world`); errors name `plant.<key>`.
-    pub fn with_overrides(&self, plant: &toml::Table) -> Result<PlantConfig, ScenarioError> {
+    /// This configuration with a scenario's `[plant]` keys over it (the
+    /// Table 1 keys are the model's: see `epw_model::scenario::Scenario::
+    /// world`); the result is checked, errors name `plant.<key>`.
+    pub fn with_overrides(&self, plant: &PlantOverrides) -> Result<PlantConfig, ScenarioError> {
         if plant.is_empty() {
             return Ok(*self);
         }
-        let Ok(toml::Value::Table(mut base)) = toml::Value::try_from(self) else {
-            return Err(ScenarioError { file: None, key: "plant".into(), reason: "the emulator's settings do not serialise".into() });
-        };
-        for (k, v) in plant {
-            base.insert(k.clone(), v.clone());
-        }
-        let c: PlantConfig = from_value(toml::Value::Table(base), "plant")?;
+        let c = plant.overlay(self);
         c.validate().map_err(|(k, r)| ScenarioError { file: None, key: format!("plant.{k}"), reason: r })?;
         Ok(c)
     }
@@ -186,6 +180,81 @@ impl PlantConfig {
         let c: PlantConfig = epw_model::scenario::parse_toml(text)?;
         c.validate().map_err(|(k, r)| ScenarioError { file: None, key: k.into(), reason: r })?;
         Ok(c)
+    }
+}
+
+/// A scenario's `[plant]` keys for the emulator, typed: each one given
+/// replaces that setting of the configuration a run starts from (the
+/// defaults, or `epw-plant --config`'s file). One field per [`PlantConfig`]
+/// field, in its order (a test checks the two name the same keys), so an
+/// unknown key is refused with the same list of known ones.
+macro_rules! plant_overrides {
+    ($($field:ident: $ty:ty),* $(,)?) => {
+        /// A scenario's `[plant]` keys for the emulator (see [`PlantConfig`]
+        /// for each one's meaning and unit); `None` leaves it as it is.
+        #[derive(Debug, Clone, Copy, Default, PartialEq, Deserialize)]
+        #[serde(deny_unknown_fields)]
+        pub struct PlantOverrides {
+            $(
+                #[doc = concat!("[`PlantConfig::", stringify!($field), "`], when the scenario sets it.")]
+                pub $field: Option<$ty>,
+            )*
+        }
+
+        impl PlantOverrides {
+            /// Whether it sets nothing.
+            pub fn is_empty(&self) -> bool {
+                true $(&& self.$field.is_none())*
+            }
+
+            /// `base` with each setting given here over it (not checked).
+            fn overlay(&self, base: &PlantConfig) -> PlantConfig {
+                let mut c = *base;
+                $(if let Some(v) = self.$field { c.$field = v; })*
+                c
+            }
+        }
+    };
+}
+
+plant_overrides! {
+    period_ms: f64,
+    substeps: u32,
+    command_timeout_ms: f64,
+    counts_per_rev: u32,
+    current_quantum_a: f64,
+    current_noise_a: f64,
+    seed: u64,
+    drive_over_current_a: f64,
+    joystick_period_ms: f64,
+    inclinometer_period_ms: f64,
+    truth_period_ms: f64,
+    heartbeat_period_ms: f64,
+    pace_bus: bool,
+    brake_torque_nm: f64,
+    brake_engage_ms: f64,
+    brake_release_ms: f64,
+    current_offset_a: f64,
+    feedback_delay_ms: f64,
+    feedback_jitter_ms: f64,
+    battery_internal_resistance_ohm: f64,
+    battery_state_of_charge: f64,
+    battery_capacity_ah: f64,
+    supply_period_ms: f64,
+    inhibit_period_ms: f64,
+    on_blocks: bool,
+}
+
+impl PlantOverrides {
+    /// Whether it gives the battery a resistance, a charge or a capacity.
+    pub fn sets_battery(&self) -> bool {
+        self.battery_internal_resistance_ohm.is_some() || self.battery_state_of_charge.is_some() || self.battery_capacity_ah.is_some()
+    }
+
+    /// Parses a scenario's `[plant]` keys that are not Table 1's; errors
+    /// name `plant.<key>`.
+    pub fn from_table(plant: toml::Table) -> Result<PlantOverrides, ScenarioError> {
+        from_value(toml::Value::Table(plant), "plant")
     }
 }
 
@@ -317,12 +386,12 @@ impl Fault {
     }
 }
 
-/// Checks a scenario's `[[fault]]` entries.
-pub fn faults_from_scenario(entries: &[toml::Table], duration_s: f64) -> Result<Vec<Fault>, ScenarioError> {
+/// Parses and checks a scenario's `[[fault]]` entries.
+pub fn faults_from_scenario(entries: Vec<toml::Table>, duration_s: f64) -> Result<Vec<Fault>, ScenarioError> {
     let mut out = Vec::with_capacity(entries.len());
-    for (n, t) in entries.iter().enumerate() {
+    for (n, t) in entries.into_iter().enumerate() {
         let prefix = format!("fault[{n}]");
-        let f: Fault = from_value(toml::Value::Table(t.clone()), &prefix)?;
+        let f: Fault = from_value(toml::Value::Table(t), &prefix)?;
         let bad = |k: &str, r: String| ScenarioError { file: None, key: format!("{prefix}.{k}"), reason: r };
         if !(f.start_s.is_finite() && f.start_s >= 0.0 && f.start_s < duration_s) {
             return Err(bad("start_s", format!("must be within the run, [0, {duration_s}) s (got {})", f.start_s)));
@@ -347,23 +416,43 @@ mod tests {
     #[test]
     fn faults_parse_and_refuse() {
         let t: toml::Table = toml::from_str("kind = \"corrupt_crc\"\ntarget = \"joystick\"\nstart_s = 1.0\nduration_s = 2.0").unwrap();
-        let f = faults_from_scenario(&[t], 10.0).unwrap();
+        let f = faults_from_scenario(vec![t], 10.0).unwrap();
         assert_eq!(f[0].kind, FaultKind::CorruptCrc { target: Target::Joystick });
         let t: toml::Table = toml::from_str("kind = \"melt\"\nstart_s = 1.0\nduration_s = 2.0").unwrap();
-        let e = faults_from_scenario(&[t], 10.0).unwrap_err();
+        let e = faults_from_scenario(vec![t], 10.0).unwrap_err();
         assert!(e.key.starts_with("fault[0]") && e.reason.contains("melt"), "{e}");
         let t: toml::Table = toml::from_str("kind = \"stop_joystick\"\nstart_s = 11.0\nduration_s = 2.0").unwrap();
-        assert_eq!(faults_from_scenario(&[t], 10.0).unwrap_err().key, "fault[0].start_s");
+        assert_eq!(faults_from_scenario(vec![t], 10.0).unwrap_err().key, "fault[0].start_s");
         // The inhibit inputs, as a scenario's fault and as the page's and
         // the control socket's command: those not named are off, an unknown
         // one is refused.
         let t: toml::Table = toml::from_str("kind = \"inhibit\"\nseat_raised = true\nstart_s = 1.0\nduration_s = 2.0").unwrap();
-        let f = faults_from_scenario(&[t], 10.0).unwrap();
+        let f = faults_from_scenario(vec![t], 10.0).unwrap();
         assert_eq!(f[0].kind, FaultKind::Inhibit(InhibitInputs { seat_raised: true, ..InhibitInputs::default() }));
         let c: crate::PlantCommand = serde_json::from_str(r#"{"cmd":"inhibit","charger":true}"#).unwrap();
         assert_eq!(c, crate::PlantCommand::Inhibit(InhibitInputs { charger: true, ..InhibitInputs::default() }));
         assert!(serde_json::from_str::<crate::PlantCommand>(r#"{"cmd":"inhibit","kettle":true}"#).is_err());
         assert!(PlantConfig::parse("period_ms = 0.0").is_err());
         assert_eq!(PlantConfig::parse("nope = 1").unwrap_err().key, "nope");
+    }
+
+    #[test]
+    fn the_overrides_name_every_setting_and_only_those() {
+        // Every key of the configuration is a key of the overrides (an
+        // unknown one would be refused), and each replaces its setting.
+        let Ok(toml::Value::Table(all)) = toml::Value::try_from(PlantConfig::default()) else { panic!("serialises") };
+        let o = PlantOverrides::from_table(all.clone()).unwrap();
+        let base = PlantConfig { period_ms: 2.0, seed: 9, pace_bus: false, on_blocks: true, substeps: 7, ..PlantConfig::default() };
+        assert_eq!(PlantConfig::default().with_overrides(&o).unwrap(), PlantConfig::default());
+        assert_eq!(base.with_overrides(&o).unwrap(), PlantConfig::default(), "each key replaced its setting");
+        // One key: only that one changes; a bad value is refused by key.
+        let one = PlantOverrides::from_table(toml::from_str("brake_torque_nm = 12").unwrap()).unwrap();
+        assert_eq!(base.with_overrides(&one).unwrap(), PlantConfig { brake_torque_nm: 12.0, ..base });
+        let bad = PlantOverrides::from_table(toml::from_str("brake_torque_nm = -1.0").unwrap()).unwrap();
+        assert_eq!(base.with_overrides(&bad).unwrap_err().key, "plant.brake_torque_nm");
+        let e = PlantOverrides::from_table(toml::from_str("kettle = 1").unwrap()).unwrap_err();
+        assert_eq!(e.key, "plant.kettle", "{e}");
+        assert!(e.reason.contains("period_ms") && e.reason.contains("on_blocks"), "the known keys listed: {e}");
+        assert!(PlantOverrides::default().is_empty() && !one.is_empty());
     }
 }

@@ -9,8 +9,10 @@
 
 pub mod config;
 pub mod rng;
+pub mod scenario;
 
-pub use config::{Fault, FaultKind, InhibitInputs, PlantConfig, Target};
+pub use config::{Fault, FaultKind, InhibitInputs, PlantConfig, PlantOverrides, Target};
+pub use scenario::Scenario;
 
 use can_bus::{Bus, Received};
 use can_proto::defs::{self, Node};
@@ -19,7 +21,7 @@ use can_proto::{
     AliveChecker, CounterCheck, DaemonStatus, DriveFlags, DriveInhibit, DriveReference, DriveSupply, EmergencyStop, Frame, Heartbeat,
     Inclinometer, Joystick, MotorFeedback, NmtState, PlantTruth, Side, StopReason, VoltageCommand,
 };
-use epw_model::scenario::Scenario;
+use epw_model::scenario::Scenario as Timeline;
 use epw_model::trace::Row;
 use epw_model::{Ground, JoystickPosition, L, Params, Plant, PlantInput, R};
 use serde::{Deserialize, Serialize};
@@ -246,7 +248,7 @@ const FLOOD_ID: u16 = 0x555;
 pub struct Emulator {
     cfg: PlantConfig,
     plant: Plant,
-    scenario: Option<Scenario>,
+    scenario: Option<Timeline>,
     scenario_faults: Vec<Fault>,
     runtime_faults: [Option<Fault>; MAX_RUNTIME],
     runtime_disturbances: [Option<epw_model::scenario::Disturbance>; MAX_RUNTIME],
@@ -305,7 +307,7 @@ impl Emulator {
     /// An emulator with `params` on `ground`, with no scenario (joystick
     /// centred) unless one is given. Faults in the scenario must have been
     /// checked with [`config::faults_from_scenario`].
-    pub fn new(cfg: PlantConfig, params: Params, ground: Ground, scenario: Option<Scenario>, scenario_faults: Vec<Fault>) -> Emulator {
+    pub fn new(cfg: PlantConfig, params: Params, ground: Ground, scenario: Option<Timeline>, scenario_faults: Vec<Fault>) -> Emulator {
         let ground = scenario.as_ref().map(|s| s.ground).unwrap_or(ground);
         // The world: the scenario's chair as it is, not as configured.
         let params = scenario.as_ref().map(|s| s.world).unwrap_or(params);

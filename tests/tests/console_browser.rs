@@ -90,7 +90,7 @@ fn the_console_runs_the_paper_study_in_headless_chromium() {
 
     // The saved scenario holds the run's joystick move and disturbance.
     let toml = std::fs::read_to_string(out.join("console-run.toml")).expect("the saved scenario");
-    let s = epw_control::sim::Scenario::parse(&toml).unwrap_or_else(|e| panic!("{e}\n{toml}"));
+    let s = epw_plant::scenario::Scenario::parse(&toml).unwrap_or_else(|e| panic!("{e}\n{toml}"));
     // The arrow keys (NE, then C), the drag pad (left, then C), then N.
     assert!(s.joystick.iter().any(|j| j.label == Some("NE")), "the arrow keys' move is in the timeline");
     assert!(s.joystick.iter().any(|j| j.position.x < -0.3 && j.position.y.abs() < 0.05), "the drag pad's move is in the timeline");

@@ -109,7 +109,7 @@ fn ten_thousand_cycles_allocate_nothing() {
         assert_eq!((c.profile_changes, c.profile_refused), (1, 1), "{}", kind.name());
         assert!(inhibited > 100, "{}: inhibited for {inhibited} cycles", kind.name());
         assert_ne!(ls.cycle.battery_status().level, can_proto::BatteryLevel::Normal, "the battery drained");
-        assert!(ls.cycle.counters().valid_feedback_r > 9000 && ls.cycle.counters().crc_errors > 100);
+        assert!(ls.cycle.counters().valid_feedback_r > 9000 && ls.cycle.counters().protection.crc_errors > 100);
         assert!(driving > 5000, "{}: drove for only {driving} cycles", kind.name());
         assert_eq!(in_cycle, 0, "{}: the scan cycle allocated {in_cycle} times", kind.name());
     }

@@ -254,7 +254,7 @@ fn an_emergency_stop_with_fields_out_of_range_is_honoured() {
     ls.hub.broadcast(usize::MAX, Received::Frame(f));
     let v = until(&mut ls, 5, |s| s.daemon.state == SupervisorState::Stopping);
     assert_eq!((v.last().unwrap().daemon.state, v.last().unwrap().daemon.fault), (SupervisorState::Stopping, FaultCode::EmergencyStop));
-    assert_eq!(ls.cycle.counters().out_of_range, 1, "counted as out of range all the same");
+    assert_eq!(ls.cycle.counters().protection.out_of_range, 1, "counted as out of range all the same");
     // A frame whose CRC fails is not a stop.
     let mut ls = Lockstep::new(&drive_forward(), cfg(ControllerKind::ClfObserver), PlantConfig::default());
     driving(&mut ls);
@@ -291,7 +291,7 @@ fn corrupt_frames_within_the_error_rate_keep_driving_and_beyond_it_fault() {
     ls.plant.apply(epw_plant::PlantCommand::Fault { fault: FaultKind::CorruptCrc { target: Target::Joystick }, duration_s: 0.05 }).unwrap();
     ls.run(500);
     assert_eq!(ls.cycle.supervisor().state(), SupervisorState::Driving, "5 bad joystick frames are within the budget");
-    assert_eq!(ls.cycle.counters().crc_errors, 5);
+    assert_eq!(ls.cycle.counters().protection.crc_errors, 5);
     for (fault, counter) in [
         (FaultKind::CorruptCrc { target: Target::FeedbackR }, "crc"),
         (FaultKind::RepeatCounter { target: Target::FeedbackL }, "repeat"),
@@ -306,10 +306,10 @@ fn corrupt_frames_within_the_error_rate_keep_driving_and_beyond_it_fault() {
         assert!(matches!(last.daemon.fault, FaultCode::E2eErrors | FaultCode::FeedbackTimeout), "{counter}: {:?}", last.daemon.fault);
         let c = ls.cycle.counters();
         let counted = match counter {
-            "crc" => c.crc_errors,
-            "repeat" => c.counter_repeated,
-            "jump" => c.counter_jumps,
-            _ => c.wrong_length,
+            "crc" => c.protection.crc_errors,
+            "repeat" => c.protection.counter_repeated,
+            "jump" => c.protection.counter_jumps,
+            _ => c.protection.wrong_length,
         };
         assert!(counted > 0, "{counter} counted: {c:?}");
     }
@@ -363,7 +363,7 @@ fn garbage_frames_are_counted_and_change_nothing() {
         assert_eq!(a.daemon.state, b.daemon.state);
     }
     let c = dirty.cycle.counters();
-    assert!(c.ignored + c.wrong_length + c.crc_errors + c.foreign >= injected, "{c:?}");
+    assert!(c.ignored + c.protection.wrong_length + c.protection.crc_errors + c.foreign >= injected, "{c:?}");
     assert_eq!(dirty.cycle.supervisor().state(), SupervisorState::Driving);
 }
 

@@ -183,8 +183,16 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
     }
     let st = d.stats;
     eprintln!("decoded: {st:?}");
-    assert_eq!((st.crc_errors, st.wrong_length, st.out_of_range, st.unknown_id, st.malformed_lines), (0, 0, 0, 0, 0), "{st:?}");
-    assert_eq!((st.counter_repeated, st.counter_jumps, st.counter_lost), (0, 0, 0), "alive counters in sequence: {st:?}");
+    assert_eq!(
+        (st.protection.crc_errors, st.protection.wrong_length, st.protection.out_of_range, st.unknown_id, st.malformed_lines),
+        (0, 0, 0, 0, 0),
+        "{st:?}"
+    );
+    assert_eq!(
+        (st.protection.counter_repeated, st.protection.counter_jumps, st.protection.counter_lost),
+        (0, 0, 0),
+        "alive counters in sequence: {st:?}"
+    );
     let out = std::process::Command::new(epw_tests::procs::bin("epw")).args(["decode", "--quiet"]).arg(&log_path).output().unwrap();
     assert_eq!(out.status.code(), Some(0), "epw decode finds no errors: {}", String::from_utf8_lossy(&out.stderr));
 }

@@ -11,7 +11,7 @@ use epw_console::live::{LiveLink, LiveRequest, LiveSnapshot, LiveTaps};
 use epw_model::scenario::{Scenario, ScenarioError};
 use epw_model::trace::{CSV_HEADER, Row, write_row};
 use epw_model::{Ground, Params};
-use epw_plant::{Emulator, PlantCommand, PlantConfig, config::faults_from_scenario};
+use epw_plant::{Emulator, PlantCommand, PlantConfig};
 use std::io::{BufRead, Write};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -202,13 +202,12 @@ fn load(config: Option<&Path>, scenario: Option<&Path>) -> Result<Setup, Scenari
     let (scenario, faults, params) = match scenario {
         Some(p) => {
             let in_file = |e: ScenarioError| ScenarioError { file: Some(p.into()), ..e };
-            let mut s = Scenario::parse(&read(p)?).map_err(in_file)?;
-            let f = faults_from_scenario(&s.faults, s.duration_s).map_err(in_file)?;
+            let epw_plant::Scenario { base: mut s, plant, faults, .. } = epw_plant::Scenario::parse(&read(p)?).map_err(in_file)?;
             // The scenario's world, then the config's [plant] over it.
-            cfg = cfg.with_overrides(&s.plant).map_err(in_file)?;
+            cfg = cfg.with_overrides(&plant).map_err(in_file)?;
             s.world = epw_model::scenario::world_params(&s.world, &world).map_err(in_config)?.0;
             let params = s.world;
-            (Some(s), f, params)
+            (Some(s), faults, params)
         }
         None => (None, Vec::new(), epw_model::scenario::world_params(&epw_model::Params::default(), &world).map_err(in_config)?.0),
     };

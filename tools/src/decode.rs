@@ -33,12 +33,12 @@ pub fn run(file: &Path, csv_dir: Option<&Path>, quiet: bool) -> Result<Stats> {
         s.malformed_lines,
         s.not_contract,
         s.unknown_id,
-        s.wrong_length,
-        s.crc_errors,
-        s.out_of_range,
-        s.counter_repeated,
-        s.counter_lost,
-        s.counter_jumps,
+        s.protection.wrong_length,
+        s.protection.crc_errors,
+        s.protection.out_of_range,
+        s.protection.counter_repeated,
+        s.protection.counter_lost,
+        s.protection.counter_jumps,
         s.error_frames,
         s.bus_off
     );

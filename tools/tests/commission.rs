@@ -22,7 +22,7 @@ fn chair_b() -> Scenario {
 }
 
 fn counts_per_rev(s: &Scenario) -> u32 {
-    s.plant.get("counts_per_rev").and_then(|v| v.as_integer()).unwrap() as u32
+    s.plant.counts_per_rev.expect("chair-b gives its encoder")
 }
 
 fn setup(s: &Scenario, kind: ControllerKind) -> DaemonSetup {
@@ -40,7 +40,7 @@ fn out_dir() -> PathBuf {
 /// One stage of the test program against chair-b; its log read back.
 fn record(stage: Stage) -> Record {
     let mut s = chair_b();
-    s.plant.insert("on_blocks".into(), toml::Value::Boolean(stage == Stage::Blocks));
+    s.plant.on_blocks = Some(stage == Stage::Blocks);
     let (log, phase) = commission::run_lockstep(
         &s,
         setup(&s, ControllerKind::ClfObserver),
@@ -66,7 +66,7 @@ fn paper_rms_on_chair_b(params: epw_model::Params) -> f64 {
     let mut s = Scenario::load(&root().join("config/scenarios/paper-4deg.toml")).unwrap();
     let b = chair_b();
     s.world = b.world;
-    s.plant = b.plant.clone();
+    s.plant = b.plant;
     s.substeps = b.substeps;
     s.params = params;
     let run = lockstep::run_with(&s, setup(&s, ControllerKind::Clf), epw_plant::PlantConfig::default(), false, |_, _| {}).unwrap();
@@ -114,12 +114,8 @@ fn chair_b_is_identified_within_its_intervals_and_the_bounds_and_the_clf_tracks_
 fn any_fault_or_deflection_ends_the_test_at_once_and_the_chair_comes_to_rest() {
     // An emergency stop 5 s into the floor stage.
     let mut s = chair_b();
-    s.plant.insert("on_blocks".into(), toml::Value::Boolean(false));
-    let mut f = toml::Table::new();
-    f.insert("kind".into(), toml::Value::String("emergency_stop".into()));
-    f.insert("start_s".into(), toml::Value::Float(5.0));
-    f.insert("duration_s".into(), toml::Value::Float(0.2));
-    s.faults.push(f);
+    s.plant.on_blocks = Some(false);
+    s.faults.push(epw_plant::Fault { kind: epw_plant::FaultKind::EmergencyStop, start_s: 5.0, duration_s: 0.2 });
     let (log, phase) = commission::run_lockstep(
         &s,
         setup(&s, ControllerKind::ClfObserver),

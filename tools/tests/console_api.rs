@@ -3,8 +3,8 @@
 //! on, on any machine, without a browser. The browser end to end is
 //! `tests/tests/console_browser.rs`.
 
-use epw_control::sim::Scenario;
 use epw_model::trace::{CSV_HEADER, write_row};
+use epw_plant::scenario::Scenario;
 use serde_json::{Value, json};
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;

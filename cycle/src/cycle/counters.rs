@@ -1,7 +1,7 @@
 //! What the cycle counts since start: frames in and out, each protection
 //! error, drops and refusals. Every stage adds to the one `Counters`.
 
-use can_proto::DecodeError;
+use can_proto::{DecodeError, ProtectionCounters};
 use serde::Serialize;
 
 /// What the cycle has counted since start.
@@ -25,18 +25,10 @@ pub struct Counters {
     pub ignored: u64,
     /// Extended, remote or FD frames.
     pub foreign: u64,
-    /// Frames of the wrong length.
-    pub wrong_length: u64,
-    /// Frames with a CRC mismatch.
-    pub crc_errors: u64,
-    /// Frames with a value out of range.
-    pub out_of_range: u64,
-    /// Repeated alive counters.
-    pub counter_repeated: u64,
-    /// Frames lost (from counter gaps).
-    pub counter_lost: u64,
-    /// Counter jumps.
-    pub counter_jumps: u64,
+    /// What the bus protection refused or found lost, by cause (its keys
+    /// sit here in the status and the black box, as they always did).
+    #[serde(flatten)]
+    pub protection: ProtectionCounters,
     /// Controller error frames.
     pub error_frames: u64,
     /// Receive errors from the socket.
@@ -70,21 +62,37 @@ pub struct Counters {
 impl Counters {
     /// Frames rejected for protection or range.
     pub fn rejected(&self) -> u64 {
-        self.wrong_length + self.crc_errors + self.out_of_range + self.counter_repeated + self.counter_jumps
+        self.protection.rejected()
     }
 
     /// Counts a frame the codec refused; adds it to `rejected` unless it is
     /// only another node's traffic (an identifier we do not consume).
     pub fn count_decode_error(&mut self, e: DecodeError, rejected: &mut u32) {
-        match e {
-            DecodeError::WrongLength { .. } => self.wrong_length += 1,
-            DecodeError::CrcMismatch { .. } => self.crc_errors += 1,
-            DecodeError::OutOfRange { .. } => self.out_of_range += 1,
-            DecodeError::UnknownId(_) => {
-                self.ignored += 1;
-                return;
-            }
+        if self.protection.count(&e) {
+            *rejected += 1;
+        } else {
+            self.ignored += 1;
         }
-        *rejected += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_protection_keys_stay_where_the_status_and_black_box_had_them() {
+        let mut c = Counters { foreign: 1, error_frames: 2, ..Counters::default() };
+        c.protection.crc_errors = 3;
+        // The text as written (a serde_json Value would sort the keys).
+        let text = serde_json::to_string(&c).unwrap();
+        let at = |k: &str| text.find(&format!("\"{k}\":")).unwrap_or_else(|| panic!("{k} missing: {text}"));
+        let order =
+            ["foreign", "wrong_length", "crc_errors", "out_of_range", "counter_repeated", "counter_lost", "counter_jumps", "error_frames"];
+        assert!(order.windows(2).all(|w| at(w[0]) < at(w[1])), "{text}");
+        assert!(!text.contains("protection"), "flattened: {text}");
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(v.as_object().unwrap().len(), 28, "every counter once: {text}");
+        assert_eq!(v["crc_errors"], 3);
     }
 }

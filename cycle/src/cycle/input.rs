@@ -9,8 +9,7 @@ use crate::estimator::SpeedEstimator;
 use can_bus::{Bus, ControllerState, Received};
 use can_proto::defs;
 use can_proto::{
-    AliveChecker, CounterCheck, DecodeError, DriveInhibit, DriveSupply, EmergencyStop, Frame, Inclinometer, Joystick, MotorFeedback,
-    VoltageCommand,
+    AliveChecker, DecodeError, DriveInhibit, DriveSupply, EmergencyStop, Frame, Inclinometer, Joystick, MotorFeedback, VoltageCommand,
 };
 
 /// The newest valid frame of each consumed message, with its receive time.
@@ -77,24 +76,9 @@ struct Drain<'a> {
 impl Drain<'_> {
     /// Classifies a counter; returns whether the frame may be used.
     fn accept(&mut self, checker: &mut AliveChecker, counter: u8) -> bool {
-        match checker.check(counter) {
-            CounterCheck::First | CounterCheck::Ok => true,
-            CounterCheck::Lost { missing } => {
-                self.counters.counter_lost += missing as u64;
-                self.rejected += missing as u32;
-                true
-            }
-            CounterCheck::Repeated => {
-                self.counters.counter_repeated += 1;
-                self.rejected += 1;
-                false
-            }
-            CounterCheck::Jump { .. } | CounterCheck::Invalid => {
-                self.counters.counter_jumps += 1;
-                self.rejected += 1;
-                false
-            }
-        }
+        let c = checker.check(counter);
+        self.rejected += self.counters.protection.count_alive(c);
+        c.usable()
     }
 
     fn refused(&mut self, e: DecodeError) {

@@ -140,12 +140,12 @@ pub fn openmetrics(s: &CycleSnapshot, period_ms: f64, profile_names: &[String]) 
     }
     family(&mut o, "protection_errors", "counter", None, "Frames refused by the end-to-end protection or the contract, by kind.");
     for (k, v) in [
-        ("crc", c.crc_errors),
-        ("wrong_length", c.wrong_length),
-        ("out_of_range", c.out_of_range),
-        ("counter_repeated", c.counter_repeated),
-        ("counter_lost", c.counter_lost),
-        ("counter_jump", c.counter_jumps),
+        ("crc", c.protection.crc_errors),
+        ("wrong_length", c.protection.wrong_length),
+        ("out_of_range", c.protection.out_of_range),
+        ("counter_repeated", c.protection.counter_repeated),
+        ("counter_lost", c.protection.counter_lost),
+        ("counter_jump", c.protection.counter_jumps),
     ] {
         let _ = writeln!(o, "epwd_protection_errors_total{{kind=\"{k}\"}} {v}");
     }
@@ -198,7 +198,7 @@ mod tests {
     fn the_exposition_parses_as_openmetrics_with_every_family() {
         let mut s = CycleSnapshot { state: SupervisorState::Fault, fault: FaultCode::FeedbackTimeout, ..CycleSnapshot::default() };
         s.fault_counts[FaultCode::FeedbackTimeout.code() as usize] = 2;
-        s.counters.crc_errors = 3;
+        s.counters.protection.crc_errors = 3;
         s.counters.cycles = 1000;
         for us in [3.0, 7.0, 40.0, 800.0, 9000.0] {
             s.latency.record(us);

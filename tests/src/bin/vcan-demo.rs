@@ -88,7 +88,13 @@ fn report(out: &Path) {
     println!("max xy distance between the vcan run and the lockstep clf-observer run: {gap:.3} m");
     println!(
         "bus: {} frames, {} valid; CRC errors {}, counter repeats {}, lost {}, jumps {}, out of range {}",
-        st.frames, st.valid, st.crc_errors, st.counter_repeated, st.counter_lost, st.counter_jumps, st.out_of_range
+        st.frames,
+        st.valid,
+        st.protection.crc_errors,
+        st.protection.counter_repeated,
+        st.protection.counter_lost,
+        st.protection.counter_jumps,
+        st.protection.out_of_range
     );
     println!(
         "epwd wake-up latency over the run: p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs (timing inside a TCG guest is emulated)",
@@ -101,8 +107,8 @@ fn report(out: &Path) {
         "duration_s": s.duration_s,
         "ramp_angle_from_plant_truth_deg": ramp,
         "max_xy_gap_to_lockstep_m": gap,
-        "bus": {"frames": st.frames, "valid": st.valid, "crc_errors": st.crc_errors, "counter_repeated": st.counter_repeated,
-                "counter_lost": st.counter_lost, "counter_jumps": st.counter_jumps, "out_of_range": st.out_of_range},
+        "bus": {"frames": st.frames, "valid": st.valid, "crc_errors": st.protection.crc_errors, "counter_repeated": st.protection.counter_repeated,
+                "counter_lost": st.protection.counter_lost, "counter_jumps": st.protection.counter_jumps, "out_of_range": st.protection.out_of_range},
         "epwd_wakeup_latency_us": {"p50": q(0.5), "p99": q(0.99), "max": q(1.0)},
         "controllers": summaries,
     });

@@ -64,7 +64,7 @@ pub fn commission(
             Err(e) => return Err(bad(e.to_string())),
         };
         s.params = cfg.params;
-        s.plant.insert("on_blocks".into(), toml::Value::Boolean(stage == Stage::Blocks));
+        s.plant.on_blocks = Some(stage == Stage::Blocks);
         let setup = sim::lockstep::DaemonSetup { cycle: cfg.cycle, supervisor: cfg.supervisor, battery: cfg.battery, profiles: None };
         match epw_tools::commission::run_lockstep(&s, setup, epw_plant::PlantConfig::default(), stage, limits) {
             Ok((log, phase)) => (log, phase, 0),

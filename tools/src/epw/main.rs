@@ -272,15 +272,10 @@ fn dispatch(command: Command) -> Result<ExitCode, CliError> {
         }
         Command::Simulate { scenario, out, controller, candump, no_shaping } => {
             let path = scenario;
-            let scenario = Scenario::load(&path)
-                .and_then(|mut s| {
-                    if no_shaping {
-                        s.shaping.enabled = false;
-                    }
-                    sim::lockstep::check_scenario(&s).map_err(|e| sim::ScenarioError { file: Some(path.clone()), ..e })?;
-                    Ok(s)
-                })
-                .map_err(|e| CliError::input(e.to_string()))?;
+            let mut scenario = Scenario::load(&path).map_err(|e| CliError::input(e.to_string()))?;
+            if no_shaping {
+                scenario.shaping.enabled = false;
+            }
             simulate::simulate(&scenario, controller, &out, candump.as_deref()).map_err(failed)?;
             Ok(ExitCode::SUCCESS)
         }

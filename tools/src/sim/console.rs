@@ -5,10 +5,10 @@
 use super::lockstep::{DaemonSetup, Lockstep, SimRun};
 use epw_console::session::{EngineFactory, SimEngine};
 use epw_control::ControllerKind;
-use epw_control::sim::Scenario;
 use epw_cycle::profiles::{DriveProfile, ProfileSet};
 use epw_model::trace::Row;
 use epw_model::{Ground, JoystickPosition};
+use epw_plant::scenario::Scenario;
 use epw_plant::{PlantCommand, PlantConfig};
 use serde_json::json;
 use std::sync::Arc;

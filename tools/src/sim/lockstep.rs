@@ -11,13 +11,13 @@
 use can_bus::{Bus, MemBus, MemHub, Received};
 use can_proto::{FaultCode, SupervisorState};
 use epw_control::ControllerKind;
-use epw_control::sim::Scenario;
 use epw_cycle::cycle::{CycleConfig, CycleOutput, CycleSetup, ScanCycle, TimingInput};
 use epw_cycle::profiles::ProfileSet;
 use epw_cycle::supervisor::SupervisorConfig;
 use epw_model::scenario::ScenarioError;
 use epw_model::trace::Row;
 use epw_model::{Ground, L, Pose, R};
+use epw_plant::scenario::Scenario;
 use epw_plant::{Emulator, PlantConfig};
 
 /// How the daemon is set up for a simulated run (the service's sections).
@@ -131,9 +131,8 @@ impl Lockstep {
         let hub = MemHub::new(4096);
         let daemon_bus = hub.endpoint();
         let plant_bus = hub.endpoint();
-        let faults = epw_plant::config::faults_from_scenario(&scenario.faults, scenario.duration_s)?;
         let plant_cfg = PlantConfig { substeps: scenario.substeps, ..plant_cfg }.with_overrides(&scenario.plant)?;
-        let plant = Emulator::new(plant_cfg, scenario.world, Ground::FLAT, Some(scenario.base.clone()), faults);
+        let plant = Emulator::new(plant_cfg, scenario.world, Ground::FLAT, Some(scenario.base.clone()), scenario.faults.clone());
         let cycle = ScanCycle::new(&setup.cycle_setup(scenario));
         Ok(Lockstep {
             cycle,
@@ -278,14 +277,6 @@ pub struct SimRun {
     /// Cycles whose controller output was refused (the cycle's
     /// `controller_invalid` counter).
     pub rejected_steps: u64,
-}
-
-/// Checks what the emulator must accept of a scenario (its `[[fault]]`
-/// entries and the emulator's `[plant]` keys), naming the key.
-pub fn check_scenario(s: &Scenario) -> Result<(), ScenarioError> {
-    epw_plant::config::faults_from_scenario(&s.faults, s.duration_s)?;
-    PlantConfig::default().with_overrides(&s.plant)?;
-    Ok(())
 }
 
 /// Runs `kind` through the scenario with the shipped daemon settings and

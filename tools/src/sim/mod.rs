@@ -9,7 +9,7 @@ pub mod output;
 pub mod plots;
 pub mod score;
 pub mod sweep;
-pub use epw_control::sim::scenario;
+pub use epw_plant::scenario;
 
 pub use epw_model::trace::Row;
 pub use lockstep::{CycleStatus, DaemonSetup, Lockstep, Sample, SimRun, run, run_with};
@@ -45,7 +45,6 @@ pub fn simulate_to_dir(
     mut progress: impl FnMut(&str),
 ) -> anyhow::Result<SimulateReport> {
     use anyhow::Context;
-    lockstep::check_scenario(scenario)?;
     std::fs::create_dir_all(out_dir).with_context(|| format!("cannot create output directory {}", out_dir.display()))?;
     let mut files = Vec::new();
     let t0 = std::time::Instant::now();

@@ -2,7 +2,7 @@
 
 use super::lockstep::{DaemonSetup, SimRun, run_with};
 use super::score::ControllerSummary;
-use epw_control::sim::Scenario;
+use epw_plant::scenario::Scenario;
 use std::io::{self, Write};
 use std::path::Path;
 

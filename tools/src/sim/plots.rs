@@ -241,7 +241,7 @@ pub fn write_all(s: &Scenario, runs: &[SimRun], dir: &Path) -> anyhow::Result<Ve
     let mut files = files.to_vec();
     // The battery figure, for a scenario that gives the battery a
     // resistance, a charge or a capacity.
-    if s.plant.keys().any(|k| k.starts_with("battery_")) {
+    if s.plant.sets_battery() {
         let f = dir.join("battery.svg");
         battery_figure(runs, &epw_cycle::battery::BatteryConfig::default(), &f)?;
         files.push(f);

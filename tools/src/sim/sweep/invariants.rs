@@ -86,10 +86,9 @@ pub fn run_case(spec: &Spec, case: &Case) -> Result<CaseResult> {
     let setup = DaemonSetup::for_scenario(s, case.kind);
     let mut ls = Lockstep::with_setup(s, setup, PlantConfig::default()).map_err(|e| anyhow::anyhow!("{e}"))?;
     let plant_cfg = PlantConfig::default().with_overrides(&s.plant).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let faults = epw_plant::config::faults_from_scenario(&s.faults, s.duration_s).map_err(|e| anyhow::anyhow!("{e}"))?;
     let dt = ls.period_s();
     let steps = (s.duration_s / dt).round() as u64;
-    let mut w = CaseWatch::new(spec.bounds, case, &setup, &plant_cfg, &faults, dt);
+    let mut w = CaseWatch::new(spec.bounds, case, &setup, &plant_cfg, &s.faults, dt);
     for _ in 0..steps {
         w.observe(&ls.step());
     }

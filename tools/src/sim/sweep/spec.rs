@@ -6,10 +6,10 @@
 use super::METRICS;
 use anyhow::{Context, Result, bail};
 use epw_control::ControllerKind;
-use epw_control::sim::Scenario;
 use epw_model::Params;
 use epw_plant::PlantConfig;
 use epw_plant::rng::SplitMix64;
+use epw_plant::scenario::Scenario;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
@@ -241,7 +241,6 @@ impl Spec {
         }
         let text = toml::to_string(&table).context("the case does not serialise")?;
         let scenario = Scenario::parse(&text).map_err(|e| anyhow::anyhow!("{e}"))?;
-        crate::sim::lockstep::check_scenario(&scenario).map_err(|e| anyhow::anyhow!("{e}"))?;
         Ok(Case { index: i, seed, values, kind, scenario, text })
     }
 }

@@ -1,0 +1,138 @@
+//! The simulator's scenario, typed once: the model's part (the chair, the
+//! world, the ground, the timeline, the disturbances), the controller's
+//! `[shaping]` and `[clf]`, the emulator's `[plant]` keys and the
+//! `[[fault]]` entries, each parsed into its type and checked as its crate
+//! checks it, naming the key. Loading ends here: no raw TOML is kept, and
+//! nothing downstream parses a section again.
+//!
+//! It lives in the emulator's crate because this is the lowest crate that
+//! knows every section (the controller's types come from `epw-control`,
+//! which the service links and which knows nothing of the simulator).
+
+use crate::config::{Fault, PlantOverrides, faults_from_scenario};
+use epw_control::{ClfConfig, ShaperLimits};
+pub use epw_model::scenario::{Disturbance, JoystickEvent, Motor, ScenarioError, from_value, parse_toml};
+use std::ops::{Deref, DerefMut};
+use std::path::Path;
+
+/// A checked scenario, every section typed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// The chair, ground, timeline and disturbances.
+    pub base: epw_model::scenario::Scenario,
+    /// Reference shaping limits (`[shaping]`).
+    pub shaping: ShaperLimits,
+    /// CLF tuning (`[clf]`).
+    pub clf: ClfConfig,
+    /// The emulator's settings the scenario sets (`[plant]` less its
+    /// Table 1 keys, which are [`epw_model::scenario::Scenario::world`]'s).
+    pub plant: PlantOverrides,
+    /// The faults to inject (`[[fault]]`), checked against the run's length.
+    pub faults: Vec<Fault>,
+}
+
+impl Deref for Scenario {
+    type Target = epw_model::scenario::Scenario;
+    fn deref(&self) -> &Self::Target {
+        &self.base
+    }
+}
+
+impl DerefMut for Scenario {
+    fn deref_mut(&mut self) -> &mut Self::Target {
+        &mut self.base
+    }
+}
+
+/// Reads a file, naming it in any error.
+pub fn read_file(path: &Path) -> Result<String, ScenarioError> {
+    std::fs::read_to_string(path).map_err(|e| ScenarioError {
+        file: Some(path.to_path_buf()),
+        key: String::new(),
+        reason: format!("cannot read: {e}"),
+    })
+}
+
+impl Scenario {
+    /// Reads and checks a scenario file.
+    pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
+        Scenario::parse_in(&read_file(path)?, path.parent()).map_err(|e| ScenarioError { file: Some(path.to_path_buf()), ..e })
+    }
+
+    /// Parses and checks scenario text.
+    pub fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::parse_in(text, None)
+    }
+
+    /// Parses and checks scenario text, a `joystick_trace` relative to `dir`.
+    /// The sections are checked in the order a reader meets the errors:
+    /// the model's keys, `[shaping]`, `[clf]` (and the CLF's stability at
+    /// the control rate), `[[fault]]`, then the emulator's `[plant]` keys.
+    pub fn parse_in(text: &str, dir: Option<&Path>) -> Result<Scenario, ScenarioError> {
+        let (base, sections) = epw_model::scenario::Scenario::parse_parts(text, dir)?;
+        fn keyed(section: &'static str) -> impl Fn((&'static str, String)) -> ScenarioError {
+            move |(k, r)| ScenarioError { file: None, key: format!("{section}.{k}"), reason: r }
+        }
+        let shaping: ShaperLimits = from_value(toml::Value::Table(sections.shaping), "shaping")?;
+        shaping.validate().map_err(keyed("shaping"))?;
+        let clf: ClfConfig = from_value(toml::Value::Table(sections.clf), "clf")?;
+        clf.validate().map_err(keyed("clf"))?;
+        epw_control::stability::check(
+            &base.params,
+            &clf,
+            base.dt_s(),
+            epw_control::stability::FEEDBACK_PERIOD_S,
+            epw_control::stability::DEFAULT_ESTIMATOR_BANDWIDTH_RAD_S,
+        )
+        .map_err(|(k, r)| ScenarioError { file: None, key: k.into(), reason: r })?;
+        let faults = faults_from_scenario(sections.faults, base.duration_s)?;
+        let plant = PlantOverrides::from_table(sections.plant)?;
+        // What the emulator will run with, checked now (over its defaults;
+        // a run over another configuration checks its own again).
+        crate::PlantConfig::default().with_overrides(&plant)?;
+        Ok(Scenario { base, shaping, clf, plant, faults })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn controller_sections_are_checked() {
+        let e = Scenario::parse("duration_s = 1.0\n[shaping]\nmax_forward_m_s = -1.0\n").unwrap_err();
+        assert_eq!(e.key, "shaping.max_forward_m_s");
+        let e = Scenario::parse("duration_s = 1.0\n[clf]\nbogus = 1\n").unwrap_err();
+        assert_eq!(e.key, "clf.bogus", "{e}");
+        let s = Scenario::parse("duration_s = 1.0\n[shaping]\nmax_forward_m_s = 0.3\n").unwrap();
+        assert_eq!(s.shaping.max_forward_m_s, 0.3);
+        // Issue 13 item 1: the pair that oscillated at 200 Hz is refused.
+        let e = Scenario::parse("duration_s = 1.0\ncontrol_rate_hz = 200.0\n[clf]\nobserver_bandwidth_rad_s = 600.0\n").unwrap_err();
+        assert_eq!(e.key, "clf.observer_bandwidth_rad_s", "{e}");
+    }
+
+    #[test]
+    fn every_section_is_typed_once_at_loading() {
+        let s = Scenario::parse(
+            "duration_s = 10.0\n[plant]\nmass_kg = 120.0\nbrake_torque_nm = 12.0\n\
+             [[fault]]\nkind = \"emergency_stop\"\nstart_s = 1.0\nduration_s = 0.5\n",
+        )
+        .unwrap();
+        assert_eq!(s.world.mass_kg, 120.0, "a Table 1 key of [plant] is the world's");
+        assert_eq!(s.plant.brake_torque_nm, Some(12.0));
+        assert_eq!(s.faults, vec![Fault { kind: crate::FaultKind::EmergencyStop, start_s: 1.0, duration_s: 0.5 }]);
+        // Each section's errors, by key, when the file is loaded.
+        let e = Scenario::parse("duration_s = 10.0\n[plant]\nbrake_torque_nm = -1.0\n").unwrap_err();
+        assert_eq!(e.key, "plant.brake_torque_nm", "{e}");
+        let e = Scenario::parse("duration_s = 10.0\n[plant]\nkettle = 1\n").unwrap_err();
+        assert_eq!(e.key, "plant.kettle", "{e}");
+        let e = Scenario::parse("duration_s = 10.0\n[[fault]]\nkind = \"stop_joystick\"\nstart_s = 11.0\nduration_s = 1.0\n").unwrap_err();
+        assert_eq!(e.key, "fault[0].start_s", "{e}");
+        // The model alone refuses what it cannot check, naming the section.
+        let e = epw_model::scenario::Scenario::parse("duration_s = 1.0\n[clf]\nk = 1.0\n").unwrap_err();
+        assert_eq!(e.key, "clf", "{e}");
+        let e = epw_model::scenario::Scenario::parse("duration_s = 1.0\n[plant]\nmass_kg = 100.0\n[[fault]]\nkind = \"x\"\n").unwrap_err();
+        assert_eq!(e.key, "fault", "Table 1 keys are the model's; the faults are not: {e}");
+        assert!(epw_model::scenario::Scenario::parse("duration_s = 1.0\n[plant]\nmass_kg = 100.0\n").is_ok());
+    }
+}
