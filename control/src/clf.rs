@@ -14,6 +14,8 @@
 //! `μv` by 0 and `T_L` by the motor's own load. The coupling is the
 //! off-diagonal of `M_e` (docs/model.md, "Eq. 26 on the coupled chassis").
 
+use epw_model::check::{Interval, KeyError};
+
 use super::{ControlInput, ControlOutput, ModelLoad, input_is_finite};
 use epw_model::{Derived, Params};
 use serde::{Deserialize, Serialize};
@@ -45,16 +47,11 @@ impl Default for ClfConfig {
 
 impl ClfConfig {
     /// Checks the tuning; returns the offending key and why.
-    pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        let b = self.observer_bandwidth_rad_s;
-        if !(b.is_finite() && b > 0.0 && b <= 1000.0) {
-            return Err(("observer_bandwidth_rad_s", format!("must be in (0, 1000] rad/s (got {b})")));
-        }
-        let f = self.current_derivative_filter_ms;
-        if !(f.is_finite() && (0.0..=100.0).contains(&f)) {
-            return Err(("current_derivative_filter_ms", format!("must be in [0, 100] ms (got {f})")));
-        }
-        Ok(())
+    pub fn validate(&self) -> Result<(), KeyError> {
+        epw_model::check::all_within(&[
+            ("observer_bandwidth_rad_s", self.observer_bandwidth_rad_s, Interval::above(0.0, 1000.0).unit("rad/s")),
+            ("current_derivative_filter_ms", self.current_derivative_filter_ms, Interval::closed(0.0, 100.0).unit("ms")),
+        ])
     }
 }
 

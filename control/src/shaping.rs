@@ -3,6 +3,8 @@
 //! (Eq. 21 inverted) and their time derivatives, so `ẏ_ref` in Eq. 26 is
 //! bounded and continuous.
 
+use epw_model::check::{Interval, KeyError};
+
 pub use epw_model::JoystickPosition;
 use serde::{Deserialize, Serialize};
 
@@ -70,39 +72,29 @@ impl Default for ShaperLimits {
 
 impl ShaperLimits {
     /// Checks every limit; returns the offending key and why.
-    pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        let checks: [(&'static str, f64, f64); 8] = [
-            ("max_forward_m_s", self.max_forward_m_s, 5.0),
-            ("max_reverse_m_s", self.max_reverse_m_s, 5.0),
-            ("max_accel_m_s2", self.max_accel_m_s2, 10.0),
-            ("max_jerk_m_s3", self.max_jerk_m_s3, 100.0),
-            ("max_yaw_rate_rad_s", self.max_yaw_rate_rad_s, 10.0),
-            ("max_yaw_accel_rad_s2", self.max_yaw_accel_rad_s2, 50.0),
-            ("max_yaw_jerk_rad_s3", self.max_yaw_jerk_rad_s3, 500.0),
-            ("deadband", self.deadband, 0.5),
-        ];
-        for (key, v, hi) in checks {
-            let positive_required = key != "deadband";
-            let ok = v.is_finite() && (if positive_required { v > 0.0 } else { v >= 0.0 }) && v <= hi;
-            if !ok {
-                let lo = if positive_required { "(0" } else { "[0" };
-                return Err((key, format!("must be in {lo}, {hi}] (got {v})")));
-            }
-        }
-        for (key, v) in [("gain_x", self.gain_x), ("gain_y", self.gain_y)] {
-            if !(v.is_finite() && v > 0.0 && v <= 2.0) {
-                return Err((key, format!("must be in (0, 2] (got {v})")));
-            }
-        }
-        if !(self.curve_expo.is_finite() && (0.0..=1.0).contains(&self.curve_expo)) {
-            return Err(("curve_expo", format!("must be in [0, 1] (got {})", self.curve_expo)));
-        }
+    pub fn validate(&self) -> Result<(), KeyError> {
+        epw_model::check::all_within(&[
+            ("max_forward_m_s", self.max_forward_m_s, Interval::above(0.0, 5.0)),
+            ("max_reverse_m_s", self.max_reverse_m_s, Interval::above(0.0, 5.0)),
+            ("max_accel_m_s2", self.max_accel_m_s2, Interval::above(0.0, 10.0)),
+            ("max_jerk_m_s3", self.max_jerk_m_s3, Interval::above(0.0, 100.0)),
+            ("max_yaw_rate_rad_s", self.max_yaw_rate_rad_s, Interval::above(0.0, 10.0)),
+            ("max_yaw_accel_rad_s2", self.max_yaw_accel_rad_s2, Interval::above(0.0, 50.0)),
+            ("max_yaw_jerk_rad_s3", self.max_yaw_jerk_rad_s3, Interval::above(0.0, 500.0)),
+            ("deadband", self.deadband, Interval::closed(0.0, 0.5)),
+            ("gain_x", self.gain_x, Interval::above(0.0, 2.0)),
+            ("gain_y", self.gain_y, Interval::above(0.0, 2.0)),
+            ("curve_expo", self.curve_expo, Interval::closed(0.0, 1.0)),
+        ])?;
         let (fc, fz) = (self.tremor_cutoff_hz, self.tremor_notch_hz);
         if !(fc.is_finite() && (fc == 0.0 || (0.5..=20.0).contains(&fc))) {
-            return Err(("tremor_cutoff_hz", format!("must be 0 (off) or in [0.5, 20] Hz (got {fc})")));
+            return Err(KeyError::new("tremor_cutoff_hz", format!("must be 0 (off) or in [0.5, 20] Hz (got {fc})")));
         }
         if !(fz.is_finite() && fz <= 50.0 && fz >= 1.2 * fc && fz > 0.0) {
-            return Err(("tremor_notch_hz", format!("must be in [1.2 × tremor_cutoff_hz, 50] Hz (got {fz} with a {fc} Hz cutoff)")));
+            return Err(KeyError::new(
+                "tremor_notch_hz",
+                format!("must be in [1.2 × tremor_cutoff_hz, 50] Hz (got {fz} with a {fc} Hz cutoff)"),
+            ));
         }
         Ok(())
     }
@@ -674,11 +666,11 @@ mod tests {
         assert!((y - (0.45f64 / 0.9).powi(3)).abs() < 1e-12, "{y}");
         assert_eq!(s.condition(JoystickPosition { x: 0.0, y: 1.0 }), (0.0, 1.0), "full deflection stays full");
         let bad = ShaperLimits { curve_expo: 1.5, ..ShaperLimits::default() };
-        assert_eq!(bad.validate().unwrap_err().0, "curve_expo");
+        assert_eq!(bad.validate().unwrap_err().key, "curve_expo");
         let bad = ShaperLimits { tremor_cutoff_hz: 3.0, tremor_notch_hz: 3.1, ..ShaperLimits::default() };
-        assert_eq!(bad.validate().unwrap_err().0, "tremor_notch_hz");
+        assert_eq!(bad.validate().unwrap_err().key, "tremor_notch_hz");
         let bad = ShaperLimits { gain_y: 0.0, ..ShaperLimits::default() };
-        assert_eq!(bad.validate().unwrap_err().0, "gain_y");
+        assert_eq!(bad.validate().unwrap_err().key, "gain_y");
     }
 
     /// A 6 Hz tremor of ±0.3 on a 0.7 forward stick, with brisk limits

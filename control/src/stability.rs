@@ -28,6 +28,8 @@
 //! the figures; a property test over accepted configurations runs the real
 //! loop and finds every one of them stable.
 
+use epw_model::check::KeyError;
+
 use crate::ClfConfig;
 use epw_model::Params;
 
@@ -65,18 +67,12 @@ pub const FEEDBACK_PERIOD_S: f64 = 1e-3;
 /// (the CLF's and the observer's bandwidths must stay below half of it: the
 /// estimator's lag is in both loops); the key refused and why, or the
 /// margins.
-pub fn check(
-    params: &Params,
-    clf: &ClfConfig,
-    period_s: f64,
-    sample_period_s: f64,
-    estimator_bw_rad_s: f64,
-) -> Result<Margins, (&'static str, String)> {
+pub fn check(params: &Params, clf: &ClfConfig, period_s: f64, sample_period_s: f64, estimator_bw_rad_s: f64) -> Result<Margins, KeyError> {
     let t = period_s.max(sample_period_s);
     let lim = MAX_FRACTION_OF_LIMIT;
     let ratio = period_s / sample_period_s;
     if (1.5..=2.5).contains(&ratio) {
-        return Err((
+        return Err(KeyError::new(
             "cycle.period_ms",
             format!(
                 "{:.2} ms is about twice the drives' {:.2} ms sample period, where the loop was measured to ring (found by the stability property test: \
@@ -88,7 +84,7 @@ pub fn check(
     }
     let half_bw = lim * estimator_bw_rad_s;
     if params.c1_per_s > half_bw {
-        return Err((
+        return Err(KeyError::new(
             "params.c1_per_s",
             format!(
                 "C1 = {} /s: at most half the speed estimator's bandwidth ({estimator_bw_rad_s} rad/s), whose lag is in the loop",
@@ -97,7 +93,7 @@ pub fn check(
         ));
     }
     if clf.observer_bandwidth_rad_s > half_bw {
-        return Err((
+        return Err(KeyError::new(
             "clf.observer_bandwidth_rad_s",
             format!(
                 "L = {} rad/s: at most half the speed estimator's bandwidth ({estimator_bw_rad_s} rad/s), whose lag is in the loop (L·T = {:.3} at {:.2} ms)",
@@ -109,7 +105,7 @@ pub fn check(
     }
     let g = params.c1_per_s * t;
     if !(g.is_finite() && g > 0.0 && g <= lim) {
-        return Err((
+        return Err(KeyError::new(
             "params.c1_per_s",
             format!(
                 "C1·T = {g:.3} at {:.2} ms: the CLF's error loop (one period of delay) is unstable from 1, and at most {lim} is accepted (C1 ≤ {:.0} /s at this period)",
@@ -120,7 +116,7 @@ pub fn check(
     }
     let l = clf.observer_bandwidth_rad_s * t;
     if !(l.is_finite() && l <= lim) {
-        return Err((
+        return Err(KeyError::new(
             "clf.observer_bandwidth_rad_s",
             format!(
                 "L·T = {l:.3} at {:.2} ms: the load observer's estimate feeds the delayed loop, unstable from 1, and at most {lim} is accepted (≤ {:.0} rad/s at this period)",
@@ -136,7 +132,7 @@ pub fn check(
     // (The configuration may serve either law, so the observer counts.)
     let sum_any = (params.c1_per_s + clf.observer_bandwidth_rad_s) * t;
     if !(sum_any.is_finite() && sum_any <= lim * PAIR_LIMIT) {
-        return Err((
+        return Err(KeyError::new(
             "clf.observer_bandwidth_rad_s",
             format!(
                 "(C1 + L)·T = {sum_any:.3} at {:.2} ms: the CLF and the observer together ring from about {PAIR_LIMIT}, and at most {:.2} is accepted (C1 + L ≤ {:.0} /s at this period)",
@@ -151,7 +147,7 @@ pub fn check(
     let c = params.la_h / (clf.current_derivative_filter_ms * 1e-3 + t);
     let bc = b * c;
     if !(bc.is_finite() && bc <= lim) {
-        return Err((
+        return Err(KeyError::new(
             "clf.current_derivative_filter_ms",
             format!(
                 "the La·di/dt feed-forward's loop gain b·c = {bc:.3} (La {:.2} mH, Ra {:.2} Ω, {:.2} ms): unstable from 1, at most {lim} accepted; a longer filter lowers it",
@@ -237,20 +233,20 @@ mod tests {
     fn the_reproduced_unstable_pairs_are_refused_with_the_key() {
         let c = ClfConfig { observer_bandwidth_rad_s: 600.0, ..ClfConfig::default() };
         let e = check(&Params::TABLE_1, &c, 5e-3, FEEDBACK_PERIOD_S, 1000.0).unwrap_err();
-        assert_eq!(e.0, "clf.observer_bandwidth_rad_s");
-        assert!(e.1.contains("L·T = 3.000"), "{}", e.1);
+        assert_eq!(e.key, "clf.observer_bandwidth_rad_s");
+        assert!(e.reason.contains("L·T = 3.000"), "{}", e.reason);
         // And with the shipped estimator, by its bandwidth first.
         let e = check(&Params::TABLE_1, &c600(), 5e-3, FEEDBACK_PERIOD_S, DEFAULT_ESTIMATOR_BANDWIDTH_RAD_S).unwrap_err();
-        assert!(e.1.contains("half the speed estimator's bandwidth") && e.1.contains("L·T = 3.000"), "{}", e.1);
+        assert!(e.reason.contains("half the speed estimator's bandwidth") && e.reason.contains("L·T = 3.000"), "{}", e.reason);
         let c = ClfConfig { observer_bandwidth_rad_s: 1000.0, ..ClfConfig::default() };
-        assert_eq!(check(&Params::TABLE_1, &c, 10e-3, FEEDBACK_PERIOD_S, 2000.0).unwrap_err().0, "clf.observer_bandwidth_rad_s");
+        assert_eq!(check(&Params::TABLE_1, &c, 10e-3, FEEDBACK_PERIOD_S, 2000.0).unwrap_err().key, "clf.observer_bandwidth_rad_s");
         let p = Params { c1_per_s: 200.0, ..Params::TABLE_1 };
-        assert_eq!(check(&p, &ClfConfig::default(), 5e-3, FEEDBACK_PERIOD_S, 1000.0).unwrap_err().0, "params.c1_per_s");
-        assert_eq!(check(&Params::TABLE_1, &ClfConfig::default(), 2e-3, FEEDBACK_PERIOD_S, 150.0).unwrap_err().0, "cycle.period_ms");
+        assert_eq!(check(&p, &ClfConfig::default(), 5e-3, FEEDBACK_PERIOD_S, 1000.0).unwrap_err().key, "params.c1_per_s");
+        assert_eq!(check(&Params::TABLE_1, &ClfConfig::default(), 2e-3, FEEDBACK_PERIOD_S, 150.0).unwrap_err().key, "cycle.period_ms");
         let c = ClfConfig { current_derivative_filter_ms: 0.0, ..ClfConfig::default() };
         let p = Params { la_h: 20e-3, ..Params::TABLE_1 };
         assert_eq!(
-            check(&p, &c, 1e-3, FEEDBACK_PERIOD_S, DEFAULT_ESTIMATOR_BANDWIDTH_RAD_S).unwrap_err().0,
+            check(&p, &c, 1e-3, FEEDBACK_PERIOD_S, DEFAULT_ESTIMATOR_BANDWIDTH_RAD_S).unwrap_err().key,
             "clf.current_derivative_filter_ms"
         );
     }

@@ -24,6 +24,8 @@
 //! No clock and no I/O: `step` is handed the age of each drive's newest
 //! frame and the period.
 
+use epw_model::check::KeyError;
+
 use can_proto::BatteryLevel;
 use serde::{Deserialize, Serialize};
 
@@ -68,7 +70,7 @@ impl Default for BatteryConfig {
 
 impl BatteryConfig {
     /// Checks every field; returns the key and why.
-    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+    pub fn validate(&self) -> Result<(), KeyError> {
         epw_model::check::all_in_range(&[
             ("timeout_ms", self.timeout_ms, 10.0, 10_000.0),
             ("filter_s", self.filter_s, 0.0, 600.0),
@@ -79,7 +81,7 @@ impl BatteryConfig {
             ("hysteresis_v", self.hysteresis_v, 0.0, 10.0),
         ])?;
         if !(self.stop_below_v < self.warn_below_v && self.warn_below_v <= self.derate_below_v) {
-            return Err((
+            return Err(KeyError::new(
                 "stop_below_v",
                 format!(
                     "the thresholds must rise: stop_below_v < warn_below_v <= derate_below_v (got {} < {} <= {})",
@@ -269,8 +271,8 @@ mod tests {
     fn the_thresholds_must_rise() {
         assert!(BatteryConfig::default().validate().is_ok());
         let c = BatteryConfig { warn_below_v: 21.0, ..BatteryConfig::default() };
-        assert_eq!(c.validate().unwrap_err().0, "stop_below_v");
+        assert_eq!(c.validate().unwrap_err().key, "stop_below_v");
         let c = BatteryConfig { filter_s: f64::NAN, ..BatteryConfig::default() };
-        assert_eq!(c.validate().unwrap_err().0, "filter_s");
+        assert_eq!(c.validate().unwrap_err().key, "filter_s");
     }
 }

@@ -9,6 +9,8 @@
 //! cycle holds them as a fixed array ([`ProfileSet`]) and knows them by
 //! number; the names stay with the service.
 
+use epw_model::check::KeyError;
+
 use epw_control::ShaperLimits;
 use serde::{Deserialize, Serialize};
 
@@ -89,16 +91,16 @@ impl ProfileSet {
     /// The profiles over `base` (`[shaping]`): each entry's keys merged onto
     /// it, validated; with no entries, one profile `default` that is `base`.
     /// Errors name `profiles[i].…`.
-    pub fn resolve(base: &ShaperLimits, entries: &[DriveProfile]) -> Result<(ProfileSet, Vec<String>), (String, String)> {
+    pub fn resolve(base: &ShaperLimits, entries: &[DriveProfile]) -> Result<(ProfileSet, Vec<String>), KeyError> {
         if entries.is_empty() {
             return Ok((ProfileSet::single(*base), vec!["default".into()]));
         }
         if entries.len() > MAX_PROFILES {
-            return Err(("profiles".into(), format!("at most {MAX_PROFILES} profiles (got {})", entries.len())));
+            return Err(KeyError::new("profiles", format!("at most {MAX_PROFILES} profiles (got {})", entries.len())));
         }
         let base_table = match toml::Value::try_from(base) {
             Ok(toml::Value::Table(t)) => t,
-            _ => return Err(("shaping".into(), "does not serialise".into())),
+            _ => return Err(KeyError::new("shaping", "does not serialise")),
         };
         let mut set = ProfileSet::single(*base);
         let mut names = Vec::with_capacity(entries.len());
@@ -107,15 +109,15 @@ impl ProfileSet {
             let ok_name =
                 !p.name.is_empty() && p.name.len() <= 32 && p.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
             if !ok_name {
-                return Err((key("name"), format!("must be 1 to 32 letters, digits, - or _ (got {:?})", p.name)));
+                return Err(KeyError::new(key("name"), format!("must be 1 to 32 letters, digits, - or _ (got {:?})", p.name)));
             }
             if names.contains(&p.name) {
-                return Err((key("name"), format!("{:?} is the name of an earlier profile", p.name)));
+                return Err(KeyError::new(key("name"), format!("{:?} is the name of an earlier profile", p.name)));
             }
             let mut t = base_table.clone();
             for (k, v) in &p.shaping {
                 if !t.contains_key(k) {
-                    return Err((key(&format!("shaping.{k}")), "not a [shaping] key".into()));
+                    return Err(KeyError::new(key(&format!("shaping.{k}")), "not a [shaping] key"));
                 }
                 // A whole number written for a float key is that number.
                 let v = match v {
@@ -125,10 +127,10 @@ impl ProfileSet {
                 t.insert(k.clone(), v);
             }
             let limits: ShaperLimits =
-                toml::Value::Table(t).try_into().map_err(|e: toml::de::Error| (key("shaping"), e.message().to_string()))?;
-            limits.validate().map_err(|(k, why)| (key(&format!("shaping.{k}")), why))?;
+                toml::Value::Table(t).try_into().map_err(|e: toml::de::Error| KeyError::new(key("shaping"), e.message()))?;
+            limits.validate().map_err(|e| e.within("shaping").within(&format!("profiles[{i}]")))?;
             if !limits.enabled {
-                return Err((key("shaping.enabled"), "must be true: unshaped steps are for the simulator only".into()));
+                return Err(KeyError::new(key("shaping.enabled"), "must be true: unshaped steps are for the simulator only"));
             }
             set.limits[i] = limits;
             names.push(p.name.clone());
@@ -159,7 +161,7 @@ mod tests {
     #[test]
     fn bad_profiles_are_refused_by_key() {
         let base = ShaperLimits::default();
-        let bad = |p: DriveProfile| ProfileSet::resolve(&base, &[DriveProfile::new("a", &[]), p]).unwrap_err().0;
+        let bad = |p: DriveProfile| ProfileSet::resolve(&base, &[DriveProfile::new("a", &[]), p]).unwrap_err().key;
         assert_eq!(bad(DriveProfile::new("a", &[])), "profiles[1].name");
         assert_eq!(bad(DriveProfile::new("b c", &[])), "profiles[1].name");
         assert_eq!(bad(DriveProfile::new("b", &[("max_speed", 1.0)])), "profiles[1].shaping.max_speed");
@@ -171,7 +173,7 @@ mod tests {
         text.shaping.insert("deadband".into(), toml::Value::String("x".into()));
         assert_eq!(bad(text), "profiles[1].shaping");
         let many: Vec<DriveProfile> = (0..9).map(|i| DriveProfile::new(&format!("p{i}"), &[])).collect();
-        assert_eq!(ProfileSet::resolve(&base, &many).unwrap_err().0, "profiles");
+        assert_eq!(ProfileSet::resolve(&base, &many).unwrap_err().key, "profiles");
         // A whole number for a float key.
         let mut int = DriveProfile::new("b", &[]);
         int.shaping.insert("max_forward_m_s".into(), toml::Value::Integer(1));

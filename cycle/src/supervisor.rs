@@ -14,6 +14,8 @@
 //!   Ready/Driving ── battery critical ──▶ Stopping ──at rest──▶ Fault (BatteryLow)
 //! ```
 
+use epw_model::check::KeyError;
+
 use can_proto::{FaultCode, SupervisorState};
 use serde::{Deserialize, Serialize};
 
@@ -111,7 +113,7 @@ impl Default for SupervisorConfig {
 
 impl SupervisorConfig {
     /// Checks every field; returns the key and why.
-    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+    pub fn validate(&self) -> Result<(), KeyError> {
         let checks: [(&'static str, f64, f64, f64); 19] = [
             ("inhibit_timeout_ms", self.inhibit_timeout_ms, 40.0, 10_000.0),
             ("standstill_motion_m", self.standstill_motion_m, 0.001, 10.0),
@@ -136,10 +138,7 @@ impl SupervisorConfig {
             ("emergency_stop_hold_ms", self.emergency_stop_hold_ms, 40.0, 10_000.0),
         ];
         epw_model::check::all_in_range(&checks)?;
-        if self.overrun_streak == 0 || self.overrun_streak > 100_000 {
-            return Err(("overrun_streak", format!("must be in [1, 100000] (got {})", self.overrun_streak)));
-        }
-        Ok(())
+        epw_model::check::in_range("overrun_streak", self.overrun_streak as f64, 1.0, 100_000.0)
     }
 }
 

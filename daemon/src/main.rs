@@ -254,8 +254,8 @@ fn run_daemon(config: &std::path::Path, interface: Option<String>, status_socket
     if let Some(s) = status_socket {
         cfg.service.status_socket = s;
     }
-    if let Err((k, why)) = cfg.validate() {
-        eprintln!("error: `{k}`: {why}");
+    if let Err(e) = cfg.validate() {
+        eprintln!("error: `{}`: {}", e.key, e.reason);
         return ExitCode::from(epwd::cli::EXIT_BAD_INPUT);
     }
     service::init_logging(&cfg.service.log);

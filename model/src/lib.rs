@@ -20,9 +20,10 @@ pub mod plant;
 pub mod scenario;
 pub mod trace;
 
+pub use check::KeyError;
 pub use geometry::{Ground, Pose};
 pub use joystick::JoystickPosition;
-pub use params::{Derived, ParamError, Params};
+pub use params::{Derived, Params};
 pub use plant::{Plant, PlantInput, PlantOutput, PlantState};
 
 /// Index of the right wheel in `[f64; 2]` arrays.

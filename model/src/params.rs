@@ -1,16 +1,7 @@
 //! Table 1 of the paper as SI parameters, declared once with their validation.
 
+use crate::check::KeyError;
 use serde::{Deserialize, Serialize};
-
-/// A parameter that failed validation: which key and why.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("`{key}`: {reason}")]
-pub struct ParamError {
-    /// The parameter's key as it is written in a TOML file.
-    pub key: &'static str,
-    /// Why it was refused, with the value.
-    pub reason: String,
-}
 
 /// The wheelchair and user (Table 1), plus the few numbers the paper does not
 /// give. All SI. The defaults are Table 1.
@@ -102,7 +93,7 @@ impl Params {
 
     /// Checks every field: finite, and positive or non-negative as its
     /// physics requires, within sane bounds. The first failure is returned.
-    pub fn validate(&self) -> Result<(), ParamError> {
+    pub fn validate(&self) -> Result<(), KeyError> {
         // (key, value, lower bound, lower inclusive, upper bound)
         let checks: [(&'static str, f64, f64, bool, f64); 19] = [
             ("la_h", self.la_h, 0.0, false, 1.0),
@@ -127,15 +118,15 @@ impl Params {
         ];
         for (key, value, lo, lo_inclusive, hi) in checks {
             if !value.is_finite() {
-                return Err(ParamError { key, reason: format!("must be a finite number (got {value})") });
+                return Err(KeyError::new(key, format!("must be a finite number (got {value})")));
             }
             let above = if lo_inclusive { value >= lo } else { value > lo };
             if !above {
                 let rel = if lo_inclusive { "at least" } else { "greater than" };
-                return Err(ParamError { key, reason: format!("must be {rel} {lo} (got {value})") });
+                return Err(KeyError::new(key, format!("must be {rel} {lo} (got {value})")));
             }
             if value > hi {
-                return Err(ParamError { key, reason: format!("must be at most {hi} (got {value})") });
+                return Err(KeyError::new(key, format!("must be at most {hi} (got {value})")));
             }
         }
         Ok(())

@@ -21,6 +21,13 @@ pub struct ScenarioError {
     pub reason: String,
 }
 
+impl From<crate::check::KeyError> for ScenarioError {
+    /// A section's refused key, in no file yet (the loader names the file).
+    fn from(e: crate::check::KeyError) -> ScenarioError {
+        ScenarioError { file: None, key: e.key, reason: e.reason }
+    }
+}
+
 impl fmt::Display for ScenarioError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         if let Some(file) = &self.file {
@@ -431,7 +438,7 @@ pub fn world_params(belief: &Params, plant: &toml::Table) -> Result<(Params, tom
         }
     }
     let world: Params = from_value(toml::Value::Table(table), "plant")?;
-    world.validate().map_err(|e| err(format!("plant.{}", e.key), e.reason))?;
+    world.validate().map_err(|e| e.within("plant"))?;
     Ok((world, rest))
 }
 
@@ -452,7 +459,7 @@ impl ScenarioFile {
         if !(1..=100).contains(&self.substeps) {
             return Err(err("substeps", format!("must be in [1, 100] (got {})", self.substeps)));
         }
-        self.params.validate().map_err(|e| err(format!("params.{}", e.key), e.reason))?;
+        self.params.validate().map_err(|e| e.within("params"))?;
         let (world, plant) = world_params(&self.params, &self.plant)?;
         let s = self.ground.slope_deg;
         if !(s.is_finite() && s.abs() < 90.0) {

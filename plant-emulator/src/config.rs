@@ -1,6 +1,8 @@
 //! The emulator's own settings (`config/plant.toml`), declared once with
 //! their validation; scenario faults (`[[fault]]`) checked here too.
 
+use epw_model::check::KeyError;
+
 use epw_model::scenario::{ScenarioError, from_value};
 use serde::{Deserialize, Serialize};
 
@@ -107,7 +109,7 @@ impl Default for PlantConfig {
 
 impl PlantConfig {
     /// Checks every field; returns the key and why.
-    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+    pub fn validate(&self) -> Result<(), KeyError> {
         let checks: [(&'static str, f64, f64, f64); 20] = [
             ("brake_torque_nm", self.brake_torque_nm, 0.0, 1000.0),
             ("brake_engage_ms", self.brake_engage_ms, 0.0, 2000.0),
@@ -132,10 +134,10 @@ impl PlantConfig {
         ];
         epw_model::check::all_in_range(&checks)?;
         if !(1..=100).contains(&self.substeps) {
-            return Err(("substeps", format!("must be in [1, 100] (got {})", self.substeps)));
+            return Err(KeyError::new("substeps", format!("must be in [1, 100] (got {})", self.substeps)));
         }
         if self.counts_per_rev < 16 {
-            return Err(("counts_per_rev", format!("must be at least 16 (got {})", self.counts_per_rev)));
+            return Err(KeyError::new("counts_per_rev", format!("must be at least 16 (got {})", self.counts_per_rev)));
         }
         Ok(())
     }
@@ -148,7 +150,7 @@ impl PlantConfig {
             return Ok(*self);
         }
         let c = plant.overlay(self);
-        c.validate().map_err(|(k, r)| ScenarioError { file: None, key: format!("plant.{k}"), reason: r })?;
+        c.validate().map_err(|e| e.within("plant"))?;
         Ok(c)
     }
 
@@ -171,14 +173,14 @@ impl PlantConfig {
             });
         }
         let c: PlantConfig = from_value(toml::Value::Table(table), "")?;
-        c.validate().map_err(|(k, r)| ScenarioError { file: None, key: k.into(), reason: r })?;
+        c.validate()?;
         Ok((c, world))
     }
 
     /// Parses `config/plant.toml` text.
     pub fn parse(text: &str) -> Result<PlantConfig, ScenarioError> {
         let c: PlantConfig = epw_model::scenario::parse_toml(text)?;
-        c.validate().map_err(|(k, r)| ScenarioError { file: None, key: k.into(), reason: r })?;
+        c.validate()?;
         Ok(c)
     }
 }

@@ -70,21 +70,17 @@ impl Scenario {
     /// the control rate), `[[fault]]`, then the emulator's `[plant]` keys.
     pub fn parse_in(text: &str, dir: Option<&Path>) -> Result<Scenario, ScenarioError> {
         let (base, sections) = epw_model::scenario::Scenario::parse_parts(text, dir)?;
-        fn keyed(section: &'static str) -> impl Fn((&'static str, String)) -> ScenarioError {
-            move |(k, r)| ScenarioError { file: None, key: format!("{section}.{k}"), reason: r }
-        }
         let shaping: ShaperLimits = from_value(toml::Value::Table(sections.shaping), "shaping")?;
-        shaping.validate().map_err(keyed("shaping"))?;
+        shaping.validate().map_err(|e| e.within("shaping"))?;
         let clf: ClfConfig = from_value(toml::Value::Table(sections.clf), "clf")?;
-        clf.validate().map_err(keyed("clf"))?;
+        clf.validate().map_err(|e| e.within("clf"))?;
         epw_control::stability::check(
             &base.params,
             &clf,
             base.dt_s(),
             epw_control::stability::FEEDBACK_PERIOD_S,
             epw_control::stability::DEFAULT_ESTIMATOR_BANDWIDTH_RAD_S,
-        )
-        .map_err(|(k, r)| ScenarioError { file: None, key: k.into(), reason: r })?;
+        )?;
         let faults = faults_from_scenario(sections.faults, base.duration_s)?;
         let plant = PlantOverrides::from_table(sections.plant)?;
         // What the emulator will run with, checked now (over its defaults;

@@ -14,6 +14,8 @@
 //! The only code here that touches the kernel is these calls; the loops that
 //! use them stay in their crates.
 
+use epw_model::check::KeyError;
+
 pub mod pacer;
 pub use pacer::Pacer;
 
@@ -169,12 +171,10 @@ impl Default for RtConfig {
 
 impl RtConfig {
     /// Checks every field; returns the key and why.
-    pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        if self.priority > 99 {
-            return Err(("priority", format!("must be in [0, 99] (got {})", self.priority)));
-        }
+    pub fn validate(&self) -> Result<(), KeyError> {
+        epw_model::check::in_range("priority", self.priority as f64, 0.0, 99.0)?;
         if self.cpu < -1 || self.cpu > 1023 {
-            return Err(("cpu", format!("must be -1 or a CPU number (got {})", self.cpu)));
+            return Err(KeyError::new("cpu", format!("must be -1 or a CPU number (got {})", self.cpu)));
         }
         Ok(())
     }

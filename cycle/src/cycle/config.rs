@@ -2,6 +2,8 @@
 //! estimator, the periodic frames, the brakes' timing. Declared once, with
 //! its validation and the figures derived from it.
 
+use epw_model::check::{Interval, KeyError};
+
 use can_proto::defs;
 use epw_control::ControllerKind;
 use serde::{Deserialize, Serialize};
@@ -67,49 +69,38 @@ impl Default for CycleConfig {
 
 impl CycleConfig {
     /// Checks every field; returns the key and why.
-    pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        let p = self.period_ms;
-        if !(p.is_finite() && (0.5..=10.0).contains(&p)) {
-            return Err(("period_ms", format!("must be in [0.5, 10] ms (got {p})")));
-        }
+    pub fn validate(&self) -> Result<(), KeyError> {
+        let (p, f) = (self.period_ms, self.feedback_period_ms);
+        Interval::closed(0.5, 10.0).unit("ms").check("period_ms", p)?;
         if self.counts_per_rev < 16 {
-            return Err(("counts_per_rev", format!("must be at least 16 (got {})", self.counts_per_rev)));
+            return Err(KeyError::new("counts_per_rev", format!("must be at least 16 (got {})", self.counts_per_rev)));
         }
-        let f = self.feedback_period_ms;
-        if !(f.is_finite() && (0.1..=100.0).contains(&f)) {
-            return Err(("feedback_period_ms", format!("must be in [0.1, 100] ms (got {f})")));
-        }
+        Interval::closed(0.1, 100.0).unit("ms").check("feedback_period_ms", f)?;
         // The tracking loop runs once per drive sample: at most half the
         // bandwidth at which its update goes unstable (docs/model.md,
         // "Discrete-time stability"; 260 rad/s at 1 ms).
         let b = self.speed_filter_bandwidth_rad_s;
         let limit = epw_control::stability::tracking_loop_limit_rad_s(f * 1e-3);
         let max = epw_control::stability::MAX_FRACTION_OF_LIMIT * limit;
-        if !(b.is_finite() && b > 0.0 && b <= max) {
-            return Err((
+        if !Interval::above(0.0, max).contains(b) {
+            return Err(KeyError::new(
                 "speed_filter_bandwidth_rad_s",
                 format!(
                     "must be in (0, {max:.0}] rad/s at this feedback period: the estimator's loop is unstable from {limit:.0} rad/s (got {b})"
                 ),
             ));
         }
-        if !(1..=100_000).contains(&self.max_frames_per_cycle) {
-            return Err(("max_frames_per_cycle", format!("must be in [1, 100000] (got {})", self.max_frames_per_cycle)));
-        }
-        for (k, v) in [
-            ("status_period_ms", self.status_period_ms),
-            ("reference_period_ms", self.reference_period_ms),
-            ("heartbeat_period_ms", self.heartbeat_period_ms),
-        ] {
-            if !(v.is_finite() && (p..=10_000.0).contains(&v)) {
-                return Err((k, format!("must be in [{p}, 10000] ms (got {v})")));
-            }
-        }
-        epw_model::check::all_in_range(&[
-            ("brake_engage_ms", self.brake_engage_ms, 0.0, 2000.0),
-            ("brake_release_ms", self.brake_release_ms, 0.0, 2000.0),
-            ("park_after_s", self.park_after_s, 0.0, 3600.0),
-            ("enable_slew_v_per_s", self.enable_slew_v_per_s, 10.0, 100_000.0),
+        // A send period of at least one cycle.
+        let period = Interval::closed(p, 10_000.0).unit("ms");
+        epw_model::check::all_within(&[
+            ("max_frames_per_cycle", self.max_frames_per_cycle as f64, Interval::closed(1.0, 100_000.0)),
+            ("status_period_ms", self.status_period_ms, period),
+            ("reference_period_ms", self.reference_period_ms, period),
+            ("heartbeat_period_ms", self.heartbeat_period_ms, period),
+            ("brake_engage_ms", self.brake_engage_ms, Interval::closed(0.0, 2000.0)),
+            ("brake_release_ms", self.brake_release_ms, Interval::closed(0.0, 2000.0)),
+            ("park_after_s", self.park_after_s, Interval::closed(0.0, 3600.0)),
+            ("enable_slew_v_per_s", self.enable_slew_v_per_s, Interval::closed(10.0, 100_000.0)),
         ])
     }
 

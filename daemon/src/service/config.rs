@@ -3,6 +3,8 @@
 //! the `config` crate. Every field has its unit in its name, a default (Table
 //! 1 and the simulator's), a range, and unknown keys are refused.
 
+use epw_model::check::KeyError;
+
 use crate::runner::RtConfig;
 use epw_control::{ClfConfig, ShaperLimits};
 use epw_cycle::battery::BatteryConfig;
@@ -127,41 +129,41 @@ pub struct ConfigError {
 
 impl DaemonConfig {
     /// Checks every section.
-    pub fn validate(&self) -> Result<(), (String, String)> {
-        let pre = |s: &str, r: Result<(), (&'static str, String)>| r.map_err(|(k, why)| (format!("{s}.{k}"), why));
+    pub fn validate(&self) -> Result<(), KeyError> {
+        let pre = |s: &str, r: Result<(), KeyError>| r.map_err(|e| e.within(s));
         if self.can.interface.is_empty() || self.can.interface.len() > 15 {
-            return Err(("can.interface".into(), format!("must be 1 to 15 characters (got {:?})", self.can.interface)));
+            return Err(KeyError::new("can.interface", format!("must be 1 to 15 characters (got {:?})", self.can.interface)));
         }
         pre("cycle", self.cycle.validate())?;
         pre("realtime", self.realtime.validate())?;
         pre("supervisor", self.supervisor.validate())?;
-        self.params.validate().map_err(|e| (format!("params.{}", e.key), e.reason))?;
+        pre("params", self.params.validate())?;
         pre("shaping", self.shaping.validate())?;
         if !self.shaping.enabled {
-            return Err((
-                "shaping.enabled".into(),
-                "must be true: unshaped steps are for the simulator's comparison with the paper (epw simulate --no-shaping), never for a chair".into(),
+            return Err(KeyError::new(
+                "shaping.enabled",
+                "must be true: unshaped steps are for the simulator's comparison with the paper (epw simulate --no-shaping), never for a chair",
             ));
         }
         pre("clf", self.clf.validate())?;
         pre("battery", self.battery.validate())?;
         self.profile_set()?;
         if !["auto", "journald", "stderr"].contains(&self.service.log.as_str()) {
-            return Err(("service.log".into(), format!("must be auto, journald or stderr (got {:?})", self.service.log)));
+            return Err(KeyError::new("service.log", format!("must be auto, journald or stderr (got {:?})", self.service.log)));
         }
         let g = self.service.shutdown_grace_s;
         if !(g.is_finite() && (0.0..=60.0).contains(&g)) {
-            return Err(("service.shutdown_grace_s".into(), format!("must be in [0, 60] s (got {g})")));
+            return Err(KeyError::new("service.shutdown_grace_s", format!("must be in [0, 60] s (got {g})")));
         }
         if !(65_536..=1 << 30).contains(&self.service.fault_log_max_bytes) {
-            return Err((
-                "service.fault_log_max_bytes".into(),
+            return Err(KeyError::new(
+                "service.fault_log_max_bytes",
                 format!("must be in [65536, 1073741824] bytes (got {})", self.service.fault_log_max_bytes),
             ));
         }
         let m = self.service.metrics_interval_s;
         if !(m.is_finite() && (0.1..=3600.0).contains(&m)) {
-            return Err(("service.metrics_interval_s".into(), format!("must be in [0.1, 3600] s (got {m})")));
+            return Err(KeyError::new("service.metrics_interval_s", format!("must be in [0.1, 3600] s (got {m})")));
         }
         epw_control::stability::check(
             &self.params,
@@ -169,16 +171,18 @@ impl DaemonConfig {
             self.cycle.period_s(),
             self.cycle.feedback_period_s(),
             self.cycle.speed_filter_bandwidth_rad_s,
-        )
-        .map_err(|(k, why)| (k.to_string(), why))?;
+        )?;
         if self.supervisor.feedback_timeout_ms < self.cycle.period_ms {
-            return Err(("supervisor.feedback_timeout_ms".into(), format!("must be at least one period ({} ms)", self.cycle.period_ms)));
+            return Err(KeyError::new(
+                "supervisor.feedback_timeout_ms",
+                format!("must be at least one period ({} ms)", self.cycle.period_ms),
+            ));
         }
         Ok(())
     }
 
     /// The drive profiles resolved over `[shaping]`, with their names.
-    pub fn profile_set(&self) -> Result<(ProfileSet, Vec<String>), (String, String)> {
+    pub fn profile_set(&self) -> Result<(ProfileSet, Vec<String>), KeyError> {
         ProfileSet::resolve(&self.shaping, &self.profiles)
     }
 
@@ -218,7 +222,8 @@ impl DaemonConfig {
             b = b.add_source(config::File::from(f).format(config::FileFormat::Toml));
         }
         let env: std::collections::HashMap<String, String> = env.unwrap_or_else(|| std::env::vars().collect());
-        let overrides = config_overrides(env).map_err(|(key, reason)| ConfigError { source_name: "environment".into(), key, reason })?;
+        let overrides =
+            config_overrides(env).map_err(|KeyError { key, reason }| ConfigError { source_name: "environment".into(), key, reason })?;
         let env_src = config::Environment::with_prefix("EPWD")
             .prefix_separator("_")
             .separator("__")
@@ -231,7 +236,7 @@ impl DaemonConfig {
             // config reports `unknown field `x`` with the path in the message.
             ConfigError { source_name: name.clone(), key: String::new(), reason: msg }
         })?;
-        cfg.validate().map_err(|(key, reason)| ConfigError { source_name: name, key, reason })?;
+        cfg.validate().map_err(|KeyError { key, reason }| ConfigError { source_name: name, key, reason })?;
         Ok(cfg)
     }
 }
@@ -243,9 +248,7 @@ pub const NON_CONFIG_ENV: [&str; 1] = ["EPWD_LOG"];
 /// `EPWD_<SECTION>__<KEY>`. `EPWD_LOG` (the log filter) is not one; any
 /// other `EPWD_` variable without the `__` is refused with its name, so a
 /// misspelt override (`EPWD_CAN_INTERFACE`) is not ignored silently.
-pub fn config_overrides(
-    env: impl IntoIterator<Item = (String, String)>,
-) -> Result<std::collections::HashMap<String, String>, (String, String)> {
+pub fn config_overrides(env: impl IntoIterator<Item = (String, String)>) -> Result<std::collections::HashMap<String, String>, KeyError> {
     let mut out = std::collections::HashMap::new();
     for (k, v) in env {
         let Some(rest) = k.strip_prefix("EPWD_") else { continue };
@@ -253,7 +256,7 @@ pub fn config_overrides(
             continue;
         }
         if !rest.contains("__") {
-            return Err((
+            return Err(KeyError::new(
                 k.clone(),
                 format!(
                     "not a configuration key: overrides are EPWD_<SECTION>__<KEY> (for example EPWD_CAN__INTERFACE), and {} is the only other EPWD_ variable",

@@ -75,8 +75,8 @@ pub fn reload(path: &Option<PathBuf>, current: &mut DaemonConfig, shared: &Arc<R
         not_applied.push("service.*");
     }
     let generation = *requested + 1;
-    if let Err((k, why)) = new.profile_set() {
-        return refuse(format!("`{k}`: {why}"));
+    if let Err(e) = new.profile_set() {
+        return refuse(format!("`{}`: {}", e.key, e.reason));
     }
     let r = Reload { setup: new.cycle_setup(), generation };
     if shared.reloads.push(r).is_err() {

@@ -14,6 +14,8 @@
 //! any fault, an emergency stop, a joystick deflection or a limit ends it
 //! at once, and the cycle brings the chair to rest.
 
+use epw_model::check::KeyError;
+
 pub mod identify;
 
 use can_proto::{FaultCode, SupervisorState};
@@ -66,7 +68,7 @@ impl Limits {
     }
 
     /// Checks each limit; the key and why.
-    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+    pub fn validate(&self) -> Result<(), KeyError> {
         epw_model::check::all_in_range(&[
             ("max_voltage_v", self.max_voltage_v, 0.5, 24.0),
             ("max_speed_rad_s", self.max_speed_rad_s, 0.1, 30.0),
@@ -74,7 +76,7 @@ impl Limits {
             ("ready_timeout_s", self.ready_timeout_s, 0.1, 600.0),
         ])?;
         if self.max_distance_m.is_nan() || self.max_distance_m < 0.1 {
-            return Err(("max_distance_m", format!("must be at least 0.1 (got {})", self.max_distance_m)));
+            return Err(KeyError::new("max_distance_m", format!("must be at least 0.1 (got {})", self.max_distance_m)));
         }
         Ok(())
     }

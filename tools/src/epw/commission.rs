@@ -19,8 +19,8 @@ pub fn commission(
 ) -> Result<ExitCode, CliError> {
     use epw_tools::commission::{Phase, Stage};
     let bad = CliError::input;
-    if let Err((k, why)) = limits.validate() {
-        return Err(bad(format!("`{k}`: {why}")));
+    if let Err(e) = limits.validate() {
+        return Err(bad(format!("`{}`: {}", e.key, e.reason)));
     }
     let mut cfg = match DaemonConfig::load(config) {
         Ok(c) => c,
