@@ -364,148 +364,220 @@ pub fn start_sim(
     engine: EngineFactory,
 ) -> std::io::Result<SimRun> {
     let csv = CsvSink::create(&csv_path)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    let requests: Arc<ArrayQueue<Request>> = Arc::new(ArrayQueue::new(64));
-    let live = Arc::new(SimLive::default());
-    let events = Arc::new(Mutex::new(Vec::with_capacity(256)));
-    let csv_complete = Arc::new(AtomicBool::new(false));
+    let run = SimRun {
+        id,
+        checked,
+        stop: Arc::new(AtomicBool::new(false)),
+        requests: Arc::new(ArrayQueue::new(64)),
+        live: Arc::new(SimLive::default()),
+        events: Arc::new(Mutex::new(Vec::with_capacity(256))),
+        csv_path,
+        csv_complete: Arc::new(AtomicBool::new(false)),
+    };
+    run.live.slope_deg.set(run.checked.scenario.ground.slope_rad.to_degrees());
     let rows: Arc<ArrayQueue<Row>> = Arc::new(ArrayQueue::new(1 << 15));
-    live.slope_deg.set(checked.scenario.ground.slope_rad.to_degrees());
+    let sim = SimThread {
+        scenario: run.checked.scenario.clone(),
+        kind: run.checked.kind,
+        speed: run.checked.speed,
+        stop: run.stop.clone(),
+        requests: run.requests.clone(),
+        live: run.live.clone(),
+        events: run.events.clone(),
+        rows: rows.clone(),
+    };
+    std::thread::Builder::new().name("console-sim".into()).spawn(move || sim.run(engine))?;
+    let pump = Pump {
+        id,
+        csv,
+        tx,
+        live: run.live.clone(),
+        rows,
+        complete: run.csv_complete.clone(),
+        stride: Decimator::stride_for(run.checked.scenario.dt_s()),
+        meta: json!({"controller": run.checked.kind.name(), "speed": run.checked.speed, "end_s": run.checked.scenario.duration_s}),
+    };
+    std::thread::Builder::new().name("console-pump".into()).spawn(move || pump.run())?;
+    Ok(run)
+}
 
-    let sc = checked.scenario.clone();
-    let kind = checked.kind;
-    let speed = checked.speed;
-    {
-        let (stop, requests, live, events, rows) = (stop.clone(), requests.clone(), live.clone(), events.clone(), rows.clone());
-        std::thread::Builder::new().name("console-sim".into()).spawn(move || {
-            let mut stepper = match engine(&sc, kind) {
-                Ok(e) => e,
-                Err(e) => {
-                    tracing::warn!(error = %e, "cannot start the simulation");
-                    live.stopped.store(true, Ordering::Release);
-                    live.done.store(true, Ordering::Release);
-                    return;
-                }
-            };
-            let dt = stepper.dt_s();
-            let total = (sc.duration_s / dt).round() as u64;
-            let mut stick = JoystickPosition::CENTRE;
-            let mut dist = [None; MAX_DISTURBANCES];
-            let start = Instant::now();
-            let batch = ((0.005 / dt).round() as u64).max(1); // 5 ms of simulated time per wake
-            let mut n = 0u64;
-            let mut next_responses_s = 0.5;
-            while n < total && !stop.load(Ordering::Acquire) {
-                while let Some((cmd, reply)) = requests.pop() {
-                    let r = apply(cmd, stepper.time_s(), &mut stick, &mut *stepper, &mut dist);
-                    let r = r.map(|ev| {
-                        if let (Some(ev), Ok(mut e)) = (ev, events.lock()) {
-                            e.push(ev);
-                        }
-                    });
-                    if r.is_ok() { &live.accepted } else { &live.refused }.fetch_add(1, Ordering::Relaxed);
-                    let _ = reply.try_send(r);
-                }
-                live.stick_x.set(stick.x);
-                live.stick_y.set(stick.y);
-                live.slope_deg.set(stepper.ground().slope_rad.to_degrees());
-                for _ in 0..batch.min(total - n) {
-                    let t = stepper.time_s();
-                    let d = epw_model::scenario::disturbance_sum(dist.iter().flatten(), t);
-                    let mut row = stepper.step(stick, d);
-                    // Nothing is lost: a simulation can wait for the pump.
-                    while let Err(r) = rows.push(row) {
-                        row = r;
-                        live.waits.fetch_add(1, Ordering::Relaxed);
-                        if stop.load(Ordering::Acquire) {
-                            break;
-                        }
-                        std::thread::sleep(Duration::from_millis(1));
-                    }
-                    n += 1;
-                }
-                live.t_s.set(stepper.time_s());
-                live.rejected_steps.store(stepper.rejected_steps(), Ordering::Relaxed);
-                if let Ok(mut d) = live.drive.lock() {
-                    *d = stepper.drive();
-                }
-                // The response figures every half second of simulated time
-                // and at the end (a pass over the rows so far).
-                if stepper.time_s() >= next_responses_s || n >= total {
-                    next_responses_s = stepper.time_s() + 0.5;
-                    if let Ok(mut r) = live.responses.lock() {
-                        *r = stepper.responses();
-                    }
-                }
-                if let Some((st, f)) = stepper.daemon_state() {
-                    live.set_daemon(st, f);
-                }
-                let due = Duration::from_secs_f64(stepper.time_s() / speed);
-                if let Some(wait) = due.checked_sub(start.elapsed()) {
-                    std::thread::sleep(wait);
-                }
+/// The stepping thread: the page's commands, then 5 ms of simulated time
+/// per wake, paced at `speed` times real time; what it shows into `live`.
+struct SimThread {
+    scenario: Scenario,
+    kind: ControllerKind,
+    speed: f64,
+    stop: Arc<AtomicBool>,
+    requests: Arc<ArrayQueue<Request>>,
+    live: Arc<SimLive>,
+    events: Arc<Mutex<Vec<TimelineEvent>>>,
+    rows: Arc<ArrayQueue<Row>>,
+}
+
+impl SimThread {
+    fn run(self, engine: EngineFactory) {
+        let sc = &self.scenario;
+        let mut stepper = match engine(sc, self.kind) {
+            Ok(e) => e,
+            Err(e) => {
+                tracing::warn!(error = %e, "cannot start the simulation");
+                self.live.stopped.store(true, Ordering::Release);
+                self.live.done.store(true, Ordering::Release);
+                return;
             }
-            live.stopped.store(n < total, Ordering::Release);
-            live.done.store(true, Ordering::Release);
-        })?;
-    }
-    {
-        let (live, rows, complete) = (live.clone(), rows.clone(), csv_complete.clone());
-        let stride = Decimator::stride_for(checked.scenario.dt_s());
-        let meta = json!({"controller": checked.kind.name(), "speed": checked.speed, "end_s": checked.scenario.duration_s});
-        std::thread::Builder::new().name("console-pump".into()).spawn(move || {
-            let mut csv = csv;
-            let mut dec = Decimator::new(stride);
-            let mut last: Option<Row> = None;
-            loop {
-                let done = live.done.load(Ordering::Acquire);
-                while let Some(r) = rows.pop() {
-                    csv.write(&r);
-                    dec.push(&r);
-                    last = Some(r);
-                }
-                if let Some(m) = dec.take_message(id) {
-                    let _ = tx.send(m.into());
-                }
-                let finished = done && rows.is_empty();
-                if finished {
-                    csv.flush();
-                    complete.store(true, Ordering::Release);
-                }
-                let state = if !finished {
-                    "running"
-                } else if live.stopped.load(Ordering::Acquire) {
-                    "stopped"
-                } else {
-                    "finished"
-                };
-                let status = json!({
-                    "type": "status",
-                    "mode": "sim",
-                    "run": {"id": id, "state": state, "t_s": live.t_s.get(), "rows": csv.rows, "csv_error": csv.error, "meta": meta},
-                    "joystick": [live.stick_x.get(), live.stick_y.get()],
-                    "slope_deg": live.slope_deg.get(),
-                    "daemon": live.daemon().map(|(st, f)| json!({"state": st, "fault": f})),
-                    "drive": live.drive.lock().ok().and_then(|d| d.clone()),
-                    "responses": live.responses.lock().ok().and_then(|d| d.clone()),
-                    "voltage_v": last.map(|r| r.voltage_v),
-                    "disturbance_nm": last.map(|r| r.disturbance_nm),
-                    "counters": {
-                        "commands_accepted": live.accepted.load(Ordering::Relaxed),
-                        "commands_refused": live.refused.load(Ordering::Relaxed),
-                        "rejected_steps": live.rejected_steps.load(Ordering::Relaxed),
-                        "sim_waits_for_pump": live.waits.load(Ordering::Relaxed),
-                    },
-                });
-                let _ = tx.send(status.to_string().into());
-                if finished {
-                    break;
-                }
-                std::thread::sleep(Duration::from_secs_f64(PUMP_PERIOD_S));
+        };
+        let dt = stepper.dt_s();
+        let total = (sc.duration_s / dt).round() as u64;
+        let mut stick = JoystickPosition::CENTRE;
+        let mut dist = [None; MAX_DISTURBANCES];
+        let start = Instant::now();
+        let batch = ((0.005 / dt).round() as u64).max(1); // 5 ms of simulated time per wake
+        let mut n = 0u64;
+        let mut next_responses_s = 0.5;
+        while n < total && !self.stop.load(Ordering::Acquire) {
+            self.take_requests(&mut *stepper, &mut stick, &mut dist);
+            self.live.stick_x.set(stick.x);
+            self.live.stick_y.set(stick.y);
+            self.live.slope_deg.set(stepper.ground().slope_rad.to_degrees());
+            for _ in 0..batch.min(total - n) {
+                self.step_once(&mut *stepper, stick, &dist);
+                n += 1;
             }
-        })?;
+            // The response figures every half second of simulated time
+            // and at the end (a pass over the rows so far).
+            let with_responses = stepper.time_s() >= next_responses_s || n >= total;
+            if with_responses {
+                next_responses_s = stepper.time_s() + 0.5;
+            }
+            self.show(&*stepper, with_responses);
+            let due = Duration::from_secs_f64(stepper.time_s() / self.speed);
+            if let Some(wait) = due.checked_sub(start.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+        self.live.stopped.store(n < total, Ordering::Release);
+        self.live.done.store(true, Ordering::Release);
     }
-    Ok(SimRun { id, checked, stop, requests, live, events, csv_path, csv_complete })
+
+    /// The page's commands, each answered; the moves kept for the saved
+    /// scenario.
+    fn take_requests(&self, stepper: &mut dyn SimEngine, stick: &mut JoystickPosition, dist: &mut [Option<Disturbance>; MAX_DISTURBANCES]) {
+        while let Some((cmd, reply)) = self.requests.pop() {
+            let r = apply(cmd, stepper.time_s(), stick, stepper, dist);
+            let r = r.map(|ev| {
+                if let (Some(ev), Ok(mut e)) = (ev, self.events.lock()) {
+                    e.push(ev);
+                }
+            });
+            if r.is_ok() { &self.live.accepted } else { &self.live.refused }.fetch_add(1, Ordering::Relaxed);
+            let _ = reply.try_send(r);
+        }
+    }
+
+    /// One step; its row to the pump. Nothing is lost: a simulation can
+    /// wait for the pump.
+    fn step_once(&self, stepper: &mut dyn SimEngine, stick: JoystickPosition, dist: &[Option<Disturbance>; MAX_DISTURBANCES]) {
+        let t = stepper.time_s();
+        let d = epw_model::scenario::disturbance_sum(dist.iter().flatten(), t);
+        let mut row = stepper.step(stick, d);
+        while let Err(r) = self.rows.push(row) {
+            row = r;
+            self.live.waits.fetch_add(1, Ordering::Relaxed);
+            if self.stop.load(Ordering::Acquire) {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// What the page shows of the engine now.
+    fn show(&self, stepper: &dyn SimEngine, with_responses: bool) {
+        let live = &self.live;
+        live.t_s.set(stepper.time_s());
+        live.rejected_steps.store(stepper.rejected_steps(), Ordering::Relaxed);
+        if let Ok(mut d) = live.drive.lock() {
+            *d = stepper.drive();
+        }
+        if with_responses && let Ok(mut r) = live.responses.lock() {
+            *r = stepper.responses();
+        }
+        if let Some((st, f)) = stepper.daemon_state() {
+            live.set_daemon(st, f);
+        }
+    }
+}
+
+/// The pump: every row to the CSV, one row in `stride` to the pages, and
+/// the status frame, every `PUMP_PERIOD_S` until the run has ended and
+/// its last row is written.
+struct Pump {
+    id: u64,
+    csv: CsvSink,
+    tx: broadcast::Sender<Arc<str>>,
+    live: Arc<SimLive>,
+    rows: Arc<ArrayQueue<Row>>,
+    complete: Arc<AtomicBool>,
+    stride: u64,
+    meta: Value,
+}
+
+impl Pump {
+    fn run(mut self) {
+        let mut dec = Decimator::new(self.stride);
+        let mut last: Option<Row> = None;
+        loop {
+            let done = self.live.done.load(Ordering::Acquire);
+            while let Some(r) = self.rows.pop() {
+                self.csv.write(&r);
+                dec.push(&r);
+                last = Some(r);
+            }
+            if let Some(m) = dec.take_message(self.id) {
+                let _ = self.tx.send(m.into());
+            }
+            let finished = done && self.rows.is_empty();
+            if finished {
+                self.csv.flush();
+                self.complete.store(true, Ordering::Release);
+            }
+            let _ = self.tx.send(self.status(finished, last).to_string().into());
+            if finished {
+                break;
+            }
+            std::thread::sleep(Duration::from_secs_f64(PUMP_PERIOD_S));
+        }
+    }
+
+    /// The status frame the pages read.
+    fn status(&self, finished: bool, last: Option<Row>) -> Value {
+        let live = &self.live;
+        let state = if !finished {
+            "running"
+        } else if live.stopped.load(Ordering::Acquire) {
+            "stopped"
+        } else {
+            "finished"
+        };
+        let csv = &self.csv;
+        json!({
+            "type": "status",
+            "mode": "sim",
+            "run": {"id": self.id, "state": state, "t_s": live.t_s.get(), "rows": csv.rows, "csv_error": csv.error, "meta": self.meta},
+            "joystick": [live.stick_x.get(), live.stick_y.get()],
+            "slope_deg": live.slope_deg.get(),
+            "daemon": live.daemon().map(|(st, f)| json!({"state": st, "fault": f})),
+            "drive": live.drive.lock().ok().and_then(|d| d.clone()),
+            "responses": live.responses.lock().ok().and_then(|d| d.clone()),
+            "voltage_v": last.map(|r| r.voltage_v),
+            "disturbance_nm": last.map(|r| r.disturbance_nm),
+            "counters": {
+                "commands_accepted": live.accepted.load(Ordering::Relaxed),
+                "commands_refused": live.refused.load(Ordering::Relaxed),
+                "rejected_steps": live.rejected_steps.load(Ordering::Relaxed),
+                "sim_waits_for_pump": live.waits.load(Ordering::Relaxed),
+            },
+        })
+    }
 }
 
 #[cfg(test)]

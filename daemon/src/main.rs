@@ -255,7 +255,7 @@ fn run_daemon(config: &std::path::Path, interface: Option<String>, status_socket
         cfg.service.status_socket = s;
     }
     if let Err(e) = cfg.validate() {
-        eprintln!("error: `{}`: {}", e.key, e.reason);
+        eprintln!("error: {e}");
         return ExitCode::from(epwd::cli::EXIT_BAD_INPUT);
     }
     service::init_logging(&cfg.service.log);

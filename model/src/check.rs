@@ -37,7 +37,7 @@ impl KeyError {
 
 impl fmt::Display for KeyError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.key, self.reason)
+        write!(f, "`{}`: {}", self.key, self.reason)
     }
 }
 
@@ -116,7 +116,7 @@ mod tests {
         assert_eq!(in_range("x_m", 1.0, 0.0, 1.0), Ok(()));
         assert_eq!(all_in_range(&[("a", 0.5, 0.0, 1.0), ("b", -1.0, 0.0, 1.0), ("c", 9.0, 0.0, 1.0)]).unwrap_err().key, "b");
         let e = in_range("max_forward_m_s", 9.0, 0.0, 3.0).unwrap_err().within("shaping").within("profile[1]");
-        assert_eq!(e.to_string(), "profile[1].shaping.max_forward_m_s: must be in [0, 3] (got 9)");
+        assert_eq!(e.to_string(), "`profile[1].shaping.max_forward_m_s`: must be in [0, 3] (got 9)");
         let i = Interval::above(0.0, 1000.0).unit("rad/s");
         assert_eq!(i.check("b", 0.0).unwrap_err().reason, "must be in (0, 1000] rad/s (got 0)");
         assert!(i.check("b", 1000.0).is_ok() && i.check("b", 1e-9).is_ok() && i.check("b", f64::INFINITY).is_err());

@@ -447,6 +447,9 @@ fn err(key: impl Into<String>, reason: impl Into<String>) -> ScenarioError {
 }
 
 impl ScenarioFile {
+    /// Checks the file in the order a reader meets its keys: the run, the
+    /// chair and its world, the ground, the stick's timeline, the
+    /// disturbances, the tremors, the sampled stick.
     fn check(self, dir: Option<&std::path::Path>) -> Result<(Scenario, Sections), ScenarioError> {
         let d = self.duration_s;
         if !(d.is_finite() && d > 0.0 && d <= 3600.0) {
@@ -461,6 +464,31 @@ impl ScenarioFile {
         }
         self.params.validate().map_err(|e| e.within("params"))?;
         let (world, plant) = world_params(&self.params, &self.plant)?;
+        let ground = self.ground()?;
+        let joystick = self.joystick_events(d)?;
+        let disturbances = self.disturbances(d)?;
+        let tremors = self.tremors(d)?;
+        let (joystick_trace, joystick_trace_mode) = self.stick_trace(dir)?;
+        let scenario = Scenario {
+            name: self.name.unwrap_or_else(|| "unnamed".into()),
+            description: self.description.unwrap_or_default(),
+            duration_s: d,
+            control_rate_hz: rate,
+            substeps: self.substeps as u32,
+            params: self.params,
+            world,
+            ground,
+            joystick,
+            disturbances,
+            tremors,
+            joystick_trace,
+            joystick_trace_mode,
+        };
+        Ok((scenario, Sections { plant, shaping: self.shaping, clf: self.clf, faults: self.fault }))
+    }
+
+    /// The ground: a slope strictly inside ±90°, a finite uphill direction.
+    fn ground(&self) -> Result<Ground, ScenarioError> {
         let s = self.ground.slope_deg;
         if !(s.is_finite() && s.abs() < 90.0) {
             return Err(err("ground.slope_deg", format!("must be strictly between -90 and 90 degrees (got {s})")));
@@ -469,8 +497,12 @@ impl ScenarioFile {
         if !a.is_finite() {
             return Err(err("ground.uphill_direction_deg", format!("must be a finite angle in degrees (got {a})")));
         }
-        let ground = Ground::from_degrees(s, a);
+        Ok(Ground::from_degrees(s, a))
+    }
 
+    /// The joystick timeline: each event within the run, later than the
+    /// one before, a named position or both x and y in [-1, 1].
+    fn joystick_events(&self, d: f64) -> Result<Vec<JoystickEvent>, ScenarioError> {
         let mut joystick = Vec::with_capacity(self.joystick.len());
         let mut last_t = f64::NEG_INFINITY;
         for (n, j) in self.joystick.iter().enumerate() {
@@ -502,7 +534,12 @@ impl ScenarioFile {
             };
             joystick.push(JoystickEvent { t_s: j.t_s, position, label });
         }
+        Ok(joystick)
+    }
 
+    /// The load torques: each on a named motor, within ±200 N·m, inside
+    /// the run.
+    fn disturbances(&self, d: f64) -> Result<Vec<Disturbance>, ScenarioError> {
         let mut disturbances = Vec::with_capacity(self.disturbance.len());
         for (n, x) in self.disturbance.iter().enumerate() {
             let key = |f: &str| format!("disturbance[{n}].{f}");
@@ -521,7 +558,11 @@ impl ScenarioFile {
             }
             disturbances.push(Disturbance { motor, torque_nm: x.torque_nm, start_s: x.start_s, duration_s: x.duration_s });
         }
+        Ok(disturbances)
+    }
 
+    /// The synthetic tremors on the stick.
+    fn tremors(&self, d: f64) -> Result<Vec<Tremor>, ScenarioError> {
         let mut tremors = Vec::with_capacity(self.tremor.len());
         for (n, t) in self.tremor.iter().enumerate() {
             let key = |f: &str| format!("tremor[{n}].{f}");
@@ -547,6 +588,12 @@ impl ScenarioFile {
             };
             tremors.push(Tremor { amplitude: t.amplitude, frequency_hz: t.frequency_hz, on_x, on_y, start_s: t.start_s, end_s });
         }
+        Ok(tremors)
+    }
+
+    /// The sampled stick (read relative to `dir`) and how it combines
+    /// with the timeline.
+    fn stick_trace(&self, dir: Option<&std::path::Path>) -> Result<(Vec<[f64; 3]>, TraceMode), ScenarioError> {
         let joystick_trace_mode = match self.joystick_trace_mode.as_deref() {
             None | Some("replace") => TraceMode::Replace,
             Some("add") => TraceMode::Add,
@@ -561,23 +608,7 @@ impl ScenarioFile {
                 read_stick_trace(&text).map_err(|why| err("joystick_trace", format!("{}: {why}", path.display())))?
             }
         };
-
-        let scenario = Scenario {
-            name: self.name.unwrap_or_else(|| "unnamed".into()),
-            description: self.description.unwrap_or_default(),
-            duration_s: d,
-            control_rate_hz: rate,
-            substeps: self.substeps as u32,
-            params: self.params,
-            world,
-            ground,
-            joystick,
-            disturbances,
-            tremors,
-            joystick_trace,
-            joystick_trace_mode,
-        };
-        Ok((scenario, Sections { plant, shaping: self.shaping, clf: self.clf, faults: self.fault }))
+        Ok((joystick_trace, joystick_trace_mode))
     }
 }
 

@@ -6,242 +6,46 @@
 //! [`Emulator::step`] is one period of pure code over a [`Bus`]; the binary
 //! paces it on absolute deadlines, the tests call it in lockstep. It uses the
 //! model and the bus contract, never the daemon's code.
+//!
+//! One module per device, each an `impl Emulator` over the one state:
+//! `drive` (the boards: commands, watchdogs, brakes, supply), `feedback`
+//! (their MotorFeedback), `battery`, `joystick` (the module: stick,
+//! buttons, inhibit inputs, emergency stop), `nodes` (tilt sensor,
+//! telemetry, heartbeats, flood), `faults` (what acts on a frame or a
+//! counter now); `command` and `status` face outwards. This file holds the
+//! state, the chassis's period and the order in which the devices speak.
 
+mod battery;
+pub mod command;
 pub mod config;
+mod drive;
+mod faults;
+mod feedback;
+mod joystick;
+mod nodes;
 pub mod rng;
 pub mod scenario;
+pub mod status;
 
+pub use command::{CommandError, PlantCommand, disturbance_start};
 pub use config::{Fault, FaultKind, InhibitInputs, PlantConfig, PlantOverrides, Target};
+pub use drive::DriveBoard;
 pub use scenario::Scenario;
+pub use status::{PlantCounters, PlantStatus};
 
-use can_bus::{Bus, Received};
-use can_proto::defs::{self, Node};
+use can_bus::Bus;
+use can_proto::defs::Node;
 use can_proto::e2e::AliveCounter;
-use can_proto::{
-    AliveChecker, CounterCheck, DaemonStatus, DriveFlags, DriveInhibit, DriveReference, DriveSupply, EmergencyStop, Frame, Heartbeat,
-    Inclinometer, Joystick, MotorFeedback, NmtState, PlantTruth, Side, StopReason, VoltageCommand,
-};
+use can_proto::{AliveChecker, DaemonStatus, Frame};
 use epw_model::scenario::Scenario as Timeline;
 use epw_model::trace::Row;
 use epw_model::{Ground, JoystickPosition, L, Params, Plant, PlantInput, R};
-use serde::{Deserialize, Serialize};
 
-/// One drive board's state.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
-pub struct DriveBoard {
-    /// When the last valid command arrived, s (emulator time).
-    pub last_valid_s: Option<f64>,
-    /// The voltage it applies, V.
-    pub voltage_v: f64,
-    /// Its bridge is enabled.
-    pub enabled: bool,
-    /// Its watchdog has tripped.
-    pub watchdog_tripped: bool,
-    /// The last valid command asked to let the brake go (with Enable).
-    pub release_brake: bool,
-    /// Its parking brake holds: it engages `brake_engage_ms` after the
-    /// bridge switches off or `ReleaseBrake` goes, and lets go
-    /// `brake_release_ms` after both are on.
-    pub brake_applied: bool,
-    /// When the brake began to change towards the bridge's state, s.
-    pub brake_change_since_s: Option<f64>,
-}
-
-/// What the emulator has counted.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
-pub struct PlantCounters {
-    /// Periods run.
-    pub steps: u64,
-    /// Frames received.
-    pub frames_rx: u64,
-    /// Valid VoltageCommands applied (per drive: both see each frame).
-    pub commands_applied: u64,
-    /// VoltageCommands rejected: CRC, length, range.
-    pub commands_rejected: u64,
-    /// VoltageCommands with a repeated or jumping counter (not applied).
-    pub commands_out_of_sequence: u64,
-    /// Other frames ignored.
-    pub ignored: u64,
-    /// Frames sent.
-    pub frames_tx: u64,
-    /// Sends refused (queue full or error).
-    pub tx_errors: u64,
-    /// Watchdog trips (both drives).
-    pub watchdog_trips: u64,
-    /// DriveReference frames refused (CRC, length, range).
-    pub references_rejected: u64,
-}
-
-/// A command from outside (the control socket, the console, tests).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "cmd", rename_all = "snake_case", deny_unknown_fields)]
-pub enum PlantCommand {
-    /// Reply with the state only.
-    Status,
-    /// Hold the joystick here (overrides the scenario).
-    Joystick {
-        /// Right deflection in [-1, 1].
-        x: f64,
-        /// Forward deflection in [-1, 1].
-        y: f64,
-    },
-    /// Give the joystick back to the scenario timeline.
-    JoystickScenario,
-    /// Press the joystick's reset button for a while.
-    ResetButton {
-        /// How long, ms.
-        #[serde(default = "default_press_ms")]
-        duration_ms: f64,
-    },
-    /// Change the ground from now on.
-    Slope {
-        /// Slope, degrees, in (-90, 90).
-        deg: f64,
-        /// Uphill direction in the plane, degrees.
-        #[serde(default)]
-        uphill_direction_deg: f64,
-    },
-    /// A load torque on one motor from now.
-    Disturb {
-        /// `R` or `L`.
-        motor: epw_model::scenario::Motor,
-        /// Torque, N·m, positive opposing forward rotation.
-        torque_nm: f64,
-        /// How long, s.
-        duration_s: f64,
-        /// When it starts, emulator time in s; now when absent.
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        start_s: Option<f64>,
-    },
-    /// Inject a fault from now.
-    Fault {
-        /// What.
-        fault: FaultKind,
-        /// How long, s.
-        duration_s: f64,
-    },
-    /// Set the drive inhibit inputs (they stay until set again).
-    Inhibit(InhibitInputs),
-    /// Press the joystick's profile button for a while (the daemon moves
-    /// to the next drive profile if the chair is at rest).
-    ProfileButton {
-        /// How long, ms.
-        #[serde(default = "default_press_ms")]
-        duration_ms: f64,
-    },
-    /// Set the battery's state of charge now, 0-1.
-    Battery {
-        /// The state of charge.
-        state_of_charge: f64,
-    },
-    /// End every runtime fault and disturbance.
-    Clear,
-}
-
-fn default_press_ms() -> f64 {
-    200.0
-}
-
-impl PlantCommand {
-    /// The command's own values, checked with the rules every receiver
-    /// applies (the emulator, the console's simulation, the console before
-    /// it sends anything). What depends on the time is checked where the
-    /// time is known ([`disturbance_start`]).
-    pub fn check(&self) -> Result<(), CommandError> {
-        match *self {
-            PlantCommand::Joystick { x, y }
-                if !(x.is_finite() && y.is_finite() && (-1.0..=1.0).contains(&x) && (-1.0..=1.0).contains(&y)) =>
-            {
-                Err(format!("joystick x and y must be in [-1, 1] (got {x}, {y})"))
-            }
-            PlantCommand::ResetButton { duration_ms } | PlantCommand::ProfileButton { duration_ms }
-                if !(duration_ms.is_finite() && duration_ms > 0.0 && duration_ms <= 10_000.0) =>
-            {
-                Err(format!("duration_ms must be in (0, 10000] (got {duration_ms})"))
-            }
-            PlantCommand::Battery { state_of_charge } if !(state_of_charge.is_finite() && (0.0..=1.0).contains(&state_of_charge)) => {
-                Err(format!("state_of_charge must be in [0, 1] (got {state_of_charge})"))
-            }
-            PlantCommand::Slope { deg, uphill_direction_deg }
-                if !(deg.is_finite() && deg.abs() < 90.0 && uphill_direction_deg.is_finite()) =>
-            {
-                Err(format!("slope must be strictly between -90 and 90 degrees (got {deg})"))
-            }
-            PlantCommand::Disturb { torque_nm, duration_s, .. } => {
-                if !(torque_nm.is_finite() && torque_nm.abs() <= 200.0) {
-                    Err(format!("the torque must be within ±200 N·m (got {torque_nm})"))
-                } else if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= 3600.0) {
-                    Err(format!("the duration must be in (0, 3600] s (got {duration_s})"))
-                } else {
-                    Ok(())
-                }
-            }
-            PlantCommand::Fault { duration_s, .. } if !(duration_s.is_finite() && duration_s > 0.0) => {
-                Err(format!("duration_s must be positive (got {duration_s})"))
-            }
-            PlantCommand::Fault { fault: FaultKind::Flood { rate_hz }, .. }
-                if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 20_000.0) =>
-            {
-                Err(format!("rate_hz must be in (0, 20000] (got {rate_hz})"))
-            }
-            _ => Ok(()),
-        }
-    }
-}
-
-/// When a disturbance asked to start at `start_s` (now when `None`) starts,
-/// the time being `now_s`: now or later, never in the past.
-pub fn disturbance_start(start_s: Option<f64>, now_s: f64) -> Result<f64, CommandError> {
-    let start = start_s.unwrap_or(now_s);
-    if !(start.is_finite() && start >= now_s - 1e-9) {
-        return Err(format!("start_s must be now or later (got {start} s, the time is {now_s:.3} s)"));
-    }
-    Ok(start.max(now_s))
-}
-
-/// Why a command was refused.
-pub type CommandError = String;
-
-/// What the emulator looks like now (for replies and the console).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct PlantStatus {
-    /// Emulator time, s.
-    pub t_s: f64,
-    /// The trace row of the last period.
-    pub speed_rad_s: [f64; 2],
-    /// Applied voltage `[R, L]`, V.
-    pub voltage_v: [f64; 2],
-    /// Armature current `[R, L]`, A.
-    pub current_a: [f64; 2],
-    /// World position, m.
-    pub pos_m: [f64; 3],
-    /// Heading, rad.
-    pub heading_rad: f64,
-    /// The joystick as sent.
-    pub joystick_xy: [f64; 2],
-    /// Slope, degrees.
-    pub slope_deg: f64,
-    /// Drive boards `[R, L]`.
-    pub drives: [DriveBoard; 2],
-    /// The daemon's last status: state and fault codes.
-    pub daemon_state: Option<(u8, u8)>,
-    /// The daemon's last status: the active profile's number.
-    pub daemon_profile: Option<u8>,
-    /// The battery voltage at the bridges, V.
-    pub battery_v: f64,
-    /// The battery's state of charge, 0-1.
-    pub state_of_charge: f64,
-    /// The inhibit inputs sent.
-    pub inhibit: InhibitInputs,
-    /// Counters.
-    pub counters: PlantCounters,
-    /// Runtime faults active.
-    pub faults_active: usize,
-}
-
+/// Runtime faults and disturbances held at once.
 const MAX_RUNTIME: usize = 16;
 /// A DriveReference older than this is not shown as the reference, s.
 pub const REFERENCE_STALE_S: f64 = 0.1;
+/// The flood fault's identifier (no message of the contract).
 const FLOOD_ID: u16 = 0x555;
 
 /// The emulator.
@@ -394,212 +198,11 @@ impl Emulator {
         self.scenario.as_ref().is_some_and(|s| self.time_s() >= s.duration_s - 1e-9)
     }
 
-    /// The state now.
-    pub fn status(&self) -> PlantStatus {
-        let r = &self.last_row;
-        PlantStatus {
-            t_s: self.time_s(),
-            speed_rad_s: r.omega_rad_s,
-            voltage_v: r.voltage_v,
-            current_a: r.current_a,
-            pos_m: r.pos_m,
-            heading_rad: r.heading_rad,
-            joystick_xy: [self.last_joystick.x, self.last_joystick.y],
-            slope_deg: self.plant.ground().slope_rad.to_degrees(),
-            drives: self.drives,
-            daemon_state: self.last_daemon_status.map(|s| (s.state.code(), s.fault.code())),
-            daemon_profile: self.last_daemon_status.map(|s| s.profile),
-            battery_v: self.supply_v(),
-            state_of_charge: self.soc,
-            inhibit: self.last_inhibit,
-            counters: self.counters,
-            faults_active: self.runtime_faults.iter().flatten().filter(|f| f.active(self.time_s())).count(),
-        }
-    }
-
-    /// Applies a command from outside.
-    pub fn apply(&mut self, cmd: PlantCommand) -> Result<(), CommandError> {
-        let t = self.time_s();
-        let slot = |slots: &mut [Option<Fault>; MAX_RUNTIME], f: Fault| -> Result<(), CommandError> {
-            let free = slots.iter_mut().find(|s| s.is_none_or(|x| !x.active(t) && x.start_s + x.duration_s <= t));
-            match free {
-                Some(s) => {
-                    *s = Some(f);
-                    Ok(())
-                }
-                None => Err(format!("at most {MAX_RUNTIME} runtime faults at once")),
-            }
-        };
-        cmd.check()?;
-        match cmd {
-            PlantCommand::Status => Ok(()),
-            PlantCommand::Joystick { x, y } => {
-                self.joystick_override = Some(JoystickPosition { x, y });
-                Ok(())
-            }
-            PlantCommand::JoystickScenario => {
-                self.joystick_override = None;
-                Ok(())
-            }
-            PlantCommand::ResetButton { duration_ms } => {
-                self.reset_until_s = t + duration_ms * 1e-3;
-                Ok(())
-            }
-            PlantCommand::ProfileButton { duration_ms } => {
-                self.profile_until_s = t + duration_ms * 1e-3;
-                Ok(())
-            }
-            PlantCommand::Inhibit(i) => {
-                self.inhibit = i;
-                Ok(())
-            }
-            PlantCommand::Battery { state_of_charge } => {
-                self.soc = state_of_charge;
-                Ok(())
-            }
-            PlantCommand::Slope { deg, uphill_direction_deg } => {
-                self.plant.set_ground(Ground::from_degrees(deg, uphill_direction_deg));
-                Ok(())
-            }
-            PlantCommand::Disturb { motor, torque_nm, duration_s, start_s } => {
-                let start = disturbance_start(start_s, t)?;
-                let free = self.runtime_disturbances.iter_mut().find(|s| s.is_none_or(|d| d.end_s() <= t));
-                match free {
-                    Some(s) => {
-                        *s = Some(epw_model::scenario::Disturbance { motor, torque_nm, start_s: start, duration_s });
-                        Ok(())
-                    }
-                    None => Err(format!("at most {MAX_RUNTIME} runtime disturbances at once")),
-                }
-            }
-            PlantCommand::Fault { fault, duration_s } => slot(&mut self.runtime_faults, Fault { kind: fault, start_s: t, duration_s }),
-            PlantCommand::Clear => {
-                self.runtime_faults = [None; MAX_RUNTIME];
-                self.runtime_disturbances = [None; MAX_RUNTIME];
-                self.joystick_override = None;
-                Ok(())
-            }
-        }
-    }
-
-    fn faults_now(&self, t: f64) -> impl Iterator<Item = FaultKind> + '_ {
-        self.scenario_faults.iter().chain(self.runtime_faults.iter().flatten()).filter(move |f| f.active(t)).map(|f| f.kind)
-    }
-
-    fn fault_on(&self, t: f64, pred: impl Fn(&FaultKind) -> bool) -> bool {
-        // Most periods of most runs have no fault at all: skip the search.
-        if self.scenario_faults.is_empty() && self.runtime_faults.iter().all(Option::is_none) {
-            return false;
-        }
-        self.faults_now(t).any(|k| pred(&k))
-    }
-
-    fn targets(target: Target, stream: usize) -> bool {
-        matches!(
-            (target, stream),
-            (Target::FeedbackR, TX_FB_R)
-                | (Target::FeedbackL, TX_FB_L)
-                | (Target::Feedback, TX_FB_R | TX_FB_L)
-                | (Target::Joystick, TX_JOY)
-                | (Target::Inclinometer, TX_INC)
-        )
-    }
-
-    /// The counter for a protected stream, with counter faults applied.
-    fn next_counter(&mut self, stream: usize, t: f64) -> u8 {
-        let repeat = self.fault_on(t, |k| matches!(k, FaultKind::RepeatCounter { target } if Self::targets(*target, stream)));
-        let skip = self
-            .faults_now(t)
-            .filter_map(|k| match k {
-                FaultKind::SkipCounter { target, skip } if Self::targets(target, stream) => Some(skip),
-                _ => None,
-            })
-            .max();
-        let c = if repeat {
-            self.last_tx[stream]
-        } else {
-            for _ in 0..skip.unwrap_or(0) {
-                self.tx[stream].next_value();
-            }
-            self.tx[stream].next_value()
-        };
-        self.last_tx[stream] = c;
-        c
-    }
-
-    /// Sends a protected frame with the frame faults of its stream applied.
-    fn send_stream(&mut self, bus: &mut impl Bus, stream: usize, mut frame: Frame, t: f64) {
-        if self.fault_on(t, |k| matches!(k, FaultKind::CorruptCrc { target } if Self::targets(*target, stream))) {
-            frame.data[0] ^= 0xA5;
-        }
-        if self.fault_on(t, |k| matches!(k, FaultKind::WrongLength { target } if Self::targets(*target, stream))) && frame.len > 0 {
-            frame.len -= 1;
-            frame.data[frame.len as usize] = 0;
-        }
-        self.send(bus, &frame);
-    }
-
-    fn send(&mut self, bus: &mut impl Bus, frame: &Frame) {
-        match bus.try_send(frame) {
-            Ok(()) => self.counters.frames_tx += 1,
-            Err(_) => self.counters.tx_errors += 1,
-        }
-    }
-
-    fn drain(&mut self, bus: &mut impl Bus, t: f64) {
-        while let Ok(Some(item)) = bus.try_recv() {
-            self.counters.frames_rx += 1;
-            let Received::Frame(frame) = item else {
-                self.counters.ignored += 1;
-                continue;
-            };
-            if frame.id == defs::VOLTAGE_COMMAND.id {
-                match VoltageCommand::decode(&frame) {
-                    Ok(cmd) => {
-                        for w in [R, L] {
-                            match self.checkers[w].check(cmd.counter) {
-                                CounterCheck::Repeated | CounterCheck::Jump { .. } | CounterCheck::Invalid => {
-                                    self.counters.commands_out_of_sequence += 1;
-                                    continue;
-                                }
-                                _ => {}
-                            }
-                            let d = &mut self.drives[w];
-                            d.last_valid_s = Some(t);
-                            if cmd.enable {
-                                d.watchdog_tripped = false;
-                            }
-                            d.enabled = cmd.enable && !d.watchdog_tripped;
-                            d.release_brake = d.enabled && cmd.release_brake;
-                            d.voltage_v = if d.enabled { cmd.voltage_v[w] } else { 0.0 };
-                            self.counters.commands_applied += 1;
-                        }
-                    }
-                    Err(_) => self.counters.commands_rejected += 1,
-                }
-            } else if frame.id == defs::DAEMON_STATUS.id {
-                if let Ok(s) = DaemonStatus::decode(&frame) {
-                    self.last_daemon_status = Some(s);
-                }
-            } else if frame.id == defs::DRIVE_REFERENCE.id {
-                match DriveReference::decode(&frame) {
-                    Ok(r) => self.last_reference = Some((t, r.omega_rad_s)),
-                    Err(_) => self.counters.references_rejected += 1,
-                }
-            } else {
-                self.counters.ignored += 1;
-            }
-        }
-    }
-
-    fn joystick_at(&mut self, t: f64) -> JoystickPosition {
-        if let Some(p) = self.joystick_override {
-            return p;
-        }
-        match &self.scenario {
-            Some(s) => s.joystick_at(&mut self.joystick_cursor, t),
-            None => JoystickPosition::CENTRE,
-        }
+    /// One period: hear the bus, run the drives and the chassis, speak.
+    pub fn step(&mut self, bus: &mut impl Bus) -> Row {
+        let mut last = Row::default();
+        self.step_periods(bus, 1, &mut |r| last = r);
+        last
     }
 
     fn disturbance_at(&self, t: f64) -> [f64; 2] {
@@ -609,94 +212,10 @@ impl Emulator {
         [e[R] + scenario[R] + runtime[R], e[L] + scenario[L] + runtime[L]]
     }
 
-    /// The bridges' supply now: the open-circuit voltage at the state of
-    /// charge less the internal resistance's drop at the last period's
-    /// battery current (regenerated power raises it, to the open circuit).
-    pub fn supply_v(&self) -> f64 {
-        let c = &self.cfg;
-        let v_oc = self.open_circuit_v();
-        if c.battery_internal_resistance_ohm <= 0.0 {
-            return v_oc;
-        }
-        let i_batt = (self.last_row.battery_power_w / v_oc).max(0.0);
-        (v_oc - c.battery_internal_resistance_ohm * i_batt).max(0.0)
-    }
-
-    /// The battery's open-circuit voltage at its state of charge:
-    /// `battery_v × (0.9 + 0.1 × soc)`.
-    pub fn open_circuit_v(&self) -> f64 {
-        self.plant.params().battery_v * (0.9 + 0.1 * self.soc)
-    }
-
-    /// The battery's state of charge, 0-1.
-    pub fn state_of_charge(&self) -> f64 {
-        self.soc
-    }
-
-    /// The charge drawn over a period of `dt_s` at `battery_power_w` comes
-    /// off the state of charge (regeneration puts it back, up to full).
-    fn drain_battery(&mut self, battery_power_w: f64, dt_s: f64) {
-        let cap = self.cfg.battery_capacity_ah;
-        if cap > 0.0 && battery_power_w.is_finite() {
-            let i_a = battery_power_w / self.supply_v().max(1.0);
-            self.soc = (self.soc - i_a * dt_s / (cap * 3600.0)).clamp(0.0, 1.0);
-        }
-    }
-
-    /// Each parking brake moves towards what its drive asks (holds while the
-    /// bridge is off or `ReleaseBrake` is not set, lets go while both are
-    /// on) once the change has lasted its delay.
-    fn update_brakes(&mut self, t: f64) {
-        let (engage_s, release_s) = (self.cfg.brake_engage_ms * 1e-3, self.cfg.brake_release_ms * 1e-3);
-        for d in &mut self.drives {
-            let want = !d.enabled || !d.release_brake;
-            if want == d.brake_applied {
-                d.brake_change_since_s = None;
-                continue;
-            }
-            let since = *d.brake_change_since_s.get_or_insert(t);
-            let delay = if want { engage_s } else { release_s };
-            if t - since >= delay - 1e-9 {
-                d.brake_applied = want;
-                d.brake_change_since_s = None;
-            }
-        }
-    }
-
-    fn quantise_current(&mut self, i: f64) -> f64 {
-        let i = i + self.cfg.current_offset_a;
-        let noisy = if self.cfg.current_noise_a > 0.0 { i + self.cfg.current_noise_a * self.rng.gaussian() } else { i };
-        let q = self.cfg.current_quantum_a;
-        if q > 0.0 { (noisy / q).round() * q } else { noisy }
-    }
-
-    /// One period: hear the bus, run the drives and the chassis, speak.
-    pub fn step(&mut self, bus: &mut impl Bus) -> Row {
-        let mut last = Row::default();
-        self.step_periods(bus, 1, &mut |r| last = r);
-        last
-    }
-
     /// The watchdogs and the chassis over one period from emulator time `t`.
     fn advance_period(&mut self, t: f64) -> (Row, epw_model::PlantOutput) {
         let period = self.cfg.period_ms * 1e-3;
-        let timeout = self.cfg.command_timeout_ms * 1e-3;
-        for d in &mut self.drives {
-            // Stale once a whole timeout has passed since the period that
-            // received the last valid command (≥, to a nanosecond: the
-            // periods' times are sums of floats), so the watchdog trips
-            // within the timeout plus one period of the command's arrival.
-            let stale = d.last_valid_s.is_none_or(|s| t - s >= timeout - 1e-9);
-            if stale && t > timeout {
-                if !d.watchdog_tripped {
-                    self.counters.watchdog_trips += 1;
-                }
-                d.watchdog_tripped = true;
-                d.enabled = false;
-                d.release_brake = false;
-                d.voltage_v = 0.0;
-            }
-        }
+        self.run_watchdogs(t);
         // The chassis over this period, under the voltages applied now, which
         // the bridges cannot make above the battery's terminal voltage.
         let vb = self.supply_v();
@@ -744,78 +263,6 @@ impl Emulator {
         (row, out)
     }
 
-    /// The drives' feedback frames for the state `out` at the end of the
-    /// period that began at `t`.
-    fn send_feedback(&mut self, bus: &mut impl Bus, t: f64, out: &epw_model::PlantOutput) {
-        let st = out.state;
-        for (w, side, stream) in [(R, Side::R, TX_FB_R), (L, Side::L, TX_FB_L)] {
-            let dropped = self.fault_on(t, |k| matches!(k, FaultKind::DropFeedback { target } if Self::targets(*target, stream)));
-            if dropped {
-                continue;
-            }
-            let over = self.fault_on(t, |k| matches!(k, FaultKind::OverCurrent { target } if Self::targets(*target, stream)));
-            let turns = st.theta_rad[w] / core::f64::consts::TAU * self.cfg.counts_per_rev as f64;
-            let counts = (turns.floor() as i64).rem_euclid(1i64 << 32) as u32;
-            let current_a = if over { 1.2 * self.cfg.drive_over_current_a } else { self.quantise_current(st.current_a[w]) };
-            let flags = DriveFlags {
-                watchdog_tripped: self.drives[w].watchdog_tripped,
-                over_current: over || current_a.abs() > self.cfg.drive_over_current_a,
-                under_voltage: false,
-                over_temperature: false,
-            };
-            let counter = self.next_counter(stream, t);
-            let fb = MotorFeedback { side, counter, position_counts: counts, current_a, flags };
-            if self.cfg.feedback_delay_ms > 0.0 || self.cfg.feedback_jitter_ms > 0.0 {
-                self.delay_feedback(bus, w, stream, fb.encode(), t);
-            } else {
-                self.send_stream(bus, stream, fb.encode(), t);
-            }
-        }
-    }
-
-    /// Holds a drive's feedback frame for its delay (in order per drive); a
-    /// full queue sends it at once (counted as a send error).
-    fn delay_feedback(&mut self, bus: &mut impl Bus, w: usize, stream: usize, mut frame: Frame, t: f64) {
-        let period = self.cfg.period_ms * 1e-3;
-        let jitter = if self.cfg.feedback_jitter_ms > 0.0 { self.cfg.feedback_jitter_ms * 1e-3 * self.rng.uniform() } else { 0.0 };
-        let due = (t + period + self.cfg.feedback_delay_ms * 1e-3 + jitter).max(self.last_due_s[w]);
-        self.last_due_s[w] = due;
-        // The frame faults apply as it is made (its stream's, at its time).
-        if self.fault_on(t, |k| matches!(k, FaultKind::CorruptCrc { target } if Self::targets(*target, stream))) {
-            frame.data[0] ^= 0xA5;
-        }
-        if self.fault_on(t, |k| matches!(k, FaultKind::WrongLength { target } if Self::targets(*target, stream))) && frame.len > 0 {
-            frame.len -= 1;
-            frame.data[frame.len as usize] = 0;
-        }
-        match self.delayed.iter_mut().find(|s| s.is_none()) {
-            Some(slot) => *slot = Some((due, frame)),
-            None => {
-                self.counters.tx_errors += 1;
-                self.send(bus, &frame);
-            }
-        }
-    }
-
-    /// Sends the delayed frames that are due by `now`, oldest first.
-    fn send_due_feedback(&mut self, bus: &mut impl Bus, now: f64) {
-        loop {
-            let mut best: Option<(usize, f64)> = None;
-            for (i, s) in self.delayed.iter().enumerate() {
-                if let Some((due, _)) = s
-                    && *due <= now + 1e-9
-                    && best.is_none_or(|(_, b)| *due < b)
-                {
-                    best = Some((i, *due));
-                }
-            }
-            let Some((i, _)) = best else { break };
-            if let Some((_, f)) = self.delayed[i].take() {
-                self.send(bus, &f);
-            }
-        }
-    }
-
     /// `n` periods at once, for a paced loop that woke late: the bus is
     /// heard once, the chassis moves through all `n` periods (so emulated
     /// time keeps up with the wall clock), each period's feedback is sent,
@@ -838,94 +285,15 @@ impl Emulator {
             on_row(row);
         }
         self.send_due_feedback(bus, self.time_s());
+        // The slower devices speak once, at the newest period's time.
         let t = self.time_s() - period;
-        // Joystick and inclinometer.
-        let stick = self.joystick_at(t);
-        if t + 1e-9 >= self.next_joystick_s {
-            self.next_joystick_s = t + self.cfg.joystick_period_ms * 1e-3;
-            self.last_joystick = stick;
-            if !self.fault_on(t, |k| matches!(k, FaultKind::StopJoystick)) {
-                let counter = self.next_counter(TX_JOY, t);
-                let j = Joystick {
-                    counter,
-                    x: stick.x,
-                    y: stick.y,
-                    reset_button: t < self.reset_until_s,
-                    profile_button: t < self.profile_until_s,
-                };
-                self.send_stream(bus, TX_JOY, j.encode(), t);
-            }
-        }
-        // The drives' measured battery voltage, and the inhibit inputs.
-        if t + 1e-9 >= self.next_supply_s {
-            self.next_supply_s = t + self.cfg.supply_period_ms * 1e-3;
-            if !self.fault_on(t, |k| matches!(k, FaultKind::StopSupply)) {
-                let v = self.supply_v();
-                for (side, stream) in [(Side::R, TX_SUP_R), (Side::L, TX_SUP_L)] {
-                    let counter = self.next_counter(stream, t);
-                    self.send(bus, &DriveSupply { side, counter, battery_v: v }.encode());
-                }
-            }
-        }
-        if t + 1e-9 >= self.next_inhibit_s {
-            self.next_inhibit_s = t + self.cfg.inhibit_period_ms * 1e-3;
-            let mut set = self.inhibit;
-            for k in self.faults_now(t) {
-                if let FaultKind::Inhibit(i) = k {
-                    set = set.or(i);
-                }
-            }
-            self.last_inhibit = set;
-            if !self.fault_on(t, |k| matches!(k, FaultKind::StopInhibit)) {
-                let counter = self.next_counter(TX_INH, t);
-                let m = DriveInhibit { counter, charger: set.charger, seat_raised: set.seat_raised, external: set.external };
-                self.send(bus, &m.encode());
-            }
-        }
-        if t + 1e-9 >= self.next_inclinometer_s {
-            self.next_inclinometer_s = t + self.cfg.inclinometer_period_ms * 1e-3;
-            let counter = self.next_counter(TX_INC, t);
-            let m = Inclinometer { counter, pitch_rad: out.pitch_rad, roll_rad: out.roll_rad };
-            self.send_stream(bus, TX_INC, m.encode(), t);
-        }
-        if self.fault_on(t, |k| matches!(k, FaultKind::EmergencyStop)) && t + 1e-9 >= self.next_estop_s {
-            self.next_estop_s = t + 0.020;
-            let counter = self.next_counter(TX_ESTOP, t);
-            let e = EmergencyStop { counter, source: Node::Joystick.id(), reason: StopReason::Test };
-            self.send(bus, &e.encode());
-        }
-        if t + 1e-9 >= self.next_truth_s {
-            self.next_truth_s = t + self.cfg.truth_period_ms * 1e-3;
-            let [x, y, z] = out.world_m;
-            self.send(bus, &PlantTruth { x_m: x, y_m: y, z_m: z, heading_rad: out.state.pose.heading_rad }.encode());
-        }
-        // The nodes' heartbeats, one node per period (each node keeps its own
-        // timer, as CANopen nodes do): never five frames at once in one
-        // period, which on a paced wire would push the next period's
-        // feedback late.
-        if t + 1e-9 >= self.next_heartbeat_s {
-            self.next_heartbeat_s = t + self.cfg.heartbeat_period_ms * 1e-3;
-            self.heartbeats_left = HEARTBEAT_NODES.len();
-        }
-        if self.heartbeats_left > 0 {
-            let node = HEARTBEAT_NODES[HEARTBEAT_NODES.len() - self.heartbeats_left];
-            self.heartbeats_left -= 1;
-            if !self.fault_on(t, |k| matches!(k, FaultKind::StopHeartbeats)) {
-                let state = if self.step_index <= HEARTBEAT_NODES.len() as u64 { NmtState::BootUp } else { NmtState::Operational };
-                self.send(bus, &Heartbeat { node, state }.encode());
-            }
-        }
-        let flood_rate =
-            self.faults_now(t).filter_map(|k| if let FaultKind::Flood { rate_hz } = k { Some(rate_hz) } else { None }).fold(0.0, f64::max);
-        if flood_rate > 0.0 {
-            self.flood_credit += flood_rate * period * n.max(1) as f64;
-            while self.flood_credit >= 1.0 {
-                self.flood_credit -= 1.0;
-                let n = self.counters.frames_tx.to_le_bytes();
-                self.send(bus, &Frame { id: FLOOD_ID, len: 8, data: n });
-            }
-        } else {
-            self.flood_credit = 0.0;
-        }
+        self.send_joystick(bus, t);
+        self.send_supply(bus, t);
+        self.send_inhibit(bus, t);
+        self.send_inclinometer(bus, t, &out);
+        self.send_emergency_stop(bus, t);
+        self.send_truth(bus, t, &out);
+        self.send_heartbeat(bus, t);
+        self.send_flood(bus, t, n);
     }
 }

@@ -115,7 +115,7 @@ fn main() -> ExitCode {
                 }
             };
             let ui = ui.map(|addr| (addr, ui_data_dir.unwrap_or_else(epw_console::default_data_dir), ui_cpu));
-            match run(setup, &interface, trace, control_socket, exit_at_end, free_run, duration_s, ui) {
+            match run(setup, RunArgs { interface, trace, control: control_socket, exit_at_end, free_run, duration_s, ui }) {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {
                     eprintln!("error: {e:#}");
@@ -263,19 +263,89 @@ fn serve_control(path: PathBuf, requests: Arc<ArrayQueue<LiveRequest>>) -> Resul
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
-fn run(
-    setup: Setup,
-    interface: &str,
+/// How `run` runs, from its flags.
+struct RunArgs {
+    interface: String,
     trace: Option<PathBuf>,
     control: Option<PathBuf>,
     exit_at_end: bool,
     free_run: bool,
     duration_s: Option<f64>,
     ui: Option<(SocketAddr, PathBuf, Option<usize>)>,
-) -> Result<()> {
+}
+
+/// The emulator's process: the bus, the control socket, the live console
+/// and the trace around the paced loop; a report on stdout at the end.
+fn run(setup: Setup, a: RunArgs) -> Result<()> {
     let Setup { cfg, scenario, faults, params } = setup;
-    let end_s = duration_s.or(if exit_at_end { scenario.as_ref().map(|s| s.duration_s) } else { None });
+    let end_s = a.duration_s.or(if a.exit_at_end { scenario.as_ref().map(|s| s.duration_s) } else { None });
+    let mut bus = open_bus(&a.interface, &cfg, a.free_run)?;
+    let mut emu = Emulator::new(cfg, params, Ground::FLAT, scenario, faults);
+    install_stop_signals();
+    let requests = Arc::new(ArrayQueue::new(64));
+    if let Some(p) = &a.control {
+        serve_control(p.clone(), requests.clone())?;
+    }
+    let taps = a.ui.as_ref().map(|_| LiveTaps::new(requests.clone()));
+    let console = match (a.ui, &taps) {
+        (Some((addr, dir, cpu)), Some(t)) => {
+            Some(start_live_console(addr, dir, &a.interface, t.clone(), emu.config().period_ms * 1e-3, cpu)?)
+        }
+        _ => None,
+    };
+    let trace = TraceSink::start(a.trace)?;
+    if !a.free_run {
+        // Real-time priority where permitted.
+        if let Err(e) = epw_rt::set_fifo(70) {
+            tracing::warn!("SCHED_FIFO refused ({e}); running with the normal scheduler");
+        }
+    }
+    let mut pace = Pace::new(emu.config().period_ms, a.free_run);
+    let mut publish_countdown = 0u32;
+    tracing::info!(interface = a.interface, period_ms = emu.config().period_ms, pace = bus.paces(), "epw-plant running");
+    while !STOP.load(Ordering::Acquire) {
+        if end_s.is_some_and(|e| emu.time_s() >= e - 1e-9) {
+            break;
+        }
+        let t0 = pace.wait();
+        answer_requests(&mut emu, &requests);
+        let n = pace.periods_due(t0);
+        emu.step_periods(&mut bus, n, &mut |row| {
+            trace.push(row);
+            if let Some(t) = &taps {
+                t.push_row(row);
+            }
+        });
+        if let Some(t) = &taps {
+            publish_countdown = publish_countdown.saturating_sub(n);
+            if publish_countdown == 0 {
+                publish_countdown = 20;
+                let status = emu.status();
+                t.publish(LiveSnapshot { status, daemon: emu.daemon_status(), bus_bits: bus.bits(), wall_s: pace.elapsed_s() });
+            }
+        }
+        pace.advance(t0, n);
+    }
+    let wall_s = pace.elapsed_s();
+    STOP.store(true, Ordering::Release);
+    if let Some(c) = console {
+        let _ = c.join();
+    }
+    let dropped = trace.dropped();
+    let written = trace.finish()?;
+    if let Some(p) = &a.control {
+        let _ = std::fs::remove_file(p);
+    }
+    report(&emu, &bus, &mut pace, wall_s, written, dropped);
+    if dropped > 0 {
+        bail!("{dropped} trace rows were dropped (the writer fell behind)");
+    }
+    Ok(())
+}
+
+/// The CAN interface, receiving what the devices played consume, paced as
+/// a 1 Mbit/s wire unless the config or `--free-run` says not.
+fn open_bus(interface: &str, cfg: &PlantConfig, free_run: bool) -> Result<can_bus::PacedBus<SocketCanBus>> {
     let socket = SocketCanBus::open(
         interface,
         &SocketOptions {
@@ -285,140 +355,156 @@ fn run(
         },
     )
     .with_context(|| format!("cannot open CAN interface {interface}"))?;
-    let mut bus = can_bus::PacedBus::new(socket, cfg.pace_bus && !free_run);
-    let mut emu = Emulator::new(cfg, params, Ground::FLAT, scenario, faults);
+    Ok(can_bus::PacedBus::new(socket, cfg.pace_bus && !free_run))
+}
+
+/// SIGTERM and SIGINT end the loop at its next period.
+fn install_stop_signals() {
     // SAFETY: installing an async-signal-safe handler (an atomic store).
     unsafe {
         libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
         libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
     }
-    let requests = Arc::new(ArrayQueue::new(64));
-    if let Some(p) = &control {
-        serve_control(p.clone(), requests.clone())?;
-    }
-    let taps = ui.as_ref().map(|_| LiveTaps::new(requests.clone()));
-    let console = match (ui, &taps) {
-        (Some((addr, dir, cpu)), Some(t)) => Some(start_live_console(addr, dir, interface, t.clone(), emu.config().period_ms * 1e-3, cpu)?),
-        _ => None,
-    };
-    let rows: Arc<ArrayQueue<Row>> = Arc::new(ArrayQueue::new(1 << 16));
-    let dropped = Arc::new(AtomicU64::new(0));
-    let writer_done = Arc::new(AtomicBool::new(false));
-    let writer = match trace {
-        Some(path) => {
-            let file = std::fs::File::create(&path).with_context(|| format!("cannot write {}", path.display()))?;
-            Some(epw_rt::spawn_queue_writer("epw-plant-trace", file, CSV_HEADER, rows.clone(), writer_done.clone(), |w, r: &Row| {
-                write_row(w, r)
-            })?)
-        }
-        None => None,
-    };
+}
 
-    // Real-time priority where permitted.
-    if !free_run {
-        let r = epw_rt::set_fifo(70);
-        if let Err(e) = r {
-            tracing::warn!("SCHED_FIFO refused ({e}); running with the normal scheduler");
+/// The commands waiting from the control socket and the console, each
+/// answered with the emulator's state after it.
+fn answer_requests(emu: &mut Emulator, requests: &ArrayQueue<LiveRequest>) {
+    while let Some((cmd, reply)) = requests.pop() {
+        let r = emu.apply(cmd);
+        let msg = match r {
+            Ok(()) => serde_json::json!({"ok": true, "status": emu.status()}),
+            Err(e) => serde_json::json!({"ok": false, "error": e, "status": emu.status()}),
+        };
+        let _ = reply.try_send(msg.to_string());
+    }
+}
+
+/// The trace: rows through a bounded queue to a writer thread (a full
+/// queue drops the row and counts it: the loop never waits on a disk).
+struct TraceSink {
+    writer: Option<std::thread::JoinHandle<std::io::Result<u64>>>,
+    rows: Arc<ArrayQueue<Row>>,
+    dropped: Arc<AtomicU64>,
+    done: Arc<AtomicBool>,
+}
+
+impl TraceSink {
+    fn start(path: Option<PathBuf>) -> Result<TraceSink> {
+        let rows: Arc<ArrayQueue<Row>> = Arc::new(ArrayQueue::new(1 << 16));
+        let done = Arc::new(AtomicBool::new(false));
+        let writer = match path {
+            Some(path) => {
+                let file = std::fs::File::create(&path).with_context(|| format!("cannot write {}", path.display()))?;
+                Some(epw_rt::spawn_queue_writer("epw-plant-trace", file, CSV_HEADER, rows.clone(), done.clone(), |w, r: &Row| {
+                    write_row(w, r)
+                })?)
+            }
+            None => None,
+        };
+        Ok(TraceSink { writer, rows, dropped: Arc::new(AtomicU64::new(0)), done })
+    }
+
+    fn push(&self, row: Row) {
+        if self.writer.is_some() && self.rows.push(row).is_err() {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
-    let period_ns = (emu.config().period_ms * 1e6).round() as i64;
-    // On the wall clock's grid, a fifth of a period after epwd's cycle
-    // (phase 0): the drives' frames reach epwd mid-period, never while its
-    // cycle is reading or computing (epw_rt::Grid).
-    let mut grid = epw_rt::Grid::new(period_ns, period_ns / 5);
-    let start = grid.deadline_ns();
-    let mut deadline = start;
-    let mut work_us: Vec<f64> = Vec::with_capacity(1 << 20);
-    let mut late = 0u64;
-    let mut publish_countdown = 0u32;
-    tracing::info!(interface, period_ms = emu.config().period_ms, pace = bus.paces(), "epw-plant running");
-    while !STOP.load(Ordering::Acquire) {
-        if end_s.is_some_and(|e| emu.time_s() >= e - 1e-9) {
-            break;
+
+    fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Lets the writer empty the queue; the rows written.
+    fn finish(self) -> Result<Option<u64>> {
+        self.done.store(true, Ordering::Release);
+        match self.writer {
+            Some(w) => Ok(Some(w.join().map_err(|_| anyhow::anyhow!("trace writer panicked"))?.context("writing the trace")?)),
+            None => Ok(None),
         }
-        if !free_run {
-            epw_rt::sleep_until_ns(deadline);
+    }
+}
+
+/// The loop's pace: on the wall clock's grid, a fifth of a period after
+/// epwd's cycle (phase 0), so the drives' frames reach epwd mid-period,
+/// never while its cycle is reading or computing (epw_rt::Grid); or as
+/// fast as it goes (`--free-run`). Counts late wakes and each period's work.
+struct Pace {
+    free_run: bool,
+    period_ns: i64,
+    grid: epw_rt::Grid,
+    start_ns: i64,
+    deadline_ns: i64,
+    late: u64,
+    work_us: Vec<f64>,
+}
+
+impl Pace {
+    fn new(period_ms: f64, free_run: bool) -> Pace {
+        let period_ns = (period_ms * 1e6).round() as i64;
+        let grid = epw_rt::Grid::new(period_ns, period_ns / 5);
+        let start_ns = grid.deadline_ns();
+        Pace { free_run, period_ns, grid, start_ns, deadline_ns: start_ns, late: 0, work_us: Vec::with_capacity(1 << 20) }
+    }
+
+    /// Sleeps to the next deadline (not when free-running); the time woken.
+    fn wait(&self) -> i64 {
+        if !self.free_run {
+            epw_rt::sleep_until_ns(self.deadline_ns);
         }
-        let t0 = epw_rt::monotonic_ns();
-        while let Some((cmd, reply)) = requests.pop() {
-            let r = emu.apply(cmd);
-            let msg = match r {
-                Ok(()) => serde_json::json!({"ok": true, "status": emu.status()}),
-                Err(e) => serde_json::json!({"ok": false, "error": e, "status": emu.status()}),
-            };
-            let _ = reply.try_send(msg.to_string());
-        }
-        // Woken late? Move the chassis through every period that passed (the
-        // chair does not stop because a computer was late) and speak once.
-        let n = if free_run { 1 } else { 1 + ((t0 - deadline).max(0) / period_ns).min(50) as u32 };
+        epw_rt::monotonic_ns()
+    }
+
+    /// Woken late? The chassis moves through every period that passed (the
+    /// chair does not stop because a computer was late), up to 50.
+    fn periods_due(&mut self, t0: i64) -> u32 {
+        let n = if self.free_run { 1 } else { 1 + ((t0 - self.deadline_ns).max(0) / self.period_ns).min(50) as u32 };
         if n > 1 {
-            late += 1;
+            self.late += 1;
         }
-        emu.step_periods(&mut bus, n, &mut |row| {
-            if writer.is_some() && rows.push(row).is_err() {
-                dropped.fetch_add(1, Ordering::Relaxed);
-            }
-            if let Some(t) = &taps {
-                t.push_row(row);
-            }
-        });
-        if let Some(t) = &taps {
-            publish_countdown = publish_countdown.saturating_sub(n);
-            if publish_countdown == 0 {
-                publish_countdown = 20;
-                t.publish(LiveSnapshot {
-                    status: emu.status(),
-                    daemon: emu.daemon_status(),
-                    bus_bits: bus.bits(),
-                    wall_s: (epw_rt::monotonic_ns() - start) as f64 * 1e-9,
-                });
-            }
-        }
+        n
+    }
+
+    /// Records the period's work and moves the deadline on by `n` periods;
+    /// a stall beyond 50 periods starts the schedule again from now.
+    fn advance(&mut self, t0: i64, n: u32) {
         let t1 = epw_rt::monotonic_ns();
-        if work_us.len() < work_us.capacity() {
-            work_us.push((t1 - t0) as f64 * 1e-3);
+        if self.work_us.len() < self.work_us.capacity() {
+            self.work_us.push((t1 - t0) as f64 * 1e-3);
         }
-        if free_run {
-            deadline += n as i64 * period_ns;
-        } else if t1 - (grid.deadline_ns() + n as i64 * period_ns) > 50 * period_ns {
-            // A stall beyond 50 periods: start the schedule again from now.
-            grid = epw_rt::Grid::new(period_ns, period_ns / 5);
-            deadline = grid.deadline_ns();
+        let p = self.period_ns;
+        if self.free_run {
+            self.deadline_ns += n as i64 * p;
+        } else if t1 - (self.grid.deadline_ns() + n as i64 * p) > 50 * p {
+            self.grid = epw_rt::Grid::new(p, p / 5);
+            self.deadline_ns = self.grid.deadline_ns();
         } else {
-            grid.advance(n as i64);
-            deadline = grid.deadline_ns();
+            self.grid.advance(n as i64);
+            self.deadline_ns = self.grid.deadline_ns();
         }
     }
-    let wall_s = (epw_rt::monotonic_ns() - start) as f64 * 1e-9;
-    STOP.store(true, Ordering::Release);
-    if let Some(c) = console {
-        let _ = c.join();
+
+    /// Wall time since the loop's first deadline, s.
+    fn elapsed_s(&self) -> f64 {
+        (epw_rt::monotonic_ns() - self.start_ns) as f64 * 1e-9
     }
-    writer_done.store(true, Ordering::Release);
-    let written = match writer {
-        Some(w) => Some(w.join().map_err(|_| anyhow::anyhow!("trace writer panicked"))?.context("writing the trace")?),
-        None => None,
-    };
-    if let Some(p) = &control {
-        let _ = std::fs::remove_file(p);
-    }
+}
+
+/// The run's figures, one JSON line on stdout.
+fn report(emu: &Emulator, bus: &can_bus::PacedBus<SocketCanBus>, pace: &mut Pace, wall_s: f64, written: Option<u64>, dropped: u64) {
+    let work_us = &mut pace.work_us;
     work_us.sort_by(f64::total_cmp);
     let q = |f: f64| work_us.get(((work_us.len() as f64 - 1.0) * f) as usize).copied().unwrap_or(0.0);
-    let c = emu.counters();
     let report = serde_json::json!({
         "emulated_s": emu.time_s(),
         "wall_s": wall_s,
         "times_real_time": emu.time_s() / wall_s.max(1e-9),
         "work_per_period_us": {"p50": q(0.5), "p99": q(0.99), "max": q(1.0)},
-        "late_periods": late,
+        "late_periods": pace.late,
         "bus_load_measured": bus.bits() as f64 / wall_s.max(1e-9) / busload::BITRATE_BPS,
-        "counters": c,
+        "counters": emu.counters(),
         "trace_rows": written,
-        "trace_rows_dropped": dropped.load(Ordering::Relaxed),
+        "trace_rows_dropped": dropped,
     });
     println!("{report}");
-    if dropped.load(Ordering::Relaxed) > 0 {
-        bail!("{} trace rows were dropped (the writer fell behind)", dropped.load(Ordering::Relaxed));
-    }
-    Ok(())
 }

@@ -91,7 +91,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
 ) -> Result<()> {
     let _instance = acquire_instance_lock(&cfg.service.status_socket)?;
     let shared = RtShared::with_trace(1024, if trace.is_some() { 1 << 16 } else { 0 });
-    let (_, names) = cfg.profile_set().map_err(|e| anyhow::anyhow!("`{}`: {}", e.key, e.reason))?;
+    let (_, names) = cfg.profile_set().map_err(|e| anyhow::anyhow!("{e}"))?;
     let (snap_in, snap_out) = triple_buffer::triple_buffer(&CycleSnapshot::default());
     let (cycle, ready_rx) = CycleThread::start(&cfg, bus, &shared, snap_in, trace.as_deref())?;
     let realtime = tokio::task::spawn_blocking(move || ready_rx.recv()).await?.context("the scan-cycle thread died during set-up")?;

@@ -76,7 +76,7 @@ pub fn reload(path: &Option<PathBuf>, current: &mut DaemonConfig, shared: &Arc<R
     }
     let generation = *requested + 1;
     if let Err(e) = new.profile_set() {
-        return refuse(format!("`{}`: {}", e.key, e.reason));
+        return refuse(e.to_string());
     }
     let r = Reload { setup: new.cycle_setup(), generation };
     if shared.reloads.push(r).is_err() {

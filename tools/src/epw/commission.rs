@@ -20,7 +20,7 @@ pub fn commission(
     use epw_tools::commission::{Phase, Stage};
     let bad = CliError::input;
     if let Err(e) = limits.validate() {
-        return Err(bad(format!("`{}`: {}", e.key, e.reason)));
+        return Err(bad(e.to_string()));
     }
     let mut cfg = match DaemonConfig::load(config) {
         Ok(c) => c,

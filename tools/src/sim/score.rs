@@ -4,7 +4,7 @@
 //! ("Metrics").
 
 use super::lockstep::SimRun;
-use super::scenario::{Motor, Scenario};
+use super::scenario::{Disturbance, JoystickEvent, Motor, Scenario};
 use epw_model::geometry::recovered_slope_rad;
 use serde::Serialize;
 
@@ -119,120 +119,25 @@ fn boundaries(s: &Scenario) -> Vec<f64> {
     b
 }
 
-/// The summary of one run.
+/// The summary of one run: each joystick move's response, each
+/// disturbance's recovery, then the run's totals.
 pub fn summarize(s: &Scenario, run: &SimRun) -> ControllerSummary {
     let rows = &run.rows;
     let dt = run.dt_s;
-    let idx = |t: f64| ((t / dt).round() as usize).min(rows.len());
-    let run_max_ref = rows.iter().flat_map(|r| r.yref_rad_s).fold(0.0f64, |a, v| a.max(v.abs()));
-    let band_for = |basis: f64| SETTLE_FRACTION * if basis > 1e-6 { basis } else { run_max_ref.max(1e-6) };
+    let w = Windows::new(rows, dt);
     let bounds = boundaries(s);
     let full_forward_rad_s = s.shaping.max_forward_m_s / s.params.wheel_radius_m;
-
-    let mut transitions = Vec::with_capacity(s.joystick.len());
-    for j in &s.joystick {
-        let end = bounds.iter().copied().find(|&b| b > j.t_s + 1e-12).unwrap_or(s.duration_s);
-        let (i0, i1) = (idx(j.t_s), idx(end));
-        if i1 <= i0 {
-            continue;
-        }
-        let before = if i0 > 0 { rows[i0 - 1].yref_rad_s } else { [0.0; 2] };
-        let after = rows[i1 - 1].yref_rad_s;
-        // The paper's criterion: 0.2 % of the larger of the speeds before and
-        // after the move, over both wheels, and never less than 0.2 % of
-        // full forward (docs/model.md, "Metrics"): a spin at 0.6 rad/s
-        // stopping would get 1.2 mrad/s, below what the speed estimator
-        // resolves at rest (±1.4 mrad/s measured: the encoder's 12 µrad
-        // count at 1 kHz through its 150 rad/s filter).
-        let basis = before.iter().chain(&after).fold(full_forward_rad_s, |a, v| a.max(v.abs()));
-        let band = [band_for(basis); 2];
-        let mut last_out = None;
-        let (mut peak, mut sq) = (0.0f64, 0.0);
-        for (k, r) in rows[i0..i1].iter().enumerate() {
-            let e = r.error_rad_s();
-            peak = peak.max(e[0].abs()).max(e[1].abs());
-            sq += e[0] * e[0] + e[1] * e[1];
-            if e[0].abs() > band[0] || e[1].abs() > band[1] {
-                last_out = Some(k);
-            }
-        }
-        let n = i1 - i0;
-        let settling_time_s = match last_out {
-            None => Some(0.0),
-            Some(k) if k + 1 == n => None,
-            Some(k) => Some((k + 1) as f64 * dt),
-        };
-        let mut last_away = None;
-        for (k, r) in rows[i0..i1].iter().enumerate() {
-            if (r.omega_rad_s[0] - after[0]).abs() > band[0] || (r.omega_rad_s[1] - after[1]).abs() > band[1] {
-                last_away = Some(k);
-            }
-        }
-        let response_time_s = match last_away {
-            None => Some(0.0),
-            Some(k) if k + 1 == n => None,
-            Some(k) => Some((k + 1) as f64 * dt),
-        };
-        let h = ((FELT_DIFFERENCE_S / dt).round() as usize).max(1);
-        let accel = |k: usize| (rows[k + h].v_m_s - rows[k - h].v_m_s) / (2 * h) as f64 / dt;
-        let (mut peak_accel, mut peak_jerk) = (0.0f64, 0.0f64);
-        let (lo, hi) = (i0.max(2 * h), i1.min(rows.len().saturating_sub(2 * h)));
-        for k in lo..hi {
-            peak_accel = peak_accel.max(accel(k).abs());
-            peak_jerk = peak_jerk.max(((accel(k + h) - accel(k - h)) / (2 * h) as f64 / dt).abs());
-        }
-        let to = j.label.map(str::to_string).unwrap_or_else(|| format!("{:.2},{:.2}", j.position.x, j.position.y));
-        transitions.push(TransitionMetric {
-            t_s: j.t_s,
-            to,
-            window_end_s: end,
-            band_rad_s: band,
-            settling_time_s,
-            peak_error_rad_s: peak,
-            rms_error_rad_s: (sq / (2 * n) as f64).sqrt(),
-            response_time_s,
-            peak_accel_m_s2: peak_accel,
-            peak_jerk_m_s3: peak_jerk,
-        });
-    }
+    let transitions: Vec<TransitionMetric> = s
+        .joystick
+        .iter()
+        .filter_map(|j| {
+            let end = bounds.iter().copied().find(|&b| b > j.t_s + 1e-12).unwrap_or(s.duration_s);
+            w.transition(j, end, full_forward_rad_s)
+        })
+        .collect();
     let max_settling_time_s = transitions.iter().try_fold(0.0f64, |acc, t| t.settling_time_s.map(|v| acc.max(v)));
     let max_response_time_s = transitions.iter().try_fold(0.0f64, |acc, t| t.response_time_s.map(|v| acc.max(v)));
-
-    let mut disturbances = Vec::with_capacity(s.disturbances.len());
-    for d in &s.disturbances {
-        let w = d.motor.index();
-        let (i0, i1) = (idx(d.start_s), idx(d.end_s()));
-        if i1 <= i0 {
-            continue;
-        }
-        let basis = rows[i0..i1].iter().fold(0.0f64, |a, r| a.max(r.yref_rad_s[w].abs()));
-        let band = band_for(basis);
-        let (mut peak, mut sq, mut last_out) = (0.0f64, 0.0, None);
-        for (k, r) in rows[i0..i1].iter().enumerate() {
-            let e = r.error_rad_s()[w];
-            peak = peak.max(e.abs());
-            sq += e * e;
-            if e.abs() > band {
-                last_out = Some(k);
-            }
-        }
-        let n = i1 - i0;
-        disturbances.push(DisturbanceMetric {
-            motor: d.motor,
-            torque_nm: d.torque_nm,
-            start_s: d.start_s,
-            duration_s: d.duration_s,
-            peak_error_rad_s: peak,
-            rms_error_rad_s: (sq / n as f64).sqrt(),
-            final_error_rad_s: rows[i1 - 1].error_rad_s()[w],
-            band_rad_s: band,
-            recovery_time_s: match last_out {
-                None => Some(0.0),
-                Some(k) if k + 1 == n => None,
-                Some(k) => Some((k + 1) as f64 * dt),
-            },
-        });
-    }
+    let disturbances: Vec<DisturbanceMetric> = s.disturbances.iter().filter_map(|d| w.disturbance(d)).collect();
 
     let sq_all: f64 = rows.iter().map(|r| r.error_rad_s().iter().map(|e| e * e).sum::<f64>()).sum();
     let ramp = recovered_slope_rad(rows.iter().step_by(10).map(|r| r.pos_m)).map(f64::to_degrees);
@@ -251,5 +156,138 @@ pub fn summarize(s: &Scenario, run: &SimRun) -> ControllerSummary {
         energy_drawn_j: rows.iter().map(|r| r.battery_power_w.max(0.0) * dt).sum(),
         saturated_fraction: rows.iter().filter(|r| r.saturated).count() as f64 / rows.len().max(1) as f64,
         rejected_steps: run.rejected_steps,
+    }
+}
+
+/// The run's rows cut into the windows the metrics judge.
+struct Windows<'a> {
+    rows: &'a [super::Row],
+    dt: f64,
+    /// The largest reference of the run, the band's basis when a window's
+    /// own is zero.
+    run_max_ref: f64,
+}
+
+impl<'a> Windows<'a> {
+    fn new(rows: &'a [super::Row], dt: f64) -> Windows<'a> {
+        let run_max_ref = rows.iter().flat_map(|r| r.yref_rad_s).fold(0.0f64, |a, v| a.max(v.abs()));
+        Windows { rows, dt, run_max_ref }
+    }
+
+    /// The row index of time `t`.
+    fn idx(&self, t: f64) -> usize {
+        ((t / self.dt).round() as usize).min(self.rows.len())
+    }
+
+    /// The settling band around a speed of `basis`, rad/s.
+    fn band_for(&self, basis: f64) -> f64 {
+        SETTLE_FRACTION * if basis > 1e-6 { basis } else { self.run_max_ref.max(1e-6) }
+    }
+
+    /// The time after which a window of `n` rows stayed inside, from the
+    /// last row `last_out` outside: 0 when none was, never when the last was.
+    fn time_after(&self, last_out: Option<usize>, n: usize) -> Option<f64> {
+        match last_out {
+            None => Some(0.0),
+            Some(k) if k + 1 == n => None,
+            Some(k) => Some((k + 1) as f64 * self.dt),
+        }
+    }
+
+    /// A joystick move `j` judged until `end`, s (the next change).
+    fn transition(&self, j: &JoystickEvent, end: f64, full_forward_rad_s: f64) -> Option<TransitionMetric> {
+        let rows = self.rows;
+        let (i0, i1) = (self.idx(j.t_s), self.idx(end));
+        if i1 <= i0 {
+            return None;
+        }
+        let before = if i0 > 0 { rows[i0 - 1].yref_rad_s } else { [0.0; 2] };
+        let after = rows[i1 - 1].yref_rad_s;
+        // The paper's criterion: 0.2 % of the larger of the speeds before and
+        // after the move, over both wheels, and never less than 0.2 % of
+        // full forward (docs/model.md, "Metrics"): a spin at 0.6 rad/s
+        // stopping would get 1.2 mrad/s, below what the speed estimator
+        // resolves at rest (±1.4 mrad/s measured: the encoder's 12 µrad
+        // count at 1 kHz through its 150 rad/s filter).
+        let basis = before.iter().chain(&after).fold(full_forward_rad_s, |a, v| a.max(v.abs()));
+        let band = [self.band_for(basis); 2];
+        let mut last_out = None;
+        let (mut peak, mut sq) = (0.0f64, 0.0);
+        for (k, r) in rows[i0..i1].iter().enumerate() {
+            let e = r.error_rad_s();
+            peak = peak.max(e[0].abs()).max(e[1].abs());
+            sq += e[0] * e[0] + e[1] * e[1];
+            if e[0].abs() > band[0] || e[1].abs() > band[1] {
+                last_out = Some(k);
+            }
+        }
+        let n = i1 - i0;
+        let mut last_away = None;
+        for (k, r) in rows[i0..i1].iter().enumerate() {
+            if (r.omega_rad_s[0] - after[0]).abs() > band[0] || (r.omega_rad_s[1] - after[1]).abs() > band[1] {
+                last_away = Some(k);
+            }
+        }
+        let (peak_accel_m_s2, peak_jerk_m_s3) = self.peak_accel_and_jerk(i0, i1);
+        Some(TransitionMetric {
+            t_s: j.t_s,
+            to: j.label.map(str::to_string).unwrap_or_else(|| format!("{:.2},{:.2}", j.position.x, j.position.y)),
+            window_end_s: end,
+            band_rad_s: band,
+            settling_time_s: self.time_after(last_out, n),
+            peak_error_rad_s: peak,
+            rms_error_rad_s: (sq / (2 * n) as f64).sqrt(),
+            response_time_s: self.time_after(last_away, n),
+            peak_accel_m_s2,
+            peak_jerk_m_s3,
+        })
+    }
+
+    /// The largest acceleration and jerk the user feels over rows
+    /// `[i0, i1)`, by central differences over `FELT_DIFFERENCE_S`.
+    fn peak_accel_and_jerk(&self, i0: usize, i1: usize) -> (f64, f64) {
+        let (rows, dt) = (self.rows, self.dt);
+        let h = ((FELT_DIFFERENCE_S / dt).round() as usize).max(1);
+        let accel = |k: usize| (rows[k + h].v_m_s - rows[k - h].v_m_s) / (2 * h) as f64 / dt;
+        let (mut peak_accel, mut peak_jerk) = (0.0f64, 0.0f64);
+        let (lo, hi) = (i0.max(2 * h), i1.min(rows.len().saturating_sub(2 * h)));
+        for k in lo..hi {
+            peak_accel = peak_accel.max(accel(k).abs());
+            peak_jerk = peak_jerk.max(((accel(k + h) - accel(k - h)) / (2 * h) as f64 / dt).abs());
+        }
+        (peak_accel, peak_jerk)
+    }
+
+    /// A disturbance's error and recovery over its window.
+    fn disturbance(&self, d: &Disturbance) -> Option<DisturbanceMetric> {
+        let rows = self.rows;
+        let w = d.motor.index();
+        let (i0, i1) = (self.idx(d.start_s), self.idx(d.end_s()));
+        if i1 <= i0 {
+            return None;
+        }
+        let basis = rows[i0..i1].iter().fold(0.0f64, |a, r| a.max(r.yref_rad_s[w].abs()));
+        let band = self.band_for(basis);
+        let (mut peak, mut sq, mut last_out) = (0.0f64, 0.0, None);
+        for (k, r) in rows[i0..i1].iter().enumerate() {
+            let e = r.error_rad_s()[w];
+            peak = peak.max(e.abs());
+            sq += e * e;
+            if e.abs() > band {
+                last_out = Some(k);
+            }
+        }
+        let n = i1 - i0;
+        Some(DisturbanceMetric {
+            motor: d.motor,
+            torque_nm: d.torque_nm,
+            start_s: d.start_s,
+            duration_s: d.duration_s,
+            peak_error_rad_s: peak,
+            rms_error_rad_s: (sq / n as f64).sqrt(),
+            final_error_rad_s: rows[i1 - 1].error_rad_s()[w],
+            band_rad_s: band,
+            recovery_time_s: self.time_after(last_out, n),
+        })
     }
 }
