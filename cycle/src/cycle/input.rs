@@ -149,10 +149,18 @@ impl InputStage {
     fn frame(&mut self, bus: &impl Bus, frame: &Frame, d: &mut Drain) {
         match frame.id {
             id if id == defs::MOTOR_FEEDBACK_R.id || id == defs::MOTOR_FEEDBACK_L.id => self.feedback(bus, frame, d),
-            id if id == defs::JOYSTICK.id => self.joystick(frame, d),
+            id if id == defs::JOYSTICK.id => {
+                keep(d, Joystick::decode(frame), &mut self.checkers.joystick, &mut self.image.joystick, |c| &mut c.valid_joystick)
+            }
             id if id == defs::DRIVE_SUPPLY_R.id || id == defs::DRIVE_SUPPLY_L.id => self.supply(frame, d),
-            id if id == defs::DRIVE_INHIBIT.id => self.inhibit(frame, d),
-            id if id == defs::INCLINOMETER.id => self.inclinometer(frame, d),
+            id if id == defs::DRIVE_INHIBIT.id => {
+                keep(d, DriveInhibit::decode(frame), &mut self.checkers.inhibit, &mut self.image.inhibit, |c| &mut c.valid_inhibit)
+            }
+            id if id == defs::INCLINOMETER.id => {
+                keep(d, Inclinometer::decode(frame), &mut self.checkers.inclinometer, &mut self.image.inclinometer, |c| {
+                    &mut c.valid_inclinometer
+                })
+            }
             id if id == defs::EMERGENCY_STOP.id => self.emergency_stop(frame, d),
             id if id == defs::VOLTAGE_COMMAND.id => self.voltage_command(frame, d),
             _ => d.counters.ignored += 1,
@@ -178,50 +186,11 @@ impl InputStage {
         }
     }
 
-    fn joystick(&mut self, frame: &Frame, d: &mut Drain) {
-        match Joystick::decode(frame) {
-            Ok(j) => {
-                if d.accept(&mut self.checkers.joystick, j.counter) {
-                    self.image.joystick = Some((j, d.now_s));
-                    d.counters.valid_joystick += 1;
-                }
-            }
-            Err(e) => d.refused(e),
-        }
-    }
-
     fn supply(&mut self, frame: &Frame, d: &mut Drain) {
         match DriveSupply::decode(frame) {
             Ok(m) => {
                 let w = m.side.index();
-                if d.accept(&mut self.checkers.supply[w], m.counter) {
-                    self.image.supply[w] = Some((m, d.now_s));
-                    d.counters.valid_supply += 1;
-                }
-            }
-            Err(e) => d.refused(e),
-        }
-    }
-
-    fn inhibit(&mut self, frame: &Frame, d: &mut Drain) {
-        match DriveInhibit::decode(frame) {
-            Ok(m) => {
-                if d.accept(&mut self.checkers.inhibit, m.counter) {
-                    self.image.inhibit = Some((m, d.now_s));
-                    d.counters.valid_inhibit += 1;
-                }
-            }
-            Err(e) => d.refused(e),
-        }
-    }
-
-    fn inclinometer(&mut self, frame: &Frame, d: &mut Drain) {
-        match Inclinometer::decode(frame) {
-            Ok(m) => {
-                if d.accept(&mut self.checkers.inclinometer, m.counter) {
-                    self.image.inclinometer = Some((m, d.now_s));
-                    d.counters.valid_inclinometer += 1;
-                }
+                keep(d, Ok(m), &mut self.checkers.supply[w], &mut self.image.supply[w], |c| &mut c.valid_supply);
             }
             Err(e) => d.refused(e),
         }
@@ -258,6 +227,45 @@ impl InputStage {
             }
             Err(e) => d.refused(e),
         }
+    }
+}
+
+/// A protected message the image keeps as it came: its alive counter.
+trait Counted: Copy {
+    fn counter(&self) -> u8;
+}
+
+macro_rules! counted {
+    ($($t:ty),*) => {$(
+        impl Counted for $t {
+            fn counter(&self) -> u8 {
+                self.counter
+            }
+        }
+    )*};
+}
+counted!(Joystick, DriveSupply, DriveInhibit, Inclinometer);
+
+/// The one handler of a protected message the image keeps: decoded, its
+/// counter checked by its stream's checker, stored with the cycle's time
+/// in its slot and counted valid (`valid` names the counter); a refusal
+/// counted by cause. (Feedback, the emergency stop and a foreign command
+/// do more, and have their own.)
+fn keep<M: Counted>(
+    d: &mut Drain,
+    decoded: Result<M, DecodeError>,
+    checker: &mut AliveChecker,
+    slot: &mut Option<(M, f64)>,
+    valid: fn(&mut Counters) -> &mut u64,
+) {
+    match decoded {
+        Ok(m) => {
+            if d.accept(checker, m.counter()) {
+                *slot = Some((m, d.now_s));
+                *valid(d.counters) += 1;
+            }
+        }
+        Err(e) => d.refused(e),
     }
 }
 
