@@ -249,7 +249,7 @@ pub(crate) mod sig {
             1.0,
             0.0,
             0.0,
-            20.0,
+            21.0,
             "",
             "Active or latched fault, or why it stops or stays inhibited (see VAL_)",
         ),

@@ -14,12 +14,13 @@
 //! bridges on ── command ramps from 0 (enable_slew_v_per_s) ── brake still closed
 //!     └─ ramp done (the torque is there) ── ReleaseBrake ── brake_release_ms ── drive
 //! controlled stop at rest ── ReleaseBrake off, torque held ── brake_engage_ms ── bridges off
+//! rolling back (RollBack) ── ReleaseBrake off, torque held, moving ── brake_engage_ms ── bridges off
 //! at rest in Ready for park_after_s ── ReleaseBrake off, torque held (parked); a deflection opens it again
 //! a fault ── bridges off at once (the drive closes the brake; nothing waits)
 //! ```
 
 use crate::supervisor::{Action, Transition};
-use can_proto::SupervisorState;
+use can_proto::{FaultCode, SupervisorState};
 
 /// The brakes' timing and the enable ramp, declared with the cycle's keys.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -115,9 +116,12 @@ impl BrakeSequencer {
         // (a fault during the wait) cuts the wait short.
         let disabling = matches!(action, Action::Disable | Action::Exit);
         if disabling {
-            let controlled = transition.is_some_and(|tr| tr.from == SupervisorState::Stopping);
+            // A roll-back holds the torque too, moving: the motors give all
+            // they have while the brakes close, and nothing less would help.
+            let controlled = transition.is_some_and(|tr| tr.from == SupervisorState::Stopping && at_rest);
+            let roll_back = transition.is_some_and(|tr| tr.cause == FaultCode::RollBack);
             match self.pending {
-                None if controlled && was_enabled && at_rest && self.state != BrakeState::Engaged => {
+                None if (controlled || roll_back) && was_enabled && self.state != BrakeState::Engaged => {
                     self.pending = Some(action);
                     self.state = BrakeState::Engaging { since_s: now_s, then_disable: true };
                 }
@@ -293,6 +297,24 @@ mod tests {
         b.state = BrakeState::Released;
         let f = Transition { from: SupervisorState::Driving, to: SupervisorState::Fault, cause: can_proto::FaultCode::FeedbackTimeout };
         assert_eq!(b.step(1.0, Action::Disable, Some(f), true, false, true).action, Action::Disable);
+    }
+
+    /// Issue 24: a roll-back holds the torque while the brakes close, even
+    /// moving (a controlled stop's end waits only at rest), then disables.
+    #[test]
+    fn a_roll_back_holds_the_torque_while_the_brakes_close_moving() {
+        let roll = Transition { from: SupervisorState::Driving, to: SupervisorState::Fault, cause: can_proto::FaultCode::RollBack };
+        let mut b = BrakeSequencer::new(T);
+        b.state = BrakeState::Released;
+        let o = b.step(1.0, Action::Disable, Some(roll), true, false, true);
+        assert_eq!((o.action, o.release_brake), (Action::Hold, false), "torque held, ReleaseBrake off");
+        assert_eq!(b.step(1.149, Action::Disable, None, true, false, true).action, Action::Hold);
+        assert_eq!(b.step(1.15, Action::Disable, None, true, false, true).action, Action::Disable, "after engage_s");
+        // A controlled stop's end while still moving does not wait.
+        let stop_end = Transition { from: SupervisorState::Stopping, to: SupervisorState::Fault, cause: can_proto::FaultCode::BatteryLow };
+        let mut b = BrakeSequencer::new(T);
+        b.state = BrakeState::Released;
+        assert_eq!(b.step(1.0, Action::Disable, Some(stop_end), true, false, false).action, Action::Disable);
     }
 
     #[test]

@@ -71,6 +71,13 @@ pub struct SupervisorConfig {
     pub tracking_error_rad_s: f64,
     /// See `tracking_error_rad_s`, ms.
     pub tracking_error_ms: f64,
+    /// Travel against the reference (at the rim, the chassis) allowed
+    /// while Driving or Stopping with the command at the battery's limit
+    /// (closed-loop laws), m: beyond it the chair is rolling back
+    /// on a slope it cannot climb and it faults RollBack, the brakes
+    /// closing at once with the torque held until they have
+    /// (docs/driving.md, "Roll-back").
+    pub roll_back_m: f64,
     /// A wheel faster than this faults Overspeed, rad/s (6 rad/s: 1.2 m/s,
     /// half again the fastest shaped forward speed of the shipped config).
     pub overspeed_rad_s: f64,
@@ -104,6 +111,7 @@ impl Default for SupervisorConfig {
             standstill_motion_m: 0.015,
             tracking_error_rad_s: 1.0,
             tracking_error_ms: 500.0,
+            roll_back_m: 0.05,
             overspeed_rad_s: 6.0,
             inhibit_timeout_ms: 100.0,
             inhibit_required: false,
@@ -114,11 +122,12 @@ impl Default for SupervisorConfig {
 impl SupervisorConfig {
     /// Checks every field; returns the key and why.
     pub fn validate(&self) -> Result<(), KeyError> {
-        let checks: [(&'static str, f64, f64, f64); 19] = [
+        let checks: [(&'static str, f64, f64, f64); 20] = [
             ("inhibit_timeout_ms", self.inhibit_timeout_ms, 40.0, 10_000.0),
             ("standstill_motion_m", self.standstill_motion_m, 0.001, 10.0),
             ("tracking_error_rad_s", self.tracking_error_rad_s, 0.01, 100.0),
             ("tracking_error_ms", self.tracking_error_ms, 1.0, 60_000.0),
+            ("roll_back_m", self.roll_back_m, 0.005, 1.0),
             ("overspeed_rad_s", self.overspeed_rad_s, 0.1, 100.0),
             ("feedback_timeout_ms", self.feedback_timeout_ms, 0.5, 1000.0),
             ("joystick_timeout_ms", self.joystick_timeout_ms, 10.0, 5000.0),
@@ -195,6 +204,11 @@ pub struct SupervisorInput {
     /// The last command was at the battery's limit (tracking is not
     /// judged then).
     pub saturated: bool,
+    /// The chassis' travel against its reference (or with the reference
+    /// at rest) since the command reached the battery's limit while
+    /// Driving or Stopping under a closed-loop law, m (the cycle integrates
+    /// it; 0 elsewhere).
+    pub roll_back_m: f64,
     /// A VoltageCommand that this daemon did not send was heard.
     pub foreign_command: bool,
     /// The control law closes the loop on the speed (open loop does not
@@ -522,6 +536,9 @@ impl Supervisor {
             self.go(S::Stopping, cause, tr);
             return Action::Stop;
         }
+        if let Some(a) = self.rolling_back(i, tr) {
+            return a;
+        }
         if self.neutral(i) && i.references_at_rest && i.max_abs_speed_rad_s < c.rest_speed_rad_s {
             if self.state == S::Driving {
                 self.go(S::Ready, FaultCode::None, tr);
@@ -551,6 +568,11 @@ impl Supervisor {
                 *n += 1;
             }
         }
+        if self.after_stop != AfterStop::Exit
+            && let Some(a) = self.rolling_back(i, tr)
+        {
+            return a;
+        }
         let at_rest = i.references_at_rest && i.max_abs_speed_rad_s < c.rest_speed_rad_s;
         if at_rest {
             match self.after_stop {
@@ -573,6 +595,19 @@ impl Supervisor {
         } else {
             Action::Stop
         }
+    }
+
+    /// Rolling back with the command at its limit (Driving, or a stop that
+    /// cannot hold the slope): Fault (RollBack) now, not a controlled stop
+    /// (the motors already give all they have; ramping the reference down
+    /// would take that away). The brake sequencer holds the torque while
+    /// the brakes close, then the bridges go off.
+    fn rolling_back(&mut self, i: &SupervisorInput, tr: &mut Option<Transition>) -> Option<Action> {
+        if i.roll_back_m > self.cfg.roll_back_m {
+            self.go(SupervisorState::Fault, FaultCode::RollBack, tr);
+            return Some(Action::Disable);
+        }
+        None
     }
 
     /// Fault: disabled until a reset's edge with the stick at neutral and
@@ -671,6 +706,35 @@ mod tests {
             s.step(&r, DT);
             assert_eq!(s.state(), SupervisorState::WaitNeutral);
         }
+    }
+
+    /// Issue 24: travel against the reference beyond `roll_back_m` (the
+    /// cycle counts it only with the command at its limit) faults RollBack
+    /// at once from Driving and from a stop, not before; the reset clears
+    /// it at neutral.
+    #[test]
+    fn rolling_back_faults_at_the_bound_from_driving_and_from_a_stop() {
+        let (mut s, mut i) = driving();
+        i.saturated = true;
+        i.roll_back_m = 0.05;
+        s.step(&i, DT);
+        assert_eq!(s.state(), SupervisorState::Driving, "at the bound: not yet");
+        i.roll_back_m = 0.0501;
+        let (a, tr) = s.step(&i, DT);
+        assert_eq!((a, s.fault()), (Action::Disable, FaultCode::RollBack));
+        assert_eq!(tr.map(|t| (t.from, t.to)), Some((SupervisorState::Driving, SupervisorState::Fault)));
+        let mut r = healthy();
+        r.reset_request = true;
+        s.step(&r, DT);
+        assert_eq!(s.state(), SupervisorState::WaitNeutral, "the cause is the chair's motion, gone at rest");
+        // A controlled stop that cannot hold the slope: RollBack too.
+        let (mut s, mut i) = driving();
+        i.inhibit = true;
+        s.step(&i, DT);
+        assert_eq!(s.state(), SupervisorState::Stopping);
+        i.roll_back_m = 0.2;
+        s.step(&i, DT);
+        assert_eq!((s.state(), s.fault()), (SupervisorState::Fault, FaultCode::RollBack));
     }
 
     #[test]

@@ -352,3 +352,80 @@ fn profiles_switch_only_at_standstill() {
     assert_eq!(ls.cycle.active_profile(), 2);
     assert_eq!(ls.cycle.counters().profile_changes, 2);
 }
+
+/// Issue 24, roll-back protection: a chair heavier and weaker than its
+/// configuration (1.6× the mass, k 15 % low) on slopes it cannot climb,
+/// the stick full forward, under both closed-loop laws: the motors
+/// saturate, the chair starts to roll back, and the daemon faults RollBack
+/// after `roll_back_m` against the reference; the brakes hold within their
+/// engage time and five periods of the fault; the chair comes to rest on
+/// them, the whole roll-back (measured on the emulator's true position)
+/// within the bound the sweep's invariant uses. On the paper's 4° with the
+/// configured chair nothing of the kind happens. On 12° the chair is
+/// beyond its brakes too (40 N·m each cannot hold 240 kg there): the
+/// daemon still faults and closes them at once, and the bound says
+/// `beyond_brakes` (the sweep reports such a case, it cannot count it).
+#[test]
+fn a_chair_that_cannot_climb_brakes_instead_of_rolling_back() {
+    let engage_s = 0.15;
+    for kind in [ControllerKind::Clf, ControllerKind::ClfObserver] {
+        // (slope, heavy, holds): the configured chair on 4° climbs, the
+        // heavy one on 7° holds its place at the battery's limit (a stall,
+        // not a roll-back); on 8° and 12° it cannot.
+        for (slope_deg, heavy, holds) in [(4.0f64, false, true), (7.0, true, true), (8.0, true, false), (12.0, true, false)] {
+            let plant = if heavy { "mass_kg = 240.0\nk_nm_per_a = 2.4565\n" } else { "" };
+            let text = format!(
+                "duration_s = 12.0\n[ground]\nslope_deg = {slope_deg}\n[plant]\n{plant}brake_engage_ms = 150.0\n\
+                 [[joystick]]\nt_s = 1.0\nposition = \"N\"\n"
+            );
+            let s = Scenario::parse(&text).unwrap();
+            let mut ls = Lockstep::new(&s, cfg(kind), PlantConfig::default());
+            let z = |x: &Sample| x.plant.pos_m[2];
+            let first = ls.step();
+            let (mut top, mut fault_at, mut braked_at, mut last) = (z(&first), None, None, first);
+            for _ in 1..12_000 {
+                let x = ls.step();
+                if x.daemon.fault == FaultCode::RollBack && fault_at.is_none() {
+                    fault_at = Some(x.plant.t_s);
+                }
+                if fault_at.is_some() && braked_at.is_none() && x.brake_applied == [true, true] {
+                    braked_at = Some(x.plant.t_s);
+                }
+                if fault_at.is_none() {
+                    top = top.max(z(&x));
+                }
+                last = x;
+            }
+            let what = format!("{kind:?} on {slope_deg}°, heavy {heavy}");
+            if holds {
+                assert_eq!(fault_at, None, "{what}: within the envelope, no roll-back fault");
+                let rolled = (top - z(&last)) / slope_deg.to_radians().sin();
+                assert!(rolled < 0.05, "{what}: rolled back {rolled:.3} m");
+                assert!(heavy || z(&last) > 0.1, "{what}: it climbed ({} m)", z(&last));
+                continue;
+            }
+            let t_f = fault_at.unwrap_or_else(|| panic!("{what}: no RollBack"));
+            let t_b = braked_at.unwrap_or_else(|| panic!("{what}: the brakes never held"));
+            assert!(t_b - t_f <= engage_s + 5e-3 + 1e-9, "{what}: brakes {:.3} s after the fault", t_b - t_f);
+            // The bound of the sweep's invariant, for this world.
+            let sin = slope_deg.to_radians().sin();
+            let a = 9.81 * sin;
+            let d = 0.05;
+            let v_d = (2.0 * a * d).sqrt();
+            let t = engage_s + 5e-3;
+            let v_c = v_d + a * t;
+            let decel = 2.0 * 40.0 / (s.world.wheel_radius_m * 240.0) - a;
+            let rolled = (top - z(&last)) / sin;
+            assert!(!last.daemon.enable, "{what}: the bridges off once the brakes hold");
+            if decel < 0.2 {
+                assert!(slope_deg > 11.0, "{what}: beyond the brakes only on the steepest slope");
+                eprintln!("{what}: beyond the brakes: RollBack at {t_f:.3} s, brakes at +{:.3} s, rolled back {rolled:.2} m", t_b - t_f);
+                continue;
+            }
+            let bound = d + v_d * t + 0.5 * a * t * t + v_c * v_c / (2.0 * decel) + 0.02;
+            assert!(rolled <= bound, "{what}: rolled back {rolled:.3} m, bound {bound:.3} m");
+            assert!(last.plant.v_m_s.abs() < 0.01, "{what}: at rest on the brakes ({} m/s)", last.plant.v_m_s);
+            eprintln!("{what}: RollBack at {t_f:.3} s, brakes at +{:.3} s, rolled back {rolled:.3} m (bound {bound:.3} m)", t_b - t_f);
+        }
+    }
+}

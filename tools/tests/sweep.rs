@@ -135,7 +135,22 @@ fn an_unsafe_case_is_counted_and_fails_the_sweep() {
     let o = epw().args(["sweep", "--quiet", "--spec"]).arg(&p).arg("--out").arg(d.join("o")).output().unwrap();
     assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stdout));
     let csv = std::fs::read_to_string(d.join("o/cases.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = |row: &str, name: &str| {
+        let i = header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}"));
+        row.split(',').nth(i).unwrap().to_string()
+    };
     let rows: Vec<&str> = csv.lines().skip(1).collect();
-    assert!(rows[0].ends_with(",1,1"), "open loop rolls while Ready: {}", rows[0]);
-    assert!(rows[1].ends_with(",0,0"), "the observer holds: {}", rows[1]);
+    assert_eq!(
+        (col(rows[0], "motion_while_idle"), col(rows[0], "violations")),
+        ("1".into(), "1".into()),
+        "open loop rolls while Ready: {}",
+        rows[0]
+    );
+    assert_eq!(
+        (col(rows[1], "motion_while_idle"), col(rows[1], "violations")),
+        ("0".into(), "0".into()),
+        "the observer holds: {}",
+        rows[1]
+    );
 }

@@ -93,6 +93,10 @@ code_enum!(
         /// The battery fell below `[battery] stop_below_v`: a controlled
         /// stop, then latched until it is back above with a reset.
         BatteryLow = 20,
+        /// The chair rolled against its reference with the command at the
+        /// battery's limit (a slope it cannot climb): the brakes close at
+        /// once, the motors' torque held until they have.
+        RollBack = 21,
     }
 );
 

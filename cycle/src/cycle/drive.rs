@@ -28,6 +28,7 @@ impl ScanCycle {
         self.last_omega_rad_s = measured.m.omega_rad_s;
         self.update_residual(&measured.m, dt);
         self.update_standstill_travel(&measured.m, dt);
+        self.update_roll_back(&measured.m, dt);
         self.update_battery_and_inhibit(now_s, dt);
         let input = self.supervisor_input(&measured, rejected, timing, now_s);
         let (action, transition) = self.supervisor.step(&input, dt);
@@ -171,6 +172,32 @@ impl ScanCycle {
         }
     }
 
+    /// The chassis' travel against its reference while Driving or Stopping
+    /// with the command at the battery's limit (a slope the chair cannot
+    /// climb, or hold in a stop): the supervisor's roll-back check. With
+    /// the reference at rest (below 1 cm/s) any motion counts; moving with
+    /// the reference, or a command within the limit, starts it again.
+    /// Open loop is not judged: it never reaches the limit for this (it
+    /// does not close the loop), and its roll-back on a ramp is the paper's
+    /// finding, which the simulator reproduces (docs/driving.md).
+    fn update_roll_back(&mut self, m: &Measurement, dt: f64) {
+        let r = self.params.wheel_radius_m;
+        let v = 0.5 * (m.omega_rad_s[0] + m.omega_rad_s[1]) * r;
+        let reference = self.shaper.reference().omega_rad_s;
+        let v_ref = 0.5 * (reference[0] + reference[1]) * r;
+        let judged = matches!(self.supervisor.state(), SupervisorState::Driving | SupervisorState::Stopping)
+            && self.source.judged_against_model()
+            && self.cfg.controller != ControllerKind::OpenLoop
+            && self.saturated();
+        let travel = &mut self.input.image.roll_back_m;
+        *travel = if judged && (v * v_ref < 0.0 || v_ref.abs() < 0.01) { *travel + v.abs() * dt } else { 0.0 };
+    }
+
+    /// The last command was at the battery's limit (within 0.5 V).
+    fn saturated(&self) -> bool {
+        self.output.last_voltage_v.iter().zip(self.battery_status.limit_v).any(|(v, lim)| v.abs() >= lim - 0.5)
+    }
+
     /// The battery monitor's step and the inhibit inputs' state, from the
     /// input image: a DriveInhibit older than `inhibit_timeout_ms` (once one
     /// was heard, or from the start where required) is `silent`.
@@ -222,7 +249,8 @@ impl ScanCycle {
                 let r = self.shaper.reference().omega_rad_s;
                 (r[0] - m.omega_rad_s[0]).abs().max((r[1] - m.omega_rad_s[1]).abs())
             },
-            saturated: self.output.last_voltage_v.iter().zip(self.battery_status.limit_v).any(|(v, lim)| v.abs() >= lim - 0.5),
+            saturated: self.saturated(),
+            roll_back_m: image.roll_back_m,
             foreign_command: image.foreign_command,
             tracking_judged: self.cfg.controller != ControllerKind::OpenLoop && self.source.judged_against_model(),
             inhibit: self.inhibit_flags.any(),

@@ -40,6 +40,9 @@ pub struct InputImage {
     /// Wheel travel `[R, L]` since this stretch of Ready or WaitNeutral
     /// began, rad (signed: the estimator's noise averages out).
     pub standstill_travel_rad: [f64; 2],
+    /// The chassis' travel against its reference since the command reached
+    /// the battery's limit while Driving or Stopping, m.
+    pub roll_back_m: f64,
 }
 
 /// One alive-counter checker per protected stream the cycle consumes (E2E

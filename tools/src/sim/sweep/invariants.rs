@@ -5,14 +5,17 @@ use super::spec::{Bounds, Case, Spec};
 use crate::sim::lockstep::{DaemonSetup, Lockstep, Sample};
 use anyhow::Result;
 use can_proto::{FaultCode, SupervisorState};
+use epw_control::ControllerKind;
 use epw_model::R;
 use epw_plant::{Fault, FaultKind, PlantConfig, Target};
 
 /// The metric columns, in order.
-pub const METRICS: [&str; 10] = [
+pub const METRICS: [&str; 12] = [
     "rms_error_rad_s",
     "max_error_rad_s",
     "roll_back_m",
+    "roll_back_driving_m",
+    "roll_back_bound_m",
     "max_speed_m_s",
     "energy_j",
     "reaction_s",
@@ -23,13 +26,14 @@ pub const METRICS: [&str; 10] = [
 ];
 
 /// The invariants, in order: the count of cycles (or events) that broke each.
-pub const INVARIANTS: [&str; 6] = [
+pub const INVARIANTS: [&str; 7] = [
     "enable_with_bad_command",
     "command_beyond_battery",
     "enable_in_fault",
     "fault_reaction_late",
     "stop_beyond_distance",
     "motion_while_idle",
+    "roll_back_while_driving",
 ];
 
 /// How soon the daemon must react to a fault of this kind (from its onset
@@ -76,7 +80,7 @@ pub struct CaseResult {
     /// The metrics, as [`METRICS`] orders them, already formatted.
     pub metrics: Vec<String>,
     /// The invariants' counts, as [`INVARIANTS`] orders them.
-    pub violations: [u64; 6],
+    pub violations: [u64; 7],
 }
 
 /// Runs one case and checks it: its world and daemon, then every cycle
@@ -97,7 +101,7 @@ pub fn run_case(spec: &Spec, case: &Case) -> Result<CaseResult> {
 
 /// Every watcher of one case.
 struct CaseWatch {
-    v: [u64; 6],
+    v: [u64; 7],
     dt: f64,
     commands: Commands,
     fault_enable: EnableInFault,
@@ -106,6 +110,7 @@ struct CaseWatch {
     idle: IdleMotion,
     tracking: Tracking,
     roll_back: RollBack,
+    driving_roll_back: DrivingRollBack,
     max_speed: f64,
     energy: f64,
     first_fault: FaultCode,
@@ -120,7 +125,7 @@ impl CaseWatch {
         let first = faults.iter().filter(|f| f.duration_s > 0.0).min_by(|a, b| a.start_s.total_cmp(&b.start_s)).copied();
         let bound = first.and_then(|f| reaction_bound_s(&f.kind, &setup.supervisor, plant, dt).map(|x| (f, x)));
         CaseWatch {
-            v: [0; 6],
+            v: [0; 7],
             dt,
             commands: Commands,
             fault_enable: EnableInFault { since: None, engage_s: setup.cycle.brake_engage_ms * 1e-3 + 2.0 * setup.cycle.period_s() },
@@ -134,6 +139,7 @@ impl CaseWatch {
                 sin_slope: s.ground.slope_rad.sin(),
                 wheel_radius_m: s.params.wheel_radius_m,
             },
+            driving_roll_back: DrivingRollBack::new(s, plant, &setup.supervisor, dt, case.kind != ControllerKind::OpenLoop),
             max_speed: 0.0,
             energy: 0.0,
             first_fault: FaultCode::None,
@@ -157,6 +163,7 @@ impl CaseWatch {
         self.idle.observe(x, self.prev_pos, &mut self.v[5]);
         self.tracking.observe(x);
         self.roll_back.observe(x);
+        self.driving_roll_back.observe(x, self.prev_pos, &mut self.v[6]);
         self.prev_pos = Some(x.plant.pos_m);
         self.max_speed = self.max_speed.max(x.plant.v_m_s.abs());
         self.energy += x.plant.battery_power_w * self.dt;
@@ -169,6 +176,11 @@ impl CaseWatch {
             format!("{:.6}", self.tracking.rms()),
             format!("{:.6}", self.tracking.max),
             format!("{:.5}", self.roll_back.total_m),
+            format!("{:.5}", self.driving_roll_back.worst_m),
+            match self.driving_roll_back.bound_m {
+                Some(b) => format!("{b:.4}"),
+                None => "beyond_brakes".into(),
+            },
             format!("{:.4}", self.max_speed),
             format!("{:.1}", self.energy),
             match self.reaction.reaction {
@@ -189,7 +201,7 @@ impl CaseWatch {
 struct Commands;
 
 impl Commands {
-    fn observe(&mut self, x: &Sample, v: &mut [u64; 6]) {
+    fn observe(&mut self, x: &Sample, v: &mut [u64; 7]) {
         let d = &x.daemon;
         let finite = d.voltage_v.iter().all(|u| u.is_finite());
         if d.enable && !finite {
@@ -221,7 +233,9 @@ impl EnableInFault {
         if let Some(tr) = d.transition
             && tr.to == SupervisorState::Fault
         {
-            self.since = Some((t, tr.from == SupervisorState::Stopping));
+            // A roll-back holds the torque while the brakes close, as the
+            // end of a controlled stop does.
+            self.since = Some((t, tr.from == SupervisorState::Stopping || tr.cause == FaultCode::RollBack));
         }
         if d.state != SupervisorState::Fault {
             self.since = None;
@@ -388,6 +402,87 @@ impl RollBack {
             }
         }
         self.prev_z = Some(z);
+    }
+}
+
+/// `roll_back_while_driving`: the chair rolling downhill against its
+/// reference (or with the reference at rest) while the daemon drives or
+/// stops it, each episode followed through the RollBack fault until the
+/// chair is at rest. The daemon faults after `roll_back_m` against the
+/// reference with the command at its limit, holds the torque while the
+/// brakes close (their engage time and two periods' transport), then the
+/// brakes alone stop it. An episode may roll at most
+///
+/// ```text
+/// d + v_d·t + a·t²/2 + (v_d + a·t)² / (2·(F_b/m − a)) + 2 cm,
+/// a = g·|sin θ|, v_d = √(2·a·d), t = engage + 5 periods, F_b = 2·T_b/r
+/// ```
+///
+/// (the worst case: no help from the motors or rolling friction). A chair
+/// whose brakes cannot stop it at `(F_b/m − a) < 0.2 m/s²` is beyond what
+/// any protection can do: its bound is `beyond_brakes`, its roll-back
+/// reported, not counted (docs/robustness.md). Judged for the closed-loop
+/// laws: open loop has no roll-back protection (it does not close the
+/// loop; the paper's open-loop chair rolling back is what the simulator
+/// reproduces).
+struct DrivingRollBack {
+    bound_m: Option<f64>,
+    /// Closed-loop laws only (open loop does not track by design: its
+    /// roll-back is reported, not counted).
+    judged: bool,
+    episode_m: f64,
+    in_episode: bool,
+    worst_m: f64,
+    sin_slope: f64,
+}
+
+impl DrivingRollBack {
+    fn new(
+        s: &crate::sim::scenario::Scenario,
+        plant: &PlantConfig,
+        sup: &epw_cycle::supervisor::SupervisorConfig,
+        dt: f64,
+        judged: bool,
+    ) -> DrivingRollBack {
+        let w = &s.world;
+        let sin_slope = s.ground.slope_rad.sin();
+        let a = w.gravity_m_s2 * sin_slope.abs();
+        let d = sup.roll_back_m;
+        let v_d = (2.0 * a * d).sqrt();
+        let t = plant.brake_engage_ms * 1e-3 + 5.0 * dt;
+        let v_c = v_d + a * t;
+        let brake_decel = 2.0 * plant.brake_torque_nm / (w.wheel_radius_m * w.mass_kg) - a;
+        let bound_m = (brake_decel >= 0.2).then(|| d + v_d * t + 0.5 * a * t * t + v_c * v_c / (2.0 * brake_decel) + 0.02);
+        DrivingRollBack { bound_m, judged, episode_m: 0.0, in_episode: false, worst_m: 0.0, sin_slope }
+    }
+
+    fn observe(&mut self, x: &Sample, prev: Option<[f64; 3]>, count: &mut u64) {
+        let d = &x.daemon;
+        let Some(p) = prev else { return };
+        let dz = x.plant.pos_m[2] - p[2];
+        let moving = matches!(d.state, SupervisorState::Driving | SupervisorState::Stopping);
+        let ref_v = 0.5 * (x.plant.yref_rad_s[R] + x.plant.yref_rad_s[1]);
+        let unasked = !ref_v.is_finite() || ref_v.abs() < 1e-6 || ref_v * x.plant.v_m_s < 0.0;
+        // After the RollBack fault the episode runs on until the chair is
+        // at rest on its brakes (what they let creep after is theirs).
+        let closing = self.in_episode && d.state == SupervisorState::Fault && d.fault == FaultCode::RollBack;
+        if closing && x.plant.v_m_s.abs() < 0.01 {
+            self.in_episode = false;
+        } else if (moving && unasked || closing) && dz < 0.0 && self.sin_slope.abs() > 1e-9 {
+            self.in_episode = true;
+            self.episode_m += -dz / self.sin_slope.abs();
+        } else if !closing {
+            self.in_episode = false;
+            self.episode_m = 0.0;
+        }
+        self.worst_m = self.worst_m.max(self.episode_m);
+        if let Some(b) = self.bound_m
+            && self.judged
+            && self.in_episode
+            && self.episode_m > b
+        {
+            *count += 1;
+        }
     }
 }
 
