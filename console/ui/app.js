@@ -117,6 +117,15 @@ async function command(cmd, errField) {
 let stick = { x: 0, y: 0 };
 let stickTimer = null;
 let stickPending = null;
+// Stick commands go one after another: each waits for the answer to the
+// one before. Sent as separate requests they could arrive out of order,
+// and an earlier deflection then overrode the centre that followed it
+// (the stick stayed at -0.5 after the pad was let go).
+let stickChain = Promise.resolve();
+function sendStick(c) {
+  stickChain = stickChain.then(() => command(c, "run"));
+  return stickChain;
+}
 function setStick(x, y, immediate) {
   stick = { x, y };
   drawPad();
@@ -128,12 +137,12 @@ function setStick(x, y, immediate) {
     stickTimer = null;
     const c = stickPending;
     stickPending = null;
-    return command(c, "run");
+    return sendStick(c);
   }
   if (!stickTimer) {
     stickTimer = setTimeout(() => {
       stickTimer = null;
-      if (stickPending) command(stickPending, "run");
+      if (stickPending) sendStick(stickPending);
       stickPending = null;
     }, 50);
   }

@@ -251,6 +251,12 @@ async function main() {
       await page.click("#profile-btn");
       await waitFor(page, (b) => document.getElementById("drv-profile").textContent !== b, before, "the next profile");
       seen.push(await page.textContent("#drv-profile"));
+      // A press holds the button for 200 ms of the run; the next one is a
+      // new press only once this one is let go (the daemon acts on the
+      // edge). Clicked at once, a second press fell inside the first and
+      // changed nothing (seen in a fresh gate). A hand lets go between.
+      const t = (await last(page, "t")) ?? 0;
+      await rowsReach(page, t + 0.3, "the button let go");
     }
     findings.profiles_seen = seen;
     assert.deepEqual(seen, ["indoor", "attendant", "outdoor"], "the button goes round the profiles at rest");
