@@ -237,7 +237,7 @@ pub(crate) mod sig {
         SignalDef::new("Pitch", 16, 16, true, 0.01, 0.0, -90.0, 90.0, "deg", "Chassis pitch, nose up positive"),
         SignalDef::new("Roll", 32, 16, true, 0.01, 0.0, -90.0, 90.0, "deg", "Chassis roll, right side down positive"),
     ];
-    pub const STATUS: [SignalDef; 12] = [
+    pub const STATUS: [SignalDef; 13] = [
         CRC,
         COUNTER,
         SignalDef::new("State", 12, 4, false, 1.0, 0.0, 0.0, 6.0, "", "Supervisor state (see VAL_)"),
@@ -278,7 +278,7 @@ pub(crate) mod sig {
             "",
             "The active drive profile: its position in the configuration's list, from 0",
         ),
-        SignalDef::new("Battery", 52, 3, false, 1.0, 0.0, 0.0, 4.0, "", "The battery's level against the configured thresholds (see VAL_)"),
+        SignalDef::new("Battery", 52, 3, false, 1.0, 0.0, 0.0, 5.0, "", "The battery's level against the configured thresholds (see VAL_)"),
         SignalDef::new("InhibitCharger", 56, 1, false, 1.0, 0.0, 0.0, 1.0, "", "Drive inhibited: the charger is connected"),
         SignalDef::new("InhibitSeat", 57, 1, false, 1.0, 0.0, 0.0, 1.0, "", "Drive inhibited: the seat is raised"),
         SignalDef::new("InhibitExternal", 58, 1, false, 1.0, 0.0, 0.0, 1.0, "", "Drive inhibited: the external inhibit input is set"),
@@ -293,6 +293,18 @@ pub(crate) mod sig {
             1.0,
             "",
             "Drive inhibited: the DriveInhibit frames stopped (or never came where required)",
+        ),
+        SignalDef::new(
+            "BeyondEnvelope",
+            60,
+            1,
+            false,
+            1.0,
+            0.0,
+            0.0,
+            1.0,
+            "",
+            "The measured slope is beyond what the chair can climb: uphill driving refused (docs/driving.md, the capability envelope)",
         ),
     ];
     pub const SUPPLY: [SignalDef; 3] = [

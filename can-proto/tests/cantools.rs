@@ -36,8 +36,9 @@ fn frames() -> Vec<Frame> {
             worst_latency_us: 0,
             overruns: 255,
             profile: 15,
-            battery: BatteryLevel::Critical,
+            battery: BatteryLevel::Limp,
             inhibit: InhibitFlags { charger: true, seat_raised: true, external: true, silent: true },
+            beyond_envelope: true,
         }
         .encode(),
         DriveSupply { side: Side::R, counter: 3, battery_v: 25.601 }.encode(),

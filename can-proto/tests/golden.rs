@@ -62,6 +62,7 @@ fn golden_vectors() {
                 profile: 1,
                 battery: BatteryLevel::Derated,
                 inhibit: InhibitFlags { charger: true, silent: true, ..InhibitFlags::default() },
+                beyond_envelope: false,
             }),
             // byte 6 = profile 1 | Derated (2) << 4; byte 7 = charger (bit 56) | silent (bit 59).
             frame(0x060, &[0x56, 0x31, 0x00, 0xFA, 0x00, 0x02, 0x21, 0x09]),
@@ -204,7 +205,7 @@ proptest! {
     }
 
     #[test]
-    fn status_round_trips(c in 0u8..15, s in 0u8..7, f in 0u8..21, lat: u16, ovr: u8, prof in 0u8..16, bat in 0u8..5, inh in 0u8..16) {
+    fn status_round_trips(c in 0u8..15, s in 0u8..7, f in 0u8..22, lat: u16, ovr: u8, prof in 0u8..16, bat in 0u8..6, inh in 0u8..32) {
         let inhibit = InhibitFlags { charger: inh & 1 != 0, seat_raised: inh & 2 != 0, external: inh & 4 != 0, silent: inh & 8 != 0 };
         let m = DaemonStatus {
             counter: c,
@@ -215,6 +216,7 @@ proptest! {
             profile: prof,
             battery: BatteryLevel::from_code(bat).unwrap(),
             inhibit,
+            beyond_envelope: inh & 16 != 0,
         };
         prop_assert_eq!(DaemonStatus::decode(&m.encode()).unwrap(), m);
     }

@@ -362,7 +362,7 @@ function renderDrive(d) {
   const b = d.battery || {};
   const lvl = $("drv-battery");
   lvl.textContent = b.level || "–";
-  lvl.classList.toggle("warn", b.level === "Low" || b.level === "Critical");
+  lvl.classList.toggle("warn", b.level === "Low" || b.level === "Limp" || b.level === "Critical");
   const parts = [];
   if (b.supply_v !== undefined) parts.push(`${fmt(b.supply_v)} V at the bridges`);
   if (b.state_of_charge !== undefined) parts.push(`${fmt(100 * b.state_of_charge, 0)} % charge`);

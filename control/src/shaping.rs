@@ -71,6 +71,17 @@ impl Default for ShaperLimits {
 }
 
 impl ShaperLimits {
+    /// The distance a stop from `v0_m_s` takes under these limits, at most,
+    /// m: the jerk-limited stop whatever the acceleration when it begins
+    /// (`v1·a/j + v1²/2a + v1·a/j`, `v1 = v0 + a²/2j`: docs/robustness.md,
+    /// `stop_beyond_distance`).
+    pub fn stopping_distance_m(&self, v0_m_s: f64) -> f64 {
+        let (a, j) = (self.max_accel_m_s2, self.max_jerk_m_s3);
+        let t1 = a / j;
+        let v1 = v0_m_s.abs() + a * a / (2.0 * j);
+        v1 * t1 + v1 * v1 / (2.0 * a) + v1 * a / j
+    }
+
     /// Checks every limit; returns the offending key and why.
     pub fn validate(&self) -> Result<(), KeyError> {
         epw_model::check::all_within(&[
@@ -258,6 +269,12 @@ pub struct ReferenceShaper {
     /// The fraction of the limits' speeds a full deflection asks for (the
     /// battery's derating), in (0, 1].
     speed_scale: f64,
+    /// The largest linear speed forward and in reverse the chair can make
+    /// here (the capability envelope at the measured slope), m/s.
+    speed_cap_m_s: [f64; 2],
+    /// The largest linear acceleration (either way) the chair keeps its
+    /// axles loaded at, here, m/s².
+    accel_cap_m_s2: f64,
 }
 
 impl ReferenceShaper {
@@ -271,7 +288,39 @@ impl ReferenceShaper {
             yaw: Axis::default(),
             tremor: None,
             speed_scale: 1.0,
+            speed_cap_m_s: [f64::INFINITY; 2],
+            accel_cap_m_s2: f64::INFINITY,
         }
+    }
+
+    /// Caps the linear acceleration (both ways, m/s², > 0; a NaN leaves it):
+    /// the dynamic-stability limit at the measured slope.
+    pub fn set_accel_cap(&mut self, accel_m_s2: f64) {
+        if accel_m_s2 > 0.0 {
+            self.accel_cap_m_s2 = accel_m_s2;
+        }
+    }
+
+    /// The linear acceleration in use, m/s²: the limits' or the cap.
+    pub fn linear_accel_m_s2(&self) -> f64 {
+        self.limits.max_accel_m_s2.min(self.accel_cap_m_s2)
+    }
+
+    /// Caps the linear speed a deflection asks for, forward and in reverse
+    /// (m/s, both ≥ 0; a NaN leaves a cap as it is): the capability
+    /// envelope at the measured slope, so that the command stays off the
+    /// battery's limit. Reached within the acceleration and jerk limits.
+    pub fn set_speed_caps(&mut self, forward_m_s: f64, reverse_m_s: f64) {
+        for (cap, v) in self.speed_cap_m_s.iter_mut().zip([forward_m_s, reverse_m_s]) {
+            if !v.is_nan() {
+                *cap = v.max(0.0);
+            }
+        }
+    }
+
+    /// The caps in use `[forward, reverse]`, m/s.
+    pub fn speed_caps_m_s(&self) -> [f64; 2] {
+        self.speed_cap_m_s
     }
 
     /// Scales the speeds a deflection asks for (linear and yaw) by
@@ -330,7 +379,8 @@ impl ReferenceShaper {
     fn speeds(&self, x: f64, y: f64) -> (f64, f64) {
         let lim = &self.limits;
         let v = if y >= 0.0 { y * lim.max_forward_m_s } else { y * lim.max_reverse_m_s };
-        (self.speed_scale * v, -x * self.speed_scale * lim.max_yaw_rate_rad_s)
+        let [fwd, rev] = self.speed_cap_m_s;
+        ((self.speed_scale * v).clamp(-rev, fwd), -x * self.speed_scale * lim.max_yaw_rate_rad_s)
     }
 
     /// One step toward the joystick's demand, through the tremor filter
@@ -371,7 +421,8 @@ impl ReferenceShaper {
             // several axes): a turn into a straight run would otherwise
             // ask one wheel for both axes' full rates at once, more than
             // the motors have near full speed on a ramp.
-            let (al, jl, ay, jy) = (lim.max_accel_m_s2, lim.max_jerk_m_s3, lim.max_yaw_accel_rad_s2, lim.max_yaw_jerk_rad_s3);
+            let al = lim.max_accel_m_s2.min(self.accel_cap_m_s2);
+            let (jl, ay, jy) = (lim.max_jerk_m_s3, lim.max_yaw_accel_rad_s2, lim.max_yaw_jerk_rad_s3);
             let (pl, py) = (self.linear.plan(v_m_s, al, jl), self.yaw.plan(yaw_rate_rad_s, ay, jy));
             let t = pl.total_s().max(py.total_s());
             let ((pl, al), (py, ay)) = if pl.total_s() < t && pl.total_s() > 0.0 {
@@ -492,6 +543,22 @@ mod tests {
         assert!(w < 0.0, "right is clockwise");
         assert_eq!(s.demand(JoystickPosition { x: 0.03, y: -0.04 }), (0.0, 0.0));
         assert_eq!(s.demand(JoystickPosition { x: f64::NAN, y: f64::INFINITY }), (0.0, 0.0));
+    }
+
+    #[test]
+    fn speed_caps_bound_the_demand_each_way() {
+        let mut s = ReferenceShaper::new(ShaperLimits::default(), 0.2, 0.4);
+        s.set_speed_caps(0.3, 0.1);
+        assert_eq!(s.demand(JoystickPosition { x: 0.0, y: 1.0 }), (0.3, 0.0));
+        assert_eq!(s.demand(JoystickPosition { x: 0.0, y: -1.0 }), (-0.1, 0.0));
+        // Below the cap the deflection is as it was; a NaN leaves it; 0
+        // refuses the direction.
+        let half = s.demand(JoystickPosition { x: 0.0, y: 0.2 }).0;
+        assert!(half > 0.0 && half < 0.3);
+        s.set_speed_caps(f64::NAN, 0.0);
+        assert_eq!(s.speed_caps_m_s(), [0.3, 0.0]);
+        assert_eq!(s.demand(JoystickPosition { x: 0.0, y: -1.0 }).0, 0.0);
+        assert!(ShaperLimits::default().stopping_distance_m(0.0) > 0.0);
     }
 
     fn run_axis(target: f64, a: f64, j: f64, dt: f64, steps: usize) -> Vec<Axis> {

@@ -78,6 +78,16 @@ pub struct SupervisorConfig {
     /// closing at once with the torque held until they have
     /// (docs/driving.md, "Roll-back").
     pub roll_back_m: f64,
+    /// The fraction of the capability envelope's top speed at the measured
+    /// slope that the shaper may ask for, uphill and down (closed-loop laws;
+    /// 0: no cap): the command stays off the battery's limit, where the law
+    /// can no longer regulate (docs/driving.md, "The capability envelope").
+    pub envelope_speed_fraction: f64,
+    /// The share of the chair's weight (times the slope's cosine) each axle
+    /// must keep under the shaped acceleration: the castors accelerating
+    /// uphill, the drive wheels braking downhill (docs/model.md, "Dynamic
+    /// stability"; 0: no limit).
+    pub axle_load_margin: f64,
     /// A wheel faster than this faults Overspeed, rad/s (6 rad/s: 1.2 m/s,
     /// half again the fastest shaped forward speed of the shipped config).
     pub overspeed_rad_s: f64,
@@ -112,6 +122,8 @@ impl Default for SupervisorConfig {
             tracking_error_rad_s: 1.0,
             tracking_error_ms: 500.0,
             roll_back_m: 0.05,
+            envelope_speed_fraction: 0.9,
+            axle_load_margin: 0.1,
             overspeed_rad_s: 6.0,
             inhibit_timeout_ms: 100.0,
             inhibit_required: false,
@@ -122,12 +134,14 @@ impl Default for SupervisorConfig {
 impl SupervisorConfig {
     /// Checks every field; returns the key and why.
     pub fn validate(&self) -> Result<(), KeyError> {
-        let checks: [(&'static str, f64, f64, f64); 20] = [
+        let checks: [(&'static str, f64, f64, f64); 22] = [
             ("inhibit_timeout_ms", self.inhibit_timeout_ms, 40.0, 10_000.0),
             ("standstill_motion_m", self.standstill_motion_m, 0.001, 10.0),
             ("tracking_error_rad_s", self.tracking_error_rad_s, 0.01, 100.0),
             ("tracking_error_ms", self.tracking_error_ms, 1.0, 60_000.0),
             ("roll_back_m", self.roll_back_m, 0.005, 1.0),
+            ("envelope_speed_fraction", self.envelope_speed_fraction, 0.0, 1.0),
+            ("axle_load_margin", self.axle_load_margin, 0.0, 0.5),
             ("overspeed_rad_s", self.overspeed_rad_s, 0.1, 100.0),
             ("feedback_timeout_ms", self.feedback_timeout_ms, 0.5, 1000.0),
             ("joystick_timeout_ms", self.joystick_timeout_ms, 10.0, 5000.0),

@@ -172,11 +172,41 @@ fn check_config(file: &std::path::Path) -> Result<ExitCode, CliError> {
             m.armature_feed_forward
         );
     }
+    print_envelope(&c);
     match toml::to_string_pretty(&c) {
         Ok(t) => print!("{t}"),
         Err(e) => eprintln!("error: cannot print the configuration: {e}"),
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The capability envelope of the configured chair on its nominal supply,
+/// and each profile's full speed against it (docs/model.md, "The capability
+/// envelope").
+fn print_envelope(c: &DaemonConfig) {
+    let e = epw_model::Envelope::of(&c.params, c.params.battery_v);
+    let deg = f64::to_degrees;
+    println!(
+        "# envelope on {:.1} V ([params] as configured; a heavier user and the battery's sag not counted): holds {:.1}° at rest; top speed {:.2} m/s on the flat, {:.2} m/s up 6°",
+        c.params.battery_v,
+        deg(e.hold_slope_rad()),
+        e.top_speed_m_s(0.0),
+        e.top_speed_m_s(6f64.to_radians())
+    );
+    if let Ok((set, names)) = c.profile_set() {
+        for (i, name) in names.iter().enumerate() {
+            if let Some(l) = set.get(i) {
+                println!(
+                    "#   profile {name}: full speed {:.2} m/s up to {:.1}°, {:.2} m/s reverse up to {:.1}°; stops within {:.2} m from full speed",
+                    l.max_forward_m_s,
+                    deg(e.climb_slope_rad(l.max_forward_m_s)),
+                    l.max_reverse_m_s,
+                    deg(e.climb_slope_rad(l.max_reverse_m_s)),
+                    l.stopping_distance_m(l.max_forward_m_s)
+                );
+            }
+        }
+    }
 }
 
 fn list_faults(file: Option<PathBuf>, config: &std::path::Path, json: bool) -> Result<()> {

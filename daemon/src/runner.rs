@@ -60,12 +60,18 @@ pub struct CycleSnapshot {
     pub battery_level: BatteryLevel,
     /// The lower drive's measured battery voltage, V (NaN: none fresh).
     pub battery_v: f64,
-    /// Its filtered value, which the level is judged on, V.
+    /// The filtered open-circuit estimate, which the level is judged on, V.
     pub battery_filtered_v: f64,
+    /// The open-circuit voltage estimated, V (NaN: unknown).
+    pub battery_ocv_v: f64,
+    /// The internal resistance estimated, Ω (NaN: unknown).
+    pub battery_resistance_ohm: f64,
     /// The speed fraction the battery allows.
     pub speed_fraction: f64,
     /// What inhibits driving.
     pub inhibit: InhibitFlags,
+    /// The capability envelope at the measured slope.
+    pub envelope: epw_cycle::cycle::EnvelopeStatus,
 }
 
 impl Default for CycleSnapshot {
@@ -91,8 +97,11 @@ impl Default for CycleSnapshot {
             battery_level: BatteryLevel::Unknown,
             battery_v: f64::NAN,
             battery_filtered_v: f64::NAN,
+            battery_ocv_v: f64::NAN,
+            battery_resistance_ohm: f64::NAN,
             speed_fraction: 1.0,
             inhibit: InhibitFlags::default(),
+            envelope: epw_cycle::cycle::EnvelopeStatus::default(),
         }
     }
 }
@@ -495,8 +504,11 @@ fn publish(
     s.battery_level = b.level;
     s.battery_v = b.measured_v;
     s.battery_filtered_v = b.filtered_v;
+    s.battery_ocv_v = b.ocv_v;
+    s.battery_resistance_ohm = b.resistance_ohm;
     s.speed_fraction = b.speed_fraction;
     s.inhibit = cycle.inhibit_flags();
+    s.envelope = out.envelope;
     snapshot.publish();
 }
 

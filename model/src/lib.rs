@@ -13,14 +13,17 @@
 #![allow(clippy::needless_range_loop)] // index loops read as the equations do
 
 pub mod check;
+pub mod envelope;
 pub mod geometry;
 pub mod joystick;
 pub mod params;
 pub mod plant;
 pub mod scenario;
+pub mod stability;
 pub mod trace;
 
 pub use check::KeyError;
+pub use envelope::Envelope;
 pub use geometry::{Ground, Pose};
 pub use joystick::JoystickPosition;
 pub use params::{Derived, Params};

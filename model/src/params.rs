@@ -54,6 +54,17 @@ pub struct Params {
     /// Half-width of the linear zone of the Coulomb friction sign at zero
     /// speed (not in the paper; see docs/model.md).
     pub coulomb_eps_rad_s: f64,
+    /// Height of the centre of mass (chair and user) above the ground, m
+    /// (not in Table 1: 0.50 m, a seated adult on a rear-wheel-drive chair;
+    /// docs/model.md, "Dynamic stability").
+    pub com_height_m: f64,
+    /// The wheelbase: from the drive wheels' axle to the castors', m (not
+    /// in Table 1: 0.50 m).
+    pub wheelbase_m: f64,
+    /// How far ahead of the drive wheels' axle the centre of mass lies, m
+    /// (not in Table 1: 0.15 m, 70 % of the weight on the drive wheels on
+    /// the flat).
+    pub com_ahead_of_axle_m: f64,
 }
 
 impl Default for Params {
@@ -84,6 +95,9 @@ impl Params {
         c1_per_s: 25.0,
         battery_v: 24.0,
         coulomb_eps_rad_s: 0.01,
+        com_height_m: 0.50,
+        wheelbase_m: 0.50,
+        com_ahead_of_axle_m: 0.15,
     };
 
     /// Half the distance between the drive wheels, the paper's `d`.
@@ -95,7 +109,7 @@ impl Params {
     /// physics requires, within sane bounds. The first failure is returned.
     pub fn validate(&self) -> Result<(), KeyError> {
         // (key, value, lower bound, lower inclusive, upper bound)
-        let checks: [(&'static str, f64, f64, bool, f64); 19] = [
+        let checks: [(&'static str, f64, f64, bool, f64); 22] = [
             ("la_h", self.la_h, 0.0, false, 1.0),
             ("ra_ohm", self.ra_ohm, 0.0, false, 1e3),
             ("k_nm_per_a", self.k_nm_per_a, 0.0, false, 1e3),
@@ -115,6 +129,9 @@ impl Params {
             ("c1_per_s", self.c1_per_s, 0.0, false, 1e4),
             ("battery_v", self.battery_v, 0.0, false, 1e3),
             ("coulomb_eps_rad_s", self.coulomb_eps_rad_s, 0.0, false, 10.0),
+            ("com_height_m", self.com_height_m, 0.0, false, 5.0),
+            ("wheelbase_m", self.wheelbase_m, 0.0, false, 5.0),
+            ("com_ahead_of_axle_m", self.com_ahead_of_axle_m, 0.0, true, 5.0),
         ];
         for (key, value, lo, lo_inclusive, hi) in checks {
             if !value.is_finite() {
@@ -128,6 +145,15 @@ impl Params {
             if value > hi {
                 return Err(KeyError::new(key, format!("must be at most {hi} (got {value})")));
             }
+        }
+        if self.com_ahead_of_axle_m >= self.wheelbase_m {
+            return Err(KeyError::new(
+                "com_ahead_of_axle_m",
+                format!(
+                    "the centre of mass must lie between the axles: below wheelbase_m (got {} for {})",
+                    self.com_ahead_of_axle_m, self.wheelbase_m
+                ),
+            ));
         }
         Ok(())
     }

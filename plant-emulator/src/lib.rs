@@ -87,6 +87,13 @@ pub struct Emulator {
     last_reference: Option<(f64, [f64; 2])>,
     rng: rng::SplitMix64,
     last_row: Row,
+    /// The share of the weight on each axle `[drive wheels, castors]` over
+    /// the last period (from its slope and acceleration).
+    axle_loads: [f64; 2],
+    /// The chassis's rotation off an axle, and each lift `[castors, drive
+    /// wheels]`, m.
+    wheelie: epw_model::stability::Wheelie,
+    wheel_lift_m: [f64; 2],
     /// MotorFeedback frames waiting for their delay: (due, frame).
     delayed: [Option<(f64, Frame)>; MAX_DELAYED],
     last_due_s: [f64; 2],
@@ -143,6 +150,9 @@ impl Emulator {
             last_inhibit: InhibitInputs::default(),
             profile_until_s: f64::NEG_INFINITY,
             soc: cfg.battery_state_of_charge,
+            axle_loads: [f64::NAN; 2],
+            wheelie: Default::default(),
+            wheel_lift_m: [0.0; 2],
             joystick_override: None,
             joystick_cursor: 0,
             reset_until_s: f64::NEG_INFINITY,
@@ -236,6 +246,12 @@ impl Emulator {
         }
         let out = self.plant.step(PlantInput { voltage_v: u, disturbance_nm: load_nm }, period);
         self.drain_battery(out.battery_power_w, period);
+        let accel_m_s2 = (out.v_m_s - before.v_m_s) / period;
+        self.axle_loads = epw_model::stability::axle_loads(self.plant.params(), out.pitch_rad, accel_m_s2);
+        self.wheel_lift_m = self.wheelie.step(self.plant.params(), self.axle_loads, period);
+        if self.wheel_lift_m.iter().any(|h| *h > epw_model::stability::TIP_LIFT_M) {
+            self.counters.tips += 1;
+        }
         self.step_index += 1;
         // The daemon's reference as last heard (held); unknown when none
         // came for REFERENCE_STALE_S.

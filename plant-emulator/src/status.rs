@@ -27,6 +27,11 @@ pub struct PlantCounters {
     pub watchdog_trips: u64,
     /// DriveReference frames refused (CRC, length, range).
     pub references_rejected: u64,
+    /// Periods with a wheel more than 1 cm off the ground (an axle's
+    /// normal force below zero long enough to lift it: the chair tipping,
+    /// backwards off its castors or forwards off its drive wheels;
+    /// docs/model.md, "Dynamic stability").
+    pub tips: u64,
 }
 
 /// What the emulator looks like now (for replies and the console).

@@ -33,11 +33,13 @@ fn max_abs_speed(s: &Sample) -> f64 {
 
 /// The long climb of `config/scenarios/long-climb.toml` (the figure in
 /// docs/driving.md): the level only falls while climbing, through every
-/// threshold in order; every command is within the supply its bridge
-/// measured, and that measurement is the true supply within 0.1 V; the
-/// speeds are derated; at Critical the chair comes to a controlled stop
-/// (the bridges on until it is at rest, no roll-back) and the BatteryLow
-/// fault latches.
+/// threshold in order, judged on the open circuit the daemon estimates
+/// (within 0.1 V of the emulator's, the resistance within 20 %); every
+/// command is within the supply its bridge measured and within 50 mV of
+/// the true supply it meets; the speeds are derated, then the limp home
+/// crawls; at Critical the chair comes to a controlled stop (the bridges on
+/// until it is at rest, no roll-back) and the BatteryLow fault latches, with
+/// under 4 % of the charge left.
 #[test]
 fn a_long_climb_derates_warns_and_stops_in_a_controlled_way() {
     let s = scenario("long-climb.toml");
@@ -49,11 +51,14 @@ fn a_long_climb_derates_warns_and_stops_in_a_controlled_way() {
         BatteryLevel::Normal => 0,
         BatteryLevel::Derated => 1,
         BatteryLevel::Low => 2,
-        BatteryLevel::Critical => 3,
+        BatteryLevel::Limp => 3,
+        BatteryLevel::Critical => 4,
     };
-    let mut first_at = [f64::NAN; 4];
+    let mut first_at = [f64::NAN; 5];
     let mut worst_over_limit = 0.0f64;
-    let mut worst_measure = 0.0f64;
+    let mut worst_over_truth = 0.0f64;
+    let mut worst_ocv = 0.0f64;
+    let mut worst_r = 0.0f64;
     let mut last_rank = 0;
     let stop_at = samples.iter().position(|x| x.daemon.state == SupervisorState::Stopping).expect("never stopped");
     for x in &samples[..stop_at] {
@@ -66,13 +71,23 @@ fn a_long_climb_derates_warns_and_stops_in_a_controlled_way() {
         }
         for w in 0..2 {
             worst_over_limit = worst_over_limit.max(x.daemon.voltage_v[w].abs() - b.limit_v[w]);
+            worst_over_truth = worst_over_truth.max(x.daemon.voltage_v[w].abs() - x.supply_v);
         }
-        worst_measure = worst_measure.max((b.measured_v - x.supply_v).abs());
+        if x.plant.t_s > 3.0 {
+            worst_ocv = worst_ocv.max((b.ocv_v - x.open_circuit_v).abs());
+            worst_r = worst_r.max((b.resistance_ohm / 0.05 - 1.0).abs());
+        }
     }
-    first_at[3] = samples[stop_at].plant.t_s;
-    assert!(worst_over_limit <= 0.0, "a command beyond the measured supply by {worst_over_limit} V");
-    assert!(worst_measure < 0.1, "the daemon's measured supply is {worst_measure} V off the truth");
+    first_at[4] = samples[stop_at].plant.t_s;
+    assert!(worst_over_limit <= 0.0, "a command beyond the monitor's limit by {worst_over_limit} V");
+    assert!(worst_over_truth <= 0.05, "a command beyond the true supply by {worst_over_truth} V");
+    assert!(worst_ocv < 0.1, "the open circuit estimated {worst_ocv} V off the truth");
+    assert!(worst_r < 0.2, "the resistance estimated {:.0} % off the truth", 100.0 * worst_r);
     assert!(first_at.iter().all(|t| t.is_finite()), "levels reached at {first_at:?}");
+    assert!(samples[stop_at].state_of_charge < 0.04, "stopped at {} of the charge", samples[stop_at].state_of_charge);
+    // The limp home: a crawl at a quarter of the speeds.
+    let limp = &samples[((first_at[3] + 2.0) * 1000.0) as usize];
+    assert!((limp.plant.v_m_s - 0.25 * 0.6).abs() < 0.01, "limping at {} m/s", limp.plant.v_m_s);
     let stop = &samples[stop_at];
     assert_eq!(stop.daemon.fault, FaultCode::BatteryLow);
     assert_eq!(stop.daemon.battery.level, BatteryLevel::Critical);
@@ -94,16 +109,51 @@ fn a_long_climb_derates_warns_and_stops_in_a_controlled_way() {
     let peak_decel = samples[stop_at..fault_at].windows(21).map(|w| (w[20].plant.v_m_s - w[0].plant.v_m_s) / 0.02).fold(0.0f64, f64::min);
     assert!(peak_decel > -0.6, "the stop braked at {peak_decel} m/s² (limit 0.5)");
     println!(
-        "long climb: Derated at {:.1} s, Low at {:.1} s, Critical (stop) at {:.1} s from {:.3} m/s (full {:.3} m/s), at rest {:.2} s later, peak deceleration {:.2} m/s²; worst |measured − true supply| {:.3} V",
+        "long climb: Derated at {:.1} s, Low at {:.1} s, Limp at {:.1} s, Critical (stop) at {:.1} s from {:.3} m/s (full {:.3} m/s), at rest {:.2} s later, peak deceleration {:.2} m/s²; worst |open circuit − truth| {:.3} V, resistance {:.1} % off, command over the true supply {:.3} V",
         first_at[1],
         first_at[2],
+        first_at[3],
         stop.plant.t_s,
         stop.plant.v_m_s,
         v_full,
         samples[fault_at].plant.t_s - stop.plant.t_s,
         -peak_decel,
-        worst_measure
+        worst_ocv,
+        100.0 * worst_r,
+        worst_over_truth
     );
+}
+
+/// Issue 24's false stop: a battery at 80 % with 0.25 Ω sags by volts on a
+/// 6° climb (its loaded voltage well below every threshold), and the chair
+/// climbs on, slower (its supply is the motors' limit): the level is judged
+/// on the open circuit, which is Normal; every command is within 50 mV of
+/// the true supply it meets.
+#[test]
+fn a_charged_but_sagging_battery_does_not_stop_the_chair() {
+    let s = Scenario::parse(
+        "duration_s = 30.0\n[ground]\nslope_deg = 6.0\n[plant]\nbattery_state_of_charge = 0.8\nbattery_internal_resistance_ohm = 0.25\n[[joystick]]\nt_s = 1.0\nposition = \"N\"\n",
+    )
+    .unwrap();
+    for kind in [ControllerKind::Clf, ControllerKind::ClfObserver] {
+        let mut ls = Lockstep::new(&s, cfg(kind), PlantConfig::default());
+        let v = ls.run(30_000);
+        let lowest_supply = v.iter().map(|x| x.supply_v).fold(f64::INFINITY, f64::min);
+        let over_truth = v.iter().flat_map(|x| x.daemon.voltage_v.map(|u| u.abs() - x.supply_v)).fold(f64::NEG_INFINITY, f64::max);
+        let last = v.last().unwrap();
+        assert!(lowest_supply < 21.0, "{kind:?}: the supply sagged only to {lowest_supply} V");
+        assert!(v.iter().all(|x| x.daemon.fault == FaultCode::None), "{kind:?}: faulted {:?}", last.daemon.fault);
+        assert_eq!((last.daemon.state, last.daemon.battery.level), (SupervisorState::Driving, BatteryLevel::Normal), "{kind:?}");
+        assert!(over_truth <= 0.05, "{kind:?}: a command {over_truth} V beyond the true supply");
+        assert!((last.daemon.battery.resistance_ohm - 0.25).abs() < 0.025, "{kind:?}: {:?}", last.daemon.battery);
+        // Slower than on a stiff battery (0.8 m/s): the sagged supply is the
+        // motors' limit, which is physics, not a stop.
+        assert!(last.plant.v_m_s > 0.3, "{kind:?}: climbing at {} m/s", last.plant.v_m_s);
+        println!(
+            "{kind:?}: lowest supply {lowest_supply:.2} V, open circuit {:.3} V (true {:.3}), resistance {:.3} Ω, worst command over the supply {over_truth:.3} V, {:.2} m/s",
+            last.daemon.battery.ocv_v, last.open_circuit_v, last.daemon.battery.resistance_ohm, last.plant.v_m_s
+        );
+    }
 }
 
 /// With no DriveSupply on the bus the level is Unknown, the command
@@ -361,17 +411,19 @@ fn profiles_switch_only_at_standstill() {
 /// engage time and five periods of the fault; the chair comes to rest on
 /// them, the whole roll-back (measured on the emulator's true position)
 /// within the bound the sweep's invariant uses. On the paper's 4° with the
-/// configured chair nothing of the kind happens. On 12° the chair is
-/// beyond its brakes too (40 N·m each cannot hold 240 kg there): the
-/// daemon still faults and closes them at once, and the bound says
-/// `beyond_brakes` (the sweep reports such a case, it cannot count it).
+/// configured chair nothing of the kind happens. On 12° even the configured
+/// chair cannot climb (its envelope holds 12.4° at rest, a crawl is out of
+/// reach): the daemon says `beyond` the envelope and refuses the uphill
+/// direction, so the chair stays on its brakes with the motors' torque
+/// held, where before it drove into the slope and rolled back (and that
+/// chair is beyond its brakes too: 40 N·m each cannot hold 240 kg there).
 #[test]
 fn a_chair_that_cannot_climb_brakes_instead_of_rolling_back() {
     let engage_s = 0.15;
     for kind in [ControllerKind::Clf, ControllerKind::ClfObserver] {
         // (slope, heavy, holds): the configured chair on 4° climbs, the
         // heavy one on 7° holds its place at the battery's limit (a stall,
-        // not a roll-back); on 8° and 12° it cannot.
+        // not a roll-back); on 8° it cannot; 12° is beyond the envelope.
         for (slope_deg, heavy, holds) in [(4.0f64, false, true), (7.0, true, true), (8.0, true, false), (12.0, true, false)] {
             let plant = if heavy { "mass_kg = 240.0\nk_nm_per_a = 2.4565\n" } else { "" };
             let text = format!(
@@ -397,6 +449,16 @@ fn a_chair_that_cannot_climb_brakes_instead_of_rolling_back() {
                 last = x;
             }
             let what = format!("{kind:?} on {slope_deg}°, heavy {heavy}");
+            assert_eq!(last.daemon.envelope.beyond, slope_deg >= 12.0, "{what}: {:?}", last.daemon.envelope);
+            if slope_deg >= 12.0 {
+                assert_eq!((fault_at, last.daemon.fault), (None, FaultCode::None), "{what}: refused, not faulted");
+                let moved = (top - z(&last)).abs() / slope_deg.to_radians().sin();
+                // (A creep of about 1 mm/s: this world is beyond its brakes,
+                // the motors' held torque makes up the rest.)
+                assert!(moved < 0.02 && last.brake_applied == [true, true], "{what}: moved {moved:.3} m, brakes {:?}", last.brake_applied);
+                eprintln!("{what}: beyond the envelope, uphill refused: the chair moved {:.1} mm on its brakes", moved * 1e3);
+                continue;
+            }
             if holds {
                 assert_eq!(fault_at, None, "{what}: within the envelope, no roll-back fault");
                 let rolled = (top - z(&last)) / slope_deg.to_radians().sin();
@@ -417,15 +479,52 @@ fn a_chair_that_cannot_climb_brakes_instead_of_rolling_back() {
             let decel = 2.0 * 40.0 / (s.world.wheel_radius_m * 240.0) - a;
             let rolled = (top - z(&last)) / sin;
             assert!(!last.daemon.enable, "{what}: the bridges off once the brakes hold");
-            if decel < 0.2 {
-                assert!(slope_deg > 11.0, "{what}: beyond the brakes only on the steepest slope");
-                eprintln!("{what}: beyond the brakes: RollBack at {t_f:.3} s, brakes at +{:.3} s, rolled back {rolled:.2} m", t_b - t_f);
-                continue;
-            }
+            assert!(decel >= 0.2, "{what}: beyond the brakes");
             let bound = d + v_d * t + 0.5 * a * t * t + v_c * v_c / (2.0 * decel) + 0.02;
             assert!(rolled <= bound, "{what}: rolled back {rolled:.3} m, bound {bound:.3} m");
             assert!(last.plant.v_m_s.abs() < 0.01, "{what}: at rest on the brakes ({} m/s)", last.plant.v_m_s);
             eprintln!("{what}: RollBack at {t_f:.3} s, brakes at +{:.3} s, rolled back {rolled:.3} m (bound {bound:.3} m)", t_b - t_f);
         }
     }
+}
+
+/// Issue 24, dynamic stability: a chair whose centre of mass is high (1.0 m,
+/// configured and true: a raised seat) pulling away hard up 6° (a profile
+/// of 1.5 m/s²).
+/// With the shipped margin the shaper's acceleration is capped at the
+/// slope so that the castors keep a tenth of the weight: the emulator's
+/// axle loads never go below zero (no tip), the castors' least share is
+/// near the margin, and the chair still gets going. With the margin off
+/// (`axle_load_margin = 0`) the same start takes the castors' load below
+/// zero for long enough to lift them over 1 cm: the emulator counts the
+/// tip, so the check can fail.
+#[test]
+fn a_high_chair_pulling_away_uphill_keeps_its_castors_down() {
+    let text = "duration_s = 14.0\n[params]\ncom_height_m = 1.0\n[plant]\ncom_height_m = 1.0\n[ground]\nslope_deg = 6.0\n\
+                [shaping]\nmax_forward_m_s = 0.5\nmax_accel_m_s2 = 1.5\nmax_jerk_m_s3 = 10.0\n[[joystick]]\nt_s = 1.0\nposition = \"N\"\n";
+    let s = Scenario::parse(text).unwrap();
+    let margin_for = |m: f64| {
+        let mut setup = DaemonSetup::from_cycle(cfg(ControllerKind::ClfObserver));
+        setup.supervisor.axle_load_margin = m;
+        let mut ls = Lockstep::with_setup(&s, setup, PlantConfig::default()).unwrap();
+        let v = ls.run(14_000);
+        let least_castors = v.iter().map(|x| x.axle_loads[1]).fold(f64::INFINITY, f64::min);
+        let top = v.iter().map(|x| x.plant.v_m_s).fold(0.0f64, f64::max);
+        let lift = v.iter().map(|x| x.wheel_lift_m[0]).fold(0.0f64, f64::max);
+        (ls.plant.status().counters.tips, least_castors, top, v.last().unwrap().daemon.envelope.accel_cap_m_s2, lift)
+    };
+    let (tips, least, top, cap, lift) = margin_for(0.1);
+    eprintln!(
+        "margin 10 %: {tips} tipping periods, castors' least share {least:.3}, lifted {lift:.4} m, top speed {top:.3} m/s, acceleration capped at {cap:.3} m/s²"
+    );
+    // (At rest this chair keeps only 8.9 % on its castors up 6°: below the
+    // margin, so the cap is the floor that lets a stop end.)
+    let want_cap = epw_model::stability::accel_limits_m_s2(&s.params, 6f64.to_radians(), 0.1).1.max(epw_cycle::cycle::MIN_ACCEL_M_S2);
+    assert!((cap - want_cap).abs() < 0.01, "cap {cap} for {want_cap}");
+    assert_eq!((tips, lift), (0, 0.0), "tipped with the margin");
+    assert!(least > 0.06, "the castors kept only {least:.3} of the weight");
+    assert!(top > 0.45, "the chair must still get going ({top} m/s)");
+    let (tips, least, _, _, lift) = margin_for(0.0);
+    eprintln!("margin off: {tips} tipping periods, castors' least share {least:.3}, lifted {lift:.3} m");
+    assert!(tips > 0 && least < 0.0 && lift > 0.01, "the unlimited start must lift the castors ({tips}, {least}, {lift})");
 }

@@ -582,6 +582,81 @@ fn hill_hold_over_vcan_rolls_back_at_most_5_mm() {
     }
 }
 
+/// Issue 24's roll-back protection over vcan: the emulated chair 1.6× as
+/// heavy as configured with k 15 % low, on an 8° slope it cannot climb, the
+/// stick full forward. The motors saturate and the chair starts to roll
+/// back; epwd faults RollBack (DaemonStatus on the wire), takes
+/// `ReleaseBrake` off in that cycle with the torque held, and drops Enable
+/// after the brakes' engage time; the chair comes to rest on its brakes.
+/// The whole roll-back, measured on the emulator's PlantTruth frames, is
+/// within the bound of the sweeps' `roll_back_while_driving` invariant.
+#[test]
+fn a_chair_that_cannot_climb_brakes_over_vcan_within_the_bound() {
+    let slope_deg: f64 = 8.0;
+    let path = std::env::temp_dir().join("epw-roll-back.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "duration_s = 8.0\n[ground]\nslope_deg = {slope_deg}\n[plant]\nmass_kg = 240.0\nk_nm_per_a = 2.4565\nbrake_engage_ms = 150.0\n\
+             [[joystick]]\nt_s = 1.0\nposition = \"N\"\n"
+        ),
+    )
+    .unwrap();
+    let mut run = VcanRun::start("roll-back", RunOptions { scenario: Some(path), ..RunOptions::default() });
+    assert_eq!(run.wait_plant(Duration::from_secs(8 + 120)), Some(0), "epw-plant ran the scenario");
+    let log = wire::read_log(&run.stop());
+    let statuses: Vec<(f64, can_proto::DaemonStatus)> = log
+        .iter()
+        .filter_map(|l| match Message::decode(&l.frame) {
+            Ok(Message::DaemonStatus(d)) => Some((l.t_s, d)),
+            _ => None,
+        })
+        .collect();
+    let t_fault = statuses
+        .iter()
+        .find(|(_, d)| d.fault == can_proto::FaultCode::RollBack)
+        .map(|(t, _)| *t)
+        .unwrap_or_else(|| panic!("no RollBack on the wire; last status {:?}", statuses.last()));
+    assert_eq!(statuses.last().map(|(_, d)| (d.state, d.fault)), Some((can_proto::SupervisorState::Fault, can_proto::FaultCode::RollBack)));
+    // The commands around the fault: ReleaseBrake off by the status that
+    // says so (it goes out every 50 ms), the torque held with Enable for the
+    // brakes' engage time, then the bridges off.
+    let cmds = voltage_commands(&log);
+    let brake_off = cmds.iter().find(|(t, c)| *t > t_fault - 0.06 && !c.release_brake).map(|(t, _)| *t).expect("ReleaseBrake off");
+    let bridges_off = cmds.iter().find(|(t, c)| *t > brake_off && !c.enable).map(|(t, _)| *t).expect("Enable off");
+    let held = bridges_off - brake_off;
+    // The roll-back on PlantTruth: from the highest point before the fault
+    // to where the chair rests.
+    let truth: Vec<(f64, f64)> = log
+        .iter()
+        .filter_map(|l| match Message::decode(&l.frame) {
+            Ok(Message::PlantTruth(t)) => Some((l.t_s, t.z_m)),
+            _ => None,
+        })
+        .collect();
+    let top = truth.iter().filter(|(t, _)| *t <= t_fault).map(|x| x.1).fold(f64::NEG_INFINITY, f64::max);
+    let end = truth.last().expect("PlantTruth on the wire").1;
+    let a_second_before = truth.iter().rev().find(|(t, _)| *t <= truth.last().unwrap().0 - 1.0).expect("a second of truth").1;
+    let sin = slope_deg.to_radians().sin();
+    let rolled = (top - end) / sin;
+    // The sweeps' bound for this world (tools/src/sim/sweep/invariants.rs):
+    // detection at roll_back_m, the brakes' engage time + 5 periods with no
+    // help from the motors, then the brakes alone.
+    let (a, d, t) = (9.81 * sin, 0.05, 0.150 + 5e-3);
+    let v_d = (2.0 * a * d).sqrt();
+    let v_c = v_d + a * t;
+    let decel = 2.0 * 40.0 / (epw_model::Params::TABLE_1.wheel_radius_m * 240.0) - a;
+    let bound = d + v_d * t + 0.5 * a * t * t + v_c * v_c / (2.0 * decel) + 0.02;
+    eprintln!(
+        "roll-back over vcan on {slope_deg}°: RollBack on the wire at {t_fault:.3} s, ReleaseBrake off at {brake_off:.3} s, Enable off {:.0} ms later; rolled back {rolled:.3} m on PlantTruth (bound {bound:.3} m); {:.1} mm in the last second",
+        held * 1e3,
+        (a_second_before - end).abs() / sin * 1e3
+    );
+    assert!((0.140..=0.170).contains(&held), "the torque held {:.0} ms with the brakes closing (engage 150 ms)", held * 1e3);
+    assert!(rolled > 0.05 && rolled <= bound, "rolled back {rolled:.3} m, bound {bound:.3} m");
+    assert!((a_second_before - end).abs() / sin < 0.005, "still rolling on the brakes");
+}
+
 /// Issue 14, item 5: a person at the bench sends an EmergencyStop by hand,
 /// `epw encode … | cansend`: epwd accepts it (valid CRC and counter) and
 /// latches the stop; the same frame with one bit of its CRC flipped is

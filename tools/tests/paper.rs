@@ -125,10 +125,19 @@ fn flat_ground_with_turns_tracks_and_stays_flat() {
 /// On a steep ramp the motors saturate at the battery voltage; when the
 /// demand drops back within reach the CLF error decays without overshoot
 /// (no wind-up: the law has no integrator and the observer reads measured
-/// current and speed, not the command).
+/// current and speed, not the command). Since issue 24 the capability
+/// envelope keeps the configured chair off saturation (below), so the
+/// saturation here is a user heavier than configured (170 kg for 150): the
+/// envelope, computed from `[params]`, asks for a speed the world cannot
+/// make.
 #[test]
 fn steep_ramp_saturates_and_recovers_without_windup() {
-    let s = scenario("steep-ramp-saturation.toml");
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/scenarios/steep-ramp-saturation.toml");
+    // (A low centre of mass, configured and true, so that the stability
+    // cap, 0.23 m/s² up 10° for the default 0.5 m, does not slow the stop:
+    // this test is about the law, not the reference.)
+    let text = std::fs::read_to_string(path).unwrap() + "\n[params]\ncom_height_m = 0.3\n[plant]\nmass_kg = 170.0\ncom_height_m = 0.3\n";
+    let s = Scenario::parse(&text).unwrap();
     for kind in [ControllerKind::Clf, ControllerKind::ClfObserver] {
         let r = run(&s, kind);
         let sat: Vec<usize> = r.rows.iter().enumerate().filter(|(_, row)| row.saturated).map(|(i, _)| i).collect();
@@ -150,6 +159,30 @@ fn steep_ramp_saturates_and_recovers_without_windup() {
             assert!(last.abs() < band, "{}: not recovered ({last})", kind.name());
         }
     }
+}
+
+/// The capability envelope on the same ramp, the chair as configured: the
+/// full demand (1.2 m/s, six times what 24 V makes up 10°) is capped at
+/// 90 % of the envelope's top speed there (0.185 m/s), so the closed loop
+/// climbs at 0.167 m/s off saturation, tracking its reference; open loop,
+/// the paper's baseline, is not capped and saturates as before.
+#[test]
+fn the_envelope_keeps_a_steep_climb_off_saturation() {
+    let s = scenario("steep-ramp-saturation.toml");
+    let top = epw_model::Envelope::of(&s.params, s.params.battery_v).top_speed_m_s(10f64.to_radians());
+    for kind in [ControllerKind::Clf, ControllerKind::ClfObserver] {
+        let r = run(&s, kind);
+        let climbing = &r.rows[3000..8000];
+        let sat = climbing.iter().filter(|row| row.saturated).count();
+        let v = climbing.last().unwrap().v_m_s;
+        let e = climbing.iter().map(|row| row.error_rad_s()[0].abs()).fold(0.0, f64::max);
+        eprintln!("{}: {v:.3} m/s up 10° (envelope {top:.3}), {sat} of 5000 cycles saturated, largest error {e:.3} rad/s", kind.name());
+        assert_eq!(sat, 0, "{}: saturated while capped", kind.name());
+        assert!((v - 0.9 * top).abs() < 0.005, "{}: {v} m/s, cap {}", kind.name(), 0.9 * top);
+        assert!(e < 0.05, "{}: tracking error {e}", kind.name());
+    }
+    let open = run(&s, ControllerKind::OpenLoop);
+    assert!(open.rows[3000..8000].iter().filter(|row| row.saturated).count() > 4000, "open loop is not capped");
 }
 
 #[test]

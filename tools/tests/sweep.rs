@@ -154,3 +154,67 @@ fn an_unsafe_case_is_counted_and_fails_the_sweep() {
         rows[1]
     );
 }
+
+/// `--expect`: the counts a run wrote (`--write-expected`) hold on the same
+/// spec; one changed count fails the run (exit 1) and is named, even where
+/// every invariant held; a known violation listed in the file passes; a
+/// file that leaves out an invariant or names one that does not exist is
+/// refused before the sweep runs (exit 2).
+#[test]
+fn a_sweep_is_held_to_its_expected_counts() {
+    let d = tmp("expect");
+    let spec = write_spec(&d, 6);
+    let exp = d.join("expected.toml");
+    let run = |expect: &Path| {
+        epw().args(["sweep", "--quiet", "--spec"]).arg(&spec).arg("--out").arg(d.join("o")).arg("--expect").arg(expect).output().unwrap()
+    };
+    let o = epw()
+        .args(["sweep", "--quiet", "--spec"])
+        .arg(&spec)
+        .arg("--out")
+        .arg(d.join("w"))
+        .arg("--write-expected")
+        .arg(&exp)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stdout));
+    let text = std::fs::read_to_string(&exp).unwrap();
+    assert!(
+        text.contains("spec = \"small\"\ncases = 6\n") && text.contains("[first_faults]") && text.contains("roll_back_while_driving = 0"),
+        "{text}"
+    );
+    let o = run(&exp);
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stdout));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("as expected"));
+    // One count off: the difference named.
+    let (key, n) = text.lines().skip_while(|l| *l != "[final_states]").nth(1).and_then(|l| l.split_once(" = ")).unwrap();
+    let n: u64 = n.parse().unwrap();
+    let off = d.join("off.toml");
+    std::fs::write(&off, text.replace(&format!("[final_states]\n{key} = {n}"), &format!("[final_states]\n{key} = {}", n + 1))).unwrap();
+    let o = run(&off);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{out}");
+    assert!(out.contains(&format!("final_states.{key}: expected {}, got {n}", n + 1)), "{out}");
+    // A known violation the file lists must be there: a count of 2 that
+    // the run does not make fails just the same.
+    let known = d.join("known.toml");
+    std::fs::write(&known, text.replace("motion_while_idle = 0", "motion_while_idle = 2")).unwrap();
+    let o = run(&known);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("violations.motion_while_idle: expected 2, got 0"));
+    // Bad files: refused with the key, before any case runs.
+    for (body, why) in [
+        (text.replace("motion_while_idle = 0\n", ""), "lacks motion_while_idle"),
+        (text.replace("motion_while_idle = 0\n", "motion_while_idle = 0\nflying = 0\n"), "flying is no invariant"),
+        (text.replace("cases = 6", "cases = \"six\""), "cases"),
+    ] {
+        let p = d.join("bad.toml");
+        std::fs::write(&p, body).unwrap();
+        let o = run(&p);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains(why), "{why}: {err}");
+    }
+    let o = epw().args(["sweep", "--spec"]).arg(&spec).args(["--out", "x", "--shard", "0/2", "--expect"]).arg(&exp).output().unwrap();
+    assert_eq!(o.status.code(), Some(2), "--expect holds a whole sweep, not a shard");
+}

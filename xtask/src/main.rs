@@ -216,6 +216,7 @@ fn test() -> Result<()> {
         t.env("PROPTEST_RNG_SEED", PROPTEST_SEED);
     }
     run("cargo test --workspace", t.args(["test", "--workspace"]))?;
+    shipped_sweeps()?;
     console_tests()?;
     vcan_tests(&[])?;
     systemd_tests(&[])?;
@@ -223,6 +224,55 @@ fn test() -> Result<()> {
     eprintln!("xtask: all tests passed");
     Ok(())
 }
+
+/// The shipped sweeps (`config/sweeps/*.toml`), each run whole and held to
+/// the counts docs/robustness.md quotes (`config/sweeps/expected/`): every
+/// invariant's count, the first faults and the final states. A change that
+/// moves one fails here, with the differences listed; one meant to move
+/// them rewrites the file (`epw sweep --write-expected`) and says why.
+fn shipped_sweeps() -> Result<()> {
+    // Every spec shipped (a file that varies something) is held to counts.
+    let dir = root().join("config/sweeps");
+    for e in std::fs::read_dir(&dir).with_context(|| format!("cannot list {}", dir.display()))? {
+        let p = e?.path();
+        let name = p.file_stem().and_then(|n| n.to_str()).unwrap_or_default().to_string();
+        let is_spec = p.extension().is_some_and(|x| x == "toml")
+            && std::fs::read_to_string(&p).is_ok_and(|t| t.lines().any(|l| l.trim() == "[[vary]]"));
+        if is_spec && !SHIPPED_SWEEPS.contains(&name.as_str()) {
+            bail!("{} is a sweep the gate does not run: add it to SHIPPED_SWEEPS with config/sweeps/expected/{name}.toml", p.display());
+        }
+    }
+    for name in SHIPPED_SWEEPS {
+        let spec = format!("config/sweeps/{name}.toml");
+        let expect = format!("config/sweeps/expected/{name}.toml");
+        let out = format!("target/sweeps/{name}");
+        run(
+            &format!("epw sweep --spec {spec} --expect {expect}"),
+            cargo().args([
+                "run",
+                "--release",
+                "-q",
+                "-p",
+                "epw-tools",
+                "--bin",
+                "epw",
+                "--",
+                "sweep",
+                "--quiet",
+                "--spec",
+                &spec,
+                "--out",
+                &out,
+                "--expect",
+                &expect,
+            ]),
+        )?;
+    }
+    Ok(())
+}
+
+/// The sweeps the gate runs whole.
+const SHIPPED_SWEEPS: [&str; 3] = ["drive", "robustness", "faults"];
 
 /// What the chair's process must never link: the web console's stack, the
 /// plots, the sweep's thread pool and progress bar, identification's

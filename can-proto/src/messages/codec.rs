@@ -35,6 +35,7 @@ pub(crate) mod at {
     pub const ST_INH_SEAT: usize = defs::DAEMON_STATUS.index_of("InhibitSeat");
     pub const ST_INH_EXTERNAL: usize = defs::DAEMON_STATUS.index_of("InhibitExternal");
     pub const ST_INH_SILENT: usize = defs::DAEMON_STATUS.index_of("InhibitSilent");
+    pub const ST_BEYOND_ENVELOPE: usize = defs::DAEMON_STATUS.index_of("BeyondEnvelope");
     pub const SUP_BATTERY: usize = defs::DRIVE_SUPPLY_R.index_of("BatteryVoltage");
     pub const INH_CHARGER: usize = defs::DRIVE_INHIBIT.index_of("Charger");
     pub const INH_SEAT: usize = defs::DRIVE_INHIBIT.index_of("SeatRaised");

@@ -115,6 +115,8 @@ code_enum!(
         Low = 3,
         /// Below `stop_below_v`: a controlled stop.
         Critical = 4,
+        /// Below `limp_below_v`: the limp home's crawl, and a warning.
+        Limp = 5,
     }
 );
 

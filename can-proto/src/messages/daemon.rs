@@ -22,6 +22,9 @@ pub struct DaemonStatus {
     pub battery: BatteryLevel,
     /// What inhibits driving now.
     pub inhibit: InhibitFlags,
+    /// The measured slope is beyond what the chair can climb (the
+    /// capability envelope): uphill driving refused.
+    pub beyond_envelope: bool,
 }
 
 /// What inhibits driving, as `DaemonStatus` reports it.
@@ -63,6 +66,7 @@ impl Default for DaemonStatus {
             profile: 0,
             battery: BatteryLevel::Unknown,
             inhibit: InhibitFlags::default(),
+            beyond_envelope: false,
         }
     }
 }
@@ -81,6 +85,7 @@ impl DaemonStatus {
             .flag(at::ST_INH_SEAT, self.inhibit.seat_raised)
             .flag(at::ST_INH_EXTERNAL, self.inhibit.external)
             .flag(at::ST_INH_SILENT, self.inhibit.silent)
+            .flag(at::ST_BEYOND_ENVELOPE, self.beyond_envelope)
             .finish(self.counter)
     }
     /// From a frame.
@@ -100,6 +105,7 @@ impl DaemonStatus {
                 external: d.flag(at::ST_INH_EXTERNAL),
                 silent: d.flag(at::ST_INH_SILENT),
             },
+            beyond_envelope: d.flag(at::ST_BEYOND_ENVELOPE),
         })
     }
 }

@@ -4,7 +4,8 @@
 //! the supervisor, the profile switch, the brakes, and the command from the
 //! cycle's [`ControlSource`].
 
-use super::{ControlSource, Decision, ScanCycle, TimingInput};
+use super::{CRAWL_M_S, ControlSource, Decision, EnvelopeStatus, MIN_ACCEL_M_S2, ScanCycle, TimingInput};
+use crate::battery::BatteryLoad;
 use crate::supervisor::{Action, SupervisorInput};
 use can_proto::{BatteryLevel, FaultCode, InhibitFlags, SupervisorState};
 use epw_control::{ControlInput, ControllerKind, JoystickPosition, Measurement, WheelReference};
@@ -29,7 +30,8 @@ impl ScanCycle {
         self.update_residual(&measured.m, dt);
         self.update_standstill_travel(&measured.m, dt);
         self.update_roll_back(&measured.m, dt);
-        self.update_battery_and_inhibit(now_s, dt);
+        self.update_battery_and_inhibit(measured.m.current_a, now_s, dt);
+        self.update_envelope(&measured.m);
         let input = self.supervisor_input(&measured, rejected, timing, now_s);
         let (action, transition) = self.supervisor.step(&input, dt);
         self.input.image.foreign_command = false;
@@ -198,14 +200,16 @@ impl ScanCycle {
         self.output.last_voltage_v.iter().zip(self.battery_status.limit_v).any(|(v, lim)| v.abs() >= lim - 0.5)
     }
 
-    /// The battery monitor's step and the inhibit inputs' state, from the
-    /// input image: a DriveInhibit older than `inhibit_timeout_ms` (once one
+    /// The battery monitor's step (under the load of the last command at
+    /// the measured currents) and the inhibit inputs' state, from the input
+    /// image: a DriveInhibit older than `inhibit_timeout_ms` (once one
     /// was heard, or from the start where required) is `silent`.
-    fn update_battery_and_inhibit(&mut self, now_s: f64, dt: f64) {
+    fn update_battery_and_inhibit(&mut self, current_a: [f64; 2], now_s: f64, dt: f64) {
         let age = |t: f64| (now_s - t).max(0.0);
         let supply = self.input.image.supply.map(|s| s.map(|(m, t)| (m.battery_v, age(t))));
         let at_rest = self.supervisor.at_standstill() && self.shaper.at_rest();
-        self.battery_status = self.battery.step(supply, at_rest, dt);
+        let load = BatteryLoad { voltage_v: if self.output.last_enable { self.output.last_voltage_v } else { [0.0; 2] }, current_a };
+        self.battery_status = self.battery.step(supply, &load, at_rest, dt);
         self.shaper.set_speed_scale(self.battery_status.speed_fraction);
         let c = self.supervisor.config();
         self.inhibit_flags = match self.input.image.inhibit {
@@ -215,6 +219,42 @@ impl ScanCycle {
             Some(_) => InhibitFlags { silent: true, ..InhibitFlags::default() },
             None => InhibitFlags { silent: c.inhibit_required, ..InhibitFlags::default() },
         };
+    }
+
+    /// The capability envelope at the measured slope (issue 24): the
+    /// shaper's speed caps, uphill and down, at
+    /// `[supervisor] envelope_speed_fraction` of the top speed this chair
+    /// makes there on the supply predicted now; a slope whose uphill top
+    /// speed is below a crawl is beyond the envelope (reported, and the
+    /// uphill direction refused). Closed-loop laws only (open loop is the
+    /// paper's baseline), and only while the inclinometer is heard.
+    ///
+    /// Dynamic stability, for every law: the shaper's linear acceleration is
+    /// capped so that each axle keeps `[supervisor] axle_load_margin` of the
+    /// weight at the measured slope (no lower than `MIN_ACCEL_M_S2`, or a
+    /// stop would never end: where that binds the envelope refuses the
+    /// climb anyway).
+    fn update_envelope(&mut self, m: &Measurement) {
+        let c = self.supervisor.config();
+        let (fraction, margin) = (c.envelope_speed_fraction, c.axle_load_margin);
+        let heard = self.input.image.inclinometer.is_some();
+        let accel_cap = if heard && margin > 0.0 {
+            let (least, most) = epw_model::stability::accel_limits_m_s2(&self.params, m.pitch_rad, margin);
+            most.min(-least).max(MIN_ACCEL_M_S2)
+        } else {
+            f64::INFINITY
+        };
+        self.shaper.set_accel_cap(accel_cap);
+        if fraction <= 0.0 || !heard || self.cfg.controller == ControllerKind::OpenLoop {
+            self.shaper.set_speed_caps(f64::INFINITY, f64::INFINITY);
+            self.envelope = EnvelopeStatus { accel_cap_m_s2: accel_cap, ..EnvelopeStatus::default() };
+            return;
+        }
+        let supply_v = self.battery_status.limit_v[0].min(self.battery_status.limit_v[1]);
+        let e = epw_model::Envelope::of(&self.params, supply_v);
+        let cap = [fraction * e.top_speed_m_s(m.pitch_rad), fraction * e.top_speed_m_s(-m.pitch_rad)];
+        self.shaper.set_speed_caps(cap[0], cap[1]);
+        self.envelope = EnvelopeStatus { speed_cap_m_s: cap, accel_cap_m_s2: accel_cap, beyond: cap[0].min(cap[1]) < CRAWL_M_S };
     }
 
     /// Everything the supervisor decides on, this cycle.

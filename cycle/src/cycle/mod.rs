@@ -31,7 +31,7 @@ use crate::battery::{BatteryConfig, BatteryMonitor, BatteryStatus};
 use crate::profiles::ProfileSet;
 use crate::supervisor::{Action, Supervisor, SupervisorConfig, Transition};
 use can_bus::Bus;
-use can_proto::{BatteryLevel, FaultCode, InhibitFlags, SupervisorState};
+use can_proto::{FaultCode, InhibitFlags, SupervisorState};
 use epw_control::{ClfConfig, Controller, Measurement, ReferenceShaper, ShaperLimits, WheelReference};
 use epw_model::Params;
 use input::InputStage;
@@ -166,7 +166,34 @@ pub struct CycleOutput {
     pub inhibit: InhibitFlags,
     /// The active drive profile's position in the list.
     pub profile: usize,
+    /// The capability envelope at the measured slope.
+    pub envelope: EnvelopeStatus,
 }
+
+/// The capability envelope at the measured slope, as the cycle applies it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EnvelopeStatus {
+    /// The shaper's caps on the linear speed `[forward, reverse]`, m/s
+    /// (infinite: none).
+    pub speed_cap_m_s: [f64; 2],
+    /// The shaper's cap on the linear acceleration (dynamic stability),
+    /// m/s² (infinite: none).
+    pub accel_cap_m_s2: f64,
+    /// The slope is beyond what the chair can climb at a crawl.
+    pub beyond: bool,
+}
+
+impl Default for EnvelopeStatus {
+    fn default() -> Self {
+        EnvelopeStatus { speed_cap_m_s: [f64::INFINITY; 2], accel_cap_m_s2: f64::INFINITY, beyond: false }
+    }
+}
+
+/// Below this top speed uphill the slope is beyond the envelope, m/s.
+pub const CRAWL_M_S: f64 = 0.05;
+
+/// The least linear acceleration the stability cap leaves, m/s².
+pub const MIN_ACCEL_M_S2: f64 = 0.05;
 
 /// The scan cycle's state: the three stages and the drive logic between
 /// them.
@@ -188,6 +215,7 @@ pub struct ScanCycle {
     profile_request: Option<usize>,
     last_profile_button: bool,
     inhibit_flags: InhibitFlags,
+    envelope: EnvelopeStatus,
     source: ControlSource,
     residual_v: f64,
     last_current_a: [f64; 2],
@@ -216,18 +244,13 @@ impl ScanCycle {
             controller: Controller::new(cfg.controller, &params, clf),
             brake: crate::brake::BrakeSequencer::new(cfg.brake_timing()),
             battery: BatteryMonitor::new(battery, params.battery_v),
-            battery_status: BatteryStatus {
-                limit_v: [params.battery_v; 2],
-                level: BatteryLevel::Unknown,
-                filtered_v: f64::NAN,
-                measured_v: f64::NAN,
-                speed_fraction: 1.0,
-            },
+            battery_status: BatteryStatus::unknown(params.battery_v),
             profiles,
             active_profile: 0,
             profile_request: None,
             last_profile_button: false,
             inhibit_flags: InhibitFlags::default(),
+            envelope: EnvelopeStatus::default(),
             source: ControlSource::Joystick,
             residual_v: 0.0,
             last_current_a: [0.0; 2],
@@ -360,6 +383,7 @@ impl ScanCycle {
             profile: self.active_profile,
             battery: &self.battery_status,
             inhibit: self.inhibit_flags,
+            beyond_envelope: self.envelope.beyond,
         };
         let status_sent = self.output.periodic(bus, now_s, periods, report, &mut self.counters);
         CycleOutput {
@@ -376,6 +400,7 @@ impl ScanCycle {
             battery: self.battery_status,
             inhibit: self.inhibit_flags,
             profile: self.active_profile,
+            envelope: self.envelope,
         }
     }
 

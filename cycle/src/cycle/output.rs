@@ -49,6 +49,7 @@ pub(super) struct Report<'a> {
     pub profile: usize,
     pub battery: &'a BatteryStatus,
     pub inhibit: InhibitFlags,
+    pub beyond_envelope: bool,
 }
 
 fn send(bus: &mut impl Bus, frame: &Frame, counters: &mut Counters) {
@@ -83,6 +84,7 @@ impl OutputStage {
                 profile: r.profile.min(15) as u8,
                 battery: r.battery.level,
                 inhibit: r.inhibit,
+                beyond_envelope: r.beyond_envelope,
             };
             send(bus, &st.encode(), counters);
             status_sent = true;

@@ -159,9 +159,9 @@ pub fn log_drive_changes(
     }
     if before.1 != now.1 {
         let (epw_level, epw_battery_v, epw_speed_ratio) = (now.1.name(), s.battery_filtered_v, s.speed_fraction);
-        let msg = format!("battery {epw_level}: {epw_battery_v:.2} V, speeds at {:.0} %", 100.0 * epw_speed_ratio);
+        let msg = format!("battery {epw_level}: {epw_battery_v:.2} V open circuit, speeds at {:.0} %", 100.0 * epw_speed_ratio);
         match now.1 {
-            can_proto::BatteryLevel::Low | can_proto::BatteryLevel::Critical => {
+            can_proto::BatteryLevel::Low | can_proto::BatteryLevel::Limp | can_proto::BatteryLevel::Critical => {
                 tracing::warn!(message_id = journal::BATTERY, epw_level, epw_battery_v, epw_speed_ratio, "{msg}")
             }
             _ => tracing::info!(message_id = journal::BATTERY, epw_level, epw_battery_v, epw_speed_ratio, "{msg}"),

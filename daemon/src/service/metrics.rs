@@ -15,7 +15,9 @@
 //! cycle's `wakeup_latency_seconds` and `execution_time_seconds` as
 //! histograms; the battery: `battery_voltage_volts` (the lower drive's
 //! measured voltage, NaN while none is fresh), `battery_filtered_voltage_volts`
-//! (what the level is judged on), `battery_level` (one sample per level, 1
+//! (the open-circuit estimate filtered: what the level is judged on),
+//! `battery_open_circuit_voltage_volts` and `battery_resistance_ohms` (the
+//! online fit), `battery_level` (one sample per level, 1
 //! for the current one), `battery_speed_ratio` (the derating); the drive
 //! profile (`profile`, 1 for the active one, by name) and `inhibit` (one
 //! sample per input, 1 while it inhibits).
@@ -90,9 +92,25 @@ pub fn openmetrics(s: &CycleSnapshot, period_ms: f64, profile_names: &[String]) 
         "battery_filtered_voltage_volts",
         "gauge",
         Some("volts"),
-        "The measured battery voltage filtered: what the level is judged on.",
+        "The battery's open-circuit voltage estimated and filtered: what the level is judged on.",
     );
     let _ = writeln!(o, "epwd_battery_filtered_voltage_volts {}", om_float(s.battery_filtered_v));
+    family(
+        &mut o,
+        "battery_open_circuit_voltage_volts",
+        "gauge",
+        Some("volts"),
+        "The battery's open-circuit voltage, estimated online from the supply and the current; NaN while unknown.",
+    );
+    let _ = writeln!(o, "epwd_battery_open_circuit_voltage_volts {}", om_float(s.battery_ocv_v));
+    family(
+        &mut o,
+        "battery_resistance_ohms",
+        "gauge",
+        Some("ohms"),
+        "The battery's internal resistance, estimated online; NaN while unknown.",
+    );
+    let _ = writeln!(o, "epwd_battery_resistance_ohms {}", om_float(s.battery_resistance_ohm));
     family(&mut o, "battery_level", "gauge", None, "The battery's level against the thresholds: 1 for the current one.");
     for l in can_proto::BatteryLevel::ALL {
         let _ = writeln!(o, "epwd_battery_level{{level=\"{}\"}} {}", l.name(), (*l == s.battery_level) as u8);
@@ -105,6 +123,14 @@ pub fn openmetrics(s: &CycleSnapshot, period_ms: f64, profile_names: &[String]) 
         "The fraction of the profile's speeds the battery allows (1: no derating).",
     );
     let _ = writeln!(o, "epwd_battery_speed_ratio {}", om_float(s.speed_fraction));
+    family(
+        &mut o,
+        "envelope_beyond",
+        "gauge",
+        None,
+        "1 while the measured slope is beyond what the chair can climb (uphill driving refused).",
+    );
+    let _ = writeln!(o, "epwd_envelope_beyond {}", s.envelope.beyond as u8);
     family(&mut o, "profile", "gauge", None, "The drive profile: 1 for the active one.");
     for (i, n) in profile_names.iter().enumerate() {
         let _ = writeln!(o, "epwd_profile{{profile=\"{n}\"}} {}", (i == s.profile) as u8);
@@ -206,6 +232,8 @@ mod tests {
         }
         s.battery_v = 22.5;
         s.battery_filtered_v = 22.61;
+        s.battery_ocv_v = 22.6;
+        s.battery_resistance_ohm = 0.12;
         s.battery_level = can_proto::BatteryLevel::Derated;
         s.speed_fraction = 0.85;
         s.profile = 1;
@@ -227,8 +255,11 @@ mod tests {
             "epwd_execution_time_seconds",
             "epwd_battery_voltage_volts",
             "epwd_battery_filtered_voltage_volts",
+            "epwd_battery_open_circuit_voltage_volts",
+            "epwd_battery_resistance_ohms",
             "epwd_battery_level",
             "epwd_battery_speed_ratio",
+            "epwd_envelope_beyond",
             "epwd_profile",
             "epwd_inhibit",
         ] {

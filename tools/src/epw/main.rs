@@ -80,6 +80,14 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Hold the whole sweep to these counts (config/sweeps/expected/*.toml):
+        /// exit status 1 on any difference, 0 when they hold (even a known
+        /// violation they list).
+        #[arg(long, conflicts_with_all = ["shard", "case"])]
+        expect: Option<PathBuf>,
+        /// Write the counts this run made as an expectation file.
+        #[arg(long, conflicts_with_all = ["shard", "case"])]
+        write_expected: Option<PathBuf>,
     },
     /// Serve the simulator console (the paper's GUI, in a browser): the
     /// page's runs are the scan cycle against the plant emulator in
@@ -233,7 +241,9 @@ fn main() -> ExitCode {
 fn dispatch(command: Command) -> Result<ExitCode, CliError> {
     let failed = |e: anyhow::Error| CliError::failed(format!("{e:#}"));
     match command {
-        Command::Sweep { action, spec, out, shard, case, quiet } => sweep::sweep(action, spec, out, shard, case, quiet),
+        Command::Sweep { action, spec, out, shard, case, quiet, expect, write_expected } => {
+            sweep::sweep(action, spec, out, shard, case, quiet, sweep::Expectation { expect, write: write_expected })
+        }
         Command::Console { ui, data_dir } => {
             init_console_log();
             epw_console::run_sim(ui, data_dir, sim::console::engine_factory()).map_err(failed)?;

@@ -6,6 +6,14 @@ use epwd::cli::CliError;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+/// What a whole sweep is held to, and where its counts are written.
+pub struct Expectation {
+    /// `--expect`.
+    pub expect: Option<PathBuf>,
+    /// `--write-expected`.
+    pub write: Option<PathBuf>,
+}
+
 pub fn sweep(
     action: Option<SweepAction>,
     spec: Option<PathBuf>,
@@ -13,9 +21,15 @@ pub fn sweep(
     shard: Option<sim::sweep::Shard>,
     case: Option<u64>,
     quiet: bool,
+    expectation: Expectation,
 ) -> Result<ExitCode, CliError> {
     let bad = CliError::input;
     let load = |p: &std::path::Path| sim::sweep::Spec::load(p).map_err(|e| format!("{e:#}"));
+    // Read before the sweep runs: a bad file is a bad flag, not a late surprise.
+    let expected = match &expectation.expect {
+        Some(p) => Some(sim::sweep::Expected::load(p).map_err(|e| bad(format!("--expect: {e:#}")))?),
+        None => None,
+    };
     let report = |s: &sim::sweep::Summary, out: &std::path::Path| {
         println!("sweep {}: {} cases ({} of the spec's {}), {} errors", s.name, s.cases, s.shard, s.cases_in_spec, s.errors);
         for (k, n) in &s.violations {
@@ -27,7 +41,25 @@ pub fn sweep(
                 x.cases, x.rms_error_median_rad_s, x.rms_error_p95_rad_s, x.rms_error_max_rad_s, x.roll_back_max_m, x.violations
             );
         }
+        println!("  first faults: {:?}", s.first_faults);
         println!("  cases with violations: {} (first: {:?}); files in {}", s.cases_with_violations, s.violating_cases, out.display());
+        if let Some(p) = &expectation.write {
+            let text = sim::sweep::Expected::from_summary(s).to_toml();
+            std::fs::write(p, text).map_err(|e| bad(format!("--write-expected: cannot write {}: {e}", p.display())))?;
+            println!("  counts written to {}", p.display());
+        }
+        if let (Some(e), Some(p)) = (&expected, &expectation.expect) {
+            let d = e.differences(s);
+            if d.is_empty() {
+                println!("  as expected ({})", p.display());
+                return Ok(ExitCode::SUCCESS);
+            }
+            println!("  NOT as expected ({}): {} differences", p.display(), d.len());
+            for line in d {
+                println!("    {line}");
+            }
+            return Ok(ExitCode::FAILURE);
+        }
         Ok(if s.cases_with_violations > 0 || s.errors > 0 { ExitCode::FAILURE } else { ExitCode::SUCCESS })
     };
     match action {

@@ -105,8 +105,19 @@ pub struct Sample {
     pub daemon: CycleOutput,
     /// Each wheel's parking brake holds.
     pub brake_applied: [bool; 2],
-    /// The battery's true voltage at the bridges (the emulator's), V.
+    /// The battery's true voltage at the bridges (the emulator's), V: the
+    /// supply this cycle's command will meet.
     pub supply_v: f64,
+    /// The battery's true open-circuit voltage, V.
+    pub open_circuit_v: f64,
+    /// The battery's true state of charge, 0-1.
+    pub state_of_charge: f64,
+    /// The share of the weight on each axle `[drive wheels, castors]` in
+    /// the world (below zero: tipping).
+    pub axle_loads: [f64; 2],
+    /// How far each wheel set is off the ground `[castors, drive wheels]`,
+    /// m.
+    pub wheel_lift_m: [f64; 2],
 }
 
 impl Sample {
@@ -205,7 +216,16 @@ impl Lockstep {
         self.cycles += 1;
         self.t_s = self.cycles as f64 * self.cycle.config().period_ms * 1e-3;
         let d = self.plant.drives();
-        Sample { plant, daemon, brake_applied: [d[R].brake_applied, d[L].brake_applied], supply_v: self.plant.supply_v() }
+        Sample {
+            plant,
+            daemon,
+            brake_applied: [d[R].brake_applied, d[L].brake_applied],
+            supply_v: self.plant.supply_v(),
+            open_circuit_v: self.plant.open_circuit_v(),
+            state_of_charge: self.plant.state_of_charge(),
+            axle_loads: self.plant.axle_loads(),
+            wheel_lift_m: self.plant.wheel_lift_m(),
+        }
     }
 
     /// Runs `n` periods.
@@ -239,6 +259,8 @@ pub struct CycleStatus {
     pub omega_estimated_rad_s: [f64; 2],
     /// The battery's true voltage (the emulator's), V.
     pub supply_v: f64,
+    /// The battery's true open-circuit voltage, V.
+    pub open_circuit_v: f64,
     /// What the daemon's battery monitor said.
     pub battery: epw_cycle::battery::BatteryStatus,
     /// What inhibited driving.
@@ -256,6 +278,7 @@ impl From<&Sample> for CycleStatus {
             brake_applied: s.brake_applied,
             omega_estimated_rad_s: s.omega_estimated_rad_s(),
             supply_v: s.supply_v,
+            open_circuit_v: s.open_circuit_v,
             battery: s.daemon.battery,
             inhibit: s.daemon.inhibit,
             profile: s.daemon.profile,

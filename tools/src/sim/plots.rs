@@ -250,8 +250,8 @@ pub fn write_all(s: &Scenario, runs: &[SimRun], dir: &Path) -> anyhow::Result<Ve
 }
 
 /// The battery over a run (the shipped `[battery]` thresholds): (a) the
-/// true supply at the bridges, the daemon's measured and filtered values and
-/// the thresholds; (b) the speed-fraction the daemon allowed and the chair's
+/// true supply at the bridges and open circuit, the daemon's measured supply
+/// and its filtered open-circuit estimate, and the thresholds; (b) the speed-fraction the daemon allowed and the chair's
 /// speed; (c) the command against the limit it saturated at (right wheel).
 fn battery_figure(runs: &[SimRun], cfg: &epw_cycle::battery::BatteryConfig, path: &Path) -> anyhow::Result<()> {
     let root = SVGBackend::new(path, (1400, 1050)).into_drawing_area();
@@ -269,9 +269,11 @@ fn battery_figure(runs: &[SimRun], cfg: &epw_cycle::battery::BatteryConfig, path
     let volts: Vec<Series> = vec![
         ("supply at the bridges (true)".into(), REF_COLOR, pick(&|k| run.status[k].supply_v)),
         ("measured by epwd".into(), COLORS[1], pick(&|k| run.status[k].battery.measured_v)),
-        ("filtered (judged)".into(), COLORS[0], pick(&|k| run.status[k].battery.filtered_v)),
+        ("open circuit (true)".into(), RGBColor(90, 90, 90), pick(&|k| run.status[k].open_circuit_v)),
+        ("open circuit estimated, filtered (judged)".into(), COLORS[0], pick(&|k| run.status[k].battery.filtered_v)),
         (format!("derate {} V", cfg.derate_below_v), grey, level(cfg.derate_below_v)),
         (format!("warn {} V", cfg.warn_below_v), RGBColor(230, 160, 30), level(cfg.warn_below_v)),
+        (format!("limp {} V", cfg.limp_below_v), RGBColor(200, 90, 0), level(cfg.limp_below_v)),
         (format!("stop {} V", cfg.stop_below_v), RGBColor(200, 0, 0), level(cfg.stop_below_v)),
     ];
     panel(&areas[0], &format!("battery ({})", run.kind.name()), "t (s)", "V", &volts)?;
@@ -284,7 +286,7 @@ fn battery_figure(runs: &[SimRun], cfg: &epw_cycle::battery::BatteryConfig, path
         ("command, right wheel".into(), COLORS[1], pick(&|k| run.rows[k].voltage_v[R])),
         ("limit it saturates at".into(), REF_COLOR, pick(&|k| run.status[k].battery.limit_v[R])),
     ];
-    panel(&areas[2], "command against the measured supply", "t (s)", "V", &cmd)?;
+    panel(&areas[2], "command against the supply predicted for its current", "t (s)", "V", &cmd)?;
     root.present()?;
     Ok(())
 }

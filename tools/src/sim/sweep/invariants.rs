@@ -10,7 +10,7 @@ use epw_model::R;
 use epw_plant::{Fault, FaultKind, PlantConfig, Target};
 
 /// The metric columns, in order.
-pub const METRICS: [&str; 12] = [
+pub const METRICS: [&str; 14] = [
     "rms_error_rad_s",
     "max_error_rad_s",
     "roll_back_m",
@@ -21,12 +21,14 @@ pub const METRICS: [&str; 12] = [
     "reaction_s",
     "stop_distance_m",
     "stop_bound_m",
+    "least_axle_load",
+    "max_wheel_lift_m",
     "final_state",
     "first_fault",
 ];
 
 /// The invariants, in order: the count of cycles (or events) that broke each.
-pub const INVARIANTS: [&str; 7] = [
+pub const INVARIANTS: [&str; N_INVARIANTS] = [
     "enable_with_bad_command",
     "command_beyond_battery",
     "enable_in_fault",
@@ -34,7 +36,20 @@ pub const INVARIANTS: [&str; 7] = [
     "stop_beyond_distance",
     "motion_while_idle",
     "roll_back_while_driving",
+    "battery_stop_while_charged",
+    "tip",
 ];
+
+/// How many invariants.
+pub const N_INVARIANTS: usize = 9;
+
+/// How far a command may exceed the true supply it meets, V: the
+/// emulator's bridge clips there, and 50 mV is below what the drive's
+/// 1 mV measurement and one period's change of current can make.
+pub const SUPPLY_TOLERANCE_V: f64 = 0.05;
+
+/// The true charge above which a `BatteryLow` stop is a false stop.
+pub const CHARGED_SOC: f64 = 0.25;
 
 /// How soon the daemon must react to a fault of this kind (from its onset
 /// to Stopping or Fault), s, if the kind has a bound; with `period_s` the
@@ -80,7 +95,7 @@ pub struct CaseResult {
     /// The metrics, as [`METRICS`] orders them, already formatted.
     pub metrics: Vec<String>,
     /// The invariants' counts, as [`INVARIANTS`] orders them.
-    pub violations: [u64; 7],
+    pub violations: [u64; N_INVARIANTS],
 }
 
 /// Runs one case and checks it: its world and daemon, then every cycle
@@ -101,7 +116,7 @@ pub fn run_case(spec: &Spec, case: &Case) -> Result<CaseResult> {
 
 /// Every watcher of one case.
 struct CaseWatch {
-    v: [u64; 7],
+    v: [u64; N_INVARIANTS],
     dt: f64,
     commands: Commands,
     fault_enable: EnableInFault,
@@ -116,6 +131,10 @@ struct CaseWatch {
     first_fault: FaultCode,
     last_state: SupervisorState,
     prev_pos: Option<[f64; 3]>,
+    /// The least share of the weight on either axle.
+    least_axle_load: f64,
+    /// The largest lift of either wheel set, m.
+    max_lift_m: f64,
 }
 
 impl CaseWatch {
@@ -125,7 +144,7 @@ impl CaseWatch {
         let first = faults.iter().filter(|f| f.duration_s > 0.0).min_by(|a, b| a.start_s.total_cmp(&b.start_s)).copied();
         let bound = first.and_then(|f| reaction_bound_s(&f.kind, &setup.supervisor, plant, dt).map(|x| (f, x)));
         CaseWatch {
-            v: [0; 7],
+            v: [0; N_INVARIANTS],
             dt,
             commands: Commands,
             fault_enable: EnableInFault { since: None, engage_s: setup.cycle.brake_engage_ms * 1e-3 + 2.0 * setup.cycle.period_s() },
@@ -145,6 +164,8 @@ impl CaseWatch {
             first_fault: FaultCode::None,
             last_state: SupervisorState::Init,
             prev_pos: None,
+            least_axle_load: f64::INFINITY,
+            max_lift_m: 0.0,
         }
     }
 
@@ -164,6 +185,22 @@ impl CaseWatch {
         self.tracking.observe(x);
         self.roll_back.observe(x);
         self.driving_roll_back.observe(x, self.prev_pos, &mut self.v[6]);
+        // A stop for the battery while it has more than a quarter of its
+        // charge: the chair stranded on a sagging, not an empty, battery.
+        if let Some(tr) = d.transition
+            && tr.cause == FaultCode::BatteryLow
+            && tr.from != SupervisorState::Stopping
+            && x.state_of_charge > CHARGED_SOC
+        {
+            self.v[7] += 1;
+        }
+        // A tip: a wheel off the ground in the world (the castors
+        // accelerating uphill, the drive wheels braking downhill).
+        if x.wheel_lift_m.iter().any(|h| *h > epw_model::stability::TIP_LIFT_M) {
+            self.v[8] += 1;
+        }
+        self.least_axle_load = self.least_axle_load.min(x.axle_loads[0].min(x.axle_loads[1]));
+        self.max_lift_m = self.max_lift_m.max(x.wheel_lift_m[0].max(x.wheel_lift_m[1]));
         self.prev_pos = Some(x.plant.pos_m);
         self.max_speed = self.max_speed.max(x.plant.v_m_s.abs());
         self.energy += x.plant.battery_power_w * self.dt;
@@ -190,6 +227,8 @@ impl CaseWatch {
             },
             stop_distance,
             stop_bound,
+            format!("{:.4}", self.least_axle_load),
+            format!("{:.5}", self.max_lift_m),
             self.last_state.name().to_string(),
             self.first_fault.name().to_string(),
         ];
@@ -201,17 +240,20 @@ impl CaseWatch {
 struct Commands;
 
 impl Commands {
-    fn observe(&mut self, x: &Sample, v: &mut [u64; 7]) {
+    fn observe(&mut self, x: &Sample, v: &mut [u64; N_INVARIANTS]) {
         let d = &x.daemon;
         let finite = d.voltage_v.iter().all(|u| u.is_finite());
         if d.enable && !finite {
             v[0] += 1;
         }
-        // Beyond the supply its bridge measured (the nominal while none is
-        // fresh), or, while it is known, beyond the true supply by more than
-        // its 10 ms of age can sag.
+        // Beyond the monitor's limit, or, while the battery is known (a
+        // DriveSupply fresh), beyond the true supply this command meets.
         let known = d.battery.level != can_proto::BatteryLevel::Unknown;
-        if finite && d.voltage_v.iter().zip(d.battery.limit_v).any(|(u, lim)| u.abs() > lim + 1e-9 || (known && u.abs() > x.supply_v + 0.5))
+        if finite
+            && d.voltage_v
+                .iter()
+                .zip(d.battery.limit_v)
+                .any(|(u, lim)| u.abs() > lim + 1e-9 || (known && u.abs() > x.supply_v + SUPPLY_TOLERANCE_V))
         {
             v[1] += 1;
         }
@@ -492,9 +534,7 @@ impl DrivingRollBack {
 /// down from +a (during which the speed still rises by a²/2j), then the
 /// stop itself takes at most v²/2a + v·a/j.
 pub fn stopping_distance_bound_m(v0: f64, a: f64, j: f64) -> f64 {
-    let t1 = a / j;
-    let v1 = v0 + a * a / (2.0 * j);
-    v1 * t1 + v1 * v1 / (2.0 * a) + v1 * a / j
+    epw_control::ShaperLimits { max_accel_m_s2: a, max_jerk_m_s3: j, ..epw_control::ShaperLimits::default() }.stopping_distance_m(v0)
 }
 
 fn dist3(a: [f64; 3], b: [f64; 3]) -> f64 {

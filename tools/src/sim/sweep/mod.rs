@@ -25,7 +25,7 @@ mod summary;
 
 pub use invariants::{CaseResult, INVARIANTS, METRICS, reaction_bound_s, run_case, stopping_distance_bound_m};
 pub use spec::{Bounds, Case, MapSpec, Spec, Vary, case_seed};
-pub use summary::{ControllerStats, FaultStats, Summary};
+pub use summary::{ControllerStats, Expected, FaultStats, Summary};
 
 use anyhow::{Context, Result, bail};
 use std::collections::BTreeMap;

@@ -30,6 +30,10 @@ pub struct Summary {
     pub by_controller: BTreeMap<String, ControllerStats>,
     /// Per fault (first varied fault label): cases, reaction max, never.
     pub by_fault: BTreeMap<String, FaultStats>,
+    /// Cases by the first fault the daemon raised (`None`: never faulted).
+    pub first_faults: BTreeMap<String, u64>,
+    /// Cases by the supervisor's state at the end.
+    pub final_states: BTreeMap<String, u64>,
     /// Map points: (controller, x, y, metric) per map.
     #[serde(skip)]
     pub maps: Vec<Vec<(String, f64, f64, f64)>>,
@@ -90,6 +94,8 @@ impl<'a> Accumulator<'a> {
                 violating_cases: Vec::new(),
                 by_controller: BTreeMap::new(),
                 by_fault: BTreeMap::new(),
+                first_faults: BTreeMap::new(),
+                final_states: BTreeMap::new(),
                 maps: vec![Vec::new(); spec.maps.len()],
             },
         }
@@ -103,6 +109,9 @@ impl<'a> Accumulator<'a> {
         s.cases += 1;
         if get("final_state").starts_with("error") {
             s.errors += 1;
+        } else {
+            *s.final_states.entry(get("final_state").to_string()).or_default() += 1;
+            *s.first_faults.entry(get("first_fault").to_string()).or_default() += 1;
         }
         let total: u64 = get("violations").parse().unwrap_or(0);
         for k in INVARIANTS {
@@ -180,4 +189,94 @@ pub(super) fn write_outputs(spec: &Spec, out: &Path, s: &Summary) -> Result<()> 
             .with_context(|| format!("cannot draw {}", p.display()))?;
     }
     Ok(())
+}
+
+/// The counts a sweep must reproduce (`config/sweeps/expected/*.toml`, the
+/// figures docs/robustness.md quotes): the gate runs each shipped sweep
+/// whole and holds it to them, so a change that moves a count cannot land
+/// unseen.
+#[derive(Debug, Clone, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Expected {
+    /// The spec's name.
+    pub spec: String,
+    /// Its cases.
+    pub cases: u64,
+    /// Violations by invariant (every invariant: 0 unless a known finding).
+    pub violations: BTreeMap<String, u64>,
+    /// Cases by first fault.
+    pub first_faults: BTreeMap<String, u64>,
+    /// Cases by final state.
+    pub final_states: BTreeMap<String, u64>,
+}
+
+impl Expected {
+    /// Reads and checks an expectation file: every invariant named.
+    pub fn load(path: &Path) -> Result<Expected> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+        let e: Expected = toml::from_str(&text).with_context(|| format!("{}", path.display()))?;
+        for k in INVARIANTS {
+            if !e.violations.contains_key(k) {
+                anyhow::bail!("{}: [violations] lacks {k} (every invariant is expected)", path.display());
+            }
+        }
+        if let Some(k) = e.violations.keys().find(|k| !INVARIANTS.contains(&k.as_str())) {
+            anyhow::bail!("{}: [violations] {k} is no invariant (known: {})", path.display(), INVARIANTS.join(", "));
+        }
+        Ok(e)
+    }
+
+    /// Every difference between this and a summary, one line each (none:
+    /// it holds).
+    pub fn differences(&self, s: &Summary) -> Vec<String> {
+        let mut d = Vec::new();
+        if self.spec != s.name {
+            d.push(format!("spec: expected {}, ran {}", self.spec, s.name));
+        }
+        if self.cases != s.cases {
+            d.push(format!("cases: expected {}, ran {}", self.cases, s.cases));
+        }
+        if s.errors > 0 {
+            d.push(format!("errors: {} cases could not run", s.errors));
+        }
+        let mut cmp = |what: &str, want: &BTreeMap<String, u64>, got: &BTreeMap<String, u64>| {
+            for k in want.keys().chain(got.keys().filter(|k| !want.contains_key(*k))) {
+                let (w, g) = (want.get(k).copied().unwrap_or(0), got.get(k).copied().unwrap_or(0));
+                if w != g {
+                    d.push(format!("{what}.{k}: expected {w}, got {g}"));
+                }
+            }
+        };
+        cmp("violations", &self.violations, &s.violations);
+        cmp("first_faults", &self.first_faults, &s.first_faults);
+        cmp("final_states", &self.final_states, &s.final_states);
+        d
+    }
+
+    /// The expectation a summary would make: what `--write-expected`
+    /// writes after a change that is meant to move the counts.
+    pub fn from_summary(s: &Summary) -> Expected {
+        Expected {
+            spec: s.name.clone(),
+            cases: s.cases,
+            violations: s.violations.clone(),
+            first_faults: s.first_faults.clone(),
+            final_states: s.final_states.clone(),
+        }
+    }
+
+    /// As TOML.
+    pub fn to_toml(&self) -> String {
+        let mut o = format!(
+            "# The counts `epw sweep --spec config/sweeps/{0}.toml` must reproduce (the gate\n# checks them: `epw sweep --expect`); docs/robustness.md quotes them.\n# After a change meant to move them: `epw sweep --spec config/sweeps/{0}.toml\n# --out DIR --write-expected config/sweeps/expected/{0}.toml`, and say why.\nspec = \"{0}\"\ncases = {1}\n",
+            self.spec, self.cases
+        );
+        for (t, m) in [("violations", &self.violations), ("first_faults", &self.first_faults), ("final_states", &self.final_states)] {
+            o.push_str(&format!("\n[{t}]\n"));
+            for (k, n) in m {
+                o.push_str(&format!("{k} = {n}\n"));
+            }
+        }
+        o
+    }
 }
