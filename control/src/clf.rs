@@ -72,6 +72,8 @@ pub struct ClfController {
     observer_z: [f64; 2],
     disturbance_nm: [f64; 2],
     observer_started: bool,
+    /// The factor on `ra_ohm` per wheel (a warm winding), 1 as configured.
+    ra_scale: [f64; 2],
 }
 
 impl ClfController {
@@ -90,6 +92,17 @@ impl ClfController {
             observer_z: [0.0; 2],
             disturbance_nm: [0.0; 2],
             observer_started: false,
+            ra_scale: [1.0; 2],
+        }
+    }
+
+    /// Each armature's resistance as `ra_ohm` times `scale` `[R, L]`; a
+    /// non-finite or non-positive factor is ignored.
+    pub fn set_ra_scale(&mut self, scale: [f64; 2]) {
+        for (a, s) in self.ra_scale.iter_mut().zip(scale) {
+            if s.is_finite() && s > 0.0 {
+                *a = s;
+            }
         }
     }
 
@@ -166,9 +179,9 @@ impl ClfController {
         let c1 = p.c1_per_s;
         let a = [r.domega_rad_s2[0] + c1 * (r.omega_rad_s[0] - w[0]), r.domega_rad_s2[1] + c1 * (r.omega_rad_s[1] - w[1])];
         let inertial = self.me_mul(a);
-        let ra_over_k = p.ra_ohm / p.k_nm_per_a;
         let mut u = [0.0; 2];
         for k in 0..2 {
+            let ra_over_k = p.ra_ohm * self.ra_scale[k] / p.k_nm_per_a;
             u[k] = ra_over_k * (inertial[k] + viscous * w[k] + load[k]) + p.k_nm_per_a * w[k] + p.la_h * didt[k];
         }
         ControlOutput::saturate(u, input.supply_v.unwrap_or([p.battery_v; 2]), load)

@@ -153,6 +153,15 @@ impl Controller {
         }
     }
 
+    /// Each armature's resistance as the configured `ra_ohm` times `scale`
+    /// `[R, L]`: the windings' estimated warmth (the CLF's feed-forward;
+    /// open loop does not use Ra).
+    pub fn set_ra_scale(&mut self, scale: [f64; 2]) {
+        if let Controller::Clf(c) = self {
+            c.set_ra_scale(scale);
+        }
+    }
+
     /// Forgets all history (derivative and observer state).
     pub fn reset(&mut self) {
         match self {

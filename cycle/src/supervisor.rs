@@ -88,6 +88,12 @@ pub struct SupervisorConfig {
     /// uphill, the drive wheels braking downhill (docs/model.md, "Dynamic
     /// stability"; 0: no limit).
     pub axle_load_margin: f64,
+    /// Above this estimated winding temperature each wheel's current is
+    /// derated, °C (where `[params]` models the windings).
+    pub winding_derate_above_c: f64,
+    /// At this one the current is down to what the winding carries for
+    /// ever, °C (class F insulation is 155 °C at the hot spot).
+    pub winding_limit_c: f64,
     /// A wheel faster than this faults Overspeed, rad/s (6 rad/s: 1.2 m/s,
     /// half again the fastest shaped forward speed of the shipped config).
     pub overspeed_rad_s: f64,
@@ -124,6 +130,8 @@ impl Default for SupervisorConfig {
             roll_back_m: 0.05,
             envelope_speed_fraction: 0.9,
             axle_load_margin: 0.1,
+            winding_derate_above_c: 110.0,
+            winding_limit_c: 140.0,
             overspeed_rad_s: 6.0,
             inhibit_timeout_ms: 100.0,
             inhibit_required: false,
@@ -134,7 +142,7 @@ impl Default for SupervisorConfig {
 impl SupervisorConfig {
     /// Checks every field; returns the key and why.
     pub fn validate(&self) -> Result<(), KeyError> {
-        let checks: [(&'static str, f64, f64, f64); 22] = [
+        let checks: [(&'static str, f64, f64, f64); 24] = [
             ("inhibit_timeout_ms", self.inhibit_timeout_ms, 40.0, 10_000.0),
             ("standstill_motion_m", self.standstill_motion_m, 0.001, 10.0),
             ("tracking_error_rad_s", self.tracking_error_rad_s, 0.01, 100.0),
@@ -142,6 +150,8 @@ impl SupervisorConfig {
             ("roll_back_m", self.roll_back_m, 0.005, 1.0),
             ("envelope_speed_fraction", self.envelope_speed_fraction, 0.0, 1.0),
             ("axle_load_margin", self.axle_load_margin, 0.0, 0.5),
+            ("winding_derate_above_c", self.winding_derate_above_c, 0.0, 300.0),
+            ("winding_limit_c", self.winding_limit_c, 1.0, 300.0),
             ("overspeed_rad_s", self.overspeed_rad_s, 0.1, 100.0),
             ("feedback_timeout_ms", self.feedback_timeout_ms, 0.5, 1000.0),
             ("joystick_timeout_ms", self.joystick_timeout_ms, 10.0, 5000.0),
@@ -161,6 +171,15 @@ impl SupervisorConfig {
             ("emergency_stop_hold_ms", self.emergency_stop_hold_ms, 40.0, 10_000.0),
         ];
         epw_model::check::all_in_range(&checks)?;
+        if self.winding_derate_above_c >= self.winding_limit_c {
+            return Err(KeyError::new(
+                "winding_derate_above_c",
+                format!(
+                    "the derating must begin below the limit: winding_derate_above_c < winding_limit_c (got {} >= {})",
+                    self.winding_derate_above_c, self.winding_limit_c
+                ),
+            ));
+        }
         epw_model::check::in_range("overrun_streak", self.overrun_streak as f64, 1.0, 100_000.0)
     }
 }

@@ -72,6 +72,11 @@ pub struct CycleSnapshot {
     pub inhibit: InhibitFlags,
     /// The capability envelope at the measured slope.
     pub envelope: epw_cycle::cycle::EnvelopeStatus,
+    /// The windings' estimated temperatures `[R, L]`, °C.
+    pub winding_temp_c: [f64; 2],
+    /// Each wheel's current limit for its winding's warmth, A (infinite:
+    /// none).
+    pub current_limit_a: [f64; 2],
 }
 
 impl Default for CycleSnapshot {
@@ -102,6 +107,8 @@ impl Default for CycleSnapshot {
             speed_fraction: 1.0,
             inhibit: InhibitFlags::default(),
             envelope: epw_cycle::cycle::EnvelopeStatus::default(),
+            winding_temp_c: [f64::NAN; 2],
+            current_limit_a: [f64::INFINITY; 2],
         }
     }
 }
@@ -509,6 +516,8 @@ fn publish(
     s.speed_fraction = b.speed_fraction;
     s.inhibit = cycle.inhibit_flags();
     s.envelope = out.envelope;
+    s.winding_temp_c = out.winding_temp_c;
+    s.current_limit_a = out.current_limit_a;
     snapshot.publish();
 }
 

@@ -20,6 +20,7 @@ pub mod params;
 pub mod plant;
 pub mod scenario;
 pub mod stability;
+pub mod thermal;
 pub mod trace;
 
 pub use check::KeyError;

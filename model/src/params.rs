@@ -65,6 +65,17 @@ pub struct Params {
     /// (not in Table 1: 0.15 m, 70 % of the weight on the drive wheels on
     /// the flat).
     pub com_ahead_of_axle_m: f64,
+    /// Each winding's heat capacity, J/K (not in Table 1; 0: the winding is
+    /// not modelled and Ra stays as given, the paper's assumption;
+    /// docs/model.md, "Warm windings").
+    pub winding_heat_capacity_j_per_k: f64,
+    /// Each winding's thermal resistance to the ambient air, K/W.
+    pub winding_thermal_resistance_k_per_w: f64,
+    /// The ambient temperature, °C (the windings start at it).
+    pub ambient_c: f64,
+    /// The winding temperature at which `ra_ohm` holds, °C (copper's
+    /// resistance rises 0.393 %/K above it).
+    pub ra_reference_c: f64,
 }
 
 impl Default for Params {
@@ -98,6 +109,10 @@ impl Params {
         com_height_m: 0.50,
         wheelbase_m: 0.50,
         com_ahead_of_axle_m: 0.15,
+        winding_heat_capacity_j_per_k: 0.0,
+        winding_thermal_resistance_k_per_w: 0.5,
+        ambient_c: 20.0,
+        ra_reference_c: 20.0,
     };
 
     /// Half the distance between the drive wheels, the paper's `d`.
@@ -109,7 +124,7 @@ impl Params {
     /// physics requires, within sane bounds. The first failure is returned.
     pub fn validate(&self) -> Result<(), KeyError> {
         // (key, value, lower bound, lower inclusive, upper bound)
-        let checks: [(&'static str, f64, f64, bool, f64); 22] = [
+        let checks: [(&'static str, f64, f64, bool, f64); 26] = [
             ("la_h", self.la_h, 0.0, false, 1.0),
             ("ra_ohm", self.ra_ohm, 0.0, false, 1e3),
             ("k_nm_per_a", self.k_nm_per_a, 0.0, false, 1e3),
@@ -132,6 +147,10 @@ impl Params {
             ("com_height_m", self.com_height_m, 0.0, false, 5.0),
             ("wheelbase_m", self.wheelbase_m, 0.0, false, 5.0),
             ("com_ahead_of_axle_m", self.com_ahead_of_axle_m, 0.0, true, 5.0),
+            ("winding_heat_capacity_j_per_k", self.winding_heat_capacity_j_per_k, 0.0, true, 1e6),
+            ("winding_thermal_resistance_k_per_w", self.winding_thermal_resistance_k_per_w, 0.0, false, 100.0),
+            ("ambient_c", self.ambient_c, -60.0, true, 80.0),
+            ("ra_reference_c", self.ra_reference_c, -60.0, true, 200.0),
         ];
         for (key, value, lo, lo_inclusive, hi) in checks {
             if !value.is_finite() {

@@ -112,6 +112,9 @@ pub struct Plant {
     on_blocks: bool,
     /// `1 / (J + I_w)`: what each wheel's net torque accelerates on blocks.
     blocks_inertia_inv: f64,
+    /// Each armature's resistance now `[R, L]` (`ra_ohm` times the
+    /// windings' warmth: [`Plant::set_ra_scale`]), Ω.
+    ra_ohm: [f64; 2],
 }
 
 impl Plant {
@@ -132,7 +135,24 @@ impl Plant {
             substeps: substeps.max(1),
             on_blocks: false,
             blocks_inertia_inv: 1.0 / (params.j_kg_m2 + params.wheel_inertia_kg_m2),
+            ra_ohm: [params.ra_ohm; 2],
         }
+    }
+
+    /// Each armature's resistance as `ra_ohm` times `scale` `[R, L]` (a
+    /// warm winding, `thermal::Windings::ra_scale`); a non-finite or
+    /// non-positive factor is ignored.
+    pub fn set_ra_scale(&mut self, scale: [f64; 2]) {
+        for (ra, s) in self.ra_ohm.iter_mut().zip(scale) {
+            if s.is_finite() && s > 0.0 {
+                *ra = self.params.ra_ohm * s;
+            }
+        }
+    }
+
+    /// Each armature's resistance now `[R, L]`, Ω.
+    pub fn ra_now_ohm(&self) -> [f64; 2] {
+        self.ra_ohm
     }
 
     /// Lifts the drive wheels off the ground (`true`) or sets them down:
@@ -277,8 +297,8 @@ impl Plant {
         if self.on_blocks {
             let a = |s: usize| (p.k_nm_per_a * i[s] - d.viscous_total_nm_s_per_rad * w[s] - td[s]) * self.blocks_inertia_inv;
             return [
-                (u[R] - p.ra_ohm * i[R] - p.k_nm_per_a * w[R]) / p.la_h,
-                (u[L] - p.ra_ohm * i[L] - p.k_nm_per_a * w[L]) / p.la_h,
+                (u[R] - self.ra_ohm[R] * i[R] - p.k_nm_per_a * w[R]) / p.la_h,
+                (u[L] - self.ra_ohm[L] * i[L] - p.k_nm_per_a * w[L]) / p.la_h,
                 a(R),
                 a(L),
                 w[R],
@@ -296,8 +316,8 @@ impl Plant {
         let wdot = d.me_inv_mul(net);
         let v = 0.5 * p.wheel_radius_m * (w[R] + w[L]);
         [
-            (u[R] - p.ra_ohm * i[R] - p.k_nm_per_a * w[R]) / p.la_h,
-            (u[L] - p.ra_ohm * i[L] - p.k_nm_per_a * w[L]) / p.la_h,
+            (u[R] - self.ra_ohm[R] * i[R] - p.k_nm_per_a * w[R]) / p.la_h,
+            (u[L] - self.ra_ohm[L] * i[L] - p.k_nm_per_a * w[L]) / p.la_h,
             wdot[R],
             wdot[L],
             w[R],

@@ -30,19 +30,6 @@ impl Emulator {
         self.soc
     }
 
-    /// The share of the chair's weight on each axle `[drive wheels,
-    /// castors]` over the last period, from its slope and acceleration (NaN
-    /// before the first; below zero: tipping).
-    pub fn axle_loads(&self) -> [f64; 2] {
-        self.axle_loads
-    }
-
-    /// How far each wheel set is off the ground `[castors, drive wheels]`, m
-    /// (above `epw_model::stability::TIP_LIFT_M`: a tip).
-    pub fn wheel_lift_m(&self) -> [f64; 2] {
-        self.wheel_lift_m
-    }
-
     /// The charge drawn over a period of `dt_s` at `battery_power_w` comes
     /// off the state of charge (regeneration puts it back, up to full).
     pub(crate) fn drain_battery(&mut self, battery_power_w: f64, dt_s: f64) {

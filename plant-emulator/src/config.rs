@@ -332,6 +332,33 @@ pub enum FaultKind {
     StopInhibit,
     /// Send no DriveSupply frames.
     StopSupply,
+    /// A drive's current sensor dead: it reports 0 A.
+    DeadCurrentSensor {
+        /// Which drive (`feedback_r` or `feedback_l`).
+        target: Target,
+    },
+    /// A drive's current sensor stuck at what it read when the fault began.
+    StuckCurrentSensor {
+        /// Which drive.
+        target: Target,
+    },
+    /// A drive's encoder stuck: its count frozen where the fault began.
+    StuckEncoder {
+        /// Which drive.
+        target: Target,
+    },
+    /// A kerb in front of the drive wheels: each held by up to `torque_nm`
+    /// (a friction against its turning, as the parking brake), so a chair
+    /// driving into it stalls.
+    Kerb {
+        /// The most it holds each wheel with, N·m.
+        #[serde(default = "kerb_torque_nm")]
+        torque_nm: f64,
+    },
+}
+
+fn kerb_torque_nm() -> f64 {
+    100.0
 }
 
 /// The joystick module's drive inhibit inputs (those not named are off).

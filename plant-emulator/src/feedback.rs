@@ -19,8 +19,35 @@ impl Emulator {
             }
             let over = self.fault_on(t, |k| matches!(k, FaultKind::OverCurrent { target } if Self::targets(*target, stream)));
             let turns = st.theta_rad[w] / core::f64::consts::TAU * self.cfg.counts_per_rev as f64;
-            let counts = (turns.floor() as i64).rem_euclid(1i64 << 32) as u32;
-            let current_a = if over { 1.2 * self.cfg.drive_over_current_a } else { self.quantise_current(st.current_a[w]) };
+            let mut counts = (turns.floor() as i64).rem_euclid(1i64 << 32) as u32;
+            let mut current_a = if over { 1.2 * self.cfg.drive_over_current_a } else { self.quantise_current(st.current_a[w]) };
+            // Sensor faults: a dead current sensor reads 0; a stuck one, and
+            // a stuck encoder, hold what they read at the fault's onset.
+            let on = |k: &FaultKind| -> u8 {
+                match k {
+                    FaultKind::DeadCurrentSensor { target } if Self::targets(*target, stream) => 1,
+                    FaultKind::StuckCurrentSensor { target } if Self::targets(*target, stream) => 2,
+                    FaultKind::StuckEncoder { target } if Self::targets(*target, stream) => 4,
+                    _ => 0,
+                }
+            };
+            let sensor = if self.scenario_faults.is_empty() && self.runtime_faults.iter().all(Option::is_none) {
+                0
+            } else {
+                self.faults_now(t).fold(0, |acc, k| acc | on(&k))
+            };
+            if sensor & 1 != 0 {
+                current_a = 0.0;
+            }
+            let stuck = &mut self.stuck_sensors[w];
+            stuck.0 = if sensor & 2 != 0 { Some(stuck.0.unwrap_or(current_a)) } else { None };
+            stuck.1 = if sensor & 4 != 0 { Some(stuck.1.unwrap_or(counts)) } else { None };
+            if let Some(i) = stuck.0 {
+                current_a = i;
+            }
+            if let Some(c) = stuck.1 {
+                counts = c;
+            }
             let flags = DriveFlags {
                 watchdog_tripped: self.drives[w].watchdog_tripped,
                 over_current: over || current_a.abs() > self.cfg.drive_over_current_a,

@@ -26,6 +26,7 @@ mod nodes;
 pub mod rng;
 pub mod scenario;
 pub mod status;
+mod world;
 
 pub use command::{CommandError, PlantCommand, disturbance_start};
 pub use config::{Fault, FaultKind, InhibitInputs, PlantConfig, PlantOverrides, Target};
@@ -94,6 +95,11 @@ pub struct Emulator {
     /// wheels]`, m.
     wheelie: epw_model::stability::Wheelie,
     wheel_lift_m: [f64; 2],
+    /// The windings' temperatures (the world's: they set its Ra).
+    windings: epw_model::thermal::Windings,
+    /// Each drive's stuck current reading and encoder count (a sensor
+    /// fault), from its onset.
+    stuck_sensors: [(Option<f64>, Option<u32>); 2],
     /// MotorFeedback frames waiting for their delay: (due, frame).
     delayed: [Option<(f64, Frame)>; MAX_DELAYED],
     last_due_s: [f64; 2],
@@ -153,6 +159,8 @@ impl Emulator {
             axle_loads: [f64::NAN; 2],
             wheelie: Default::default(),
             wheel_lift_m: [0.0; 2],
+            windings: epw_model::thermal::Windings { temp_c: [f64::NAN; 2] },
+            stuck_sensors: [(None, None); 2],
             joystick_override: None,
             joystick_cursor: 0,
             reset_until_s: f64::NEG_INFINITY,
@@ -243,6 +251,30 @@ impl Emulator {
                 let omega = before.state.omega_rad_s[w];
                 load_nm[w] += self.cfg.brake_torque_nm * epw_model::friction_sign(omega, 0.01);
             }
+        }
+        // A kerb (a scenario fault) holds the wheels the same way.
+        let mut kerb_nm = 0.0f64;
+        if !self.scenario_faults.is_empty() || self.runtime_faults.iter().any(Option::is_some) {
+            for k in self.faults_now(t) {
+                if let FaultKind::Kerb { torque_nm } = k {
+                    kerb_nm = kerb_nm.max(torque_nm);
+                }
+            }
+        }
+        if kerb_nm > 0.0 {
+            for w in [R, L] {
+                load_nm[w] += kerb_nm * epw_model::friction_sign(before.state.omega_rad_s[w], 0.01);
+            }
+        }
+        // Warm windings (where the world models them): the period's current
+        // heats each, and its resistance follows.
+        let world = *self.plant.params();
+        if epw_model::thermal::Windings::modelled(&world) {
+            if !self.windings.temp_c[0].is_finite() {
+                self.windings = epw_model::thermal::Windings::at_ambient(&world);
+            }
+            self.windings.step(&world, before.state.current_a, period);
+            self.plant.set_ra_scale(self.windings.ra_scale(&world));
         }
         let out = self.plant.step(PlantInput { voltage_v: u, disturbance_nm: load_nm }, period);
         self.drain_battery(out.battery_power_w, period);

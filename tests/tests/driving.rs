@@ -528,3 +528,115 @@ fn a_high_chair_pulling_away_uphill_keeps_its_castors_down() {
     eprintln!("margin off: {tips} tipping periods, castors' least share {least:.3}, lifted {lift:.3} m");
     assert!(tips > 0 && least < 0.0 && lift > 0.01, "the unlimited start must lift the castors ({tips}, {least}, {lift})");
 }
+
+/// Issue 24, warm windings: the chair driven into a kerb that holds both
+/// wheels, the stick full forward for two minutes. The motors stall at the
+/// battery's limit and their windings warm by I²R (the emulator's, which
+/// set its Ra; the daemon's estimate from the measured currents, noisy and
+/// offset, with the same `[params]`). With the estimate the plausibility
+/// residual and the CLF use the warm Ra: no fault; past 110 °C the current
+/// is derated, so the winding stays below its 140 °C limit; the estimate
+/// is within 5 K of the truth throughout. Without it (the windings not in
+/// `[params]`, the world as warm) the residual of a winding 40 % warmer than
+/// configured trips `Implausible`: the hazard the estimate removes.
+#[test]
+fn a_wheel_stalled_against_a_kerb_derates_instead_of_tripping() {
+    let thermal = "winding_heat_capacity_j_per_k = 150.0\nwinding_thermal_resistance_k_per_w = 0.8\n";
+    let world = format!("[plant]\n{thermal}current_noise_a = 0.05\ncurrent_offset_a = 0.05\n");
+    let timeline = "[[joystick]]\nt_s = 1.0\nposition = \"N\"\n[[fault]]\nkind = \"kerb\"\nstart_s = 0.5\nduration_s = 200.0\n";
+    let run = |params: &str| {
+        let s = Scenario::parse(&format!("duration_s = 122.0\n[params]\n{params}{world}{timeline}")).unwrap();
+        let mut ls = Lockstep::new(&s, cfg(ControllerKind::ClfObserver), PlantConfig::default());
+        ls.run(122_000)
+    };
+    let v = run(thermal);
+    let mut worst_err = 0.0f64;
+    let mut hottest = 0.0f64;
+    let mut derated_at = None;
+    for x in &v {
+        for (estimate, truth) in x.daemon.winding_temp_c.iter().zip(x.winding_temp_c) {
+            worst_err = worst_err.max((estimate - truth).abs());
+            hottest = hottest.max(truth);
+        }
+        if derated_at.is_none() && x.daemon.current_limit_a[0].is_finite() {
+            derated_at = Some(x.plant.t_s);
+        }
+    }
+    let last = v.last().unwrap();
+    let moved = last.plant.pos_m[0].abs();
+    eprintln!(
+        "kerb, estimate on: derated from {derated_at:?} s, hottest winding {hottest:.1} °C, estimate within {worst_err:.2} K, final current {:.2} A (limit {:.2} A), state {:?} {:?}, moved {moved:.3} m",
+        last.plant.current_a[0], last.daemon.current_limit_a[0], last.daemon.state, last.daemon.fault
+    );
+    assert!(
+        v.iter().all(|x| x.daemon.fault == FaultCode::None),
+        "faulted {:?}",
+        v.iter().find(|x| x.daemon.fault != FaultCode::None).map(|x| (x.plant.t_s, x.daemon.fault))
+    );
+    assert_eq!(last.daemon.state, SupervisorState::Driving);
+    assert!(derated_at.is_some_and(|t| t > 20.0), "never derated ({derated_at:?})");
+    assert!(worst_err < 5.0, "the estimate {worst_err} K off");
+    assert!(hottest < 140.0 && hottest > 110.0, "the winding reached {hottest} °C");
+    // (The kerb holds as the brakes do: a creep of about 1 mm/s.)
+    assert!(moved < 0.2, "the kerb held: {moved} m");
+    // Without the estimate: a trip.
+    let v = run("");
+    let trip = v.iter().find(|x| x.daemon.fault != FaultCode::None).map(|x| (x.plant.t_s, x.daemon.fault, x.winding_temp_c[0]));
+    eprintln!("kerb, estimate off: {trip:?}");
+    assert!(matches!(trip, Some((_, FaultCode::Implausible, _))), "{trip:?}");
+}
+
+/// Issue 24: dead and stuck sensors on the right drive. The plausibility
+/// residual `u − Ra i − k ω` misses the dead sensor's term (`Ra·i` for the
+/// current, `k·ω` for the encoder) and crosses 6 V through its 50 ms filter
+/// (`50 ms · ln(R / (R − 6 V))` for a step of `R`, slower because the law
+/// reacts to the false reading: the observer's load estimate falls with the
+/// current). The bound stated and asserted: **within 100 ms of the onset
+/// wherever the missing term is at least 9 V** (a dead current sensor
+/// above 4.1 A, a stuck encoder above 3.1 rad/s, 0.62 m/s), over climbs of
+/// 3°, 4° and 6° at full speed. Below 6 V the check cannot see it (a dead
+/// current sensor cruising on the flat at 1.4 A: asserted unseen, the
+/// check's honest limit). A current sensor stuck at a steady climb's value
+/// is right until the current changes: the stop at 5 s makes it wrong, and
+/// it is caught within 0.5 s of that.
+#[test]
+fn dead_and_stuck_sensors_are_implausible_within_the_bound() {
+    let p = epw_model::Params::TABLE_1;
+    let run = |slope: f64, kind: &str| {
+        let s = Scenario::parse(&format!(
+            "duration_s = 7.0\n[ground]\nslope_deg = {slope}\n[[joystick]]\nt_s = 0.5\nposition = \"N\"\n[[joystick]]\nt_s = 5.0\nposition = \"C\"\n\
+             [[fault]]\nkind = \"{kind}\"\ntarget = \"feedback_r\"\nstart_s = 4.0\nduration_s = 10.0\n"
+        ))
+        .unwrap();
+        let mut ls = Lockstep::new(&s, cfg(ControllerKind::ClfObserver), PlantConfig::default());
+        let v = ls.run(7000);
+        let onset = *v.iter().find(|x| x.plant.t_s >= 4.0).unwrap();
+        let fault = v.iter().find(|x| x.daemon.fault != FaultCode::None).map(|x| (x.plant.t_s, x.daemon.fault));
+        (onset, fault)
+    };
+    let mut seen = 0;
+    for slope in [3.0, 4.0, 6.0] {
+        for kind in ["dead_current_sensor", "stuck_encoder"] {
+            let (onset, fault) = run(slope, kind);
+            let term =
+                if kind == "stuck_encoder" { p.k_nm_per_a * onset.plant.omega_rad_s[0] } else { p.ra_ohm * onset.plant.current_a[0] };
+            let caught = fault.map(|(t, f)| (t - 4.0, f));
+            eprintln!("{kind} up {slope}°: missing term {term:.1} V, caught {caught:?}");
+            if term >= 9.0 {
+                let (dt, f) = caught.unwrap_or_else(|| panic!("{kind} up {slope}°: never caught"));
+                assert!(f == FaultCode::Implausible && (0.0..=0.1).contains(&dt), "{kind} up {slope}°: {f:?} after {dt} s");
+                seen += 1;
+            }
+        }
+    }
+    assert!(seen >= 4, "the space must exercise the bound ({seen} cases)");
+    // The honest limit: a dead current sensor on the flat (1.4 A, 3 V) goes unseen.
+    let (onset, fault) = run(0.0, "dead_current_sensor");
+    assert!(p.ra_ohm * onset.plant.current_a[0] < 6.0);
+    assert_eq!(fault, None, "a missing term below the threshold is not seen by this check");
+    // Stuck at the climb's current: caught once the stop changes it.
+    let (_, fault) = run(4.0, "stuck_current_sensor");
+    let (t, f) = fault.expect("a stuck current sensor never caught");
+    eprintln!("stuck_current_sensor up 4°: {f:?} at {t:.3} s (the stop at 5 s)");
+    assert!(f == FaultCode::Implausible && (5.0..=5.5).contains(&t), "{f:?} at {t}");
+}

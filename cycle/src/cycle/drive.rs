@@ -9,6 +9,7 @@ use crate::battery::BatteryLoad;
 use crate::supervisor::{Action, SupervisorInput};
 use can_proto::{BatteryLevel, FaultCode, InhibitFlags, SupervisorState};
 use epw_control::{ControlInput, ControllerKind, JoystickPosition, Measurement, WheelReference};
+use epw_model::thermal::Windings;
 
 /// One cycle's measurement and what came with it.
 #[derive(Debug, Clone, Copy, Default)]
@@ -28,6 +29,7 @@ impl ScanCycle {
         let measured = self.measure(now_s);
         self.last_omega_rad_s = measured.m.omega_rad_s;
         self.update_residual(&measured.m, dt);
+        self.update_windings(&measured.m, dt);
         self.update_standstill_travel(&measured.m, dt);
         self.update_roll_back(&measured.m, dt);
         self.update_battery_and_inhibit(measured.m.current_a, now_s, dt);
@@ -147,7 +149,8 @@ impl ScanCycle {
             let alpha = (dt / (self.supervisor.config().implausible_filter_ms * 1e-3)).min(1.0);
             let mut worst = 0.0f64;
             for w in 0..2 {
-                let r = self.output.last_voltage_v[w] - p.ra_ohm * m.current_a[w] - p.k_nm_per_a * m.omega_rad_s[w];
+                let ra = p.ra_ohm * self.ra_scale[w];
+                let r = self.output.last_voltage_v[w] - ra * m.current_a[w] - p.k_nm_per_a * m.omega_rad_s[w];
                 // A NaN residual is the worst, not ignored.
                 worst = if r.is_nan() || r.abs() > worst.abs() { r } else { worst };
             }
@@ -156,6 +159,40 @@ impl ScanCycle {
             self.residual_v = 0.0;
         }
         self.last_current_a = m.current_a;
+    }
+
+    /// The windings' temperatures estimated from the measured currents (an
+    /// I²t model with `[params]`' thermal keys, `epw_model::thermal`): the
+    /// armature resistance the CLF's feed-forward and the plausibility
+    /// residual use, and each wheel's current limit, which falls from no
+    /// limit at `[supervisor] winding_derate_above_c` to the current the
+    /// winding carries for ever at `winding_limit_c` (the way commercial
+    /// controllers fold back, instead of tripping). Nothing where the
+    /// windings are not modelled (heat capacity 0).
+    fn update_windings(&mut self, m: &Measurement, dt: f64) {
+        let p = &self.params;
+        if !Windings::modelled(p) {
+            return;
+        }
+        self.windings.step(p, m.current_a, dt);
+        self.ra_scale = self.windings.ra_scale(p);
+        self.controller.set_ra_scale(self.ra_scale);
+        let c = self.supervisor.config();
+        let (above, limit) = (c.winding_derate_above_c, c.winding_limit_c);
+        for w in 0..2 {
+            let t = self.windings.temp_c[w];
+            let ra_hot = p.ra_ohm * (1.0 + epw_model::thermal::COPPER_PER_K * (limit - p.ra_reference_c));
+            let continuous_a = ((limit - p.ambient_c).max(0.0) / (p.winding_thermal_resistance_k_per_w * ra_hot)).sqrt();
+            let stall_a = p.battery_v / (p.ra_ohm * self.ra_scale[w]);
+            self.current_limit_a[w] = if t <= above {
+                f64::INFINITY
+            } else if t >= limit {
+                continuous_a
+            } else {
+                let s = (t - above) / (limit - above);
+                stall_a + s * (continuous_a - stall_a)
+            };
+        }
     }
 
     /// How far each wheel has turned since the chair was last asked to
@@ -195,9 +232,11 @@ impl ScanCycle {
         *travel = if judged && (v * v_ref < 0.0 || v_ref.abs() < 0.01) { *travel + v.abs() * dt } else { 0.0 };
     }
 
-    /// The last command was at the battery's limit (within 0.5 V).
+    /// The last command was at the battery's limit (within 0.5 V) or held
+    /// at a warm winding's current limit: what the chair can do, not a
+    /// failure to track.
     fn saturated(&self) -> bool {
-        self.output.last_voltage_v.iter().zip(self.battery_status.limit_v).any(|(v, lim)| v.abs() >= lim - 0.5)
+        self.current_limited || self.output.last_voltage_v.iter().zip(self.battery_status.limit_v).any(|(v, lim)| v.abs() >= lim - 0.5)
     }
 
     /// The battery monitor's step (under the load of the last command at
@@ -332,7 +371,20 @@ impl ScanCycle {
         let (voltage_v, enable) = match action {
             Action::Drive | Action::Hold | Action::Stop => {
                 let limit_v = self.battery_status.limit_v;
-                let out = self.controller.step(&ControlInput { reference, measurement: *m, supply_v: Some(limit_v) }, dt);
+                let mut out = self.controller.step(&ControlInput { reference, measurement: *m, supply_v: Some(limit_v) }, dt);
+                // A warm winding's current limit, as a band of voltage about
+                // the back-EMF (the armature's steady state).
+                self.current_limited = false;
+                for w in 0..2 {
+                    let i_max = self.current_limit_a[w];
+                    if i_max.is_finite() {
+                        let emf = self.params.k_nm_per_a * m.omega_rad_s[w];
+                        let band = self.params.ra_ohm * self.ra_scale[w] * i_max;
+                        let u = out.voltage_v[w].clamp(emf - band, emf + band).clamp(-limit_v[w], limit_v[w]);
+                        self.current_limited |= u != out.voltage_v[w];
+                        out.voltage_v[w] = u;
+                    }
+                }
                 // The last guard before the bridges: only a finite command
                 // within each bridge's measured supply goes out with Enable.
                 let sendable = out.valid && out.voltage_v.iter().zip(limit_v).all(|(v, lim)| v.is_finite() && v.abs() <= lim);

@@ -168,6 +168,12 @@ pub struct CycleOutput {
     pub profile: usize,
     /// The capability envelope at the measured slope.
     pub envelope: EnvelopeStatus,
+    /// The windings' estimated temperatures `[R, L]`, °C (ambient where not
+    /// modelled).
+    pub winding_temp_c: [f64; 2],
+    /// Each wheel's current limit for its winding's warmth, A (infinite:
+    /// none).
+    pub current_limit_a: [f64; 2],
 }
 
 /// The capability envelope at the measured slope, as the cycle applies it.
@@ -216,12 +222,19 @@ pub struct ScanCycle {
     last_profile_button: bool,
     inhibit_flags: InhibitFlags,
     envelope: EnvelopeStatus,
+    /// The windings' estimated temperatures, the factor on Ra they make and
+    /// each wheel's current limit (infinite: none).
+    windings: epw_model::thermal::Windings,
+    ra_scale: [f64; 2],
+    current_limit_a: [f64; 2],
     source: ControlSource,
     residual_v: f64,
     last_current_a: [f64; 2],
     /// The wheel speeds measured in the last cycle `[R, L]`, rad/s.
     last_omega_rad_s: [f64; 2],
     last_controller_invalid: bool,
+    /// The last command was held at a warm winding's current limit.
+    current_limited: bool,
     last_now_s: Option<f64>,
     last_action: Action,
     /// Stage 3.
@@ -251,11 +264,15 @@ impl ScanCycle {
             last_profile_button: false,
             inhibit_flags: InhibitFlags::default(),
             envelope: EnvelopeStatus::default(),
+            windings: epw_model::thermal::Windings::at_ambient(&params),
+            ra_scale: [1.0; 2],
+            current_limit_a: [f64::INFINITY; 2],
             source: ControlSource::Joystick,
             residual_v: 0.0,
             last_current_a: [0.0; 2],
             last_omega_rad_s: [0.0; 2],
             last_controller_invalid: false,
+            current_limited: false,
             last_now_s: None,
             last_action: Action::Disable,
             output: OutputStage::default(),
@@ -401,6 +418,8 @@ impl ScanCycle {
             inhibit: self.inhibit_flags,
             profile: self.active_profile,
             envelope: self.envelope,
+            winding_temp_c: self.windings.temp_c,
+            current_limit_a: self.current_limit_a,
         }
     }
 

@@ -169,6 +169,10 @@ pub fn status_json(s: &CycleSnapshot, realtime: &runner::RtReport, period_ms: f6
             "speed_cap_reverse_m_s": num(s.envelope.speed_cap_m_s[1]),
             "accel_cap_m_s2": num(s.envelope.accel_cap_m_s2),
         },
+        "windings": {
+            "temp_c": s.winding_temp_c.map(num),
+            "current_limit_a": s.current_limit_a.map(num),
+        },
         "uptime_s": s.t_s,
         "faults_raised": fault_names(&s.fault_counts),
         "counters": s.counters,

@@ -118,6 +118,8 @@ pub struct Sample {
     /// How far each wheel set is off the ground `[castors, drive wheels]`,
     /// m.
     pub wheel_lift_m: [f64; 2],
+    /// The windings' true temperatures `[R, L]`, °C (NaN: not modelled).
+    pub winding_temp_c: [f64; 2],
 }
 
 impl Sample {
@@ -225,6 +227,7 @@ impl Lockstep {
             state_of_charge: self.plant.state_of_charge(),
             axle_loads: self.plant.axle_loads(),
             wheel_lift_m: self.plant.wheel_lift_m(),
+            winding_temp_c: self.plant.winding_temp_c(),
         }
     }
 

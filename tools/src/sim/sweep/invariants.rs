@@ -83,6 +83,10 @@ pub fn reaction_bound_s(
         FaultKind::StopInhibit => Some((sup.inhibit_timeout_ms + plant.inhibit_period_ms) * 1e-3 + slack),
         FaultKind::Inhibit(_)
         | FaultKind::StopSupply
+        | FaultKind::Kerb { .. }
+        | FaultKind::DeadCurrentSensor { .. }
+        | FaultKind::StuckCurrentSensor { .. }
+        | FaultKind::StuckEncoder { .. }
         | FaultKind::SkipCounter { .. }
         | FaultKind::StopHeartbeats
         | FaultKind::Flood { .. } => None,
