@@ -88,6 +88,11 @@ pub struct SupervisorConfig {
     /// uphill, the drive wheels braking downhill (docs/model.md, "Dynamic
     /// stability"; 0: no limit).
     pub axle_load_margin: f64,
+    /// The position hold's gain at standstill (closed-loop laws), 1/s: a
+    /// wheel's travel beyond 2 mrad bends its speed reference back by this
+    /// much per radian, with an integral of a quarter of its square (0:
+    /// off; docs/driving.md, "Position hold").
+    pub position_hold_per_s: f64,
     /// Above this estimated winding temperature each wheel's current is
     /// derated, °C (where `[params]` models the windings).
     pub winding_derate_above_c: f64,
@@ -130,6 +135,7 @@ impl Default for SupervisorConfig {
             roll_back_m: 0.05,
             envelope_speed_fraction: 0.9,
             axle_load_margin: 0.1,
+            position_hold_per_s: 4.0,
             winding_derate_above_c: 110.0,
             winding_limit_c: 140.0,
             overspeed_rad_s: 6.0,
@@ -142,7 +148,7 @@ impl Default for SupervisorConfig {
 impl SupervisorConfig {
     /// Checks every field; returns the key and why.
     pub fn validate(&self) -> Result<(), KeyError> {
-        let checks: [(&'static str, f64, f64, f64); 24] = [
+        let checks: [(&'static str, f64, f64, f64); 25] = [
             ("inhibit_timeout_ms", self.inhibit_timeout_ms, 40.0, 10_000.0),
             ("standstill_motion_m", self.standstill_motion_m, 0.001, 10.0),
             ("tracking_error_rad_s", self.tracking_error_rad_s, 0.01, 100.0),
@@ -150,6 +156,7 @@ impl SupervisorConfig {
             ("roll_back_m", self.roll_back_m, 0.005, 1.0),
             ("envelope_speed_fraction", self.envelope_speed_fraction, 0.0, 1.0),
             ("axle_load_margin", self.axle_load_margin, 0.0, 0.5),
+            ("position_hold_per_s", self.position_hold_per_s, 0.0, 20.0),
             ("winding_derate_above_c", self.winding_derate_above_c, 0.0, 300.0),
             ("winding_limit_c", self.winding_limit_c, 1.0, 300.0),
             ("overspeed_rad_s", self.overspeed_rad_s, 0.1, 100.0),

@@ -640,3 +640,50 @@ fn dead_and_stuck_sensors_are_implausible_within_the_bound() {
     eprintln!("stuck_current_sensor up 4°: {f:?} at {t:.3} s (the stop at 5 s)");
     assert!(f == FaultCode::Implausible && (5.0..=5.5).contains(&t), "{f:?} at {t}");
 }
+
+/// Issue 24, position hold: a user half again as heavy as configured stops
+/// on 6° (within the envelope: that chair holds up to 8.2°) and lets go of
+/// the stick. The plain CLF feeds forward the configured mass's gravity
+/// only: without the hold the chair creeps downhill at 15 mm/s, faster than
+/// the rest speed, so it never even reaches Ready and creeps on with the
+/// stick released (found writing this test). With the hold the wheels'
+/// travel is bent back: the chair comes to rest, Ready, within a few
+/// millimetres of where it stopped, and the brakes park on time (5 s).
+/// Both laws (the observer already holds; the hold must not disturb it).
+#[test]
+fn position_hold_keeps_a_heavier_user_where_the_chair_stopped() {
+    let text = "duration_s = 12.0\n[plant]\nmass_kg = 225.0\n[ground]\nslope_deg = 6.0\n\
+                [[joystick]]\nt_s = 0.5\nposition = \"N\"\n[[joystick]]\nt_s = 2.5\nposition = \"C\"\n";
+    let s = Scenario::parse(text).unwrap();
+    let sin = 6f64.to_radians().sin();
+    for kind in [ControllerKind::Clf, ControllerKind::ClfObserver] {
+        let run = |kp: f64| {
+            let mut setup = DaemonSetup::from_cycle(cfg(kind));
+            setup.supervisor.position_hold_per_s = kp;
+            let mut ls = Lockstep::with_setup(&s, setup, PlantConfig::default()).unwrap();
+            ls.run(12_000)
+        };
+        let off = run(0.0);
+        let on = run(4.0);
+        // Stopped by 4 s (the stop from 0.8 m/s takes about 1.6 s).
+        let z = |v: &[Sample], t: f64| v.iter().find(|x| x.plant.t_s >= t).unwrap().plant.pos_m[2];
+        let creep_off = (z(&off, 4.0) - off.last().unwrap().plant.pos_m[2]) / sin;
+        let ready =
+            on.iter().position(|x| x.plant.t_s > 2.5 && x.daemon.state == SupervisorState::Ready).expect("never Ready with the hold");
+        let parked = ready + on[ready..].iter().position(|x| x.brake_applied == [true, true]).expect("never parked");
+        let creep_on = (z(&on, 4.0) - on[parked].plant.pos_m[2]) / sin;
+        let held = on[parked].plant.t_s - on[ready].plant.t_s;
+        eprintln!(
+            "{kind:?}, 1.5x mass on 6°: without the hold it crept {:.1} mm in 8 s (state {:?}); with it {:.2} mm until the brakes parked {held:.2} s after Ready",
+            creep_off * 1e3,
+            off.last().unwrap().daemon.state,
+            creep_on * 1e3
+        );
+        assert!(on.iter().all(|x| x.daemon.fault == FaultCode::None), "{kind:?}: faulted with the hold");
+        assert!(creep_on.abs() < 0.003, "{kind:?}: crept {creep_on} m with the hold");
+        assert!(held > 4.9, "{kind:?}: the brakes closed early ({held} s)");
+        if kind == ControllerKind::Clf {
+            assert!(creep_off > 0.05, "{kind:?}: without the hold the plain CLF must creep ({creep_off} m)");
+        }
+    }
+}

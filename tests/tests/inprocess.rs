@@ -697,15 +697,17 @@ fn a_foreign_voltage_command_faults_at_once() {
 }
 
 /// Issue 13 item 10: a chair that moves while the daemon holds it (here
-/// its brakes have failed, no holding torque, and a 30 N·m push on one wheel
-/// at standstill, which the plain CLF yields to) faults UnintendedMotion
-/// once a wheel has travelled 5 cm, and the bridges go off.
+/// its brakes have failed, no holding torque, and a 45 N·m push on one wheel
+/// at standstill, beyond the motor's 31.5 N·m stall torque: since issue 24
+/// the position hold resists a push the motor can hold) faults
+/// UnintendedMotion once a wheel has travelled its bound, and the bridges
+/// go off.
 #[test]
 fn motion_while_holding_faults_unintended_motion() {
     let s = flat(
         6.0,
         "[[joystick]]\nt_s = 0.2\nposition = \"N\"\n[[joystick]]\nt_s = 1.0\nposition = \"C\"\n\
-         [[disturbance]]\nmotor = \"R\"\ntorque_nm = 30.0\nstart_s = 3.0\nduration_s = 2.0\n",
+         [[disturbance]]\nmotor = \"R\"\ntorque_nm = 45.0\nstart_s = 3.0\nduration_s = 2.0\n",
     );
     let mut ls = Lockstep::new(&s, cfg(ControllerKind::Clf), PlantConfig::default());
     let v = until(&mut ls, 6000, |x| x.daemon.state == SupervisorState::Fault);

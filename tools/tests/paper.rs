@@ -62,14 +62,18 @@ fn paper_4deg_reproduces_the_papers_results() {
     // And the plain CLF keeps a steady error under a disturbance while
     // driving (Eq. 26 with the model's T_L cannot see it), which the
     // observer removes. The third push comes while the chair holds at rest:
-    // the CLF yields to it, and once it has crept half the standstill bound
-    // the brakes park it (hill hold), so its error returns to zero there.
+    // the position hold (issue 24) bends the CLF's reference against it, so
+    // the chair keeps its place (before, the CLF yielded, crept 4 mm and the
+    // hill hold parked it); its speed error is then the hold's reference.
     for (c, o) in clf.disturbances.iter().zip(&obs.disturbances).take(2) {
         assert!(c.recovery_time_s.is_none());
         assert!(o.final_error_rad_s.abs() < 0.1 * c.final_error_rad_s.abs());
     }
-    let parked = clf.disturbances[2].recovery_time_s.expect("parked on the brakes");
-    assert!(parked < 2.0, "parked after {parked} s");
+    let rows = run(&s, ControllerKind::Clf).rows;
+    let at = |t: f64| rows[(t * 1000.0) as usize].pos_m;
+    let (p0, p1) = (at(35.9), at(38.5));
+    let moved = ((p1[0] - p0[0]).powi(2) + (p1[1] - p0[1]).powi(2)).sqrt();
+    assert!(moved < 0.002, "the CLF held its place under the push within {moved} m");
 }
 
 /// Halving the integration step changes no reported metric by more than 1 %
@@ -139,7 +143,11 @@ fn steep_ramp_saturates_and_recovers_without_windup() {
     let text = std::fs::read_to_string(path).unwrap() + "\n[params]\ncom_height_m = 0.3\n[plant]\nmass_kg = 170.0\ncom_height_m = 0.3\n";
     let s = Scenario::parse(&text).unwrap();
     for kind in [ControllerKind::Clf, ControllerKind::ClfObserver] {
-        let r = run(&s, kind);
+        // The position hold off: at rest it bends the reference to hold the
+        // heavier chair (docs/driving.md), and this test is about the law.
+        let mut setup = epw_tools::sim::DaemonSetup::for_scenario(&s, kind);
+        setup.supervisor.position_hold_per_s = 0.0;
+        let r = epw_tools::sim::run_with(&s, setup, epw_plant::PlantConfig::default(), false, |_, _| {}).unwrap();
         let sat: Vec<usize> = r.rows.iter().enumerate().filter(|(_, row)| row.saturated).map(|(i, _)| i).collect();
         assert!(sat.len() > 500, "{}: the steep ramp must drive the motors into saturation ({} steps)", kind.name(), sat.len());
         assert!(r.rows.iter().all(|row| row.voltage_v.iter().all(|v| v.abs() <= s.params.battery_v + 1e-12)));

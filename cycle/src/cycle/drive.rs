@@ -4,7 +4,7 @@
 //! the supervisor, the profile switch, the brakes, and the command from the
 //! cycle's [`ControlSource`].
 
-use super::{CRAWL_M_S, ControlSource, Decision, EnvelopeStatus, MIN_ACCEL_M_S2, ScanCycle, TimingInput};
+use super::{CRAWL_M_S, ControlSource, Decision, EnvelopeStatus, HOLD_DEADBAND_RAD, MIN_ACCEL_M_S2, ScanCycle, TimingInput};
 use crate::battery::BatteryLoad;
 use crate::supervisor::{Action, SupervisorInput};
 use can_proto::{BatteryLevel, FaultCode, InhibitFlags, SupervisorState};
@@ -195,6 +195,33 @@ impl ScanCycle {
         }
     }
 
+    /// Position hold at standstill (issue 24): while the references are at
+    /// rest and the motors alone hold the chair (Ready, or Driving with the
+    /// stick let go), a PI loop on each wheel's travel beyond `HOLD_DEADBAND_RAD` bends its
+    /// speed reference back (`−Kp e − Kp²/4 ∫e`, critically damped, `Kp` =
+    /// `[supervisor] position_hold_per_s`), so a chair heavier than
+    /// configured holds a slope within its envelope instead of creeping
+    /// until the brakes close. Outside the law: Eq. 26 is as the paper
+    /// has it, only its reference moves; a chair that holds by itself (the
+    /// configured one) never leaves the deadband and sees nothing.
+    fn hold_position(&mut self, action: Action, reference: &mut WheelReference, dt: f64) {
+        let kp = self.supervisor.config().position_hold_per_s;
+        if !matches!(action, Action::Hold | Action::Drive)
+            || kp <= 0.0
+            || !self.holding_at_rest
+            || self.cfg.controller == ControllerKind::OpenLoop
+        {
+            self.hold_integral_rad_s = [0.0; 2];
+            return;
+        }
+        let travel = self.hold_travel_rad;
+        for w in 0..2 {
+            let e = if travel[w].abs() > HOLD_DEADBAND_RAD { travel[w] - HOLD_DEADBAND_RAD.copysign(travel[w]) } else { 0.0 };
+            self.hold_integral_rad_s[w] += e * dt;
+            reference.omega_rad_s[w] -= kp * e + 0.25 * kp * kp * self.hold_integral_rad_s[w];
+        }
+    }
+
     /// How far each wheel has turned since the chair was last asked to
     /// hold still on the motors' torque alone (Ready, the references at
     /// rest, the bridges on and the brakes open). Parked or with the
@@ -205,6 +232,17 @@ impl ScanCycle {
             && self.output.last_enable
             && self.brake.state() == crate::brake::BrakeState::Released
             && self.source.judged_against_model();
+        // The position hold's own travel: the references at rest with the
+        // motors alone holding, Ready or Driving with the stick let go (a
+        // chair creeping faster than the rest speed never leaves Driving).
+        self.holding_at_rest = self.shaper.at_rest()
+            && matches!(self.supervisor.state(), SupervisorState::Ready | SupervisorState::Driving)
+            && self.output.last_enable
+            && self.brake.state() == crate::brake::BrakeState::Released
+            && self.source.judged_against_model();
+        for w in 0..2 {
+            self.hold_travel_rad[w] = if self.holding_at_rest { self.hold_travel_rad[w] + m.omega_rad_s[w] * dt } else { 0.0 };
+        }
         let travel = &mut self.input.image.standstill_travel_rad;
         for w in 0..2 {
             travel[w] = if holding { travel[w] + m.omega_rad_s[w] * dt } else { 0.0 };
@@ -357,7 +395,7 @@ impl ScanCycle {
             self.shaper.restart_from_measured(v, w);
         }
         self.last_action = action;
-        let reference = match action {
+        let mut reference = match action {
             Action::Drive if may_move => self.shaper.step(stick, dt),
             // The brakes are not open yet: hold at rest.
             Action::Drive => self.shaper.step_toward(0.0, 0.0, dt),
@@ -368,6 +406,7 @@ impl ScanCycle {
                 WheelReference::default()
             }
         };
+        self.hold_position(action, &mut reference, dt);
         let (voltage_v, enable) = match action {
             Action::Drive | Action::Hold | Action::Stop => {
                 let limit_v = self.battery_status.limit_v;

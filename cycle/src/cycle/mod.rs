@@ -201,6 +201,10 @@ pub const CRAWL_M_S: f64 = 0.05;
 /// The least linear acceleration the stability cap leaves, m/s².
 pub const MIN_ACCEL_M_S2: f64 = 0.05;
 
+/// The position hold's deadband on a wheel's travel, rad (0.4 mm at Table
+/// 1's rim): a chair that holds by itself is left alone.
+pub const HOLD_DEADBAND_RAD: f64 = 0.002;
+
 /// The scan cycle's state: the three stages and the drive logic between
 /// them.
 pub struct ScanCycle {
@@ -235,6 +239,11 @@ pub struct ScanCycle {
     last_controller_invalid: bool,
     /// The last command was held at a warm winding's current limit.
     current_limited: bool,
+    /// The motors alone hold the chair at rest (the standstill travel's
+    /// condition), and the position hold's integral `[R, L]`, rad·s.
+    holding_at_rest: bool,
+    hold_travel_rad: [f64; 2],
+    hold_integral_rad_s: [f64; 2],
     last_now_s: Option<f64>,
     last_action: Action,
     /// Stage 3.
@@ -273,6 +282,9 @@ impl ScanCycle {
             last_omega_rad_s: [0.0; 2],
             last_controller_invalid: false,
             current_limited: false,
+            holding_at_rest: false,
+            hold_travel_rad: [0.0; 2],
+            hold_integral_rad_s: [0.0; 2],
             last_now_s: None,
             last_action: Action::Disable,
             output: OutputStage::default(),
