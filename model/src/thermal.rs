@@ -13,6 +13,11 @@ use crate::Params;
 /// Copper's temperature coefficient of resistance, 1/K.
 pub const COPPER_PER_K: f64 = 0.00393;
 
+/// The factor on `ra_ohm` of a winding at `temp_c`, °C (copper).
+pub fn ra_scale_at(p: &Params, temp_c: f64) -> f64 {
+    1.0 + COPPER_PER_K * (temp_c - p.ra_reference_c)
+}
+
 /// The two windings' temperatures `[R, L]`, °C.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Windings {
@@ -37,7 +42,7 @@ impl Windings {
         if !Self::modelled(p) {
             return [1.0; 2];
         }
-        self.temp_c.map(|t| 1.0 + COPPER_PER_K * (t - p.ra_reference_c))
+        self.temp_c.map(|t| ra_scale_at(p, t))
     }
 
     /// One period of `dt_s` carrying `current_a` (non-finite: no heating).

@@ -179,10 +179,10 @@ impl ScanCycle {
         self.controller.set_ra_scale(self.ra_scale);
         let c = self.supervisor.config();
         let (above, limit) = (c.winding_derate_above_c, c.winding_limit_c);
+        let ra_hot = p.ra_ohm * epw_model::thermal::ra_scale_at(p, limit);
+        let continuous_a = ((limit - p.ambient_c).max(0.0) / (p.winding_thermal_resistance_k_per_w * ra_hot)).sqrt();
         for w in 0..2 {
             let t = self.windings.temp_c[w];
-            let ra_hot = p.ra_ohm * (1.0 + epw_model::thermal::COPPER_PER_K * (limit - p.ra_reference_c));
-            let continuous_a = ((limit - p.ambient_c).max(0.0) / (p.winding_thermal_resistance_k_per_w * ra_hot)).sqrt();
             let stall_a = p.battery_v / (p.ra_ohm * self.ra_scale[w]);
             self.current_limit_a[w] = if t <= above {
                 f64::INFINITY
@@ -227,19 +227,15 @@ impl ScanCycle {
     /// rest, the bridges on and the brakes open). Parked or with the
     /// bridges off the brakes hold it: what they let through is theirs.
     fn update_standstill_travel(&mut self, m: &Measurement, dt: f64) {
-        let holding = self.supervisor.state() == SupervisorState::Ready
-            && self.shaper.at_rest()
+        let motors_alone = self.shaper.at_rest()
             && self.output.last_enable
             && self.brake.state() == crate::brake::BrakeState::Released
             && self.source.judged_against_model();
-        // The position hold's own travel: the references at rest with the
-        // motors alone holding, Ready or Driving with the stick let go (a
-        // chair creeping faster than the rest speed never leaves Driving).
-        self.holding_at_rest = self.shaper.at_rest()
-            && matches!(self.supervisor.state(), SupervisorState::Ready | SupervisorState::Driving)
-            && self.output.last_enable
-            && self.brake.state() == crate::brake::BrakeState::Released
-            && self.source.judged_against_model();
+        let state = self.supervisor.state();
+        let holding = motors_alone && state == SupervisorState::Ready;
+        // The position hold's own travel: also Driving with the stick let go
+        // (a chair creeping faster than the rest speed never leaves Driving).
+        self.holding_at_rest = motors_alone && matches!(state, SupervisorState::Ready | SupervisorState::Driving);
         for w in 0..2 {
             self.hold_travel_rad[w] = if self.holding_at_rest { self.hold_travel_rad[w] + m.omega_rad_s[w] * dt } else { 0.0 };
         }
@@ -407,13 +403,13 @@ impl ScanCycle {
             }
         };
         self.hold_position(action, &mut reference, dt);
+        self.current_limited = false;
         let (voltage_v, enable) = match action {
             Action::Drive | Action::Hold | Action::Stop => {
                 let limit_v = self.battery_status.limit_v;
                 let mut out = self.controller.step(&ControlInput { reference, measurement: *m, supply_v: Some(limit_v) }, dt);
                 // A warm winding's current limit, as a band of voltage about
                 // the back-EMF (the armature's steady state).
-                self.current_limited = false;
                 for w in 0..2 {
                     let i_max = self.current_limit_a[w];
                     if i_max.is_finite() {
