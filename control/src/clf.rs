@@ -41,7 +41,7 @@ pub struct ClfConfig {
 
 impl Default for ClfConfig {
     fn default() -> Self {
-        ClfConfig { observer: false, observer_bandwidth_rad_s: 50.0, coupled_inertia: true, current_derivative_filter_ms: 5.0 }
+        ClfConfig { observer: false, observer_bandwidth_rad_s: 25.0, coupled_inertia: true, current_derivative_filter_ms: 5.0 }
     }
 }
 
@@ -72,6 +72,8 @@ pub struct ClfController {
     observer_z: [f64; 2],
     disturbance_nm: [f64; 2],
     observer_started: bool,
+    /// The estimate held (the brakes hold the wheels).
+    observer_frozen: bool,
     /// The factor on `ra_ohm` per wheel (a warm winding), 1 as configured.
     ra_scale: [f64; 2],
 }
@@ -92,6 +94,7 @@ impl ClfController {
             observer_z: [0.0; 2],
             disturbance_nm: [0.0; 2],
             observer_started: false,
+            observer_frozen: false,
             ra_scale: [1.0; 2],
         }
     }
@@ -104,6 +107,18 @@ impl ClfController {
                 *a = s;
             }
         }
+    }
+
+    /// Holds the observer's estimate where it is (`true`) or lets it learn
+    /// again. While the parking brakes hold the wheels the torque they give
+    /// is a "load" the observer would learn and the law push against: with
+    /// the bridges on, parked, it wound the command up to the supply and
+    /// drove the motors against the brakes at 11 A until they slipped
+    /// (issue 24's envelope sweep). Frozen, the law keeps the load it had
+    /// learnt when the brakes closed, which is what holds the chair when
+    /// they open again.
+    pub fn set_observer_frozen(&mut self, frozen: bool) {
+        self.observer_frozen = frozen;
     }
 
     /// Forgets the current derivative and the observer's estimate.
@@ -164,6 +179,12 @@ impl ClfController {
                 // Start from d̂ = 0 without a jump.
                 self.observer_z = [l * me_w[0], l * me_w[1]];
                 self.observer_started = true;
+            } else if self.observer_frozen {
+                // Held where it is (the brakes hold the wheels): z follows
+                // ω so that d̂ neither moves now nor jumps when let go.
+                for k in 0..2 {
+                    self.observer_z[k] = self.disturbance_nm[k] + l * me_w[k];
+                }
             } else {
                 for k in 0..2 {
                     let residual = p.k_nm_per_a * i[k] - viscous * w[k] - model_load[k] - self.disturbance_nm[k];

@@ -162,6 +162,14 @@ impl Controller {
         }
     }
 
+    /// Holds the load observer's estimate (the brakes hold the wheels) or
+    /// lets it learn (`ClfController::set_observer_frozen`).
+    pub fn set_observer_frozen(&mut self, frozen: bool) {
+        if let Controller::Clf(c) = self {
+            c.set_observer_frozen(frozen);
+        }
+    }
+
     /// Forgets all history (derivative and observer state).
     pub fn reset(&mut self) {
         match self {

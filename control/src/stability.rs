@@ -219,7 +219,7 @@ mod tests {
     #[test]
     fn the_shipped_tuning_passes_with_its_margins() {
         let m = check(&Params::TABLE_1, &ClfConfig::default(), 1e-3, FEEDBACK_PERIOD_S, DEFAULT_ESTIMATOR_BANDWIDTH_RAD_S).unwrap();
-        assert!((m.clf - 0.025).abs() < 1e-12 && (m.observer - 0.05).abs() < 1e-12, "{m:?}");
+        assert!((m.clf - 0.025).abs() < 1e-12 && (m.observer - 0.025).abs() < 1e-12, "{m:?}");
         assert!(m.armature_feed_forward < 0.1, "{m:?}");
     }
 

@@ -10,11 +10,13 @@
 
 #![allow(clippy::needless_range_loop)] // index loops read as the equations do
 
+pub mod armature;
 pub mod battery;
 pub mod brake;
 pub mod cycle;
 pub mod estimator;
 pub mod profiles;
+pub mod rls;
 pub mod supervisor;
 
 pub use cycle::ScanCycle;

@@ -74,5 +74,5 @@ fn the_reproduced_unstable_pair_is_refused_by_check_config() {
     let o = Command::new(env!("CARGO_BIN_EXE_epwd")).args(["check-config", cfg]).output().unwrap();
     assert!(o.status.success());
     let out = String::from_utf8_lossy(&o.stdout);
-    assert!(out.contains("CLF 0.025, observer 0.050"), "{out}");
+    assert!(out.contains("CLF 0.025, observer 0.025"), "{out}");
 }

@@ -579,11 +579,22 @@ fn a_wheel_stalled_against_a_kerb_derates_instead_of_tripping() {
     assert!(hottest < 140.0 && hottest > 110.0, "the winding reached {hottest} °C");
     // (The kerb holds as the brakes do: a creep of about 1 mm/s.)
     assert!(moved < 0.2, "the kerb held: {moved} m");
-    // Without the estimate: a trip.
+    // Without the thermal keys: the armature fit's temperature (its
+    // resistance's rise since it was first credible) derates instead; the
+    // configured-Ra residual used to trip Implausible at 83 s here.
     let v = run("");
     let trip = v.iter().find(|x| x.daemon.fault != FaultCode::None).map(|x| (x.plant.t_s, x.daemon.fault, x.winding_temp_c[0]));
-    eprintln!("kerb, estimate off: {trip:?}");
-    assert!(matches!(trip, Some((_, FaultCode::Implausible, _))), "{trip:?}");
+    let derated_at = v.iter().find(|x| x.daemon.current_limit_a[0].is_finite()).map(|x| x.plant.t_s);
+    let hottest = v.iter().map(|x| x.winding_temp_c[0].max(x.winding_temp_c[1])).fold(0.0, f64::max);
+    let worst_err =
+        v.iter().filter(|x| x.plant.t_s > 5.0).map(|x| (x.daemon.winding_temp_c[0] - x.winding_temp_c[0]).abs()).fold(0.0, f64::max);
+    eprintln!(
+        "kerb, fitted: fault {trip:?}, derated from {derated_at:?} s, hottest {hottest:.1} °C, fit within {worst_err:.1} K after 5 s"
+    );
+    assert_eq!(trip, None, "the fitted armature must not trip");
+    assert!(derated_at.is_some_and(|t| t > 20.0), "never derated ({derated_at:?})");
+    assert!(hottest < 145.0, "the winding reached {hottest} °C");
+    assert!(worst_err < 10.0, "the fitted temperature {worst_err} K off");
 }
 
 /// Issue 24: dead and stuck sensors on the right drive. The plausibility

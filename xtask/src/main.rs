@@ -272,7 +272,7 @@ fn shipped_sweeps() -> Result<()> {
 }
 
 /// The sweeps the gate runs whole.
-const SHIPPED_SWEEPS: [&str; 3] = ["drive", "robustness", "faults"];
+const SHIPPED_SWEEPS: [&str; 4] = ["drive", "robustness", "faults", "envelope"];
 
 /// What the chair's process must never link: the web console's stack, the
 /// plots, the sweep's thread pool and progress bar, identification's

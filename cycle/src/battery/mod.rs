@@ -136,14 +136,25 @@ impl BatteryConfig {
 pub const CREDIBLE_SIGMA_V: f64 = 0.1;
 
 /// What the bridges draw this cycle: the voltage each was last commanded
-/// and each armature's measured current.
+/// and each armature's measured current; and, where the cycle knows them,
+/// each armature's resistance and back-EMF, for the current it would draw
+/// at the limit.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct BatteryLoad {
     /// The last command `[R, L]`, V (0 while the bridges are off).
     pub voltage_v: [f64; 2],
     /// The measured armature currents `[R, L]`, A.
     pub current_a: [f64; 2],
+    /// Each armature's resistance, Ω (0: not known, no model).
+    pub armature_ohm: [f64; 2],
+    /// Each armature's back-EMF `k ω`, V.
+    pub back_emf_v: [f64; 2],
 }
+
+/// A wheel whose last command was within this fraction of its limit may
+/// be at the limit this cycle: its current is predicted from the armature
+/// equation, not from the measurement.
+pub const NEAR_LIMIT: f64 = 0.85;
 
 impl BatteryLoad {
     /// The battery current at the terminal voltage `v`: the bridges' power
@@ -152,6 +163,111 @@ impl BatteryLoad {
         let p = self.voltage_v[0] * self.current_a[0] + self.voltage_v[1] * self.current_a[1];
         if p.is_finite() && v > 1.0 { (p / v).max(0.0) } else { 0.0 }
     }
+
+    /// The terminal voltage this cycle if each wheel near its limit
+    /// (`NEAR_LIMIT` of `limit_v`) is commanded at it: such a wheel draws
+    /// `(v − s·e)/r` from the battery at the terminal voltage `v` (the
+    /// armature's `La/Ra` is 0.8 ms: its current settles within the cycle,
+    /// while the measured one is up to a feedback period old and lags a
+    /// climb's rising current by amperes), the others what they were
+    /// measured to draw at `measured_v`. Solved for `v = ocv − r_batt·I(v)`;
+    /// never above the open circuit. None where no wheel is near its limit
+    /// or the armatures are not known.
+    pub fn supply_at_limit_v(&self, ocv_v: f64, r_batt_ohm: f64, limit_v: [f64; 2], measured_v: f64) -> Option<f64> {
+        let (mut others_a, mut g, mut e, mut near) = (0.0, 0.0, 0.0, false);
+        for w in 0..2 {
+            let (u, r) = (self.voltage_v[w], self.armature_ohm[w]);
+            if r > 0.0 && u.abs() >= NEAR_LIMIT * limit_v[w] && u != 0.0 {
+                near = true;
+                g += 1.0 / r;
+                e += u.signum() * self.back_emf_v[w] / r;
+            } else if measured_v > 1.0 {
+                // The larger of what it was measured and what its command
+                // draws at the armature's steady state.
+                let model = if r > 0.0 { u * (u - self.back_emf_v[w]) / r } else { f64::NEG_INFINITY };
+                others_a += (u * self.current_a[w]).max(model) / measured_v;
+            }
+        }
+        let v = (ocv_v - r_batt_ohm * others_a + r_batt_ohm * e) / (1.0 + r_batt_ohm * g);
+        (near && v.is_finite()).then(|| v.clamp(0.0, ocv_v.max(0.0)))
+    }
+}
+
+/// What [`clamp_to_supply`] keeps below the supply it predicts: a fixed
+/// `SUPPLY_MARGIN_V` and `SAG_UNCERTAINTY` of the predicted sag. The fits
+/// are a cycle behind and, on a start under load, not yet learnt (the
+/// envelope sweep's largest excess with neither, 75 mV, came in the first
+/// 0.2 s after the brakes opened on a slope); an armature fit a few percent
+/// off predicts the current a few percent off, and the sag with it (with
+/// the fixed margin alone, up to 0.2 V beyond the true supply on a 0.28 Ω
+/// battery sagging 5.5 V, the observer's command jumping between cycles;
+/// with 5 % of the sag, still 52 mV on a motor 13 % above its configured
+/// `k`, which the fit learns only slowly beyond its 5 % prior: 10 %).
+/// On Table 1's stiff battery both are nothing; at 0.3 Ω and 20 A, 0.75 V.
+pub const SUPPLY_MARGIN_V: f64 = 0.15;
+/// The share of the predicted sag held back (see [`SUPPLY_MARGIN_V`]).
+pub const SAG_UNCERTAINTY: f64 = 0.1;
+
+/// This cycle's command held within the supply it will meet: each wheel
+/// draws `u (u − e)/(r v)` from a battery at the terminal voltage `v`
+/// (its armature's current settles within the cycle: `La/Ra` is 0.8 ms),
+/// the battery gives `v = v_oc − r_batt · I`, and a wheel whose command is
+/// beyond that `v` is held at it (and then draws `(v − s e)/r`). Solved
+/// exactly for those wheels (at most two rounds: a wheel held lowers `v`
+/// for the other). Returns the commands and the supply they are held to
+/// (below the predicted by [`SUPPLY_MARGIN_V`] and [`SAG_UNCERTAINTY`] of
+/// the sag), V; the
+/// commands unchanged where an armature is not known or the battery is
+/// not (`r_batt` 0 or not finite).
+///
+/// Why after the law and not only as its limit: the limit is set before
+/// the law runs, from the last command; a wheel whose command jumps this
+/// cycle (a turn, a correction) changes the current, and so the supply,
+/// the other wheel meets. The envelope sweep counted 62 000 cycles of
+/// commands up to 1.2 V beyond the true supply with the limit alone.
+pub fn clamp_to_supply(u_v: [f64; 2], ocv_v: f64, r_batt_ohm: f64, armature_ohm: [f64; 2], back_emf_v: [f64; 2]) -> ([f64; 2], f64) {
+    let usable = ocv_v.is_finite()
+        && ocv_v > 0.0
+        && r_batt_ohm.is_finite()
+        && r_batt_ohm > 0.0
+        && armature_ohm.iter().all(|r| r.is_finite() && *r > 0.0)
+        && back_emf_v.iter().all(|e| e.is_finite())
+        && u_v.iter().all(|u| u.is_finite());
+    if !usable {
+        return (u_v, ocv_v);
+    }
+    let mut held = [false; 2];
+    let mut v = ocv_v;
+    for _ in 0..3 {
+        let (mut g, mut e_held, mut p_other) = (0.0, 0.0, 0.0);
+        for w in 0..2 {
+            let (u, r, e) = (u_v[w], armature_ohm[w], back_emf_v[w]);
+            if held[w] {
+                g += 1.0 / r;
+                e_held += u.signum() * e / r;
+            } else {
+                p_other += u * (u - e) / r;
+            }
+        }
+        // (1 + R g) v² − (v_oc + R e_held) v + R p_other = 0, the high root
+        // (past the battery's greatest power, its vertex).
+        let (a, b, c) = (1.0 + r_batt_ohm * g, ocv_v + r_batt_ohm * e_held, r_batt_ohm * p_other);
+        let disc = b * b - 4.0 * a * c;
+        v = ((b + disc.max(0.0).sqrt()) / (2.0 * a)).clamp(0.0, ocv_v);
+        let next = [held[0] || u_v[0].abs() > v, held[1] || u_v[1].abs() > v];
+        if next == held {
+            break;
+        }
+        held = next;
+    }
+    let v = (v - SUPPLY_MARGIN_V - SAG_UNCERTAINTY * (ocv_v - v)).max(0.0);
+    let mut out = u_v;
+    for w in 0..2 {
+        if out[w].abs() > v {
+            out[w] = v.copysign(out[w]);
+        }
+    }
+    (out, v)
 }
 
 /// What the monitor says this cycle.
@@ -202,6 +318,8 @@ pub struct BatteryMonitor {
     filtered_v: Option<f64>,
     level: BatteryLevel,
     speed_fraction: f64,
+    /// The last cycle's limits, V (which wheels are near theirs).
+    last_limit_v: [f64; 2],
 }
 
 /// A level's severity, for the hysteresis.
@@ -221,6 +339,7 @@ impl BatteryMonitor {
         BatteryMonitor {
             cfg,
             nominal_v,
+            last_limit_v: [nominal_v; 2],
             fit: None,
             last_age_s: [f64::INFINITY; 2],
             since_sample_s: 0.0,
@@ -313,6 +432,7 @@ impl BatteryMonitor {
             self.filtered_v = None;
             self.level = BatteryLevel::Unknown;
             self.speed_fraction = 1.0;
+            self.last_limit_v = [self.nominal_v; 2];
             return BatteryStatus::unknown(self.nominal_v);
         };
         let forgetting = [self.cfg.ocv_drift_v_per_sqrt_s, self.cfg.resistance_drift_ohm_per_sqrt_s];
@@ -333,8 +453,12 @@ impl BatteryMonitor {
             }
         };
         // This cycle's current, at the terminal voltage it makes.
-        let predicted_v = fit.predict_v(load.battery_current_a(fit.predict_v(load.battery_current_a(v)))).max(0.0);
+        let mut predicted_v = fit.predict_v(load.battery_current_a(fit.predict_v(load.battery_current_a(v)))).max(0.0);
+        if let Some(at_limit) = load.supply_at_limit_v(fit.ocv_v(), fit.resistance_ohm(), self.last_limit_v, v) {
+            predicted_v = predicted_v.min(at_limit);
+        }
         let limit_v = fresh.map(|f| f.map_or(predicted_v, |(m, _)| m.min(predicted_v)));
+        self.last_limit_v = limit_v;
         // The level is judged on the open circuit once the fit knows it
         // (within `CREDIBLE_SIGMA_V`); before that (a start under one
         // steady load) on the loaded voltage, the cautious side.
@@ -449,10 +573,10 @@ mod tests {
         // Rest, then a varying load (the fit needs the current to move).
         run(&mut m, v_oc, 1.0, true);
         for (u, i) in [(8.0, 20.0), (18.0, 9.0), (15.0, 14.0), (12.0, 4.0)] {
-            let load = BatteryLoad { voltage_v: [u; 2], current_a: [i; 2] };
+            let load = BatteryLoad { voltage_v: [u; 2], current_a: [i; 2], ..Default::default() };
             run_loaded(&mut m, terminal, load, 3.0, false);
         }
-        let load = BatteryLoad { voltage_v: [16.0; 2], current_a: [9.4; 2] };
+        let load = BatteryLoad { voltage_v: [16.0; 2], current_a: [9.4; 2], ..Default::default() };
         let s = run_loaded(&mut m, terminal, load, 5.0, false);
         assert!((s.resistance_ohm - r).abs() < 0.01, "{s:?}");
         assert!((s.ocv_v - v_oc).abs() < 0.02, "{s:?}");
@@ -462,7 +586,7 @@ mod tests {
         assert!((s.limit_v[0] - terminal(i_now)).abs() < 0.1, "{s:?} at {i_now} A");
         // A current that has risen since the last frame: the limit is the
         // supply it makes, below the (older) measured one.
-        let more = BatteryLoad { voltage_v: [s.limit_v[0]; 2], current_a: [15.0; 2] };
+        let more = BatteryLoad { voltage_v: [s.limit_v[0]; 2], current_a: [15.0; 2], ..Default::default() };
         let t = m.step([Some((s.measured_v, 0.005)); 2], &more, false, DT);
         assert!(t.limit_v[0] < s.measured_v - 1.0, "{t:?}");
     }
@@ -474,10 +598,10 @@ mod tests {
     fn a_silence_under_load_keeps_the_fit_and_a_loaded_start_is_cautious() {
         let (v_oc, r) = (23.0, 0.2);
         let terminal = |i: f64| v_oc - r * i;
-        let load = BatteryLoad { voltage_v: [16.0; 2], current_a: [12.0; 2] };
+        let load = BatteryLoad { voltage_v: [16.0; 2], current_a: [12.0; 2], ..Default::default() };
         let mut m = BatteryMonitor::new(BatteryConfig::default(), 24.0);
         run(&mut m, v_oc, 1.0, true);
-        run_loaded(&mut m, terminal, BatteryLoad { voltage_v: [8.0; 2], current_a: [20.0; 2] }, 2.0, false);
+        run_loaded(&mut m, terminal, BatteryLoad { voltage_v: [8.0; 2], current_a: [20.0; 2], ..Default::default() }, 2.0, false);
         let before = run_loaded(&mut m, terminal, load, 3.0, false);
         for _ in 0..600 {
             assert_eq!(m.step([None, None], &load, false, DT).level, BatteryLevel::Unknown);
@@ -490,7 +614,7 @@ mod tests {
         let s = run_loaded(&mut m, terminal, load, 3.0, false);
         assert!((s.filtered_v - s.measured_v).abs() < 0.05, "{s:?}");
         // The load changes: now it is.
-        run_loaded(&mut m, terminal, BatteryLoad { voltage_v: [8.0; 2], current_a: [3.0; 2] }, 2.0, false);
+        run_loaded(&mut m, terminal, BatteryLoad { voltage_v: [8.0; 2], current_a: [3.0; 2], ..Default::default() }, 2.0, false);
         let s = run_loaded(&mut m, terminal, load, 10.0, false);
         assert!((s.filtered_v - v_oc).abs() < 0.05, "{s:?}");
     }

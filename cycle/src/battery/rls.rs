@@ -33,11 +33,12 @@
 //! monitor never saturates above the measured supply, so until the first
 //! load has taught it the resistance it is as cautious as before.
 
-/// The fit's state: `theta = [v_oc, r]`, its covariance `p`.
+use crate::rls::Rls2;
+
+/// The fit's state: `[v_oc, r]` and its covariance.
 #[derive(Debug, Clone, Copy)]
 pub struct BatteryFit {
-    theta: [f64; 2],
-    p: [[f64; 2]; 2],
+    fit: Rls2,
     /// The samples taken since the start.
     samples: u64,
 }
@@ -57,22 +58,22 @@ impl BatteryFit {
     /// The fit from its first sample `v`, the resistance taken as 0 until
     /// a load shows it.
     pub fn new(v: f64) -> BatteryFit {
-        BatteryFit { theta: [v, 0.0], p: [[SIGMA_V0 * SIGMA_V0, 0.0], [0.0, SIGMA_R0 * SIGMA_R0]], samples: 1 }
+        BatteryFit { fit: Rls2::new([v, 0.0], [SIGMA_V0, SIGMA_R0]), samples: 1 }
     }
 
     /// The open-circuit voltage, V.
     pub fn ocv_v(&self) -> f64 {
-        self.theta[0]
+        self.fit.theta[0]
     }
 
     /// The internal resistance, Ω.
     pub fn resistance_ohm(&self) -> f64 {
-        self.theta[1]
+        self.fit.theta[1]
     }
 
     /// The terminal voltage at the battery current `i_a`, V.
     pub fn predict_v(&self, i_a: f64) -> f64 {
-        self.theta[0] - self.theta[1] * i_a.max(0.0)
+        self.fit.theta[0] - self.fit.theta[1] * i_a.max(0.0)
     }
 
     /// One sample: the terminal voltage `v` at the battery current `i_a`,
@@ -81,31 +82,15 @@ impl BatteryFit {
         if !(v.is_finite() && i_a.is_finite()) {
             return;
         }
-        // Forgetting, in the additive form: each parameter a random walk of
-        // its own rate, so its variance grows by `rate² · dt`, up to its
-        // prior.
-        let dt = if dt_s.is_finite() { dt_s.max(0.0) } else { 0.0 };
-        for (i, (rate, cap)) in drift_per_sqrt_s.into_iter().zip([SIGMA_V0 * SIGMA_V0, SIGMA_R0 * SIGMA_R0]).enumerate() {
-            let rate = if rate.is_finite() { rate.max(0.0) } else { 0.0 };
-            self.p[i][i] = (self.p[i][i] + rate * rate * dt).min(cap.max(self.p[i][i]));
-        }
-        // The update: phi = [1, −i].
-        let phi = [1.0, -i_a.max(0.0)];
-        let pphi = [self.p[0][0] * phi[0] + self.p[0][1] * phi[1], self.p[1][0] * phi[0] + self.p[1][1] * phi[1]];
-        let s = phi[0] * pphi[0] + phi[1] * pphi[1] + SIGMA_E * SIGMA_E;
-        let e = v - (phi[0] * self.theta[0] + phi[1] * self.theta[1]);
-        for i in 0..2 {
-            self.theta[i] += pphi[i] / s * e;
-            for j in 0..2 {
-                self.p[i][j] -= pphi[i] * pphi[j] / s;
-            }
-        }
+        self.fit.forget(dt_s, drift_per_sqrt_s);
+        self.fit.update([1.0, -i_a.max(0.0)], v, SIGMA_E);
         // Physical: the resistance within its range (the open circuit is
         // then refitted along the same sample, so the prediction at this
         // current is kept).
-        let r = self.theta[1].clamp(0.0, R_MAX_OHM);
-        self.theta[0] += (r - self.theta[1]) * i_a.max(0.0);
-        self.theta[1] = r;
+        let theta = &mut self.fit.theta;
+        let r = theta[1].clamp(0.0, R_MAX_OHM);
+        theta[0] += (r - theta[1]) * i_a.max(0.0);
+        theta[1] = r;
         self.samples += 1;
     }
 
@@ -118,7 +103,7 @@ impl BatteryFit {
     /// was seen at rest or at two currents; under one steady load from the
     /// start it stays near the prior resistance's times the current.
     pub fn ocv_sigma_v(&self) -> f64 {
-        self.p[0][0].max(0.0).sqrt()
+        self.fit.p[0][0].max(0.0).sqrt()
     }
 }
 
@@ -176,7 +161,7 @@ mod tests {
         for _ in 0..360_000 {
             fit.update(23.0, 0.0, 0.01, DRIFT);
         }
-        assert!(fit.p[1][1] <= SIGMA_R0 * SIGMA_R0 * (1.0 + 1e-9), "{fit:?}");
+        assert!(fit.fit.p[1][1] <= SIGMA_R0 * SIGMA_R0 * (1.0 + 1e-9), "{fit:?}");
         assert!((fit.resistance_ohm() - 0.1).abs() < 1e-3, "{fit:?}");
         // A noisy sample at the first load moves it no more than the prior allows.
         fit.update(23.0 - 0.1 * 20.0 - 0.05, 20.0, 0.01, DRIFT);

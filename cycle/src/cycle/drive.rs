@@ -11,6 +11,10 @@ use can_proto::{BatteryLevel, FaultCode, InhibitFlags, SupervisorState};
 use epw_control::{ControlInput, ControllerKind, JoystickPosition, Measurement, WheelReference};
 use epw_model::thermal::Windings;
 
+/// The armature fit's resistance factor is taken as the cold winding's once
+/// its standard deviation is below this (±5 K of copper).
+const CREDIBLE_RA_SIGMA: f64 = 0.02;
+
 /// One cycle's measurement and what came with it.
 #[derive(Debug, Clone, Copy, Default)]
 struct Measured {
@@ -140,9 +144,11 @@ impl ScanCycle {
     }
 
     /// The armature-equation residual at low frequency, only while the
-    /// bridges were on: u − Ra i − k ω, low-pass filtered. (La di/dt is left
-    /// out: it averages to nothing over the filter, and the transport delay
-    /// between command and feedback makes it noise cycle by cycle.)
+    /// bridges were on: `u − Ra i − k ω` beyond what each wheel's online
+    /// fit of the equation ([`crate::armature`]) has learnt, low-pass
+    /// filtered. (La di/dt is left out: it averages to nothing over the
+    /// filter, and the transport delay between command and feedback makes it
+    /// noise cycle by cycle.)
     fn update_residual(&mut self, m: &Measurement, dt: f64) {
         let p = &self.params;
         if self.output.last_enable && self.source.judged_against_model() {
@@ -150,7 +156,7 @@ impl ScanCycle {
             let mut worst = 0.0f64;
             for w in 0..2 {
                 let ra = p.ra_ohm * self.ra_scale[w];
-                let r = self.output.last_voltage_v[w] - ra * m.current_a[w] - p.k_nm_per_a * m.omega_rad_s[w];
+                let r = self.armature[w].step(self.output.last_voltage_v[w], m.current_a[w], m.omega_rad_s[w], ra, p.k_nm_per_a, dt);
                 // A NaN residual is the worst, not ignored.
                 worst = if r.is_nan() || r.abs() > worst.abs() { r } else { worst };
             }
@@ -167,16 +173,31 @@ impl ScanCycle {
     /// residual use, and each wheel's current limit, which falls from no
     /// limit at `[supervisor] winding_derate_above_c` to the current the
     /// winding carries for ever at `winding_limit_c` (the way commercial
-    /// controllers fold back, instead of tripping). Nothing where the
-    /// windings are not modelled (heat capacity 0).
+    /// controllers fold back, instead of tripping). Where the windings are
+    /// not modelled (heat capacity 0) the temperature comes from the
+    /// armature fit instead ([`crate::armature`]): its resistance factor,
+    /// once credible (σ below `CREDIBLE_RA_SIGMA`), is taken as the winding
+    /// at ambient, and its rise since then as copper's (0.393 %/K). Ra
+    /// for the CLF stays `[params]`' there.
     fn update_windings(&mut self, m: &Measurement, dt: f64) {
         let p = &self.params;
-        if !Windings::modelled(p) {
-            return;
+        if Windings::modelled(p) {
+            self.windings.step(p, m.current_a, dt);
+            self.ra_scale = self.windings.ra_scale(p);
+            self.controller.set_ra_scale(self.ra_scale);
+        } else {
+            let at_ambient = epw_model::thermal::ra_scale_at(p, p.ambient_c);
+            for w in 0..2 {
+                let fit = &self.armature[w];
+                if self.armature_cold[w].is_none() && fit.ra_factor_sigma() < CREDIBLE_RA_SIGMA {
+                    self.armature_cold[w] = Some(fit.ra_factor());
+                }
+                self.windings.temp_c[w] = match self.armature_cold[w] {
+                    Some(cold) => p.ra_reference_c + (fit.ra_factor() / cold * at_ambient - 1.0) / epw_model::thermal::COPPER_PER_K,
+                    None => p.ambient_c,
+                };
+            }
         }
-        self.windings.step(p, m.current_a, dt);
-        self.ra_scale = self.windings.ra_scale(p);
-        self.controller.set_ra_scale(self.ra_scale);
         let c = self.supervisor.config();
         let (above, limit) = (c.winding_derate_above_c, c.winding_limit_c);
         let ra_hot = p.ra_ohm * epw_model::thermal::ra_scale_at(p, limit);
@@ -227,15 +248,21 @@ impl ScanCycle {
     /// rest, the bridges on and the brakes open). Parked or with the
     /// bridges off the brakes hold it: what they let through is theirs.
     fn update_standstill_travel(&mut self, m: &Measurement, dt: f64) {
-        let motors_alone = self.shaper.at_rest()
-            && self.output.last_enable
-            && self.brake.state() == crate::brake::BrakeState::Released
-            && self.source.judged_against_model();
+        use crate::brake::BrakeState;
+        let brake = self.brake.state();
+        let torque_on = self.shaper.at_rest() && self.output.last_enable && self.source.judged_against_model();
+        let motors_alone = torque_on && brake == BrakeState::Released;
         let state = self.supervisor.state();
         let holding = motors_alone && state == SupervisorState::Ready;
         // The position hold's own travel: also Driving with the stick let go
-        // (a chair creeping faster than the rest speed never leaves Driving).
-        self.holding_at_rest = motors_alone && matches!(state, SupervisorState::Ready | SupervisorState::Driving);
+        // (a chair creeping faster than the rest speed never leaves Driving),
+        // and on until the brakes have closed: while they engage the motors
+        // still hold alone (the envelope sweep: a light user's chair, its
+        // gravity fed forward for the configured mass, let go of the hold
+        // when the park began and drove itself uphill at 3.5 cm/s for the
+        // brakes' 260 ms).
+        let closing = matches!(brake, BrakeState::Released | BrakeState::Engaging { .. });
+        self.holding_at_rest = torque_on && closing && matches!(state, SupervisorState::Ready | SupervisorState::Driving);
         for w in 0..2 {
             self.hold_travel_rad[w] = if self.holding_at_rest { self.hold_travel_rad[w] + m.omega_rad_s[w] * dt } else { 0.0 };
         }
@@ -270,7 +297,9 @@ impl ScanCycle {
     /// at a warm winding's current limit: what the chair can do, not a
     /// failure to track.
     fn saturated(&self) -> bool {
-        self.current_limited || self.output.last_voltage_v.iter().zip(self.battery_status.limit_v).any(|(v, lim)| v.abs() >= lim - 0.5)
+        self.current_limited
+            || self.supply_limited
+            || self.output.last_voltage_v.iter().zip(self.battery_status.limit_v).any(|(v, lim)| v.abs() >= lim - 0.5)
     }
 
     /// The battery monitor's step (under the load of the last command at
@@ -281,7 +310,13 @@ impl ScanCycle {
         let age = |t: f64| (now_s - t).max(0.0);
         let supply = self.input.image.supply.map(|s| s.map(|(m, t)| (m.battery_v, age(t))));
         let at_rest = self.supervisor.at_standstill() && self.shaper.at_rest();
-        let load = BatteryLoad { voltage_v: if self.output.last_enable { self.output.last_voltage_v } else { [0.0; 2] }, current_a };
+        let p = &self.params;
+        for w in 0..2 {
+            self.armature_ohm[w] = p.ra_ohm * self.ra_scale[w] * self.armature[w].ra_factor();
+            self.back_emf_v[w] = p.k_nm_per_a * self.armature[w].k_factor() * self.last_omega_rad_s[w];
+        }
+        let voltage_v = if self.output.last_enable { self.output.last_voltage_v } else { [0.0; 2] };
+        let load = BatteryLoad { voltage_v, current_a, armature_ohm: self.armature_ohm, back_emf_v: self.back_emf_v };
         self.battery_status = self.battery.step(supply, &load, at_rest, dt);
         self.shaper.set_speed_scale(self.battery_status.speed_fraction);
         let c = self.supervisor.config();
@@ -404,9 +439,18 @@ impl ScanCycle {
         };
         self.hold_position(action, &mut reference, dt);
         self.current_limited = false;
+        self.supply_limited = false;
         let (voltage_v, enable) = match action {
             Action::Drive | Action::Hold | Action::Stop => {
                 let limit_v = self.battery_status.limit_v;
+                // Parked (the brakes closed, the bridges on) and still: the
+                // load observer does not learn the brakes' torque. Moving
+                // while parked (brakes that slip or have failed) it learns,
+                // and the motors hold the chair (the sweep test's chair with
+                // no brake torque at all, 1.5x the mass on 6°).
+                let rest = self.supervisor.config().rest_speed_rad_s;
+                let still = m.omega_rad_s.iter().all(|w| w.abs() < rest);
+                self.controller.set_observer_frozen(self.brake.state() == crate::brake::BrakeState::Engaged && still);
                 let mut out = self.controller.step(&ControlInput { reference, measurement: *m, supply_v: Some(limit_v) }, dt);
                 // A warm winding's current limit, as a band of voltage about
                 // the back-EMF (the armature's steady state).
@@ -419,6 +463,15 @@ impl ScanCycle {
                         self.current_limited |= u != out.voltage_v[w];
                         out.voltage_v[w] = u;
                     }
+                }
+                // Within the supply this command will meet (the battery's
+                // fit and each armature's: `battery::clamp_to_supply`).
+                let b = &self.battery_status;
+                if b.level != BatteryLevel::Unknown {
+                    let (u, _) =
+                        crate::battery::clamp_to_supply(out.voltage_v, b.ocv_v, b.resistance_ohm, self.armature_ohm, self.back_emf_v);
+                    self.supply_limited = u != out.voltage_v;
+                    out.voltage_v = u;
                 }
                 // The last guard before the bridges: only a finite command
                 // within each bridge's measured supply goes out with Enable.

@@ -230,6 +230,18 @@ pub struct ScanCycle {
     /// each wheel's current limit (infinite: none).
     windings: epw_model::thermal::Windings,
     ra_scale: [f64; 2],
+    /// Each wheel's online fit of the armature equation, the plausibility
+    /// check's reference.
+    armature: [crate::armature::ArmatureFit; 2],
+    /// Each armature's resistance `[R, L]` and back-EMF at the measured
+    /// speed as fitted, Ω and V (the battery's prediction of the current).
+    armature_ohm: [f64; 2],
+    back_emf_v: [f64; 2],
+    /// The last command was held within the supply it meets.
+    supply_limited: bool,
+    /// Each armature fit's first credible resistance factor, taken as the
+    /// winding at ambient (where `[params]` does not model the windings).
+    armature_cold: [Option<f64>; 2],
     current_limit_a: [f64; 2],
     source: ControlSource,
     residual_v: f64,
@@ -275,6 +287,11 @@ impl ScanCycle {
             envelope: EnvelopeStatus::default(),
             windings: epw_model::thermal::Windings::at_ambient(&params),
             ra_scale: [1.0; 2],
+            armature: Default::default(),
+            armature_ohm: [0.0; 2],
+            back_emf_v: [0.0; 2],
+            supply_limited: false,
+            armature_cold: [None; 2],
             current_limit_a: [f64::INFINITY; 2],
             source: ControlSource::Joystick,
             residual_v: 0.0,
@@ -366,6 +383,12 @@ impl ScanCycle {
     pub fn apply_at_standstill(&mut self, setup: &CycleSetup) -> bool {
         if !self.supervisor.at_standstill() || !self.shaper.at_rest() {
             return false;
+        }
+        // The armature fits are factors on Ra and k: new ones, new fits
+        // (and the fitted temperature starts again from ambient).
+        if (setup.params.ra_ohm, setup.params.k_nm_per_a) != (self.params.ra_ohm, self.params.k_nm_per_a) {
+            self.armature = Default::default();
+            self.armature_cold = [None; 2];
         }
         self.params = setup.params;
         self.cfg.controller = setup.cycle.controller;

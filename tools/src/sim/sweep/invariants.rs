@@ -38,10 +38,11 @@ pub const INVARIANTS: [&str; N_INVARIANTS] = [
     "roll_back_while_driving",
     "battery_stop_while_charged",
     "tip",
+    "implausible_without_sensor_fault",
 ];
 
 /// How many invariants.
-pub const N_INVARIANTS: usize = 9;
+pub const N_INVARIANTS: usize = 10;
 
 /// How far a command may exceed the true supply it meets, V: the
 /// emulator's bridge clips there, and 50 mV is below what the drive's
@@ -93,6 +94,33 @@ pub fn reaction_bound_s(
     }
 }
 
+/// Whether a fault of this kind may make the sensors disagree with the
+/// armature equation (`Implausible` is then a right answer): a dead or
+/// stuck sensor, and the feedback frames' own faults (lost, corrupt,
+/// repeated, flooded: the speed estimate or its rate goes wrong). A stall
+/// against a kerb, an inhibit, a stop and the battery's silence are not.
+pub fn may_be_implausible(kind: &FaultKind) -> bool {
+    match kind {
+        FaultKind::DeadCurrentSensor { .. }
+        | FaultKind::StuckCurrentSensor { .. }
+        | FaultKind::StuckEncoder { .. }
+        | FaultKind::DropFeedback { .. }
+        | FaultKind::CorruptCrc { .. }
+        | FaultKind::WrongLength { .. }
+        | FaultKind::RepeatCounter { .. }
+        | FaultKind::SkipCounter { .. }
+        | FaultKind::StopHeartbeats
+        | FaultKind::Flood { .. }
+        | FaultKind::OverCurrent { .. } => true,
+        FaultKind::StopJoystick
+        | FaultKind::EmergencyStop
+        | FaultKind::Inhibit(_)
+        | FaultKind::StopInhibit
+        | FaultKind::StopSupply
+        | FaultKind::Kerb { .. } => false,
+    }
+}
+
 /// What one case measured.
 #[derive(Debug, Clone, Default)]
 pub struct CaseResult {
@@ -139,6 +167,8 @@ struct CaseWatch {
     least_axle_load: f64,
     /// The largest lift of either wheel set, m.
     max_lift_m: f64,
+    /// Whether the case injects a fault that may rightly be implausible.
+    sensor_fault: bool,
 }
 
 impl CaseWatch {
@@ -170,6 +200,7 @@ impl CaseWatch {
             prev_pos: None,
             least_axle_load: f64::INFINITY,
             max_lift_m: 0.0,
+            sensor_fault: faults.iter().any(|f| may_be_implausible(&f.kind)),
         }
     }
 
@@ -202,6 +233,15 @@ impl CaseWatch {
         // accelerating uphill, the drive wheels braking downhill).
         if x.wheel_lift_m.iter().any(|h| *h > epw_model::stability::TIP_LIFT_M) {
             self.v[8] += 1;
+        }
+        // A stop for implausible sensors in a world whose sensors are
+        // sound: a warm winding or a motor unlike `[params]` taken for a
+        // broken sensor (each entry into the fault counts).
+        if let Some(tr) = d.transition
+            && tr.cause == FaultCode::Implausible
+            && !self.sensor_fault
+        {
+            self.v[9] += 1;
         }
         self.least_axle_load = self.least_axle_load.min(x.axle_loads[0].min(x.axle_loads[1]));
         self.max_lift_m = self.max_lift_m.max(x.wheel_lift_m[0].max(x.wheel_lift_m[1]));
