@@ -139,3 +139,38 @@ fn any_fault_or_deflection_ends_the_test_at_once_and_the_chair_comes_to_rest() {
             .unwrap();
     assert!(matches!(phase, Phase::Aborted(commission::Abort::Speed { .. })), "{phase:?}");
 }
+
+/// Issue 24, commissioning as a sweep (`epw commission-sweep`): random
+/// chairs, every identified key within ±40 % of Table 1, through both
+/// stages and `identify`. Here the first 6 chairs of the shipped seed
+/// without feedback jitter: each is commissioned, its `[params]` file is
+/// one epwd accepts with what was identified, and on an encoder of 14 bits
+/// or more every key is within 3 % of the truth (the sweep's 156 such
+/// chairs of 200: worst 2.7 %, La; docs/commissioning.md has the whole
+/// table and what coarser encoders and jitter do).
+#[test]
+fn a_commissioning_sweep_identifies_random_chairs_into_files_epwd_accepts() {
+    use epw_tools::commission::sweep;
+    let out = out_dir().join("sweep");
+    let space = sweep::Space { max_jitter_ms: 0.0, ..sweep::Space::default() };
+    let all = sweep::run(24, 6, space, &out).unwrap();
+    let mut fine = 0;
+    for r in all {
+        let r = r.unwrap_or_else(|e| panic!("{e}"));
+        let cfg = epwd::service::DaemonConfig::load(Some(&r.params_path)).unwrap();
+        assert!((cfg.params.ra_ohm / r.keys[0].0.value - 1.0).abs() < 1e-6, "the file holds what was identified");
+        let bits = r.chair.counts_per_rev.trailing_zeros();
+        for (k, (e, t)) in sweep::KEYS.iter().zip(&r.keys) {
+            let err = (e.value / t - 1.0) * 100.0;
+            println!("chair {} ({bits} bits) {k:<18} {err:+.3} %", r.chair.index);
+            if bits >= 14 {
+                assert!(err.abs() < 3.0, "chair {} ({bits} bits): {k} {err:+.3} % off", r.chair.index);
+            }
+        }
+        fine += usize::from(bits >= 14);
+    }
+    assert!(fine >= 3, "the seed must give fine encoders to judge ({fine})");
+    // Bad spaces are refused by name.
+    assert!(sweep::run(24, 0, space, &out).is_err());
+    assert!(sweep::run(24, 1, sweep::Space { spread: 1.5, ..space }, &out).is_err());
+}

@@ -17,6 +17,7 @@
 use epw_model::check::KeyError;
 
 pub mod identify;
+pub mod sweep;
 
 use can_proto::{FaultCode, SupervisorState};
 use epw_cycle::cycle::{ControlSource, CycleOutput};

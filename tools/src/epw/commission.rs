@@ -179,3 +179,28 @@ pub fn identify(
     eprintln!("epw: wrote {} and {}; check it with: epwd check-config {}", out.display(), json.display(), out.display());
     Ok(ExitCode::SUCCESS)
 }
+
+/// `epw commission-sweep`.
+pub fn commission_sweep(chairs: u64, seed: u64, spread: f64, max_jitter_ms: f64, out: &std::path::Path) -> Result<ExitCode, CliError> {
+    use epw_tools::commission::sweep;
+    let space = sweep::Space { spread, max_jitter_ms };
+    if chairs == 0 || !(spread.is_finite() && spread > 0.0 && spread < 1.0) || !(max_jitter_ms.is_finite() && max_jitter_ms >= 0.0) {
+        return Err(CliError::input(format!(
+            "--chairs must be at least 1, --spread in (0, 1) and --max-jitter-ms at least 0 (got {chairs}, {spread}, {max_jitter_ms})"
+        )));
+    }
+    if let Err(e) = std::fs::create_dir_all(out) {
+        return Err(CliError::input(format!("cannot create {}: {e}", out.display())));
+    }
+    let t0 = std::time::Instant::now();
+    let all = sweep::run(seed, chairs, space, out).map_err(|e| CliError::input(format!("{e:#}")))?;
+    let (results, failed): (Vec<_>, Vec<_>) = all.into_iter().partition(|r| r.is_ok());
+    let results: Vec<sweep::ChairResult> = results.into_iter().flatten().collect();
+    let failed: Vec<String> = failed.into_iter().filter_map(|r| r.err()).collect();
+    let summary = sweep::summarize(&results);
+    let csv = out.join("chairs.csv");
+    std::fs::write(&csv, sweep::csv(&results)).map_err(|e| CliError::failed(format!("cannot write {}: {e}", csv.display())))?;
+    print!("{}", sweep::report(&results, &failed, &summary));
+    eprintln!("epw: {chairs} chairs in {:.1} s; rows in {}", t0.elapsed().as_secs_f64(), csv.display());
+    Ok(if failed.is_empty() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+}

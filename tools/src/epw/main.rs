@@ -173,6 +173,31 @@ enum Command {
         #[arg(long)]
         plots: Option<PathBuf>,
     },
+    /// Commission many random chairs in simulation (every identified Table 1
+    /// key drawn within ±spread, coarse to fine encoders, noisy offset
+    /// currents, a battery with internal resistance, feedback jitter): each
+    /// through the test program on blocks and on the floor and `identify`,
+    /// each ending in a `[params]` file in OUT/chair-<i>; prints per key the
+    /// error's median and worst and how often its 99 % interval held the
+    /// truth, and writes OUT/chairs.csv. Exit status 2 for a bad flag, 1 if
+    /// a chair could not be commissioned (each named, the rest summarised).
+    CommissionSweep {
+        /// How many chairs.
+        #[arg(long, default_value_t = 200)]
+        chairs: u64,
+        /// The seed (chair i is drawn from it and i alone).
+        #[arg(long, default_value_t = 24)]
+        seed: u64,
+        /// How far each key is drawn from Table 1 (0.4: ±40 %).
+        #[arg(long, default_value_t = 0.4)]
+        spread: f64,
+        /// The feedback's jitter is drawn up to this, ms.
+        #[arg(long, default_value_t = 1.0)]
+        max_jitter_ms: f64,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Feed a recorded candump log's inbound frames (joystick, feedback,
     /// inclinometer, stop) through the real scan cycle on the log's own
     /// periods and compare its VoltageCommands with the recorded ones: with
@@ -264,6 +289,9 @@ fn dispatch(command: Command) -> Result<ExitCode, CliError> {
         }
         Command::Identify { logs, blocks, floor, config, out, plots } => {
             commission::identify(logs, blocks, floor, config.as_deref(), &out, plots.as_deref())
+        }
+        Command::CommissionSweep { chairs, seed, spread, max_jitter_ms, out } => {
+            commission::commission_sweep(chairs, seed, spread, max_jitter_ms, &out)
         }
         Command::Replay { log, config, csv } => replay::replay(&log, config.as_deref(), csv.as_deref()),
         Command::Encode { list: true, .. } => {
