@@ -488,6 +488,37 @@ impl BatteryMonitor {
 mod tests {
     use super::*;
 
+    /// `clamp_to_supply`: a command the battery can give is left alone; one
+    /// beyond it is held at the supply it meets (with the margin), which is
+    /// what the battery then gives at that command's current.
+    #[test]
+    fn a_command_is_held_within_the_supply_it_meets() {
+        let (r, emf) = ([2.2; 2], [5.0; 2]);
+        // A stiff or unknown battery: unchanged.
+        assert_eq!(clamp_to_supply([23.0, -23.0], 24.0, 0.0, r, emf).0, [23.0, -23.0]);
+        assert_eq!(clamp_to_supply([23.0, 23.0], f64::NAN, 0.3, r, emf).0, [23.0, 23.0]);
+        // Within: 8 V on each wheel at 0.3 Ω draws (8 - 5)/2.2 A each.
+        let (u, v) = clamp_to_supply([8.0, 8.0], 24.0, 0.3, r, emf);
+        assert_eq!(u, [8.0, 8.0]);
+        assert!(v > 23.0 && v < 24.0, "{v}");
+        // Beyond: both held at one supply; at it, the battery gives it
+        // back (v = v_oc − R·Σ(v − e)/r) plus the margin.
+        let (u, v) = clamp_to_supply([24.0, 24.0], 24.0, 0.3, r, emf);
+        assert_eq!(u, [v, v]);
+        let sagged = |x: f64| 24.0 - 0.3 * 2.0 * (x - 5.0) / 2.2;
+        let true_v = (24.0 + 0.3 * 2.0 * 5.0 / 2.2) / (1.0 + 0.3 * 2.0 / 2.2);
+        assert!((sagged(true_v) - true_v).abs() < 1e-9);
+        let margin = SUPPLY_MARGIN_V + SAG_UNCERTAINTY * (24.0 - true_v);
+        assert!((v - (true_v - margin)).abs() < 1e-9, "{v} vs {true_v} less {margin}");
+        // One wheel held lowers the supply the other meets: the other,
+        // within before, is held too if it is then beyond.
+        let (u, v) = clamp_to_supply([24.0, 19.5], 24.0, 0.3, r, emf);
+        assert!(u[0] == v && u[1] <= v + 1e-12, "{u:?} at {v}");
+        // A reversing wheel is held by magnitude, its sign kept.
+        let (u, v) = clamp_to_supply([-24.0, 3.0], 24.0, 0.3, r, [-5.0, 1.0]);
+        assert_eq!(u, [-v, 3.0]);
+    }
+
     const DT: f64 = 1e-3;
 
     /// `seconds` of DriveSupply frames every 10 ms reading `v(load)`, under

@@ -302,6 +302,19 @@ impl ScanCycle {
             || self.output.last_voltage_v.iter().zip(self.battery_status.limit_v).any(|(v, lim)| v.abs() >= lim - 0.5)
     }
 
+    /// Each armature's resistance `[R, L]` and back-EMF at the measured
+    /// speed as this cycle's fits have them, Ω and V: what the battery's
+    /// prediction of the current uses.
+    fn fitted_armatures(&self) -> ([f64; 2], [f64; 2]) {
+        let p = &self.params;
+        let (mut ohm, mut emf) = ([0.0; 2], [0.0; 2]);
+        for w in 0..2 {
+            ohm[w] = p.ra_ohm * self.ra_scale[w] * self.armature[w].ra_factor();
+            emf[w] = p.k_nm_per_a * self.armature[w].k_factor() * self.last_omega_rad_s[w];
+        }
+        (ohm, emf)
+    }
+
     /// The battery monitor's step (under the load of the last command at
     /// the measured currents) and the inhibit inputs' state, from the input
     /// image: a DriveInhibit older than `inhibit_timeout_ms` (once one
@@ -310,13 +323,9 @@ impl ScanCycle {
         let age = |t: f64| (now_s - t).max(0.0);
         let supply = self.input.image.supply.map(|s| s.map(|(m, t)| (m.battery_v, age(t))));
         let at_rest = self.supervisor.at_standstill() && self.shaper.at_rest();
-        let p = &self.params;
-        for w in 0..2 {
-            self.armature_ohm[w] = p.ra_ohm * self.ra_scale[w] * self.armature[w].ra_factor();
-            self.back_emf_v[w] = p.k_nm_per_a * self.armature[w].k_factor() * self.last_omega_rad_s[w];
-        }
+        let (armature_ohm, back_emf_v) = self.fitted_armatures();
         let voltage_v = if self.output.last_enable { self.output.last_voltage_v } else { [0.0; 2] };
-        let load = BatteryLoad { voltage_v, current_a, armature_ohm: self.armature_ohm, back_emf_v: self.back_emf_v };
+        let load = BatteryLoad { voltage_v, current_a, armature_ohm, back_emf_v };
         self.battery_status = self.battery.step(supply, &load, at_rest, dt);
         self.shaper.set_speed_scale(self.battery_status.speed_fraction);
         let c = self.supervisor.config();
@@ -466,10 +475,10 @@ impl ScanCycle {
                 }
                 // Within the supply this command will meet (the battery's
                 // fit and each armature's: `battery::clamp_to_supply`).
+                let (armature_ohm, back_emf_v) = self.fitted_armatures();
                 let b = &self.battery_status;
                 if b.level != BatteryLevel::Unknown {
-                    let (u, _) =
-                        crate::battery::clamp_to_supply(out.voltage_v, b.ocv_v, b.resistance_ohm, self.armature_ohm, self.back_emf_v);
+                    let (u, _) = crate::battery::clamp_to_supply(out.voltage_v, b.ocv_v, b.resistance_ohm, armature_ohm, back_emf_v);
                     self.supply_limited = u != out.voltage_v;
                     out.voltage_v = u;
                 }

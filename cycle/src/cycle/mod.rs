@@ -233,10 +233,6 @@ pub struct ScanCycle {
     /// Each wheel's online fit of the armature equation, the plausibility
     /// check's reference.
     armature: [crate::armature::ArmatureFit; 2],
-    /// Each armature's resistance `[R, L]` and back-EMF at the measured
-    /// speed as fitted, Ω and V (the battery's prediction of the current).
-    armature_ohm: [f64; 2],
-    back_emf_v: [f64; 2],
     /// The last command was held within the supply it meets.
     supply_limited: bool,
     /// Each armature fit's first credible resistance factor, taken as the
@@ -288,8 +284,6 @@ impl ScanCycle {
             windings: epw_model::thermal::Windings::at_ambient(&params),
             ra_scale: [1.0; 2],
             armature: Default::default(),
-            armature_ohm: [0.0; 2],
-            back_emf_v: [0.0; 2],
             supply_limited: false,
             armature_cold: [None; 2],
             current_limit_a: [f64::INFINITY; 2],

@@ -64,6 +64,21 @@ pub struct Space {
     pub max_jitter_ms: f64,
 }
 
+impl Space {
+    /// Checks the space and a chair count; says what is wrong.
+    pub fn check(&self, chairs: u64) -> Result<()> {
+        let spread_ok = self.spread.is_finite() && self.spread > 0.0 && self.spread < 1.0;
+        if chairs == 0 || !spread_ok || !(self.max_jitter_ms.is_finite() && self.max_jitter_ms >= 0.0) {
+            bail!(
+                "chairs must be at least 1, the spread in (0, 1) and the jitter at least 0 ms (got {chairs}, {}, {} ms)",
+                self.spread,
+                self.max_jitter_ms
+            );
+        }
+        Ok(())
+    }
+}
+
 impl Default for Space {
     fn default() -> Self {
         Space { spread: 0.4, max_jitter_ms: 1.0 }
@@ -165,10 +180,7 @@ fn key_rows(id: &Identified, t: &Params) -> Result<Vec<(Estimate, f64)>> {
 /// each chair's result, or why it could not be commissioned.
 pub fn run(seed: u64, chairs: u64, space: Space, out: &Path) -> Result<Vec<Result<ChairResult, String>>> {
     use rayon::prelude::*;
-    let ok = space.spread.is_finite() && space.spread > 0.0 && space.spread < 1.0;
-    if chairs == 0 || !ok || !(space.max_jitter_ms.is_finite() && space.max_jitter_ms >= 0.0) {
-        bail!("chairs must be at least 1, spread in (0, 1) and the jitter at least 0 (got {chairs}, {space:?})");
-    }
+    space.check(chairs)?;
     Ok((0..chairs)
         .into_par_iter()
         .map(|i| run_chair(draw(seed, i, space), &out.join(format!("chair-{i}"))).map_err(|e| format!("{e:#}")))

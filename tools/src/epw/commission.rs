@@ -184,10 +184,8 @@ pub fn identify(
 pub fn commission_sweep(chairs: u64, seed: u64, spread: f64, max_jitter_ms: f64, out: &std::path::Path) -> Result<ExitCode, CliError> {
     use epw_tools::commission::sweep;
     let space = sweep::Space { spread, max_jitter_ms };
-    if chairs == 0 || !(spread.is_finite() && spread > 0.0 && spread < 1.0) || !(max_jitter_ms.is_finite() && max_jitter_ms >= 0.0) {
-        return Err(CliError::input(format!(
-            "--chairs must be at least 1, --spread in (0, 1) and --max-jitter-ms at least 0 (got {chairs}, {spread}, {max_jitter_ms})"
-        )));
+    if let Err(e) = space.check(chairs) {
+        return Err(CliError::input(format!("--chairs, --spread, --max-jitter-ms: {e}")));
     }
     if let Err(e) = std::fs::create_dir_all(out) {
         return Err(CliError::input(format!("cannot create {}: {e}", out.display())));
