@@ -152,7 +152,9 @@ fn any_fault_or_deflection_ends_the_test_at_once_and_the_chair_comes_to_rest() {
 fn a_commissioning_sweep_identifies_random_chairs_into_files_epwd_accepts() {
     use epw_tools::commission::sweep;
     let out = out_dir().join("sweep");
-    let space = sweep::Space { max_jitter_ms: 0.0, ..sweep::Space::default() };
+    // The default space: feedback jitter to 1 ms (frames arrive a period
+    // late and out of order), batteries with internal resistance.
+    let space = sweep::Space::default();
     let all = sweep::run(24, 6, space, &out).unwrap();
     let mut fine = 0;
     for r in all {
@@ -173,4 +175,76 @@ fn a_commissioning_sweep_identifies_random_chairs_into_files_epwd_accepts() {
     // Bad spaces are refused by name.
     assert!(sweep::run(24, 0, space, &out).is_err());
     assert!(sweep::run(24, 1, sweep::Space { spread: 1.5, ..space }, &out).is_err());
+}
+
+/// Each feedback frame of `log` moved to the next period, after that
+/// period's command, R and L in an order drawn from `seed`: what a drive's
+/// jitter of up to a period does to a log.
+fn late_and_shuffled(log: &str, seed: u64) -> String {
+    let mut rng = epw_plant::rng::SplitMix64::new(seed);
+    let mut ticks: Vec<(String, Vec<String>)> = Vec::new();
+    for line in log.lines().filter(|l| !l.trim().is_empty()) {
+        let t = line.split(')').next().unwrap().to_string();
+        if ticks.last().is_none_or(|(t0, _)| *t0 != t) {
+            ticks.push((t, Vec::new()));
+        }
+        ticks.last_mut().unwrap().1.push(line.to_string());
+    }
+    let is_fb = |l: &str| l.contains(" 040#") || l.contains(" 041#");
+    let mut out = String::new();
+    let mut carried: Vec<String> = Vec::new();
+    for (t, lines) in &ticks {
+        if rng.uniform() < 0.5 {
+            carried.reverse();
+        }
+        for l in carried.drain(..) {
+            out.push_str(&format!("{t}){}\n", l.split_once(')').unwrap().1));
+        }
+        for l in lines {
+            if is_fb(l) {
+                carried.push(l.clone());
+            } else {
+                out.push_str(l);
+                out.push('\n');
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn frames_a_period_late_and_out_of_order_are_put_back_in_their_period_and_identify_the_same() {
+    use epw_tools::commission::sweep;
+    let out = out_dir().join("late");
+    let chair = sweep::draw(24, 1, sweep::Space { max_jitter_ms: 0.0, ..sweep::Space::default() });
+    let on_time = sweep::run_chair(chair.clone(), &out.join("on-time")).unwrap();
+    let mut late = Vec::new();
+    for stage in [Stage::Blocks, Stage::Floor] {
+        let src = std::fs::read_to_string(out.join("on-time").join(format!("{}.log", stage.name()))).unwrap();
+        let p = out.join(format!("late-{}.log", stage.name()));
+        std::fs::write(&p, late_and_shuffled(&src, 7)).unwrap();
+        late.push(identify::read_log(&p, stage, chair.counts_per_rev).unwrap());
+        let a = identify::read_log(&out.join("on-time").join(format!("{}.log", stage.name())), stage, chair.counts_per_rev).unwrap();
+        // The same periods, one later on the log's clock, each with the
+        // command of the period after its own until the delay is found.
+        let b = late.last().unwrap().with_command_delay(1);
+        let n = a.samples.len().min(b.samples.len()) - 2;
+        let off = b.samples.iter().position(|s| (s.t_s - a.samples[1].t_s - 1e-3).abs() < 1e-9).expect("the first periods are there");
+        for k in 2..n - off {
+            let (x, y) = (a.samples[k], b.samples[k + off - 1]);
+            assert_eq!((x.theta_rad, x.current_a), (y.theta_rad, y.current_a), "period {k}");
+            assert_eq!((x.voltage_v, x.enabled, x.continuous), (y.voltage_v, y.enabled, y.continuous), "period {k}");
+        }
+    }
+    let id = identify::identify(&late[..1], &late[1..], &epw_model::Params::TABLE_1, chair.counts_per_rev).unwrap();
+    assert_eq!(id.electrical[0].delay_periods, 1, "the late command is found as a delay");
+    let base = on_time.keys.iter().map(|(e, _)| e.value);
+    let late_keys = [id.ra_ohm.value, id.la_h.value, id.k_nm_per_a.value, id.inertia_kg_m2.value, id.viscous_nm_s_per_rad.value];
+    for ((k, a), b) in sweep::KEYS.iter().zip(base).zip(late_keys) {
+        assert!((b / a - 1.0).abs() < 1e-3, "{k}: {a} on time, {b} late");
+    }
+    let c = id.chassis.unwrap();
+    for (k, a, b) in [("mass", on_time.keys[5].0.value, c.mass_kg.value), ("yaw", on_time.keys[6].0.value, c.yaw_inertia_kg_m2.value)] {
+        assert!((b / a - 1.0).abs() < 1e-3, "{k}: {a} on time, {b} late");
+    }
 }

@@ -58,10 +58,18 @@ pub(crate) fn electrical(rec: &Record, w: usize) -> Result<Electrical> {
         let tau = -t / a.ln();
         0.5 * t - (tau - t * a / (1.0 - a))
     };
-    let (d, first) = (0..=3)
-        .filter_map(|d| fit_with(d, 0.0).map(|f| (d, f)))
-        .min_by(|a, b| a.1.rms.total_cmp(&b.1.rms))
+    // The delay: the one whose voltage best explains each period's
+    // current, by ordinary least squares with a smooth speed (the mean
+    // over nine periods about this one). Not by the fits' own residuals:
+    // on a coarse encoder the mean speed over one period carries a count's
+    // noise (1.5 rad/s on 12 bits), so a fit with the wrong voltage, that
+    // leans less on that speed, can leave a smaller residual.
+    let d = (0..=3usize)
+        .filter_map(|d| delay_fit(rec, w, d).map(|f| (d, f.rms)))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(d, _)| d)
         .context("too few periods with the bridges on to fit the armature equation")?;
+    let first = fit_with(d, 0.0).context("too few periods with the bridges on to fit the armature equation")?;
     let a0 = first.theta[0];
     let fit = if a0 > 0.0 && a0 < 1.0 { fit_with(d, shift_of(a0)).unwrap_or(first) } else { first };
     let th = &fit.theta;
@@ -82,4 +90,36 @@ pub(crate) fn electrical(rec: &Record, w: usize) -> Result<Electrical> {
         rows: fit.rows,
         a: fit.theta[0],
     })
+}
+
+/// The command-to-bridge delay of a log, periods (0–3): the one whose
+/// voltages best explain both motors' currents (`delay_fit`). Each log has
+/// its own: a log whose drives' frames all came a period late has one
+/// more than a log where some came on time (`Record::with_command_delay`).
+pub(crate) fn command_delay(rec: &Record) -> Option<usize> {
+    (0..=3usize)
+        .filter_map(|d| Some((d, delay_fit(rec, 0, d)?.rms + delay_fit(rec, 1, d)?.rms)))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(d, _)| d)
+}
+
+/// Half the window of the smooth speed the delay is chosen with, periods.
+const SMOOTH_HALF: usize = 4;
+
+/// The armature equation at delay `d` by ordinary least squares, with the
+/// speed over the nine periods about each (its noise a ninth of one
+/// period's): only to compare delays.
+fn delay_fit(rec: &Record, w: usize, d: usize) -> Option<Fit> {
+    let s = &rec.samples;
+    let t = rec.period_s;
+    let h = SMOOTH_HALF;
+    let back = h + 1 + d;
+    let rows = (back..s.len().saturating_sub(h)).filter_map(move |n| {
+        let ok = (n - back..=n + h).all(|m| s[m].enabled && (m == n - back || s[m].continuous));
+        ok.then(|| {
+            let omega = (s[n + h].theta_rad[w] - s[n - h - 1].theta_rad[w]) / ((2 * h + 1) as f64 * t);
+            (vec![s[n - 1].current_a[w], s[n - d].voltage_v[w], omega, 1.0], s[n].current_a[w])
+        })
+    });
+    least_squares(4, rows)
 }

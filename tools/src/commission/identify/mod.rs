@@ -9,7 +9,8 @@
 //!   `ω̄[n]` the encoder's mean speed over the period; then
 //!   `Ra = (1−a)/β`, `k = −γ/β`, `La = −Ra T / ln a`, and the current
 //!   sensor's offset `c/(1−a)`. The command-to-bridge delay is found, in
-//!   whole periods (0–3), as the one with the least residual.
+//!   whole periods (0–3), as the one whose voltage best explains the
+//!   current with a smooth speed, per log (`electrical::command_delay`).
 //! - **Mechanical** (each wheel on blocks, then the chassis on the floor):
 //!   the torque balance through one low-pass filter `λ²/(s+λ)²` applied to
 //!   every signal (so no signal is differentiated raw):
@@ -91,6 +92,13 @@ pub fn identify(blocks: &[Record], floor: &[Record], base: &Params, counts_per_r
         bail!("one log per stage (the first of each is fitted; join repeated runs into one file with cat)");
     }
     let el: Vec<Electrical> = (0..2).map(|w| electrical(b, w)).collect::<Result<_>>()?;
+    // Each log's command delay: the blocks' as the armature fits found it
+    // (one bus carries both motors' commands: the larger, a motor whose fit
+    // preferred less is within its residual of it), the floor's its own.
+    let d = el[0].delay_periods.max(el[1].delay_periods);
+    let b = &b.with_command_delay(d);
+    let floor_rec = floor.first().map(|f| f.with_command_delay(command_delay(f).unwrap_or(0)));
+    let floor_rec = floor_rec.as_ref();
     let ra = combine(el[0].ra_ohm, el[1].ra_ohm);
     let la = combine(el[0].la_h, el[1].la_h);
     let k = combine(el[0].k_nm_per_a, el[1].k_nm_per_a);
@@ -103,7 +111,7 @@ pub fn identify(blocks: &[Record], floor: &[Record], base: &Params, counts_per_r
     let inertia = combine(wheels[0].inertia_kg_m2, wheels[1].inertia_kg_m2);
     let viscous = combine(wheels[0].viscous_nm_s_per_rad, wheels[1].viscous_nm_s_per_rad);
     let mut params = drive_params(base, ra, la, k, inertia, viscous);
-    let chassis = match floor.first() {
+    let chassis = match floor_rec {
         None => None,
         Some(f) => {
             let kn = FloorKnown { k: k.value, inertia: inertia.value, viscous: viscous.value, arm };
