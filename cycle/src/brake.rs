@@ -13,11 +13,30 @@
 //! ```text
 //! bridges on ── command ramps from 0 (enable_slew_v_per_s) ── brake still closed
 //!     └─ ramp done (the torque is there) ── ReleaseBrake ── brake_release_ms ── drive
-//! controlled stop at rest ── ReleaseBrake off, torque held ── brake_engage_ms ── bridges off
-//! rolling back (RollBack) ── ReleaseBrake off, torque held, moving ── brake_engage_ms ── bridges off
+//! controlled stop at rest ── ReleaseBrake off, torque held ── brake_engage_ms ── hand-over ── bridges off
+//! rolling back (RollBack) ── ReleaseBrake off, torque held, moving ── brake_engage_ms ── hand-over ── bridges off
 //! at rest in Ready for park_after_s ── ReleaseBrake off, torque held (parked); a deflection opens it again
 //! a fault ── bridges off at once (the drive closes the brake; nothing waits)
 //! ```
+//!
+//! The hand-over: `brake_engage_ms` is the configured brake's time, and a
+//! worn or cold brake takes longer (the envelope sweep draws 50–300 ms
+//! against 150). Cutting the torque at the configured time let such a
+//! chair roll free until its brakes bit (0.06 → 0.22 m/s in 140 ms on an
+//! 11.9° slope, and the castors lifted 1 cm as they bit). So the torque is
+//! not cut but handed over: once the configured time is up, the command is
+//! scaled down to nothing over [`HANDOVER_S`] while the wheels stay still,
+//! and held where it is while they turn on (the brakes are not holding
+//! yet: the motors hold, or slow the roll, until they do). The bridges go
+//! off when the scale reaches 0; at once when the wheels turn but slow by
+//! [`SLOWING_RAD_S`] from their fastest (the brakes are stopping a rolling
+//! chair: the motors' full torque on top of theirs lifted the castors on
+//! steep slopes, measured in 16 envelope cases); or at the latest
+//! [`HANDOVER_S`] after twice the configured time (a brake that never
+//! closes). A scale that rose again while the wheels moved was tried: where
+//! the brakes alone cannot hold the chair it stopped each slide with a
+//! jerk. A brake that closed in time costs the hand-over's 100 ms and
+//! takes its load without a step.
 
 use crate::supervisor::{Action, Transition};
 use can_proto::{FaultCode, SupervisorState};
@@ -40,6 +59,23 @@ pub struct BrakeTiming {
     pub transport_s: f64,
 }
 
+/// How long the torque takes to hand over to closed brakes, s.
+pub const HANDOVER_S: f64 = 0.1;
+
+/// A wheel turning this much slower than its fastest since the brakes were
+/// asked to close is being stopped by them, rad/s (the motors, saturated
+/// against the roll, only ever let it speed up; the measured speed's noise
+/// is a hundredth of this).
+pub const SLOWING_RAD_S: f64 = 0.1;
+
+impl BrakeTiming {
+    /// The latest a held torque goes off after the brakes were asked to
+    /// close: the hand-over's end after twice the configured time, s.
+    pub fn latest_off_s(&self) -> f64 {
+        2.0 * self.engage_s + self.transport_s + HANDOVER_S
+    }
+}
+
 /// Where the brakes are.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum BrakeState {
@@ -60,6 +96,17 @@ pub enum BrakeState {
         /// on holding (parking).
         then_disable: bool,
     },
+    /// The configured closing time is up (the request went out at
+    /// `since_s`): the command scaled by `scale`, down while the wheels are
+    /// still, held while they move, the bridges off at 0.
+    HandingOver {
+        /// When the close request went out, s.
+        since_s: f64,
+        /// The command's scale, 0–1.
+        scale: f64,
+        /// The period before, s.
+        last_s: f64,
+    },
 }
 
 /// What the cycle does this period after the sequencer.
@@ -72,6 +119,8 @@ pub struct BrakeOutput {
     pub release_brake: bool,
     /// The shaper may follow the joystick (the brakes are open).
     pub may_move: bool,
+    /// The command's scale (1 but in the hand-over).
+    pub torque_scale: f64,
 }
 
 /// The sequencer's state.
@@ -83,12 +132,15 @@ pub struct BrakeSequencer {
     pending: Option<Action>,
     at_rest_since_s: Option<f64>,
     ramp_v: Option<[f64; 2]>,
+    /// The fastest a wheel turned since the brakes were asked to close
+    /// before a disable, rad/s.
+    roll_peak_rad_s: f64,
 }
 
 impl BrakeSequencer {
     /// Brakes closed, bridges off.
     pub fn new(timing: BrakeTiming) -> BrakeSequencer {
-        BrakeSequencer { timing, state: BrakeState::Engaged, pending: None, at_rest_since_s: None, ramp_v: None }
+        BrakeSequencer { timing, state: BrakeState::Engaged, pending: None, at_rest_since_s: None, ramp_v: None, roll_peak_rad_s: 0.0 }
     }
 
     /// Where the brakes are.
@@ -97,8 +149,10 @@ impl BrakeSequencer {
     }
 
     /// One period at `now_s`: the supervisor's `action` and `transition`,
-    /// whether the chair is at rest (measured and shaped), and whether the
-    /// joystick asks to move.
+    /// whether the chair is at rest (measured and shaped), whether the
+    /// wheels are still (measured, whatever the reference) and the faster
+    /// wheel's speed, and whether the joystick asks to move.
+    #[allow(clippy::too_many_arguments)]
     pub fn step(
         &mut self,
         now_s: f64,
@@ -106,6 +160,8 @@ impl BrakeSequencer {
         transition: Option<Transition>,
         was_enabled: bool,
         at_rest: bool,
+        wheels_still: bool,
+        wheel_speed_rad_s: f64,
         wants_to_move: bool,
     ) -> BrakeOutput {
         let t = self.timing;
@@ -124,6 +180,7 @@ impl BrakeSequencer {
                 None if (controlled || roll_back) && was_enabled && self.state != BrakeState::Engaged => {
                     self.pending = Some(action);
                     self.state = BrakeState::Engaging { since_s: now_s, then_disable: true };
+                    self.roll_peak_rad_s = 0.0;
                 }
                 Some(_) if transition.is_none() => self.pending = Some(action),
                 _ => self.cut(),
@@ -135,18 +192,35 @@ impl BrakeSequencer {
         if let BrakeState::Engaging { since_s, then_disable } = self.state
             && now_s - since_s >= t.engage_s + t.transport_s - 1e-9
         {
-            self.state = BrakeState::Engaged;
-            if then_disable {
+            self.state = if then_disable { BrakeState::HandingOver { since_s, scale: 1.0, last_s: now_s } } else { BrakeState::Engaged };
+        }
+        let mut torque_scale = 1.0;
+        if self.pending.is_some() && wheel_speed_rad_s.is_finite() {
+            self.roll_peak_rad_s = self.roll_peak_rad_s.max(wheel_speed_rad_s);
+        }
+        if let BrakeState::HandingOver { since_s, scale, last_s } = self.state {
+            let d = (now_s - last_s).max(0.0) / HANDOVER_S;
+            // Down while still; held while the wheels turn on (not back up:
+            // where the brakes alone cannot hold the chair, a rising torque
+            // stopped each slide with a jerk); off at once once they slow
+            // (the brakes bite a rolling chair: the motors' torque on top of
+            // theirs lifted the castors uphill).
+            let slowing = !wheels_still && wheel_speed_rad_s < self.roll_peak_rad_s - SLOWING_RAD_S;
+            let scale = if wheels_still { scale - d } else { scale };
+            let late = now_s - since_s >= t.latest_off_s() - 1e-9;
+            if scale <= 1e-9 || late || slowing {
                 let a = self.pending.take().unwrap_or(Action::Disable);
                 self.cut();
-                return BrakeOutput { action: a, release_brake: false, may_move: false };
+                return BrakeOutput { action: a, release_brake: false, may_move: false, torque_scale: 0.0 };
             }
+            self.state = BrakeState::HandingOver { since_s, scale, last_s: now_s };
+            torque_scale = scale;
         }
         if self.pending.is_some() {
-            return BrakeOutput { action: Action::Hold, release_brake: false, may_move: false };
+            return BrakeOutput { action: Action::Hold, release_brake: false, may_move: false, torque_scale };
         }
         if disabling {
-            return BrakeOutput { action, release_brake: false, may_move: false };
+            return BrakeOutput { action, release_brake: false, may_move: false, torque_scale: 1.0 };
         }
         // Enabled: Drive, Hold or Stop.
         self.at_rest_since_s = if at_rest && !wants_to_move { Some(self.at_rest_since_s.unwrap_or(now_s)) } else { None };
@@ -177,9 +251,11 @@ impl BrakeSequencer {
                     self.state = BrakeState::Releasing { since_s: now_s };
                 }
             }
+            // Only a disable hands over, and it waits as pending (above).
+            BrakeState::HandingOver { .. } => {}
         }
         let release_brake = matches!(self.state, BrakeState::Releasing { .. } | BrakeState::Released);
-        BrakeOutput { action, release_brake, may_move: self.state == BrakeState::Released }
+        BrakeOutput { action, release_brake, may_move: self.state == BrakeState::Released, torque_scale }
     }
 
     /// Parks at once (the motors alone are not holding the chair at rest:
@@ -237,6 +313,24 @@ mod tests {
 
     const T: BrakeTiming = BrakeTiming { engage_s: 0.15, release_s: 0.15, park_after_s: 1.0, enable_slew_v_per_s: 300.0, transport_s: 0.0 };
 
+    /// Steps a pending disable each millisecond from `t0`, the faster wheel
+    /// at `speed(t)` (still below 0.05 rad/s): when the bridges went off,
+    /// and each period's scale.
+    fn hand_over(b: &mut BrakeSequencer, t0: f64, speed: impl Fn(f64) -> f64) -> (f64, Vec<f64>) {
+        let mut scales = Vec::new();
+        for k in 0..1000 {
+            let t = t0 + k as f64 * 1e-3;
+            let still = speed(t) < 0.05;
+            let o = b.step(t, Action::Disable, None, true, still, still, speed(t), false);
+            if o.action == Action::Disable {
+                return (t, scales);
+            }
+            assert_eq!((o.action, o.release_brake), (Action::Hold, false));
+            scales.push(o.torque_scale);
+        }
+        panic!("never off");
+    }
+
     #[test]
     fn the_command_ramps_from_zero_when_the_bridges_come_on() {
         let mut b = BrakeSequencer::new(T);
@@ -257,16 +351,16 @@ mod tests {
     fn the_brake_opens_only_after_the_ramp_and_the_shaper_waits_for_it() {
         let mut b = BrakeSequencer::new(T);
         b.slew(true, false, [5.0, 5.0], 1e-3);
-        let o = b.step(0.0, Action::Drive, None, true, true, true);
+        let o = b.step(0.0, Action::Drive, None, true, true, true, 0.0, true);
         assert!(!o.release_brake && !o.may_move, "ramping: closed");
         while b.ramping() {
             b.slew(true, true, [5.0, 5.0], 1e-3);
         }
-        let o = b.step(0.02, Action::Drive, None, true, true, true);
+        let o = b.step(0.02, Action::Drive, None, true, true, true, 0.0, true);
         assert!(o.release_brake && !o.may_move);
-        let o = b.step(0.02 + 0.149, Action::Drive, None, true, true, true);
+        let o = b.step(0.02 + 0.149, Action::Drive, None, true, true, true, 0.0, true);
         assert!(!o.may_move);
-        let o = b.step(0.02 + 0.15, Action::Drive, None, true, true, true);
+        let o = b.step(0.02 + 0.15, Action::Drive, None, true, true, true, 0.0, true);
         assert!(o.release_brake && o.may_move);
     }
 
@@ -277,7 +371,7 @@ mod tests {
         for fault_during in [false, true] {
             let mut b = BrakeSequencer::new(T);
             b.state = BrakeState::Released;
-            let o = b.step(1.0, Action::Disable, Some(stop_end), true, true, false);
+            let o = b.step(1.0, Action::Disable, Some(stop_end), true, true, true, 0.0, false);
             assert_eq!((o.action, o.release_brake), (Action::Hold, false));
             if fault_during {
                 let f = Transition {
@@ -285,18 +379,22 @@ mod tests {
                     to: SupervisorState::Fault,
                     cause: can_proto::FaultCode::FeedbackTimeout,
                 };
-                let o = b.step(1.05, Action::Disable, Some(f), true, true, false);
+                let o = b.step(1.05, Action::Disable, Some(f), true, true, true, 0.0, false);
                 assert_eq!(o.action, Action::Disable, "a fault cuts the wait");
                 continue;
             }
-            assert_eq!(b.step(1.149, Action::Disable, None, true, true, false).action, Action::Hold);
-            assert_eq!(b.step(1.15, Action::Disable, None, true, true, false).action, Action::Disable);
+            assert_eq!(b.step(1.149, Action::Disable, None, true, true, true, 0.0, false).action, Action::Hold);
+            // Then the hand-over: the torque scaled down over 100 ms, the
+            // wheels still, and the bridges off at its end.
+            let (off, scales) = hand_over(&mut b, 1.15, |_| 0.0);
+            assert!((off - 1.25).abs() < 1.5e-3, "off at {off}");
+            assert!(scales.windows(2).all(|w| w[1] < w[0]) && scales[0] == 1.0, "{scales:?}");
         }
         // A fault while driving: off at once.
         let mut b = BrakeSequencer::new(T);
         b.state = BrakeState::Released;
         let f = Transition { from: SupervisorState::Driving, to: SupervisorState::Fault, cause: can_proto::FaultCode::FeedbackTimeout };
-        assert_eq!(b.step(1.0, Action::Disable, Some(f), true, false, true).action, Action::Disable);
+        assert_eq!(b.step(1.0, Action::Disable, Some(f), true, false, false, 1.0, true).action, Action::Disable);
     }
 
     /// Issue 24: a roll-back holds the torque while the brakes close, even
@@ -306,29 +404,52 @@ mod tests {
         let roll = Transition { from: SupervisorState::Driving, to: SupervisorState::Fault, cause: can_proto::FaultCode::RollBack };
         let mut b = BrakeSequencer::new(T);
         b.state = BrakeState::Released;
-        let o = b.step(1.0, Action::Disable, Some(roll), true, false, true);
+        let o = b.step(1.0, Action::Disable, Some(roll), true, false, false, 1.0, true);
         assert_eq!((o.action, o.release_brake), (Action::Hold, false), "torque held, ReleaseBrake off");
-        assert_eq!(b.step(1.149, Action::Disable, None, true, false, true).action, Action::Hold);
-        assert_eq!(b.step(1.15, Action::Disable, None, true, false, true).action, Action::Disable, "after engage_s");
+        assert_eq!(b.step(1.149, Action::Disable, None, true, false, false, 1.0, true).action, Action::Hold);
+        // A brake slower than configured: the wheels roll on after engage_s
+        // and the torque stays whole until they slow (the brake bites at
+        // 1.29 s, stopping them in 0.1 s): then off at once, the brakes'
+        // alone to stop the roll.
+        let bites = |t: f64| if t < 1.29 { 1.0 } else { (1.0 - (t - 1.29) / 0.1).max(0.0) };
+        let (off, scales) = hand_over(&mut b, 1.15, bites);
+        assert!(scales.iter().all(|&s| s == 1.0), "whole while rolling");
+        assert!((off - 1.30).abs() < 1.5e-3, "off at {off}");
+        // A brake that never closes: off at the latest 100 ms after twice engage_s.
+        let mut b = BrakeSequencer::new(T);
+        b.state = BrakeState::Released;
+        b.step(1.0, Action::Disable, Some(roll), true, false, false, 1.0, true);
+        let (off, _) = hand_over(&mut b, 1.15, |_| 1.0);
+        assert!((off - 1.4).abs() < 1.5e-3, "off at {off}");
+        // The brakes slip during the hand-over (they alone cannot hold the
+        // chair): the scale is held, not raised, and falls on once the
+        // wheels are still again.
+        let mut b = BrakeSequencer::new(T);
+        b.state = BrakeState::Released;
+        b.step(1.0, Action::Disable, Some(roll), true, true, true, 0.0, true);
+        let (off, scales) = hand_over(&mut b, 1.15, |t| if (1.2..1.23).contains(&t) { 0.1 } else { 0.0 });
+        assert!(scales[50..80].iter().all(|s| (s - 0.5).abs() < 0.011) && scales[90] < 0.45, "{scales:?}");
+        assert!(scales.windows(2).all(|w| w[1] <= w[0]), "never up");
+        assert!((off - 1.28).abs() < 1.5e-3, "off at {off}");
         // A controlled stop's end while still moving does not wait.
         let stop_end = Transition { from: SupervisorState::Stopping, to: SupervisorState::Fault, cause: can_proto::FaultCode::BatteryLow };
         let mut b = BrakeSequencer::new(T);
         b.state = BrakeState::Released;
-        assert_eq!(b.step(1.0, Action::Disable, Some(stop_end), true, false, false).action, Action::Disable);
+        assert_eq!(b.step(1.0, Action::Disable, Some(stop_end), true, false, false, 1.0, false).action, Action::Disable);
     }
 
     #[test]
     fn at_rest_in_ready_it_parks_and_a_deflection_opens_it_again() {
         let mut b = BrakeSequencer::new(T);
         b.state = BrakeState::Released;
-        assert!(b.step(0.0, Action::Hold, None, true, true, false).release_brake);
-        assert!(b.step(0.999, Action::Hold, None, true, true, false).release_brake);
-        let o = b.step(1.0, Action::Hold, None, true, true, false);
+        assert!(b.step(0.0, Action::Hold, None, true, true, true, 0.0, false).release_brake);
+        assert!(b.step(0.999, Action::Hold, None, true, true, true, 0.0, false).release_brake);
+        let o = b.step(1.0, Action::Hold, None, true, true, true, 0.0, false);
         assert!(!o.release_brake && o.action == Action::Hold, "parking: closing, torque held");
-        b.step(1.2, Action::Hold, None, true, true, false);
+        b.step(1.2, Action::Hold, None, true, true, true, 0.0, false);
         assert_eq!(b.state(), BrakeState::Engaged);
-        let o = b.step(2.0, Action::Drive, None, true, true, true);
+        let o = b.step(2.0, Action::Drive, None, true, true, true, 0.0, true);
         assert!(o.release_brake && !o.may_move);
-        assert!(b.step(2.15, Action::Drive, None, true, true, true).may_move);
+        assert!(b.step(2.15, Action::Drive, None, true, true, true, 0.0, true).may_move);
     }
 }

@@ -609,14 +609,17 @@ fn roll_back_m(samples: &[Sample], slope_deg: f64, r_m: f64) -> f64 {
 /// the torque until they have closed. Starting, stopping, parking, starting
 /// from parked and the joystick-loss stop, on the paper's 4° ramp and on
 /// 6°, roll the chair back by at most 5 mm in all; the command never steps
-/// by more than the slew limit when the bridges come on.
+/// by more than the slew limit when the bridges come on, nor when they go
+/// off (the torque handed over to the brakes). Issue 24: the same with
+/// brakes that take twice the configured time to close (300 ms against
+/// 150): the hand-over holds the chair until they have.
 #[test]
 fn hill_hold_with_slow_brakes_rolls_back_at_most_5_mm() {
-    for slope in [4.0, 6.0] {
+    for (slope, world_engage_ms) in [(4.0, 150.0), (6.0, 150.0), (6.0, 300.0)] {
         let s = flat(
             24.0,
             &format!(
-                "[ground]\nslope_deg = {slope}\n[plant]\nbrake_engage_ms = 150.0\nbrake_release_ms = 150.0\n\
+                "[ground]\nslope_deg = {slope}\n[plant]\nbrake_engage_ms = {world_engage_ms}\nbrake_release_ms = 150.0\n\
                  [shaping]\nmax_forward_m_s = 0.5\n\
                  [[joystick]]\nt_s = 0.5\nposition = \"N\"\n[[joystick]]\nt_s = 3.0\nposition = \"C\"\n\
                  [[joystick]]\nt_s = 12.0\nposition = \"N\"\n[[joystick]]\nt_s = 15.0\nposition = \"C\"\n\
@@ -637,7 +640,8 @@ fn hill_hold_with_slow_brakes_rolls_back_at_most_5_mm() {
             );
             let last = v.last().unwrap();
             assert_eq!((last.daemon.state, last.daemon.enable), (SupervisorState::WaitNeutral, false));
-            // The bridges went off only once the brakes held.
+            // The bridges went off only once the brakes held, the torque
+            // handed over to them (the last command scaled to nothing).
             for w in v.windows(2) {
                 if w[0].daemon.enable && !w[1].daemon.enable {
                     assert_eq!(
@@ -645,6 +649,13 @@ fn hill_hold_with_slow_brakes_rolls_back_at_most_5_mm() {
                         [true; 2],
                         "{}: bridges off at {} s before the brakes held",
                         kind.name(),
+                        w[1].plant.t_s
+                    );
+                    assert!(
+                        w[0].daemon.voltage_v.iter().all(|u| u.abs() < 0.2),
+                        "{}: the bridges went off from {:?} V at {} s",
+                        kind.name(),
+                        w[0].daemon.voltage_v,
                         w[1].plant.t_s
                     );
                 }
@@ -670,12 +681,12 @@ fn hill_hold_with_slow_brakes_rolls_back_at_most_5_mm() {
             let mut ls = Lockstep::new(&s, bare, PlantConfig::default());
             let before = roll_back_m(&ls.run(24_000), slope, s.params.wheel_radius_m);
             eprintln!(
-                "{slope}° {}: roll-back {:.2} mm over start, stop, park, start from parked, joystick-loss stop ({:.2} mm without the sequencing)",
+                "{slope}°, brakes {world_engage_ms} ms {}: roll-back {:.2} mm over start, stop, park, start from parked, joystick-loss stop ({:.2} mm without the sequencing)",
                 kind.name(),
                 rb * 1e3,
                 before * 1e3
             );
-            assert!(rb <= 0.005, "{slope}° {}: rolled back {:.2} mm", kind.name(), rb * 1e3);
+            assert!(rb <= 0.005, "{slope}°, brakes {world_engage_ms} ms {}: rolled back {:.2} mm", kind.name(), rb * 1e3);
             assert!(before > rb, "the sequencing must help");
         }
     }

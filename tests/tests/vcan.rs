@@ -620,7 +620,8 @@ fn a_chair_that_cannot_climb_brakes_over_vcan_within_the_bound() {
     assert_eq!(statuses.last().map(|(_, d)| (d.state, d.fault)), Some((can_proto::SupervisorState::Fault, can_proto::FaultCode::RollBack)));
     // The commands around the fault: ReleaseBrake off by the status that
     // says so (it goes out every 50 ms), the torque held with Enable for the
-    // brakes' engage time, then the bridges off.
+    // brakes' engage time and on until the wheels slow (the brakes biting
+    // the rolling chair: cycle/src/brake.rs), then the bridges off.
     let cmds = voltage_commands(&log);
     let brake_off = cmds.iter().find(|(t, c)| *t > t_fault - 0.06 && !c.release_brake).map(|(t, _)| *t).expect("ReleaseBrake off");
     let bridges_off = cmds.iter().find(|(t, c)| *t > brake_off && !c.enable).map(|(t, _)| *t).expect("Enable off");
@@ -636,7 +637,12 @@ fn a_chair_that_cannot_climb_brakes_over_vcan_within_the_bound() {
         .collect();
     let top = truth.iter().filter(|(t, _)| *t <= t_fault).map(|x| x.1).fold(f64::NEG_INFINITY, f64::max);
     let end = truth.last().expect("PlantTruth on the wire").1;
-    let a_second_before = truth.iter().rev().find(|(t, _)| *t <= truth.last().unwrap().0 - 1.0).expect("a second of truth").1;
+    // The creep on the brakes over the last 4 s: PlantTruth's height is in
+    // millimetres, 7.2 mm along an 8° slope, so one second could read 0 or
+    // 7.2 mm of the same 1.5 mm/s (the emulated brake's friction is smoothed
+    // within 0.01 rad/s of standstill); over 4 s the quantum is 1.8 mm/s.
+    const CREEP_S: f64 = 4.0;
+    let before = truth.iter().rev().find(|(t, _)| *t <= truth.last().unwrap().0 - CREEP_S).expect("4 s of truth").1;
     let sin = slope_deg.to_radians().sin();
     let rolled = (top - end) / sin;
     // The sweeps' bound for this world (tools/src/sim/sweep/invariants.rs):
@@ -648,13 +654,15 @@ fn a_chair_that_cannot_climb_brakes_over_vcan_within_the_bound() {
     let decel = 2.0 * 40.0 / (epw_model::Params::TABLE_1.wheel_radius_m * 240.0) - a;
     let bound = d + v_d * t + 0.5 * a * t * t + v_c * v_c / (2.0 * decel) + 0.02;
     eprintln!(
-        "roll-back over vcan on {slope_deg}°: RollBack on the wire at {t_fault:.3} s, ReleaseBrake off at {brake_off:.3} s, Enable off {:.0} ms later; rolled back {rolled:.3} m on PlantTruth (bound {bound:.3} m); {:.1} mm in the last second",
+        "roll-back over vcan on {slope_deg}°: RollBack on the wire at {t_fault:.3} s, ReleaseBrake off at {brake_off:.3} s, Enable off {:.0} ms later; rolled back {rolled:.3} m on PlantTruth (bound {bound:.3} m); creeping {:.1} mm/s over the last 4 s",
         held * 1e3,
-        (a_second_before - end).abs() / sin * 1e3
+        (before - end).abs() / sin / CREEP_S * 1e3
     );
-    assert!((0.140..=0.170).contains(&held), "the torque held {:.0} ms with the brakes closing (engage 150 ms)", held * 1e3);
+    // Closing 150 ms and two periods' transport, then the wheels slowing by
+    // 0.1 rad/s under the brakes (the emulated brakes close in 150 ms too).
+    assert!((0.140..=0.200).contains(&held), "the torque held {:.0} ms with the brakes closing (engage 150 ms)", held * 1e3);
     assert!(rolled > 0.05 && rolled <= bound, "rolled back {rolled:.3} m, bound {bound:.3} m");
-    assert!((a_second_before - end).abs() / sin < 0.005, "still rolling on the brakes");
+    assert!((before - end).abs() / sin / CREEP_S < 0.005, "still rolling on the brakes");
 }
 
 /// Issue 14, item 5: a person at the bench sends an EmergencyStop by hand,

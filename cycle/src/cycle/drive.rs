@@ -48,7 +48,8 @@ impl ScanCycle {
         // The brakes: a controlled stop's end waits (as Hold) until they
         // have closed; the shaper waits until they have opened.
         let rest = self.supervisor.config().rest_speed_rad_s;
-        let at_rest = self.shaper.at_rest() && measured.m.omega_rad_s.iter().all(|w| w.abs() < rest) && !testing;
+        let wheels_still = measured.m.omega_rad_s.iter().all(|w| w.abs() < rest);
+        let at_rest = self.shaper.at_rest() && wheels_still && !testing;
         let wants_to_move = self.shaper.demand(stick) != (0.0, 0.0) || testing;
         // Creeping while the motors alone hold it (a heavier user than
         // configured on a ramp): park on the brakes at half the travel the
@@ -58,7 +59,9 @@ impl ScanCycle {
         }
         // A commissioning test moves the wheels from Ready: to the brakes it is a drive.
         let brake_action = if testing && action == Action::Hold { Action::Drive } else { action };
-        let mut b = self.brake.step(now_s, brake_action, transition, self.output.last_enable, at_rest, wants_to_move);
+        let wheel_speed = measured.m.omega_rad_s[0].abs().max(measured.m.omega_rad_s[1].abs());
+        let last_enable = self.output.last_enable;
+        let mut b = self.brake.step(now_s, brake_action, transition, last_enable, at_rest, wheels_still, wheel_speed, wants_to_move);
         if brake_action != action && b.action == brake_action {
             b.action = action;
         }
@@ -74,8 +77,9 @@ impl ScanCycle {
             }
             _ => self.control(action, &measured.m, stick, b.may_move, dt),
         };
-        // No voltage step when the bridges come on: the ramp.
-        let voltage_v = self.brake.slew(enable, self.output.last_enable, voltage_v, dt);
+        // No voltage step when the bridges come on (the ramp), nor when
+        // they go off (the hand-over to the closed brakes).
+        let voltage_v = self.brake.slew(enable, self.output.last_enable, voltage_v, dt).map(|v| v * b.torque_scale);
         Decision { action, transition, reference, measurement: measured.m, voltage_v, enable, release_brake: enable && b.release_brake }
     }
 
@@ -261,7 +265,7 @@ impl ScanCycle {
         // gravity fed forward for the configured mass, let go of the hold
         // when the park began and drove itself uphill at 3.5 cm/s for the
         // brakes' 260 ms).
-        let closing = matches!(brake, BrakeState::Released | BrakeState::Engaging { .. });
+        let closing = matches!(brake, BrakeState::Released | BrakeState::Engaging { .. } | BrakeState::HandingOver { .. });
         self.holding_at_rest = torque_on && closing && matches!(state, SupervisorState::Ready | SupervisorState::Driving);
         for w in 0..2 {
             self.hold_travel_rad[w] = if self.holding_at_rest { self.hold_travel_rad[w] + m.omega_rad_s[w] * dt } else { 0.0 };

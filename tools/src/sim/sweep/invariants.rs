@@ -181,7 +181,7 @@ impl CaseWatch {
             v: [0; N_INVARIANTS],
             dt,
             commands: Commands,
-            fault_enable: EnableInFault { since: None, engage_s: setup.cycle.brake_engage_ms * 1e-3 + 2.0 * setup.cycle.period_s() },
+            fault_enable: EnableInFault { since: None, engage_s: setup.cycle.brake_timing().latest_off_s() },
             reaction: Reaction { bound, armed: None, reaction: None },
             stop: StopDistance { stop: None, done: false, margin_m: b.stop_margin_m, standstill_m_s: b.standstill_m_s, shaping: s.shaping },
             idle: IdleMotion { travel_m: 0.0, limit_m: b.idle_motion_m },
@@ -304,9 +304,10 @@ impl Commands {
     }
 }
 
-/// `enable_in_fault`: never, but for the brakes' closing time after a
-/// controlled stop (an EmergencyStop's end), torque held with ReleaseBrake
-/// off at rest.
+/// `enable_in_fault`: never, but while the brakes close after a controlled
+/// stop (an EmergencyStop's end) or a roll-back, torque held with
+/// ReleaseBrake off: at the latest the hand-over's end after twice the
+/// configured closing time (`BrakeTiming::latest_off_s`).
 struct EnableInFault {
     /// When Fault began, and whether from a controlled stop.
     since: Option<(f64, bool)>,
