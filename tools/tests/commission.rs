@@ -166,12 +166,26 @@ fn a_commissioning_sweep_identifies_random_chairs_into_files_epwd_accepts() {
             let err = (e.value / t - 1.0) * 100.0;
             println!("chair {} ({bits} bits) {k:<18} {err:+.3} %", r.chair.index);
             if bits >= 14 {
-                assert!(err.abs() < 3.0, "chair {} ({bits} bits): {k} {err:+.3} % off", r.chair.index);
+                assert!(err.abs() < 1.0, "chair {} ({bits} bits): {k} {err:+.3} % off", r.chair.index);
             }
+            assert!(e.contains(*t), "chair {} ({bits} bits): {k} {} ± {} misses {t}", r.chair.index, e.value, e.half_width);
         }
         fine += usize::from(bits >= 14);
     }
     assert!(fine >= 3, "the seed must give fine encoders to judge ({fine})");
+    // Two 12-bit chairs whose floor fit was 19 % and 7 % off before its
+    // filter was slowed for the encoder's quantisation (λ 20 -> 5 rad/s):
+    // every key but La within 1 % now, every interval holding the truth.
+    for i in [82, 123] {
+        let r = sweep::run_chair(sweep::draw(24, i, space), &out.join(format!("chair-{i}"))).unwrap();
+        assert_eq!(r.chair.counts_per_rev, 4096, "chair {i} has a 12-bit encoder");
+        for (k, (e, t)) in sweep::KEYS.iter().zip(&r.keys) {
+            let err = (e.value / t - 1.0) * 100.0;
+            println!("chair {i} (12 bits) {k:<18} {err:+.3} %");
+            assert!(*k == "la_h" || err.abs() < 1.0, "chair {i}: {k} {err:+.3} % off");
+            assert!(e.contains(*t), "chair {i}: {k} {} ± {} misses {t}", e.value, e.half_width);
+        }
+    }
     // Bad spaces are refused by name.
     assert!(sweep::run(24, 0, space, &out).is_err());
     assert!(sweep::run(24, 1, sweep::Space { spread: 1.5, ..space }, &out).is_err());

@@ -39,6 +39,8 @@ pub struct Record {
     pub period_s: f64,
     /// Frames refused (CRC, length, range).
     pub rejected: u64,
+    /// The encoder's count, rad of wheel.
+    pub quantum_rad: f64,
 }
 
 /// Reads a candump log of a commissioning run.
@@ -193,7 +195,7 @@ pub fn read_log(path: &Path, stage: Stage, counts_per_rev: u32) -> Result<Record
     if samples.len() < 1000 {
         bail!("{}: {} feedback periods; a commissioning log has thousands (is it one?)", path.display(), samples.len());
     }
-    Ok(Record { stage, path: path.to_path_buf(), samples, period_s: period_us as f64 * 1e-6, rejected })
+    Ok(Record { stage, path: path.to_path_buf(), samples, period_s: period_us as f64 * 1e-6, rejected, quantum_rad: rad_per_count })
 }
 
 impl Record {

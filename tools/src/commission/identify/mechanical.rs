@@ -38,9 +38,20 @@ pub(crate) fn filter(order: usize, lambda: f64, t: f64) -> Biquad {
     Biquad { b: num.map(|n| n * l2 / a2), a: [-2.0 * a * b / a2, b * b / a2], x: [0.0; 2], y: [0.0; 2] }
 }
 
-/// The filter's corner, rad/s, and how long its start-up is discarded, s.
-pub(crate) const LAMBDA_RAD_S: f64 = 20.0;
-pub(crate) const WARMUP_S: f64 = 0.4;
+/// The filter's corner on blocks, rad/s: a wheel alone, driven by voltage
+/// steps, its response fast.
+pub(crate) const BLOCKS_LAMBDA_RAD_S: f64 = 20.0;
+/// The filter's corner on the floor, rad/s. Slower: the chassis' ramps and
+/// manoeuvre change over seconds, and the encoder's quantisation reaches
+/// the filtered acceleration as `λ²` (a 12-bit encoder's count at 1 kHz is
+/// 0.15 rad/s² of it through λ = 20). Over the commissioning sweep's 76
+/// chairs of 12-14 bits, λ = 20 left the mass up to 19 % off, λ = 10 1.2 %,
+/// λ = 5 0.9 % (and no chair of 15 bits or more worse: 0.18 %); λ = 4 was
+/// worse again (the yaw inertia 2.7 %: too little of the manoeuvre passes).
+pub(crate) const FLOOR_LAMBDA_RAD_S: f64 = 5.0;
+/// How long the filter's start-up is discarded, in units of `1/λ` (0.4 s at
+/// λ = 20, 1.6 s at 5).
+pub(crate) const WARMUP_PER_LAMBDA: f64 = 8.0;
 
 /// The filtered signals of one record: per sample, per wheel,
 /// `(G0 i, G1 θ, G2 θ, G0 sgn ω)`, and `G0 sin(pitch)`, with whether the
@@ -56,8 +67,20 @@ pub(crate) struct Filtered {
 /// memory saw either wheel this slow are not fitted, rad/s.
 pub(crate) const MOVING_RAD_S: f64 = 0.05;
 /// Half-width of the centred difference that gives the speed for the
-/// friction's sign, samples (offline: the log's future is known).
+/// friction's sign, samples (offline: the log's future is known): at
+/// least this, and wide enough that one encoder count moves that speed by
+/// a third of [`MOVING_RAD_S`] (`sign_half_width`).
 pub(crate) const SIGN_HALF_WIDTH: usize = 5;
+
+/// The half-width for an encoder of `quantum_rad` at period `t`: on a
+/// 12-bit encoder at 1 kHz one count over ten periods is 0.15 rad/s, three
+/// times the speed below which a wheel may stick, so a slow wheel read as
+/// still or as moving by the count it happened to cross (46 periods there;
+/// 5 from 15 bits up).
+pub(crate) fn sign_half_width(quantum_rad: f64, t: f64) -> usize {
+    let h = (3.0 * quantum_rad / (2.0 * t * MOVING_RAD_S)).ceil();
+    if h.is_finite() { (h as usize).clamp(SIGN_HALF_WIDTH, 200) } else { SIGN_HALF_WIDTH }
+}
 
 /// The armature equations the mechanical fits take as known, per motor:
 /// `(Ra, La, k, current offset)`.
@@ -81,20 +104,21 @@ pub(crate) fn mean_current(s: &[Sample], n: usize, w: usize, arm: (f64, f64, f64
     (s[n].voltage_v[w] * t - k * (s[n].theta_rad[w] - s[n - 1].theta_rad[w]) - la * (s[n].current_a[w] - s[n - 1].current_a[w])) / (ra * t)
 }
 
-pub(crate) fn filtered(rec: &Record, arm: Armatures, eps_rad_s: f64) -> Filtered {
+/// The record through the filter of corner `lam` (rad/s).
+pub(crate) fn filtered(rec: &Record, arm: Armatures, eps_rad_s: f64, lam: f64) -> Filtered {
     let t = rec.period_s;
-    let new = || [[filter(0, LAMBDA_RAD_S, t), filter(1, LAMBDA_RAD_S, t), filter(2, LAMBDA_RAD_S, t), filter(0, LAMBDA_RAD_S, t)]; 2];
+    let new = || [[filter(0, lam, t), filter(1, lam, t), filter(2, lam, t), filter(0, lam, t)]; 2];
     let mut f = new();
-    let mut fp = filter(0, LAMBDA_RAD_S, t);
+    let mut fp = filter(0, lam, t);
     let mut good_s = 0.0f64;
     let mut out = Filtered { wheel: Vec::with_capacity(rec.samples.len()), sin_pitch: Vec::new(), usable: Vec::new() };
     let s = &rec.samples;
-    let h = SIGN_HALF_WIDTH;
+    let h = sign_half_width(rec.quantum_rad, t);
     let mut run_start = 0;
     for n in 0..s.len() {
         if !s[n].continuous {
             f = new();
-            fp = filter(0, LAMBDA_RAD_S, t);
+            fp = filter(0, lam, t);
             good_s = 0.0;
             run_start = n;
         }
@@ -122,7 +146,7 @@ pub(crate) fn filtered(rec: &Record, arm: Armatures, eps_rad_s: f64) -> Filtered
         }
         out.sin_pitch.push(fp.step(s[n].pitch_rad.sin()));
         out.wheel.push(row);
-        out.usable.push(good_s > WARMUP_S);
+        out.usable.push(good_s > WARMUP_PER_LAMBDA / lam);
     }
     out
 }
@@ -177,7 +201,7 @@ pub(crate) struct FloorKnown {
 }
 
 pub(crate) fn floor_fit(rec: &Record, p: &Params, kn: FloorKnown) -> Option<Fit> {
-    let fl = filtered(rec, kn.arm, p.coulomb_eps_rad_s);
+    let fl = filtered(rec, kn.arm, p.coulomb_eps_rad_s, FLOOR_LAMBDA_RAD_S);
     let r = p.wheel_radius_m;
     let r2_4 = r * r / 4.0;
     let d2 = p.half_track_m().powi(2);

@@ -142,9 +142,9 @@ pub fn identify(blocks: &[Record], floor: &[Record], base: &Params, counts_per_r
 /// interval widened by what the fit takes as known (this motor's Ra, La, k
 /// and current offset), each moved by its sigma and added in quadrature.
 fn wheel_on_blocks(b: &Record, el: &[Electrical], arm: Armatures, noise: Noise, base: &Params, w: usize) -> Result<Wheel> {
-    let fl = filtered(b, arm, base.coulomb_eps_rad_s);
+    let fl = filtered(b, arm, base.coulomb_eps_rad_s, BLOCKS_LAMBDA_RAD_S);
     let kw = el[w].k_nm_per_a;
-    let fit = simex(b, noise, |r| blocks_fit(&filtered(r, arm, base.coulomb_eps_rad_s), w, kw.value))
+    let fit = simex(b, noise, |r| blocks_fit(&filtered(r, arm, base.coulomb_eps_rad_s, BLOCKS_LAMBDA_RAD_S), w, kw.value))
         .with_context(|| format!("wheel {}: too few periods on blocks with the brakes open", ["R", "L"][w]))?;
     let mut extra = [0.0f64; 3];
     let e = &el[w];
@@ -157,7 +157,7 @@ fn wheel_on_blocks(b: &Record, el: &[Electrical], arm: Armatures, noise: Noise, 
             2 => x.2 += d,
             _ => x.3 += d,
         }
-        let fl2 = filtered(b, a2, base.coulomb_eps_rad_s);
+        let fl2 = filtered(b, a2, base.coulomb_eps_rad_s, BLOCKS_LAMBDA_RAD_S);
         if let (Some(g), Some(g0)) = (blocks_fit(&fl2, w, a2[w].2), blocks_fit(&fl, w, kw.value)) {
             for i in 0..3 {
                 extra[i] += (g.theta[i] - g0.theta[i]).powi(2);

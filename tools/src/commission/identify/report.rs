@@ -109,7 +109,7 @@ pub fn plots(id: &Identified, blocks: &Record, floor: Option<&Record>, base: &Pa
         fit_plot(&p, &format!("Motor {}: armature current, measured and one-step predicted", ["R", "L"][w]), "current (A)", meas, pred)?;
         files.push(p);
     }
-    let fl = filtered(blocks, armatures(&id.electrical), base.coulomb_eps_rad_s);
+    let fl = filtered(blocks, armatures(&id.electrical), base.coulomb_eps_rad_s, BLOCKS_LAMBDA_RAD_S);
     let wh = &id.wheels[0];
     let k = id.electrical[0].k_nm_per_a.value;
     let (meas, pred): (Vec<_>, Vec<_>) = (0..fl.wheel.len())
@@ -125,7 +125,7 @@ pub fn plots(id: &Identified, blocks: &Record, floor: Option<&Record>, base: &Pa
     fit_plot(&p, "Wheel R on blocks: motor torque k·i and (J+I_w)ω̇ + (B+μv)ω + τ₀ sgn ω (filtered)", "torque (N·m)", meas, pred)?;
     files.push(p);
     if let (Some(f), Some(c)) = (floor, &id.chassis) {
-        let fl = filtered(f, armatures(&id.electrical), base.coulomb_eps_rad_s);
+        let fl = filtered(f, armatures(&id.electrical), base.coulomb_eps_rad_s, FLOOR_LAMBDA_RAD_S);
         let r = base.wheel_radius_m;
         let (r2_4, d2, g) = (r * r / 4.0, base.half_track_m().powi(2), base.gravity_m_s2);
         let (meas, pred): (Vec<_>, Vec<_>) = (0..fl.wheel.len())
