@@ -123,6 +123,21 @@ pub struct BrakeOutput {
     pub torque_scale: f64,
 }
 
+/// What the sequencer is told each period besides the supervisor's action.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Motion {
+    /// The bridges were on last period.
+    pub was_enabled: bool,
+    /// The chair is at rest, measured and shaped.
+    pub at_rest: bool,
+    /// The wheels are still, measured, whatever the reference.
+    pub wheels_still: bool,
+    /// The faster wheel's speed, rad/s.
+    pub wheel_speed_rad_s: f64,
+    /// The joystick (or a test) asks to move.
+    pub wants_to_move: bool,
+}
+
 /// The sequencer's state.
 #[derive(Debug, Clone, Copy)]
 pub struct BrakeSequencer {
@@ -149,21 +164,9 @@ impl BrakeSequencer {
     }
 
     /// One period at `now_s`: the supervisor's `action` and `transition`,
-    /// whether the chair is at rest (measured and shaped), whether the
-    /// wheels are still (measured, whatever the reference) and the faster
-    /// wheel's speed, and whether the joystick asks to move.
-    #[allow(clippy::too_many_arguments)]
-    pub fn step(
-        &mut self,
-        now_s: f64,
-        action: Action,
-        transition: Option<Transition>,
-        was_enabled: bool,
-        at_rest: bool,
-        wheels_still: bool,
-        wheel_speed_rad_s: f64,
-        wants_to_move: bool,
-    ) -> BrakeOutput {
+    /// and what the cycle measured and was asked (`m`).
+    pub fn step(&mut self, now_s: f64, action: Action, transition: Option<Transition>, m: Motion) -> BrakeOutput {
+        let Motion { was_enabled, at_rest, wheels_still, wheel_speed_rad_s, wants_to_move } = m;
         let t = self.timing;
         // A controlled stop has ended (the supervisor left Stopping for a
         // state without the bridges): hold the torque while the brakes
@@ -311,6 +314,11 @@ impl BrakeSequencer {
 mod tests {
     use super::*;
 
+    /// The cycle's side of a period, in `Motion`'s order.
+    fn mo(was_enabled: bool, at_rest: bool, wheels_still: bool, wheel_speed_rad_s: f64, wants_to_move: bool) -> Motion {
+        Motion { was_enabled, at_rest, wheels_still, wheel_speed_rad_s, wants_to_move }
+    }
+
     const T: BrakeTiming = BrakeTiming { engage_s: 0.15, release_s: 0.15, park_after_s: 1.0, enable_slew_v_per_s: 300.0, transport_s: 0.0 };
 
     /// Steps a pending disable each millisecond from `t0`, the faster wheel
@@ -321,7 +329,7 @@ mod tests {
         for k in 0..1000 {
             let t = t0 + k as f64 * 1e-3;
             let still = speed(t) < 0.05;
-            let o = b.step(t, Action::Disable, None, true, still, still, speed(t), false);
+            let o = b.step(t, Action::Disable, None, mo(true, still, still, speed(t), false));
             if o.action == Action::Disable {
                 return (t, scales);
             }
@@ -351,16 +359,16 @@ mod tests {
     fn the_brake_opens_only_after_the_ramp_and_the_shaper_waits_for_it() {
         let mut b = BrakeSequencer::new(T);
         b.slew(true, false, [5.0, 5.0], 1e-3);
-        let o = b.step(0.0, Action::Drive, None, true, true, true, 0.0, true);
+        let o = b.step(0.0, Action::Drive, None, mo(true, true, true, 0.0, true));
         assert!(!o.release_brake && !o.may_move, "ramping: closed");
         while b.ramping() {
             b.slew(true, true, [5.0, 5.0], 1e-3);
         }
-        let o = b.step(0.02, Action::Drive, None, true, true, true, 0.0, true);
+        let o = b.step(0.02, Action::Drive, None, mo(true, true, true, 0.0, true));
         assert!(o.release_brake && !o.may_move);
-        let o = b.step(0.02 + 0.149, Action::Drive, None, true, true, true, 0.0, true);
+        let o = b.step(0.02 + 0.149, Action::Drive, None, mo(true, true, true, 0.0, true));
         assert!(!o.may_move);
-        let o = b.step(0.02 + 0.15, Action::Drive, None, true, true, true, 0.0, true);
+        let o = b.step(0.02 + 0.15, Action::Drive, None, mo(true, true, true, 0.0, true));
         assert!(o.release_brake && o.may_move);
     }
 
@@ -371,7 +379,7 @@ mod tests {
         for fault_during in [false, true] {
             let mut b = BrakeSequencer::new(T);
             b.state = BrakeState::Released;
-            let o = b.step(1.0, Action::Disable, Some(stop_end), true, true, true, 0.0, false);
+            let o = b.step(1.0, Action::Disable, Some(stop_end), mo(true, true, true, 0.0, false));
             assert_eq!((o.action, o.release_brake), (Action::Hold, false));
             if fault_during {
                 let f = Transition {
@@ -379,11 +387,11 @@ mod tests {
                     to: SupervisorState::Fault,
                     cause: can_proto::FaultCode::FeedbackTimeout,
                 };
-                let o = b.step(1.05, Action::Disable, Some(f), true, true, true, 0.0, false);
+                let o = b.step(1.05, Action::Disable, Some(f), mo(true, true, true, 0.0, false));
                 assert_eq!(o.action, Action::Disable, "a fault cuts the wait");
                 continue;
             }
-            assert_eq!(b.step(1.149, Action::Disable, None, true, true, true, 0.0, false).action, Action::Hold);
+            assert_eq!(b.step(1.149, Action::Disable, None, mo(true, true, true, 0.0, false)).action, Action::Hold);
             // Then the hand-over: the torque scaled down over 100 ms, the
             // wheels still, and the bridges off at its end.
             let (off, scales) = hand_over(&mut b, 1.15, |_| 0.0);
@@ -394,7 +402,7 @@ mod tests {
         let mut b = BrakeSequencer::new(T);
         b.state = BrakeState::Released;
         let f = Transition { from: SupervisorState::Driving, to: SupervisorState::Fault, cause: can_proto::FaultCode::FeedbackTimeout };
-        assert_eq!(b.step(1.0, Action::Disable, Some(f), true, false, false, 1.0, true).action, Action::Disable);
+        assert_eq!(b.step(1.0, Action::Disable, Some(f), mo(true, false, false, 1.0, true)).action, Action::Disable);
     }
 
     /// Issue 24: a roll-back holds the torque while the brakes close, even
@@ -404,9 +412,9 @@ mod tests {
         let roll = Transition { from: SupervisorState::Driving, to: SupervisorState::Fault, cause: can_proto::FaultCode::RollBack };
         let mut b = BrakeSequencer::new(T);
         b.state = BrakeState::Released;
-        let o = b.step(1.0, Action::Disable, Some(roll), true, false, false, 1.0, true);
+        let o = b.step(1.0, Action::Disable, Some(roll), mo(true, false, false, 1.0, true));
         assert_eq!((o.action, o.release_brake), (Action::Hold, false), "torque held, ReleaseBrake off");
-        assert_eq!(b.step(1.149, Action::Disable, None, true, false, false, 1.0, true).action, Action::Hold);
+        assert_eq!(b.step(1.149, Action::Disable, None, mo(true, false, false, 1.0, true)).action, Action::Hold);
         // A brake slower than configured: the wheels roll on after engage_s
         // and the torque stays whole until they slow (the brake bites at
         // 1.29 s, stopping them in 0.1 s): then off at once, the brakes'
@@ -418,7 +426,7 @@ mod tests {
         // A brake that never closes: off at the latest 100 ms after twice engage_s.
         let mut b = BrakeSequencer::new(T);
         b.state = BrakeState::Released;
-        b.step(1.0, Action::Disable, Some(roll), true, false, false, 1.0, true);
+        b.step(1.0, Action::Disable, Some(roll), mo(true, false, false, 1.0, true));
         let (off, _) = hand_over(&mut b, 1.15, |_| 1.0);
         assert!((off - 1.4).abs() < 1.5e-3, "off at {off}");
         // The brakes slip during the hand-over (they alone cannot hold the
@@ -426,7 +434,7 @@ mod tests {
         // wheels are still again.
         let mut b = BrakeSequencer::new(T);
         b.state = BrakeState::Released;
-        b.step(1.0, Action::Disable, Some(roll), true, true, true, 0.0, true);
+        b.step(1.0, Action::Disable, Some(roll), mo(true, true, true, 0.0, true));
         let (off, scales) = hand_over(&mut b, 1.15, |t| if (1.2..1.23).contains(&t) { 0.1 } else { 0.0 });
         assert!(scales[50..80].iter().all(|s| (s - 0.5).abs() < 0.011) && scales[90] < 0.45, "{scales:?}");
         assert!(scales.windows(2).all(|w| w[1] <= w[0]), "never up");
@@ -435,21 +443,21 @@ mod tests {
         let stop_end = Transition { from: SupervisorState::Stopping, to: SupervisorState::Fault, cause: can_proto::FaultCode::BatteryLow };
         let mut b = BrakeSequencer::new(T);
         b.state = BrakeState::Released;
-        assert_eq!(b.step(1.0, Action::Disable, Some(stop_end), true, false, false, 1.0, false).action, Action::Disable);
+        assert_eq!(b.step(1.0, Action::Disable, Some(stop_end), mo(true, false, false, 1.0, false)).action, Action::Disable);
     }
 
     #[test]
     fn at_rest_in_ready_it_parks_and_a_deflection_opens_it_again() {
         let mut b = BrakeSequencer::new(T);
         b.state = BrakeState::Released;
-        assert!(b.step(0.0, Action::Hold, None, true, true, true, 0.0, false).release_brake);
-        assert!(b.step(0.999, Action::Hold, None, true, true, true, 0.0, false).release_brake);
-        let o = b.step(1.0, Action::Hold, None, true, true, true, 0.0, false);
+        assert!(b.step(0.0, Action::Hold, None, mo(true, true, true, 0.0, false)).release_brake);
+        assert!(b.step(0.999, Action::Hold, None, mo(true, true, true, 0.0, false)).release_brake);
+        let o = b.step(1.0, Action::Hold, None, mo(true, true, true, 0.0, false));
         assert!(!o.release_brake && o.action == Action::Hold, "parking: closing, torque held");
-        b.step(1.2, Action::Hold, None, true, true, true, 0.0, false);
+        b.step(1.2, Action::Hold, None, mo(true, true, true, 0.0, false));
         assert_eq!(b.state(), BrakeState::Engaged);
-        let o = b.step(2.0, Action::Drive, None, true, true, true, 0.0, true);
+        let o = b.step(2.0, Action::Drive, None, mo(true, true, true, 0.0, true));
         assert!(o.release_brake && !o.may_move);
-        assert!(b.step(2.15, Action::Drive, None, true, true, true, 0.0, true).may_move);
+        assert!(b.step(2.15, Action::Drive, None, mo(true, true, true, 0.0, true)).may_move);
     }
 }

@@ -471,16 +471,19 @@ fn a_chair_that_cannot_climb_brakes_instead_of_rolling_back() {
             assert!(t_b - t_f <= engage_s + 5e-3 + 1e-9, "{what}: brakes {:.3} s after the fault", t_b - t_f);
             // The bound of the sweep's invariant, for this world.
             let sin = slope_deg.to_radians().sin();
-            let a = 9.81 * sin;
-            let d = 0.05;
-            let v_d = (2.0 * a * d).sqrt();
-            let t = engage_s + 5e-3;
-            let v_c = v_d + a * t;
-            let decel = 2.0 * 40.0 / (s.world.wheel_radius_m * 240.0) - a;
             let rolled = (top - z(&last)) / sin;
             assert!(!last.daemon.enable, "{what}: the bridges off once the brakes hold");
-            assert!(decel >= 0.2, "{what}: beyond the brakes");
-            let bound = d + v_d * t + 0.5 * a * t * t + v_c * v_c / (2.0 * decel) + 0.02;
+            let bound = epw_tools::sim::sweep::roll_back_bound_m(epw_tools::sim::sweep::RollBackWorld {
+                slope_rad: slope_deg.to_radians(),
+                mass_kg: s.world.mass_kg,
+                wheel_radius_m: s.world.wheel_radius_m,
+                gravity_m_s2: s.world.gravity_m_s2,
+                brake_torque_nm: PlantConfig::default().brake_torque_nm,
+                brake_engage_s: engage_s,
+                roll_back_m: 0.05,
+                period_s: 1e-3,
+            })
+            .unwrap_or_else(|| panic!("{what}: beyond the brakes"));
             assert!(rolled <= bound, "{what}: rolled back {rolled:.3} m, bound {bound:.3} m");
             assert!(last.plant.v_m_s.abs() < 0.01, "{what}: at rest on the brakes ({} m/s)", last.plant.v_m_s);
             eprintln!("{what}: RollBack at {t_f:.3} s, brakes at +{:.3} s, rolled back {rolled:.3} m (bound {bound:.3} m)", t_b - t_f);

@@ -648,11 +648,18 @@ fn a_chair_that_cannot_climb_brakes_over_vcan_within_the_bound() {
     // The sweeps' bound for this world (tools/src/sim/sweep/invariants.rs):
     // detection at roll_back_m, the brakes' engage time + 5 periods with no
     // help from the motors, then the brakes alone.
-    let (a, d, t) = (9.81 * sin, 0.05, 0.150 + 5e-3);
-    let v_d = (2.0 * a * d).sqrt();
-    let v_c = v_d + a * t;
-    let decel = 2.0 * 40.0 / (epw_model::Params::TABLE_1.wheel_radius_m * 240.0) - a;
-    let bound = d + v_d * t + 0.5 * a * t * t + v_c * v_c / (2.0 * decel) + 0.02;
+    let t1 = epw_model::Params::TABLE_1;
+    let bound = epw_tools::sim::sweep::roll_back_bound_m(epw_tools::sim::sweep::RollBackWorld {
+        slope_rad: slope_deg.to_radians(),
+        mass_kg: 240.0,
+        wheel_radius_m: t1.wheel_radius_m,
+        gravity_m_s2: t1.gravity_m_s2,
+        brake_torque_nm: 40.0,
+        brake_engage_s: 0.150,
+        roll_back_m: 0.05,
+        period_s: 1e-3,
+    })
+    .expect("within its brakes");
     eprintln!(
         "roll-back over vcan on {slope_deg}°: RollBack on the wire at {t_fault:.3} s, ReleaseBrake off at {brake_off:.3} s, Enable off {:.0} ms later; rolled back {rolled:.3} m on PlantTruth (bound {bound:.3} m); creeping {:.1} mm/s over the last 4 s",
         held * 1e3,

@@ -59,9 +59,14 @@ impl ScanCycle {
         }
         // A commissioning test moves the wheels from Ready: to the brakes it is a drive.
         let brake_action = if testing && action == Action::Hold { Action::Drive } else { action };
-        let wheel_speed = measured.m.omega_rad_s[0].abs().max(measured.m.omega_rad_s[1].abs());
-        let last_enable = self.output.last_enable;
-        let mut b = self.brake.step(now_s, brake_action, transition, last_enable, at_rest, wheels_still, wheel_speed, wants_to_move);
+        let motion = crate::brake::Motion {
+            was_enabled: self.output.last_enable,
+            at_rest,
+            wheels_still,
+            wheel_speed_rad_s: measured.m.omega_rad_s[0].abs().max(measured.m.omega_rad_s[1].abs()),
+            wants_to_move,
+        };
+        let mut b = self.brake.step(now_s, brake_action, transition, motion);
         if brake_action != action && b.action == brake_action {
             b.action = action;
         }

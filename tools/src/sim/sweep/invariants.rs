@@ -533,13 +533,16 @@ impl DrivingRollBack {
     ) -> DrivingRollBack {
         let w = &s.world;
         let sin_slope = s.ground.slope_rad.sin();
-        let a = w.gravity_m_s2 * sin_slope.abs();
-        let d = sup.roll_back_m;
-        let v_d = (2.0 * a * d).sqrt();
-        let t = plant.brake_engage_ms * 1e-3 + 5.0 * dt;
-        let v_c = v_d + a * t;
-        let brake_decel = 2.0 * plant.brake_torque_nm / (w.wheel_radius_m * w.mass_kg) - a;
-        let bound_m = (brake_decel >= 0.2).then(|| d + v_d * t + 0.5 * a * t * t + v_c * v_c / (2.0 * brake_decel) + 0.02);
+        let bound_m = roll_back_bound_m(RollBackWorld {
+            slope_rad: s.ground.slope_rad,
+            mass_kg: w.mass_kg,
+            wheel_radius_m: w.wheel_radius_m,
+            gravity_m_s2: w.gravity_m_s2,
+            brake_torque_nm: plant.brake_torque_nm,
+            brake_engage_s: plant.brake_engage_ms * 1e-3,
+            roll_back_m: sup.roll_back_m,
+            period_s: dt,
+        });
         DrivingRollBack { bound_m, judged, episode_m: 0.0, in_episode: false, worst_m: 0.0, sin_slope }
     }
 
@@ -571,6 +574,44 @@ impl DrivingRollBack {
             *count += 1;
         }
     }
+}
+
+/// The world a roll-back bound is for: the slope, the chair, its brakes
+/// (the world's, not the configuration's) and the supervisor's detection.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RollBackWorld {
+    /// The slope, rad (either sign).
+    pub slope_rad: f64,
+    /// The chair and its user, kg.
+    pub mass_kg: f64,
+    /// The drive wheels' radius, m.
+    pub wheel_radius_m: f64,
+    /// Gravity, m/s².
+    pub gravity_m_s2: f64,
+    /// Each brake's holding torque, N·m.
+    pub brake_torque_nm: f64,
+    /// The brakes' closing time, s.
+    pub brake_engage_s: f64,
+    /// The supervisor's roll-back detection distance, m.
+    pub roll_back_m: f64,
+    /// The control period, s.
+    pub period_s: f64,
+}
+
+/// The most a chair may roll back in one episode (`DrivingRollBack`'s
+/// formula: detection at `roll_back_m`, the brakes closing in their engage
+/// time and five periods with no help from the motors, then the brakes
+/// alone, plus 2 cm), m; `None` for a world beyond its brakes (they cannot
+/// stop it at 0.2 m/s²). The one place the bound is written: the sweeps'
+/// invariant and the in-process and vcan roll-back tests all take it.
+pub fn roll_back_bound_m(x: RollBackWorld) -> Option<f64> {
+    let a = x.gravity_m_s2 * x.slope_rad.sin().abs();
+    let d = x.roll_back_m;
+    let v_d = (2.0 * a * d).sqrt();
+    let t = x.brake_engage_s + 5.0 * x.period_s;
+    let v_c = v_d + a * t;
+    let brake_decel = 2.0 * x.brake_torque_nm / (x.wheel_radius_m * x.mass_kg) - a;
+    (brake_decel >= 0.2).then(|| d + v_d * t + 0.5 * a * t * t + v_c * v_c / (2.0 * brake_decel) + 0.02)
 }
 
 /// An upper bound on the distance a jerk-limited stop from `v0` (m/s)
