@@ -142,12 +142,11 @@ fn any_fault_or_deflection_ends_the_test_at_once_and_the_chair_comes_to_rest() {
 
 /// Issue 24, commissioning as a sweep (`epw commission-sweep`): random
 /// chairs, every identified key within ±40 % of Table 1, through both
-/// stages and `identify`. Here the first 6 chairs of the shipped seed
-/// without feedback jitter: each is commissioned, its `[params]` file is
-/// one epwd accepts with what was identified, and on an encoder of 14 bits
-/// or more every key is within 3 % of the truth (the sweep's 156 such
-/// chairs of 200: worst 2.7 %, La; docs/commissioning.md has the whole
-/// table and what coarser encoders and jitter do).
+/// stages and `identify`. Here the first 6 chairs of the shipped seed and
+/// three it found hardest: each is commissioned, its `[params]` file is
+/// one epwd accepts with what was identified, every key is within 1 % of
+/// the truth and every interval holds it (the sweep's 200 chairs: worst
+/// 0.96 %, La; docs/commissioning.md has the whole table).
 #[test]
 fn a_commissioning_sweep_identifies_random_chairs_into_files_epwd_accepts() {
     use epw_tools::commission::sweep;
@@ -156,35 +155,30 @@ fn a_commissioning_sweep_identifies_random_chairs_into_files_epwd_accepts() {
     // late and out of order), batteries with internal resistance.
     let space = sweep::Space::default();
     let all = sweep::run(24, 6, space, &out).unwrap();
-    let mut fine = 0;
-    for r in all {
-        let r = r.unwrap_or_else(|e| panic!("{e}"));
-        let cfg = epwd::service::DaemonConfig::load(Some(&r.params_path)).unwrap();
-        assert!((cfg.params.ra_ohm / r.keys[0].0.value - 1.0).abs() < 1e-6, "the file holds what was identified");
+    let check = |r: &sweep::ChairResult| {
         let bits = r.chair.counts_per_rev.trailing_zeros();
         for (k, (e, t)) in sweep::KEYS.iter().zip(&r.keys) {
             let err = (e.value / t - 1.0) * 100.0;
             println!("chair {} ({bits} bits) {k:<18} {err:+.3} %", r.chair.index);
-            if bits >= 14 {
-                assert!(err.abs() < 1.0, "chair {} ({bits} bits): {k} {err:+.3} % off", r.chair.index);
-            }
+            assert!(err.abs() < 1.0, "chair {} ({bits} bits): {k} {err:+.3} % off", r.chair.index);
             assert!(e.contains(*t), "chair {} ({bits} bits): {k} {} ± {} misses {t}", r.chair.index, e.value, e.half_width);
         }
-        fine += usize::from(bits >= 14);
+        bits
+    };
+    for r in all {
+        let r = r.unwrap_or_else(|e| panic!("{e}"));
+        let cfg = epwd::service::DaemonConfig::load(Some(&r.params_path)).unwrap();
+        assert!((cfg.params.ra_ohm / r.keys[0].0.value - 1.0).abs() < 1e-6, "the file holds what was identified");
+        check(&r);
     }
-    assert!(fine >= 3, "the seed must give fine encoders to judge ({fine})");
     // Two 12-bit chairs whose floor fit was 19 % and 7 % off before its
-    // filter was slowed for the encoder's quantisation (λ 20 -> 5 rad/s):
-    // every key but La within 1 % now, every interval holding the truth.
-    for i in [82, 123] {
+    // filter was slowed for the encoder's quantisation (λ 20 -> 5 rad/s),
+    // chair 123's La −7.6 % with one period's speed and −1.2 % with 10 ms
+    // steps; a 14-bit chair with the noisiest currents (0.096 A), La +1.6 %
+    // with one period's speed and +1.3 % with 10 ms steps.
+    for (i, bits) in [(82, 12), (123, 12), (40, 14)] {
         let r = sweep::run_chair(sweep::draw(24, i, space), &out.join(format!("chair-{i}"))).unwrap();
-        assert_eq!(r.chair.counts_per_rev, 4096, "chair {i} has a 12-bit encoder");
-        for (k, (e, t)) in sweep::KEYS.iter().zip(&r.keys) {
-            let err = (e.value / t - 1.0) * 100.0;
-            println!("chair {i} (12 bits) {k:<18} {err:+.3} %");
-            assert!(*k == "la_h" || err.abs() < 1.0, "chair {i}: {k} {err:+.3} % off");
-            assert!(e.contains(*t), "chair {i}: {k} {} ± {} misses {t}", e.value, e.half_width);
-        }
+        assert_eq!(check(&r), bits, "chair {i}'s encoder");
     }
     // Bad spaces are refused by name.
     assert!(sweep::run(24, 0, space, &out).is_err());

@@ -160,7 +160,7 @@ pub fn read_log(path: &Path, stage: Stage, counts_per_rev: u32) -> Result<Record
             continue;
         }
         let t = tr.min(tl);
-        for (w, (c, _)) in [(r[i].1.position_counts, r[i].2), (l[j].1.position_counts, l[j].2)].into_iter().enumerate() {
+        for (w, c) in [r[i].1.position_counts, l[j].1.position_counts].into_iter().enumerate() {
             match last_counts[w] {
                 Some(c0) => theta[w] += c.wrapping_sub(c0) as i32 as f64 * rad_per_count,
                 None => theta[w] = c as f64 * rad_per_count,
@@ -208,7 +208,7 @@ impl Record {
     /// here. The first `d` samples have no command: the bridge is off.
     pub fn with_command_delay(&self, d: usize) -> Record {
         let mut r = self.clone();
-        for n in (0..r.samples.len()).rev() {
+        for n in 0..r.samples.len() {
             let from = n.checked_sub(d).map(|m| self.samples[m]);
             let s = &mut r.samples[n];
             match from {

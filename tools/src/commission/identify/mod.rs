@@ -6,7 +6,10 @@
 //! - **Electrical** (each motor, from its on-blocks log): the armature
 //!   equation `La di/dt = u − Ra i − k ω` discretised exactly for a voltage
 //!   held over each period, `i[n] = a i[n−1] + β u[n] + γ ω̄[n] + c` with
-//!   `ω̄[n]` the encoder's mean speed over the period; then
+//!   `ω̄[n]` the wheel's mean speed over the period (the encoder's over
+//!   the period, or on an encoder coarser than 15 bits its mean over 17
+//!   periods with the bends the current makes put back:
+//!   `electrical::smooth_speed`); then
 //!   `Ra = (1−a)/β`, `k = −γ/β`, `La = −Ra T / ln a`, and the current
 //!   sensor's offset `c/(1−a)`. The command-to-bridge delay is found, in
 //!   whole periods (0–3), as the one whose voltage best explains the
@@ -91,11 +94,9 @@ pub fn identify(blocks: &[Record], floor: &[Record], base: &Params, counts_per_r
     if blocks.len() > 1 || floor.len() > 1 {
         bail!("one log per stage (the first of each is fitted; join repeated runs into one file with cat)");
     }
-    let el: Vec<Electrical> = (0..2).map(|w| electrical(b, w)).collect::<Result<_>>()?;
-    // Each log's command delay: the blocks' as the armature fits found it
-    // (one bus carries both motors' commands: the larger, a motor whose fit
-    // preferred less is within its residual of it), the floor's its own.
-    let d = el[0].delay_periods.max(el[1].delay_periods);
+    // Each log's own command delay, one for both motors.
+    let d = command_delay(b).context("too few periods with the bridges on to fit the armature equation")?;
+    let el: Vec<Electrical> = (0..2).map(|w| electrical(b, w, d)).collect::<Result<_>>()?;
     let b = &b.with_command_delay(d);
     let floor_rec = floor.first().map(|f| f.with_command_delay(command_delay(f).unwrap_or(0)));
     let floor_rec = floor_rec.as_ref();
