@@ -9,14 +9,19 @@
 //!   queue the real-time loop fills (never waiting) into a buffered file.
 //!
 //! - the pacer: [`pacer::Pacer`], a periodic loop's grid, sleep, latency
-//!   and execution-time histograms and overruns.
+//!   and execution-time histograms and overruns;
+//! - the host: [`HostReport`], what the kernel offers a real-time cycle
+//!   (PREEMPT_RT, isolated and tickless CPUs, the CAN interface's queue and
+//!   IRQ threads), read once at start.
 //!
 //! The only code here that touches the kernel is these calls; the loops that
 //! use them stay in their crates.
 
 use epw_model::check::KeyError;
 
+pub mod host;
 pub mod pacer;
+pub use host::HostReport;
 pub use pacer::Pacer;
 
 use crossbeam_queue::ArrayQueue;
@@ -159,13 +164,14 @@ pub struct RtConfig {
     pub cpu: i32,
     /// Lock all memory (mlockall) and pre-fault the stack.
     pub lock_memory: bool,
-    /// Refuse to start when any of the above is refused.
+    /// Refuse to start when any of the above is refused (the default: a
+    /// service that silently runs without FIFO is a hazard).
     pub require_realtime: bool,
 }
 
 impl Default for RtConfig {
     fn default() -> Self {
-        RtConfig { priority: 80, cpu: -1, lock_memory: true, require_realtime: false }
+        RtConfig { priority: 80, cpu: -1, lock_memory: true, require_realtime: true }
     }
 }
 

@@ -358,6 +358,16 @@ impl Drop for VcanRun {
     }
 }
 
+/// This kernel is PREEMPT_RT, read as an administrator would (the file the
+/// RT kernels have, else `uname -v` as `/proc` has it): what epwd's
+/// real-time host report must say.
+pub fn kernel_is_preempt_rt() -> bool {
+    match std::fs::read_to_string("/sys/kernel/realtime") {
+        Ok(t) => t.trim() == "1",
+        Err(_) => std::fs::read_to_string("/proc/sys/kernel/version").is_ok_and(|v| v.split_whitespace().any(|w| w == "PREEMPT_RT")),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #[test]

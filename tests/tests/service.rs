@@ -335,6 +335,27 @@ fn a_second_instance_is_refused_before_it_touches_the_bus() {
     drop(service::acquire_instance_lock(&sock).expect("free again"));
 }
 
+/// Issue 22 part 4: `require_realtime`, on by default and in the shipped
+/// file, stops the start when the real-time set-up is refused, before the
+/// scan cycle sends anything, and says what was refused.
+#[test]
+fn a_refused_real_time_set_up_stops_the_start_before_the_bus_is_touched() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    assert!(DaemonConfig::default().realtime.require_realtime, "required by default");
+    let (mut cfg, _sock) = test_config("rt-required");
+    cfg.realtime.require_realtime = true;
+    // No such CPU: the kernel refuses the pinning, whoever runs the test.
+    cfg.realtime.cpu = 1023;
+    let (daemon_bus, mut other_end) = QueueBus::pair(64);
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
+    let (_tx, rx) = tokio::sync::mpsc::channel(4);
+    let e = rt.block_on(service::run(cfg, None, daemon_bus, rx)).unwrap_err();
+    let text = format!("{e:#}");
+    assert!(text.contains("require_realtime = true") && text.contains("CPU affinity 1023 refused"), "{text}");
+    use can_bus::Bus;
+    assert!(matches!(other_end.try_recv(), Ok(None)), "the refused start sent a frame");
+}
+
 /// Issue 16: the socket's `reload` (the unit's ExecReload, `epwd reload`)
 /// answers only once the cycle has applied the file, which it does at
 /// standstill: while driving it is still pending; at rest it is applied;

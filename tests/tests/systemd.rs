@@ -311,6 +311,12 @@ fn a_installed_as_the_readme_says_it_is_ready_as_user_epwd_in_sched_fifo_with_me
         (Some("true"), Some("true"), Some("5")),
         "{e}"
     );
+    // And what the host offers the cycle, read inside the unit's sandbox
+    // (docs/realtime.md), against the guest's own files.
+    let h = wait_journal("realtime-host", journal::REALTIME_HOST, |_| true);
+    let rt = if epw_tests::procs::kernel_is_preempt_rt() { "yes" } else { "no" };
+    let txq = std::fs::read_to_string("/sys/class/net/vcan0/tx_queue_len").unwrap();
+    assert_eq!((h["EPW_PREEMPT_RT"].as_str(), h["EPW_TX_QUEUE_LEN"].as_str()), (Some(rt), Some(txq.trim())), "{h}");
     b.finish();
 }
 

@@ -63,6 +63,13 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
     let daemon_counters = run.status()["counters"].clone();
     let log_path = run.stop();
     eprintln!("epwd events:\n{}", run.daemon_events());
+    // epwd said at start what the host offers the cycle (docs/realtime.md).
+    let err = std::fs::read_to_string(run.dir.join("epwd.err")).unwrap();
+    let host = err.lines().find(|l| l.contains("real-time host:")).expect("epwd logs what the host offers");
+    eprintln!("{host}");
+    let rt = if epw_tests::procs::kernel_is_preempt_rt() { "yes" } else { "no" };
+    let txq = std::fs::read_to_string("/sys/class/net/vcan0/tx_queue_len").unwrap();
+    assert!(host.contains(&format!("PREEMPT_RT: {rt};")) && host.contains(&format!("txqueuelen: {};", txq.trim())), "{host}");
     eprintln!("epw-plant: {}", std::fs::read_to_string(run.dir.join("plant.json")).unwrap_or_default());
     // Issue 14, item 4: the recorded run through the real scan cycle again,
     // with the recording's configuration: every command identical.

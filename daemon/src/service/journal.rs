@@ -37,6 +37,12 @@ pub const SHUTDOWN_REQUESTED: &str = "6984f6a2f600454b8efe33828caf26a7";
 /// Part of the real-time set-up was refused (no SCHED_FIFO, no mlockall):
 /// `EPW_REFUSED`.
 pub const REALTIME_REFUSED: &str = "2b9b6e8ff97b4d5d864c254841be30f0";
+/// What the host offers the cycle, at start (`epw_rt::HostReport`): one
+/// entry, a warning when something is wanting: `EPW_PREEMPT_RT` (`yes`,
+/// `no`), `EPW_ISOLATED_CPUS`, `EPW_NOHZ_FULL`,
+/// `EPW_TX_QUEUE_LEN`, `EPW_IRQ`, `EPW_WANTING` (what is wanting, `; `
+/// between, or empty).
+pub const REALTIME_HOST: &str = "bab527c919bf46d9b5ff2ce42463a2ef";
 /// The scan cycle panicked; the zero command with Enable off was sent:
 /// `EPW_CYCLES`, `EPW_PANIC`.
 pub const CYCLE_PANIC: &str = "d0ac543f2723430ba8319756a3afaf3c";
@@ -54,7 +60,7 @@ pub const PROFILE: &str = "8e2d4c6a0b1f4a3c9d5e7f8091a2b3c4";
 pub const INHIBIT: &str = "c5a7e9b1d3f54c6e8a0b2d4f6e8a0c2e";
 
 /// Every kind: (name in the docs, MESSAGE_ID).
-pub const KINDS: [(&str, &str); 15] = [
+pub const KINDS: [(&str, &str); 16] = [
     ("started", STARTED),
     ("stopped", STOPPED),
     ("transition", TRANSITION),
@@ -65,6 +71,7 @@ pub const KINDS: [(&str, &str); 15] = [
     ("reload-refused", RELOAD_REFUSED),
     ("shutdown-requested", SHUTDOWN_REQUESTED),
     ("realtime-refused", REALTIME_REFUSED),
+    ("realtime-host", REALTIME_HOST),
     ("cycle-panic", CYCLE_PANIC),
     ("failed", FAILED),
     ("battery", BATTERY),

@@ -102,6 +102,7 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
         let _ = cycle.join(&shared);
         anyhow::bail!("require_realtime = true and the real-time set-up was refused: {}", realtime.refused.join("; "));
     }
+    log_host(&cfg);
     log_started(&cfg, &realtime);
     let listener = status::bind_status_socket(&cfg.service.status_socket)?;
     let mut service = Service::new(cfg, config_path, shared, snap_out, realtime, Arc::new(names));
@@ -113,6 +114,37 @@ pub async fn run_with_trace<B: Bus + Send + 'static>(
     let panic = cycle.join(&service.shared);
     let _ = std::fs::remove_file(&service.cfg.service.status_socket);
     log_stopped(*service.snap_out.read(), panic)
+}
+
+/// The journal's REALTIME_HOST entry: what the host offers the cycle
+/// (docs/realtime.md), a warning when something is wanting.
+fn log_host(cfg: &DaemonConfig) {
+    let host = epw_rt::HostReport::read(&cfg.can.interface);
+    let wanting = host.wanting(cfg.realtime.cpu, cfg.realtime.priority).join("; ");
+    let rt = if host.preempt_rt { "yes" } else { "no" };
+    let list = |v: &[u32]| epw_rt::host::format_cpu_list(v);
+    let txq = host.tx_queue_len.map_or(String::new(), |q| q.to_string());
+    let irq = host.irq_threads.iter().map(|t| format!("{}:{}:{}", t.name, t.policy, t.priority)).collect::<Vec<_>>().join(",");
+    macro_rules! entry {
+        ($level:ident, $text:expr) => {
+            tracing::$level!(
+                message_id = journal::REALTIME_HOST,
+                epw_preempt_rt = rt,
+                epw_isolated_cpus = %list(&host.isolated_cpus),
+                epw_nohz_full = %list(&host.nohz_full_cpus),
+                epw_tx_queue_len = %txq,
+                epw_irq = %irq,
+                epw_wanting = %wanting,
+                "{}",
+                $text
+            )
+        };
+    }
+    if wanting.is_empty() {
+        entry!(info, format!("real-time host: {}", host.summary()));
+    } else {
+        entry!(warn, format!("real-time host: {}; wanting: {wanting}", host.summary()));
+    }
 }
 
 /// The journal's STARTED entry.
