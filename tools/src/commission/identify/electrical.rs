@@ -60,7 +60,7 @@ pub(crate) fn electrical(rec: &Record, w: usize, d: usize) -> Result<Electrical>
         let speed = smooth_speed(rec, w, h, g, a);
         let (first, last) = if h == 0 { (BACK + d, 1) } else { (h + 3 + d, h + 2) };
         let rows = (first..s.len().saturating_sub(last)).filter_map(move |n| {
-            let ok = (n - first..=n + last).all(|m| s[m].enabled && (m == n - first || s[m].continuous));
+            let ok = driven(s, n - first, n + last);
             let moved = (s[n + h].theta_rad[w] - s[n - h - 1].theta_rad[w]).abs();
             let ok = ok && (h == 0 || moved >= SLOW_COUNTS_PER_PERIOD * (2 * h + 1) as f64 * rec.quantum_rad);
             let speed = &speed;
@@ -148,13 +148,19 @@ fn delay_fit(rec: &Record, w: usize, d: usize) -> Option<Fit> {
     let h = SMOOTH_HALF;
     let back = h + 1 + d;
     let rows = (back..s.len().saturating_sub(h)).filter_map(move |n| {
-        let ok = (n - back..=n + h).all(|m| s[m].enabled && (m == n - back || s[m].continuous));
+        let ok = driven(s, n - back, n + h);
         ok.then(|| {
             let omega = (s[n + h].theta_rad[w] - s[n - h - 1].theta_rad[w]) / ((2 * h + 1) as f64 * t);
             (vec![s[n - 1].current_a[w], s[n - d].voltage_v[w], omega, 1.0], s[n].current_a[w])
         })
     });
     least_squares(4, rows)
+}
+
+/// Periods `from..=to` were all driven (Enable on) and none after `from`
+/// follows a lost frame: a window every fit here may read.
+fn driven(s: &[Sample], from: usize, to: usize) -> bool {
+    (from..=to).all(|m| s[m].enabled && (m == from || s[m].continuous))
 }
 
 /// Half the window of the smooth speed regressor, periods
@@ -189,8 +195,11 @@ fn speed_half(rec: &Record) -> usize {
 /// window leaves the log): the mean over periods n − h ..= n + h, which the
 /// encoder's count reaches only at its two ends, with the speed's bends
 /// within the window put back from the current. The acceleration in period
-/// m is g·(i[m−1] + i[m])/2 plus what varies slowly (friction, the
-/// current's offset): `p` integrates the first, and the speed is the
+/// m is g·ī[m] plus what varies slowly (friction, the current's offset),
+/// with ī[m] the current's mean over the period: its exponential approach
+/// from i[m−1] to where i[m] shows it heading, for the pole `a` (from the
+/// fit's first pass; the ends' mean (i[m−1] + i[m])/2 without one). `p`
+/// integrates the first, and the speed is the
 /// window's mean plus p's value at n less p's mean over the window, which
 /// a slowly varying acceleration leaves unchanged (exact for a constant
 /// one). Without it, a voltage step bends the speed inside the window, the
@@ -235,7 +244,7 @@ fn accel_gain(rec: &Record, w: usize) -> Option<f64> {
     let s = &rec.samples;
     let t = rec.period_s;
     let rows = (L + 1..s.len().saturating_sub(L)).filter_map(move |n| {
-        let ok = (n - L - 1..=n + L).all(|m| s[m].enabled && (m == n - L - 1 || s[m].continuous));
+        let ok = driven(s, n - L - 1, n + L);
         ok.then(|| {
             let y = (s[n + L].theta_rad[w] - 2.0 * s[n].theta_rad[w] + s[n - L].theta_rad[w]) / (L as f64 * t);
             let (mut current, mut speed, mut one) = (0.0, 0.0, 0.0);
