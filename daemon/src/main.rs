@@ -4,100 +4,13 @@
 //! commissions: those are `epw`'s (the tools crate), beside the service.
 
 use anyhow::Result;
-use clap::{Parser, Subcommand, ValueEnum};
+use clap::Parser;
+use epwd::args::{Cli, Command};
 use epwd::cli::CliError;
 use epwd::service::{self, DaemonConfig, Request};
+use epwd::show::Format;
 use std::path::PathBuf;
 use std::process::ExitCode;
-
-#[derive(Parser)]
-#[command(name = "epwd", version, about = "epw drive controller: the scan-cycle service and its status commands")]
-struct Cli {
-    #[command(subcommand)]
-    command: Command,
-}
-
-#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum StatusFormat {
-    Json,
-    Openmetrics,
-}
-
-#[derive(Subcommand)]
-enum Command {
-    /// Run the drive controller on a CAN interface (the systemd service).
-    Run {
-        /// The configuration file.
-        #[arg(long, default_value = "/etc/epwd/epwd.toml")]
-        config: PathBuf,
-        /// Override `can.interface`.
-        #[arg(long)]
-        interface: Option<String>,
-        /// Override `service.status_socket`.
-        #[arg(long)]
-        status_socket: Option<PathBuf>,
-        /// Write every cycle (reference, estimate, command) to this CSV.
-        #[arg(long)]
-        trace: Option<PathBuf>,
-    },
-    /// Validate a configuration file and print the effective configuration.
-    CheckConfig {
-        /// The configuration file.
-        file: PathBuf,
-    },
-    /// Ask a running epwd for its state, faults, counters and timing.
-    Status {
-        /// The status socket.
-        #[arg(long, default_value = "/run/epwd/epwd.sock")]
-        socket: PathBuf,
-        /// `json`, or `openmetrics` (the OpenMetrics text format, for a fleet's monitoring).
-        #[arg(long, value_enum, default_value = "json")]
-        format: StatusFormat,
-    },
-    /// Ask a running epwd to change its drive profile (only at standstill;
-    /// the names are `epwd status`'s `profiles`). Exit 0: changed; 1:
-    /// refused (moving, or no such profile).
-    Profile {
-        /// The profile's name.
-        name: String,
-        /// The status socket.
-        #[arg(long, default_value = "/run/epwd/epwd.sock")]
-        socket: PathBuf,
-    },
-    /// Ask a running epwd to clear a latched fault (joystick at neutral).
-    Reset {
-        /// The status socket.
-        #[arg(long, default_value = "/run/epwd/epwd.sock")]
-        socket: PathBuf,
-    },
-    /// List the black-box fault log: every fault with its time, cause, the
-    /// state it left and the last cycles before it (the rotated `.1` file
-    /// first). A torn tail (power lost mid-write) is reported and skipped.
-    Faults {
-        /// The log (default: the config's `[service] fault_log`).
-        #[arg(long)]
-        file: Option<PathBuf>,
-        /// The configuration naming the log.
-        #[arg(long, default_value = "/etc/epwd/epwd.toml")]
-        config: PathBuf,
-        /// Every record as JSON, one per line, with its cycles.
-        #[arg(long)]
-        json: bool,
-    },
-    /// Ask a running epwd to reload its configuration file, and wait until
-    /// the cycle has applied it (at standstill): the unit's ExecReload, so
-    /// `systemctl reload` returns only once the change is in effect. Exit 0:
-    /// applied; 1: refused (the file does not load) or not applied within
-    /// --wait-s (it still applies at the next standstill).
-    Reload {
-        /// The status socket.
-        #[arg(long, default_value = "/run/epwd/epwd.sock")]
-        socket: PathBuf,
-        /// How long to wait for standstill, s (0 to 3600).
-        #[arg(long, default_value_t = epwd::service::RELOAD_WAIT_S)]
-        wait_s: f64,
-    },
-}
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
@@ -119,34 +32,46 @@ fn dispatch(command: Command) -> Result<ExitCode, CliError> {
     match command {
         Command::Run { config, interface, status_socket, trace } => Ok(run_daemon(&config, interface, status_socket, trace)),
         Command::CheckConfig { file } => check_config(&file),
-        Command::Status { socket, format: StatusFormat::Json } => ask(&socket, "status"),
-        Command::Status { socket, format: StatusFormat::Openmetrics } => {
-            let v = service::query(&socket, "metrics").map_err(failed)?;
-            let t = v
-                .get("openmetrics")
-                .and_then(|t| t.as_str())
-                .ok_or_else(|| CliError::failed(format!("this epwd does not serve metrics: {v}")))?;
-            print!("{t}");
+        Command::Status { socket, format } => {
+            let metrics = matches!(format, Format::Openmetrics | Format::Prometheus);
+            let v = service::query(&socket, if metrics { "metrics" } else { "status" }).map_err(failed)?;
+            if let Some(e) = v.get("error") {
+                return Err(CliError::failed(e.as_str().unwrap_or_default().to_string()));
+            }
+            match format {
+                Format::Text => print!("{}", epwd::show::status_table(&v)),
+                Format::Json => println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default()),
+                Format::Openmetrics | Format::Prometheus => {
+                    let key = if format == Format::Openmetrics { "openmetrics" } else { "prometheus" };
+                    let t = v
+                        .get(key)
+                        .and_then(|t| t.as_str())
+                        .ok_or_else(|| CliError::failed(format!("this epwd does not serve {key}: {v}")))?;
+                    print!("{t}");
+                }
+            }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Reset { socket } => ask(&socket, "reset"),
-        Command::Profile { name, socket } => {
+        Command::Reset { socket, format } => ask(&socket, "reset", "reset", format.text_or_json("reset")?),
+        Command::Profile { name, socket, format } => {
+            let format = format.text_or_json("profile")?;
             if name.is_empty() || name.chars().any(|c| c.is_whitespace() || c.is_control()) {
                 return Err(CliError::input(format!("a profile name has no spaces (got {name:?})")));
             }
-            ask(&socket, &format!("profile {name}"))
+            ask(&socket, &format!("profile {name}"), "profile", format)
         }
-        Command::Faults { file, config, json } => {
-            list_faults(file, &config, json).map_err(failed)?;
-            Ok(ExitCode::SUCCESS)
+        Command::Faults { file, config, socket, format, json } => {
+            let format = if json { Format::Json } else { format.text_or_json("faults")? };
+            list_faults(file, &config, &socket, format)
         }
-        Command::Reload { socket, wait_s } => {
+        Command::Reload { socket, wait_s, format } => {
+            let format = format.text_or_json("reload")?;
             if !(0.0..=3600.0).contains(&wait_s) {
                 return Err(CliError::input(format!("--wait-s must be between 0 and 3600 s, not {wait_s}")));
             }
             let v = service::query_timeout(&socket, &format!("reload {wait_s}"), std::time::Duration::from_secs_f64(wait_s + 5.0))
                 .map_err(failed)?;
-            println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+            print_reply("reload", &v, format);
             Ok(if v["reload"] == "applied" { ExitCode::SUCCESS } else { ExitCode::FAILURE })
         }
     }
@@ -209,64 +134,79 @@ fn print_envelope(c: &DaemonConfig) {
     }
 }
 
-fn list_faults(file: Option<PathBuf>, config: &std::path::Path, json: bool) -> Result<()> {
+/// `epwd faults`: the records from --file, else from the running epwd,
+/// else (none runs) from the config's log.
+fn list_faults(file: Option<PathBuf>, config: &std::path::Path, socket: &std::path::Path, format: Format) -> Result<ExitCode, CliError> {
     use epwd::service::blackbox;
-    let path = match file {
-        Some(f) => f,
-        None => DaemonConfig::load(Some(config))
-            .map_err(|e| anyhow::anyhow!("{e}"))?
-            .service
-            .fault_log
-            .filter(|p| !p.as_os_str().is_empty())
-            .ok_or_else(|| anyhow::anyhow!("{} sets no [service] fault_log; give --file", config.display()))?,
+    let failed = |e: anyhow::Error| CliError::failed(format!("{e:#}"));
+    let (records, torn, path) = match file {
+        Some(f) => read_fault_files(&f).map_err(failed)?,
+        None => match service::query(socket, "faults") {
+            Ok(v) => {
+                if let Some(e) = v.get("error") {
+                    return Err(CliError::failed(e.as_str().unwrap_or_default().to_string()));
+                }
+                let records: Vec<blackbox::FaultRecord> = serde_json::from_value(v["records"].clone())
+                    .map_err(|e| CliError::failed(format!("bad fault records from epwd: {e}")))?;
+                let torn =
+                    v["warnings"].as_array().map(|a| a.iter().filter_map(|w| w.as_str().map(str::to_string)).collect()).unwrap_or_default();
+                (records, torn, PathBuf::from(v["file"].as_str().unwrap_or("?")))
+            }
+            Err(_) => {
+                let path = DaemonConfig::load(Some(config))
+                    .map_err(|e| CliError::input(e.to_string()))?
+                    .service
+                    .fault_log
+                    .filter(|p| !p.as_os_str().is_empty())
+                    .ok_or_else(|| CliError::input(format!("{} sets no [service] fault_log; give --file", config.display())))?;
+                read_fault_files(&path).map_err(failed)?
+            }
+        },
     };
+    if format == Format::Json {
+        for r in &records {
+            println!("{}", serde_json::to_string(r).map_err(|e| CliError::failed(e.to_string()))?);
+        }
+    } else {
+        println!("{} fault(s) in {}", records.len(), path.display());
+        for r in &records {
+            println!("{}", epwd::show::fault_line(r));
+        }
+    }
+    for t in torn {
+        eprintln!("warning: {t}");
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// A log and its rotated `.1`: the records, the torn tails, the path.
+fn read_fault_files(path: &std::path::Path) -> Result<(Vec<epwd::service::blackbox::FaultRecord>, Vec<String>, PathBuf)> {
+    use epwd::service::blackbox;
     let mut torn = Vec::new();
     let mut records = Vec::new();
-    for p in [blackbox::rotated(&path), path.clone()] {
+    for p in [blackbox::rotated(path), path.to_path_buf()] {
         let c = blackbox::read(&p)?;
         if c.torn_tail_bytes > 0 {
             torn.push(format!("{}: a torn tail of {} bytes skipped", p.display(), c.torn_tail_bytes));
         }
         records.extend(c.records);
     }
-    if json {
-        for r in &records {
-            println!("{}", serde_json::to_string(r)?);
-        }
+    Ok((records, torn, path.to_path_buf()))
+}
+
+fn print_reply(what: &str, v: &serde_json::Value, format: Format) {
+    if format == Format::Json {
+        println!("{}", serde_json::to_string_pretty(v).unwrap_or_default());
     } else {
-        println!("{} fault(s) in {}", records.len(), path.display());
-        for r in &records {
-            let last = r.cycles.last();
-            println!(
-                "{:.3} (t = {:.3} s): {} -> {} ({}, code {}); last cycle: speeds {:?} rad/s, voltages {:?} V, Enable {}; battery {} {}, profile {}{}; {} cycles kept",
-                r.time_unix_s,
-                r.t_s,
-                r.from,
-                r.to,
-                r.cause,
-                r.fault_code,
-                last.map(|c| c.omega_rad_s).unwrap_or_default(),
-                last.map(|c| c.voltage_v).unwrap_or_default(),
-                last.map(|c| c.enable).unwrap_or(false),
-                r.battery_v.map(|v| format!("{v:.2} V")).unwrap_or_else(|| "unknown".into()),
-                r.battery_level,
-                if r.profile.is_empty() { "?" } else { &r.profile },
-                if r.inhibit.is_empty() { String::new() } else { format!(", inhibited by {}", r.inhibit.join(",")) },
-                r.cycles.len()
-            );
-        }
+        println!("{}", epwd::show::reply_text(what, v));
     }
-    for t in torn {
-        eprintln!("warning: {t}");
-    }
-    Ok(())
 }
 
 /// One command to a running epwd; its reply printed (exit 1 when it
 /// refused).
-fn ask(socket: &std::path::Path, command: &str) -> Result<ExitCode, CliError> {
+fn ask(socket: &std::path::Path, command: &str, what: &str, format: Format) -> Result<ExitCode, CliError> {
     let v = service::query(socket, command).map_err(|e| CliError::failed(format!("{e:#}")))?;
-    println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+    print_reply(what, &v, format);
     Ok(if v.get("error").is_some() { ExitCode::FAILURE } else { ExitCode::SUCCESS })
 }
 

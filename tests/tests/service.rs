@@ -67,6 +67,7 @@ fn test_config(name: &str) -> (DaemonConfig, std::path::PathBuf) {
     cfg.service.status_socket = sock.clone();
     cfg.service.log = "stderr".into();
     cfg.service.fault_log = None; // the tests that want one set their own
+    cfg.service.metrics_textfile = None;
     cfg.realtime.priority = 0; // an ordinary test process
     cfg.realtime.lock_memory = false;
     // Ordinary threads on a machine that may be loaded (a debug build in
@@ -102,7 +103,12 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
     let emu = emulator_thread(plant_bus, stop.clone(), mailbox.clone());
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     let (tx, rx) = tokio::sync::mpsc::channel(4);
-    let daemon = rt.spawn(service::run(cfg, None, daemon_bus, rx));
+    // The configuration as a file, whose SHA-256 the status and the black
+    // box carry (issue 22).
+    let cfg_file = sock.with_extension("toml");
+    std::fs::write(&cfg_file, toml::to_string(&cfg).unwrap()).unwrap();
+    let cfg_sha = epwd::provenance::sha256_file(&cfg_file).unwrap();
+    let daemon = rt.spawn(service::run(cfg, Some(cfg_file.clone()), daemon_bus, rx));
 
     // It drives.
     let t0 = Instant::now();
@@ -128,7 +134,13 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
     assert!(unknown["error"].as_str().unwrap().contains("outdoor, indoor, attendant"), "{unknown}");
     assert!(status["counters"]["valid_feedback_r"].as_u64().unwrap() > 100);
     let mode = std::fs::metadata(&sock).map(|m| std::os::unix::fs::PermissionsExt::mode(&m.permissions()) & 0o777).unwrap();
-    assert_eq!(mode, 0o600, "owner-only status socket");
+    assert_eq!(mode, 0o666, "the socket is every user's; each command is judged by the caller's credentials");
+    assert_eq!(status["provenance"]["commit"], epwd::provenance::COMMIT, "{status}");
+    assert_eq!(status["provenance"]["config_sha256"], cfg_sha.as_str(), "{status}");
+    assert_eq!(status["access_refused"], 0, "{status}");
+    // The text form is made from the same document.
+    let table = epwd::show::status_table(&status);
+    assert!(table.contains("state           Driving") && table.contains(&cfg_sha), "{table}");
     let bad = service::query(&sock, "explode").unwrap();
     assert!(bad["error"].as_str().unwrap().contains("unknown command"));
     // Issue 16: the same as OpenMetrics, from the socket and in the textfile.
@@ -143,7 +155,16 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
         std::thread::sleep(Duration::from_millis(50));
     }
     let file = std::fs::read_to_string(&textfile).unwrap();
-    openmetrics_parser::openmetrics::parse_openmetrics(&file).unwrap_or_else(|e| panic!("{e:?}\n{file}"));
+    // The textfile is the Prometheus text format node_exporter reads
+    // (the guest's test has node_exporter itself read it), world-readable
+    // whatever the umask.
+    assert!(file.contains("# TYPE epwd_cycles_total counter") && !file.contains("# EOF"), "{file}");
+    let fmode = std::fs::metadata(&textfile).map(|m| std::os::unix::fs::PermissionsExt::mode(&m.permissions()) & 0o777).unwrap();
+    assert_eq!(fmode, 0o644);
+    assert_eq!(
+        epwd::service::metrics::to_prometheus(text).lines().filter(|l| !l.starts_with('#')).count(),
+        file.lines().filter(|l| !l.starts_with('#')).count()
+    );
 
     // An emergency stop latches; reset at neutral clears it.
     mailbox.put(PlantCommand::Fault { fault: epw_plant::FaultKind::EmergencyStop, duration_s: 0.1 });
@@ -177,7 +198,15 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
     assert!((r.t_s - last.t_s).abs() < 1e-9 && last.state == "Fault", "{last:?} at {}", r.t_s);
     assert!(first.t_s <= r.t_s - 0.199 + 1e-9, "{} {}", first.t_s, r.t_s);
     assert!(r.cycles.iter().any(|c| c.state == "Driving"), "it was driving before");
+    // Issue 22: which epwd wrote it, with which configuration.
+    assert_eq!((r.version.as_str(), r.commit.as_str()), (epwd::provenance::VERSION, epwd::provenance::COMMIT));
+    assert_eq!(r.config_sha256, cfg_sha);
+    // The same records over the socket (`epwd faults` for an operator who may not read the file).
+    let over = service::query(&sock, "faults").unwrap();
+    assert_eq!(over["records"][0]["cause"], "EmergencyStop", "{over}");
+    assert_eq!(over["records"].as_array().unwrap().len(), log.records.len());
     let _ = std::fs::remove_file(&fault_log);
+    let _ = std::fs::remove_file(&cfg_file);
     mailbox.put(PlantCommand::Joystick { x: 0.0, y: 0.0 });
     std::thread::sleep(Duration::from_millis(200));
     assert_eq!(service::query(&sock, "reset").unwrap()["reset"], "requested");

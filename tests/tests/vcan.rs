@@ -78,6 +78,7 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
         .arg(&log_path)
         .arg("--config")
         .arg(run.dir.join("epwd.toml"))
+        .args(["--format", "json"])
         .output()
         .expect("epw replay");
     let report: serde_json::Value = serde_json::from_slice(&replay.stdout).expect("the replay report");
@@ -86,6 +87,10 @@ fn paper_scenario_closed_loop_over_vcan_and_the_wire() {
     assert!(report["cycles"].as_u64().unwrap() as f64 >= s.duration_s * 1000.0, "{report}");
     assert_eq!(report["differing"], 0);
     assert_eq!(report["from_start"], true);
+    // Issue 22: its provenance, the inputs' SHA-256 as sha256sum gives them.
+    assert_eq!(report["provenance"]["commit"], epwd::provenance::COMMIT, "{report}");
+    assert_eq!(report["provenance"]["inputs"]["config_sha256"], epwd::provenance::sha256_file(&run.dir.join("epwd.toml")).unwrap());
+    assert_eq!(report["provenance"]["inputs"]["log_sha256"], epwd::provenance::sha256_file(&log_path).unwrap());
     let log = wire::read_log(&log_path);
     let daemon = wire::read_daemon_trace(&run.dir.join("epwd.csv"));
     let plant = wire::read_plant_trace(&run.dir.join("plant.csv"));

@@ -5,75 +5,20 @@
 use anyhow::{Context, Result, bail};
 use can_bus::{SocketCanBus, SocketOptions};
 use can_proto::busload;
-use clap::{Parser, Subcommand};
+use clap::Parser;
 use crossbeam_queue::ArrayQueue;
 use epw_console::live::{LiveLink, LiveRequest, LiveSnapshot, LiveTaps};
 use epw_model::scenario::{Scenario, ScenarioError};
 use epw_model::trace::{CSV_HEADER, Row, write_row};
 use epw_model::{Ground, Params};
 use epw_plant::{Emulator, PlantCommand, PlantConfig};
+use epw_tools::args::plant::{Cli, Cmd};
 use std::io::{BufRead, Write};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-
-#[derive(Parser)]
-#[command(name = "epw-plant", version, about = "The emulated wheelchair (drive boards, chassis, joystick, tilt sensor) on a CAN interface")]
-struct Cli {
-    #[command(subcommand)]
-    command: Cmd,
-}
-
-#[derive(Subcommand)]
-enum Cmd {
-    /// Play the chair on a CAN interface.
-    Run {
-        /// The CAN interface (e.g. vcan0).
-        #[arg(long)]
-        interface: String,
-        /// Emulator settings (config/plant.toml).
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// A scenario: parameters, ground, joystick timeline, disturbances, faults.
-        #[arg(long)]
-        scenario: Option<PathBuf>,
-        /// Write the trace (the simulator's CSV columns) here.
-        #[arg(long)]
-        trace: Option<PathBuf>,
-        /// The control socket (JSON lines): joystick, slope, disturbances, faults.
-        #[arg(long)]
-        control_socket: Option<PathBuf>,
-        /// Exit when the scenario's duration has run.
-        #[arg(long)]
-        exit_at_end: bool,
-        /// Run as fast as possible (no pacing; no real devices behave so, and
-        /// epwd refuses such a feedback rate as implausible).
-        #[arg(long)]
-        free_run: bool,
-        /// Stop after this many seconds of emulated time.
-        #[arg(long)]
-        duration_s: Option<f64>,
-        /// Serve the simulator console here (live mode), e.g. 127.0.0.1:8080.
-        #[arg(long)]
-        ui: Option<SocketAddr>,
-        /// Where the console keeps its recordings (default: a new folder in the temp dir).
-        #[arg(long)]
-        ui_data_dir: Option<PathBuf>,
-        /// Run every console thread on this CPU (keep them off the real-time loop's).
-        #[arg(long)]
-        ui_cpu: Option<usize>,
-    },
-    /// Send one control command to a running epw-plant and print its reply.
-    Ctl {
-        /// The control socket.
-        #[arg(long)]
-        socket: PathBuf,
-        /// The command as JSON, e.g. '{"cmd":"joystick","x":0,"y":1}'.
-        json: String,
-    },
-}
 
 static STOP: AtomicBool = AtomicBool::new(false);
 

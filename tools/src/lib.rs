@@ -8,12 +8,16 @@
 //!   of a chair's parameters (`epw commission`, `epw identify`);
 //! - [`replay`]: a recorded candump log through the real scan cycle
 //!   (`epw replay`);
-//! - [`decode`], [`encode`]: candump logs for people, frames for `cansend`.
+//! - [`decode`], [`encode`]: candump logs for people, frames for `cansend`;
+//! - [`args`]: the command lines of `epw` and `epw-plant` (clap); [`docs_gen`]:
+//!   their man pages and shell completions (and `epwd`'s).
 
 #![allow(clippy::needless_range_loop)] // index loops read as the equations do
 
+pub mod args;
 pub mod commission;
 pub mod decode;
+pub mod docs_gen;
 pub mod encode;
 pub mod replay;
 pub mod sim;

@@ -85,6 +85,12 @@ fn simulate_writes_every_promised_file() {
     }
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["controllers"].as_array().unwrap().len(), 3);
+    // Issue 22: what made it, and from what (the scenario's bytes, as sha256sum hashes them).
+    assert_eq!(summary["provenance"]["version"], env!("CARGO_PKG_VERSION"));
+    assert_eq!(summary["provenance"]["commit"], epwd::provenance::COMMIT);
+    let theirs = std::process::Command::new("sha256sum").arg(&file).output().unwrap();
+    let theirs = String::from_utf8_lossy(&theirs.stdout).split_whitespace().next().unwrap().to_string();
+    assert_eq!(summary["provenance"]["inputs"]["scenario_sha256"], theirs.as_str());
     assert!(summary["controllers"][1]["transitions"][0]["settling_time_s"].is_number());
     for f in ["fig4_left_wheel.svg", "fig5_right_wheel.svg", "fig6_path.svg", "voltage_current_torque.svg"] {
         let svg = std::fs::read_to_string(out_dir.join(f)).unwrap();
@@ -143,4 +149,20 @@ fn simulate_writes_a_candump_log_that_decode_reads() {
     assert!(d.status.success(), "protection errors in the simulated bus: {summary}");
     assert!(summary.contains(&format!("{} frames: {} valid", lines.len(), lines.len())), "{summary}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn help_gives_each_command_one_line_and_version_the_commit() {
+    for (bin, exe) in [("epw", env!("CARGO_BIN_EXE_epw")), ("epw-plant", env!("CARGO_BIN_EXE_epw-plant"))] {
+        let out = std::process::Command::new(exe).arg("--help").output().unwrap_or_else(|e| panic!("{exe}: {e}"));
+        let help = String::from_utf8_lossy(&out.stdout).to_string();
+        let commands: Vec<&str> = help.lines().skip_while(|l| !l.starts_with("Commands:")).skip(1).take_while(|l| !l.is_empty()).collect();
+        assert!(commands.len() >= 3, "{help}");
+        for l in &commands {
+            assert!(l.len() <= 90 && !l.contains(". ") && !l.ends_with('.'), "{bin}: {l:?}");
+        }
+        let v = std::process::Command::new(exe).arg("--version").output().unwrap();
+        let v = String::from_utf8_lossy(&v.stdout).to_string();
+        assert_eq!(v.trim(), format!("{bin} {}", epwd::provenance::LONG_VERSION), "{bin}");
+    }
 }

@@ -65,6 +65,15 @@ fn shards_merged_equal_the_whole_sweep_byte_for_byte() {
         assert_eq!(x.0, y.0);
         assert!(x.1 == y.1, "{} differs between the whole sweep and the merged shards", x.0);
     }
+    // Issue 22: the summary says what made it and from which spec and
+    // base (their SHA-256; cases.csv carries none, so its bytes stay
+    // comparable between versions).
+    let summary: serde_json::Value = serde_json::from_slice(&a.iter().find(|x| x.0 == "summary.json").unwrap().1).unwrap();
+    assert_eq!(summary["provenance"]["commit"], epwd::provenance::COMMIT);
+    let spec_text = std::fs::read(&spec).unwrap();
+    assert_eq!(summary["provenance"]["inputs"]["spec_sha256"], epwd::provenance::sha256_hex(&spec_text).as_str());
+    assert_eq!(summary["provenance"]["inputs"]["base_scenario_sha256"].as_str().map(str::len), Some(64));
+    assert!(!String::from_utf8_lossy(&a[0].1).contains(epwd::provenance::COMMIT));
     // A merge missing a shard is refused.
     let st = epw().args(["sweep", "merge", "--spec"]).arg(&spec).arg("--out").arg(d.join("bad")).args(&shard_dirs[..2]).status().unwrap();
     assert_eq!(st.code(), Some(2));

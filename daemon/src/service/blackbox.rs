@@ -91,6 +91,17 @@ pub struct FaultRecord {
     /// What inhibited driving then.
     #[serde(default)]
     pub inhibit: Vec<String>,
+    /// The epwd that wrote it: its version (empty in records written
+    /// before issue 22).
+    #[serde(default)]
+    pub version: String,
+    /// Its commit (`epwd --version`).
+    #[serde(default)]
+    pub commit: String,
+    /// The SHA-256 of the configuration file as last loaded (`sha256sum
+    /// /etc/epwd/epwd.toml`); empty when epwd ran without a file.
+    #[serde(default)]
+    pub config_sha256: String,
 }
 
 /// What a read found.
@@ -212,6 +223,9 @@ mod tests {
             battery_level: "Normal".into(),
             profile: "outdoor".into(),
             inhibit: vec![],
+            version: "0.1.0".into(),
+            commit: "0123456789abcdef0123456789abcdef01234567".into(),
+            config_sha256: "ab".repeat(32),
             cycles: (0..4)
                 .map(|k| CycleSample {
                     t_s: n as f64 - 0.2 + k as f64 * 1e-3,

@@ -33,19 +33,31 @@ impl Default for CanConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ServiceConfig {
-    /// The status socket (owner-only), for `epwd status` and `epwd reset`.
+    /// The status socket, for `epwd status`, `faults`, `reset`, `profile`,
+    /// `reload`: open to every local user, each command judged by the
+    /// caller's credentials (docs/daemon.md, "Operators and access").
     pub status_socket: PathBuf,
+    /// The group whose members may read status, metrics and the fault log
+    /// (`""`: root and epwd's user only).
+    pub status_group: String,
+    /// The group whose members may also `reset`, `profile` and `reload`
+    /// (`""`: root and epwd's user only).
+    pub control_group: String,
     /// Where logs go: `auto` (journald under systemd, else stderr), `journald`, `stderr`.
     pub log: String,
     /// How long SIGTERM may take before the daemon gives up waiting, s (on
     /// top of the supervisor's stop timeout).
     pub shutdown_grace_s: f64,
-    /// Write the OpenMetrics exposition (`epwd status --format openmetrics`)
-    /// to this file every `metrics_interval_s`, for a node exporter's
-    /// textfile collector (e.g. `/var/lib/prometheus/node-exporter/epwd.prom`):
+    /// Write the metrics to this file every `metrics_interval_s` (mode
+    /// 0644, whatever the umask), for a node exporter's textfile collector:
     /// metrics with no network socket, as the unit's `IPAddressDeny=any`
-    /// wants. Unset: none.
+    /// wants. The package's tmpfiles links
+    /// `/var/lib/prometheus/node-exporter/epwd.prom` to
+    /// `/run/epwd/epwd.prom` (the default). `""` for none.
     pub metrics_textfile: Option<PathBuf>,
+    /// The textfile's format: `prometheus` (the text format node_exporter's
+    /// textfile collector reads) or `openmetrics`.
+    pub metrics_format: String,
     /// How often the textfile is written, s.
     pub metrics_interval_s: f64,
     /// The black-box fault log (`epwd faults` reads it): every fault with
@@ -61,9 +73,12 @@ impl Default for ServiceConfig {
     fn default() -> Self {
         ServiceConfig {
             status_socket: "/run/epwd/epwd.sock".into(),
+            status_group: "epwd-status".into(),
+            control_group: "epwd-control".into(),
             log: "auto".into(),
             shutdown_grace_s: 2.0,
-            metrics_textfile: None,
+            metrics_textfile: Some("/run/epwd/epwd.prom".into()),
+            metrics_format: "prometheus".into(),
             metrics_interval_s: 10.0,
             fault_log: Some("/var/lib/epwd/faults.log".into()),
             fault_log_max_bytes: 4 << 20,
@@ -164,6 +179,17 @@ impl DaemonConfig {
         let m = self.service.metrics_interval_s;
         if !(m.is_finite() && (0.1..=3600.0).contains(&m)) {
             return Err(KeyError::new("service.metrics_interval_s", format!("must be in [0.1, 3600] s (got {m})")));
+        }
+        if !matches!(self.service.metrics_format.as_str(), "prometheus" | "openmetrics") {
+            return Err(KeyError::new(
+                "service.metrics_format",
+                format!("must be \"prometheus\" or \"openmetrics\" (got {:?})", self.service.metrics_format),
+            ));
+        }
+        for (key, g) in [("service.status_group", &self.service.status_group), ("service.control_group", &self.service.control_group)] {
+            if g.len() > 32 || g.chars().any(|c| !(c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))) {
+                return Err(KeyError::new(key, format!("a group name: letters, digits, - _ . and at most 32 (got {g:?})")));
+            }
         }
         epw_control::stability::check(
             &self.params,

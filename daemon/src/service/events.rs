@@ -14,12 +14,14 @@ use std::path::{Path, PathBuf};
 pub struct FaultSink {
     recent: VecDeque<runner::CycleTrace>,
     fault_log: Option<(PathBuf, u64)>,
+    /// The configuration file's SHA-256 as last loaded, for each record.
+    pub config_sha256: String,
 }
 
 impl FaultSink {
     /// A sink writing to `fault_log` (capped at its size), or only logging.
-    pub fn new(fault_log: Option<(PathBuf, u64)>) -> FaultSink {
-        FaultSink { recent: VecDeque::with_capacity(blackbox::CYCLES_KEPT + 64), fault_log }
+    pub fn new(fault_log: Option<(PathBuf, u64)>, config_sha256: String) -> FaultSink {
+        FaultSink { recent: VecDeque::with_capacity(blackbox::CYCLES_KEPT + 64), fault_log, config_sha256 }
     }
 
     /// Takes the cycle's newest rows and events: each event to the
@@ -31,7 +33,7 @@ impl FaultSink {
         while let Some(e) = shared.events.pop() {
             log_event(&e);
             if let Some((path, max)) = &self.fault_log
-                && let Some(record) = fault_record(&e, &self.recent, s, profile_names)
+                && let Some(record) = fault_record(&e, &self.recent, s, profile_names, &self.config_sha256)
             {
                 if in_place {
                     write_fault(path, &record, *max);
@@ -113,6 +115,7 @@ fn fault_record(
     recent: &std::collections::VecDeque<runner::CycleTrace>,
     s: &CycleSnapshot,
     profile_names: &[String],
+    config_sha256: &str,
 ) -> Option<blackbox::FaultRecord> {
     let Event::Transition { t_s, transition: t } = *e else { return None };
     if t.to != SupervisorState::Fault {
@@ -132,6 +135,9 @@ fn fault_record(
         battery_level: s.battery_level.name().into(),
         profile: profile_names.get(s.profile).cloned().unwrap_or_else(|| format!("#{}", s.profile)),
         inhibit: s.inhibit.names().map(str::to_string).collect(),
+        version: crate::provenance::VERSION.into(),
+        commit: crate::provenance::COMMIT.into(),
+        config_sha256: config_sha256.into(),
     })
 }
 

@@ -58,9 +58,13 @@ pub const PROFILE: &str = "8e2d4c6a0b1f4a3c9d5e7f8091a2b3c4";
 /// The drive inhibit inputs changed: `EPW_INHIBIT` (those set, comma
 /// separated, or empty).
 pub const INHIBIT: &str = "c5a7e9b1d3f54c6e8a0b2d4f6e8a0c2e";
+/// A status-socket command refused for its caller's credentials
+/// (`access`): `EPW_UID`, `EPW_PID`, `EPW_COMMAND`, `EPW_NEED` (`read`,
+/// `control`).
+pub const ACCESS_REFUSED: &str = "4d0c7a1e5b8f4e2a9c3d6b7e8f901a2b";
 
 /// Every kind: (name in the docs, MESSAGE_ID).
-pub const KINDS: [(&str, &str); 16] = [
+pub const KINDS: [(&str, &str); 17] = [
     ("started", STARTED),
     ("stopped", STOPPED),
     ("transition", TRANSITION),
@@ -77,6 +81,7 @@ pub const KINDS: [(&str, &str); 16] = [
     ("battery", BATTERY),
     ("profile", PROFILE),
     ("inhibit", INHIBIT),
+    ("access-refused", ACCESS_REFUSED),
 ];
 
 #[cfg(test)]

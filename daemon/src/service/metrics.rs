@@ -1,8 +1,11 @@
 //! epwd's state in the OpenMetrics text format (`epwd status --format
-//! openmetrics`, and the textfile a node exporter's textfile collector
-//! reads: `[service] metrics_textfile`), for clinics and manufacturers
-//! watching many chairs. Off the real-time path: built from the snapshot
-//! the cycle publishes.
+//! openmetrics`) and in the Prometheus text format (`--format prometheus`,
+//! and the textfile a node exporter's textfile collector reads: `[service]
+//! metrics_textfile`; that collector's parser refuses OpenMetrics), for
+//! clinics and manufacturers watching many chairs. One exposition is
+//! written, the OpenMetrics one; the Prometheus one is made from it
+//! ([`prometheus`]). Off the real-time path: built from the snapshot the
+//! cycle publishes.
 //!
 //! Families (all prefixed `epwd_`): `state` (one sample per supervisor
 //! state, 1 for the current one), `fault` (likewise per fault code),
@@ -20,7 +23,8 @@
 //! online fit), `battery_level` (one sample per level, 1
 //! for the current one), `battery_speed_ratio` (the derating); the drive
 //! profile (`profile`, 1 for the active one, by name) and `inhibit` (one
-//! sample per input, 1 while it inhibits).
+//! sample per input, 1 while it inhibits); `access_refused` (commands
+//! refused on the status socket for their caller's credentials).
 
 use crate::runner::{CycleSnapshot, Histogram};
 use can_proto::{FaultCode, SupervisorState};
@@ -65,7 +69,7 @@ fn histogram(out: &mut String, name: &str, help: &str, h: &Histogram) {
 }
 
 /// The exposition, ending with `# EOF`, with the profiles' names.
-pub fn openmetrics(s: &CycleSnapshot, period_ms: f64, profile_names: &[String]) -> String {
+pub fn openmetrics(s: &CycleSnapshot, period_ms: f64, profile_names: &[String], access_refused: u64) -> String {
     let mut o = String::with_capacity(8192);
     family(&mut o, "state", "gauge", None, "Supervisor state: 1 for the current one.");
     for st in SupervisorState::ALL {
@@ -203,16 +207,64 @@ pub fn openmetrics(s: &CycleSnapshot, period_ms: f64, profile_names: &[String]) 
     let _ = writeln!(o, "epwd_frames_per_second {rate}");
     histogram(&mut o, "wakeup_latency_seconds", "The scan cycle's wake-up latency after its deadline.", &s.latency);
     histogram(&mut o, "execution_time_seconds", "The scan cycle's own work per period.", &s.exec);
+    family(&mut o, "access_refused", "counter", None, "Status-socket commands refused for the caller's credentials.");
+    let _ = writeln!(o, "epwd_access_refused_total {access_refused}");
     o.push_str("# EOF\n");
     o
 }
 
+/// The same exposition in the Prometheus text format (0.0.4), which
+/// node_exporter's textfile collector reads: a counter's `TYPE` and `HELP`
+/// name the sample (`epwd_cycles_total`, where OpenMetrics names the
+/// family `epwd_cycles`), no `UNIT` lines, no `# EOF`.
+pub fn prometheus(s: &CycleSnapshot, period_ms: f64, profile_names: &[String], access_refused: u64) -> String {
+    to_prometheus(&openmetrics(s, period_ms, profile_names, access_refused))
+}
+
+/// OpenMetrics text (as [`openmetrics`] writes it) to the Prometheus text format.
+pub fn to_prometheus(om: &str) -> String {
+    let mut counters = std::collections::BTreeSet::new();
+    for l in om.lines() {
+        if let Some(rest) = l.strip_prefix("# TYPE ")
+            && let Some((name, "counter")) = rest.split_once(' ')
+        {
+            counters.insert(name.to_string());
+        }
+    }
+    let mut out = String::with_capacity(om.len());
+    for l in om.lines() {
+        if l.starts_with("# UNIT ") || l == "# EOF" {
+            continue;
+        }
+        let meta = l.strip_prefix("# TYPE ").map(|r| ("# TYPE ", r)).or_else(|| l.strip_prefix("# HELP ").map(|r| ("# HELP ", r)));
+        match meta {
+            Some((tag, rest)) => {
+                let (name, tail) = rest.split_once(' ').unwrap_or((rest, ""));
+                let name = if counters.contains(name) { format!("{name}_total") } else { name.to_string() };
+                let _ = writeln!(out, "{tag}{name} {tail}");
+            }
+            None => {
+                out.push_str(l);
+                out.push('\n');
+            }
+        }
+    }
+    out
+}
+
 /// Writes the exposition to `path` for a textfile collector: to a
-/// temporary file beside it, then renamed over it (a reader never sees
-/// half a file).
+/// temporary file beside it (ending `.tmp`, which the collector skips),
+/// made readable by all (`0644`: the unit's `UMask=0077` would hide it from
+/// node_exporter's user), then renamed over it (a reader never sees half a
+/// file).
 pub fn write_textfile(path: &std::path::Path, text: &str) -> std::io::Result<()> {
+    use std::io::Write;
+    use std::os::unix::fs::PermissionsExt;
     let tmp = path.with_extension("prom.tmp");
-    std::fs::write(&tmp, text)?;
+    let mut f = std::fs::File::create(&tmp)?;
+    f.set_permissions(std::fs::Permissions::from_mode(0o644))?;
+    f.write_all(text.as_bytes())?;
+    drop(f);
     std::fs::rename(&tmp, path)
 }
 
@@ -239,7 +291,8 @@ mod tests {
         s.profile = 1;
         s.inhibit.charger = true;
         let names = ["outdoor".to_string(), "indoor".to_string()];
-        let text = openmetrics(&s, 1.0, &names);
+        let text = openmetrics(&s, 1.0, &names, 4);
+        assert!(text.contains("epwd_access_refused_total 4"));
         let exp = openmetrics_parser::openmetrics::parse_openmetrics(&text).unwrap_or_else(|e| panic!("{e:?}\n{text}"));
         for f in [
             "epwd_state",
@@ -262,6 +315,7 @@ mod tests {
             "epwd_envelope_beyond",
             "epwd_profile",
             "epwd_inhibit",
+            "epwd_access_refused",
         ] {
             assert!(exp.families.contains_key(f), "{f} missing:\n{text}");
         }
@@ -275,8 +329,35 @@ mod tests {
         assert!(text.contains("epwd_inhibit{input=\"charger\"} 1") && text.contains("epwd_inhibit{input=\"silent\"} 0"));
         assert!(text.ends_with("# EOF\n"));
         // Unknown battery: NaN, which parses too.
-        let text = openmetrics(&CycleSnapshot::default(), 1.0, &names);
+        let text = openmetrics(&CycleSnapshot::default(), 1.0, &names, 0);
         assert!(text.contains("epwd_battery_voltage_volts NaN"), "{text}");
         openmetrics_parser::openmetrics::parse_openmetrics(&text).unwrap_or_else(|e| panic!("{e:?}\n{text}"));
+    }
+
+    #[test]
+    fn the_prometheus_form_names_counters_by_their_samples_and_has_no_openmetrics_lines() {
+        let mut s = CycleSnapshot::default();
+        s.counters.cycles = 7;
+        let names = ["outdoor".to_string()];
+        let om = openmetrics(&s, 1.0, &names, 2);
+        let p = prometheus(&s, 1.0, &names, 2);
+        assert!(!p.contains("# UNIT") && !p.contains("# EOF"), "{p}");
+        assert!(p.contains("# TYPE epwd_cycles_total counter\n# HELP epwd_cycles_total Scan cycles run.\nepwd_cycles_total 7\n"), "{p}");
+        assert!(p.contains("# TYPE epwd_state gauge\n"), "{p}");
+        assert!(p.contains("# TYPE epwd_wakeup_latency_seconds histogram\n"), "{p}");
+        // Every sample line is kept, in order.
+        let samples = |t: &str| t.lines().filter(|l| !l.starts_with('#')).map(str::to_string).collect::<Vec<_>>();
+        assert_eq!(samples(&om), samples(&p));
+        // Each TYPE names the samples that follow it (the Prometheus rule).
+        let mut current = String::new();
+        for l in p.lines() {
+            if let Some(r) = l.strip_prefix("# TYPE ") {
+                current = r.split(' ').next().unwrap().to_string();
+            } else if !l.starts_with('#') {
+                let name = l.split(['{', ' ']).next().unwrap();
+                let base = name.trim_end_matches("_bucket").trim_end_matches("_sum").trim_end_matches("_count");
+                assert!(name == current || base == current, "{name} under TYPE {current}");
+            }
+        }
     }
 }

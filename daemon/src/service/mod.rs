@@ -7,12 +7,13 @@
 //!
 //! - [`cycle_thread`]: the scan cycle's thread and the trace writer;
 //! - [`status`]: the status socket (a parsed command, one handler each) and
-//!   its client;
+//!   its client; [`access`]: who may ask it what (the caller's credentials);
 //! - [`notify`]: what systemd is told;
 //! - [`events`]: the cycle's events into the journal and the black box;
 //! - [`reload`]: the reload handshake;
 //! - [`config`], [`journal`], [`metrics`], [`blackbox`], [`instance`].
 
+pub mod access;
 pub mod blackbox;
 pub mod config;
 pub mod cycle_thread;
@@ -187,6 +188,12 @@ fn log_stopped(s: CycleSnapshot, panic: Option<String>) -> Result<()> {
     Ok(())
 }
 
+/// The configuration file's SHA-256 (empty without a file, or one that
+/// cannot be read now).
+fn config_sha256(path: Option<&std::path::Path>) -> String {
+    path.and_then(|p| crate::provenance::sha256_file(p).ok()).unwrap_or_default()
+}
+
 /// The service's state while the cycle runs.
 struct Service {
     cfg: DaemonConfig,
@@ -203,6 +210,12 @@ struct Service {
     reloads: Reloads,
     applied_rx: tokio::sync::watch::Receiver<u64>,
     shutdown_deadline: Option<tokio::time::Instant>,
+    /// Who may ask what of the status socket.
+    policy: Arc<access::Policy>,
+    /// Commands it refused for their caller's credentials.
+    access_refused: Arc<std::sync::atomic::AtomicU64>,
+    /// The last textfile write failed (and was said).
+    textfile_failing: Arc<std::sync::atomic::AtomicBool>,
 }
 
 impl Service {
@@ -216,9 +229,16 @@ impl Service {
     ) -> Service {
         let fault_log = cfg.service.fault_log.clone().filter(|p| !p.as_os_str().is_empty()).map(|p| (p, cfg.service.fault_log_max_bytes));
         let (reloads, applied_rx) = Reloads::new();
+        let (policy, warnings) = access::Policy::new(&cfg.service.status_group, &cfg.service.control_group);
+        for w in warnings {
+            tracing::warn!("status socket: {w}");
+        }
         Service {
+            policy: Arc::new(policy),
+            access_refused: Arc::default(),
+            textfile_failing: Arc::default(),
             notifier: notify::Notifier::new(cfg.supervisor.overrun_streak as u64),
-            sink: FaultSink::new(fault_log),
+            sink: FaultSink::new(fault_log, config_sha256(config_path.as_deref())),
             reload_cfg: cfg.clone(),
             cfg,
             config_path,
@@ -240,7 +260,7 @@ impl Service {
         let watchdog = self.notifier.watchdog_every();
         let mut watchdog_tick = tokio::time::interval(watchdog.unwrap_or(Duration::from_secs(3600)));
         let mut poll = tokio::time::interval(Duration::from_millis(10));
-        let textfile = self.cfg.service.metrics_textfile.clone();
+        let textfile = self.cfg.service.metrics_textfile.clone().filter(|p| !p.as_os_str().is_empty());
         let mut metrics_tick = tokio::time::interval(Duration::from_secs_f64(self.cfg.service.metrics_interval_s.max(0.1)));
         let (reload_tx, mut reload_rx) = mpsc::channel::<status::ReloadAsk>(4);
         loop {
@@ -269,12 +289,20 @@ impl Service {
     /// must not hold the loop).
     fn write_metrics(&mut self, textfile: Option<&PathBuf>) {
         let Some(p) = textfile else { return };
-        let text = metrics::openmetrics(self.snap_out.read(), self.cfg.cycle.period_ms, &self.profile_names);
+        let refused = self.access_refused.load(Ordering::Relaxed);
+        let (s, period_ms) = (self.snap_out.read(), self.cfg.cycle.period_ms);
+        let text = if self.cfg.service.metrics_format == "openmetrics" {
+            metrics::openmetrics(s, period_ms, &self.profile_names, refused)
+        } else {
+            metrics::prometheus(s, period_ms, &self.profile_names, refused)
+        };
         let p = p.clone();
-        tokio::task::spawn_blocking(move || {
-            if let Err(e) = metrics::write_textfile(&p, &text) {
-                tracing::warn!("cannot write the metrics textfile {}: {e}", p.display());
-            }
+        let failing = self.textfile_failing.clone();
+        tokio::task::spawn_blocking(move || match metrics::write_textfile(&p, &text) {
+            // Said once until it works again, not every interval.
+            Err(e) if !failing.swap(true, Ordering::Relaxed) => tracing::warn!("cannot write the metrics textfile {}: {e}", p.display()),
+            Err(_) => {}
+            Ok(()) => failing.store(false, Ordering::Relaxed),
         });
     }
 
@@ -324,6 +352,9 @@ impl Service {
     /// A reload (SIGHUP or the socket); the profiles' names follow the file.
     fn reload(&mut self) -> Result<u64, String> {
         let r = reload::reload(&self.config_path, &mut self.reload_cfg, &self.shared, &mut self.reloads.requested);
+        if r.is_ok() {
+            self.sink.config_sha256 = config_sha256(self.config_path.as_deref());
+        }
         if let Ok((_, names)) = self.reload_cfg.profile_set() {
             self.profile_names = Arc::new(names);
         }
@@ -338,6 +369,10 @@ impl Service {
             realtime: self.realtime.clone(),
             period_ms: self.cfg.cycle.period_ms,
             profile_names: self.profile_names.clone(),
+            config_sha256: self.sink.config_sha256.clone(),
+            policy: self.policy.clone(),
+            access_refused: self.access_refused.clone(),
+            fault_log: self.cfg.service.fault_log.clone().filter(|p| !p.as_os_str().is_empty()),
             reloads: (self.reloads.requested, self.reloads.applied),
             reload_tx: reload_tx.clone(),
             applied_rx: self.applied_rx.clone(),

@@ -3,7 +3,8 @@
 //! has its own handler. The client side (`epwd status`, `reset`, `reload`,
 //! `profile`) is [`query`].
 
-use super::metrics;
+use super::access::{self, Need, Policy};
+use super::{blackbox, journal, metrics};
 use crate::runner::{self, CycleSnapshot, RtShared};
 use anyhow::{Context, Result};
 use can_proto::FaultCode;
@@ -22,6 +23,8 @@ pub enum StatusCommand {
     Status,
     /// `metrics`: the OpenMetrics exposition.
     Metrics,
+    /// `faults`: the black box's records (the rotated file's first).
+    Faults,
     /// `reset`: ask the supervisor to clear a latched fault.
     Reset,
     /// `profile NAME`: change the drive profile at standstill.
@@ -45,13 +48,34 @@ impl StatusCommand {
         match word {
             "status" | "" if rest.is_empty() => Ok(StatusCommand::Status),
             "metrics" if rest.is_empty() => Ok(StatusCommand::Metrics),
+            "faults" if rest.is_empty() => Ok(StatusCommand::Faults),
             "reset" if rest.is_empty() => Ok(StatusCommand::Reset),
             "profile" => Ok(StatusCommand::Profile(rest.to_string())),
             "reload" => match if rest.is_empty() { Some(RELOAD_WAIT_S) } else { rest.parse::<f64>().ok() } {
                 Some(wait_s) if wait_s.is_finite() && wait_s >= 0.0 => Ok(StatusCommand::Reload { wait_s: wait_s.min(3600.0) }),
                 _ => Err(format!("bad reload command {line:?}: reload [seconds to wait, 0 to 3600]")),
             },
-            _ => Err(format!("unknown command {line:?}; use status, metrics, reset, profile NAME or reload [seconds]")),
+            _ => Err(format!("unknown command {line:?}; use status, metrics, faults, reset, profile NAME or reload [seconds]")),
+        }
+    }
+
+    /// Its word, as a refusal names it.
+    pub fn word(&self) -> &'static str {
+        match self {
+            StatusCommand::Status => "status",
+            StatusCommand::Metrics => "metrics",
+            StatusCommand::Faults => "faults",
+            StatusCommand::Reset => "reset",
+            StatusCommand::Profile(_) => "profile",
+            StatusCommand::Reload { .. } => "reload",
+        }
+    }
+
+    /// What it needs of its caller (`access`).
+    pub fn need(&self) -> Need {
+        match self {
+            StatusCommand::Status | StatusCommand::Metrics | StatusCommand::Faults => Need::Read,
+            StatusCommand::Reset | StatusCommand::Profile(_) | StatusCommand::Reload { .. } => Need::Control,
         }
     }
 }
@@ -72,8 +96,16 @@ pub struct Connection {
     pub period_ms: f64,
     /// The profiles' names, in order.
     pub profile_names: Arc<Vec<String>>,
+    /// The configuration file's SHA-256 as last loaded.
+    pub config_sha256: String,
     /// Reloads requested and applied, by the service's own count.
     pub reloads: (u64, u64),
+    /// Who may ask what.
+    pub policy: Arc<Policy>,
+    /// Commands refused for their caller's credentials, since start.
+    pub access_refused: Arc<std::sync::atomic::AtomicU64>,
+    /// The black-box fault log, if any.
+    pub fault_log: Option<std::path::PathBuf>,
     /// Where a reload is asked for.
     pub reload_tx: mpsc::Sender<ReloadAsk>,
     /// The generation the cycle has applied.
@@ -82,12 +114,16 @@ pub struct Connection {
 
 /// Serves one connection: one command line in (within 2 s), one reply out.
 pub async fn serve(stream: tokio::net::UnixStream, mut ctx: Connection) {
+    let peer = access::peer_of(&stream);
     let (r, mut w) = stream.into_split();
     let mut line = String::new();
     let mut reader = BufReader::new(r);
     let reply = match tokio::time::timeout(Duration::from_secs(2), reader.read_line(&mut line)).await {
         Ok(Ok(_)) => match StatusCommand::parse(&line) {
-            Ok(cmd) => answer(cmd, &mut ctx).await,
+            Ok(cmd) => match admit(&ctx, &peer, &cmd) {
+                Ok(()) => answer(cmd, &mut ctx).await,
+                Err(e) => json!({ "error": e, "refused": "access" }),
+            },
             Err(e) => json!({ "error": e }),
         },
         _ => json!({"error": "no command received"}),
@@ -95,11 +131,32 @@ pub async fn serve(stream: tokio::net::UnixStream, mut ctx: Connection) {
     let _ = w.write_all(format!("{reply}\n").as_bytes()).await;
 }
 
+/// The access check: a refusal is counted and journalled (ACCESS_REFUSED).
+fn admit(ctx: &Connection, peer: &std::io::Result<access::Peer>, cmd: &StatusCommand) -> Result<(), String> {
+    let verdict = match peer {
+        Ok(p) => ctx.policy.allows(p, cmd.need(), cmd.word()),
+        Err(e) => Err(format!("permission denied: the caller's credentials cannot be read ({e})")),
+    };
+    if let Err(e) = &verdict {
+        ctx.access_refused.fetch_add(1, Ordering::Relaxed);
+        let (epw_uid, epw_pid) = peer.as_ref().map_or((u32::MAX, 0), |p| (p.uid, p.pid));
+        let epw_command = cmd.word();
+        let epw_need = cmd.need().name();
+        tracing::warn!(message_id = journal::ACCESS_REFUSED, epw_uid, epw_pid, epw_command, epw_need, "{e}");
+    }
+    verdict
+}
+
 /// The reply to one command.
 async fn answer(cmd: StatusCommand, ctx: &mut Connection) -> serde_json::Value {
     match cmd {
         StatusCommand::Status => status(ctx),
-        StatusCommand::Metrics => json!({"openmetrics": metrics::openmetrics(&ctx.snapshot, ctx.period_ms, &ctx.profile_names)}),
+        StatusCommand::Metrics => {
+            let refused = ctx.access_refused.load(Ordering::Relaxed);
+            json!({"openmetrics": metrics::openmetrics(&ctx.snapshot, ctx.period_ms, &ctx.profile_names, refused),
+                   "prometheus": metrics::prometheus(&ctx.snapshot, ctx.period_ms, &ctx.profile_names, refused)})
+        }
+        StatusCommand::Faults => faults(ctx.fault_log.clone()).await,
         StatusCommand::Reset => reset(ctx),
         StatusCommand::Profile(name) => select_profile(&ctx.shared, &ctx.snapshot, &ctx.profile_names, &name).await,
         StatusCommand::Reload { wait_s } => reload_and_wait(&ctx.reload_tx, &mut ctx.applied_rx, wait_s).await,
@@ -119,7 +176,34 @@ fn status(ctx: &Connection) -> serde_json::Value {
     // Pending from the service's own count, not the cycle's snapshot
     // (published every 10 ms, so it may lag).
     v["reload_pending"] = json!(requested > applied);
+    v["access_refused"] = json!(ctx.access_refused.load(Ordering::Relaxed));
+    v["provenance"] =
+        json!({"version": crate::provenance::VERSION, "commit": crate::provenance::COMMIT, "config_sha256": ctx.config_sha256});
     v
+}
+
+/// `faults`: the black box's records, oldest first, read off the runtime's
+/// threads (`epwd faults` for a user who may not read the file itself).
+async fn faults(path: Option<std::path::PathBuf>) -> serde_json::Value {
+    let Some(path) = path else { return json!({"error": "this epwd keeps no fault log ([service] fault_log is \"\")"}) };
+    let read = tokio::task::spawn_blocking(move || -> Result<(Vec<blackbox::FaultRecord>, Vec<String>, String)> {
+        let mut records = Vec::new();
+        let mut torn = Vec::new();
+        for p in [blackbox::rotated(&path), path.clone()] {
+            let c = blackbox::read(&p)?;
+            if c.torn_tail_bytes > 0 {
+                torn.push(format!("{}: a torn tail of {} bytes skipped", p.display(), c.torn_tail_bytes));
+            }
+            records.extend(c.records);
+        }
+        Ok((records, torn, path.display().to_string()))
+    })
+    .await;
+    match read {
+        Ok(Ok((records, torn, file))) => json!({"file": file, "records": records, "warnings": torn}),
+        Ok(Err(e)) => json!({"error": format!("{e:#}")}),
+        Err(e) => json!({"error": format!("reading the fault log failed: {e}")}),
+    }
 }
 
 /// `reset`: asks the supervisor; it clears a fault only at neutral and with
@@ -240,7 +324,8 @@ async fn reload_and_wait(reload_tx: &mpsc::Sender<ReloadAsk>, applied: &mut watc
     }
 }
 
-/// Binds the status socket with owner-only permissions.
+/// Binds the status socket, open to every local user (`0666`): who may do
+/// what is judged per command from the caller's credentials (`access`).
 pub fn bind_status_socket(path: &Path) -> Result<tokio::net::UnixListener> {
     use std::os::unix::fs::PermissionsExt;
     if let Some(dir) = path.parent() {
@@ -250,7 +335,7 @@ pub fn bind_status_socket(path: &Path) -> Result<tokio::net::UnixListener> {
         std::fs::remove_file(path).with_context(|| format!("cannot remove stale {}", path.display()))?;
     }
     let l = tokio::net::UnixListener::bind(path).with_context(|| format!("cannot bind status socket {}", path.display()))?;
-    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600))?;
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o666))?;
     Ok(l)
 }
 
@@ -283,6 +368,19 @@ mod tests {
         assert_eq!(StatusCommand::parse("status\n"), Ok(StatusCommand::Status));
         assert_eq!(StatusCommand::parse(""), Ok(StatusCommand::Status));
         assert_eq!(StatusCommand::parse("metrics"), Ok(StatusCommand::Metrics));
+        assert_eq!(StatusCommand::parse("faults"), Ok(StatusCommand::Faults));
+        for (c, need) in [
+            ("status", Need::Read),
+            ("metrics", Need::Read),
+            ("faults", Need::Read),
+            ("reset", Need::Control),
+            ("profile x", Need::Control),
+            ("reload", Need::Control),
+        ] {
+            let cmd = StatusCommand::parse(c).unwrap();
+            assert_eq!(cmd.need(), need, "{c}");
+            assert!(c.starts_with(cmd.word()));
+        }
         assert_eq!(StatusCommand::parse(" reset "), Ok(StatusCommand::Reset));
         assert_eq!(StatusCommand::parse("profile indoor"), Ok(StatusCommand::Profile("indoor".into())));
         assert_eq!(StatusCommand::parse("reload"), Ok(StatusCommand::Reload { wait_s: RELOAD_WAIT_S }));

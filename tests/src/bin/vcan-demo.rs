@@ -111,6 +111,7 @@ fn report(out: &Path) {
                 "counter_lost": st.protection.counter_lost, "counter_jumps": st.protection.counter_jumps, "out_of_range": st.protection.out_of_range},
         "epwd_wakeup_latency_us": {"p50": q(0.5), "p99": q(0.99), "max": q(1.0)},
         "controllers": summaries,
+        "provenance": epwd::provenance::block(&[("scenario", &epwd::provenance::sha256_file(&scenario().0).unwrap())]),
     });
     std::fs::write(out.join("summary.json"), serde_json::to_string_pretty(&json).unwrap()).unwrap();
     // Figures: the lockstep open-loop and CLF beside the run over vcan

@@ -3,10 +3,19 @@
 
 use epwd::cli::CliError;
 use epwd::service::DaemonConfig;
+use epwd::show::Format;
 use std::process::ExitCode;
 
-/// `epw replay`.
-pub fn replay(log: &std::path::Path, config: Option<&std::path::Path>, csv: Option<&std::path::Path>) -> Result<ExitCode, CliError> {
+/// `epw replay`: the report on stdout (`--format json`: the whole report
+/// with its provenance, the log's and the config's SHA-256), the verdict
+/// on stderr.
+pub fn replay(
+    log: &std::path::Path,
+    config: Option<&std::path::Path>,
+    csv: Option<&std::path::Path>,
+    format: Format,
+) -> Result<ExitCode, CliError> {
+    let format = format.text_or_json("replay")?;
     use std::io::Write;
     let bad = CliError::input;
     let cfg = match DaemonConfig::load(config) {
@@ -42,7 +51,26 @@ pub fn replay(log: &std::path::Path, config: Option<&std::path::Path>, csv: Opti
     {
         eprintln!("error: cannot write the CSV");
     }
-    println!("{}", serde_json::to_string_pretty(&r).unwrap_or_default());
+    if format == Format::Json {
+        let mut v = serde_json::to_value(&r).unwrap_or_default();
+        let log_sha = epwd::provenance::sha256_hex(text.as_bytes());
+        let cfg_sha = config.and_then(|p| epwd::provenance::sha256_file(p).ok()).unwrap_or_default();
+        v["provenance"] = epwd::provenance::block(&[("log", &log_sha), ("config", &cfg_sha)]);
+        println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
+    } else {
+        println!(
+            "{} commands replayed: {} identical, {} differing ({} with another Enable); largest difference R {:.3} V, L {:.3} V; RMS R {:.3} V, L {:.3} V; {} inbound frames fed",
+            r.cycles,
+            r.identical,
+            r.differing,
+            r.enable_differs,
+            r.max_abs_difference_v[0],
+            r.max_abs_difference_v[1],
+            r.rms_difference_v[0],
+            r.rms_difference_v[1],
+            r.inbound_frames
+        );
+    }
     if !r.from_start {
         eprintln!("epw: the log begins after epwd started: the replay starts cold, so the first cycles may differ");
     }

@@ -1,18 +1,28 @@
 //! `epw simulate`: a scenario in simulated time, its table and files.
 
-use crate::Which;
 use anyhow::Result;
 use epw_control::ControllerKind;
+use epw_tools::args::Which;
 use epw_tools::sim::{self, Scenario};
 
-pub fn simulate(scenario: &Scenario, which: Which, out: &std::path::Path, candump: Option<&std::path::Path>) -> Result<()> {
+/// `epw simulate`; `scenario_path` is the file the scenario was read
+/// from (its SHA-256 goes into summary.json).
+pub fn simulate(
+    scenario: &Scenario,
+    scenario_path: &std::path::Path,
+    which: Which,
+    out: &std::path::Path,
+    candump: Option<&std::path::Path>,
+) -> Result<()> {
     let kinds: Vec<ControllerKind> = match which {
         Which::All => ControllerKind::ALL.to_vec(),
         Which::OpenLoop => vec![ControllerKind::OpenLoop],
         Which::Clf => vec![ControllerKind::Clf],
         Which::ClfObserver => vec![ControllerKind::ClfObserver],
     };
-    let report = sim::simulate_to_dir(scenario, &kinds, out, candump, |line| eprintln!("epw: {line}"))?;
+    let sha = epwd::provenance::sha256_file(scenario_path)?;
+    let provenance = epwd::provenance::block(&[("scenario", &sha)]);
+    let report = sim::simulate_to_dir(scenario, &kinds, out, candump, &provenance, |line| eprintln!("epw: {line}"))?;
     println!(
         "scenario {} ({} s, slope {:.2}°{})",
         scenario.name,

@@ -1,6 +1,6 @@
 //! `epw sweep` and `epw sweep merge`: the sweep engine's command line.
 
-use crate::SweepAction;
+use epw_tools::args::SweepAction;
 use epw_tools::sim;
 use epwd::cli::CliError;
 use std::path::PathBuf;

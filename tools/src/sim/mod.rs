@@ -37,11 +37,14 @@ pub struct SimulateReport {
 /// bus traffic of each run as a candump log on simulated time (one file for
 /// one controller; `<stem>-<controller>.log` beside it for several).
 /// `progress` receives one line per stage (the binary sends it to stderr).
+/// `provenance` goes into `summary.json` as it is (`epwd::provenance::block`:
+/// the version, commit and the scenario file's SHA-256).
 pub fn simulate_to_dir(
     scenario: &Scenario,
     kinds: &[ControllerKind],
     out_dir: &Path,
     candump: Option<&Path>,
+    provenance: &serde_json::Value,
     mut progress: impl FnMut(&str),
 ) -> anyhow::Result<SimulateReport> {
     use anyhow::Context;
@@ -91,6 +94,7 @@ pub fn simulate_to_dir(
         "world_differs_from_belief": scenario.world != scenario.params || !scenario.plant.is_empty(),
         "settle_band_fraction": score::SETTLE_FRACTION,
         "controllers": summaries,
+        "provenance": provenance,
     });
     std::fs::write(&summary_path, serde_json::to_string_pretty(&json)?)
         .with_context(|| format!("cannot write {}", summary_path.display()))?;

@@ -99,6 +99,9 @@ pub struct Spec {
     pub maps: Vec<MapSpec>,
     /// The invariants' bounds.
     pub bounds: Bounds,
+    /// The SHA-256 of the spec's text and of its base scenario's
+    /// (summary.json's provenance).
+    pub sha256: (String, String),
     grid_sizes: Vec<u64>,
 }
 
@@ -117,14 +120,18 @@ impl Spec {
         let base_text =
             std::fs::read_to_string(&base_path).with_context(|| format!("{}: cannot read base {}", path.display(), base_path.display()))?;
         let base: toml::Table = toml::from_str(&base_text).with_context(|| format!("{}: not TOML", base_path.display()))?;
-        Spec::from_parts(raw, base).with_context(|| format!("in {}", path.display()))
+        let mut spec = Spec::from_parts(raw, base).with_context(|| format!("in {}", path.display()))?;
+        spec.sha256 = (epwd::provenance::sha256_hex(text.as_bytes()), epwd::provenance::sha256_hex(base_text.as_bytes()));
+        Ok(spec)
     }
 
     /// A spec from its text and the base scenario's text (tests).
     pub fn parse(text: &str, base_text: &str) -> Result<Spec> {
         let raw: SpecFile = toml::from_str(text).context("not a sweep spec")?;
         let base: toml::Table = toml::from_str(base_text).context("the base is not TOML")?;
-        Spec::from_parts(raw, base)
+        let mut spec = Spec::from_parts(raw, base)?;
+        spec.sha256 = (epwd::provenance::sha256_hex(text.as_bytes()), epwd::provenance::sha256_hex(base_text.as_bytes()));
+        Ok(spec)
     }
 
     fn from_parts(raw: SpecFile, base: toml::Table) -> Result<Spec> {
@@ -178,6 +185,7 @@ impl Spec {
             vary: raw.vary,
             maps: raw.map,
             bounds: raw.bounds,
+            sha256: (String::new(), String::new()),
             grid_sizes,
         };
         // Every case's scenario must be valid: check the first of each grid

@@ -179,6 +179,7 @@ pub(super) fn write_outputs(spec: &Spec, out: &Path, s: &Summary) -> Result<()> 
         "invariants": INVARIANTS,
         "bounds": {"idle_motion_m": spec.bounds.idle_motion_m, "stop_margin_m": spec.bounds.stop_margin_m, "standstill_m_s": spec.bounds.standstill_m_s},
         "summary": s,
+        "provenance": epwd::provenance::block(&[("spec", &spec.sha256.0), ("base_scenario", &spec.sha256.1)]),
     });
     std::fs::write(&p, serde_json::to_string_pretty(&json)? + "\n").with_context(|| format!("cannot write {}", p.display()))?;
     for (n, (m, pts)) in spec.maps.iter().zip(&s.maps).enumerate() {
