@@ -184,8 +184,16 @@ impl VcanRun {
         let mut text = std::fs::read_to_string(&base).unwrap();
         assert!(text.contains("interface = \"can0\""), "config/epwd.toml names its interface");
         text = text.replace("interface = \"can0\"", "interface = \"vcan0\"");
-        // The fault log in the run's directory, not /var/lib/epwd.
-        let text = merge_toml(&text, &format!("[service]\nfault_log = {:?}\n", self.dir.join("faults.log").display().to_string()));
+        // The fault log and the metrics textfile in the run's directory,
+        // not /var/lib/epwd and /run/epwd.
+        let text = merge_toml(
+            &text,
+            &format!(
+                "[service]\nfault_log = {:?}\nmetrics_textfile = {:?}\n",
+                self.dir.join("faults.log").display().to_string(),
+                self.dir.join("epwd.prom").display().to_string()
+            ),
+        );
         std::fs::write(&cfg, merge_toml(&text, extra)).unwrap();
         let d = Command::new(bin("epwd"))
             .args(["run", "--config"])

@@ -78,32 +78,38 @@ fn wait_journal(what: &str, message_id: &str, ok: impl Fn(&serde_json::Value) ->
 }
 
 /// The README's "Installing on a wheelchair computer" block, as this guest
-/// runs it: without sudo and the build, with the release binary, vcan0's
-/// `.netdev` and `.network` in place of can0's `.network`, epwd@vcan0 in
-/// place of epwd@can0. Each substitution must find its line, so the README
-/// cannot drift from what is tested.
+/// runs it: without sudo and the build (`cargo xtask systemd` built and
+/// linted the package on the host), `dpkg -i` of that package in place of
+/// `apt install` (this guest has dpkg, not apt), vcan0's `.netdev` and
+/// `.network` in place of can0's `.network`, epwd@vcan0 in place of
+/// epwd@can0, without the `usermod` (the access test makes its own users).
+/// Each substitution must find its line, so the README cannot drift from
+/// what is tested.
 fn readme_install_commands() -> Vec<String> {
     let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
     let start = readme.find("## Installing on a wheelchair computer").expect("README: Installing on a wheelchair computer");
     let block = &readme[start..];
     let block = &block[block.find("```sh\n").expect("a sh block") + 6..];
     let block = &block[..block.find("```").unwrap()];
-    let (mut built, mut network, mut instance) = (false, false, false);
+    let (mut built, mut package, mut network, mut instance, mut operator) = (false, false, false, false, false);
     let mut cmds = Vec::new();
     for line in block.lines() {
         let line = line.split(" #").next().unwrap().trim();
         if line.is_empty() {
             continue;
         }
-        if line.starts_with("cargo build") {
+        if line == "cargo xtask deb" {
             built = true;
             continue;
         }
         let mut c = line.replace("sudo ", "");
-        if c.contains("target/release/epwd") {
-            c = c.replace("target/release/epwd", &bin("epwd").display().to_string());
-        } else if c.contains("target/release/epw ") {
-            c = c.replace("target/release/epw ", &format!("{} ", bin("epw").display()));
+        if let Some(deb) = c.strip_prefix("apt install ./") {
+            let deb = root().join(deb.trim());
+            assert!(deb.exists(), "the README's package {} was not built", deb.display());
+            package = true;
+            // The full path: busybox's sh prefers its own applets, and
+            // busybox has a dpkg that runs no maintainer script.
+            c = format!("/usr/bin/dpkg -i {}", deb.display());
         }
         if c.contains("80-can0.network") {
             network = true;
@@ -112,13 +118,17 @@ fn readme_install_commands() -> Vec<String> {
             }
             continue;
         }
+        if c.starts_with("usermod ") {
+            operator = true;
+            continue;
+        }
         if c.contains("epwd@can0") {
             instance = true;
             c = c.replace("epwd@can0", "epwd@vcan0");
         }
         cmds.push(c);
     }
-    assert!(built && network && instance, "the README's install block changed shape: {block}");
+    assert!(built && package && network && instance && operator, "the README's install block changed shape: {block}");
     cmds
 }
 
@@ -131,7 +141,11 @@ fn install() {
         assert_eq!(sh_ok("cat /proc/1/comm").trim(), "systemd", "PID 1 is systemd");
         for c in readme_install_commands() {
             eprintln!("# {c}");
-            let text = sh_ok(&c);
+            let (code, text) = sh(&c);
+            if code != 0 {
+                let (_, journal) = sh(&format!("journalctl --no-pager -u {UNIT} | tail -40"));
+                panic!("`{c}` failed ({code}):\n{text}\nthe unit's journal ends:\n{journal}");
+            }
             eprint!("{text}");
         }
         let t0 = Instant::now();
@@ -447,7 +461,7 @@ fn e_faults_and_transitions_are_journal_entries_with_a_message_id_per_kind() {
     // The black box under the unit's StateDirectory, read by `epwd faults`.
     let t0 = Instant::now();
     let record = loop {
-        let (code, out) = sh("epwd faults --config /etc/epwd/epwd.toml --json");
+        let (code, out) = sh("epwd faults --config /etc/epwd/epwd.toml --format json");
         if let Some(r) =
             out.lines().filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok()).find(|r| r["cause"] == "EmergencyStop")
         {
@@ -466,5 +480,208 @@ fn e_faults_and_transitions_are_journal_entries_with_a_message_id_per_kind() {
         let v: serde_json::Value = serde_json::from_str(l).unwrap();
         assert!(v.as_object().unwrap().keys().all(|k| !k.starts_with("F_")), "{l}");
     }
+    b.finish();
+}
+
+#[test]
+fn f_the_package_is_installed_with_its_conffile_man_pages_completions_and_catalog() {
+    let mut b = Bench::start("package");
+    let s = sh_ok("/usr/bin/dpkg-query -W -f '${Status} ${Version} ${Conffiles}' epwd");
+    assert!(s.starts_with("install ok installed 0.1.0") && s.contains("/etc/epwd/epwd.toml"), "{s}");
+    // What the unit runs is the package's: the unit file, the binary.
+    // (/lib is /usr/lib here, as on Debian's merged /usr.)
+    let fragment = std::fs::canonicalize(show("FragmentPath")).unwrap();
+    assert_eq!(fragment, std::fs::canonicalize("/usr/lib/systemd/system/epwd@.service").unwrap());
+    let files = sh_ok("/usr/bin/dpkg-query -L epwd");
+    for f in [
+        "/usr/bin/epwd",
+        "/usr/bin/epw",
+        "/usr/bin/epw-plant",
+        "/usr/lib/sysusers.d/epwd.conf",
+        "/usr/lib/tmpfiles.d/epwd.conf",
+        "/usr/lib/systemd/catalog/epwd.catalog",
+        "/usr/share/man/man1/epwd-status.1.gz",
+        "/usr/share/bash-completion/completions/epwd",
+        "/usr/share/doc/epwd/README.md",
+        "/usr/share/doc/epwd/docs/daemon.md",
+    ] {
+        assert!(files.lines().any(|l| l == f) && Path::new(f).exists(), "{f} not installed by the package");
+    }
+    let exe = std::fs::read_link(format!("/proc/{}/exe", main_pid())).unwrap();
+    assert_eq!(exe, Path::new("/usr/bin/epwd"));
+    // The version names the commit it was built from.
+    let v = sh_ok("epwd --version");
+    assert_eq!(v.trim(), format!("epwd {}", epwd::provenance::LONG_VERSION));
+    // journalctl --update-catalog (the postinst) put every kind in the catalog.
+    let cat = sh_ok("journalctl --list-catalog");
+    for (name, id) in journal::KINDS {
+        assert!(cat.lines().any(|l| l.starts_with(id) && l.contains("epwd")), "{name} ({id}) not in the journal's catalog:\n{cat}");
+    }
+    // The groups sysusers made, and the socket every user may reach.
+    let group = std::fs::read_to_string("/etc/group").unwrap();
+    assert!(group.lines().any(|l| l.starts_with("epwd-status:")) && group.lines().any(|l| l.starts_with("epwd-control:")), "{group}");
+    use std::os::unix::fs::PermissionsExt;
+    assert_eq!(std::fs::metadata(SOCKET).unwrap().permissions().mode() & 0o777, 0o666);
+    assert_eq!(std::fs::metadata("/run/epwd").unwrap().permissions().mode() & 0o777, 0o755);
+    b.finish();
+}
+
+/// Runs `cmd` with sh as user `name` (its uid, primary group and
+/// supplementary groups from the guest's files, as login would set them).
+fn sh_as(name: &str, cmd: &str) -> (i32, String) {
+    use std::os::unix::process::CommandExt;
+    let uid: u32 = sh_ok(&format!("id -u {name}")).trim().parse().unwrap();
+    let gid: u32 = sh_ok(&format!("id -g {name}")).trim().parse().unwrap();
+    let groups: Vec<libc::gid_t> = sh_ok(&format!("id -G {name}")).split_whitespace().map(|g| g.parse().unwrap()).collect();
+    let mut c = Command::new("sh");
+    c.arg("-c").arg(cmd).env("HOME", "/tmp");
+    // SAFETY: between fork and exec only async-signal-safe calls: setgroups, setgid, setuid.
+    unsafe {
+        c.pre_exec(move || {
+            if libc::setgroups(groups.len(), groups.as_ptr()) != 0 || libc::setgid(gid) != 0 || libc::setuid(uid) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let out = c.output().unwrap_or_else(|e| panic!("{cmd} as {name}: {e}"));
+    (out.status.code().unwrap_or(-1), format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr)))
+}
+
+#[test]
+fn g_three_users_an_operator_reads_a_controller_resets_and_the_rest_are_refused_counted_and_journalled() {
+    let mut b = Bench::start("access");
+    // Three users as an administrator would make them: an operator in
+    // epwd-status, an attendant in epwd-control, and someone in neither.
+    std::fs::create_dir_all("/etc/sysusers.d").unwrap();
+    std::fs::write(
+        "/etc/sysusers.d/epw-test-users.conf",
+        "u alice - \"operator\" /tmp /bin/sh\nm alice epwd-status\nu bob - \"attendant\" /tmp /bin/sh\nm bob epwd-control\nu carol - \"guest\" /tmp /bin/sh\n",
+    )
+    .unwrap();
+    sh_ok("systemd-sysusers");
+    let before = b.status()["access_refused"].as_u64().unwrap();
+    b.plant_ctl(r#"{"cmd":"joystick","x":0.0,"y":0.0}"#);
+    b.wait_state("Ready", Duration::from_secs(10));
+
+    // alice reads: status (the table and JSON), the metrics, the faults.
+    let (code, out) = sh_as("alice", "epwd status");
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("state           Ready") && out.contains("access refused"), "{out}");
+    let (code, out) = sh_as("alice", "epwd status --format json");
+    assert_eq!(code, 0, "{out}");
+    assert_eq!(serde_json::from_str::<serde_json::Value>(&out).unwrap()["state"], "Ready");
+    let (code, out) = sh_as("alice", "epwd status --format prometheus");
+    assert!(code == 0 && out.contains("# TYPE epwd_cycles_total counter"), "{out}");
+    let (code, out) = sh_as("alice", "epwd faults");
+    assert!(code == 0 && out.contains("fault(s) in /var/lib/epwd/faults.log"), "alice reads the black box through epwd: {out}");
+    // ... but may not control the chair.
+    let (code, out) = sh_as("alice", "epwd reset");
+    assert!(code == 1 && out.contains("permission denied") && out.contains("epwd-control"), "{out}");
+    let (code, out) = sh_as("alice", "epwd profile indoor");
+    assert!(code == 1 && out.contains("permission denied"), "{out}");
+
+    // bob controls: reset, profile, reload (at standstill).
+    let (code, out) = sh_as("bob", "epwd status --format json");
+    assert_eq!(code, 0, "{out}");
+    let (code, out) = sh_as("bob", "epwd reset");
+    assert!(code == 0 && out.starts_with("reset requested"), "{out}");
+    let (code, out) = sh_as("bob", "epwd profile indoor");
+    assert!(code == 0 && out.contains("profile indoor"), "{out}");
+    assert_eq!(b.status()["profile"], "indoor");
+    let (code, out) = sh_as("bob", "epwd profile outdoor --format json");
+    assert_eq!(code, 0, "{out}");
+    let (code, out) = sh_as("bob", "epwd reload --wait-s 10");
+    assert!(code == 0 && out.starts_with("reload applied"), "{out}");
+
+    // carol may do nothing; each refusal says what was needed.
+    for cmd in ["epwd status", "epwd faults", "epwd status --format openmetrics", "epwd reset", "epwd reload --wait-s 1"] {
+        let (code, out) = sh_as("carol", cmd);
+        assert!(
+            code == 1 && out.contains("permission denied") && out.contains("epwd-status") | out.contains("epwd-control"),
+            "{cmd}: {out}"
+        );
+    }
+    // Nor can she read the black box's file itself.
+    let (code, out) = sh_as("carol", "epwd faults --file /var/lib/epwd/faults.log");
+    assert_ne!(code, 0, "{out}");
+
+    // 2 of alice's, 5 of carol's refusals: counted, and journalled with the uid.
+    let refused = b.status()["access_refused"].as_u64().unwrap() - before;
+    assert_eq!(refused, 7, "{}", b.status());
+    let carol = sh_ok("id -u carol").trim().to_string();
+    let e =
+        wait_journal("access refused", journal::ACCESS_REFUSED, |e| e["EPW_UID"].as_str() == Some(&carol) && e["EPW_COMMAND"] == "reload");
+    assert_eq!((e["EPW_NEED"].as_str(), e["PRIORITY"].as_str()), (Some("control"), Some("4")), "{e}");
+    let alice = sh_ok("id -u alice").trim().to_string();
+    wait_journal("alice's refusal", journal::ACCESS_REFUSED, |e| e["EPW_UID"].as_str() == Some(&alice) && e["EPW_COMMAND"] == "reset");
+    eprintln!(
+        "access: alice (epwd-status) read, bob (epwd-control) reset, changed the profile and reloaded, carol refused 5 times; {refused} refusals counted and journalled"
+    );
+    std::fs::remove_file("/etc/sysusers.d/epw-test-users.conf").unwrap();
+    b.finish();
+}
+
+#[test]
+fn h_node_exporter_from_debian_reads_epwds_textfile() {
+    let mut b = Bench::start("node-exporter");
+    b.drive();
+    // The link the package's tmpfiles made, to the file epwd writes.
+    let link = "/var/lib/prometheus/node-exporter/epwd.prom";
+    assert_eq!(std::fs::read_link(link).unwrap(), Path::new("/run/epwd/epwd.prom"));
+    let t0 = Instant::now();
+    while !Path::new(link).exists() {
+        assert!(t0.elapsed() < Duration::from_secs(15), "epwd wrote no /run/epwd/epwd.prom");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    // Debian's node exporter, its textfile collector at its default
+    // directory, as an unprivileged user (the file must be readable by it,
+    // whatever the unit's UMask), on loopback.
+    let mut ne = {
+        use std::os::unix::process::CommandExt;
+        let mut c = Command::new("/usr/bin/prometheus-node-exporter");
+        c.args(["--web.listen-address=127.0.0.1:9100", "--collector.disable-defaults", "--collector.textfile"])
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(b.dir.join("node-exporter.err")).unwrap())
+            .uid(65534)
+            .gid(65534);
+        c.spawn().expect("prometheus-node-exporter")
+    };
+    let t0 = Instant::now();
+    let metrics = loop {
+        use std::io::{Read, Write};
+        if let Ok(mut s) = std::net::TcpStream::connect("127.0.0.1:9100") {
+            s.write_all(b"GET /metrics HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n").unwrap();
+            let mut text = String::new();
+            s.read_to_string(&mut text).unwrap();
+            // The file is rewritten every 10 s: until it says Driving.
+            if text.contains("epwd_state{state=\"Driving\"} 1") {
+                break text;
+            }
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(25),
+            "node_exporter served no epwd metrics saying Driving: {}",
+            std::fs::read_to_string(b.dir.join("node-exporter.err")).unwrap_or_default()
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let _ = ne.kill();
+    let _ = ne.wait();
+    // Typed as epwd wrote them (an OpenMetrics file would read as untyped),
+    // with their help, and no scrape error.
+    for want in [
+        "# TYPE epwd_cycles_total counter",
+        "# TYPE epwd_state gauge",
+        "# TYPE epwd_wakeup_latency_seconds histogram",
+        "# HELP epwd_cycles_total Scan cycles run.",
+        "epwd_state{state=\"Driving\"} 1",
+        "node_textfile_scrape_error 0",
+    ] {
+        assert!(metrics.contains(want), "{want:?} not in node_exporter's /metrics:\n{metrics}");
+    }
+    let families = metrics.lines().filter(|l| l.starts_with("# TYPE epwd_")).count();
+    eprintln!("node_exporter (Debian's prometheus-node-exporter) serves {families} epwd families from the textfile");
+    assert!(families >= 23, "{families}");
     b.finish();
 }

@@ -18,6 +18,7 @@ use anyhow::{Context, Result, bail};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+mod deb;
 mod systemd_guest;
 mod vm;
 
@@ -216,6 +217,8 @@ fn test() -> Result<()> {
         t.env("PROPTEST_RNG_SEED", PROPTEST_SEED);
     }
     run("cargo test --workspace", t.args(["test", "--workspace"]))?;
+    // The Debian package, linted (the systemd guest installs it).
+    deb::lint(&deb::build()?)?;
     shipped_sweeps()?;
     console_tests()?;
     vcan_tests(&[])?;
@@ -596,7 +599,8 @@ fn vcan_tests(filter: &[String]) -> Result<()> {
 /// The systemd tests (`tests/tests/systemd.rs`) in the guest whose PID 1
 /// is systemd (`systemd_guest`), on virtual time like the vcan guest.
 fn systemd_tests(filter: &[String]) -> Result<()> {
-    run("cargo build --release -p epwd -p epw-tools", cargo().args(["build", "--release", "-p", "epwd", "-p", "epw-tools"]))?;
+    // The package the guest installs with dpkg -i (the README's apt install).
+    deb::build()?;
     let exe = test_executable("systemd", "systemd")?;
     eprintln!("xtask: the systemd tests in the guest whose PID 1 is systemd");
     let guest = systemd_guest::prepare(&root())?;
@@ -648,6 +652,7 @@ fn main() -> Result<()> {
         Some("vcan") => vcan_tests(&args[1..]),
         Some("demo") => demo(),
         Some("console") => console_tests(),
+        Some("deb") => deb::lint(&deb::build()?),
         Some("console-live") => console_live(),
         Some("ui-vendor") => ui_vendor(),
         Some("tools") => {
@@ -674,7 +679,7 @@ fn main() -> Result<()> {
         }
         other => {
             eprintln!(
-                "usage: cargo xtask test | demo | vcan [FILTER] | systemd [FILTER] | vm -- CMD | systemd-vm -- CMD | advisory-db-update | console | console-live | ui-vendor | tools"
+                "usage: cargo xtask test | demo | vcan [FILTER] | systemd [FILTER] | deb | vm -- CMD | systemd-vm -- CMD | advisory-db-update | console | console-live | ui-vendor | tools"
             );
             if let Some(o) = other {
                 bail!("unknown task {o:?}");

@@ -65,6 +65,15 @@ pub const PACKAGES: &[&str] = &[
     "libsmartcols1",
     "libuuid1",
     "zlib1g",
+    // dpkg, to install epwd's package as a chair's computer would (dpkg -i),
+    // and what it runs: GNU tar (dpkg-deb's control archive), ldconfig.
+    "dpkg",
+    "tar",
+    "libmd0",
+    "libbz2-1.0",
+    "libc-bin",
+    // The node exporter whose textfile collector reads epwd's metrics.
+    "prometheus-node-exporter",
 ];
 
 /// The programs whose libraries must all be in the guest.
@@ -82,6 +91,10 @@ const CHECKED: &[&str] = &[
     "usr/bin/udevadm",
     "usr/bin/mount",
     "usr/bin/install",
+    "usr/bin/dpkg",
+    "usr/bin/dpkg-deb",
+    "usr/bin/tar",
+    "usr/bin/prometheus-node-exporter",
 ];
 
 /// Units the guest has no use for, masked (no logins, no getty on the
@@ -157,10 +170,50 @@ fn sh(what: &str, cmd: &mut Command) -> Result<()> {
     Ok(())
 }
 
+/// [`PACKAGES`] and everything they depend on (`apt-cache depends
+/// --recurse`, Depends and Pre-Depends, every alternative): dpkg checks its
+/// whole database at each install, so the guest holds the closure, each
+/// package in it recorded as installed ([`dpkg_database`]). The node
+/// exporter is unpacked beside dpkg, not in its database.
+fn closure() -> Result<Vec<String>> {
+    let roots: Vec<&str> = PACKAGES.iter().copied().filter(|p| *p != OUTSIDE_DPKG).collect();
+    let ask = || {
+        Command::new("apt-cache")
+            .args([
+                "depends",
+                "--recurse",
+                "--no-recommends",
+                "--no-suggests",
+                "--no-conflicts",
+                "--no-breaks",
+                "--no-replaces",
+                "--no-enhances",
+            ])
+            .args(&roots)
+            .output()
+    };
+    let mut out = ask().context("apt-cache depends")?;
+    if !out.status.success() || out.stdout.is_empty() {
+        sh("apt-get update", Command::new("apt-get").args(["update", "-qq"]))?;
+        out = ask()?;
+    }
+    let mut all: std::collections::BTreeSet<String> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter(|l| !l.starts_with(' ') && !l.starts_with('<'))
+        .map(|l| l.trim().to_string())
+        .collect();
+    all.insert(OUTSIDE_DPKG.to_string());
+    Ok(all.into_iter().filter(|p| !p.is_empty()).collect())
+}
+
+/// The one package unpacked beside dpkg's database.
+const OUTSIDE_DPKG: &str = "prometheus-node-exporter";
+
 fn download(debs: &Path) -> Result<()> {
     std::fs::create_dir_all(debs)?;
     let have: Vec<String> = std::fs::read_dir(debs)?.flatten().map(|e| e.file_name().to_string_lossy().to_string()).collect();
-    let wanted: Vec<&str> = PACKAGES.iter().copied().filter(|p| !have.iter().any(|f| f.starts_with(&format!("{p}_")))).collect();
+    let all = closure()?;
+    let wanted: Vec<&str> = all.iter().map(String::as_str).filter(|p| !have.iter().any(|f| f.starts_with(&format!("{p}_")))).collect();
     if wanted.is_empty() {
         return Ok(());
     }
@@ -239,6 +292,69 @@ fn link(tree: &Path, path: &str, to: &str) -> Result<()> {
     std::os::unix::fs::symlink(to, &p).with_context(|| format!("symlink {}", p.display()))
 }
 
+/// dpkg's database as the installer would have left it: every unpacked
+/// package `install ok installed` (its control stanza from the .deb), with
+/// its file list, so that `dpkg -i` of epwd's package checks its
+/// dependencies against what the guest really holds.
+fn dpkg_database(tree: &Path, debs: &Path) -> Result<()> {
+    let db = tree.join("var/lib/dpkg");
+    for d in ["info", "updates", "triggers", "alternatives"] {
+        std::fs::create_dir_all(db.join(d))?;
+    }
+    std::fs::write(db.join("available"), "")?;
+    let mut status = String::new();
+    let mut names: Vec<PathBuf> =
+        std::fs::read_dir(debs)?.flatten().map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "deb")).collect();
+    names.sort();
+    for deb in names {
+        let out = Command::new("dpkg-deb").arg("-f").arg(&deb).output().context("dpkg-deb -f")?;
+        if !out.status.success() {
+            bail!("dpkg-deb -f {} failed", deb.display());
+        }
+        let fields = String::from_utf8_lossy(&out.stdout).to_string();
+        let package = fields.lines().find_map(|l| l.strip_prefix("Package: ")).context("a .deb without Package")?.trim().to_string();
+        // The node exporter is unpacked for the test beside dpkg's back (its
+        // own Pre-Depends, init-system-helpers, needs perl): not in the
+        // database, which dpkg checks whole at every install.
+        if package == OUTSIDE_DPKG {
+            continue;
+        }
+        let arch = fields.lines().find_map(|l| l.strip_prefix("Architecture: ")).unwrap_or("all").trim().to_string();
+        let mut stanza = String::new();
+        for l in fields.lines() {
+            stanza.push_str(l);
+            stanza.push('\n');
+            if l.starts_with("Package: ") {
+                stanza.push_str("Status: install ok installed\n");
+            }
+        }
+        status.push_str(&stanza);
+        status.push('\n');
+        let list = Command::new("dpkg-deb").arg("--fsys-tarfile").arg(&deb).output()?;
+        let files =
+            Command::new("tar").arg("-t").stdin(std::process::Stdio::piped()).stdout(std::process::Stdio::piped()).spawn().and_then(
+                |mut c| {
+                    use std::io::Write;
+                    c.stdin.take().unwrap().write_all(&list.stdout)?;
+                    c.wait_with_output()
+                },
+            )?;
+        let mut paths = String::new();
+        for f in String::from_utf8_lossy(&files.stdout).lines() {
+            let f = f.trim_start_matches('.').trim_end_matches('/');
+            paths.push_str(if f.is_empty() { "/." } else { f });
+            paths.push('\n');
+        }
+        let key = if arch == "all" { package } else { format!("{package}:{arch}") };
+        // dpkg names a Multi-Arch: same package's files with its arch, others without.
+        let same = fields.lines().any(|l| l.trim() == "Multi-Arch: same");
+        let base = if same { key } else { key.split(':').next().unwrap_or(&key).to_string() };
+        std::fs::write(db.join("info").join(format!("{base}.list")), paths)?;
+    }
+    std::fs::write(db.join("status"), status)?;
+    Ok(())
+}
+
 /// Fetches, unpacks and builds the systemd guest (cached under `target/vm`).
 pub fn prepare(root: &Path) -> Result<Guest> {
     // The kernel, busybox and can-utils: the vcan guest's.
@@ -256,6 +372,7 @@ pub fn prepare(root: &Path) -> Result<Guest> {
         sh("dpkg -x", Command::new("dpkg").arg("-x").arg(e.path()).arg(&tree))?;
     }
     merge_usr(&tree)?;
+    dpkg_database(&tree, &debs)?;
     let x = dir.join("root");
     std::fs::copy(x.join("bin/busybox"), tree.join("usr/bin/busybox"))?;
     // busybox for what systemd's packages do not bring (sh, cp, sleep,

@@ -84,9 +84,102 @@ pub const KINDS: [(&str, &str); 17] = [
     ("access-refused", ACCESS_REFUSED),
 ];
 
+/// Each kind's entry in the journal's message catalog
+/// (`/usr/lib/systemd/catalog/epwd.catalog`, `journalctl -x`): (subject,
+/// what it means and what to do), in [`KINDS`]' order.
+pub const CATALOG: [(&str, &str); 17] = [
+    (
+        "epwd is running on @EPW_INTERFACE@",
+        "The scan cycle runs every @EPW_PERIOD_MS@ ms on @EPW_INTERFACE@ (SCHED_FIFO: @EPW_FIFO@, memory locked: @EPW_MEMORY_LOCKED@).",
+    ),
+    (
+        "epwd stopped in @EPW_STATE@",
+        "epwd brought the chair to rest, sent the zero command with Enable off and exited after @EPW_CYCLES@ cycles (@EPW_OVERRUNS@ overruns).",
+    ),
+    (
+        "epwd: @EPW_FROM@ -> @EPW_TO@",
+        "The supervisor changed state at @EPW_T_S@ s (cause: @EPW_CAUSE@). docs/daemon.md, \"The supervisor\", lists every transition.",
+    ),
+    (
+        "epwd fault: @EPW_CAUSE@",
+        "The supervisor entered Fault (@EPW_CAUSE@, code @EPW_FAULT_CODE@) from @EPW_FROM@ and stopped the chair. The black box holds the 200 ms before it: epwd faults. Clear it with the joystick at neutral and the cause gone: the reset button or epwd reset.",
+    ),
+    (
+        "epwd: a scan cycle overran",
+        "The cycle at @EPW_T_S@ s took @EPW_EXEC_US@ us, past its period. A streak of them is a fault; docs/realtime.md says how to give the cycle a core of its own.",
+    ),
+    (
+        "epwd: reload @EPW_GENERATION@ waits for standstill",
+        "A new configuration was read; the cycle applies it when the chair stands still. Not applied without a restart: @EPW_NOT_APPLIED@.",
+    ),
+    ("epwd: reload @EPW_GENERATION@ applied", "The cycle applied the configuration at @EPW_T_S@ s, at standstill."),
+    (
+        "epwd: reload refused",
+        "The file does not load (@EPW_ERROR@); the running configuration is kept. epwd check-config /etc/epwd/epwd.toml names the key.",
+    ),
+    ("epwd: shutdown requested", "SIGTERM or SIGINT: epwd brings the chair to a controlled stop, then exits."),
+    (
+        "epwd: real-time set-up refused",
+        "@EPW_REFUSED@. With [realtime] require_realtime = true epwd does not start; the unit grants LimitRTPRIO, LimitMEMLOCK, CAP_SYS_NICE and CAP_IPC_LOCK (docs/realtime.md).",
+    ),
+    (
+        "epwd: what this host offers a real-time cycle",
+        "PREEMPT_RT: @EPW_PREEMPT_RT@; isolated CPUs: @EPW_ISOLATED_CPUS@; nohz_full: @EPW_NOHZ_FULL@; txqueuelen: @EPW_TX_QUEUE_LEN@; the CAN IRQ threads: @EPW_IRQ@. Wanting: @EPW_WANTING@. docs/realtime.md has the command that checks each and how to mend it.",
+    ),
+    (
+        "epwd: the scan cycle panicked",
+        "The cycle panicked (@EPW_PANIC@) after @EPW_CYCLES@ cycles; the zero command with Enable off was sent and epwd exits; systemd restarts it. Report it with this entry.",
+    ),
+    ("epwd failed", "epwd ended with an error: @EPW_ERROR@."),
+    (
+        "epwd: battery @EPW_LEVEL@",
+        "The battery's open-circuit voltage is @EPW_BATTERY_V@ V; the speeds are at @EPW_SPEED_RATIO@ of the profile's. docs/driving.md, \"Battery\".",
+    ),
+    ("epwd: drive profile @EPW_PROFILE@", "The drive profile changed to @EPW_PROFILE@ (number @EPW_NUMBER@), at standstill."),
+    (
+        "epwd: drive inhibit changed",
+        "Driving is inhibited by: @EPW_INHIBIT@ (empty: cleared). The chair stays in Inhibited until each input clears.",
+    ),
+    (
+        "epwd: a status-socket command refused",
+        "uid @EPW_UID@ (pid @EPW_PID@) asked @EPW_COMMAND@, which needs @EPW_NEED@ access: status, metrics and faults need root or group epwd-status; reset, profile and reload root or group epwd-control ([service] status_group, control_group). Add the operator to the group: usermod -aG epwd-status NAME.",
+    ),
+];
+
+/// The message catalog systemd's journal reads (`journalctl
+/// --update-catalog`; shipped as `systemd/epwd.catalog`): one entry per
+/// kind, from [`KINDS`] and [`CATALOG`].
+pub fn catalog() -> String {
+    let mut o = String::from(
+        "# The journal's message catalog for epwd (journalctl -x explains its entries).\n# Made from daemon/src/service/journal.rs; a test checks that they agree.\n",
+    );
+    for ((_, id), (subject, body)) in KINDS.iter().zip(CATALOG) {
+        o.push_str(&format!(
+            "\n-- {id}\nSubject: {subject}\nDefined-By: epwd\nSupport: file:///usr/share/doc/epwd/README.md\nDocumentation: file:///usr/share/doc/epwd/docs/daemon.md\n\n{body}\n"
+        ));
+    }
+    o
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_shipped_catalog_is_the_table() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../systemd/epwd.catalog");
+        if std::env::var_os("EPW_BLESS").is_some() {
+            std::fs::write(path, catalog()).unwrap();
+        }
+        let shipped = std::fs::read_to_string(path).unwrap_or_default();
+        assert!(shipped == catalog(), "systemd/epwd.catalog is not journal::catalog(): EPW_BLESS=1 cargo test -p epwd catalog writes it");
+        // Each field a body names is one the kind's doc comment lists.
+        for (_, body) in CATALOG {
+            for f in body.split('@').skip(1).step_by(2) {
+                assert!(f.starts_with("EPW_"), "{f}");
+            }
+        }
+    }
 
     #[test]
     fn message_ids_are_distinct_128_bit_ids() {
