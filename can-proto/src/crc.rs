@@ -1,19 +1,30 @@
-//! CRC-8 SAE J1850: polynomial 0x1D, initial value 0xFF, final XOR 0xFF,
-//! no reflection (check value 0x4B over "123456789"), from the `crc`
-//! crate's catalogue (`CRC_8_SAE_J1850`, table-driven, no allocation,
-//! `no_std`). It replaced a table written here by hand: the same
-//! 256-entry table, the same speed (`cargo bench -p can-proto --bench
-//! e2e`), one less thing of ours to get wrong.
+//! CRC-8 with the SAE J1850 polynomial 0x1D, not reflected, in two
+//! parametrisations, both from the `crc` crate's catalogue (table-driven,
+//! no allocation, `no_std`; it replaced a table written here by hand):
+//!
+//! - [`J1850`]: AUTOSAR's `Crc_CalculateCRC8` called once with
+//!   `IsFirstCall = TRUE`: initial value 0xFF, final XOR 0xFF (check value
+//!   0x4B over "123456789"; the AUTOSAR CRC library's vectors are the tests);
+//! - [`P01`]: what E2E Profile 1 computes with it ([`crate::e2e`]): its
+//!   `E2E_P01Protect` calls `Crc_CalculateCRC8` with start value 0xFF and
+//!   `IsFirstCall = FALSE`, which the library XORs with 0xFF, so the
+//!   register starts at 0x00, and XORs the result with 0xFF again, undoing
+//!   the library's final XOR: initial value 0x00, no final XOR, the
+//!   catalogue's CRC-8/GSM-A (check value 0x37).
 
-use crc::{CRC_8_SAE_J1850, Crc, Digest};
+use crc::{CRC_8_GSM_A, CRC_8_SAE_J1850, Crc, Digest};
 
-/// The algorithm.
+/// CRC-8 SAE J1850 as the AUTOSAR CRC library computes it in one call.
 pub const J1850: Crc<u8> = Crc::<u8>::new(&CRC_8_SAE_J1850);
 
-/// A CRC in progress: feed it with `update`, end with `finalize`.
+/// The CRC E2E Profile 1 writes: the J1850 polynomial from 0x00, no final
+/// XOR.
+pub const P01: Crc<u8> = Crc::<u8>::new(&CRC_8_GSM_A);
+
+/// A Profile 1 CRC in progress: feed it with `update`, end with `finalize`.
 #[inline]
 pub fn digest() -> Digest<'static, u8> {
-    J1850.digest()
+    P01.digest()
 }
 
 /// CRC-8 SAE J1850 of `bytes`.
@@ -60,6 +71,27 @@ mod tests {
         }
     }
 
+    /// Profile 1's chaining of the library call, as AUTOSAR writes it:
+    /// start value 0xFF with IsFirstCall = FALSE (the library XORs it with
+    /// 0xFF), the library's final XOR, then Profile 1's XOR with 0xFF.
+    fn p01_as_autosar_writes_it(bytes: &[u8]) -> u8 {
+        let library = |data: &[u8], start: u8| {
+            let mut c = start ^ 0xFF;
+            for &b in data {
+                c ^= b;
+                for _ in 0..8 {
+                    c = if c & 0x80 != 0 { (c << 1) ^ 0x1D } else { c << 1 };
+                }
+            }
+            c ^ 0xFF
+        };
+        let mut crc = 0xFF;
+        for b in bytes {
+            crc = library(core::slice::from_ref(b), crc);
+        }
+        crc ^ 0xFF
+    }
+
     #[test]
     fn incremental_equals_whole_and_the_definition() {
         let data: [u8; 64] = core::array::from_fn(|i| (i as u8).wrapping_mul(37).wrapping_add(11));
@@ -67,7 +99,11 @@ mod tests {
             let mut d = digest();
             d.update(&data[..cut]);
             d.update(&data[cut..]);
-            assert_eq!(d.finalize(), crc8_sae_j1850(&data));
+            assert_eq!(d.finalize(), P01.checksum(&data));
+        }
+        assert_eq!(P01.checksum(b"123456789"), 0x37);
+        for n in 0..=64 {
+            assert_eq!(P01.checksum(&data[..n]), p01_as_autosar_writes_it(&data[..n]), "{n}");
         }
         for n in 0..=64 {
             assert_eq!(crc8_sae_j1850(&data[..n]), bitwise(&data[..n]), "{n}");

@@ -139,7 +139,7 @@ pub const CRC: SignalDef = SignalDef::new(
     0.0,
     255.0,
     "",
-    "CRC-8 SAE J1850 over the data ID (low byte, high byte) and data bytes 1..DLC-1",
+    "E2E Profile 1 CRC (J1850 polynomial, start 0x00, no final XOR) over the data ID (low byte, high byte) and data bytes 1..DLC-1",
 );
 /// The E2E alive counter: the low nibble of byte 1.
 pub const COUNTER: SignalDef = SignalDef::new(

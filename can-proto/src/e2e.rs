@@ -1,7 +1,10 @@
-//! End-to-end protection in the style of AUTOSAR E2E Profile 1: a 4-bit
-//! alive counter in the low nibble of byte 1 and a CRC-8 SAE J1850 in
-//! byte 0, computed over the message's 16-bit data ID (low byte, then high
-//! byte: Profile 1's "BOTH" inclusion) followed by data bytes `1..DLC`.
+//! End-to-end protection that is AUTOSAR E2E Profile 1 (checked against
+//! an implementation no one here wrote, PyPI's `autosar-e2e`:
+//! `can-proto/tests/e2e_p01.rs`): a 4-bit alive counter in the low nibble
+//! of byte 1 and Profile 1's CRC in byte 0 (the J1850 polynomial from 0x00,
+//! no final XOR: [`crate::crc::P01`]), computed over the message's 16-bit
+//! data ID (low byte, then high byte: Profile 1's `E2E_P01_DATAID_BOTH`)
+//! followed by data bytes `1..DLC`.
 //!
 //! The counter runs 0..=14 and wraps, as Profile 1's does: 15 is not a
 //! counter value, and a receiver refuses it (off-the-shelf E2E checkers

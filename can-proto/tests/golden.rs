@@ -1,6 +1,7 @@
-//! Golden byte vectors for every message (computed independently from the
-//! DBC layouts with a bit-by-bit CRC, and checked by hand for
-//! `VoltageCommand` and `PlantTruth`), round-trip property tests over every
+//! Golden byte vectors for every message (the layouts computed
+//! independently from the DBC and checked by hand for `VoltageCommand` and
+//! `PlantTruth`; each CRC byte written by PyPI's `autosar-e2e`,
+//! `e2e_p01_protect`, since issue 25), round-trip property tests over every
 //! signal's full range, and the decoder's errors.
 
 use can_proto::defs;
@@ -16,17 +17,17 @@ fn golden_vectors() {
     let cases: [(Message, Frame); 13] = [
         (
             Message::EmergencyStop(EmergencyStop { counter: 5, source: 4, reason: StopReason::Button }),
-            frame(0x010, &[0xB2, 0x05, 0x04, 0x01]),
+            frame(0x010, &[0xA2, 0x05, 0x04, 0x01]),
         ),
         (
             // byte 1 = counter 3 | Enable (bit 12) = 0x13; 12.345 V = 12345 = 0x3039; -1 V = -1000 = 0xFC18.
             Message::VoltageCommand(VoltageCommand { counter: 3, enable: true, release_brake: false, voltage_v: [12.345, -1.0] }),
-            frame(0x020, &[0xCF, 0x13, 0x39, 0x30, 0x18, 0xFC]),
+            frame(0x020, &[0xC5, 0x13, 0x39, 0x30, 0x18, 0xFC]),
         ),
         (
             // The highest counter value, 14 (E2E Profile 1).
             Message::Joystick(Joystick { counter: 14, x: -0.5, y: 1.0, reset_button: true, profile_button: false }),
-            frame(0x030, &[0x56, 0x1E, 0x78, 0xEC, 0x10, 0x27]),
+            frame(0x030, &[0x5C, 0x1E, 0x78, 0xEC, 0x10, 0x27]),
         ),
         (
             Message::MotorFeedback(MotorFeedback {
@@ -36,7 +37,7 @@ fn golden_vectors() {
                 current_a: -4.321,
                 flags: DriveFlags { over_current: true, ..DriveFlags::default() },
             }),
-            frame(0x040, &[0xB6, 0x29, 0xEF, 0xBE, 0xAD, 0xDE, 0x1F, 0xEF]),
+            frame(0x040, &[0xCA, 0x29, 0xEF, 0xBE, 0xAD, 0xDE, 0x1F, 0xEF]),
         ),
         (
             Message::MotorFeedback(MotorFeedback {
@@ -46,11 +47,11 @@ fn golden_vectors() {
                 current_a: 10.5,
                 flags: DriveFlags { watchdog_tripped: true, ..DriveFlags::default() },
             }),
-            frame(0x041, &[0x62, 0x10, 0xE8, 0x03, 0x00, 0x00, 0x04, 0x29]),
+            frame(0x041, &[0x1E, 0x10, 0xE8, 0x03, 0x00, 0x00, 0x04, 0x29]),
         ),
         (
             Message::Inclinometer(Inclinometer { counter: 2, pitch_rad: 4f64.to_radians(), roll_rad: (-1.25f64).to_radians() }),
-            frame(0x050, &[0x2F, 0x02, 0x90, 0x01, 0x83, 0xFF]),
+            frame(0x050, &[0x25, 0x02, 0x90, 0x01, 0x83, 0xFF]),
         ),
         (
             Message::DaemonStatus(DaemonStatus {
@@ -65,23 +66,23 @@ fn golden_vectors() {
                 beyond_envelope: false,
             }),
             // byte 6 = profile 1 | Derated (2) << 4; byte 7 = charger (bit 56) | silent (bit 59).
-            frame(0x060, &[0x56, 0x31, 0x00, 0xFA, 0x00, 0x02, 0x21, 0x09]),
+            frame(0x060, &[0x2A, 0x31, 0x00, 0xFA, 0x00, 0x02, 0x21, 0x09]),
         ),
         (
             // 24.123 V = 24123 = 0x5E3B.
             Message::DriveSupply(DriveSupply { side: Side::R, counter: 4, battery_v: 24.123 }),
-            frame(0x042, &[0xC9, 0x04, 0x3B, 0x5E]),
+            frame(0x042, &[0xD9, 0x04, 0x3B, 0x5E]),
         ),
-        (Message::DriveSupply(DriveSupply { side: Side::L, counter: 14, battery_v: 21.6 }), frame(0x043, &[0x7A, 0x0E, 0x60, 0x54])),
+        (Message::DriveSupply(DriveSupply { side: Side::L, counter: 14, battery_v: 21.6 }), frame(0x043, &[0x6A, 0x0E, 0x60, 0x54])),
         (
             // SeatRaised is bit 13: byte 1 = counter 7 | 0x20.
             Message::DriveInhibit(DriveInhibit { counter: 7, charger: false, seat_raised: true, external: false }),
-            frame(0x031, &[0xC6, 0x27]),
+            frame(0x031, &[0x37, 0x27]),
         ),
         (
             // 2.5 rad/s = 2500 = 0x09C4; -1.234 rad/s = -1234 = 0xFB2E; CRC over 07 0E | 07 C4 09 2E FB.
             Message::DriveReference(DriveReference { counter: 7, omega_rad_s: [2.5, -1.234] }),
-            frame(0x070, &[0x4A, 0x07, 0xC4, 0x09, 0x2E, 0xFB]),
+            frame(0x070, &[0x40, 0x07, 0xC4, 0x09, 0x2E, 0xFB]),
         ),
         (
             // X = 5521 mm in bits 0-17 (0x01591), Y = -250 mm in bits 18-35, Z = 385 mm, heading 1000 × 0.5 mrad.

@@ -181,17 +181,7 @@ fn list_faults(file: Option<PathBuf>, config: &std::path::Path, socket: &std::pa
 
 /// A log and its rotated `.1`: the records, the torn tails, the path.
 fn read_fault_files(path: &std::path::Path) -> Result<(Vec<epwd::service::blackbox::FaultRecord>, Vec<String>, PathBuf)> {
-    use epwd::service::blackbox;
-    let mut torn = Vec::new();
-    let mut records = Vec::new();
-    for p in [blackbox::rotated(path), path.to_path_buf()] {
-        let c = blackbox::read(&p)?;
-        if c.torn_tail_bytes > 0 {
-            torn.push(format!("{}: a torn tail of {} bytes skipped", p.display(), c.torn_tail_bytes));
-        }
-        records.extend(c.records);
-    }
-    Ok((records, torn, path.to_path_buf()))
+    epwd::service::blackbox::read_all(path).map(|(records, torn)| (records, torn, path.to_path_buf()))
 }
 
 fn print_reply(what: &str, v: &serde_json::Value, format: Format) {

@@ -59,8 +59,17 @@ fn ensure_cantools() -> Result<()> {
     };
     let venv = root().join("target/py");
     let py = venv.join("bin/python3");
-    if py.exists() && ok(Command::new(&py).args(["-c", "import cantools"])) {
+    // autosar-e2e (module e2e): E2E Profile 1 by someone else, for
+    // can-proto/tests/e2e_p01.rs; pinned, as its API changed at 1.0.
+    let e2e = format!("autosar-e2e=={AUTOSAR_E2E_VERSION}");
+    if py.exists() && ok(Command::new(&py).args(["-c", "import cantools, e2e.p01"])) {
         return Ok(());
+    }
+    if py.exists() && ok(Command::new(&py).args(["-c", "import cantools"])) {
+        return run(
+            "installing autosar-e2e into target/py",
+            Command::new(&py).args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", &e2e]),
+        );
     }
     if !ok(Command::new("python3").args(["-c", "import sys"])) {
         apt_install(&["python3", "python3-venv"])?;
@@ -71,10 +80,13 @@ fn ensure_cantools() -> Result<()> {
     let _ = std::fs::remove_dir_all(&venv);
     run("python3 -m venv target/py", Command::new("python3").arg("-m").arg("venv").arg(&venv))?;
     run(
-        "installing cantools into target/py (pip install cantools)",
-        Command::new(&py).args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", "cantools"]),
+        "installing cantools and autosar-e2e into target/py (pip install)",
+        Command::new(&py).args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", "cantools", &e2e]),
     )
 }
+
+/// The autosar-e2e the gate checks E2E Profile 1 against.
+const AUTOSAR_E2E_VERSION: &str = "1.0.0";
 
 /// A cargo tool from crates.io, at a pinned version, into `target/tools`
 /// when it is not there; returns the directory to put first on PATH.

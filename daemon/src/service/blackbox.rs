@@ -170,6 +170,21 @@ pub fn rotated(path: &Path) -> PathBuf {
     PathBuf::from(s)
 }
 
+/// The whole log: the rotated `.1` file's records first, then the file's,
+/// and a warning per torn tail skipped.
+pub fn read_all(path: &Path) -> Result<(Vec<FaultRecord>, Vec<String>)> {
+    let mut records = Vec::new();
+    let mut torn = Vec::new();
+    for p in [rotated(path), path.to_path_buf()] {
+        let c = read(&p)?;
+        if c.torn_tail_bytes > 0 {
+            torn.push(format!("{}: a torn tail of {} bytes skipped", p.display(), c.torn_tail_bytes));
+        }
+        records.extend(c.records);
+    }
+    Ok((records, torn))
+}
+
 /// Appends a record durably: cuts a torn tail off first, rotates when the
 /// file would pass `max_bytes`, writes the record in one write and
 /// `fdatasync`s. Returns the bytes cut off as a torn tail.

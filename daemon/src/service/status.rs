@@ -186,19 +186,9 @@ fn status(ctx: &Connection) -> serde_json::Value {
 /// threads (`epwd faults` for a user who may not read the file itself).
 async fn faults(path: Option<std::path::PathBuf>) -> serde_json::Value {
     let Some(path) = path else { return json!({"error": "this epwd keeps no fault log ([service] fault_log is \"\")"}) };
-    let read = tokio::task::spawn_blocking(move || -> Result<(Vec<blackbox::FaultRecord>, Vec<String>, String)> {
-        let mut records = Vec::new();
-        let mut torn = Vec::new();
-        for p in [blackbox::rotated(&path), path.clone()] {
-            let c = blackbox::read(&p)?;
-            if c.torn_tail_bytes > 0 {
-                torn.push(format!("{}: a torn tail of {} bytes skipped", p.display(), c.torn_tail_bytes));
-            }
-            records.extend(c.records);
-        }
-        Ok((records, torn, path.display().to_string()))
-    })
-    .await;
+    let read =
+        tokio::task::spawn_blocking(move || blackbox::read_all(&path).map(|(records, torn)| (records, torn, path.display().to_string())))
+            .await;
     match read {
         Ok(Ok((records, torn, file))) => json!({"file": file, "records": records, "warnings": torn}),
         Ok(Err(e)) => json!({"error": format!("{e:#}")}),
