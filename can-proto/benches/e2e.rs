@@ -24,12 +24,14 @@ const fn table() -> [u8; 256] {
 }
 static TABLE: [u8; 256] = table();
 
+/// The hand-written table with Profile 1's parameters (start 0x00, no
+/// final XOR; it ran J1850's 0xFF/0xFF until issue 25).
 fn by_hand(id: u16, data: &[u8]) -> u8 {
-    let mut s = 0xFFu8;
+    let mut s = 0x00u8;
     for &b in id.to_le_bytes().iter().chain(&data[1..]) {
         s = TABLE[(s ^ b) as usize];
     }
-    s ^ 0xFF
+    s
 }
 
 fn benches(c: &mut Criterion) {
