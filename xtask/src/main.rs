@@ -19,6 +19,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 mod deb;
+mod slurm;
 mod systemd_guest;
 mod vm;
 
@@ -232,6 +233,8 @@ fn test() -> Result<()> {
     // The Debian package, linted (the systemd guest installs it).
     deb::lint(&deb::build()?)?;
     shipped_sweeps()?;
+    // The faults sweep again as a Slurm array, merged: the whole sweep's bytes.
+    slurm::test()?;
     console_tests()?;
     vcan_tests(&[])?;
     systemd_tests(&[])?;
@@ -665,6 +668,7 @@ fn main() -> Result<()> {
         Some("demo") => demo(),
         Some("console") => console_tests(),
         Some("deb") => deb::lint(&deb::build()?),
+        Some("slurm") => slurm::test(),
         Some("console-live") => console_live(),
         Some("ui-vendor") => ui_vendor(),
         Some("tools") => {
@@ -691,7 +695,7 @@ fn main() -> Result<()> {
         }
         other => {
             eprintln!(
-                "usage: cargo xtask test | demo | vcan [FILTER] | systemd [FILTER] | deb | vm -- CMD | systemd-vm -- CMD | advisory-db-update | console | console-live | ui-vendor | tools"
+                "usage: cargo xtask test | demo | vcan [FILTER] | systemd [FILTER] | deb | slurm | vm -- CMD | systemd-vm -- CMD | advisory-db-update | console | console-live | ui-vendor | tools"
             );
             if let Some(o) = other {
                 bail!("unknown task {o:?}");
