@@ -243,4 +243,36 @@ mod tests {
         assert_eq!(reply_text("reset", &serde_json::json!({"error": "permission denied: x"})), "reset: refused: permission denied: x");
         assert!(Format::Openmetrics.text_or_json("faults").is_err() && Format::Json.text_or_json("faults").is_ok());
     }
+
+    #[test]
+    fn a_fault_line_says_when_in_iso_8601_and_which_epwd() {
+        use crate::service::blackbox::{CycleSample, FaultRecord};
+        let r = FaultRecord {
+            time_unix_s: 1_797_580_000.25,
+            t_s: 12.5,
+            from: "Driving".into(),
+            to: "Fault".into(),
+            cause: "EmergencyStop".into(),
+            fault_code: 3,
+            cycles: vec![CycleSample {
+                t_s: 12.5,
+                state: "Fault".into(),
+                enable: false,
+                voltage_v: [0.0, 0.0],
+                yref_rad_s: [0.0, 0.0],
+                omega_rad_s: [1.0, 1.0],
+                current_a: [0.0, 0.0],
+            }],
+            battery_v: Some(24.1),
+            battery_level: "Normal".into(),
+            profile: "outdoor".into(),
+            inhibit: vec![],
+            version: "0.1.0".into(),
+            commit: "0123456789abcdef0123456789abcdef01234567".into(),
+            config_sha256: String::new(),
+        };
+        let l = fault_line(&r);
+        assert!(l.starts_with("2026-12-18T07:46:40.250Z (t = 12.500 s): Driving -> Fault (EmergencyStop, code 3)"), "{l}");
+        assert!(l.ends_with("; epwd 0.1.0 (0123456789ab)"), "{l}");
+    }
 }
