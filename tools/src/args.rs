@@ -48,6 +48,10 @@ pub enum Command {
         /// enabled = false` does the same).
         #[arg(long)]
         no_shaping: bool,
+        /// Also write each run as MCAP (`<controller>.mcap`: /odom, /joint_states,
+        /// /wheel_command, and /can with --candump), for Foxglove or PlotJuggler.
+        #[arg(long)]
+        mcap: bool,
     },
     /// Run a sweep: many simulated cases, each checked against the invariants.
     ///
@@ -71,6 +75,10 @@ pub enum Command {
         /// Run one case alone: print its row; with --out, write its scenario there.
         #[arg(long)]
         case: Option<u64>,
+        /// With --case and --out: also run the case with traces there, its CSV
+        /// and an MCAP file beside it (`<controller>.csv`, `<controller>.mcap`).
+        #[arg(long, requires_all = ["case", "out"])]
+        mcap: bool,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,

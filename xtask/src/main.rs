@@ -62,14 +62,20 @@ fn ensure_cantools() -> Result<()> {
     let py = venv.join("bin/python3");
     // autosar-e2e (module e2e): E2E Profile 1 by someone else, for
     // can-proto/tests/e2e_p01.rs; pinned, as its API changed at 1.0.
-    let e2e = format!("autosar-e2e=={AUTOSAR_E2E_VERSION}");
-    if py.exists() && ok(Command::new(&py).args(["-c", "import cantools, e2e.p01"])) {
+    // mcap and mcap-ros2-support: the MCAP readers, for tools/tests/mcap.rs.
+    let wanted = [
+        "cantools".to_string(),
+        format!("autosar-e2e=={AUTOSAR_E2E_VERSION}"),
+        format!("mcap=={MCAP_VERSION}"),
+        format!("mcap-ros2-support=={MCAP_ROS2_VERSION}"),
+    ];
+    if py.exists() && ok(Command::new(&py).args(["-c", "import cantools, e2e.p01, mcap.reader, mcap_ros2.decoder"])) {
         return Ok(());
     }
     if py.exists() && ok(Command::new(&py).args(["-c", "import cantools"])) {
         return run(
-            "installing autosar-e2e into target/py",
-            Command::new(&py).args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", &e2e]),
+            "installing autosar-e2e, mcap and mcap-ros2-support into target/py",
+            Command::new(&py).args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check"]).args(&wanted[1..]),
         );
     }
     if !ok(Command::new("python3").args(["-c", "import sys"])) {
@@ -81,10 +87,14 @@ fn ensure_cantools() -> Result<()> {
     let _ = std::fs::remove_dir_all(&venv);
     run("python3 -m venv target/py", Command::new("python3").arg("-m").arg("venv").arg(&venv))?;
     run(
-        "installing cantools and autosar-e2e into target/py (pip install)",
-        Command::new(&py).args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check", "cantools", &e2e]),
+        "installing cantools, autosar-e2e, mcap and mcap-ros2-support into target/py (pip install)",
+        Command::new(&py).args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check"]).args(&wanted),
     )
 }
+
+/// The MCAP readers the gate reads epw's MCAP files with.
+const MCAP_VERSION: &str = "1.6.0";
+const MCAP_ROS2_VERSION: &str = "0.6.0";
 
 /// The autosar-e2e the gate checks E2E Profile 1 against.
 const AUTOSAR_E2E_VERSION: &str = "1.0.0";

@@ -33,8 +33,8 @@ fn main() -> ExitCode {
 fn dispatch(command: Command) -> Result<ExitCode, CliError> {
     let failed = |e: anyhow::Error| CliError::failed(format!("{e:#}"));
     match command {
-        Command::Sweep { action, spec, out, shard, case, quiet, expect, write_expected } => {
-            sweep::sweep(action, spec, out, shard, case, quiet, sweep::Expectation { expect, write: write_expected })
+        Command::Sweep { action, spec, out, shard, case, mcap, quiet, expect, write_expected } => {
+            sweep::sweep(action, spec, out, shard, case, quiet, sweep::Expectation { expect, write: write_expected, mcap })
         }
         Command::Console { ui, data_dir } => {
             init_console_log();
@@ -85,13 +85,13 @@ fn dispatch(command: Command) -> Result<ExitCode, CliError> {
             let stats = epw_tools::decode::run(&file, csv.as_deref(), quiet).map_err(|e| CliError::input(format!("{e:#}")))?;
             Ok(if stats.has_errors() { ExitCode::FAILURE } else { ExitCode::SUCCESS })
         }
-        Command::Simulate { scenario, out, controller, candump, no_shaping } => {
+        Command::Simulate { scenario, out, controller, candump, no_shaping, mcap } => {
             let path = scenario;
             let mut scenario = Scenario::load(&path).map_err(|e| CliError::input(e.to_string()))?;
             if no_shaping {
                 scenario.shaping.enabled = false;
             }
-            simulate::simulate(&scenario, &path, controller, &out, candump.as_deref()).map_err(failed)?;
+            simulate::simulate(&scenario, &path, controller, &out, candump.as_deref(), mcap).map_err(failed)?;
             Ok(ExitCode::SUCCESS)
         }
     }

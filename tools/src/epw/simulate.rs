@@ -13,6 +13,7 @@ pub fn simulate(
     which: Which,
     out: &std::path::Path,
     candump: Option<&std::path::Path>,
+    mcap: bool,
 ) -> Result<()> {
     let kinds: Vec<ControllerKind> = match which {
         Which::All => ControllerKind::ALL.to_vec(),
@@ -22,7 +23,7 @@ pub fn simulate(
     };
     let sha = epwd::provenance::sha256_file(scenario_path)?;
     let provenance = epwd::provenance::block(&[("scenario", &sha)]);
-    let report = sim::simulate_to_dir(scenario, &kinds, out, candump, &provenance, |line| eprintln!("epw: {line}"))?;
+    let report = sim::simulate_to_dir(scenario, &kinds, out, candump, &provenance, mcap, |line| eprintln!("epw: {line}"))?;
     println!(
         "scenario {} ({} s, slope {:.2}°{})",
         scenario.name,

@@ -12,6 +12,8 @@ pub struct Expectation {
     pub expect: Option<PathBuf>,
     /// `--write-expected`.
     pub write: Option<PathBuf>,
+    /// `--mcap` (with `--case`): the case's traces as CSV and MCAP.
+    pub mcap: bool,
 }
 
 pub fn sweep(
@@ -93,11 +95,22 @@ pub fn sweep(
                             if let Err(e) = std::fs::create_dir_all(&out).and_then(|_| std::fs::write(&p, &c.text)) {
                                 return Err(bad(format!("cannot write {}: {e}", p.display())));
                             }
-                            eprintln!(
-                                "epw: again with traces: epw simulate --scenario {} --controller {} --out <dir>",
-                                p.display(),
-                                c.kind.name()
-                            );
+                            if expectation.mcap {
+                                let sha = epwd::provenance::sha256_hex(c.text.as_bytes());
+                                let provenance = epwd::provenance::block(&[("case_scenario", &sha)]);
+                                let r =
+                                    sim::simulate_to_dir(&c.scenario, &[c.kind], &out, None, &provenance, true, |l| eprintln!("epw: {l}"))
+                                        .map_err(|e| CliError::failed(format!("{e:#}")))?;
+                                for f in r.files {
+                                    eprintln!("epw: wrote {}", f.display());
+                                }
+                            } else {
+                                eprintln!(
+                                    "epw: again with traces: epw simulate --scenario {} --controller {} --out <dir> (or --mcap here)",
+                                    p.display(),
+                                    c.kind.name()
+                                );
+                            }
                         }
                         Err(e) => return Err(bad(format!("{e:#}"))),
                     }

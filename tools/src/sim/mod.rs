@@ -45,6 +45,7 @@ pub fn simulate_to_dir(
     out_dir: &Path,
     candump: Option<&Path>,
     provenance: &serde_json::Value,
+    mcap: bool,
     mut progress: impl FnMut(&str),
 ) -> anyhow::Result<SimulateReport> {
     use anyhow::Context;
@@ -52,6 +53,7 @@ pub fn simulate_to_dir(
     let mut files = Vec::new();
     let t0 = std::time::Instant::now();
     let mut runs: Vec<SimRun> = Vec::with_capacity(kinds.len());
+    let mut logs: Vec<Option<PathBuf>> = Vec::with_capacity(kinds.len());
     for &k in kinds {
         progress(&format!(
             "simulating {} ({} s at {} Hz, the scan cycle against the emulator)",
@@ -61,12 +63,16 @@ pub fn simulate_to_dir(
         ));
         let setup = DaemonSetup::for_scenario(scenario, k);
         let run = match candump {
-            None => run_with(scenario, setup, epw_plant::PlantConfig::default(), false, |_, _| {})?,
+            None => {
+                logs.push(None);
+                run_with(scenario, setup, epw_plant::PlantConfig::default(), false, |_, _| {})?
+            }
             Some(path) => {
                 let path = if kinds.len() == 1 { path.to_path_buf() } else { candump_path_for(path, k) };
                 let (run, lines) = output::run_with_candump(scenario, setup, &path)?;
                 progress(&format!("wrote {} frames to {}", lines, path.display()));
-                files.push(path);
+                files.push(path.clone());
+                logs.push(Some(path));
                 run
             }
         };
@@ -81,6 +87,14 @@ pub fn simulate_to_dir(
         let f = std::fs::File::create(&path).with_context(|| format!("cannot write {}", path.display()))?;
         output::write_run_csv(std::io::BufWriter::new(f), r).with_context(|| format!("cannot write {}", path.display()))?;
         files.push(path);
+    }
+    if mcap {
+        for (r, log) in runs.iter().zip(&logs) {
+            let path = out_dir.join(format!("{}.mcap", r.kind.name()));
+            progress(&format!("writing {}", path.display()));
+            crate::mcap::write_run(&path, &r.rows, log.as_deref())?;
+            files.push(path);
+        }
     }
     let summary_path = out_dir.join("summary.json");
     let json = serde_json::json!({

@@ -1,0 +1,71 @@
+//! Issue 27, part 2: a run as MCAP, read by the `mcap` and
+//! `mcap-ros2-support` Python readers (no one here wrote them; `cargo xtask
+//! test` installs them in `target/py`, `EPW_PYTHON` names another Python):
+//! every channel decodes with its ROS 2 schema and its values are the
+//! CSV's and the candump log's (`tools/tests/mcap_check.py`).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const SCENARIO: &str = "duration_s = 2.0\n[ground]\nslope_deg = 4.0\n[[joystick]]\nt_s = 0.2\nposition = \"NE\"\n[[disturbance]]\nmotor = \"L\"\ntorque_nm = 1.0\nstart_s = 1.0\nduration_s = 0.5\n";
+
+fn python() -> String {
+    let venv = concat!(env!("CARGO_MANIFEST_DIR"), "/../target/py/bin/python3");
+    std::env::var("EPW_PYTHON").unwrap_or_else(|_| if Path::new(venv).exists() { venv.to_string() } else { "python3".into() })
+}
+
+#[test]
+fn a_simulated_run_as_mcap_decodes_in_the_mcap_readers_to_the_csvs_values() {
+    let dir = std::env::temp_dir().join(format!("epw-mcap-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let scenario = dir.join("s.toml");
+    std::fs::write(&scenario, SCENARIO).unwrap();
+    let out: PathBuf = dir.join("out");
+    let st = Command::new(env!("CARGO_BIN_EXE_epw"))
+        .args(["simulate", "--controller", "clf", "--mcap", "--scenario"])
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&out)
+        .arg("--candump")
+        .arg(dir.join("bus.log"))
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let py = python();
+    let check = Command::new(&py)
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/mcap_check.py"))
+        .arg(out.join("clf.mcap"))
+        .arg(out.join("clf.csv"))
+        .arg(dir.join("bus.log"))
+        .output()
+        .unwrap_or_else(|e| panic!("{py}: {e} (`cargo xtask test` makes target/py with mcap and mcap-ros2-support)"));
+    let text = format!("{}{}", String::from_utf8_lossy(&check.stdout), String::from_utf8_lossy(&check.stderr));
+    eprintln!("{text}");
+    assert!(check.status.success(), "the MCAP readers disagree with the CSV:\n{text}");
+    for topic in ["/odom: 2000 messages", "/joint_states: 2000 messages", "/wheel_command: 2000 messages", "/can: "] {
+        assert!(text.contains(topic), "{topic} not in\n{text}");
+    }
+    // One case of a shipped sweep again, with its traces: the CSV and the MCAP beside it.
+    let case = dir.join("case");
+    let st = Command::new(env!("CARGO_BIN_EXE_epw"))
+        .args(["sweep", "--spec", concat!(env!("CARGO_MANIFEST_DIR"), "/../config/sweeps/faults.toml"), "--case", "7", "--mcap", "--out"])
+        .arg(&case)
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let kind = if case.join("clf.mcap").exists() { "clf" } else { "clf-observer" };
+    let check = Command::new(&py)
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/mcap_check.py"))
+        .arg(case.join(format!("{kind}.mcap")))
+        .arg(case.join(format!("{kind}.csv")))
+        .output()
+        .unwrap();
+    let text = format!("{}{}", String::from_utf8_lossy(&check.stdout), String::from_utf8_lossy(&check.stderr));
+    eprintln!("sweep --case 7 --mcap: {text}");
+    assert!(check.status.success() && text.contains("/odom: 6000 messages"), "{text}");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(case.join("summary.json")).unwrap()).unwrap();
+    let toml = std::fs::read(case.join("case-7.toml")).unwrap();
+    assert_eq!(summary["provenance"]["inputs"]["case_scenario_sha256"], epwd::provenance::sha256_hex(&toml).as_str());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
