@@ -149,6 +149,9 @@ pub enum Command {
         /// Do not ask for confirmation (the chair is ready as the stage requires).
         #[arg(long)]
         yes: bool,
+        /// Also write the recorded bus as MCAP (commission-<stage>.mcap, /can) beside the log.
+        #[arg(long)]
+        mcap: bool,
         /// The largest motor voltage applied, V (default: 12 on blocks, 8 on the floor).
         #[arg(long)]
         max_voltage_v: Option<f64>,
@@ -227,6 +230,9 @@ pub enum Command {
         /// Write every differing cycle to this CSV (t_s, cycle, recorded and replayed volts and Enable).
         #[arg(long)]
         csv: Option<PathBuf>,
+        /// Write the recorded bus (/can) and every differing cycle (/replay/difference) to this MCAP file.
+        #[arg(long)]
+        mcap: Option<PathBuf>,
         /// text, or json (the whole report with its provenance).
         #[arg(long, value_enum, default_value = "text")]
         format: epwd::show::Format,

@@ -36,7 +36,9 @@ fn a_simulated_run_as_mcap_decodes_in_the_mcap_readers_to_the_csvs_values() {
     let check = Command::new(&py)
         .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/mcap_check.py"))
         .arg(out.join("clf.mcap"))
+        .arg("--csv")
         .arg(out.join("clf.csv"))
+        .arg("--candump")
         .arg(dir.join("bus.log"))
         .output()
         .unwrap_or_else(|e| panic!("{py}: {e} (`cargo xtask test` makes target/py with mcap and mcap-ros2-support)"));
@@ -58,6 +60,7 @@ fn a_simulated_run_as_mcap_decodes_in_the_mcap_readers_to_the_csvs_values() {
     let check = Command::new(&py)
         .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/mcap_check.py"))
         .arg(case.join(format!("{kind}.mcap")))
+        .arg("--csv")
         .arg(case.join(format!("{kind}.csv")))
         .output()
         .unwrap();
@@ -67,5 +70,48 @@ fn a_simulated_run_as_mcap_decodes_in_the_mcap_readers_to_the_csvs_values() {
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(case.join("summary.json")).unwrap()).unwrap();
     let toml = std::fs::read(case.join("case-7.toml")).unwrap();
     assert_eq!(summary["provenance"]["inputs"]["case_scenario_sha256"], epwd::provenance::sha256_hex(&toml).as_str());
+    // Commissioning's recorded bus, then that recording replayed with
+    // another configuration: the bus as /can, each differing cycle as
+    // /replay/difference, the replay's CSV row for row.
+    let comm = dir.join("comm");
+    std::fs::create_dir_all(&comm).unwrap();
+    std::fs::write(comm.join("c.toml"), "[cycle]\ncounts_per_rev = 65536\n").unwrap();
+    let st = Command::new(env!("CARGO_BIN_EXE_epw"))
+        .args(["commission", "--stage", "blocks", "--yes", "--mcap", "--simulate"])
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/commission/chair-b.toml"))
+        .arg("--config")
+        .arg(comm.join("c.toml"))
+        .arg("--out")
+        .arg(&comm)
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let log = comm.join("commission-blocks.log");
+    let st = Command::new(env!("CARGO_BIN_EXE_epw"))
+        .arg("replay")
+        .arg(&log)
+        .arg("--csv")
+        .arg(comm.join("diff.csv"))
+        .arg("--mcap")
+        .arg(comm.join("replay.mcap"))
+        .output()
+        .unwrap();
+    assert_eq!(
+        st.status.code(),
+        Some(1),
+        "the defaults differ from the recording's configuration: {}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    for (mcap, extra) in [("commission-blocks.mcap", None), ("replay.mcap", Some(comm.join("diff.csv")))] {
+        let mut c = Command::new(&py);
+        c.arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/mcap_check.py")).arg(comm.join(mcap)).arg("--candump").arg(&log);
+        if let Some(d) = &extra {
+            c.arg("--replay-csv").arg(d);
+        }
+        let check = c.output().unwrap();
+        let text = format!("{}{}", String::from_utf8_lossy(&check.stdout), String::from_utf8_lossy(&check.stderr));
+        eprintln!("{mcap}: {text}");
+        assert!(check.status.success() && text.contains("/can: ") && (extra.is_none() || text.contains("/replay/difference: ")), "{text}");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -3,10 +3,12 @@
 one here wrote them) and holds every channel's values to the run's CSV and
 candump log.
 
-Usage: mcap_check.py RUN.mcap RUN.csv [CANDUMP.log]. Prints one line per
-channel with its message count; exits 1 on the first mismatch (printed),
-3 when the readers are missing. Run by tools/tests/mcap.rs.
+Usage: mcap_check.py RUN.mcap [--csv RUN.csv] [--candump LOG]
+[--replay-csv DIFFERENCES.csv]. Prints one line per channel with its
+message count; exits 1 on a mismatch (each printed, the first ten), 3 when
+the readers are missing. Run by tools/tests/mcap.rs.
 """
+import argparse
 import csv
 import math
 import sys
@@ -18,9 +20,14 @@ except ImportError:
     print("mcap and mcap-ros2-support are not installed: `pip install mcap mcap-ros2-support` (cargo xtask test does this)", file=sys.stderr)
     sys.exit(3)
 
-mcap_path, csv_path = sys.argv[1], sys.argv[2]
-candump = sys.argv[3] if len(sys.argv) > 3 else None
-rows = list(csv.DictReader(open(csv_path)))
+ap = argparse.ArgumentParser()
+ap.add_argument("mcap")
+ap.add_argument("--csv")
+ap.add_argument("--candump")
+ap.add_argument("--replay-csv")
+args = ap.parse_args()
+mcap_path, candump = args.mcap, args.candump
+rows = list(csv.DictReader(open(args.csv))) if args.csv else None
 by_topic = {}
 with open(mcap_path, "rb") as f:
     reader = make_reader(f, decoder_factories=[DecoderFactory()])
@@ -48,7 +55,7 @@ def stamp(h):
     return h.stamp.sec + h.stamp.nanosec * 1e-9
 
 
-for topic in ["/odom", "/joint_states", "/wheel_command"]:
+for topic in ["/odom", "/joint_states", "/wheel_command"] if rows is not None else []:
     msgs = by_topic.get(topic, [])
     if len(msgs) != len(rows):
         print(f"{topic}: {len(msgs)} messages for {len(rows)} CSV rows")
@@ -100,4 +107,24 @@ if candump:
             bad += 1
     print(f"/can: {len(msgs)} frames, each the candump log's")
 
+if args.replay_csv:
+    diffs = list(csv.DictReader(open(args.replay_csv)))
+    msgs = by_topic.get("/replay/difference", [])
+    if len(msgs) != len(diffs):
+        print(f"/replay/difference: {len(msgs)} messages for {len(diffs)} CSV rows")
+        bad += 1
+    for i, ((schema, log_time, m), r) in enumerate(zip(msgs, diffs)):
+        assert schema == "epw_msgs/msg/ReplayDifference", schema
+        near(stamp(m.header), r["t_s"], f"difference[{i}] stamp")
+        if m.cycle != int(r["cycle"]) or int(m.recorded_enable) != int(r["recorded_enable"]) or int(m.replayed_enable) != int(r["replayed_enable"]):
+            print(f"difference[{i}]: cycle or Enable differs: {m} vs {r}")
+            bad += 1
+        for k in ["recorded_r_v", "recorded_l_v", "replayed_r_v", "replayed_l_v"]:
+            near(getattr(m, k), r[k], f"difference[{i}].{k}")
+    print(f"/replay/difference: {len(msgs)} messages, each the CSV's row")
+
+unknown = set(by_topic) - {"/odom", "/joint_states", "/wheel_command", "/can", "/replay/difference"}
+if unknown:
+    print(f"channels not checked: {sorted(unknown)}")
+    bad += 1
 sys.exit(1 if bad else 0)

@@ -7,18 +7,27 @@ use epwd::service::DaemonConfig;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+/// Where `epw commission` writes, and in which forms.
+pub struct Outputs<'a> {
+    /// The directory: commission-<stage>.log and .json.
+    pub out: &'a std::path::Path,
+    /// Also the log as MCAP (`commission-<stage>.mcap`).
+    pub mcap: bool,
+}
+
 /// `epw commission`.
 pub fn commission(
     stage: epw_tools::commission::Stage,
     config: Option<&std::path::Path>,
     interface: Option<String>,
     simulate: Option<&std::path::Path>,
-    out: &std::path::Path,
+    outputs: Outputs<'_>,
     yes: bool,
     limits: epw_tools::commission::Limits,
 ) -> Result<ExitCode, CliError> {
     use epw_tools::commission::{Phase, Stage};
     let bad = CliError::input;
+    let out = outputs.out;
     if let Err(e) = limits.validate() {
         return Err(bad(e.to_string()));
     }
@@ -112,6 +121,10 @@ pub fn commission(
         std::fs::write(&log_path, &log).and_then(|_| std::fs::write(&json_path, serde_json::to_string_pretty(&summary).unwrap_or_default()))
     {
         return Err(CliError::failed(format!("cannot write into {}: {e}", out.display())));
+    }
+    if outputs.mcap {
+        let p = log_path.with_extension("mcap");
+        epw_tools::mcap::write_bus(&p, &log, &[]).map_err(|e| CliError::failed(format!("{e:#}")))?;
     }
     println!("{}: {result}; {} frames in {}", stage.name(), log.lines().count(), log_path.display());
     Ok(match phase {

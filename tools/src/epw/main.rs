@@ -41,7 +41,7 @@ fn dispatch(command: Command) -> Result<ExitCode, CliError> {
             epw_console::run_sim(ui, data_dir, sim::console::engine_factory()).map_err(failed)?;
             Ok(ExitCode::SUCCESS)
         }
-        Command::Commission { stage, config, interface, simulate, out, yes, max_voltage_v, max_speed_rad_s, max_distance_m } => {
+        Command::Commission { stage, config, interface, simulate, out, yes, mcap, max_voltage_v, max_speed_rad_s, max_distance_m } => {
             let mut limits = epw_tools::commission::Limits::for_stage(stage);
             if let Some(v) = max_voltage_v {
                 limits.max_voltage_v = v;
@@ -52,7 +52,15 @@ fn dispatch(command: Command) -> Result<ExitCode, CliError> {
             if let Some(v) = max_distance_m {
                 limits.max_distance_m = v;
             }
-            commission::commission(stage, config.as_deref(), interface, simulate.as_deref(), &out, yes, limits)
+            commission::commission(
+                stage,
+                config.as_deref(),
+                interface,
+                simulate.as_deref(),
+                commission::Outputs { out: &out, mcap },
+                yes,
+                limits,
+            )
         }
         Command::Identify { logs, blocks, floor, config, out, plots } => {
             commission::identify(logs, blocks, floor, config.as_deref(), &out, plots.as_deref())
@@ -60,7 +68,9 @@ fn dispatch(command: Command) -> Result<ExitCode, CliError> {
         Command::CommissionSweep { chairs, seed, spread, max_jitter_ms, out } => {
             commission::commission_sweep(chairs, seed, spread, max_jitter_ms, &out)
         }
-        Command::Replay { log, config, csv, format } => replay::replay(&log, config.as_deref(), csv.as_deref(), format),
+        Command::Replay { log, config, csv, mcap, format } => {
+            replay::replay(&log, config.as_deref(), csv.as_deref(), mcap.as_deref(), format)
+        }
         Command::Manpages { out } => {
             let files = epw_tools::docs_gen::write_manpages(&out).map_err(failed)?;
             eprintln!("epw: {} man pages in {}", files.len(), out.display());

@@ -13,6 +13,7 @@ pub fn replay(
     log: &std::path::Path,
     config: Option<&std::path::Path>,
     csv: Option<&std::path::Path>,
+    mcap: Option<&std::path::Path>,
     format: Format,
 ) -> Result<ExitCode, CliError> {
     let format = format.text_or_json("replay")?;
@@ -33,7 +34,11 @@ pub fn replay(
     if let Some(o) = out.as_mut() {
         let _ = writeln!(o, "t_s,cycle,recorded_r_v,recorded_l_v,replayed_r_v,replayed_l_v,recorded_enable,replayed_enable");
     }
+    let mut differences = Vec::new();
     let r = epw_tools::replay::replay(&text, &cfg, |d| {
+        if mcap.is_some() {
+            differences.push(*d);
+        }
         if let Some(o) = out.as_mut() {
             let _ = writeln!(
                 o,
@@ -50,6 +55,9 @@ pub fn replay(
         && o.flush().is_err()
     {
         eprintln!("error: cannot write the CSV");
+    }
+    if let Some(p) = mcap {
+        epw_tools::mcap::write_bus(p, &text, &differences).map_err(|e| CliError::failed(format!("{e:#}")))?;
     }
     if format == Format::Json {
         let mut v = serde_json::to_value(&r).unwrap_or_default();

@@ -49,6 +49,13 @@ impl Cdr {
         self
     }
 
+    /// A `uint64`.
+    pub fn u64(&mut self, v: u64) -> &mut Self {
+        self.align(8);
+        self.b.extend_from_slice(&v.to_le_bytes());
+        self
+    }
+
     /// A `float64`.
     pub fn f64(&mut self, v: f64) -> &mut Self {
         self.align(8);

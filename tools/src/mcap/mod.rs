@@ -6,7 +6,8 @@
 //! - [`ros2`]: the messages and their schemas;
 //! - [`write_run`]: a simulated run (its rows, and a candump log when the
 //!   run recorded one) as `/odom`, `/joint_states`, `/wheel_command` and
-//!   `/can`.
+//!   `/can`; [`write_bus`]: a recorded bus (commissioning's logs, a
+//!   replay's input with its differences as `/replay/difference`).
 //!
 //! Checked with the `mcap` and `mcap-ros2-support` Python readers, which no
 //! one here wrote (`tools/tests/mcap.rs`): every channel decodes and its
@@ -21,7 +22,50 @@ use epw_model::trace::Row;
 use std::path::Path;
 
 /// The topics, as written.
-pub const TOPICS: [&str; 4] = ["/odom", "/joint_states", "/wheel_command", "/can"];
+pub const TOPICS: [&str; 5] = ["/odom", "/joint_states", "/wheel_command", "/can", "/replay/difference"];
+
+/// A candump log's frames, each with its time.
+fn frames_of(text: &str) -> Vec<(f64, can_proto::log::LogFrame)> {
+    text.lines().filter_map(|l| can_proto::log::parse_line(l).ok()).map(|p| (p.timestamp_s.unwrap_or(0.0), p.frame)).collect()
+}
+
+fn can_message(fr: &can_proto::log::LogFrame, t: f64) -> Vec<u8> {
+    ros2::can_frame(t, fr.id, fr.extended, fr.error, &fr.data[..fr.len.min(8) as usize])
+}
+
+/// A recorded bus (a candump log's text) as `/can`, and a replay's
+/// `differences` as `/replay/difference`.
+pub fn write_bus(path: &Path, log_text: &str, differences: &[crate::replay::Difference]) -> Result<()> {
+    let f = std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?;
+    let mut w = writer::Writer::new(std::io::BufWriter::new(f), "ros2")?;
+    let s = w.schema("can_msgs/msg/Frame", "ros2msg", ros2::can_frame_schema().as_bytes())?;
+    let c = w.channel(s, TOPICS[3], "cdr")?;
+    let d = if differences.is_empty() {
+        None
+    } else {
+        let s = w.schema("epw_msgs/msg/ReplayDifference", "ros2msg", ros2::replay_difference_schema().as_bytes())?;
+        Some(w.channel(s, TOPICS[4], "cdr")?)
+    };
+    let frames = frames_of(log_text);
+    let mut next = 0;
+    for (t, fr) in &frames {
+        while let (Some(d), Some(x)) = (d, differences.get(next)) {
+            if x.t_s > *t {
+                break;
+            }
+            w.message(d, ns(x.t_s), &ros2::replay_difference(x.t_s, x.cycle, x.recorded_v, x.replayed_v, x.enable))?;
+            next += 1;
+        }
+        w.message(c, ns(*t), &can_message(fr, *t))?;
+    }
+    if let Some(d) = d {
+        for x in &differences[next..] {
+            w.message(d, ns(x.t_s), &ros2::replay_difference(x.t_s, x.cycle, x.recorded_v, x.replayed_v, x.enable))?;
+        }
+    }
+    w.finish().with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
 
 fn ns(t_s: f64) -> u64 {
     (t_s.max(0.0) * 1e9).round() as u64
@@ -42,11 +86,7 @@ pub fn write_run(path: &Path, rows: &[Row], candump: Option<&Path>) -> Result<()
     let mut frames = Vec::new();
     if let Some(log) = candump {
         let text = std::fs::read_to_string(log).with_context(|| format!("cannot read {}", log.display()))?;
-        for l in text.lines() {
-            if let Ok(p) = can_proto::log::parse_line(l) {
-                frames.push((p.timestamp_s.unwrap_or(0.0), p.frame));
-            }
-        }
+        frames = frames_of(&text);
     }
     let c_can = if candump.is_some() {
         let s = w.schema("can_msgs/msg/Frame", "ros2msg", ros2::can_frame_schema().as_bytes())?;
@@ -60,7 +100,7 @@ pub fn write_run(path: &Path, rows: &[Row], candump: Option<&Path>) -> Result<()
             if *t > r.t_s + 1e-9 {
                 break;
             }
-            w.message(c, ns(*t), &ros2::can_frame(*t, fr.id, fr.extended, fr.error, &fr.data[..fr.len.min(8) as usize]))?;
+            w.message(c, ns(*t), &can_message(fr, *t))?;
             next += 1;
         }
         let t = ns(r.t_s);
@@ -70,7 +110,7 @@ pub fn write_run(path: &Path, rows: &[Row], candump: Option<&Path>) -> Result<()
     }
     if let Some(c) = c_can {
         for (t, fr) in &frames[next..] {
-            w.message(c, ns(*t), &ros2::can_frame(*t, fr.id, fr.extended, fr.error, &fr.data[..fr.len.min(8) as usize]))?;
+            w.message(c, ns(*t), &can_message(fr, *t))?;
         }
     }
     w.finish().with_context(|| format!("cannot write {}", path.display()))?;

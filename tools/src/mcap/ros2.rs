@@ -106,3 +106,20 @@ pub fn wheel_command(t_s: f64, voltage_v: [f64; 2], yref_rad_s: [f64; 2], satura
     c.f64(voltage_v[0]).f64(voltage_v[1]).f64(yref_rad_s[0]).f64(yref_rad_s[1]).u8(saturated as u8);
     c.bytes().to_vec()
 }
+
+/// `epw_msgs/msg/ReplayDifference` with its dependencies (ours: a cycle
+/// whose replayed command differs from the recorded one).
+pub fn replay_difference_schema() -> String {
+    schema(
+        "std_msgs/Header header\nuint64 cycle\nfloat64 recorded_r_v\nfloat64 recorded_l_v\nfloat64 replayed_r_v\nfloat64 replayed_l_v\nbool recorded_enable\nbool replayed_enable",
+        &[HEADER, TIME],
+    )
+}
+
+/// One differing cycle of a replay.
+pub fn replay_difference(t_s: f64, cycle: u64, recorded_v: [f64; 2], replayed_v: [f64; 2], enable: [bool; 2]) -> Vec<u8> {
+    let mut c = Cdr::new();
+    header(&mut c, t_s, "base_link");
+    c.u64(cycle).f64(recorded_v[0]).f64(recorded_v[1]).f64(replayed_v[0]).f64(replayed_v[1]).u8(enable[0] as u8).u8(enable[1] as u8);
+    c.bytes().to_vec()
+}
