@@ -296,6 +296,7 @@ pub fn router(console: Shared) -> Router {
         .route("/api/scenario.toml", post(save_scenario))
         .route("/api/run.csv", get(run_csv))
         .route("/api/run.candump", get(run_candump))
+        .route("/api/run.mcap", get(run_mcap))
         .route("/ws", get(ws))
         .layer(axum::middleware::from_fn_with_state(console.clone(), same_site))
         .with_state(console)
@@ -533,6 +534,39 @@ async fn run_csv(State(c): State<Shared>) -> Response {
         None => bad(StatusCode::NOT_FOUND, json!({"ok": false, "error": "no run yet"})),
         Some((_, _, false)) => bad(StatusCode::CONFLICT, json!({"ok": false, "error": "the run is still going: press Stop first"})),
         Some((id, path, true)) => file_response(path, format!("epw-run-{id}.csv"), "text/csv; charset=utf-8").await,
+    }
+}
+
+/// The run as MCAP (epw-mcap: /odom, /joint_states, /wheel_command, and in
+/// live mode /can from the candump recording), written beside its CSV
+/// once the run is complete, from the CSV's rows.
+async fn run_mcap(State(c): State<Shared>) -> Response {
+    let (found, candump) = match &c.mode {
+        Mode::Sim(_) => {
+            (c.run.lock().ok().and_then(|r| r.as_ref().map(|r| (r.id, r.csv_path.clone(), r.csv_complete.load(Ordering::Acquire)))), None)
+        }
+        Mode::Live(l) => (l.recording_csv(), l.recording_candump().map(|(_, p, _)| p)),
+    };
+    match found {
+        None => bad(StatusCode::NOT_FOUND, json!({"ok": false, "error": "no run yet"})),
+        Some((_, _, false)) => bad(StatusCode::CONFLICT, json!({"ok": false, "error": "the run is still going: press Stop first"})),
+        Some((id, csv, true)) => {
+            let mcap = csv.with_extension("mcap");
+            let out = mcap.clone();
+            let made = tokio::task::spawn_blocking(move || -> anyhow::Result<()> {
+                let text = std::fs::read_to_string(&csv)?;
+                let rows = epw_mcap::rows_from_csv(&text)?;
+                epw_mcap::write_run(&out, &rows, candump.as_deref())
+            })
+            .await;
+            match made {
+                Ok(Ok(())) => file_response(mcap, format!("epw-run-{id}.mcap"), "application/octet-stream").await,
+                Ok(Err(e)) => {
+                    bad(StatusCode::INTERNAL_SERVER_ERROR, json!({"ok": false, "error": format!("cannot write the MCAP: {e:#}")}))
+                }
+                Err(e) => bad(StatusCode::INTERNAL_SERVER_ERROR, json!({"ok": false, "error": format!("cannot write the MCAP: {e}")})),
+            }
+        }
     }
 }
 

@@ -561,6 +561,7 @@ async function main() {
     await download("/api/scenario.toml", formValues(), "console-run.toml");
   });
   $("download-csv").addEventListener("click", () => download("/api/run.csv", undefined, "epw-run.csv"));
+  $("download-mcap").addEventListener("click", () => download("/api/run.mcap", undefined, "epw-run.mcap"));
   $("download-candump").addEventListener("click", () => download("/api/run.candump", undefined, "epw-run.candump.log"));
   $("download-candump").hidden = info.mode !== "live";
   if (info.mode === "live") {

@@ -9,7 +9,6 @@
 //! - [`replay`]: a recorded candump log through the real scan cycle
 //!   (`epw replay`);
 //! - [`decode`], [`encode`]: candump logs for people, frames for `cansend`;
-//! - [`mcap`]: runs as MCAP files (ROS 2 messages, the bus as CAN frames);
 //! - [`args`]: the command lines of `epw` and `epw-plant` (clap); [`docs_gen`]:
 //!   their man pages and shell completions (and `epwd`'s).
 
@@ -20,6 +19,5 @@ pub mod commission;
 pub mod decode;
 pub mod docs_gen;
 pub mod encode;
-pub mod mcap;
 pub mod replay;
 pub mod sim;

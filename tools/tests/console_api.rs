@@ -70,6 +70,32 @@ fn http_with(c: &Console, method: &str, path: &str, headers: &str, body: Option<
     (status, if chunked { dechunk(rest) } else { rest.to_string() })
 }
 
+/// GET `path`'s body as bytes (the MCAP download is binary).
+fn get_bytes(c: &Console, path: &str) -> (u16, Vec<u8>) {
+    let mut s = TcpStream::connect(&c.addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
+    write!(s, "GET {path} HTTP/1.1\r\nHost: {}\r\nConnection: close\r\n\r\n", c.addr).unwrap();
+    let mut raw = Vec::new();
+    s.read_to_end(&mut raw).unwrap();
+    let end = raw.windows(4).position(|w| w == b"\r\n\r\n").unwrap();
+    let head = String::from_utf8_lossy(&raw[..end]).to_ascii_lowercase();
+    let status = head.split_whitespace().nth(1).and_then(|v| v.parse().ok()).unwrap_or(0);
+    let mut body = raw[end + 4..].to_vec();
+    if head.contains("transfer-encoding: chunked") {
+        let (mut out, mut at) = (Vec::new(), 0);
+        while let Some(nl) = body[at..].windows(2).position(|w| w == b"\r\n") {
+            let n = usize::from_str_radix(std::str::from_utf8(&body[at..at + nl]).unwrap().trim(), 16).unwrap_or(0);
+            if n == 0 {
+                break;
+            }
+            out.extend_from_slice(&body[at + nl + 2..at + nl + 2 + n]);
+            at += nl + 2 + n + 2;
+        }
+        body = out;
+    }
+    (status, body)
+}
+
 fn dechunk(mut s: &str) -> String {
     let mut out = String::new();
     while let Some((size, rest)) = s.split_once("\r\n") {
@@ -171,6 +197,27 @@ fn a_run_saved_as_a_scenario_repeats_exactly_in_the_lockstep_simulator() {
     let lines: Vec<&str> = csv.lines().collect();
     assert_eq!(lines[0], CSV_HEADER);
     assert_eq!(lines.len(), 3001, "every 1 ms row of 3 s");
+    // Issue 27: the same run as MCAP, read by the mcap readers (no one here
+    // wrote them) to the CSV's values.
+    let (st, mcap) = get_bytes(&c, "/api/run.mcap");
+    assert_eq!(st, 200, "{}", String::from_utf8_lossy(&mcap));
+    let dir = std::env::temp_dir().join(format!("epw-console-mcap-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("run.mcap"), &mcap).unwrap();
+    std::fs::write(dir.join("run.csv"), &csv).unwrap();
+    let venv = concat!(env!("CARGO_MANIFEST_DIR"), "/../target/py/bin/python3");
+    let py = std::env::var("EPW_PYTHON")
+        .unwrap_or_else(|_| if std::path::Path::new(venv).exists() { venv.to_string() } else { "python3".into() });
+    let check = std::process::Command::new(&py)
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/mcap_check.py"))
+        .arg(dir.join("run.mcap"))
+        .arg("--csv")
+        .arg(dir.join("run.csv"))
+        .output()
+        .unwrap();
+    let text = format!("{}{}", String::from_utf8_lossy(&check.stdout), String::from_utf8_lossy(&check.stderr));
+    assert!(check.status.success() && text.contains("/odom: 3000 messages"), "{text}");
+    std::fs::remove_dir_all(&dir).unwrap();
     let (st, toml) = http(&c, "POST", "/api/scenario.toml", Some(&f.to_string()));
     assert_eq!(st, 200);
     let s = Scenario::parse(&toml).unwrap_or_else(|e| panic!("{e}\n{toml}"));

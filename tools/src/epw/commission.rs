@@ -124,7 +124,7 @@ pub fn commission(
     }
     if outputs.mcap {
         let p = log_path.with_extension("mcap");
-        epw_tools::mcap::write_bus(&p, &log, &[]).map_err(|e| CliError::failed(format!("{e:#}")))?;
+        epw_mcap::write_bus(&p, &log, &[]).map_err(|e| CliError::failed(format!("{e:#}")))?;
     }
     println!("{}: {result}; {} frames in {}", stage.name(), log.lines().count(), log_path.display());
     Ok(match phase {

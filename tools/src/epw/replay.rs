@@ -37,7 +37,13 @@ pub fn replay(
     let mut differences = Vec::new();
     let r = epw_tools::replay::replay(&text, &cfg, |d| {
         if mcap.is_some() {
-            differences.push(*d);
+            differences.push(epw_mcap::Difference {
+                t_s: d.t_s,
+                cycle: d.cycle,
+                recorded_v: d.recorded_v,
+                replayed_v: d.replayed_v,
+                enable: d.enable,
+            });
         }
         if let Some(o) = out.as_mut() {
             let _ = writeln!(
@@ -57,7 +63,7 @@ pub fn replay(
         eprintln!("error: cannot write the CSV");
     }
     if let Some(p) = mcap {
-        epw_tools::mcap::write_bus(p, &text, &differences).map_err(|e| CliError::failed(format!("{e:#}")))?;
+        epw_mcap::write_bus(p, &text, &differences).map_err(|e| CliError::failed(format!("{e:#}")))?;
     }
     if format == Format::Json {
         let mut v = serde_json::to_value(&r).unwrap_or_default();

@@ -92,7 +92,7 @@ pub fn simulate_to_dir(
         for (r, log) in runs.iter().zip(&logs) {
             let path = out_dir.join(format!("{}.mcap", r.kind.name()));
             progress(&format!("writing {}", path.display()));
-            crate::mcap::write_run(&path, &r.rows, log.as_deref())?;
+            epw_mcap::write_run(&path, &r.rows, log.as_deref())?;
             files.push(path);
         }
     }

@@ -1,5 +1,7 @@
-//! Runs as MCAP files (`--mcap`), which Foxglove and PlotJuggler open as
-//! they are: the ROS 2 profile, CDR messages with `ros2msg` schemas.
+//! epw-mcap: runs as MCAP files (`--mcap`, and the console's recordings),
+//! which Foxglove and PlotJuggler open as they are: the ROS 2 profile, CDR
+//! messages with `ros2msg` schemas. Its own crate because both the tools
+//! and the console write them.
 //!
 //! - [`writer`]: the file format (unchunked, unindexed);
 //! - [`cdr`]: ROS 2's serialisation;
@@ -10,8 +12,9 @@
 //!   replay's input with its differences as `/replay/difference`).
 //!
 //! Checked with the `mcap` and `mcap-ros2-support` Python readers, which no
-//! one here wrote (`tools/tests/mcap.rs`): every channel decodes and its
-//! values are the CSV's.
+//! one here wrote (`tools/tests/mcap.rs`, and the console's in
+//! `tools/tests/console_api.rs`): every channel decodes and its values are
+//! the CSV's.
 
 pub mod cdr;
 pub mod ros2;
@@ -24,6 +27,73 @@ use std::path::Path;
 /// The topics, as written.
 pub const TOPICS: [&str; 5] = ["/odom", "/joint_states", "/wheel_command", "/can", "/replay/difference"];
 
+/// A cycle whose replayed command differs from the recorded one (`epw
+/// replay`'s).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Difference {
+    /// The recorded command's log time, s.
+    pub t_s: f64,
+    /// The cycle's period index.
+    pub cycle: u64,
+    /// Recorded `[R, L]`, V.
+    pub recorded_v: [f64; 2],
+    /// Replayed `[R, L]`, V.
+    pub replayed_v: [f64; 2],
+    /// Recorded and replayed Enable.
+    pub enable: [bool; 2],
+}
+
+/// The rows of a run's CSV as [`epw_model::trace::write_csv`] writes it
+/// (the console's recordings), by the header's column names; columns past
+/// them (the daemon's status) are ignored. Values are as printed.
+pub fn rows_from_csv(text: &str) -> Result<Vec<Row>> {
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().context("an empty CSV")?.split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).with_context(|| format!("the CSV has no column {name}"));
+    let names = [
+        "t_s",
+        "yref_r_rad_s",
+        "yref_l_rad_s",
+        "omega_r_rad_s",
+        "omega_l_rad_s",
+        "voltage_r_v",
+        "voltage_l_v",
+        "current_r_a",
+        "current_l_a",
+        "torque_r_nm",
+        "torque_l_nm",
+        "v_m_s",
+        "phidot_rad_s",
+        "x_m",
+        "y_m",
+        "z_m",
+        "heading_rad",
+    ];
+    let idx: Vec<usize> = names.iter().map(|n| col(n)).collect::<Result<_>>()?;
+    let mut rows = Vec::new();
+    for (n, l) in lines.enumerate() {
+        let f: Vec<&str> = l.split(',').collect();
+        let v = |k: usize| -> Result<f64> {
+            let s = f.get(idx[k]).with_context(|| format!("row {}: too few columns", n + 1))?;
+            s.parse::<f64>().with_context(|| format!("row {}: {} is not a number: {s:?}", n + 1, names[k]))
+        };
+        rows.push(Row {
+            t_s: v(0)?,
+            yref_rad_s: [v(1)?, v(2)?],
+            omega_rad_s: [v(3)?, v(4)?],
+            voltage_v: [v(5)?, v(6)?],
+            current_a: [v(7)?, v(8)?],
+            torque_nm: [v(9)?, v(10)?],
+            v_m_s: v(11)?,
+            phidot_rad_s: v(12)?,
+            pos_m: [v(13)?, v(14)?, v(15)?],
+            heading_rad: v(16)?,
+            ..Row::default()
+        });
+    }
+    Ok(rows)
+}
+
 /// A candump log's frames, each with its time.
 fn frames_of(text: &str) -> Vec<(f64, can_proto::log::LogFrame)> {
     text.lines().filter_map(|l| can_proto::log::parse_line(l).ok()).map(|p| (p.timestamp_s.unwrap_or(0.0), p.frame)).collect()
@@ -35,7 +105,7 @@ fn can_message(fr: &can_proto::log::LogFrame, t: f64) -> Vec<u8> {
 
 /// A recorded bus (a candump log's text) as `/can`, and a replay's
 /// `differences` as `/replay/difference`.
-pub fn write_bus(path: &Path, log_text: &str, differences: &[crate::replay::Difference]) -> Result<()> {
+pub fn write_bus(path: &Path, log_text: &str, differences: &[Difference]) -> Result<()> {
     let f = std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?;
     let mut w = writer::Writer::new(std::io::BufWriter::new(f), "ros2")?;
     let s = w.schema("can_msgs/msg/Frame", "ros2msg", ros2::can_frame_schema().as_bytes())?;
