@@ -65,20 +65,8 @@ fn stamp_ns(t_s: f64) -> i64 {
 /// after the cycle had read it, s.
 pub const CLOSE_S: f64 = 50e-6;
 
-/// One cycle whose command differs.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct Difference {
-    /// The recorded command's log time, s.
-    pub t_s: f64,
-    /// The cycle's period index.
-    pub cycle: u64,
-    /// Recorded `[R, L]`, V.
-    pub recorded_v: [f64; 2],
-    /// Replayed `[R, L]`, V.
-    pub replayed_v: [f64; 2],
-    /// Recorded and replayed Enable.
-    pub enable: [bool; 2],
-}
+/// One cycle whose command differs (the type the MCAP writer takes too).
+pub use epw_mcap::Difference;
 
 /// What a replay found.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
