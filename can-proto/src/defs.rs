@@ -5,7 +5,10 @@
 //! Identifier plan (lower is higher priority): emergency stop `0x010`;
 //! commands `0x020`–`0x03F` (the joystick and the inhibit inputs too);
 //! feedback and sensors `0x040`–`0x05F`; status
-//! `0x060`; test telemetry `0x120`; heartbeats `0x700 + node id`.
+//! `0x060`, with the odometry `0x061`–`0x062`; test telemetry `0x120`;
+//! heartbeats `0x700 + node id`. The ROS 2 bridge's autonomy command and
+//! speed scale sit among the commands, below the joystick's inhibit
+//! inputs in priority (`0x032`–`0x033`).
 
 use crate::signal::SignalDef;
 
@@ -25,11 +28,14 @@ pub enum Node {
     Inclinometer = 0x05,
     /// The plant emulator's test telemetry node (not on a real chair).
     Plant = 0x06,
+    /// The ROS 2 bridge (`epw-ros2`): autonomy commands and the collision
+    /// monitor's speed scale in, odometry out.
+    Ros2Bridge = 0x07,
 }
 
 impl Node {
     /// Every node.
-    pub const ALL: [Node; 6] = [Node::Epwd, Node::DriveR, Node::DriveL, Node::Joystick, Node::Inclinometer, Node::Plant];
+    pub const ALL: [Node; 7] = [Node::Epwd, Node::DriveR, Node::DriveL, Node::Joystick, Node::Inclinometer, Node::Plant, Node::Ros2Bridge];
 
     /// Its DBC name.
     pub const fn dbc_name(self) -> &'static str {
@@ -40,6 +46,7 @@ impl Node {
             Node::Joystick => "JOYSTICK",
             Node::Inclinometer => "INCLINOMETER",
             Node::Plant => "PLANT",
+            Node::Ros2Bridge => "ROS2_BRIDGE",
         }
     }
 
@@ -191,11 +198,23 @@ pub(crate) mod sig {
         SignalDef::new("VoltageR", 16, 16, true, 0.001, 0.0, -30.0, 30.0, "V", "Right motor terminal voltage"),
         SignalDef::new("VoltageL", 32, 16, true, 0.001, 0.0, -30.0, 30.0, "V", "Left motor terminal voltage"),
     ];
-    pub const JOYSTICK: [SignalDef; 6] = [
+    pub const JOYSTICK: [SignalDef; 7] = [
         CRC,
         COUNTER,
         SignalDef::new("ButtonReset", 12, 1, false, 1.0, 0.0, 0.0, 1.0, "", "Fault-reset button held"),
         SignalDef::new("ButtonProfile", 13, 1, false, 1.0, 0.0, 0.0, 1.0, "", "Speed-profile button held"),
+        SignalDef::new(
+            "ButtonAutonomy",
+            14,
+            1,
+            false,
+            1.0,
+            0.0,
+            0.0,
+            1.0,
+            "",
+            "Autonomy button held: a press at standstill hands driving to the autonomy command (where the profile allows it), the next takes it back",
+        ),
         SignalDef::new("X", 16, 16, true, 0.0001, 0.0, -1.0, 1.0, "", "Right deflection, -1 full left to 1 full right"),
         SignalDef::new("Y", 32, 16, true, 0.0001, 0.0, -1.0, 1.0, "", "Forward deflection, -1 full back to 1 full forward"),
     ];
@@ -237,7 +256,7 @@ pub(crate) mod sig {
         SignalDef::new("Pitch", 16, 16, true, 0.01, 0.0, -90.0, 90.0, "deg", "Chassis pitch, nose up positive"),
         SignalDef::new("Roll", 32, 16, true, 0.01, 0.0, -90.0, 90.0, "deg", "Chassis roll, right side down positive"),
     ];
-    pub const STATUS: [SignalDef; 13] = [
+    pub const STATUS: [SignalDef; 14] = [
         CRC,
         COUNTER,
         SignalDef::new("State", 12, 4, false, 1.0, 0.0, 0.0, 6.0, "", "Supervisor state (see VAL_)"),
@@ -306,6 +325,18 @@ pub(crate) mod sig {
             "",
             "The measured slope is beyond what the chair can climb: uphill driving refused (docs/driving.md, the capability envelope)",
         ),
+        SignalDef::new(
+            "AutonomyEngaged",
+            61,
+            1,
+            false,
+            1.0,
+            0.0,
+            0.0,
+            1.0,
+            "",
+            "The user has handed driving to the autonomy command (docs/ros2.md)",
+        ),
     ];
     pub const SUPPLY: [SignalDef; 3] = [
         CRC,
@@ -352,6 +383,61 @@ pub(crate) mod sig {
         COUNTER,
         SignalDef::new("ReferenceR", 16, 16, true, 0.001, 0.0, -32.768, 32.767, "rad/s", "Right wheel-speed reference after shaping"),
         SignalDef::new("ReferenceL", 32, 16, true, 0.001, 0.0, -32.768, 32.767, "rad/s", "Left wheel-speed reference after shaping"),
+    ];
+    pub const AUTONOMY: [SignalDef; 4] = [
+        CRC,
+        COUNTER,
+        SignalDef::new("LinearSpeed", 16, 16, true, 0.001, 0.0, -3.0, 3.0, "m/s", "Autonomy's forward speed (ROS 2 /cmd_vel linear.x)"),
+        SignalDef::new(
+            "YawRate",
+            32,
+            16,
+            true,
+            0.001,
+            0.0,
+            -4.0,
+            4.0,
+            "rad/s",
+            "Autonomy's yaw rate, counter-clockwise positive (/cmd_vel angular.z)",
+        ),
+    ];
+    pub const SPEED_SCALE: [SignalDef; 3] = [
+        CRC,
+        COUNTER,
+        SignalDef::new(
+            "Scale",
+            16,
+            8,
+            false,
+            0.005,
+            0.0,
+            0.0,
+            1.0,
+            "",
+            "The collision monitor's speed factor (ROS 2 /speed_scale): 1 unchanged, 0 stop",
+        ),
+    ];
+    pub const ODOM_POSE: [SignalDef; 3] = [
+        SignalDef::new(
+            "X",
+            0,
+            24,
+            true,
+            0.001,
+            0.0,
+            -8388.608,
+            8388.607,
+            "m",
+            "Odometry x in the odom frame, wrapping (the bridge unwraps it)",
+        ),
+        SignalDef::new("Y", 24, 24, true, 0.001, 0.0, -8388.608, 8388.607, "m", "Odometry y in the odom frame, wrapping"),
+        SignalDef::new("Heading", 48, 16, true, 0.0001, 0.0, -3.2768, 3.2767, "rad", "Odometry heading, wrapped to (-pi, pi]"),
+    ];
+    pub const ODOM_TWIST: [SignalDef; 4] = [
+        CRC,
+        COUNTER,
+        SignalDef::new("LinearSpeed", 16, 16, true, 0.001, 0.0, -32.768, 32.767, "m/s", "Estimated forward speed"),
+        SignalDef::new("YawRate", 32, 16, true, 0.001, 0.0, -32.768, 32.767, "rad/s", "Estimated yaw rate, counter-clockwise positive"),
     ];
     pub const HEARTBEAT: [SignalDef; 1] = [SignalDef::new("State", 0, 8, false, 1.0, 0.0, 0.0, 127.0, "", "CANopen NMT state (see VAL_)")];
 }
@@ -412,6 +498,34 @@ pub const DRIVE_INHIBIT: MessageDef = MessageDef {
     comment: "The drive inhibit inputs (charger, seat, external), from the joystick module that has the charger socket and the inputs; any set: the chair does not drive",
 };
 
+/// `AutonomyCommand`, `0x032` (the ROS 2 bridge's `/cmd_vel`).
+pub const AUTONOMY_COMMAND: MessageDef = MessageDef {
+    name: "AutonomyCommand",
+    id: 0x032,
+    dlc: 6,
+    sender: Node::Ros2Bridge,
+    other_senders: &[],
+    receivers: &[Node::Epwd],
+    cycle_ms: 20,
+    data_id: Some(0x0E0B),
+    signals: &sig::AUTONOMY,
+    comment: "An autonomy velocity command, one per /cmd_vel sample (at most every 20 ms); epwd drives by it only when the user has handed over and stops when it is stale",
+};
+
+/// `SpeedScale`, `0x033` (the ROS 2 bridge's `/speed_scale`).
+pub const SPEED_SCALE: MessageDef = MessageDef {
+    name: "SpeedScale",
+    id: 0x033,
+    dlc: 3,
+    sender: Node::Ros2Bridge,
+    other_senders: &[],
+    receivers: &[Node::Epwd],
+    cycle_ms: 20,
+    data_id: Some(0x0E0C),
+    signals: &sig::SPEED_SCALE,
+    comment: "A collision monitor's speed factor, one per /speed_scale sample (at most every 20 ms); it only ever lowers the speed, the joystick's too",
+};
+
 /// `MotorFeedbackR`, `0x040`.
 pub const MOTOR_FEEDBACK_R: MessageDef = MessageDef {
     name: "MotorFeedbackR",
@@ -419,7 +533,7 @@ pub const MOTOR_FEEDBACK_R: MessageDef = MessageDef {
     dlc: 8,
     sender: Node::DriveR,
     other_senders: &[],
-    receivers: &[Node::Epwd],
+    receivers: &[Node::Epwd, Node::Ros2Bridge],
     cycle_ms: 1,
     data_id: Some(0x0E03),
     signals: &sig::FEEDBACK,
@@ -433,7 +547,7 @@ pub const MOTOR_FEEDBACK_L: MessageDef = MessageDef {
     dlc: 8,
     sender: Node::DriveL,
     other_senders: &[],
-    receivers: &[Node::Epwd],
+    receivers: &[Node::Epwd, Node::Ros2Bridge],
     cycle_ms: 1,
     data_id: Some(0x0E04),
     signals: &sig::FEEDBACK,
@@ -447,7 +561,7 @@ pub const DRIVE_SUPPLY_R: MessageDef = MessageDef {
     dlc: 4,
     sender: Node::DriveR,
     other_senders: &[],
-    receivers: &[Node::Epwd],
+    receivers: &[Node::Epwd, Node::Ros2Bridge],
     cycle_ms: 10,
     data_id: Some(0x0E09),
     signals: &sig::SUPPLY,
@@ -461,7 +575,7 @@ pub const DRIVE_SUPPLY_L: MessageDef = MessageDef {
     dlc: 4,
     sender: Node::DriveL,
     other_senders: &[],
-    receivers: &[Node::Epwd],
+    receivers: &[Node::Epwd, Node::Ros2Bridge],
     cycle_ms: 10,
     data_id: Some(0x0E0A),
     signals: &sig::SUPPLY,
@@ -489,11 +603,39 @@ pub const DAEMON_STATUS: MessageDef = MessageDef {
     dlc: 8,
     sender: Node::Epwd,
     other_senders: &[],
-    receivers: &[Node::Plant],
+    receivers: &[Node::Plant, Node::Ros2Bridge],
     cycle_ms: 50,
     data_id: Some(0x0E06),
     signals: &sig::STATUS,
     comment: "Supervisor state, fault, scan-cycle timing, the active profile, the battery's level and what inhibits driving",
+};
+
+/// `OdometryPose`, `0x061`.
+pub const ODOMETRY_POSE: MessageDef = MessageDef {
+    name: "OdometryPose",
+    id: 0x061,
+    dlc: 8,
+    sender: Node::Epwd,
+    other_senders: &[],
+    receivers: &[Node::Ros2Bridge],
+    cycle_ms: 20,
+    data_id: None,
+    signals: &sig::ODOM_POSE,
+    comment: "epwd's wheel odometry, the pose in the odom frame (telemetry: all 64 bits are the pose, so unprotected; the bridge checks each step's plausibility)",
+};
+
+/// `OdometryTwist`, `0x062`.
+pub const ODOMETRY_TWIST: MessageDef = MessageDef {
+    name: "OdometryTwist",
+    id: 0x062,
+    dlc: 6,
+    sender: Node::Epwd,
+    other_senders: &[],
+    receivers: &[Node::Ros2Bridge],
+    cycle_ms: 20,
+    data_id: Some(0x0E0D),
+    signals: &sig::ODOM_TWIST,
+    comment: "epwd's estimated body velocity, sent with each OdometryPose",
 };
 
 /// `DriveReference`, `0x070` (telemetry: what the daemon asks of each wheel).
@@ -534,6 +676,7 @@ pub const fn heartbeat(node: Node) -> MessageDef {
             Node::Joystick => "Heartbeat_JOYSTICK",
             Node::Inclinometer => "Heartbeat_INCLINOMETER",
             Node::Plant => "Heartbeat_PLANT",
+            Node::Ros2Bridge => "Heartbeat_ROS2_BRIDGE",
         },
         id: node.heartbeat_id(),
         dlc: 1,
@@ -548,17 +691,21 @@ pub const fn heartbeat(node: Node) -> MessageDef {
 }
 
 /// Every message, in identifier order.
-pub static ALL: [MessageDef; 18] = [
+pub static ALL: [MessageDef; 23] = [
     EMERGENCY_STOP,
     VOLTAGE_COMMAND,
     JOYSTICK,
     DRIVE_INHIBIT,
+    AUTONOMY_COMMAND,
+    SPEED_SCALE,
     MOTOR_FEEDBACK_R,
     MOTOR_FEEDBACK_L,
     DRIVE_SUPPLY_R,
     DRIVE_SUPPLY_L,
     INCLINOMETER,
     DAEMON_STATUS,
+    ODOMETRY_POSE,
+    ODOMETRY_TWIST,
     DRIVE_REFERENCE,
     PLANT_TRUTH,
     heartbeat(Node::Epwd),
@@ -567,12 +714,17 @@ pub static ALL: [MessageDef; 18] = [
     heartbeat(Node::Joystick),
     heartbeat(Node::Inclinometer),
     heartbeat(Node::Plant),
+    heartbeat(Node::Ros2Bridge),
 ];
 
 // Safety first, checked at compile time: stop lowest, then commands,
 // feedback, status, telemetry.
 const _: () = assert!(EMERGENCY_STOP.id < VOLTAGE_COMMAND.id && VOLTAGE_COMMAND.id < JOYSTICK.id && JOYSTICK.id < MOTOR_FEEDBACK_R.id);
 const _: () = assert!(JOYSTICK.id < DRIVE_INHIBIT.id && DRIVE_INHIBIT.id < MOTOR_FEEDBACK_R.id);
+const _: () =
+    assert!(DRIVE_INHIBIT.id < AUTONOMY_COMMAND.id && AUTONOMY_COMMAND.id < SPEED_SCALE.id && SPEED_SCALE.id < MOTOR_FEEDBACK_R.id);
+const _: () =
+    assert!(DAEMON_STATUS.id < ODOMETRY_POSE.id && ODOMETRY_POSE.id < ODOMETRY_TWIST.id && ODOMETRY_TWIST.id < DRIVE_REFERENCE.id);
 const _: () = assert!(MOTOR_FEEDBACK_L.id < DRIVE_SUPPLY_R.id && DRIVE_SUPPLY_L.id < INCLINOMETER.id);
 const _: () = assert!(MOTOR_FEEDBACK_L.id < INCLINOMETER.id && INCLINOMETER.id < DAEMON_STATUS.id && DAEMON_STATUS.id < DRIVE_REFERENCE.id);
 const _: () = assert!(DRIVE_REFERENCE.id < PLANT_TRUTH.id);
@@ -584,6 +736,10 @@ const _: () = {
         VOLTAGE_COMMAND.id,
         JOYSTICK.id,
         DRIVE_INHIBIT.id,
+        AUTONOMY_COMMAND.id,
+        SPEED_SCALE.id,
+        ODOMETRY_POSE.id,
+        ODOMETRY_TWIST.id,
         MOTOR_FEEDBACK_R.id,
         MOTOR_FEEDBACK_L.id,
         DRIVE_SUPPLY_R.id,
@@ -614,7 +770,7 @@ pub fn by_name(name: &str) -> Option<&'static MessageDef> {
 pub type ValueTable = (&'static str, &'static str, &'static [(u8, &'static str)]);
 
 /// Value tables for the DBC's `VAL_`.
-pub const VALUE_TABLES: [ValueTable; 10] = [
+pub const VALUE_TABLES: [ValueTable; 11] = [
     ("DaemonStatus", "State", crate::messages::SupervisorState::TABLE),
     ("DaemonStatus", "FaultCode", crate::messages::FaultCode::TABLE),
     ("DaemonStatus", "Battery", crate::messages::BatteryLevel::TABLE),
@@ -625,6 +781,7 @@ pub const VALUE_TABLES: [ValueTable; 10] = [
     ("Heartbeat_JOYSTICK", "State", crate::messages::NmtState::TABLE),
     ("Heartbeat_INCLINOMETER", "State", crate::messages::NmtState::TABLE),
     ("Heartbeat_PLANT", "State", crate::messages::NmtState::TABLE),
+    ("Heartbeat_ROS2_BRIDGE", "State", crate::messages::NmtState::TABLE),
 ];
 
 #[cfg(test)]

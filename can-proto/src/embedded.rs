@@ -52,7 +52,7 @@ mod tests {
     /// A frame through the trait, as a HAL would see it, decodes unchanged.
     #[test]
     fn the_trait_carries_the_contracts_frames_both_ways() {
-        let j = Joystick { counter: 3, x: 0.25, y: -0.5, reset_button: false, profile_button: true }.encode();
+        let j = Joystick { counter: 3, x: 0.25, y: -0.5, reset_button: false, profile_button: true, autonomy_button: false }.encode();
         let id = match embedded_can::Frame::id(&j) {
             Id::Standard(s) => s,
             Id::Extended(_) => panic!("extended"),

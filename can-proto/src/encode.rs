@@ -106,7 +106,7 @@ mod tests {
 
     #[test]
     fn agrees_with_every_typed_codec() {
-        let j = Joystick { counter: 7, x: -0.25, y: 0.5, reset_button: true, profile_button: false };
+        let j = Joystick { counter: 7, x: -0.25, y: 0.5, reset_button: true, profile_button: false, autonomy_button: false };
         let f = encode(&defs::JOYSTICK, &[("X", -0.25), ("Y", 0.5), ("ButtonReset", 1.0)], 7).unwrap();
         assert_eq!(f, j.encode());
         let e = EmergencyStop { counter: 3, source: 4, reason: StopReason::Button };

@@ -17,7 +17,15 @@ fn frames() -> Vec<Frame> {
         EmergencyStop { counter: 5, source: 4, reason: StopReason::Tilt }.encode(),
         VoltageCommand { counter: 3, enable: true, release_brake: false, voltage_v: [12.345, -29.999] }.encode(),
         VoltageCommand { counter: 14, enable: false, release_brake: false, voltage_v: [0.0, 30.0] }.encode(),
-        Joystick { counter: 9, x: -1.0, y: std::f64::consts::FRAC_1_SQRT_2, reset_button: true, profile_button: true }.encode(),
+        Joystick {
+            counter: 9,
+            x: -1.0,
+            y: std::f64::consts::FRAC_1_SQRT_2,
+            reset_button: true,
+            profile_button: true,
+            autonomy_button: true,
+        }
+        .encode(),
         Inclinometer { counter: 2, pitch_rad: 4f64.to_radians(), roll_rad: (-89.99f64).to_radians() }.encode(),
         DaemonStatus {
             counter: 1,
@@ -39,6 +47,7 @@ fn frames() -> Vec<Frame> {
             battery: BatteryLevel::Limp,
             inhibit: InhibitFlags { charger: true, seat_raised: true, external: true, silent: true },
             beyond_envelope: true,
+            autonomy_engaged: true,
         }
         .encode(),
         DriveSupply { side: Side::R, counter: 3, battery_v: 25.601 }.encode(),
@@ -48,6 +57,14 @@ fn frames() -> Vec<Frame> {
         PlantTruth { x_m: -131.072, y_m: 5.521, z_m: 0.3851, heading_rad: -3.0 }.encode(),
         Heartbeat { node: Node::Inclinometer, state: NmtState::PreOperational }.encode(),
         Heartbeat { node: Node::Epwd, state: NmtState::Operational }.encode(),
+        Heartbeat { node: Node::Ros2Bridge, state: NmtState::Operational }.encode(),
+        AutonomyCommand { counter: 4, linear_m_s: 0.5, yaw_rate_rad_s: -3.999 }.encode(),
+        AutonomyCommand { counter: 13, linear_m_s: -3.0, yaw_rate_rad_s: 0.001 }.encode(),
+        SpeedScale { counter: 8, scale: 0.375 }.encode(),
+        SpeedScale { counter: 0, scale: 1.0 }.encode(),
+        OdometryPose { x_m: -8388.608, y_m: 12.345, heading_rad: 3.1416 }.encode(),
+        OdometryPose { x_m: 8388.607, y_m: -0.001, heading_rad: -3.1415 }.encode(),
+        OdometryTwist { counter: 2, linear_m_s: 1.234, yaw_rate_rad_s: -0.5 }.encode(),
     ];
     for (k, pos) in [0u32, 1, 524_288, 0xFFFF_FFFF].into_iter().enumerate() {
         let side = if k % 2 == 0 { Side::R } else { Side::L };

@@ -94,7 +94,7 @@ fn parsed_dbc_equals_the_rust_definitions() {
 }
 
 /// The receive filters come from the table: epwd consumes exactly the
-/// eight messages it decodes, the emulator the three its devices act on.
+/// ten messages it decodes, the emulator the three its devices act on.
 #[test]
 fn the_receive_filters_follow_the_table() {
     use can_proto::defs::{self, Node};
@@ -103,6 +103,8 @@ fn the_receive_filters_follow_the_table() {
         defs::EMERGENCY_STOP.id,
         defs::JOYSTICK.id,
         defs::DRIVE_INHIBIT.id,
+        defs::AUTONOMY_COMMAND.id,
+        defs::SPEED_SCALE.id,
         defs::MOTOR_FEEDBACK_R.id,
         defs::MOTOR_FEEDBACK_L.id,
         defs::DRIVE_SUPPLY_R.id,
@@ -113,4 +115,19 @@ fn the_receive_filters_follow_the_table() {
     static PLANT: [Node; 5] = [Node::DriveR, Node::DriveL, Node::Joystick, Node::Inclinometer, Node::Plant];
     let plant: Vec<u16> = defs::consumed_by(&PLANT).map(|m| m.id).collect();
     assert_eq!(plant, [defs::VOLTAGE_COMMAND.id, defs::DAEMON_STATUS.id, defs::DRIVE_REFERENCE.id]);
+    // The ROS 2 bridge: the odometry, and what its /joint_states,
+    // /battery_state and /diagnostics say.
+    let bridge: Vec<u16> = defs::consumed_by(&[Node::Ros2Bridge]).map(|m| m.id).collect();
+    assert_eq!(
+        bridge,
+        [
+            defs::MOTOR_FEEDBACK_R.id,
+            defs::MOTOR_FEEDBACK_L.id,
+            defs::DRIVE_SUPPLY_R.id,
+            defs::DRIVE_SUPPLY_L.id,
+            defs::DAEMON_STATUS.id,
+            defs::ODOMETRY_POSE.id,
+            defs::ODOMETRY_TWIST.id
+        ]
+    );
 }

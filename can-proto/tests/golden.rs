@@ -26,7 +26,7 @@ fn golden_vectors() {
         ),
         (
             // The highest counter value, 14 (E2E Profile 1).
-            Message::Joystick(Joystick { counter: 14, x: -0.5, y: 1.0, reset_button: true, profile_button: false }),
+            Message::Joystick(Joystick { counter: 14, x: -0.5, y: 1.0, reset_button: true, profile_button: false, autonomy_button: false }),
             frame(0x030, &[0x5C, 0x1E, 0x78, 0xEC, 0x10, 0x27]),
         ),
         (
@@ -64,6 +64,7 @@ fn golden_vectors() {
                 battery: BatteryLevel::Derated,
                 inhibit: InhibitFlags { charger: true, silent: true, ..InhibitFlags::default() },
                 beyond_envelope: false,
+                autonomy_engaged: false,
             }),
             // byte 6 = profile 1 | Derated (2) << 4; byte 7 = charger (bit 56) | silent (bit 59).
             frame(0x060, &[0x2A, 0x31, 0x00, 0xFA, 0x00, 0x02, 0x21, 0x09]),
@@ -183,7 +184,7 @@ proptest! {
 
     #[test]
     fn joystick_round_trips(c in 0u8..16, x in -1.0f64..=1.0, y in -1.0f64..=1.0, a: bool, b: bool) {
-        let d = Joystick::decode(&Joystick { counter: c, x, y, reset_button: a, profile_button: b }.encode()).unwrap();
+        let d = Joystick::decode(&Joystick { counter: c, x, y, reset_button: a, profile_button: b, autonomy_button: false }.encode()).unwrap();
         prop_assert!((d.x - round(x, 1e-4)).abs() < 1e-9 && (d.y - round(y, 1e-4)).abs() < 1e-9);
         prop_assert_eq!((d.counter, d.reset_button, d.profile_button), (c, a, b));
     }
@@ -218,6 +219,7 @@ proptest! {
             battery: BatteryLevel::from_code(bat).unwrap(),
             inhibit,
             beyond_envelope: inh & 16 != 0,
+            autonomy_engaged: inh & 8 != 0,
         };
         prop_assert_eq!(DaemonStatus::decode(&m.encode()).unwrap(), m);
     }

@@ -351,6 +351,7 @@ fn apply(
         | PlantCommand::Fault { .. }
         | PlantCommand::Inhibit(_)
         | PlantCommand::ProfileButton { .. }
+        | PlantCommand::AutonomyButton { .. }
         | PlantCommand::Battery { .. } => stepper.apply(cmd).map(|()| None),
     }
 }

@@ -269,6 +269,8 @@ pub struct ReferenceShaper {
     /// The fraction of the limits' speeds a full deflection asks for (the
     /// battery's derating), in (0, 1].
     speed_scale: f64,
+    /// A collision monitor's factor on every speed, 0-1.
+    monitor_scale: f64,
     /// The largest linear speed forward and in reverse the chair can make
     /// here (the capability envelope at the measured slope), m/s.
     speed_cap_m_s: [f64; 2],
@@ -288,6 +290,7 @@ impl ReferenceShaper {
             yaw: Axis::default(),
             tremor: None,
             speed_scale: 1.0,
+            monitor_scale: 1.0,
             speed_cap_m_s: [f64::INFINITY; 2],
             accel_cap_m_s2: f64::INFINITY,
         }
@@ -338,6 +341,44 @@ impl ReferenceShaper {
         self.speed_scale
     }
 
+    /// A collision monitor's factor on every speed (linear and yaw, the
+    /// stick's and an autonomy's), clamped to [0, 1] (a NaN is 0): unlike
+    /// the battery's it may stop the chair. It multiplies the battery's.
+    pub fn set_monitor_scale(&mut self, fraction: f64) {
+        self.monitor_scale = if fraction.is_nan() { 0.0 } else { fraction.clamp(0.0, 1.0) };
+    }
+
+    /// The collision monitor's factor in use.
+    pub fn monitor_scale(&self) -> f64 {
+        self.monitor_scale
+    }
+
+    /// An autonomy's demand `(ν m/s, ψ̇ rad/s)` within every limit a
+    /// deflection meets: multiplied by the collision monitor's scale (as
+    /// Nav2's collision monitor slows a `cmd_vel`), then held within the
+    /// profile's top speeds each way and yaw rate at the battery's scale
+    /// (the battery's derating is a cap here: the stick's full deflection
+    /// maps onto it, an autonomy's metres per second do not) and the
+    /// envelope's caps. A non-finite axis is 0.
+    pub fn limit_demand(&self, v_m_s: f64, yaw_rate_rad_s: f64) -> (f64, f64) {
+        let lim = &self.limits;
+        let clean = |v: f64| if v.is_finite() { v * self.monitor_scale } else { 0.0 };
+        let scale = self.speed_scale * self.monitor_scale;
+        let [fwd, rev] = self.speed_cap_m_s;
+        let v = clean(v_m_s).clamp(-lim.max_reverse_m_s * scale, lim.max_forward_m_s * scale).clamp(-rev, fwd);
+        let yaw_max = lim.max_yaw_rate_rad_s * scale;
+        (v, clean(yaw_rate_rad_s).clamp(-yaw_max, yaw_max))
+    }
+
+    /// One step toward an autonomy's demand, limited as
+    /// [`ReferenceShaper::limit_demand`] says (no tremor filter: the stick
+    /// is not in it).
+    #[inline]
+    pub fn step_demand(&mut self, v_m_s: f64, yaw_rate_rad_s: f64, dt_s: f64) -> WheelReference {
+        let (v, w) = self.limit_demand(v_m_s, yaw_rate_rad_s);
+        self.step_toward(v, w, dt_s)
+    }
+
     /// The limits in use.
     pub fn limits(&self) -> &ShaperLimits {
         &self.limits
@@ -380,7 +421,8 @@ impl ReferenceShaper {
         let lim = &self.limits;
         let v = if y >= 0.0 { y * lim.max_forward_m_s } else { y * lim.max_reverse_m_s };
         let [fwd, rev] = self.speed_cap_m_s;
-        ((self.speed_scale * v).clamp(-rev, fwd), -x * self.speed_scale * lim.max_yaw_rate_rad_s)
+        let scale = self.speed_scale * self.monitor_scale;
+        ((scale * v).clamp(-rev, fwd), -x * scale * lim.max_yaw_rate_rad_s)
     }
 
     /// One step toward the joystick's demand, through the tremor filter
@@ -543,6 +585,28 @@ mod tests {
         assert!(w < 0.0, "right is clockwise");
         assert_eq!(s.demand(JoystickPosition { x: 0.03, y: -0.04 }), (0.0, 0.0));
         assert_eq!(s.demand(JoystickPosition { x: f64::NAN, y: f64::INFINITY }), (0.0, 0.0));
+    }
+
+    #[test]
+    fn an_autonomys_demand_meets_every_limit_the_sticks_does() {
+        let mut s = ReferenceShaper::new(ShaperLimits::default(), 0.3, 0.6);
+        assert_eq!(s.limit_demand(0.5, -0.3), (0.5, -0.3));
+        assert_eq!(s.limit_demand(3.0, 4.0), (0.8, 0.8), "the profile's top speed and yaw rate");
+        assert_eq!(s.limit_demand(-3.0, -4.0), (-0.4, -0.8));
+        assert_eq!(s.limit_demand(f64::NAN, f64::INFINITY), (0.0, 0.0));
+        s.set_monitor_scale(0.5);
+        assert_eq!(s.limit_demand(0.6, 0.2), (0.3, 0.1), "the monitor slows it");
+        assert_eq!(s.demand(JoystickPosition { x: 0.0, y: 1.0 }), (0.4, 0.0), "and the stick");
+        s.set_monitor_scale(f64::NAN);
+        assert_eq!(s.limit_demand(0.6, 0.2), (0.0, 0.0), "a NaN scale stops");
+        s.set_monitor_scale(7.0);
+        assert_eq!(s.monitor_scale(), 1.0, "never above 1");
+        s.set_speed_scale(0.5);
+        assert_eq!(s.limit_demand(0.3, 0.0), (0.3, 0.0), "the battery caps, it does not scale");
+        assert_eq!(s.limit_demand(0.6, 0.0), (0.4, 0.0));
+        s.set_speed_caps(0.1, 0.0);
+        assert_eq!(s.limit_demand(0.3, 0.0), (0.1, 0.0), "the envelope's cap");
+        assert_eq!(s.limit_demand(-0.3, 0.0), (0.0, 0.0));
     }
 
     #[test]

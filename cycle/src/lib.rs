@@ -11,6 +11,7 @@
 #![allow(clippy::needless_range_loop)] // index loops read as the equations do
 
 pub mod armature;
+pub mod autonomy;
 pub mod battery;
 pub mod brake;
 pub mod cycle;

@@ -28,11 +28,19 @@ pub struct DriveProfile {
     /// The `[shaping]` keys it changes.
     #[serde(default)]
     pub shaping: toml::Table,
+    /// An autonomy (the ROS 2 bridge's AutonomyCommand) may drive in this
+    /// profile once the user hands over (docs/ros2.md). Off unless set.
+    #[serde(default)]
+    pub autonomy: bool,
 }
 
 impl DriveProfile {
     fn new(name: &str, keys: &[(&str, f64)]) -> DriveProfile {
-        DriveProfile { name: name.into(), shaping: keys.iter().map(|(k, v)| (k.to_string(), toml::Value::Float(*v))).collect() }
+        DriveProfile {
+            name: name.into(),
+            shaping: keys.iter().map(|(k, v)| (k.to_string(), toml::Value::Float(*v))).collect(),
+            autonomy: false,
+        }
     }
 
     /// The shipped three: outdoor (the `[shaping]` limits as they are),
@@ -64,13 +72,27 @@ impl DriveProfile {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ProfileSet {
     limits: [ShaperLimits; MAX_PROFILES],
+    autonomy: [bool; MAX_PROFILES],
     len: usize,
 }
 
 impl ProfileSet {
     /// One profile.
     pub fn single(limits: ShaperLimits) -> ProfileSet {
-        ProfileSet { limits: [limits; MAX_PROFILES], len: 1 }
+        ProfileSet { limits: [limits; MAX_PROFILES], autonomy: [false; MAX_PROFILES], len: 1 }
+    }
+
+    /// The same with autonomy allowed in profile `i` (where there is one).
+    pub fn with_autonomy(mut self, i: usize, allowed: bool) -> ProfileSet {
+        if i < self.len {
+            self.autonomy[i] = allowed;
+        }
+        self
+    }
+
+    /// Whether an autonomy may drive in profile `i`.
+    pub fn allows_autonomy(&self, i: usize) -> bool {
+        i < self.len && self.autonomy[i]
     }
 
     /// How many.
@@ -133,6 +155,7 @@ impl ProfileSet {
                 return Err(KeyError::new(key("shaping.enabled"), "must be true: unshaped steps are for the simulator only"));
             }
             set.limits[i] = limits;
+            set.autonomy[i] = p.autonomy;
             names.push(p.name.clone());
         }
         set.len = entries.len();

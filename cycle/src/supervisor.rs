@@ -259,6 +259,9 @@ pub struct SupervisorInput {
     /// The battery is below `[battery] stop_below_v` (filtered, with
     /// hysteresis).
     pub battery_critical: bool,
+    /// The autonomy the user handed over to asks to move (`crate::autonomy`):
+    /// the chair is not idle though the stick is centred.
+    pub autonomy_demand: bool,
 }
 
 /// What the cycle must do this period.
@@ -579,13 +582,14 @@ impl Supervisor {
         if let Some(a) = self.rolling_back(i, tr) {
             return a;
         }
-        if self.neutral(i) && i.references_at_rest && i.max_abs_speed_rad_s < c.rest_speed_rad_s {
+        let idle = self.neutral(i) && !i.autonomy_demand;
+        if idle && i.references_at_rest && i.max_abs_speed_rad_s < c.rest_speed_rad_s {
             if self.state == S::Driving {
                 self.go(S::Ready, FaultCode::None, tr);
             }
             return Action::Hold;
         }
-        if self.state == S::Ready && !self.neutral(i) {
+        if self.state == S::Ready && !idle {
             self.go(S::Driving, FaultCode::None, tr);
         }
         Action::Drive
@@ -677,6 +681,23 @@ mod tests {
             references_at_rest: true,
             ..SupervisorInput::default()
         }
+    }
+
+    #[test]
+    fn an_autonomy_demand_drives_with_the_stick_centred_and_only_from_ready() {
+        let mut s = ready();
+        let mut i = healthy();
+        i.autonomy_demand = true;
+        assert_eq!(s.step(&i, DT).0, Action::Drive);
+        assert_eq!(s.state(), SupervisorState::Driving);
+        // Demand gone, the references at rest: back to Ready.
+        i.autonomy_demand = false;
+        assert_eq!(s.step(&i, DT).0, Action::Hold);
+        assert_eq!(s.state(), SupervisorState::Ready);
+        // The joystick lost stops it whatever the autonomy asks.
+        i.autonomy_demand = true;
+        i.joystick_age_s = None;
+        assert_eq!(s.step(&i, DT).0, Action::Stop);
     }
 
     /// A supervisor Driving full forward, and its input.

@@ -63,6 +63,13 @@ pub enum PlantCommand {
         #[serde(default = "default_press_ms")]
         duration_ms: f64,
     },
+    /// Press the joystick's autonomy button for a while (the daemon hands
+    /// driving to the autonomy, or takes it back: docs/ros2.md).
+    AutonomyButton {
+        /// How long, ms.
+        #[serde(default = "default_press_ms")]
+        duration_ms: f64,
+    },
     /// Set the battery's state of charge now, 0-1.
     Battery {
         /// The state of charge.
@@ -88,7 +95,9 @@ impl PlantCommand {
             {
                 Err(format!("joystick x and y must be in [-1, 1] (got {x}, {y})"))
             }
-            PlantCommand::ResetButton { duration_ms } | PlantCommand::ProfileButton { duration_ms }
+            PlantCommand::ResetButton { duration_ms }
+            | PlantCommand::ProfileButton { duration_ms }
+            | PlantCommand::AutonomyButton { duration_ms }
                 if !(duration_ms.is_finite() && duration_ms > 0.0 && duration_ms <= 10_000.0) =>
             {
                 Err(format!("duration_ms must be in (0, 10000] (got {duration_ms})"))
@@ -167,6 +176,10 @@ impl Emulator {
             }
             PlantCommand::ProfileButton { duration_ms } => {
                 self.profile_until_s = t + duration_ms * 1e-3;
+                Ok(())
+            }
+            PlantCommand::AutonomyButton { duration_ms } => {
+                self.autonomy_until_s = t + duration_ms * 1e-3;
                 Ok(())
             }
             PlantCommand::Inhibit(i) => {

@@ -1,5 +1,5 @@
 //! The joystick module: the stick (the scenario's timeline, or held by a
-//! command), its reset and profile buttons, the drive inhibit inputs, and
+//! command), its reset, profile and autonomy buttons, the drive inhibit inputs, and
 //! the emergency stop it sends.
 
 use crate::{Emulator, FaultKind, TX_ESTOP, TX_INH, TX_JOY};
@@ -33,6 +33,7 @@ impl Emulator {
                     y: stick.y,
                     reset_button: t < self.reset_until_s,
                     profile_button: t < self.profile_until_s,
+                    autonomy_button: t < self.autonomy_until_s,
                 };
                 self.send_stream(bus, TX_JOY, j.encode(), t);
             }

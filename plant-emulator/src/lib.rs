@@ -78,6 +78,7 @@ pub struct Emulator {
     /// The inhibit inputs last sent.
     last_inhibit: InhibitInputs,
     profile_until_s: f64,
+    autonomy_until_s: f64,
     /// The battery's state of charge, 0-1.
     soc: f64,
     joystick_override: Option<JoystickPosition>,
@@ -155,6 +156,7 @@ impl Emulator {
             inhibit: InhibitInputs::default(),
             last_inhibit: InhibitInputs::default(),
             profile_until_s: f64::NEG_INFINITY,
+            autonomy_until_s: f64::NEG_INFINITY,
             soc: cfg.battery_state_of_charge,
             axle_loads: [f64::NAN; 2],
             wheelie: Default::default(),

@@ -22,7 +22,7 @@ fn decodes_a_log_and_survives_garbage() {
         log.extend(format!("(1700000000.{:06}) vcan0 041#{}\n", c as u32 * 1000 + 500, hex(&fb)).as_bytes());
     }
     // The default candump format too.
-    let j = Joystick { counter: 0, x: 0.0, y: 1.0, reset_button: false, profile_button: false }.encode();
+    let j = Joystick { counter: 0, x: 0.0, y: 1.0, reset_button: false, profile_button: false, autonomy_button: false }.encode();
     let spaced: Vec<String> = j.bytes().iter().map(|b| format!("{b:02X}")).collect();
     log.extend(format!("  vcan0  030   [6]  {}\n", spaced.join(" ")).as_bytes());
     // A corrupted CRC, a repeated counter, garbage, invalid UTF-8, an unknown id, an extended frame, a blank line.
@@ -79,7 +79,7 @@ fn decodes_a_log_and_survives_garbage() {
 /// (they were refused as bad lines), and error frames are shown decoded.
 #[test]
 fn error_frames_and_directions_from_candump_e_and_x_are_shown() {
-    let j = Joystick { counter: 0, x: 0.0, y: 0.5, reset_button: false, profile_button: false }.encode();
+    let j = Joystick { counter: 0, x: 0.0, y: 0.5, reset_button: false, profile_button: false, autonomy_button: false }.encode();
     let log = format!(
         "(1700000000.000000) vcan0 030#{} R\n(1700000000.001000) vcan0 20000004#0010000000000000\n  vcan0  20000040   [8]  00 00 00 00 00 00 00 00   ERRORFRAME\n\tbus-off\n  vcan0  TX - -  030   [6]  {}\n",
         hex(&j),

@@ -15,6 +15,16 @@ pub(crate) mod at {
     pub const VC_VOLTAGE_L: usize = defs::VOLTAGE_COMMAND.index_of("VoltageL");
     pub const JOY_RESET: usize = defs::JOYSTICK.index_of("ButtonReset");
     pub const JOY_PROFILE: usize = defs::JOYSTICK.index_of("ButtonProfile");
+    pub const JOY_AUTONOMY: usize = defs::JOYSTICK.index_of("ButtonAutonomy");
+    pub const AU_LINEAR: usize = defs::AUTONOMY_COMMAND.index_of("LinearSpeed");
+    pub const AU_YAW: usize = defs::AUTONOMY_COMMAND.index_of("YawRate");
+    pub const SS_SCALE: usize = defs::SPEED_SCALE.index_of("Scale");
+    pub const OP_X: usize = defs::ODOMETRY_POSE.index_of("X");
+    pub const OP_Y: usize = defs::ODOMETRY_POSE.index_of("Y");
+    pub const OP_HEADING: usize = defs::ODOMETRY_POSE.index_of("Heading");
+    pub const OT_LINEAR: usize = defs::ODOMETRY_TWIST.index_of("LinearSpeed");
+    pub const OT_YAW: usize = defs::ODOMETRY_TWIST.index_of("YawRate");
+    pub const ST_AUTONOMY: usize = defs::DAEMON_STATUS.index_of("AutonomyEngaged");
     pub const JOY_X: usize = defs::JOYSTICK.index_of("X");
     pub const JOY_Y: usize = defs::JOYSTICK.index_of("Y");
     pub const FB_WATCHDOG: usize = defs::MOTOR_FEEDBACK_R.index_of("WatchdogTripped");

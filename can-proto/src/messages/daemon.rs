@@ -25,6 +25,8 @@ pub struct DaemonStatus {
     /// The measured slope is beyond what the chair can climb (the
     /// capability envelope): uphill driving refused.
     pub beyond_envelope: bool,
+    /// The user has handed driving to the autonomy command.
+    pub autonomy_engaged: bool,
 }
 
 /// What inhibits driving, as `DaemonStatus` reports it.
@@ -67,6 +69,7 @@ impl Default for DaemonStatus {
             battery: BatteryLevel::Unknown,
             inhibit: InhibitFlags::default(),
             beyond_envelope: false,
+            autonomy_engaged: false,
         }
     }
 }
@@ -86,6 +89,7 @@ impl DaemonStatus {
             .flag(at::ST_INH_EXTERNAL, self.inhibit.external)
             .flag(at::ST_INH_SILENT, self.inhibit.silent)
             .flag(at::ST_BEYOND_ENVELOPE, self.beyond_envelope)
+            .flag(at::ST_AUTONOMY, self.autonomy_engaged)
             .finish(self.counter)
     }
     /// From a frame.
@@ -106,6 +110,7 @@ impl DaemonStatus {
                 silent: d.flag(at::ST_INH_SILENT),
             },
             beyond_envelope: d.flag(at::ST_BEYOND_ENVELOPE),
+            autonomy_engaged: d.flag(at::ST_AUTONOMY),
         })
     }
 }

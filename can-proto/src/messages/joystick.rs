@@ -42,6 +42,9 @@ pub struct Joystick {
     pub reset_button: bool,
     /// The speed-profile button is held.
     pub profile_button: bool,
+    /// The autonomy button is held (docs/ros2.md: a press hands driving to
+    /// the autonomy command, the next takes it back).
+    pub autonomy_button: bool,
 }
 
 impl Joystick {
@@ -50,6 +53,7 @@ impl Joystick {
         Enc::new(&defs::JOYSTICK)
             .flag(at::JOY_RESET, self.reset_button)
             .flag(at::JOY_PROFILE, self.profile_button)
+            .flag(at::JOY_AUTONOMY, self.autonomy_button)
             .put(at::JOY_X, self.x)
             .put(at::JOY_Y, self.y)
             .finish(self.counter)
@@ -61,6 +65,7 @@ impl Joystick {
             counter: d.counter,
             reset_button: d.flag(at::JOY_RESET),
             profile_button: d.flag(at::JOY_PROFILE),
+            autonomy_button: d.flag(at::JOY_AUTONOMY),
             x: d.get(at::JOY_X)?,
             y: d.get(at::JOY_Y)?,
         })

@@ -7,6 +7,7 @@ use crate::frame::Frame;
 use crate::signal::{SignalDef, word_of};
 use core::fmt;
 
+mod autonomy;
 mod codec;
 mod codes;
 mod daemon;
@@ -15,6 +16,7 @@ mod heartbeat;
 mod joystick;
 mod sensors;
 
+pub use autonomy::{AutonomyCommand, ODOMETRY_WRAP_M, OdometryPose, OdometryTwist, SpeedScale};
 use codec::{Dec, Enc, at};
 pub use codes::*;
 pub use daemon::{DaemonStatus, InhibitFlags};
@@ -94,6 +96,14 @@ pub enum Message {
     PlantTruth(PlantTruth),
     /// `Heartbeat_*`.
     Heartbeat(Heartbeat),
+    /// `AutonomyCommand`.
+    AutonomyCommand(AutonomyCommand),
+    /// `SpeedScale`.
+    SpeedScale(SpeedScale),
+    /// `OdometryPose`.
+    OdometryPose(OdometryPose),
+    /// `OdometryTwist`.
+    OdometryTwist(OdometryTwist),
 }
 
 impl Message {
@@ -112,6 +122,10 @@ impl Message {
         const STATUS: u16 = defs::DAEMON_STATUS.id;
         const REFERENCE: u16 = defs::DRIVE_REFERENCE.id;
         const TRUTH: u16 = defs::PLANT_TRUTH.id;
+        const AUTONOMY: u16 = defs::AUTONOMY_COMMAND.id;
+        const SCALE: u16 = defs::SPEED_SCALE.id;
+        const POSE: u16 = defs::ODOMETRY_POSE.id;
+        const TWIST: u16 = defs::ODOMETRY_TWIST.id;
         Ok(match frame.id {
             ESTOP => Message::EmergencyStop(EmergencyStop::decode(frame)?),
             VOLTAGE => Message::VoltageCommand(VoltageCommand::decode(frame)?),
@@ -123,6 +137,10 @@ impl Message {
             STATUS => Message::DaemonStatus(DaemonStatus::decode(frame)?),
             REFERENCE => Message::DriveReference(DriveReference::decode(frame)?),
             TRUTH => Message::PlantTruth(PlantTruth::decode(frame)?),
+            AUTONOMY => Message::AutonomyCommand(AutonomyCommand::decode(frame)?),
+            SCALE => Message::SpeedScale(SpeedScale::decode(frame)?),
+            POSE => Message::OdometryPose(OdometryPose::decode(frame)?),
+            TWIST => Message::OdometryTwist(OdometryTwist::decode(frame)?),
             0x701..=0x77F => Message::Heartbeat(Heartbeat::decode(frame)?),
             id => return Err(DecodeError::UnknownId(id)),
         })
@@ -142,6 +160,10 @@ impl Message {
             Message::DriveReference(m) => m.encode(),
             Message::PlantTruth(m) => m.encode(),
             Message::Heartbeat(m) => m.encode(),
+            Message::AutonomyCommand(m) => m.encode(),
+            Message::SpeedScale(m) => m.encode(),
+            Message::OdometryPose(m) => m.encode(),
+            Message::OdometryTwist(m) => m.encode(),
         }
     }
 }

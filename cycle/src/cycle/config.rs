@@ -29,6 +29,9 @@ pub struct CycleConfig {
     pub status_period_ms: f64,
     /// DriveReference (the wheel-speed references, telemetry) period, ms.
     pub reference_period_ms: f64,
+    /// OdometryPose and OdometryTwist period, ms (the ROS 2 bridge's /odom
+    /// and /tf rate).
+    pub odometry_period_ms: f64,
     /// Heartbeat period, ms.
     pub heartbeat_period_ms: f64,
     /// The chair's parking brakes' closing time, ms: after a controlled
@@ -58,6 +61,7 @@ impl Default for CycleConfig {
             max_frames_per_cycle: 512,
             status_period_ms: 50.0,
             reference_period_ms: 10.0,
+            odometry_period_ms: defs::ODOMETRY_POSE.cycle_ms as f64,
             heartbeat_period_ms: 100.0,
             brake_engage_ms: 150.0,
             brake_release_ms: 150.0,
@@ -97,6 +101,8 @@ impl CycleConfig {
             ("status_period_ms", self.status_period_ms, period),
             ("reference_period_ms", self.reference_period_ms, period),
             ("heartbeat_period_ms", self.heartbeat_period_ms, period),
+            // /odom and /tf at 50 Hz or more (docs/ros2.md).
+            ("odometry_period_ms", self.odometry_period_ms, Interval::closed(p, 20.0).unit("ms")),
             ("brake_engage_ms", self.brake_engage_ms, Interval::closed(0.0, 2000.0)),
             ("brake_release_ms", self.brake_release_ms, Interval::closed(0.0, 2000.0)),
             ("park_after_s", self.park_after_s, Interval::closed(0.0, 3600.0)),

@@ -57,6 +57,19 @@ pub struct Counters {
     pub profile_changes: u64,
     /// Profile requests refused because the chair was not at standstill.
     pub profile_refused: u64,
+    /// Valid AutonomyCommand frames.
+    pub valid_autonomy: u64,
+    /// Valid SpeedScale frames.
+    pub valid_speed_scale: u64,
+    /// Hand-overs to the autonomy.
+    pub autonomy_engaged: u64,
+    /// Autonomy-button presses that could not hand over (the profile, the
+    /// state, the stick or a silent collision monitor).
+    pub autonomy_refused: u64,
+    /// Hand-overs the user's stick ended.
+    pub autonomy_preempted: u64,
+    /// Times an engaged autonomy's command went stale (a controlled stop).
+    pub autonomy_stale: u64,
 }
 
 impl Counters {
@@ -92,7 +105,7 @@ mod tests {
         assert!(order.windows(2).all(|w| at(w[0]) < at(w[1])), "{text}");
         assert!(!text.contains("protection"), "flattened: {text}");
         let v: serde_json::Value = serde_json::from_str(&text).unwrap();
-        assert_eq!(v.as_object().unwrap().len(), 28, "every counter once: {text}");
+        assert_eq!(v.as_object().unwrap().len(), 34, "every counter once: {text}");
         assert_eq!(v["crc_errors"], 3);
     }
 }

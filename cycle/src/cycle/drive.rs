@@ -38,6 +38,8 @@ impl ScanCycle {
         self.update_roll_back(&measured.m, dt);
         self.update_battery_and_inhibit(measured.m.current_a, now_s, dt);
         self.update_envelope(&measured.m);
+        self.odometry.advance(measured.m.omega_rad_s, self.params.wheel_radius_m, self.params.track_width_m, dt);
+        self.arbitrate(now_s);
         let input = self.supervisor_input(&measured, rejected, timing, now_s);
         let (action, transition) = self.supervisor.step(&input, dt);
         self.input.image.foreign_command = false;
@@ -50,7 +52,10 @@ impl ScanCycle {
         let rest = self.supervisor.config().rest_speed_rad_s;
         let wheels_still = measured.m.omega_rad_s.iter().all(|w| w.abs() < rest);
         let at_rest = self.shaper.at_rest() && wheels_still && !testing;
-        let wants_to_move = self.shaper.demand(stick) != (0.0, 0.0) || testing;
+        let autonomy = self.arbitration.engaged.then_some(self.arbitration.demand);
+        let wants_to_move = self.shaper.demand(stick) != (0.0, 0.0)
+            || testing
+            || autonomy.is_some_and(|(v, w)| self.shaper.limit_demand(v, w) != (0.0, 0.0));
         // Creeping while the motors alone hold it (a heavier user than
         // configured on a ramp): park on the brakes at half the travel the
         // supervisor allows, before it has to fault.
@@ -80,7 +85,7 @@ impl ScanCycle {
                 let lim = self.battery_status.limit_v;
                 (WheelReference::default(), [voltage_v[0].clamp(-lim[0], lim[0]), voltage_v[1].clamp(-lim[1], lim[1])], true)
             }
-            _ => self.control(action, &measured.m, stick, b.may_move, dt),
+            _ => self.control(action, &measured.m, stick, autonomy, b.may_move, dt),
         };
         // No voltage step when the bridges come on (the ramp), nor when
         // they go off (the hand-over to the closed brakes).
@@ -421,7 +426,46 @@ impl ScanCycle {
             tracking_judged: self.cfg.controller != ControllerKind::OpenLoop && self.source.judged_against_model(),
             inhibit: self.inhibit_flags.any(),
             battery_critical: self.battery_status.level == BatteryLevel::Critical,
+            autonomy_demand: self.arbitration.engaged && {
+                let (v, w) = self.arbitration.demand;
+                self.shaper.limit_demand(v, w) != (0.0, 0.0)
+            },
         }
+    }
+
+    /// Who drives this cycle (`crate::autonomy`): the arbiter over the
+    /// input image, the supervisor's state as the last cycle left it, the
+    /// active profile; the collision monitor's scale into the shaper; each
+    /// event counted.
+    fn arbitrate(&mut self, now_s: f64) {
+        use crate::autonomy::{ArbiterEvent, ArbiterInput};
+        let age = |t: f64| (now_s - t).max(0.0);
+        let image = &self.input.image;
+        let band = self.supervisor.config().neutral_band;
+        let (jx, jy, button) = image.joystick.map(|(j, _)| (j.x, j.y, j.autonomy_button)).unwrap_or((0.0, 0.0, false));
+        let state = self.supervisor.state();
+        let input = ArbiterInput {
+            allowed: self.profiles.allows_autonomy(self.active_profile),
+            button,
+            user_deflected: !(jx.abs() <= band && jy.abs() <= band),
+            ready: state == SupervisorState::Ready && self.shaper.at_rest(),
+            moving_allowed: matches!(state, SupervisorState::Ready | SupervisorState::Driving),
+            command: image.autonomy.map(|(c, t)| ((c.linear_m_s, c.yaw_rate_rad_s), age(t))),
+            speed_scale: image.speed_scale.map(|(s, t)| (s.scale, age(t))),
+        };
+        let was_stale = self.arbitration.stale;
+        let a = self.arbiter.step(&self.autonomy_cfg, &input);
+        match a.event {
+            Some(ArbiterEvent::Engaged) => self.counters.autonomy_engaged += 1,
+            Some(ArbiterEvent::Refused) => self.counters.autonomy_refused += 1,
+            Some(ArbiterEvent::Preempted) => self.counters.autonomy_preempted += 1,
+            Some(ArbiterEvent::Released | ArbiterEvent::Ended) | None => {}
+        }
+        if a.stale && !was_stale {
+            self.counters.autonomy_stale += 1;
+        }
+        self.shaper.set_monitor_scale(a.speed_scale);
+        self.arbitration = a;
     }
 
     /// The supervisor's action made into a reference and a command: the
@@ -431,6 +475,7 @@ impl ScanCycle {
         action: Action,
         m: &Measurement,
         stick: JoystickPosition,
+        autonomy: Option<(f64, f64)>,
         may_move: bool,
         dt: f64,
     ) -> (WheelReference, [f64; 2], bool) {
@@ -445,7 +490,10 @@ impl ScanCycle {
         }
         self.last_action = action;
         let mut reference = match action {
-            Action::Drive if may_move => self.shaper.step(stick, dt),
+            Action::Drive if may_move => match autonomy {
+                Some((v, w)) => self.shaper.step_demand(v, w, dt),
+                None => self.shaper.step(stick, dt),
+            },
             // The brakes are not open yet: hold at rest.
             Action::Drive => self.shaper.step_toward(0.0, 0.0, dt),
             Action::Hold | Action::Stop => self.shaper.step_toward(0.0, 0.0, dt),

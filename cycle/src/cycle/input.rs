@@ -9,7 +9,8 @@ use crate::estimator::SpeedEstimator;
 use can_bus::{Bus, ControllerState, Received};
 use can_proto::defs;
 use can_proto::{
-    AliveChecker, DecodeError, DriveInhibit, DriveSupply, EmergencyStop, Frame, Inclinometer, Joystick, MotorFeedback, VoltageCommand,
+    AliveChecker, AutonomyCommand, DecodeError, DriveInhibit, DriveSupply, EmergencyStop, Frame, Inclinometer, Joystick, MotorFeedback,
+    SpeedScale, VoltageCommand,
 };
 
 /// The newest valid frame of each consumed message, with its receive time.
@@ -25,6 +26,10 @@ pub struct InputImage {
     pub supply: [Option<(DriveSupply, f64)>; 2],
     /// The inhibit inputs and when they arrived.
     pub inhibit: Option<(DriveInhibit, f64)>,
+    /// The autonomy's newest command and when it arrived.
+    pub autonomy: Option<(AutonomyCommand, f64)>,
+    /// The collision monitor's newest speed scale and when it arrived.
+    pub speed_scale: Option<(SpeedScale, f64)>,
     /// When the newest EmergencyStop that passed its CRC arrived (its
     /// fields, in range or not, do not matter: every such frame is a stop).
     pub emergency_stop_s: Option<f64>,
@@ -57,6 +62,8 @@ struct E2eCheckers {
     inclinometer: AliveChecker,
     emergency_stop: AliveChecker,
     inhibit: AliveChecker,
+    autonomy: AliveChecker,
+    speed_scale: AliveChecker,
 }
 
 /// The input stage's state.
@@ -164,6 +171,14 @@ impl InputStage {
                     &mut c.valid_inclinometer
                 })
             }
+            id if id == defs::AUTONOMY_COMMAND.id => {
+                keep(d, AutonomyCommand::decode(frame), &mut self.checkers.autonomy, &mut self.image.autonomy, |c| &mut c.valid_autonomy)
+            }
+            id if id == defs::SPEED_SCALE.id => {
+                keep(d, SpeedScale::decode(frame), &mut self.checkers.speed_scale, &mut self.image.speed_scale, |c| {
+                    &mut c.valid_speed_scale
+                })
+            }
             id if id == defs::EMERGENCY_STOP.id => self.emergency_stop(frame, d),
             id if id == defs::VOLTAGE_COMMAND.id => self.voltage_command(frame, d),
             _ => d.counters.ignored += 1,
@@ -247,7 +262,7 @@ macro_rules! counted {
         }
     )*};
 }
-counted!(Joystick, DriveSupply, DriveInhibit, Inclinometer);
+counted!(Joystick, DriveSupply, DriveInhibit, Inclinometer, AutonomyCommand, SpeedScale);
 
 /// The one handler of a protected message the image keeps: decoded, its
 /// counter checked by its stream's checker, stored with the cycle's time

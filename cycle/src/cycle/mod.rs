@@ -27,6 +27,7 @@ pub use config::CycleConfig;
 pub use counters::Counters;
 pub use input::InputImage;
 
+use crate::autonomy::{Arbiter, Arbitration, AutonomyConfig};
 use crate::battery::{BatteryConfig, BatteryMonitor, BatteryStatus};
 use crate::profiles::ProfileSet;
 use crate::supervisor::{Action, Supervisor, SupervisorConfig, Transition};
@@ -55,12 +56,22 @@ pub struct CycleSetup {
     pub supervisor: SupervisorConfig,
     /// The battery's thresholds.
     pub battery: BatteryConfig,
+    /// Shared control with an autonomy (`[autonomy]`).
+    pub autonomy: AutonomyConfig,
 }
 
 impl CycleSetup {
     /// `shaping` as the one profile and the default battery thresholds.
     pub fn new(cycle: CycleConfig, params: Params, shaping: ShaperLimits, clf: ClfConfig, supervisor: SupervisorConfig) -> CycleSetup {
-        CycleSetup { cycle, params, profiles: ProfileSet::single(shaping), clf, supervisor, battery: BatteryConfig::default() }
+        CycleSetup {
+            cycle,
+            params,
+            profiles: ProfileSet::single(shaping),
+            clf,
+            supervisor,
+            battery: BatteryConfig::default(),
+            autonomy: AutonomyConfig::default(),
+        }
     }
 
     /// The same with these profiles.
@@ -71,6 +82,11 @@ impl CycleSetup {
     /// The same with these battery thresholds.
     pub fn with_battery(self, battery: BatteryConfig) -> CycleSetup {
         CycleSetup { battery, ..self }
+    }
+
+    /// The same with this `[autonomy]`.
+    pub fn with_autonomy(self, autonomy: AutonomyConfig) -> CycleSetup {
+        CycleSetup { autonomy, ..self }
     }
 }
 
@@ -174,6 +190,45 @@ pub struct CycleOutput {
     /// Each wheel's current limit for its winding's warmth, A (infinite:
     /// none).
     pub current_limit_a: [f64; 2],
+    /// Who drives, and the collision monitor's scale.
+    pub autonomy: Arbitration,
+    /// The wheel odometry, in the odom frame.
+    pub odometry: Odometry,
+}
+
+/// The wheel odometry: the pose in the odom frame (where the cycle
+/// started, x forward) and the body velocity, integrated every cycle from
+/// the estimated wheel speeds (Eq. 21's forward kinematics, midpoint
+/// heading).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Odometry {
+    /// x, m.
+    pub x_m: f64,
+    /// y, m.
+    pub y_m: f64,
+    /// Heading, rad (not wrapped).
+    pub heading_rad: f64,
+    /// Forward speed, m/s.
+    pub linear_m_s: f64,
+    /// Yaw rate, counter-clockwise positive, rad/s.
+    pub yaw_rate_rad_s: f64,
+}
+
+impl Odometry {
+    /// One step of `dt` s at the wheel speeds `[R, L]`.
+    pub fn advance(&mut self, omega_rad_s: [f64; 2], wheel_radius_m: f64, track_width_m: f64, dt: f64) {
+        let v = 0.5 * wheel_radius_m * (omega_rad_s[0] + omega_rad_s[1]);
+        let w = wheel_radius_m / track_width_m * (omega_rad_s[0] - omega_rad_s[1]);
+        if !(v.is_finite() && w.is_finite() && dt.is_finite()) {
+            return;
+        }
+        let mid = self.heading_rad + 0.5 * w * dt;
+        self.x_m += v * mid.cos() * dt;
+        self.y_m += v * mid.sin() * dt;
+        self.heading_rad += w * dt;
+        self.linear_m_s = v;
+        self.yaw_rate_rad_s = w;
+    }
 }
 
 /// The capability envelope at the measured slope, as the cycle applies it.
@@ -254,6 +309,11 @@ pub struct ScanCycle {
     hold_integral_rad_s: [f64; 2],
     last_now_s: Option<f64>,
     last_action: Action,
+    /// Shared control: `[autonomy]`, the arbiter and its last decision.
+    autonomy_cfg: AutonomyConfig,
+    arbiter: Arbiter,
+    arbitration: Arbitration,
+    odometry: Odometry,
     /// Stage 3.
     output: OutputStage,
 }
@@ -262,7 +322,7 @@ impl ScanCycle {
     /// A cycle in `Init` (everything allocated here, none later), its first
     /// profile active.
     pub fn new(setup: &CycleSetup) -> ScanCycle {
-        let CycleSetup { cycle: cfg, params, profiles, clf, supervisor, battery } = *setup;
+        let CycleSetup { cycle: cfg, params, profiles, clf, supervisor, battery, autonomy } = *setup;
         let shaping = profiles.get(0).copied().unwrap_or_default();
         ScanCycle {
             cfg,
@@ -298,6 +358,10 @@ impl ScanCycle {
             hold_integral_rad_s: [0.0; 2],
             last_now_s: None,
             last_action: Action::Disable,
+            autonomy_cfg: autonomy,
+            arbiter: Arbiter::default(),
+            arbitration: Arbitration::default(),
+            odometry: Odometry::default(),
             output: OutputStage::default(),
         }
     }
@@ -394,7 +458,18 @@ impl ScanCycle {
         self.controller = Controller::new(setup.cycle.controller, &setup.params, setup.clf);
         self.supervisor.set_config(setup.supervisor);
         self.battery.set_config(setup.battery, setup.params.battery_v);
+        self.autonomy_cfg = setup.autonomy;
         true
+    }
+
+    /// The wheel odometry so far.
+    pub fn odometry(&self) -> &Odometry {
+        &self.odometry
+    }
+
+    /// Who drives, as the last cycle decided.
+    pub fn arbitration(&self) -> &Arbitration {
+        &self.arbitration
     }
 
     /// After the loop has ended: the zero command with Enable off, retried
@@ -417,6 +492,7 @@ impl ScanCycle {
         let periods = Periods {
             status_ms: self.cfg.status_period_ms,
             reference_ms: self.cfg.reference_period_ms,
+            odometry_ms: self.cfg.odometry_period_ms,
             heartbeat_ms: self.cfg.heartbeat_period_ms,
             cycle_s: self.cfg.period_s(),
         };
@@ -430,6 +506,8 @@ impl ScanCycle {
             battery: &self.battery_status,
             inhibit: self.inhibit_flags,
             beyond_envelope: self.envelope.beyond,
+            autonomy_engaged: self.arbitration.engaged,
+            odometry: &self.odometry,
         };
         let status_sent = self.output.periodic(bus, now_s, periods, report, &mut self.counters);
         CycleOutput {
@@ -449,6 +527,8 @@ impl ScanCycle {
             envelope: self.envelope,
             winding_temp_c: self.windings.temp_c,
             current_limit_a: self.current_limit_a,
+            autonomy: self.arbitration,
+            odometry: self.odometry,
         }
     }
 

@@ -1,5 +1,5 @@
 //! The output stage: this cycle's VoltageCommand, then DaemonStatus,
-//! DriveReference and the heartbeat when each is due on its own grid, each
+//! DriveReference, the odometry and the heartbeat when each is due on its own grid, each
 //! with its own alive counter; every send counted. What goes on the wire
 //! comes only from here.
 
@@ -8,7 +8,10 @@ use crate::battery::BatteryStatus;
 use can_bus::Bus;
 use can_proto::defs::Node;
 use can_proto::e2e::AliveCounter;
-use can_proto::{DaemonStatus, DriveReference, FaultCode, Frame, Heartbeat, InhibitFlags, NmtState, SupervisorState, VoltageCommand};
+use can_proto::{
+    DaemonStatus, DriveReference, FaultCode, Frame, Heartbeat, InhibitFlags, NmtState, OdometryPose, OdometryTwist, SupervisorState,
+    VoltageCommand,
+};
 use epw_control::WheelReference;
 
 /// The output stage's state.
@@ -17,8 +20,10 @@ pub(super) struct OutputStage {
     command_counter: AliveCounter,
     status_counter: AliveCounter,
     reference_counter: AliveCounter,
+    odometry_counter: AliveCounter,
     next_status_s: f64,
     next_reference_s: f64,
+    next_odometry_s: f64,
     next_heartbeat_s: f64,
     booted: bool,
     /// The voltages last commanded `[R, L]`, V.
@@ -34,6 +39,7 @@ pub(super) struct OutputStage {
 pub(super) struct Periods {
     pub status_ms: f64,
     pub reference_ms: f64,
+    pub odometry_ms: f64,
     pub heartbeat_ms: f64,
     pub cycle_s: f64,
 }
@@ -50,6 +56,8 @@ pub(super) struct Report<'a> {
     pub battery: &'a BatteryStatus,
     pub inhibit: InhibitFlags,
     pub beyond_envelope: bool,
+    pub autonomy_engaged: bool,
+    pub odometry: &'a super::Odometry,
 }
 
 fn send(bus: &mut impl Bus, frame: &Frame, counters: &mut Counters) {
@@ -85,6 +93,7 @@ impl OutputStage {
                 battery: r.battery.level,
                 inhibit: r.inhibit,
                 beyond_envelope: r.beyond_envelope,
+                autonomy_engaged: r.autonomy_engaged,
             };
             send(bus, &st.encode(), counters);
             status_sent = true;
@@ -92,6 +101,13 @@ impl OutputStage {
         if due(&mut self.next_reference_s, now_s, p.reference_ms * 1e-3, p.cycle_s) {
             let f = DriveReference { counter: self.reference_counter.next_value(), omega_rad_s: r.reference.omega_rad_s };
             send(bus, &f.encode(), counters);
+        }
+        if due(&mut self.next_odometry_s, now_s, p.odometry_ms * 1e-3, p.cycle_s) {
+            let o = r.odometry;
+            send(bus, &OdometryPose { x_m: o.x_m, y_m: o.y_m, heading_rad: o.heading_rad }.encode(), counters);
+            let t =
+                OdometryTwist { counter: self.odometry_counter.next_value(), linear_m_s: o.linear_m_s, yaw_rate_rad_s: o.yaw_rate_rad_s };
+            send(bus, &t.encode(), counters);
         }
         if due(&mut self.next_heartbeat_s, now_s, p.heartbeat_ms * 1e-3, p.cycle_s) {
             let nmt = if !self.booted {

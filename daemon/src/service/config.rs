@@ -111,6 +111,8 @@ pub struct DaemonConfig {
     /// The drive profiles, each `[shaping]` with the keys it changes; the
     /// first is active at start.
     pub profiles: Vec<DriveProfile>,
+    /// Shared control with an autonomy (the ROS 2 bridge: docs/ros2.md).
+    pub autonomy: epw_cycle::autonomy::AutonomyConfig,
 }
 
 impl Default for DaemonConfig {
@@ -126,6 +128,7 @@ impl Default for DaemonConfig {
             battery: BatteryConfig::default(),
             service: ServiceConfig::default(),
             profiles: DriveProfile::shipped(),
+            autonomy: epw_cycle::autonomy::AutonomyConfig::default(),
         }
     }
 }
@@ -162,6 +165,7 @@ impl DaemonConfig {
         }
         pre("clf", self.clf.validate())?;
         pre("battery", self.battery.validate())?;
+        pre("autonomy", self.autonomy.validate())?;
         self.profile_set()?;
         if !["auto", "journald", "stderr"].contains(&self.service.log.as_str()) {
             return Err(KeyError::new("service.log", format!("must be auto, journald or stderr (got {:?})", self.service.log)));
@@ -224,8 +228,9 @@ impl DaemonConfig {
 
     /// What the scan cycle is set up from (at start and at a reload).
     pub fn cycle_setup(&self) -> epw_cycle::cycle::CycleSetup {
-        let setup =
-            epw_cycle::cycle::CycleSetup::new(self.cycle, self.params, self.shaping, self.clf, self.supervisor).with_battery(self.battery);
+        let setup = epw_cycle::cycle::CycleSetup::new(self.cycle, self.params, self.shaping, self.clf, self.supervisor)
+            .with_battery(self.battery)
+            .with_autonomy(self.autonomy);
         match self.profile_set() {
             Ok((profiles, _)) => setup.with_profiles(profiles),
             Err(_) => setup,

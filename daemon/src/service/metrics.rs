@@ -161,12 +161,26 @@ pub fn openmetrics(s: &CycleSnapshot, period_ms: f64, profile_names: &[String], 
         ("emergency_stop", c.valid_emergency_stop),
         ("supply", c.valid_supply),
         ("inhibit", c.valid_inhibit),
+        ("autonomy", c.valid_autonomy),
+        ("speed_scale", c.valid_speed_scale),
         ("ignored", c.ignored),
         ("foreign", c.foreign),
         ("foreign_command", c.foreign_commands),
         ("sent", c.tx_frames),
     ] {
         let _ = writeln!(o, "epwd_frames_total{{kind=\"{k}\"}} {v}");
+    }
+    family(
+        &mut o,
+        "autonomy_events",
+        "counter",
+        None,
+        "Shared control: hand-overs to the autonomy, refused presses, the stick's preemptions, stale commands.",
+    );
+    for (k, v) in
+        [("engaged", c.autonomy_engaged), ("refused", c.autonomy_refused), ("preempted", c.autonomy_preempted), ("stale", c.autonomy_stale)]
+    {
+        let _ = writeln!(o, "epwd_autonomy_events_total{{event=\"{k}\"}} {v}");
     }
     family(&mut o, "protection_errors", "counter", None, "Frames refused by the end-to-end protection or the contract, by kind.");
     for (k, v) in [
