@@ -13,9 +13,11 @@
 //!   takes control back in the very cycle it is heard (that cycle's
 //!   reference already follows the stick) and ends the hand-over: the user
 //!   presses again to give it back;
-//! - a command older than `[autonomy] command_timeout_ms` (500 ms, as ROS 2
-//!   `diff_drive_controller`'s `cmd_vel_timeout`), or none, is a demand of
-//!   zero: a controlled stop within the shaper's limits;
+//! - a command older than `[autonomy] command_timeout_ms`, or none, is a
+//!   demand of zero: a controlled stop within the shaper's limits. 450 ms,
+//!   so that the stop begins within 0.5 s (ROS 2 `diff_drive_controller`'s
+//!   `cmd_vel_timeout`) of the last `/cmd_vel` the bridge took, whatever
+//!   its 20 ms slot and the bus's cycle or two add (at most 470);
 //! - every limit of the shaper (the profile's top speeds, accelerations and
 //!   jerks), the battery's derating and the capability envelope applies to
 //!   the autonomy's demand as to the stick's;
@@ -45,7 +47,7 @@ pub struct AutonomyConfig {
 
 impl Default for AutonomyConfig {
     fn default() -> Self {
-        AutonomyConfig { command_timeout_ms: 500.0, speed_scale_timeout_ms: 200.0, silent_speed_scale: 0.25, speed_scale_required: false }
+        AutonomyConfig { command_timeout_ms: 450.0, speed_scale_timeout_ms: 200.0, silent_speed_scale: 0.25, speed_scale_required: false }
     }
 }
 
@@ -53,7 +55,7 @@ impl AutonomyConfig {
     /// Checks every field; returns the key and why.
     pub fn validate(&self) -> Result<(), KeyError> {
         epw_model::check::all_in_range(&[
-            ("command_timeout_ms", self.command_timeout_ms, 20.0, 500.0),
+            ("command_timeout_ms", self.command_timeout_ms, 20.0, 470.0),
             ("speed_scale_timeout_ms", self.speed_scale_timeout_ms, 20.0, 2000.0),
             ("silent_speed_scale", self.silent_speed_scale, 0.0, 1.0),
         ])
@@ -222,8 +224,8 @@ mod tests {
         let mut a = Arbiter::default();
         press(&mut a, &cfg, ready());
         let at = |age: f64| ArbiterInput { command: Some(((0.5, 0.0), age)), ..ready() };
-        assert_eq!(a.step(&cfg, &at(0.5)).demand, (0.5, 0.0), "500 ms is still fresh");
-        let stale = a.step(&cfg, &at(0.501));
+        assert_eq!(a.step(&cfg, &at(0.45)).demand, (0.5, 0.0), "450 ms is still fresh");
+        let stale = a.step(&cfg, &at(0.451));
         assert_eq!((stale.demand, stale.stale, stale.engaged), ((0.0, 0.0), true, true));
         assert_eq!(a.step(&cfg, &ArbiterInput { command: None, ..ready() }).demand, (0.0, 0.0));
         let nan = ArbiterInput { command: Some(((f64::NAN, 0.0), 0.0)), ..ready() };
@@ -259,7 +261,7 @@ mod tests {
     #[test]
     fn bad_config_is_refused_by_key() {
         assert!(AutonomyConfig::default().validate().is_ok());
-        let bad = AutonomyConfig { command_timeout_ms: 600.0, ..AutonomyConfig::default() };
+        let bad = AutonomyConfig { command_timeout_ms: 500.0, ..AutonomyConfig::default() };
         assert_eq!(bad.validate().unwrap_err().key, "command_timeout_ms");
         let bad = AutonomyConfig { silent_speed_scale: 1.5, ..AutonomyConfig::default() };
         assert_eq!(bad.validate().unwrap_err().key, "silent_speed_scale");
