@@ -62,8 +62,8 @@ fn frames() -> Vec<Frame> {
         AutonomyCommand { counter: 13, linear_m_s: -3.0, yaw_rate_rad_s: 0.001 }.encode(),
         SpeedScale { counter: 8, scale: 0.375 }.encode(),
         SpeedScale { counter: 0, scale: 1.0 }.encode(),
-        OdometryPose { x_m: -8388.608, y_m: 12.345, heading_rad: 3.1416 }.encode(),
-        OdometryPose { x_m: 8388.607, y_m: -0.001, heading_rad: -3.1415 }.encode(),
+        OdometryPose { x_m: -8388.608, y_m: 12.345, heading_rad: std::f64::consts::PI }.encode(),
+        OdometryPose { x_m: 8388.607, y_m: -0.001, heading_rad: -3.0 }.encode(),
         OdometryTwist { counter: 2, linear_m_s: 1.234, yaw_rate_rad_s: -0.5 }.encode(),
     ];
     for (k, pos) in [0u32, 1, 524_288, 0xFFFF_FFFF].into_iter().enumerate() {

@@ -58,7 +58,7 @@ pub enum RosIn {
 #[derive(Debug, Clone, PartialEq)]
 pub enum RosOut {
     /// `/odom`.
-    Odom(msgs::Odometry),
+    Odom(Box<msgs::Odometry>),
     /// `/tf`: `odom → base_link`.
     Tf(msgs::TfMessage),
     /// `/joint_states`.
@@ -291,7 +291,7 @@ impl BridgeCore {
                     self.twist.last = Some((t, now_s));
                     self.counters.ros_out += 3;
                     let stamp = Time::from_s(now_s);
-                    out(RosOut::Odom(self.odometry(stamp, &t)));
+                    out(RosOut::Odom(Box::new(self.odometry(stamp, &t))));
                     out(RosOut::Tf(self.tf(stamp)));
                     out(RosOut::JointStates(self.joint_states(stamp, now_s)));
                 }
@@ -542,7 +542,7 @@ mod tests {
     fn odometry_is_unwrapped_checked_and_published_with_its_frames() {
         let mut b = BridgeCore::new(BridgeConfig::default());
         let mut out = vec![];
-        let mut put = |b: &mut BridgeCore, f: Frame, t: f64, out: &mut Vec<RosOut>| b.on_frame(&f, t, &mut |m| out.push(m));
+        let put = |b: &mut BridgeCore, f: Frame, t: f64, out: &mut Vec<RosOut>| b.on_frame(&f, t, &mut |m| out.push(m));
         let mut k = 0u8;
         let mut twist = |v: f64| {
             k = (k + 1) % 15;
@@ -556,7 +556,7 @@ mod tests {
         }
         let (x, y, _) = b.pose();
         assert!((x - (8388.5 + 0.216)).abs() < 1e-6 && (y - 1.0).abs() < 1e-9, "{x}");
-        let odoms: Vec<&msgs::Odometry> = out.iter().filter_map(|m| if let RosOut::Odom(o) = m { Some(o) } else { None }).collect();
+        let odoms: Vec<&msgs::Odometry> = out.iter().filter_map(|m| if let RosOut::Odom(o) = m { Some(&**o) } else { None }).collect();
         assert_eq!(odoms.len(), 4);
         assert_eq!((odoms[3].header.frame_id.as_str(), odoms[3].child_frame_id.as_str()), ("odom", "base_link"));
         assert_eq!(odoms[3].twist.twist.linear.x, 5.0);

@@ -142,7 +142,7 @@ fn run(
                 let mut next = Some(m);
                 while let Some(m) = next {
                     count(match m {
-                        RosOut::Odom(m) => p_odom.publish(m).is_ok(),
+                        RosOut::Odom(m) => p_odom.publish(*m).is_ok(),
                         RosOut::Tf(m) => p_tf.publish(m).is_ok(),
                         RosOut::JointStates(m) => p_js.publish(m).is_ok(),
                         RosOut::Battery(m) => p_bat.publish(m).is_ok(),

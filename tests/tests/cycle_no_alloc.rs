@@ -198,3 +198,43 @@ fn the_consoles_taps_in_the_emulator_loop_allocate_nothing() {
     assert_eq!(allocations() - before, 0, "the loop's side of the console allocated");
     assert_eq!(taps.rows_dropped.load(std::sync::atomic::Ordering::Relaxed), 100_000 - (1 << 16));
 }
+
+/// Shared control too (issue 27): the hand-over, an autonomy driving at
+/// 20 Hz with a collision monitor's scale, the stick's preemption, the
+/// second hand-over and the stale command's stop, and the odometry sent
+/// every 20 ms: no allocation in the cycle.
+#[test]
+fn shared_control_allocates_nothing() {
+    use can_proto::e2e::AliveCounter;
+    let s = Scenario::parse("duration_s = 12.0\n").unwrap();
+    let profiles = epw_cycle::profiles::ProfileSet::single(s.shaping).with_autonomy(0, true);
+    let setup = epw_tools::sim::DaemonSetup::from_cycle(CycleConfig::default()).with_profiles(profiles);
+    let mut ls = Lockstep::with_setup(&s, setup, epw_plant::PlantConfig::default()).unwrap();
+    let (mut cmd, mut scale) = (AliveCounter::default(), AliveCounter::default());
+    let mut in_cycle = 0u64;
+    let mut engaged_cycles = 0;
+    for n in 0..10_000u64 {
+        match n {
+            500 | 6000 => ls.plant.apply(epw_plant::PlantCommand::AutonomyButton { duration_ms: 50.0 }).unwrap(),
+            4000 => ls.plant.apply(epw_plant::PlantCommand::Joystick { x: 0.3, y: 0.0 }).unwrap(),
+            4500 => ls.plant.apply(epw_plant::PlantCommand::Joystick { x: 0.0, y: 0.0 }).unwrap(),
+            _ => {}
+        }
+        if n % 50 == 0 && n < 8000 {
+            let f = can_proto::AutonomyCommand { counter: cmd.next_value(), linear_m_s: 0.4, yaw_rate_rad_s: 0.2 }.encode();
+            ls.hub.broadcast(usize::MAX, Received::Frame(f));
+            let f = can_proto::SpeedScale { counter: scale.next_value(), scale: 0.8 }.encode();
+            ls.hub.broadcast(usize::MAX, Received::Frame(f));
+        }
+        ls.plant.step(&mut ls.plant_bus);
+        let before = allocations();
+        let out = ls.cycle.step(&mut ls.daemon_bus, n as f64 * 1e-3, ls.timing);
+        in_cycle += allocations() - before;
+        engaged_cycles += out.autonomy.engaged as u32;
+    }
+    let c = ls.cycle.counters();
+    assert_eq!((c.autonomy_engaged, c.autonomy_preempted, c.autonomy_stale), (2, 1, 1), "{c:?}");
+    assert!(engaged_cycles > 5000 && c.valid_autonomy == 160 && c.valid_speed_scale == 160, "{engaged_cycles} {c:?}");
+    assert!(ls.cycle.odometry().x_m > 0.5, "{:?}", ls.cycle.odometry());
+    assert_eq!(in_cycle, 0, "the scan cycle allocated {in_cycle} times");
+}

@@ -73,7 +73,7 @@ fn main() -> Result<()> {
             let p = x.plant.pos_m;
             travelled_m += (p[0] - last_pos[0]).hypot(p[1] - last_pos[1]);
             last_pos = [p[0], p[1]];
-            if (t * 1000.0).round() as u64 % 20 == 0 {
+            if ((t * 1000.0).round() as u64).is_multiple_of(20) {
                 let (ox, oy, oyaw) = core.pose();
                 truth.push(json!([t, p[0], p[1], x.plant.heading_rad, travelled_m, ox, oy, oyaw, x.plant.v_m_s]));
             }
