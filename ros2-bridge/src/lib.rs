@@ -20,4 +20,7 @@ pub mod dds;
 pub mod msgs;
 pub mod run;
 
+/// The ROS 2 client the bridge is built on, for peers in tests.
+pub use ros2_client;
+
 pub use core::{BridgeConfig, BridgeCore, BridgeCounters, RosIn, RosOut};

@@ -4,8 +4,9 @@
 //! (`float64[36]`) are written as CDR tuples (no length), sequences and
 //! strings with theirs.
 
+use serde::de::{SeqAccess, Visitor};
 use serde::ser::SerializeTuple;
-use serde::{Deserialize, Serialize, Serializer};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 /// `builtin_interfaces/msg/Time`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -120,8 +121,28 @@ impl Serialize for Covariance {
     }
 }
 
+impl<'de> Deserialize<'de> for Covariance {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Covariance, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = Covariance;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("36 float64")
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Covariance, A::Error> {
+                let mut c = [0.0; 36];
+                for (i, v) in c.iter_mut().enumerate() {
+                    *v = seq.next_element()?.ok_or_else(|| serde::de::Error::invalid_length(i, &self))?;
+                }
+                Ok(Covariance(c))
+            }
+        }
+        d.deserialize_tuple(36, V)
+    }
+}
+
 /// `geometry_msgs/msg/PoseWithCovariance`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PoseWithCovariance {
     /// The pose.
     pub pose: Pose,
@@ -130,7 +151,7 @@ pub struct PoseWithCovariance {
 }
 
 /// `geometry_msgs/msg/TwistWithCovariance`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TwistWithCovariance {
     /// The twist.
     pub twist: Twist,
@@ -139,7 +160,7 @@ pub struct TwistWithCovariance {
 }
 
 /// `nav_msgs/msg/Odometry`: `/odom`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Odometry {
     /// `odom`, stamped.
     pub header: Header,

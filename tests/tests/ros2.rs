@@ -181,9 +181,17 @@ exit $rc
     let last = bat.last().unwrap();
     assert!((last[0].as_f64().unwrap() - 24.0).abs() < 1.5 && last[3].as_bool() == Some(true), "{last}");
     let diag = obs["diagnostics"].as_array().unwrap();
-    let d = diag.last().unwrap();
-    assert_eq!((d[0][1].as_str(), d[0][2].as_str(), d[0][0].as_i64()), (Some("epwd: supervisor"), Some("Ready"), Some(0)), "{d}");
-    assert_eq!(d[0][3]["autonomy_engaged"].as_str(), Some("true"), "{d}");
-    assert_eq!(d[1][1].as_str(), Some("epw-ros2: bridge"));
+    // Every one: epwd's supervisor OK (Ready or Driving) and the bridge's;
+    // among them the autonomy driving.
+    for d in diag {
+        assert_eq!(
+            (d[0][1].as_str(), d[0][0].as_i64(), d[1][1].as_str(), d[1][0].as_i64()),
+            (Some("epwd: supervisor"), Some(0), Some("epw-ros2: bridge"), Some(0)),
+            "{d}"
+        );
+    }
+    let driving =
+        diag.iter().filter(|d| d[0][2].as_str() == Some("Driving") && d[0][3]["autonomy_engaged"].as_str() == Some("true")).count();
+    assert!(driving >= 10, "{driving} /diagnostics with the autonomy driving");
     let _ = std::fs::remove_dir_all(&dir);
 }

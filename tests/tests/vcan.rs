@@ -851,3 +851,93 @@ fn a_log_played_back_with_canplayer_is_heard_unchanged() {
     let dec = std::process::Command::new(epw_tests::procs::bin("epw")).args(["decode", "--quiet"]).arg(&heard_path).status().unwrap();
     assert!(dec.success(), "epw decode found protection errors in what canplayer sent");
 }
+
+/// Issue 27, the bridge's CAN side on the kernel's bus: `epw-ros2` on
+/// vcan0 beside epwd and the emulator, a scripted ROS 2 peer (`ros2_peer`,
+/// a second DDS participant on loopback) publishing `/cmd_vel` 0.5 m/s at
+/// 20 Hz for 10 s and listening to `/odom`. The user hands over with the
+/// autonomy button; the chair follows; when the peer stops publishing the
+/// stop begins within 0.5 s of its last command on the wire (candump's
+/// stamps) and ends within the shaper's stop; every frame of the run
+/// decodes, none refused; `/odom` reached the peer at 50 Hz.
+#[test]
+fn the_ros2_bridge_over_vcan_with_a_scripted_peer() {
+    use epw_tests::procs::bin;
+    use std::process::{Command, Stdio};
+    // Discovery's multicast on loopback (the guest's only other link is
+    // the emulator's user network, which DDS must not need).
+    let _ = Command::new("ip").args(["link", "set", "lo", "multicast", "on"]).status();
+    let _ = Command::new("ip").args(["route", "add", "224.0.0.0/4", "dev", "lo"]).stderr(Stdio::null()).status();
+    let extra = "[[profiles]]\nname = \"outdoor\"\nautonomy = true\n".to_string();
+    let mut run = VcanRun::start("ros2", RunOptions { daemon_extra_toml: extra, ..RunOptions::default() });
+    run.wait_state("Ready", Duration::from_secs(10));
+    let dir = run.dir.clone();
+    let mut bridge = Command::new(bin("epw-ros2"))
+        .args(["--can", "vcan0", "--domain", "11"])
+        .stderr(std::fs::File::create(dir.join("bridge.err")).unwrap())
+        .spawn()
+        .expect("epw-ros2");
+    let mut peer = Command::new(bin("ros2_peer"))
+        .args(["--domain", "11", "--publish-s", "10", "--listen-s", "4", "--out"])
+        .arg(dir.join("peer.json"))
+        .stderr(std::fs::File::create(dir.join("peer.err")).unwrap())
+        .spawn()
+        .expect("ros2_peer");
+    // The first commands reach epwd (discovery done), then the user presses.
+    let t0 = std::time::Instant::now();
+    while run.status()["counters"]["valid_autonomy"].as_u64().unwrap_or(0) == 0 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(8),
+            "no AutonomyCommand reached epwd: {}",
+            std::fs::read_to_string(dir.join("bridge.err")).unwrap_or_default()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    run.plant_ctl(r#"{"cmd":"autonomy_button","duration_ms":100}"#);
+    run.wait_state("Driving", Duration::from_secs(3));
+    std::thread::sleep(Duration::from_secs(3));
+    let w = run.plant_ctl(r#"{"cmd":"status"}"#)["status"]["speed_rad_s"].clone();
+    let v = 0.5 * epw_model::Params::default().wheel_radius_m * (w[0].as_f64().unwrap() + w[1].as_f64().unwrap());
+    assert!((v - 0.5).abs() < 0.01, "the autonomy's 0.5 m/s: {v} m/s");
+    assert_eq!(peer.wait().unwrap().code(), Some(0), "{}", std::fs::read_to_string(dir.join("peer.err")).unwrap_or_default());
+    let st = run.wait_state("Ready", Duration::from_secs(5));
+    let c = &st["counters"];
+    let _ = Command::new("kill").arg("-TERM").arg(bridge.id().to_string()).status();
+    assert_eq!(bridge.wait().unwrap().code(), Some(0), "epw-ros2's exit");
+    let bridge_err = std::fs::read_to_string(dir.join("bridge.err")).unwrap_or_default();
+    let peer_json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("peer.json")).unwrap()).unwrap();
+    let log = wire::read_log(&run.stop());
+    eprintln!("epw-ros2: {}", bridge_err.trim());
+    eprintln!("ros2_peer: {peer_json}");
+    assert_eq!((c["autonomy_engaged"].as_u64(), c["autonomy_stale"].as_u64()), (Some(1), Some(1)), "{c}");
+    assert_eq!((c["crc_errors"].as_u64(), c["counter_lost"].as_u64(), c["counter_repeated"].as_u64()), (Some(0), Some(0), Some(0)), "{c}");
+    // Every frame of the run decodes.
+    let bad: Vec<_> = log.iter().filter(|l| Message::decode(&l.frame).is_err()).map(|l| l.frame).collect();
+    assert!(bad.is_empty(), "{} frames did not decode: {:?}", bad.len(), &bad[..bad.len().min(5)]);
+    let cmds = wire::of(&log, defs::AUTONOMY_COMMAND.id);
+    assert!(cmds.len() >= 150 && cmds.len() as u64 == c["valid_autonomy"].as_u64().unwrap(), "{} commands on the wire, {c}", cmds.len());
+    // The stop after the last command: the references fall within 0.5 s,
+    // and reach zero within the shaper's stop from 0.5 m/s.
+    let last = cmds.last().unwrap().t_s;
+    let refs: Vec<(f64, f64)> = wire::of(&log, defs::DRIVE_REFERENCE.id)
+        .iter()
+        .filter_map(|l| match Message::decode(&l.frame) {
+            Ok(Message::DriveReference(r)) => Some((l.t_s, r.omega_rad_s[0] + r.omega_rad_s[1])),
+            _ => None,
+        })
+        .collect();
+    let cruise = refs.iter().rev().find(|(t, _)| *t <= last).unwrap().1;
+    let begin = refs.iter().find(|(t, w)| *t > last && *w < cruise - 1e-3).expect("the references never fell").0;
+    let rest = refs.iter().find(|(t, w)| *t > begin && w.abs() < 1e-3).expect("never at rest").0;
+    eprintln!(
+        "ros2 over vcan: the stop began {:.3} s after the last command on the wire, at rest {:.3} s later",
+        begin - last,
+        rest - begin
+    );
+    assert!(begin - last <= 0.5, "{} s", begin - last);
+    assert!(rest - begin <= 1.25 + 0.1, "{} s", rest - begin);
+    // /odom at 50 Hz at the peer, which heard the cruise.
+    assert!(peer_json["odom_rate_hz"].as_f64().unwrap() >= 49.0 && peer_json["odom"].as_u64().unwrap() > 400, "{peer_json}");
+    assert!((peer_json["top_v_m_s"].as_f64().unwrap() - 0.5).abs() < 0.01, "{peer_json}");
+    assert_eq!(peer_json["last_v_m_s"].as_f64(), Some(0.0), "{peer_json}");
+}

@@ -310,10 +310,23 @@ const SHIPPED_SWEEPS: [&str; 4] = ["drive", "robustness", "faults", "envelope"];
 
 /// What the chair's process must never link: the web console's stack, the
 /// plots, the sweep's thread pool and progress bar, identification's
-/// linear algebra, and the emulator (issue 23: the service holds only the
-/// chair, accountable crate by crate).
-const NOT_IN_THE_SERVICE: [&str; 9] =
-    ["axum", "hyper", "plotters", "rayon", "indicatif", "nalgebra", "epw-plant", "epw-console", "epw-tools"];
+/// linear algebra, the emulator (issue 23: the service holds only the
+/// chair, accountable crate by crate), and the ROS 2 bridge's DDS (issue
+/// 27: nothing of DDS enters epwd).
+const NOT_IN_THE_SERVICE: [&str; 12] = [
+    "axum",
+    "hyper",
+    "plotters",
+    "rayon",
+    "indicatif",
+    "nalgebra",
+    "epw-plant",
+    "epw-console",
+    "epw-tools",
+    "epw-ros2",
+    "ros2-client",
+    "rustdds",
+];
 
 /// `cargo tree -p epwd -e normal` has none of [`NOT_IN_THE_SERVICE`].
 fn service_holds_only_the_chair() -> Result<()> {
@@ -584,7 +597,15 @@ fn native_vcan() -> bool {
 }
 
 fn vcan_tests(filter: &[String]) -> Result<()> {
-    run("cargo build --release -p epwd -p epw-tools", cargo().args(["build", "--release", "-p", "epwd", "-p", "epw-tools"]))?;
+    run(
+        "cargo build --release -p epwd -p epw-tools -p epw-ros2",
+        cargo().args(["build", "--release", "-p", "epwd", "-p", "epw-tools", "-p", "epw-ros2"]),
+    )?;
+    // The scripted ROS 2 peer of the bridge's vcan test.
+    run(
+        "cargo build --release -p epw-tests --bin ros2_peer",
+        cargo().args(["build", "--release", "-p", "epw-tests", "--bin", "ros2_peer"]),
+    )?;
     let exe = vcan_test_executable()?;
     let bin_dir = root().join("target/release");
     let filter = filter.join(" ");

@@ -37,6 +37,8 @@ B=/tmp/epw-bin
 mkdir -p $B
 cp target/release/epwd target/release/epw target/release/epw-plant $B/
 [ -e target/release/vcan-demo ] && cp target/release/vcan-demo $B/
+[ -e target/release/epw-ros2 ] && cp target/release/epw-ros2 $B/
+[ -e target/release/ros2_peer ] && cp target/release/ros2_peer $B/
 "#;
 
 /// The guest runs on virtual time: `-icount shift=N,sleep=off` makes each
