@@ -237,6 +237,11 @@ fn test() -> Result<()> {
         cargo().args(["test", "-p", "can-proto", "--features", "embedded-can", "--lib"]),
     )?;
     ensure_cantools()?;
+    // The ROS 2 test (tests/tests/ros2.rs) makes a network namespace with
+    // only loopback: util-linux's unshare and iproute2's ip.
+    if Command::new("ip").arg("-V").stdout(std::process::Stdio::null()).status().map(|s| !s.success()).unwrap_or(true) {
+        apt_install(&["iproute2"])?;
+    }
     // The property tests draw from one fixed seed in the gate, so the gate
     // gives the same answer every time (a draw that fails is then a finding
     // to fix, found again by anyone); `PROPTEST_RNG_SEED=<n> cargo test`
