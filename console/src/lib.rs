@@ -541,11 +541,15 @@ async fn run_csv(State(c): State<Shared>) -> Response {
 /// live mode /can from the candump recording), written beside its CSV
 /// once the run is complete, from the CSV's rows.
 async fn run_mcap(State(c): State<Shared>) -> Response {
-    let (found, candump) = match &c.mode {
-        Mode::Sim(_) => {
-            (c.run.lock().ok().and_then(|r| r.as_ref().map(|r| (r.id, r.csv_path.clone(), r.csv_complete.load(Ordering::Acquire)))), None)
-        }
-        Mode::Live(l) => (l.recording_csv(), l.recording_candump().map(|(_, p, _)| p)),
+    // Live: candump's stamps are the wall clock's, the rows' the
+    // emulator's; the offset the pump measured puts /can on the rows' time.
+    let (found, candump, offset_s) = match &c.mode {
+        Mode::Sim(_) => (
+            c.run.lock().ok().and_then(|r| r.as_ref().map(|r| (r.id, r.csv_path.clone(), r.csv_complete.load(Ordering::Acquire)))),
+            None,
+            0.0,
+        ),
+        Mode::Live(l) => (l.recording_csv(), l.recording_candump().map(|(_, p, _)| p), l.recording_clock_offset_s().unwrap_or(0.0)),
     };
     match found {
         None => bad(StatusCode::NOT_FOUND, json!({"ok": false, "error": "no run yet"})),
@@ -556,7 +560,7 @@ async fn run_mcap(State(c): State<Shared>) -> Response {
             let made = tokio::task::spawn_blocking(move || -> anyhow::Result<()> {
                 let text = std::fs::read_to_string(&csv)?;
                 let rows = epw_mcap::rows_from_csv(&text)?;
-                epw_mcap::write_run(&out, &rows, candump.as_deref())
+                epw_mcap::write_run_aligned(&out, &rows, candump.as_deref(), offset_s)
             })
             .await;
             match made {

@@ -85,6 +85,20 @@ struct Recording {
     csv: Option<CsvSink>,
     candump: Option<BufWriter<std::fs::File>>,
     candump_lines: u64,
+    /// The wall clock (s since the epoch) less the emulator's time, the
+    /// least seen over the rows as the pump took them (the closest to the
+    /// moment each was made): what maps candump's stamps onto the rows'.
+    wall_minus_emulator_s: Option<f64>,
+}
+
+impl Recording {
+    /// A row of emulator time `t_s` taken at the wall clock's `wall_s`.
+    fn note_row(&mut self, t_s: f64, wall_s: f64) {
+        let d = wall_s - t_s;
+        if d.is_finite() && self.wall_minus_emulator_s.is_none_or(|m| d < m) {
+            self.wall_minus_emulator_s = Some(d);
+        }
+    }
 }
 
 /// The console's side.
@@ -157,7 +171,15 @@ impl LiveLink {
         let csv = CsvSink::create(&csv_path)?;
         let candump = BufWriter::new(super::create_private_file(&candump_path)?);
         if let Ok(mut r) = self.rec.lock() {
-            *r = Some(Recording { id, csv_path, candump_path, csv: Some(csv), candump: Some(candump), candump_lines: 0 });
+            *r = Some(Recording {
+                id,
+                csv_path,
+                candump_path,
+                csv: Some(csv),
+                candump: Some(candump),
+                candump_lines: 0,
+                wall_minus_emulator_s: None,
+            });
         }
         Ok(id)
     }
@@ -184,6 +206,12 @@ impl LiveLink {
     /// The recording's candump log: id, path, closed.
     pub fn recording_candump(&self) -> Option<(u64, PathBuf, bool)> {
         self.rec.lock().ok()?.as_ref().map(|r| (r.id, r.candump_path.clone(), r.candump.is_none()))
+    }
+
+    /// The wall clock less the emulator's time for this recording, s (None
+    /// before its first row): candump's stamps less this are the rows'.
+    pub fn recording_clock_offset_s(&self) -> Option<f64> {
+        self.rec.lock().ok()?.as_ref().and_then(|r| r.wall_minus_emulator_s)
     }
 }
 
@@ -245,10 +273,13 @@ fn pump_loop(taps: &LiveTaps, period_s: f64, rec: &Mutex<Option<Recording>>, sto
         let mut rid = 0;
         if let Ok(mut g) = rec.lock() {
             rid = g.as_ref().map_or(0, |r| r.id);
-            let mut csv = g.as_mut().and_then(|r| r.csv.as_mut());
+            let wall = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(f64::NAN, |d| d.as_secs_f64());
             while let Some(r) = taps.rows.pop() {
-                if let Some(c) = csv.as_mut() {
+                if let Some(rec) = g.as_mut()
+                    && let Some(c) = rec.csv.as_mut()
+                {
                     c.write(&r);
+                    rec.note_row(r.t_s, wall);
                 }
                 dec.push(&r);
             }
@@ -325,5 +356,30 @@ fn pump_loop(taps: &LiveTaps, period_s: f64, rec: &Mutex<Option<Recording>>, sto
             let _ = tx.send(status.to_string().into());
         }
         std::thread::sleep(Duration::from_secs_f64(PUMP_PERIOD_S));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_clock_offset_is_the_least_seen_over_the_rows() {
+        let mut r = Recording {
+            id: 1,
+            csv_path: PathBuf::new(),
+            candump_path: PathBuf::new(),
+            csv: None,
+            candump: None,
+            candump_lines: 0,
+            wall_minus_emulator_s: None,
+        };
+        // Rows made at wall = t + 1000, taken 30 ms, 1 ms and 12 ms late.
+        for (t, late) in [(1.0, 0.030), (1.001, 0.001), (1.002, 0.012)] {
+            r.note_row(t, 1000.0 + t + late);
+        }
+        assert!((r.wall_minus_emulator_s.unwrap() - 1000.001).abs() < 1e-9);
+        r.note_row(f64::NAN, 5.0);
+        assert!((r.wall_minus_emulator_s.unwrap() - 1000.001).abs() < 1e-9, "a NaN leaves it");
     }
 }

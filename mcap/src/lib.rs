@@ -144,6 +144,14 @@ fn ns(t_s: f64) -> u64 {
 /// Writes `rows` (one per cycle) and, when given, the candump log's frames
 /// (their times on the run's clock) to `path`.
 pub fn write_run(path: &Path, rows: &[Row], candump: Option<&Path>) -> Result<()> {
+    write_run_aligned(path, rows, candump, 0.0)
+}
+
+/// As [`write_run`], with the candump log on another clock: its time less
+/// `can_clock_minus_rows_s` is the rows' time (the console's live
+/// recording: candump's stamps are the wall clock's, since the epoch, and
+/// the rows' the emulator's), so `/can` and the rows share one timeline.
+pub fn write_run_aligned(path: &Path, rows: &[Row], candump: Option<&Path>, can_clock_minus_rows_s: f64) -> Result<()> {
     let f = std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?;
     let mut w = writer::Writer::new(std::io::BufWriter::new(f), "ros2")?;
     let s_odom = w.schema("nav_msgs/msg/Odometry", "ros2msg", ros2::odometry_schema().as_bytes())?;
@@ -157,6 +165,11 @@ pub fn write_run(path: &Path, rows: &[Row], candump: Option<&Path>) -> Result<()
     if let Some(log) = candump {
         let text = std::fs::read_to_string(log).with_context(|| format!("cannot read {}", log.display()))?;
         frames = frames_of(&text);
+        if can_clock_minus_rows_s != 0.0 {
+            for (t, _) in &mut frames {
+                *t -= can_clock_minus_rows_s;
+            }
+        }
     }
     let c_can = if candump.is_some() {
         let s = w.schema("can_msgs/msg/Frame", "ros2msg", ros2::can_frame_schema().as_bytes())?;

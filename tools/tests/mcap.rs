@@ -48,6 +48,34 @@ fn a_simulated_run_as_mcap_decodes_in_the_mcap_readers_to_the_csvs_values() {
     for topic in ["/odom: 2000 messages", "/joint_states: 2000 messages", "/wheel_command: 2000 messages", "/can: "] {
         assert!(text.contains(topic), "{topic} not in\n{text}");
     }
+    // The console's live recording: candump on the wall clock (since the
+    // epoch), the rows on the emulator's. Aligned by the offset the
+    // console measures, /can shares the rows' timeline.
+    let epoch = 1_765_000_000.0;
+    let shifted: String = std::fs::read_to_string(dir.join("bus.log"))
+        .unwrap()
+        .lines()
+        .map(|l| match l.strip_prefix('(').and_then(|r| r.split_once(')')) {
+            Some((ts, rest)) => format!("({:.6}){rest}\n", ts.parse::<f64>().unwrap() + epoch),
+            None => format!("{l}\n"),
+        })
+        .collect();
+    std::fs::write(dir.join("bus-wall.log"), shifted).unwrap();
+    let rows = epw_mcap::rows_from_csv(&std::fs::read_to_string(out.join("clf.csv")).unwrap()).unwrap();
+    epw_mcap::write_run_aligned(&dir.join("live.mcap"), &rows, Some(&dir.join("bus-wall.log")), epoch).unwrap();
+    let check = Command::new(&py)
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/mcap_check.py"))
+        .arg(dir.join("live.mcap"))
+        .arg("--csv")
+        .arg(out.join("clf.csv"))
+        .arg("--candump")
+        .arg(dir.join("bus-wall.log"))
+        .args(["--can-offset", &format!("{epoch}")])
+        .output()
+        .unwrap();
+    let text = format!("{}{}", String::from_utf8_lossy(&check.stdout), String::from_utf8_lossy(&check.stderr));
+    eprintln!("aligned (live): {text}");
+    assert!(check.status.success() && text.contains("/can: "), "{text}");
     // One case of a shipped sweep again, with its traces: the CSV and the MCAP beside it.
     let case = dir.join("case");
     let st = Command::new(env!("CARGO_BIN_EXE_epw"))

@@ -24,6 +24,9 @@ ap = argparse.ArgumentParser()
 ap.add_argument("mcap")
 ap.add_argument("--csv")
 ap.add_argument("--candump")
+# The candump log's clock less the MCAP's (a live recording: candump's
+# stamps are the wall clock's, the rows' the emulator's).
+ap.add_argument("--can-offset", type=float, default=0.0)
 ap.add_argument("--replay-csv")
 args = ap.parse_args()
 mcap_path, candump = args.mcap, args.candump
@@ -100,10 +103,18 @@ if candump:
         assert schema == "can_msgs/msg/Frame", schema
         ts, _iface, frame = l.split()[:3]
         ident, data = frame.split("#")
-        near(stamp(m.header), ts.strip("()"), f"can[{i}] stamp")
+        near(stamp(m.header) + args.can_offset, ts.strip("()"), f"can[{i}] stamp")
+        near(log_time * 1e-9 + args.can_offset, ts.strip("()"), f"can[{i}] log time")
         if m.id != int(ident, 16) or bytes(m.data[: m.dlc]).hex().upper() != data.upper():
             if bad < 10:
                 print(f"can[{i}]: MCAP {m.id:03X}#{bytes(m.data[:m.dlc]).hex()} vs candump {frame}")
+            bad += 1
+    if rows and msgs:
+        # On the rows' timeline: the bus's frames within the run's span.
+        t0, t1 = float(rows[0]["t_s"]), float(rows[-1]["t_s"])
+        inside = sum(1 for (_, lt, _) in msgs if t0 - 0.01 <= lt * 1e-9 <= t1 + 0.01)
+        if inside < 0.99 * len(msgs):
+            print(f"/can: only {inside} of {len(msgs)} frames on the rows' timeline [{t0}, {t1}] s")
             bad += 1
     print(f"/can: {len(msgs)} frames, each the candump log's")
 
