@@ -16,12 +16,30 @@ pub struct ShaperLimits {
     pub max_forward_m_s: f64,
     /// Linear speed at full backward deflection, m/s.
     pub max_reverse_m_s: f64,
-    /// Linear acceleration limit, m/s².
+    /// Linear acceleration limit, m/s²: each direction's acceleration and
+    /// deceleration below, where those are 0.
     pub max_accel_m_s2: f64,
+    /// Speeding up forward, m/s² (0: `max_accel_m_s2`).
+    pub forward_accel_m_s2: f64,
+    /// Slowing down from forward (the stick let go or pulled back), m/s²
+    /// (0: `max_accel_m_s2`).
+    pub forward_decel_m_s2: f64,
+    /// Speeding up in reverse, m/s² (0: `max_accel_m_s2`).
+    pub reverse_accel_m_s2: f64,
+    /// Slowing down from reverse, m/s² (0: `max_accel_m_s2`).
+    pub reverse_decel_m_s2: f64,
+    /// The supervisor's controlled stops (joystick lost, EmergencyStop,
+    /// inhibit, battery critical, shutdown), m/s² (0: the direction's
+    /// deceleration).
+    pub emergency_decel_m_s2: f64,
     /// Linear jerk limit, m/s³.
     pub max_jerk_m_s3: f64,
     /// Rotation speed at full side deflection, rad/s.
     pub max_yaw_rate_rad_s: f64,
+    /// Rotation speed at full side deflection while at full forward (or
+    /// reverse) speed, rad/s, falling linearly from `max_yaw_rate_rad_s` at
+    /// rest (0, or above it: `max_yaw_rate_rad_s` at every speed).
+    pub yaw_rate_at_top_speed_rad_s: f64,
     /// Rotation acceleration limit, rad/s².
     pub max_yaw_accel_rad_s2: f64,
     /// Rotation jerk limit, rad/s³.
@@ -55,8 +73,14 @@ impl Default for ShaperLimits {
             max_forward_m_s: 0.8,
             max_reverse_m_s: 0.4,
             max_accel_m_s2: 0.5,
+            forward_accel_m_s2: 0.0,
+            forward_decel_m_s2: 0.0,
+            reverse_accel_m_s2: 0.0,
+            reverse_decel_m_s2: 0.0,
+            emergency_decel_m_s2: 0.0,
             max_jerk_m_s3: 2.0,
             max_yaw_rate_rad_s: 0.8,
+            yaw_rate_at_top_speed_rad_s: 0.0,
             max_yaw_accel_rad_s2: 1.0,
             max_yaw_jerk_rad_s3: 6.0,
             deadband: 0.05,
@@ -76,10 +100,43 @@ impl ShaperLimits {
     /// (`v1·a/j + v1²/2a + v1·a/j`, `v1 = v0 + a²/2j`: docs/robustness.md,
     /// `stop_beyond_distance`).
     pub fn stopping_distance_m(&self, v0_m_s: f64) -> f64 {
-        let (a, j) = (self.max_accel_m_s2, self.max_jerk_m_s3);
+        let (a, j) = (self.stop_decel_m_s2(v0_m_s >= 0.0), self.max_jerk_m_s3);
         let t1 = a / j;
         let v1 = v0_m_s.abs() + a * a / (2.0 * j);
         v1 * t1 + v1 * v1 / (2.0 * a) + v1 * a / j
+    }
+
+    /// A key that falls back to `max_accel_m_s2` at 0.
+    fn or_max(&self, k: f64) -> f64 {
+        if k > 0.0 { k } else { self.max_accel_m_s2 }
+    }
+
+    /// The linear acceleration limit of a move, m/s²: speeding up or
+    /// slowing down, forward or in reverse (the clinician's four).
+    pub fn linear_limit_m_s2(&self, forward: bool, braking: bool) -> f64 {
+        self.or_max(match (forward, braking) {
+            (true, false) => self.forward_accel_m_s2,
+            (true, true) => self.forward_decel_m_s2,
+            (false, false) => self.reverse_accel_m_s2,
+            (false, true) => self.reverse_decel_m_s2,
+        })
+    }
+
+    /// A controlled stop's deceleration from forward (or reverse), m/s²:
+    /// `emergency_decel_m_s2`, else the direction's deceleration.
+    pub fn stop_decel_m_s2(&self, forward: bool) -> f64 {
+        if self.emergency_decel_m_s2 > 0.0 { self.emergency_decel_m_s2 } else { self.linear_limit_m_s2(forward, true) }
+    }
+
+    /// The yaw rate a full side deflection asks for at `speed_fraction`
+    /// (0 at rest, 1 at full speed) of the top speed, rad/s.
+    pub fn yaw_rate_at(&self, speed_fraction: f64) -> f64 {
+        let top = self.yaw_rate_at_top_speed_rad_s;
+        if !(top > 0.0 && top < self.max_yaw_rate_rad_s) {
+            return self.max_yaw_rate_rad_s;
+        }
+        let f = if speed_fraction.is_finite() { speed_fraction.abs().min(1.0) } else { 0.0 };
+        (1.0 - f) * self.max_yaw_rate_rad_s + f * top
     }
 
     /// Checks every limit; returns the offending key and why.
@@ -88,8 +145,14 @@ impl ShaperLimits {
             ("max_forward_m_s", self.max_forward_m_s, Interval::above(0.0, 5.0)),
             ("max_reverse_m_s", self.max_reverse_m_s, Interval::above(0.0, 5.0)),
             ("max_accel_m_s2", self.max_accel_m_s2, Interval::above(0.0, 10.0)),
+            ("forward_accel_m_s2", self.forward_accel_m_s2, Interval::closed(0.0, 10.0)),
+            ("forward_decel_m_s2", self.forward_decel_m_s2, Interval::closed(0.0, 10.0)),
+            ("reverse_accel_m_s2", self.reverse_accel_m_s2, Interval::closed(0.0, 10.0)),
+            ("reverse_decel_m_s2", self.reverse_decel_m_s2, Interval::closed(0.0, 10.0)),
+            ("emergency_decel_m_s2", self.emergency_decel_m_s2, Interval::closed(0.0, 10.0)),
             ("max_jerk_m_s3", self.max_jerk_m_s3, Interval::above(0.0, 100.0)),
             ("max_yaw_rate_rad_s", self.max_yaw_rate_rad_s, Interval::above(0.0, 10.0)),
+            ("yaw_rate_at_top_speed_rad_s", self.yaw_rate_at_top_speed_rad_s, Interval::closed(0.0, 10.0)),
             ("max_yaw_accel_rad_s2", self.max_yaw_accel_rad_s2, Interval::above(0.0, 50.0)),
             ("max_yaw_jerk_rad_s3", self.max_yaw_jerk_rad_s3, Interval::above(0.0, 500.0)),
             ("deadband", self.deadband, Interval::closed(0.0, 0.5)),
@@ -366,7 +429,8 @@ impl ReferenceShaper {
         let scale = self.speed_scale * self.monitor_scale;
         let [fwd, rev] = self.speed_cap_m_s;
         let v = clean(v_m_s).clamp(-lim.max_reverse_m_s * scale, lim.max_forward_m_s * scale).clamp(-rev, fwd);
-        let yaw_max = lim.max_yaw_rate_rad_s * scale;
+        let top = if v >= 0.0 { lim.max_forward_m_s } else { lim.max_reverse_m_s };
+        let yaw_max = lim.yaw_rate_at(v / (top * scale).max(1e-9)) * scale;
         (v, clean(yaw_rate_rad_s).clamp(-yaw_max, yaw_max))
     }
 
@@ -422,7 +486,7 @@ impl ReferenceShaper {
         let v = if y >= 0.0 { y * lim.max_forward_m_s } else { y * lim.max_reverse_m_s };
         let [fwd, rev] = self.speed_cap_m_s;
         let scale = self.speed_scale * self.monitor_scale;
-        ((scale * v).clamp(-rev, fwd), -x * scale * lim.max_yaw_rate_rad_s)
+        ((scale * v).clamp(-rev, fwd), -x * scale * lim.yaw_rate_at(y))
     }
 
     /// One step toward the joystick's demand, through the tremor filter
@@ -451,6 +515,35 @@ impl ReferenceShaper {
 
     #[inline]
     fn move_toward(&mut self, v_m_s: f64, yaw_rate_rad_s: f64, dt_s: f64) -> WheelReference {
+        self.move_toward_as(v_m_s, yaw_rate_rad_s, dt_s, false)
+    }
+
+    /// One step of a controlled stop (the supervisor's): toward rest at
+    /// `emergency_decel_m_s2` (else the direction's deceleration).
+    #[inline]
+    pub fn step_stop(&mut self, dt_s: f64) -> WheelReference {
+        self.tremor = None;
+        self.move_toward_as(0.0, 0.0, dt_s, true)
+    }
+
+    /// The linear acceleration limit of this step toward `v_m_s`: slowing
+    /// down (toward zero, or across it) takes the deceleration of the
+    /// direction the chair moves in, speeding up the acceleration of the
+    /// direction it goes; a controlled stop the emergency deceleration.
+    /// Where the limit falls below the rate the axis has (let go while
+    /// speeding up harder than it may slow down), the rate steps down to
+    /// it: the one step in the shaped acceleration, always toward less.
+    fn linear_limit_toward(&self, v_m_s: f64, stop: bool) -> f64 {
+        let v = self.linear.value;
+        let braking = v != 0.0 && (v_m_s * v <= 0.0 || v_m_s.abs() < v.abs());
+        let forward = if braking { v > 0.0 } else { v_m_s > 0.0 || (v_m_s == 0.0 && v >= 0.0) };
+        let a = if stop { self.limits.stop_decel_m_s2(v >= 0.0) } else { self.limits.linear_limit_m_s2(forward, braking) };
+        a.min(self.accel_cap_m_s2)
+    }
+
+    #[inline]
+    fn move_toward_as(&mut self, v_m_s: f64, yaw_rate_rad_s: f64, dt_s: f64, stop: bool) -> WheelReference {
+        let al = self.linear_limit_toward(v_m_s, stop);
         let lim = &self.limits;
         if !lim.enabled {
             if v_m_s.is_finite() && yaw_rate_rad_s.is_finite() {
@@ -463,7 +556,6 @@ impl ReferenceShaper {
             // several axes): a turn into a straight run would otherwise
             // ask one wheel for both axes' full rates at once, more than
             // the motors have near full speed on a ramp.
-            let al = lim.max_accel_m_s2.min(self.accel_cap_m_s2);
             let (jl, ay, jy) = (lim.max_jerk_m_s3, lim.max_yaw_accel_rad_s2, lim.max_yaw_jerk_rad_s3);
             let (pl, py) = (self.linear.plan(v_m_s, al, jl), self.yaw.plan(yaw_rate_rad_s, ay, jy));
             let t = pl.total_s().max(py.total_s());
@@ -585,6 +677,76 @@ mod tests {
         assert!(w < 0.0, "right is clockwise");
         assert_eq!(s.demand(JoystickPosition { x: 0.03, y: -0.04 }), (0.0, 0.0));
         assert_eq!(s.demand(JoystickPosition { x: f64::NAN, y: f64::INFINITY }), (0.0, 0.0));
+    }
+
+    #[test]
+    fn the_clinicians_accelerations_apply_each_way_and_the_emergency_one_to_stops() {
+        let lim = ShaperLimits {
+            forward_accel_m_s2: 0.6,
+            forward_decel_m_s2: 0.4,
+            reverse_accel_m_s2: 0.3,
+            reverse_decel_m_s2: 0.25,
+            emergency_decel_m_s2: 0.9,
+            ..ShaperLimits::default()
+        };
+        assert!(lim.validate().is_ok());
+        let (r, track) = (0.3, 0.6);
+        let mut s = ReferenceShaper::new(lim, r, track);
+        let dt = 1e-3;
+        // The extreme linear rates of 4 s of steps, and the largest change
+        // of rate between two steps (the jerk).
+        let mut run = |s: &mut ReferenceShaper, step: &dyn Fn(&mut ReferenceShaper) -> WheelReference| {
+            let (mut lo, mut hi, mut jerk) = (0.0f64, 0.0f64, 0.0f64);
+            let mut last = 0.5 * r * s.reference().domega_rad_s2.iter().sum::<f64>();
+            for _ in 0..4000 {
+                let a = 0.5 * r * step(s).domega_rad_s2.iter().sum::<f64>();
+                lo = lo.min(a);
+                hi = hi.max(a);
+                jerk = jerk.max((a - last).abs() / dt);
+                last = a;
+            }
+            (lo, hi, jerk, s.body_velocity().0)
+        };
+        let stick = |y: f64| move |s: &mut ReferenceShaper| s.step(JoystickPosition { x: 0.0, y }, 1e-3);
+        let near = |a: f64, b: f64| (a - b).abs() < 1e-9;
+        let (_, hi, j, v) = run(&mut s, &stick(1.0));
+        assert!(near(hi, 0.6) && near(v, 0.8) && j <= 2.0 + 1e-6, "forward up {hi} {v} {j}");
+        let (lo, _, j, v) = run(&mut s, &stick(0.0));
+        assert!(near(lo, -0.4) && near(v, 0.0) && j <= 2.0 + 1e-6, "forward down {lo} {j}");
+        let (lo, _, _, v) = run(&mut s, &stick(-1.0));
+        assert!(near(lo, -0.3) && near(v, -0.4), "reverse up {lo} {v}");
+        let (_, hi, _, v) = run(&mut s, &stick(0.0));
+        assert!(near(hi, 0.25) && near(v, 0.0), "reverse down {hi}");
+        run(&mut s, &stick(1.0));
+        let (lo, _, j, v) = run(&mut s, &|s: &mut ReferenceShaper| s.step_stop(1e-3));
+        assert!(near(lo, -0.9) && near(v, 0.0) && j <= 2.0 + 1e-6, "controlled stop {lo} {j}");
+        // Pulled from full forward to full reverse: forward's deceleration
+        // down to zero, then reverse's acceleration.
+        run(&mut s, &stick(1.0));
+        let (lo, _, _, v) = run(&mut s, &stick(-1.0));
+        assert!(near(lo, -0.4) && near(v, -0.4), "across zero {lo} {v}");
+        // Zeros are max_accel_m_s2's; the stop's is the direction's.
+        let d = ShaperLimits::default();
+        assert_eq!((d.linear_limit_m_s2(true, true), d.stop_decel_m_s2(false)), (0.5, 0.5));
+        assert_eq!(ShaperLimits { reverse_decel_m_s2: 0.2, ..d }.stop_decel_m_s2(false), 0.2);
+        let bad = ShaperLimits { forward_decel_m_s2: -0.1, ..d };
+        assert_eq!(bad.validate().unwrap_err().key, "forward_decel_m_s2");
+    }
+
+    #[test]
+    fn the_turn_rate_falls_to_its_top_speed_value() {
+        let lim = ShaperLimits { yaw_rate_at_top_speed_rad_s: 0.3, deadband: 0.0, ..ShaperLimits::default() };
+        assert_eq!((lim.yaw_rate_at(0.0), lim.yaw_rate_at(1.0), lim.yaw_rate_at(f64::NAN)), (0.8, 0.3, 0.8));
+        assert!((lim.yaw_rate_at(0.5) - 0.55).abs() < 1e-12);
+        let s = ReferenceShaper::new(lim, 0.3, 0.6);
+        // On the unit circle: 0.8 forward, 0.6 right.
+        let (v, w) = s.demand(JoystickPosition { x: 0.6, y: 0.8 });
+        assert!((v - 0.64).abs() < 1e-12 && (w + 0.6 * 0.4).abs() < 1e-12, "{v} {w}");
+        assert_eq!(s.demand(JoystickPosition { x: 1.0, y: 0.0 }).1, -0.8, "at rest: the full turn rate");
+        assert!((s.limit_demand(0.8, 2.0).1 - 0.3).abs() < 1e-12, "an autonomy at full speed");
+        // 0, or above the rate at rest: no reduction.
+        assert_eq!(ShaperLimits { yaw_rate_at_top_speed_rad_s: 2.0, ..lim }.yaw_rate_at(1.0), 0.8);
+        assert_eq!(ShaperLimits::default().yaw_rate_at(1.0), 0.8);
     }
 
     #[test]

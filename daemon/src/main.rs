@@ -129,6 +129,18 @@ fn print_envelope(c: &DaemonConfig) {
                     deg(e.climb_slope_rad(l.max_reverse_m_s)),
                     l.stopping_distance_m(l.max_forward_m_s)
                 );
+                println!(
+                    "#     forward {:.2}/{:.2} m/s² up/down, reverse {:.2}/{:.2} m/s²; controlled stops {:.2} m/s²; turns {:.2} rad/s at rest, {:.2} rad/s at full speed, {:.2} rad/s²{}",
+                    l.linear_limit_m_s2(true, false),
+                    l.linear_limit_m_s2(true, true),
+                    l.linear_limit_m_s2(false, false),
+                    l.linear_limit_m_s2(false, true),
+                    l.stop_decel_m_s2(true),
+                    l.max_yaw_rate_rad_s,
+                    l.yaw_rate_at(1.0),
+                    l.max_yaw_accel_rad_s2,
+                    if set.allows_autonomy(i) { "; autonomy allowed" } else { "" }
+                );
             }
         }
     }

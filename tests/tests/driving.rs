@@ -701,3 +701,57 @@ fn position_hold_keeps_a_heavier_user_where_the_chair_stopped() {
         }
     }
 }
+
+/// Issue 26, the clinician's settings: a profile with its own forward and
+/// reverse decelerations and an emergency deceleration. Released from
+/// +0.8 m/s and from −0.4 m/s the chair (the emulator's true speed, not the
+/// reference) slows at a peak within 5 % of the configured deceleration
+/// each way, and a joystick-loss stop from full speed at the emergency one.
+#[test]
+fn the_clinicians_decelerations_hold_on_the_chair_each_way_and_in_a_controlled_stop() {
+    let shaping = epw_control::ShaperLimits {
+        forward_decel_m_s2: 0.4,
+        reverse_decel_m_s2: 0.25,
+        emergency_decel_m_s2: 0.8,
+        ..epw_control::ShaperLimits::default()
+    };
+    let s = Scenario::parse("duration_s = 120.0\n").unwrap();
+    let setup = DaemonSetup::from_cycle(cfg(ControllerKind::ClfObserver)).with_profiles(ProfileSet::single(shaping));
+    let mut ls = Lockstep::with_setup(&s, setup, PlantConfig::default()).unwrap();
+    // The true speed's rate over 20 ms, its extremes.
+    let extremes = |v: &[Sample]| {
+        let (mut lo, mut hi) = (0.0f64, 0.0f64);
+        for k in 10..v.len() - 10 {
+            let a = (v[k + 10].plant.v_m_s - v[k - 10].plant.v_m_s) / 0.020;
+            lo = lo.min(a);
+            hi = hi.max(a);
+        }
+        (lo, hi)
+    };
+    let within = |got: f64, want: f64| (got / want - 1.0).abs() <= 0.05;
+    ls.run(1000);
+    ls.plant.apply(PlantCommand::Joystick { x: 0.0, y: 1.0 }).unwrap();
+    let v = ls.run(5000);
+    assert!((v.last().unwrap().plant.v_m_s - 0.8).abs() < 0.01);
+    ls.plant.apply(PlantCommand::Joystick { x: 0.0, y: 0.0 }).unwrap();
+    let (lo, _) = extremes(&ls.run(4000));
+    eprintln!("released from +0.8 m/s: peak deceleration {:.3} m/s² (configured 0.4)", -lo);
+    assert!(within(-lo, 0.4), "{lo}");
+    ls.plant.apply(PlantCommand::Joystick { x: 0.0, y: -1.0 }).unwrap();
+    let v = ls.run(5000);
+    assert!((v.last().unwrap().plant.v_m_s + 0.4).abs() < 0.01);
+    ls.plant.apply(PlantCommand::Joystick { x: 0.0, y: 0.0 }).unwrap();
+    let (_, hi) = extremes(&ls.run(4000));
+    eprintln!("released from -0.4 m/s: peak deceleration {hi:.3} m/s² (configured 0.25)");
+    assert!(within(hi, 0.25), "{hi}");
+    // The joystick lost at full speed: the supervisor's controlled stop.
+    ls.plant.apply(PlantCommand::Joystick { x: 0.0, y: 1.0 }).unwrap();
+    ls.run(5000);
+    ls.plant.apply(PlantCommand::Fault { fault: FaultKind::StopJoystick, duration_s: 10.0 }).unwrap();
+    let v = ls.run(4000);
+    assert!(v.iter().any(|x| x.daemon.state == SupervisorState::Stopping), "no controlled stop");
+    let (lo, _) = extremes(&v);
+    eprintln!("joystick lost at +0.8 m/s: peak deceleration {:.3} m/s² (emergency, configured 0.8)", -lo);
+    assert!(within(-lo, 0.8), "{lo}");
+    assert!(v.last().unwrap().plant.v_m_s.abs() < 0.005);
+}

@@ -496,7 +496,9 @@ impl ScanCycle {
             },
             // The brakes are not open yet: hold at rest.
             Action::Drive => self.shaper.step_toward(0.0, 0.0, dt),
-            Action::Hold | Action::Stop => self.shaper.step_toward(0.0, 0.0, dt),
+            Action::Hold => self.shaper.step_toward(0.0, 0.0, dt),
+            // The supervisor's controlled stop: the emergency deceleration.
+            Action::Stop => self.shaper.step_stop(dt),
             Action::Disable | Action::Exit => {
                 self.shaper.halt();
                 self.controller.reset();
