@@ -31,11 +31,14 @@ pub enum Node {
     /// The ROS 2 bridge (`epw-ros2`): autonomy commands and the collision
     /// monitor's speed scale in, odometry out.
     Ros2Bridge = 0x07,
+    /// The attendant's joystick module, at the back of the chair.
+    Attendant = 0x08,
 }
 
 impl Node {
     /// Every node.
-    pub const ALL: [Node; 7] = [Node::Epwd, Node::DriveR, Node::DriveL, Node::Joystick, Node::Inclinometer, Node::Plant, Node::Ros2Bridge];
+    pub const ALL: [Node; 8] =
+        [Node::Epwd, Node::DriveR, Node::DriveL, Node::Joystick, Node::Inclinometer, Node::Plant, Node::Ros2Bridge, Node::Attendant];
 
     /// Its DBC name.
     pub const fn dbc_name(self) -> &'static str {
@@ -47,6 +50,7 @@ impl Node {
             Node::Inclinometer => "INCLINOMETER",
             Node::Plant => "PLANT",
             Node::Ros2Bridge => "ROS2_BRIDGE",
+            Node::Attendant => "ATTENDANT",
         }
     }
 
@@ -256,7 +260,7 @@ pub(crate) mod sig {
         SignalDef::new("Pitch", 16, 16, true, 0.01, 0.0, -90.0, 90.0, "deg", "Chassis pitch, nose up positive"),
         SignalDef::new("Roll", 32, 16, true, 0.01, 0.0, -90.0, 90.0, "deg", "Chassis roll, right side down positive"),
     ];
-    pub const STATUS: [SignalDef; 14] = [
+    pub const STATUS: [SignalDef; 15] = [
         CRC,
         COUNTER,
         SignalDef::new("State", 12, 4, false, 1.0, 0.0, 0.0, 6.0, "", "Supervisor state (see VAL_)"),
@@ -337,6 +341,18 @@ pub(crate) mod sig {
             "",
             "The user has handed driving to the autonomy command (docs/ros2.md)",
         ),
+        SignalDef::new(
+            "AttendantControl",
+            62,
+            1,
+            false,
+            1.0,
+            0.0,
+            0.0,
+            1.0,
+            "",
+            "The attendant's joystick drives (docs/driving.md, attendant control)",
+        ),
     ];
     pub const SUPPLY: [SignalDef; 3] = [
         CRC,
@@ -383,6 +399,24 @@ pub(crate) mod sig {
         COUNTER,
         SignalDef::new("ReferenceR", 16, 16, true, 0.001, 0.0, -32.768, 32.767, "rad/s", "Right wheel-speed reference after shaping"),
         SignalDef::new("ReferenceL", 32, 16, true, 0.001, 0.0, -32.768, 32.767, "rad/s", "Left wheel-speed reference after shaping"),
+    ];
+    pub const ATTENDANT: [SignalDef; 5] = [
+        CRC,
+        COUNTER,
+        SignalDef::new(
+            "ButtonControl",
+            12,
+            1,
+            false,
+            1.0,
+            0.0,
+            0.0,
+            1.0,
+            "",
+            "Take-control button held: a press at standstill passes driving to the attendant, the next gives it back",
+        ),
+        SignalDef::new("X", 16, 16, true, 0.0001, 0.0, -1.0, 1.0, "", "Right deflection, -1 full left to 1 full right"),
+        SignalDef::new("Y", 32, 16, true, 0.0001, 0.0, -1.0, 1.0, "", "Forward deflection, -1 full back to 1 full forward"),
     ];
     pub const AUTONOMY: [SignalDef; 4] = [
         CRC,
@@ -496,6 +530,20 @@ pub const DRIVE_INHIBIT: MessageDef = MessageDef {
     data_id: Some(0x0E08),
     signals: &sig::INHIBIT,
     comment: "The drive inhibit inputs (charger, seat, external), from the joystick module that has the charger socket and the inputs; any set: the chair does not drive",
+};
+
+/// `AttendantJoystick`, `0x034` (the attendant's joystick module).
+pub const ATTENDANT_JOYSTICK: MessageDef = MessageDef {
+    name: "AttendantJoystick",
+    id: 0x034,
+    dlc: 6,
+    sender: Node::Attendant,
+    other_senders: &[],
+    receivers: &[Node::Epwd],
+    cycle_ms: 10,
+    data_id: Some(0x0E0E),
+    signals: &sig::ATTENDANT,
+    comment: "The attendant's joystick at the back of the chair and its take-control button; it drives only once control has passed to it at standstill",
 };
 
 /// `AutonomyCommand`, `0x032` (the ROS 2 bridge's `/cmd_vel`).
@@ -677,6 +725,7 @@ pub const fn heartbeat(node: Node) -> MessageDef {
             Node::Inclinometer => "Heartbeat_INCLINOMETER",
             Node::Plant => "Heartbeat_PLANT",
             Node::Ros2Bridge => "Heartbeat_ROS2_BRIDGE",
+            Node::Attendant => "Heartbeat_ATTENDANT",
         },
         id: node.heartbeat_id(),
         dlc: 1,
@@ -691,13 +740,14 @@ pub const fn heartbeat(node: Node) -> MessageDef {
 }
 
 /// Every message, in identifier order.
-pub static ALL: [MessageDef; 23] = [
+pub static ALL: [MessageDef; 25] = [
     EMERGENCY_STOP,
     VOLTAGE_COMMAND,
     JOYSTICK,
     DRIVE_INHIBIT,
     AUTONOMY_COMMAND,
     SPEED_SCALE,
+    ATTENDANT_JOYSTICK,
     MOTOR_FEEDBACK_R,
     MOTOR_FEEDBACK_L,
     DRIVE_SUPPLY_R,
@@ -715,6 +765,7 @@ pub static ALL: [MessageDef; 23] = [
     heartbeat(Node::Inclinometer),
     heartbeat(Node::Plant),
     heartbeat(Node::Ros2Bridge),
+    heartbeat(Node::Attendant),
 ];
 
 // Safety first, checked at compile time: stop lowest, then commands,
@@ -738,6 +789,7 @@ const _: () = {
         DRIVE_INHIBIT.id,
         AUTONOMY_COMMAND.id,
         SPEED_SCALE.id,
+        ATTENDANT_JOYSTICK.id,
         ODOMETRY_POSE.id,
         ODOMETRY_TWIST.id,
         MOTOR_FEEDBACK_R.id,
@@ -770,7 +822,7 @@ pub fn by_name(name: &str) -> Option<&'static MessageDef> {
 pub type ValueTable = (&'static str, &'static str, &'static [(u8, &'static str)]);
 
 /// Value tables for the DBC's `VAL_`.
-pub const VALUE_TABLES: [ValueTable; 11] = [
+pub const VALUE_TABLES: [ValueTable; 12] = [
     ("DaemonStatus", "State", crate::messages::SupervisorState::TABLE),
     ("DaemonStatus", "FaultCode", crate::messages::FaultCode::TABLE),
     ("DaemonStatus", "Battery", crate::messages::BatteryLevel::TABLE),
@@ -782,6 +834,7 @@ pub const VALUE_TABLES: [ValueTable; 11] = [
     ("Heartbeat_INCLINOMETER", "State", crate::messages::NmtState::TABLE),
     ("Heartbeat_PLANT", "State", crate::messages::NmtState::TABLE),
     ("Heartbeat_ROS2_BRIDGE", "State", crate::messages::NmtState::TABLE),
+    ("Heartbeat_ATTENDANT", "State", crate::messages::NmtState::TABLE),
 ];
 
 #[cfg(test)]

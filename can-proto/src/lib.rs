@@ -37,8 +37,8 @@ pub use defs::{MessageDef, Node};
 pub use e2e::{AliveChecker, CounterCheck};
 pub use frame::Frame;
 pub use messages::{
-    AutonomyCommand, BatteryLevel, DaemonStatus, DecodeError, DriveFlags, DriveInhibit, DriveReference, DriveSupply, EmergencyStop,
-    FaultCode, Heartbeat, Inclinometer, InhibitFlags, Joystick, Message, MotorFeedback, NmtState, ODOMETRY_WRAP_M, OdometryPose,
-    OdometryTwist, PlantTruth, Side, SpeedScale, StopReason, SupervisorState, VoltageCommand,
+    AttendantJoystick, AutonomyCommand, BatteryLevel, DaemonStatus, DecodeError, DriveFlags, DriveInhibit, DriveReference, DriveSupply,
+    EmergencyStop, FaultCode, Heartbeat, Inclinometer, InhibitFlags, Joystick, Message, MotorFeedback, NmtState, ODOMETRY_WRAP_M,
+    OdometryPose, OdometryTwist, PlantTruth, Side, SpeedScale, StopReason, SupervisorState, VoltageCommand,
 };
 pub use protection::ProtectionCounters;

@@ -48,6 +48,7 @@ fn frames() -> Vec<Frame> {
             inhibit: InhibitFlags { charger: true, seat_raised: true, external: true, silent: true },
             beyond_envelope: true,
             autonomy_engaged: true,
+            attendant_control: true,
         }
         .encode(),
         DriveSupply { side: Side::R, counter: 3, battery_v: 25.601 }.encode(),
@@ -65,6 +66,8 @@ fn frames() -> Vec<Frame> {
         OdometryPose { x_m: -8388.608, y_m: 12.345, heading_rad: std::f64::consts::PI }.encode(),
         OdometryPose { x_m: 8388.607, y_m: -0.001, heading_rad: -3.0 }.encode(),
         OdometryTwist { counter: 2, linear_m_s: 1.234, yaw_rate_rad_s: -0.5 }.encode(),
+        AttendantJoystick { counter: 7, x: 0.25, y: -1.0, control_button: true }.encode(),
+        Heartbeat { node: Node::Attendant, state: NmtState::Operational }.encode(),
     ];
     for (k, pos) in [0u32, 1, 524_288, 0xFFFF_FFFF].into_iter().enumerate() {
         let side = if k % 2 == 0 { Side::R } else { Side::L };

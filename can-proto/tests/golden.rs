@@ -65,6 +65,7 @@ fn golden_vectors() {
                 inhibit: InhibitFlags { charger: true, silent: true, ..InhibitFlags::default() },
                 beyond_envelope: false,
                 autonomy_engaged: false,
+                attendant_control: false,
             }),
             // byte 6 = profile 1 | Derated (2) << 4; byte 7 = charger (bit 56) | silent (bit 59).
             frame(0x060, &[0x2A, 0x31, 0x00, 0xFA, 0x00, 0x02, 0x21, 0x09]),
@@ -220,6 +221,7 @@ proptest! {
             inhibit,
             beyond_envelope: inh & 16 != 0,
             autonomy_engaged: inh & 8 != 0,
+            attendant_control: inh & 4 != 0,
         };
         prop_assert_eq!(DaemonStatus::decode(&m.encode()).unwrap(), m);
     }

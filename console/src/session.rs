@@ -352,6 +352,9 @@ fn apply(
         | PlantCommand::Inhibit(_)
         | PlantCommand::ProfileButton { .. }
         | PlantCommand::AutonomyButton { .. }
+        | PlantCommand::AttendantJoystick { .. }
+        | PlantCommand::AttendantButton { .. }
+        | PlantCommand::AttendantUnplug
         | PlantCommand::Battery { .. } => stepper.apply(cmd).map(|()| None),
     }
 }

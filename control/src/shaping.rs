@@ -695,7 +695,7 @@ mod tests {
         let dt = 1e-3;
         // The extreme linear rates of 4 s of steps, and the largest change
         // of rate between two steps (the jerk).
-        let mut run = |s: &mut ReferenceShaper, step: &dyn Fn(&mut ReferenceShaper) -> WheelReference| {
+        let run = |s: &mut ReferenceShaper, step: &dyn Fn(&mut ReferenceShaper) -> WheelReference| {
             let (mut lo, mut hi, mut jerk) = (0.0f64, 0.0f64, 0.0f64);
             let mut last = 0.5 * r * s.reference().domega_rad_s2.iter().sum::<f64>();
             for _ in 0..4000 {

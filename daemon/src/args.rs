@@ -65,6 +65,23 @@ pub enum Command {
         #[arg(long, value_enum, default_value = "text")]
         format: Format,
     },
+    /// Pass driving to the attendant's joystick or back to the user's (at
+    /// standstill only).
+    ///
+    /// Exit 0: passed; 1: refused (moving, the receiving joystick silent or
+    /// off centre, an autonomy driving, or the caller may not control the
+    /// chair: root or group epwd-control).
+    Control {
+        /// Who drives from now: attendant or user.
+        #[arg(value_enum)]
+        who: ControlWho,
+        /// The status socket.
+        #[arg(long, default_value = SOCKET)]
+        socket: PathBuf,
+        /// text or json.
+        #[arg(long, value_enum, default_value = "text")]
+        format: Format,
+    },
     /// Clear a latched fault (joystick at neutral, the cause gone).
     ///
     /// Needs root or group epwd-control.
@@ -139,4 +156,13 @@ mod tests {
         let faults = cmd.find_subcommand_mut("faults").unwrap().render_long_help().to_string();
         assert!(faults.contains("ISO 8601") && faults.contains("epwd-status"), "{faults}");
     }
+}
+
+/// Whose joystick drives (`epwd control`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ControlWho {
+    /// The attendant's joystick module, at the back.
+    Attendant,
+    /// The user's own joystick.
+    User,
 }

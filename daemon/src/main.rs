@@ -60,6 +60,13 @@ fn dispatch(command: Command) -> Result<ExitCode, CliError> {
             }
             ask(&socket, &format!("profile {name}"), "profile", format)
         }
+        Command::Control { who, socket, format } => {
+            let word = match who {
+                epwd::args::ControlWho::Attendant => "attendant",
+                epwd::args::ControlWho::User => "user",
+            };
+            ask(&socket, &format!("control {word}"), "control", format.text_or_json("control")?)
+        }
         Command::Faults { file, config, socket, format, json } => {
             let format = if json { Format::Json } else { format.text_or_json("faults")? };
             list_faults(file, &config, &socket, format)

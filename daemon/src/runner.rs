@@ -252,6 +252,13 @@ pub struct RtShared {
     pub profile_active: AtomicU64,
     /// Profile requests refused (not at standstill), published every cycle.
     pub profile_refused: AtomicU64,
+    /// Control asked for by the status socket: 1 the user, 2 the
+    /// attendant (0: none); taken by the loop.
+    pub control_request: AtomicU64,
+    /// The attendant's joystick drives, published every cycle.
+    pub attendant_control: AtomicBool,
+    /// Control requests refused, published every cycle.
+    pub control_refused: AtomicU64,
 }
 
 impl RtShared {
@@ -278,6 +285,9 @@ impl RtShared {
             profile_request: AtomicU64::new(0),
             profile_active: AtomicU64::new(0),
             profile_refused: AtomicU64::new(0),
+            control_request: AtomicU64::new(0),
+            attendant_control: AtomicBool::new(false),
+            control_refused: AtomicU64::new(0),
         })
     }
 }
@@ -386,6 +396,8 @@ pub fn run_loop<B: Bus>(
         shared.overrun_streak.store(pacer.streak as u64, Ordering::Release);
         shared.profile_active.store(cycle.active_profile() as u64, Ordering::Release);
         shared.profile_refused.store(cycle.counters().profile_refused, Ordering::Release);
+        shared.attendant_control.store(cycle.attendant_control(), Ordering::Release);
+        shared.control_refused.store(cycle.counters().control_refused, Ordering::Release);
         shared.cycles.fetch_add(1, Ordering::AcqRel);
         n += 1;
         let exiting = out.action == Action::Exit;
@@ -439,6 +451,11 @@ impl LoopState {
         let asked = shared.profile_request.swap(0, Ordering::AcqRel);
         if asked > 0 {
             cycle.request_profile((asked - 1) as usize);
+        }
+        match shared.control_request.swap(0, Ordering::AcqRel) {
+            1 => cycle.request_control(false),
+            2 => cycle.request_control(true),
+            _ => {}
         }
     }
 

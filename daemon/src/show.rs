@@ -75,6 +75,9 @@ pub fn status_table(v: &Value) -> String {
     row(&mut o, "state", format!("{}   fault: {}", s(&v["state"]), s(&v["fault"])));
     let names: Vec<String> = v["profiles"].as_array().map(|a| a.iter().map(s).collect()).unwrap_or_default();
     row(&mut o, "profile", format!("{}   (of {})", s(&v["profile"]), names.join(", ")));
+    if v.get("control").is_some() {
+        row(&mut o, "control", format!("the {}'s joystick drives", s(&v["control"])));
+    }
     let inh: Vec<String> = v["inhibit"].as_array().map(|a| a.iter().map(s).collect()).unwrap_or_default();
     row(&mut o, "inhibit", if inh.is_empty() { "none".into() } else { inh.join(", ") });
     let b = &v["battery"];
@@ -185,6 +188,7 @@ pub fn reply_text(command: &str, v: &Value) -> String {
     match command {
         "reset" => format!("reset requested (state {}, fault {}): {}", s(&v["state"]), s(&v["fault"]), s(&v["note"])),
         "profile" => format!("profile {} (#{}) active", s(&v["profile"]), v["number"]),
+        "control" => format!("the {}'s joystick drives", s(&v["control"])),
         "reload" => match v["reload"].as_str() {
             Some("applied") => format!("reload applied (generation {})", v["generation"]),
             Some("pending") => format!("reload pending (generation {}): {}", v["generation"], s(&v["note"])),

@@ -70,6 +70,21 @@ pub enum PlantCommand {
         #[serde(default = "default_press_ms")]
         duration_ms: f64,
     },
+    /// The attendant's joystick module: fitted, its stick held here.
+    AttendantJoystick {
+        /// Right deflection in [-1, 1].
+        x: f64,
+        /// Forward deflection in [-1, 1].
+        y: f64,
+    },
+    /// Press the attendant's take-control button for a while.
+    AttendantButton {
+        /// How long, ms.
+        #[serde(default = "default_press_ms")]
+        duration_ms: f64,
+    },
+    /// Unplug the attendant's joystick module (its frames stop).
+    AttendantUnplug,
     /// Set the battery's state of charge now, 0-1.
     Battery {
         /// The state of charge.
@@ -90,7 +105,7 @@ impl PlantCommand {
     /// time is known ([`disturbance_start`]).
     pub fn check(&self) -> Result<(), CommandError> {
         match *self {
-            PlantCommand::Joystick { x, y }
+            PlantCommand::Joystick { x, y } | PlantCommand::AttendantJoystick { x, y }
                 if !(x.is_finite() && y.is_finite() && (-1.0..=1.0).contains(&x) && (-1.0..=1.0).contains(&y)) =>
             {
                 Err(format!("joystick x and y must be in [-1, 1] (got {x}, {y})"))
@@ -98,6 +113,7 @@ impl PlantCommand {
             PlantCommand::ResetButton { duration_ms }
             | PlantCommand::ProfileButton { duration_ms }
             | PlantCommand::AutonomyButton { duration_ms }
+            | PlantCommand::AttendantButton { duration_ms }
                 if !(duration_ms.is_finite() && duration_ms > 0.0 && duration_ms <= 10_000.0) =>
             {
                 Err(format!("duration_ms must be in (0, 10000] (got {duration_ms})"))
@@ -180,6 +196,18 @@ impl Emulator {
             }
             PlantCommand::AutonomyButton { duration_ms } => {
                 self.autonomy_until_s = t + duration_ms * 1e-3;
+                Ok(())
+            }
+            PlantCommand::AttendantJoystick { x, y } => {
+                self.attendant = Some(JoystickPosition { x, y });
+                Ok(())
+            }
+            PlantCommand::AttendantButton { duration_ms } => {
+                self.attendant_until_s = t + duration_ms * 1e-3;
+                Ok(())
+            }
+            PlantCommand::AttendantUnplug => {
+                self.attendant = None;
                 Ok(())
             }
             PlantCommand::Inhibit(i) => {

@@ -2,10 +2,10 @@
 //! command), its reset, profile and autonomy buttons, the drive inhibit inputs, and
 //! the emergency stop it sends.
 
-use crate::{Emulator, FaultKind, TX_ESTOP, TX_INH, TX_JOY};
+use crate::{Emulator, FaultKind, TX_ATT, TX_ESTOP, TX_INH, TX_JOY};
 use can_bus::Bus;
 use can_proto::defs::Node;
-use can_proto::{DriveInhibit, EmergencyStop, Joystick, StopReason};
+use can_proto::{AttendantJoystick, DriveInhibit, EmergencyStop, Joystick, StopReason};
 use epw_model::JoystickPosition;
 
 impl Emulator {
@@ -37,6 +37,18 @@ impl Emulator {
                 };
                 self.send_stream(bus, TX_JOY, j.encode(), t);
             }
+        }
+    }
+
+    /// The attendant's joystick module, at the joystick's period, while it
+    /// is fitted (`PlantCommand::AttendantJoystick`).
+    pub(crate) fn send_attendant(&mut self, bus: &mut impl Bus, t: f64) {
+        let Some(stick) = self.attendant else { return };
+        if t + 1e-9 >= self.next_attendant_s {
+            self.next_attendant_s = t + self.cfg.joystick_period_ms * 1e-3;
+            let counter = self.next_counter(TX_ATT, t);
+            let a = AttendantJoystick { counter, x: stick.x, y: stick.y, control_button: t < self.attendant_until_s };
+            self.send(bus, &a.encode());
         }
     }
 

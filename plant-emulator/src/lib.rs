@@ -69,8 +69,8 @@ pub struct Emulator {
     heartbeats_left: usize,
     next_estop_s: f64,
     flood_credit: f64,
-    tx: [AliveCounter; 8],
-    last_tx: [u8; 8],
+    tx: [AliveCounter; 9],
+    last_tx: [u8; 9],
     next_supply_s: f64,
     next_inhibit_s: f64,
     /// The inhibit inputs the control socket set.
@@ -79,6 +79,11 @@ pub struct Emulator {
     last_inhibit: InhibitInputs,
     profile_until_s: f64,
     autonomy_until_s: f64,
+    /// The attendant's joystick module: where its stick is held (`None`:
+    /// not fitted, or unplugged), its take-control button, its next frame.
+    attendant: Option<JoystickPosition>,
+    attendant_until_s: f64,
+    next_attendant_s: f64,
     /// The battery's state of charge, 0-1.
     soc: f64,
     joystick_override: Option<JoystickPosition>,
@@ -120,6 +125,7 @@ const TX_ESTOP: usize = 4;
 const TX_SUP_R: usize = 5;
 const TX_SUP_L: usize = 6;
 const TX_INH: usize = 7;
+const TX_ATT: usize = 8;
 
 impl Emulator {
     /// An emulator with `params` on `ground`, with no scenario (joystick
@@ -149,14 +155,17 @@ impl Emulator {
             heartbeats_left: 0,
             next_estop_s: 0.0,
             flood_credit: 0.0,
-            tx: [AliveCounter::default(); 8],
-            last_tx: [0; 8],
+            tx: [AliveCounter::default(); 9],
+            last_tx: [0; 9],
             next_supply_s: 0.0,
             next_inhibit_s: 0.0,
             inhibit: InhibitInputs::default(),
             last_inhibit: InhibitInputs::default(),
             profile_until_s: f64::NEG_INFINITY,
             autonomy_until_s: f64::NEG_INFINITY,
+            attendant: None,
+            attendant_until_s: f64::NEG_INFINITY,
+            next_attendant_s: 0.0,
             soc: cfg.battery_state_of_charge,
             axle_loads: [f64::NAN; 2],
             wheelie: Default::default(),
@@ -338,6 +347,7 @@ impl Emulator {
         // The slower devices speak once, at the newest period's time.
         let t = self.time_s() - period;
         self.send_joystick(bus, t);
+        self.send_attendant(bus, t);
         self.send_supply(bus, t);
         self.send_inhibit(bus, t);
         self.send_inclinometer(bus, t, &out);

@@ -755,3 +755,67 @@ fn the_clinicians_decelerations_hold_on_the_chair_each_way_and_in_a_controlled_s
     assert!(within(-lo, 0.8), "{lo}");
     assert!(v.last().unwrap().plant.v_m_s.abs() < 0.005);
 }
+
+/// Issue 26, attendant control: a second joystick module at the back.
+/// Control passes to it only at standstill, by its take-control button or
+/// the socket's request (`ScanCycle::request_control`), with its stick
+/// heard and centred; while it has control the user's stick moves nothing
+/// and the attendant's drives, DaemonStatus says so, its silence is the
+/// joystick's (a controlled stop); a press while driving is refused and
+/// counted; the next press at standstill gives control back.
+#[test]
+fn attendant_control_passes_only_at_standstill_and_its_stick_then_drives() {
+    let s = Scenario::parse("duration_s = 120.0\n").unwrap();
+    let setup = DaemonSetup::from_cycle(cfg(ControllerKind::ClfObserver));
+    let mut ls = Lockstep::with_setup(&s, setup, PlantConfig::default()).unwrap();
+    let apply = |ls: &mut Lockstep, c: PlantCommand| ls.plant.apply(c).unwrap();
+    let top = |v: &[Sample]| v[v.len() - 200..].iter().map(|x| x.plant.v_m_s).sum::<f64>() / 200.0;
+    ls.run(1000);
+    // Not fitted: a request is refused.
+    ls.cycle.request_control(true);
+    ls.run(10);
+    assert_eq!((ls.cycle.attendant_control(), ls.cycle.counters().control_refused), (false, 1));
+    // Fitted but off centre: refused too.
+    apply(&mut ls, PlantCommand::AttendantJoystick { x: 0.0, y: 0.5 });
+    ls.run(100);
+    apply(&mut ls, PlantCommand::AttendantButton { duration_ms: 100.0 });
+    ls.run(300);
+    assert_eq!((ls.cycle.attendant_control(), ls.cycle.counters().control_refused), (false, 2));
+    assert!(ls.run(500).iter().all(|x| x.plant.v_m_s.abs() < 0.005), "the attendant's stick moved the chair before it had control");
+    // Centred: the button passes control.
+    apply(&mut ls, PlantCommand::AttendantJoystick { x: 0.0, y: 0.0 });
+    ls.run(100);
+    apply(&mut ls, PlantCommand::AttendantButton { duration_ms: 100.0 });
+    ls.run(300);
+    assert!(ls.cycle.attendant_control(), "{:?}", ls.cycle.counters());
+    ls.run(100);
+    assert_eq!(ls.plant.status().daemon_state.map(|(s, _)| s), Some(SupervisorState::Ready.code()));
+    // The user's stick moves nothing now; the attendant's drives.
+    apply(&mut ls, PlantCommand::Joystick { x: 0.0, y: 1.0 });
+    let v = ls.run(3000);
+    assert!(v.iter().all(|x| x.plant.v_m_s.abs() < 0.005 && x.daemon.attendant_control), "the user's stick drove");
+    apply(&mut ls, PlantCommand::Joystick { x: 0.0, y: 0.0 });
+    apply(&mut ls, PlantCommand::AttendantJoystick { x: 0.0, y: 1.0 });
+    let v = ls.run(5000);
+    assert!((top(&v) - 0.8).abs() < 0.01, "the attendant's full forward: {} m/s", top(&v));
+    // Pressed while driving: refused and counted, the attendant keeps it.
+    apply(&mut ls, PlantCommand::AttendantButton { duration_ms: 100.0 });
+    ls.run(300);
+    assert_eq!((ls.cycle.attendant_control(), ls.cycle.counters().control_refused), (true, 3));
+    // Unplugged while driving: the joystick's controlled stop.
+    apply(&mut ls, PlantCommand::AttendantUnplug);
+    let v = ls.run(4000);
+    assert!(v.iter().any(|x| x.daemon.state == SupervisorState::Stopping), "no controlled stop");
+    assert!(v.last().unwrap().plant.v_m_s.abs() < 0.005);
+    // Back, centred: WaitNeutral clears, then the button gives control
+    // back to the user, whose stick drives again.
+    apply(&mut ls, PlantCommand::AttendantJoystick { x: 0.0, y: 0.0 });
+    ls.run(1000);
+    apply(&mut ls, PlantCommand::AttendantButton { duration_ms: 100.0 });
+    ls.run(300);
+    assert!(!ls.cycle.attendant_control());
+    assert_eq!(ls.cycle.counters().control_changes, 2);
+    apply(&mut ls, PlantCommand::Joystick { x: 0.0, y: 1.0 });
+    let v = ls.run(5000);
+    assert!((top(&v) - 0.8).abs() < 0.01, "the user's full forward: {} m/s", top(&v));
+}

@@ -24,6 +24,10 @@ pub(crate) mod at {
     pub const OP_HEADING: usize = defs::ODOMETRY_POSE.index_of("Heading");
     pub const OT_LINEAR: usize = defs::ODOMETRY_TWIST.index_of("LinearSpeed");
     pub const OT_YAW: usize = defs::ODOMETRY_TWIST.index_of("YawRate");
+    pub const ST_ATTENDANT: usize = defs::DAEMON_STATUS.index_of("AttendantControl");
+    pub const ATT_CONTROL: usize = defs::ATTENDANT_JOYSTICK.index_of("ButtonControl");
+    pub const ATT_X: usize = defs::ATTENDANT_JOYSTICK.index_of("X");
+    pub const ATT_Y: usize = defs::ATTENDANT_JOYSTICK.index_of("Y");
     pub const ST_AUTONOMY: usize = defs::DAEMON_STATUS.index_of("AutonomyEngaged");
     pub const JOY_X: usize = defs::JOYSTICK.index_of("X");
     pub const JOY_Y: usize = defs::JOYSTICK.index_of("Y");

@@ -27,6 +27,8 @@ pub struct DaemonStatus {
     pub beyond_envelope: bool,
     /// The user has handed driving to the autonomy command.
     pub autonomy_engaged: bool,
+    /// The attendant's joystick drives.
+    pub attendant_control: bool,
 }
 
 /// What inhibits driving, as `DaemonStatus` reports it.
@@ -70,6 +72,7 @@ impl Default for DaemonStatus {
             inhibit: InhibitFlags::default(),
             beyond_envelope: false,
             autonomy_engaged: false,
+            attendant_control: false,
         }
     }
 }
@@ -90,6 +93,7 @@ impl DaemonStatus {
             .flag(at::ST_INH_SILENT, self.inhibit.silent)
             .flag(at::ST_BEYOND_ENVELOPE, self.beyond_envelope)
             .flag(at::ST_AUTONOMY, self.autonomy_engaged)
+            .flag(at::ST_ATTENDANT, self.attendant_control)
             .finish(self.counter)
     }
     /// From a frame.
@@ -111,6 +115,7 @@ impl DaemonStatus {
             },
             beyond_envelope: d.flag(at::ST_BEYOND_ENVELOPE),
             autonomy_engaged: d.flag(at::ST_AUTONOMY),
+            attendant_control: d.flag(at::ST_ATTENDANT),
         })
     }
 }

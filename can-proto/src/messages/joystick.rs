@@ -72,6 +72,35 @@ impl Joystick {
     }
 }
 
+/// The attendant's joystick module: its stick and take-control button.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AttendantJoystick {
+    /// Alive counter.
+    pub counter: u8,
+    /// Right deflection in [-1, 1].
+    pub x: f64,
+    /// Forward deflection in [-1, 1].
+    pub y: f64,
+    /// The take-control button is held.
+    pub control_button: bool,
+}
+
+impl AttendantJoystick {
+    /// The frame.
+    pub fn encode(&self) -> Frame {
+        Enc::new(&defs::ATTENDANT_JOYSTICK)
+            .flag(at::ATT_CONTROL, self.control_button)
+            .put(at::ATT_X, self.x)
+            .put(at::ATT_Y, self.y)
+            .finish(self.counter)
+    }
+    /// From a frame.
+    pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
+        let d = Dec::new(&defs::ATTENDANT_JOYSTICK, frame)?;
+        Ok(AttendantJoystick { counter: d.counter, control_button: d.flag(at::ATT_CONTROL), x: d.get(at::ATT_X)?, y: d.get(at::ATT_Y)? })
+    }
+}
+
 /// The drive inhibit inputs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct DriveInhibit {

@@ -22,7 +22,7 @@ pub use codes::*;
 pub use daemon::{DaemonStatus, InhibitFlags};
 pub use drive::{DriveFlags, DriveReference, DriveSupply, MotorFeedback, Side, VoltageCommand};
 pub use heartbeat::Heartbeat;
-pub use joystick::{DriveInhibit, EmergencyStop, Joystick};
+pub use joystick::{AttendantJoystick, DriveInhibit, EmergencyStop, Joystick};
 pub use sensors::{Inclinometer, PlantTruth, wrap_pi};
 
 /// Why a frame is not a valid message.
@@ -104,6 +104,8 @@ pub enum Message {
     OdometryPose(OdometryPose),
     /// `OdometryTwist`.
     OdometryTwist(OdometryTwist),
+    /// `AttendantJoystick`.
+    AttendantJoystick(AttendantJoystick),
 }
 
 impl Message {
@@ -126,6 +128,7 @@ impl Message {
         const SCALE: u16 = defs::SPEED_SCALE.id;
         const POSE: u16 = defs::ODOMETRY_POSE.id;
         const TWIST: u16 = defs::ODOMETRY_TWIST.id;
+        const ATTENDANT: u16 = defs::ATTENDANT_JOYSTICK.id;
         Ok(match frame.id {
             ESTOP => Message::EmergencyStop(EmergencyStop::decode(frame)?),
             VOLTAGE => Message::VoltageCommand(VoltageCommand::decode(frame)?),
@@ -141,6 +144,7 @@ impl Message {
             SCALE => Message::SpeedScale(SpeedScale::decode(frame)?),
             POSE => Message::OdometryPose(OdometryPose::decode(frame)?),
             TWIST => Message::OdometryTwist(OdometryTwist::decode(frame)?),
+            ATTENDANT => Message::AttendantJoystick(AttendantJoystick::decode(frame)?),
             0x701..=0x77F => Message::Heartbeat(Heartbeat::decode(frame)?),
             id => return Err(DecodeError::UnknownId(id)),
         })
@@ -164,6 +168,7 @@ impl Message {
             Message::SpeedScale(m) => m.encode(),
             Message::OdometryPose(m) => m.encode(),
             Message::OdometryTwist(m) => m.encode(),
+            Message::AttendantJoystick(m) => m.encode(),
         }
     }
 }

@@ -70,6 +70,13 @@ pub struct Counters {
     pub autonomy_preempted: u64,
     /// Times an engaged autonomy's command went stale (a controlled stop).
     pub autonomy_stale: u64,
+    /// Valid AttendantJoystick frames.
+    pub valid_attendant: u64,
+    /// Control passed between the user and the attendant (at standstill).
+    pub control_changes: u64,
+    /// Requests to pass control refused (not at standstill, the receiving
+    /// joystick silent or deflected, an autonomy driving).
+    pub control_refused: u64,
 }
 
 impl Counters {
@@ -105,7 +112,7 @@ mod tests {
         assert!(order.windows(2).all(|w| at(w[0]) < at(w[1])), "{text}");
         assert!(!text.contains("protection"), "flattened: {text}");
         let v: serde_json::Value = serde_json::from_str(&text).unwrap();
-        assert_eq!(v.as_object().unwrap().len(), 34, "every counter once: {text}");
+        assert_eq!(v.as_object().unwrap().len(), 37, "every counter once: {text}");
         assert_eq!(v["crc_errors"], 3);
     }
 }

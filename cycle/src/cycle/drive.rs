@@ -39,6 +39,7 @@ impl ScanCycle {
         self.update_battery_and_inhibit(measured.m.current_a, now_s, dt);
         self.update_envelope(&measured.m);
         self.odometry.advance(measured.m.omega_rad_s, self.params.wheel_radius_m, self.params.track_width_m, dt);
+        self.switch_control(now_s);
         self.arbitrate(now_s);
         let input = self.supervisor_input(&measured, rejected, timing, now_s);
         let (action, transition) = self.supervisor.step(&input, dt);
@@ -91,6 +92,33 @@ impl ScanCycle {
         // they go off (the hand-over to the closed brakes).
         let voltage_v = self.brake.slew(enable, self.output.last_enable, voltage_v, dt).map(|v| v * b.torque_scale);
         Decision { action, transition, reference, measurement: measured.m, voltage_v, enable, release_brake: enable && b.release_brake }
+    }
+
+    /// Attendant control (issue 26): the attendant's take-control button
+    /// (an edge: to the attendant, and back) or the socket's request passes
+    /// control only at standstill (the supervisor and the references at
+    /// rest), with the receiving joystick heard within the joystick timeout
+    /// and centred, and no autonomy driving; otherwise refused and counted.
+    fn switch_control(&mut self, now_s: f64) {
+        let image = &self.input.image;
+        let button = image.attendant.is_some_and(|(a, _)| a.control_button);
+        let edge = button && !self.last_control_button;
+        self.last_control_button = button;
+        let Some(to_attendant) = self.control_request.take().or(edge.then_some(!self.attendant_control)) else { return };
+        if to_attendant == self.attendant_control {
+            return;
+        }
+        let c = self.supervisor.config();
+        let (band, timeout_s) = (c.neutral_band, c.joystick_timeout_ms * 1e-3);
+        let receiving = if to_attendant { image.attendant.map(|(a, t)| (a.x, a.y, t)) } else { image.joystick.map(|(j, t)| (j.x, j.y, t)) };
+        let ready = receiving.is_some_and(|(x, y, t)| now_s - t <= timeout_s && x.abs() <= band && y.abs() <= band);
+        let standstill = self.supervisor.at_standstill() && self.shaper.at_rest();
+        if standstill && ready && !self.arbitration.engaged {
+            self.attendant_control = to_attendant;
+            self.counters.control_changes += 1;
+        } else {
+            self.counters.control_refused += 1;
+        }
     }
 
     /// A profile asked for by the button (the next) or the socket, applied
@@ -392,11 +420,18 @@ impl ScanCycle {
     fn supervisor_input(&self, x: &Measured, rejected: u32, timing: TimingInput, now_s: f64) -> SupervisorInput {
         let age = |t: Option<f64>| t.map(|t| (now_s - t).max(0.0));
         let image = &self.input.image;
-        let (jx, jy, reset_button) = image.joystick.map(|(j, _)| (j.x, j.y, j.reset_button)).unwrap_or((0.0, 0.0, false));
+        let reset_button = image.joystick.is_some_and(|(j, _)| j.reset_button);
+        // The stick that drives: the user's, or the attendant's once control
+        // has passed to it (its silence is then the joystick's).
+        let (jx, jy, stick_t) = if self.attendant_control {
+            image.attendant.map(|(a, t)| (a.x, a.y, Some(t))).unwrap_or((0.0, 0.0, None))
+        } else {
+            image.joystick.map(|(j, t)| (j.x, j.y, Some(t))).unwrap_or((0.0, 0.0, None))
+        };
         let m = &x.m;
         SupervisorInput {
             feedback_age_s: x.feedback_age_s,
-            joystick_age_s: age(image.joystick.map(|(_, t)| t)),
+            joystick_age_s: age(stick_t),
             joystick_xy: (jx, jy),
             reset_button,
             inclinometer_age_s: age(image.inclinometer.map(|(_, t)| t)),
@@ -445,7 +480,9 @@ impl ScanCycle {
         let (jx, jy, button) = image.joystick.map(|(j, _)| (j.x, j.y, j.autonomy_button)).unwrap_or((0.0, 0.0, false));
         let state = self.supervisor.state();
         let input = ArbiterInput {
-            allowed: self.profiles.allows_autonomy(self.active_profile),
+            // Not while the attendant drives: the user's stick is not the
+            // one that could take control back.
+            allowed: self.profiles.allows_autonomy(self.active_profile) && !self.attendant_control,
             button,
             user_deflected: !(jx.abs() <= band && jy.abs() <= band),
             ready: state == SupervisorState::Ready && self.shaper.at_rest(),

@@ -9,8 +9,8 @@ use crate::estimator::SpeedEstimator;
 use can_bus::{Bus, ControllerState, Received};
 use can_proto::defs;
 use can_proto::{
-    AliveChecker, AutonomyCommand, DecodeError, DriveInhibit, DriveSupply, EmergencyStop, Frame, Inclinometer, Joystick, MotorFeedback,
-    SpeedScale, VoltageCommand,
+    AliveChecker, AttendantJoystick, AutonomyCommand, DecodeError, DriveInhibit, DriveSupply, EmergencyStop, Frame, Inclinometer, Joystick,
+    MotorFeedback, SpeedScale, VoltageCommand,
 };
 
 /// The newest valid frame of each consumed message, with its receive time.
@@ -26,6 +26,8 @@ pub struct InputImage {
     pub supply: [Option<(DriveSupply, f64)>; 2],
     /// The inhibit inputs and when they arrived.
     pub inhibit: Option<(DriveInhibit, f64)>,
+    /// The attendant's joystick and when it arrived.
+    pub attendant: Option<(AttendantJoystick, f64)>,
     /// The autonomy's newest command and when it arrived.
     pub autonomy: Option<(AutonomyCommand, f64)>,
     /// The collision monitor's newest speed scale and when it arrived.
@@ -64,6 +66,7 @@ struct E2eCheckers {
     inhibit: AliveChecker,
     autonomy: AliveChecker,
     speed_scale: AliveChecker,
+    attendant: AliveChecker,
 }
 
 /// The input stage's state.
@@ -171,6 +174,11 @@ impl InputStage {
                     &mut c.valid_inclinometer
                 })
             }
+            id if id == defs::ATTENDANT_JOYSTICK.id => {
+                keep(d, AttendantJoystick::decode(frame), &mut self.checkers.attendant, &mut self.image.attendant, |c| {
+                    &mut c.valid_attendant
+                })
+            }
             id if id == defs::AUTONOMY_COMMAND.id => {
                 keep(d, AutonomyCommand::decode(frame), &mut self.checkers.autonomy, &mut self.image.autonomy, |c| &mut c.valid_autonomy)
             }
@@ -262,7 +270,7 @@ macro_rules! counted {
         }
     )*};
 }
-counted!(Joystick, DriveSupply, DriveInhibit, Inclinometer, AutonomyCommand, SpeedScale);
+counted!(Joystick, DriveSupply, DriveInhibit, Inclinometer, AutonomyCommand, SpeedScale, AttendantJoystick);
 
 /// The one handler of a protected message the image keeps: decoded, its
 /// counter checked by its stream's checker, stored with the cycle's time

@@ -194,6 +194,8 @@ pub struct CycleOutput {
     pub autonomy: Arbitration,
     /// The wheel odometry, in the odom frame.
     pub odometry: Odometry,
+    /// The attendant's joystick drives.
+    pub attendant_control: bool,
 }
 
 /// The wheel odometry: the pose in the odom frame (where the cycle
@@ -314,6 +316,11 @@ pub struct ScanCycle {
     arbiter: Arbiter,
     arbitration: Arbitration,
     odometry: Odometry,
+    /// Attendant control: the attendant's joystick drives; its button's
+    /// last state; a request from the socket.
+    attendant_control: bool,
+    last_control_button: bool,
+    control_request: Option<bool>,
     /// Stage 3.
     output: OutputStage,
 }
@@ -362,6 +369,9 @@ impl ScanCycle {
             arbiter: Arbiter::default(),
             arbitration: Arbitration::default(),
             odometry: Odometry::default(),
+            attendant_control: false,
+            last_control_button: false,
+            control_request: None,
             output: OutputStage::default(),
         }
     }
@@ -462,6 +472,19 @@ impl ScanCycle {
         true
     }
 
+    /// Asks to pass control to the attendant (`true`) or back to the user
+    /// (from the status socket): applied in the next cycle at standstill
+    /// with the receiving joystick heard and centred, else refused
+    /// (`control_refused`).
+    pub fn request_control(&mut self, attendant: bool) {
+        self.control_request = Some(attendant);
+    }
+
+    /// Whether the attendant's joystick drives.
+    pub fn attendant_control(&self) -> bool {
+        self.attendant_control
+    }
+
     /// The wheel odometry so far.
     pub fn odometry(&self) -> &Odometry {
         &self.odometry
@@ -507,6 +530,7 @@ impl ScanCycle {
             inhibit: self.inhibit_flags,
             beyond_envelope: self.envelope.beyond,
             autonomy_engaged: self.arbitration.engaged,
+            attendant_control: self.attendant_control,
             odometry: &self.odometry,
         };
         let status_sent = self.output.periodic(bus, now_s, periods, report, &mut self.counters);
@@ -529,6 +553,7 @@ impl ScanCycle {
             current_limit_a: self.current_limit_a,
             autonomy: self.arbitration,
             odometry: self.odometry,
+            attendant_control: self.attendant_control,
         }
     }
 

@@ -57,6 +57,7 @@ pub(super) struct Report<'a> {
     pub inhibit: InhibitFlags,
     pub beyond_envelope: bool,
     pub autonomy_engaged: bool,
+    pub attendant_control: bool,
     pub odometry: &'a super::Odometry,
 }
 
@@ -94,6 +95,7 @@ impl OutputStage {
                 inhibit: r.inhibit,
                 beyond_envelope: r.beyond_envelope,
                 autonomy_engaged: r.autonomy_engaged,
+                attendant_control: r.attendant_control,
             };
             send(bus, &st.encode(), counters);
             status_sent = true;

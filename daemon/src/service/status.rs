@@ -29,6 +29,12 @@ pub enum StatusCommand {
     Reset,
     /// `profile NAME`: change the drive profile at standstill.
     Profile(String),
+    /// `control attendant|user`: pass driving to the attendant's joystick
+    /// or back to the user's, at standstill.
+    Control {
+        /// To the attendant (else to the user).
+        attendant: bool,
+    },
     /// `reload [SECONDS]`: reload the file and wait up to SECONDS (0 to
     /// 3600, default [`RELOAD_WAIT_S`]) for the cycle to apply it.
     Reload {
@@ -51,11 +57,18 @@ impl StatusCommand {
             "faults" if rest.is_empty() => Ok(StatusCommand::Faults),
             "reset" if rest.is_empty() => Ok(StatusCommand::Reset),
             "profile" => Ok(StatusCommand::Profile(rest.to_string())),
+            "control" => match rest {
+                "attendant" => Ok(StatusCommand::Control { attendant: true }),
+                "user" => Ok(StatusCommand::Control { attendant: false }),
+                _ => Err(format!("bad control command {line:?}: control attendant|user")),
+            },
             "reload" => match if rest.is_empty() { Some(RELOAD_WAIT_S) } else { rest.parse::<f64>().ok() } {
                 Some(wait_s) if wait_s.is_finite() && wait_s >= 0.0 => Ok(StatusCommand::Reload { wait_s: wait_s.min(3600.0) }),
                 _ => Err(format!("bad reload command {line:?}: reload [seconds to wait, 0 to 3600]")),
             },
-            _ => Err(format!("unknown command {line:?}; use status, metrics, faults, reset, profile NAME or reload [seconds]")),
+            _ => Err(format!(
+                "unknown command {line:?}; use status, metrics, faults, reset, profile NAME, control attendant|user or reload [seconds]"
+            )),
         }
     }
 
@@ -67,6 +80,7 @@ impl StatusCommand {
             StatusCommand::Faults => "faults",
             StatusCommand::Reset => "reset",
             StatusCommand::Profile(_) => "profile",
+            StatusCommand::Control { .. } => "control",
             StatusCommand::Reload { .. } => "reload",
         }
     }
@@ -75,7 +89,9 @@ impl StatusCommand {
     pub fn need(&self) -> Need {
         match self {
             StatusCommand::Status | StatusCommand::Metrics | StatusCommand::Faults => Need::Read,
-            StatusCommand::Reset | StatusCommand::Profile(_) | StatusCommand::Reload { .. } => Need::Control,
+            StatusCommand::Reset | StatusCommand::Profile(_) | StatusCommand::Control { .. } | StatusCommand::Reload { .. } => {
+                Need::Control
+            }
         }
     }
 }
@@ -159,6 +175,7 @@ async fn answer(cmd: StatusCommand, ctx: &mut Connection) -> serde_json::Value {
         StatusCommand::Faults => faults(ctx.fault_log.clone()).await,
         StatusCommand::Reset => reset(ctx),
         StatusCommand::Profile(name) => select_profile(&ctx.shared, &ctx.snapshot, &ctx.profile_names, &name).await,
+        StatusCommand::Control { attendant } => pass_control(&ctx.shared, attendant).await,
         StatusCommand::Reload { wait_s } => reload_and_wait(&ctx.reload_tx, &mut ctx.applied_rx, wait_s).await,
     }
 }
@@ -177,6 +194,7 @@ fn status(ctx: &Connection) -> serde_json::Value {
     // (published every 10 ms, so it may lag).
     v["reload_pending"] = json!(requested > applied);
     v["access_refused"] = json!(ctx.access_refused.load(Ordering::Relaxed));
+    v["control"] = json!(if ctx.shared.attendant_control.load(Ordering::Acquire) { "attendant" } else { "user" });
     v["provenance"] =
         json!({"version": crate::provenance::VERSION, "commit": crate::provenance::COMMIT, "config_sha256": ctx.config_sha256});
     v
@@ -295,6 +313,29 @@ async fn select_profile(shared: &RtShared, s: &CycleSnapshot, names: &[String], 
     json!({"error": "the scan cycle did not answer within 1 s"})
 }
 
+/// The socket's `control attendant|user`: asks the cycle, which passes
+/// control only at standstill with the receiving joystick heard and
+/// centred; waits up to 1 s for its answer.
+async fn pass_control(shared: &RtShared, attendant: bool) -> serde_json::Value {
+    let who = if attendant { "attendant" } else { "user" };
+    if shared.attendant_control.load(Ordering::Acquire) == attendant {
+        return json!({"control": who});
+    }
+    let refused_before = shared.control_refused.load(Ordering::Acquire);
+    shared.control_request.store(if attendant { 2 } else { 1 }, Ordering::Release);
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(1);
+    while tokio::time::Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(5)).await;
+        if shared.control_refused.load(Ordering::Acquire) > refused_before {
+            return json!({"error": format!("control passes only at standstill, with the {who}'s joystick heard and centred (and no autonomy driving)")});
+        }
+        if shared.attendant_control.load(Ordering::Acquire) == attendant && shared.control_request.load(Ordering::Acquire) == 0 {
+            return json!({"control": who});
+        }
+    }
+    json!({"error": "the scan cycle did not answer within 1 s"})
+}
+
 /// The socket's `reload`: asks the loop for a reload, then waits up to
 /// `wait_s` for the cycle to apply it at standstill.
 async fn reload_and_wait(reload_tx: &mpsc::Sender<ReloadAsk>, applied: &mut watch::Receiver<u64>, wait_s: f64) -> serde_json::Value {
@@ -373,6 +414,9 @@ mod tests {
         }
         assert_eq!(StatusCommand::parse(" reset "), Ok(StatusCommand::Reset));
         assert_eq!(StatusCommand::parse("profile indoor"), Ok(StatusCommand::Profile("indoor".into())));
+        assert_eq!(StatusCommand::parse("control attendant"), Ok(StatusCommand::Control { attendant: true }));
+        assert_eq!(StatusCommand::parse(" control user "), Ok(StatusCommand::Control { attendant: false }));
+        assert!(StatusCommand::parse("control me").unwrap_err().contains("control attendant|user"));
         assert_eq!(StatusCommand::parse("reload"), Ok(StatusCommand::Reload { wait_s: RELOAD_WAIT_S }));
         assert_eq!(StatusCommand::parse("reload  2.5"), Ok(StatusCommand::Reload { wait_s: 2.5 }));
         assert_eq!(StatusCommand::parse("reload 99999"), Ok(StatusCommand::Reload { wait_s: 3600.0 }));
