@@ -65,9 +65,9 @@ pub enum Command {
         #[arg(long, value_enum, default_value = "text")]
         format: Format,
     },
-    /// Pass driving to the attendant's joystick or back to the user's (at
-    /// standstill only).
+    /// Pass driving to the attendant's joystick or back, at standstill
     ///
+    /// Only at standstill.
     /// Exit 0: passed; 1: refused (moving, the receiving joystick silent or
     /// off centre, an autonomy driving, or the caller may not control the
     /// chair: root or group epwd-control).

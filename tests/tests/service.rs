@@ -223,6 +223,17 @@ fn daemon_runs_answers_status_resets_and_stops_on_shutdown() {
     let p = service::query(&sock, "profile indoor").unwrap();
     assert_eq!(p["profile"], "indoor", "{p}");
     assert_eq!(service::query(&sock, "status").unwrap()["profile"], "indoor");
+    // Attendant control over the socket (issue 26): refused while no
+    // attendant's joystick is heard; fitted and centred, passed; back.
+    let refused = service::query(&sock, "control attendant").unwrap();
+    assert!(refused["error"].as_str().is_some_and(|e| e.contains("standstill")), "{refused}");
+    mailbox.put(PlantCommand::AttendantJoystick { x: 0.0, y: 0.0 });
+    std::thread::sleep(Duration::from_millis(200));
+    let ok = service::query(&sock, "control attendant").unwrap();
+    assert_eq!(ok["control"], "attendant", "{ok}");
+    assert_eq!(service::query(&sock, "status").unwrap()["control"], "attendant");
+    assert_eq!(service::query(&sock, "control user").unwrap()["control"], "user");
+    mailbox.put(PlantCommand::AttendantUnplug);
     // An inhibit input: Inhibited, and the state says why; cleared, Ready again.
     mailbox.put(PlantCommand::Inhibit(epw_plant::InhibitInputs { charger: true, seat_raised: false, external: false }));
     let t3 = Instant::now();
