@@ -458,6 +458,7 @@ impl BridgeCore {
                         kv("inhibit", inhibit.join(",")),
                         kv("beyond_envelope", s.beyond_envelope.to_string()),
                         kv("autonomy_engaged", s.autonomy_engaged.to_string()),
+                        kv("attendant_control", s.attendant_control.to_string()),
                     ],
                 }
             }
