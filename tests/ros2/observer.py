@@ -11,6 +11,7 @@ from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.qos import Qos, Policy
 from cyclonedds.util import duration
+from cyclonedds.internal import InvalidSample
 from ros2_types import Odometry, TFMessage, JointState, BatteryState, DiagnosticArray, Float32
 
 domain, out = int(sys.argv[1]), sys.argv[2]
@@ -25,6 +26,7 @@ readers = {
 }
 scale = DataWriter(dp, Topic(dp, "rt/speed_scale", Float32), qos=rel(10))
 got = {k: [] for k in readers}
+invalid = {}
 running = True
 def stop(*_):
     global running
@@ -36,6 +38,11 @@ while running:
     scale.write(Float32(1.0))
     for name, r in readers.items():
         for m in r.take(N=200):
+            if isinstance(m, InvalidSample):
+                # An instance's state, not data: the bridge's writers going
+                # away when ros2_sim ends (NOT_ALIVE_NO_WRITERS). Counted.
+                invalid[name] = invalid.get(name, 0) + 1
+                continue
             if name == "odom":
                 q = m.pose.pose.orientation
                 got[name].append([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.pose.pose.position.x, m.pose.pose.position.y,
@@ -51,5 +58,6 @@ while running:
                 got[name].append([[s.level, s.name, s.message, {kv.key: kv.value for kv in s.values}] for s in m.status])
     k += 1
     time.sleep(max(0.0, start + k * 0.05 - time.monotonic()))
+got["invalid_samples"] = invalid
 with open(out, "w") as f:
     json.dump(got, f)

@@ -181,9 +181,12 @@ exit $rc
     let last = bat.last().unwrap();
     assert!((last[0].as_f64().unwrap() - 24.0).abs() < 1.5 && last[3].as_bool() == Some(true), "{last}");
     let diag = obs["diagnostics"].as_array().unwrap();
-    // Every one: epwd's supervisor OK (Ready or Driving) and the bridge's;
-    // among them the autonomy driving.
-    for d in diag {
+    eprintln!("Cyclone's invalid samples (instance states, not data): {}", obs["invalid_samples"]);
+    // Every one after epwd's first DaemonStatus (one sent at the very start
+    // says STALE, and reaches the observer when discovery was quick): epwd's
+    // supervisor OK (Ready or Driving) and the bridge's; among them the
+    // autonomy driving.
+    for d in diag.iter().skip_while(|d| d[0][0].as_i64() == Some(3)) {
         assert_eq!(
             (d[0][1].as_str(), d[0][0].as_i64(), d[1][1].as_str(), d[1][0].as_i64()),
             (Some("epwd: supervisor"), Some(0), Some("epw-ros2: bridge"), Some(0)),
