@@ -177,6 +177,11 @@ const POS_MAX: f64 = 4294967295.0 * POS_SCALE;
 
 pub(crate) mod sig {
     use super::*;
+    /// A joystick module's stick (the user's and the attendant's).
+    const STICK_X: SignalDef =
+        SignalDef::new("X", 16, 16, true, 0.0001, 0.0, -1.0, 1.0, "", "Right deflection, -1 full left to 1 full right");
+    const STICK_Y: SignalDef =
+        SignalDef::new("Y", 32, 16, true, 0.0001, 0.0, -1.0, 1.0, "", "Forward deflection, -1 full back to 1 full forward");
     pub const ESTOP: [SignalDef; 4] = [
         CRC,
         COUNTER,
@@ -219,8 +224,8 @@ pub(crate) mod sig {
             "",
             "Autonomy button held: a press at standstill hands driving to the autonomy command (where the profile allows it), the next takes it back",
         ),
-        SignalDef::new("X", 16, 16, true, 0.0001, 0.0, -1.0, 1.0, "", "Right deflection, -1 full left to 1 full right"),
-        SignalDef::new("Y", 32, 16, true, 0.0001, 0.0, -1.0, 1.0, "", "Forward deflection, -1 full back to 1 full forward"),
+        STICK_X,
+        STICK_Y,
     ];
     pub const FEEDBACK: [SignalDef; 8] = [
         CRC,
@@ -415,8 +420,8 @@ pub(crate) mod sig {
             "",
             "Take-control button held: a press at standstill passes driving to the attendant, the next gives it back",
         ),
-        SignalDef::new("X", 16, 16, true, 0.0001, 0.0, -1.0, 1.0, "", "Right deflection, -1 full left to 1 full right"),
-        SignalDef::new("Y", 32, 16, true, 0.0001, 0.0, -1.0, 1.0, "", "Forward deflection, -1 full back to 1 full forward"),
+        STICK_X,
+        STICK_Y,
     ];
     pub const AUTONOMY: [SignalDef; 4] = [
         CRC,
