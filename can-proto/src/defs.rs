@@ -33,12 +33,31 @@ pub enum Node {
     Ros2Bridge = 0x07,
     /// The attendant's joystick module, at the back of the chair.
     Attendant = 0x08,
+    /// A switch array (forward, reverse, left, right, select) and the
+    /// user's stop switch.
+    SwitchInput = 0x09,
+    /// A sip-and-puff pressure sensor and the user's stop switch.
+    SipPuff = 0x0A,
+    /// A head array: three proportional pads, a mode switch and the user's
+    /// stop switch.
+    HeadArray = 0x0B,
 }
 
 impl Node {
     /// Every node.
-    pub const ALL: [Node; 8] =
-        [Node::Epwd, Node::DriveR, Node::DriveL, Node::Joystick, Node::Inclinometer, Node::Plant, Node::Ros2Bridge, Node::Attendant];
+    pub const ALL: [Node; 11] = [
+        Node::Epwd,
+        Node::DriveR,
+        Node::DriveL,
+        Node::Joystick,
+        Node::Inclinometer,
+        Node::Plant,
+        Node::Ros2Bridge,
+        Node::Attendant,
+        Node::SwitchInput,
+        Node::SipPuff,
+        Node::HeadArray,
+    ];
 
     /// Its DBC name.
     pub const fn dbc_name(self) -> &'static str {
@@ -51,6 +70,9 @@ impl Node {
             Node::Plant => "PLANT",
             Node::Ros2Bridge => "ROS2_BRIDGE",
             Node::Attendant => "ATTENDANT",
+            Node::SwitchInput => "SWITCH_INPUT",
+            Node::SipPuff => "SIP_PUFF",
+            Node::HeadArray => "HEAD_ARRAY",
         }
     }
 
@@ -277,7 +299,7 @@ pub(crate) mod sig {
             1.0,
             0.0,
             0.0,
-            21.0,
+            22.0,
             "",
             "Active or latched fault, or why it stops or stays inhibited (see VAL_)",
         ),
@@ -478,6 +500,69 @@ pub(crate) mod sig {
         SignalDef::new("LinearSpeed", 16, 16, true, 0.001, 0.0, -32.768, 32.767, "m/s", "Estimated forward speed"),
         SignalDef::new("YawRate", 32, 16, true, 0.001, 0.0, -32.768, 32.767, "rad/s", "Estimated yaw rate, counter-clockwise positive"),
     ];
+    /// A bit of an input module: 1 while it is so.
+    const fn bit(name: &'static str, start: u8, comment: &'static str) -> SignalDef {
+        SignalDef::new(name, start, 1, false, 1.0, 0.0, 0.0, 1.0, "", comment)
+    }
+    /// The user's stop switch, as every alternative input module reads it.
+    const STOP_SWITCH: &str = "The user's stop switch reads closed (it is normally closed: 0, pressed or a broken wire, is a stop)";
+    pub const SWITCHES: [SignalDef; 8] = [
+        CRC,
+        COUNTER,
+        bit("SwitchForward", 12, "The forward switch is pressed"),
+        bit("SwitchReverse", 13, "The reverse switch is pressed"),
+        bit("SwitchLeft", 14, "The left switch is pressed"),
+        bit("SwitchRight", 15, "The right switch is pressed"),
+        bit("SwitchSelect", 16, "The mode/select switch is pressed (cancels a latched drive; the single switch of scanning)"),
+        bit("StopSwitchClosed", 17, STOP_SWITCH),
+    ];
+    pub const SIP_PUFF: [SignalDef; 4] = [
+        CRC,
+        COUNTER,
+        bit("StopSwitchClosed", 12, STOP_SWITCH),
+        SignalDef::new(
+            "Pressure",
+            16,
+            16,
+            true,
+            1.0,
+            0.0,
+            -20000.0,
+            20000.0,
+            "Pa",
+            "The mouthpiece's gauge pressure: a puff positive, a sip negative",
+        ),
+    ];
+    pub const HEAD_ARRAY: [SignalDef; 7] = [
+        CRC,
+        COUNTER,
+        bit("SwitchMode", 12, "The mode switch is pressed (at standstill it toggles forward and reverse)"),
+        bit("StopSwitchClosed", 13, STOP_SWITCH),
+        SignalDef::new(
+            "PadBack",
+            16,
+            8,
+            false,
+            0.004,
+            0.0,
+            0.0,
+            1.0,
+            "",
+            "The back pad's pressure, 0 to 1: drive (forward, or reverse when toggled)",
+        ),
+        SignalDef::new("PadLeft", 24, 8, false, 0.004, 0.0, 0.0, 1.0, "", "The left pad's pressure, 0 to 1: turn left"),
+        SignalDef::new("PadRight", 32, 8, false, 0.004, 0.0, 0.0, 1.0, "", "The right pad's pressure, 0 to 1: turn right"),
+    ];
+    pub const INPUT_STATUS: [SignalDef; 8] = [
+        CRC,
+        COUNTER,
+        SignalDef::new("ActiveInput", 12, 2, false, 1.0, 0.0, 0.0, 3.0, "", "The input that drives in the active profile (see VAL_)"),
+        SignalDef::new("DriveMode", 14, 2, false, 1.0, 0.0, 0.0, 3.0, "", "How it drives (see VAL_)"),
+        SignalDef::new("Latched", 16, 3, false, 1.0, 0.0, 0.0, 4.0, "", "The latched direction, if any (see VAL_)"),
+        SignalDef::new("ScanOffer", 19, 3, false, 1.0, 0.0, 0.0, 4.0, "", "The direction scanning offers now (see VAL_)"),
+        bit("StopSwitchOpen", 22, "The user's stop switch reads open (pressed, or a broken wire): the chair stops and stays stopped"),
+        bit("HeadReverse", 23, "The head array drives in reverse"),
+    ];
     pub const HEARTBEAT: [SignalDef; 1] = [SignalDef::new("State", 0, 8, false, 1.0, 0.0, 0.0, 127.0, "", "CANopen NMT state (see VAL_)")];
 }
 
@@ -549,6 +634,62 @@ pub const ATTENDANT_JOYSTICK: MessageDef = MessageDef {
     data_id: Some(0x0E0E),
     signals: &sig::ATTENDANT,
     comment: "The attendant's joystick at the back of the chair and its take-control button; it drives only once control has passed to it at standstill",
+};
+
+/// `SwitchInput`, `0x035` (a switch array).
+pub const SWITCH_INPUT: MessageDef = MessageDef {
+    name: "SwitchInput",
+    id: 0x035,
+    dlc: 3,
+    sender: Node::SwitchInput,
+    other_senders: &[],
+    receivers: &[Node::Epwd],
+    cycle_ms: 20,
+    data_id: Some(0x0E0F),
+    signals: &sig::SWITCHES,
+    comment: "A switch array's switches as read (bounce and all: epwd debounces) and the user's stop switch",
+};
+
+/// `SipPuffInput`, `0x036` (a sip-and-puff sensor).
+pub const SIP_PUFF_INPUT: MessageDef = MessageDef {
+    name: "SipPuffInput",
+    id: 0x036,
+    dlc: 4,
+    sender: Node::SipPuff,
+    other_senders: &[],
+    receivers: &[Node::Epwd],
+    cycle_ms: 20,
+    data_id: Some(0x0E11),
+    signals: &sig::SIP_PUFF,
+    comment: "A sip-and-puff sensor's pressure (epwd classifies soft and hard against the user's calibration) and the user's stop switch",
+};
+
+/// `HeadArrayInput`, `0x037` (a head array).
+pub const HEAD_ARRAY_INPUT: MessageDef = MessageDef {
+    name: "HeadArrayInput",
+    id: 0x037,
+    dlc: 5,
+    sender: Node::HeadArray,
+    other_senders: &[],
+    receivers: &[Node::Epwd],
+    cycle_ms: 20,
+    data_id: Some(0x0E12),
+    signals: &sig::HEAD_ARRAY,
+    comment: "A head array's three proportional pads, its mode switch and the user's stop switch",
+};
+
+/// `InputStatus`, `0x063` (epwd to the input modules' displays).
+pub const INPUT_STATUS: MessageDef = MessageDef {
+    name: "InputStatus",
+    id: 0x063,
+    dlc: 3,
+    sender: Node::Epwd,
+    other_senders: &[],
+    receivers: &[Node::SwitchInput, Node::SipPuff, Node::HeadArray],
+    cycle_ms: 100,
+    data_id: Some(0x0E13),
+    signals: &sig::INPUT_STATUS,
+    comment: "What the active input does: its kind and mode, the latched direction, scanning's offer, the stop switch; for the modules' displays and the console",
 };
 
 /// `AutonomyCommand`, `0x032` (the ROS 2 bridge's `/cmd_vel`).
@@ -719,6 +860,11 @@ pub const PLANT_TRUTH: MessageDef = MessageDef {
     comment: "Ground truth pose of the emulated chassis, for tests; never on a real chair",
 };
 
+/// The alternative input modules: a chair fits one of them beside its
+/// joystick (a switch array, a sip-and-puff sensor or a head array), so the
+/// bus load counts the busiest one (`busload::total`).
+pub const ALTERNATIVE_INPUTS: [Node; 3] = [Node::SwitchInput, Node::SipPuff, Node::HeadArray];
+
 /// The Heartbeat message of `node`.
 pub const fn heartbeat(node: Node) -> MessageDef {
     MessageDef {
@@ -731,6 +877,9 @@ pub const fn heartbeat(node: Node) -> MessageDef {
             Node::Plant => "Heartbeat_PLANT",
             Node::Ros2Bridge => "Heartbeat_ROS2_BRIDGE",
             Node::Attendant => "Heartbeat_ATTENDANT",
+            Node::SwitchInput => "Heartbeat_SWITCH_INPUT",
+            Node::SipPuff => "Heartbeat_SIP_PUFF",
+            Node::HeadArray => "Heartbeat_HEAD_ARRAY",
         },
         id: node.heartbeat_id(),
         dlc: 1,
@@ -745,7 +894,7 @@ pub const fn heartbeat(node: Node) -> MessageDef {
 }
 
 /// Every message, in identifier order.
-pub static ALL: [MessageDef; 25] = [
+pub static ALL: [MessageDef; 32] = [
     EMERGENCY_STOP,
     VOLTAGE_COMMAND,
     JOYSTICK,
@@ -753,6 +902,9 @@ pub static ALL: [MessageDef; 25] = [
     AUTONOMY_COMMAND,
     SPEED_SCALE,
     ATTENDANT_JOYSTICK,
+    SWITCH_INPUT,
+    SIP_PUFF_INPUT,
+    HEAD_ARRAY_INPUT,
     MOTOR_FEEDBACK_R,
     MOTOR_FEEDBACK_L,
     DRIVE_SUPPLY_R,
@@ -761,6 +913,7 @@ pub static ALL: [MessageDef; 25] = [
     DAEMON_STATUS,
     ODOMETRY_POSE,
     ODOMETRY_TWIST,
+    INPUT_STATUS,
     DRIVE_REFERENCE,
     PLANT_TRUTH,
     heartbeat(Node::Epwd),
@@ -771,6 +924,9 @@ pub static ALL: [MessageDef; 25] = [
     heartbeat(Node::Plant),
     heartbeat(Node::Ros2Bridge),
     heartbeat(Node::Attendant),
+    heartbeat(Node::SwitchInput),
+    heartbeat(Node::SipPuff),
+    heartbeat(Node::HeadArray),
 ];
 
 // Safety first, checked at compile time: stop lowest, then commands,
@@ -784,6 +940,13 @@ const _: () =
 const _: () = assert!(MOTOR_FEEDBACK_L.id < DRIVE_SUPPLY_R.id && DRIVE_SUPPLY_L.id < INCLINOMETER.id);
 const _: () = assert!(MOTOR_FEEDBACK_L.id < INCLINOMETER.id && INCLINOMETER.id < DAEMON_STATUS.id && DAEMON_STATUS.id < DRIVE_REFERENCE.id);
 const _: () = assert!(DRIVE_REFERENCE.id < PLANT_TRUTH.id);
+const _: () = assert!(
+    ATTENDANT_JOYSTICK.id < SWITCH_INPUT.id
+        && SWITCH_INPUT.id < SIP_PUFF_INPUT.id
+        && SIP_PUFF_INPUT.id < HEAD_ARRAY_INPUT.id
+        && HEAD_ARRAY_INPUT.id < MOTOR_FEEDBACK_R.id
+);
+const _: () = assert!(ODOMETRY_TWIST.id < INPUT_STATUS.id && INPUT_STATUS.id < DRIVE_REFERENCE.id);
 // Inside CiA 301's restricted identifiers (0x001-0x07F, 0x101-0x180), so no
 // CANopen device's predefined or configured COB-ID collides.
 const _: () = {
@@ -795,7 +958,11 @@ const _: () = {
         AUTONOMY_COMMAND.id,
         SPEED_SCALE.id,
         ATTENDANT_JOYSTICK.id,
+        SWITCH_INPUT.id,
+        SIP_PUFF_INPUT.id,
+        HEAD_ARRAY_INPUT.id,
         ODOMETRY_POSE.id,
+        INPUT_STATUS.id,
         ODOMETRY_TWIST.id,
         MOTOR_FEEDBACK_R.id,
         MOTOR_FEEDBACK_L.id,
@@ -827,7 +994,7 @@ pub fn by_name(name: &str) -> Option<&'static MessageDef> {
 pub type ValueTable = (&'static str, &'static str, &'static [(u8, &'static str)]);
 
 /// Value tables for the DBC's `VAL_`.
-pub const VALUE_TABLES: [ValueTable; 12] = [
+pub const VALUE_TABLES: [ValueTable; 19] = [
     ("DaemonStatus", "State", crate::messages::SupervisorState::TABLE),
     ("DaemonStatus", "FaultCode", crate::messages::FaultCode::TABLE),
     ("DaemonStatus", "Battery", crate::messages::BatteryLevel::TABLE),
@@ -840,6 +1007,13 @@ pub const VALUE_TABLES: [ValueTable; 12] = [
     ("Heartbeat_PLANT", "State", crate::messages::NmtState::TABLE),
     ("Heartbeat_ROS2_BRIDGE", "State", crate::messages::NmtState::TABLE),
     ("Heartbeat_ATTENDANT", "State", crate::messages::NmtState::TABLE),
+    ("Heartbeat_SWITCH_INPUT", "State", crate::messages::NmtState::TABLE),
+    ("Heartbeat_SIP_PUFF", "State", crate::messages::NmtState::TABLE),
+    ("Heartbeat_HEAD_ARRAY", "State", crate::messages::NmtState::TABLE),
+    ("InputStatus", "ActiveInput", crate::messages::InputKind::TABLE),
+    ("InputStatus", "DriveMode", crate::messages::DriveMode::TABLE),
+    ("InputStatus", "Latched", crate::messages::Direction::TABLE),
+    ("InputStatus", "ScanOffer", crate::messages::Direction::TABLE),
 ];
 
 #[cfg(test)]

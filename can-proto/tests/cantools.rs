@@ -68,6 +68,23 @@ fn frames() -> Vec<Frame> {
         OdometryTwist { counter: 2, linear_m_s: 1.234, yaw_rate_rad_s: -0.5 }.encode(),
         AttendantJoystick { counter: 7, x: 0.25, y: -1.0, control_button: true }.encode(),
         Heartbeat { node: Node::Attendant, state: NmtState::Operational }.encode(),
+        SwitchInput { counter: 5, forward: true, reverse: false, left: true, right: false, select: true, stop_switch_closed: true }.encode(),
+        SwitchInput { counter: 14, reverse: true, right: true, ..SwitchInput::default() }.encode(),
+        SipPuffInput { counter: 1, pressure_pa: -20000.0, stop_switch_closed: true }.encode(),
+        SipPuffInput { counter: 2, pressure_pa: 1234.0, stop_switch_closed: false }.encode(),
+        HeadArrayInput { counter: 3, back: 1.0, left: 0.252, right: 0.0, mode: true, stop_switch_closed: true }.encode(),
+        InputStatus {
+            counter: 4,
+            input: InputKind::HeadArray,
+            mode: DriveMode::Scanning,
+            latched: Direction::Right,
+            scan_offer: Direction::Left,
+            stop_switch_open: true,
+            head_reverse: true,
+        }
+        .encode(),
+        DaemonStatus { counter: 3, fault: FaultCode::StopSwitch, ..DaemonStatus::default() }.encode(),
+        Heartbeat { node: Node::HeadArray, state: NmtState::Operational }.encode(),
     ];
     for (k, pos) in [0u32, 1, 524_288, 0xFFFF_FFFF].into_iter().enumerate() {
         let side = if k % 2 == 0 { Side::R } else { Side::L };

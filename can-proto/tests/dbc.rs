@@ -94,7 +94,7 @@ fn parsed_dbc_equals_the_rust_definitions() {
 }
 
 /// The receive filters come from the table: epwd consumes exactly the
-/// eleven messages it decodes, the emulator the three its devices act on.
+/// fourteen messages it decodes, the emulator the three its devices act on.
 #[test]
 fn the_receive_filters_follow_the_table() {
     use can_proto::defs::{self, Node};
@@ -106,6 +106,9 @@ fn the_receive_filters_follow_the_table() {
         defs::AUTONOMY_COMMAND.id,
         defs::SPEED_SCALE.id,
         defs::ATTENDANT_JOYSTICK.id,
+        defs::SWITCH_INPUT.id,
+        defs::SIP_PUFF_INPUT.id,
+        defs::HEAD_ARRAY_INPUT.id,
         defs::MOTOR_FEEDBACK_R.id,
         defs::MOTOR_FEEDBACK_L.id,
         defs::DRIVE_SUPPLY_R.id,

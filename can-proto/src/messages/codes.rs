@@ -97,6 +97,55 @@ code_enum!(
         /// battery's limit (a slope it cannot climb): the brakes close at
         /// once, the motors' torque held until they have.
         RollBack = 21,
+        /// The user's stop switch opened (pressed, or its wire broken): a
+        /// controlled stop, then WaitNeutral until it reads closed again
+        /// and the input is at rest.
+        StopSwitch = 22,
+    }
+);
+
+code_enum!(
+    /// The kind of input that drives in a profile (docs/driving.md,
+    /// "Inputs"), as `InputStatus` carries it.
+    InputKind {
+        /// A proportional joystick (the Joystick module).
+        Joystick = 0,
+        /// A switch array (SwitchInput).
+        Switches = 1,
+        /// A sip-and-puff sensor (SipPuffInput).
+        SipPuff = 2,
+        /// A head array (HeadArrayInput).
+        HeadArray = 3,
+    }
+);
+
+code_enum!(
+    /// How an input drives, as `InputStatus` carries it.
+    DriveMode {
+        /// As deflected (a joystick, a head array).
+        Proportional = 0,
+        /// Only while a direction is held.
+        Momentary = 1,
+        /// A forward or reverse command holds until cancelled (cruise).
+        Latched = 2,
+        /// Single-switch scanning: the directions offered in turn.
+        Scanning = 3,
+    }
+);
+
+code_enum!(
+    /// A direction of a switch input, as `InputStatus` carries it.
+    Direction {
+        /// None.
+        None = 0,
+        /// Forward.
+        Forward = 1,
+        /// Reverse.
+        Reverse = 2,
+        /// Turn left.
+        Left = 3,
+        /// Turn right.
+        Right = 4,
     }
 );
 

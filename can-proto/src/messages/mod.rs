@@ -13,6 +13,7 @@ mod codes;
 mod daemon;
 mod drive;
 mod heartbeat;
+mod inputs;
 mod joystick;
 mod sensors;
 
@@ -22,6 +23,7 @@ pub use codes::*;
 pub use daemon::{DaemonStatus, InhibitFlags};
 pub use drive::{DriveFlags, DriveReference, DriveSupply, MotorFeedback, Side, VoltageCommand};
 pub use heartbeat::Heartbeat;
+pub use inputs::{HeadArrayInput, InputStatus, SipPuffInput, SwitchInput};
 pub use joystick::{AttendantJoystick, DriveInhibit, EmergencyStop, Joystick};
 pub use sensors::{Inclinometer, PlantTruth, wrap_pi};
 
@@ -106,6 +108,14 @@ pub enum Message {
     OdometryTwist(OdometryTwist),
     /// `AttendantJoystick`.
     AttendantJoystick(AttendantJoystick),
+    /// `SwitchInput`.
+    SwitchInput(SwitchInput),
+    /// `SipPuffInput`.
+    SipPuffInput(SipPuffInput),
+    /// `HeadArrayInput`.
+    HeadArrayInput(HeadArrayInput),
+    /// `InputStatus`.
+    InputStatus(InputStatus),
 }
 
 impl Message {
@@ -129,6 +139,10 @@ impl Message {
         const POSE: u16 = defs::ODOMETRY_POSE.id;
         const TWIST: u16 = defs::ODOMETRY_TWIST.id;
         const ATTENDANT: u16 = defs::ATTENDANT_JOYSTICK.id;
+        const SWITCHES: u16 = defs::SWITCH_INPUT.id;
+        const SIP_PUFF: u16 = defs::SIP_PUFF_INPUT.id;
+        const HEAD: u16 = defs::HEAD_ARRAY_INPUT.id;
+        const INPUT_STATUS: u16 = defs::INPUT_STATUS.id;
         Ok(match frame.id {
             ESTOP => Message::EmergencyStop(EmergencyStop::decode(frame)?),
             VOLTAGE => Message::VoltageCommand(VoltageCommand::decode(frame)?),
@@ -145,6 +159,10 @@ impl Message {
             POSE => Message::OdometryPose(OdometryPose::decode(frame)?),
             TWIST => Message::OdometryTwist(OdometryTwist::decode(frame)?),
             ATTENDANT => Message::AttendantJoystick(AttendantJoystick::decode(frame)?),
+            SWITCHES => Message::SwitchInput(SwitchInput::decode(frame)?),
+            SIP_PUFF => Message::SipPuffInput(SipPuffInput::decode(frame)?),
+            HEAD => Message::HeadArrayInput(HeadArrayInput::decode(frame)?),
+            INPUT_STATUS => Message::InputStatus(InputStatus::decode(frame)?),
             0x701..=0x77F => Message::Heartbeat(Heartbeat::decode(frame)?),
             id => return Err(DecodeError::UnknownId(id)),
         })
@@ -169,6 +187,10 @@ impl Message {
             Message::OdometryPose(m) => m.encode(),
             Message::OdometryTwist(m) => m.encode(),
             Message::AttendantJoystick(m) => m.encode(),
+            Message::SwitchInput(m) => m.encode(),
+            Message::SipPuffInput(m) => m.encode(),
+            Message::HeadArrayInput(m) => m.encode(),
+            Message::InputStatus(m) => m.encode(),
         }
     }
 }
