@@ -68,7 +68,8 @@ fn frames() -> Vec<Frame> {
         OdometryTwist { counter: 2, linear_m_s: 1.234, yaw_rate_rad_s: -0.5 }.encode(),
         AttendantJoystick { counter: 7, x: 0.25, y: -1.0, control_button: true }.encode(),
         Heartbeat { node: Node::Attendant, state: NmtState::Operational }.encode(),
-        SwitchInput { counter: 5, forward: true, reverse: false, left: true, right: false, select: true, stop_switch_closed: true }.encode(),
+        SwitchInput { counter: 5, forward: true, reverse: false, left: true, right: false, select: true, stop_switch_closed: true }
+            .encode(),
         SwitchInput { counter: 14, reverse: true, right: true, ..SwitchInput::default() }.encode(),
         SipPuffInput { counter: 1, pressure_pa: -20000.0, stop_switch_closed: true }.encode(),
         SipPuffInput { counter: 2, pressure_pa: 1234.0, stop_switch_closed: false }.encode(),

@@ -355,6 +355,11 @@ fn apply(
         | PlantCommand::AttendantJoystick { .. }
         | PlantCommand::AttendantButton { .. }
         | PlantCommand::AttendantUnplug
+        | PlantCommand::Switches { .. }
+        | PlantCommand::SipPuff { .. }
+        | PlantCommand::HeadArray { .. }
+        | PlantCommand::StopSwitch { .. }
+        | PlantCommand::InputUnplug
         | PlantCommand::Battery { .. } => stepper.apply(cmd).map(|()| None),
     }
 }

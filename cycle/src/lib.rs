@@ -16,6 +16,7 @@ pub mod battery;
 pub mod brake;
 pub mod cycle;
 pub mod estimator;
+pub mod inputs;
 pub mod profiles;
 pub mod rls;
 pub mod supervisor;

@@ -9,6 +9,7 @@
 //! cycle holds them as a fixed array ([`ProfileSet`]) and knows them by
 //! number; the names stay with the service.
 
+use crate::inputs::{InputsConfig, ProfileInput};
 use epw_model::check::KeyError;
 
 use epw_control::ShaperLimits;
@@ -32,6 +33,16 @@ pub struct DriveProfile {
     /// profile once the user hands over (docs/ros2.md). Off unless set.
     #[serde(default)]
     pub autonomy: bool,
+    /// The input that drives in this profile: `joystick` (unless set),
+    /// `switches`, `sip_puff` or `head_array` (docs/driving.md, "Inputs").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input: Option<String>,
+    /// How it drives: `proportional` (the joystick's and the head array's),
+    /// `momentary` (the switches' and sip-and-puff's unless set),
+    /// `latched` or `scanning` (these two only with `[inputs]
+    /// stop_switch`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drive: Option<String>,
 }
 
 impl DriveProfile {
@@ -40,6 +51,8 @@ impl DriveProfile {
             name: name.into(),
             shaping: keys.iter().map(|(k, v)| (k.to_string(), toml::Value::Float(*v))).collect(),
             autonomy: false,
+            input: None,
+            drive: None,
         }
     }
 
@@ -73,13 +86,38 @@ impl DriveProfile {
 pub struct ProfileSet {
     limits: [ShaperLimits; MAX_PROFILES],
     autonomy: [bool; MAX_PROFILES],
+    inputs: [ProfileInput; MAX_PROFILES],
     len: usize,
 }
 
 impl ProfileSet {
     /// One profile.
     pub fn single(limits: ShaperLimits) -> ProfileSet {
-        ProfileSet { limits: [limits; MAX_PROFILES], autonomy: [false; MAX_PROFILES], len: 1 }
+        ProfileSet {
+            limits: [limits; MAX_PROFILES],
+            autonomy: [false; MAX_PROFILES],
+            inputs: [ProfileInput::default(); MAX_PROFILES],
+            len: 1,
+        }
+    }
+
+    /// The same with profile `i` (where there is one) driven by `input`.
+    pub fn with_input(mut self, i: usize, input: ProfileInput) -> ProfileSet {
+        if i < self.len {
+            self.inputs[i] = input;
+        }
+        self
+    }
+
+    /// The input of profile `i` (the joystick where there is none).
+    pub fn input(&self, i: usize) -> ProfileInput {
+        if i < self.len { self.inputs[i] } else { ProfileInput::default() }
+    }
+
+    /// Whether any profile drives by an alternative input (then epwd
+    /// sends InputStatus).
+    pub fn any_alternative_input(&self) -> bool {
+        self.inputs[..self.len].iter().any(|p| p.kind != can_proto::InputKind::Joystick)
     }
 
     /// The same with autonomy allowed in profile `i` (where there is one).
@@ -112,8 +150,9 @@ impl ProfileSet {
 
     /// The profiles over `base` (`[shaping]`): each entry's keys merged onto
     /// it, validated; with no entries, one profile `default` that is `base`.
+    /// Each profile's `input` and `drive` are checked against `inputs`.
     /// Errors name `profiles[i].…`.
-    pub fn resolve(base: &ShaperLimits, entries: &[DriveProfile]) -> Result<(ProfileSet, Vec<String>), KeyError> {
+    pub fn resolve(base: &ShaperLimits, entries: &[DriveProfile], inputs: &InputsConfig) -> Result<(ProfileSet, Vec<String>), KeyError> {
         if entries.is_empty() {
             return Ok((ProfileSet::single(*base), vec!["default".into()]));
         }
@@ -154,8 +193,16 @@ impl ProfileSet {
             if !limits.enabled {
                 return Err(KeyError::new(key("shaping.enabled"), "must be true: unshaped steps are for the simulator only"));
             }
+            let input = ProfileInput::parse(p.input.as_deref(), p.drive.as_deref(), inputs, &format!("profiles[{i}]"))?;
+            if p.autonomy && input.kind != can_proto::InputKind::Joystick {
+                return Err(KeyError::new(
+                    key("autonomy"),
+                    "an autonomy hands back to the joystick's deflection: allowed only in a profile the joystick drives",
+                ));
+            }
             set.limits[i] = limits;
             set.autonomy[i] = p.autonomy;
+            set.inputs[i] = input;
             names.push(p.name.clone());
         }
         set.len = entries.len();
@@ -170,21 +217,22 @@ mod tests {
     #[test]
     fn profiles_are_shaping_with_their_changes() {
         let base = ShaperLimits::default();
-        let (set, names) = ProfileSet::resolve(&base, &DriveProfile::shipped()).unwrap();
+        let (set, names) = ProfileSet::resolve(&base, &DriveProfile::shipped(), &InputsConfig::default()).unwrap();
         assert_eq!(names, ["outdoor", "indoor", "attendant"]);
         assert_eq!(set.len(), 3);
         assert_eq!(set.get(0), Some(&base));
         let indoor = set.get(1).unwrap();
         assert_eq!((indoor.max_forward_m_s, indoor.max_accel_m_s2, indoor.max_jerk_m_s3), (0.5, 0.35, base.max_jerk_m_s3));
         assert_eq!(set.get(3), None);
-        let (one, names) = ProfileSet::resolve(&base, &[]).unwrap();
+        let (one, names) = ProfileSet::resolve(&base, &[], &InputsConfig::default()).unwrap();
         assert_eq!((one.len(), names), (1, vec!["default".to_string()]));
     }
 
     #[test]
     fn bad_profiles_are_refused_by_key() {
         let base = ShaperLimits::default();
-        let bad = |p: DriveProfile| ProfileSet::resolve(&base, &[DriveProfile::new("a", &[]), p]).unwrap_err().key;
+        let bad =
+            |p: DriveProfile| ProfileSet::resolve(&base, &[DriveProfile::new("a", &[]), p], &InputsConfig::default()).unwrap_err().key;
         assert_eq!(bad(DriveProfile::new("a", &[])), "profiles[1].name");
         assert_eq!(bad(DriveProfile::new("b c", &[])), "profiles[1].name");
         assert_eq!(bad(DriveProfile::new("b", &[("max_speed", 1.0)])), "profiles[1].shaping.max_speed");
@@ -196,11 +244,32 @@ mod tests {
         text.shaping.insert("deadband".into(), toml::Value::String("x".into()));
         assert_eq!(bad(text), "profiles[1].shaping");
         let many: Vec<DriveProfile> = (0..9).map(|i| DriveProfile::new(&format!("p{i}"), &[])).collect();
-        assert_eq!(ProfileSet::resolve(&base, &many).unwrap_err().key, "profiles");
+        assert_eq!(ProfileSet::resolve(&base, &many, &InputsConfig::default()).unwrap_err().key, "profiles");
         // A whole number for a float key.
         let mut int = DriveProfile::new("b", &[]);
         int.shaping.insert("max_forward_m_s".into(), toml::Value::Integer(1));
-        let (set, _) = ProfileSet::resolve(&base, &[int]).unwrap();
+        let (set, _) = ProfileSet::resolve(&base, &[int], &InputsConfig::default()).unwrap();
         assert_eq!(set.get(0).unwrap().max_forward_m_s, 1.0);
+    }
+
+    #[test]
+    fn a_profile_chooses_its_input_and_latching_needs_a_stop_switch() {
+        let base = ShaperLimits::default();
+        let with = |input: &str, drive: &str| DriveProfile {
+            input: Some(input.into()),
+            drive: Some(drive.into()),
+            ..DriveProfile::new("switch", &[("max_forward_m_s", 0.8)])
+        };
+        let entries = [DriveProfile::new("joy", &[]), with("switches", "latched")];
+        let e = ProfileSet::resolve(&base, &entries, &InputsConfig::default()).unwrap_err();
+        assert_eq!(e.key, "profiles[1].drive", "{e:?}");
+        let wired = InputsConfig { stop_switch: true, ..InputsConfig::default() };
+        let (set, _) = ProfileSet::resolve(&base, &entries, &wired).unwrap();
+        assert_eq!(set.input(0), ProfileInput::default());
+        assert_eq!(set.input(1), ProfileInput { kind: can_proto::InputKind::Switches, mode: can_proto::DriveMode::Latched });
+        assert!(set.any_alternative_input());
+        let mut auto = with("head_array", "proportional");
+        auto.autonomy = true;
+        assert_eq!(ProfileSet::resolve(&base, &[auto], &wired).unwrap_err().key, "profiles[0].autonomy");
     }
 }

@@ -196,8 +196,14 @@ impl SupervisorConfig {
 pub struct SupervisorInput {
     /// Seconds since each drive's last valid feedback (`None`: never).
     pub feedback_age_s: [Option<f64>; 2],
-    /// Seconds since the last valid joystick frame (`None`: never).
+    /// Seconds since the last valid frame of the input that drives (the
+    /// joystick, or the profile's alternative input) (`None`: never).
     pub joystick_age_s: Option<f64>,
+    /// That input's silence bound, ms (`None`: `joystick_timeout_ms`).
+    pub input_timeout_ms: Option<f64>,
+    /// The user's stop switch reads open (where one is configured): a
+    /// controlled stop, and no driving until it reads closed.
+    pub stop_switch_open: bool,
     /// The newest joystick deflection.
     pub joystick_xy: (f64, f64),
     /// The joystick's reset button is held.
@@ -398,7 +404,8 @@ impl Supervisor {
     }
 
     fn neutral(&self, i: &SupervisorInput) -> bool {
-        i.joystick_age_s.is_some_and(|a| a * 1e3 <= self.cfg.joystick_timeout_ms)
+        !i.stop_switch_open
+            && i.joystick_age_s.is_some_and(|a| a * 1e3 <= i.input_timeout_ms.unwrap_or(self.cfg.joystick_timeout_ms))
             && i.joystick_xy.0.abs() <= self.cfg.neutral_band
             && i.joystick_xy.1.abs() <= self.cfg.neutral_band
     }
@@ -552,12 +559,13 @@ impl Supervisor {
     }
 
     /// Ready and Driving: a controlled stop for what asks for one (in this
-    /// order: shutdown, EmergencyStop, joystick lost, tilt sensor lost,
+    /// order: shutdown, EmergencyStop, joystick lost, the stop switch open,
+    /// tilt sensor lost,
     /// battery critical, inhibit), else hold at neutral and rest, else drive.
     fn moving(&mut self, i: &SupervisorInput, tr: &mut Option<Transition>) -> Action {
         use SupervisorState as S;
         let c = self.cfg;
-        let joystick_lost = i.joystick_age_s.is_none_or(|a| a * 1e3 > c.joystick_timeout_ms);
+        let joystick_lost = i.joystick_age_s.is_none_or(|a| a * 1e3 > i.input_timeout_ms.unwrap_or(c.joystick_timeout_ms));
         let tilt_lost = i.inclinometer_age_s.is_none_or(|a| a * 1e3 > c.inclinometer_timeout_ms);
         let stop = if i.shutdown {
             Some((AfterStop::Exit, FaultCode::None))
@@ -565,6 +573,8 @@ impl Supervisor {
             Some((AfterStop::Fault(FaultCode::EmergencyStop), FaultCode::EmergencyStop))
         } else if joystick_lost {
             Some((AfterStop::WaitNeutral, FaultCode::JoystickTimeout))
+        } else if i.stop_switch_open {
+            Some((AfterStop::WaitNeutral, FaultCode::StopSwitch))
         } else if tilt_lost {
             Some((AfterStop::WaitNeutral, FaultCode::InclinometerTimeout))
         } else if i.battery_critical {
@@ -865,6 +875,32 @@ mod tests {
         i.max_abs_speed_rad_s = 0.01;
         let (a, _) = s.step(&i, DT);
         assert_eq!((a, s.state()), (Action::Disable, SupervisorState::WaitNeutral));
+    }
+
+    #[test]
+    fn the_stop_switch_stops_and_holds_until_closed_and_an_input_keeps_its_own_timeout() {
+        let (mut s, mut i) = driving();
+        i.stop_switch_open = true;
+        let (a, _) = s.step(&i, DT);
+        assert_eq!((a, s.state(), s.fault()), (Action::Stop, SupervisorState::Stopping, FaultCode::StopSwitch));
+        i.references_at_rest = true;
+        i.max_abs_speed_rad_s = 0.01;
+        i.joystick_xy = (0.0, 0.0);
+        s.step(&i, DT);
+        assert_eq!(s.state(), SupervisorState::WaitNeutral);
+        s.step(&i, DT);
+        assert_eq!(s.state(), SupervisorState::WaitNeutral, "not while it reads open");
+        i.stop_switch_open = false;
+        s.step(&i, DT);
+        assert_eq!(s.state(), SupervisorState::Ready);
+        // An alternative input's own silence bound, not the joystick's.
+        let (mut s, mut i) = driving();
+        i.input_timeout_ms = Some(250.0);
+        i.joystick_age_s = Some(0.2);
+        assert_eq!(s.step(&i, DT).0, Action::Drive);
+        i.joystick_age_s = Some(0.2501);
+        let (a, _) = s.step(&i, DT);
+        assert_eq!((a, s.fault()), (Action::Stop, FaultCode::JoystickTimeout));
     }
 
     #[test]

@@ -85,6 +85,52 @@ pub enum PlantCommand {
     },
     /// Unplug the attendant's joystick module (its frames stop).
     AttendantUnplug,
+    /// The switch array: fitted, its switches held so (each off unless
+    /// named).
+    Switches {
+        /// Forward.
+        #[serde(default)]
+        forward: bool,
+        /// Reverse.
+        #[serde(default)]
+        reverse: bool,
+        /// Left.
+        #[serde(default)]
+        left: bool,
+        /// Right.
+        #[serde(default)]
+        right: bool,
+        /// The mode/select switch.
+        #[serde(default)]
+        select: bool,
+    },
+    /// The sip-and-puff sensor: fitted, reading this pressure.
+    SipPuff {
+        /// Gauge pressure, Pa, a puff positive, within ±20000.
+        pressure_pa: f64,
+    },
+    /// The head array: fitted, its pads pressed so.
+    HeadArray {
+        /// Back pad, 0-1.
+        back: f64,
+        /// Left pad, 0-1.
+        #[serde(default)]
+        left: f64,
+        /// Right pad, 0-1.
+        #[serde(default)]
+        right: f64,
+        /// The mode switch is pressed.
+        #[serde(default)]
+        mode: bool,
+    },
+    /// The user's stop switch (on every alternative input module): closed,
+    /// or open (pressed, or its wire broken).
+    StopSwitch {
+        /// It reads closed.
+        closed: bool,
+    },
+    /// Unplug every alternative input module (their frames stop).
+    InputUnplug,
     /// Set the battery's state of charge now, 0-1.
     Battery {
         /// The state of charge.
@@ -117,6 +163,14 @@ impl PlantCommand {
                 if !(duration_ms.is_finite() && duration_ms > 0.0 && duration_ms <= 10_000.0) =>
             {
                 Err(format!("duration_ms must be in (0, 10000] (got {duration_ms})"))
+            }
+            PlantCommand::SipPuff { pressure_pa } if !(pressure_pa.is_finite() && pressure_pa.abs() <= 20_000.0) => {
+                Err(format!("pressure_pa must be within ±20000 Pa (got {pressure_pa})"))
+            }
+            PlantCommand::HeadArray { back, left, right, .. }
+                if ![back, left, right].iter().all(|p| p.is_finite() && (0.0..=1.0).contains(p)) =>
+            {
+                Err(format!("the pads must be in [0, 1] (got back {back}, left {left}, right {right})"))
             }
             PlantCommand::Battery { state_of_charge } if !(state_of_charge.is_finite() && (0.0..=1.0).contains(&state_of_charge)) => {
                 Err(format!("state_of_charge must be in [0, 1] (got {state_of_charge})"))
@@ -208,6 +262,26 @@ impl Emulator {
             }
             PlantCommand::AttendantUnplug => {
                 self.attendant = None;
+                Ok(())
+            }
+            PlantCommand::Switches { forward, reverse, left, right, select } => {
+                self.inputs.switches = Some(crate::inputs::Switches { forward, reverse, left, right, select });
+                Ok(())
+            }
+            PlantCommand::SipPuff { pressure_pa } => {
+                self.inputs.sip_puff_pa = Some(pressure_pa);
+                Ok(())
+            }
+            PlantCommand::HeadArray { back, left, right, mode } => {
+                self.inputs.head = Some(crate::inputs::Pads { back, left, right, mode });
+                Ok(())
+            }
+            PlantCommand::StopSwitch { closed } => {
+                self.inputs.stop_switch_open = !closed;
+                Ok(())
+            }
+            PlantCommand::InputUnplug => {
+                self.inputs = crate::inputs::InputModules { stop_switch_open: self.inputs.stop_switch_open, ..Default::default() };
                 Ok(())
             }
             PlantCommand::Inhibit(i) => {

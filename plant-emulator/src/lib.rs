@@ -21,6 +21,7 @@ pub mod config;
 mod drive;
 mod faults;
 mod feedback;
+mod inputs;
 mod joystick;
 mod nodes;
 pub mod rng;
@@ -69,8 +70,8 @@ pub struct Emulator {
     heartbeats_left: usize,
     next_estop_s: f64,
     flood_credit: f64,
-    tx: [AliveCounter; 9],
-    last_tx: [u8; 9],
+    tx: [AliveCounter; 12],
+    last_tx: [u8; 12],
     next_supply_s: f64,
     next_inhibit_s: f64,
     /// The inhibit inputs the control socket set.
@@ -84,6 +85,8 @@ pub struct Emulator {
     attendant: Option<JoystickPosition>,
     attendant_until_s: f64,
     next_attendant_s: f64,
+    /// The alternative input modules fitted, what they read.
+    inputs: inputs::InputModules,
     /// The battery's state of charge, 0-1.
     soc: f64,
     joystick_override: Option<JoystickPosition>,
@@ -126,6 +129,9 @@ const TX_SUP_R: usize = 5;
 const TX_SUP_L: usize = 6;
 const TX_INH: usize = 7;
 const TX_ATT: usize = 8;
+const TX_SWITCH: usize = 9;
+const TX_SIP: usize = 10;
+const TX_HEAD: usize = 11;
 
 impl Emulator {
     /// An emulator with `params` on `ground`, with no scenario (joystick
@@ -155,8 +161,8 @@ impl Emulator {
             heartbeats_left: 0,
             next_estop_s: 0.0,
             flood_credit: 0.0,
-            tx: [AliveCounter::default(); 9],
-            last_tx: [0; 9],
+            tx: [AliveCounter::default(); 12],
+            last_tx: [0; 12],
             next_supply_s: 0.0,
             next_inhibit_s: 0.0,
             inhibit: InhibitInputs::default(),
@@ -166,6 +172,7 @@ impl Emulator {
             attendant: None,
             attendant_until_s: f64::NEG_INFINITY,
             next_attendant_s: 0.0,
+            inputs: inputs::InputModules::default(),
             soc: cfg.battery_state_of_charge,
             axle_loads: [f64::NAN; 2],
             wheelie: Default::default(),
@@ -348,6 +355,7 @@ impl Emulator {
         let t = self.time_s() - period;
         self.send_joystick(bus, t);
         self.send_attendant(bus, t);
+        self.send_inputs(bus, t);
         self.send_supply(bus, t);
         self.send_inhibit(bus, t);
         self.send_inclinometer(bus, t, &out);

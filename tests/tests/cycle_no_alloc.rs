@@ -60,7 +60,9 @@ fn ten_thousand_cycles_allocate_nothing() {
             battery_internal_resistance_ohm: 0.05,
             ..epw_plant::PlantConfig::default()
         };
-        let (profiles, _) = epw_cycle::profiles::ProfileSet::resolve(&s.shaping, &epw_cycle::profiles::DriveProfile::shipped()).unwrap();
+        let (profiles, _) =
+            epw_cycle::profiles::ProfileSet::resolve(&s.shaping, &epw_cycle::profiles::DriveProfile::shipped(), &Default::default())
+                .unwrap();
         let setup =
             epw_tools::sim::DaemonSetup::from_cycle(CycleConfig { controller: kind, ..CycleConfig::default() }).with_profiles(profiles);
         let mut ls = Lockstep::with_setup(&s, setup, plant_cfg).unwrap();

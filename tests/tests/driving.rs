@@ -370,7 +370,7 @@ fn an_inhibit_or_a_switch_off_is_a_controlled_stop_over_the_space() {
 #[test]
 fn profiles_switch_only_at_standstill() {
     let s = Scenario::parse("duration_s = 30.0\n[[joystick]]\nt_s = 2.0\nposition = \"N\"\n").unwrap();
-    let (set, names) = ProfileSet::resolve(&Default::default(), &DriveProfile::shipped()).unwrap();
+    let (set, names) = ProfileSet::resolve(&Default::default(), &DriveProfile::shipped(), &Default::default()).unwrap();
     let setup = DaemonSetup { battery: BatteryConfig::default(), ..DaemonSetup::from_cycle(cfg(ControllerKind::ClfObserver)) };
     let mut ls = Lockstep::with_setup(&s, setup.with_profiles(set), PlantConfig::default()).unwrap();
     ls.run(500);

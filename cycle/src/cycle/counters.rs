@@ -77,6 +77,25 @@ pub struct Counters {
     /// Requests to pass control refused (not at standstill, the receiving
     /// joystick silent or deflected, an autonomy driving).
     pub control_refused: u64,
+    /// Valid SwitchInput frames.
+    pub valid_switches: u64,
+    /// Valid SipPuffInput frames.
+    pub valid_sip_puff: u64,
+    /// Valid HeadArrayInput frames.
+    pub valid_head_array: u64,
+    /// Latched drives begun (latched, or scanning's selection).
+    pub latches: u64,
+    /// Latched drives the user cancelled.
+    pub latch_cancels: u64,
+    /// Latched drives ended by `[inputs] latch_timeout_s`.
+    pub latch_timeouts: u64,
+    /// Latched drives ended by a stop (the stop switch, the input's
+    /// silence, a fault, an inhibit).
+    pub latch_aborts: u64,
+    /// Head-array reverse toggles made (at standstill).
+    pub head_reverse_toggles: u64,
+    /// Head-array reverse toggles refused (while moving).
+    pub head_reverse_refused: u64,
 }
 
 impl Counters {
@@ -112,7 +131,7 @@ mod tests {
         assert!(order.windows(2).all(|w| at(w[0]) < at(w[1])), "{text}");
         assert!(!text.contains("protection"), "flattened: {text}");
         let v: serde_json::Value = serde_json::from_str(&text).unwrap();
-        assert_eq!(v.as_object().unwrap().len(), 37, "every counter once: {text}");
+        assert_eq!(v.as_object().unwrap().len(), 46, "every counter once: {text}");
         assert_eq!(v["crc_errors"], 3);
     }
 }

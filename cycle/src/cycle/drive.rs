@@ -39,6 +39,7 @@ impl ScanCycle {
         self.update_battery_and_inhibit(measured.m.current_a, now_s, dt);
         self.update_envelope(&measured.m);
         self.odometry.advance(measured.m.omega_rad_s, self.params.wheel_radius_m, self.params.track_width_m, dt);
+        self.update_user_input(now_s);
         self.switch_control(now_s);
         self.arbitrate(now_s);
         let input = self.supervisor_input(&measured, rejected, timing, now_s);
@@ -119,6 +120,90 @@ impl ScanCycle {
         } else {
             self.counters.control_refused += 1;
         }
+    }
+
+    /// The active profile's input made into a deflection (`crate::inputs`),
+    /// from the input image, with the supervisor's state as the last cycle
+    /// left it: the joystick as it is; a switch array or sip-and-puff
+    /// debounced (stepped on each new frame, at its time, so a press counts
+    /// once two frames `debounce_ms` apart agree) and through its drive
+    /// mode; a head array's pads. An alternative input's stop switch (where
+    /// `[inputs] stop_switch`) reads open: a stop, and nothing latched.
+    fn update_user_input(&mut self, now_s: f64) {
+        use crate::inputs::{HeadEvent, Held, LatchEvent};
+        use can_proto::InputKind;
+        let p = self.profiles.input(self.active_profile);
+        let c = self.inputs_cfg;
+        let timeout_s = c.timeout_s(p.kind, self.supervisor.config().joystick_timeout_ms);
+        let st = &mut self.input_state;
+        if st.kind != Some(p.kind) {
+            *st = super::InputState { kind: Some(p.kind), ..Default::default() };
+        }
+        let image = &self.input.image;
+        let moving_allowed = matches!(self.supervisor.state(), SupervisorState::Ready | SupervisorState::Driving);
+        let standstill = self.supervisor.at_standstill() && self.shaper.at_rest();
+        let mut u = super::UserInput { input: p, timeout_s, ..super::UserInput::default() };
+        let heard = |t: f64| now_s - t <= timeout_s;
+        match p.kind {
+            InputKind::Joystick => {
+                if let Some((j, t)) = image.joystick {
+                    (u.xy, u.heard_s) = ((j.x, j.y), Some(t));
+                }
+            }
+            InputKind::Switches | InputKind::SipPuff => {
+                let (frame, debounce_ms) = if p.kind == InputKind::Switches {
+                    let f = image.switches.map(|(m, t)| {
+                        let h = Held { forward: m.forward, reverse: m.reverse, left: m.left, right: m.right, select: m.select };
+                        (h, m.stop_switch_closed, t)
+                    });
+                    (f, c.debounce_ms)
+                } else {
+                    let f = image.sip_puff.map(|(m, t)| (crate::inputs::classify_sip_puff(m.pressure_pa, &c), m.stop_switch_closed, t));
+                    (f, c.sip_puff_settle_ms)
+                };
+                u.heard_s = frame.map(|(_, _, t)| t);
+                let live = frame.filter(|&(_, _, t)| heard(t));
+                let (raw, closed) = live.map_or((Held::default(), false), |(h, closed, _)| (h, closed));
+                u.stop_switch_open = c.stop_switch && live.is_some() && !closed;
+                match live {
+                    Some((h, _, t)) if st.last_frame_s != Some(t) => {
+                        st.last_frame_s = Some(t);
+                        st.held = st.debounced.step(h, t, debounce_ms * 1e-3);
+                    }
+                    Some(_) => {}
+                    None => {
+                        st.debounced.reset();
+                        st.held = Held::default();
+                    }
+                }
+                let may_drive = moving_allowed && live.is_some() && !u.stop_switch_open;
+                let step = st.drive.step(p.mode, raw, st.held, may_drive, now_s, &c);
+                (u.xy, u.latched, u.scan_offer) = (step.xy, step.latched, step.offer);
+                match step.event {
+                    Some(LatchEvent::Latched) => self.counters.latches += 1,
+                    Some(LatchEvent::Cancelled) => self.counters.latch_cancels += 1,
+                    Some(LatchEvent::TimedOut) => self.counters.latch_timeouts += 1,
+                    Some(LatchEvent::Aborted) => self.counters.latch_aborts += 1,
+                    Some(LatchEvent::Renewed) | None => {}
+                }
+            }
+            InputKind::HeadArray => {
+                u.heard_s = image.head_array.map(|(_, t)| t);
+                let live = image.head_array.filter(|&(_, t)| heard(t));
+                u.stop_switch_open = c.stop_switch && live.is_some_and(|(m, _)| !m.stop_switch_closed);
+                let may_drive = moving_allowed && live.is_some() && !u.stop_switch_open;
+                let m = live.map(|(m, _)| m).unwrap_or_default();
+                let (xy, event) = st.head.step(m.back, m.left, m.right, m.mode, standstill, may_drive, c.head_deadband);
+                u.xy = xy;
+                match event {
+                    Some(HeadEvent::Toggled) => self.counters.head_reverse_toggles += 1,
+                    Some(HeadEvent::Refused) => self.counters.head_reverse_refused += 1,
+                    None => {}
+                }
+            }
+        }
+        u.head_reverse = st.head.reverse;
+        self.user_input = u;
     }
 
     /// A profile asked for by the button (the next) or the socket, applied
@@ -421,17 +506,23 @@ impl ScanCycle {
         let age = |t: Option<f64>| t.map(|t| (now_s - t).max(0.0));
         let image = &self.input.image;
         let reset_button = image.joystick.is_some_and(|(j, _)| j.reset_button);
-        // The stick that drives: the user's, or the attendant's once control
-        // has passed to it (its silence is then the joystick's).
-        let (jx, jy, stick_t) = if self.attendant_control {
-            image.attendant.map(|(a, t)| (a.x, a.y, Some(t))).unwrap_or((0.0, 0.0, None))
+        // What drives: the user's active input (`update_user_input`), or
+        // the attendant's stick once control has passed to it (its silence
+        // is then the joystick's).
+        let u = &self.user_input;
+        let (jx, jy, stick_t, input_timeout_ms, stop_switch_open) = if self.attendant_control {
+            let (x, y, t) = image.attendant.map(|(a, t)| (a.x, a.y, Some(t))).unwrap_or((0.0, 0.0, None));
+            (x, y, t, None, false)
         } else {
-            image.joystick.map(|(j, t)| (j.x, j.y, Some(t))).unwrap_or((0.0, 0.0, None))
+            let own = (u.input.kind != can_proto::InputKind::Joystick).then_some(u.timeout_s * 1e3);
+            (u.xy.0, u.xy.1, u.heard_s, own, u.stop_switch_open)
         };
         let m = &x.m;
         SupervisorInput {
             feedback_age_s: x.feedback_age_s,
             joystick_age_s: age(stick_t),
+            input_timeout_ms,
+            stop_switch_open,
             joystick_xy: (jx, jy),
             reset_button,
             inclinometer_age_s: age(image.inclinometer.map(|(_, t)| t)),

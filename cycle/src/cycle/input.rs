@@ -9,8 +9,8 @@ use crate::estimator::SpeedEstimator;
 use can_bus::{Bus, ControllerState, Received};
 use can_proto::defs;
 use can_proto::{
-    AliveChecker, AttendantJoystick, AutonomyCommand, DecodeError, DriveInhibit, DriveSupply, EmergencyStop, Frame, Inclinometer, Joystick,
-    MotorFeedback, SpeedScale, VoltageCommand,
+    AliveChecker, AttendantJoystick, AutonomyCommand, DecodeError, DriveInhibit, DriveSupply, EmergencyStop, Frame, HeadArrayInput,
+    Inclinometer, Joystick, MotorFeedback, SipPuffInput, SpeedScale, SwitchInput, VoltageCommand,
 };
 
 /// The newest valid frame of each consumed message, with its receive time.
@@ -28,6 +28,12 @@ pub struct InputImage {
     pub inhibit: Option<(DriveInhibit, f64)>,
     /// The attendant's joystick and when it arrived.
     pub attendant: Option<(AttendantJoystick, f64)>,
+    /// The switch array and when it arrived.
+    pub switches: Option<(SwitchInput, f64)>,
+    /// The sip-and-puff sensor and when it arrived.
+    pub sip_puff: Option<(SipPuffInput, f64)>,
+    /// The head array and when it arrived.
+    pub head_array: Option<(HeadArrayInput, f64)>,
     /// The autonomy's newest command and when it arrived.
     pub autonomy: Option<(AutonomyCommand, f64)>,
     /// The collision monitor's newest speed scale and when it arrived.
@@ -67,6 +73,9 @@ struct E2eCheckers {
     autonomy: AliveChecker,
     speed_scale: AliveChecker,
     attendant: AliveChecker,
+    switches: AliveChecker,
+    sip_puff: AliveChecker,
+    head_array: AliveChecker,
 }
 
 /// The input stage's state.
@@ -179,6 +188,17 @@ impl InputStage {
                     &mut c.valid_attendant
                 })
             }
+            id if id == defs::SWITCH_INPUT.id => {
+                keep(d, SwitchInput::decode(frame), &mut self.checkers.switches, &mut self.image.switches, |c| &mut c.valid_switches)
+            }
+            id if id == defs::SIP_PUFF_INPUT.id => {
+                keep(d, SipPuffInput::decode(frame), &mut self.checkers.sip_puff, &mut self.image.sip_puff, |c| &mut c.valid_sip_puff)
+            }
+            id if id == defs::HEAD_ARRAY_INPUT.id => {
+                keep(d, HeadArrayInput::decode(frame), &mut self.checkers.head_array, &mut self.image.head_array, |c| {
+                    &mut c.valid_head_array
+                })
+            }
             id if id == defs::AUTONOMY_COMMAND.id => {
                 keep(d, AutonomyCommand::decode(frame), &mut self.checkers.autonomy, &mut self.image.autonomy, |c| &mut c.valid_autonomy)
             }
@@ -270,7 +290,18 @@ macro_rules! counted {
         }
     )*};
 }
-counted!(Joystick, DriveSupply, DriveInhibit, Inclinometer, AutonomyCommand, SpeedScale, AttendantJoystick);
+counted!(
+    Joystick,
+    DriveSupply,
+    DriveInhibit,
+    Inclinometer,
+    AutonomyCommand,
+    SpeedScale,
+    AttendantJoystick,
+    SwitchInput,
+    SipPuffInput,
+    HeadArrayInput
+);
 
 /// The one handler of a protected message the image keeps: decoded, its
 /// counter checked by its stream's checker, stored with the cycle's time

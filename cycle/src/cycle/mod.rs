@@ -29,6 +29,7 @@ pub use input::InputImage;
 
 use crate::autonomy::{Arbiter, Arbitration, AutonomyConfig};
 use crate::battery::{BatteryConfig, BatteryMonitor, BatteryStatus};
+use crate::inputs::InputsConfig;
 use crate::profiles::ProfileSet;
 use crate::supervisor::{Action, Supervisor, SupervisorConfig, Transition};
 use can_bus::Bus;
@@ -58,6 +59,8 @@ pub struct CycleSetup {
     pub battery: BatteryConfig,
     /// Shared control with an autonomy (`[autonomy]`).
     pub autonomy: AutonomyConfig,
+    /// The alternative inputs (`[inputs]`).
+    pub inputs: InputsConfig,
 }
 
 impl CycleSetup {
@@ -71,6 +74,7 @@ impl CycleSetup {
             supervisor,
             battery: BatteryConfig::default(),
             autonomy: AutonomyConfig::default(),
+            inputs: InputsConfig::default(),
         }
     }
 
@@ -87,6 +91,11 @@ impl CycleSetup {
     /// The same with this `[autonomy]`.
     pub fn with_autonomy(self, autonomy: AutonomyConfig) -> CycleSetup {
         CycleSetup { autonomy, ..self }
+    }
+
+    /// The same with this `[inputs]`.
+    pub fn with_inputs(self, inputs: InputsConfig) -> CycleSetup {
+        CycleSetup { inputs, ..self }
     }
 }
 
@@ -196,6 +205,58 @@ pub struct CycleOutput {
     pub odometry: Odometry,
     /// The attendant's joystick drives.
     pub attendant_control: bool,
+    /// What the active input asked this cycle.
+    pub user_input: UserInput,
+}
+
+/// What the user's active input asks this cycle (`crate::inputs`), as a
+/// joystick's deflection, with what InputStatus reports.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UserInput {
+    /// The input and its mode in the active profile.
+    pub input: crate::inputs::ProfileInput,
+    /// The deflection it is worth, `(x right, y forward)` in [-1, 1].
+    pub xy: (f64, f64),
+    /// When its newest frame came (`None`: never).
+    pub heard_s: Option<f64>,
+    /// Its silence bound, s.
+    pub timeout_s: f64,
+    /// The stop switch reads open (where configured).
+    pub stop_switch_open: bool,
+    /// The latched direction.
+    pub latched: can_proto::Direction,
+    /// Scanning's offer.
+    pub scan_offer: can_proto::Direction,
+    /// The head array drives in reverse.
+    pub head_reverse: bool,
+}
+
+impl Default for UserInput {
+    fn default() -> Self {
+        UserInput {
+            input: crate::inputs::ProfileInput::default(),
+            xy: (0.0, 0.0),
+            heard_s: None,
+            timeout_s: 0.1,
+            stop_switch_open: false,
+            latched: can_proto::Direction::None,
+            scan_offer: can_proto::Direction::None,
+            head_reverse: false,
+        }
+    }
+}
+
+/// The alternative inputs' state between cycles.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct InputState {
+    debounced: crate::inputs::Debounced,
+    drive: crate::inputs::DirectionDrive,
+    head: crate::inputs::HeadArray,
+    /// The switches as debounced at the newest frame, and its time.
+    held: crate::inputs::Held,
+    last_frame_s: Option<f64>,
+    /// The kind the state belongs to (a profile change starts afresh).
+    kind: Option<can_proto::InputKind>,
 }
 
 /// The wheel odometry: the pose in the odom frame (where the cycle
@@ -321,6 +382,11 @@ pub struct ScanCycle {
     attendant_control: bool,
     last_control_button: bool,
     control_request: Option<bool>,
+    /// The alternative inputs: `[inputs]`, their state, this cycle's
+    /// demand.
+    inputs_cfg: InputsConfig,
+    input_state: InputState,
+    user_input: UserInput,
     /// Stage 3.
     output: OutputStage,
 }
@@ -329,7 +395,7 @@ impl ScanCycle {
     /// A cycle in `Init` (everything allocated here, none later), its first
     /// profile active.
     pub fn new(setup: &CycleSetup) -> ScanCycle {
-        let CycleSetup { cycle: cfg, params, profiles, clf, supervisor, battery, autonomy } = *setup;
+        let CycleSetup { cycle: cfg, params, profiles, clf, supervisor, battery, autonomy, inputs } = *setup;
         let shaping = profiles.get(0).copied().unwrap_or_default();
         ScanCycle {
             cfg,
@@ -372,6 +438,9 @@ impl ScanCycle {
             attendant_control: false,
             last_control_button: false,
             control_request: None,
+            inputs_cfg: inputs,
+            input_state: InputState::default(),
+            user_input: UserInput::default(),
             output: OutputStage::default(),
         }
     }
@@ -469,6 +538,8 @@ impl ScanCycle {
         self.supervisor.set_config(setup.supervisor);
         self.battery.set_config(setup.battery, setup.params.battery_v);
         self.autonomy_cfg = setup.autonomy;
+        self.inputs_cfg = setup.inputs;
+        self.input_state = InputState::default();
         true
     }
 
@@ -478,6 +549,11 @@ impl ScanCycle {
     /// (`control_refused`).
     pub fn request_control(&mut self, attendant: bool) {
         self.control_request = Some(attendant);
+    }
+
+    /// What the user's active input asked in the last cycle.
+    pub fn user_input(&self) -> &UserInput {
+        &self.user_input
     }
 
     /// Whether the attendant's joystick drives.
@@ -532,6 +608,7 @@ impl ScanCycle {
             autonomy_engaged: self.arbitration.engaged,
             attendant_control: self.attendant_control,
             odometry: &self.odometry,
+            user_input: self.profiles.any_alternative_input().then_some(&self.user_input),
         };
         let status_sent = self.output.periodic(bus, now_s, periods, report, &mut self.counters);
         CycleOutput {
@@ -554,6 +631,7 @@ impl ScanCycle {
             autonomy: self.arbitration,
             odometry: self.odometry,
             attendant_control: self.attendant_control,
+            user_input: self.user_input,
         }
     }
 

@@ -6,11 +6,11 @@
 use super::Counters;
 use crate::battery::BatteryStatus;
 use can_bus::Bus;
-use can_proto::defs::Node;
+use can_proto::defs::{self, Node};
 use can_proto::e2e::AliveCounter;
 use can_proto::{
-    DaemonStatus, DriveReference, FaultCode, Frame, Heartbeat, InhibitFlags, NmtState, OdometryPose, OdometryTwist, SupervisorState,
-    VoltageCommand,
+    DaemonStatus, DriveReference, FaultCode, Frame, Heartbeat, InhibitFlags, InputStatus, NmtState, OdometryPose, OdometryTwist,
+    SupervisorState, VoltageCommand,
 };
 use epw_control::WheelReference;
 
@@ -21,6 +21,8 @@ pub(super) struct OutputStage {
     status_counter: AliveCounter,
     reference_counter: AliveCounter,
     odometry_counter: AliveCounter,
+    input_status_counter: AliveCounter,
+    next_input_status_s: f64,
     next_status_s: f64,
     next_reference_s: f64,
     next_odometry_s: f64,
@@ -59,6 +61,9 @@ pub(super) struct Report<'a> {
     pub autonomy_engaged: bool,
     pub attendant_control: bool,
     pub odometry: &'a super::Odometry,
+    /// What the active input does, where a profile uses an alternative
+    /// input (InputStatus is sent only then).
+    pub user_input: Option<&'a super::UserInput>,
 }
 
 fn send(bus: &mut impl Bus, frame: &Frame, counters: &mut Counters) {
@@ -110,6 +115,20 @@ impl OutputStage {
             let t =
                 OdometryTwist { counter: self.odometry_counter.next_value(), linear_m_s: o.linear_m_s, yaw_rate_rad_s: o.yaw_rate_rad_s };
             send(bus, &t.encode(), counters);
+        }
+        if let Some(u) = r.user_input
+            && due(&mut self.next_input_status_s, now_s, defs::INPUT_STATUS.cycle_ms as f64 * 1e-3, p.cycle_s)
+        {
+            let f = InputStatus {
+                counter: self.input_status_counter.next_value(),
+                input: u.input.kind,
+                mode: u.input.mode,
+                latched: u.latched,
+                scan_offer: u.scan_offer,
+                stop_switch_open: u.stop_switch_open,
+                head_reverse: u.head_reverse,
+            };
+            send(bus, &f.encode(), counters);
         }
         if due(&mut self.next_heartbeat_s, now_s, p.heartbeat_ms * 1e-3, p.cycle_s) {
             let nmt = if !self.booted {

@@ -113,6 +113,9 @@ pub struct DaemonConfig {
     pub profiles: Vec<DriveProfile>,
     /// Shared control with an autonomy (the ROS 2 bridge: docs/ros2.md).
     pub autonomy: epw_cycle::autonomy::AutonomyConfig,
+    /// The alternative inputs: switches, sip-and-puff, a head array, the
+    /// stop switch (docs/driving.md, "Inputs").
+    pub inputs: epw_cycle::inputs::InputsConfig,
 }
 
 impl Default for DaemonConfig {
@@ -129,6 +132,7 @@ impl Default for DaemonConfig {
             service: ServiceConfig::default(),
             profiles: DriveProfile::shipped(),
             autonomy: epw_cycle::autonomy::AutonomyConfig::default(),
+            inputs: epw_cycle::inputs::InputsConfig::default(),
         }
     }
 }
@@ -166,6 +170,7 @@ impl DaemonConfig {
         pre("clf", self.clf.validate())?;
         pre("battery", self.battery.validate())?;
         pre("autonomy", self.autonomy.validate())?;
+        pre("inputs", self.inputs.validate())?;
         self.profile_set()?;
         if !["auto", "journald", "stderr"].contains(&self.service.log.as_str()) {
             return Err(KeyError::new("service.log", format!("must be auto, journald or stderr (got {:?})", self.service.log)));
@@ -213,7 +218,7 @@ impl DaemonConfig {
 
     /// The drive profiles resolved over `[shaping]`, with their names.
     pub fn profile_set(&self) -> Result<(ProfileSet, Vec<String>), KeyError> {
-        ProfileSet::resolve(&self.shaping, &self.profiles)
+        ProfileSet::resolve(&self.shaping, &self.profiles, &self.inputs)
     }
 
     /// The scan cycle this configuration makes, as the service runs it (the
@@ -230,7 +235,8 @@ impl DaemonConfig {
     pub fn cycle_setup(&self) -> epw_cycle::cycle::CycleSetup {
         let setup = epw_cycle::cycle::CycleSetup::new(self.cycle, self.params, self.shaping, self.clf, self.supervisor)
             .with_battery(self.battery)
-            .with_autonomy(self.autonomy);
+            .with_autonomy(self.autonomy)
+            .with_inputs(self.inputs);
         match self.profile_set() {
             Ok((profiles, _)) => setup.with_profiles(profiles),
             Err(_) => setup,

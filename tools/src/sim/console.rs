@@ -43,8 +43,8 @@ impl ConsoleEngine {
         // The shipped profiles over the scenario's shaping (the first is
         // the scenario's own), so the page's profile button has somewhere
         // to go.
-        let (set, profile_names) =
-            ProfileSet::resolve(&s.shaping, &DriveProfile::shipped()).map_err(|e| format!("{}: {}", e.key, e.reason))?;
+        let (set, profile_names) = ProfileSet::resolve(&s.shaping, &DriveProfile::shipped(), &Default::default())
+            .map_err(|e| format!("{}: {}", e.key, e.reason))?;
         let setup = DaemonSetup::for_scenario(&s, kind).with_profiles(set);
         let ls = Lockstep::with_setup(&s, setup, PlantConfig::default()).map_err(|e| e.to_string())?;
         let dt_s = ls.period_s();
