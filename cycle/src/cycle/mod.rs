@@ -551,6 +551,11 @@ impl ScanCycle {
         self.control_request = Some(attendant);
     }
 
+    /// The active profile's shaping limits.
+    pub fn shaper_limits(&self) -> &ShaperLimits {
+        self.shaper.limits()
+    }
+
     /// What the user's active input asked in the last cycle.
     pub fn user_input(&self) -> &UserInput {
         &self.user_input

@@ -74,7 +74,13 @@ pub fn commission(
         };
         s.params = cfg.params;
         s.plant.on_blocks = Some(stage == Stage::Blocks);
-        let setup = sim::lockstep::DaemonSetup { cycle: cfg.cycle, supervisor: cfg.supervisor, battery: cfg.battery, profiles: None };
+        let setup = sim::lockstep::DaemonSetup {
+            cycle: cfg.cycle,
+            supervisor: cfg.supervisor,
+            battery: cfg.battery,
+            profiles: None,
+            inputs: cfg.inputs,
+        };
         match epw_tools::commission::run_lockstep(&s, setup, epw_plant::PlantConfig::default(), stage, limits) {
             Ok((log, phase)) => (log, phase, 0),
             Err(e) => return Err(bad(e.to_string())),

@@ -32,13 +32,21 @@ pub struct DaemonSetup {
     /// The drive profiles, the first active; `None`: the scenario's
     /// `[shaping]` alone.
     pub profiles: Option<ProfileSet>,
+    /// `[inputs]`.
+    pub inputs: epw_cycle::inputs::InputsConfig,
 }
 
 impl DaemonSetup {
     /// `cycle` with the default supervisor and battery, the scenario's
     /// shaping as the one profile.
     pub fn from_cycle(cycle: CycleConfig) -> DaemonSetup {
-        DaemonSetup { cycle, supervisor: SupervisorConfig::default(), battery: Default::default(), profiles: None }
+        DaemonSetup {
+            cycle,
+            supervisor: SupervisorConfig::default(),
+            battery: Default::default(),
+            profiles: None,
+            inputs: Default::default(),
+        }
     }
 
     /// The same with these drive profiles.
@@ -46,10 +54,16 @@ impl DaemonSetup {
         DaemonSetup { profiles: Some(profiles), ..self }
     }
 
+    /// The same with this `[inputs]`.
+    pub fn with_inputs(self, inputs: epw_cycle::inputs::InputsConfig) -> DaemonSetup {
+        DaemonSetup { inputs, ..self }
+    }
+
     /// The scan cycle's setup for `scenario`'s chair and tuning.
     pub fn cycle_setup(&self, scenario: &Scenario) -> CycleSetup {
-        let setup =
-            CycleSetup::new(self.cycle, scenario.params, scenario.shaping, scenario.clf, self.supervisor).with_battery(self.battery);
+        let setup = CycleSetup::new(self.cycle, scenario.params, scenario.shaping, scenario.clf, self.supervisor)
+            .with_battery(self.battery)
+            .with_inputs(self.inputs);
         match self.profiles {
             Some(p) => setup.with_profiles(p),
             None => setup,
@@ -63,6 +77,7 @@ impl DaemonSetup {
             supervisor: SupervisorConfig::default(),
             battery: epw_cycle::battery::BatteryConfig::default(),
             profiles: None,
+            inputs: Default::default(),
         }
     }
 }
