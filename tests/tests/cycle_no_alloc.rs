@@ -240,3 +240,78 @@ fn shared_control_allocates_nothing() {
     assert!(ls.cycle.odometry().x_m > 0.5, "{:?}", ls.cycle.odometry());
     assert_eq!(in_cycle, 0, "the scan cycle allocated {in_cycle} times");
 }
+
+/// The alternative inputs too (issue 26): a switch array latching and
+/// cancelling, its stop switch breaking, sip-and-puff's classification, a
+/// head array's pads and scanning's offers, each in its own profile, with
+/// InputStatus sent: no allocation in the cycle.
+#[test]
+fn alternative_inputs_allocate_nothing() {
+    use epw_plant::PlantCommand as P;
+    let s = Scenario::parse("duration_s = 30.0\n").unwrap();
+    let inputs = epw_cycle::inputs::InputsConfig { stop_switch: true, ..Default::default() };
+    let mut in_cycle = 0u64;
+    let none = P::Switches { forward: false, reverse: false, left: false, right: false, select: false };
+    let forward = P::Switches { forward: true, reverse: false, left: false, right: false, select: false };
+    let select = P::Switches { forward: false, reverse: false, left: false, right: false, select: true };
+    let runs: [(&str, &str, Vec<(u64, P)>); 4] = [
+        (
+            "switches",
+            "latched",
+            vec![
+                (0, none),
+                (1000, forward),
+                (1100, none),
+                (3000, select),
+                (3100, none),
+                (5000, forward),
+                (5100, none),
+                (6000, P::StopSwitch { closed: false }),
+            ],
+        ),
+        (
+            "sip_puff",
+            "latched",
+            vec![
+                (0, P::SipPuff { pressure_pa: 0.0 }),
+                (1000, P::SipPuff { pressure_pa: 3000.0 }),
+                (1400, P::SipPuff { pressure_pa: 800.0 }),
+                (2000, P::SipPuff { pressure_pa: -3000.0 }),
+                (2300, P::SipPuff { pressure_pa: 0.0 }),
+            ],
+        ),
+        (
+            "head_array",
+            "proportional",
+            vec![
+                (0, P::HeadArray { back: 0.0, left: 0.0, right: 0.0, mode: false }),
+                (1000, P::HeadArray { back: 0.7, left: 0.2, right: 0.0, mode: true }),
+                (3000, P::HeadArray { back: 0.0, left: 0.0, right: 0.0, mode: false }),
+            ],
+        ),
+        ("switches", "scanning", vec![(0, none), (2000, select), (2100, none), (4000, select), (4100, none)]),
+    ];
+    for (input, drive, script) in runs {
+        let p = epw_cycle::profiles::DriveProfile {
+            input: Some(input.into()),
+            drive: Some(drive.into()),
+            ..epw_cycle::profiles::DriveProfile::shipped()[0].clone()
+        };
+        let (profiles, _) = epw_cycle::profiles::ProfileSet::resolve(&s.shaping, &[p], &inputs).unwrap();
+        let setup = epw_tools::sim::DaemonSetup::from_cycle(CycleConfig::default()).with_profiles(profiles).with_inputs(inputs);
+        let mut ls = Lockstep::with_setup(&s, setup, epw_plant::PlantConfig::default()).unwrap();
+        let mut moved = false;
+        for n in 0..7000u64 {
+            for (_, c) in script.iter().filter(|(at, _)| *at == n) {
+                ls.plant.apply(*c).unwrap();
+            }
+            ls.plant.step(&mut ls.plant_bus);
+            let before = allocations();
+            let out = ls.cycle.step(&mut ls.daemon_bus, n as f64 * 1e-3, ls.timing);
+            in_cycle += allocations() - before;
+            moved |= out.reference.omega_rad_s != [0.0; 2];
+        }
+        assert!(moved, "{input} {drive} never drove");
+    }
+    assert_eq!(in_cycle, 0, "the scan cycle allocated {in_cycle} times");
+}

@@ -330,13 +330,25 @@ fn garbage_frames_are_counted_and_change_nothing() {
     };
     // (0x020: a VoltageCommand that passes its CRC is a second
     // controller's, which faults by design.)
-    let consumed = [0x010u16, 0x020, 0x030, 0x040, 0x041, 0x050];
+    // Every identifier epwd consumes, from the table (a list written here
+    // once lagged it: a random SpeedScale that passed its CRC slowed the
+    // chair).
+    let consumed: Vec<u16> = can_proto::defs::consumed_by(&[can_proto::defs::Node::Epwd]).map(|d| d.id).chain([0x020]).collect();
     let mut injected = 0;
-    for _ in 0..3000 {
-        for _ in 0..3 {
+    for n in 0..3000 {
+        for k in 0..3 {
             let r = rnd();
-            // Random identifiers (never a valid frame: consumed IDs get a bad CRC).
-            let id = (r & 0x7FF) as u16;
+            // Random identifiers (never a valid frame: consumed IDs get a bad
+            // CRC), a consumed one at most every 100th cycle: 10 refusals a
+            // second, within the E2E bucket's leak (20/s); more is the
+            // E2eErrors fault by design (`e2e_errors_fault_beyond_the_rate`).
+            let mut id = (r & 0x7FF) as u16;
+            if consumed.contains(&id) {
+                id |= 0x400;
+            }
+            if n % 100 == 0 && k == 0 {
+                id = consumed[(r >> 40) as usize % consumed.len()];
+            }
             let len = ((r >> 11) % 9) as u8;
             let mut data = (r >> 16).to_le_bytes();
             for b in &mut data[len as usize..] {
@@ -359,7 +371,13 @@ fn garbage_frames_are_counted_and_change_nothing() {
         }
         let a = clean.step();
         let b = dirty.step();
-        assert_eq!(a.daemon.voltage_v, b.daemon.voltage_v, "garbage changed the command at {} s", a.plant.t_s);
+        assert_eq!(
+            a.daemon.voltage_v,
+            b.daemon.voltage_v,
+            "garbage changed the command at {} s: {:?}",
+            a.plant.t_s,
+            dirty.cycle.counters()
+        );
         assert_eq!(a.daemon.state, b.daemon.state);
     }
     let c = dirty.cycle.counters();
