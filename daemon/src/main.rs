@@ -148,6 +148,12 @@ fn print_envelope(c: &DaemonConfig) {
                     l.max_yaw_accel_rad_s2,
                     if set.allows_autonomy(i) { "; autonomy allowed" } else { "" }
                 );
+                let input = set.input(i);
+                if input.kind != can_proto::InputKind::Joystick {
+                    let mode = input.mode.name().to_lowercase();
+                    let stop = if c.inputs.stop_switch { "with the stop switch" } else { "no stop switch" };
+                    println!("#     driven by {} ({mode}, {stop})", input.kind.name());
+                }
             }
         }
     }
