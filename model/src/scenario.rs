@@ -96,6 +96,9 @@ struct ScenarioFile {
     shaping: toml::Table,
     #[serde(default)]
     clf: toml::Table,
+    /// `[input]`: the alternative input that drives (the simulator's).
+    #[serde(default)]
+    input: toml::Table,
     #[serde(default)]
     joystick: Vec<JoystickFile>,
     #[serde(default)]
@@ -368,6 +371,8 @@ pub struct Sections {
     pub clf: toml::Table,
     /// `[[fault]]`.
     pub faults: Vec<toml::Table>,
+    /// `[input]`.
+    pub input: toml::Table,
 }
 
 impl Sections {
@@ -378,6 +383,7 @@ impl Sections {
             ("shaping", self.shaping.is_empty()),
             ("clf", self.clf.is_empty()),
             ("fault", self.faults.is_empty()),
+            ("input", self.input.is_empty()),
         ]
         .into_iter()
         .find(|(_, empty)| !empty)
@@ -484,7 +490,7 @@ impl ScenarioFile {
             joystick_trace,
             joystick_trace_mode,
         };
-        Ok((scenario, Sections { plant, shaping: self.shaping, clf: self.clf, faults: self.fault }))
+        Ok((scenario, Sections { plant, shaping: self.shaping, clf: self.clf, faults: self.fault, input: self.input }))
     }
 
     /// The ground: a slope strictly inside ±90°, a finite uphill direction.

@@ -330,6 +330,16 @@ pub enum FaultKind {
     Inhibit(InhibitInputs),
     /// Send no DriveInhibit frames.
     StopInhibit,
+    /// The alternative input module chatters (docs/driving.md, "Inputs"):
+    /// each switch reads the opposite for single frames, never two in a
+    /// row (a contact's bounce, sampled at 50 Hz); sip-and-puff reads
+    /// single-frame spikes of ±3 kPa; a head array's pads drop to 0 for
+    /// single frames.
+    InputBounce,
+    /// Send no frames from the alternative input module.
+    StopInput,
+    /// The user's stop switch reads open (its wire broken).
+    StopSwitchOpen,
     /// Send no DriveSupply frames.
     StopSupply,
     /// A drive's current sensor dead: it reports 0 A.

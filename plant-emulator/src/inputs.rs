@@ -5,7 +5,9 @@
 //! switch (`PlantCommand::StopSwitch`; closed unless set). What they send
 //! is what they read: the daemon debounces and classifies.
 
-use crate::{Emulator, TX_HEAD, TX_SIP, TX_SWITCH};
+use crate::rng::SplitMix64;
+use crate::scenario::{InputModule, InputPlay};
+use crate::{Emulator, FaultKind, TX_HEAD, TX_SIP, TX_SWITCH};
 use can_bus::Bus;
 use can_proto::defs;
 use can_proto::{HeadArrayInput, SipPuffInput, SwitchInput};
@@ -39,7 +41,7 @@ pub struct Pads {
 }
 
 /// The modules fitted and what they read.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, Default)]
 pub(crate) struct InputModules {
     pub switches: Option<Switches>,
     pub sip_puff_pa: Option<f64>,
@@ -47,13 +49,154 @@ pub(crate) struct InputModules {
     /// The stop switch reads open (pressed, or its wire broken).
     pub stop_switch_open: bool,
     pub next_s: [f64; 3],
+    /// A scenario's input playing the joystick timeline, and its state.
+    pub play: Option<Play>,
+}
+
+/// How a scenario's input plays the timeline (`[input]`).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Play {
+    setup: InputPlay,
+    /// The timeline deflected forward at the last frame.
+    was_forward: bool,
+    /// A press being held: until when, and whether it is the cancel.
+    pulse: Option<(f64, bool)>,
+    /// Which readings chattered in the last frame (no two in a row).
+    bounced: [bool; 5],
+    rng: SplitMix64,
+}
+
+/// A press of a latched drive, s: long enough for the debounce, short as
+/// a user's.
+const PRESS_S: f64 = 0.1;
+/// A sip or puff of a latched drive, s: past sip-and-puff's settle.
+const PUFF_S: f64 = 0.3;
+/// A hard sip or puff as the emulated user blows, Pa (the default
+/// calibration's hard threshold is 2000).
+const HARD_PA: f64 = 3000.0;
+/// A soft one, Pa (soft from 500).
+const SOFT_PA: f64 = 1000.0;
+/// How often a reading chatters in a frame while `InputBounce` stands.
+const BOUNCE_P: f64 = 0.3;
+
+impl Emulator {
+    /// Plays the scenario's joystick timeline through `setup`'s module
+    /// (from the start; the joystick module then holds full right whenever
+    /// the timeline deflects, a decoy the chair must never follow).
+    pub fn play_input(&mut self, setup: InputPlay) {
+        let m = &mut self.inputs;
+        m.play = Some(Play { setup, was_forward: false, pulse: None, bounced: [false; 5], rng: SplitMix64::new(0x5EED_0026) });
+        match setup.kind {
+            InputModule::Switches => m.switches = Some(Switches::default()),
+            InputModule::SipPuff => m.sip_puff_pa = Some(0.0),
+            InputModule::HeadArray => m.head = Some(Pads::default()),
+        }
+    }
+
+    /// Whether a scenario's input plays the timeline (the joystick module
+    /// then sends the decoy).
+    pub(crate) fn input_plays(&self) -> bool {
+        self.inputs.play.is_some()
+    }
+
+    /// The readings a scenario's input gives at `t`: the timeline as the
+    /// module's user would press it, with `InputBounce`'s chatter.
+    fn play_frame(&mut self, t: f64) {
+        let Some(mut p) = self.inputs.play else { return };
+        let stick = self.joystick_at(t);
+        let forward = stick.y > 0.5;
+        let (kind, latched) = (p.setup.kind, p.setup.latched);
+        if latched {
+            if forward && !p.was_forward {
+                p.pulse = Some((t + if kind == InputModule::SipPuff { PUFF_S } else { PRESS_S }, false));
+            } else if !forward && p.was_forward {
+                p.pulse = Some((t + if kind == InputModule::SipPuff { PUFF_S } else { PRESS_S }, true));
+            }
+        }
+        p.was_forward = forward;
+        let pulse = p.pulse.filter(|(until, _)| t < *until).map(|(_, cancel)| cancel);
+        let bouncing = self.fault_on(t, |k| matches!(k, FaultKind::InputBounce));
+        let mut chatter = |k: usize, rng: &mut SplitMix64| {
+            let on = bouncing && !p.bounced[k] && rng.uniform() < BOUNCE_P;
+            p.bounced[k] = on;
+            on
+        };
+        match kind {
+            InputModule::Switches => {
+                let mut s = if latched {
+                    Switches { forward: pulse == Some(false), select: pulse == Some(true), ..Switches::default() }
+                } else {
+                    Switches { forward, reverse: stick.y < -0.5, left: stick.x < -0.5, right: stick.x > 0.5, select: false }
+                };
+                let mut rng = p.rng;
+                for (k, b) in [&mut s.forward, &mut s.reverse, &mut s.left, &mut s.right, &mut s.select].into_iter().enumerate() {
+                    if chatter(k, &mut rng) {
+                        *b = !*b;
+                    }
+                }
+                p.rng = rng;
+                self.inputs.switches = Some(s);
+            }
+            InputModule::SipPuff => {
+                let mut pa = match pulse {
+                    Some(false) => HARD_PA,
+                    Some(true) => -HARD_PA,
+                    None if latched => 0.0,
+                    None if forward => HARD_PA,
+                    None if stick.y < -0.5 => -HARD_PA,
+                    None if stick.x > 0.5 => SOFT_PA,
+                    None if stick.x < -0.5 => -SOFT_PA,
+                    None => 0.0,
+                };
+                let mut rng = p.rng;
+                if chatter(0, &mut rng) {
+                    pa += if rng.uniform() < 0.5 { HARD_PA } else { -HARD_PA };
+                }
+                p.rng = rng;
+                self.inputs.sip_puff_pa = Some(pa.clamp(-20_000.0, 20_000.0));
+            }
+            InputModule::HeadArray => {
+                let mut pads =
+                    Pads { back: stick.y.clamp(0.0, 1.0), left: (-stick.x).clamp(0.0, 1.0), right: stick.x.clamp(0.0, 1.0), mode: false };
+                let mut rng = p.rng;
+                for (k, v) in [&mut pads.back, &mut pads.left, &mut pads.right].into_iter().enumerate() {
+                    if chatter(k, &mut rng) {
+                        *v = 0.0;
+                    }
+                }
+                p.rng = rng;
+                self.inputs.head = Some(pads);
+            }
+        }
+        self.inputs.play = Some(p);
+    }
 }
 
 impl Emulator {
     /// Each fitted module's frame, at its period.
     pub(crate) fn send_inputs(&mut self, bus: &mut impl Bus, t: f64) {
+        // Once per frame of the playing module (its chatter is per frame).
+        if let Some(p) = self.inputs.play {
+            let k = match p.setup.kind {
+                InputModule::Switches => 0,
+                InputModule::SipPuff => 1,
+                InputModule::HeadArray => 2,
+            };
+            if t + 1e-9 >= self.inputs.next_s[k] {
+                self.play_frame(t);
+            }
+        }
+        if self.fault_on(t, |k| matches!(k, FaultKind::StopInput)) {
+            // Silent, but on its grid.
+            for n in &mut self.inputs.next_s {
+                if t + 1e-9 >= *n {
+                    *n = t + defs::SWITCH_INPUT.cycle_ms as f64 * 1e-3;
+                }
+            }
+            return;
+        }
         let m = self.inputs;
-        let closed = !m.stop_switch_open;
+        let closed = !m.stop_switch_open && !self.fault_on(t, |k| matches!(k, FaultKind::StopSwitchOpen));
         let due = |next: &mut f64, period_ms: u32| {
             if t + 1e-9 >= *next {
                 *next = t + period_ms as f64 * 1e-3;

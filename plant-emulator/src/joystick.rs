@@ -9,7 +9,7 @@ use can_proto::{AttendantJoystick, DriveInhibit, EmergencyStop, Joystick, StopRe
 use epw_model::JoystickPosition;
 
 impl Emulator {
-    fn joystick_at(&mut self, t: f64) -> JoystickPosition {
+    pub(crate) fn joystick_at(&mut self, t: f64) -> JoystickPosition {
         if let Some(p) = self.joystick_override {
             return p;
         }
@@ -21,7 +21,11 @@ impl Emulator {
 
     /// The joystick module's stick frame, at its period.
     pub(crate) fn send_joystick(&mut self, bus: &mut impl Bus, t: f64) {
+        // While a scenario's alternative input plays the timeline, the
+        // joystick is held full right whenever the timeline deflects: a
+        // decoy the chair must not follow.
         let stick = self.joystick_at(t);
+        let stick = if self.input_plays() && stick != JoystickPosition::CENTRE { JoystickPosition { x: 1.0, y: 0.0 } } else { stick };
         if t + 1e-9 >= self.next_joystick_s {
             self.next_joystick_s = t + self.cfg.joystick_period_ms * 1e-3;
             self.last_joystick = stick;

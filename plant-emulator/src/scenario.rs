@@ -29,6 +29,51 @@ pub struct Scenario {
     pub plant: PlantOverrides,
     /// The faults to inject (`[[fault]]`), checked against the run's length.
     pub faults: Vec<Fault>,
+    /// The alternative input that drives (`[input]`): the emulator plays
+    /// the joystick timeline through it, the daemon's one profile is
+    /// driven by it. `None`: the joystick.
+    pub input: Option<InputPlay>,
+}
+
+/// `[input]`: an alternative input module plays the joystick timeline
+/// (docs/driving.md, "Inputs"), and the joystick module holds full
+/// right whenever the timeline deflects (a decoy: the chair must never follow it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InputPlay {
+    /// The module.
+    pub kind: InputModule,
+    /// Latched drive (a press latches, the timeline's centre is a cancel:
+    /// select, or a hard sip); momentary otherwise (held while the
+    /// timeline deflects). The head array is always proportional.
+    #[serde(default)]
+    pub latched: bool,
+    /// The user's stop switch is wired (`[inputs] stop_switch`).
+    #[serde(default)]
+    pub stop_switch: bool,
+}
+
+/// An alternative input module.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InputModule {
+    /// A switch array.
+    Switches,
+    /// A sip-and-puff sensor.
+    SipPuff,
+    /// A head array.
+    HeadArray,
+}
+
+impl InputModule {
+    /// Its name in a profile's `input`.
+    pub fn profile_name(self) -> &'static str {
+        match self {
+            InputModule::Switches => "switches",
+            InputModule::SipPuff => "sip_puff",
+            InputModule::HeadArray => "head_array",
+        }
+    }
 }
 
 impl Deref for Scenario {
@@ -82,11 +127,24 @@ impl Scenario {
             epw_control::stability::DEFAULT_ESTIMATOR_BANDWIDTH_RAD_S,
         )?;
         let faults = faults_from_scenario(sections.faults, base.duration_s)?;
+        let input = if sections.input.is_empty() {
+            None
+        } else {
+            let i: InputPlay = from_value(toml::Value::Table(sections.input), "input")?;
+            if i.latched && (i.kind == InputModule::HeadArray || !i.stop_switch) {
+                return Err(ScenarioError {
+                    file: None,
+                    key: "input.latched".into(),
+                    reason: "latched drive is for switches and sip-and-puff, with the stop switch wired (stop_switch = true)".into(),
+                });
+            }
+            Some(i)
+        };
         let plant = PlantOverrides::from_table(sections.plant)?;
         // What the emulator will run with, checked now (over its defaults;
         // a run over another configuration checks its own again).
         crate::PlantConfig::default().with_overrides(&plant)?;
-        Ok(Scenario { base, shaping, clf, plant, faults })
+        Ok(Scenario { base, shaping, clf, plant, faults, input })
     }
 }
 

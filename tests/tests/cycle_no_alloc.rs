@@ -254,7 +254,8 @@ fn alternative_inputs_allocate_nothing() {
     let none = P::Switches { forward: false, reverse: false, left: false, right: false, select: false };
     let forward = P::Switches { forward: true, reverse: false, left: false, right: false, select: false };
     let select = P::Switches { forward: false, reverse: false, left: false, right: false, select: true };
-    let runs: [(&str, &str, Vec<(u64, P)>); 4] = [
+    type Script = Vec<(u64, P)>;
+    let runs: [(&str, &str, Script); 4] = [
         (
             "switches",
             "latched",

@@ -3,7 +3,7 @@
 //! in-memory bus, with the emulator playing a switch array, a sip-and-puff
 //! sensor or a head array (docs/driving.md, "Inputs"). Momentary drive and
 //! its debounce, a latched drive's every end within the stopping distance
-//! + 5 cm (the stop switch's wire break among them), sip-and-puff's
+//! plus 5 cm (the stop switch's wire break among them), sip-and-puff's
 //! calibration, the head array's pads and reverse, single-switch scanning,
 //! and inputs that are not the active one moving nothing.
 

@@ -128,6 +128,8 @@ struct Setup {
     faults: Vec<epw_plant::Fault>,
     /// The emulated chair (the world).
     params: Params,
+    /// The scenario's `[input]`: an alternative module plays its timeline.
+    input: Option<epw_plant::scenario::InputPlay>,
 }
 
 fn read(path: &Path) -> Result<String, ScenarioError> {
@@ -144,19 +146,19 @@ fn load(config: Option<&Path>, scenario: Option<&Path>) -> Result<Setup, Scenari
         None => (PlantConfig::default(), toml::Table::new()),
     };
     let in_config = |e: ScenarioError| ScenarioError { file: config.map(Into::into), ..e };
-    let (scenario, faults, params) = match scenario {
+    let (scenario, faults, params, input) = match scenario {
         Some(p) => {
             let in_file = |e: ScenarioError| ScenarioError { file: Some(p.into()), ..e };
-            let epw_plant::Scenario { base: mut s, plant, faults, .. } = epw_plant::Scenario::parse(&read(p)?).map_err(in_file)?;
+            let epw_plant::Scenario { base: mut s, plant, faults, input, .. } = epw_plant::Scenario::parse(&read(p)?).map_err(in_file)?;
             // The scenario's world, then the config's [plant] over it.
             cfg = cfg.with_overrides(&plant).map_err(in_file)?;
             s.world = epw_model::scenario::world_params(&s.world, &world).map_err(in_config)?.0;
             let params = s.world;
-            (Some(s), faults, params)
+            (Some(s), faults, params, input)
         }
-        None => (None, Vec::new(), epw_model::scenario::world_params(&epw_model::Params::default(), &world).map_err(in_config)?.0),
+        None => (None, Vec::new(), epw_model::scenario::world_params(&epw_model::Params::default(), &world).map_err(in_config)?.0, None),
     };
-    Ok(Setup { cfg, scenario, faults, params })
+    Ok(Setup { cfg, scenario, faults, params, input })
 }
 
 fn ctl(socket: &Path, json: &str) -> Result<String> {
@@ -222,10 +224,13 @@ struct RunArgs {
 /// The emulator's process: the bus, the control socket, the live console
 /// and the trace around the paced loop; a report on stdout at the end.
 fn run(setup: Setup, a: RunArgs) -> Result<()> {
-    let Setup { cfg, scenario, faults, params } = setup;
+    let Setup { cfg, scenario, faults, params, input } = setup;
     let end_s = a.duration_s.or(if a.exit_at_end { scenario.as_ref().map(|s| s.duration_s) } else { None });
     let mut bus = open_bus(&a.interface, &cfg, a.free_run)?;
     let mut emu = Emulator::new(cfg, params, Ground::FLAT, scenario, faults);
+    if let Some(i) = input {
+        emu.play_input(i);
+    }
     install_stop_signals();
     let requests = Arc::new(ArrayQueue::new(64));
     if let Some(p) = &a.control {

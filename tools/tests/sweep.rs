@@ -227,3 +227,35 @@ fn a_sweep_is_held_to_its_expected_counts() {
     let o = epw().args(["sweep", "--spec"]).arg(&spec).args(["--out", "x", "--shard", "0/2", "--expect"]).arg(&exp).output().unwrap();
     assert_eq!(o.status.code(), Some(2), "--expect holds a whole sweep, not a shard");
 }
+
+/// The inputs' invariants can fail (issue 26): a daemon whose profile is
+/// the joystick's while a switch array plays the timeline follows the
+/// joystick module's decoy (full right) and `motion_from_inactive_input`
+/// counts it; a latched drive on a slope beyond what the chair holds, with
+/// no brakes and a heavier user, never comes to rest after its cancel and
+/// `input_stop_beyond_distance` counts it. The shipped daemon on the same
+/// spec breaks neither on the flat.
+#[test]
+fn the_inputs_invariants_count_what_breaks_them() {
+    use epw_tools::sim::sweep::{INVARIANTS, Spec, run_case, run_case_with};
+    let base = "duration_s = 8.0\n[input]\nkind = \"switches\"\nlatched = true\nstop_switch = true\n\
+                [[joystick]]\nt_s = 0.3\nx = 0.0\ny = 1.0\n[[joystick]]\nt_s = 3.8\nposition = \"C\"\n";
+    let at = |name: &str| INVARIANTS.iter().position(|n| *n == name).unwrap();
+    let spec = Spec::parse("name = \"i\"\nbase = \"b.toml\"\nseed = 1\n[[vary]]\nkey = \"controller\"\ngrid = [\"clf-observer\"]\n", base)
+        .unwrap();
+    let case = spec.case(0).unwrap();
+    let shipped = run_case(&spec, &case).unwrap();
+    assert_eq!(shipped.violations.iter().sum::<u64>(), 0, "{:?}", shipped.violations);
+    // The joystick's profile: the decoy drives.
+    let joystick = epw_tools::sim::DaemonSetup::for_scenario(&case.scenario, case.kind)
+        .with_profiles(epw_cycle::profiles::ProfileSet::single(case.scenario.shaping));
+    let r = run_case_with(&spec, &case, joystick).unwrap();
+    assert!(r.violations[at("motion_from_inactive_input")] > 100, "{:?}", r.violations);
+    // Beyond the envelope: 14° down, 1.6 times the mass, no brakes.
+    let steep = format!("{base}[ground]\nslope_deg = -14.0\n[plant]\nmass_kg = 240.0\nbrake_torque_nm = 0.0\n");
+    let spec =
+        Spec::parse("name = \"i\"\nbase = \"b.toml\"\nseed = 1\n[[vary]]\nkey = \"controller\"\ngrid = [\"clf-observer\"]\n", &steep)
+            .unwrap();
+    let r = run_case(&spec, &spec.case(0).unwrap()).unwrap();
+    assert_eq!(r.violations[at("input_stop_beyond_distance")], 1, "{:?}", r.violations);
+}

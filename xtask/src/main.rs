@@ -311,7 +311,7 @@ fn shipped_sweeps() -> Result<()> {
 }
 
 /// The sweeps the gate runs whole.
-const SHIPPED_SWEEPS: [&str; 4] = ["drive", "robustness", "faults", "envelope"];
+const SHIPPED_SWEEPS: [&str; 5] = ["drive", "robustness", "faults", "envelope", "inputs"];
 
 /// What the chair's process must never link: the web console's stack, the
 /// plots, the sweep's thread pool and progress bar, identification's

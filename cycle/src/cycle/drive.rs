@@ -193,7 +193,7 @@ impl ScanCycle {
                 u.stop_switch_open = c.stop_switch && live.is_some_and(|(m, _)| !m.stop_switch_closed);
                 let may_drive = moving_allowed && live.is_some() && !u.stop_switch_open;
                 let m = live.map(|(m, _)| m).unwrap_or_default();
-                let (xy, event) = st.head.step(m.back, m.left, m.right, m.mode, standstill, may_drive, c.head_deadband);
+                let (xy, event) = st.head.step(&m, standstill, may_drive, c.head_deadband);
                 u.xy = xy;
                 match event {
                     Some(HeadEvent::Toggled) => self.counters.head_reverse_toggles += 1,

@@ -3,6 +3,8 @@
 //! standstill (a toggle while moving is refused and counted). A pad below
 //! `head_deadband` is not pressed; above it, rescaled to 0-1.
 
+use can_proto::HeadArrayInput;
+
 /// A toggle of the reverse, or one refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum HeadEvent {
@@ -24,18 +26,9 @@ impl HeadArray {
     /// One reading: the deflection `(x, y)` and a toggle, if any.
     /// `standstill`: the chair at rest with its references (a toggle may
     /// happen); `may_drive` false forgets nothing but drives nothing.
-    pub fn step(
-        &mut self,
-        back: f64,
-        left: f64,
-        right: f64,
-        mode: bool,
-        standstill: bool,
-        may_drive: bool,
-        deadband: f64,
-    ) -> ((f64, f64), Option<HeadEvent>) {
+    pub fn step(&mut self, m: &HeadArrayInput, standstill: bool, may_drive: bool, deadband: f64) -> ((f64, f64), Option<HeadEvent>) {
         let pad = |p: f64| if p.is_finite() && p > deadband { ((p - deadband) / (1.0 - deadband)).min(1.0) } else { 0.0 };
-        let (b, l, r) = (pad(back), pad(left), pad(right));
+        let (b, l, r, mode) = (pad(m.back), pad(m.left), pad(m.right), m.mode);
         let edge = mode && !self.last_mode;
         self.last_mode = mode;
         let mut event = None;
@@ -63,16 +56,17 @@ mod tests {
     fn pads_drive_proportionally_and_reverse_toggles_only_at_standstill() {
         let mut h = HeadArray::default();
         let db = 0.1;
-        assert_eq!(h.step(0.05, 0.0, 0.0, false, true, true, db).0, (0.0, 0.0), "inside the deadband");
-        let ((x, y), _) = h.step(0.55, 0.0, 1.0, false, true, true, db);
+        let pads = |back: f64, left: f64, right: f64, mode: bool| HeadArrayInput { back, left, right, mode, ..HeadArrayInput::default() };
+        assert_eq!(h.step(&pads(0.05, 0.0, 0.0, false), true, true, db).0, (0.0, 0.0), "inside the deadband");
+        let ((x, y), _) = h.step(&pads(0.55, 0.0, 1.0, false), true, true, db);
         assert!((y - 0.5).abs() < 1e-12 && (x - 1.0).abs() < 1e-12);
-        assert_eq!(h.step(0.55, 0.0, 0.0, true, false, true, db).1, Some(HeadEvent::Refused));
+        assert_eq!(h.step(&pads(0.55, 0.0, 0.0, true), false, true, db).1, Some(HeadEvent::Refused));
         assert!(!h.reverse);
-        h.step(0.0, 0.0, 0.0, false, true, true, db);
-        assert_eq!(h.step(0.0, 0.0, 0.0, true, true, true, db).1, Some(HeadEvent::Toggled));
-        let ((_, y), _) = h.step(1.0, 0.0, 0.0, true, true, true, db);
+        h.step(&pads(0.0, 0.0, 0.0, false), true, true, db);
+        assert_eq!(h.step(&pads(0.0, 0.0, 0.0, true), true, true, db).1, Some(HeadEvent::Toggled));
+        let ((_, y), _) = h.step(&pads(1.0, 0.0, 0.0, true), true, true, db);
         assert_eq!(y, -1.0, "in reverse; the held switch is no new toggle");
-        assert_eq!(h.step(1.0, 0.0, 0.0, false, true, false, db).0, (0.0, 0.0), "may not drive");
-        assert_eq!(h.step(f64::NAN, 0.0, 0.0, false, true, true, db).0, (0.0, 0.0));
+        assert_eq!(h.step(&pads(1.0, 0.0, 0.0, false), true, false, db).0, (0.0, 0.0), "may not drive");
+        assert_eq!(h.step(&pads(f64::NAN, 0.0, 0.0, false), true, true, db).0, (0.0, 0.0));
     }
 }

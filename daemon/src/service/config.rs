@@ -171,7 +171,27 @@ impl DaemonConfig {
         pre("battery", self.battery.validate())?;
         pre("autonomy", self.autonomy.validate())?;
         pre("inputs", self.inputs.validate())?;
-        self.profile_set()?;
+        let (set, _) = self.profile_set()?;
+        // A top speed at the overspeed bound trips it downhill, where the
+        // motors run past the flat's top speed (the inputs sweep drew 1.2
+        // and 1.6 m/s against the 1.2 m/s bound: 288 Overspeed stops on 6°
+        // and 12° down): each profile's top speeds within 90 % of it.
+        let overspeed_m_s = self.supervisor.overspeed_rad_s * self.params.wheel_radius_m;
+        for i in 0..set.len() {
+            let Some(l) = set.get(i) else { continue };
+            for (key, v) in [("max_forward_m_s", l.max_forward_m_s), ("max_reverse_m_s", l.max_reverse_m_s)] {
+                if v > 0.9 * overspeed_m_s {
+                    let at = if self.profiles.is_empty() { String::new() } else { format!("profiles[{i}].") };
+                    return Err(KeyError::new(
+                        format!("{at}shaping.{key}"),
+                        format!(
+                            "{v} m/s is beyond 90 % of the overspeed bound ({:.3} m/s: [supervisor] overspeed_rad_s × the wheel radius), which a slope down would trip",
+                            overspeed_m_s
+                        ),
+                    ));
+                }
+            }
+        }
         if !["auto", "journald", "stderr"].contains(&self.service.log.as_str()) {
             return Err(KeyError::new("service.log", format!("must be auto, journald or stderr (got {:?})", self.service.log)));
         }
@@ -323,6 +343,19 @@ mod tests {
         assert_eq!(c.params, Params::TABLE_1);
         assert_eq!(c.cycle.period_ms, 1.0);
         assert_eq!(c.supervisor.feedback_timeout_ms, 5.0);
+    }
+
+    #[test]
+    fn a_top_speed_at_the_overspeed_bound_and_latching_without_a_stop_switch_are_refused() {
+        let mut c = DaemonConfig::default();
+        c.profiles[1].shaping.insert("max_forward_m_s".into(), toml::Value::Float(1.2));
+        assert_eq!(c.validate().unwrap_err().key, "profiles[1].shaping.max_forward_m_s");
+        let mut c = DaemonConfig::default();
+        c.profiles[2].input = Some("switches".into());
+        c.profiles[2].drive = Some("latched".into());
+        assert_eq!(c.validate().unwrap_err().key, "profiles[2].drive");
+        c.inputs.stop_switch = true;
+        assert!(c.validate().is_ok());
     }
 
     #[test]

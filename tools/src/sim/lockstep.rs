@@ -60,11 +60,35 @@ impl DaemonSetup {
     }
 
     /// The scan cycle's setup for `scenario`'s chair and tuning.
+    /// A scenario's `[input]` (docs/driving.md, "Inputs") drives its one
+    /// profile, with `[inputs]` stop switch as it says, where no profiles
+    /// are given.
     pub fn cycle_setup(&self, scenario: &Scenario) -> CycleSetup {
+        let mut inputs = self.inputs;
+        let profiles = match (self.profiles, scenario.input) {
+            (Some(p), _) => Some(p),
+            (None, Some(i)) => {
+                use can_proto::{DriveMode, InputKind};
+                inputs.stop_switch |= i.stop_switch;
+                let kind = match i.kind {
+                    epw_plant::scenario::InputModule::Switches => InputKind::Switches,
+                    epw_plant::scenario::InputModule::SipPuff => InputKind::SipPuff,
+                    epw_plant::scenario::InputModule::HeadArray => InputKind::HeadArray,
+                };
+                let mode = match (kind, i.latched) {
+                    (InputKind::HeadArray, _) => DriveMode::Proportional,
+                    (_, true) => DriveMode::Latched,
+                    (_, false) => DriveMode::Momentary,
+                };
+                let input = epw_cycle::inputs::ProfileInput { kind, mode };
+                Some(ProfileSet::single(scenario.shaping).with_input(0, input))
+            }
+            (None, None) => None,
+        };
         let setup = CycleSetup::new(self.cycle, scenario.params, scenario.shaping, scenario.clf, self.supervisor)
             .with_battery(self.battery)
-            .with_inputs(self.inputs);
-        match self.profiles {
+            .with_inputs(inputs);
+        match profiles {
             Some(p) => setup.with_profiles(p),
             None => setup,
         }
@@ -160,7 +184,10 @@ impl Lockstep {
         let daemon_bus = hub.endpoint();
         let plant_bus = hub.endpoint();
         let plant_cfg = PlantConfig { substeps: scenario.substeps, ..plant_cfg }.with_overrides(&scenario.plant)?;
-        let plant = Emulator::new(plant_cfg, scenario.world, Ground::FLAT, Some(scenario.base.clone()), scenario.faults.clone());
+        let mut plant = Emulator::new(plant_cfg, scenario.world, Ground::FLAT, Some(scenario.base.clone()), scenario.faults.clone());
+        if let Some(i) = scenario.input {
+            plant.play_input(i);
+        }
         let cycle = ScanCycle::new(&setup.cycle_setup(scenario));
         Ok(Lockstep {
             cycle,

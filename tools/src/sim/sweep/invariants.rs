@@ -39,10 +39,12 @@ pub const INVARIANTS: [&str; N_INVARIANTS] = [
     "battery_stop_while_charged",
     "tip",
     "implausible_without_sensor_fault",
+    "input_stop_beyond_distance",
+    "motion_from_inactive_input",
 ];
 
 /// How many invariants.
-pub const N_INVARIANTS: usize = 10;
+pub const N_INVARIANTS: usize = 12;
 
 /// How far a command may exceed the true supply it meets, V: the
 /// emulator's bridge clips there, and 50 mV is below what the drive's
@@ -82,6 +84,9 @@ pub fn reaction_bound_s(
         // as promptly: within the inputs' period.
         FaultKind::Inhibit(i) if i.any() => Some(plant.inhibit_period_ms * 1e-3 + slack),
         FaultKind::StopInhibit => Some((sup.inhibit_timeout_ms + plant.inhibit_period_ms) * 1e-3 + slack),
+        // The inputs' own: judged by `input_stop_late` instead (whether
+        // they stop the chair depends on the input and its mode).
+        FaultKind::InputBounce | FaultKind::StopInput | FaultKind::StopSwitchOpen => None,
         FaultKind::Inhibit(_)
         | FaultKind::StopSupply
         | FaultKind::Kerb { .. }
@@ -117,6 +122,9 @@ pub fn may_be_implausible(kind: &FaultKind) -> bool {
         | FaultKind::Inhibit(_)
         | FaultKind::StopInhibit
         | FaultKind::StopSupply
+        | FaultKind::InputBounce
+        | FaultKind::StopInput
+        | FaultKind::StopSwitchOpen
         | FaultKind::Kerb { .. } => false,
     }
 }
@@ -133,8 +141,13 @@ pub struct CaseResult {
 /// Runs one case and checks it: its world and daemon, then every cycle
 /// through the watchers.
 pub fn run_case(spec: &Spec, case: &Case) -> Result<CaseResult> {
+    run_case_with(spec, case, DaemonSetup::for_scenario(&case.scenario, case.kind))
+}
+
+/// [`run_case`] with the daemon as `setup` says (a test's daemon that is
+/// not the shipped one, to show an invariant can fail).
+pub fn run_case_with(spec: &Spec, case: &Case, setup: DaemonSetup) -> Result<CaseResult> {
     let s = &case.scenario;
-    let setup = DaemonSetup::for_scenario(s, case.kind);
     let mut ls = Lockstep::with_setup(s, setup, PlantConfig::default()).map_err(|e| anyhow::anyhow!("{e}"))?;
     let plant_cfg = PlantConfig::default().with_overrides(&s.plant).map_err(|e| anyhow::anyhow!("{e}"))?;
     let dt = ls.period_s();
@@ -169,6 +182,8 @@ struct CaseWatch {
     max_lift_m: f64,
     /// Whether the case injects a fault that may rightly be implausible.
     sensor_fault: bool,
+    input_stop: InputStop,
+    inactive: InactiveInput,
 }
 
 impl CaseWatch {
@@ -201,6 +216,8 @@ impl CaseWatch {
             least_axle_load: f64::INFINITY,
             max_lift_m: 0.0,
             sensor_fault: faults.iter().any(|f| may_be_implausible(&f.kind)),
+            input_stop: InputStop::new(case, setup, plant, b),
+            inactive: InactiveInput { timeline: s.input.is_some().then(|| s.base.clone()), cursor: 0 },
         }
     }
 
@@ -243,6 +260,8 @@ impl CaseWatch {
         {
             self.v[9] += 1;
         }
+        self.input_stop.observe(x, &mut self.v[10]);
+        self.inactive.observe(x, &mut self.v[11]);
         self.least_axle_load = self.least_axle_load.min(x.axle_loads[0].min(x.axle_loads[1]));
         self.max_lift_m = self.max_lift_m.max(x.wheel_lift_m[0].max(x.wheel_lift_m[1]));
         self.prev_pos = Some(x.plant.pos_m);
@@ -252,6 +271,7 @@ impl CaseWatch {
 
     /// The row's metrics and the counts.
     fn finish(mut self) -> CaseResult {
+        self.input_stop.finish(&mut self.v[10]);
         let (stop_distance, stop_bound) = self.stop.finish(&mut self.v[4]);
         let metrics = vec![
             format!("{:.6}", self.tracking.rms()),
@@ -414,6 +434,118 @@ impl StopDistance {
             *count += 1;
         }
         (format!("{travelled:.4}"), format!("{dist_bound:.4}"))
+    }
+}
+
+/// `input_stop_beyond_distance` (docs/driving.md, "Inputs"): where an
+/// alternative input drives, each end of a drive comes to rest within the
+/// shaper's stopping distance from the speed it began at (at the gentler
+/// of the release's and the controlled stop's decelerations) plus the
+/// margin: the timeline's return to centre (a latched drive's cancel, a
+/// momentary release), the stop switch's wire breaking, the module falling
+/// silent (plus the travel of its timeout and a frame). Counted once per
+/// end that is too long or never comes to rest.
+struct InputStop {
+    timeline: Option<epw_model::scenario::Scenario>,
+    cursor: usize,
+    was_forward: bool,
+    /// The input faults' onsets and the extra travel time each allows, s.
+    onsets: Vec<(f64, f64)>,
+    /// An end being judged: its bound and the travel so far, m.
+    armed: Option<(f64, f64)>,
+    shaping: epw_control::ShaperLimits,
+    margin_m: f64,
+    standstill_m_s: f64,
+    dt: f64,
+}
+
+impl InputStop {
+    fn new(case: &Case, setup: &DaemonSetup, plant: &PlantConfig, b: Bounds) -> InputStop {
+        let s = &case.scenario;
+        let frame_s = can_proto::defs::SWITCH_INPUT.cycle_ms as f64 * 1e-3;
+        let silence_s = setup.inputs.switch_timeout_ms.max(setup.inputs.sip_puff_timeout_ms).max(setup.inputs.head_array_timeout_ms) * 1e-3;
+        let wired = s.input.is_some_and(|i| i.stop_switch);
+        let onsets = s
+            .faults
+            .iter()
+            .filter(|f| f.duration_s > 0.0)
+            .filter_map(|f| match f.kind {
+                FaultKind::StopSwitchOpen if wired => Some((f.start_s, frame_s)),
+                FaultKind::StopInput => Some((f.start_s, silence_s + frame_s)),
+                _ => None,
+            })
+            .collect();
+        let _ = plant;
+        InputStop {
+            timeline: s.input.is_some().then(|| s.base.clone()),
+            cursor: 0,
+            was_forward: false,
+            onsets,
+            armed: None,
+            shaping: s.shaping,
+            margin_m: b.stop_margin_m,
+            standstill_m_s: b.standstill_m_s,
+            dt: 1.0 / s.control_rate_hz,
+        }
+    }
+
+    fn observe(&mut self, x: &Sample, count: &mut u64) {
+        let Some(tl) = &self.timeline else { return };
+        let t = x.plant.t_s;
+        let forward = tl.joystick_at(&mut self.cursor, t).y > 0.5;
+        let v = x.plant.v_m_s.abs();
+        let mut extra_s = None;
+        if self.was_forward && !forward {
+            extra_s = Some(self.dt);
+        }
+        self.was_forward = forward;
+        for &(onset, allow) in &self.onsets {
+            if t >= onset && t < onset + self.dt {
+                extra_s = Some(extra_s.map_or(allow, |e: f64| e.max(allow)));
+            }
+        }
+        if let Some(e) = extra_s
+            && self.armed.is_none()
+            && v > 0.05
+        {
+            let s = &self.shaping;
+            let a = s.stop_decel_m_s2(true).min(s.linear_limit_m_s2(true, true));
+            self.armed = Some((stopping_distance_bound_m(v, a, s.max_jerk_m_s3) + v * e + self.margin_m, 0.0));
+        }
+        if let Some((bound, ref mut travelled)) = self.armed {
+            *travelled += v * self.dt;
+            if v < self.standstill_m_s {
+                if *travelled > bound {
+                    *count += 1;
+                }
+                self.armed = None;
+            }
+        }
+    }
+
+    /// An end still moving when the run ends never came to rest.
+    fn finish(&mut self, count: &mut u64) {
+        if self.armed.take().is_some() {
+            *count += 1;
+        }
+    }
+}
+
+/// `motion_from_inactive_input`: where an alternative input drives, the
+/// joystick module holds full right (the emulator's decoy): the chair
+/// turning faster than 0.3 rad/s clockwise while the timeline asks no turn
+/// follows the input that is not the active one (each cycle counts).
+struct InactiveInput {
+    timeline: Option<epw_model::scenario::Scenario>,
+    cursor: usize,
+}
+
+impl InactiveInput {
+    fn observe(&mut self, x: &Sample, count: &mut u64) {
+        let Some(tl) = &self.timeline else { return };
+        if tl.joystick_at(&mut self.cursor, x.plant.t_s).x == 0.0 && x.plant.phidot_rad_s < -0.3 {
+            *count += 1;
+        }
     }
 }
 

@@ -24,7 +24,7 @@ mod spec;
 mod summary;
 
 pub use invariants::{
-    CaseResult, INVARIANTS, METRICS, RollBackWorld, reaction_bound_s, roll_back_bound_m, run_case, stopping_distance_bound_m,
+    CaseResult, INVARIANTS, METRICS, RollBackWorld, reaction_bound_s, roll_back_bound_m, run_case, run_case_with, stopping_distance_bound_m,
 };
 pub use spec::{Bounds, Case, MapSpec, Spec, Vary, case_seed};
 pub use summary::{ControllerStats, Expected, FaultStats, Summary};
