@@ -941,3 +941,125 @@ fn the_ros2_bridge_over_vcan_with_a_scripted_peer() {
     assert!((peer_json["top_v_m_s"].as_f64().unwrap() - 0.5).abs() < 0.01, "{peer_json}");
     assert_eq!(peer_json["last_v_m_s"].as_f64(), Some(0.0), "{peer_json}");
 }
+
+/// Issue 26 over vcan: each alternative input module (the emulator's switch
+/// array, sip-and-puff sensor and head array) drives the chair through
+/// epwd in a profile of its own, its frames at 50 Hz and epwd's
+/// InputStatus at 10 Hz on the wire; a latched drive (switches,
+/// sip-and-puff) ends when the stop switch's wire breaks (FaultCode
+/// StopSwitch on the wire) within the stopping distance + 5 cm, from the
+/// first frame that reads it open; the head array stops when its pad is
+/// let go.
+#[test]
+fn each_alternative_input_drives_over_vcan_and_a_broken_stop_switch_ends_a_latched_drive() {
+    use can_proto::{FaultCode, InputStatus, PlantTruth};
+    let runs = [
+        (
+            "switches",
+            "latched",
+            r#"{"cmd":"switches"}"#,
+            r#"{"cmd":"switches","forward":true}"#,
+            r#"{"cmd":"switches"}"#,
+            defs::SWITCH_INPUT.id,
+        ),
+        (
+            "sip_puff",
+            "latched",
+            r#"{"cmd":"sip_puff","pressure_pa":0.0}"#,
+            r#"{"cmd":"sip_puff","pressure_pa":3000.0}"#,
+            r#"{"cmd":"sip_puff","pressure_pa":0.0}"#,
+            defs::SIP_PUFF_INPUT.id,
+        ),
+        (
+            "head_array",
+            "proportional",
+            r#"{"cmd":"head_array","back":0.0}"#,
+            r#"{"cmd":"head_array","back":1.0}"#,
+            r#"{"cmd":"head_array","back":1.0}"#,
+            defs::HEAD_ARRAY_INPUT.id,
+        ),
+    ];
+    let limits = epw_control::ShaperLimits::default();
+    for (input, drive, rest, go, after, id) in runs {
+        let extra = format!(
+            "[inputs]\nstop_switch = true\n[[profiles]]\nname = \"{input}\"\ninput = \"{input}\"\ndrive = \"{drive}\"\nshaping = {{}}\n"
+        );
+        let mut run = VcanRun::start(&format!("input-{input}"), RunOptions { daemon_extra_toml: extra, ..RunOptions::default() });
+        run.plant_ctl(rest);
+        run.wait_state("Ready", Duration::from_secs(10));
+        run.plant_ctl(go);
+        std::thread::sleep(Duration::from_millis(300));
+        run.plant_ctl(after);
+        run.wait_state("Driving", Duration::from_secs(5));
+        std::thread::sleep(Duration::from_millis(4000));
+        assert_eq!(run.status()["state"], "Driving", "{input}: the drive held");
+        if drive == "latched" {
+            run.plant_ctl(r#"{"cmd":"stop_switch","closed":false}"#);
+            run.wait_state("WaitNeutral", Duration::from_secs(10));
+        } else {
+            run.plant_ctl(rest);
+            run.wait_state("Ready", Duration::from_secs(10));
+        }
+        std::thread::sleep(Duration::from_millis(1000));
+        let log = wire::read_log(&run.stop());
+        let (t0, t1) = (log[0].t_s + 1.0, log.last().unwrap().t_s - 0.5);
+        let fitted = log.iter().find(|l| l.frame.id == id).expect("the module's frames").t_s + 0.5;
+        let module_hz = wire::rate_hz(&log, id, fitted, t1);
+        let status_hz = wire::rate_hz(&log, defs::INPUT_STATUS.id, t0, t1);
+        assert!(
+            (module_hz / 50.0 - 1.0).abs() <= 0.02 && (status_hz / 10.0 - 1.0).abs() <= 0.05,
+            "{input}: {module_hz} Hz, InputStatus {status_hz} Hz"
+        );
+        let status: Vec<InputStatus> =
+            log.iter().filter(|l| l.frame.id == defs::INPUT_STATUS.id).filter_map(|l| InputStatus::decode(&l.frame).ok()).collect();
+        assert!(
+            status.iter().all(|s| s.input.name().to_lowercase().replace("sippuff", "sip_puff").replace("headarray", "head_array") == input),
+            "{input}: {:?}",
+            status.last()
+        );
+        if drive == "latched" {
+            assert!(status.iter().any(|s| s.latched == can_proto::Direction::Forward), "{input}: never latched on the wire");
+        }
+        // The drive's end on the wire: the stop switch's first open frame,
+        // or the pad let go; the travel from there by PlantTruth.
+        let mut pressed = false;
+        let t_end = log
+            .iter()
+            .find_map(|l| {
+                let end = match Message::decode(&l.frame) {
+                    Ok(Message::SwitchInput(m)) => !m.stop_switch_closed,
+                    Ok(Message::SipPuffInput(m)) => !m.stop_switch_closed,
+                    Ok(Message::HeadArrayInput(m)) => {
+                        let let_go = pressed && m.back == 0.0;
+                        pressed |= m.back > 0.5;
+                        let_go
+                    }
+                    _ => false,
+                };
+                end.then_some(l.t_s)
+            })
+            .expect("the end on the wire");
+        let truth: Vec<(f64, PlantTruth)> = log
+            .iter()
+            .filter(|l| l.frame.id == defs::PLANT_TRUTH.id)
+            .filter_map(|l| PlantTruth::decode(&l.frame).ok().map(|p| (l.t_s, p)))
+            .collect();
+        let at = truth.iter().position(|(t, _)| *t >= t_end).unwrap();
+        let step = |k: usize| (truth[k].1.x_m - truth[k - 1].1.x_m).hypot(truth[k].1.y_m - truth[k - 1].1.y_m);
+        let v0 = step(at) / (truth[at].0 - truth[at - 1].0);
+        let travel: f64 = (at + 1..truth.len()).map(step).sum();
+        let bound = limits.stopping_distance_m(v0) + 0.05;
+        eprintln!(
+            "{input} over vcan: {module_hz:.1} Hz, InputStatus {status_hz:.1} Hz; the end at {v0:.3} m/s, {travel:.3} m to rest (bound {bound:.3})"
+        );
+        assert!(v0 > 0.5 && travel <= bound, "{input}: {travel} m from {v0} m/s");
+        if drive == "latched" {
+            let faults: Vec<FaultCode> = log
+                .iter()
+                .filter(|l| l.t_s >= t_end && l.frame.id == defs::DAEMON_STATUS.id)
+                .filter_map(|l| can_proto::DaemonStatus::decode(&l.frame).ok().map(|d| d.fault))
+                .collect();
+            assert!(faults.contains(&FaultCode::StopSwitch), "{input}: no StopSwitch on the wire");
+        }
+    }
+}
