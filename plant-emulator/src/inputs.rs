@@ -76,6 +76,20 @@ const PUFF_S: f64 = 0.3;
 const HARD_PA: f64 = 3000.0;
 /// A soft one, Pa (soft from 500).
 const SOFT_PA: f64 = 1000.0;
+/// Each module's frame period, ms `[switches, sip-and-puff, head array]`.
+const PERIODS_MS: [u32; 3] = [defs::SWITCH_INPUT.cycle_ms, defs::SIP_PUFF_INPUT.cycle_ms, defs::HEAD_ARRAY_INPUT.cycle_ms];
+
+impl InputModule {
+    /// Its slot in [`PERIODS_MS`] and `InputModules::next_s`.
+    fn slot(self) -> usize {
+        match self {
+            InputModule::Switches => 0,
+            InputModule::SipPuff => 1,
+            InputModule::HeadArray => 2,
+        }
+    }
+}
+
 /// How often a reading chatters in a frame while `InputBounce` stands.
 const BOUNCE_P: f64 = 0.3;
 
@@ -116,9 +130,10 @@ impl Emulator {
         p.was_forward = forward;
         let pulse = p.pulse.filter(|(until, _)| t < *until).map(|(_, cancel)| cancel);
         let bouncing = self.fault_on(t, |k| matches!(k, FaultKind::InputBounce));
+        let (mut rng, bounced) = (p.rng, &mut p.bounced);
         let mut chatter = |k: usize, rng: &mut SplitMix64| {
-            let on = bouncing && !p.bounced[k] && rng.uniform() < BOUNCE_P;
-            p.bounced[k] = on;
+            let on = bouncing && !bounced[k] && rng.uniform() < BOUNCE_P;
+            bounced[k] = on;
             on
         };
         match kind {
@@ -128,13 +143,11 @@ impl Emulator {
                 } else {
                     Switches { forward, reverse: stick.y < -0.5, left: stick.x < -0.5, right: stick.x > 0.5, select: false }
                 };
-                let mut rng = p.rng;
                 for (k, b) in [&mut s.forward, &mut s.reverse, &mut s.left, &mut s.right, &mut s.select].into_iter().enumerate() {
                     if chatter(k, &mut rng) {
                         *b = !*b;
                     }
                 }
-                p.rng = rng;
                 self.inputs.switches = Some(s);
             }
             InputModule::SipPuff => {
@@ -148,26 +161,23 @@ impl Emulator {
                     None if stick.x < -0.5 => -SOFT_PA,
                     None => 0.0,
                 };
-                let mut rng = p.rng;
                 if chatter(0, &mut rng) {
                     pa += if rng.uniform() < 0.5 { HARD_PA } else { -HARD_PA };
                 }
-                p.rng = rng;
                 self.inputs.sip_puff_pa = Some(pa.clamp(-20_000.0, 20_000.0));
             }
             InputModule::HeadArray => {
                 let mut pads =
                     Pads { back: stick.y.clamp(0.0, 1.0), left: (-stick.x).clamp(0.0, 1.0), right: stick.x.clamp(0.0, 1.0), mode: false };
-                let mut rng = p.rng;
                 for (k, v) in [&mut pads.back, &mut pads.left, &mut pads.right].into_iter().enumerate() {
                     if chatter(k, &mut rng) {
                         *v = 0.0;
                     }
                 }
-                p.rng = rng;
                 self.inputs.head = Some(pads);
             }
         }
+        p.rng = rng;
         self.inputs.play = Some(p);
     }
 }
@@ -176,21 +186,16 @@ impl Emulator {
     /// Each fitted module's frame, at its period.
     pub(crate) fn send_inputs(&mut self, bus: &mut impl Bus, t: f64) {
         // Once per frame of the playing module (its chatter is per frame).
-        if let Some(p) = self.inputs.play {
-            let k = match p.setup.kind {
-                InputModule::Switches => 0,
-                InputModule::SipPuff => 1,
-                InputModule::HeadArray => 2,
-            };
-            if t + 1e-9 >= self.inputs.next_s[k] {
-                self.play_frame(t);
-            }
+        if let Some(p) = self.inputs.play
+            && t + 1e-9 >= self.inputs.next_s[p.setup.kind.slot()]
+        {
+            self.play_frame(t);
         }
         if self.fault_on(t, |k| matches!(k, FaultKind::StopInput)) {
             // Silent, but on its grid.
-            for n in &mut self.inputs.next_s {
+            for (n, ms) in self.inputs.next_s.iter_mut().zip(PERIODS_MS) {
                 if t + 1e-9 >= *n {
-                    *n = t + defs::SWITCH_INPUT.cycle_ms as f64 * 1e-3;
+                    *n = t + ms as f64 * 1e-3;
                 }
             }
             return;
@@ -206,7 +211,7 @@ impl Emulator {
             }
         };
         if let Some(s) = m.switches
-            && due(&mut self.inputs.next_s[0], defs::SWITCH_INPUT.cycle_ms)
+            && due(&mut self.inputs.next_s[0], PERIODS_MS[0])
         {
             let counter = self.next_counter(TX_SWITCH, t);
             let f = SwitchInput {
@@ -221,13 +226,13 @@ impl Emulator {
             self.send(bus, &f.encode());
         }
         if let Some(p) = m.sip_puff_pa
-            && due(&mut self.inputs.next_s[1], defs::SIP_PUFF_INPUT.cycle_ms)
+            && due(&mut self.inputs.next_s[1], PERIODS_MS[1])
         {
             let counter = self.next_counter(TX_SIP, t);
             self.send(bus, &SipPuffInput { counter, pressure_pa: p, stop_switch_closed: closed }.encode());
         }
         if let Some(h) = m.head
-            && due(&mut self.inputs.next_s[2], defs::HEAD_ARRAY_INPUT.cycle_ms)
+            && due(&mut self.inputs.next_s[2], PERIODS_MS[2])
         {
             let counter = self.next_counter(TX_HEAD, t);
             let f = HeadArrayInput { counter, back: h.back, left: h.left, right: h.right, mode: h.mode, stop_switch_closed: closed };

@@ -152,10 +152,7 @@ impl ScanCycle {
             }
             InputKind::Switches | InputKind::SipPuff => {
                 let (frame, debounce_ms) = if p.kind == InputKind::Switches {
-                    let f = image.switches.map(|(m, t)| {
-                        let h = Held { forward: m.forward, reverse: m.reverse, left: m.left, right: m.right, select: m.select };
-                        (h, m.stop_switch_closed, t)
-                    });
+                    let f = image.switches.map(|(m, t)| (Held::from(&m), m.stop_switch_closed, t));
                     (f, c.debounce_ms)
                 } else {
                     let f = image.sip_puff.map(|(m, t)| (crate::inputs::classify_sip_puff(m.pressure_pa, &c), m.stop_switch_closed, t));
@@ -168,16 +165,13 @@ impl ScanCycle {
                 match live {
                     Some((h, _, t)) if st.last_frame_s != Some(t) => {
                         st.last_frame_s = Some(t);
-                        st.held = st.debounced.step(h, t, debounce_ms * 1e-3);
+                        st.debounced.step(h, t, debounce_ms * 1e-3);
                     }
                     Some(_) => {}
-                    None => {
-                        st.debounced.reset();
-                        st.held = Held::default();
-                    }
+                    None => st.debounced.reset(),
                 }
                 let may_drive = moving_allowed && live.is_some() && !u.stop_switch_open;
-                let step = st.drive.step(p.mode, raw, st.held, may_drive, now_s, &c);
+                let step = st.drive.step(p.mode, raw, st.debounced.held(), may_drive, now_s, &c);
                 (u.xy, u.latched, u.scan_offer) = (step.xy, step.latched, step.offer);
                 match step.event {
                     Some(LatchEvent::Latched) => self.counters.latches += 1,

@@ -252,8 +252,7 @@ struct InputState {
     debounced: crate::inputs::Debounced,
     drive: crate::inputs::DirectionDrive,
     head: crate::inputs::HeadArray,
-    /// The switches as debounced at the newest frame, and its time.
-    held: crate::inputs::Held,
+    /// The newest frame's time (the debounce steps once per frame).
     last_frame_s: Option<f64>,
     /// The kind the state belongs to (a profile change starts afresh).
     kind: Option<can_proto::InputKind>,

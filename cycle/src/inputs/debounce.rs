@@ -19,6 +19,12 @@ pub struct Held {
     pub select: bool,
 }
 
+impl From<&can_proto::SwitchInput> for Held {
+    fn from(m: &can_proto::SwitchInput) -> Held {
+        Held { forward: m.forward, reverse: m.reverse, left: m.left, right: m.right, select: m.select }
+    }
+}
+
 impl Held {
     /// Nothing is held.
     pub fn none(&self) -> bool {
@@ -54,6 +60,11 @@ impl Debounced {
                 self.accepted[k] = now_s - since >= debounce_s - 1e-9;
             }
         }
+        self.held()
+    }
+
+    /// What counts now (as the last reading left it).
+    pub fn held(&self) -> Held {
         Held::from_bits(self.accepted)
     }
 

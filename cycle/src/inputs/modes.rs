@@ -52,6 +52,13 @@ pub struct DriveStep {
     pub event: Option<LatchEvent>,
 }
 
+impl DriveStep {
+    /// Nothing drives, nothing latched or offered.
+    fn still(event: Option<LatchEvent>) -> DriveStep {
+        DriveStep { xy: (0.0, 0.0), latched: Direction::None, offer: Direction::None, event }
+    }
+}
+
 /// Scanning's order: clockwise from forward.
 const SCAN: [Direction; 4] = [Direction::Forward, Direction::Right, Direction::Reverse, Direction::Left];
 
@@ -84,7 +91,7 @@ impl DirectionDrive {
             }
             self.scan = None;
             self.hold_off = true;
-            return DriveStep { xy: (0.0, 0.0), latched: Direction::None, offer: Direction::None, event };
+            return DriveStep::still(event);
         }
         if self.hold_off && raw.none() {
             self.hold_off = false;
@@ -96,7 +103,7 @@ impl DirectionDrive {
                 self.latch = None;
                 self.scan = None;
                 if self.hold_off {
-                    return DriveStep { xy: (0.0, 0.0), latched: Direction::None, offer: Direction::None, event };
+                    return DriveStep::still(event);
                 }
                 let y = f64::from(held.forward as u8) - f64::from(held.reverse as u8);
                 DriveStep { xy: (steer(&held), y), latched: Direction::None, offer: Direction::None, event }
@@ -117,7 +124,7 @@ impl DirectionDrive {
                     event = Some(LatchEvent::Latched);
                 }
                 if self.hold_off {
-                    return DriveStep { xy: (0.0, 0.0), latched: Direction::None, offer: Direction::None, event };
+                    return DriveStep::still(event);
                 }
                 let latched = self.latch.map_or(Direction::None, |(d, _)| d);
                 let y = if latched == Direction::Forward { 1.0 } else { -f64::from(held.reverse as u8) };

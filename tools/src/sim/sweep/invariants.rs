@@ -216,7 +216,7 @@ impl CaseWatch {
             least_axle_load: f64::INFINITY,
             max_lift_m: 0.0,
             sensor_fault: faults.iter().any(|f| may_be_implausible(&f.kind)),
-            input_stop: InputStop::new(case, setup, plant, b),
+            input_stop: InputStop::new(case, setup, b),
             inactive: InactiveInput { timeline: s.input.is_some().then(|| s.base.clone()), cursor: 0 },
         }
     }
@@ -460,7 +460,7 @@ struct InputStop {
 }
 
 impl InputStop {
-    fn new(case: &Case, setup: &DaemonSetup, plant: &PlantConfig, b: Bounds) -> InputStop {
+    fn new(case: &Case, setup: &DaemonSetup, b: Bounds) -> InputStop {
         let s = &case.scenario;
         let frame_s = can_proto::defs::SWITCH_INPUT.cycle_ms as f64 * 1e-3;
         let silence_s = setup.inputs.switch_timeout_ms.max(setup.inputs.sip_puff_timeout_ms).max(setup.inputs.head_array_timeout_ms) * 1e-3;
@@ -475,7 +475,6 @@ impl InputStop {
                 _ => None,
             })
             .collect();
-        let _ = plant;
         InputStop {
             timeline: s.input.is_some().then(|| s.base.clone()),
             cursor: 0,
