@@ -63,14 +63,16 @@ pub fn schedule(control_rate_hz: f64) -> [LoadRow; defs::ALL.len()] {
     })
 }
 
-/// Total load `(nominal, stuffed)` of a schedule: every message, except
-/// that of the alternative input modules ([`defs::ALTERNATIVE_INPUTS`]: a
-/// chair fits one beside its joystick) only the busiest module's count.
+/// Total load `(nominal, stuffed)` of a chair's schedule: every message,
+/// except that of the alternative input modules ([`defs::ALTERNATIVE_INPUTS`]: a
+/// chair fits one beside its joystick) only the busiest module's count,
+/// and none of the emulator's test telemetry (PlantTruth and its
+/// heartbeat: never on a real chair).
 pub fn total(rows: &[LoadRow]) -> (f64, f64) {
     let sum = |f: &dyn Fn(&LoadRow) -> bool| {
         rows.iter().filter(|r| f(r)).fold((0.0, 0.0), |(a, b), r| (a + r.load_nominal(), b + r.load_stuffed()))
     };
-    let (n, s) = sum(&|r| !defs::ALTERNATIVE_INPUTS.contains(&r.def.sender));
+    let (n, s) = sum(&|r| !defs::ALTERNATIVE_INPUTS.contains(&r.def.sender) && r.def.sender != defs::Node::Plant);
     let (an, as_) = defs::ALTERNATIVE_INPUTS
         .iter()
         .map(|node| sum(&|r| r.def.sender == *node))
@@ -103,7 +105,7 @@ pub fn markdown_table(control_rate_hz: f64) -> String {
     let (n, st) = total(&rows);
     let _ = writeln!(
         s,
-        "| **total** (one alternative input module: the busiest) | | | | | | **{:.2} %** | **{:.2} %** |",
+        "| **total** (one alternative input module: the busiest; no test telemetry) | | | | | | **{:.2} %** | **{:.2} %** |",
         100.0 * n,
         100.0 * st
     );
@@ -133,7 +135,9 @@ mod tests {
         let module = |n| rows.iter().filter(|r| r.def.sender == n).map(|r| r.load_stuffed()).sum::<f64>();
         let [a, b, c] = defs::ALTERNATIVE_INPUTS.map(module);
         assert!(a > 0.0 && b > 0.0 && c > 0.0);
-        assert!((all - a - b - c + a.max(b).max(c) - stuffed).abs() < 1e-12);
+        let plant: f64 = rows.iter().filter(|r| r.def.sender == defs::Node::Plant).map(|r| r.load_stuffed()).sum();
+        assert!(plant > 0.0);
+        assert!((all - plant - a - b - c + a.max(b).max(c) - stuffed).abs() < 1e-12);
         // The three per-cycle frames dominate.
         let per_cycle: f64 = rows.iter().filter(|r| r.def.cycle_ms == 1).map(|r| r.load_stuffed()).sum();
         assert!((per_cycle - (115.0 + 2.0 * 135.0) / 1000.0).abs() < 1e-12);

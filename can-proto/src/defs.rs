@@ -8,7 +8,10 @@
 //! `0x060`, with the odometry `0x061`–`0x062`; test telemetry `0x120`;
 //! heartbeats `0x700 + node id`. The ROS 2 bridge's autonomy command and
 //! speed scale sit among the commands, below the joystick's inhibit
-//! inputs in priority (`0x032`–`0x033`).
+//! inputs in priority (`0x032`–`0x033`). Seating (issue 26): the
+//! joystick module's SeatRequest and epwd's SeatCommand among the commands
+//! (`0x038`–`0x039`), the seat module's SeatStatus among the sensors
+//! (`0x051`).
 
 use crate::signal::SignalDef;
 
@@ -41,11 +44,14 @@ pub enum Node {
     /// A head array: three proportional pads, a mode switch and the user's
     /// stop switch.
     HeadArray = 0x0B,
+    /// The seat module: the tilt, recline, leg-rest and lift actuators
+    /// and their angle sensors.
+    Seat = 0x0C,
 }
 
 impl Node {
     /// Every node.
-    pub const ALL: [Node; 11] = [
+    pub const ALL: [Node; 12] = [
         Node::Epwd,
         Node::DriveR,
         Node::DriveL,
@@ -57,6 +63,7 @@ impl Node {
         Node::SwitchInput,
         Node::SipPuff,
         Node::HeadArray,
+        Node::Seat,
     ];
 
     /// Its DBC name.
@@ -73,6 +80,7 @@ impl Node {
             Node::SwitchInput => "SWITCH_INPUT",
             Node::SipPuff => "SIP_PUFF",
             Node::HeadArray => "HEAD_ARRAY",
+            Node::Seat => "SEAT",
         }
     }
 
@@ -563,6 +571,52 @@ pub(crate) mod sig {
         bit("StopSwitchOpen", 22, "The user's stop switch reads open (pressed, or a broken wire): the chair stops and stays stopped"),
         bit("HeadReverse", 23, "The head array drives in reverse"),
     ];
+    pub const SEAT_REQUEST: [SignalDef; 5] = [
+        CRC,
+        COUNTER,
+        SignalDef::new(
+            "Actuator",
+            12,
+            3,
+            false,
+            1.0,
+            0.0,
+            0.0,
+            4.0,
+            "",
+            "The actuator the user moves in seat mode (see VAL_), none: no move",
+        ),
+        SignalDef::new("Move", 15, 2, false, 1.0, 0.0, 0.0, 2.0, "", "Which way, while held (see VAL_)"),
+        SignalDef::new("Memory", 17, 3, false, 1.0, 0.0, 0.0, 4.0, "", "A memory position recalled while held, 1-4 (0: none)"),
+    ];
+    pub const SEAT_COMMAND: [SignalDef; 6] = [
+        CRC,
+        COUNTER,
+        SignalDef::new("Tilt", 12, 2, false, 1.0, 0.0, 0.0, 2.0, "", "The tilt actuator: stop, raise or lower (see VAL_)"),
+        SignalDef::new("Recline", 14, 2, false, 1.0, 0.0, 0.0, 2.0, "", "The backrest's recline actuator (see VAL_)"),
+        SignalDef::new("Legs", 16, 2, false, 1.0, 0.0, 0.0, 2.0, "", "The leg rests' actuator (see VAL_)"),
+        SignalDef::new("Lift", 18, 2, false, 1.0, 0.0, 0.0, 2.0, "", "The seat lift's actuator (see VAL_)"),
+    ];
+    pub const SEAT_STATUS: [SignalDef; 7] = [
+        CRC,
+        COUNTER,
+        SignalDef::new("TiltAngle", 16, 11, true, 0.1, 0.0, -102.4, 102.3, "deg", "The seat's tilt in space, from level"),
+        SignalDef::new("ReclineAngle", 27, 11, true, 0.1, 0.0, -102.4, 102.3, "deg", "The backrest's recline beyond upright"),
+        SignalDef::new("LegsAngle", 38, 11, true, 0.1, 0.0, -102.4, 102.3, "deg", "The leg rests' elevation from hanging"),
+        SignalDef::new(
+            "LiftAngle",
+            49,
+            11,
+            true,
+            0.1,
+            0.0,
+            -102.4,
+            102.3,
+            "deg",
+            "The seat lift's arm from lowered (its linkage's angle sensor)",
+        ),
+        bit("ModuleFault", 60, "The seat module reports a fault of its own (an actuator's over-current or end switch)"),
+    ];
     pub const HEARTBEAT: [SignalDef; 1] = [SignalDef::new("State", 0, 8, false, 1.0, 0.0, 0.0, 127.0, "", "CANopen NMT state (see VAL_)")];
 }
 
@@ -690,6 +744,48 @@ pub const INPUT_STATUS: MessageDef = MessageDef {
     data_id: Some(0x0E13),
     signals: &sig::INPUT_STATUS,
     comment: "What the active input does: its kind and mode, the latched direction, scanning's offer, the stop switch; for the modules' displays and the console",
+};
+
+/// `SeatRequest`, `0x038` (the joystick module in seat mode).
+pub const SEAT_REQUEST: MessageDef = MessageDef {
+    name: "SeatRequest",
+    id: 0x038,
+    dlc: 3,
+    sender: Node::Joystick,
+    other_senders: &[],
+    receivers: &[Node::Epwd],
+    cycle_ms: 50,
+    data_id: Some(0x0E14),
+    signals: &sig::SEAT_REQUEST,
+    comment: "What the user asks of the seat, hold to run: an actuator and a way, or a memory position; epwd moves it only at standstill",
+};
+
+/// `SeatCommand`, `0x039` (epwd to the seat module).
+pub const SEAT_COMMAND: MessageDef = MessageDef {
+    name: "SeatCommand",
+    id: 0x039,
+    dlc: 3,
+    sender: Node::Epwd,
+    other_senders: &[],
+    receivers: &[Node::Seat],
+    cycle_ms: 50,
+    data_id: Some(0x0E15),
+    signals: &sig::SEAT_COMMAND,
+    comment: "Each actuator's move, every 50 ms and at once on a change; the seat module stops an actuator whose command is older than 150 ms",
+};
+
+/// `SeatStatus`, `0x051` (the seat module's angle sensors).
+pub const SEAT_STATUS: MessageDef = MessageDef {
+    name: "SeatStatus",
+    id: 0x051,
+    dlc: 8,
+    sender: Node::Seat,
+    other_senders: &[],
+    receivers: &[Node::Epwd],
+    cycle_ms: 50,
+    data_id: Some(0x0E16),
+    signals: &sig::SEAT_STATUS,
+    comment: "Each actuator's angle as its sensor reads it; the drive's top speed follows bands of these angles (docs/driving.md, seating)",
 };
 
 /// `AutonomyCommand`, `0x032` (the ROS 2 bridge's `/cmd_vel`).
@@ -880,6 +976,7 @@ pub const fn heartbeat(node: Node) -> MessageDef {
             Node::SwitchInput => "Heartbeat_SWITCH_INPUT",
             Node::SipPuff => "Heartbeat_SIP_PUFF",
             Node::HeadArray => "Heartbeat_HEAD_ARRAY",
+            Node::Seat => "Heartbeat_SEAT",
         },
         id: node.heartbeat_id(),
         dlc: 1,
@@ -894,7 +991,7 @@ pub const fn heartbeat(node: Node) -> MessageDef {
 }
 
 /// Every message, in identifier order.
-pub static ALL: [MessageDef; 32] = [
+pub static ALL: [MessageDef; 36] = [
     EMERGENCY_STOP,
     VOLTAGE_COMMAND,
     JOYSTICK,
@@ -905,11 +1002,14 @@ pub static ALL: [MessageDef; 32] = [
     SWITCH_INPUT,
     SIP_PUFF_INPUT,
     HEAD_ARRAY_INPUT,
+    SEAT_REQUEST,
+    SEAT_COMMAND,
     MOTOR_FEEDBACK_R,
     MOTOR_FEEDBACK_L,
     DRIVE_SUPPLY_R,
     DRIVE_SUPPLY_L,
     INCLINOMETER,
+    SEAT_STATUS,
     DAEMON_STATUS,
     ODOMETRY_POSE,
     ODOMETRY_TWIST,
@@ -927,6 +1027,7 @@ pub static ALL: [MessageDef; 32] = [
     heartbeat(Node::SwitchInput),
     heartbeat(Node::SipPuff),
     heartbeat(Node::HeadArray),
+    heartbeat(Node::Seat),
 ];
 
 // Safety first, checked at compile time: stop lowest, then commands,
@@ -946,6 +1047,8 @@ const _: () = assert!(
         && SIP_PUFF_INPUT.id < HEAD_ARRAY_INPUT.id
         && HEAD_ARRAY_INPUT.id < MOTOR_FEEDBACK_R.id
 );
+const _: () = assert!(HEAD_ARRAY_INPUT.id < SEAT_REQUEST.id && SEAT_REQUEST.id < SEAT_COMMAND.id && SEAT_COMMAND.id < MOTOR_FEEDBACK_R.id);
+const _: () = assert!(INCLINOMETER.id < SEAT_STATUS.id && SEAT_STATUS.id < DAEMON_STATUS.id);
 const _: () = assert!(ODOMETRY_TWIST.id < INPUT_STATUS.id && INPUT_STATUS.id < DRIVE_REFERENCE.id);
 // Inside CiA 301's restricted identifiers (0x001-0x07F, 0x101-0x180), so no
 // CANopen device's predefined or configured COB-ID collides.
@@ -961,6 +1064,9 @@ const _: () = {
         SWITCH_INPUT.id,
         SIP_PUFF_INPUT.id,
         HEAD_ARRAY_INPUT.id,
+        SEAT_REQUEST.id,
+        SEAT_COMMAND.id,
+        SEAT_STATUS.id,
         ODOMETRY_POSE.id,
         INPUT_STATUS.id,
         ODOMETRY_TWIST.id,
@@ -994,7 +1100,7 @@ pub fn by_name(name: &str) -> Option<&'static MessageDef> {
 pub type ValueTable = (&'static str, &'static str, &'static [(u8, &'static str)]);
 
 /// Value tables for the DBC's `VAL_`.
-pub const VALUE_TABLES: [ValueTable; 19] = [
+pub const VALUE_TABLES: [ValueTable; 26] = [
     ("DaemonStatus", "State", crate::messages::SupervisorState::TABLE),
     ("DaemonStatus", "FaultCode", crate::messages::FaultCode::TABLE),
     ("DaemonStatus", "Battery", crate::messages::BatteryLevel::TABLE),
@@ -1014,6 +1120,13 @@ pub const VALUE_TABLES: [ValueTable; 19] = [
     ("InputStatus", "DriveMode", crate::messages::DriveMode::TABLE),
     ("InputStatus", "Latched", crate::messages::Direction::TABLE),
     ("InputStatus", "ScanOffer", crate::messages::Direction::TABLE),
+    ("Heartbeat_SEAT", "State", crate::messages::NmtState::TABLE),
+    ("SeatRequest", "Actuator", crate::messages::Actuator::TABLE),
+    ("SeatRequest", "Move", crate::messages::SeatMove::TABLE),
+    ("SeatCommand", "Tilt", crate::messages::SeatMove::TABLE),
+    ("SeatCommand", "Recline", crate::messages::SeatMove::TABLE),
+    ("SeatCommand", "Legs", crate::messages::SeatMove::TABLE),
+    ("SeatCommand", "Lift", crate::messages::SeatMove::TABLE),
 ];
 
 #[cfg(test)]

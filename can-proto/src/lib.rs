@@ -37,9 +37,9 @@ pub use defs::{MessageDef, Node};
 pub use e2e::{AliveChecker, CounterCheck};
 pub use frame::Frame;
 pub use messages::{
-    AttendantJoystick, AutonomyCommand, BatteryLevel, DaemonStatus, DecodeError, Direction, DriveFlags, DriveInhibit, DriveMode,
+    Actuator, AttendantJoystick, AutonomyCommand, BatteryLevel, DaemonStatus, DecodeError, Direction, DriveFlags, DriveInhibit, DriveMode,
     DriveReference, DriveSupply, EmergencyStop, FaultCode, HeadArrayInput, Heartbeat, Inclinometer, InhibitFlags, InputKind, InputStatus,
-    Joystick, Message, MotorFeedback, NmtState, ODOMETRY_WRAP_M, OdometryPose, OdometryTwist, PlantTruth, Side, SipPuffInput, SpeedScale,
-    StopReason, SupervisorState, SwitchInput, VoltageCommand,
+    Joystick, Message, MotorFeedback, NmtState, ODOMETRY_WRAP_M, OdometryPose, OdometryTwist, PlantTruth, SeatCommand, SeatMove,
+    SeatRequest, SeatStatus, Side, SipPuffInput, SpeedScale, StopReason, SupervisorState, SwitchInput, VoltageCommand,
 };
 pub use protection::ProtectionCounters;

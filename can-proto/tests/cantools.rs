@@ -74,6 +74,12 @@ fn frames() -> Vec<Frame> {
         SipPuffInput { counter: 1, pressure_pa: -20000.0, stop_switch_closed: true }.encode(),
         SipPuffInput { counter: 2, pressure_pa: 1234.0, stop_switch_closed: false }.encode(),
         HeadArrayInput { counter: 3, back: 1.0, left: 0.252, right: 0.0, mode: true, stop_switch_closed: true }.encode(),
+        SeatRequest { counter: 6, actuator: Actuator::Lift, movement: SeatMove::Lower, memory: 0 }.encode(),
+        SeatRequest { counter: 9, actuator: Actuator::None, movement: SeatMove::Stop, memory: 4 }.encode(),
+        SeatCommand { counter: 11, moves: [SeatMove::Raise, SeatMove::Stop, SeatMove::Lower, SeatMove::Raise] }.encode(),
+        SeatStatus { counter: 12, angle_deg: [-102.4, 17.3, 0.0, 102.3], module_fault: true }.encode(),
+        SeatStatus { counter: 1, angle_deg: [30.0, 5.5, 88.8, 0.1], module_fault: false }.encode(),
+        Heartbeat { node: Node::Seat, state: NmtState::PreOperational }.encode(),
         InputStatus {
             counter: 4,
             input: InputKind::HeadArray,

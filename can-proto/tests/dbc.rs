@@ -94,7 +94,7 @@ fn parsed_dbc_equals_the_rust_definitions() {
 }
 
 /// The receive filters come from the table: epwd consumes exactly the
-/// fourteen messages it decodes, the emulator the three its devices act on.
+/// sixteen messages it decodes, the emulator the four its devices act on.
 #[test]
 fn the_receive_filters_follow_the_table() {
     use can_proto::defs::{self, Node};
@@ -109,16 +109,18 @@ fn the_receive_filters_follow_the_table() {
         defs::SWITCH_INPUT.id,
         defs::SIP_PUFF_INPUT.id,
         defs::HEAD_ARRAY_INPUT.id,
+        defs::SEAT_REQUEST.id,
         defs::MOTOR_FEEDBACK_R.id,
         defs::MOTOR_FEEDBACK_L.id,
         defs::DRIVE_SUPPLY_R.id,
         defs::DRIVE_SUPPLY_L.id,
         defs::INCLINOMETER.id,
+        defs::SEAT_STATUS.id,
     ];
     assert_eq!(epwd, want);
-    static PLANT: [Node; 5] = [Node::DriveR, Node::DriveL, Node::Joystick, Node::Inclinometer, Node::Plant];
+    static PLANT: [Node; 6] = [Node::DriveR, Node::DriveL, Node::Joystick, Node::Inclinometer, Node::Plant, Node::Seat];
     let plant: Vec<u16> = defs::consumed_by(&PLANT).map(|m| m.id).collect();
-    assert_eq!(plant, [defs::VOLTAGE_COMMAND.id, defs::DAEMON_STATUS.id, defs::DRIVE_REFERENCE.id]);
+    assert_eq!(plant, [defs::VOLTAGE_COMMAND.id, defs::SEAT_COMMAND.id, defs::DAEMON_STATUS.id, defs::DRIVE_REFERENCE.id]);
     // The ROS 2 bridge: the odometry, and what its /joint_states,
     // /battery_state and /diagnostics say.
     let bridge: Vec<u16> = defs::consumed_by(&[Node::Ros2Bridge]).map(|m| m.id).collect();

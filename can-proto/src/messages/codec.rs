@@ -47,6 +47,14 @@ pub(crate) mod at {
     pub const IS_OFFER: usize = defs::INPUT_STATUS.index_of("ScanOffer");
     pub const IS_STOP_OPEN: usize = defs::INPUT_STATUS.index_of("StopSwitchOpen");
     pub const IS_HEAD_REVERSE: usize = defs::INPUT_STATUS.index_of("HeadReverse");
+    pub const SR_ACTUATOR: usize = defs::SEAT_REQUEST.index_of("Actuator");
+    pub const SR_MOVE: usize = defs::SEAT_REQUEST.index_of("Move");
+    pub const SR_MEMORY: usize = defs::SEAT_REQUEST.index_of("Memory");
+    /// The first of SeatCommand's four moves, in `Actuator::MOVABLE`'s order.
+    pub const SC_TILT: usize = defs::SEAT_COMMAND.index_of("Tilt");
+    /// The first of SeatStatus's four angles, in `Actuator::MOVABLE`'s order.
+    pub const SS_TILT: usize = defs::SEAT_STATUS.index_of("TiltAngle");
+    pub const SS_FAULT: usize = defs::SEAT_STATUS.index_of("ModuleFault");
     pub const ST_AUTONOMY: usize = defs::DAEMON_STATUS.index_of("AutonomyEngaged");
     pub const JOY_X: usize = defs::JOYSTICK.index_of("X");
     pub const JOY_Y: usize = defs::JOYSTICK.index_of("Y");
@@ -79,6 +87,7 @@ pub(crate) mod at {
     pub const PT_Y: usize = defs::PLANT_TRUTH.index_of("Y");
     pub const PT_Z: usize = defs::PLANT_TRUTH.index_of("Z");
     pub const PT_HEADING: usize = defs::PLANT_TRUTH.index_of("Heading");
+    const _: () = assert!(defs::SEAT_COMMAND.index_of("Lift") == SC_TILT + 3 && defs::SEAT_STATUS.index_of("LiftAngle") == SS_TILT + 3);
     /// Heartbeat's one signal.
     pub const HB_STATE: usize = defs::heartbeat(defs::Node::Epwd).index_of("State");
 }

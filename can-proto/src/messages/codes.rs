@@ -200,3 +200,64 @@ code_enum!(
         PreOperational = 127,
     }
 );
+
+code_enum!(
+    /// A seat actuator (docs/driving.md, "Seating"), as `SeatRequest`
+    /// carries it; its position in [`Actuator::MOVABLE`] indexes the four.
+    Actuator {
+        /// None: no move asked.
+        None = 0,
+        /// The seat's tilt in space.
+        Tilt = 1,
+        /// The backrest's recline.
+        Recline = 2,
+        /// The elevating leg rests.
+        Legs = 3,
+        /// The seat lift.
+        Lift = 4,
+    }
+);
+
+impl Actuator {
+    /// The four actuators, in the order every per-actuator array has them.
+    pub const MOVABLE: [Actuator; 4] = [Actuator::Tilt, Actuator::Recline, Actuator::Legs, Actuator::Lift];
+
+    /// Its index in [`Actuator::MOVABLE`] (`None` has none).
+    pub fn index(self) -> Option<usize> {
+        (self.code() as usize).checked_sub(1)
+    }
+
+    /// Its name in a configuration (`tilt`, `recline`, `legs`, `lift`).
+    pub fn key(self) -> &'static str {
+        match self {
+            Actuator::None => "none",
+            Actuator::Tilt => "tilt",
+            Actuator::Recline => "recline",
+            Actuator::Legs => "legs",
+            Actuator::Lift => "lift",
+        }
+    }
+}
+
+code_enum!(
+    /// Which way a seat actuator moves.
+    SeatMove {
+        /// Stopped.
+        Stop = 0,
+        /// Towards a larger angle (tilt back, recline, legs up, lift up).
+        Raise = 1,
+        /// Towards a smaller angle.
+        Lower = 2,
+    }
+);
+
+impl SeatMove {
+    /// Its sign on the angle: +1, −1 or 0.
+    pub fn sign(self) -> f64 {
+        match self {
+            SeatMove::Stop => 0.0,
+            SeatMove::Raise => 1.0,
+            SeatMove::Lower => -1.0,
+        }
+    }
+}

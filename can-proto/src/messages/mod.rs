@@ -15,6 +15,7 @@ mod drive;
 mod heartbeat;
 mod inputs;
 mod joystick;
+mod seat;
 mod sensors;
 
 pub use autonomy::{AutonomyCommand, ODOMETRY_WRAP_M, OdometryPose, OdometryTwist, SpeedScale};
@@ -25,6 +26,7 @@ pub use drive::{DriveFlags, DriveReference, DriveSupply, MotorFeedback, Side, Vo
 pub use heartbeat::Heartbeat;
 pub use inputs::{HeadArrayInput, InputStatus, SipPuffInput, SwitchInput};
 pub use joystick::{AttendantJoystick, DriveInhibit, EmergencyStop, Joystick};
+pub use seat::{SeatCommand, SeatRequest, SeatStatus};
 pub use sensors::{Inclinometer, PlantTruth, wrap_pi};
 
 /// Why a frame is not a valid message.
@@ -116,6 +118,12 @@ pub enum Message {
     HeadArrayInput(HeadArrayInput),
     /// `InputStatus`.
     InputStatus(InputStatus),
+    /// `SeatRequest`.
+    SeatRequest(SeatRequest),
+    /// `SeatCommand`.
+    SeatCommand(SeatCommand),
+    /// `SeatStatus`.
+    SeatStatus(SeatStatus),
 }
 
 impl Message {
@@ -143,6 +151,9 @@ impl Message {
         const SIP_PUFF: u16 = defs::SIP_PUFF_INPUT.id;
         const HEAD: u16 = defs::HEAD_ARRAY_INPUT.id;
         const INPUT_STATUS: u16 = defs::INPUT_STATUS.id;
+        const SEAT_REQUEST: u16 = defs::SEAT_REQUEST.id;
+        const SEAT_COMMAND: u16 = defs::SEAT_COMMAND.id;
+        const SEAT_STATUS: u16 = defs::SEAT_STATUS.id;
         Ok(match frame.id {
             ESTOP => Message::EmergencyStop(EmergencyStop::decode(frame)?),
             VOLTAGE => Message::VoltageCommand(VoltageCommand::decode(frame)?),
@@ -163,6 +174,9 @@ impl Message {
             SIP_PUFF => Message::SipPuffInput(SipPuffInput::decode(frame)?),
             HEAD => Message::HeadArrayInput(HeadArrayInput::decode(frame)?),
             INPUT_STATUS => Message::InputStatus(InputStatus::decode(frame)?),
+            SEAT_REQUEST => Message::SeatRequest(SeatRequest::decode(frame)?),
+            SEAT_COMMAND => Message::SeatCommand(SeatCommand::decode(frame)?),
+            SEAT_STATUS => Message::SeatStatus(SeatStatus::decode(frame)?),
             0x701..=0x77F => Message::Heartbeat(Heartbeat::decode(frame)?),
             id => return Err(DecodeError::UnknownId(id)),
         })
@@ -191,6 +205,9 @@ impl Message {
             Message::SipPuffInput(m) => m.encode(),
             Message::HeadArrayInput(m) => m.encode(),
             Message::InputStatus(m) => m.encode(),
+            Message::SeatRequest(m) => m.encode(),
+            Message::SeatCommand(m) => m.encode(),
+            Message::SeatStatus(m) => m.encode(),
         }
     }
 }
