@@ -19,6 +19,7 @@ pub mod estimator;
 pub mod inputs;
 pub mod profiles;
 pub mod rls;
+pub mod seating;
 pub mod supervisor;
 
 pub use cycle::ScanCycle;

@@ -156,6 +156,31 @@ fn print_envelope(c: &DaemonConfig) {
                 }
             }
         }
+        print_seating(&c.seating);
+    }
+}
+
+/// `check-config`'s seating lines: each actuator's travel and bands, the
+/// memory positions.
+fn print_seating(s: &epw_cycle::seating::SeatingConfig) {
+    if !s.enabled {
+        println!("# seating: no seat module ([seating] enabled = false)");
+        return;
+    }
+    println!("# seating: a seat module, silent after {:.0} ms; memory positions land within {:.1}°", s.timeout_ms, s.landing_deg);
+    for (a, c) in can_proto::Actuator::MOVABLE.iter().zip(&s.actuators) {
+        let mut bands = String::new();
+        for b in c.bands() {
+            let speed = if b.max_speed_m_s.is_finite() { format!("{:.2} m/s", b.max_speed_m_s) } else { "the profile's".into() };
+            bands.push_str(&format!(" to {:.1}°: {speed};", b.up_to_deg));
+        }
+        let above = if c.bands().is_empty() { " no bands".to_string() } else { " above: driving locked".to_string() };
+        println!("#   {} {:.0}-{:.0}° at {:.1}°/s;{bands}{above}", a.key(), c.min_deg, c.max_deg, c.rate_deg_s);
+    }
+    for (i, m) in s.memories().iter().enumerate() {
+        let t: Vec<String> =
+            can_proto::Actuator::MOVABLE.iter().zip(m.targets()).filter_map(|(a, t)| t.map(|t| format!("{} {t:.1}°", a.key()))).collect();
+        println!("#   memory {}: {}", i + 1, t.join(", "));
     }
 }
 

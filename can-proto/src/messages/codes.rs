@@ -251,6 +251,12 @@ code_enum!(
     }
 );
 
+impl Default for SeatMove {
+    fn default() -> Self {
+        SeatMove::Stop
+    }
+}
+
 impl SeatMove {
     /// Its sign on the angle: +1, −1 or 0.
     pub fn sign(self) -> f64 {

@@ -96,6 +96,21 @@ pub struct Counters {
     pub head_reverse_toggles: u64,
     /// Head-array reverse toggles refused (while moving).
     pub head_reverse_refused: u64,
+    /// Valid SeatRequest frames.
+    pub valid_seat_request: u64,
+    /// Valid SeatStatus frames.
+    pub valid_seat_status: u64,
+    /// Seat requests granted (an actuator moved, or a memory position
+    /// began), each once.
+    pub seat_moves: u64,
+    /// Seat requests refused (not at standstill, something asking to
+    /// drive, the seat silent or implausible, a memory position not set),
+    /// each once.
+    pub seat_refused: u64,
+    /// Memory positions landed.
+    pub seat_memory_landed: u64,
+    /// Times the seat became implausible (a drive inhibit until reset).
+    pub seat_implausible: u64,
 }
 
 impl Counters {

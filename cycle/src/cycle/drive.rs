@@ -37,6 +37,7 @@ impl ScanCycle {
         self.update_standstill_travel(&measured.m, dt);
         self.update_roll_back(&measured.m, dt);
         self.update_battery_and_inhibit(measured.m.current_a, now_s, dt);
+        self.update_seat_sense(now_s, timing.reset_request);
         self.update_envelope(&measured.m);
         self.odometry.advance(measured.m.omega_rad_s, self.params.wheel_radius_m, self.params.track_width_m, dt);
         self.update_user_input(now_s);
@@ -92,7 +93,47 @@ impl ScanCycle {
         // No voltage step when the bridges come on (the ramp), nor when
         // they go off (the hand-over to the closed brakes).
         let voltage_v = self.brake.slew(enable, self.output.last_enable, voltage_v, dt).map(|v| v * b.torque_scale);
-        Decision { action, transition, reference, measurement: measured.m, voltage_v, enable, release_brake: enable && b.release_brake }
+        // The seat moves only with the chair at standstill and nothing
+        // asking it to drive (after this cycle's decision: a deflection
+        // stops the seat in the cycle it is heard).
+        let seat_may_move = self.supervisor.at_standstill() && at_rest && !wants_to_move;
+        let seat_moves = self.update_seat_command(now_s, seat_may_move);
+        Decision {
+            action,
+            transition,
+            reference,
+            measurement: measured.m,
+            voltage_v,
+            enable,
+            release_brake: enable && b.release_brake,
+            seat_moves,
+        }
+    }
+
+    /// The seat's sensors judged (`crate::seating::Seat::sense`): above a
+    /// top band, silent or implausible, the seat inhibits driving (the
+    /// `seat_raised` flag, with DriveInhibit's own SeatRaised for a chair
+    /// that has only a seat switch); its speed cap goes to the shaper with
+    /// the envelope's (`update_envelope`). A reset (the joystick's button
+    /// or the socket's) clears an implausible seat that reads plausible.
+    fn update_seat_sense(&mut self, now_s: f64, reset_request: bool) {
+        let reset = reset_request || self.input.image.joystick.is_some_and(|(j, _)| j.reset_button);
+        let sense = self.seat.sense(&self.seating_cfg, self.input.image.seat_status, now_s, reset);
+        self.inhibit_flags.seat_raised |= sense.inhibits();
+        self.seat_report.sense = sense;
+    }
+
+    /// Each seat actuator's move this cycle from the user's request, and
+    /// what happened counted.
+    fn update_seat_command(&mut self, now_s: f64, may_move: bool) -> [can_proto::SeatMove; 4] {
+        let (moves, e) = self.seat.command(&self.seating_cfg, self.input.image.seat_request, may_move, now_s);
+        let c = &mut self.counters;
+        c.seat_moves += u64::from(e.started);
+        c.seat_refused += u64::from(e.refused);
+        c.seat_memory_landed += u64::from(e.landed);
+        c.seat_implausible += u64::from(e.implausible);
+        self.seat_report.moves = moves;
+        moves
     }
 
     /// Attendant control (issue 26): the attendant's take-control button
@@ -483,15 +524,17 @@ impl ScanCycle {
             f64::INFINITY
         };
         self.shaper.set_accel_cap(accel_cap);
+        // The seat's band caps both ways, for every law.
+        let seat = self.seat_report.sense.cap_m_s;
         if fraction <= 0.0 || !heard || self.cfg.controller == ControllerKind::OpenLoop {
-            self.shaper.set_speed_caps(f64::INFINITY, f64::INFINITY);
+            self.shaper.set_speed_caps(seat, seat);
             self.envelope = EnvelopeStatus { accel_cap_m_s2: accel_cap, ..EnvelopeStatus::default() };
             return;
         }
         let supply_v = self.battery_status.limit_v[0].min(self.battery_status.limit_v[1]);
         let e = epw_model::Envelope::of(&self.params, supply_v);
         let cap = [fraction * e.top_speed_m_s(m.pitch_rad), fraction * e.top_speed_m_s(-m.pitch_rad)];
-        self.shaper.set_speed_caps(cap[0], cap[1]);
+        self.shaper.set_speed_caps(cap[0].min(seat), cap[1].min(seat));
         self.envelope = EnvelopeStatus { speed_cap_m_s: cap, accel_cap_m_s2: accel_cap, beyond: cap[0].min(cap[1]) < CRAWL_M_S };
     }
 

@@ -10,7 +10,7 @@ use can_bus::{Bus, ControllerState, Received};
 use can_proto::defs;
 use can_proto::{
     AliveChecker, AttendantJoystick, AutonomyCommand, DecodeError, DriveInhibit, DriveSupply, EmergencyStop, Frame, HeadArrayInput,
-    Inclinometer, Joystick, MotorFeedback, SipPuffInput, SpeedScale, SwitchInput, VoltageCommand,
+    Inclinometer, Joystick, MotorFeedback, SeatRequest, SeatStatus, SipPuffInput, SpeedScale, SwitchInput, VoltageCommand,
 };
 
 /// The newest valid frame of each consumed message, with its receive time.
@@ -34,6 +34,10 @@ pub struct InputImage {
     pub sip_puff: Option<(SipPuffInput, f64)>,
     /// The head array and when it arrived.
     pub head_array: Option<(HeadArrayInput, f64)>,
+    /// The user's seat request and when it arrived.
+    pub seat_request: Option<(SeatRequest, f64)>,
+    /// The seat module's angles and when they arrived.
+    pub seat_status: Option<(SeatStatus, f64)>,
     /// The autonomy's newest command and when it arrived.
     pub autonomy: Option<(AutonomyCommand, f64)>,
     /// The collision monitor's newest speed scale and when it arrived.
@@ -76,6 +80,8 @@ struct E2eCheckers {
     switches: AliveChecker,
     sip_puff: AliveChecker,
     head_array: AliveChecker,
+    seat_request: AliveChecker,
+    seat_status: AliveChecker,
 }
 
 /// The input stage's state.
@@ -199,6 +205,16 @@ impl InputStage {
                     &mut c.valid_head_array
                 })
             }
+            id if id == defs::SEAT_REQUEST.id => {
+                keep(d, SeatRequest::decode(frame), &mut self.checkers.seat_request, &mut self.image.seat_request, |c| {
+                    &mut c.valid_seat_request
+                })
+            }
+            id if id == defs::SEAT_STATUS.id => {
+                keep(d, SeatStatus::decode(frame), &mut self.checkers.seat_status, &mut self.image.seat_status, |c| {
+                    &mut c.valid_seat_status
+                })
+            }
             id if id == defs::AUTONOMY_COMMAND.id => {
                 keep(d, AutonomyCommand::decode(frame), &mut self.checkers.autonomy, &mut self.image.autonomy, |c| &mut c.valid_autonomy)
             }
@@ -300,7 +316,9 @@ counted!(
     AttendantJoystick,
     SwitchInput,
     SipPuffInput,
-    HeadArrayInput
+    HeadArrayInput,
+    SeatRequest,
+    SeatStatus
 );
 
 /// The one handler of a protected message the image keeps: decoded, its

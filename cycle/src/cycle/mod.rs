@@ -31,6 +31,7 @@ use crate::autonomy::{Arbiter, Arbitration, AutonomyConfig};
 use crate::battery::{BatteryConfig, BatteryMonitor, BatteryStatus};
 use crate::inputs::InputsConfig;
 use crate::profiles::ProfileSet;
+use crate::seating::{Seat, SeatSense, SeatingConfig};
 use crate::supervisor::{Action, Supervisor, SupervisorConfig, Transition};
 use can_bus::Bus;
 use can_proto::{FaultCode, InhibitFlags, SupervisorState};
@@ -61,6 +62,8 @@ pub struct CycleSetup {
     pub autonomy: AutonomyConfig,
     /// The alternative inputs (`[inputs]`).
     pub inputs: InputsConfig,
+    /// The seat (`[seating]`).
+    pub seating: SeatingConfig,
 }
 
 impl CycleSetup {
@@ -75,6 +78,7 @@ impl CycleSetup {
             battery: BatteryConfig::default(),
             autonomy: AutonomyConfig::default(),
             inputs: InputsConfig::default(),
+            seating: SeatingConfig::default(),
         }
     }
 
@@ -96,6 +100,11 @@ impl CycleSetup {
     /// The same with this `[inputs]`.
     pub fn with_inputs(self, inputs: InputsConfig) -> CycleSetup {
         CycleSetup { inputs, ..self }
+    }
+
+    /// The same with this `[seating]`.
+    pub fn with_seating(self, seating: SeatingConfig) -> CycleSetup {
+        CycleSetup { seating, ..self }
     }
 }
 
@@ -207,6 +216,17 @@ pub struct CycleOutput {
     pub attendant_control: bool,
     /// What the active input asked this cycle.
     pub user_input: UserInput,
+    /// The seat: what it allowed the drive, what it was let do.
+    pub seat: SeatReport,
+}
+
+/// The seat this cycle (`crate::seating`).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SeatReport {
+    /// What the seat allowed the drive.
+    pub sense: SeatSense,
+    /// Each actuator's move `[tilt, recline, legs, lift]`.
+    pub moves: [can_proto::SeatMove; 4],
 }
 
 /// What the user's active input asks this cycle (`crate::inputs`), as a
@@ -386,6 +406,10 @@ pub struct ScanCycle {
     inputs_cfg: InputsConfig,
     input_state: InputState,
     user_input: UserInput,
+    /// The seat: `[seating]`, its state, this cycle's report.
+    seating_cfg: SeatingConfig,
+    seat: Seat,
+    seat_report: SeatReport,
     /// Stage 3.
     output: OutputStage,
 }
@@ -394,7 +418,7 @@ impl ScanCycle {
     /// A cycle in `Init` (everything allocated here, none later), its first
     /// profile active.
     pub fn new(setup: &CycleSetup) -> ScanCycle {
-        let CycleSetup { cycle: cfg, params, profiles, clf, supervisor, battery, autonomy, inputs } = *setup;
+        let CycleSetup { cycle: cfg, params, profiles, clf, supervisor, battery, autonomy, inputs, seating } = *setup;
         let shaping = profiles.get(0).copied().unwrap_or_default();
         ScanCycle {
             cfg,
@@ -440,6 +464,9 @@ impl ScanCycle {
             inputs_cfg: inputs,
             input_state: InputState::default(),
             user_input: UserInput::default(),
+            seating_cfg: seating,
+            seat: Seat::default(),
+            seat_report: SeatReport::default(),
             output: OutputStage::default(),
         }
     }
@@ -539,6 +566,10 @@ impl ScanCycle {
         self.autonomy_cfg = setup.autonomy;
         self.inputs_cfg = setup.inputs;
         self.input_state = InputState::default();
+        if setup.seating != self.seating_cfg {
+            self.seating_cfg = setup.seating;
+            self.seat = Seat::default();
+        }
         true
     }
 
@@ -558,6 +589,11 @@ impl ScanCycle {
     /// What the user's active input asked in the last cycle.
     pub fn user_input(&self) -> &UserInput {
         &self.user_input
+    }
+
+    /// The seat in the last cycle.
+    pub fn seat(&self) -> &SeatReport {
+        &self.seat_report
     }
 
     /// Whether the attendant's joystick drives.
@@ -615,6 +651,9 @@ impl ScanCycle {
             user_input: self.profiles.any_alternative_input().then_some(&self.user_input),
         };
         let status_sent = self.output.periodic(bus, now_s, periods, report, &mut self.counters);
+        if self.seating_cfg.enabled {
+            self.output.seat(bus, now_s, d.seat_moves, periods.cycle_s, &mut self.counters);
+        }
         CycleOutput {
             action: d.action,
             state,
@@ -636,6 +675,7 @@ impl ScanCycle {
             odometry: self.odometry,
             attendant_control: self.attendant_control,
             user_input: self.user_input,
+            seat: self.seat_report,
         }
     }
 
@@ -671,4 +711,5 @@ struct Decision {
     voltage_v: [f64; 2],
     enable: bool,
     release_brake: bool,
+    seat_moves: [can_proto::SeatMove; 4],
 }

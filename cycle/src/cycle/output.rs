@@ -10,7 +10,7 @@ use can_proto::defs::{self, Node};
 use can_proto::e2e::AliveCounter;
 use can_proto::{
     DaemonStatus, DriveReference, FaultCode, Frame, Heartbeat, InhibitFlags, InputStatus, NmtState, OdometryPose, OdometryTwist,
-    SupervisorState, VoltageCommand,
+    SeatCommand, SeatMove, SupervisorState, VoltageCommand,
 };
 use epw_control::WheelReference;
 
@@ -23,6 +23,9 @@ pub(super) struct OutputStage {
     odometry_counter: AliveCounter,
     input_status_counter: AliveCounter,
     next_input_status_s: f64,
+    seat_counter: AliveCounter,
+    next_seat_s: f64,
+    last_seat_moves: Option<[SeatMove; 4]>,
     next_status_s: f64,
     next_reference_s: f64,
     next_odometry_s: f64,
@@ -140,6 +143,17 @@ impl OutputStage {
             send(bus, &Heartbeat { node: Node::Epwd, state: nmt }.encode(), counters);
         }
         status_sent
+    }
+
+    /// SeatCommand: every `SEAT_COMMAND.cycle_ms`, and at once when a move
+    /// changes (a stop reaches the seat in the cycle that decided it).
+    pub fn seat(&mut self, bus: &mut impl Bus, now_s: f64, moves: [SeatMove; 4], cycle_s: f64, counters: &mut Counters) {
+        let changed = self.last_seat_moves != Some(moves);
+        let due = due(&mut self.next_seat_s, now_s, defs::SEAT_COMMAND.cycle_ms as f64 * 1e-3, cycle_s);
+        if changed || due {
+            send(bus, &SeatCommand { counter: self.seat_counter.next_value(), moves }.encode(), counters);
+            self.last_seat_moves = Some(moves);
+        }
     }
 
     /// After the loop has ended: the zero command with Enable off, retried

@@ -116,6 +116,9 @@ pub struct DaemonConfig {
     /// The alternative inputs: switches, sip-and-puff, a head array, the
     /// stop switch (docs/driving.md, "Inputs").
     pub inputs: epw_cycle::inputs::InputsConfig,
+    /// The seat module: its actuators, their speed bands, the memory
+    /// positions (docs/driving.md, "Seating").
+    pub seating: epw_cycle::seating::SeatingConfig,
 }
 
 impl Default for DaemonConfig {
@@ -133,6 +136,7 @@ impl Default for DaemonConfig {
             profiles: DriveProfile::shipped(),
             autonomy: epw_cycle::autonomy::AutonomyConfig::default(),
             inputs: epw_cycle::inputs::InputsConfig::default(),
+            seating: epw_cycle::seating::SeatingConfig::default(),
         }
     }
 }
@@ -171,6 +175,7 @@ impl DaemonConfig {
         pre("battery", self.battery.validate())?;
         pre("autonomy", self.autonomy.validate())?;
         pre("inputs", self.inputs.validate())?;
+        pre("seating", self.seating.validate())?;
         let (set, _) = self.profile_set()?;
         // A top speed at the overspeed bound trips it downhill, where the
         // motors run past the flat's top speed (the inputs sweep drew 1.2
@@ -256,7 +261,8 @@ impl DaemonConfig {
         let setup = epw_cycle::cycle::CycleSetup::new(self.cycle, self.params, self.shaping, self.clf, self.supervisor)
             .with_battery(self.battery)
             .with_autonomy(self.autonomy)
-            .with_inputs(self.inputs);
+            .with_inputs(self.inputs)
+            .with_seating(self.seating);
         match self.profile_set() {
             Ok((profiles, _)) => setup.with_profiles(profiles),
             Err(_) => setup,
