@@ -360,6 +360,8 @@ fn apply(
         | PlantCommand::HeadArray { .. }
         | PlantCommand::StopSwitch { .. }
         | PlantCommand::InputUnplug
+        | PlantCommand::SeatFit { .. }
+        | PlantCommand::SeatControl { .. }
         | PlantCommand::Battery { .. } => stepper.apply(cmd).map(|()| None),
     }
 }

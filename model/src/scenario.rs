@@ -99,6 +99,9 @@ struct ScenarioFile {
     /// `[input]`: the alternative input that drives (the simulator's).
     #[serde(default)]
     input: toml::Table,
+    /// `[seat]`: the seat module (the simulator's).
+    #[serde(default)]
+    seat: toml::Table,
     #[serde(default)]
     joystick: Vec<JoystickFile>,
     #[serde(default)]
@@ -373,6 +376,8 @@ pub struct Sections {
     pub faults: Vec<toml::Table>,
     /// `[input]`.
     pub input: toml::Table,
+    /// `[seat]`.
+    pub seat: toml::Table,
 }
 
 impl Sections {
@@ -384,6 +389,7 @@ impl Sections {
             ("clf", self.clf.is_empty()),
             ("fault", self.faults.is_empty()),
             ("input", self.input.is_empty()),
+            ("seat", self.seat.is_empty()),
         ]
         .into_iter()
         .find(|(_, empty)| !empty)
@@ -490,7 +496,7 @@ impl ScenarioFile {
             joystick_trace,
             joystick_trace_mode,
         };
-        Ok((scenario, Sections { plant, shaping: self.shaping, clf: self.clf, faults: self.fault, input: self.input }))
+        Ok((scenario, Sections { plant, shaping: self.shaping, clf: self.clf, faults: self.fault, input: self.input, seat: self.seat }))
     }
 
     /// The ground: a slope strictly inside ±90°, a finite uphill direction.

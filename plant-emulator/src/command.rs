@@ -131,6 +131,28 @@ pub enum PlantCommand {
     },
     /// Unplug every alternative input module (their frames stop).
     InputUnplug,
+    /// The seat module: fitted (or moved there at once) at these angles,
+    /// degrees (docs/driving.md, "Seating").
+    SeatFit {
+        /// Tilt.
+        #[serde(default)]
+        tilt_deg: f64,
+        /// Recline.
+        #[serde(default)]
+        recline_deg: f64,
+        /// Leg rests.
+        #[serde(default)]
+        legs_deg: f64,
+        /// Lift.
+        #[serde(default)]
+        lift_deg: f64,
+    },
+    /// The user's seat control on the joystick module, held until another
+    /// (`none`: let go).
+    SeatControl {
+        /// Which.
+        control: crate::SeatControl,
+    },
     /// Set the battery's state of charge now, 0-1.
     Battery {
         /// The state of charge.
@@ -171,6 +193,18 @@ impl PlantCommand {
                 if ![back, left, right].iter().all(|p| p.is_finite() && (0.0..=1.0).contains(p)) =>
             {
                 Err(format!("the pads must be in [0, 1] (got back {back}, left {left}, right {right})"))
+            }
+            PlantCommand::SeatFit { tilt_deg, recline_deg, legs_deg, lift_deg } => {
+                for ((a, (lo, hi, _)), key) in [tilt_deg, recline_deg, legs_deg, lift_deg]
+                    .into_iter()
+                    .zip(crate::SHIPPED_ACTUATORS)
+                    .zip(["tilt", "recline", "legs", "lift"])
+                {
+                    if !(a.is_finite() && a >= lo && a <= hi) {
+                        return Err(format!("{key}_deg must be within the actuator's travel [{lo}, {hi}] (got {a})"));
+                    }
+                }
+                Ok(())
             }
             PlantCommand::Battery { state_of_charge } if !(state_of_charge.is_finite() && (0.0..=1.0).contains(&state_of_charge)) => {
                 Err(format!("state_of_charge must be in [0, 1] (got {state_of_charge})"))
@@ -282,6 +316,20 @@ impl Emulator {
             }
             PlantCommand::InputUnplug => {
                 self.inputs = crate::inputs::InputModules { stop_switch_open: self.inputs.stop_switch_open, ..Default::default() };
+                Ok(())
+            }
+            PlantCommand::SeatFit { tilt_deg, recline_deg, legs_deg, lift_deg } => {
+                match &mut self.seat {
+                    Some(s) => s.angle_deg = [tilt_deg, recline_deg, legs_deg, lift_deg],
+                    None => self.fit_seat([tilt_deg, recline_deg, legs_deg, lift_deg]),
+                }
+                Ok(())
+            }
+            PlantCommand::SeatControl { control } => {
+                if self.seat.is_none() {
+                    return Err("no seat module is fitted (seat_fit first)".into());
+                }
+                self.hold_seat(control);
                 Ok(())
             }
             PlantCommand::Inhibit(i) => {

@@ -340,6 +340,12 @@ pub enum FaultKind {
     StopInput,
     /// The user's stop switch reads open (its wire broken).
     StopSwitchOpen,
+    /// Send no SeatStatus frames (docs/driving.md, "Seating").
+    SeatSilent,
+    /// The seat's tilt sensor reads 90° (a broken sensor or wire).
+    SeatImplausible,
+    /// The tilt actuator moves back by itself at its rate (a stuck relay).
+    SeatRunaway,
     /// Send no DriveSupply frames.
     StopSupply,
     /// A drive's current sensor dead: it reports 0 A.

@@ -67,6 +67,8 @@ impl Emulator {
                     }
                     Err(_) => self.counters.commands_rejected += 1,
                 }
+            } else if frame.id == defs::SEAT_COMMAND.id {
+                self.seat_command(&frame, t);
             } else if frame.id == defs::DAEMON_STATUS.id {
                 if let Ok(s) = DaemonStatus::decode(&frame) {
                     self.last_daemon_status = Some(s);

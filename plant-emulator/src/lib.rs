@@ -26,6 +26,7 @@ mod joystick;
 mod nodes;
 pub mod rng;
 pub mod scenario;
+mod seat;
 pub mod status;
 mod world;
 
@@ -33,6 +34,7 @@ pub use command::{CommandError, PlantCommand, disturbance_start};
 pub use config::{Fault, FaultKind, InhibitInputs, PlantConfig, PlantOverrides, Target};
 pub use drive::DriveBoard;
 pub use scenario::Scenario;
+pub use seat::{COMMAND_TIMEOUT_S as SEAT_COMMAND_TIMEOUT_S, SHIPPED_ACTUATORS, SeatControl, SeatModule};
 pub use status::{PlantCounters, PlantStatus};
 
 use can_bus::Bus;
@@ -70,8 +72,8 @@ pub struct Emulator {
     heartbeats_left: usize,
     next_estop_s: f64,
     flood_credit: f64,
-    tx: [AliveCounter; 12],
-    last_tx: [u8; 12],
+    tx: [AliveCounter; 14],
+    last_tx: [u8; 14],
     next_supply_s: f64,
     next_inhibit_s: f64,
     /// The inhibit inputs the control socket set.
@@ -87,6 +89,9 @@ pub struct Emulator {
     next_attendant_s: f64,
     /// The alternative input modules fitted, what they read.
     inputs: inputs::InputModules,
+    /// The seat module, if fitted, and the user's seat controls.
+    seat: Option<seat::SeatModule>,
+    seat_controls: seat::SeatControls,
     /// The battery's state of charge, 0-1.
     soc: f64,
     joystick_override: Option<JoystickPosition>,
@@ -132,6 +137,8 @@ const TX_ATT: usize = 8;
 const TX_SWITCH: usize = 9;
 const TX_SIP: usize = 10;
 const TX_HEAD: usize = 11;
+const TX_SEAT: usize = 12;
+const TX_SEAT_REQ: usize = 13;
 
 impl Emulator {
     /// An emulator with `params` on `ground`, with no scenario (joystick
@@ -161,8 +168,8 @@ impl Emulator {
             heartbeats_left: 0,
             next_estop_s: 0.0,
             flood_credit: 0.0,
-            tx: [AliveCounter::default(); 12],
-            last_tx: [0; 12],
+            tx: [AliveCounter::default(); 14],
+            last_tx: [0; 14],
             next_supply_s: 0.0,
             next_inhibit_s: 0.0,
             inhibit: InhibitInputs::default(),
@@ -173,6 +180,8 @@ impl Emulator {
             attendant_until_s: f64::NEG_INFINITY,
             next_attendant_s: 0.0,
             inputs: inputs::InputModules::default(),
+            seat: None,
+            seat_controls: seat::SeatControls::default(),
             soc: cfg.battery_state_of_charge,
             axle_loads: [f64::NAN; 2],
             wheelie: Default::default(),
@@ -295,6 +304,7 @@ impl Emulator {
             self.plant.set_ra_scale(self.windings.ra_scale(&world));
         }
         let out = self.plant.step(PlantInput { voltage_v: u, disturbance_nm: load_nm }, period);
+        self.advance_seat(t, period);
         self.drain_battery(out.battery_power_w, period);
         let accel_m_s2 = (out.v_m_s - before.v_m_s) / period;
         self.axle_loads = epw_model::stability::axle_loads(self.plant.params(), out.pitch_rad, accel_m_s2);
@@ -356,6 +366,7 @@ impl Emulator {
         self.send_joystick(bus, t);
         self.send_attendant(bus, t);
         self.send_inputs(bus, t);
+        self.send_seat(bus, t);
         self.send_supply(bus, t);
         self.send_inhibit(bus, t);
         self.send_inclinometer(bus, t, &out);

@@ -33,6 +33,46 @@ pub struct Scenario {
     /// the joystick timeline through it, the daemon's one profile is
     /// driven by it. `None`: the joystick.
     pub input: Option<InputPlay>,
+    /// The seat module (`[seat]`): fitted at its angles, the user's seat
+    /// control held over a window; the daemon's `[seating]` enabled.
+    /// `None`: no seat module.
+    pub seat: Option<SeatPlay>,
+}
+
+/// `[seat]`: the seat module at these angles (degrees, within the shipped
+/// actuators' travel), and a seat control the user holds from
+/// `request_start_s` for `request_duration_s`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SeatPlay {
+    /// Tilt.
+    #[serde(default)]
+    pub tilt_deg: f64,
+    /// Recline.
+    #[serde(default)]
+    pub recline_deg: f64,
+    /// Leg rests.
+    #[serde(default)]
+    pub legs_deg: f64,
+    /// Lift.
+    #[serde(default)]
+    pub lift_deg: f64,
+    /// The control held (`none` unless set).
+    #[serde(default)]
+    pub request: crate::SeatControl,
+    /// When it is pressed, s.
+    #[serde(default)]
+    pub request_start_s: f64,
+    /// How long it is held, s.
+    #[serde(default)]
+    pub request_duration_s: f64,
+}
+
+impl SeatPlay {
+    /// `[tilt, recline, legs, lift]`.
+    pub fn angles(&self) -> [f64; 4] {
+        [self.tilt_deg, self.recline_deg, self.legs_deg, self.lift_deg]
+    }
 }
 
 /// `[input]`: an alternative input module plays the joystick timeline
@@ -140,11 +180,31 @@ impl Scenario {
             }
             Some(i)
         };
+        let seat = if sections.seat.is_empty() {
+            None
+        } else {
+            let p: SeatPlay = from_value(toml::Value::Table(sections.seat), "seat")?;
+            for ((a, (lo, hi, _)), key) in p.angles().into_iter().zip(crate::SHIPPED_ACTUATORS).zip(["tilt", "recline", "legs", "lift"]) {
+                if !(a.is_finite() && a >= lo && a <= hi) {
+                    return Err(ScenarioError {
+                        file: None,
+                        key: format!("seat.{key}_deg"),
+                        reason: format!("must be within the actuator's travel [{lo}, {hi}] (got {a})"),
+                    });
+                }
+            }
+            for (key, v) in [("request_start_s", p.request_start_s), ("request_duration_s", p.request_duration_s)] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(ScenarioError { file: None, key: format!("seat.{key}"), reason: format!("must be 0 or more (got {v})") });
+                }
+            }
+            Some(p)
+        };
         let plant = PlantOverrides::from_table(sections.plant)?;
         // What the emulator will run with, checked now (over its defaults;
         // a run over another configuration checks its own again).
         crate::PlantConfig::default().with_overrides(&plant)?;
-        Ok(Scenario { base, shaping, clf, plant, faults, input })
+        Ok(Scenario { base, shaping, clf, plant, faults, input, seat })
     }
 }
 

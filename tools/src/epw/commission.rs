@@ -80,6 +80,7 @@ pub fn commission(
             battery: cfg.battery,
             profiles: None,
             inputs: cfg.inputs,
+            seating: cfg.seating,
         };
         match epw_tools::commission::run_lockstep(&s, setup, epw_plant::PlantConfig::default(), stage, limits) {
             Ok((log, phase)) => (log, phase, 0),

@@ -34,6 +34,8 @@ pub struct DaemonSetup {
     pub profiles: Option<ProfileSet>,
     /// `[inputs]`.
     pub inputs: epw_cycle::inputs::InputsConfig,
+    /// `[seating]` (enabled where the scenario fits a seat module).
+    pub seating: epw_cycle::seating::SeatingConfig,
 }
 
 impl DaemonSetup {
@@ -46,6 +48,7 @@ impl DaemonSetup {
             battery: Default::default(),
             profiles: None,
             inputs: Default::default(),
+            seating: Default::default(),
         }
     }
 
@@ -57,6 +60,11 @@ impl DaemonSetup {
     /// The same with this `[inputs]`.
     pub fn with_inputs(self, inputs: epw_cycle::inputs::InputsConfig) -> DaemonSetup {
         DaemonSetup { inputs, ..self }
+    }
+
+    /// The same with this `[seating]`.
+    pub fn with_seating(self, seating: epw_cycle::seating::SeatingConfig) -> DaemonSetup {
+        DaemonSetup { seating, ..self }
     }
 
     /// The scan cycle's setup for `scenario`'s chair and tuning.
@@ -85,9 +93,12 @@ impl DaemonSetup {
             }
             (None, None) => None,
         };
+        let mut seating = self.seating;
+        seating.enabled |= scenario.seat.is_some();
         let setup = CycleSetup::new(self.cycle, scenario.params, scenario.shaping, scenario.clf, self.supervisor)
             .with_battery(self.battery)
-            .with_inputs(inputs);
+            .with_inputs(inputs)
+            .with_seating(seating);
         match profiles {
             Some(p) => setup.with_profiles(p),
             None => setup,
@@ -102,6 +113,7 @@ impl DaemonSetup {
             battery: epw_cycle::battery::BatteryConfig::default(),
             profiles: None,
             inputs: Default::default(),
+            seating: Default::default(),
         }
     }
 }
@@ -159,6 +171,9 @@ pub struct Sample {
     pub wheel_lift_m: [f64; 2],
     /// The windings' true temperatures `[R, L]`, °C (NaN: not modelled).
     pub winding_temp_c: [f64; 2],
+    /// The seat's true angles `[tilt, recline, legs, lift]`, degrees, and
+    /// whether an actuator moved in the last period (`None`: no seat).
+    pub seat: Option<([f64; 4], bool)>,
 }
 
 impl Sample {
@@ -187,6 +202,9 @@ impl Lockstep {
         let mut plant = Emulator::new(plant_cfg, scenario.world, Ground::FLAT, Some(scenario.base.clone()), scenario.faults.clone());
         if let Some(i) = scenario.input {
             plant.play_input(i);
+        }
+        if let Some(s) = scenario.seat {
+            plant.play_seat(s);
         }
         let cycle = ScanCycle::new(&setup.cycle_setup(scenario));
         Ok(Lockstep {
@@ -270,6 +288,7 @@ impl Lockstep {
             axle_loads: self.plant.axle_loads(),
             wheel_lift_m: self.plant.wheel_lift_m(),
             winding_temp_c: self.plant.winding_temp_c(),
+            seat: self.plant.seat().map(|s| (s.angle_deg, s.any_moving())),
         }
     }
 

@@ -46,6 +46,9 @@ pub const INVARIANTS: [&str; N_INVARIANTS] = [
 /// How many invariants.
 pub const N_INVARIANTS: usize = 12;
 
+/// The seat module's period, ms.
+const SEAT_PERIOD_MS: f64 = can_proto::defs::SEAT_STATUS.cycle_ms as f64;
+
 /// How far a command may exceed the true supply it meets, V: the
 /// emulator's bridge clips there, and 50 mV is below what the drive's
 /// 1 mV measurement and one period's change of current can make.
@@ -87,6 +90,12 @@ pub fn reaction_bound_s(
         // The inputs' own: judged by `input_stop_late` instead (whether
         // they stop the chair depends on the input and its mode).
         FaultKind::InputBounce | FaultKind::StopInput | FaultKind::StopSwitchOpen => None,
+        // The seat's: an inhibit, as promptly as the seat's silence bound
+        // (or its next frame) and the seat module's period.
+        FaultKind::SeatSilent => Some((epw_cycle::seating::SeatingConfig::default().timeout_ms + SEAT_PERIOD_MS) * 1e-3 + slack),
+        FaultKind::SeatImplausible => Some(SEAT_PERIOD_MS * 1e-3 + slack),
+        // Judged once it has moved the seat past the uncommanded bound.
+        FaultKind::SeatRunaway => None,
         FaultKind::Inhibit(_)
         | FaultKind::StopSupply
         | FaultKind::Kerb { .. }
@@ -125,6 +134,9 @@ pub fn may_be_implausible(kind: &FaultKind) -> bool {
         | FaultKind::InputBounce
         | FaultKind::StopInput
         | FaultKind::StopSwitchOpen
+        | FaultKind::SeatSilent
+        | FaultKind::SeatImplausible
+        | FaultKind::SeatRunaway
         | FaultKind::Kerb { .. } => false,
     }
 }
