@@ -316,3 +316,45 @@ fn alternative_inputs_allocate_nothing() {
     }
     assert_eq!(in_cycle, 0, "the scan cycle allocated {in_cycle} times");
 }
+
+/// Seating (issue 26): the seat sensed and commanded every cycle, a move
+/// at standstill, a request refused while driving, a memory position, the
+/// seat moved to above its top band at once (locked, and implausible: a
+/// jump) and reset, a silent seat and an implausible one with its reset:
+/// no allocation.
+#[test]
+fn seating_allocates_nothing() {
+    use epw_plant::{FaultKind, PlantCommand as P, SeatControl as C};
+    let s = Scenario::parse("duration_s = 30.0\n[seat]\ntilt_deg = 6.0\n").unwrap();
+    let setup = epw_tools::sim::DaemonSetup::from_cycle(CycleConfig::default());
+    let mut ls = Lockstep::with_setup(&s, setup, epw_plant::PlantConfig::default()).unwrap();
+    let script: Vec<(u64, P)> = vec![
+        (500, P::SeatControl { control: C::TiltUp }),
+        (1500, P::SeatControl { control: C::None }),
+        (2000, P::Joystick { x: 0.0, y: 1.0 }),
+        (3000, P::SeatControl { control: C::LiftUp }),
+        (4000, P::Joystick { x: 0.0, y: 0.0 }),
+        (7000, P::SeatControl { control: C::Memory1 }),
+        (10_000, P::SeatControl { control: C::None }),
+        (10_500, P::SeatFit { tilt_deg: 35.0, recline_deg: 0.0, legs_deg: 0.0, lift_deg: 0.0 }),
+        (11_000, P::ResetButton { duration_ms: 200.0 }),
+        (11_500, P::SeatControl { control: C::TiltDown }),
+        (13_000, P::SeatControl { control: C::None }),
+        (13_500, P::Fault { fault: FaultKind::SeatSilent, duration_s: 0.5 }),
+        (14_500, P::Fault { fault: FaultKind::SeatImplausible, duration_s: 0.3 }),
+        (15_500, P::ResetButton { duration_ms: 200.0 }),
+    ];
+    let mut in_cycle = 0u64;
+    for n in 0..16_000u64 {
+        for (_, c) in script.iter().filter(|(at, _)| *at == n) {
+            ls.plant.apply(*c).unwrap();
+        }
+        ls.plant.step(&mut ls.plant_bus);
+        let before = allocations();
+        ls.cycle.step(&mut ls.daemon_bus, n as f64 * 1e-3, ls.timing);
+        in_cycle += allocations() - before;
+    }
+    let c = ls.cycle.counters();
+    assert!(c.seat_moves >= 3 && c.seat_refused >= 1 && c.seat_memory_landed == 1 && c.seat_implausible >= 2, "{c:?}");
+    assert_eq!(in_cycle, 0, "the scan cycle allocated {in_cycle} times");
+}
