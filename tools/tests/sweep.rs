@@ -259,3 +259,35 @@ fn the_inputs_invariants_count_what_breaks_them() {
     let r = run_case(&spec, &spec.case(0).unwrap()).unwrap();
     assert_eq!(r.violations[at("input_stop_beyond_distance")], 1, "{:?}", r.violations);
 }
+
+/// The seating invariants can fail (issue 26): a daemon whose tilt has no
+/// speed bands (judged by the shipped ones) drives a chair tilted 25° at
+/// its profile's 0.8 m/s, and `speed_above_seat_band` counts each cycle
+/// above the 0.25 m/s band; a tilt actuator running away by itself while
+/// the chair drives moves the seat while it moves, and
+/// `actuator_moving_while_driving` counts it (the shipped daemon then
+/// stops: implausible). The shipped daemon on the tilted seat breaks
+/// neither.
+#[test]
+fn the_seating_invariants_count_what_breaks_them() {
+    use epw_tools::sim::sweep::{INVARIANTS, Spec, run_case, run_case_with};
+    let base = "duration_s = 6.0\n[seat]\ntilt_deg = 25.0\n[shaping]\nmax_forward_m_s = 0.8\n\
+                [[joystick]]\nt_s = 0.3\nx = 0.0\ny = 1.0\n[[joystick]]\nt_s = 4.0\nposition = \"C\"\n";
+    let at = |name: &str| INVARIANTS.iter().position(|n| *n == name).unwrap();
+    let spec_of = |base: &str| {
+        Spec::parse("name = \"s\"\nbase = \"b.toml\"\nseed = 1\n[[vary]]\nkey = \"controller\"\ngrid = [\"clf-observer\"]\n", base).unwrap()
+    };
+    let spec = spec_of(base);
+    let case = spec.case(0).unwrap();
+    let shipped = run_case(&spec, &case).unwrap();
+    assert_eq!(shipped.violations.iter().sum::<u64>(), 0, "{:?}", shipped.violations);
+    // A daemon whose tilt has no bands: blind to the tilt's band.
+    let mut seating = epw_cycle::seating::SeatingConfig::default();
+    seating.actuators[0].n_bands = 0;
+    let blind = epw_tools::sim::DaemonSetup::for_scenario(&case.scenario, case.kind).with_seating(seating);
+    let r = run_case_with(&spec, &case, blind).unwrap();
+    assert!(r.violations[at("speed_above_seat_band")] > 1000, "{:?}", r.violations);
+    let runaway = spec_of(&format!("{base}[[fault]]\nkind = \"seat_runaway\"\nstart_s = 2.0\nduration_s = 1.0\n"));
+    let r = run_case(&runaway, &runaway.case(0).unwrap()).unwrap();
+    assert!(r.violations[at("actuator_moving_while_driving")] > 100, "{:?}", r.violations);
+}

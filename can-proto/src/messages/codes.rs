@@ -251,6 +251,8 @@ code_enum!(
     }
 );
 
+// The enum comes from `code_enum!`, which derives no Default.
+#[allow(clippy::derivable_impls)]
 impl Default for SeatMove {
     fn default() -> Self {
         SeatMove::Stop

@@ -146,7 +146,7 @@ mod tests {
         assert!(order.windows(2).all(|w| at(w[0]) < at(w[1])), "{text}");
         assert!(!text.contains("protection"), "flattened: {text}");
         let v: serde_json::Value = serde_json::from_str(&text).unwrap();
-        assert_eq!(v.as_object().unwrap().len(), 46, "every counter once: {text}");
+        assert_eq!(v.as_object().unwrap().len(), 52, "every counter once: {text}");
         assert_eq!(v["crc_errors"], 3);
     }
 }

@@ -93,11 +93,30 @@ impl ScanCycle {
         // No voltage step when the bridges come on (the ramp), nor when
         // they go off (the hand-over to the closed brakes).
         let voltage_v = self.brake.slew(enable, self.output.last_enable, voltage_v, dt).map(|v| v * b.torque_scale);
-        // The seat moves only with the chair at standstill and nothing
-        // asking it to drive (after this cycle's decision: a deflection
-        // stops the seat in the cycle it is heard).
-        let seat_may_move = self.supervisor.at_standstill() && at_rest && !wants_to_move;
-        let seat_moves = self.update_seat_command(now_s, seat_may_move);
+        // The seat moves only with the chair at standstill, nothing asking
+        // it to drive (after this cycle's decision: a deflection stops the
+        // seat in the cycle it is heard) and parked on its brakes for
+        // `SEAT_PARKED_S`: a seat request at rest parks it now. (The inputs
+        // sweep found the seat moving while the position hold corrected a
+        // creep at 1 cm/s on 12°, and while a chair that had just stopped
+        // on 12° down still settled on its brakes at 1 cm/s.)
+        let seat_permit = {
+            use crate::seating::SeatPermit;
+            let still = self.supervisor.at_standstill() && at_rest && !wants_to_move;
+            let parked = still && self.brake.state() == crate::brake::BrakeState::Engaged;
+            self.parked_since_s = if parked { self.parked_since_s.or(Some(now_s)) } else { None };
+            if !still {
+                SeatPermit::Refused
+            } else if self.parked_since_s.is_some_and(|t| now_s - t >= crate::seating::SEAT_PARKED_S) {
+                SeatPermit::Granted
+            } else {
+                if crate::seating::Seat::requested(&self.seating_cfg, self.input.image.seat_request, now_s) {
+                    self.brake.park_now(now_s);
+                }
+                SeatPermit::Pending
+            }
+        };
+        let seat_moves = self.update_seat_command(now_s, seat_permit);
         Decision {
             action,
             transition,
@@ -125,8 +144,8 @@ impl ScanCycle {
 
     /// Each seat actuator's move this cycle from the user's request, and
     /// what happened counted.
-    fn update_seat_command(&mut self, now_s: f64, may_move: bool) -> [can_proto::SeatMove; 4] {
-        let (moves, e) = self.seat.command(&self.seating_cfg, self.input.image.seat_request, may_move, now_s);
+    fn update_seat_command(&mut self, now_s: f64, permit: crate::seating::SeatPermit) -> [can_proto::SeatMove; 4] {
+        let (moves, e) = self.seat.command(&self.seating_cfg, self.input.image.seat_request, permit, now_s);
         let c = &mut self.counters;
         c.seat_moves += u64::from(e.started);
         c.seat_refused += u64::from(e.refused);

@@ -410,6 +410,8 @@ pub struct ScanCycle {
     seating_cfg: SeatingConfig,
     seat: Seat,
     seat_report: SeatReport,
+    /// Since when the chair has been still and parked on its brakes.
+    parked_since_s: Option<f64>,
     /// Stage 3.
     output: OutputStage,
 }
@@ -467,6 +469,7 @@ impl ScanCycle {
             seating_cfg: seating,
             seat: Seat::default(),
             seat_report: SeatReport::default(),
+            parked_since_s: None,
             output: OutputStage::default(),
         }
     }

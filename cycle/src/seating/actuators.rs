@@ -74,6 +74,18 @@ impl SeatSense {
     }
 }
 
+/// Whether the chair lets the seat move this cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SeatPermit {
+    /// At standstill, nothing asking to drive, parked on the brakes.
+    Granted,
+    /// At standstill and nothing asking to drive, the brakes still
+    /// closing: the seat waits (neither granted nor refused).
+    Pending,
+    /// Moving, or something asks the chair to drive.
+    Refused,
+}
+
 /// What [`Seat::command`] did this cycle, for the counters.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct SeatEvent {
@@ -201,14 +213,19 @@ impl Seat {
         fault
     }
 
+    /// Whether a request stands (heard within `request_timeout_ms`).
+    pub fn requested(cfg: &SeatingConfig, request: Option<(SeatRequest, f64)>, now_s: f64) -> bool {
+        cfg.enabled && request.is_some_and(|(r, t)| (now_s - t) * 1e3 <= cfg.request_timeout_ms && r.any())
+    }
+
     /// Each actuator's move this cycle from the user's request (heard within
-    /// `request_timeout_ms`), where `may_move` (the chair at standstill,
-    /// nothing asking it to drive) and the seat is heard and plausible.
+    /// `request_timeout_ms`), as `permit` allows and where the seat is
+    /// heard and plausible.
     pub fn command(
         &mut self,
         cfg: &SeatingConfig,
         request: Option<(SeatRequest, f64)>,
-        may_move: bool,
+        permit: SeatPermit,
         now_s: f64,
     ) -> ([SeatMove; 4], SeatEvent) {
         let mut event = SeatEvent { implausible: std::mem::take(&mut self.became_implausible), ..SeatEvent::default() };
@@ -228,8 +245,10 @@ impl Seat {
             let angles = self.last_frame.map(|(_, a)| a);
             let memory = (r.memory != 0).then(|| cfg.memories().get(r.memory as usize - 1).copied());
             let seat_ok = !self.sense.silent && self.implausible.is_none() && angles.is_some();
-            let allowed = may_move && seat_ok && !matches!(memory, Some(None));
-            if self.granted != Some(allowed) {
+            let possible = seat_ok && !matches!(memory, Some(None));
+            let allowed = possible && permit == SeatPermit::Granted;
+            let waiting = possible && permit == SeatPermit::Pending;
+            if !waiting && self.granted != Some(allowed) {
                 event.started |= allowed;
                 event.refused |= !allowed;
                 self.granted = Some(allowed);
@@ -311,24 +330,31 @@ mod tests {
         let mut s = Seat::default();
         let up = request(Actuator::Tilt, SeatMove::Raise, 0);
         s.sense(&c, Some((status([0.0; 4]), 0.0)), 0.0, false);
-        let (m, e) = s.command(&c, Some((up, 0.0)), false, 0.0);
+        let (m, e) = s.command(&c, Some((up, 0.0)), SeatPermit::Refused, 0.0);
         assert_eq!((m, e.refused, e.started), ([SeatMove::Stop; 4], true, false));
-        let (_, e) = s.command(&c, Some((up, 0.0)), false, 0.001);
+        let (_, e) = s.command(&c, Some((up, 0.0)), SeatPermit::Refused, 0.001);
         assert!(!e.refused, "the same standing request refused once");
-        let (m, e) = s.command(&c, Some((up, 0.0)), true, 0.002);
+        // Waiting for the brakes: neither.
+        let mut w = Seat::default();
+        w.sense(&c, Some((status([0.0; 4]), 0.0)), 0.0, false);
+        let (m, e) = w.command(&c, Some((up, 0.0)), SeatPermit::Pending, 0.0);
+        assert_eq!((m, e), ([SeatMove::Stop; 4], SeatEvent::default()));
+        let (m, e) = w.command(&c, Some((up, 0.0)), SeatPermit::Granted, 0.001);
+        assert_eq!((m[0], e.started, e.refused), (SeatMove::Raise, true, false));
+        let (m, e) = s.command(&c, Some((up, 0.0)), SeatPermit::Granted, 0.002);
         assert_eq!((m[0], e.started), (SeatMove::Raise, true));
         // Driving asked for: stops at once, counted as refused.
-        let (m, e) = s.command(&c, Some((up, 0.0)), false, 0.003);
+        let (m, e) = s.command(&c, Some((up, 0.0)), SeatPermit::Refused, 0.003);
         assert_eq!((m[0], e.refused), (SeatMove::Stop, true));
         // Let go (the request stale): nothing moves, nothing counted.
-        let (m, e) = s.command(&c, Some((up, 0.0)), true, 0.2);
+        let (m, e) = s.command(&c, Some((up, 0.0)), SeatPermit::Granted, 0.2);
         assert_eq!((m, e), ([SeatMove::Stop; 4], SeatEvent::default()));
         // At the end of its travel it does not drive on.
         s.sense(&c, Some((status([45.0, 0.0, 0.0, 0.0]), 0.3)), 0.3, false);
-        let (m, _) = s.command(&c, Some((up, 0.3)), true, 0.3);
+        let (m, _) = s.command(&c, Some((up, 0.3)), SeatPermit::Granted, 0.3);
         assert_eq!(m[0], SeatMove::Stop);
         // A memory position not configured is refused.
-        let (m, e) = s.command(&c, Some((request(Actuator::None, SeatMove::Stop, 3), 0.3)), true, 0.301);
+        let (m, e) = s.command(&c, Some((request(Actuator::None, SeatMove::Stop, 3), 0.3)), SeatPermit::Granted, 0.301);
         assert_eq!((m, e.refused), ([SeatMove::Stop; 4], true));
     }
 
@@ -340,14 +366,14 @@ mod tests {
         let mut s = Seat::default();
         let r = request(Actuator::None, SeatMove::Stop, 2);
         s.sense(&c, Some((status([19.2, 10.0, 0.0, 5.8]), 0.0)), 0.0, false);
-        let (m, e) = s.command(&c, Some((r, 0.0)), true, 0.0);
+        let (m, e) = s.command(&c, Some((r, 0.0)), SeatPermit::Granted, 0.0);
         assert_eq!(m, [SeatMove::Raise, SeatMove::Stop, SeatMove::Stop, SeatMove::Lower]);
         assert!(e.started && !e.landed);
         s.sense(&c, Some((status([19.6, 10.0, 0.0, 5.6]), 0.05)), 0.05, false);
-        let (m, _) = s.command(&c, Some((r, 0.05)), true, 0.05);
+        let (m, _) = s.command(&c, Some((r, 0.05)), SeatPermit::Granted, 0.05);
         assert_eq!(m, [SeatMove::Stop, SeatMove::Stop, SeatMove::Stop, SeatMove::Lower], "tilt within 0.5°: landed");
         s.sense(&c, Some((status([19.6, 10.0, 0.0, 5.4]), 0.1)), 0.1, false);
-        let (m, e) = s.command(&c, Some((r, 0.1)), true, 0.1);
+        let (m, e) = s.command(&c, Some((r, 0.1)), SeatPermit::Granted, 0.1);
         assert_eq!((m, e.landed), ([SeatMove::Stop; 4], true));
     }
 
@@ -362,7 +388,7 @@ mod tests {
         // A jump of 5° in 50 ms: implausible, latched.
         let j = s.sense(&c, Some((status([5.0, 0.0, 0.0, 0.0]), 0.25)), 0.25, false);
         assert_eq!(j.implausible, Some(SeatFault::Jump(0)));
-        let (_, e) = s.command(&c, None, true, 0.25);
+        let (_, e) = s.command(&c, None, SeatPermit::Granted, 0.25);
         assert!(e.implausible);
         assert!(s.sense(&c, Some((status([5.0, 0.0, 0.0, 0.0]), 0.3)), 0.3, false).inhibits(), "latched");
         assert!(!s.sense(&c, Some((status([5.0, 0.0, 0.0, 0.0]), 0.35)), 0.35, true).inhibits(), "reset, plausible again");

@@ -17,6 +17,10 @@ mod actuators;
 mod bands;
 pub mod config;
 
-pub use actuators::{Seat, SeatEvent, SeatFault, SeatSense};
+pub use actuators::{Seat, SeatEvent, SeatFault, SeatPermit, SeatSense};
 pub use bands::speed_cap_m_s;
+
+/// The seat moves once the chair has been parked on its brakes and still
+/// this long, s: a chair that has just stopped settles on them first.
+pub const SEAT_PARKED_S: f64 = 0.5;
 pub use config::{ActuatorConfig, Band, MAX_BANDS, MAX_MEMORIES, SeatingConfig};

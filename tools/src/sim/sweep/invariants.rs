@@ -41,10 +41,12 @@ pub const INVARIANTS: [&str; N_INVARIANTS] = [
     "implausible_without_sensor_fault",
     "input_stop_beyond_distance",
     "motion_from_inactive_input",
+    "actuator_moving_while_driving",
+    "speed_above_seat_band",
 ];
 
 /// How many invariants.
-pub const N_INVARIANTS: usize = 12;
+pub const N_INVARIANTS: usize = 14;
 
 /// The seat module's period, ms.
 const SEAT_PERIOD_MS: f64 = can_proto::defs::SEAT_STATUS.cycle_ms as f64;
@@ -196,6 +198,7 @@ struct CaseWatch {
     sensor_fault: bool,
     input_stop: InputStop,
     inactive: InactiveInput,
+    seat: SeatWatch,
 }
 
 impl CaseWatch {
@@ -230,6 +233,7 @@ impl CaseWatch {
             sensor_fault: faults.iter().any(|f| may_be_implausible(&f.kind)),
             input_stop: InputStop::new(case, setup, b),
             inactive: InactiveInput { timeline: s.input.is_some().then(|| s.base.clone()), cursor: 0 },
+            seat: SeatWatch::new(case, b),
         }
     }
 
@@ -274,6 +278,7 @@ impl CaseWatch {
         }
         self.input_stop.observe(x, &mut self.v[10]);
         self.inactive.observe(x, &mut self.v[11]);
+        self.seat.observe(x, &mut self.v[12..14]);
         self.least_axle_load = self.least_axle_load.min(x.axle_loads[0].min(x.axle_loads[1]));
         self.max_lift_m = self.max_lift_m.max(x.wheel_lift_m[0].max(x.wheel_lift_m[1]));
         self.prev_pos = Some(x.plant.pos_m);
@@ -556,6 +561,56 @@ impl InactiveInput {
         let Some(tl) = &self.timeline else { return };
         if tl.joystick_at(&mut self.cursor, x.plant.t_s).x == 0.0 && x.plant.phidot_rad_s < -0.3 {
             *count += 1;
+        }
+    }
+}
+
+/// `actuator_moving_while_driving` and `speed_above_seat_band`
+/// (docs/driving.md, "Seating"), where the world has a seat module: a
+/// cycle in which a seat actuator truly moves while the chair moves
+/// (faster than `standstill_m_s`, or turning); a cycle in which the chair
+/// is faster than the shipped band (config/epwd.toml's `[seating]`, whatever
+/// the daemon under test was given) of the seat's true angles allows (above the
+/// top band: 0) by more than `band_margin_m_s`, except while it slows
+/// from a higher band after the band fell (at the shaper's release
+/// deceleration, plus a status period and 0.3 s).
+struct SeatWatch {
+    seating: Option<epw_cycle::seating::SeatingConfig>,
+    standstill_m_s: f64,
+    margin_m_s: f64,
+    decel_m_s2: f64,
+    last_cap: f64,
+    grace_until_s: f64,
+}
+
+impl SeatWatch {
+    fn new(case: &Case, b: Bounds) -> SeatWatch {
+        let s = &case.scenario;
+        let seating = s.seat.is_some().then(epw_cycle::seating::SeatingConfig::default);
+        SeatWatch {
+            seating,
+            standstill_m_s: b.standstill_m_s,
+            margin_m_s: b.band_margin_m_s,
+            decel_m_s2: s.shaping.linear_limit_m_s2(true, true),
+            last_cap: f64::INFINITY,
+            grace_until_s: f64::NEG_INFINITY,
+        }
+    }
+
+    fn observe(&mut self, x: &Sample, count: &mut [u64]) {
+        let (Some(cfg), Some((angles, moving))) = (&self.seating, x.seat) else { return };
+        let (t, v) = (x.plant.t_s, x.plant.v_m_s.abs());
+        if moving && (v > self.standstill_m_s || x.plant.phidot_rad_s.abs() > 0.05) {
+            count[0] += 1;
+        }
+        let cap = epw_cycle::seating::speed_cap_m_s(&angles, cfg).unwrap_or(0.0);
+        if cap < self.last_cap - 1e-9 {
+            let period_s = can_proto::defs::SEAT_STATUS.cycle_ms as f64 * 1e-3;
+            self.grace_until_s = t + (v - cap).max(0.0) / self.decel_m_s2 + period_s + 0.3;
+        }
+        self.last_cap = cap;
+        if t > self.grace_until_s && v > cap + self.margin_m_s {
+            count[1] += 1;
         }
     }
 }

@@ -55,11 +55,14 @@ pub struct Bounds {
     pub stop_margin_m: f64,
     /// Speed below which the chair counts as stopped, m/s.
     pub standstill_m_s: f64,
+    /// How far the chair may exceed its seat band's speed, m/s (the law's
+    /// tracking about the capped reference).
+    pub band_margin_m_s: f64,
 }
 
 impl Default for Bounds {
     fn default() -> Self {
-        Bounds { idle_motion_m: 0.02, stop_margin_m: 0.05, standstill_m_s: 0.005 }
+        Bounds { idle_motion_m: 0.02, stop_margin_m: 0.05, standstill_m_s: 0.005, band_margin_m_s: 0.05 }
     }
 }
 
