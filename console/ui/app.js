@@ -348,6 +348,7 @@ function onStatus(s) {
     $("st-errors").textContent = `${k.rejected_steps ?? 0} rejected steps`;
   }
   renderDrive(s.drive);
+  renderInputs(s.drive);
   renderResponses(s.responses);
   updateButtons();
 }
@@ -389,6 +390,77 @@ function renderDrive(d) {
       ? faults.slice().reverse().map((f) => `<li>${fmt(f.t_s, 2)} s: ${f.from ? f.from + " → " : ""}${f.to} (${f.cause})</li>`).join("")
       : `<li class="hint">none</li>`;
   }
+}
+
+// ---------- the inputs and the seat (issue 26) ----------
+
+const SWITCHES = ["forward", "reverse", "left", "right", "select"];
+const SEAT_CONTROLS = ["tilt_up", "tilt_down", "recline_up", "recline_down", "legs_up", "legs_down", "lift_up", "lift_down", "memory_1"];
+
+function renderInputs(d) {
+  const i = d && d.input;
+  if (!i) return;
+  $("in-kind").textContent = i.kind;
+  $("in-mode").textContent = `(${i.mode})`;
+  $("in-latched").textContent = i.latched;
+  const s = d.seat;
+  epw.seat = s || null;
+  if (!s || !s.angle_deg) return;
+  const [tilt, recline, legs, lift] = s.angle_deg;
+  $("seat-tilt").textContent = fmt(tilt, 1);
+  $("seat-recline").textContent = fmt(recline, 1);
+  $("seat-legs").textContent = fmt(legs, 1);
+  $("seat-lift").textContent = fmt(lift, 1);
+  const band = $("seat-band");
+  band.textContent = s.implausible ? `inhibited: the seat is implausible (${s.implausible}); reset` : s.silent ? "inhibited: the seat module is silent"
+    : s.locked ? "locked: the seat is above its top band" : s.cap_m_s === null ? "the profile's top speed" : `at most ${fmt(s.cap_m_s, 2)} m/s`;
+  band.classList.toggle("warn", s.locked || s.silent || !!s.implausible);
+  drawSeat(s.angle_deg);
+}
+
+// The seat from the side, the chair facing right: the lift raises the
+// seat, tilt turns seat and back together, recline the back, the leg rests
+// swing up from hanging.
+function drawSeat(a) {
+  const c = $("seat-view");
+  const g = c.getContext("2d");
+  const rad = (d) => (d * Math.PI) / 180;
+  const [tilt, recline, legs, lift] = a;
+  g.clearRect(0, 0, c.width, c.height);
+  g.lineWidth = 5; g.lineCap = "round"; g.strokeStyle = "#446";
+  const base = { x: 90, y: 125 - 1.2 * lift };
+  g.beginPath(); g.moveTo(60, 140); g.lineTo(140, 140); g.stroke();
+  g.beginPath(); g.moveTo(100, 140); g.lineTo(base.x + 10, base.y); g.stroke();
+  const seatLen = 70, backLen = 70, legLen = 50;
+  const t = rad(tilt);
+  const front = { x: base.x + (seatLen / 2) * Math.cos(t), y: base.y - (seatLen / 2) * Math.sin(t) };
+  const rear = { x: base.x - (seatLen / 2) * Math.cos(t), y: base.y + (seatLen / 2) * Math.sin(t) };
+  g.strokeStyle = "#2a6";
+  g.beginPath(); g.moveTo(rear.x, rear.y); g.lineTo(front.x, front.y); g.stroke();
+  const b = rad(90 + tilt + recline);
+  g.beginPath(); g.moveTo(rear.x, rear.y); g.lineTo(rear.x + backLen * Math.cos(b), rear.y - backLen * Math.sin(b)); g.stroke();
+  const l = rad(-90 + tilt + legs);
+  g.beginPath(); g.moveTo(front.x, front.y); g.lineTo(front.x + legLen * Math.cos(l), front.y - legLen * Math.sin(l)); g.stroke();
+}
+
+function holdButton(id, press, release) {
+  const el = $(id);
+  el.addEventListener("pointerdown", (e) => { el.setPointerCapture(e.pointerId); el.classList.add("held"); press(); });
+  const up = () => { if (!el.classList.contains("held")) return; el.classList.remove("held"); release(); };
+  el.addEventListener("pointerup", up);
+  el.addEventListener("pointercancel", up);
+}
+
+function inputEvents() {
+  const held = Object.fromEntries(SWITCHES.map((k) => [k, false]));
+  const sendSwitches = () => command({ cmd: "switches", ...held }, "inputs");
+  for (const k of SWITCHES) holdButton(`sw-${k}`, () => { held[k] = true; sendSwitches(); }, () => { held[k] = false; sendSwitches(); });
+  $("stop-switch-open").addEventListener("change", () => command({ cmd: "stop_switch", closed: !$("stop-switch-open").checked }, "inputs"));
+  const slider = $("sip-puff");
+  const sendPressure = () => { $("sip-puff-pa").textContent = slider.value; return command({ cmd: "sip_puff", pressure_pa: Number(slider.value) }, "inputs"); };
+  slider.addEventListener("input", sendPressure);
+  $("sip-puff-rest").addEventListener("click", () => { slider.value = "0"; sendPressure(); });
+  for (const k of SEAT_CONTROLS) holdButton(`seat-${k}`, () => command({ cmd: "seat_control", control: k }, "seat"), () => command({ cmd: "seat_control", control: "none" }, "seat"));
 }
 
 function renderResponses(r) {
@@ -545,6 +617,7 @@ async function main() {
   $("reset").addEventListener("click", () => command({ cmd: "reset_button", duration_ms: 200 }, "run"));
   $("profile-btn").addEventListener("click", () => command({ cmd: "profile_button", duration_ms: 200 }, "drive"));
   for (const [id] of INHIBIT_BOXES) $(id).addEventListener("change", sendInhibit);
+  inputEvents();
   $("soc-set").addEventListener("click", async () => {
     const p = parseNumber($("soc").value);
     const bad = p.error || (p.value < 0 || p.value > 100 ? "must be in [0, 100] %" : "");

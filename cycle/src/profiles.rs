@@ -46,7 +46,8 @@ pub struct DriveProfile {
 }
 
 impl DriveProfile {
-    fn new(name: &str, keys: &[(&str, f64)]) -> DriveProfile {
+    /// A profile of this name changing these `[shaping]` keys.
+    pub fn new(name: &str, keys: &[(&str, f64)]) -> DriveProfile {
         DriveProfile {
             name: name.into(),
             shaping: keys.iter().map(|(k, v)| (k.to_string(), toml::Value::Float(*v))).collect(),

@@ -188,12 +188,16 @@ pub enum SeatControl {
     /// Lower the seat.
     LiftDown,
     /// Go to memory position 1.
+    #[serde(rename = "memory_1")]
     Memory1,
     /// Memory position 2.
+    #[serde(rename = "memory_2")]
     Memory2,
     /// Memory position 3.
+    #[serde(rename = "memory_3")]
     Memory3,
     /// Memory position 4.
+    #[serde(rename = "memory_4")]
     Memory4,
 }
 
@@ -217,5 +221,21 @@ impl SeatControl {
             C::Memory4 => (Actuator::None, SeatMove::Stop, 4),
         };
         Some(SeatRequest { counter: 0, actuator, movement, memory })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seat_controls_by_name() {
+        for (name, c) in [("\"tilt_up\"", SeatControl::TiltUp), ("\"memory_1\"", SeatControl::Memory1), ("\"none\"", SeatControl::None)] {
+            assert_eq!(serde_json::from_str::<SeatControl>(name).unwrap(), c);
+            assert_eq!(serde_json::to_string(&c).unwrap(), name);
+        }
+        assert!(serde_json::from_str::<SeatControl>("\"memory1\"").is_err());
+        assert_eq!(SeatControl::Memory4.request().unwrap().memory, 4);
+        assert_eq!(SeatControl::None.request(), None);
     }
 }

@@ -130,6 +130,75 @@ async function badInputs(page) {
   await waitFor(page, () => !document.getElementById("err-params.mass_kg").textContent && !document.getElementById("err-params.ra_ohm").textContent, null, "the reasons to clear");
 }
 
+// Holds a button down (pointer events, as a finger would) for `run_s` of
+// the run's own time.
+async function holdFor(page, id, run_s) {
+  await page.hover(id);
+  await page.mouse.down();
+  const t = (await last(page, "t")) ?? 0;
+  await rowsReach(page, t + run_s, `${id} held`);
+  await page.mouse.up();
+}
+
+// Waits until the chair is at rest and Ready.
+const atRest = (page, what) =>
+  waitFor(page, () => { const c = window.epw.cols; const w = c.wR[c.wR.length - 1]; return window.epw.lastStatus.daemon.state === "Ready" && Math.abs(w) < 0.02; }, null, what);
+
+// Issue 26: the seat view. Tilt held up for 2.5 s of the run: the view's
+// tilt rises at its actuator's 4°/s (once parked on the brakes) and the
+// drive's band follows (above 8°: 0.60 m/s); memory 1 held brings every
+// actuator back down (within ±1°) and the profile's top speed back.
+async function seatView(page) {
+  await holdFor(page, "#seat-tilt_up", 2.5);
+  await waitFor(page, () => Number(document.getElementById("seat-tilt").textContent) > 8.0, null, "the seat tilted past 8°");
+  await waitFor(page, () => document.getElementById("seat-band").textContent.includes("0.60"), null, "the 0.60 m/s band");
+  findings.seat_tilted = { tilt_deg: Number(await page.textContent("#seat-tilt")), band: await page.textContent("#seat-band") };
+  await page.hover("#seat-memory_1");
+  await page.mouse.down();
+  await waitFor(page, () => Math.abs(Number(document.getElementById("seat-tilt").textContent)) <= 1.0, null, "memory 1: the seat down");
+  await page.mouse.up();
+  await waitFor(page, () => document.getElementById("seat-band").textContent === "the profile's top speed", null, "the profile's top speed again");
+  findings.seat_memory = { tilt_deg: Number(await page.textContent("#seat-tilt")) };
+  log("seat view: tilted", JSON.stringify(findings.seat_tilted), "memory 1", JSON.stringify(findings.seat_memory));
+}
+
+// Issue 26: the switch pad in the latched switches profile. A press of
+// forward latches (the chair drives on with it let go); the stop switch
+// opened (its wire broken) stops it, and StopSwitch is in the history;
+// closed again, the chair waits at rest.
+async function switchPad(page) {
+  await waitFor(page, () => window.epw.drive.input.kind === "Switches" && window.epw.drive.input.mode === "Latched", null, "the switches profile");
+  await holdFor(page, "#sw-forward", 0.1);
+  await waitFor(page, () => window.epw.drive.input.latched === "Forward", null, "forward latched");
+  const t = (await last(page, "t")) ?? 0;
+  await rowsReach(page, t + 2.0, "2 s latched");
+  const w = await last(page, "wR");
+  assert.ok(w > 1.0, `a latched forward drives with the switch let go (wR ${w})`);
+  await page.check("#stop-switch-open");
+  await waitFor(page, () => (document.getElementById("drv-faults").textContent || "").includes("StopSwitch"), null, "the stop switch's stop in the history");
+  await waitFor(page, () => { const c = window.epw.cols; return Math.abs(c.wR[c.wR.length - 1]) < 0.02; }, null, "at rest after the stop switch");
+  assert.equal(await page.evaluate(() => window.epw.drive.input.latched), "None", "the latch ended");
+  await page.uncheck("#stop-switch-open");
+  await atRest(page, "Ready with the stop switch closed");
+  findings.switch_pad = { latched_wR: w };
+  log("switch pad: latched forward at wR", w, "; the stop switch stopped it");
+}
+
+// Issue 26: the pressure slider in the sip-and-puff profile (momentary): a
+// hard puff (3000 Pa) drives forward while held; back to rest, it stops.
+async function pressureSlider(page) {
+  await waitFor(page, () => window.epw.drive.input.kind === "SipPuff", null, "the sip-and-puff profile");
+  await page.$eval("#sip-puff", (el) => { el.value = "3000"; el.dispatchEvent(new Event("input")); });
+  const t = (await last(page, "t")) ?? 0;
+  await rowsReach(page, t + 2.0, "2 s of a hard puff");
+  const w = await last(page, "wR");
+  assert.ok(w > 1.0, `a hard puff drives forward (wR ${w})`);
+  await page.click("#sip-puff-rest");
+  await atRest(page, "at rest once the puff ends");
+  findings.pressure_slider = { puff_wR: w };
+  log("pressure slider: a hard puff at wR", w);
+}
+
 async function main() {
   const browser = await chromium.launch({
     executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
@@ -219,8 +288,10 @@ async function main() {
     log("arrow keys and drag pad move the stick");
   }
   // Issue 15: the drive panel. The battery's level and the profile as epwd
-  // reports them; simulated, the inhibit inputs and the profile button at
-  // rest (three presses: round the shipped three, back to the first).
+  // reports them; simulated, the inhibit inputs, the seat view, and the
+  // profile button at rest (six presses: round the shipped three and the
+  // console's three alternative inputs, the switch pad and the pressure
+  // slider tried in theirs, back to the first).
   await waitFor(page, () => window.epw.drive && window.epw.drive.battery && window.epw.drive.battery.level === "Normal", null, "the battery's level");
   findings.drive_at_rest = await page.evaluate(() => window.epw.drive);
   if (!live) {
@@ -245,21 +316,25 @@ async function main() {
     await waitFor(page, () => (document.getElementById("drv-faults").textContent || "").includes("Inhibited"), null, "the stop in the history");
     await page.uncheck("#inh-charger");
     await waitFor(page, () => window.epw.lastStatus.daemon.state === "Ready" && document.getElementById("drv-inhibit").textContent === "none", null, "Ready once the charger is out");
+    await seatView(page);
     const seen = [];
-    for (let k = 0; k < 3; k++) {
+    for (let k = 0; k < 6; k++) {
       const before = await page.textContent("#drv-profile");
       await page.click("#profile-btn");
       await waitFor(page, (b) => document.getElementById("drv-profile").textContent !== b, before, "the next profile");
-      seen.push(await page.textContent("#drv-profile"));
+      const name = await page.textContent("#drv-profile");
+      seen.push(name);
       // A press holds the button for 200 ms of the run; the next one is a
       // new press only once this one is let go (the daemon acts on the
       // edge). Clicked at once, a second press fell inside the first and
       // changed nothing (seen in a fresh gate). A hand lets go between.
       const t = (await last(page, "t")) ?? 0;
       await rowsReach(page, t + 0.3, "the button let go");
+      if (name === "switches") await switchPad(page);
+      if (name === "sip-and-puff") await pressureSlider(page);
     }
     findings.profiles_seen = seen;
-    assert.deepEqual(seen, ["indoor", "attendant", "outdoor"], "the button goes round the profiles at rest");
+    assert.deepEqual(seen, ["indoor", "attendant", "switches", "sip-and-puff", "head-array", "outdoor"], "the button goes round the profiles at rest");
     log("drive panel: inhibit and profiles", JSON.stringify(seen));
   } else {
     assert.equal(await page.textContent("#drv-profile"), "#0", "epwd's first profile");

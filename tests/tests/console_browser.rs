@@ -53,7 +53,7 @@ fn the_console_runs_the_paper_study_in_headless_chromium() {
         .arg(root.join("tests/browser/console.e2e.mjs"))
         .arg(&url)
         .arg(&out)
-        .env("E2E_RUN_S", "40")
+        .env("E2E_RUN_S", "60")
         .stderr(Stdio::inherit())
         .output()
         .expect("run node");

@@ -49,26 +49,29 @@ pub struct InputsConfig {
 
 impl Default for InputsConfig {
     fn default() -> Self {
-        InputsConfig {
-            stop_switch: false,
-            switch_timeout_ms: 100.0,
-            sip_puff_timeout_ms: 100.0,
-            head_array_timeout_ms: 100.0,
-            debounce_ms: 20.0,
-            sip_puff_settle_ms: 150.0,
-            sip_puff_neutral_pa: 0.0,
-            puff_soft_pa: 500.0,
-            puff_hard_pa: 2000.0,
-            sip_soft_pa: 500.0,
-            sip_hard_pa: 2000.0,
-            head_deadband: 0.1,
-            latch_timeout_s: 60.0,
-            scan_step_ms: 1500.0,
-        }
+        InputsConfig::DEFAULT
     }
 }
 
 impl InputsConfig {
+    /// The shipped values (config/epwd.toml's `[inputs]`).
+    pub const DEFAULT: InputsConfig = InputsConfig {
+        stop_switch: false,
+        switch_timeout_ms: 100.0,
+        sip_puff_timeout_ms: 100.0,
+        head_array_timeout_ms: 100.0,
+        debounce_ms: 20.0,
+        sip_puff_settle_ms: 150.0,
+        sip_puff_neutral_pa: 0.0,
+        puff_soft_pa: 500.0,
+        puff_hard_pa: 2000.0,
+        sip_soft_pa: 500.0,
+        sip_hard_pa: 2000.0,
+        head_deadband: 0.1,
+        latch_timeout_s: 60.0,
+        scan_step_ms: 1500.0,
+    };
+
     /// Checks every field; returns the key and why.
     pub fn validate(&self) -> Result<(), KeyError> {
         epw_model::check::all_in_range(&[

@@ -42,11 +42,32 @@ impl ConsoleEngine {
         s.disturbances.clear();
         // The shipped profiles over the scenario's shaping (the first is
         // the scenario's own), so the page's profile button has somewhere
-        // to go.
-        let (set, profile_names) = ProfileSet::resolve(&s.shaping, &DriveProfile::shipped(), &Default::default())
-            .map_err(|e| format!("{}: {}", e.key, e.reason))?;
-        let setup = DaemonSetup::for_scenario(&s, kind).with_profiles(set);
-        let ls = Lockstep::with_setup(&s, setup, PlantConfig::default()).map_err(|e| e.to_string())?;
+        // to go; then one for each alternative input (issue 26: the page's
+        // switch pad, latched; its pressure slider, momentary; a head
+        // array), their modules fitted and the stop switch wired. And the
+        // shipped seat, down (the page's seat view).
+        let (set, profile_names) =
+            ProfileSet::resolve(&s.shaping, &console_profiles(), &CONSOLE_INPUTS).map_err(|e| format!("{}: {}", e.key, e.reason))?;
+        if s.seat.is_none() {
+            s.seat = Some(epw_plant::scenario::SeatPlay {
+                tilt_deg: 0.0,
+                recline_deg: 0.0,
+                legs_deg: 0.0,
+                lift_deg: 0.0,
+                request: epw_plant::SeatControl::None,
+                request_start_s: 0.0,
+                request_duration_s: 0.0,
+            });
+        }
+        let setup = DaemonSetup::for_scenario(&s, kind).with_profiles(set).with_inputs(CONSOLE_INPUTS);
+        let mut ls = Lockstep::with_setup(&s, setup, PlantConfig::default()).map_err(|e| e.to_string())?;
+        for c in [
+            PlantCommand::Switches { forward: false, reverse: false, left: false, right: false, select: false },
+            PlantCommand::SipPuff { pressure_pa: 0.0 },
+            PlantCommand::HeadArray { back: 0.0, left: 0.0, right: 0.0, mode: false },
+        ] {
+            ls.plant.apply(c)?;
+        }
         let dt_s = ls.period_s();
         let n = (s.duration_s / dt_s).round() as usize;
         Ok(ConsoleEngine {
@@ -137,6 +158,14 @@ impl SimEngine for ConsoleEngine {
             "inhibit": d.inhibit.names().collect::<Vec<_>>(),
             "inputs": p.inhibit,
             "faults": self.history,
+            "input": {
+                "kind": d.user_input.input.kind.name(),
+                "mode": d.user_input.input.mode.name(),
+                "latched": d.user_input.latched.name(),
+                "scan_offer": d.user_input.scan_offer.name(),
+                "stop_switch_open": d.user_input.stop_switch_open,
+            },
+            "seat": seat_json(&d.seat, self.ls.plant.seat().map(|s| s.angle_deg)),
         }))
     }
 
@@ -160,7 +189,38 @@ impl SimEngine for ConsoleEngine {
     }
 }
 
+/// The console's `[inputs]`: the shipped ones with the stop switch wired.
+const CONSOLE_INPUTS: epw_cycle::inputs::InputsConfig =
+    epw_cycle::inputs::InputsConfig { stop_switch: true, ..epw_cycle::inputs::InputsConfig::DEFAULT };
+
+/// The shipped profiles and one per alternative input.
+fn console_profiles() -> Vec<DriveProfile> {
+    let mut p = DriveProfile::shipped();
+    for (name, input, drive) in
+        [("switches", "switches", "latched"), ("sip-and-puff", "sip_puff", "momentary"), ("head-array", "head_array", "proportional")]
+    {
+        p.push(DriveProfile { input: Some(input.into()), drive: Some(drive.into()), ..DriveProfile::new(name, &[]) });
+    }
+    p
+}
+
 /// The factory `epw console` gives the console.
 pub fn engine_factory() -> EngineFactory {
     Arc::new(|s: &Scenario, kind: ControllerKind| ConsoleEngine::new(s, kind).map(|e| Box::new(e) as Box<dyn SimEngine>))
+}
+
+/// The page's seat view: the angles as epwd heard them (the world's when
+/// none yet), the band's top speed (null: none; 0: locked), what inhibits,
+/// each actuator's move.
+fn seat_json(r: &epw_cycle::cycle::SeatReport, world: Option<[f64; 4]>) -> serde_json::Value {
+    let s = &r.sense;
+    let angles = s.angle_deg.or(world);
+    json!({
+        "angle_deg": angles,
+        "cap_m_s": if s.cap_m_s.is_finite() { json!(s.cap_m_s) } else { serde_json::Value::Null },
+        "locked": s.locked,
+        "silent": s.silent,
+        "implausible": s.implausible.map(|f| f.name()),
+        "moves": r.moves.map(|m| m.name()),
+    })
 }
