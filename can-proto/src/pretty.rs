@@ -218,6 +218,12 @@ pub fn format_record(rec: &Record) -> String {
         if !sig.unit.is_empty() {
             let _ = write!(s, " {}", sig.unit);
         }
+        // A coded signal's name from its value table (the DBC's VAL_).
+        if let Some((_, _, table)) = crate::defs::VALUE_TABLES.iter().find(|(m, n, _)| *m == def.name && *n == sig.name)
+            && let Some((_, label)) = table.iter().find(|(raw, _)| f64::from(*raw) == *v)
+        {
+            let _ = write!(s, " ({label})");
+        }
     }
     if let Some(e) = rec.error {
         let _ = write!(s, "  !{e}");
@@ -326,6 +332,15 @@ mod tests {
             (9, 5, 1, 1, 1, 1, 1)
         );
         assert!(s.has_errors());
+    }
+
+    #[test]
+    fn coded_signals_are_named() {
+        let f = crate::SeatRequest { counter: 3, actuator: crate::Actuator::Lift, movement: crate::SeatMove::Lower, memory: 0 }.encode();
+        let mut d = Decoder::new();
+        let r = d.feed(1, &log_line(0.0, f)).unwrap().unwrap();
+        let line = format_record(&r);
+        assert!(line.contains("Actuator=4 (Lift)") && line.contains("Move=2 (Lower)") && line.contains("Memory=0") && !line.contains("Memory=0 ("), "{line}");
     }
 
     #[test]
