@@ -340,7 +340,13 @@ mod tests {
         let mut d = Decoder::new();
         let r = d.feed(1, &log_line(0.0, f)).unwrap().unwrap();
         let line = format_record(&r);
-        assert!(line.contains("Actuator=4 (Lift)") && line.contains("Move=2 (Lower)") && line.contains("Memory=0") && !line.contains("Memory=0 ("), "{line}");
+        assert!(
+            line.contains("Actuator=4 (Lift)")
+                && line.contains("Move=2 (Lower)")
+                && line.contains("Memory=0")
+                && !line.contains("Memory=0 ("),
+            "{line}"
+        );
     }
 
     #[test]

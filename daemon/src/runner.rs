@@ -77,6 +77,8 @@ pub struct CycleSnapshot {
     /// Each wheel's current limit for its winding's warmth, A (infinite:
     /// none).
     pub current_limit_a: [f64; 2],
+    /// The seat, where `[seating] enabled`.
+    pub seat: Option<epw_cycle::cycle::SeatReport>,
 }
 
 impl Default for CycleSnapshot {
@@ -109,6 +111,7 @@ impl Default for CycleSnapshot {
             envelope: epw_cycle::cycle::EnvelopeStatus::default(),
             winding_temp_c: [f64::NAN; 2],
             current_limit_a: [f64::INFINITY; 2],
+            seat: None,
         }
     }
 }
@@ -524,6 +527,7 @@ fn publish(
     s.events_dropped = state.events_dropped;
     s.reload_pending = state.pending.is_some();
     s.profile = cycle.active_profile();
+    s.seat = cycle.seating_enabled().then(|| *cycle.seat());
     let b = cycle.battery_status();
     s.battery_level = b.level;
     s.battery_v = b.measured_v;

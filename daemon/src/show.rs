@@ -80,6 +80,27 @@ pub fn status_table(v: &Value) -> String {
     }
     let inh: Vec<String> = v["inhibit"].as_array().map(|a| a.iter().map(s).collect()).unwrap_or_default();
     row(&mut o, "inhibit", if inh.is_empty() { "none".into() } else { inh.join(", ") });
+    let seat = &v["seat"];
+    if seat.is_object() {
+        let a = &seat["angle_deg"];
+        let angles = if a.is_object() {
+            format!("tilt {}°, recline {}°, legs {}°, lift {}°", f(&a["tilt"], 1), f(&a["recline"], 1), f(&a["legs"], 1), f(&a["lift"], 1))
+        } else {
+            "not heard".into()
+        };
+        let drive = if !seat["implausible"].is_null() {
+            format!("inhibited: implausible ({}), reset", s(&seat["implausible"]))
+        } else if seat["silent"].as_bool() == Some(true) {
+            "inhibited: the seat module is silent".into()
+        } else if seat["locked"].as_bool() == Some(true) {
+            "locked: above a top band".into()
+        } else if seat["speed_cap_m_s"].is_null() {
+            "the profile's top speed".into()
+        } else {
+            format!("at most {} m/s", f(&seat["speed_cap_m_s"], 2))
+        };
+        row(&mut o, "seat", format!("{angles}; drive {drive}{}", if seat["moving"].as_bool() == Some(true) { "; moving" } else { "" }));
+    }
     let b = &v["battery"];
     row(
         &mut o,
@@ -225,9 +246,20 @@ mod tests {
                       "execution_time_us": {"p50_us": 3.0, "p99_us": 5.0, "p999_us": 6.0, "max_us": 9.0}},
             "realtime": {"fifo": true, "memory_locked": true, "pinned": false}, "command": {"voltage_v": [5.0, 5.1], "enable": true},
             "wheel_speed_rad_s": [2.0, 2.1], "reference_rad_s": [2.0, 2.0], "reloads": {"requested": 1, "applied": 1}, "reload_pending": false,
-            "access_refused": 2, "provenance": {"version": "0.1.0", "commit": "abc", "config_sha256": "00ff"}
+            "access_refused": 2, "provenance": {"version": "0.1.0", "commit": "abc", "config_sha256": "00ff"},
+            "seat": {"angle_deg": {"tilt": 12.0, "recline": 0.0, "legs": 30.0, "lift": 0.0}, "speed_cap_m_s": 0.6, "locked": false,
+                     "silent": false, "implausible": null, "moving": false}
         });
         let t = status_table(&v);
+        assert!(t.contains("seat            tilt 12.0°, recline 0.0°, legs 30.0°, lift 0.0°; drive at most 0.60 m/s"), "{t}");
+        let mut locked = v.clone();
+        locked["seat"]["locked"] = serde_json::json!(true);
+        assert!(status_table(&locked).contains("; drive locked: above a top band"));
+        locked["seat"]["implausible"] = serde_json::json!("jump");
+        assert!(status_table(&locked).contains("inhibited: implausible (jump), reset"));
+        let mut none = v.clone();
+        none["seat"] = serde_json::Value::Null;
+        assert!(!status_table(&none).contains("seat "), "no seat module: no row");
         for want in [
             "state           Driving   fault: None",
             "profile         indoor   (of outdoor, indoor)",

@@ -599,6 +599,11 @@ impl ScanCycle {
         &self.seat_report
     }
 
+    /// Whether a seat module is fitted (`[seating] enabled`).
+    pub fn seating_enabled(&self) -> bool {
+        self.seating_cfg.enabled
+    }
+
     /// Whether the attendant's joystick drives.
     pub fn attendant_control(&self) -> bool {
         self.attendant_control

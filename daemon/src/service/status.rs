@@ -284,6 +284,17 @@ pub fn status_json(s: &CycleSnapshot, realtime: &runner::RtReport, period_ms: f6
         "reference_rad_s": s.reference_rad_s,
         "events_dropped": s.events_dropped,
         "reload_pending": s.reload_pending,
+        "seat": s.seat.map(|r| {
+            let x = &r.sense;
+            json!({
+                "angle_deg": x.angle_deg.map(|a| json!({"tilt": a[0], "recline": a[1], "legs": a[2], "lift": a[3]})),
+                "speed_cap_m_s": num(x.cap_m_s),
+                "locked": x.locked,
+                "silent": x.silent,
+                "implausible": x.implausible.map(|f| f.name()),
+                "moving": r.moves.iter().any(|m| *m != can_proto::SeatMove::Stop),
+            })
+        }),
     })
 }
 
