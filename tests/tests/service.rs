@@ -464,3 +464,28 @@ fn reload_over_the_socket_returns_once_applied_at_standstill() {
     emu.join().unwrap();
     let _ = std::fs::remove_file(&file);
 }
+
+/// The seat's metrics (issue 26) parse as OpenMetrics with the parser no
+/// one here wrote: the events always, each actuator's angle where a seat
+/// module is fitted and heard.
+#[test]
+fn the_seats_metrics_are_openmetrics() {
+    let mut s = epwd::runner::CycleSnapshot::default();
+    s.counters.seat_refused = 2;
+    s.seat = Some(epw_cycle::cycle::SeatReport {
+        sense: epw_cycle::seating::SeatSense { angle_deg: Some([12.5, 0.0, 30.0, 1.5]), cap_m_s: 0.6, ..Default::default() },
+        moves: [can_proto::SeatMove::Stop; 4],
+    });
+    let text = epwd::service::metrics::openmetrics(&s, 1.0, &["outdoor".to_string()], 0);
+    openmetrics_parser::openmetrics::parse_openmetrics(&text).unwrap_or_else(|e| panic!("{e:?}\n{text}"));
+    for want in [
+        "epwd_seat_events_total{event=\"refused\"} 2",
+        "epwd_seat_angle_degrees{actuator=\"tilt\"} 12.5",
+        "# UNIT epwd_seat_angle_degrees degrees",
+    ] {
+        assert!(text.contains(want), "{want} not in\n{text}");
+    }
+    s.seat = None;
+    let text = epwd::service::metrics::openmetrics(&s, 1.0, &["outdoor".to_string()], 0);
+    assert!(!text.contains("epwd_seat_angle_degrees") && text.contains("epwd_seat_events_total"));
+}

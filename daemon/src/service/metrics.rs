@@ -182,6 +182,24 @@ pub fn openmetrics(s: &CycleSnapshot, period_ms: f64, profile_names: &[String], 
     {
         let _ = writeln!(o, "epwd_autonomy_events_total{{event=\"{k}\"}} {v}");
     }
+    family(
+        &mut o,
+        "seat_events",
+        "counter",
+        None,
+        "Seating: requests granted and refused (each once), memory positions landed, the seat found implausible.",
+    );
+    for (k, v) in
+        [("moved", c.seat_moves), ("refused", c.seat_refused), ("memory_landed", c.seat_memory_landed), ("implausible", c.seat_implausible)]
+    {
+        let _ = writeln!(o, "epwd_seat_events_total{{event=\"{k}\"}} {v}");
+    }
+    if let Some(a) = s.seat.and_then(|r| r.sense.angle_deg) {
+        family(&mut o, "seat_angle_degrees", "gauge", Some("degrees"), "Each seat actuator's angle as its sensor reads it.");
+        for (k, v) in ["tilt", "recline", "legs", "lift"].iter().zip(a) {
+            let _ = writeln!(o, "epwd_seat_angle_degrees{{actuator=\"{k}\"}} {v}");
+        }
+    }
     family(&mut o, "protection_errors", "counter", None, "Frames refused by the end-to-end protection or the contract, by kind.");
     for (k, v) in [
         ("crc", c.protection.crc_errors),
