@@ -195,16 +195,7 @@ impl PlantCommand {
                 Err(format!("the pads must be in [0, 1] (got back {back}, left {left}, right {right})"))
             }
             PlantCommand::SeatFit { tilt_deg, recline_deg, legs_deg, lift_deg } => {
-                for ((a, (lo, hi, _)), key) in [tilt_deg, recline_deg, legs_deg, lift_deg]
-                    .into_iter()
-                    .zip(crate::SHIPPED_ACTUATORS)
-                    .zip(["tilt", "recline", "legs", "lift"])
-                {
-                    if !(a.is_finite() && a >= lo && a <= hi) {
-                        return Err(format!("{key}_deg must be within the actuator's travel [{lo}, {hi}] (got {a})"));
-                    }
-                }
-                Ok(())
+                crate::seat::check_angles([tilt_deg, recline_deg, legs_deg, lift_deg]).map_err(|(key, why)| format!("{key} {why}"))
             }
             PlantCommand::Battery { state_of_charge } if !(state_of_charge.is_finite() && (0.0..=1.0).contains(&state_of_charge)) => {
                 Err(format!("state_of_charge must be in [0, 1] (got {state_of_charge})"))

@@ -184,15 +184,11 @@ impl Scenario {
             None
         } else {
             let p: SeatPlay = from_value(toml::Value::Table(sections.seat), "seat")?;
-            for ((a, (lo, hi, _)), key) in p.angles().into_iter().zip(crate::SHIPPED_ACTUATORS).zip(["tilt", "recline", "legs", "lift"]) {
-                if !(a.is_finite() && a >= lo && a <= hi) {
-                    return Err(ScenarioError {
-                        file: None,
-                        key: format!("seat.{key}_deg"),
-                        reason: format!("must be within the actuator's travel [{lo}, {hi}] (got {a})"),
-                    });
-                }
-            }
+            crate::seat::check_angles(p.angles()).map_err(|(key, reason)| ScenarioError {
+                file: None,
+                key: format!("seat.{key}"),
+                reason,
+            })?;
             for (key, v) in [("request_start_s", p.request_start_s), ("request_duration_s", p.request_duration_s)] {
                 if !(v.is_finite() && v >= 0.0) {
                     return Err(ScenarioError { file: None, key: format!("seat.{key}"), reason: format!("must be 0 or more (got {v})") });

@@ -66,6 +66,17 @@ impl SeatModule {
 /// `tests/tests/seating.rs` holds the two equal).
 pub const SHIPPED_ACTUATORS: [(f64, f64, f64); 4] = [(0.0, 45.0, 4.0), (0.0, 60.0, 4.0), (0.0, 80.0, 5.0), (0.0, 40.0, 3.0)];
 
+/// Checks angles `[tilt, recline, legs, lift]` against the shipped
+/// actuators' travel: the first out of it as `(its key, why)`.
+pub fn check_angles(angle_deg: [f64; 4]) -> Result<(), (String, String)> {
+    for ((a, (lo, hi, _)), key) in angle_deg.into_iter().zip(SHIPPED_ACTUATORS).zip(["tilt", "recline", "legs", "lift"]) {
+        if !(a.is_finite() && a >= lo && a <= hi) {
+            return Err((format!("{key}_deg"), format!("must be within the actuator's travel [{lo}, {hi}] (got {a})")));
+        }
+    }
+    Ok(())
+}
+
 /// The user's seat controls, as the joystick module sends them.
 #[derive(Debug, Clone, Copy, Default)]
 pub(crate) struct SeatControls {
@@ -237,5 +248,25 @@ mod tests {
         assert!(serde_json::from_str::<SeatControl>("\"memory1\"").is_err());
         assert_eq!(SeatControl::Memory4.request().unwrap().memory, 4);
         assert_eq!(SeatControl::None.request(), None);
+    }
+
+    #[test]
+    fn a_seat_beyond_its_travel_is_refused_by_key() {
+        assert!(check_angles([0.0, 10.0, 80.0, 40.0]).is_ok());
+        assert_eq!(check_angles([0.0, 61.0, 0.0, 0.0]).unwrap_err().0, "recline_deg");
+        assert_eq!(check_angles([f64::NAN, 0.0, 0.0, 0.0]).unwrap_err().0, "tilt_deg");
+        let e = crate::Scenario::parse("duration_s = 1.0\n[seat]\nlift_deg = 41.0\n").unwrap_err();
+        assert_eq!(e.key, "seat.lift_deg", "{e}");
+        let e = crate::Scenario::parse("duration_s = 1.0\n[seat]\nrequest = \"kettle\"\n").unwrap_err();
+        assert!(e.key.starts_with("seat"), "{e}");
+        let e = crate::Scenario::parse("duration_s = 1.0\n[seat]\nrequest_duration_s = -1.0\n").unwrap_err();
+        assert_eq!(e.key, "seat.request_duration_s", "{e}");
+        let mut emu =
+            crate::Emulator::new(crate::PlantConfig::default(), epw_model::Params::default(), epw_model::Ground::FLAT, None, vec![]);
+        let c = crate::PlantCommand::SeatControl { control: SeatControl::TiltUp };
+        assert!(emu.apply(c).unwrap_err().contains("no seat module"), "a control before a seat is fitted");
+        assert!(emu.apply(crate::PlantCommand::SeatFit { tilt_deg: 50.0, recline_deg: 0.0, legs_deg: 0.0, lift_deg: 0.0 }).is_err());
+        assert!(emu.apply(crate::PlantCommand::SeatFit { tilt_deg: 5.0, recline_deg: 0.0, legs_deg: 0.0, lift_deg: 0.0 }).is_ok());
+        assert!(emu.apply(c).is_ok());
     }
 }

@@ -1063,3 +1063,95 @@ fn each_alternative_input_drives_over_vcan_and_a_broken_stop_switch_ends_a_latch
         }
     }
 }
+
+/// Issue 26, seating over vcan: epwd with `[seating] enabled`, epw-plant's
+/// seat module fitted. At standstill the tilt moves while its control is
+/// held (once the chair is parked) and the drive's top speed follows its
+/// band; held again while driving, the request is refused (counted) and
+/// nothing moves; the lift raised above its top band locks driving
+/// (InhibitSeat on the wire, no motion when the stick asks). On the wire:
+/// SeatStatus and SeatRequest at 20 Hz, SeatCommand at 20 Hz and more (at
+/// once on a change), every SeatCommand while the chair moves a stop.
+#[test]
+fn the_seat_over_vcan_moves_only_at_standstill_and_its_band_caps_the_drive() {
+    use can_proto::{DaemonStatus, PlantTruth, SeatCommand, SeatMove, SeatStatus};
+    let extra = "[seating]\nenabled = true\n".to_string();
+    let mut run = VcanRun::start("seat", RunOptions { daemon_extra_toml: extra, ..RunOptions::default() });
+    run.plant_ctl(r#"{"cmd":"seat_fit"}"#);
+    run.wait_state("Ready", Duration::from_secs(10));
+    let sleep = |ms| std::thread::sleep(Duration::from_millis(ms));
+    run.plant_ctl(r#"{"cmd":"seat_control","control":"tilt_up"}"#);
+    sleep(3000);
+    run.plant_ctl(r#"{"cmd":"seat_control","control":"none"}"#);
+    sleep(500);
+    let st = run.status();
+    let tilt = st["seat"]["angle_deg"]["tilt"].as_f64().unwrap();
+    assert!((8.5..=12.0).contains(&tilt) && st["seat"]["speed_cap_m_s"] == 0.6, "{}", st["seat"]);
+    run.plant_ctl(r#"{"cmd":"joystick","x":0.0,"y":1.0}"#);
+    sleep(2000);
+    run.plant_ctl(r#"{"cmd":"seat_control","control":"tilt_up"}"#);
+    sleep(3000);
+    run.plant_ctl(r#"{"cmd":"joystick","x":0.0,"y":0.0}"#);
+    run.plant_ctl(r#"{"cmd":"seat_control","control":"none"}"#);
+    run.wait_state("Ready", Duration::from_secs(10));
+    let counters = run.status()["counters"].clone();
+    run.plant_ctl(r#"{"cmd":"seat_control","control":"lift_up"}"#);
+    sleep(6500);
+    run.plant_ctl(r#"{"cmd":"seat_control","control":"none"}"#);
+    run.wait_state("Inhibited", Duration::from_secs(10));
+    run.plant_ctl(r#"{"cmd":"joystick","x":0.0,"y":1.0}"#);
+    sleep(1500);
+    assert_eq!(run.status()["state"], "Inhibited", "locked: the stick moves nothing");
+    run.plant_ctl(r#"{"cmd":"joystick","x":0.0,"y":0.0}"#);
+    let log = wire::read_log(&run.stop());
+    assert!(counters["seat_refused"].as_u64() >= Some(1) && counters["seat_moves"].as_u64() >= Some(1), "{counters}");
+    let (t0, t1) = (log[0].t_s + 1.0, log.last().unwrap().t_s - 0.5);
+    let status_hz = wire::rate_hz(&log, defs::SEAT_STATUS.id, t0, t1);
+    let request_hz = wire::rate_hz(&log, defs::SEAT_REQUEST.id, t0, t1);
+    let command_hz = wire::rate_hz(&log, defs::SEAT_COMMAND.id, t0, t1);
+    assert!(
+        (status_hz / 20.0 - 1.0).abs() <= 0.03 && (request_hz / 20.0 - 1.0).abs() <= 0.03 && command_hz >= 19.8,
+        "SeatStatus {status_hz} Hz, SeatRequest {request_hz} Hz, SeatCommand {command_hz} Hz"
+    );
+    // The chair's speed by PlantTruth, each frame's step; the seat's
+    // angles and epwd's moves as they were on the wire then.
+    let truth: Vec<(f64, PlantTruth)> = log
+        .iter()
+        .filter(|l| l.frame.id == defs::PLANT_TRUTH.id)
+        .filter_map(|l| PlantTruth::decode(&l.frame).ok().map(|p| (l.t_s, p)))
+        .collect();
+    let speed: Vec<(f64, f64)> = truth
+        .windows(2)
+        .map(|w| (w[1].0, (w[1].1.x_m - w[0].1.x_m).hypot(w[1].1.y_m - w[0].1.y_m) / (w[1].0 - w[0].0).max(1e-6)))
+        .collect();
+    let moving = |t: f64| speed.iter().any(|&(ts, v)| (ts - t).abs() <= 0.03 && v > 0.01);
+    let top = speed.iter().map(|s| s.1).fold(0.0, f64::max);
+    let seat: Vec<(f64, SeatStatus)> = log
+        .iter()
+        .filter(|l| l.frame.id == defs::SEAT_STATUS.id)
+        .filter_map(|l| SeatStatus::decode(&l.frame).ok().map(|s| (l.t_s, s)))
+        .collect();
+    let commands: Vec<(f64, SeatCommand)> = log
+        .iter()
+        .filter(|l| l.frame.id == defs::SEAT_COMMAND.id)
+        .filter_map(|l| SeatCommand::decode(&l.frame).ok().map(|c| (l.t_s, c)))
+        .collect();
+    let moved_while_driving = commands.iter().filter(|(t, c)| moving(*t) && c.moves != [SeatMove::Stop; 4]).count();
+    let driving_tilts: Vec<f64> = seat.iter().filter(|(t, _)| moving(*t)).map(|(_, s)| s.angle_deg[0]).collect();
+    let tilt_spread =
+        driving_tilts.iter().fold(f64::NEG_INFINITY, |a, b| a.max(*b)) - driving_tilts.iter().fold(f64::INFINITY, |a, b| a.min(*b));
+    let inhibit_seat = log
+        .iter()
+        .filter(|l| l.frame.id == defs::DAEMON_STATUS.id)
+        .filter_map(|l| DaemonStatus::decode(&l.frame).ok())
+        .any(|d| d.inhibit.seat_raised && d.state == can_proto::SupervisorState::Inhibited);
+    let lift_max = seat.iter().map(|(_, s)| s.angle_deg[3]).fold(0.0, f64::max);
+    eprintln!(
+        "seat over vcan: SeatStatus {status_hz:.1} Hz, SeatRequest {request_hz:.1} Hz, SeatCommand {command_hz:.1} Hz; tilt {tilt:.1}°, \
+         top speed {top:.3} m/s (band 0.60), tilt spread while driving {tilt_spread:.2}°, lift to {lift_max:.1}° (locked above 15°)"
+    );
+    assert!(top <= 0.62 && top >= 0.55, "the band's 0.60 m/s: {top}");
+    assert_eq!(moved_while_driving, 0, "a SeatCommand moved an actuator while the chair moved");
+    assert!(!driving_tilts.is_empty() && tilt_spread <= 0.1, "the tilt moved while driving: {tilt_spread}°");
+    assert!(inhibit_seat && lift_max > 15.0, "locked above the lift's top band");
+}

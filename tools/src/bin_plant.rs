@@ -22,13 +22,15 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 static STOP: AtomicBool = AtomicBool::new(false);
 
-/// The nodes the emulator plays.
-const EMULATED: [can_proto::defs::Node; 5] = [
+/// The nodes the emulator plays (the seat module's SeatCommand is heard
+/// once one is fitted: `seat_fit`, or a scenario's `[seat]`).
+const EMULATED: [can_proto::defs::Node; 6] = [
     can_proto::defs::Node::DriveR,
     can_proto::defs::Node::DriveL,
     can_proto::defs::Node::Joystick,
     can_proto::defs::Node::Inclinometer,
     can_proto::defs::Node::Plant,
+    can_proto::defs::Node::Seat,
 ];
 
 extern "C" fn on_signal(_: libc::c_int) {
@@ -130,6 +132,8 @@ struct Setup {
     params: Params,
     /// The scenario's `[input]`: an alternative module plays its timeline.
     input: Option<epw_plant::scenario::InputPlay>,
+    /// The scenario's `[seat]`: the seat module fitted, its control played.
+    seat: Option<epw_plant::scenario::SeatPlay>,
 }
 
 fn read(path: &Path) -> Result<String, ScenarioError> {
@@ -146,19 +150,22 @@ fn load(config: Option<&Path>, scenario: Option<&Path>) -> Result<Setup, Scenari
         None => (PlantConfig::default(), toml::Table::new()),
     };
     let in_config = |e: ScenarioError| ScenarioError { file: config.map(Into::into), ..e };
-    let (scenario, faults, params, input) = match scenario {
+    let (scenario, faults, params, input, seat) = match scenario {
         Some(p) => {
             let in_file = |e: ScenarioError| ScenarioError { file: Some(p.into()), ..e };
-            let epw_plant::Scenario { base: mut s, plant, faults, input, .. } = epw_plant::Scenario::parse(&read(p)?).map_err(in_file)?;
+            let epw_plant::Scenario { base: mut s, plant, faults, input, seat, .. } =
+                epw_plant::Scenario::parse(&read(p)?).map_err(in_file)?;
             // The scenario's world, then the config's [plant] over it.
             cfg = cfg.with_overrides(&plant).map_err(in_file)?;
             s.world = epw_model::scenario::world_params(&s.world, &world).map_err(in_config)?.0;
             let params = s.world;
-            (Some(s), faults, params, input)
+            (Some(s), faults, params, input, seat)
         }
-        None => (None, Vec::new(), epw_model::scenario::world_params(&epw_model::Params::default(), &world).map_err(in_config)?.0, None),
+        None => {
+            (None, Vec::new(), epw_model::scenario::world_params(&epw_model::Params::default(), &world).map_err(in_config)?.0, None, None)
+        }
     };
-    Ok(Setup { cfg, scenario, faults, params, input })
+    Ok(Setup { cfg, scenario, faults, params, input, seat })
 }
 
 fn ctl(socket: &Path, json: &str) -> Result<String> {
@@ -224,12 +231,15 @@ struct RunArgs {
 /// The emulator's process: the bus, the control socket, the live console
 /// and the trace around the paced loop; a report on stdout at the end.
 fn run(setup: Setup, a: RunArgs) -> Result<()> {
-    let Setup { cfg, scenario, faults, params, input } = setup;
+    let Setup { cfg, scenario, faults, params, input, seat } = setup;
     let end_s = a.duration_s.or(if a.exit_at_end { scenario.as_ref().map(|s| s.duration_s) } else { None });
     let mut bus = open_bus(&a.interface, &cfg, a.free_run)?;
     let mut emu = Emulator::new(cfg, params, Ground::FLAT, scenario, faults);
     if let Some(i) = input {
         emu.play_input(i);
+    }
+    if let Some(p) = seat {
+        emu.play_seat(p);
     }
     install_stop_signals();
     let requests = Arc::new(ArrayQueue::new(64));
