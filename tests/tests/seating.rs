@@ -109,6 +109,7 @@ fn a_seat_moves_only_at_standstill() {
     };
     let seat_stop = v.iter().position(|x| !x.seat.unwrap().1).unwrap();
     let wheels = v.iter().position(|x| x.plant.v_m_s.abs() > 0.005).unwrap();
+    println!("a deflection while the seat moves: the seat stopped after {seat_stop} ms, the wheels turned after {wheels} ms");
     assert!(seat_stop <= 3 && wheels > seat_stop + 20, "seat stopped after {seat_stop} ms, wheels turned after {wheels} ms");
     assert!(v[seat_stop..].iter().all(|x| !x.seat.unwrap().1));
     assert_eq!(ls.cycle.counters().seat_refused, 2);
