@@ -460,6 +460,12 @@ function inputEvents() {
   const sendPressure = () => { $("sip-puff-pa").textContent = slider.value; return command({ cmd: "sip_puff", pressure_pa: Number(slider.value) }, "inputs"); };
   slider.addEventListener("input", sendPressure);
   $("sip-puff-rest").addEventListener("click", () => { slider.value = "0"; sendPressure(); });
+  const pads = ["back", "left", "right"];
+  let mode = false;
+  const sendPads = () => command({ cmd: "head_array", ...Object.fromEntries(pads.map((p) => [p, Number($(`pad-${p}`).value)])), mode }, "inputs");
+  for (const p of pads) $(`pad-${p}`).addEventListener("input", sendPads);
+  holdButton("pad-mode", () => { mode = true; sendPads(); }, () => { mode = false; sendPads(); });
+  $("pads-rest").addEventListener("click", () => { for (const p of pads) $(`pad-${p}`).value = "0"; sendPads(); });
   for (const k of SEAT_CONTROLS) holdButton(`seat-${k}`, () => command({ cmd: "seat_control", control: k }, "seat"), () => command({ cmd: "seat_control", control: "none" }, "seat"));
 }
 

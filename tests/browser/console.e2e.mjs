@@ -199,6 +199,21 @@ async function pressureSlider(page) {
   log("pressure slider: a hard puff at wR", w);
 }
 
+// Issue 26: the head array's pads in its profile: the back pad at 0.8
+// drives forward; back to rest, the chair stops.
+async function headPads(page) {
+  await waitFor(page, () => window.epw.drive.input.kind === "HeadArray", null, "the head-array profile");
+  await page.$eval("#pad-back", (el) => { el.value = "0.8"; el.dispatchEvent(new Event("input")); });
+  const t = (await last(page, "t")) ?? 0;
+  await rowsReach(page, t + 2.0, "2 s on the back pad");
+  const w = await last(page, "wR");
+  assert.ok(w > 1.0, `the back pad drives forward (wR ${w})`);
+  await page.click("#pads-rest");
+  await atRest(page, "at rest once the pad is let go");
+  findings.head_pads = { back_wR: w };
+  log("head array: the back pad at wR", w);
+}
+
 async function main() {
   const browser = await chromium.launch({
     executablePath: process.env.CHROMIUM || "/usr/bin/chromium",
@@ -290,8 +305,8 @@ async function main() {
   // Issue 15: the drive panel. The battery's level and the profile as epwd
   // reports them; simulated, the inhibit inputs, the seat view, and the
   // profile button at rest (six presses: round the shipped three and the
-  // console's three alternative inputs, the switch pad and the pressure
-  // slider tried in theirs, back to the first).
+  // console's three alternative inputs, the switch pad, the pressure
+  // slider and the head array's pads tried in theirs, back to the first).
   await waitFor(page, () => window.epw.drive && window.epw.drive.battery && window.epw.drive.battery.level === "Normal", null, "the battery's level");
   findings.drive_at_rest = await page.evaluate(() => window.epw.drive);
   if (!live) {
@@ -332,6 +347,7 @@ async function main() {
       await rowsReach(page, t + 0.3, "the button let go");
       if (name === "switches") await switchPad(page);
       if (name === "sip-and-puff") await pressureSlider(page);
+      if (name === "head-array") await headPads(page);
     }
     findings.profiles_seen = seen;
     assert.deepEqual(seen, ["indoor", "attendant", "switches", "sip-and-puff", "head-array", "outdoor"], "the button goes round the profiles at rest");
