@@ -527,7 +527,7 @@ fn publish(
     s.events_dropped = state.events_dropped;
     s.reload_pending = state.pending.is_some();
     s.profile = cycle.active_profile();
-    s.seat = cycle.seating_enabled().then(|| *cycle.seat());
+    s.seat = cycle.seating_enabled().then(|| cycle.seat());
     let b = cycle.battery_status();
     s.battery_level = b.level;
     s.battery_v = b.measured_v;

@@ -184,35 +184,28 @@ async function switchPad(page) {
   log("switch pad: latched forward at wR", w, "; the stop switch stopped it");
 }
 
-// Issue 26: the pressure slider in the sip-and-puff profile (momentary): a
-// hard puff (3000 Pa) drives forward while held; back to rest, it stops.
-async function pressureSlider(page) {
-  await waitFor(page, () => window.epw.drive.input.kind === "SipPuff", null, "the sip-and-puff profile");
-  await page.$eval("#sip-puff", (el) => { el.value = "3000"; el.dispatchEvent(new Event("input")); });
+// Issue 26: an input's slider in its profile: set to `value`, it drives
+// forward (judged after 2 s of the run); its rest button stops the chair.
+async function sliderDrives(page, kind, slider, value, rest, what, key) {
+  await waitFor(page, (k) => window.epw.drive.input.kind === k, kind, `the ${kind} profile`);
+  await page.$eval(slider, (el, v) => { el.value = v; el.dispatchEvent(new Event("input")); }, value);
   const t = (await last(page, "t")) ?? 0;
-  await rowsReach(page, t + 2.0, "2 s of a hard puff");
+  await rowsReach(page, t + 2.0, `2 s of ${what}`);
   const w = await last(page, "wR");
-  assert.ok(w > 1.0, `a hard puff drives forward (wR ${w})`);
-  await page.click("#sip-puff-rest");
-  await atRest(page, "at rest once the puff ends");
-  findings.pressure_slider = { puff_wR: w };
-  log("pressure slider: a hard puff at wR", w);
+  assert.ok(w > 1.0, `${what} drives forward (wR ${w})`);
+  await page.click(rest);
+  await atRest(page, `at rest once ${what} ends`);
+  findings[key] = { wR: w };
+  log(`${what}: wR`, w);
 }
 
-// Issue 26: the head array's pads in its profile: the back pad at 0.8
-// drives forward; back to rest, the chair stops.
-async function headPads(page) {
-  await waitFor(page, () => window.epw.drive.input.kind === "HeadArray", null, "the head-array profile");
-  await page.$eval("#pad-back", (el) => { el.value = "0.8"; el.dispatchEvent(new Event("input")); });
-  const t = (await last(page, "t")) ?? 0;
-  await rowsReach(page, t + 2.0, "2 s on the back pad");
-  const w = await last(page, "wR");
-  assert.ok(w > 1.0, `the back pad drives forward (wR ${w})`);
-  await page.click("#pads-rest");
-  await atRest(page, "at rest once the pad is let go");
-  findings.head_pads = { back_wR: w };
-  log("head array: the back pad at wR", w);
-}
+// The pressure slider in the sip-and-puff profile (momentary): a hard
+// puff (3000 Pa) drives forward while held; back to rest, it stops.
+const pressureSlider = (page) => sliderDrives(page, "SipPuff", "#sip-puff", "3000", "#sip-puff-rest", "a hard puff", "pressure_slider");
+
+// The head array's back pad at 0.8 in its profile drives forward; back
+// to rest, the chair stops.
+const headPads = (page) => sliderDrives(page, "HeadArray", "#pad-back", "0.8", "#pads-rest", "the back pad", "head_pads");
 
 async function main() {
   const browser = await chromium.launch({

@@ -139,7 +139,6 @@ impl ScanCycle {
         let reset = reset_request || self.input.image.joystick.is_some_and(|(j, _)| j.reset_button);
         let sense = self.seat.sense(&self.seating_cfg, self.input.image.seat_status, now_s, reset);
         self.inhibit_flags.seat_raised |= sense.inhibits();
-        self.seat_report.sense = sense;
     }
 
     /// Each seat actuator's move this cycle from the user's request, and
@@ -151,7 +150,6 @@ impl ScanCycle {
         c.seat_refused += u64::from(e.refused);
         c.seat_memory_landed += u64::from(e.landed);
         c.seat_implausible += u64::from(e.implausible);
-        self.seat_report.moves = moves;
         moves
     }
 
@@ -544,7 +542,7 @@ impl ScanCycle {
         };
         self.shaper.set_accel_cap(accel_cap);
         // The seat's band caps both ways, for every law.
-        let seat = self.seat_report.sense.cap_m_s;
+        let seat = self.seat.last_sense().cap_m_s;
         if fraction <= 0.0 || !heard || self.cfg.controller == ControllerKind::OpenLoop {
             self.shaper.set_speed_caps(seat, seat);
             self.envelope = EnvelopeStatus { accel_cap_m_s2: accel_cap, ..EnvelopeStatus::default() };

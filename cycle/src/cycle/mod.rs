@@ -406,10 +406,9 @@ pub struct ScanCycle {
     inputs_cfg: InputsConfig,
     input_state: InputState,
     user_input: UserInput,
-    /// The seat: `[seating]`, its state, this cycle's report.
+    /// The seat: `[seating]` and its state.
     seating_cfg: SeatingConfig,
     seat: Seat,
-    seat_report: SeatReport,
     /// Since when the chair has been still and parked on its brakes.
     parked_since_s: Option<f64>,
     /// Stage 3.
@@ -468,7 +467,6 @@ impl ScanCycle {
             user_input: UserInput::default(),
             seating_cfg: seating,
             seat: Seat::default(),
-            seat_report: SeatReport::default(),
             parked_since_s: None,
             output: OutputStage::default(),
         }
@@ -594,9 +592,9 @@ impl ScanCycle {
         &self.user_input
     }
 
-    /// The seat in the last cycle.
-    pub fn seat(&self) -> &SeatReport {
-        &self.seat_report
+    /// The seat in the last cycle (from the seat's own state).
+    pub fn seat(&self) -> SeatReport {
+        SeatReport { sense: self.seat.last_sense(), moves: self.seat.moves() }
     }
 
     /// Whether a seat module is fitted (`[seating] enabled`).
@@ -683,7 +681,7 @@ impl ScanCycle {
             odometry: self.odometry,
             attendant_control: self.attendant_control,
             user_input: self.user_input,
-            seat: self.seat_report,
+            seat: self.seat(),
         }
     }
 

@@ -146,8 +146,8 @@ impl Seat {
     }
 
     /// What the last [`Seat::sense`] said.
-    pub fn last_sense(&self) -> &SeatSense {
-        &self.sense
+    pub fn last_sense(&self) -> SeatSense {
+        self.sense
     }
 
     /// Judges the newest SeatStatus (heard within `timeout_ms` at `now_s`)
