@@ -15,6 +15,7 @@
 #![cfg_attr(not(feature = "std"), no_std)]
 
 pub mod busload;
+pub mod canopen;
 pub mod crc;
 #[cfg(feature = "std")]
 pub mod dbc;

@@ -27,6 +27,10 @@ pub struct Stats {
     pub not_contract: u64,
     /// Unknown identifiers.
     pub unknown_id: u64,
+    /// CANopen frames (NMT, SYNC, EMCY, SDO, PDO) named by [`crate::canopen::describe`].
+    pub canopen: u64,
+    /// Of those, frames their kind cannot carry (wrong length, unknown command).
+    pub canopen_malformed: u64,
     /// Refused or lost frames, by cause (the scan cycle counts the same).
     pub protection: ProtectionCounters,
     /// Error frames (`candump -e`): the controller's view of the bus.
@@ -44,6 +48,7 @@ impl Stats {
             + self.protection.counter_jumps
             + self.protection.wrong_length
             + self.protection.out_of_range
+            + self.canopen_malformed
             > 0
     }
 }
@@ -69,12 +74,16 @@ pub struct Record {
     pub counter: Option<CounterCheck>,
     /// The direction, when the log has it (`candump -x`).
     pub direction: Option<log::Direction>,
+    /// A CANopen frame outside the contract, in words.
+    pub canopen: Option<String>,
 }
 
 impl Record {
     /// Whether the frame is a valid, in-sequence message.
     pub fn is_clean(&self) -> bool {
-        self.def.is_some() && self.error.is_none() && self.counter.is_none_or(|c| matches!(c, CounterCheck::First | CounterCheck::Ok))
+        (self.def.is_some() || self.canopen.as_deref().is_some_and(|t| !crate::canopen::describe::is_malformed(t)))
+            && self.error.is_none()
+            && self.counter.is_none_or(|c| matches!(c, CounterCheck::First | CounterCheck::Ok))
     }
 
     /// The E2E verdict as a short word (`ok`, `crc`, `repeated`, `lost2`, `jump5`, `-`).
@@ -132,6 +141,7 @@ impl Decoder {
             error: None,
             counter: None,
             direction: parsed.direction,
+            canopen: None,
         };
         if let Some(e) = parsed.frame.error_frame() {
             self.stats.error_frames += 1;
@@ -145,6 +155,16 @@ impl Decoder {
             return Ok(Some(rec));
         };
         let Some(def) = defs::by_id(frame.id) else {
+            if let Some(text) = crate::canopen::describe::describe(&frame) {
+                self.stats.canopen += 1;
+                if crate::canopen::describe::is_malformed(&text) {
+                    self.stats.canopen_malformed += 1;
+                } else {
+                    self.stats.valid += 1;
+                }
+                rec.canopen = Some(text);
+                return Ok(Some(rec));
+            }
             self.stats.unknown_id += 1;
             rec.error = Some(DecodeError::UnknownId(frame.id));
             return Ok(Some(rec));
@@ -195,6 +215,10 @@ pub fn format_record(rec: &Record) -> String {
     }
     let id = if f.extended { format!("{:08X}", f.id) } else { format!("{:03X}", f.id) };
     let _ = write!(s, "{}{dir} {} ", rec.interface, id);
+    if let Some(text) = &rec.canopen {
+        s.push_str(text);
+        return s;
+    }
     let Some(def) = rec.def else {
         let kind = if f.extended {
             "extended (not in contract)"

@@ -16,6 +16,7 @@
 //! state, the chassis's period and the order in which the devices speak.
 
 mod battery;
+pub mod cia402;
 pub mod command;
 pub mod config;
 mod drive;

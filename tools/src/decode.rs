@@ -25,7 +25,7 @@ pub fn run(file: &Path, csv_dir: Option<&Path>, quiet: bool) -> Result<Stats> {
     out.flush()?;
     let s = &stats;
     eprintln!(
-        "{} lines, {} frames: {} valid; {} malformed lines, {} not in contract, {} unknown id, {} wrong length, {} CRC errors, {} out of range, \
+        "{} lines, {} frames: {} valid; {} malformed lines, {} not in contract, {} unknown id, {} CANopen ({} malformed), {} wrong length, {} CRC errors, {} out of range, \
          {} repeated, {} lost, {} counter jumps; {} error frames ({} bus-off)",
         s.lines,
         s.frames,
@@ -33,6 +33,8 @@ pub fn run(file: &Path, csv_dir: Option<&Path>, quiet: bool) -> Result<Stats> {
         s.malformed_lines,
         s.not_contract,
         s.unknown_id,
+        s.canopen,
+        s.canopen_malformed,
         s.protection.wrong_length,
         s.protection.crc_errors,
         s.protection.out_of_range,

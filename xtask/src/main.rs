@@ -65,19 +65,22 @@ fn ensure_cantools() -> Result<()> {
     // mcap and mcap-ros2-support: the MCAP readers, for tools/tests/mcap.rs.
     // cyclonedds: Eclipse Cyclone DDS (its Python binding, with the C
     // library in the wheel), the ROS 2 peer of tests/tests/ros2.rs.
+    // canopen (python-canopen): a CANopen master and SDO client no one here
+    // wrote, for plant-emulator/tests/cia402_python.rs.
     let wanted = [
         "cantools".to_string(),
         format!("autosar-e2e=={AUTOSAR_E2E_VERSION}"),
         format!("mcap=={MCAP_VERSION}"),
         format!("mcap-ros2-support=={MCAP_ROS2_VERSION}"),
         format!("cyclonedds=={CYCLONEDDS_VERSION}"),
+        format!("canopen=={CANOPEN_VERSION}"),
     ];
-    if py.exists() && ok(Command::new(&py).args(["-c", "import cantools, e2e.p01, mcap.reader, mcap_ros2.decoder, cyclonedds.domain"])) {
+    if py.exists() && ok(Command::new(&py).args(["-c", "import cantools, e2e.p01, mcap.reader, mcap_ros2.decoder, cyclonedds.domain, canopen.profiles.p402"])) {
         return Ok(());
     }
     if py.exists() && ok(Command::new(&py).args(["-c", "import cantools"])) {
         return run(
-            "installing autosar-e2e, mcap, mcap-ros2-support and cyclonedds into target/py",
+            "installing autosar-e2e, mcap, mcap-ros2-support, cyclonedds and canopen into target/py",
             Command::new(&py).args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check"]).args(&wanted[1..]),
         );
     }
@@ -90,7 +93,7 @@ fn ensure_cantools() -> Result<()> {
     let _ = std::fs::remove_dir_all(&venv);
     run("python3 -m venv target/py", Command::new("python3").arg("-m").arg("venv").arg(&venv))?;
     run(
-        "installing cantools, autosar-e2e, mcap, mcap-ros2-support and cyclonedds into target/py (pip install)",
+        "installing cantools, autosar-e2e, mcap, mcap-ros2-support, cyclonedds and canopen into target/py (pip install)",
         Command::new(&py).args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check"]).args(&wanted),
     )
 }
@@ -101,6 +104,9 @@ const MCAP_ROS2_VERSION: &str = "0.6.0";
 
 /// The Cyclone DDS the gate's ROS 2 peer runs on.
 const CYCLONEDDS_VERSION: &str = "11.0.1";
+
+/// The python-canopen the gate checks the emulated CiA 402 drive against.
+const CANOPEN_VERSION: &str = "2.4.1";
 
 /// The autosar-e2e the gate checks E2E Profile 1 against.
 const AUTOSAR_E2E_VERSION: &str = "1.0.0";
