@@ -10,3 +10,6 @@ pub mod eds;
 
 pub use dictionary::Dictionary;
 pub use drive::{Cia402Drive, Motor, Sensed};
+
+#[cfg(test)]
+mod tests;
