@@ -7,6 +7,7 @@
 pub mod dictionary;
 pub mod drive;
 pub mod eds;
+pub mod stand;
 
 pub use dictionary::Dictionary;
 pub use drive::{Cia402Drive, Motor, Sensed};
