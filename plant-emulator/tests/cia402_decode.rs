@@ -18,7 +18,7 @@ fn a_canopen_session_decodes_clean_and_every_kind_is_named() {
     let mut stands = [Stand::new(NODE_R), Stand::new(NODE_L)];
     let mut log = String::new();
     let mut t = 0.0;
-    let mut bus = |stands: &mut [Stand; 2], log: &mut String, t: f64, from_master: Option<Frame>| {
+    let bus = |stands: &mut [Stand; 2], log: &mut String, t: f64, from_master: Option<Frame>| {
         let mut frames: Vec<Frame> = from_master.into_iter().collect();
         for s in stands.iter_mut() {
             if let Some(f) = frames.first() {

@@ -75,7 +75,10 @@ fn ensure_cantools() -> Result<()> {
         format!("cyclonedds=={CYCLONEDDS_VERSION}"),
         format!("canopen=={CANOPEN_VERSION}"),
     ];
-    if py.exists() && ok(Command::new(&py).args(["-c", "import cantools, e2e.p01, mcap.reader, mcap_ros2.decoder, cyclonedds.domain, canopen.profiles.p402"])) {
+    if py.exists()
+        && ok(Command::new(&py)
+            .args(["-c", "import cantools, e2e.p01, mcap.reader, mcap_ros2.decoder, cyclonedds.domain, canopen.profiles.p402"]))
+    {
         return Ok(());
     }
     if py.exists() && ok(Command::new(&py).args(["-c", "import cantools"])) {
