@@ -112,6 +112,34 @@ pub fn markdown_table(control_rate_hz: f64) -> String {
     s
 }
 
+/// Whether a message is one of the native drive contract's, which CANopen
+/// drives replace: the command to the boards and what the boards send,
+/// except their heartbeats (a CANopen drive sends the same frame).
+pub fn is_native_drive_traffic(def: &MessageDef) -> bool {
+    (def.name == "VoltageCommand" || matches!(def.sender, defs::Node::DriveR | defs::Node::DriveL)) && def.id & 0x780 != 0x700
+}
+
+/// The chair's load with CiA 402 drives `(nominal, stuffed)`: the default
+/// schedule without the native drive traffic, plus the SYNC every cycle and
+/// each drive's PDOs of [`crate::canopen::epw402::PDOS`] (a synchronous PDO
+/// every `transmission_type`-th SYNC; the controlword's event-driven RPDO
+/// counted at its refresh, every tenth cycle).
+pub fn cia402_total(control_rate_hz: f64) -> (f64, f64) {
+    let rows = schedule(control_rate_hz);
+    let native =
+        rows.iter().filter(|r| is_native_drive_traffic(r.def)).fold((0.0, 0.0), |(a, b), r| (a + r.load_nominal(), b + r.load_stuffed()));
+    let (n, st) = total(&rows);
+    let mut canopen = (control_rate_hz * nominal_bits(0) as f64 / BITRATE_BPS, control_rate_hz * stuffed_bits(0) as f64 / BITRATE_BPS);
+    for p in &crate::canopen::epw402::PDOS {
+        let every = if (1..=240).contains(&p.transmission_type) { p.transmission_type as f64 } else { 10.0 };
+        let dlc = p.mapping().len_bytes();
+        let frames_per_s = 2.0 * control_rate_hz / every;
+        canopen.0 += frames_per_s * nominal_bits(dlc) as f64 / BITRATE_BPS;
+        canopen.1 += frames_per_s * stuffed_bits(dlc) as f64 / BITRATE_BPS;
+    }
+    (n - native.0 + canopen.0, st - native.1 + canopen.1)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -143,5 +171,36 @@ mod tests {
         assert!((per_cycle - (115.0 + 2.0 * 135.0) / 1000.0).abs() < 1e-12);
         #[cfg(feature = "std")]
         println!("{}", markdown_table(1000.0));
+    }
+
+    #[test]
+    fn cia402_drives_cost_more_of_the_bus_than_the_native_contract() {
+        // What the CiA 402 drives replace: the command and the boards'
+        // feedback and supply messages, not their heartbeats.
+        let rows = schedule(1000.0);
+        let replaced: Vec<&str> = rows.iter().filter(|r| is_native_drive_traffic(r.def)).map(|r| r.def.name).collect();
+        assert_eq!(replaced, ["VoltageCommand", "MotorFeedbackR", "MotorFeedbackL", "DriveSupplyR", "DriveSupplyL"]);
+        let (native_n, native_s) = total(&rows);
+        let (n, s) = cia402_total(1000.0);
+        // By hand at 1 kHz, stuffed: SYNC 55, two RPDO1 (2 bytes) 2·75,
+        // two TPDO1 (6 bytes) 2·115 bits per cycle; a tenth of two RPDO2
+        // (75), two TPDO2 (8 bytes, 135) and two TPDO3 (115): 65 bits; in
+        // place of the native 115 + 2·135 per cycle and the supplies.
+        let supplies: f64 = rows.iter().filter(|r| r.def.name.starts_with("DriveSupply")).map(|r| r.load_stuffed()).sum();
+        let by_hand = native_s - (115.0 + 270.0) / 1000.0 - supplies + (55.0 + 150.0 + 230.0 + 65.0) / 1000.0;
+        assert!((s - by_hand).abs() < 1e-12, "{s} vs {by_hand}");
+        assert!(s > native_s && n > native_n);
+        assert!(s < 0.65, "CiA 402 at 1 kHz: {:.1} % worst case", 100.0 * s);
+        let (_, s500) = cia402_total(500.0);
+        assert!(s500 < native_s, "at 500 Hz: {:.1} %", 100.0 * s500);
+        #[cfg(feature = "std")]
+        println!(
+            "CiA 402 at 1 kHz: {:.1} % nominal, {:.1} % stuffed (native {:.1} %, {:.1} %); at 500 Hz {:.1} % stuffed",
+            100.0 * n,
+            100.0 * s,
+            100.0 * native_n,
+            100.0 * native_s,
+            100.0 * s500
+        );
     }
 }
