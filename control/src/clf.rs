@@ -140,19 +140,15 @@ impl ClfController {
         [self.me[0][0] * a[0] + self.me[0][1] * a[1], self.me[1][0] * a[0] + self.me[1][1] * a[1]]
     }
 
-    /// One step.
+    /// One step of Eq. 26: the voltage for each motor's armature.
     #[inline]
     pub fn step(&mut self, input: &ControlInput, dt_s: f64) -> ControlOutput {
         if !input_is_finite(input, dt_s) {
             return ControlOutput::REJECTED;
         }
-        let p = &self.params;
         let m = &input.measurement;
-        let r = &input.reference;
         let w = m.omega_rad_s;
         let i = m.current_a;
-        let viscous = self.derived.viscous_total_nm_s_per_rad;
-        let model_load = self.load.torque_nm(w, m.pitch_rad, m.roll_rad);
 
         // di/dt from the measured current: the backward difference through a
         // first-order low-pass (one glitched sample moves the term by
@@ -168,6 +164,45 @@ impl ClfController {
             self.didt_a_s[k] += alpha * (raw[k] - self.didt_a_s[k]);
         }
         let didt = self.didt_a_s;
+
+        let (torque, load) = self.torque_law(input, dt_s);
+        let p = &self.params;
+        let mut u = [0.0; 2];
+        for k in 0..2 {
+            let ra_over_k = p.ra_ohm * self.ra_scale[k] / p.k_nm_per_a;
+            u[k] = ra_over_k * torque[k] + p.k_nm_per_a * w[k] + p.la_h * didt[k];
+        }
+        ControlOutput::saturate(u, input.supply_v.unwrap_or([p.battery_v; 2]), load)
+    }
+
+    /// One step of the law for a torque-controlled drive (CiA 402 cyclic
+    /// synchronous torque, docs/model.md "Eq. 26 for a torque-controlled
+    /// drive"): the torque each wheel's drive is to make, Eq. 26 with the
+    /// armature removed. The drive closes the current loop; `current_a` of
+    /// the measurement is the drive's actual torque over k (it feeds the
+    /// observer as in [`ClfController::step`]). Within ±`max_torque_nm`
+    /// (the drive's own limit, 0x6072 × 0x6076).
+    #[inline]
+    pub fn step_torque(&mut self, input: &ControlInput, dt_s: f64, max_torque_nm: [f64; 2]) -> TorqueOutput {
+        if !input_is_finite(input, dt_s) {
+            return TorqueOutput::REJECTED;
+        }
+        self.last_current_a = Some(input.measurement.current_a);
+        let (torque, load) = self.torque_law(input, dt_s);
+        TorqueOutput::saturate(torque, max_torque_nm, load)
+    }
+
+    /// The torque the law asks of each wheel, and the load it compensated:
+    /// `τ = M_e a + (B + μv) ω + T̂_L (+ d̂)`, `a = ẏ_ref + C1 (y_ref − ω)`,
+    /// the observer stepped once.
+    fn torque_law(&mut self, input: &ControlInput, dt_s: f64) -> ([f64; 2], [f64; 2]) {
+        let p = &self.params;
+        let m = &input.measurement;
+        let r = &input.reference;
+        let w = m.omega_rad_s;
+        let i = m.current_a;
+        let viscous = self.derived.viscous_total_nm_s_per_rad;
+        let model_load = self.load.torque_nm(w, m.pitch_rad, m.roll_rad);
 
         // The load-torque observer (docs/model.md): d̂ = z − L·M_e·ω,
         // ż = L (k i − (B+μv) ω − T_model − d̂), so d̂̇ = L (d − d̂).
@@ -200,12 +235,45 @@ impl ClfController {
         let c1 = p.c1_per_s;
         let a = [r.domega_rad_s2[0] + c1 * (r.omega_rad_s[0] - w[0]), r.domega_rad_s2[1] + c1 * (r.omega_rad_s[1] - w[1])];
         let inertial = self.me_mul(a);
-        let mut u = [0.0; 2];
+        let mut torque = [0.0; 2];
         for k in 0..2 {
-            let ra_over_k = p.ra_ohm * self.ra_scale[k] / p.k_nm_per_a;
-            u[k] = ra_over_k * (inertial[k] + viscous * w[k] + load[k]) + p.k_nm_per_a * w[k] + p.la_h * didt[k];
+            torque[k] = inertial[k] + viscous * w[k] + load[k];
         }
-        ControlOutput::saturate(u, input.supply_v.unwrap_or([p.battery_v; 2]), load)
+        (torque, load)
+    }
+}
+
+/// One output of the torque-drive law.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TorqueOutput {
+    /// The torque each wheel's drive is to make `[R, L]`, N·m, within its limit.
+    pub torque_nm: [f64; 2],
+    /// The law's torque before the limit `[R, L]`, N·m.
+    pub unlimited_nm: [f64; 2],
+    /// Whether each was clipped at its drive's limit.
+    pub saturated: [bool; 2],
+    /// The load torque the law compensated `[R, L]`, N·m.
+    pub load_nm: [f64; 2],
+    /// False when an input (or the law's state) was not finite: the torque
+    /// is then zero, flagged, as [`ControlOutput::REJECTED`] is for volts.
+    pub valid: bool,
+}
+
+impl TorqueOutput {
+    /// The safe output for an invalid input: zero torque, flagged.
+    pub const REJECTED: TorqueOutput =
+        TorqueOutput { torque_nm: [0.0; 2], unlimited_nm: [0.0; 2], saturated: [false; 2], load_nm: [0.0; 2], valid: false };
+
+    fn saturate(unlimited_nm: [f64; 2], limit_nm: [f64; 2], load_nm: [f64; 2]) -> TorqueOutput {
+        if !unlimited_nm.iter().chain(&load_nm).all(|v| v.is_finite()) || !limit_nm.iter().all(|v| v.is_finite() && *v >= 0.0) {
+            return TorqueOutput { unlimited_nm, ..TorqueOutput::REJECTED };
+        }
+        let mut out = TorqueOutput { unlimited_nm, load_nm, valid: true, ..TorqueOutput::default() };
+        for w in 0..2 {
+            out.torque_nm[w] = unlimited_nm[w].clamp(-limit_nm[w], limit_nm[w]);
+            out.saturated[w] = unlimited_nm[w].abs() > limit_nm[w];
+        }
+        out
     }
 }
 

@@ -18,7 +18,7 @@ mod open_loop;
 pub mod shaping;
 pub mod stability;
 
-pub use clf::{ClfConfig, ClfController};
+pub use clf::{ClfConfig, ClfController, TorqueOutput};
 pub use load::ModelLoad;
 pub use open_loop::OpenLoopController;
 pub use shaping::{JoystickPosition, ReferenceShaper, ShaperLimits, WheelReference};

@@ -14,6 +14,7 @@ pub mod armature;
 pub mod autonomy;
 pub mod battery;
 pub mod brake;
+pub mod cia402;
 pub mod cycle;
 pub mod estimator;
 pub mod inputs;

@@ -147,3 +147,69 @@ fn non_finite_inputs_give_zero_volts_flagged() {
     }
     let _ = PlantState::default();
 }
+
+/// The law for a torque-controlled drive (CiA 402 cyclic synchronous
+/// torque, docs/model.md): Eq. 26 with the armature removed, the current
+/// loop the drive's. With a deadbeat current loop (the emulated drive's:
+/// each period the voltage that brings the current to its demand), V = ½z²
+/// decays with V̇ = −C1 z² on the coupled chassis, as the voltage law does.
+#[test]
+fn torque_law_lyapunov_function_decays_at_c1() {
+    use epw_control::ClfController;
+    let p = Params::TABLE_1;
+    let ground = Ground::from_degrees(4.0, 0.0);
+    let mut plant = cruising(p, ground, [2.0, 1.6]);
+    let mut clf = ClfController::new(&p, ClfConfig::default());
+    let reference = [2.3, 1.9];
+    let a = (-p.ra_ohm * DT / p.la_h).exp();
+    let mut errors = Vec::new();
+    let mut torques = Vec::new();
+    for _ in 0..200 {
+        let m = measure(&plant);
+        errors.push([reference[R] - m.omega_rad_s[R], reference[L] - m.omega_rad_s[L]]);
+        let input =
+            ControlInput { reference: WheelReference { omega_rad_s: reference, domega_rad_s2: [0.0; 2] }, measurement: m, supply_v: None };
+        let out = clf.step_torque(&input, DT, [57.8; 2]);
+        assert!(out.valid && !out.saturated[R] && !out.saturated[L], "{out:?}");
+        torques.push(out.torque_nm);
+        // The drive's current loop: the voltage that brings the current to
+        // τ/k at the period's end (back-EMF at the period's start).
+        let mut u = [0.0; 2];
+        for w in [R, L] {
+            let demand_a = out.torque_nm[w] / p.k_nm_per_a;
+            u[w] = p.k_nm_per_a * m.omega_rad_s[w] + p.ra_ohm * (demand_a - a * m.current_a[w]) / (1.0 - a);
+        }
+        plant.step(PlantInput { voltage_v: u, disturbance_nm: [0.0; 2] }, DT);
+    }
+    for w in [R, L] {
+        let v: Vec<f64> = errors.iter().map(|e| 0.5 * e[w] * e[w]).collect();
+        for n in 5..150 {
+            let vdot = (v[n + 1] - v[n - 1]) / (2.0 * DT);
+            let expected = -p.c1_per_s * errors[n][w] * errors[n][w];
+            assert!((vdot - expected).abs() <= 0.03 * expected.abs(), "wheel {w} step {n}: V̇ {vdot} vs {expected}");
+        }
+        let rate = -(v[105] / v[5]).ln() / (2.0 * 0.1);
+        assert!((rate / p.c1_per_s - 1.0).abs() < 0.03, "decay rate {rate} vs C1 {}", p.c1_per_s);
+        eprintln!("torque law, wheel {w}: decay rate {rate:.3} /s against C1 {} /s", p.c1_per_s);
+    }
+    // Settled, the drive makes what was asked: the current is τ/k.
+    let last = torques.last().unwrap();
+    let m = measure(&plant);
+    for w in [R, L] {
+        assert!(
+            (last[w] - p.k_nm_per_a * m.current_a[w]).abs() < 1e-3,
+            "wheel {w}: asked {} N·m, made {}",
+            last[w],
+            p.k_nm_per_a * m.current_a[w]
+        );
+    }
+    // A limit clips and says so; a non-finite input is no command.
+    let input =
+        ControlInput { reference: WheelReference { omega_rad_s: [5.0, 5.0], domega_rad_s2: [0.0; 2] }, measurement: m, supply_v: None };
+    let out = clf.step_torque(&input, DT, [10.0, 10.0]);
+    assert!(out.valid && out.saturated == [true, true] && out.torque_nm == [10.0, 10.0], "{out:?}");
+    let mut bad = input;
+    bad.measurement.omega_rad_s[L] = f64::NAN;
+    let out = clf.step_torque(&bad, DT, [10.0, 10.0]);
+    assert!(!out.valid && out.torque_nm == [0.0; 2]);
+}
