@@ -123,13 +123,18 @@ pub fn is_native_drive_traffic(def: &MessageDef) -> bool {
 /// schedule without the native drive traffic, plus the SYNC every cycle and
 /// each drive's PDOs of [`crate::canopen::epw402::PDOS`] (a synchronous PDO
 /// every `transmission_type`-th SYNC; the controlword's event-driven RPDO
-/// counted at its refresh, every tenth cycle).
-pub fn cia402_total(control_rate_hz: f64) -> (f64, f64) {
+/// counted at its refresh, every tenth cycle), and the drives' heartbeats
+/// every `drive_heartbeat_ms` (the master's default 20 ms, where the native
+/// boards send theirs every 100 ms).
+pub fn cia402_total(control_rate_hz: f64, drive_heartbeat_ms: f64) -> (f64, f64) {
     let rows = schedule(control_rate_hz);
     let native =
         rows.iter().filter(|r| is_native_drive_traffic(r.def)).fold((0.0, 0.0), |(a, b), r| (a + r.load_nominal(), b + r.load_stuffed()));
     let (n, st) = total(&rows);
     let mut canopen = (control_rate_hz * nominal_bits(0) as f64 / BITRATE_BPS, control_rate_hz * stuffed_bits(0) as f64 / BITRATE_BPS);
+    let extra_heartbeats_per_s = 2.0 * (1000.0 / drive_heartbeat_ms - 1000.0 / 100.0);
+    canopen.0 += extra_heartbeats_per_s * nominal_bits(1) as f64 / BITRATE_BPS;
+    canopen.1 += extra_heartbeats_per_s * stuffed_bits(1) as f64 / BITRATE_BPS;
     for p in &crate::canopen::epw402::PDOS {
         let every = if (1..=240).contains(&p.transmission_type) { p.transmission_type as f64 } else { 10.0 };
         let dlc = p.mapping().len_bytes();
@@ -181,17 +186,18 @@ mod tests {
         let replaced: Vec<&str> = rows.iter().filter(|r| is_native_drive_traffic(r.def)).map(|r| r.def.name).collect();
         assert_eq!(replaced, ["VoltageCommand", "MotorFeedbackR", "MotorFeedbackL", "DriveSupplyR", "DriveSupplyL"]);
         let (native_n, native_s) = total(&rows);
-        let (n, s) = cia402_total(1000.0);
+        let (n, s) = cia402_total(1000.0, 20.0);
         // By hand at 1 kHz, stuffed: SYNC 55, two RPDO1 (2 bytes) 2·75,
         // two TPDO1 (6 bytes) 2·115 bits per cycle; a tenth of two RPDO2
         // (75), two TPDO2 (8 bytes, 135) and two TPDO3 (115): 65 bits; in
-        // place of the native 115 + 2·135 per cycle and the supplies.
+        // place of the native 115 + 2·135 per cycle and the supplies; and
+        // 2 × 40 more heartbeats a second (65 bits each).
         let supplies: f64 = rows.iter().filter(|r| r.def.name.starts_with("DriveSupply")).map(|r| r.load_stuffed()).sum();
-        let by_hand = native_s - (115.0 + 270.0) / 1000.0 - supplies + (55.0 + 150.0 + 230.0 + 65.0) / 1000.0;
+        let by_hand = native_s - (115.0 + 270.0) / 1000.0 - supplies + (55.0 + 150.0 + 230.0 + 65.0) / 1000.0 + 80.0 * 65.0 / 1e6;
         assert!((s - by_hand).abs() < 1e-12, "{s} vs {by_hand}");
         assert!(s > native_s && n > native_n);
         assert!(s < 0.65, "CiA 402 at 1 kHz: {:.1} % worst case", 100.0 * s);
-        let (_, s500) = cia402_total(500.0);
+        let (_, s500) = cia402_total(500.0, 20.0);
         assert!(s500 < native_s, "at 500 Hz: {:.1} %", 100.0 * s500);
         #[cfg(feature = "std")]
         println!(

@@ -358,3 +358,67 @@ fn seating_allocates_nothing() {
     assert!(c.seat_moves >= 3 && c.seat_refused >= 1 && c.seat_memory_landed == 1 && c.seat_implausible >= 2, "{c:?}");
     assert_eq!(in_cycle, 0, "the scan cycle allocated {in_cycle} times");
 }
+
+/// The CANopen master (issue 25): its `hear` and `step` over a bring-up,
+/// driving with torque targets, an E-stop's quick stop, an EMCY fault and
+/// its reset, against two emulated CiA 402 drives and, with them, the
+/// torque-drive law: no allocation in either.
+#[test]
+fn the_canopen_master_and_the_torque_law_allocate_nothing() {
+    use can_proto::canopen::emcy::code;
+    use epw_cycle::cia402::{Cia402Master, MasterCommand, MasterConfig, Outbox};
+    use epw_plant::cia402::stand::Stand;
+    let config = MasterConfig::default();
+    let mut master = Cia402Master::new(config);
+    let mut stands = config.nodes.map(Stand::new);
+    let mut out = Outbox::default();
+    let mut law = epw_control::ClfController::new(&Params::TABLE_1, ClfConfig { observer: true, ..ClfConfig::default() });
+    let mut to_master: Vec<can_proto::Frame> = Vec::with_capacity(64);
+    let mut in_master = 0u64;
+    let mut faulted = false;
+    let mut enabled_periods = 0;
+    for n in 0..10_000u64 {
+        let t = n as f64 * 1e-3;
+        let before = allocations();
+        for f in &to_master {
+            master.hear(f, t);
+        }
+        let m = Measurement {
+            omega_rad_s: [master.links[0].omega_rad_s, master.links[1].omega_rad_s],
+            current_a: [master.links[0].torque_nm / 2.89, master.links[1].torque_nm / 2.89],
+            ..Measurement::default()
+        };
+        let reference = epw_control::WheelReference { omega_rad_s: [2.0, 1.5], domega_rad_s2: [0.0; 2] };
+        let torque = law.step_torque(&ControlInput { reference, measurement: m, supply_v: None }, 1e-3, [57.8; 2]);
+        let cmd = MasterCommand {
+            enable: true,
+            quick_stop: (6000..6500).contains(&n),
+            fault_reset: (8000..8600).contains(&n),
+            torque_nm: torque.torque_nm,
+        };
+        master.step(t, &cmd, &mut out);
+        in_master += allocations() - before;
+        faulted |= master.fault().is_some();
+        enabled_periods += master.operation_enabled() as u32;
+        to_master.clear();
+        for f in out.frames() {
+            for s in &mut stands {
+                s.hear(f, t);
+            }
+        }
+        if n % 100 == 0 {
+            for s in &mut stands {
+                s.hear(&can_proto::canopen::nmt::heartbeat(1, can_proto::NmtState::Operational), t);
+            }
+        }
+        if n == 7000 {
+            stands[1].drive.inject_fault(code::MOTOR_TEMPERATURE);
+        }
+        for s in &mut stands {
+            s.period(t, 1e-3);
+            to_master.append(&mut s.drive.outbox);
+        }
+    }
+    assert!(faulted && master.operation_enabled() && enabled_periods > 7000, "{enabled_periods} periods enabled");
+    assert_eq!(in_master, 0, "the master and the torque law allocated {in_master} times");
+}
