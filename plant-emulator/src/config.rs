@@ -73,6 +73,22 @@ pub struct PlantConfig {
     /// first stage of `epw commission`): the wheels turn free, the chassis
     /// stays put.
     pub on_blocks: bool,
+    /// What the drive boards speak: `epw`, the native contract (VoltageCommand
+    /// in, MotorFeedback and DriveSupply out), or `cia402`, CANopen CiA 402
+    /// drives in cyclic synchronous torque (plant-emulator/src/cia402, its EDS
+    /// in eds/), which close their own current loop.
+    pub drives: DriveProtocol,
+}
+
+/// The drive boards' protocol.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DriveProtocol {
+    /// The native contract (docs/can-protocol.md).
+    #[default]
+    Epw,
+    /// CANopen, CiA 402 (docs/can-protocol.md, "CANopen drives").
+    Cia402,
 }
 
 impl Default for PlantConfig {
@@ -103,6 +119,7 @@ impl Default for PlantConfig {
             supply_period_ms: 10.0,
             inhibit_period_ms: 20.0,
             on_blocks: false,
+            drives: DriveProtocol::Epw,
         }
     }
 }
@@ -245,6 +262,7 @@ plant_overrides! {
     supply_period_ms: f64,
     inhibit_period_ms: f64,
     on_blocks: bool,
+    drives: DriveProtocol,
 }
 
 impl PlantOverrides {

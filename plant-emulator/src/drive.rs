@@ -43,7 +43,13 @@ impl Emulator {
                 self.counters.ignored += 1;
                 continue;
             };
-            if frame.id == defs::VOLTAGE_COMMAND.id {
+            if self.cia402_hears(&frame, t) {
+                continue;
+            }
+            if frame.id == defs::VOLTAGE_COMMAND.id && self.cia402.is_some() {
+                // CiA 402 drives do not take the native command.
+                self.counters.ignored += 1;
+            } else if frame.id == defs::VOLTAGE_COMMAND.id {
                 match VoltageCommand::decode(&frame) {
                     Ok(cmd) => {
                         for w in [R, L] {

@@ -17,6 +17,7 @@
 
 mod battery;
 pub mod cia402;
+mod cia402_drives;
 pub mod command;
 pub mod config;
 mod drive;
@@ -32,7 +33,7 @@ pub mod status;
 mod world;
 
 pub use command::{CommandError, PlantCommand, disturbance_start};
-pub use config::{Fault, FaultKind, InhibitInputs, PlantConfig, PlantOverrides, Target};
+pub use config::{DriveProtocol, Fault, FaultKind, InhibitInputs, PlantConfig, PlantOverrides, Target};
 pub use drive::DriveBoard;
 pub use scenario::Scenario;
 pub use seat::{COMMAND_TIMEOUT_S as SEAT_COMMAND_TIMEOUT_S, SHIPPED_ACTUATORS, SeatControl, SeatModule};
@@ -119,6 +120,8 @@ pub struct Emulator {
     delayed: [Option<(f64, Frame)>; MAX_DELAYED],
     last_due_s: [f64; 2],
     external_disturbance_nm: [f64; 2],
+    /// The CiA 402 drives `[R, L]`, where `drives = "cia402"`.
+    cia402: Option<Box<[cia402::Cia402Drive; 2]>>,
 }
 
 /// Feedback frames in flight at once (100 ms of delay at 1 kHz, two drives).
@@ -151,6 +154,11 @@ impl Emulator {
         let params = scenario.as_ref().map(|s| s.world).unwrap_or(params);
         let mut plant = Plant::new(params, ground, cfg.substeps);
         plant.set_on_blocks(cfg.on_blocks);
+        // The drives know their motor as the world has it (a drive's own
+        // commissioning measures it).
+        let motor = cia402::Motor { ra_ohm: params.ra_ohm, la_h: params.la_h, k_nm_per_a: params.k_nm_per_a };
+        let cia402 = (cfg.drives == DriveProtocol::Cia402)
+            .then(|| Box::new([cia402::Cia402Drive::new(Node::DriveR as u8, motor), cia402::Cia402Drive::new(Node::DriveL as u8, motor)]));
         Emulator {
             cfg,
             plant,
@@ -200,7 +208,19 @@ impl Emulator {
             delayed: [None; MAX_DELAYED],
             last_due_s: [f64::NEG_INFINITY; 2],
             external_disturbance_nm: [0.0; 2],
+            cia402,
         }
+    }
+
+    /// The CiA 402 drives `[R, L]`, where `drives = "cia402"` (a test may
+    /// inject a fault into one: [`cia402::Cia402Drive::inject_fault`]).
+    pub fn cia402_drives_mut(&mut self) -> Option<&mut [cia402::Cia402Drive; 2]> {
+        self.cia402.as_deref_mut()
+    }
+
+    /// The CiA 402 drives `[R, L]`, where `drives = "cia402"`.
+    pub fn cia402_drives(&self) -> Option<&[cia402::Cia402Drive; 2]> {
+        self.cia402.as_deref()
     }
 
     /// A load torque `[R, L]` (N·m) from outside that acts until changed, on
@@ -261,7 +281,13 @@ impl Emulator {
     /// The watchdogs and the chassis over one period from emulator time `t`.
     fn advance_period(&mut self, t: f64) -> (Row, epw_model::PlantOutput) {
         let period = self.cfg.period_ms * 1e-3;
-        self.run_watchdogs(t);
+        if self.cia402.is_some() {
+            // CiA 402 drives watch the master's heartbeat and the SYNC
+            // themselves, and set their bridge's voltage by their current loop.
+            self.step_cia402(t, period);
+        } else {
+            self.run_watchdogs(t);
+        }
         // The chassis over this period, under the voltages applied now, which
         // the bridges cannot make above the battery's terminal voltage.
         let vb = self.supply_v();
@@ -356,7 +382,11 @@ impl Emulator {
             let (row, o) = self.advance_period(tk);
             // Every period's feedback goes out (late ones back to back), so
             // the frame rate holds; the newest carries the state now.
-            self.send_feedback(bus, tk, &o);
+            if self.cia402.is_some() {
+                self.send_cia402(bus, tk);
+            } else {
+                self.send_feedback(bus, tk, &o);
+            }
             out = o;
             self.last_row = row;
             on_row(row);
@@ -368,7 +398,9 @@ impl Emulator {
         self.send_attendant(bus, t);
         self.send_inputs(bus, t);
         self.send_seat(bus, t);
-        self.send_supply(bus, t);
+        if self.cia402.is_none() {
+            self.send_supply(bus, t);
+        }
         self.send_inhibit(bus, t);
         self.send_inclinometer(bus, t, &out);
         self.send_emergency_stop(bus, t);

@@ -38,7 +38,9 @@ impl Emulator {
         if self.heartbeats_left > 0 {
             let node = HEARTBEAT_NODES[HEARTBEAT_NODES.len() - self.heartbeats_left];
             self.heartbeats_left -= 1;
-            if !self.fault_on(t, |k| matches!(k, FaultKind::StopHeartbeats)) {
+            // CiA 402 drives send their own heartbeats (0x1017).
+            let own = self.cia402.is_some() && matches!(node, can_proto::defs::Node::DriveR | can_proto::defs::Node::DriveL);
+            if !own && !self.fault_on(t, |k| matches!(k, FaultKind::StopHeartbeats)) {
                 let state = if self.step_index <= HEARTBEAT_NODES.len() as u64 { NmtState::BootUp } else { NmtState::Operational };
                 self.send(bus, &Heartbeat { node, state }.encode());
             }

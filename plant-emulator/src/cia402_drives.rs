@@ -1,0 +1,81 @@
+//! The chair's drives as CiA 402 drives (`drives = "cia402"`): each
+//! period every drive senses its wheel (speed, current, angle, the
+//! battery's terminal voltage) and sets its bridge by its current loop;
+//! its brake holds while its bridge is off (the boards' brake timing);
+//! what it sends goes on the bus after the period, as the native boards'
+//! feedback does. The feedback faults act on a drive's frames: dropped
+//! feedback silences the drive (its PDOs, heartbeats and EMCYs), stopped
+//! heartbeats drop its heartbeats.
+
+use crate::{Emulator, FaultKind, TX_FB_L, TX_FB_R};
+use can_bus::Bus;
+use can_proto::Frame;
+use epw_model::{L, R};
+
+impl Emulator {
+    /// Whether a frame is for the CiA 402 drives (NMT, SYNC, SDO requests,
+    /// RPDOs, the master's heartbeat).
+    pub(crate) fn cia402_hears(&mut self, frame: &Frame, t: f64) -> bool {
+        use can_proto::canopen::{CobKind, classify};
+        let Some(drives) = self.cia402.as_deref_mut() else { return false };
+        match classify(frame.id) {
+            Some(CobKind::Nmt | CobKind::Sync | CobKind::SdoRx(_) | CobKind::Rpdo(..) | CobKind::Heartbeat(_)) => {
+                for d in drives.iter_mut() {
+                    d.hear(frame, t);
+                }
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// Each drive's period from `t`: its sensed wheel, its bridge voltage.
+    pub(crate) fn step_cia402(&mut self, t: f64, period: f64) {
+        let st = self.plant.output().state;
+        let supply_v = self.supply_v();
+        let Some(drives) = self.cia402.as_deref_mut() else { return };
+        for w in [R, L] {
+            let sensed = crate::cia402::Sensed {
+                omega_rad_s: st.omega_rad_s[w],
+                current_a: st.current_a[w],
+                position_rad: st.theta_rad[w],
+                supply_v,
+            };
+            let u = drives[w].step(t, period, sensed);
+            let on = drives[w].torque_on();
+            let b = &mut self.drives[w];
+            b.enabled = on;
+            b.release_brake = on;
+            b.voltage_v = u;
+            b.last_valid_s = Some(t);
+        }
+    }
+
+    /// What the drives sent in the period that began at `t`, after the
+    /// feedback faults.
+    pub(crate) fn send_cia402(&mut self, bus: &mut impl Bus, t: f64) {
+        let mut frames: [Option<(usize, Frame)>; 32] = [None; 32];
+        let mut n = 0;
+        if let Some(drives) = self.cia402.as_deref_mut() {
+            for (w, d) in drives.iter_mut().enumerate() {
+                for f in d.outbox.drain(..) {
+                    if n < frames.len() {
+                        frames[n] = Some((w, f));
+                        n += 1;
+                    } else {
+                        self.counters.tx_errors += 1;
+                    }
+                }
+            }
+        }
+        for (w, f) in frames.iter().take(n).flatten().copied() {
+            let stream = if w == R { TX_FB_R } else { TX_FB_L };
+            let silent = self.fault_on(t, |k| matches!(k, FaultKind::DropFeedback { target } if Self::targets(*target, stream)));
+            let heartbeat = f.id & 0x780 == 0x700;
+            let no_heartbeats = heartbeat && self.fault_on(t, |k| matches!(k, FaultKind::StopHeartbeats));
+            if !silent && !no_heartbeats {
+                self.send(bus, &f);
+            }
+        }
+    }
+}

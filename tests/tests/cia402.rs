@@ -1,0 +1,219 @@
+//! The paper's scenario (4° ramp, turns, stops, reverse, disturbances) on
+//! the emulated chair with CiA 402 drives (`drives = "cia402"`), driven by
+//! the CANopen master and the torque-drive law, in lockstep over the
+//! in-memory bus (issue 25). Not yet the scan cycle: the cycle's drive
+//! interface is not built; this loop is the master, the law, the shaper,
+//! the Joystick and Inclinometer frames, and nothing of the supervisor. Its
+//! tracking is compared with the native contract's run of the whole cycle.
+
+use can_bus::{Bus, MemHub, Received};
+use can_proto::canopen::emcy::code;
+use can_proto::{Inclinometer, Joystick, defs};
+use epw_control::{ClfConfig, ClfController, ControlInput, ControllerKind, JoystickPosition, Measurement, ReferenceShaper};
+use epw_cycle::cia402::{Cia402Master, DriveFault, MasterCommand, MasterConfig, Outbox};
+use epw_model::Ground;
+use epw_plant::{DriveProtocol, Emulator, PlantConfig};
+use epw_tests::Lockstep;
+use epw_tools::sim::Scenario;
+use std::path::PathBuf;
+
+fn scenario(name: &str) -> Scenario {
+    Scenario::load(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/scenarios").join(name)).unwrap()
+}
+
+/// The master, the law and the shaper on an emulated chair with CiA 402
+/// drives.
+struct Cia402Loop {
+    plant: Emulator,
+    plant_bus: can_bus::MemBus,
+    daemon_bus: can_bus::MemBus,
+    master: Cia402Master,
+    out: Outbox,
+    law: ClfController,
+    shaper: ReferenceShaper,
+    stick: JoystickPosition,
+    pitch_roll_rad: (f64, f64),
+    k_nm_per_a: f64,
+    t: f64,
+    n: u64,
+}
+
+impl Cia402Loop {
+    fn new(s: &Scenario) -> Cia402Loop {
+        let hub = MemHub::new(4096);
+        let plant_cfg =
+            PlantConfig { substeps: s.substeps, drives: DriveProtocol::Cia402, ..PlantConfig::default() }.with_overrides(&s.plant).unwrap();
+        let plant = Emulator::new(plant_cfg, s.world, Ground::FLAT, Some(s.base.clone()), s.faults.clone());
+        Cia402Loop {
+            plant,
+            plant_bus: hub.endpoint(),
+            daemon_bus: hub.endpoint(),
+            master: Cia402Master::new(MasterConfig::default()),
+            out: Outbox::default(),
+            law: ClfController::new(&s.params, ClfConfig { observer: true, ..s.clf }),
+            shaper: ReferenceShaper::new(s.shaping, s.params.wheel_radius_m, s.params.track_width_m),
+            stick: JoystickPosition::CENTRE,
+            pitch_roll_rad: (0.0, 0.0),
+            k_nm_per_a: s.params.k_nm_per_a,
+            t: 0.0,
+            n: 0,
+        }
+    }
+
+    /// One period; returns the reference and the true wheel speeds.
+    fn step(&mut self, quick_stop: bool) -> ([f64; 2], [f64; 2]) {
+        while self.plant.time_s() <= self.t + 1e-9 {
+            self.plant.step(&mut self.plant_bus);
+        }
+        while let Ok(Some(Received::Frame(f))) = self.daemon_bus.try_recv() {
+            if f.id == defs::JOYSTICK.id {
+                if let Ok(j) = Joystick::decode(&f) {
+                    self.stick = JoystickPosition { x: j.x, y: j.y };
+                }
+            } else if f.id == defs::INCLINOMETER.id {
+                if let Ok(i) = Inclinometer::decode(&f) {
+                    self.pitch_roll_rad = (i.pitch_rad, i.roll_rad);
+                }
+            } else {
+                self.master.hear(&f, self.t);
+            }
+        }
+        let dt = 1e-3;
+        let enabled = self.master.operation_enabled();
+        let reference = if enabled && !quick_stop { self.shaper.step(self.stick, dt) } else { self.shaper.step_stop(dt) };
+        let l = &self.master.links;
+        let measurement = Measurement {
+            omega_rad_s: [l[0].omega_rad_s, l[1].omega_rad_s],
+            current_a: [l[0].torque_nm / self.k_nm_per_a, l[1].torque_nm / self.k_nm_per_a],
+            pitch_rad: self.pitch_roll_rad.0,
+            roll_rad: self.pitch_roll_rad.1,
+        };
+        let max_nm = [l[0].rated_torque_nm, l[1].rated_torque_nm];
+        let torque = self.law.step_torque(&ControlInput { reference, measurement, supply_v: None }, dt, max_nm);
+        self.law.set_observer_frozen(!enabled);
+        let cmd = MasterCommand { enable: true, quick_stop, fault_reset: false, torque_nm: torque.torque_nm };
+        self.master.step(self.t, &cmd, &mut self.out);
+        for f in self.out.frames() {
+            self.daemon_bus.try_send(f).unwrap();
+        }
+        if self.n.is_multiple_of(100) {
+            self.daemon_bus
+                .try_send(&can_proto::Heartbeat { node: defs::Node::Epwd, state: can_proto::NmtState::Operational }.encode())
+                .unwrap();
+        }
+        self.n += 1;
+        self.t = self.n as f64 * 1e-3;
+        (reference.omega_rad_s, self.plant.plant().output().state.omega_rad_s)
+    }
+}
+
+fn rms(errors: &[[f64; 2]]) -> f64 {
+    (errors.iter().map(|e| e[0] * e[0] + e[1] * e[1]).sum::<f64>() / (2 * errors.len()) as f64).sqrt()
+}
+
+#[test]
+fn the_paper_scenario_with_cia402_drives_tracks_within_a_tenth_of_the_native_run() {
+    let s = scenario("paper-4deg.toml");
+    let n = (s.duration_s * 1000.0) as usize;
+    // The native contract, the whole cycle (CLF with the observer).
+    let mut ls = Lockstep::new(
+        &s,
+        epw_cycle::cycle::CycleConfig { controller: ControllerKind::ClfObserver, ..Default::default() },
+        PlantConfig::default(),
+    );
+    let native: Vec<[f64; 2]> = ls
+        .run(n)
+        .iter()
+        .map(|x| {
+            let (r, w) = (x.daemon.reference.omega_rad_s, x.plant.omega_rad_s);
+            [r[0] - w[0], r[1] - w[1]]
+        })
+        .collect();
+    // CiA 402 drives, the master and the torque law.
+    let mut c = Cia402Loop::new(&s);
+    let mut enabled_at = None;
+    let mut errors = Vec::with_capacity(n);
+    for k in 0..n {
+        let (r, w) = c.step(false);
+        errors.push([r[0] - w[0], r[1] - w[1]]);
+        if enabled_at.is_none() && c.master.operation_enabled() {
+            enabled_at = Some(k as f64 * 1e-3);
+        }
+    }
+    let enabled_at = enabled_at.expect("Operation enabled");
+    let (rms_native, rms_cia402) = (rms(&native), rms(&errors));
+    eprintln!(
+        "paper-4deg: tracking RMS {rms_cia402:.5} rad/s with CiA 402 drives (master + torque law), {rms_native:.5} rad/s native (the whole cycle): ratio {:.3}; Operation enabled at {:.0} ms",
+        rms_cia402 / rms_native,
+        enabled_at * 1e3
+    );
+    assert!(enabled_at < 0.5, "{enabled_at} s");
+    assert!(rms_cia402 <= 1.1 * rms_native, "{rms_cia402} vs {rms_native}");
+    assert_eq!(c.master.fault(), None);
+    let pc = c.plant.counters();
+    assert_eq!(pc.watchdog_trips, 0);
+    // The chair went up the ramp and came back down as the native one did,
+    // within 10 cm after 40 s: this loop has none of the cycle's parking
+    // (brakes at rest, the position hold), so on the ramp's stops it holds
+    // on the speed loop alone (measured: 7.6 cm apart).
+    let x_native = ls.plant.plant().output().world_m[0];
+    let x_cia402 = c.plant.plant().output().world_m[0];
+    eprintln!("final x: {x_cia402:.3} m with CiA 402 drives, {x_native:.3} m native");
+    assert!((x_native - x_cia402).abs() < 0.1, "final x {x_cia402} m vs {x_native} m");
+}
+
+#[test]
+fn on_the_emulated_chair_an_emcy_stops_both_drives_and_the_chair_holds_on_its_brakes() {
+    let s = scenario("paper-4deg.toml");
+    let mut c = Cia402Loop::new(&s);
+    for _ in 0..5000 {
+        c.step(false);
+    }
+    assert!(c.plant.plant().output().state.omega_rad_s[0] > 2.0, "climbing");
+    c.plant.cia402_drives_mut().unwrap()[1].inject_fault(code::MOTOR_TEMPERATURE);
+    let mut at = None;
+    for k in 0..3000 {
+        c.step(false);
+        if at.is_none() && c.master.fault().is_some() {
+            at = Some(k);
+        }
+    }
+    assert_eq!(c.master.fault(), Some((1, DriveFault::Emcy(code::MOTOR_TEMPERATURE))));
+    assert!(at.unwrap() <= 2, "the EMCY seen {} periods after the fault", at.unwrap());
+    let d = c.plant.drives();
+    assert!(d[0].brake_applied && d[1].brake_applied, "both brakes hold");
+    let w = c.plant.plant().output().state.omega_rad_s;
+    assert!(w[0].abs() < 0.05 && w[1].abs() < 0.05, "held on the 4° ramp: {w:?}");
+}
+
+#[test]
+fn on_the_emulated_chair_an_e_stop_quick_stops_both_drives_in_its_period() {
+    let s = scenario("paper-4deg.toml");
+    let mut c = Cia402Loop::new(&s);
+    for _ in 0..5000 {
+        c.step(false);
+    }
+    c.step(true);
+    for node in [2u8, 3] {
+        let cw = c
+            .out
+            .frames()
+            .iter()
+            .find(|f| f.id == can_proto::canopen::cob::rpdo(2, node))
+            .map(|f| u16::from_le_bytes([f.data[0], f.data[1]]));
+        assert_eq!(cw, Some(0x0002), "node {node}");
+    }
+    let mut stopped = None;
+    for k in 0..3000 {
+        c.step(true);
+        let w = c.plant.plant().output().state.omega_rad_s;
+        if stopped.is_none() && w[0].abs() < 0.05 && w[1].abs() < 0.05 {
+            stopped = Some(k);
+        }
+    }
+    eprintln!("E-stop on the ramp at 0.5 m/s: wheels at rest after {} ms", stopped.unwrap());
+    let drives = c.plant.cia402_drives().unwrap();
+    assert!(drives.iter().all(|d| d.state == can_proto::canopen::State402::SwitchOnDisabled));
+    assert!(c.plant.drives().iter().all(|d| d.brake_applied));
+    assert_eq!(c.master.fault(), None);
+}
