@@ -248,3 +248,57 @@ fn bad_commands_and_configs_are_refused() {
     let shipped = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/plant.toml")).unwrap();
     assert_eq!(PlantConfig::parse(&shipped).unwrap(), PlantConfig::default(), "config/plant.toml shows the defaults");
 }
+
+/// `drives = "cia402"`: the drive boards are CiA 402 drives. They boot
+/// (their boot-ups first), take no VoltageCommand, send no MotorFeedback,
+/// DriveSupply or emulator-made heartbeat, answer SDO, move the wheel by
+/// their current loop once enabled, and the feedback faults silence them.
+#[test]
+fn cia402_drives_speak_canopen_and_nothing_of_the_native_contract() {
+    use can_proto::canopen::{NmtCommand, SdoRequest, SdoResponse, cob, nmt};
+    let mut rig = Rig::new(PlantConfig { drives: epw_plant::DriveProtocol::Cia402, ..PlantConfig::default() });
+    let first = rig.step();
+    assert!(
+        first.contains(&nmt::heartbeat(2, can_proto::NmtState::BootUp)) && first.contains(&nmt::heartbeat(3, can_proto::NmtState::BootUp))
+    );
+    // A native command moves nothing and is counted as ignored.
+    let ignored = rig.emu.counters().ignored;
+    for _ in 0..50 {
+        rig.command(true, [12.0, 12.0]);
+        let sent = rig.step();
+        for f in &sent {
+            assert!(f.id != can_proto::defs::MOTOR_FEEDBACK_R.id && f.id != can_proto::defs::DRIVE_SUPPLY_R.id, "native frame {f:?}");
+            assert!(f.id != 0x702 || f.len == 1, "heartbeats are the drives' own");
+        }
+    }
+    assert!(rig.emu.counters().ignored >= ignored + 50);
+    assert_eq!(rig.emu.plant().output().state.omega_rad_s, [0.0; 2]);
+    assert_eq!(rig.emu.counters().watchdog_trips, 0, "no native watchdog");
+    // SDO, NMT, the 402 walk and a torque target: the right wheel turns.
+    rig.tester.try_send(&SdoRequest::write(0x6060, 0, 10, 1).encode(2)).unwrap();
+    let answer = rig.step().into_iter().find(|f| f.id == cob::SDO_TX + 2).map(|f| SdoResponse::decode(&f));
+    assert_eq!(answer, Some(Ok(SdoResponse::Downloaded { index: 0x6060, sub: 0 })));
+    rig.tester.try_send(&NmtCommand::Start.encode(2)).unwrap();
+    for cw in [0x06u16, 0x07, 0x0F] {
+        rig.tester.try_send(&Frame::new(cob::rpdo(2, 2), &cw.to_le_bytes()).unwrap()).unwrap();
+        rig.tester.try_send(&nmt::sync()).unwrap();
+        rig.step();
+    }
+    assert!(rig.emu.cia402_drives().unwrap()[0].torque_on());
+    let mut tpdo1 = 0;
+    for _ in 0..200 {
+        rig.tester.try_send(&Frame::new(cob::rpdo(1, 2), &100i16.to_le_bytes()).unwrap()).unwrap();
+        rig.tester.try_send(&nmt::sync()).unwrap();
+        tpdo1 += rig.step().iter().filter(|f| f.id == cob::tpdo(1, 2)).count();
+    }
+    assert_eq!(tpdo1, 200, "TPDO1 every SYNC");
+    let w = rig.emu.plant().output().state.omega_rad_s;
+    assert!(w[0] > 0.1 && w[1].abs() < 1e-3, "the right wheel driven by its drive, the left held: {w:?}");
+    assert!(!rig.emu.drives()[0].brake_applied && rig.emu.drives()[1].brake_applied, "brakes follow the bridges");
+    // Dropped feedback silences the right drive.
+    rig.emu.apply(PlantCommand::Fault { fault: FaultKind::DropFeedback { target: Target::FeedbackR }, duration_s: 1.0 }).unwrap();
+    for _ in 0..50 {
+        rig.tester.try_send(&nmt::sync()).unwrap();
+        assert!(rig.step().iter().all(|f| f.id & 0x7F != 2), "the right drive is silent");
+    }
+}

@@ -36,6 +36,8 @@ struct Cia402Loop {
     k_nm_per_a: f64,
     t: f64,
     n: u64,
+    tap: Option<can_bus::MemBus>,
+    hub: MemHub,
 }
 
 impl Cia402Loop {
@@ -57,6 +59,21 @@ impl Cia402Loop {
             k_nm_per_a: s.params.k_nm_per_a,
             t: 0.0,
             n: 0,
+            tap: None,
+            hub,
+        }
+    }
+
+    /// Every frame on the bus from now on, for a candump log.
+    fn tap(&mut self) {
+        self.tap = Some(self.hub.endpoint());
+    }
+
+    fn drain_tap(&mut self, mut each: impl FnMut(&can_proto::Frame)) {
+        if let Some(t) = &mut self.tap {
+            while let Ok(Some(Received::Frame(f))) = t.try_recv() {
+                each(&f);
+            }
         }
     }
 
@@ -216,4 +233,39 @@ fn on_the_emulated_chair_an_e_stop_quick_stops_both_drives_in_its_period() {
     assert!(drives.iter().all(|d| d.state == can_proto::canopen::State402::SwitchOnDisabled));
     assert!(c.plant.drives().iter().all(|d| d.brake_applied));
     assert_eq!(c.master.fault(), None);
+}
+
+#[test]
+fn a_candump_of_the_cia402_run_decodes_clean() {
+    let s = scenario("paper-4deg.toml");
+    let mut c = Cia402Loop::new(&s);
+    c.tap();
+    let mut log = String::new();
+    for k in 0..10_000 {
+        c.step(k >= 9000);
+        let t = c.t;
+        let mut lines = Vec::new();
+        c.drain_tap(|f| lines.push(*f));
+        for f in lines {
+            can_proto::log::write_line(&mut log, t, "vcan0", &f).unwrap();
+            log.push('\n');
+        }
+    }
+    let mut d = can_proto::pretty::Decoder::new();
+    let mut kinds = std::collections::BTreeSet::new();
+    for (k, line) in log.lines().enumerate() {
+        let rec = d.feed(k as u64 + 1, line).unwrap().expect("a frame");
+        assert!(rec.is_clean(), "line {}: {line}: {}", k + 1, can_proto::pretty::format_record(&rec));
+        if let Some(text) = &rec.canopen {
+            kinds.insert(text.split_whitespace().next().unwrap().to_string());
+        }
+    }
+    let st = d.stats;
+    eprintln!("candump of 10 s with CiA 402 drives: {} frames, {} CANopen, kinds {kinds:?}", st.frames, st.canopen);
+    assert!(!st.has_errors(), "{st:?}");
+    assert_eq!(st.valid, st.frames);
+    for k in ["NMT", "SYNC", "SDO", "RPDO1", "RPDO2", "TPDO1", "TPDO2", "TPDO3"] {
+        assert!(kinds.contains(k), "{k} in {kinds:?}");
+    }
+    assert!(st.canopen > 40_000, "{st:?}");
 }
