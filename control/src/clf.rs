@@ -265,15 +265,10 @@ impl TorqueOutput {
         TorqueOutput { torque_nm: [0.0; 2], unlimited_nm: [0.0; 2], saturated: [false; 2], load_nm: [0.0; 2], valid: false };
 
     fn saturate(unlimited_nm: [f64; 2], limit_nm: [f64; 2], load_nm: [f64; 2]) -> TorqueOutput {
-        if !unlimited_nm.iter().chain(&load_nm).all(|v| v.is_finite()) || !limit_nm.iter().all(|v| v.is_finite() && *v >= 0.0) {
-            return TorqueOutput { unlimited_nm, ..TorqueOutput::REJECTED };
+        match crate::clip(unlimited_nm, limit_nm, load_nm) {
+            Some((torque_nm, saturated)) => TorqueOutput { torque_nm, unlimited_nm, saturated, load_nm, valid: true },
+            None => TorqueOutput { unlimited_nm, ..TorqueOutput::REJECTED },
         }
-        let mut out = TorqueOutput { unlimited_nm, load_nm, valid: true, ..TorqueOutput::default() };
-        for w in 0..2 {
-            out.torque_nm[w] = unlimited_nm[w].clamp(-limit_nm[w], limit_nm[w]);
-            out.saturated[w] = unlimited_nm[w].abs() > limit_nm[w];
-        }
-        out
     }
 }
 

@@ -79,16 +79,24 @@ impl ControlOutput {
     /// Each wheel at its own bridge's supply (a limit that is not finite
     /// or is negative rejects).
     pub(crate) fn saturate(unsaturated_v: [f64; 2], limit_v: [f64; 2], load_nm: [f64; 2]) -> ControlOutput {
-        if !unsaturated_v.iter().chain(&load_nm).all(|v| v.is_finite()) || !limit_v.iter().all(|v| v.is_finite() && *v >= 0.0) {
-            return ControlOutput { unsaturated_v, ..ControlOutput::REJECTED };
+        match clip(unsaturated_v, limit_v, load_nm) {
+            Some((voltage_v, saturated)) => ControlOutput { voltage_v, unsaturated_v, saturated, load_nm, valid: true },
+            None => ControlOutput { unsaturated_v, ..ControlOutput::REJECTED },
         }
-        let mut out = ControlOutput { unsaturated_v, load_nm, valid: true, ..ControlOutput::default() };
-        for w in 0..2 {
-            out.voltage_v[w] = unsaturated_v[w].clamp(-limit_v[w], limit_v[w]);
-            out.saturated[w] = unsaturated_v[w].abs() > limit_v[w];
-        }
-        out
     }
+}
+
+/// Each wheel's value within ±its limit, and whether it was clipped; `None`
+/// when a value or the load is not finite or a limit is not finite or is
+/// negative (the law's output is then no command).
+pub(crate) fn clip(values: [f64; 2], limit: [f64; 2], load_nm: [f64; 2]) -> Option<([f64; 2], [bool; 2])> {
+    if !values.iter().chain(&load_nm).all(|v| v.is_finite()) || !limit.iter().all(|v| v.is_finite() && *v >= 0.0) {
+        return None;
+    }
+    Some((
+        [values[0].clamp(-limit[0], limit[0]), values[1].clamp(-limit[1], limit[1])],
+        [values[0].abs() > limit[0], values[1].abs() > limit[1]],
+    ))
 }
 
 /// Which control law.

@@ -46,6 +46,12 @@ pub enum SdoError {
     Unsupported(u8),
 }
 
+/// An expedited transfer's data length from its byte 0: 4 − n where the
+/// size bit is set, else the whole four bytes.
+fn expedited_len(b0: u8) -> u8 {
+    if b0 & 0b01 != 0 { 4 - ((b0 >> 2) & 0b11) } else { 4 }
+}
+
 fn mux(d: &[u8; 8]) -> (u16, u8) {
     (u16::from_le_bytes([d[1], d[2]]), d[3])
 }
@@ -100,11 +106,7 @@ impl SdoRequest {
         let (index, sub) = mux(d);
         let payload = [d[4], d[5], d[6], d[7]];
         match d[0] >> 5 {
-            CCS_DOWNLOAD_INIT if d[0] & 0b10 != 0 => {
-                // Expedited; without the size bit the whole four bytes.
-                let len = if d[0] & 0b01 != 0 { 4 - ((d[0] >> 2) & 0b11) } else { 4 };
-                Ok(SdoRequest::Download { index, sub, data: payload, len })
-            }
+            CCS_DOWNLOAD_INIT if d[0] & 0b10 != 0 => Ok(SdoRequest::Download { index, sub, data: payload, len: expedited_len(d[0]) }),
             CCS_UPLOAD_INIT => Ok(SdoRequest::Upload { index, sub }),
             CS_ABORT => Ok(SdoRequest::Abort { index, sub, code: u32::from_le_bytes(payload) }),
             _ => Err(SdoError::Unsupported(d[0])),
@@ -145,10 +147,7 @@ impl SdoResponse {
         let payload = [d[4], d[5], d[6], d[7]];
         match d[0] >> 5 {
             SCS_DOWNLOAD_INIT => Ok(SdoResponse::Downloaded { index, sub }),
-            SCS_UPLOAD_INIT if d[0] & 0b10 != 0 => {
-                let len = if d[0] & 0b01 != 0 { 4 - ((d[0] >> 2) & 0b11) } else { 4 };
-                Ok(SdoResponse::Uploaded { index, sub, data: payload, len })
-            }
+            SCS_UPLOAD_INIT if d[0] & 0b10 != 0 => Ok(SdoResponse::Uploaded { index, sub, data: payload, len: expedited_len(d[0]) }),
             CS_ABORT => Ok(SdoResponse::Abort { index, sub, code: u32::from_le_bytes(payload) }),
             _ => Err(SdoError::Unsupported(d[0])),
         }
