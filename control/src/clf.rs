@@ -140,6 +140,16 @@ impl ClfController {
         [self.me[0][0] * a[0] + self.me[0][1] * a[1], self.me[1][0] * a[0] + self.me[1][1] * a[1]]
     }
 
+    /// The filtered di/dt of the last [`ClfController::step`] `[R, L]`, A/s.
+    pub fn current_derivative_a_s(&self) -> [f64; 2] {
+        self.didt_a_s
+    }
+
+    /// The resistance factor each wheel's law uses `[R, L]`.
+    pub fn ra_scale(&self) -> [f64; 2] {
+        self.ra_scale
+    }
+
     /// One step of Eq. 26: the voltage for each motor's armature.
     #[inline]
     pub fn step(&mut self, input: &ControlInput, dt_s: f64) -> ControlOutput {

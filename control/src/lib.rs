@@ -161,6 +161,17 @@ impl Controller {
         }
     }
 
+    /// The armature current's derivative the law last used `[R, L]`, A/s
+    /// (the CLF's filtered backward difference; 0 for open loop): the
+    /// `La di/dt` a torque drive's output stage takes back out of the
+    /// voltage (docs/model.md, "Eq. 26 for a torque-controlled drive").
+    pub fn current_derivative_a_s(&self) -> [f64; 2] {
+        match self {
+            Controller::OpenLoop(_) => [0.0; 2],
+            Controller::Clf(c) => c.current_derivative_a_s(),
+        }
+    }
+
     /// Each armature's resistance as the configured `ra_ohm` times `scale`
     /// `[R, L]`: the windings' estimated warmth (the CLF's feed-forward;
     /// open loop does not use Ra).

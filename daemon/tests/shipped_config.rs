@@ -76,3 +76,34 @@ fn the_reproduced_unstable_pair_is_refused_by_check_config() {
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(out.contains("CLF 0.025, observer 0.025"), "{out}");
 }
+
+/// `[drives]`: the shipped section is the default, and every bad value is
+/// refused naming its key (CiA 402 with open loop too).
+#[test]
+fn drives_section_refuses_what_a_chair_cannot_run() {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/epwd.toml");
+    let shipped = DaemonConfig::load_with_env(Some(&path), Some(Default::default())).unwrap();
+    assert_eq!(shipped.drives, epw_cycle::cia402::DrivesConfig::default());
+    let dir = std::env::temp_dir().join(format!("epwd-drives-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (text, key) in [
+        ("[drives]\nprotocol = \"canopen\"\n", "protocol"),
+        ("[drives]\nprotocol = \"cia402\"\n[cycle]\ncontroller = \"open-loop\"\n", "drives.protocol"),
+        ("[drives]\nheartbeat_consumer_ms = 30\n", "drives.heartbeat_consumer_ms"),
+        ("[drives]\nmax_torque_per_mille = 0\n", "drives.max_torque_per_mille"),
+        ("[drives]\ngear_ratio = -1.0\n", "drives.gear_ratio"),
+        ("[drives]\nnode_ids = [2, 3]\n", "node_ids"),
+    ] {
+        let f = dir.join("bad.toml");
+        std::fs::write(&f, text).unwrap();
+        let e = DaemonConfig::load_with_env(Some(&f), Some(Default::default())).unwrap_err().to_string();
+        assert!(e.contains(key), "{text:?}: {e}");
+    }
+    let f = dir.join("ok.toml");
+    std::fs::write(&f, "[drives]\nprotocol = \"cia402\"\n").unwrap();
+    assert_eq!(
+        DaemonConfig::load_with_env(Some(&f), Some(Default::default())).unwrap().drives.protocol,
+        epw_cycle::cia402::DriveProtocol::Cia402
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -269,3 +269,122 @@ fn a_candump_of_the_cia402_run_decodes_clean() {
     }
     assert!(st.canopen > 40_000, "{st:?}");
 }
+
+/// The scan cycle itself with CiA 402 drives (`[drives] protocol =
+/// "cia402"`): the same paper scenario, the same supervisor, brakes and
+/// law, its command sent as each drive's torque.
+fn whole_cycle(s: &Scenario, kind: ControllerKind) -> Lockstep {
+    let drives = epw_cycle::cia402::DrivesConfig { protocol: epw_cycle::cia402::DriveProtocol::Cia402, ..Default::default() };
+    let setup = epw_tools::sim::DaemonSetup::for_scenario(s, kind).with_drives(drives);
+    Lockstep::with_setup(s, setup, PlantConfig { drives: DriveProtocol::Cia402, ..PlantConfig::default() }).unwrap()
+}
+
+#[test]
+fn the_scan_cycle_drives_cia402_drives_through_the_paper_scenario_as_well_as_its_own() {
+    use can_proto::{FaultCode, SupervisorState};
+    let s = scenario("paper-4deg.toml");
+    let n = (s.duration_s * 1000.0) as usize;
+    let err = |x: &epw_tests::Sample| {
+        let (r, w) = (x.daemon.reference.omega_rad_s, x.plant.omega_rad_s);
+        [r[0] - w[0], r[1] - w[1]]
+    };
+    for kind in [ControllerKind::Clf, ControllerKind::ClfObserver] {
+        let mut native =
+            Lockstep::new(&s, epw_cycle::cycle::CycleConfig { controller: kind, ..Default::default() }, PlantConfig::default());
+        let native_errors: Vec<[f64; 2]> = native.run(n).iter().map(err).collect();
+        let mut ls = whole_cycle(&s, kind);
+        let samples = ls.run(n);
+        let errors: Vec<[f64; 2]> = samples.iter().map(err).collect();
+        let faults: Vec<_> =
+            samples.iter().filter(|x| x.daemon.fault != FaultCode::None).map(|x| (x.daemon.fault, x.plant.t_s)).take(3).collect();
+        assert!(faults.is_empty(), "{kind:?}: faults {faults:?}, master {:?}", ls.cycle.cia402_master().unwrap().fault());
+        let driving_at = samples.iter().position(|x| x.daemon.state == SupervisorState::Driving).expect("Driving") as f64 * 1e-3;
+        let enabled_at = ls.cycle.cia402_master().map(|m| m.operation_enabled());
+        let (rn, rc) = (rms(&native_errors), rms(&errors));
+        eprintln!(
+            "{kind:?}, the whole cycle: tracking RMS {rc:.5} rad/s with CiA 402 drives, {rn:.5} rad/s native: ratio {:.3}; Driving at {driving_at:.3} s",
+            rc / rn
+        );
+        assert!(rc <= 1.1 * rn, "{kind:?}: {rc} vs {rn}");
+        assert_eq!(enabled_at, Some(false), "parked at the end (brakes on, drives not enabled)");
+        assert_eq!(ls.cycle.counters().rejected(), 0, "{:?}", ls.cycle.counters());
+    }
+}
+
+/// Runs `ls` to `until_s`, each cycle's frames (from the tap) kept with
+/// the cycle's index.
+fn run_tapped(ls: &mut Lockstep, until_s: f64, frames: &mut Vec<(u64, can_proto::Frame)>, k: &mut u64) {
+    while ls.t_s < until_s - 1e-9 {
+        ls.step();
+        ls.drain_tap(|f| frames.push((*k, *f)));
+        *k += 1;
+    }
+}
+
+#[test]
+fn the_scan_cycle_with_cia402_drives_quick_stops_in_the_e_stops_cycle_and_faults_on_a_lost_heartbeat_or_an_emcy() {
+    use can_proto::{FaultCode, SupervisorState};
+    use epw_plant::{FaultKind, PlantCommand};
+    let s = scenario("paper-4deg.toml");
+    let rpdo2 =
+        |node: u8, cw: u16| move |f: &can_proto::Frame| f.id == can_proto::canopen::cob::rpdo(2, node) && f.data[..2] == cw.to_le_bytes();
+
+    // The E-stop: the quick stop goes out in the cycle that hears it.
+    let mut ls = whole_cycle(&s, ControllerKind::ClfObserver);
+    ls.tap();
+    let (mut frames, mut k) = (Vec::new(), 0u64);
+    run_tapped(&mut ls, 5.0, &mut frames, &mut k);
+    assert!(ls.cycle.cia402_master().unwrap().operation_enabled(), "driving up the ramp");
+    ls.plant.apply(PlantCommand::Fault { fault: FaultKind::EmergencyStop, duration_s: 1.0 }).unwrap();
+    run_tapped(&mut ls, 8.0, &mut frames, &mut k);
+    let heard = frames.iter().find(|(_, f)| f.id == can_proto::defs::EMERGENCY_STOP.id).map(|(k, _)| *k).expect("an EmergencyStop");
+    for node in [2u8, 3] {
+        let qs = frames.iter().find(|(_, f)| rpdo2(node, 0x0002)(f)).map(|(k, _)| *k).expect("a quick stop");
+        assert_eq!(qs, heard, "node {node}: quick stop in the cycle that heard the E-stop");
+    }
+    let w = ls.plant.plant().output().state.omega_rad_s;
+    assert!(w[0].abs() < 0.05 && w[1].abs() < 0.05, "at rest: {w:?}");
+    eprintln!("E-stop: quick stop in the cycle that heard it (cycle {heard})");
+
+    // A drive's heartbeat lost: both drives commanded off within the
+    // consumer time and three cycles of its last heartbeat.
+    let mut ls = whole_cycle(&s, ControllerKind::ClfObserver);
+    ls.tap();
+    let (mut frames, mut k) = (Vec::new(), 0u64);
+    run_tapped(&mut ls, 5.0, &mut frames, &mut k);
+    ls.plant.apply(PlantCommand::Fault { fault: FaultKind::StopHeartbeats, duration_s: 10.0 }).unwrap();
+    run_tapped(&mut ls, 6.0, &mut frames, &mut k);
+    let last_hb = frames.iter().filter(|(_, f)| f.id == 0x703).map(|(k, _)| *k).next_back().unwrap();
+    let off = frames.iter().find(|(k, f)| *k > last_hb && rpdo2(3, 0x0000)(f)).map(|(k, _)| *k).expect("the left drive disabled");
+    let other = frames
+        .iter()
+        .find(|(k, f)| *k > last_hb && (rpdo2(2, 0x0000)(f) || rpdo2(2, 0x0002)(f)))
+        .map(|(k, _)| *k)
+        .expect("the right drive stopped");
+    let consumer = epw_cycle::cia402::DrivesConfig::default().heartbeat_consumer_ms as u64;
+    eprintln!(
+        "heartbeat lost: the drives commanded off {} and {} ms after the last heartbeat (consumer {consumer} ms)",
+        off - last_hb,
+        other - last_hb
+    );
+    assert!(off.max(other) - last_hb <= consumer + 3, "{} ms", off.max(other) - last_hb);
+    assert_eq!(ls.cycle.supervisor().fault(), FaultCode::DriveFault);
+    assert!(matches!(ls.cycle.cia402_master().unwrap().fault(), Some((_, epw_cycle::cia402::DriveFault::HeartbeatLost))));
+
+    // An EMCY: a drive fault within three cycles; the chair stops and holds.
+    let mut ls = whole_cycle(&s, ControllerKind::ClfObserver);
+    ls.run(5000);
+    ls.plant.cia402_drives_mut().unwrap()[0].inject_fault(code::MOTOR_TEMPERATURE);
+    let mut at = None;
+    for k in 0..3000 {
+        let x = ls.step();
+        if at.is_none() && x.daemon.fault == FaultCode::DriveFault {
+            at = Some(k);
+        }
+    }
+    assert!(at.is_some_and(|k| k <= 3), "the supervisor's drive fault {at:?} cycles after the EMCY");
+    assert_eq!(ls.cycle.supervisor().state(), SupervisorState::Fault);
+    assert_eq!(ls.cycle.cia402_master().unwrap().fault(), Some((0, DriveFault::Emcy(code::MOTOR_TEMPERATURE))));
+    let w = ls.plant.plant().output().state.omega_rad_s;
+    assert!(w[0].abs() < 0.05 && w[1].abs() < 0.05, "held on the ramp: {w:?}");
+}

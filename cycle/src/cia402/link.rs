@@ -70,6 +70,8 @@ pub struct DriveLink {
     pub statusword: Option<u16>,
     /// When TPDO1 last came, s.
     pub tpdo1_s: Option<f64>,
+    /// When the DC link voltage last came (TPDO3), s.
+    pub supply_s: Option<f64>,
     /// Wheel speed, rad/s (0x606C, mrad/s in this profile).
     pub omega_rad_s: f64,
     /// Wheel angle, rad (0x6064, counts).
@@ -109,6 +111,7 @@ impl DriveLink {
             heartbeat_s: None,
             statusword: None,
             tpdo1_s: None,
+            supply_s: None,
             omega_rad_s: 0.0,
             position_rad: 0.0,
             torque_nm: 0.0,

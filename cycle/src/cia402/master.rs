@@ -186,6 +186,20 @@ impl Cia402Master {
         self.links.iter_mut().find(|l| l.node == node)
     }
 
+    /// Whether a frame is one of the drives' (a TPDO, an EMCY, an SDO
+    /// answer, a heartbeat from one of its nodes): the input stage hands
+    /// these to [`Cia402Master::hear`].
+    pub fn takes(&self, f: &Frame) -> bool {
+        let ours = |n: u8| self.config.nodes.contains(&n);
+        matches!(classify(f.id), Some(CobKind::Tpdo(_, n) | CobKind::Emcy(n) | CobKind::SdoTx(n) | CobKind::Heartbeat(n)) if ours(n))
+    }
+
+    /// The frames that switch both drives' bridges off at once (the
+    /// service's last word at shutdown): Disable voltage on each RPDO2.
+    pub fn disable_frames(&self) -> [Frame; 2] {
+        self.config.nodes.map(|n| Frame { id: can_proto::canopen::cob::rpdo(2, n), len: 2, data: [0; 8] })
+    }
+
     /// Hears one frame at `now_s`.
     pub fn hear(&mut self, f: &Frame, now_s: f64) {
         let Some(kind) = classify(f.id) else { return };
@@ -277,7 +291,10 @@ impl Cia402Master {
                         POSITION_ACTUAL => l.position_rad = signed / counts_per_rev * core::f64::consts::TAU,
                         TORQUE_ACTUAL => l.torque_nm = signed * 1e-3 * l.rated_torque_nm * gear,
                         CURRENT_ACTUAL => l.current_a = signed * 1e-3 * l.rated_current_a,
-                        DC_LINK_VOLTAGE => l.supply_v = raw[k] as f64 * 1e-3,
+                        DC_LINK_VOLTAGE => {
+                            l.supply_v = raw[k] as f64 * 1e-3;
+                            l.supply_s = Some(now_s);
+                        }
                         ERROR_CODE => l.error_code = raw[k] as u16,
                         _ => {}
                     }

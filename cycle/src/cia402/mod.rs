@@ -13,9 +13,11 @@
 //! scan cycle still speaks the native contract; this is the master that
 //! seam is to hold, checked against the emulated drives and python-canopen.
 
+pub mod config;
 pub mod link;
 pub mod master;
 pub mod startup;
 
+pub use config::{DriveProtocol, DrivesConfig};
 pub use link::{DriveFault, DriveLink, Phase};
 pub use master::{Cia402Master, MasterCommand, MasterConfig, Outbox};

@@ -283,6 +283,25 @@ impl ScanCycle {
     fn measure(&mut self, now_s: f64) -> Measured {
         let age = |t: Option<f64>| t.map(|t| (now_s - t).max(0.0));
         let mut x = Measured::default();
+        if let Some(c) = self.cia402.as_deref() {
+            // CiA 402 drives: each one's own speed (0x606C) and torque
+            // (0x6077, as the current k i that makes it), its TPDO1's age as
+            // the feedback's, a fault the master latched as a drive fault.
+            let timeout_s = self.supervisor.config().feedback_timeout_ms * 1e-3;
+            for w in 0..2 {
+                let l = &c.master.links[w];
+                x.feedback_age_s[w] = age(l.tpdo1_s);
+                let fresh = x.feedback_age_s[w].is_some_and(|a| a <= timeout_s);
+                x.m.omega_rad_s[w] = if fresh { l.omega_rad_s } else { 0.0 };
+                x.m.current_a[w] = l.torque_nm / self.params.k_nm_per_a;
+            }
+            x.drive_fault = c.master.fault().map(|_| FaultCode::DriveFault);
+            if let Some((inc, _)) = self.input.image.inclinometer {
+                x.m.pitch_rad = inc.pitch_rad;
+                x.m.roll_rad = inc.roll_rad;
+            }
+            return x;
+        }
         let mut resyncs = 0;
         for w in 0..2 {
             x.feedback_age_s[w] = age(self.input.image.feedback[w].map(|(_, t)| t));
@@ -330,7 +349,10 @@ impl ScanCycle {
     /// noise cycle by cycle.)
     fn update_residual(&mut self, m: &Measurement, dt: f64) {
         let p = &self.params;
-        if self.output.last_enable && self.source.judged_against_model() {
+        // With CiA 402 drives the armature is inside each drive, which closes
+        // the current loop and judges its own sensors (its faults come as
+        // EMCY and statusword): no residual here (docs/can-protocol.md).
+        if self.output.last_enable && self.source.judged_against_model() && self.cia402.is_none() {
             let alpha = (dt / (self.supervisor.config().implausible_filter_ms * 1e-3)).min(1.0);
             let mut worst = 0.0f64;
             for w in 0..2 {
@@ -500,7 +522,11 @@ impl ScanCycle {
     /// was heard, or from the start where required) is `silent`.
     fn update_battery_and_inhibit(&mut self, current_a: [f64; 2], now_s: f64, dt: f64) {
         let age = |t: f64| (now_s - t).max(0.0);
-        let supply = self.input.image.supply.map(|s| s.map(|(m, t)| (m.battery_v, age(t))));
+        let supply = match self.cia402.as_deref() {
+            // Each CiA 402 drive's DC link voltage (0x6079).
+            Some(c) => c.master.links.map(|l| l.supply_s.map(|t| (l.supply_v, age(t)))),
+            None => self.input.image.supply.map(|s| s.map(|(m, t)| (m.battery_v, age(t)))),
+        };
         let at_rest = self.supervisor.at_standstill() && self.shaper.at_rest();
         let (armature_ohm, back_emf_v) = self.fitted_armatures();
         let voltage_v = if self.output.last_enable { self.output.last_voltage_v } else { [0.0; 2] };

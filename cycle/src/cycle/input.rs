@@ -129,6 +129,7 @@ impl InputStage {
         deadline_wall_ns: Option<i64>,
         max_frames: u32,
         counters: &mut Counters,
+        mut cia402: Option<&mut crate::cia402::Cia402Master>,
     ) -> u32 {
         let mut d = Drain { now_s, deadline_wall_ns, counters, rejected: 0 };
         for n in 0..=max_frames {
@@ -146,6 +147,12 @@ impl InputStage {
             };
             d.counters.frames_rx += 1;
             match item {
+                // The CiA 402 drives' frames go to their master.
+                Received::Frame(f) if cia402.as_deref().is_some_and(|m| m.takes(&f)) => {
+                    if let Some(m) = cia402.as_deref_mut() {
+                        m.hear(&f, now_s);
+                    }
+                }
                 Received::Frame(f) => self.frame(bus, &f, &mut d),
                 Received::Foreign => d.counters.foreign += 1,
                 Received::Error(st) => {

@@ -64,6 +64,8 @@ pub struct CycleSetup {
     pub inputs: InputsConfig,
     /// The seat (`[seating]`).
     pub seating: SeatingConfig,
+    /// The drives' protocol (`[drives]`).
+    pub drives: crate::cia402::DrivesConfig,
 }
 
 impl CycleSetup {
@@ -79,6 +81,7 @@ impl CycleSetup {
             autonomy: AutonomyConfig::default(),
             inputs: InputsConfig::default(),
             seating: SeatingConfig::default(),
+            drives: crate::cia402::DrivesConfig::default(),
         }
     }
 
@@ -105,6 +108,11 @@ impl CycleSetup {
     /// The same with this `[seating]`.
     pub fn with_seating(self, seating: SeatingConfig) -> CycleSetup {
         CycleSetup { seating, ..self }
+    }
+
+    /// The same with this `[drives]`.
+    pub fn with_drives(self, drives: crate::cia402::DrivesConfig) -> CycleSetup {
+        CycleSetup { drives, ..self }
     }
 }
 
@@ -413,13 +421,22 @@ pub struct ScanCycle {
     parked_since_s: Option<f64>,
     /// Stage 3.
     output: OutputStage,
+    /// The CiA 402 drives' master, where `[drives] protocol = "cia402"`
+    /// (else the native contract: the input and output stages' own).
+    cia402: Option<Box<Cia402Drives>>,
+}
+
+/// The CiA 402 side of the drive interface: the master and its outbox.
+struct Cia402Drives {
+    master: crate::cia402::Cia402Master,
+    out: crate::cia402::Outbox,
 }
 
 impl ScanCycle {
     /// A cycle in `Init` (everything allocated here, none later), its first
     /// profile active.
     pub fn new(setup: &CycleSetup) -> ScanCycle {
-        let CycleSetup { cycle: cfg, params, profiles, clf, supervisor, battery, autonomy, inputs, seating } = *setup;
+        let CycleSetup { cycle: cfg, params, profiles, clf, supervisor, battery, autonomy, inputs, seating, drives } = *setup;
         let shaping = profiles.get(0).copied().unwrap_or_default();
         ScanCycle {
             cfg,
@@ -469,7 +486,15 @@ impl ScanCycle {
             seat: Seat::default(),
             parked_since_s: None,
             output: OutputStage::default(),
+            cia402: (drives.protocol == crate::cia402::DriveProtocol::Cia402).then(|| {
+                Box::new(Cia402Drives { master: crate::cia402::Cia402Master::new(drives.master_config()), out: Default::default() })
+            }),
         }
+    }
+
+    /// The CiA 402 drives' master, where `[drives] protocol = "cia402"`.
+    pub fn cia402_master(&self) -> Option<&crate::cia402::Cia402Master> {
+        self.cia402.as_deref().map(|c| &c.master)
     }
 
     /// Asks for profile `index` (from the status socket): applied in the
@@ -622,7 +647,43 @@ impl ScanCycle {
     /// so the drive boards hear it even from a congested bus. Returns whether
     /// it went out. Not for the real-time loop (it may sleep).
     pub fn send_final_zero(&mut self, bus: &mut impl Bus, tries: u32, wait: std::time::Duration) -> bool {
+        if let Some(c) = &self.cia402 {
+            let frames = c.master.disable_frames();
+            return frames.iter().all(|f| output::send_with_retries(bus, f, tries, wait, &mut self.counters));
+        }
         self.output.final_zero(bus, tries, wait, &mut self.counters)
+    }
+
+    /// The output stage with CiA 402 drives: the drive logic's command is a
+    /// voltage (its guards are in volts: the supply, a warm winding's
+    /// current, the slew, the brakes' hand-over); each drive gets the
+    /// torque that voltage makes in its armature, `τ = k/Ra (u − k ω −
+    /// La di/dt)`, which for the CLF is Eq. 26's torque form exactly
+    /// (docs/model.md). Enable with the brakes released walks a drive to
+    /// Operation enabled; an E-stop is a quick stop in this cycle; a reset
+    /// request clears the master's latched faults.
+    fn command_cia402(&mut self, bus: &mut impl Bus, now_s: f64, d: &Decision, reset_request: bool) {
+        let p = &self.params;
+        let didt = self.controller.current_derivative_a_s();
+        let mut torque_nm = [0.0; 2];
+        for w in 0..2 {
+            let ra = p.ra_ohm * self.ra_scale[w];
+            let emf = p.k_nm_per_a * d.measurement.omega_rad_s[w];
+            torque_nm[w] = p.k_nm_per_a / ra * (d.voltage_v[w] - emf - p.la_h * didt[w]);
+        }
+        let reset = reset_request || self.input.image.joystick.is_some_and(|(j, _)| j.reset_button);
+        let cmd = crate::cia402::MasterCommand {
+            enable: d.enable && d.release_brake,
+            quick_stop: self.input.image.emergency_stop,
+            fault_reset: reset,
+            torque_nm: if d.enable { torque_nm } else { [0.0; 2] },
+        };
+        let Some(c) = self.cia402.as_deref_mut() else { return };
+        c.master.step(now_s, &cmd, &mut c.out);
+        for f in c.out.frames() {
+            output::send_frame(bus, f, &mut self.counters);
+        }
+        self.output.record_command(d.voltage_v, d.enable);
     }
 
     /// One scan cycle at time `now_s` (monotonic, s): the input stage, the
@@ -630,9 +691,14 @@ impl ScanCycle {
     pub fn step(&mut self, bus: &mut impl Bus, now_s: f64, timing: TimingInput) -> CycleOutput {
         let dt = self.elapsed(now_s);
         self.counters.cycles += 1;
-        let rejected = self.input.drain(bus, now_s, timing.deadline_wall_ns, self.cfg.max_frames_per_cycle, &mut self.counters);
+        let master = self.cia402.as_deref_mut().map(|c| &mut c.master);
+        let rejected = self.input.drain(bus, now_s, timing.deadline_wall_ns, self.cfg.max_frames_per_cycle, &mut self.counters, master);
         let d = self.drive(now_s, dt, rejected, timing);
-        self.output.command(bus, d.voltage_v, d.enable, d.release_brake, &mut self.counters);
+        if self.cia402.is_some() {
+            self.command_cia402(bus, now_s, &d, timing.reset_request);
+        } else {
+            self.output.command(bus, d.voltage_v, d.enable, d.release_brake, &mut self.counters);
+        }
         let (state, fault) = (self.supervisor.state(), self.supervisor.fault());
         let periods = Periods {
             status_ms: self.cfg.status_period_ms,

@@ -69,6 +69,29 @@ pub(super) struct Report<'a> {
     pub user_input: Option<&'a super::UserInput>,
 }
 
+/// Sends one frame, counted (the CiA 402 drives' frames too).
+pub(super) fn send_frame(bus: &mut impl Bus, frame: &Frame, counters: &mut Counters) {
+    send(bus, frame, counters)
+}
+
+/// Sends one frame, retrying a full queue `tries` times `wait` apart (the
+/// service's last word at shutdown).
+pub(super) fn send_with_retries(bus: &mut impl Bus, frame: &Frame, tries: u32, wait: std::time::Duration, counters: &mut Counters) -> bool {
+    for _ in 0..tries {
+        match bus.try_send(frame) {
+            Ok(()) => {
+                counters.tx_frames += 1;
+                return true;
+            }
+            Err(_) => {
+                counters.tx_queue_full += 1;
+                std::thread::sleep(wait);
+            }
+        }
+    }
+    false
+}
+
 fn send(bus: &mut impl Bus, frame: &Frame, counters: &mut Counters) {
     match bus.try_send(frame) {
         Ok(()) => counters.tx_frames += 1,
@@ -78,6 +101,14 @@ fn send(bus: &mut impl Bus, frame: &Frame, counters: &mut Counters) {
 }
 
 impl OutputStage {
+    /// What the command of this cycle was, where another output stage sent
+    /// it (the CiA 402 drives').
+    pub fn record_command(&mut self, voltage_v: [f64; 2], enable: bool) {
+        self.last_voltage_v = voltage_v;
+        self.last_enable = enable;
+        self.enabled_cycles = if enable { self.enabled_cycles.saturating_add(1) } else { 0 };
+    }
+
     /// The VoltageCommand of this cycle.
     pub fn command(&mut self, bus: &mut impl Bus, voltage_v: [f64; 2], enable: bool, release_brake: bool, counters: &mut Counters) {
         let cmd = VoltageCommand { counter: self.command_counter.next_value(), enable, release_brake, voltage_v };

@@ -119,6 +119,9 @@ pub struct DaemonConfig {
     /// The seat module: its actuators, their speed bands, the memory
     /// positions (docs/driving.md, "Seating").
     pub seating: epw_cycle::seating::SeatingConfig,
+    /// The drives' protocol: the native contract or CANopen CiA 402
+    /// (docs/can-protocol.md, "CANopen drives").
+    pub drives: epw_cycle::cia402::DrivesConfig,
 }
 
 impl Default for DaemonConfig {
@@ -137,6 +140,7 @@ impl Default for DaemonConfig {
             autonomy: epw_cycle::autonomy::AutonomyConfig::default(),
             inputs: epw_cycle::inputs::InputsConfig::default(),
             seating: epw_cycle::seating::SeatingConfig::default(),
+            drives: epw_cycle::cia402::DrivesConfig::default(),
         }
     }
 }
@@ -176,6 +180,15 @@ impl DaemonConfig {
         pre("autonomy", self.autonomy.validate())?;
         pre("inputs", self.inputs.validate())?;
         pre("seating", self.seating.validate())?;
+        pre("drives", self.drives.validate())?;
+        if self.drives.protocol == epw_cycle::cia402::DriveProtocol::Cia402
+            && self.cycle.controller == epw_control::ControllerKind::OpenLoop
+        {
+            return Err(KeyError::new(
+                "drives.protocol",
+                "cia402 drives take a torque: the CLF (cycle.controller = \"clf\" or \"clf-observer\") makes one, open loop makes a voltage",
+            ));
+        }
         let (set, _) = self.profile_set()?;
         // A top speed at the overspeed bound trips it downhill, where the
         // motors run past the flat's top speed (the inputs sweep drew 1.2
@@ -262,7 +275,8 @@ impl DaemonConfig {
             .with_battery(self.battery)
             .with_autonomy(self.autonomy)
             .with_inputs(self.inputs)
-            .with_seating(self.seating);
+            .with_seating(self.seating)
+            .with_drives(self.drives);
         match self.profile_set() {
             Ok((profiles, _)) => setup.with_profiles(profiles),
             Err(_) => setup,

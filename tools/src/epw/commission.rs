@@ -38,6 +38,11 @@ pub fn commission(
     if let Some(i) = interface {
         cfg.can.interface = i;
     }
+    if cfg.drives.protocol == epw_cycle::cia402::DriveProtocol::Cia402 {
+        return Err(bad(
+            "`drives.protocol = \"cia402\"`: epw commission identifies the armature by the voltages it applies; a CiA 402 drive closes its own current loop, and its motor is commissioned with its vendor's tool (docs/can-protocol.md, \"What an integrator must set\")".into(),
+        ));
+    }
     if let Err(e) = std::fs::create_dir_all(out) {
         return Err(bad(format!("cannot create {}: {e}", out.display())));
     }
@@ -81,6 +86,7 @@ pub fn commission(
             profiles: None,
             inputs: cfg.inputs,
             seating: cfg.seating,
+            drives: cfg.drives,
         };
         match epw_tools::commission::run_lockstep(&s, setup, epw_plant::PlantConfig::default(), stage, limits) {
             Ok((log, phase)) => (log, phase, 0),

@@ -36,6 +36,8 @@ pub struct DaemonSetup {
     pub inputs: epw_cycle::inputs::InputsConfig,
     /// `[seating]` (enabled where the scenario fits a seat module).
     pub seating: epw_cycle::seating::SeatingConfig,
+    /// `[drives]` (the emulator's `[plant] drives` must match it).
+    pub drives: epw_cycle::cia402::DrivesConfig,
 }
 
 impl DaemonSetup {
@@ -49,7 +51,13 @@ impl DaemonSetup {
             profiles: None,
             inputs: Default::default(),
             seating: Default::default(),
+            drives: Default::default(),
         }
+    }
+
+    /// The same with this `[drives]`.
+    pub fn with_drives(self, drives: epw_cycle::cia402::DrivesConfig) -> DaemonSetup {
+        DaemonSetup { drives, ..self }
     }
 
     /// The same with these drive profiles.
@@ -98,7 +106,8 @@ impl DaemonSetup {
         let setup = CycleSetup::new(self.cycle, scenario.params, scenario.shaping, scenario.clf, self.supervisor)
             .with_battery(self.battery)
             .with_inputs(inputs)
-            .with_seating(seating);
+            .with_seating(seating)
+            .with_drives(self.drives);
         match profiles {
             Some(p) => setup.with_profiles(p),
             None => setup,
@@ -114,6 +123,7 @@ impl DaemonSetup {
             profiles: None,
             inputs: Default::default(),
             seating: Default::default(),
+            drives: Default::default(),
         }
     }
 }
