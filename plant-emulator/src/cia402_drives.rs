@@ -33,7 +33,24 @@ impl Emulator {
     pub(crate) fn step_cia402(&mut self, t: f64, period: f64) {
         let st = self.plant.output().state;
         let supply_v = self.supply_v();
+        let mut faults = [None; 2];
+        for (w, stream) in [(R, TX_FB_R), (L, TX_FB_L)] {
+            if !self.scenario_faults.is_empty() || self.runtime_faults.iter().any(Option::is_some) {
+                for k in self.faults_now(t) {
+                    if let FaultKind::DriveFault { target, error_code } = k
+                        && Self::targets(target, stream)
+                    {
+                        faults[w] = Some(error_code);
+                    }
+                }
+            }
+        }
         let Some(drives) = self.cia402.as_deref_mut() else { return };
+        for w in [R, L] {
+            if let Some(code) = faults[w] {
+                drives[w].inject_fault(code);
+            }
+        }
         for w in [R, L] {
             let sensed = crate::cia402::Sensed {
                 omega_rad_s: st.omega_rad_s[w],

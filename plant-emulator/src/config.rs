@@ -343,6 +343,17 @@ pub enum FaultKind {
     },
     /// Send an EmergencyStop (from the joystick node) throughout.
     EmergencyStop,
+    /// A drive faults by itself (its winding too warm, its encoder lost…):
+    /// a CiA 402 drive enters Fault and sends this EMCY error code (it
+    /// stays in Fault until reset); a native board raises its fault flag
+    /// (`over_temperature`) for as long as the fault lasts.
+    DriveFault {
+        /// Which drive (`feedback_r` or `feedback_l`).
+        target: Target,
+        /// The EMCY error code (CiA 301 Table 21: 0x4310 motor temperature).
+        #[serde(default = "motor_temperature")]
+        error_code: u16,
+    },
     /// Set drive inhibit inputs (not a fault: the charger plugged in, the
     /// seat raised), on top of those the control socket set.
     Inhibit(InhibitInputs),
@@ -389,6 +400,10 @@ pub enum FaultKind {
         #[serde(default = "kerb_torque_nm")]
         torque_nm: f64,
     },
+}
+
+fn motor_temperature() -> u16 {
+    0x4310
 }
 
 fn kerb_torque_nm() -> f64 {

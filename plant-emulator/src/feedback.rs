@@ -52,7 +52,7 @@ impl Emulator {
                 watchdog_tripped: self.drives[w].watchdog_tripped,
                 over_current: over || current_a.abs() > self.cfg.drive_over_current_a,
                 under_voltage: false,
-                over_temperature: false,
+                over_temperature: self.fault_on(t, |k| matches!(k, FaultKind::DriveFault { target, .. } if Self::targets(*target, stream))),
             };
             let counter = self.next_counter(stream, t);
             let fb = MotorFeedback { side, counter, position_counts: counts, current_a, flags };

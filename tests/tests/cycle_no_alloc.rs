@@ -422,3 +422,39 @@ fn the_canopen_master_and_the_torque_law_allocate_nothing() {
     assert!(faulted && master.operation_enabled() && enabled_periods > 7000, "{enabled_periods} periods enabled");
     assert_eq!(in_master, 0, "the master and the torque law allocated {in_master} times");
 }
+
+/// The scan cycle with CiA 402 drives (`[drives] protocol = "cia402"`):
+/// the master's bring-up, driving the paper's ramp, an E-stop, a drive's
+/// EMCY and the reset: no allocation in the cycle.
+#[test]
+fn the_cycle_with_cia402_drives_allocates_nothing() {
+    use epw_plant::{FaultKind, PlantCommand};
+    let s = Scenario::load(&std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/scenarios/paper-4deg.toml")).unwrap();
+    let drives = epw_cycle::cia402::DrivesConfig { protocol: epw_cycle::cia402::DriveProtocol::Cia402, ..Default::default() };
+    let setup = epw_tools::sim::DaemonSetup::for_scenario(&s, ControllerKind::ClfObserver).with_drives(drives);
+    let plant_cfg = epw_plant::PlantConfig { drives: epw_plant::DriveProtocol::Cia402, ..epw_plant::PlantConfig::default() };
+    let mut ls = Lockstep::with_setup(&s, setup, plant_cfg).unwrap();
+    let mut in_cycle = 0u64;
+    let mut faulted = false;
+    for n in 0..12_000u64 {
+        match n {
+            4000 => ls.plant.apply(PlantCommand::Fault { fault: FaultKind::EmergencyStop, duration_s: 0.5 }).unwrap(),
+            7000 => ls
+                .plant
+                .apply(PlantCommand::Fault {
+                    fault: FaultKind::DriveFault { target: epw_plant::Target::FeedbackL, error_code: 0x4310 },
+                    duration_s: 0.1,
+                })
+                .unwrap(),
+            9000 => ls.plant.apply(PlantCommand::ResetButton { duration_ms: 200.0 }).unwrap(),
+            _ => {}
+        }
+        ls.plant.step(&mut ls.plant_bus);
+        let before = allocations();
+        ls.cycle.step(&mut ls.daemon_bus, n as f64 * 1e-3, ls.timing);
+        in_cycle += allocations() - before;
+        faulted |= ls.cycle.cia402_master().is_some_and(|m| m.fault().is_some());
+    }
+    assert!(faulted, "the EMCY reached the master");
+    assert_eq!(in_cycle, 0, "the scan cycle with CiA 402 drives allocated {in_cycle} times");
+}

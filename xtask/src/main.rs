@@ -320,7 +320,7 @@ fn shipped_sweeps() -> Result<()> {
 }
 
 /// The sweeps the gate runs whole.
-const SHIPPED_SWEEPS: [&str; 5] = ["drive", "robustness", "faults", "envelope", "inputs"];
+const SHIPPED_SWEEPS: [&str; 6] = ["drive", "robustness", "faults", "faults-cia402", "envelope", "inputs"];
 
 /// What the chair's process must never link: the web console's stack, the
 /// plots, the sweep's thread pool and progress bar, identification's

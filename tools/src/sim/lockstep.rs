@@ -114,8 +114,13 @@ impl DaemonSetup {
         }
     }
 
-    /// The shipped defaults with `kind` at the scenario's control rate.
+    /// The shipped defaults with `kind` at the scenario's control rate; the
+    /// drives' protocol the emulated chair's (`[plant] drives`).
     pub fn for_scenario(s: &Scenario, kind: ControllerKind) -> DaemonSetup {
+        let protocol = match s.plant.drives {
+            Some(epw_plant::DriveProtocol::Cia402) => epw_cycle::cia402::DriveProtocol::Cia402,
+            _ => epw_cycle::cia402::DriveProtocol::Epw,
+        };
         DaemonSetup {
             cycle: CycleConfig { period_ms: 1e3 / s.control_rate_hz, controller: kind, ..CycleConfig::default() },
             supervisor: SupervisorConfig::default(),
@@ -123,7 +128,7 @@ impl DaemonSetup {
             profiles: None,
             inputs: Default::default(),
             seating: Default::default(),
-            drives: Default::default(),
+            drives: epw_cycle::cia402::DrivesConfig { protocol, ..Default::default() },
         }
     }
 }

@@ -84,6 +84,8 @@ pub fn reaction_bound_s(
         }
         FaultKind::StopJoystick => Some(joy),
         FaultKind::OverCurrent { .. } => Some(sup.over_current_ms * 1e-3 + slack),
+        // A drive's own fault: its flag or its EMCY is heard in the next cycle.
+        FaultKind::DriveFault { .. } => Some(slack),
         FaultKind::EmergencyStop => Some(slack),
         // An inhibit input is not a fault, but the chair must stop for it
         // as promptly: within the inputs' period.
@@ -128,6 +130,9 @@ pub fn may_be_implausible(kind: &FaultKind) -> bool {
         | FaultKind::StopHeartbeats
         | FaultKind::Flood { .. }
         | FaultKind::OverCurrent { .. } => true,
+        // A drive that stops by itself makes its wheel disagree with the
+        // command until the supervisor has heard why.
+        FaultKind::DriveFault { .. } => true,
         FaultKind::StopJoystick
         | FaultKind::EmergencyStop
         | FaultKind::Inhibit(_)
