@@ -157,6 +157,19 @@ fn print_envelope(c: &DaemonConfig) {
             }
         }
         print_seating(&c.seating);
+        print_drives(&c.drives);
+    }
+}
+
+/// `check-config`'s drives line: the protocol and, for CiA 402, the
+/// master's timings.
+fn print_drives(d: &epw_cycle::cia402::DrivesConfig) {
+    match d.protocol {
+        epw_cycle::cia402::DriveProtocol::Epw => println!("# drives: the native contract (VoltageCommand, MotorFeedback, DriveSupply)"),
+        epw_cycle::cia402::DriveProtocol::Cia402 => println!(
+            "# drives: CANopen CiA 402, nodes 2 (right) and 3 (left), cyclic synchronous torque; their heartbeat every {} ms, lost after {} ms; they stop {} ms after epwd's; torque limit {} ‰ of rated",
+            d.drive_heartbeat_ms, d.heartbeat_consumer_ms, d.master_heartbeat_timeout_ms, d.max_torque_per_mille
+        ),
     }
 }
 
