@@ -86,7 +86,9 @@ pub fn truth_points(log: &[Logged]) -> Vec<[f64; 3]> {
 /// The time of the daemon's first VoltageCommand and of the emulator's first
 /// frame in the log: the two traces' zeros on the log's clock.
 pub fn origins(log: &[Logged]) -> (f64, f64) {
-    let daemon = log.iter().find(|l| l.frame.id == 0x020).map(|l| l.t_s).unwrap_or(f64::NAN);
+    // The daemon's first cycle sends its VoltageCommand, or with CiA 402
+    // drives the master's NMT reset.
+    let daemon = log.iter().find(|l| l.frame.id == 0x020 || l.frame.id == 0x000).map(|l| l.t_s).unwrap_or(f64::NAN);
     let plant = log.iter().find(|l| l.frame.id == 0x040 || l.frame.id == 0x030).map(|l| l.t_s).unwrap_or(f64::NAN);
     (daemon, plant)
 }

@@ -1209,11 +1209,17 @@ fn paper_scenario_with_cia402_drives_over_vcan_tracks_as_the_native_contract() {
         },
     );
     assert_eq!(run.wait_plant(limit), Some(0), "epw-plant ran the scenario");
-    let st = run.status();
     let log_path = run.stop();
     eprintln!("epwd events:\n{}", run.daemon_events());
-    assert_eq!(st["fault"], "None", "{st}");
     let log = wire::read_log(&log_path);
+    // No fault while the scenario ran (after it, the emulator has gone and
+    // the feedback with it).
+    let t_end = log.iter().filter(|l| l.frame.id == defs::PLANT_TRUTH.id).map(|l| l.t_s).next_back().unwrap();
+    let faulted = log.iter().find(|l| {
+        l.t_s < t_end - 0.05
+            && matches!(can_proto::Message::decode(&l.frame), Ok(can_proto::Message::DaemonStatus(d)) if d.state == can_proto::SupervisorState::Fault)
+    });
+    assert!(faulted.is_none(), "epwd in Fault at {:?} s", faulted.map(|l| l.t_s));
     let rms = daemon_rms(&s, kind, &run, &log);
     eprintln!(
         "paper-4deg over vcan: tracking RMS {rms:.5} rad/s with CiA 402 drives, {rms_native:.5} rad/s native: ratio {:.3}",
