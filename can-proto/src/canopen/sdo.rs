@@ -52,6 +52,25 @@ fn expedited_len(b0: u8) -> u8 {
     if b0 & 0b01 != 0 { 4 - ((b0 >> 2) & 0b11) } else { 4 }
 }
 
+/// Byte 0 of an expedited transfer of `len` (1–4) bytes: the command
+/// specifier, the count of unused bytes, the expedited and size bits.
+fn expedited_b0(cs: u8, len: u8) -> u8 {
+    (cs << 5) | ((4 - len.clamp(1, 4)) << 2) | 0b11
+}
+
+/// An SDO frame's data, index, sub-index and payload.
+type Parts<'a> = (&'a [u8; 8], u16, u8, [u8; 4]);
+
+/// An SDO frame's parts, or why it is not one (its length).
+fn parts(f: &Frame) -> Result<Parts<'_>, SdoError> {
+    if f.len != 8 {
+        return Err(SdoError::WrongLength(f.len));
+    }
+    let d = &f.data;
+    let (index, sub) = mux(d);
+    Ok((d, index, sub, [d[4], d[5], d[6], d[7]]))
+}
+
 fn mux(d: &[u8; 8]) -> (u16, u8) {
     (u16::from_le_bytes([d[1], d[2]]), d[3])
 }
@@ -88,10 +107,7 @@ impl SdoRequest {
     pub fn encode(&self, node: u8) -> Frame {
         let id = super::cob::SDO_RX + node as u16;
         match *self {
-            SdoRequest::Download { index, sub, data, len } => {
-                let n = 4 - len.clamp(1, 4);
-                frame(id, (CCS_DOWNLOAD_INIT << 5) | (n << 2) | 0b11, index, sub, data)
-            }
+            SdoRequest::Download { index, sub, data, len } => frame(id, expedited_b0(CCS_DOWNLOAD_INIT, len), index, sub, data),
             SdoRequest::Upload { index, sub } => frame(id, CCS_UPLOAD_INIT << 5, index, sub, [0; 4]),
             SdoRequest::Abort { index, sub, code } => frame(id, CS_ABORT << 5, index, sub, code.to_le_bytes()),
         }
@@ -99,12 +115,7 @@ impl SdoRequest {
 
     /// The request a frame carries (its node is the COB-ID's).
     pub fn decode(f: &Frame) -> Result<SdoRequest, SdoError> {
-        if f.len != 8 {
-            return Err(SdoError::WrongLength(f.len));
-        }
-        let d = &f.data;
-        let (index, sub) = mux(d);
-        let payload = [d[4], d[5], d[6], d[7]];
+        let (d, index, sub, payload) = parts(f)?;
         match d[0] >> 5 {
             CCS_DOWNLOAD_INIT if d[0] & 0b10 != 0 => Ok(SdoRequest::Download { index, sub, data: payload, len: expedited_len(d[0]) }),
             CCS_UPLOAD_INIT => Ok(SdoRequest::Upload { index, sub }),
@@ -129,22 +140,14 @@ impl SdoResponse {
         let id = super::cob::SDO_TX + node as u16;
         match *self {
             SdoResponse::Downloaded { index, sub } => frame(id, SCS_DOWNLOAD_INIT << 5, index, sub, [0; 4]),
-            SdoResponse::Uploaded { index, sub, data, len } => {
-                let n = 4 - len.clamp(1, 4);
-                frame(id, (SCS_UPLOAD_INIT << 5) | (n << 2) | 0b11, index, sub, data)
-            }
+            SdoResponse::Uploaded { index, sub, data, len } => frame(id, expedited_b0(SCS_UPLOAD_INIT, len), index, sub, data),
             SdoResponse::Abort { index, sub, code } => frame(id, CS_ABORT << 5, index, sub, code.to_le_bytes()),
         }
     }
 
     /// The answer a frame carries.
     pub fn decode(f: &Frame) -> Result<SdoResponse, SdoError> {
-        if f.len != 8 {
-            return Err(SdoError::WrongLength(f.len));
-        }
-        let d = &f.data;
-        let (index, sub) = mux(d);
-        let payload = [d[4], d[5], d[6], d[7]];
+        let (d, index, sub, payload) = parts(f)?;
         match d[0] >> 5 {
             SCS_DOWNLOAD_INIT => Ok(SdoResponse::Downloaded { index, sub }),
             SCS_UPLOAD_INIT if d[0] & 0b10 != 0 => Ok(SdoResponse::Uploaded { index, sub, data: payload, len: expedited_len(d[0]) }),

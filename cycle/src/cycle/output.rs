@@ -193,21 +193,8 @@ impl OutputStage {
     /// Returns whether it went out. Not for the real-time loop (it may
     /// sleep).
     pub fn final_zero(&mut self, bus: &mut impl Bus, tries: u32, wait: std::time::Duration, counters: &mut Counters) -> bool {
-        for _ in 0..tries {
-            let cmd =
-                VoltageCommand { counter: self.command_counter.next_value(), enable: false, release_brake: false, voltage_v: [0.0; 2] };
-            match bus.try_send(&cmd.encode()) {
-                Ok(()) => {
-                    counters.tx_frames += 1;
-                    return true;
-                }
-                Err(_) => {
-                    counters.tx_queue_full += 1;
-                    std::thread::sleep(wait);
-                }
-            }
-        }
-        false
+        let cmd = VoltageCommand { counter: self.command_counter.next_value(), enable: false, release_brake: false, voltage_v: [0.0; 2] };
+        send_with_retries(bus, &cmd.encode(), tries, wait, counters)
     }
 }
 
