@@ -286,6 +286,10 @@ fn run_daemon(config: &std::path::Path, interface: Option<String>, status_socket
     // And its own VoltageCommand: heard, it is another controller's.
     let mut consumed: Vec<u16> = can_proto::defs::consumed_by(&[can_proto::defs::Node::Epwd]).map(|m| m.id).collect();
     consumed.push(can_proto::defs::VOLTAGE_COMMAND.id);
+    // CiA 402 drives: their TPDOs, EMCYs, SDO answers and heartbeats.
+    if cfg.drives.protocol == epw_cycle::cia402::DriveProtocol::Cia402 {
+        consumed.extend(can_proto::canopen::epw402::master_receives());
+    }
     let bus = match can_bus::SocketCanBus::open(&cfg.can.interface, &can_bus::SocketOptions { receive_ids: consumed, error_frames: true }) {
         Ok(b) => b,
         Err(e) => {

@@ -309,8 +309,15 @@ fn open_bus(interface: &str, cfg: &PlantConfig, free_run: bool) -> Result<can_bu
     let socket = SocketCanBus::open(
         interface,
         &SocketOptions {
-            // What the table says the devices it plays consume.
-            receive_ids: can_proto::defs::consumed_by(&EMULATED).map(|m| m.id).collect(),
+            // What the table says the devices it plays consume, and, where
+            // they are CiA 402 drives, what the CANopen master sends them.
+            receive_ids: {
+                let mut ids: Vec<u16> = can_proto::defs::consumed_by(&EMULATED).map(|m| m.id).collect();
+                if cfg.drives == epw_plant::DriveProtocol::Cia402 {
+                    ids.extend(can_proto::canopen::epw402::drives_receive());
+                }
+                ids
+            },
             error_frames: true,
         },
     )

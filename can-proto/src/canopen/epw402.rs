@@ -96,6 +96,45 @@ impl PdoDef {
     }
 }
 
+/// What the master must receive from the two drives: their TPDOs, EMCYs,
+/// SDO answers and heartbeats (a socket's receive filter).
+pub fn master_receives() -> [u16; 14] {
+    let mut ids = [0u16; 14];
+    let mut n = 0;
+    for node in [NODE_R, NODE_L] {
+        for p in PDOS.iter().filter(|p| !p.receive) {
+            ids[n] = p.cob_id(node);
+            n += 1;
+        }
+        for base in [super::cob::EMCY, super::cob::SDO_TX, super::cob::HEARTBEAT] {
+            ids[n] = base + node as u16;
+            n += 1;
+        }
+    }
+    // Two spare entries repeat the last: a filter list may hold duplicates.
+    while n < ids.len() {
+        ids[n] = ids[n - 1];
+        n += 1;
+    }
+    ids
+}
+
+/// What the two drives must receive from the master: NMT, SYNC, their
+/// RPDOs and SDO requests, and the master's heartbeat (node 1).
+pub fn drives_receive() -> [u16; 9] {
+    let mut ids = [super::cob::NMT, super::cob::SYNC, super::cob::HEARTBEAT + 1, 0, 0, 0, 0, 0, 0];
+    let mut n = 3;
+    for node in [NODE_R, NODE_L] {
+        for p in PDOS.iter().filter(|p| p.receive) {
+            ids[n] = p.cob_id(node);
+            n += 1;
+        }
+        ids[n] = super::cob::SDO_RX + node as u16;
+        n += 1;
+    }
+    ids
+}
+
 /// The profile's PDO with this COB-ID for `node`, if any.
 pub fn pdo_by_cob(id: u16, node: u8) -> Option<&'static PdoDef> {
     PDOS.iter().find(|p| p.cob_id(node) == id)
@@ -114,6 +153,32 @@ mod tests {
                 assert_eq!(pdo_by_cob(p.cob_id(node), node).map(|d| d.name), Some(p.name));
             }
         }
+    }
+
+    #[test]
+    fn the_receive_lists_hold_every_frame_each_side_hears() {
+        use super::super::{CobKind, classify};
+        let master = master_receives();
+        let drives = drives_receive();
+        for node in [NODE_R, NODE_L] {
+            for p in &PDOS {
+                let list: &[u16] = if p.receive { &drives } else { &master };
+                assert!(list.contains(&p.cob_id(node)), "{} of node {node}", p.name);
+            }
+        }
+        for id in master {
+            assert!(
+                matches!(classify(id), Some(CobKind::Tpdo(..) | CobKind::Emcy(_) | CobKind::SdoTx(_) | CobKind::Heartbeat(_))),
+                "{id:#x}"
+            );
+        }
+        for id in drives {
+            assert!(
+                matches!(classify(id), Some(CobKind::Nmt | CobKind::Sync | CobKind::Rpdo(..) | CobKind::SdoRx(_) | CobKind::Heartbeat(1))),
+                "{id:#x}"
+            );
+        }
+        assert!(drives.contains(&0x000) && drives.contains(&0x080) && drives.contains(&0x701));
     }
 
     #[test]
