@@ -233,6 +233,43 @@ fn parse_timestamp(tok: &str) -> Result<f64, LogError> {
     inner.parse::<f64>().map_err(|_| LogError::BadTimestamp)
 }
 
+/// Parses a frame as `cansend` takes it and `candump -l` writes it:
+/// `123#11223344`, `12345678#…` (extended), `123#R` / `123#R4` (remote),
+/// `.` between bytes allowed; `123##1…` (CAN FD) refused. What
+/// [`crate::encode::write_cansend`] writes, and the CiA 402 bench's lines.
+pub fn parse_cansend(body: &str) -> Result<LogFrame, LogError> {
+    let (id, data) = body.split_once('#').ok_or(LogError::BadId)?;
+    parse_id_data(id, data)
+}
+
+/// The identifier and data of a `ID#DATA` body.
+fn parse_id_data(id: &str, data: &str) -> Result<LogFrame, LogError> {
+    let (id, extended, error) = parse_id(id)?;
+    if data.starts_with('#') {
+        return Err(LogError::CanFd);
+    }
+    if let Some(rest) = data.strip_prefix('R').or_else(|| data.strip_prefix('r')) {
+        let len = match rest.as_bytes() {
+            [] => 0,
+            [d] if d.is_ascii_digit() && *d <= b'8' => d - b'0',
+            _ => return Err(LogError::BadLength),
+        };
+        return Ok(LogFrame { id, extended, remote: true, len, data: [0; 8], error });
+    }
+    let mut bytes = [0u8; 8];
+    let mut n = 0usize;
+    let mut nibbles = data.bytes().filter(|&b| b != b'.');
+    while let Some(hi) = nibbles.next() {
+        let lo = nibbles.next().ok_or(LogError::BadData)?;
+        if n == 8 {
+            return Err(LogError::BadLength);
+        }
+        bytes[n] = (hex_digit(hi).ok_or(LogError::BadData)? << 4) | hex_digit(lo).ok_or(LogError::BadData)?;
+        n += 1;
+    }
+    Ok(LogFrame { id, extended, remote: false, len: n as u8, data: bytes, error })
+}
+
 /// Parses one line of `candump` output.
 pub fn parse_line(line: &str) -> Result<LogLine<'_>, LogError> {
     if line.starts_with('\t') && !line.trim().is_empty() {
@@ -273,31 +310,7 @@ pub fn parse_line(line: &str) -> Result<LogLine<'_>, LogError> {
         if toks.next().is_some() {
             return Err(LogError::TrailingText);
         }
-        let (id, extended, error) = parse_id(id)?;
-        if data.starts_with('#') {
-            return Err(LogError::CanFd);
-        }
-        if let Some(rest) = data.strip_prefix('R').or_else(|| data.strip_prefix('r')) {
-            let len = match rest.as_bytes() {
-                [] => 0,
-                [d] if d.is_ascii_digit() && *d <= b'8' => d - b'0',
-                _ => return Err(LogError::BadLength),
-            };
-            LogFrame { id, extended, remote: true, len, data: [0; 8], error }
-        } else {
-            let mut bytes = [0u8; 8];
-            let mut n = 0usize;
-            let mut nibbles = data.bytes().filter(|&b| b != b'.');
-            while let Some(hi) = nibbles.next() {
-                let lo = nibbles.next().ok_or(LogError::BadData)?;
-                if n == 8 {
-                    return Err(LogError::BadLength);
-                }
-                bytes[n] = (hex_digit(hi).ok_or(LogError::BadData)? << 4) | hex_digit(lo).ok_or(LogError::BadData)?;
-                n += 1;
-            }
-            LogFrame { id, extended, remote: false, len: n as u8, data: bytes, error }
-        }
+        parse_id_data(id, data)?
     } else {
         // Default format: ID [n] bytes… or ID [n] remote request.
         let (id, extended, error) = parse_id(body)?;

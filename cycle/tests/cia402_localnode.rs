@@ -18,17 +18,13 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 
 fn hex(f: &Frame) -> String {
-    let mut s = format!("{:03X}#", f.id);
-    for b in f.bytes() {
-        s.push_str(&format!("{b:02X}"));
-    }
+    let mut s = String::new();
+    can_proto::encode::write_cansend(&mut s, f).unwrap();
     s
 }
 
 fn unhex(s: &str) -> Frame {
-    let (id, data) = s.split_once('#').expect("ID#HEX");
-    let bytes: Vec<u8> = (0..data.len() / 2).map(|k| u8::from_str_radix(&data[2 * k..2 * k + 2], 16).unwrap()).collect();
-    Frame::new(u16::from_str_radix(id, 16).unwrap(), &bytes).unwrap()
+    can_proto::log::parse_cansend(s).ok().and_then(|f| f.to_frame()).unwrap_or_else(|| panic!("not ID#HEX: {s}"))
 }
 
 #[test]

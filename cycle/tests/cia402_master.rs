@@ -240,6 +240,20 @@ fn an_emcy_or_a_drive_fault_is_a_fault_and_a_fault_reset_brings_the_drives_back(
         matches!(f, DriveFault::NmtLeftOperational(_) | DriveFault::Emcy(code::COMMUNICATION) | DriveFault::LeftOperationEnabled(_)),
         "{f:?}"
     );
+    // One period of fault reset restarts it: its communication reset, its
+    // boot-up, its start-up again, and both drives drive.
+    for _ in 0..100 {
+        rig.period(&DRIVE);
+    }
+    let sent_before = rig.sent.len();
+    rig.period(&reset);
+    assert_eq!(rig.master.fault(), None);
+    let t = rig.run_until(&DRIVE, 1.0, |r| r.master.operation_enabled()).expect("restarted to Operation enabled");
+    let again: Vec<&Frame> = rig.sent[sent_before..].iter().map(|(_, f)| f).collect();
+    assert!(again.contains(&&can_proto::canopen::NmtCommand::ResetCommunication.encode(3)), "node 3's communication reset");
+    assert!(again.contains(&&can_proto::canopen::NmtCommand::Start.encode(3)), "node 3 started again");
+    assert!(!again.contains(&&can_proto::canopen::NmtCommand::ResetCommunication.encode(2)), "node 2 left alone");
+    eprintln!("NMT stop from elsewhere: {f:?}; a reset restarted the drive, Operation enabled {:.0} ms later", t * 1e3);
 }
 
 #[test]

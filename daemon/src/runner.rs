@@ -79,6 +79,40 @@ pub struct CycleSnapshot {
     pub current_limit_a: [f64; 2],
     /// The seat, where `[seating] enabled`.
     pub seat: Option<epw_cycle::cycle::SeatReport>,
+    /// The CiA 402 drives, where `[drives] protocol = "cia402"`.
+    pub drives: Option<DrivesReport>,
+}
+
+/// The CiA 402 drives as the master sees them (the status socket, and the
+/// black box's record of a DriveFault).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DrivesReport {
+    /// Node ids `[R, L]`.
+    pub nodes: [u8; 2],
+    /// Each drive's 402 state, from its last statusword.
+    pub state402: [Option<can_proto::canopen::State402>; 2],
+    /// Each drive's NMT state, from its last heartbeat.
+    pub nmt: [Option<can_proto::NmtState>; 2],
+    /// The fault latched now, with the drive's index `[R, L]`.
+    pub fault: Option<(usize, epw_cycle::cia402::DriveFault)>,
+    /// The fault latched last, kept after its reset.
+    pub last_fault: Option<(usize, epw_cycle::cia402::DriveFault)>,
+    /// Frames from each drive the master could not take.
+    pub rejected: [u32; 2],
+}
+
+impl DrivesReport {
+    /// The master's view now.
+    pub fn of(m: &epw_cycle::cia402::Cia402Master) -> DrivesReport {
+        DrivesReport {
+            nodes: m.config().nodes,
+            state402: [m.links[0].state(), m.links[1].state()],
+            nmt: [m.links[0].nmt, m.links[1].nmt],
+            fault: m.fault(),
+            last_fault: m.last_fault(),
+            rejected: [m.links[0].rejected, m.links[1].rejected],
+        }
+    }
 }
 
 impl Default for CycleSnapshot {
@@ -112,6 +146,7 @@ impl Default for CycleSnapshot {
             winding_temp_c: [f64::NAN; 2],
             current_limit_a: [f64::INFINITY; 2],
             seat: None,
+            drives: None,
         }
     }
 }
@@ -528,6 +563,7 @@ fn publish(
     s.reload_pending = state.pending.is_some();
     s.profile = cycle.active_profile();
     s.seat = cycle.seating_enabled().then(|| cycle.seat());
+    s.drives = cycle.cia402_master().map(DrivesReport::of);
     let b = cycle.battery_status();
     s.battery_level = b.level;
     s.battery_v = b.measured_v;

@@ -133,6 +133,22 @@ pub fn status_table(v: &Value) -> String {
         _ => "unknown".into(),
     };
     row(&mut o, "windings", format!("{} °C; current limit {} A", pair(&w["temp_c"], 1), pair(&w["current_limit_a"], 1)));
+    if let Some(d) = v.get("drives").filter(|d| !d.is_null()) {
+        let states = |k: usize| format!("{} ({})", s(&d["state402"][k]), s(&d["nmt"][k]));
+        let fault = |f: &Value| {
+            if f.is_null() {
+                "none".to_string()
+            } else {
+                let code = f["error_code"].as_u64().map(|c| format!(" 0x{c:04X} ({})", s(&f["meaning"]))).unwrap_or_default();
+                format!("{} (node {}): {}{code}", s(&f["wheel"]), f["node"], s(&f["fault"]))
+            }
+        };
+        row(
+            &mut o,
+            "drives",
+            format!("CiA 402: R {} L {}; fault {}; last {}", states(0), states(1), fault(&d["fault"]), fault(&d["last_fault"])),
+        );
+    }
     row(&mut o, "wheels", format!("{} rad/s (reference {} rad/s)", pair(&v["wheel_speed_rad_s"], 2), pair(&v["reference_rad_s"], 2)));
     row(
         &mut o,
@@ -182,13 +198,14 @@ pub fn status_table(v: &Value) -> String {
 pub fn fault_line(r: &crate::service::blackbox::FaultRecord) -> String {
     let last = r.cycles.last();
     format!(
-        "{} (t = {:.3} s): {} -> {} ({}, code {}); last cycle: speeds {:?} rad/s, voltages {:?} V, Enable {}; battery {} {}, profile {}{}; {} cycles kept{}",
+        "{} (t = {:.3} s): {} -> {} ({}, code {}{}); last cycle: speeds {:?} rad/s, voltages {:?} V, Enable {}; battery {} {}, profile {}{}; {} cycles kept{}",
         iso8601(r.time_unix_s),
         r.t_s,
         r.from,
         r.to,
         r.cause,
         r.fault_code,
+        r.drive.as_ref().map(drive_text).unwrap_or_default(),
         last.map(|c| c.omega_rad_s).unwrap_or_default(),
         last.map(|c| c.voltage_v).unwrap_or_default(),
         last.map(|c| c.enable).unwrap_or(false),
@@ -199,6 +216,12 @@ pub fn fault_line(r: &crate::service::blackbox::FaultRecord) -> String {
         r.cycles.len(),
         if r.commit.is_empty() { String::new() } else { format!("; epwd {} ({})", r.version, &r.commit[..r.commit.len().min(12)]) }
     )
+}
+
+/// Which CiA 402 drive faulted and why, after the fault's code.
+fn drive_text(d: &crate::service::blackbox::DriveFaultRecord) -> String {
+    let code = d.error_code.map(|c| format!(" 0x{c:04X} ({})", d.meaning)).unwrap_or_default();
+    format!("; drive {} (node {}): {}{code}", d.wheel, d.node, d.fault)
 }
 
 /// The answer to `reset`, `profile` or `reload` in a sentence.
@@ -306,9 +329,20 @@ mod tests {
             version: "0.1.0".into(),
             commit: "0123456789abcdef0123456789abcdef01234567".into(),
             config_sha256: String::new(),
+            drive: None,
         };
         let l = fault_line(&r);
         assert!(l.starts_with("2026-12-18T07:46:40.250Z (t = 12.500 s): Driving -> Fault (EmergencyStop, code 3)"), "{l}");
         assert!(l.ends_with("; epwd 0.1.0 (0123456789ab)"), "{l}");
+        // A CiA 402 drive's EMCY: which drive, its code and what it means.
+        let f = epw_cycle::cia402::DriveFault::Emcy(0x4310);
+        let r = FaultRecord {
+            cause: "DriveFault".into(),
+            fault_code: 5,
+            drive: Some(crate::service::blackbox::DriveFaultRecord::of(0, 2, &f)),
+            ..r
+        };
+        let l = fault_line(&r);
+        assert!(l.contains("(DriveFault, code 5; drive R (node 2): EMCY 0x4310 (motor over-temperature)); last cycle"), "{l}");
     }
 }

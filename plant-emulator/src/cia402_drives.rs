@@ -5,7 +5,8 @@
 //! what it sends goes on the bus after the period, as the native boards'
 //! feedback does. The feedback faults act on a drive's frames: dropped
 //! feedback silences the drive (its PDOs, heartbeats and EMCYs), stopped
-//! heartbeats drop its heartbeats.
+//! heartbeats drop its heartbeats; the sensor faults on what the drive
+//! senses (its current loop and its actual values).
 
 use crate::{Emulator, FaultKind, TX_FB_L, TX_FB_R};
 use can_bus::Bus;
@@ -45,6 +46,33 @@ impl Emulator {
                 }
             }
         }
+        // The drive's own sensors: a dead current sensor reads 0 (its
+        // current loop then runs open, and its following error sees it); a
+        // stuck one holds its reading; a stuck encoder holds the angle and
+        // reads no speed.
+        let mut sensed = [R, L].map(|w| crate::cia402::Sensed {
+            omega_rad_s: st.omega_rad_s[w],
+            current_a: st.current_a[w],
+            position_rad: st.theta_rad[w],
+            supply_v,
+        });
+        for (w, stream) in [(R, TX_FB_R), (L, TX_FB_L)] {
+            let bits = self.sensor_faults(t, stream);
+            let x = &mut sensed[w];
+            let stuck = &mut self.stuck_cia402[w];
+            if bits & 1 != 0 {
+                x.current_a = 0.0;
+            }
+            stuck.0 = if bits & 2 != 0 { Some(stuck.0.unwrap_or(x.current_a)) } else { None };
+            stuck.1 = if bits & 4 != 0 { Some(stuck.1.unwrap_or(x.position_rad)) } else { None };
+            if let Some(i) = stuck.0 {
+                x.current_a = i;
+            }
+            if let Some(p) = stuck.1 {
+                x.position_rad = p;
+                x.omega_rad_s = 0.0;
+            }
+        }
         let Some(drives) = self.cia402.as_deref_mut() else { return };
         for w in [R, L] {
             if let Some(code) = faults[w] {
@@ -52,12 +80,7 @@ impl Emulator {
             }
         }
         for w in [R, L] {
-            let sensed = crate::cia402::Sensed {
-                omega_rad_s: st.omega_rad_s[w],
-                current_a: st.current_a[w],
-                position_rad: st.theta_rad[w],
-                supply_v,
-            };
+            let sensed = sensed[w];
             let u = drives[w].step(t, period, sensed);
             let on = drives[w].torque_on();
             let b = &mut self.drives[w];

@@ -80,16 +80,8 @@ pub struct PlantConfig {
     pub drives: DriveProtocol,
 }
 
-/// The drive boards' protocol.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DriveProtocol {
-    /// The native contract (docs/can-protocol.md).
-    #[default]
-    Epw,
-    /// CANopen, CiA 402 (docs/can-protocol.md, "CANopen drives").
-    Cia402,
-}
+/// The drive boards' protocol (the daemon's `[drives] protocol` is the same enum).
+pub use can_proto::canopen::DriveProtocol;
 
 impl Default for PlantConfig {
     fn default() -> Self {

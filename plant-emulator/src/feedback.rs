@@ -23,19 +23,7 @@ impl Emulator {
             let mut current_a = if over { 1.2 * self.cfg.drive_over_current_a } else { self.quantise_current(st.current_a[w]) };
             // Sensor faults: a dead current sensor reads 0; a stuck one, and
             // a stuck encoder, hold what they read at the fault's onset.
-            let on = |k: &FaultKind| -> u8 {
-                match k {
-                    FaultKind::DeadCurrentSensor { target } if Self::targets(*target, stream) => 1,
-                    FaultKind::StuckCurrentSensor { target } if Self::targets(*target, stream) => 2,
-                    FaultKind::StuckEncoder { target } if Self::targets(*target, stream) => 4,
-                    _ => 0,
-                }
-            };
-            let sensor = if self.scenario_faults.is_empty() && self.runtime_faults.iter().all(Option::is_none) {
-                0
-            } else {
-                self.faults_now(t).fold(0, |acc, k| acc | on(&k))
-            };
+            let sensor = self.sensor_faults(t, stream);
             if sensor & 1 != 0 {
                 current_a = 0.0;
             }
@@ -61,6 +49,24 @@ impl Emulator {
             } else {
                 self.send_stream(bus, stream, fb.encode(), t);
             }
+        }
+    }
+
+    /// The sensor faults on drive `stream` at `t`: bit 0 its current
+    /// sensor dead, bit 1 stuck, bit 2 its encoder stuck.
+    pub(crate) fn sensor_faults(&self, t: f64, stream: usize) -> u8 {
+        let on = |k: &FaultKind| -> u8 {
+            match k {
+                FaultKind::DeadCurrentSensor { target } if Self::targets(*target, stream) => 1,
+                FaultKind::StuckCurrentSensor { target } if Self::targets(*target, stream) => 2,
+                FaultKind::StuckEncoder { target } if Self::targets(*target, stream) => 4,
+                _ => 0,
+            }
+        };
+        if self.scenario_faults.is_empty() && self.runtime_faults.iter().all(Option::is_none) {
+            0
+        } else {
+            self.faults_now(t).fold(0, |acc, k| acc | on(&k))
         }
     }
 

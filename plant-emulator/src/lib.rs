@@ -116,6 +116,8 @@ pub struct Emulator {
     /// Each drive's stuck current reading and encoder count (a sensor
     /// fault), from its onset.
     stuck_sensors: [(Option<f64>, Option<u32>); 2],
+    /// The CiA 402 drives' stuck sensors: current, A, and angle, rad.
+    stuck_cia402: [(Option<f64>, Option<f64>); 2],
     /// MotorFeedback frames waiting for their delay: (due, frame).
     delayed: [Option<(f64, Frame)>; MAX_DELAYED],
     last_due_s: [f64; 2],
@@ -197,6 +199,7 @@ impl Emulator {
             wheel_lift_m: [0.0; 2],
             windings: epw_model::thermal::Windings { temp_c: [f64::NAN; 2] },
             stuck_sensors: [(None, None); 2],
+            stuck_cia402: [(None, None); 2],
             joystick_override: None,
             joystick_cursor: 0,
             reset_until_s: f64::NEG_INFINITY,

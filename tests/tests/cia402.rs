@@ -1,10 +1,14 @@
 //! The paper's scenario (4° ramp, turns, stops, reverse, disturbances) on
-//! the emulated chair with CiA 402 drives (`drives = "cia402"`), driven by
-//! the CANopen master and the torque-drive law, in lockstep over the
-//! in-memory bus (issue 25). Not yet the scan cycle: the cycle's drive
-//! interface is not built; this loop is the master, the law, the shaper,
-//! the Joystick and Inclinometer frames, and nothing of the supervisor. Its
-//! tracking is compared with the native contract's run of the whole cycle.
+//! the emulated chair with CiA 402 drives (`drives = "cia402"`), in
+//! lockstep over the in-memory bus (issue 25): first the master, the
+//! torque-drive law and the shaper alone (`Cia402Loop`), then the whole
+//! scan cycle with `[drives] protocol = "cia402"`, its supervisor, faults
+//! and resets included. Tracking is compared with the native contract's
+//! run at the wheels (the emulator's own speeds); the daemon's view (its
+//! reference against its own measured speed) is printed beside it, and
+//! is not comparable across protocols: the native speed is the tracking
+//! loop's estimate on encoder counts, the CiA 402 one the drive's velocity
+//! actual in mrad/s.
 
 use can_bus::{Bus, MemHub, Received};
 use can_proto::canopen::emcy::code;
@@ -291,10 +295,18 @@ fn the_scan_cycle_drives_cia402_drives_through_the_paper_scenario_as_well_as_its
     for kind in [ControllerKind::Clf, ControllerKind::ClfObserver] {
         let mut native =
             Lockstep::new(&s, epw_cycle::cycle::CycleConfig { controller: kind, ..Default::default() }, PlantConfig::default());
-        let native_errors: Vec<[f64; 2]> = native.run(n).iter().map(err).collect();
+        let native_samples = native.run(n);
+        let native_errors: Vec<[f64; 2]> = native_samples.iter().map(err).collect();
         let mut ls = whole_cycle(&s, kind);
         let samples = ls.run(n);
         let errors: Vec<[f64; 2]> = samples.iter().map(err).collect();
+        // The daemon's view: its reference against its measured speed.
+        let seen = |x: &epw_tests::Sample| {
+            let (r, w) = (x.daemon.reference.omega_rad_s, x.omega_estimated_rad_s());
+            [r[0] - w[0], r[1] - w[1]]
+        };
+        let (sn, sc) = (rms(&native_samples.iter().map(seen).collect::<Vec<_>>()), rms(&samples.iter().map(seen).collect::<Vec<_>>()));
+        eprintln!("{kind:?}, the daemon's view: RMS {sc:.5} rad/s with CiA 402 drives, {sn:.5} rad/s native: ratio {:.3}", sc / sn);
         let faults: Vec<_> =
             samples.iter().filter(|x| x.daemon.fault != FaultCode::None).map(|x| (x.daemon.fault, x.plant.t_s)).take(3).collect();
         assert!(faults.is_empty(), "{kind:?}: faults {faults:?}, master {:?}", ls.cycle.cia402_master().unwrap().fault());
@@ -387,4 +399,139 @@ fn the_scan_cycle_with_cia402_drives_quick_stops_in_the_e_stops_cycle_and_faults
     assert_eq!(ls.cycle.cia402_master().unwrap().fault(), Some((0, DriveFault::Emcy(code::MOTOR_TEMPERATURE))));
     let w = ls.plant.plant().output().state.omega_rad_s;
     assert!(w[0].abs() < 0.05 && w[1].abs() < 0.05, "held on the ramp: {w:?}");
+}
+
+/// Runs `ls` for `s` seconds; the supervisor's states on the way.
+fn run_states(ls: &mut Lockstep, s: f64) -> Vec<can_proto::SupervisorState> {
+    let mut states: Vec<can_proto::SupervisorState> = Vec::new();
+    for _ in 0..(s * 1000.0).round() as usize {
+        let st = ls.step().daemon.state;
+        if states.last() != Some(&st) {
+            states.push(st);
+        }
+    }
+    states
+}
+
+/// Stick released, the reset button pressed for 100 ms (as the vcan test
+/// does over the control socket), then the stick forward again; the
+/// states the supervisor went through.
+fn reset_and_drive(ls: &mut Lockstep) -> Vec<can_proto::SupervisorState> {
+    use epw_plant::PlantCommand;
+    ls.plant.apply(PlantCommand::Joystick { x: 0.0, y: 0.0 }).unwrap();
+    let mut states = run_states(ls, 0.2);
+    ls.plant.apply(PlantCommand::ResetButton { duration_ms: 100.0 }).unwrap();
+    states.extend(run_states(ls, 0.5));
+    ls.plant.apply(PlantCommand::Joystick { x: 0.0, y: 0.5 }).unwrap();
+    states.extend(run_states(ls, 1.5));
+    states.dedup();
+    states
+}
+
+/// Every fault of a CiA 402 drive clears with one reset at neutral once
+/// its cause has gone, and the chair drives again: the E-stop, a drive's
+/// EMCY (the drive gets its fault reset and walks back to Operation
+/// enabled), a lost heartbeat (refused while it is still lost; one reset
+/// once it is back). The gate's vcan run found the EMCY's reset refused:
+/// the master cleared its latch after the supervisor had looked.
+#[test]
+fn with_cia402_drives_each_fault_clears_with_one_reset_once_its_cause_has_gone() {
+    use can_proto::{FaultCode, SupervisorState::*};
+    use epw_plant::{FaultKind, PlantCommand};
+    let s = Scenario::parse("name = \"flat-cia402\"\nduration_s = 600.0\n").unwrap();
+    let mut ls = whole_cycle(&s, ControllerKind::ClfObserver);
+    ls.plant.apply(PlantCommand::Joystick { x: 0.0, y: 0.0 }).unwrap();
+    run_states(&mut ls, 0.5);
+    ls.plant.apply(PlantCommand::Joystick { x: 0.0, y: 0.5 }).unwrap();
+    let states = run_states(&mut ls, 2.0);
+    assert_eq!(states.last(), Some(&Driving), "{states:?}");
+    fn master(ls: &Lockstep) -> &Cia402Master {
+        ls.cycle.cia402_master().unwrap()
+    }
+    let driving_again = |ls: &Lockstep, states: &[can_proto::SupervisorState], what: &str| {
+        assert_eq!(states.last(), Some(&Driving), "{what}: {states:?}");
+        assert!(master(ls).operation_enabled(), "{what}: both drives in Operation enabled");
+        let w = ls.plant.plant().output().state.omega_rad_s;
+        assert!(w[0] > 1.0 && w[1] > 1.0, "{what}: the chair drives: {w:?} rad/s");
+        eprintln!("{what}: {states:?}");
+    };
+
+    // The E-stop.
+    ls.plant.apply(PlantCommand::Fault { fault: FaultKind::EmergencyStop, duration_s: 0.1 }).unwrap();
+    run_states(&mut ls, 2.5);
+    assert_eq!((ls.cycle.supervisor().state(), ls.cycle.supervisor().fault()), (Fault, FaultCode::EmergencyStop));
+    let states = reset_and_drive(&mut ls);
+    assert!(states.starts_with(&[Fault, WaitNeutral]), "one reset: {states:?}");
+    driving_again(&ls, &states, "E-stop");
+
+    // An EMCY from the right drive (its fault lasts 0.1 s, as injected).
+    ls.plant
+        .apply(PlantCommand::Fault {
+            fault: FaultKind::DriveFault { target: epw_plant::Target::FeedbackR, error_code: code::MOTOR_TEMPERATURE },
+            duration_s: 0.1,
+        })
+        .unwrap();
+    run_states(&mut ls, 1.0);
+    assert_eq!((ls.cycle.supervisor().state(), ls.cycle.supervisor().fault()), (Fault, FaultCode::DriveFault));
+    assert_eq!(master(&ls).fault(), Some((0, DriveFault::Emcy(code::MOTOR_TEMPERATURE))));
+    let states = reset_and_drive(&mut ls);
+    assert!(states.starts_with(&[Fault, WaitNeutral]), "one reset: {states:?}");
+    driving_again(&ls, &states, "EMCY");
+
+    // The drives' heartbeats stop for 1.5 s: a reset while they are
+    // still lost is refused, one after they are back clears it.
+    ls.plant.apply(PlantCommand::Fault { fault: FaultKind::StopHeartbeats, duration_s: 1.5 }).unwrap();
+    run_states(&mut ls, 0.5);
+    assert_eq!(master(&ls).fault().map(|(_, f)| f), Some(DriveFault::HeartbeatLost));
+    let states = reset_and_drive(&mut ls);
+    assert_eq!(states, [Fault], "refused while the heartbeat is still lost");
+    run_states(&mut ls, 0.5);
+    let states = reset_and_drive(&mut ls);
+    assert!(states.starts_with(&[Fault, WaitNeutral]), "one reset: {states:?}");
+    driving_again(&ls, &states, "heartbeat lost and back");
+    assert_eq!(ls.cycle.counters().rejected(), 0, "{:?}", ls.cycle.counters());
+}
+
+/// A CiA 402 drive's own current sensor dies while the chair climbs 8°:
+/// its current loop runs open (it reads 0 A; its deadbeat loop then
+/// drives 1/(1 − e^(−Ra T/La)) = 1.37 times the current asked), and its
+/// torque following error (0x2010/0x2011: 200 ‰ for 200 ms) sees the
+/// climb's torque missing from what it measures and faults it with EMCY
+/// 0x8611; the supervisor's DriveFault follows within three cycles and
+/// the chair stops on the ramp. (On the flat the torque asked is under
+/// the window: the drive drives on, 37 % strong, and the speed loop
+/// above it takes that up.)
+#[test]
+fn a_cia402_drives_dead_current_sensor_on_a_climb_is_its_following_error_and_the_chair_stops() {
+    use can_proto::{FaultCode, SupervisorState};
+    use epw_plant::{FaultKind, PlantCommand, Target};
+    let s = Scenario::parse("name = \"climb-cia402\"\nduration_s = 600.0\n[ground]\nslope_deg = 8.0\n").unwrap();
+    let mut ls = whole_cycle(&s, ControllerKind::ClfObserver);
+    ls.plant.apply(PlantCommand::Joystick { x: 0.0, y: 0.0 }).unwrap();
+    run_states(&mut ls, 0.5);
+    ls.plant.apply(PlantCommand::Joystick { x: 0.0, y: 0.8 }).unwrap();
+    run_states(&mut ls, 3.0);
+    assert_eq!(ls.cycle.supervisor().state(), SupervisorState::Driving);
+    ls.plant.apply(PlantCommand::Fault { fault: FaultKind::DeadCurrentSensor { target: Target::FeedbackR }, duration_s: 5.0 }).unwrap();
+    let (mut fault_at, mut peak_a, mut v_max) = (None, 0.0f64, 0.0f64);
+    for k in 0..2000 {
+        let x = ls.step();
+        if fault_at.is_none() {
+            peak_a = peak_a.max(x.plant.current_a[0].abs());
+            v_max = v_max.max(x.plant.v_m_s);
+        }
+        if fault_at.is_none() && x.daemon.fault == FaultCode::DriveFault {
+            fault_at = Some(k);
+        }
+    }
+    let timeout_ms = epw_plant::cia402::dictionary::TORQUE_FOLLOWING_TIMEOUT_MS as usize;
+    let at = fault_at.expect("a DriveFault");
+    eprintln!(
+        "dead current sensor in the right drive: DriveFault {at} ms after (time out {timeout_ms} ms); its armature current peaked at {peak_a:.1} A, the chair at {v_max:.2} m/s before it"
+    );
+    assert!((timeout_ms - 2..=timeout_ms + 3).contains(&at), "{at} ms: the time out and three cycles");
+    assert_eq!(ls.cycle.cia402_master().unwrap().last_fault(), Some((0, DriveFault::Emcy(code::FOLLOWING_ERROR))));
+    assert_eq!(ls.cycle.supervisor().state(), SupervisorState::Fault);
+    let w = ls.plant.plant().output().state.omega_rad_s;
+    assert!(w[0].abs() < 0.05 && w[1].abs() < 0.05, "stopped: {w:?} rad/s");
 }

@@ -1155,3 +1155,204 @@ fn the_seat_over_vcan_moves_only_at_standstill_and_its_band_caps_the_drive() {
     assert!(!driving_tilts.is_empty() && tilt_spread <= 0.1, "the tilt moved while driving: {tilt_spread}°");
     assert!(inhibit_seat && lift_max > 15.0, "locked above the lift's top band");
 }
+
+/// The paper scenario's file with the emulated chair's drives CiA 402
+/// (`[plant] drives = "cia402"`), in the run's directory.
+fn paper_with_cia402_drives() -> std::path::PathBuf {
+    let text = std::fs::read_to_string(root().join("config/scenarios/paper-4deg.toml")).unwrap();
+    let path = std::env::temp_dir().join("paper-4deg-cia402.toml");
+    std::fs::write(&path, format!("{text}\n[plant]\ndrives = \"cia402\"\n")).unwrap();
+    path
+}
+
+const CIA402_DAEMON: &str = "\n[drives]\nprotocol = \"cia402\"\n";
+
+/// The tracking RMS of a run as the daemon saw it (its reference against
+/// its measured speed), on the scenario's clock.
+fn daemon_rms(s: &Scenario, kind: ControllerKind, run: &VcanRun, log: &[Logged]) -> f64 {
+    let daemon = wire::read_daemon_trace(&run.dir.join("epwd.csv"));
+    let (t_daemon, t_plant) = wire::origins(log);
+    let rows = wire::daemon_rows(&daemon, t_daemon - t_plant);
+    let run = sim::SimRun {
+        kind,
+        dt_s: 1e-3,
+        rows: rows.iter().filter(|r| r.t_s >= 0.0).copied().collect(),
+        status: Vec::new(),
+        rejected_steps: 0,
+    };
+    sim::summarize(s, &run).rms_error_rad_s
+}
+
+/// The tracking RMS of a run at the wheels: the daemon's reference against
+/// the emulator's own wheel speeds (its trace), on the scenario's clock.
+fn truth_rms(s: &Scenario, kind: ControllerKind, run: &VcanRun, log: &[Logged]) -> f64 {
+    let daemon = wire::read_daemon_trace(&run.dir.join("epwd.csv"));
+    let plant = wire::read_plant_trace(&run.dir.join("plant.csv"));
+    let (t_daemon, t_plant) = wire::origins(log);
+    let rows = wire::merged_rows(&plant, &daemon, t_daemon - t_plant);
+    let run = sim::SimRun { kind, dt_s: 1e-3, rows, status: Vec::new(), rejected_steps: 0 };
+    sim::summarize(s, &run).rms_error_rad_s
+}
+
+/// Issue 25: `paper-4deg` with CiA 402 drives over vcan, against the native
+/// contract's run of the same scenario on the same bench.
+#[test]
+fn paper_scenario_with_cia402_drives_over_vcan_tracks_as_the_native_contract() {
+    let scenario_path = root().join("config/scenarios/paper-4deg.toml");
+    let s = Scenario::load(&scenario_path).unwrap();
+    let kind = ControllerKind::ClfObserver;
+    let extra = wire::daemon_toml_for(&s, kind);
+    let limit = Duration::from_secs(s.duration_s as u64 + 120);
+    let mut native = VcanRun::start(
+        "paper-native",
+        RunOptions { scenario: Some(scenario_path), daemon_extra_toml: extra.clone(), ..RunOptions::default() },
+    );
+    assert_eq!(native.wait_plant(limit), Some(0));
+    let native_log = wire::read_log(&native.stop());
+    let rms_native = daemon_rms(&s, kind, &native, &native_log);
+    let truth_native = truth_rms(&s, kind, &native, &native_log);
+
+    let mut run = VcanRun::start(
+        "paper-cia402",
+        RunOptions {
+            scenario: Some(paper_with_cia402_drives()),
+            daemon_extra_toml: format!("{extra}{CIA402_DAEMON}"),
+            ..RunOptions::default()
+        },
+    );
+    assert_eq!(run.wait_plant(limit), Some(0), "epw-plant ran the scenario");
+    let log_path = run.stop();
+    eprintln!("epwd events:\n{}", run.daemon_events());
+    let log = wire::read_log(&log_path);
+    // No fault while the scenario ran (after it, the emulator has gone and
+    // the feedback with it).
+    let t_end = log.iter().filter(|l| l.frame.id == defs::PLANT_TRUTH.id).map(|l| l.t_s).next_back().unwrap();
+    let faulted = log.iter().find(|l| {
+        l.t_s < t_end - 0.05
+            && matches!(can_proto::Message::decode(&l.frame), Ok(can_proto::Message::DaemonStatus(d)) if d.state == can_proto::SupervisorState::Fault)
+    });
+    assert!(faulted.is_none(), "epwd in Fault at {:?} s", faulted.map(|l| l.t_s));
+    let rms = daemon_rms(&s, kind, &run, &log);
+    let truth = truth_rms(&s, kind, &run, &log);
+    eprintln!(
+        "paper-4deg over vcan, the daemon's view (its reference against its measured speed): RMS {rms:.5} rad/s with CiA 402 drives, {rms_native:.5} rad/s native: ratio {:.3}",
+        rms / rms_native
+    );
+    eprintln!(
+        "paper-4deg over vcan, the wheels (the daemon's reference against PlantTruth's speed): RMS {truth:.5} rad/s with CiA 402 drives, {truth_native:.5} rad/s native: ratio {:.3}",
+        truth / truth_native
+    );
+    assert!(truth <= 1.1 * truth_native, "{truth} vs {truth_native}");
+
+    // The bring-up: from epwd's first frame (its NMT reset) to both drives
+    // started, and from the first Enable operation to the statusword's
+    // Operation enabled.
+    let t_first = log.iter().find(|l| l.frame.id == 0x000).map(|l| l.t_s).expect("an NMT command");
+    let started = |node: u8| log.iter().find(|l| l.frame.id == 0x000 && l.frame.bytes() == [0x01, node]).map(|l| l.t_s).expect("NMT start");
+    let t_started = started(2).max(started(3));
+    let t_enable = log.iter().find(|l| l.frame.id == 0x302 && l.frame.bytes() == [0x0F, 0x00]).map(|l| l.t_s).expect("Enable operation");
+    let t_enabled = log
+        .iter()
+        .find(|l| {
+            l.t_s >= t_enable
+                && l.frame.id == 0x182
+                && l.frame.len == 6
+                && (u16::from_le_bytes([l.frame.data[0], l.frame.data[1]]) & 0x6F) == 0x27
+        })
+        .map(|l| l.t_s)
+        .expect("Operation enabled");
+    eprintln!(
+        "bring-up over vcan: both drives started {:.0} ms after epwd's first frame; Operation enabled {:.1} ms after the first Enable operation",
+        (t_started - t_first) * 1e3,
+        (t_enabled - t_enable) * 1e3
+    );
+    assert!(t_started - t_first < 0.5, "{} s", t_started - t_first);
+    assert!(t_enabled - t_enable < 0.01, "{} s", t_enabled - t_enable);
+
+    // The candump of the run decodes clean, CANopen named.
+    let mut d = can_proto::pretty::Decoder::new();
+    let text = std::fs::read_to_string(&log_path).unwrap();
+    for (n, l) in text.lines().enumerate() {
+        let rec = d.feed(n as u64 + 1, l).unwrap_or_else(|e| panic!("line {}: {e:?}", n + 1));
+        if let Some(r) = rec {
+            assert!(r.is_clean(), "line {}: {l}: {}", n + 1, can_proto::pretty::format_record(&r));
+        }
+    }
+    let st = d.stats;
+    eprintln!("decoded: {} frames, {} CANopen, valid {}", st.frames, st.canopen, st.valid);
+    assert!(!st.has_errors() && st.valid == st.frames && st.canopen > 100_000, "{st:?}");
+}
+
+/// Issue 25, over vcan with CiA 402 drives: an E-stop is a quick stop in
+/// the cycle that hears it; a drive's EMCY a DriveFault with its record in
+/// the black box; a drive's heartbeat lost both drives disabled within the
+/// consumer time and three cycles.
+#[test]
+fn cia402_drives_over_vcan_quick_stop_emcy_and_lost_heartbeat() {
+    let mut run = VcanRun::start(
+        "cia402-faults",
+        RunOptions { daemon_extra_toml: CIA402_DAEMON.into(), scenario: Some(cia402_flat()), ..RunOptions::default() },
+    );
+    driving(&run);
+    run.plant_ctl(r#"{"cmd":"fault","fault":{"kind":"emergency_stop"},"duration_s":0.1}"#);
+    assert_eq!(run.wait_state("Fault", Duration::from_secs(10))["fault"], "EmergencyStop");
+    std::thread::sleep(Duration::from_millis(800));
+    run.plant_ctl(r#"{"cmd":"joystick","x":0.0,"y":0.0}"#);
+    std::thread::sleep(Duration::from_millis(200));
+    run.plant_ctl(r#"{"cmd":"reset_button","duration_ms":100}"#);
+    driving(&run);
+    run.plant_ctl(r#"{"cmd":"fault","fault":{"kind":"drive_fault","target":"feedback_r","error_code":17168},"duration_s":0.1}"#);
+    assert_eq!(run.wait_state("Fault", Duration::from_secs(10))["fault"], "DriveFault");
+    std::thread::sleep(Duration::from_millis(800));
+    run.plant_ctl(r#"{"cmd":"joystick","x":0.0,"y":0.0}"#);
+    std::thread::sleep(Duration::from_millis(200));
+    run.plant_ctl(r#"{"cmd":"reset_button","duration_ms":100}"#);
+    driving(&run);
+    run.plant_ctl(r#"{"cmd":"fault","fault":{"kind":"stop_heartbeats"},"duration_s":30.0}"#);
+    assert_eq!(run.wait_state("Fault", Duration::from_secs(10))["fault"], "DriveFault");
+    std::thread::sleep(Duration::from_millis(300));
+    let log_path = run.stop();
+    eprintln!("epwd events:\n{}", run.daemon_events());
+    let log = wire::read_log(&log_path);
+    let rpdo2 = |l: &Logged, node: u16, cw: u16| l.frame.id == 0x300 + node && l.frame.bytes() == cw.to_le_bytes();
+    // The E-stop: its first frame, and the quick stop to each drive.
+    let t_stop = log.iter().find(|l| l.frame.id == defs::EMERGENCY_STOP.id).map(|l| l.t_s).unwrap();
+    for node in [2u16, 3] {
+        let t_qs = log.iter().find(|l| l.t_s >= t_stop && rpdo2(l, node, 0x0002)).map(|l| l.t_s).expect("quick stop");
+        eprintln!("E-stop over vcan: quick stop to node {node} {:.2} ms after the E-stop frame", (t_qs - t_stop) * 1e3);
+        assert!(t_qs - t_stop <= PERIOD_S + WORK_AND_WIRE_S, "{} s: not in the cycle that heard it", t_qs - t_stop);
+    }
+    // The EMCY, and its record in the black box.
+    let t_emcy =
+        log.iter().find(|l| l.frame.id == 0x082 && l.frame.len == 8 && l.frame.data[..2] == [0x10, 0x43]).map(|l| l.t_s).expect("the EMCY");
+    let c = epwd::service::blackbox::read(&run.dir.join("faults.log")).unwrap();
+    let causes: Vec<&str> = c.records.iter().map(|r| r.cause.as_str()).collect();
+    eprintln!("black box: {causes:?}; EMCY at {t_emcy:.3} s");
+    assert!(causes.contains(&"EmergencyStop") && causes.iter().filter(|c| **c == "DriveFault").count() >= 2, "{causes:?}");
+    // The DriveFaults' records name the drive and why: the EMCY's code and
+    // its meaning, then the lost heartbeat.
+    let drives: Vec<_> = c.records.iter().filter_map(|r| r.drive.as_ref()).collect();
+    eprintln!("black box, the drives: {drives:?}");
+    assert!(
+        drives.iter().any(|d| d.wheel == "R" && d.node == 2 && d.error_code == Some(0x4310) && d.meaning == "motor over-temperature"),
+        "{drives:?}"
+    );
+    assert!(drives.iter().any(|d| d.fault == "heartbeat lost"), "{drives:?}");
+    // The heartbeat: its last frame from node 3 before the end, then both disabled.
+    let t_hb = log.iter().filter(|l| l.frame.id == 0x703).map(|l| l.t_s).next_back().unwrap();
+    let t_off = log.iter().find(|l| l.t_s > t_hb && rpdo2(l, 3, 0x0000)).map(|l| l.t_s).expect("disabled");
+    let consumer_s = epw_cycle::cia402::DrivesConfig::default().heartbeat_consumer_ms as f64 * 1e-3;
+    eprintln!(
+        "heartbeat lost over vcan: node 3 disabled {:.1} ms after its last heartbeat (consumer {:.0} ms)",
+        (t_off - t_hb) * 1e3,
+        consumer_s * 1e3
+    );
+    assert!(t_off - t_hb <= consumer_s + 3.0 * PERIOD_S + WORK_AND_WIRE_S, "{} s", t_off - t_hb);
+}
+
+/// A flat, empty scenario with CiA 402 drives (the stick from the control socket).
+fn cia402_flat() -> std::path::PathBuf {
+    let path = std::env::temp_dir().join("flat-cia402.toml");
+    std::fs::write(&path, "name = \"flat-cia402\"\nduration_s = 600.0\n[plant]\ndrives = \"cia402\"\n").unwrap();
+    path
+}

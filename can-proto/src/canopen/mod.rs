@@ -26,3 +26,17 @@ pub use sdo::{SdoAbort, SdoRequest, SdoResponse};
 
 #[cfg(feature = "std")]
 pub mod describe;
+
+/// Which protocol the chair's drives speak: one enum for the daemon's
+/// `[drives] protocol` and the emulator's `[plant] drives`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(rename_all = "snake_case"))]
+pub enum DriveProtocol {
+    /// epw's own contract (docs/can-protocol.md): VoltageCommand out,
+    /// MotorFeedback and DriveSupply in.
+    #[default]
+    Epw,
+    /// CANopen CiA 402 drives in cyclic synchronous torque
+    /// (docs/can-protocol.md, "CANopen drives").
+    Cia402,
+}

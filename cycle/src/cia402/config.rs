@@ -6,18 +6,7 @@ use super::master::MasterConfig;
 use epw_model::check::KeyError;
 use serde::{Deserialize, Serialize};
 
-/// The drives' protocol.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DriveProtocol {
-    /// epw's own contract (docs/can-protocol.md): VoltageCommand out,
-    /// MotorFeedback and DriveSupply in.
-    #[default]
-    Epw,
-    /// CANopen CiA 402 drives in cyclic synchronous torque (docs/can-protocol.md,
-    /// "CANopen drives").
-    Cia402,
-}
+pub use can_proto::canopen::DriveProtocol;
 
 /// `[drives]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -95,7 +84,12 @@ impl DrivesConfig {
         Ok(())
     }
 
-    /// The master's configuration it implies.
+    /// The master's configuration for a cycle of `period_s` (the SYNC's).
+    pub fn master_config_at(&self, period_s: f64) -> MasterConfig {
+        MasterConfig { period_s, ..self.master_config() }
+    }
+
+    /// The master's configuration it implies (at the default 1 ms period).
     pub fn master_config(&self) -> MasterConfig {
         MasterConfig {
             drive_heartbeat_ms: self.drive_heartbeat_ms,

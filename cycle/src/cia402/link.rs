@@ -38,6 +38,15 @@ pub enum DriveFault {
 }
 
 impl DriveFault {
+    /// The drive's own error code, where the fault carries one (its EMCY,
+    /// or 0x603F with its statusword in Fault).
+    pub fn error_code(&self) -> Option<u16> {
+        match *self {
+            DriveFault::Emcy(c) | DriveFault::DriveFault(c) => Some(c),
+            _ => None,
+        }
+    }
+
     /// A short name for the black box and the status.
     pub fn name(&self) -> &'static str {
         match self {
@@ -52,6 +61,15 @@ impl DriveFault {
         }
     }
 }
+
+/// The acceleration's filter time, s: 1 mrad/s of quantisation over 1 ms
+/// is 1 rad/s² raw; over 20 ms, 0.16 rad/s² (0.08 mrad/s over half a period).
+pub const ACCEL_FILTER_S: f64 = 0.02;
+/// Speeds farther apart than this give no acceleration (the drive was
+/// silent), s.
+pub const MAX_ACCEL_GAP_S: f64 = 0.01;
+/// The most a speed is carried forward, s.
+pub const MAX_EXTRAPOLATION_S: f64 = 0.002;
 
 /// One drive.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -72,8 +90,12 @@ pub struct DriveLink {
     pub tpdo1_s: Option<f64>,
     /// When the DC link voltage last came (TPDO3), s.
     pub supply_s: Option<f64>,
-    /// Wheel speed, rad/s (0x606C, mrad/s in this profile).
+    /// Wheel speed, rad/s (0x606C, mrad/s in this profile), as last sent.
     pub omega_rad_s: f64,
+    /// When that speed arrived, s.
+    pub omega_arrival_s: Option<f64>,
+    /// The wheel's acceleration from consecutive speeds, filtered, rad/s².
+    pub accel_rad_s2: f64,
     /// Wheel angle, rad (0x6064, counts).
     pub position_rad: f64,
     /// Torque actual, N·m at the wheel (0x6077, ‰ of rated torque).
@@ -98,6 +120,9 @@ pub struct DriveLink {
     enabled_once: bool,
     /// When a fault reset began, while it lasts, s.
     pub resetting_since_s: Option<f64>,
+    /// A fault reset restarts it (it left NMT Operational): the master's
+    /// next period resets its communication.
+    pub restart: bool,
 }
 
 impl DriveLink {
@@ -113,6 +138,8 @@ impl DriveLink {
             tpdo1_s: None,
             supply_s: None,
             omega_rad_s: 0.0,
+            omega_arrival_s: None,
+            accel_rad_s2: 0.0,
             position_rad: 0.0,
             torque_nm: 0.0,
             current_a: 0.0,
@@ -125,6 +152,7 @@ impl DriveLink {
             rejected: 0,
             enabled_once: false,
             resetting_since_s: None,
+            restart: false,
         }
     }
 
@@ -150,6 +178,43 @@ impl DriveLink {
 
     pub(super) fn clear_enabled(&mut self) {
         self.enabled_once = false;
+    }
+
+    /// A TPDO1's speed, arrived at `arrival_s`. The drive samples at each
+    /// SYNC, `period_s` apart: consecutive speeds are a whole number of
+    /// periods apart (by arrival, rounded: arrival jitter is not read as
+    /// acceleration), and their difference over it, filtered over
+    /// [`ACCEL_FILTER_S`], is the acceleration that carries the speed
+    /// forward to the cycle's time.
+    pub(super) fn sample_speed(&mut self, omega_rad_s: f64, arrival_s: f64, period_s: f64) {
+        if let Some(t) = self.omega_arrival_s {
+            let periods = ((arrival_s - t) / period_s).round().max(1.0);
+            let dt = periods * period_s;
+            if dt <= MAX_ACCEL_GAP_S {
+                let raw = (omega_rad_s - self.omega_rad_s) / dt;
+                self.accel_rad_s2 += (raw - self.accel_rad_s2) * (dt / ACCEL_FILTER_S).min(1.0);
+            } else {
+                self.accel_rad_s2 = 0.0;
+            }
+        }
+        self.omega_rad_s = omega_rad_s;
+        self.omega_arrival_s = Some(arrival_s);
+    }
+
+    /// The wheel speed at `now_s`: the last one carried forward at the
+    /// acceleration for the time since it arrived (at most
+    /// [`MAX_EXTRAPOLATION_S`]), as the native feedback's estimator does.
+    pub fn speed_at(&self, now_s: f64) -> f64 {
+        match self.omega_arrival_s {
+            Some(t) => self.omega_rad_s + self.accel_rad_s2 * (now_s - t).clamp(0.0, MAX_EXTRAPOLATION_S),
+            None => 0.0,
+        }
+    }
+
+    /// Back to waiting for its boot-up, as at start (its communication
+    /// reset is on the bus): what it said before the reset is forgotten.
+    pub(super) fn restart_now(&mut self) {
+        *self = DriveLink { rejected: self.rejected, ..DriveLink::new(self.node) };
     }
 
     /// Latches `fault` unless one is latched already (the first is the cause).

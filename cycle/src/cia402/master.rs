@@ -48,6 +48,9 @@ pub struct MasterConfig {
     pub velocity_rad_s_per_unit: f64,
     /// The controlword is sent on change and every this many periods.
     pub controlword_refresh_periods: u32,
+    /// The cycle's (and the SYNC's) period, s: the drives sample their
+    /// actual values at each SYNC, this far apart.
+    pub period_s: f64,
 }
 
 impl Default for MasterConfig {
@@ -65,6 +68,7 @@ impl Default for MasterConfig {
             counts_per_rev: 4096.0,
             velocity_rad_s_per_unit: 1e-3,
             controlword_refresh_periods: 10,
+            period_s: 1e-3,
         }
     }
 }
@@ -147,6 +151,7 @@ pub struct Cia402Master {
     startup: [([Transfer; startup::MAX_TRANSFERS], usize); 2],
     periods: u64,
     reset_sent: bool,
+    last_fault: Option<(usize, DriveFault)>,
 }
 
 impl Cia402Master {
@@ -159,6 +164,7 @@ impl Cia402Master {
             startup: config.nodes.map(|n| startup::transfers(n, &v)),
             periods: 0,
             reset_sent: false,
+            last_fault: None,
         }
     }
 
@@ -182,6 +188,12 @@ impl Cia402Master {
         self.links.iter().enumerate().find_map(|(k, l)| l.fault.map(|f| (k, f)))
     }
 
+    /// The fault latched last, with the drive's index, kept after a reset
+    /// has cleared it (the black box and the status name it).
+    pub fn last_fault(&self) -> Option<(usize, DriveFault)> {
+        self.last_fault
+    }
+
     fn link_of(&mut self, node: u8) -> Option<&mut DriveLink> {
         self.links.iter_mut().find(|l| l.node == node)
     }
@@ -200,8 +212,16 @@ impl Cia402Master {
         self.config.nodes.map(|n| Frame { id: can_proto::canopen::cob::rpdo(2, n), len: 2, data: [0; 8] })
     }
 
-    /// Hears one frame at `now_s`.
+    /// Hears one frame at `now_s` (the frame arrived then).
     pub fn hear(&mut self, f: &Frame, now_s: f64) {
+        self.hear_at(f, now_s, now_s);
+    }
+
+    /// Hears one frame at `now_s` that arrived at `arrival_s` (the
+    /// socket's receive stamp, on the cycle's clock): a TPDO1's speed is
+    /// carried forward from then ([`DriveLink::speed_at`]).
+    pub fn hear_at(&mut self, f: &Frame, now_s: f64, arrival_s: f64) {
+        let period_s = self.config.period_s;
         let Some(kind) = classify(f.id) else { return };
         let counts_per_rev = self.config.counts_per_rev;
         let velocity_unit = self.config.velocity_rad_s_per_unit;
@@ -287,7 +307,7 @@ impl Cia402Master {
                             l.statusword = Some(raw[k] as u16);
                             l.tpdo1_s = Some(now_s);
                         }
-                        VELOCITY_ACTUAL => l.omega_rad_s = signed * velocity_unit,
+                        VELOCITY_ACTUAL => l.sample_speed(signed * velocity_unit, arrival_s, period_s),
                         POSITION_ACTUAL => l.position_rad = signed / counts_per_rev * core::f64::consts::TAU,
                         TORQUE_ACTUAL => l.torque_nm = signed * 1e-3 * l.rated_torque_nm * gear,
                         CURRENT_ACTUAL => l.current_a = signed * 1e-3 * l.rated_current_a,
@@ -301,6 +321,39 @@ impl Cia402Master {
                 }
             }
             _ => {}
+        }
+    }
+
+    /// A fault reset at `now_s`: clears each latched fault whose cause has
+    /// gone, so that the supervisor, which asks in the same cycle, sees it
+    /// gone. An EMCY, a statusword in Fault, a drive that left Operation
+    /// enabled or sent a bad TPDO: cleared, and a drive in Fault gets the
+    /// fault reset (it must leave Fault within [`FAULT_RESET_S`] or the
+    /// fault latches again). A lost heartbeat: cleared once heartbeats
+    /// come again. A drive out of NMT Operational (it left it, or booted
+    /// again): restarted, its start-up again. A start-up transfer refused or
+    /// unanswered stays: its cause is the configuration, and only a
+    /// restart of epwd clears it.
+    pub fn clear_faults(&mut self, now_s: f64) {
+        if let Some(f) = self.fault() {
+            self.last_fault = Some(f);
+        }
+        let consumer_s = self.config.heartbeat_consumer_ms as f64 * 1e-3;
+        for l in &mut self.links {
+            let clear = match l.fault {
+                None | Some(DriveFault::SdoAbort { .. } | DriveFault::SdoTimeout { .. }) => false,
+                Some(DriveFault::HeartbeatLost) => l.heartbeat_s.is_some_and(|t| now_s - t <= consumer_s),
+                Some(_) => true,
+            };
+            if clear {
+                // Out of NMT Operational by its heartbeat (whichever fault
+                // latched first), it needs its start-up again.
+                let left_operational = matches!(l.fault, Some(DriveFault::NmtLeftOperational(_)))
+                    || (l.phase == Phase::Running && l.nmt.is_some_and(|s| s != NmtState::Operational));
+                l.restart |= left_operational;
+                l.fault = None;
+                l.resetting_since_s = Some(now_s);
+            }
         }
     }
 
@@ -318,15 +371,15 @@ impl Cia402Master {
             self.reset_sent = true;
             return;
         }
-        // A fault reset clears what the drives can clear (a start-up
-        // transfer refused or unanswered needs a restart: its cause is the
-        // configuration) and lets a drive in Fault be reset.
         if cmd.fault_reset {
-            for l in &mut self.links {
-                if l.fault.is_some() && !matches!(l.fault, Some(DriveFault::SdoAbort { .. } | DriveFault::SdoTimeout { .. })) {
-                    l.fault = None;
-                    l.resetting_since_s = Some(now_s);
-                }
+            self.clear_faults(now_s);
+        }
+        // A drive the reset restarts: communication reset, boot-up, its
+        // start-up again.
+        for l in &mut self.links {
+            if l.restart {
+                out.push(NmtCommand::ResetCommunication.encode(l.node));
+                l.restart_now();
             }
         }
         // The consumers: heartbeat age, the statusword against the command.
@@ -360,6 +413,9 @@ impl Cia402Master {
                     }
                 }
             }
+        }
+        if let Some(f) = self.fault() {
+            self.last_fault = Some(f);
         }
         let any_fault = self.links.iter().any(|l| l.fault.is_some());
         let refresh = self.periods.is_multiple_of(cfg.controlword_refresh_periods.max(1) as u64);

@@ -30,6 +30,7 @@ impl ScanCycle {
     pub(super) fn drive(&mut self, now_s: f64, dt: f64, rejected: u32, timing: TimingInput) -> Decision {
         let hold_s = self.supervisor.config().emergency_stop_hold_ms * 1e-3;
         self.input.image.emergency_stop = self.input.image.emergency_stop_s.is_some_and(|t| now_s - t <= hold_s);
+        self.reset_cia402_faults(now_s, timing.reset_request);
         let measured = self.measure(now_s);
         self.last_omega_rad_s = measured.m.omega_rad_s;
         self.update_residual(&measured.m, dt);
@@ -278,6 +279,20 @@ impl ScanCycle {
         }
     }
 
+    /// A reset (the joystick's button held, or `epwd reset`) clears the
+    /// CiA 402 master's latched faults whose causes have gone, before the
+    /// supervisor asks in this cycle whether its DriveFault's cause has
+    /// gone (cleared after it, the supervisor saw the fault still there on
+    /// the reset's only edge, and stayed in Fault).
+    fn reset_cia402_faults(&mut self, now_s: f64, reset_request: bool) {
+        let reset = reset_request || self.input.image.joystick.is_some_and(|(j, _)| j.reset_button);
+        if let Some(c) = self.cia402.as_deref_mut()
+            && reset
+        {
+            c.master.clear_faults(now_s);
+        }
+    }
+
     /// The measurement from the input image: each drive's estimated speed
     /// (reset when its feedback is stale), current and flags, the tilt.
     fn measure(&mut self, now_s: f64) -> Measured {
@@ -292,7 +307,7 @@ impl ScanCycle {
                 let l = &c.master.links[w];
                 x.feedback_age_s[w] = age(l.tpdo1_s);
                 let fresh = x.feedback_age_s[w].is_some_and(|a| a <= timeout_s);
-                x.m.omega_rad_s[w] = if fresh { l.omega_rad_s } else { 0.0 };
+                x.m.omega_rad_s[w] = if fresh { l.speed_at(now_s) } else { 0.0 };
                 x.m.current_a[w] = l.torque_nm / self.params.k_nm_per_a;
             }
             x.drive_fault = c.master.fault().map(|_| FaultCode::DriveFault);

@@ -149,8 +149,9 @@ impl InputStage {
             match item {
                 // The CiA 402 drives' frames go to their master.
                 Received::Frame(f) if cia402.as_deref().is_some_and(|m| m.takes(&f)) => {
+                    let age = frame_age_s(bus, d.deadline_wall_ns);
                     if let Some(m) = cia402.as_deref_mut() {
-                        m.hear(&f, now_s);
+                        m.hear_at(&f, now_s, now_s - age.clamp(0.0, 0.05));
                     }
                 }
                 Received::Frame(f) => self.frame(bus, &f, &mut d),

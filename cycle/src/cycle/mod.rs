@@ -487,7 +487,10 @@ impl ScanCycle {
             parked_since_s: None,
             output: OutputStage::default(),
             cia402: (drives.protocol == crate::cia402::DriveProtocol::Cia402).then(|| {
-                Box::new(Cia402Drives { master: crate::cia402::Cia402Master::new(drives.master_config()), out: Default::default() })
+                Box::new(Cia402Drives {
+                    master: crate::cia402::Cia402Master::new(drives.master_config_at(cfg.period_s())),
+                    out: Default::default(),
+                })
             }),
         }
     }
@@ -660,9 +663,8 @@ impl ScanCycle {
     /// torque that voltage makes in its armature, `τ = k/Ra (u − k ω −
     /// La di/dt)`, which for the CLF is Eq. 26's torque form exactly
     /// (docs/model.md). Enable with the brakes released walks a drive to
-    /// Operation enabled; an E-stop is a quick stop in this cycle; a reset
-    /// request clears the master's latched faults.
-    fn command_cia402(&mut self, bus: &mut impl Bus, now_s: f64, d: &Decision, reset_request: bool) {
+    /// Operation enabled; an E-stop is a quick stop in this cycle.
+    fn command_cia402(&mut self, bus: &mut impl Bus, now_s: f64, d: &Decision) {
         let p = &self.params;
         let didt = self.controller.current_derivative_a_s();
         let mut torque_nm = [0.0; 2];
@@ -671,11 +673,12 @@ impl ScanCycle {
             let emf = p.k_nm_per_a * d.measurement.omega_rad_s[w];
             torque_nm[w] = p.k_nm_per_a / ra * (d.voltage_v[w] - emf - p.la_h * didt[w]);
         }
-        let reset = reset_request || self.input.image.joystick.is_some_and(|(j, _)| j.reset_button);
         let cmd = crate::cia402::MasterCommand {
             enable: d.enable && d.release_brake,
             quick_stop: self.input.image.emergency_stop,
-            fault_reset: reset,
+            // The reset cleared the master's faults before the supervisor
+            // looked (`reset_cia402_faults`).
+            fault_reset: false,
             torque_nm: if d.enable { torque_nm } else { [0.0; 2] },
         };
         let Some(c) = self.cia402.as_deref_mut() else { return };
@@ -695,7 +698,7 @@ impl ScanCycle {
         let rejected = self.input.drain(bus, now_s, timing.deadline_wall_ns, self.cfg.max_frames_per_cycle, &mut self.counters, master);
         let d = self.drive(now_s, dt, rejected, timing);
         if self.cia402.is_some() {
-            self.command_cia402(bus, now_s, &d, timing.reset_request);
+            self.command_cia402(bus, now_s, &d);
         } else {
             self.output.command(bus, d.voltage_v, d.enable, d.release_brake, &mut self.counters);
         }

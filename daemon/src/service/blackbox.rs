@@ -102,6 +102,44 @@ pub struct FaultRecord {
     /// /etc/epwd/epwd.toml`); empty when epwd ran without a file.
     #[serde(default)]
     pub config_sha256: String,
+    /// With CiA 402 drives and a DriveFault: which drive and why.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drive: Option<DriveFaultRecord>,
+}
+
+/// Which CiA 402 drive faulted and why (a DriveFault's record).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DriveFaultRecord {
+    /// `R` or `L`.
+    pub wheel: String,
+    /// Its node id.
+    pub node: u8,
+    /// What the master saw (`EMCY`, `heartbeat lost`, …).
+    pub fault: String,
+    /// The drive's error code (its EMCY's, or 0x603F), where there is one.
+    #[serde(default)]
+    pub error_code: Option<u16>,
+    /// That code's meaning (CiA 301/402).
+    #[serde(default)]
+    pub meaning: String,
+    /// The fault in full, as the master latched it.
+    #[serde(default)]
+    pub detail: String,
+}
+
+impl DriveFaultRecord {
+    /// The record of drive `k` (0 right, 1 left) at node `node`.
+    pub fn of(k: usize, node: u8, f: &epw_cycle::cia402::DriveFault) -> DriveFaultRecord {
+        let code = f.error_code();
+        DriveFaultRecord {
+            wheel: if k == 0 { "R" } else { "L" }.into(),
+            node,
+            fault: f.name().into(),
+            error_code: code,
+            meaning: code.map(|c| can_proto::canopen::Emcy::meaning(c).to_string()).unwrap_or_default(),
+            detail: format!("{f:?}"),
+        }
+    }
 }
 
 /// What a read found.
@@ -241,6 +279,7 @@ mod tests {
             version: "0.1.0".into(),
             commit: "0123456789abcdef0123456789abcdef01234567".into(),
             config_sha256: "ab".repeat(32),
+            drive: (n % 2 == 1).then(|| DriveFaultRecord::of(1, 3, &epw_cycle::cia402::DriveFault::HeartbeatLost)),
             cycles: (0..4)
                 .map(|k| CycleSample {
                     t_s: n as f64 - 0.2 + k as f64 * 1e-3,

@@ -138,6 +138,10 @@ fn fault_record(
         version: crate::provenance::VERSION.into(),
         commit: crate::provenance::COMMIT.into(),
         config_sha256: config_sha256.into(),
+        drive: (t.cause == can_proto::FaultCode::DriveFault)
+            .then_some(s.drives.as_ref())
+            .flatten()
+            .and_then(|d| d.fault.or(d.last_fault).map(|(k, f)| blackbox::DriveFaultRecord::of(k, d.nodes[k], &f))),
     })
 }
 

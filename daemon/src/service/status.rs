@@ -284,6 +284,20 @@ pub fn status_json(s: &CycleSnapshot, realtime: &runner::RtReport, period_ms: f6
         "reference_rad_s": s.reference_rad_s,
         "events_dropped": s.events_dropped,
         "reload_pending": s.reload_pending,
+        "drives": s.drives.map(|d| {
+            let fault = |f: Option<(usize, epw_cycle::cia402::DriveFault)>| {
+                f.map(|(k, f)| serde_json::to_value(super::blackbox::DriveFaultRecord::of(k, d.nodes[k], &f)).unwrap_or_default())
+            };
+            json!({
+                "protocol": "cia402",
+                "nodes": d.nodes,
+                "state402": d.state402.map(|s| s.map(|s| format!("{s:?}"))),
+                "nmt": d.nmt.map(|s| s.map(|s| format!("{s:?}"))),
+                "fault": fault(d.fault),
+                "last_fault": fault(d.last_fault),
+                "rejected_frames": d.rejected,
+            })
+        }),
         "seat": s.seat.map(|r| {
             let x = &r.sense;
             json!({
@@ -404,6 +418,34 @@ pub fn query_timeout(socket: &Path, command: &str, timeout: Duration) -> Result<
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The CiA 402 drives in the status: each one's states and the fault,
+    /// which drive and why, in the JSON and in the table made from it.
+    #[test]
+    fn the_status_names_the_cia402_drives_and_the_fault_that_stopped_one() {
+        use epw_cycle::cia402::DriveFault;
+        let mut snap = CycleSnapshot::default();
+        assert!(status_json(&snap, &Default::default(), 1.0, &[]).get("drives").is_some_and(|d| d.is_null()), "native: none");
+        snap.drives = Some(runner::DrivesReport {
+            nodes: [2, 3],
+            state402: [Some(can_proto::canopen::State402::Fault), Some(can_proto::canopen::State402::SwitchOnDisabled)],
+            nmt: [Some(can_proto::NmtState::Operational); 2],
+            fault: Some((0, DriveFault::Emcy(0x8611))),
+            last_fault: Some((0, DriveFault::Emcy(0x8611))),
+            rejected: [0, 1],
+        });
+        let v = status_json(&snap, &Default::default(), 1.0, &[]);
+        let d = &v["drives"];
+        assert_eq!(d["fault"]["wheel"], "R");
+        assert_eq!(d["fault"]["error_code"], 0x8611);
+        assert_eq!(d["fault"]["meaning"], "following error");
+        assert_eq!(d["rejected_frames"], serde_json::json!([0, 1]));
+        let t = crate::show::status_table(&v);
+        assert!(
+            t.contains("drives          CiA 402: R Fault (Operational) L SwitchOnDisabled (Operational); fault R (node 2): EMCY 0x8611 (following error)"),
+            "{t}"
+        );
+    }
 
     #[test]
     fn every_line_is_a_command_or_a_reason() {

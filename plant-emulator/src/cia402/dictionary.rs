@@ -155,6 +155,18 @@ pub const RATED_CURRENT_MA: u32 = 20_000;
 pub const RATED_TORQUE_MNM: u32 = 57_800;
 /// Position counts per wheel revolution.
 pub const COUNTS_PER_REV: f64 = 4096.0;
+/// Torque following error window, ‰ of rated torque (manufacturer
+/// specific: CiA 402's following error, 0x6065/0x6066, is the position
+/// modes'; this drive runs torque mode and watches its torque the same
+/// way). 0 turns the watch off.
+pub const TORQUE_FOLLOWING_WINDOW: u16 = 0x2010;
+/// Torque following error time out, ms.
+pub const TORQUE_FOLLOWING_TIMEOUT: u16 = 0x2011;
+/// The window's default, ‰ (11.6 N·m at the wheel: 4 A of current the
+/// bridge did not make).
+pub const TORQUE_FOLLOWING_WINDOW_PER_MILLE: u32 = 200;
+/// The time out's default, ms.
+pub const TORQUE_FOLLOWING_TIMEOUT_MS: u32 = 200;
 
 /// Every object of the dictionary, in index and sub-index order. Its PDO
 /// defaults are epw's profile ([`epw402::PDOS`]: RPDO1–2, TPDO1–3).
@@ -194,6 +206,8 @@ pub fn entries() -> Vec<Entry> {
         }
     }
     e.extend([
+        ranged(var(TORQUE_FOLLOWING_WINDOW, "Torque following error window", U16, Rw, false, TORQUE_FOLLOWING_WINDOW_PER_MILLE), 0, 1000),
+        ranged(var(TORQUE_FOLLOWING_TIMEOUT, "Torque following error time out", U16, Rw, false, TORQUE_FOLLOWING_TIMEOUT_MS), 0, 10_000),
         var(ERROR_CODE, "Error code", U16, Ro, true, 0),
         var(CONTROLWORD, "Controlword", U16, Rw, true, 0),
         var(STATUSWORD, "Statusword", U16, Ro, true, 0),

@@ -4,6 +4,14 @@
 //! SDO), the 402 state machine, its own faults with their EMCY, and its
 //! current loop in cyclic synchronous torque (mode 10).
 //!
+//! Its own faults: under-voltage, over-current (1.5× rated for 0.2 s), the
+//! master's heartbeat lost (0x1016), SYNC lost, NMT leaving Operational
+//! while making torque, and a torque following error: the torque it
+//! measures (k × its current) farther than 0x2010 (‰ of rated) from the
+//! demand for longer than 0x2011 (ms), which is how a drive notices that
+//! its bridge cannot make the torque asked (a sagging battery, a winding
+//! open) or that its current sensor lies.
+//!
 //! The current loop is a deadbeat controller on the armature (Eq. 1's
 //! electrical part): a real drive closes it at 10–20 kHz, so within one
 //! 1 ms period the current reaches its demand unless the bridge saturates;
@@ -13,7 +21,7 @@
 //! Pure: [`Cia402Drive::hear`] takes a frame, [`Cia402Drive::step`] a
 //! period; frames to send collect in an outbox the caller drains.
 
-use super::dictionary::{COUNTS_PER_REV, Dictionary};
+use super::dictionary::{COUNTS_PER_REV, Dictionary, TORQUE_FOLLOWING_TIMEOUT, TORQUE_FOLLOWING_WINDOW};
 use can_proto::Frame;
 use can_proto::canopen::ds402::*;
 use can_proto::canopen::emcy::{Emcy, code};
@@ -80,6 +88,8 @@ pub struct Cia402Drive {
     last_controlword: u16,
     pending_torque: Option<u16>,
     over_current_s: f64,
+    following_s: f64,
+    last_demand_a: Option<f64>,
     injected: Option<u16>,
     /// The voltage the bridge applies, V.
     pub voltage_v: f64,
@@ -107,6 +117,8 @@ impl Cia402Drive {
             last_controlword: 0,
             pending_torque: None,
             over_current_s: 0.0,
+            following_s: 0.0,
+            last_demand_a: None,
             injected: None,
             voltage_v: 0.0,
             outbox: Vec::new(),
@@ -155,6 +167,7 @@ impl Cia402Drive {
             if self.state == State402::Fault && next == State402::SwitchOnDisabled {
                 self.injected = None;
                 self.over_current_s = 0.0;
+                self.following_s = 0.0;
                 self.dict.set(ERROR_CODE, 0, 0);
                 self.dict.set(0x1001, 0, 0);
                 self.outbox.push(Emcy { error_code: code::NO_ERROR, error_register: 0, vendor: [0; 5] }.encode(self.node));
@@ -366,6 +379,18 @@ impl Cia402Drive {
         };
         let max_a = self.dict.get(MAX_CURRENT, 0) as f64 * 1e-3 * rated_a;
         let demand_a = demand_a.clamp(-max_a, max_a);
+        // The torque following error, in Operation enabled: the torque it
+        // measures against the demand it set itself last period.
+        let window_nm = self.dict.get(TORQUE_FOLLOWING_WINDOW, 0) as f64 * 1e-3 * rated_nm;
+        let timeout_s = self.dict.get(TORQUE_FOLLOWING_TIMEOUT, 0) as f64 * 1e-3;
+        let following = self.state == State402::OperationEnabled
+            && window_nm > 0.0
+            && self.last_demand_a.is_some_and(|d| k * (d - sensed.current_a).abs() > window_nm);
+        self.following_s = if following { self.following_s + dt } else { 0.0 };
+        if self.following_s >= timeout_s && following {
+            self.enter_fault(code::FOLLOWING_ERROR);
+        }
+        self.last_demand_a = (self.state == State402::OperationEnabled).then_some(demand_a);
         self.voltage_v = if self.state.torque_on() {
             let m = self.motor;
             let a = (-m.ra_ohm * dt / m.la_h).exp();

@@ -28,15 +28,16 @@ pub fn eds() -> String {
     let mut indices: Vec<u16> = e.iter().map(|x| x.index).collect();
     indices.dedup();
     let mandatory = [0x1000u16, 0x1001, 0x1018];
-    let (m, o): (Vec<u16>, Vec<u16>) = indices.iter().partition(|i| mandatory.contains(i));
-    for (section, list) in [("MandatoryObjects", &m), ("OptionalObjects", &o)] {
+    // CiA 306: the manufacturer-specific area (0x2000–0x5FFF) has its own list.
+    let (m, rest): (Vec<u16>, Vec<u16>) = indices.iter().partition(|i| mandatory.contains(i));
+    let (f, o): (Vec<u16>, Vec<u16>) = rest.iter().partition(|i| (0x2000..0x6000).contains(*i));
+    for (section, list) in [("MandatoryObjects", &m), ("OptionalObjects", &o), ("ManufacturerObjects", &f)] {
         let _ = writeln!(s, "[{section}]\nSupportedObjects={}", list.len());
         for (k, i) in list.iter().enumerate() {
             let _ = writeln!(s, "{}=0x{i:04X}", k + 1);
         }
         s.push('\n');
     }
-    let _ = writeln!(s, "[ManufacturerObjects]\nSupportedObjects=0\n");
     for i in indices {
         let subs: Vec<_> = e.iter().filter(|x| x.index == i).collect();
         let record = subs.len() > 1 || subs[0].sub != 0 || record_name(i).is_some();

@@ -66,27 +66,18 @@ impl Stand {
     }
 }
 
-/// A frame in candump's compact form, `ID#HEX` (`123#0102`, `080#`).
+/// A frame in cansend's form, `ID#HEX` (`123#0102`, `080#`): the
+/// contract's log parser reads it ([`can_proto::log::parse_cansend`]); only
+/// 11-bit data frames are the bench's.
 pub fn parse_frame(s: &str) -> Result<Frame, String> {
-    let (id, hex) = s.split_once('#').ok_or_else(|| format!("`{s}`: not ID#HEX"))?;
-    let id = u16::from_str_radix(id, 16).map_err(|e| format!("`{s}`: identifier `{id}`: {e}"))?;
-    if hex.len() % 2 != 0 || hex.len() > 16 {
-        return Err(format!("`{s}`: data `{hex}` is not 0–8 whole bytes"));
-    }
-    let mut bytes = [0u8; 8];
-    for (k, b) in bytes.iter_mut().take(hex.len() / 2).enumerate() {
-        let pair = hex.get(2 * k..2 * k + 2).ok_or_else(|| format!("`{s}`: data `{hex}` is not hex"))?;
-        *b = u8::from_str_radix(pair, 16).map_err(|e| format!("`{s}`: data byte `{pair}`: {e}"))?;
-    }
-    Frame::new(id, &bytes[..hex.len() / 2]).ok_or_else(|| format!("`{s}`: identifier {id:#x} is past 0x7FF"))
+    let f = can_proto::log::parse_cansend(s).map_err(|e| format!("`{s}`: {e}"))?;
+    f.to_frame().ok_or_else(|| format!("`{s}`: not an 11-bit data frame"))
 }
 
-/// `ID#HEX` of a frame.
+/// `ID#HEX` of a frame ([`can_proto::encode::write_cansend`]).
 pub fn format_frame(f: &Frame) -> String {
-    let mut s = format!("{:03X}#", f.id);
-    for b in f.bytes() {
-        s.push_str(&format!("{b:02X}"));
-    }
+    let mut s = String::new();
+    let _ = can_proto::encode::write_cansend(&mut s, f);
     s
 }
 
@@ -100,16 +91,19 @@ mod tests {
             assert_eq!(format_frame(&parse_frame(s).unwrap()), s);
         }
         for (bad, why) in [
-            ("12", "not ID#HEX"),
-            ("800#", "past 0x7FF"),
-            ("1G#", "identifier"),
-            ("1#0", "whole bytes"),
-            ("1#zz", "data byte"),
-            ("1#aé0", "not hex"),
+            ("12", "bad identifier"),
+            ("800#", "bad identifier"),
+            ("1G0#", "bad identifier"),
+            ("100#0", "bad data"),
+            ("100#zz", "bad data"),
+            ("100#aé0", "bad data"),
+            ("100#R", "not an 11-bit data frame"),
+            ("12345678#00", "not an 11-bit data frame"),
+            ("100##100", "CAN FD"),
+            ("100#000000000000000000", "more than 8 bytes"),
         ] {
             let e = parse_frame(bad).unwrap_err();
-            assert!(e.contains(why), "{bad}: {e}");
+            assert!(e.starts_with(&format!("`{bad}`: ")) && e.contains(why), "{bad}: {e}");
         }
-        assert!(parse_frame("1#000000000000000000").is_err(), "nine bytes");
     }
 }

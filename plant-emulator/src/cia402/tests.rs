@@ -214,7 +214,11 @@ fn tpdos_follow_the_sync_by_their_transmission_types_and_only_when_operational()
 
 #[test]
 fn quick_stop_brakes_the_wheel_to_rest_and_ends_in_switch_on_disabled() {
+    use super::dictionary::TORQUE_FOLLOWING_WINDOW;
     let mut b = Bench::new();
+    // On a stand 300 ‰ spins the wheel toward 36 rad/s, past what 24 V can
+    // make: the following error's watch off, as on a bench.
+    b.write(TORQUE_FOLLOWING_WINDOW, 0, 0, 2);
     b.enable();
     b.torque_per_mille(300);
     for _ in 0..500 {
@@ -269,6 +273,39 @@ fn under_voltage_trips_while_torque_is_on_and_not_before() {
     b.supply_v = 15.0;
     b.period(true);
     assert_faulted_and_reset(&mut b, code::UNDER_VOLTAGE);
+}
+
+#[test]
+fn a_torque_following_error_trips_after_its_time_out_and_not_with_the_window_off() {
+    use super::dictionary::{TORQUE_FOLLOWING_TIMEOUT, TORQUE_FOLLOWING_TIMEOUT_MS, TORQUE_FOLLOWING_WINDOW};
+    // Its current sensor dead (reads 0 A): the torque it measures is 0
+    // against a demand of 300 ‰ (17.3 N·m), past the 200 ‰ window.
+    let periods = (TORQUE_FOLLOWING_TIMEOUT_MS as f64 * 1e-3 / DT).round() as usize;
+    let mut b = Bench::new();
+    b.enable();
+    b.torque_per_mille(300);
+    b.period(true);
+    b.sensed_current_a = Some(0.0);
+    for k in 0..periods - 2 {
+        b.period(true);
+        assert_eq!(b.d.state, State402::OperationEnabled, "period {k}: within the time out");
+    }
+    for _ in 0..3 {
+        b.period(true);
+    }
+    b.sensed_current_a = None;
+    assert_faulted_and_reset(&mut b, code::FOLLOWING_ERROR);
+    // The window 0 turns the watch off (an integrator's choice, by SDO).
+    let mut b = Bench::new();
+    assert_eq!(b.write(TORQUE_FOLLOWING_WINDOW, 0, 0, 2), SdoResponse::Downloaded { index: TORQUE_FOLLOWING_WINDOW, sub: 0 });
+    assert_eq!(b.write(TORQUE_FOLLOWING_TIMEOUT, 0, 10, 2), SdoResponse::Downloaded { index: TORQUE_FOLLOWING_TIMEOUT, sub: 0 });
+    b.enable();
+    b.torque_per_mille(300);
+    b.sensed_current_a = Some(0.0);
+    for _ in 0..3 * periods {
+        b.period(true);
+    }
+    assert_eq!(b.d.state, State402::OperationEnabled, "no watch with the window 0");
 }
 
 #[test]

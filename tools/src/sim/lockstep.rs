@@ -117,10 +117,7 @@ impl DaemonSetup {
     /// The shipped defaults with `kind` at the scenario's control rate; the
     /// drives' protocol the emulated chair's (`[plant] drives`).
     pub fn for_scenario(s: &Scenario, kind: ControllerKind) -> DaemonSetup {
-        let protocol = match s.plant.drives {
-            Some(epw_plant::DriveProtocol::Cia402) => epw_cycle::cia402::DriveProtocol::Cia402,
-            _ => epw_cycle::cia402::DriveProtocol::Epw,
-        };
+        let protocol = s.plant.drives.unwrap_or_default();
         DaemonSetup {
             cycle: CycleConfig { period_ms: 1e3 / s.control_rate_hz, controller: kind, ..CycleConfig::default() },
             supervisor: SupervisorConfig::default(),
