@@ -291,3 +291,54 @@ fn the_seating_invariants_count_what_breaks_them() {
     let r = run_case(&runaway, &runaway.case(0).unwrap()).unwrap();
     assert!(r.violations[at("actuator_moving_while_driving")] > 100, "{:?}", r.violations);
 }
+
+/// `stop_beyond_distance` and `fault_reaction_late` at the envelope's
+/// edge (issue 25's fault sweep): within the envelope an EmergencyStop
+/// judged against the flat's stopping bound can fail (a daemon braking at
+/// a third of the shaper's deceleration is counted); on 14° down, steeper
+/// than the chair holds, the shipped daemon's stop runs past that bound
+/// and is reported (`beyond_envelope:` before the bound), not counted; and
+/// on that slope a joystick glitch shorter than its bound is not late
+/// because RollBack stops the chair seconds later.
+#[test]
+fn an_emergency_stop_beyond_the_envelope_is_reported_apart_and_a_later_roll_back_is_no_late_reaction() {
+    use epw_tools::sim::sweep::{INVARIANTS, METRICS, Spec, run_case, run_case_with};
+    let at = |name: &str| INVARIANTS.iter().position(|n| *n == name).unwrap();
+    let metric = |r: &epw_tools::sim::sweep::CaseResult, name: &str| r.metrics[METRICS.iter().position(|n| *n == name).unwrap()].clone();
+    let spec_text = "name = \"e\"\nbase = \"b.toml\"\nseed = 1\n[[vary]]\nkey = \"controller\"\ngrid = [\"clf-observer\"]\n";
+    let base = |slope: f64, fault: &str, drives: &str| {
+        format!(
+            "duration_s = 6.0\n[ground]\nslope_deg = {slope}\n[[joystick]]\nt_s = 0.3\nx = 0.0\ny = 1.0\n[[joystick]]\nt_s = 3.8\nposition = \"C\"\n{fault}[plant]\ndrives = \"{drives}\"\n"
+        )
+    };
+    let e_stop = "[[fault]]\nkind = \"emergency_stop\"\nstart_s = 1.9\nduration_s = 0.05\n";
+    // Flat: the shipped daemon within the bound; one braking at a third of
+    // the shaper's deceleration counted (native drives: with CiA 402 ones
+    // the drive's own quick stop brakes).
+    let spec = Spec::parse(spec_text, &base(0.0, e_stop, "epw")).unwrap();
+    let case = spec.case(0).unwrap();
+    let r = run_case(&spec, &case).unwrap();
+    assert_eq!(r.violations.iter().sum::<u64>(), 0, "{:?}", r.violations);
+    let soft = epw_control::ShaperLimits { emergency_decel_m_s2: case.scenario.shaping.max_accel_m_s2 / 3.0, ..case.scenario.shaping };
+    let weak =
+        epw_tools::sim::DaemonSetup::for_scenario(&case.scenario, case.kind).with_profiles(epw_cycle::profiles::ProfileSet::single(soft));
+    let r = run_case_with(&spec, &case, weak).unwrap();
+    assert_eq!(r.violations[at("stop_beyond_distance")], 1, "{:?} {}", r.violations, metric(&r, "stop_bound_m"));
+    // 14° down: past the flat's bound, reported, not counted.
+    let spec = Spec::parse(spec_text, &base(-14.0, e_stop, "cia402")).unwrap();
+    let r = run_case(&spec, &spec.case(0).unwrap()).unwrap();
+    let (dist, bound) = (metric(&r, "stop_distance_m"), metric(&r, "stop_bound_m"));
+    eprintln!("an EmergencyStop on 14° down: {dist} m against the flat's bound {bound}");
+    let flat_bound: f64 = bound.strip_prefix("beyond_envelope:").expect("reported beyond the envelope").parse().unwrap();
+    assert!(dist.parse::<f64>().unwrap() > flat_bound, "{dist} {bound}");
+    assert_eq!(r.violations[at("stop_beyond_distance")], 0, "{:?}", r.violations);
+    // On the same 14°: a 50 ms joystick glitch at 0.1 s needs no reaction,
+    // and RollBack (the slope's, the chair beyond what it holds) stops it
+    // seconds later.
+    let glitch = "[[fault]]\nkind = \"stop_joystick\"\nstart_s = 0.1\nduration_s = 0.05\n";
+    let spec = Spec::parse(spec_text, &base(-14.0, glitch, "cia402")).unwrap();
+    let r = run_case(&spec, &spec.case(0).unwrap()).unwrap();
+    eprintln!("a joystick glitch on 14°: first fault {}, reaction {:?}", metric(&r, "first_fault"), metric(&r, "reaction_s"));
+    assert_eq!(metric(&r, "first_fault"), "RollBack");
+    assert_eq!(r.violations[at("fault_reaction_late")], 0, "{:?}", r.violations);
+}

@@ -44,6 +44,12 @@ pub fn sweep(
             );
         }
         println!("  first faults: {:?}", s.first_faults);
+        if let Some(n) = s.beyond_envelope.get("stop_beyond_distance") {
+            println!(
+                "  beyond the envelope (reported, not counted): {n} EmergencyStops past the flat's stopping bound, the longest {:.3} m",
+                s.beyond_envelope_stop_max_m
+            );
+        }
         println!("  cases with violations: {} (first: {:?}); files in {}", s.cases_with_violations, s.violating_cases, out.display());
         if let Some(p) = &expectation.write {
             let text = sim::sweep::Expected::from_summary(s).to_toml();

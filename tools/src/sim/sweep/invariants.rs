@@ -218,7 +218,14 @@ impl CaseWatch {
             commands: Commands,
             fault_enable: EnableInFault { since: None, engage_s: setup.cycle.brake_timing().latest_off_s() },
             reaction: Reaction { bound, armed: None, reaction: None },
-            stop: StopDistance { stop: None, done: false, margin_m: b.stop_margin_m, standstill_m_s: b.standstill_m_s, shaping: s.shaping },
+            stop: StopDistance {
+                stop: None,
+                done: false,
+                beyond: false,
+                margin_m: b.stop_margin_m,
+                standstill_m_s: b.standstill_m_s,
+                shaping: s.shaping,
+            },
             idle: IdleMotion { travel_m: 0.0, limit_m: b.idle_motion_m },
             tracking: Tracking { sum_e2: 0.0, n: 0, max: 0.0 },
             roll_back: RollBack {
@@ -396,10 +403,15 @@ impl Reaction {
             self.armed = Some(matches!(before, SupervisorState::Ready | SupervisorState::Driving));
         }
         // A stop for the battery is not the injected fault's (none of them
-        // drains it): a case on a weak battery may stop for it first.
+        // drains it): a case on a weak battery may stop for it first. Nor
+        // is a stop for RollBack (the slope's, beyond what the chair can
+        // climb): after a glitch shorter than its bound, which needs no
+        // reaction, it came seconds later and was counted as the glitch's
+        // late reaction; a lasting fault whose reaction never came is
+        // counted below all the same.
         if self.armed == Some(true)
             && self.reaction.is_none()
-            && d.fault != FaultCode::BatteryLow
+            && !matches!(d.fault, FaultCode::BatteryLow | FaultCode::RollBack)
             && matches!(
                 d.state,
                 SupervisorState::Stopping | SupervisorState::Fault | SupervisorState::WaitNeutral | SupervisorState::Inhibited
@@ -419,10 +431,17 @@ impl Reaction {
 
 /// `stop_beyond_distance`: an EmergencyStop comes to standstill within the
 /// shaper's stopping distance from the speed it began at, plus the margin.
+/// A stop on a slope the daemon finds beyond the envelope (steeper than
+/// the chair can climb at a crawl, so steeper than its motors hold it:
+/// there they cannot also brake it at the shaper's deceleration) is
+/// reported against the bound and counted apart, `beyond_envelope`, as a
+/// roll-back beyond the brakes is: no protection makes that bound there.
 struct StopDistance {
     /// (v0, bound, where, travelled).
     stop: Option<(f64, f64, [f64; 3], f64)>,
     done: bool,
+    /// The daemon reported the slope beyond the envelope during the stop.
+    beyond: bool,
     margin_m: f64,
     standstill_m_s: f64,
     shaping: epw_control::ShaperLimits,
@@ -439,6 +458,7 @@ impl StopDistance {
         if let Some((_, _, _, ref mut travelled)) = self.stop
             && !self.done
         {
+            self.beyond |= d.envelope.beyond;
             if let Some(p) = prev_pos {
                 *travelled += dist3(p, x.plant.pos_m);
             }
@@ -452,7 +472,11 @@ impl StopDistance {
     /// long or never finished.
     fn finish(&self, count: &mut u64) -> (String, String) {
         let Some((_, dist_bound, _, travelled)) = self.stop else { return (String::new(), String::new()) };
-        if travelled > dist_bound || !self.done {
+        let beyond_bound = travelled > dist_bound || !self.done;
+        if beyond_bound && self.beyond {
+            return (format!("{travelled:.4}"), format!("beyond_envelope:{dist_bound:.4}"));
+        }
+        if beyond_bound {
             *count += 1;
         }
         (format!("{travelled:.4}"), format!("{dist_bound:.4}"))

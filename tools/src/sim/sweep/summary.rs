@@ -34,6 +34,12 @@ pub struct Summary {
     pub first_faults: BTreeMap<String, u64>,
     /// Cases by the supervisor's state at the end.
     pub final_states: BTreeMap<String, u64>,
+    /// Beyond the envelope, reported and not counted as violations: the
+    /// cases whose EmergencyStop on a slope the daemon found beyond its
+    /// envelope ran past the flat's stopping bound (`stop_beyond_distance`).
+    pub beyond_envelope: BTreeMap<String, u64>,
+    /// The longest of those stops, m.
+    pub beyond_envelope_stop_max_m: f64,
     /// Map points: (controller, x, y, metric) per map.
     #[serde(skip)]
     pub maps: Vec<Vec<(String, f64, f64, f64)>>,
@@ -96,6 +102,8 @@ impl<'a> Accumulator<'a> {
                 by_fault: BTreeMap::new(),
                 first_faults: BTreeMap::new(),
                 final_states: BTreeMap::new(),
+                beyond_envelope: BTreeMap::new(),
+                beyond_envelope_stop_max_m: 0.0,
                 maps: vec![Vec::new(); spec.maps.len()],
             },
         }
@@ -112,6 +120,10 @@ impl<'a> Accumulator<'a> {
         } else {
             *s.final_states.entry(get("final_state").to_string()).or_default() += 1;
             *s.first_faults.entry(get("first_fault").to_string()).or_default() += 1;
+        }
+        if get("stop_bound_m").starts_with("beyond_envelope") {
+            *s.beyond_envelope.entry("stop_beyond_distance".to_string()).or_default() += 1;
+            s.beyond_envelope_stop_max_m = s.beyond_envelope_stop_max_m.max(num("stop_distance_m").unwrap_or(0.0));
         }
         let total: u64 = get("violations").parse().unwrap_or(0);
         for k in INVARIANTS {
@@ -209,6 +221,9 @@ pub struct Expected {
     pub first_faults: BTreeMap<String, u64>,
     /// Cases by final state.
     pub final_states: BTreeMap<String, u64>,
+    /// Beyond the envelope, counted apart (absent: none).
+    #[serde(default)]
+    pub beyond_envelope: BTreeMap<String, u64>,
 }
 
 impl Expected {
@@ -251,6 +266,7 @@ impl Expected {
         cmp("violations", &self.violations, &s.violations);
         cmp("first_faults", &self.first_faults, &s.first_faults);
         cmp("final_states", &self.final_states, &s.final_states);
+        cmp("beyond_envelope", &self.beyond_envelope, &s.beyond_envelope);
         d
     }
 
@@ -263,6 +279,7 @@ impl Expected {
             violations: s.violations.clone(),
             first_faults: s.first_faults.clone(),
             final_states: s.final_states.clone(),
+            beyond_envelope: s.beyond_envelope.clone(),
         }
     }
 
@@ -272,7 +289,15 @@ impl Expected {
             "# The counts `epw sweep --spec config/sweeps/{0}.toml` must reproduce (the gate\n# checks them: `epw sweep --expect`); docs/robustness.md quotes them.\n# After a change meant to move them: `epw sweep --spec config/sweeps/{0}.toml\n# --out DIR --write-expected config/sweeps/expected/{0}.toml`, and say why.\nspec = \"{0}\"\ncases = {1}\n",
             self.spec, self.cases
         );
-        for (t, m) in [("violations", &self.violations), ("first_faults", &self.first_faults), ("final_states", &self.final_states)] {
+        for (t, m) in [
+            ("violations", &self.violations),
+            ("first_faults", &self.first_faults),
+            ("final_states", &self.final_states),
+            ("beyond_envelope", &self.beyond_envelope),
+        ] {
+            if t == "beyond_envelope" && m.is_empty() {
+                continue;
+            }
             o.push_str(&format!("\n[{t}]\n"));
             for (k, n) in m {
                 o.push_str(&format!("{k} = {n}\n"));
