@@ -108,6 +108,8 @@ fn decimals(sig: &SignalDef) -> usize {
 #[derive(Debug, Default)]
 pub struct Decoder {
     checkers: HashMap<u16, AliveChecker>,
+    /// The PDO mappings the log has configured so far.
+    pdo_maps: crate::canopen::describe::Mappings,
     /// The counts so far.
     pub stats: Stats,
 }
@@ -155,7 +157,7 @@ impl Decoder {
             return Ok(Some(rec));
         };
         let Some(def) = defs::by_id(frame.id) else {
-            if let Some(text) = crate::canopen::describe::describe(&frame) {
+            if let Some(text) = crate::canopen::describe::describe_with(&frame, &mut self.pdo_maps) {
                 self.stats.canopen += 1;
                 if crate::canopen::describe::is_malformed(&text) {
                     self.stats.canopen_malformed += 1;
