@@ -413,6 +413,20 @@ fn run_states(ls: &mut Lockstep, s: f64) -> Vec<can_proto::SupervisorState> {
     states
 }
 
+/// The whole cycle with CiA 402 drives on a 600 s scenario with `extra`
+/// keys: the stick at neutral for 0.5 s, then forward at `y` for `s`
+/// seconds; the states it went through then.
+fn driving_on(extra: &str, y: f64, s: f64) -> (Lockstep, Vec<can_proto::SupervisorState>) {
+    use epw_plant::PlantCommand;
+    let scenario = Scenario::parse(&format!("name = \"cia402\"\nduration_s = 600.0\n{extra}")).unwrap();
+    let mut ls = whole_cycle(&scenario, ControllerKind::ClfObserver);
+    ls.plant.apply(PlantCommand::Joystick { x: 0.0, y: 0.0 }).unwrap();
+    run_states(&mut ls, 0.5);
+    ls.plant.apply(PlantCommand::Joystick { x: 0.0, y }).unwrap();
+    let states = run_states(&mut ls, s);
+    (ls, states)
+}
+
 /// Stick released, the reset button pressed for 100 ms (as the vcan test
 /// does over the control socket), then the stick forward again; the
 /// states the supervisor went through.
@@ -438,12 +452,7 @@ fn reset_and_drive(ls: &mut Lockstep) -> Vec<can_proto::SupervisorState> {
 fn with_cia402_drives_each_fault_clears_with_one_reset_once_its_cause_has_gone() {
     use can_proto::{FaultCode, SupervisorState::*};
     use epw_plant::{FaultKind, PlantCommand};
-    let s = Scenario::parse("name = \"flat-cia402\"\nduration_s = 600.0\n").unwrap();
-    let mut ls = whole_cycle(&s, ControllerKind::ClfObserver);
-    ls.plant.apply(PlantCommand::Joystick { x: 0.0, y: 0.0 }).unwrap();
-    run_states(&mut ls, 0.5);
-    ls.plant.apply(PlantCommand::Joystick { x: 0.0, y: 0.5 }).unwrap();
-    let states = run_states(&mut ls, 2.0);
+    let (mut ls, states) = driving_on("", 0.5, 2.0);
     assert_eq!(states.last(), Some(&Driving), "{states:?}");
     fn master(ls: &Lockstep) -> &Cia402Master {
         ls.cycle.cia402_master().unwrap()
@@ -505,12 +514,7 @@ fn with_cia402_drives_each_fault_clears_with_one_reset_once_its_cause_has_gone()
 fn a_cia402_drives_dead_current_sensor_on_a_climb_is_its_following_error_and_the_chair_stops() {
     use can_proto::{FaultCode, SupervisorState};
     use epw_plant::{FaultKind, PlantCommand, Target};
-    let s = Scenario::parse("name = \"climb-cia402\"\nduration_s = 600.0\n[ground]\nslope_deg = 8.0\n").unwrap();
-    let mut ls = whole_cycle(&s, ControllerKind::ClfObserver);
-    ls.plant.apply(PlantCommand::Joystick { x: 0.0, y: 0.0 }).unwrap();
-    run_states(&mut ls, 0.5);
-    ls.plant.apply(PlantCommand::Joystick { x: 0.0, y: 0.8 }).unwrap();
-    run_states(&mut ls, 3.0);
+    let (mut ls, _) = driving_on("[ground]\nslope_deg = 8.0\n", 0.8, 3.0);
     assert_eq!(ls.cycle.supervisor().state(), SupervisorState::Driving);
     ls.plant.apply(PlantCommand::Fault { fault: FaultKind::DeadCurrentSensor { target: Target::FeedbackR }, duration_s: 5.0 }).unwrap();
     let (mut fault_at, mut peak_a, mut v_max) = (None, 0.0f64, 0.0f64);
